@@ -1,0 +1,33 @@
+"""cartpole-mj: energy-based cart-pole control (swing-up, PID-PBC, IDA-PBC, LQR) validated on MuJoCo.
+
+The block diagram of the thesis (Fig. 4.11 / 6.8) maps onto the package as
+
+measurement (:mod:`cartpole_mj.plant`) -> coordinate map (:mod:`cartpole_mj.coords`) ->
+selector (:mod:`cartpole_mj.selector`) -> active controller (:mod:`cartpole_mj.controllers`) ->
+integrator (:mod:`cartpole_mj.integrator`) -> velocity command -> plant,
+
+composed by :class:`cartpole_mj.scheme.ControlScheme` and driven by :func:`cartpole_mj.loop.run_loop`.
+:func:`simulate` is the library entry point.
+"""
+
+from .coords import ExplicitState, ImplicitState
+from .params import ParameterError, Physical, PlantParams, SelectorThresholds, SwingUpGains
+from .reference import Schedule, parse_schedule
+from .simulate import RunConfig, RunResult, simulate
+
+__all__ = [
+    "ExplicitState",
+    "ImplicitState",
+    "ParameterError",
+    "Physical",
+    "PlantParams",
+    "SelectorThresholds",
+    "SwingUpGains",
+    "Schedule",
+    "parse_schedule",
+    "RunConfig",
+    "RunResult",
+    "simulate",
+]
+
+__version__ = "0.1.0"

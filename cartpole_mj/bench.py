@@ -1,0 +1,49 @@
+"""Benchmarks printed by ``cartpole-mj bench``: ratios measured in one run, never timed tests."""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import mujoco
+
+from .simulate import RunConfig, make_plant, make_scheme
+from .loop import run_loop
+
+__all__ = ["bench_loop"]
+
+
+def bench_loop(duration: float = 30.0, repeat: int = 3, config: RunConfig | None = None) -> dict[str, Any]:
+    """Per-control-step cost of the full default scheme vs ``mj_step(m, d, nstep=N)`` on the same model.
+
+    ``N`` is the number of control steps (one physics step each by default); both are timed ``repeat``
+    times in alternation and the best of each is kept.
+    """
+    config = (config or RunConfig()).with_(duration=duration)
+    plant = make_plant(config)
+    scheme = make_scheme(config, plant)
+    n = round(duration / config.control_period)
+    substeps = plant.substeps  # type: ignore[attr-defined]
+    loop_best = floor_best = float("inf")
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        run_loop(plant, scheme, config.x0, duration, config.x_ref)
+        loop_best = min(loop_best, time.perf_counter() - t0)
+        d = mujoco.MjData(plant.model)  # type: ignore[attr-defined]
+        d.qpos[1] = config.x0.theta
+        d.qvel[1] = config.x0.theta_dot
+        t0 = time.perf_counter()
+        mujoco.mj_step(plant.model, d, nstep=n * substeps)  # type: ignore[attr-defined]
+        floor_best = min(floor_best, time.perf_counter() - t0)
+    per_loop = loop_best / n
+    per_floor = floor_best / n
+    ratio = per_loop / per_floor
+    lines = [
+        f"control steps: {n} ({duration:g} s at Ts = {config.control_period*1e3:g} ms, "
+        f"{substeps} physics step(s) each), best of {repeat}",
+        f"full scheme loop     : {per_loop*1e6:8.3f} us / control step",
+        f"mj_step(nstep=N) floor: {per_floor*1e6:8.3f} us / control step",
+        f"ratio loop / floor   : {ratio:8.2f}x   (goal <= 2.5x)",
+    ]
+    return {"control_steps": n, "loop_us_per_step": per_loop * 1e6,
+            "mj_step_us_per_step": per_floor * 1e6, "ratio": ratio, "goal": 2.5, "lines": lines}

@@ -1,0 +1,7 @@
+"""``python -m cartpole_mj.cli``."""
+
+import sys
+
+from . import main
+
+sys.exit(main())

@@ -1,0 +1,93 @@
+"""Argument types shared by the subcommands: every number is checked to be finite."""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+__all__ = ["finite_float", "positive_float", "nonnegative_float"]
+
+
+def finite_float(text: str) -> float:
+    """A finite float (rejects nan / inf)."""
+    try:
+        value = float(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from exc
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be finite, got {text!r}")
+    return value
+
+
+def positive_float(text: str) -> float:
+    """A finite float > 0."""
+    value = finite_float(text)
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"must be > 0, got {text!r}")
+    return value
+
+
+def nonnegative_float(text: str) -> float:
+    """A finite float >= 0."""
+    value = finite_float(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {text!r}")
+    return value
+
+
+# --- options shared by every command that runs a scheme (run, rig, emulate, ...) -------------------
+
+def add_plant_options(p: argparse.ArgumentParser) -> None:
+    """Plant parameters (applied to the MuJoCo model through MjSpec; the gains stay nominal)."""
+    g = p.add_argument_group("plant (MuJoCo model; see PlantParams)")
+    g.add_argument("--r1", type=nonnegative_float, help="joint friction r1 (plant and design), default 0.0276")
+    g.add_argument("--r2", type=nonnegative_float, help="rail viscous damping [N s/m], default 0")
+    g.add_argument("--mc", type=finite_float, help="cart mass [kg], default 1.0")
+    g.add_argument("--mp", type=finite_float, help="pendulum mass [kg], default 0.2")
+    g.add_argument("--kv", type=finite_float, help="velocity-loop gain [N s/m], default 240")
+    g.add_argument("--timestep", type=finite_float, help="physics timestep [s], default 0.001")
+
+
+def plant_params_from(args: argparse.Namespace):  # noqa: ANN201 - PlantParams
+    """:class:`PlantParams` from the plant options (validated; errors name the field)."""
+    from ..params import PlantParams
+
+    mapping = {"r1": "r1", "r2": "r2", "mc": "m_c", "mp": "m_p", "kv": "kv", "timestep": "timestep"}
+    changes = {field: getattr(args, opt) for opt, field in mapping.items()
+               if getattr(args, opt, None) is not None}
+    return PlantParams(**changes)
+
+
+def add_scheme_options(p: argparse.ArgumentParser) -> None:
+    """Scheme, stabiliser, target energy, reference, duration."""
+    g = p.add_argument_group("control scheme")
+    g.add_argument("--scheme", default="explicit", help="explicit (Fig. 4.11) or implicit (Fig. 6.8)")
+    g.add_argument("--stabilizer", default=None,
+                   help="pid-pbc | lqr | ida-pbc (default: the scheme's thesis stabiliser)")
+    g.add_argument("--mode", default="full", help="full (selector) | swingup | stabilizer (one law only)")
+    g.add_argument("--target-energy", type=finite_float, default=None, help="Ebar* (default 1.44)")
+    g.add_argument("--x-ref", default="0", help="x_c* schedule 'T:X,T:X,...', e.g. '0:0.5,5:-0.5,10:0'")
+    g.add_argument("--duration", type=positive_float, default=30.0, help="seconds (default 30)")
+    g.add_argument("--control-period", type=positive_float, default=0.001, help="Ts [s] (default 0.001)")
+    g.add_argument("--theta0", type=finite_float, default=None, help="initial theta [rad] (default pi)")
+    g.add_argument("--theta-dot0", type=finite_float, default=None,
+                   help="initial theta_dot [rad/s] (default pi/180)")
+
+
+def run_config_from(args: argparse.Namespace):  # noqa: ANN201 - RunConfig
+    """:class:`RunConfig` from the plant and scheme options (validated)."""
+    from ..params import SwingUpGains
+    from ..reference import parse_schedule
+    from ..simulate import THESIS_X0, RunConfig
+
+    params = plant_params_from(args)
+    swingup = SwingUpGains() if args.target_energy is None else SwingUpGains(Ebar_star=args.target_energy)
+    x0 = THESIS_X0
+    if args.theta0 is not None:
+        x0 = x0._replace(theta=args.theta0)
+    if args.theta_dot0 is not None:
+        x0 = x0._replace(theta_dot=args.theta_dot0)
+    return RunConfig(scheme=args.scheme, stabilizer=args.stabilizer, mode=args.mode,
+                     plant=getattr(args, "plant", "mujoco"), plant_params=params, swingup=swingup,
+                     x0=x0, duration=args.duration, control_period=args.control_period,
+                     x_ref=parse_schedule(args.x_ref))

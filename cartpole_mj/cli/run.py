@@ -1,0 +1,75 @@
+"""``cartpole-mj run``: one run of a scheme on MuJoCo (or the ideal SNF), metrics and trajectory."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from ._args import add_plant_options, add_scheme_options, run_config_from
+
+__all__ = ["register"]
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("run", help="run a control scheme (default: the thesis's full explicit scheme)",
+                       description="Run a control scheme on the MuJoCo plant. Default: the thesis's "
+                       "full explicit scheme, Ebar* = 1.44, r1 = 0.0276, x_c* = 0, 30 s, from "
+                       "theta = pi, theta_dot = pi/180 (Fig. 4.13-4.14).")
+    add_scheme_options(p)
+    add_plant_options(p)
+    p.add_argument("--plant", default="mujoco", choices=["mujoco", "snf"],
+                   help="mujoco (default) or snf (the ideal model the thesis proves things on)")
+    p.add_argument("--out", type=Path, default=None,
+                   help="directory for trajectory.parquet and metrics.json")
+    p.add_argument("--json", action="store_true", help="print exactly one JSON object of metrics")
+    p.add_argument("--progress", action="store_true", help="progress bar on stderr")
+    p.set_defaults(func=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    from ..simulate import simulate
+
+    config = run_config_from(args)  # validates everything before anything runs or is written
+    if args.out is not None and args.out.exists() and not args.out.is_dir():
+        from . import UsageError
+
+        raise UsageError(f"--out: {args.out} exists and is not a directory")
+    progress = None
+    bar = None
+    if args.progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=round(config.duration / config.control_period), unit="step", file=sys.stderr)
+
+        def progress(k: int, n: int) -> None:
+            bar.update(k - bar.n)
+
+    result = simulate(config, progress=progress)
+    if bar is not None:
+        bar.close()
+    m = result.metrics
+    if args.out is not None:
+        args.out.mkdir(parents=True, exist_ok=True)
+        result.trajectory.save(args.out / "trajectory.parquet")
+        (args.out / "metrics.json").write_text(json.dumps(m, indent=2) + "\n")
+    if args.json:
+        print(json.dumps(m))
+    else:
+        _print_summary(config, m)
+    return 0
+
+
+def _print_summary(config, m: dict) -> None:  # noqa: ANN001
+    st = m["switch_time"]
+    p = config.plant_params
+    print(f"scheme={config.scheme} stabilizer={config.stabilizer or 'default'} plant={config.plant} "
+          f"Ebar*={config.swingup.Ebar_star} r1={p.r1} kv={p.kv} (tau={p.inner_loop_time_constant*1e3:.1f} ms)")
+    print(f"  switch to stabiliser: {'never' if st is None else f'{st:.3f} s'}   "
+          f"stabilized: {m['stabilized']}")
+    fs = m["final_state"]
+    print(f"  final: theta(wrapped)={m['final_theta_wrapped']:+.4f} rad  x_c={fs['x_c']:+.4f} m  "
+          f"theta_dot={fs['theta_dot']:+.4f}  x_c_dot={fs['x_c_dot']:+.4f}")
+    print(f"  peaks: |x_c|={m['max_abs_x_c']:.3f} m  |v_bar|={m['max_abs_velocity_command']:.3f} m/s  "
+          f"|F|={m['max_abs_force']:.2f} N   wall {m['wall_time_s']:.2f} s")

@@ -1,0 +1,73 @@
+"""PID passivity-based stabiliser (4.18)-(4.25), EQUATIONS.md section 7.
+
+::
+
+    y_d   = ka x_c_dot - ku l cos(theta) theta_dot
+    I     = ka (x_c - x_c*) - ku l sin(theta)          (closed-form integral of y_d)
+    K(th) = ke + ka KD + ku KD cos(theta)^2
+    S     = ku KD (l sin(theta) theta_dot^2 - g cos(theta) sin(theta))
+    v     = -(KP y_d + KI I + S) / K(theta)
+
+Closed-loop energy ``Hd = 1/2 q_dot^T Md(q) q_dot + Vd(q)`` with Md, Vd of section 7.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from .._math import cos, guard_denominator, sin
+from ..coords import ExplicitState
+from ..params import Physical, PIDPBCGains
+
+__all__ = ["PIDPBC"]
+
+
+@dataclass(frozen=True, slots=True)
+class PIDPBC:
+    """PID-PBC law (4.20) with gains ``KP, KI, KD, ke, ka, ku`` (Table 4.4).
+
+    ``k_min`` guards the denominator ``K(theta)``; with the thesis gains it stays near 1 + KD(1 + ku cos^2)
+    and is never small near the upright, so the guard only matters far outside the stabiliser's region.
+    """
+
+    gains: PIDPBCGains
+    physical: Physical = field(default_factory=Physical)
+    k_min: float = 1e-3
+    name: str = "pid-pbc"
+
+    def __call__(self, x: ExplicitState, x_c_ref: Any) -> tuple[Any, Any]:
+        theta, x_c, theta_dot, x_c_dot = x
+        gn = self.gains
+        l, g = self.physical.l, self.physical.g
+        s = sin(theta)
+        c = cos(theta)
+        y_d = gn.ka * x_c_dot - gn.ku * l * c * theta_dot
+        integral = gn.ka * (x_c - x_c_ref) - gn.ku * l * s
+        k_theta, hit = guard_denominator(gn.ke + gn.ka * gn.KD + gn.ku * gn.KD * c * c, self.k_min)
+        s_term = gn.ku * gn.KD * (l * s * theta_dot * theta_dot - g * c * s)
+        return -(gn.KP * y_d + gn.KI * integral + s_term) / k_theta, hit
+
+    def inertia(self, theta: Any) -> tuple[Any, Any, Any]:
+        """Entries ``(Md11, Md12, Md22)`` of the target inertia ``Md(q)``."""
+        gn = self.gains
+        lc = self.physical.l * cos(theta)
+        m11 = gn.ke * gn.ku * self.physical.l ** 2 + gn.ku * gn.ku * gn.KD * lc * lc
+        m12 = -gn.ka * gn.ku * gn.KD * lc
+        m22 = gn.ke * gn.ka + gn.ka * gn.ka * gn.KD
+        return m11, m12, m22
+
+    def potential(self, theta: Any, x_c: Any, x_c_ref: Any) -> Any:
+        """Target potential ``Vd(q) = ke ku g l (cos th - 1) + 1/2 KI (ka (x_c - x_c*) - ku l sin th)^2``."""
+        gn = self.gains
+        l, g = self.physical.l, self.physical.g
+        z = gn.ka * (x_c - x_c_ref) - gn.ku * l * sin(theta)
+        return gn.ke * gn.ku * g * l * (cos(theta) - 1.0) + 0.5 * gn.KI * z * z
+
+    def storage(self, x: ExplicitState, x_c_ref: Any) -> Any:
+        """``Hd = 1/2 q_dot^T Md q_dot + Vd``."""
+        theta, x_c, theta_dot, x_c_dot = x
+        m11, m12, m22 = self.inertia(theta)
+        kinetic = 0.5 * (m11 * theta_dot * theta_dot + 2.0 * m12 * theta_dot * x_c_dot
+                         + m22 * x_c_dot * x_c_dot)
+        return kinetic + self.potential(theta, x_c, x_c_ref)

@@ -1,0 +1,20 @@
+"""Design: LQR, gain matching and condition checks, kept apart from the control laws they tune."""
+
+from .errors import DesignError
+from .lqr import THESIS_Q, THESIS_R, LQRDesign, lqr_design
+from .pid_pbc import check_pid_pbc, pid_pbc_gains, pid_pbc_linear_gain
+from .swingup import SwingUpCheck, check_swingup, swingup_d_lower_bound
+
+__all__ = [
+    "DesignError",
+    "LQRDesign",
+    "lqr_design",
+    "THESIS_Q",
+    "THESIS_R",
+    "pid_pbc_gains",
+    "pid_pbc_linear_gain",
+    "check_pid_pbc",
+    "SwingUpCheck",
+    "check_swingup",
+    "swingup_d_lower_bound",
+]

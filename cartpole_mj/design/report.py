@@ -1,0 +1,44 @@
+"""The gains of every stabiliser for one nominal pendulum, as printed by ``cartpole-mj design``."""
+
+from __future__ import annotations
+
+from dataclasses import asdict
+from typing import Any
+
+import numpy as np
+
+from ..params import Physical, SwingUpGains
+from ..plant.snf import controllability_determinant
+from .lqr import lqr_design
+from .pid_pbc import pid_pbc_gains
+from .swingup import check_swingup
+
+__all__ = ["design_report"]
+
+
+def design_report(physical: Physical | None = None, Q: np.ndarray | None = None,
+                  R: np.ndarray | None = None, swingup: SwingUpGains | None = None) -> dict[str, Any]:
+    """LQR (4.38)/(4.39), PID-PBC by ``K_LIN = -K_LQR`` (Table 4.4) and the swing-up check (4.11).
+
+    Keys: ``lqr: {K, poles: [[re, im] x4], P}``, ``pid_pbc: {KP, KI, KD, ke, ka, ku}``,
+    ``controllability_det`` (= -g^2/l^4), ``swingup`` (D lower bound, thesis bound), ``physical``.
+    """
+    physical = physical or Physical()
+    d = lqr_design(physical, Q, R)
+    pid = pid_pbc_gains(d.K, physical)
+    sw = check_swingup(swingup or SwingUpGains(), physical)
+    return {
+        "physical": asdict(physical),
+        "lqr": {
+            "K": [float(k) for k in d.K.ravel()],
+            "poles": [[float(p.real), float(p.imag)] for p in d.poles],
+            "P": d.P.tolist(),
+        },
+        "pid_pbc": asdict(pid),
+        "controllability_det": controllability_determinant(physical),
+        "swingup": {
+            "D_lower_bound": sw.d_lower_bound,
+            "thesis_sufficient_bound": {"KV": (swingup or SwingUpGains()).KV, "rhs": sw.thesis_bound_rhs,
+                                        "holds": sw.thesis_bound_holds},
+        },
+    }

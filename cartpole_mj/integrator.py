@@ -1,0 +1,99 @@
+"""The integrator ``v -> v_bar`` of Fig. 4.2 / 4.11 / 6.8, with the command saturation of the loop.
+
+Saturation is its own block (as in Drake): :class:`CommandLimits` holds the limits, which belong to the
+plant and the loop, never to a controller. The integrator clamps its state to the velocity limit
+(anti-windup), so the command it emits is always finite and bounded.
+
+Discretisation: over one control period ``Ts`` the virtual input ``v`` is held (zero-order hold), so
+the ideal integrator output is the ramp ``v_bar(t) = v_bar_k + (t - t_k) v``. The command held at the
+plant over ``[t_k, t_k + Ts)`` is the mean of that ramp, ``v_bar_k + Ts v / 2``, which makes the cart
+position after the period exact for a stiff velocity loop; the state advances to ``v_bar_k + Ts v``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from .params import ParameterError
+
+__all__ = ["CommandLimits", "Integrator", "STATUS_NONFINITE", "STATUS_ACCEL_LIMIT",
+           "STATUS_VELOCITY_LIMIT"]
+
+STATUS_NONFINITE = 2
+"""The selected controller returned a non-finite ``v``; ``v = 0`` was used instead."""
+STATUS_ACCEL_LIMIT = 4
+"""``v`` was clipped to the acceleration limit."""
+STATUS_VELOCITY_LIMIT = 8
+"""``v_bar`` was clipped to the velocity limit."""
+
+
+@dataclass(frozen=True, slots=True)
+class CommandLimits:
+    """Saturation block: ``|v| <= acceleration`` [m/s^2], ``|v_bar| <= velocity`` [m/s]."""
+
+    velocity: float
+    acceleration: float
+
+    def __post_init__(self) -> None:
+        for name in ("velocity", "acceleration"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+                raise ParameterError(name, f"limit must be a finite number > 0, got {value!r}")
+
+
+class Integrator:
+    """Discrete integrator of the virtual input with saturation (see module docstring).
+
+    Parameters
+    ----------
+    period : float
+        Control period ``Ts`` [s].
+    limits : CommandLimits
+        Saturation applied to ``v`` and to the integrator state.
+    """
+
+    __slots__ = ("period", "limits", "v_bar", "_half", "_vmax", "_amax")
+
+    def __init__(self, period: float, limits: CommandLimits, v_bar0: float = 0.0) -> None:
+        if not (math.isfinite(period) and period > 0):
+            raise ParameterError("control_period", f"must be > 0, got {period!r}")
+        self.period = period
+        self.limits = limits
+        self._half = 0.5 * period
+        self._vmax = limits.velocity
+        self._amax = limits.acceleration
+        self.v_bar = 0.0
+        self.reset(v_bar0)
+
+    def reset(self, v_bar0: float = 0.0) -> None:
+        """Set the integrator state (commanded velocity) to ``v_bar0``, clipped to the limit."""
+        self.v_bar = max(-self._vmax, min(self._vmax, float(v_bar0)))
+
+    def step(self, v: float) -> tuple[float, float, int]:
+        """Integrate one period. Returns ``(v_used, v_bar_command, status)``.
+
+        ``v_used`` is the (saturated) acceleration actually integrated; ``v_bar_command`` is the
+        velocity command to hold at the plant for this period.
+        """
+        status = 0
+        if not math.isfinite(v):
+            v = 0.0
+            status = STATUS_NONFINITE
+        elif v > self._amax:
+            v = self._amax
+            status = STATUS_ACCEL_LIMIT
+        elif v < -self._amax:
+            v = -self._amax
+            status = STATUS_ACCEL_LIMIT
+        vb = self.v_bar
+        cmd = vb + self._half * v
+        nxt = vb + self.period * v
+        vmax = self._vmax
+        if nxt > vmax or nxt < -vmax:
+            nxt = vmax if nxt > 0 else -vmax
+            # the state stops at the limit; the held command is the mean of the clipped ramp
+            cmd = 0.5 * (vb + nxt)
+            status |= STATUS_VELOCITY_LIMIT
+        self.v_bar = nxt
+        return v, cmd, status

@@ -1,0 +1,86 @@
+"""The MuJoCo cart-pole as a :class:`~cartpole_mj.plant.base.Plant`."""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+
+from ..coords import ExplicitState
+from ..integrator import CommandLimits
+from ..params import ParameterError, PlantParams
+from .base import Measurement
+from .model import build_model
+
+__all__ = ["MuJoCoPlant", "substeps_for"]
+
+# qpos / qvel layout fixed by models/cartpole.xml: slider first, hinge second
+_X, _TH = 0, 1
+
+
+def substeps_for(control_period: float, timestep: float) -> int:
+    """Number of physics steps per control period; the period must be a multiple of the timestep."""
+    if not (math.isfinite(control_period) and control_period > 0):
+        raise ParameterError("control_period", f"must be > 0, got {control_period!r}")
+    n = round(control_period / timestep)
+    if n < 1 or abs(n * timestep - control_period) > 1e-9 * max(1.0, control_period):
+        raise ParameterError(
+            "control_period",
+            f"{control_period!r} s is not a whole multiple of the physics timestep {timestep!r} s")
+    return n
+
+
+class MuJoCoPlant:
+    """Steps a compiled cart-pole model at the control period.
+
+    The velocity command goes to the actuator's ``ctrl`` (MuJoCo clips it to ctrlrange and the force
+    to forcerange); ``n = control_period / timestep`` physics steps are taken per control period with
+    ``mj_step(m, d, nstep=n)``.
+
+    Parameters
+    ----------
+    params : PlantParams
+        Physical parameters; the model is built from them through MjSpec.
+    control_period : float
+        ``Ts`` [s], a whole multiple of ``params.timestep``.
+    model : mujoco.MjModel, optional
+        A model already built (e.g. edited further by the caller); ``params`` still defines the limits.
+    """
+
+    def __init__(self, params: PlantParams | None = None, control_period: float = 0.001,
+                 model: mujoco.MjModel | None = None) -> None:
+        self.params = params or PlantParams()
+        self.model = model if model is not None else build_model(self.params)
+        self.data = mujoco.MjData(self.model)
+        self.control_period = control_period
+        self.substeps = substeps_for(control_period, self.model.opt.timestep)
+        self.limits = CommandLimits(velocity=self.params.velocity_limit,
+                                    acceleration=self.params.acceleration_limit)
+
+    def _measure(self) -> Measurement:
+        d = self.data
+        x_c, theta = d.qpos.tolist()
+        x_c_dot, theta_dot = d.qvel.tolist()
+        return Measurement(d.time, ExplicitState(theta, x_c, theta_dot, x_c_dot),
+                           float(d.actuator_force[0]))
+
+    def reset(self, x0: ExplicitState) -> Measurement:
+        m, d = self.model, self.data
+        mujoco.mj_resetData(m, d)
+        d.qpos[_X], d.qpos[_TH] = x0.x_c, x0.theta
+        d.qvel[_X], d.qvel[_TH] = x0.x_c_dot, x0.theta_dot
+        d.ctrl[0] = x0.x_c_dot
+        mujoco.mj_forward(m, d)
+        return self._measure()
+
+    def step(self, v_bar: float, v: float) -> Measurement:
+        d = self.data
+        d.ctrl[0] = v_bar
+        mujoco.mj_step(self.model, d, nstep=self.substeps)
+        x_c, theta = d.qpos.tolist()
+        x_c_dot, theta_dot = d.qvel.tolist()
+        return Measurement(d.time, ExplicitState(theta, x_c, theta_dot, x_c_dot),
+                           float(d.actuator_force[0]))
+
+    def close(self) -> None:
+        """Nothing to release."""

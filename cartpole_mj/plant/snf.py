@@ -1,0 +1,116 @@
+"""Spong normal form (4.2)/(4.29): the ideal model every controller is designed on (EQUATIONS.md 3).
+
+::
+
+    theta_ddot = (g/l) sin(theta) - (1/l) cos(theta) v - (r1/l^2) theta_dot
+    x_c_ddot   = v
+
+:func:`snf_rhs` is the vector field, :func:`linearization` gives ``(A, B)`` of (4.31) and
+:class:`SNFPlant` integrates the SNF with the virtual input held over each control period, behind the
+same :class:`~cartpole_mj.plant.base.Plant` port as MuJoCo (it uses ``v``, not ``v_bar``: perfect
+acceleration tracking is what the SNF assumes).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..coords import ExplicitState
+from ..integrator import CommandLimits
+from ..params import ParameterError, Physical
+from .base import Measurement
+
+__all__ = ["snf_rhs", "linearization", "controllability_determinant", "SNFPlant"]
+
+
+def snf_rhs(x: ExplicitState, v: float, physical: Physical) -> tuple[float, float, float, float]:
+    """Time derivative of ``x = (theta, x_c, theta_dot, x_c_dot)`` under input ``v`` (4.2)."""
+    theta, _, theta_dot, x_c_dot = x
+    l, g, r1 = physical.l, physical.g, physical.r1
+    theta_ddot = (g / l) * math.sin(theta) - math.cos(theta) * v / l - (r1 / (l * l)) * theta_dot
+    return theta_dot, x_c_dot, theta_ddot, v
+
+
+def linearization(physical: Physical) -> tuple[np.ndarray, np.ndarray]:
+    """``(A, B)`` of the SNF at the upright ``x* = (0, x_c*, 0, 0)`` (4.31)."""
+    l, g, r1 = physical.l, physical.g, physical.r1
+    A = np.array([[0.0, 0.0, 1.0, 0.0],
+                  [0.0, 0.0, 0.0, 1.0],
+                  [g / l, 0.0, -r1 / l**2, 0.0],
+                  [0.0, 0.0, 0.0, 0.0]])
+    B = np.array([[0.0], [0.0], [-1.0 / l], [1.0]])
+    return A, B
+
+
+def controllability_determinant(physical: Physical) -> float:
+    """``det[B AB A^2B A^3B]`` of (4.33); analytically ``-g^2 / l^4``."""
+    A, B = linearization(physical)
+    ctrb = np.hstack([np.linalg.matrix_power(A, k) @ B for k in range(4)])
+    return float(np.linalg.det(ctrb))
+
+
+class SNFPlant:
+    """The SNF as a plant: RK4 on ``theta`` with ``substeps`` steps per period, ``x_c`` exact.
+
+    Parameters
+    ----------
+    physical : Physical
+        ``l, g, r1`` of the ideal model.
+    control_period : float
+        ``Ts`` [s].
+    substeps : int
+        RK4 steps per control period (the ``x_c`` channel is integrated exactly).
+    limits : CommandLimits, optional
+        Saturation the loop applies; default: unbounded in practice (1e3 m/s, 1e4 m/s^2).
+    """
+
+    def __init__(self, physical: Physical | None = None, control_period: float = 0.001,
+                 substeps: int = 4, limits: CommandLimits | None = None) -> None:
+        if substeps < 1:
+            raise ParameterError("substeps", f"must be >= 1, got {substeps!r}")
+        self.physical = physical or Physical()
+        self.control_period = control_period
+        self.substeps = substeps
+        self.limits = limits or CommandLimits(velocity=1e3, acceleration=1e4)
+        self._t = 0.0
+        self._k = 0
+        self._x = ExplicitState(0.0, 0.0, 0.0, 0.0)
+
+    def reset(self, x0: ExplicitState) -> Measurement:
+        self._k = 0
+        self._t = 0.0
+        self._x = ExplicitState(*(float(c) for c in x0))
+        return Measurement(0.0, self._x, math.nan)
+
+    def step(self, v_bar: float, v: float) -> Measurement:
+        p = self.physical
+        a = p.g / p.l
+        b = 1.0 / p.l
+        c = p.r1 / (p.l * p.l)
+        th, x, w, u = self._x
+        h = self.control_period / self.substeps
+        for _ in range(self.substeps):
+            # RK4 on (theta, theta_dot); the cart channel is polynomial and exact
+            k1w = a * math.sin(th) - b * math.cos(th) * v - c * w
+            th2 = th + 0.5 * h * w
+            w2 = w + 0.5 * h * k1w
+            k2w = a * math.sin(th2) - b * math.cos(th2) * v - c * w2
+            th3 = th + 0.5 * h * w2
+            w3 = w + 0.5 * h * k2w
+            k3w = a * math.sin(th3) - b * math.cos(th3) * v - c * w3
+            th4 = th + h * w3
+            w4 = w + h * k3w
+            k4w = a * math.sin(th4) - b * math.cos(th4) * v - c * w4
+            th += h * (w + 2.0 * w2 + 2.0 * w3 + w4) / 6.0
+            w += h * (k1w + 2.0 * k2w + 2.0 * k3w + k4w) / 6.0
+            x += h * u + 0.5 * h * h * v
+            u += h * v
+        self._k += 1
+        self._t = self._k * self.control_period
+        self._x = ExplicitState(th, x, w, u)
+        return Measurement(self._t, self._x, math.nan)
+
+    def close(self) -> None:
+        """Nothing to release."""
