@@ -21,12 +21,12 @@ __all__ = [
     "ParameterError",
     "Physical",
     "PlantParams",
-    "SelectorThresholds",
-    "SwingUpGains",
-    "Schedule",
-    "parse_schedule",
     "RunConfig",
     "RunResult",
+    "Schedule",
+    "SelectorThresholds",
+    "SwingUpGains",
+    "parse_schedule",
     "simulate",
 ]
 

@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["sin", "cos", "sqrt", "wrap_angle", "guard_denominator", "absval", "isfinite"]
+__all__ = ["absval", "cos", "guard_denominator", "isfinite", "sin", "sqrt", "wrap_angle"]
 
 
 def sin(x: Any) -> Any:
@@ -46,10 +46,8 @@ _TWO_PI = 2.0 * math.pi
 def wrap_angle(theta: Any) -> Any:
     """Wrap an angle to (-pi, pi], the interval the selector's angle gates are stated on."""
     if type(theta) is float:
-        w = math.fmod(theta + math.pi, _TWO_PI)
-        if w <= 0.0:
-            w += _TWO_PI
-        return w - math.pi
+        w = math.remainder(theta, _TWO_PI)  # in [-pi, pi], one C call
+        return math.pi if w == -math.pi else w
     t = np.asarray(theta, dtype=float)
     w = np.mod(t + np.pi, _TWO_PI)
     w = np.where(w <= 0.0, w + _TWO_PI, w)

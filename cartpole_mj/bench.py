@@ -7,8 +7,8 @@ from typing import Any
 
 import mujoco
 
-from .simulate import RunConfig, make_plant, make_scheme
 from .loop import run_loop
+from .simulate import RunConfig, make_plant, make_scheme
 
 __all__ = ["bench_loop"]
 

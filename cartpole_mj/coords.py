@@ -49,3 +49,65 @@ def to_implicit(x: ExplicitState, l: float) -> ImplicitState:
     theta, x_c, theta_dot, x_c_dot = x
     s, c = sin(theta), cos(theta)
     return ImplicitState(l * s, l * c, x_c, l * c * theta_dot, -l * s * theta_dot, x_c_dot)
+
+
+# --- implicit-coordinate checks and the inverse map (issue 3) -------------------------------------
+
+import math  # noqa: E402
+from typing import Any as _Any  # noqa: E402
+
+from ._math import absval  # noqa: E402
+
+__all__ += ["ConstraintCheck", "check_implicit", "to_explicit"]
+
+
+class ConstraintCheck(NamedTuple):
+    """Result of :func:`check_implicit` (floats, or arrays for a batch of measurements).
+
+    ``phi_rel = phi(r) / l^2`` with ``phi = 1/2 (x_p^2 + y_p^2 - l^2)`` (dimensionless);
+    ``radial_velocity = b(r)^T r_dot / l`` [m/s], the rate of change of the rod length; ``ok`` is
+    true where both are within their tolerances.
+    """
+
+    phi_rel: _Any
+    radial_velocity: _Any
+    ok: _Any
+
+
+def check_implicit(r: ImplicitState, l: float, tol_phi: float = 1e-9,
+                   tol_velocity: float = 1e-9) -> ConstraintCheck:
+    """Flag implicit measurements that violate ``phi(r) = 0`` or ``b(r)^T r_dot = 0`` (6.4b).
+
+    States built by :func:`to_implicit` satisfy both to rounding (~1e-16); a rig, or a filter that
+    estimates ``(x_p, y_p)`` and their rates independently, does not. Parameters: ``tol_phi`` bounds
+    ``|phi| / l^2`` and ``tol_velocity`` bounds ``|b^T r_dot| / l`` [m/s]; both must be >= 0.
+    """
+    from .params import ParameterError
+
+    for name, value in (("tol_phi", tol_phi), ("tol_velocity", tol_velocity), ("l", l)):
+        if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
+            raise ParameterError(name, f"must be a finite number >= 0, got {value!r}")
+    if l == 0:
+        raise ParameterError("l", "must be > 0")
+    x_p, y_p, _, xpd, ypd, _ = r
+    phi_rel = 0.5 * (x_p * x_p + y_p * y_p - l * l) / (l * l)
+    radial = (x_p * xpd + y_p * ypd) / l
+    ok = (absval(phi_rel) <= tol_phi) & (absval(radial) <= tol_velocity)
+    return ConstraintCheck(phi_rel, radial, ok)
+
+
+def to_explicit(r: ImplicitState, l: float, theta_prev: _Any = None) -> ExplicitState:
+    """Inverse of :func:`to_implicit` on the constraint manifold (floats).
+
+    ``theta = atan2(x_p, y_p)``, ``theta_dot = (y_p x_p_dot - x_p y_p_dot) / (x_p^2 + y_p^2)`` (the
+    angular rate of the tip about the cart; equals the ``l^2``-normalised form when ``phi = 0``).
+    With ``theta_prev`` the angle is unwrapped to the branch nearest it (continuous measurements,
+    as the plant delivers them); otherwise it lies in (-pi, pi].
+    """
+    x_p, y_p, x_c, xpd, ypd, xcd = r
+    theta = math.atan2(x_p, y_p)
+    if theta_prev is not None:
+        theta = theta_prev + wrap_angle(theta - theta_prev)
+    rr = x_p * x_p + y_p * y_p
+    theta_dot = (y_p * xpd - x_p * ypd) / (rr if rr > 0.0 else l * l)
+    return ExplicitState(theta, x_c, theta_dot, xcd)

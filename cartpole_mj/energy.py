@@ -9,7 +9,7 @@ from typing import Any
 
 from ._math import cos
 
-__all__ = ["mechanical_energy", "new_energy", "homoclinic_theta_dot_sq", "potential_energy"]
+__all__ = ["homoclinic_theta_dot_sq", "mechanical_energy", "new_energy", "potential_energy"]
 
 
 def potential_energy(theta: Any, l: float, g: float) -> Any:

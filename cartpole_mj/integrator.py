@@ -17,8 +17,13 @@ from dataclasses import dataclass
 
 from .params import ParameterError
 
-__all__ = ["CommandLimits", "Integrator", "STATUS_NONFINITE", "STATUS_ACCEL_LIMIT",
-           "STATUS_VELOCITY_LIMIT"]
+__all__ = [
+    "STATUS_ACCEL_LIMIT",
+    "STATUS_NONFINITE",
+    "STATUS_VELOCITY_LIMIT",
+    "CommandLimits",
+    "Integrator",
+]
 
 STATUS_NONFINITE = 2
 """The selected controller returned a non-finite ``v``; ``v = 0`` was used instead."""
@@ -53,7 +58,7 @@ class Integrator:
         Saturation applied to ``v`` and to the integrator state.
     """
 
-    __slots__ = ("period", "limits", "v_bar", "_half", "_vmax", "_amax")
+    __slots__ = ("_amax", "_half", "_vmax", "limits", "period", "v_bar")
 
     def __init__(self, period: float, limits: CommandLimits, v_bar0: float = 0.0) -> None:
         if not (math.isfinite(period) and period > 0):

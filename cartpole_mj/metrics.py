@@ -19,7 +19,7 @@ import numpy as np
 from .selector import MODE_STABILIZE
 from .trajectory import Trajectory
 
-__all__ = ["run_metrics", "STABILIZED_THETA", "STABILIZED_X", "SETTLE_WINDOW"]
+__all__ = ["SETTLE_WINDOW", "STABILIZED_THETA", "STABILIZED_X", "run_metrics"]
 
 STABILIZED_THETA = math.radians(2.0)
 STABILIZED_X = 0.05

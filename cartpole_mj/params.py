@@ -16,15 +16,15 @@ import math
 from dataclasses import dataclass, fields
 
 __all__ = [
+    "THESIS_G",
+    "THESIS_L",
+    "THESIS_R1",
+    "PIDPBCGains",
     "ParameterError",
     "Physical",
     "PlantParams",
-    "SwingUpGains",
     "SelectorThresholds",
-    "PIDPBCGains",
-    "THESIS_L",
-    "THESIS_G",
-    "THESIS_R1",
+    "SwingUpGains",
 ]
 
 THESIS_L = 0.484
@@ -98,7 +98,9 @@ class PlantParams:
     r1 : joint friction per unit pendulum mass; the hinge damping is ``m_p * r1`` [N m s/rad].
     r2 : rail viscous damping [N s/m] (4.1); absent from the SNF.
     kv : velocity-actuator gain [N s/m]; force = kv (v_bar - x_c_dot), clipped to ``force_limit``.
-         The inner loop's time constant is ``(m_c + m_p) / kv``.
+         The cart's effective mass is ``m_c + m_p sin(theta)^2`` (the point-mass pendulum adds none
+         when vertical), so the inner loop's time constant lies between ``m_c / kv`` and
+         ``(m_c + m_p) / kv`` (quoted as *the* time constant: the slower bound).
     velocity_limit : velocity-command range [m/s] (actuator ctrlrange).
     acceleration_limit : bound on the virtual input ``v`` the loop integrates [m/s^2].
     force_limit : motor force limit [N] (actuator forcerange).
@@ -112,11 +114,11 @@ class PlantParams:
     g: float = THESIS_G
     r1: float = THESIS_R1
     r2: float = 0.0
-    kv: float = 240.0
+    kv: float = 325.0
     velocity_limit: float = 3.0
     acceleration_limit: float = 30.0
     force_limit: float = 60.0
-    track_half_length: float = 1.5
+    track_half_length: float = 1.0
     timestep: float = 0.001
 
     def __post_init__(self) -> None:
@@ -129,7 +131,7 @@ class PlantParams:
 
     @property
     def inner_loop_time_constant(self) -> float:
-        """``(m_c + m_p) / kv`` [s]: time constant of the velocity loop with the pendulum at rest."""
+        """``(m_c + m_p) / kv`` [s]: slowest time constant of the velocity loop (pendulum horizontal)."""
         return (self.m_c + self.m_p) / self.kv
 
     @property

@@ -22,7 +22,7 @@ from .integrator import CommandLimits, Integrator
 from .params import ParameterError
 from .selector import MODE_STABILIZE, MODE_SWINGUP, Selector
 
-__all__ = ["ControlScheme", "coordinate_map_for", "FIXED_MODES"]
+__all__ = ["FIXED_MODES", "ControlScheme", "coordinate_map_for"]
 
 FIXED_MODES = ("full", "swingup", "stabilizer")
 """``full``: selector decides; ``swingup`` / ``stabilizer``: that law only (thesis Fig. 4.6-4.10)."""

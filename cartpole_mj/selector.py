@@ -17,7 +17,7 @@ from ._math import wrap_angle
 from .coords import ExplicitState
 from .params import SelectorThresholds
 
-__all__ = ["Selector", "MODE_SWINGUP", "MODE_STABILIZE", "MODE_NAMES"]
+__all__ = ["MODE_NAMES", "MODE_STABILIZE", "MODE_SWINGUP", "Selector"]
 
 MODE_SWINGUP = 0
 MODE_STABILIZE = 1

@@ -22,7 +22,7 @@ from .scheme import FIXED_MODES, ControlScheme
 from .schemes import DesignSpec, build_scheme
 from .trajectory import Recorder, Trajectory
 
-__all__ = ["RunConfig", "RunResult", "simulate", "make_plant", "THESIS_X0", "PLANTS"]
+__all__ = ["PLANTS", "THESIS_X0", "RunConfig", "RunResult", "make_plant", "simulate"]
 
 THESIS_X0 = ExplicitState(math.pi, 0.0, math.pi / 180.0, 0.0)
 """Initial state of Section 4.3.6: hanging, ``theta_dot(0) = pi/180`` (Assumption 4.1)."""

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["RECORDED", "DERIVED", "Recorder", "Trajectory"]
+__all__ = ["DERIVED", "RECORDED", "Recorder", "Trajectory"]
 
 RECORDED = ("t", "theta", "x_c", "theta_dot", "x_c_dot", "v", "v_bar", "force", "mode", "status",
             "x_c_ref")
@@ -30,7 +30,7 @@ class Recorder:
     ``sink`` (optional) receives each packed block (``dict`` of column arrays), e.g. a streaming logger.
     """
 
-    __slots__ = ("_rows", "_blocks", "chunk", "sink", "keep")
+    __slots__ = ("_blocks", "_rows", "chunk", "keep", "sink")
 
     def __init__(self, chunk: int = 8192, sink: Any = None, keep: bool = True) -> None:
         self._rows: list[tuple[float, ...]] = []

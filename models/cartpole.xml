@@ -37,7 +37,7 @@
   </worldbody>
 
   <actuator>
-    <velocity name="cart_velocity" joint="slider" kv="240" ctrlrange="-3 3" forcerange="-60 60"/>
+    <velocity name="cart_velocity" joint="slider" kv="325" ctrlrange="-3 3" forcerange="-60 60"/>
   </actuator>
 
   <sensor>

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 
-__all__ = ["finite_float", "positive_float", "nonnegative_float"]
+__all__ = ["finite_float", "nonnegative_float", "positive_float"]
 
 
 def finite_float(text: str) -> float:
@@ -40,15 +40,16 @@ def nonnegative_float(text: str) -> float:
 def add_plant_options(p: argparse.ArgumentParser) -> None:
     """Plant parameters (applied to the MuJoCo model through MjSpec; the gains stay nominal)."""
     g = p.add_argument_group("plant (MuJoCo model; see PlantParams)")
-    g.add_argument("--r1", type=nonnegative_float, help="joint friction r1 (plant and design), default 0.0276")
+    g.add_argument("--r1", type=nonnegative_float,
+                   help="joint friction r1 (plant and design), default 0.0276")
     g.add_argument("--r2", type=nonnegative_float, help="rail viscous damping [N s/m], default 0")
     g.add_argument("--mc", type=finite_float, help="cart mass [kg], default 1.0")
     g.add_argument("--mp", type=finite_float, help="pendulum mass [kg], default 0.2")
-    g.add_argument("--kv", type=finite_float, help="velocity-loop gain [N s/m], default 240")
+    g.add_argument("--kv", type=finite_float, help="velocity-loop gain [N s/m], default 325")
     g.add_argument("--timestep", type=finite_float, help="physics timestep [s], default 0.001")
 
 
-def plant_params_from(args: argparse.Namespace):  # noqa: ANN201 - PlantParams
+def plant_params_from(args: argparse.Namespace):
     """:class:`PlantParams` from the plant options (validated; errors name the field)."""
     from ..params import PlantParams
 
@@ -74,7 +75,7 @@ def add_scheme_options(p: argparse.ArgumentParser) -> None:
                    help="initial theta_dot [rad/s] (default pi/180)")
 
 
-def run_config_from(args: argparse.Namespace):  # noqa: ANN201 - RunConfig
+def run_config_from(args: argparse.Namespace):
     """:class:`RunConfig` from the plant and scheme options (validated)."""
     from ..params import SwingUpGains
     from ..reference import parse_schedule

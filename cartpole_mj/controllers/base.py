@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from typing import Any, Protocol, runtime_checkable
 
-__all__ = ["Controller", "STATUS_OK", "STATUS_DENOMINATOR_GUARD"]
+__all__ = ["STATUS_DENOMINATOR_GUARD", "STATUS_OK", "Controller"]
 
 STATUS_OK = 0
 """No event."""

@@ -13,6 +13,7 @@ Closed-loop energy ``Hd = 1/2 q_dot^T Md(q) q_dot + Vd(q)`` with Md, Vd of secti
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -35,18 +36,31 @@ class PIDPBC:
     physical: Physical = field(default_factory=Physical)
     k_min: float = 1e-3
     name: str = "pid-pbc"
+    _k: tuple[float, ...] = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        gn, ph = self.gains, self.physical
+        object.__setattr__(self, "_k", (gn.KP, gn.KI, gn.ka, gn.ku * ph.l, gn.ke + gn.ka * gn.KD,
+                                        gn.ku * gn.KD, ph.l, ph.g, self.k_min))
 
     def __call__(self, x: ExplicitState, x_c_ref: Any) -> tuple[Any, Any]:
         theta, x_c, theta_dot, x_c_dot = x
-        gn = self.gains
-        l, g = self.physical.l, self.physical.g
-        s = sin(theta)
-        c = cos(theta)
-        y_d = gn.ka * x_c_dot - gn.ku * l * c * theta_dot
-        integral = gn.ka * (x_c - x_c_ref) - gn.ku * l * s
-        k_theta, hit = guard_denominator(gn.ke + gn.ka * gn.KD + gn.ku * gn.KD * c * c, self.k_min)
-        s_term = gn.ku * gn.KD * (l * s * theta_dot * theta_dot - g * c * s)
-        return -(gn.KP * y_d + gn.KI * integral + s_term) / k_theta, hit
+        KP, KI, ka, ku_l, k0, ku_KD, l, g, k_min = self._k
+        if type(theta) is float:
+            s = math.sin(theta)
+            c = math.cos(theta)
+        else:
+            s = sin(theta)
+            c = cos(theta)
+        y_d = ka * x_c_dot - ku_l * c * theta_dot          # passive output (4.18)
+        integral = ka * (x_c - x_c_ref) - ku_l * s         # its closed-form integral
+        k_theta = k0 + ku_KD * c * c                       # K(theta) = ke + ka KD + ku KD cos^2
+        if type(k_theta) is float and (k_theta >= k_min or k_theta <= -k_min):
+            hit = False
+        else:
+            k_theta, hit = guard_denominator(k_theta, k_min)
+        s_term = ku_KD * (l * s * theta_dot * theta_dot - g * c * s)
+        return -(KP * y_d + KI * integral + s_term) / k_theta, hit
 
     def inertia(self, theta: Any) -> tuple[Any, Any, Any]:
         """Entries ``(Md11, Md12, Md22)`` of the target inertia ``Md(q)``."""

@@ -13,6 +13,7 @@ Along the frictionless SNF the storage function (4.7)
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -38,6 +39,13 @@ class ExplicitSwingUp:
     gains: SwingUpGains = field(default_factory=SwingUpGains)
     physical: Physical = field(default_factory=Physical)
     name: str = "swing-up"
+    _k: tuple[float, ...] = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        gn, ph = self.gains, self.physical
+        # constants of the hot path, unpacked once per call
+        object.__setattr__(self, "_k", (ph.l, ph.g, gn.kc, gn.kE, gn.kx, gn.KV, gn.K_Delta, gn.ky,
+                                        gn.Ebar_star, gn.d_min, ph.l * ph.l, ph.g * ph.l))
 
     def energy(self, x: ExplicitState) -> Any:
         """New energy ``Ebar`` (4.5) at ``x``."""
@@ -55,17 +63,24 @@ class ExplicitSwingUp:
 
     def __call__(self, x: ExplicitState, x_c_ref: Any) -> tuple[Any, Any]:
         theta, x_c, theta_dot, x_c_dot = x
-        gn = self.gains
-        l, g = self.physical.l, self.physical.g
-        s = sin(theta)
-        c = cos(theta)
-        e_err = (0.5 * (l * l * theta_dot * theta_dot + 2.0 * l * c * theta_dot * x_c_dot
-                        + gn.kc * x_c_dot * x_c_dot) + g * l * (c - 1.0)) - gn.Ebar_star
-        alpha = s * (g * c - l * theta_dot * theta_dot)
-        beta = gn.kc - c * c
-        den, hit = guard_denominator(gn.kE * e_err * beta + gn.KV, gn.d_min)
-        num = gn.K_Delta * x_c_dot + gn.kE * e_err * alpha + gn.kx * (x_c - x_c_ref)
-        return -num / den - gn.ky * x_c_dot, hit
+        l, g, kc, kE, kx, KV, K_Delta, ky, e_star, d_min, l2, gl = self._k
+        if type(theta) is float:
+            s = math.sin(theta)
+            c = math.cos(theta)
+        else:
+            s = sin(theta)
+            c = cos(theta)
+        w2 = theta_dot * theta_dot
+        e_err = (0.5 * (l2 * w2 + 2.0 * l * c * theta_dot * x_c_dot + kc * x_c_dot * x_c_dot)
+                 + gl * (c - 1.0)) - e_star
+        alpha = s * (g * c - l * w2)
+        den = kE * e_err * (kc - c * c) + KV
+        if type(den) is float and (den >= d_min or den <= -d_min):
+            hit = False
+        else:
+            den, hit = guard_denominator(den, d_min)
+        num = K_Delta * x_c_dot + kE * e_err * alpha + kx * (x_c - x_c_ref)
+        return -num / den - ky * x_c_dot, hit
 
     def storage(self, x: ExplicitState, x_c_ref: Any) -> Any:
         """Storage function ``U`` (4.7)."""

@@ -6,15 +6,15 @@ from .pid_pbc import check_pid_pbc, pid_pbc_gains, pid_pbc_linear_gain
 from .swingup import SwingUpCheck, check_swingup, swingup_d_lower_bound
 
 __all__ = [
-    "DesignError",
-    "LQRDesign",
-    "lqr_design",
     "THESIS_Q",
     "THESIS_R",
+    "DesignError",
+    "LQRDesign",
+    "SwingUpCheck",
+    "check_pid_pbc",
+    "check_swingup",
+    "lqr_design",
     "pid_pbc_gains",
     "pid_pbc_linear_gain",
-    "check_pid_pbc",
-    "SwingUpCheck",
-    "check_swingup",
     "swingup_d_lower_bound",
 ]

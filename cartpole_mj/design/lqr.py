@@ -10,7 +10,7 @@ import numpy as np
 from ..params import Physical
 from ..plant.snf import linearization
 
-__all__ = ["LQRDesign", "lqr_design", "THESIS_Q", "THESIS_R"]
+__all__ = ["THESIS_Q", "THESIS_R", "LQRDesign", "lqr_design"]
 
 THESIS_Q = np.diag([1.0, 60.0, 1.0, 12.0])
 """State weight of (4.37)."""

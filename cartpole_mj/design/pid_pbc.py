@@ -16,7 +16,7 @@ import numpy as np
 from ..params import Physical, PIDPBCGains
 from .errors import DesignError
 
-__all__ = ["pid_pbc_gains", "pid_pbc_linear_gain", "check_pid_pbc"]
+__all__ = ["check_pid_pbc", "pid_pbc_gains", "pid_pbc_linear_gain"]
 
 
 def pid_pbc_linear_gain(gains: PIDPBCGains, physical: Physical) -> np.ndarray:

@@ -71,4 +71,4 @@ def check_swingup(gains: SwingUpGains, physical: Physical | None = None,
         raise DesignError("Assumption 4.1", f"Ebar(0) = {x0_energy:.6g} must exceed -2 g l = "
                           f"{-2.0 * physical.g * physical.l:.6g} (give theta_dot(0) != 0)")
     rhs = (2.0 * physical.g * physical.l + gains.Ebar_star) * gains.kE * gains.kc
-    return SwingUpCheck(d_lower_bound=d_min, thesis_bound_holds=gains.KV > rhs, thesis_bound_rhs=rhs)
+    return SwingUpCheck(d_lower_bound=d_min, thesis_bound_holds=rhs < gains.KV, thesis_bound_rhs=rhs)

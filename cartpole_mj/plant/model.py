@@ -21,7 +21,7 @@ import mujoco
 
 from ..params import PlantParams
 
-__all__ = ["model_path", "build_spec", "build_model", "POINT_MASS_INERTIA"]
+__all__ = ["POINT_MASS_INERTIA", "build_model", "build_spec", "model_path"]
 
 POINT_MASS_INERTIA = 1e-9
 """Principal inertia [kg m^2] of the tip about its own centre: ~4e-8 of ``m_p l^2`` for the defaults."""

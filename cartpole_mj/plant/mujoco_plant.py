@@ -14,6 +14,9 @@ from .model import build_model
 
 __all__ = ["MuJoCoPlant", "substeps_for"]
 
+_mj_step = mujoco.mj_step
+_new = tuple.__new__  # NamedTuple construction without the Python-level __new__ (hot path)
+
 # qpos / qvel layout fixed by models/cartpole.xml: slider first, hinge second
 _X, _TH = 0, 1
 
@@ -56,17 +59,19 @@ class MuJoCoPlant:
         self.substeps = substeps_for(control_period, self.model.opt.timestep)
         self.limits = CommandLimits(velocity=self.params.velocity_limit,
                                     acceleration=self.params.acceleration_limit)
+        self._k = 0
 
     def _measure(self) -> Measurement:
         d = self.data
         x_c, theta = d.qpos.tolist()
         x_c_dot, theta_dot = d.qvel.tolist()
-        return Measurement(d.time, ExplicitState(theta, x_c, theta_dot, x_c_dot),
+        return Measurement(self._k * self.control_period, ExplicitState(theta, x_c, theta_dot, x_c_dot),
                            float(d.actuator_force[0]))
 
     def reset(self, x0: ExplicitState) -> Measurement:
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
+        self._k = 0
         d.qpos[_X], d.qpos[_TH] = x0.x_c, x0.theta
         d.qvel[_X], d.qvel[_TH] = x0.x_c_dot, x0.theta_dot
         d.ctrl[0] = x0.x_c_dot
@@ -76,11 +81,17 @@ class MuJoCoPlant:
     def step(self, v_bar: float, v: float) -> Measurement:
         d = self.data
         d.ctrl[0] = v_bar
-        mujoco.mj_step(self.model, d, nstep=self.substeps)
+        if self.substeps == 1:
+            _mj_step(self.model, d)
+        else:
+            _mj_step(self.model, d, nstep=self.substeps)
+        self._k = k = self._k + 1
         x_c, theta = d.qpos.tolist()
         x_c_dot, theta_dot = d.qvel.tolist()
-        return Measurement(d.time, ExplicitState(theta, x_c, theta_dot, x_c_dot),
-                           float(d.actuator_force[0]))
+        # time as k * Ts (MuJoCo's d.time accumulates rounding error over many steps)
+        return _new(Measurement, (k * self.control_period,
+                                  _new(ExplicitState, (theta, x_c, theta_dot, x_c_dot)),
+                                  d.actuator_force.item(0)))
 
     def close(self) -> None:
         """Nothing to release."""

@@ -22,7 +22,7 @@ from ..integrator import CommandLimits
 from ..params import ParameterError, Physical
 from .base import Measurement
 
-__all__ = ["snf_rhs", "linearization", "controllability_determinant", "SNFPlant"]
+__all__ = ["SNFPlant", "controllability_determinant", "linearization", "snf_rhs"]
 
 
 def snf_rhs(x: ExplicitState, v: float, physical: Physical) -> tuple[float, float, float, float]:

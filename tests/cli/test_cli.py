@@ -1,0 +1,76 @@
+"""The command line: design and run output, one-line errors with exit code 2, nothing written."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from cartpole_mj.cli import main
+
+
+def test_design_json_keys_and_values(capsys) -> None:
+    assert main(["design", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert [round(k, 4) for k in out["lqr"]["K"]] == [-50.7416, -7.746, -11.1672, -8.7544]
+    assert len(out["lqr"]["poles"]) == 4 and all(len(p) == 2 for p in out["lqr"]["poles"])
+    pid = out["pid_pbc"]
+    assert set(pid) == {"KP", "KI", "KD", "ke", "ka", "ku"}
+    assert round(pid["KP"], 4) == 5.5239 and round(pid["ku"], 4) == -2.6356
+
+
+def test_design_r1_zero(capsys) -> None:
+    assert main(["design", "--r1", "0", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert round(out["pid_pbc"]["KI"], 4) == 4.9629
+
+
+def test_run_json_prints_exactly_one_object(tmp_path, capsys) -> None:
+    out_dir = tmp_path / "run"
+    assert main(["run", "--duration", "2", "--json", "--out", str(out_dir)]) == 0
+    text = capsys.readouterr().out
+    metrics = json.loads(text)
+    assert text.strip().count("\n") == 0
+    for key in ("switch_time", "stabilized", "final_state", "max_abs_x_c", "max_abs_velocity_command",
+                "max_abs_force", "wall_time_s"):
+        assert key in metrics
+    assert set(metrics["final_state"]) == {"theta", "x_c", "theta_dot", "x_c_dot"}
+    assert (out_dir / "trajectory.parquet").is_file() and (out_dir / "metrics.json").is_file()
+
+
+@pytest.mark.parametrize(("args", "field"), [
+    (["--mc", "-1"], "m_c"),
+    (["--mp", "0"], "m_p"),
+    (["--kv", "nan"], "--kv"),
+    (["--duration", "inf"], "--duration"),
+    (["--scheme", "bogus"], "scheme"),
+    (["--stabilizer", "bogus"], "stabilizer"),
+    (["--x-ref", "0:1,foo"], "x_ref"),
+    (["--x-ref", "0:5"], "x_ref"),
+    (["--mode", "bogus"], "mode"),
+])
+def test_bad_input_is_one_line_exit_2_nothing_written(tmp_path, args: list[str], field: str) -> None:
+    out_dir = tmp_path / "never"
+    proc = subprocess.run([sys.executable, "-m", "cartpole_mj.cli", "run", "--duration", "0.1",
+                           "--out", str(out_dir), *args], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1, proc.stderr
+    assert field in lines[0]
+    assert proc.stdout == ""
+    assert not out_dir.exists()
+
+
+def test_kc_must_exceed_one() -> None:
+    from cartpole_mj.params import ParameterError, SwingUpGains
+
+    with pytest.raises(ParameterError, match="kc"):
+        SwingUpGains(kc=1.0)
+
+
+def test_bench_reports_a_ratio(capsys) -> None:
+    assert main(["bench", "--duration", "0.5", "--repeat", "1", "--json"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert res["ratio"] > 0 and res["control_steps"] == 500

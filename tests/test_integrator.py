@@ -1,0 +1,51 @@
+"""Integrator v -> v_bar with its saturation block."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from cartpole_mj.integrator import (
+    STATUS_ACCEL_LIMIT,
+    STATUS_NONFINITE,
+    STATUS_VELOCITY_LIMIT,
+    CommandLimits,
+    Integrator,
+)
+from cartpole_mj.params import ParameterError
+
+
+def test_held_command_is_mean_of_the_ramp() -> None:
+    it = Integrator(0.01, CommandLimits(10.0, 100.0), v_bar0=1.0)
+    v, cmd, status = it.step(2.0)
+    assert (v, status) == (2.0, 0)
+    assert cmd == pytest.approx(1.0 + 0.5 * 0.01 * 2.0)
+    assert it.v_bar == pytest.approx(1.02)
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_non_finite_input_integrates_zero(bad: float) -> None:
+    it = Integrator(0.001, CommandLimits(3.0, 30.0), v_bar0=0.5)
+    v, cmd, status = it.step(bad)
+    assert v == 0.0 and cmd == 0.5 and status & STATUS_NONFINITE
+    assert it.v_bar == 0.5
+
+
+def test_acceleration_and_velocity_saturation_with_anti_windup() -> None:
+    it = Integrator(0.1, CommandLimits(1.0, 5.0))
+    v, _, status = it.step(100.0)
+    assert v == 5.0 and status & STATUS_ACCEL_LIMIT
+    cmds = [it.step(5.0)[1] for _ in range(10)]
+    assert max(cmds) <= 1.0 and it.v_bar == 1.0
+    _, _, status = it.step(5.0)
+    assert status & STATUS_VELOCITY_LIMIT
+    it.step(-5.0)  # no wind-up: leaves the limit at once
+    assert it.v_bar == pytest.approx(0.5)
+
+
+def test_limits_are_validated() -> None:
+    with pytest.raises(ParameterError, match="velocity"):
+        CommandLimits(-1.0, 1.0)
+    with pytest.raises(ParameterError, match="control_period"):
+        Integrator(0.0, CommandLimits(1.0, 1.0))
