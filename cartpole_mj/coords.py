@@ -8,11 +8,13 @@ periodic and need no wrapping. The LQR law is the exception and wraps explicitly
 
 from __future__ import annotations
 
+import math
 from typing import Any, NamedTuple
 
-from ._math import cos, sin, wrap_angle
+from ._math import absval, cos, sin, wrap_angle
 
-__all__ = ["ExplicitState", "ImplicitState", "to_implicit", "wrap_angle"]
+__all__ = ["ConstraintCheck", "ExplicitState", "ImplicitState", "check_implicit", "to_explicit",
+           "to_implicit", "wrap_angle"]
 
 
 class ExplicitState(NamedTuple):
@@ -53,12 +55,6 @@ def to_implicit(x: ExplicitState, l: float) -> ImplicitState:
 
 # --- implicit-coordinate checks and the inverse map (issue 3) -------------------------------------
 
-import math  # noqa: E402
-from typing import Any as _Any  # noqa: E402
-
-from ._math import absval  # noqa: E402
-
-__all__ += ["ConstraintCheck", "check_implicit", "to_explicit"]
 
 
 class ConstraintCheck(NamedTuple):
@@ -69,9 +65,9 @@ class ConstraintCheck(NamedTuple):
     true where both are within their tolerances.
     """
 
-    phi_rel: _Any
-    radial_velocity: _Any
-    ok: _Any
+    phi_rel: Any
+    radial_velocity: Any
+    ok: Any
 
 
 def check_implicit(r: ImplicitState, l: float, tol_phi: float = 1e-9,
@@ -96,7 +92,7 @@ def check_implicit(r: ImplicitState, l: float, tol_phi: float = 1e-9,
     return ConstraintCheck(phi_rel, radial, ok)
 
 
-def to_explicit(r: ImplicitState, l: float, theta_prev: _Any = None) -> ExplicitState:
+def to_explicit(r: ImplicitState, l: float, theta_prev: Any = None) -> ExplicitState:
     """Inverse of :func:`to_implicit` on the constraint manifold (floats).
 
     ``theta = atan2(x_p, y_p)``, ``theta_dot = (y_p x_p_dot - x_p y_p_dot) / (x_p^2 + y_p^2)`` (the

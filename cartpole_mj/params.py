@@ -25,6 +25,9 @@ __all__ = [
     "PlantParams",
     "SelectorThresholds",
     "SwingUpGains",
+    "require_finite",
+    "require_nonnegative",
+    "require_positive",
 ]
 
 THESIS_L = 0.484
@@ -43,7 +46,8 @@ class ParameterError(ValueError):
         self.field = field
 
 
-def _finite(obj: object, *names: str) -> None:
+def require_finite(obj: object, *names: str) -> None:
+    """Raise :class:`ParameterError` unless each attribute ``names`` of ``obj`` is a finite number."""
     for name in names:
         value = getattr(obj, name)
         if isinstance(value, bool) or not isinstance(value, int | float):
@@ -52,15 +56,17 @@ def _finite(obj: object, *names: str) -> None:
             raise ParameterError(name, f"must be finite, got {value!r}")
 
 
-def _positive(obj: object, *names: str) -> None:
-    _finite(obj, *names)
+def require_positive(obj: object, *names: str) -> None:
+    """Raise :class:`ParameterError` unless each attribute is a finite number > 0."""
+    require_finite(obj, *names)
     for name in names:
         if getattr(obj, name) <= 0.0:
             raise ParameterError(name, f"must be > 0, got {getattr(obj, name)!r}")
 
 
-def _nonnegative(obj: object, *names: str) -> None:
-    _finite(obj, *names)
+def require_nonnegative(obj: object, *names: str) -> None:
+    """Raise :class:`ParameterError` unless each attribute is a finite number >= 0."""
+    require_finite(obj, *names)
     for name in names:
         if getattr(obj, name) < 0.0:
             raise ParameterError(name, f"must be >= 0, got {getattr(obj, name)!r}")
@@ -83,8 +89,8 @@ class Physical:
     r1: float = THESIS_R1
 
     def __post_init__(self) -> None:
-        _positive(self, "l", "g")
-        _nonnegative(self, "r1")
+        require_positive(self, "l", "g")
+        require_nonnegative(self, "r1")
 
 
 @dataclass(frozen=True, slots=True)
@@ -122,10 +128,10 @@ class PlantParams:
     timestep: float = 0.001
 
     def __post_init__(self) -> None:
-        _positive(self, "m_c", "m_p", "l", "g", "kv", "velocity_limit", "acceleration_limit",
+        require_positive(self, "m_c", "m_p", "l", "g", "kv", "velocity_limit", "acceleration_limit",
                   "force_limit",
                   "track_half_length", "timestep")
-        _nonnegative(self, "r1", "r2")
+        require_nonnegative(self, "r1", "r2")
         if self.timestep > 0.05:
             raise ParameterError("timestep", f"must be <= 0.05 s, got {self.timestep!r}")
 
@@ -163,11 +169,11 @@ class SwingUpGains:
     d_min: float = 0.5
 
     def __post_init__(self) -> None:
-        _finite(self, *_all_fields(self))
+        require_finite(self, *_all_fields(self))
         if self.kc <= 1.0:
             raise ParameterError("kc", f"must be > 1 for a positive-definite Ebar (4.5), got {self.kc!r}")
-        _positive(self, "kE", "kx", "KV", "d_min")
-        _nonnegative(self, "K_Delta", "ky")
+        require_positive(self, "kE", "kx", "KV", "d_min")
+        require_nonnegative(self, "K_Delta", "ky")
 
 
 @dataclass(frozen=True, slots=True)
@@ -185,7 +191,7 @@ class SelectorThresholds:
     x_dot_enter: float = 0.2
 
     def __post_init__(self) -> None:
-        _positive(self, *_all_fields(self))
+        require_positive(self, *_all_fields(self))
         if self.theta_exit <= self.theta_enter:
             raise ParameterError("theta_exit", "must exceed theta_enter (hysteresis)")
         if self.theta_exit > math.pi:
@@ -204,4 +210,4 @@ class PIDPBCGains:
     ku: float = -2.6356
 
     def __post_init__(self) -> None:
-        _finite(self, *_all_fields(self))
+        require_finite(self, *_all_fields(self))

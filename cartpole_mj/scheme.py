@@ -67,6 +67,7 @@ class ControlScheme:
         self.stabilizer = stabilizer
         self.selector = selector
         self.fixed_mode = fixed_mode
+        self._select = fixed_mode == "full"
         self.integrator = Integrator(control_period, limits)
         self._maps = (coordinate_map_for(swingup, l), coordinate_map_for(stabilizer, l))
         self._laws = (swingup, stabilizer)
@@ -94,14 +95,14 @@ class ControlScheme:
         command to hold at the plant, ``mode`` the active law and ``status`` the OR of the controller
         and integrator status bits (:mod:`cartpole_mj.controllers.base`, :mod:`cartpole_mj.integrator`).
         """
-        if self.fixed_mode == "full":
+        if self._select:
             self.mode = mode = self.selector(self.mode, x, x_c_ref)
         else:
             mode = self.mode
         cmap = self._maps[mode]
         v, status = self._laws[mode](x if cmap is None else cmap(x), x_c_ref)
         v, cmd, sat = self.integrator.step(v)
-        return v, cmd, mode, int(status) | sat
+        return v, cmd, mode, status | sat  # bool | int -> int
 
     def storages(self, x: ExplicitState, x_c_ref: Any) -> tuple[Any, Any]:
         """``(U, Hd)``: storage of the swing-up (4.7) and of the stabiliser at ``x`` (arrays allowed)."""

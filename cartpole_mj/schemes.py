@@ -15,7 +15,7 @@ from .controllers.base import Controller
 from .controllers.lqr import LQR
 from .controllers.pid_pbc import PIDPBC
 from .controllers.swingup import ExplicitSwingUp
-from .design.lqr import lqr_design
+from .design.lqr import LQRDesign, lqr_design
 from .design.pid_pbc import pid_pbc_gains
 from .design.swingup import check_swingup
 from .integrator import CommandLimits
@@ -23,8 +23,17 @@ from .params import ParameterError, Physical, SelectorThresholds, SwingUpGains
 from .scheme import ControlScheme
 from .selector import Selector
 
-__all__ = ["DesignSpec", "SCHEMES", "STABILIZERS", "DEFAULT_STABILIZER", "register_swingup",
-           "register_stabilizer", "make_swingup", "make_stabilizer", "build_scheme"]
+__all__ = [
+    "DEFAULT_STABILIZER",
+    "SCHEMES",
+    "STABILIZERS",
+    "DesignSpec",
+    "build_scheme",
+    "make_stabilizer",
+    "make_swingup",
+    "register_stabilizer",
+    "register_swingup",
+]
 
 
 @dataclass(frozen=True)
@@ -35,7 +44,7 @@ class DesignSpec:
     Q: tuple[float, float, float, float] = (1.0, 60.0, 1.0, 12.0)
     R: float = 1.0
 
-    def lqr(self):  # noqa: ANN201 - LQRDesign, imported lazily by callers
+    def lqr(self) -> LQRDesign:
         """LQR design for this spec."""
         return lqr_design(self.physical, np.diag(self.Q), np.array([[self.R]]))
 
@@ -101,3 +110,27 @@ def build_scheme(scheme: str, stabilizer: str | None, swingup_gains: SwingUpGain
     stab_name = stabilizer or DEFAULT_STABILIZER[scheme]
     return ControlScheme(make_swingup(scheme, swingup_gains, spec), make_stabilizer(stab_name, spec),
                          Selector(thresholds), control_period, limits, spec.physical.l, mode)
+
+
+# --- implicit scheme (Fig. 6.8): implicit swing-up (6.15) + algebraic IDA-PBC (6.21) ---------------
+
+import functools  # noqa: E402
+
+from .controllers.ida_pbc import IDAPBC, IDAPBCGains  # noqa: E402
+from .controllers.implicit_swingup import ImplicitSwingUp  # noqa: E402
+from .design.ida_pbc import ida_pbc_gains  # noqa: E402
+
+
+@functools.lru_cache(maxsize=64)
+def _ida_pbc_design(physical: Physical, Q: tuple[float, ...], R: float) -> IDAPBCGains:
+    """Algorithm 6.1 for one nominal pendulum and LQR weights (cached: it runs once per run)."""
+    return ida_pbc_gains(DesignSpec(physical, Q, R).lqr().K, physical)
+
+
+def _ida_pbc(spec: DesignSpec) -> Controller:
+    return IDAPBC(_ida_pbc_design(spec.physical, tuple(float(q) for q in spec.Q), float(spec.R)),
+                  spec.physical)
+
+
+register_swingup("implicit", lambda gains, spec: ImplicitSwingUp(gains, spec.physical), "ida-pbc")
+register_stabilizer("ida-pbc", _ida_pbc)

@@ -18,6 +18,7 @@ from .metrics import run_metrics
 from .params import ParameterError, Physical, PlantParams, SelectorThresholds, SwingUpGains
 from .plant.base import Plant
 from .reference import Schedule
+from .safety import SafetyConfig, SafetyEnvelope
 from .scheme import FIXED_MODES, ControlScheme
 from .schemes import DesignSpec, build_scheme
 from .trajectory import Recorder, Trajectory
@@ -134,7 +135,7 @@ def with_energies(columns: dict[str, np.ndarray], scheme: ControlScheme,
 
 def simulate(config: RunConfig | None = None, plant: Plant | None = None,
              progress: Callable[[int, int], None] | None = None,
-             recorder: Recorder | None = None) -> RunResult:
+             recorder: Recorder | None = None, safety: SafetyEnvelope | bool | None = None) -> RunResult:
     """Run ``config`` (default: the thesis's full explicit scheme on MuJoCo) and return the result.
 
     Parameters
@@ -147,16 +148,32 @@ def simulate(config: RunConfig | None = None, plant: Plant | None = None,
         ``progress(k, n)`` callback.
     recorder : Recorder, optional
         Custom recorder (streaming sink, bounded memory).
+    safety : SafetyEnvelope or bool, optional
+        Run inside the safety envelope of the rig path (:mod:`cartpole_mj.safety`); ``True`` builds and
+        arms one from the plant's limits. While nothing trips the rows are identical to a run without
+        it; its summary goes to ``metrics["safety"]``.
     """
     config = config or RunConfig()
+    if recorder is not None and not recorder.keep:
+        raise ParameterError("recorder", "simulate() computes metrics from the kept rows; for a "
+                             "streaming-only recorder (keep=False) call run_loop() directly")
     plant = plant or make_plant(config)
     scheme = make_scheme(config, plant)
+    if safety is True:
+        safety = SafetyEnvelope(SafetyConfig.for_limits(plant.limits, config.plant_params.track_half_length,
+                                                        config.control_period))
+        safety.arm()
+    elif safety is False:
+        safety = None
     wall = time.perf_counter()
-    rec = run_loop(plant, scheme, config.x0, config.duration, config.x_ref, recorder, progress)
+    rec = run_loop(plant, scheme, config.x0, config.duration, config.x_ref, recorder, progress,
+                   safety=safety)
     wall = time.perf_counter() - wall
     cols = with_energies(rec.columns(), scheme, config.design.physical, config.swingup.kc)
     traj = Trajectory(cols, {"config": config.to_dict(), "wall_time_s": wall})
     metrics = run_metrics(traj)
     metrics["wall_time_s"] = wall
+    if safety is not None:
+        metrics["safety"] = safety.summary()
     traj.meta["metrics"] = metrics
     return RunResult(traj, metrics, scheme)

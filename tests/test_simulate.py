@@ -75,3 +75,17 @@ def test_bad_config_names_the_field() -> None:
         simulate(RunConfig(scheme="nonsense", duration=0.01))
     with pytest.raises(ParameterError, match="stabilizer"):
         simulate(RunConfig(stabilizer="nonsense", duration=0.01))
+
+
+def test_streaming_only_recorder_is_refused_with_a_clear_error() -> None:
+    from cartpole_mj.trajectory import Recorder
+
+    with pytest.raises(ParameterError, match="recorder"):
+        simulate(RunConfig(duration=0.01), recorder=Recorder(keep=False))
+
+
+def test_safety_envelope_changes_nothing_when_nothing_trips(default_run) -> None:
+    guarded = simulate(RunConfig(), safety=True)
+    assert guarded.metrics["safety"]["fault"] is None
+    for name in ("theta", "x_c", "v_bar", "mode"):
+        np.testing.assert_array_equal(guarded.trajectory[name], default_run.trajectory[name])

@@ -16,9 +16,10 @@ from collections.abc import Sequence
 from ..design.errors import DesignError
 from ..params import ParameterError
 
-__all__ = ["main", "build_parser", "SUBCOMMANDS", "UsageError"]
+__all__ = ["SUBCOMMANDS", "UsageError", "build_parser", "main"]
 
-SUBCOMMANDS: tuple[str, ...] = ("run", "design", "bench")
+SUBCOMMANDS: tuple[str, ...] = ("run", "design", "bench", "experiment", "view", "sweep", "dmc",
+                                "emulate", "rig")
 
 
 class UsageError(ValueError):

@@ -19,6 +19,22 @@ def finite_float(text: str) -> float:
     return value
 
 
+def bounded_int(lo: int, hi: int | None = None, what: str = ""):
+    """An argparse type: an integer in ``[lo, hi]`` (``hi`` None: no upper bound)."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError as exc:
+            raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from exc
+        if value < lo or (hi is not None and value > hi):
+            span = f">= {lo}" if hi is None else f"in {lo}..{hi}"
+            raise argparse.ArgumentTypeError(f"must be {span}{what}, got {text!r}")
+        return value
+
+    return parse
+
+
 def positive_float(text: str) -> float:
     """A finite float > 0."""
     value = finite_float(text)
@@ -67,6 +83,8 @@ def add_scheme_options(p: argparse.ArgumentParser) -> None:
                    help="pid-pbc | lqr | ida-pbc (default: the scheme's thesis stabiliser)")
     g.add_argument("--mode", default="full", help="full (selector) | swingup | stabilizer (one law only)")
     g.add_argument("--target-energy", type=finite_float, default=None, help="Ebar* (default 1.44)")
+    g.add_argument("--kc", type=finite_float, default=None,
+                   help="kc of the new energy (4.5), must be > 1 (default 2)")
     g.add_argument("--x-ref", default="0", help="x_c* schedule 'T:X,T:X,...', e.g. '0:0.5,5:-0.5,10:0'")
     g.add_argument("--duration", type=positive_float, default=30.0, help="seconds (default 30)")
     g.add_argument("--control-period", type=positive_float, default=0.001, help="Ts [s] (default 0.001)")
@@ -82,7 +100,12 @@ def run_config_from(args: argparse.Namespace):
     from ..simulate import THESIS_X0, RunConfig
 
     params = plant_params_from(args)
-    swingup = SwingUpGains() if args.target_energy is None else SwingUpGains(Ebar_star=args.target_energy)
+    gains = {}
+    if args.target_energy is not None:
+        gains["Ebar_star"] = args.target_energy
+    if getattr(args, "kc", None) is not None:
+        gains["kc"] = args.kc
+    swingup = SwingUpGains(**gains)
     x0 = THESIS_X0
     if args.theta0 is not None:
         x0 = x0._replace(theta=args.theta0)

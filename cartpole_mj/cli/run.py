@@ -5,9 +5,14 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from ._args import add_plant_options, add_scheme_options, run_config_from
+
+if TYPE_CHECKING:
+    from ..simulate import RunConfig, RunResult
 
 __all__ = ["register"]
 
@@ -25,6 +30,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="directory for trajectory.parquet and metrics.json")
     p.add_argument("--json", action="store_true", help="print exactly one JSON object of metrics")
     p.add_argument("--progress", action="store_true", help="progress bar on stderr")
+    p.add_argument("--safety", action="store_true",
+                   help="run inside the rig's safety envelope (controlled stop on any violation)")
+    p.add_argument("--rerun", type=Path, default=None, metavar="FILE.rrd",
+                   help="write a rerun recording (headless; open it with 'cartpole-mj view FILE.rrd')")
+    p.add_argument("--spawn", action="store_true", help="stream the run live to a new rerun viewer")
     p.set_defaults(func=_run)
 
 
@@ -36,6 +46,13 @@ def _run(args: argparse.Namespace) -> int:
         from . import UsageError
 
         raise UsageError(f"--out: {args.out} exists and is not a directory")
+    if args.rerun is not None:
+        from . import UsageError
+
+        if args.rerun.suffix != ".rrd":
+            raise UsageError(f"--rerun: {args.rerun} must end in .rrd")
+        if not args.rerun.parent.is_dir():
+            raise UsageError(f"--rerun: directory {args.rerun.parent} does not exist")
     progress = None
     bar = None
     if args.progress:
@@ -46,7 +63,14 @@ def _run(args: argparse.Namespace) -> int:
         def progress(k: int, n: int) -> None:
             bar.update(k - bar.n)
 
-    result = simulate(config, progress=progress)
+    if args.spawn:
+        result = _simulate_live(config, args.rerun, progress)
+    else:
+        result = simulate(config, progress=progress, safety=args.safety or None)
+        if args.rerun is not None:
+            from ..viz.rerun_log import log_trajectory
+
+            log_trajectory(result.trajectory, args.rerun)
     if bar is not None:
         bar.close()
     m = result.metrics
@@ -61,11 +85,34 @@ def _run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _print_summary(config, m: dict) -> None:  # noqa: ANN001
+def _simulate_live(config: RunConfig, rrd: Path | None,
+                   progress: Callable[[int, int], None] | None) -> RunResult:
+    """Run ``config`` while streaming each 0.1-s block to a spawned viewer (and ``rrd`` if given)."""
+    from ..simulate import make_plant, make_scheme, simulate
+    from ..trajectory import Recorder
+    from ..viz.meta import LogMeta
+    from ..viz.rerun_log import RerunLogger, open_recording
+
+    plant = make_plant(config)
+    meta = LogMeta.from_trajectory({"config": config.to_dict()})
+    rec = open_recording(rrd, spawn=True, title=meta.title, footer=False)
+    logger = RerunLogger(rec, meta, storages=make_scheme(config, plant).storages)
+    chunk = max(1, round(0.1 / config.control_period))
+    result = simulate(config, plant=plant, progress=progress, recorder=Recorder(chunk=chunk, sink=logger))
+    try:
+        rec.flush(timeout_sec=10.0)  # bounded: a viewer that failed to start must not hang the run
+    except RuntimeError as exc:
+        print(f"cartpole-mj: warning: the live viewer did not receive everything ({exc})", file=sys.stderr)
+    rec.disconnect()
+    return result
+
+
+def _print_summary(config, m: dict) -> None:
     st = m["switch_time"]
     p = config.plant_params
     print(f"scheme={config.scheme} stabilizer={config.stabilizer or 'default'} plant={config.plant} "
-          f"Ebar*={config.swingup.Ebar_star} r1={p.r1} kv={p.kv} (tau={p.inner_loop_time_constant*1e3:.1f} ms)")
+          f"Ebar*={config.swingup.Ebar_star} r1={p.r1} kv={p.kv} "
+          f"(tau={p.inner_loop_time_constant*1e3:.1f} ms)")
     print(f"  switch to stabiliser: {'never' if st is None else f'{st:.3f} s'}   "
           f"stabilized: {m['stabilized']}")
     fs = m["final_state"]

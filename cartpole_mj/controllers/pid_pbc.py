@@ -28,20 +28,32 @@ __all__ = ["PIDPBC"]
 class PIDPBC:
     """PID-PBC law (4.20) with gains ``KP, KI, KD, ke, ka, ku`` (Table 4.4).
 
-    ``k_min`` guards the denominator ``K(theta)``; with the thesis gains it stays near 1 + KD(1 + ku cos^2)
-    and is never small near the upright, so the guard only matters far outside the stabiliser's region.
+    The denominator ``K(theta) = ke + ka KD + ku KD cos^2(theta)`` changes sign where
+    ``cos^2(theta) = -(ke + ka KD) / (ku KD)``: at ``|theta| = 29.34 deg`` for Table 4.4, just inside the
+    selector's 30-deg exit gate (the reduced target inertia of section 6.5.1 is singular there, the same
+    place as IDA-PBC's ``b^T Md b = 0``). Where ``|K(theta)| < k_min_rel |K(0)|`` it is clamped (status
+    bit 1), as IDA-PBC clamps ``b^T Md b`` to the same 5 % of its upright value.
     """
 
     gains: PIDPBCGains
     physical: Physical = field(default_factory=Physical)
-    k_min: float = 1e-3
+    k_min_rel: float = 0.05
     name: str = "pid-pbc"
     _k: tuple[float, ...] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         gn, ph = self.gains, self.physical
-        object.__setattr__(self, "_k", (gn.KP, gn.KI, gn.ka, gn.ku * ph.l, gn.ke + gn.ka * gn.KD,
-                                        gn.ku * gn.KD, ph.l, ph.g, self.k_min))
+        k0 = gn.ke + gn.ka * gn.KD
+        k_min = self.k_min_rel * abs(k0 + gn.ku * gn.KD)
+        if not k_min > 0.0:
+            k_min = self.k_min_rel * max(abs(k0), 1e-12)
+        object.__setattr__(self, "_k", (gn.KP, gn.KI, gn.ka, gn.ku * ph.l, k0, gn.ku * gn.KD, ph.l,
+                                        ph.g, k_min))
+
+    @property
+    def k_min(self) -> float:
+        """Smallest ``|K(theta)|`` the law divides by."""
+        return self._k[8]
 
     def __call__(self, x: ExplicitState, x_c_ref: Any) -> tuple[Any, Any]:
         theta, x_c, theta_dot, x_c_dot = x

@@ -1,6 +1,7 @@
 """Design: LQR, gain matching and condition checks, kept apart from the control laws they tune."""
 
 from .errors import DesignError
+from .ida_pbc import check_ida_pbc, ida_pbc_gains, ida_pbc_linear_gain, pid_pbc_from_ida
 from .lqr import THESIS_Q, THESIS_R, LQRDesign, lqr_design
 from .pid_pbc import check_pid_pbc, pid_pbc_gains, pid_pbc_linear_gain
 from .swingup import SwingUpCheck, check_swingup, swingup_d_lower_bound
@@ -11,9 +12,13 @@ __all__ = [
     "DesignError",
     "LQRDesign",
     "SwingUpCheck",
+    "check_ida_pbc",
     "check_pid_pbc",
     "check_swingup",
+    "ida_pbc_gains",
+    "ida_pbc_linear_gain",
     "lqr_design",
+    "pid_pbc_from_ida",
     "pid_pbc_gains",
     "pid_pbc_linear_gain",
     "swingup_d_lower_bound",

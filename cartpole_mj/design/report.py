@@ -21,7 +21,9 @@ def design_report(physical: Physical | None = None, Q: np.ndarray | None = None,
     """LQR (4.38)/(4.39), PID-PBC by ``K_LIN = -K_LQR`` (Table 4.4) and the swing-up check (4.11).
 
     Keys: ``lqr: {K, poles: [[re, im] x4], P}``, ``pid_pbc: {KP, KI, KD, ke, ka, ku}``,
-    ``controllability_det`` (= -g^2/l^4), ``swingup`` (D lower bound, thesis bound), ``physical``.
+    ``controllability_det`` (= -g^2/l^4), ``swingup`` (D lower bound, thesis bound), ``physical``,
+    ``ida_pbc: {a1, a2, Dx, Kpsi, Ku}`` (Algorithm 6.1, Table 6.2; ``Ku`` is the scalar ``k`` of
+    ``Ku = k I_2``).
     """
     physical = physical or Physical()
     d = lqr_design(physical, Q, R)
@@ -35,6 +37,7 @@ def design_report(physical: Physical | None = None, Q: np.ndarray | None = None,
             "P": d.P.tolist(),
         },
         "pid_pbc": asdict(pid),
+        "ida_pbc": _ida_pbc_entry(d.K, physical),
         "controllability_det": controllability_determinant(physical),
         "swingup": {
             "D_lower_bound": sw.d_lower_bound,
@@ -42,3 +45,11 @@ def design_report(physical: Physical | None = None, Q: np.ndarray | None = None,
                                         "holds": sw.thesis_bound_holds},
         },
     }
+
+
+def _ida_pbc_entry(K: np.ndarray, physical: Physical) -> dict[str, float]:
+    """``{a1, a2, Dx, Kpsi, Ku}`` of Algorithm 6.1; ``Ku`` is the scalar ``k`` of ``Ku = k I_2``."""
+    from .ida_pbc import ida_pbc_gains
+
+    ida = ida_pbc_gains(K, physical)
+    return {"a1": ida.a1, "a2": ida.a2, "Dx": ida.Dx, "Kpsi": ida.Kpsi, "Ku": ida.k}

@@ -60,6 +60,9 @@ class MuJoCoPlant:
         self.limits = CommandLimits(velocity=self.params.velocity_limit,
                                     acceleration=self.params.acceleration_limit)
         self._k = 0
+        # numpy views into MjData, made once: each `data.qpos` attribute access builds a new view
+        d = self.data
+        self._qpos, self._qvel, self._ctrl, self._force = d.qpos, d.qvel, d.ctrl, d.actuator_force
 
     def _measure(self) -> Measurement:
         d = self.data
@@ -79,19 +82,18 @@ class MuJoCoPlant:
         return self._measure()
 
     def step(self, v_bar: float, v: float) -> Measurement:
-        d = self.data
-        d.ctrl[0] = v_bar
+        self._ctrl[0] = v_bar
         if self.substeps == 1:
-            _mj_step(self.model, d)
+            _mj_step(self.model, self.data)
         else:
-            _mj_step(self.model, d, nstep=self.substeps)
+            _mj_step(self.model, self.data, nstep=self.substeps)
         self._k = k = self._k + 1
-        x_c, theta = d.qpos.tolist()
-        x_c_dot, theta_dot = d.qvel.tolist()
+        x_c, theta = self._qpos.tolist()
+        x_c_dot, theta_dot = self._qvel.tolist()
         # time as k * Ts (MuJoCo's d.time accumulates rounding error over many steps)
         return _new(Measurement, (k * self.control_period,
                                   _new(ExplicitState, (theta, x_c, theta_dot, x_c_dot)),
-                                  d.actuator_force.item(0)))
+                                  self._force.item(0)))
 
     def close(self) -> None:
         """Nothing to release."""

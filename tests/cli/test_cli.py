@@ -50,17 +50,33 @@ def test_run_json_prints_exactly_one_object(tmp_path, capsys) -> None:
     (["--x-ref", "0:1,foo"], "x_ref"),
     (["--x-ref", "0:5"], "x_ref"),
     (["--mode", "bogus"], "mode"),
+    (["--kc", "1"], "kc"),
+    (["--kc", "0.5"], "kc"),
+    (["--target-energy", "nan"], "--target-energy"),
 ])
-def test_bad_input_is_one_line_exit_2_nothing_written(tmp_path, args: list[str], field: str) -> None:
+def test_bad_input_is_one_line_exit_2_nothing_written(tmp_path, capsys, args: list[str],
+                                                      field: str) -> None:
     out_dir = tmp_path / "never"
-    proc = subprocess.run([sys.executable, "-m", "cartpole_mj.cli", "run", "--duration", "0.1",
-                           "--out", str(out_dir), *args], capture_output=True, text=True, timeout=60)
-    assert proc.returncode == 2
-    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
-    assert len(lines) == 1, proc.stderr
+    try:
+        code = main(["run", "--duration", "0.1", "--out", str(out_dir), *args])
+    except SystemExit as exc:  # argparse's own errors
+        code = exc.code
+    captured = capsys.readouterr()
+    assert code == 2
+    lines = [ln for ln in captured.err.splitlines() if ln.strip()]
+    assert len(lines) == 1, captured.err
     assert field in lines[0]
-    assert proc.stdout == ""
+    assert captured.out == ""
     assert not out_dir.exists()
+
+
+def test_console_script_error_path(tmp_path) -> None:
+    """The real process: exit status 2 and one line on stderr."""
+    proc = subprocess.run([sys.executable, "-m", "cartpole_mj.cli", "run", "--mc", "-1"],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    assert proc.stderr.strip() == "cartpole-mj: error: m_c: must be > 0, got -1.0"
+    assert proc.stdout == ""
 
 
 def test_kc_must_exceed_one() -> None:

@@ -82,3 +82,17 @@ def test_pid_pbc_array_path_equals_scalar_path() -> None:
     for i in range(0, 300, 11):
         v, _ = law(ExplicitState(*(float(c[i]) for c in X)), -0.1)
         assert v == pytest.approx(v_arr[i], rel=1e-12, abs=1e-12)
+
+
+def test_pid_pbc_denominator_vanishes_at_29_34_deg_and_is_guarded() -> None:
+    """K(theta) = ke + ka KD + ku KD cos^2 changes sign at |theta| = 29.34 deg (Table 4.4)."""
+    ph = Physical()
+    gains = pid_pbc_gains(lqr_design(ph).K, ph)
+    theta_s = math.acos(math.sqrt(-(gains.ke + gains.ka * gains.KD) / (gains.ku * gains.KD)))
+    assert math.degrees(theta_s) == pytest.approx(29.34, abs=0.01)
+    law = PIDPBC(gains, ph)
+    assert law.k_min == pytest.approx(0.05 * abs(gains.ke + gains.ka * gains.KD + gains.ku * gains.KD))
+    v, hit = law(ExplicitState(theta_s, 0.0, 0.5, 0.1), 0.0)
+    assert hit and math.isfinite(v)
+    _, hit_far = law(ExplicitState(0.1, 0.0, 0.5, 0.1), 0.0)
+    assert not hit_far

@@ -1,0 +1,98 @@
+"""``cartpole-mj dmc``: the thesis schemes scored on dm_control's own cart-pole (suite return)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+
+from ._args import bounded_int, positive_float
+
+__all__ = ["register"]
+
+
+
+
+def _finite_or_null(obj: object) -> object:
+    """Replace NaN / inf floats by None (JSON has no NaN)."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _finite_or_null(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_finite_or_null(v) for v in obj]
+    return obj
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "dmc", help="score the schemes on dm_control's cartpole (mean/spread of the suite return)",
+        description="Runs every registered scheme/stabiliser on suite.load('cartpole', TASK) for seeds "
+        "0..N-1 (1000 steps of 10 ms) through a feedback-linearising force adapter, with gains "
+        "designed for the suite pole's equivalent length by the project's design code.")
+    p.add_argument("--task", choices=("swingup", "balance"), default="swingup", help="suite task")
+    p.add_argument("--seeds", type=bounded_int(1), default=10, help="number of seeded episodes (default 10)")
+    p.add_argument("--first-seed", type=bounded_int(0), default=0, help="first seed (default 0)")
+    p.add_argument("--scheme", default=None, help="only this scheme (default: every registered one)")
+    p.add_argument("--stabilizer", default=None, help="only this stabiliser (default: every one)")
+    p.add_argument("--candidates", type=bounded_int(0), default=120,
+                   help="random swing-up design candidates (0: thesis Table 4.3 gains, Ebar* = 0)")
+    p.add_argument("--refine", type=bounded_int(0), default=120,
+                   help="evolution-strategy refinement steps of the design (default 120)")
+    p.add_argument("--wide", action="store_true",
+                   help="search the wider design space (with K_Delta; use with more --candidates/--refine)")
+    p.add_argument("--acceleration-limit", type=positive_float, default=None,
+                   help="override the designed acceleration budget a_max [m/s^2] (study; the motor "
+                   "then saturates)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=_dmc)
+
+
+def _combinations(args: argparse.Namespace) -> list[tuple[str, str]]:
+    from ..envs.score import scheme_combinations
+    from ..schemes import SCHEMES, STABILIZERS
+    from . import UsageError
+
+    if args.scheme is not None and args.scheme not in SCHEMES:
+        raise UsageError(f"scheme: unknown scheme {args.scheme!r}; choose from {', '.join(SCHEMES)}")
+    if args.stabilizer is not None and args.stabilizer not in STABILIZERS:
+        raise UsageError(f"stabilizer: unknown stabilizer {args.stabilizer!r}; choose from "
+                         f"{', '.join(STABILIZERS)}")
+    return [(sc, st) for sc, st in scheme_combinations()
+            if (args.scheme is None or sc == args.scheme)
+            and (args.stabilizer is None or st == args.stabilizer)]
+
+
+def _dmc(args: argparse.Namespace) -> int:
+    from ..envs.score import score
+    from ..envs.suite_design import WIDE_SEARCH_SPACE, design_for_suite
+    from ..envs.suite_plant import load_suite, suite_pendulum
+
+    combos = _combinations(args)
+    env = load_suite(args.task, 0)
+    pendulum = suite_pendulum(env.physics)
+    env.close()
+    design = design_for_suite(pendulum, candidates=args.candidates, refine=args.refine,
+                              acceleration_limit=args.acceleration_limit,
+                              search_space=WIDE_SEARCH_SPACE if args.wide else None)
+    rows = score(args.task, args.seeds, design, combos, first_seed=args.first_seed)
+    if args.json:
+        print(json.dumps(_finite_or_null({"task": args.task, "seeds": args.seeds,
+                                          "first_seed": args.first_seed, "design": design.as_dict(),
+                                          "results": rows})))
+        return 0
+    d = design.as_dict()
+    sw = d["swingup"]
+    print(f"suite cartpole-{args.task}, seeds {args.first_seed}..{args.first_seed + args.seeds - 1}; "
+          f"nominal l_eq = {d['nominal']['l_eq']:.4f} m, a_max = {d['limits']['acceleration']:.3f} m/s^2")
+    print("swing-up: " + "  ".join(f"{k} = {sw[k]:.4g}" for k in ("kc", "kE", "KV", "kx", "ky", "Ebar_star")))
+    print(f"{'scheme':<10} {'stabilizer':<10} {'mean':>8} {'std':>7} {'min':>8} {'max':>8} "
+          f"{'t_esc[s]':>8} {'t_up[s]':>8} {'t_sw[s]':>8} {'caught':>7} {'bound':>7} {'sat':>5}")
+    for r in rows:
+        s = r["return"]
+        print(f"{r['scheme']:<10} {r['stabilizer']:<10} {s['mean']:8.1f} {s['std']:7.1f} {s['min']:8.1f} "
+              f"{s['max']:8.1f} {r['t_escape']:8.2f} {r['t_upright']:8.2f} {r['t_switch']:8.2f} "
+              f"{r['reached']:>3}/{r['seeds']:<3} {r['upright_bound']['mean']:7.1f} {r['saturated']:5.3f}")
+    print("bound: return if the pole were held perfectly from its first arrival within 20 deg of upright; "
+          "sat: fraction of steps at the motor's force limit")
+    return 0

@@ -1,0 +1,111 @@
+"""``cartpole-mj emulate``: the MuJoCo plant behind the rig wire format on a UDP port (a rig emulator)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+from pathlib import Path
+
+from ._args import add_plant_options, bounded_int, nonnegative_float, plant_params_from, positive_float
+
+__all__ = ["register"]
+
+
+def _probability(text: str) -> float:
+    value = nonnegative_float(text)
+    if value > 1.0:
+        raise argparse.ArgumentTypeError(f"must be a probability in [0, 1], got {text!r}")
+    return value
+
+
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("emulate", help="serve the MuJoCo plant over UDP as a rig emulator",
+                       description="Serve the MuJoCo plant behind the rig wire format (see "
+                       "docs/results/rig.md). Lockstep (default): each command advances one period, so "
+                       "a run reproduces the direct simulation exactly. --realtime: the emulator is the "
+                       "clock master at --rate Hz, with a watchdog on the last command. Prints "
+                       "'listening on HOST:PORT' first.")
+    p.add_argument("--port", type=bounded_int(0, 65535, " (0: any free port)"), required=True,
+                   help="UDP port (0: any free port)")
+    p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
+    mode = p.add_mutually_exclusive_group()
+    mode.add_argument("--lockstep", action="store_true", help="one period per command (default)")
+    mode.add_argument("--realtime", action="store_true", help="clock master at --rate Hz")
+    p.add_argument("--rate", type=positive_float, default=None,
+                   help="real-time rate [Hz] (default 1 / --control-period)")
+    p.add_argument("--control-period", type=positive_float, default=None,
+                   help="Ts [s] (default 0.001, or 1 / --rate)")
+    p.add_argument("--watchdog", type=positive_float, default=0.05,
+                   help="seconds the last command is held before the emulator stops (default 0.05)")
+    p.add_argument("--idle-timeout", type=positive_float, default=1.0,
+                   help="seconds without commands that end a session (default 1)")
+    p.add_argument("--once", action="store_true", help="exit after one session")
+    p.add_argument("--spin", type=nonnegative_float, default=2e-4,
+                   help="real time: busy-wait the last SPIN seconds before each tick (default 0.0002)")
+    p.add_argument("--log-commands", type=Path, default=None, metavar="FILE",
+                   help="append every valid command received to FILE (binary, see read_command_log)")
+    g = p.add_argument_group("fault injection (testing)")
+    for name in ("drop", "duplicate", "reorder", "corrupt"):
+        g.add_argument(f"--{name}", type=_probability, default=0.0, help=f"{name} rate per datagram")
+    g.add_argument("--fault-direction", default="both", choices=["measurements", "commands", "both"])
+    g.add_argument("--seed", type=int, default=0, help="fault RNG seed")
+    g.add_argument("--nan-at", type=bounded_int(0), default=None, help="measurement seq whose theta is NaN")
+    g.add_argument("--jump-at", type=bounded_int(0), default=None,
+                   help="measurement seq whose x_c jumps 0.3 m")
+    g.add_argument("--silent-after", type=bounded_int(0), default=None, help="stop sending after this seq")
+    p.add_argument("--rt-priority", type=int, default=None, metavar="N",
+                   help="run under SCHED_FIFO priority N (1..99; Linux, needs CAP_SYS_NICE)")
+    add_plant_options(p)
+    from ..rig.session import add_limit_options
+
+    add_limit_options(p)
+    p.set_defaults(func=_emulate)
+
+
+def _emulate(args: argparse.Namespace) -> int:
+    from ..rig.emulator import FaultConfig, RigEmulator
+    from . import UsageError
+
+    if args.rate is not None and not args.realtime:
+        raise UsageError("--rate: only with --realtime (lockstep has no clock)")
+    period = args.control_period
+    if args.rate is not None:
+        if period is not None and abs(period * args.rate - 1.0) > 1e-9:
+            raise UsageError(f"--rate: {args.rate} Hz disagrees with --control-period {period} s")
+        period = 1.0 / args.rate
+    period = 0.001 if period is None else period
+    if args.log_commands is not None and not args.log_commands.parent.is_dir():
+        raise UsageError(f"--log-commands: directory {args.log_commands.parent} does not exist")
+    if args.rt_priority is not None:
+        from ..rig.realtime import set_realtime_priority
+
+        set_realtime_priority(args.rt_priority)
+    from ..rig.session import with_limits
+
+    params = with_limits(plant_params_from(args), args)
+    faults = FaultConfig(drop=args.drop, duplicate=args.duplicate, reorder=args.reorder,
+                         corrupt=args.corrupt, direction=args.fault_direction, seed=args.seed,
+                         nan_at=args.nan_at, jump_at=args.jump_at, silent_after=args.silent_after)
+    emu = RigEmulator(params, period, host=args.host, port=args.port, realtime=args.realtime,
+                      watchdog=args.watchdog, idle_timeout=args.idle_timeout, faults=faults,
+                      command_log=args.log_commands, spin=args.spin)
+
+    def _terminate(signum: int, frame: object) -> None:
+        emu.stop()
+
+    signal.signal(signal.SIGTERM, _terminate)
+    host, port = emu.address
+    mode = f"real time {1.0 / period:g} Hz" if args.realtime else "lockstep"
+    print(f"listening on {host}:{port} ({mode}, Ts = {period * 1e3:g} ms)", flush=True)
+    try:
+        emu.serve(sessions=1 if args.once else None)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        emu.close()
+    print(json.dumps(emu.counters), file=sys.stderr, flush=True)
+    return 0

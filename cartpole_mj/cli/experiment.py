@@ -1,0 +1,122 @@
+"""``cartpole-mj experiment``: run thesis experiments from TOML configs (``experiments/*.toml``).
+
+Each experiment writes ``OUT/<name>/metrics.json``, one ``.rrd`` per variant (open with
+``cartpole-mj view``) and ``<name>.png`` laid out like the thesis figure. All configs are validated
+before the first run starts, so a bad key in any file stops everything with one error line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+__all__ = ["default_experiments_dir", "register"]
+
+
+def default_experiments_dir() -> Path:
+    """``./experiments`` when it exists, else the repository's ``experiments/``."""
+    here = Path("experiments")
+    if here.is_dir():
+        return here
+    return Path(__file__).resolve().parents[2] / "experiments"
+
+
+def _natural_key(path: Path) -> list[object]:
+    """Sort ``fig4_6`` before ``fig4_10`` (numbers compared as numbers)."""
+    import re
+
+    return [int(p) if p.isdigit() else p for p in re.split(r"(\d+)", path.stem)]
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("experiment", help="run thesis experiments from TOML configs (metrics, .rrd, PNG)",
+                       description="Run thesis experiments from TOML configs (experiments/*.toml): "
+                       "writes OUT/<name>/metrics.json, one .rrd per variant and a PNG laid out like "
+                       "the thesis figure. All configs are validated before the first run.")
+    p.add_argument("files", nargs="*", type=Path, metavar="FILE.toml", help="experiment config(s)")
+    p.add_argument("--all", action="store_true",
+                   help="run every experiments/*.toml (see --dir) with a progress bar")
+    p.add_argument("--dir", type=Path, default=None,
+                   help="directory of configs for --all (default ./experiments or the repo's)")
+    p.add_argument("--out", type=Path, default=Path("runs/experiments"),
+                   help="output directory (default runs/experiments)")
+    p.add_argument("--no-rrd", action="store_true", help="skip the rerun recordings")
+    p.add_argument("--no-png", action="store_true", help="skip the figures")
+    p.add_argument("--check", action="store_true", help="validate the configs only, run nothing")
+    p.add_argument("--markdown", type=Path, default=None, metavar="FILE.md",
+                   help="also write a Markdown table of the measured results next to the thesis results")
+    p.add_argument("--figures", type=Path, default=None, metavar="DIR",
+                   help="with --markdown: copy the PNGs to DIR (e.g. docs/figures) and link the copies")
+    p.add_argument("--progress", action="store_true", help="progress bar (always on with --all)")
+    p.set_defaults(func=_experiment)
+
+
+def _experiment(args: argparse.Namespace) -> int:
+    from ..experiment_config import load_experiment, run_experiment
+    from . import UsageError
+
+    files = list(args.files)
+    if args.all:
+        folder = args.dir or default_experiments_dir()
+        if not folder.is_dir():
+            raise UsageError(f"--dir: {folder} is not a directory")
+        files += sorted(folder.glob("*.toml"), key=_natural_key)
+    if not files:
+        raise UsageError("FILE.toml: give one or more experiment configs, or --all")
+    if args.out.exists() and not args.out.is_dir():
+        raise UsageError(f"--out: {args.out} exists and is not a directory")
+    experiments = [load_experiment(f) for f in files]  # validate everything before running
+    names = [e.name for e in experiments]
+    dup = {n for n in names if names.count(n) > 1}
+    if dup:
+        raise UsageError(f"name: two configs share the experiment name {sorted(dup)[0]!r}")
+    for opt, path in (("--markdown", args.markdown), ("--figures", args.figures)):
+        if path is not None and path.exists() and path.is_dir() == (opt == "--markdown"):
+            what = "a" if opt == "--markdown" else "not a"
+            raise UsageError(f"{opt}: {path} exists and is {what} directory")
+    if args.check:
+        for e in experiments:
+            print(f"ok  {e.path}  ({e.name}: {len(e.runs)} run(s), figure {e.figure})")
+        return 0
+    bar = None
+    progress = None
+    if args.all or args.progress:
+        from tqdm import tqdm
+
+        total = sum(round(c.duration / c.control_period) for e in experiments for _, c in e.runs)
+        bar = tqdm(total=total, unit="step", file=sys.stderr, desc="experiments")
+        done = [0]
+
+        def progress(k: int, n: int) -> None:
+            bar.update(done[0] + k - bar.n)
+            if k == n:
+                done[0] += n
+
+    summaries = []
+    for exp in experiments:
+        if bar is not None:
+            bar.set_postfix_str(exp.name)
+        summaries.append(run_experiment(exp, args.out, progress=progress, rrd=not args.no_rrd,
+                                        png=not args.no_png))
+    if bar is not None:
+        bar.close()
+    for s in summaries:
+        print(f"{s['name']} ({s['thesis']}; thesis: {s['thesis_result']})")
+        for label, run in s["runs"].items():
+            m, orbit = run["metrics"], run["orbit"]
+            st = m["switch_time"]
+            print(f"  {label:<12} switch {'never' if st is None else f'{st:.3f} s':>9}  "
+                  f"stabilized {m['stabilized']!s:<5}  "
+                  f"closest to upright {orbit['closest_to_upright_deg']:6.2f} deg "
+                  f"(|theta_dot| {orbit['theta_dot_at_closest']:.2f})  turns {orbit['full_turns']:>2}  "
+                  f"E(end) {orbit['E_final_mean']:+.3f}  |x_c|max {m['max_abs_x_c']:.3f} m")
+    if args.markdown is not None:
+        from ..experiment_config import gallery_markdown
+
+        table = gallery_markdown(summaries, args.out, args.markdown, args.figures)
+        args.markdown.parent.mkdir(parents=True, exist_ok=True)
+        args.markdown.write_text(table)
+        print(f"wrote {args.markdown}")
+    print(f"wrote {len(summaries)} experiment(s) to {args.out}")
+    return 0

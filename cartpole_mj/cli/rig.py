@@ -1,0 +1,125 @@
+"""``cartpole-mj rig``: run a control scheme on the real rig (or ``cartpole-mj emulate``) over UDP."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from ._args import add_plant_options, add_scheme_options, bounded_int, positive_float, run_config_from
+
+if TYPE_CHECKING:
+    from ..rig.wire import EncoderScale
+
+__all__ = ["register"]
+
+
+
+def _encoder(text: str) -> EncoderScale:
+    from ..rig.wire import EncoderScale
+    from . import UsageError
+
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError as exc:
+        raise UsageError(f"--encoder-scale: not numbers: {text!r}") from exc
+    if len(values) not in (2, 4):
+        raise UsageError(f"--encoder-scale: expected 2 or 4 comma-separated numbers, got {text!r}")
+    return EncoderScale(*values)
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("rig", help="run a control scheme on the rig or its emulator over UDP",
+                       description="Run a control scheme on the rig (wire format: docs/results/rig.md) "
+                       "with the safety envelope on. Motion needs the explicit --arm. Prints the run "
+                       "metrics and the real-time statistics; exit 1 after a safety stop.")
+    p.add_argument("--host", required=True, help="rig address")
+    p.add_argument("--port", type=bounded_int(1, 65535), required=True, help="rig UDP port")
+    p.add_argument("--arm", action="store_true", help="the explicit arm step: allow motion")
+    p.add_argument("--stale-periods", type=int, default=5,
+                   help="periods without a measurement before a controlled stop (default 5)")
+    p.add_argument("--deadline", type=positive_float, default=None,
+                   help="latency counted as a deadline miss [s] (default Ts)")
+    p.add_argument("--connect-timeout", type=positive_float, default=2.0, help="handshake timeout [s]")
+    p.add_argument("--encoder-scale", default=None, metavar="RAD_PER_COUNT,M_PER_COUNT[,THETA0,X0]",
+                   help="the rig sends raw encoder counts (MEASUREMENT_RAW): scale factors and offsets")
+    p.add_argument("--soft-margin", type=positive_float, default=0.1,
+                   help="soft track limit = track half length - margin [m] (default 0.1)")
+    p.add_argument("--rt-priority", type=int, default=None, metavar="N",
+                   help="run under SCHED_FIFO priority N (1..99; Linux, needs CAP_SYS_NICE)")
+    add_scheme_options(p)
+    add_plant_options(p)
+    from ..rig.session import add_limit_options
+
+    add_limit_options(p)
+    p.add_argument("--out", type=Path, default=None, help="directory for trajectory.parquet, metrics.json")
+    p.add_argument("--json", action="store_true", help="print exactly one JSON object")
+    p.add_argument("--rerun", type=Path, default=None, metavar="FILE.rrd",
+                   help="write a rerun recording: trajectory, per-period latency, safety summary")
+    p.set_defaults(func=_rig)
+
+
+def _rig(args: argparse.Namespace) -> int:
+    from ..integrator import CommandLimits
+    from ..rig.session import run_session, with_limits
+    from ..rig.udp_plant import UDPPlant
+    from ..safety import PlantFault, SafetyConfig, SafetyEnvelope
+    from . import UsageError
+
+    config = run_config_from(args)  # validates everything before anything is sent
+    config = config.with_(plant_params=with_limits(config.plant_params, args))
+    if args.stale_periods < 1:
+        raise UsageError(f"--stale-periods: must be >= 1, got {args.stale_periods}")
+    if args.out is not None and args.out.exists() and not args.out.is_dir():
+        raise UsageError(f"--out: {args.out} exists and is not a directory")
+    if args.rerun is not None and (args.rerun.suffix != ".rrd" or not args.rerun.parent.is_dir()):
+        raise UsageError(f"--rerun: {args.rerun} must end in .rrd, in an existing directory")
+    if not args.arm:
+        raise UsageError("--arm: motion needs the explicit arm step (pass --arm once the rig is clear)")
+    encoder = _encoder(args.encoder_scale) if args.encoder_scale is not None else None
+    p = config.plant_params
+    safety = SafetyEnvelope(SafetyConfig.for_plant(p, config.control_period,
+                                                   soft_margin=args.soft_margin))
+    plant = UDPPlant(args.host, args.port, config.control_period,
+                     CommandLimits(p.velocity_limit, p.acceleration_limit),
+                     stale_periods=args.stale_periods, connect_timeout=args.connect_timeout,
+                     deadline=args.deadline, encoder=encoder)
+    if args.rt_priority is not None:
+        from ..rig.realtime import set_realtime_priority
+
+        set_realtime_priority(args.rt_priority)
+    safety.arm()
+    try:
+        result = run_session(config, plant, safety)
+    except PlantFault as exc:  # before any motion (handshake)
+        print(f"cartpole-mj: rig: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("cartpole-mj: rig: interrupted before the run started", file=sys.stderr)
+        return 130
+    m = result.metrics
+    if args.out is not None:
+        args.out.mkdir(parents=True, exist_ok=True)
+        result.trajectory.save(args.out / "trajectory.parquet")
+        (args.out / "metrics.json").write_text(json.dumps(m, indent=2) + "\n")
+    if args.rerun is not None:
+        from ..rig.session import log_realtime
+
+        log_realtime(result, plant.stats.latencies_us(), args.rerun)
+    if args.json:
+        print(json.dumps(m))
+    else:
+        st = m["switch_time"]
+        print(f"scheme={config.scheme} stabilizer={config.stabilizer or 'default'} "
+              f"rig={args.host}:{args.port}")
+        print(f"  switch to stabiliser: {'never' if st is None else f'{st:.3f} s'}   "
+              f"stabilized: {m['stabilized']}   peaks: |x_c|={m['max_abs_x_c']:.3f} m  "
+              f"|v_bar|={m['max_abs_velocity_command']:.3f} m/s")
+        for line in plant.stats.lines():
+            print(line)
+    if safety.fault is not None:
+        print(f"cartpole-mj: safety stop at t = {safety.t_fault:.3f} s: {safety.fault}", file=sys.stderr)
+        return 1
+    return 0

@@ -1,0 +1,44 @@
+"""``cartpole-mj sweep SPEC.toml``: a parameter sweep, locally or on a Dask cluster."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from ._args import bounded_int
+
+__all__ = ["register"]
+
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("sweep", help="run a parameter sweep (TOML spec) and write results.parquet",
+                       description="Expand a sweep spec into runs, execute them on local cores or on "
+                       "a Dask distributed scheduler, and write DIR/results.parquet (one row per run), "
+                       "DIR/scenarios.parquet/.csv (every seed) and robustness maps in DIR/maps/.")
+    p.add_argument("spec", type=Path, help="sweep specification (TOML), e.g. experiments/sweeps/smoke.toml")
+    p.add_argument("--out", type=Path, default=None, help="output directory (default: sweeps/<name>)")
+    p.add_argument("--workers", type=bounded_int(1), default=None,
+                   help="local worker processes (default: all cores)")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="Dask scheduler address, e.g. tcp://127.0.0.1:8786 (runs on that cluster)")
+    p.add_argument("--resume", action="store_true",
+                   help="continue an interrupted sweep in --out without recomputing finished runs")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--no-maps", action="store_true", help="do not draw robustness maps")
+    p.set_defaults(func=_sweep)
+
+
+def _sweep(args: argparse.Namespace) -> int:
+    from ..sweep import load_spec, run_sweep
+    from ..sweep.store import StoreError
+    from . import UsageError
+
+    spec = load_spec(args.spec)  # validates every scenario before anything is written
+    out = args.out if args.out is not None else Path("sweeps") / spec.name
+    try:
+        run_sweep(spec, out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
+                  progress=not args.no_progress, maps=not args.no_maps)
+    except StoreError as exc:
+        raise UsageError(str(exc)) from exc
+    return 0

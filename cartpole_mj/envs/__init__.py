@@ -1,0 +1,30 @@
+"""dm_control / dm_env integration.
+
+* :mod:`.environment`: the project's MuJoCo plant as a ``dm_env`` environment (:func:`make_env`).
+* :mod:`.suite_plant`: dm_control's own ``cartpole`` (swingup / balance) behind the plant port, with a
+  feedback-linearising force adapter (:class:`SuitePlant`).
+* :mod:`.suite_design`: gains, Ebar* and gates for the suite pole from the project's design code.
+* :mod:`.score`: suite returns of every scheme/stabiliser over seeded episodes.
+* :mod:`.suite_reward`: the suite's reward formulas as functions of the explicit state.
+"""
+
+from .environment import CartPoleTask, make_env
+from .score import EpisodeResult, run_episode, scheme_combinations, score
+from .suite_design import SuiteDesign, acceleration_budget, design_for_suite
+from .suite_plant import SuitePendulum, SuitePlant, load_suite, suite_pendulum
+
+__all__ = [
+           "CartPoleTask",
+           "EpisodeResult",
+           "SuiteDesign",
+           "SuitePendulum",
+           "SuitePlant",
+           "acceleration_budget",
+           "design_for_suite",
+           "load_suite",
+           "make_env",
+           "run_episode",
+           "scheme_combinations",
+           "score",
+           "suite_pendulum",
+]

@@ -1,0 +1,137 @@
+"""One run of a control scheme on the rig (or its emulator): the library call behind ``cartpole-mj rig``.
+
+The same :func:`~cartpole_mj.loop.run_loop`, scheme and post-processing as
+:func:`~cartpole_mj.simulate.simulate`; only the plant differs (:class:`~cartpole_mj.rig.udp_plant.UDPPlant`),
+and the safety envelope is always on. The metrics gain two blocks: ``realtime``
+(:meth:`~cartpole_mj.rig.stats.LinkStats.summary`) and ``safety`` (how the run ended).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import gc
+import json
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from ..loop import run_loop
+from ..metrics import run_metrics
+from ..params import ParameterError, PlantParams
+from ..plant.base import Plant
+from ..safety import SafetyConfig, SafetyEnvelope
+from ..simulate import RunConfig, RunResult, make_scheme, with_energies
+from ..trajectory import Recorder, Trajectory
+
+__all__ = ["LIMIT_OPTIONS", "REALTIME_ENTITY", "SAFETY_ENTITY", "add_limit_options", "default_safety",
+           "log_realtime", "run_session", "with_limits"]
+
+
+def default_safety(config: RunConfig) -> SafetyEnvelope:
+    """A (not yet armed) envelope with the limits of ``config.plant_params``."""
+    return SafetyEnvelope(SafetyConfig.for_plant(config.plant_params, config.control_period))
+
+
+def run_session(config: RunConfig, plant: Plant, safety: SafetyEnvelope,
+                progress: Callable[[int, int], None] | None = None,
+                recorder: Recorder | None = None) -> RunResult:
+    """Run ``config``'s scheme on ``plant`` under ``safety`` (armed by the caller: the arm step).
+
+    Returns the :class:`~cartpole_mj.simulate.RunResult`; ``metrics["safety"]["fault"]`` is the reason
+    of a controlled stop (None if the run went to the end) and ``metrics["realtime"]`` the link
+    statistics when the plant keeps them (``plant.stats``).
+    """
+    if recorder is not None and not recorder.keep:
+        raise ParameterError("recorder", "run_session() computes metrics from the kept rows; use a "
+                             "recorder with keep=True")
+    scheme = make_scheme(config, plant)
+    # real time: a full collection of the large import-time heap can pause the loop for milliseconds.
+    # The loop makes no reference cycles (rows are tuples packed into numpy blocks), so the cyclic
+    # collector is frozen and paused for the run; reference counting still frees everything.
+    gc.collect()
+    gc.freeze()
+    was_enabled = gc.isenabled()
+    gc.disable()
+    wall = time.perf_counter()
+    try:
+        rec = run_loop(plant, scheme, config.x0, config.duration, config.x_ref, recorder, progress,
+                       safety=safety)
+    finally:
+        if was_enabled:
+            gc.enable()
+        gc.unfreeze()
+        plant.close()
+    wall = time.perf_counter() - wall
+    cols = with_energies(rec.columns(), scheme, config.design.physical, config.swingup.kc)
+    traj = Trajectory(cols, {"config": config.to_dict(), "wall_time_s": wall})
+    metrics = run_metrics(traj)
+    metrics["wall_time_s"] = wall
+    metrics["safety"] = safety.summary()
+    stats = getattr(plant, "stats", None)
+    if stats is not None:
+        metrics["realtime"] = stats.summary()
+    traj.meta["metrics"] = metrics
+    return RunResult(traj, metrics, scheme)
+
+
+REALTIME_ENTITY = "realtime/latency_us"
+"""rerun entity of the per-period latency measurement -> command [us]."""
+SAFETY_ENTITY = "events/safety"
+"""rerun entity of the run summary: real-time statistics and how the run ended (TextLog)."""
+
+
+def log_realtime(result: RunResult, latencies_us: np.ndarray, path: str | Path) -> None:
+    """Write ``result`` to a rerun ``.rrd`` file: the trajectory (:func:`cartpole_mj.viz.rerun_log.
+    log_trajectory`), the latency of every period on :data:`REALTIME_ENTITY` (at the time of the
+    measurement it answered) and a :data:`SAFETY_ENTITY` text with the real-time summary and the stop."""
+    import rerun as rr
+
+    from ..viz.rerun_log import TIMELINE, log_trajectory, open_recording
+
+    def _time(t: np.ndarray) -> rr.TimeColumn:
+        ns = np.round(np.asarray(t, dtype=float) * 1e9).astype(np.int64)
+        return rr.TimeColumn(TIMELINE, duration=ns.astype("timedelta64[ns]"))
+
+    rec = open_recording(path, title="cartpole-mj rig")
+    log_trajectory(result.trajectory, rec=rec)
+    t = result.trajectory["t"]
+    n = min(latencies_us.size, t.size)
+    if n:
+        rec.send_columns(REALTIME_ENTITY, indexes=[_time(t[:n])],
+                         columns=rr.Scalars.columns(scalars=latencies_us[:n]))
+    m = result.metrics
+    rt = m.get("realtime", {})
+    text = (f"real time: {json.dumps(rt)}; safety: {json.dumps(m['safety'])}")
+    level = "WARN" if m["safety"]["fault"] else "INFO"
+    t_end = t[-1:] if t.size else np.zeros(1)
+    rec.send_columns(SAFETY_ENTITY, indexes=[_time(t_end)],
+                     columns=rr.TextLog.columns(text=[text], level=[level]))
+    rec.flush()
+    rec.disconnect()
+
+
+LIMIT_OPTIONS = {"velocity_limit": "--velocity-limit", "acceleration_limit": "--acceleration-limit",
+                 "track_half_length": "--track-half-length"}
+"""The rig limits settable on the command line (``PlantParams`` fields -> option)."""
+
+
+def add_limit_options(p: argparse.ArgumentParser) -> None:
+    """``--velocity-limit``, ``--acceleration-limit``, ``--track-half-length`` (the rig's limits: the
+    safety envelope and the emulator take them from ``PlantParams``)."""
+    d = PlantParams()
+    g = p.add_argument_group("rig limits (safety envelope; emulator actuator)")
+    g.add_argument("--velocity-limit", type=float, default=None,
+                   help=f"|v_bar| limit [m/s] (default {d.velocity_limit})")
+    g.add_argument("--acceleration-limit", type=float, default=None,
+                   help=f"|v| and braking limit [m/s^2] (default {d.acceleration_limit})")
+    g.add_argument("--track-half-length", type=float, default=None,
+                   help=f"hard end of the track [m] (default {d.track_half_length})")
+
+
+def with_limits(params: PlantParams, args: argparse.Namespace) -> PlantParams:
+    """``params`` with the limit options applied (validated: errors name the field)."""
+    changes = {f: getattr(args, f) for f in LIMIT_OPTIONS if getattr(args, f, None) is not None}
+    return dataclasses.replace(params, **changes) if changes else params

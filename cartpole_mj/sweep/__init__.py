@@ -1,0 +1,122 @@
+"""Headless batch experiments: parameter sweeps of the control schemes on the MuJoCo plant.
+
+``run_sweep(spec, out)`` expands a :mod:`TOML spec <cartpole_mj.sweep.spec>` into scenarios, runs
+them in fixed work units (:mod:`.runner`, with the batch engine of :mod:`.batch`) in this process,
+on a local process pool or on a Dask cluster (:mod:`.execute`), persists every finished unit at
+once (:mod:`.store`) and ends with a summary table and robustness maps (:mod:`.report`).
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from .spec import Scenario, SpecError, SweepSpec, load_spec, parse_spec
+
+__all__ = ["Scenario", "SpecError", "SweepResult", "SweepSpec", "load_spec", "parse_spec", "run_sweep"]
+
+
+@dataclass
+class SweepResult:
+    """What :func:`run_sweep` produced."""
+
+    out: Path
+    results: Path
+    n_runs: int
+    n_computed_chunks: int
+    n_skipped_chunks: int
+    maps: list[Path]
+    summary: list[str]
+    wall_time_s: float
+    cpu_time_s: float = 0.0
+    """CPU seconds the workers spent computing chunks (all workers together)."""
+
+
+def _rrd(spec: SweepSpec, trajectories: dict[int, Any], out: Path) -> None:
+    try:
+        from ..viz.rerun_log import log_trajectory
+    except ImportError:  # the viz module is optional
+        print("sweep: cartpole_mj.viz not available; .rrd export skipped", file=sys.stderr)
+        return
+    (out / "rrd").mkdir(exist_ok=True)
+    for run_id, traj in trajectories.items():
+        log_trajectory(traj, out / "rrd" / f"run-{run_id:06d}.rrd")
+
+
+def run_sweep(spec: SweepSpec | str | Path, out: str | Path, workers: int | None = None,
+              scheduler: str | None = None, resume: bool = False, progress: bool = True,
+              maps: bool = True, quiet: bool = False) -> SweepResult:
+    """Run a sweep and write ``out/results.parquet`` (one row per run) and its companions.
+
+    Parameters
+    ----------
+    spec : SweepSpec or path
+        The sweep (a TOML file is loaded and validated first).
+    out : path
+        Output directory (:mod:`.store`).
+    workers : int, optional
+        Local worker processes (default: all cores); ignored with ``scheduler``.
+    scheduler : str, optional
+        Address of a Dask distributed scheduler (``tcp://host:port``).
+    resume : bool
+        Continue an interrupted sweep in ``out``: finished chunks are not recomputed.
+    progress : bool
+        Progress bar with ETA on stderr.
+    maps : bool
+        Draw the robustness maps of ``spec.maps`` into ``out/maps/``.
+    quiet : bool
+        Do not print the summary table.
+    """
+    from .execute import pending_chunks, run_chunks
+    from .report import columns_of, summary_lines, write_maps
+    from .runner import run_chunk
+    from .store import ResultStore
+
+    if not isinstance(spec, SweepSpec):
+        spec = load_spec(spec)
+    scenarios = spec.scenarios()
+    out = Path(out)
+    store = ResultStore(out, spec, scenarios, resume=resume)
+    done = store.done_chunks()
+    todo = pending_chunks(scenarios, done)
+    workers = workers or os.cpu_count() or 1
+    wall = time.perf_counter()
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        n_done = sum(1 for s in scenarios if s.chunk in done)
+        bar = tqdm(total=len(scenarios), initial=n_done, unit="run", file=sys.stderr,
+                   desc=spec.name, dynamic_ncols=True)
+
+    def on_chunk(chunk: int, rows: list[dict[str, Any]]) -> None:
+        store.write_chunk(chunk, rows)
+        if bar is not None:
+            bar.update(len(rows))
+
+    cpu_s = 0.0
+    try:
+        n_computed, cpu_s = run_chunks(todo, spec.engine, workers, scheduler, on_chunk)
+    finally:
+        if bar is not None:
+            bar.close()
+        store.consolidate()
+    if spec.rrd_runs:
+        wanted = [s for s in scenarios if s.run_id in set(spec.rrd_runs)]
+        trajs: dict[int, Any] = {}
+        run_chunk(wanted, "loop", trajectories=trajs)
+        _rrd(spec, trajs, out)
+    cols = columns_of(store.table())
+    summary = summary_lines(cols, spec.swept, spec.name)
+    paths = write_maps(cols, spec.maps, out, tuple(spec.grid), spec.name, spec.facet) if maps and cols else []
+    if not quiet:
+        for line in summary:
+            print(line)
+        for p in paths:
+            print(f"map: {p}")
+    return SweepResult(out, out / "results.parquet", len(scenarios), n_computed, len(done), paths,
+                       summary, time.perf_counter() - wall, cpu_s)

@@ -1,0 +1,175 @@
+"""Run the scenarios of one work unit (a chunk) and reduce each run to one row of metrics.
+
+A chunk is the unit of parallel work and of persistence: a worker process (local pool or Dask)
+receives a list of :class:`~cartpole_mj.sweep.spec.Scenario`, runs them with the batch engine
+(:mod:`cartpole_mj.sweep.batch`) or one :func:`~cartpole_mj.simulate.simulate` per run, and returns
+the rows. The chunks are fixed by the spec (``run_id // batch_size``), never by the number of
+workers, so a result never depends on where or in which order it was computed.
+
+Row metrics (:data:`METRIC_COLUMNS`), on top of :func:`cartpole_mj.metrics.run_metrics`:
+
+``success``
+    :func:`~cartpole_mj.metrics.run_metrics`'s ``stabilized``.
+``settle_time``
+    Start of the final stretch over which the stabiliser is active and ``|theta| < 2 deg``,
+    ``|x_c - x_c*| < 0.05 m`` (NaN when the run does not end stabilised).
+``final_energy_error``
+    ``Ebar - 0`` if the run ends in the stabiliser (target: upright at rest), else ``Ebar - Ebar*``.
+``max_Ebar`` / ``reached_orbit``
+    Largest new energy (4.5) of the run, and whether it came within :data:`ORBIT_TOL` of the
+    homoclinic level ``Ebar = 0`` (the swing-up's job, Fig. 4.6-4.7: friction can stall it below).
+``error``
+    Empty, or the MuJoCo error that ended the run (then ``success`` is False, metrics NaN, counts -1):
+    a failed run is a result, not the end of the sweep.
+``swingup_cert_violation`` / ``stabilizer_cert_violation``
+    Fraction of control periods spent in swing-up (resp. stabiliser) mode over which the storage
+    function grew, ``U_{k+1} - U_k > 1e-9 max(1, |U_k|)`` (resp. ``Hd``): on the frictionless SNF the
+    certificates (4.10) and (4.25) forbid it; NaN when the mode was never active for a full period.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import defaultdict
+from typing import Any
+
+import numpy as np
+from mujoco.batch import SimulationError
+
+from ..metrics import STABILIZED_THETA, STABILIZED_X, run_metrics
+from ..plant.sensing import wrap_plant
+from ..selector import MODE_STABILIZE, MODE_SWINGUP
+from ..simulate import make_plant, simulate
+from ..trajectory import Trajectory
+from .spec import RunSetup, Scenario, scenario_config
+
+__all__ = ["BATCH_MIN", "CERT_TOL", "METRIC_COLUMNS", "row_metrics", "run_chunk", "run_single"]
+
+BATCH_MIN = 16
+"""Smallest group of runs the batch engine takes; smaller groups run one loop each."""
+ORBIT_TOL = 0.05
+"""``reached_orbit`` means ``max Ebar >= -ORBIT_TOL`` [J/kg], 0.5 % of the swing ``2 g l``."""
+CERT_TOL = 1e-9
+"""Relative tolerance on a storage-function increase counted as a certificate violation."""
+
+METRIC_COLUMNS = ("success", "switch_time", "settle_time", "max_abs_x_c", "max_abs_v_bar",
+                  "max_abs_force", "final_energy_error", "max_Ebar", "reached_orbit",
+                  "swingup_cert_violation", "stabilizer_cert_violation", "final_theta_wrapped",
+                  "final_x_c_error",
+                  "n_switches_to_stabilizer", "n_switches_to_swingup", "denominator_guard",
+                  "acceleration_limit", "velocity_limit", "engine", "error")
+
+
+def _violation(storage: np.ndarray, mode: np.ndarray, which: int) -> float:
+    inside = (mode[:-1] == which) & (mode[1:] == which)
+    if not inside.any():
+        return math.nan
+    s0, s1 = storage[:-1][inside], storage[1:][inside]
+    grew = (s1 - s0) > CERT_TOL * np.maximum(1.0, np.abs(s0))
+    return float(np.count_nonzero(grew) / grew.size)
+
+
+def row_metrics(traj: Trajectory, setup: RunSetup) -> dict[str, Any]:
+    """The metric columns of one run (see module docstring)."""
+    m = run_metrics(traj)
+    mode = traj["mode"].astype(np.int64)
+    ok = ((mode == MODE_STABILIZE) & (np.abs(traj["theta_wrapped"]) < STABILIZED_THETA)
+          & (np.abs(traj["x_c"] - traj["x_c_ref"]) < STABILIZED_X))
+    settle = math.nan
+    if m["stabilized"] and ok[-1]:
+        bad = np.flatnonzero(~ok)
+        settle = float(traj["t"][bad[-1] + 1]) if bad.size else float(traj["t"][0])
+    ebar_end = float(traj["Ebar"][-1])
+    stab_end = int(mode[-1]) == MODE_STABILIZE
+    energy_err = ebar_end if stab_end else ebar_end - setup.config.swingup.Ebar_star
+    ev = m["events"]
+    return {
+        "success": bool(m["stabilized"]),
+        "switch_time": math.nan if m["switch_time"] is None else float(m["switch_time"]),
+        "settle_time": settle,
+        "max_abs_x_c": m["max_abs_x_c"],
+        "max_abs_v_bar": m["max_abs_velocity_command"],
+        "max_abs_force": m["max_abs_force"],
+        "final_energy_error": energy_err,
+        "max_Ebar": float(np.nanmax(traj["Ebar"])),
+        "reached_orbit": bool(np.nanmax(traj["Ebar"]) >= -ORBIT_TOL),
+        "swingup_cert_violation": _violation(traj["U"], mode, MODE_SWINGUP),
+        "stabilizer_cert_violation": _violation(traj["Hd"], mode, MODE_STABILIZE),
+        "final_theta_wrapped": m["final_theta_wrapped"],
+        "final_x_c_error": m["final_x_c_error"],
+        "n_switches_to_stabilizer": m["n_switches_to_stabilizer"],
+        "n_switches_to_swingup": m["n_switches_to_swingup"],
+        "denominator_guard": ev["denominator_guard"],
+        "acceleration_limit": ev["acceleration_limit"],
+        "velocity_limit": ev["velocity_limit"],
+    }
+
+
+def run_single(setup: RunSetup) -> Trajectory:
+    """One run through the ordinary loop: :func:`simulate` on the wrapped plant."""
+    c = setup.config
+    plant = wrap_plant(make_plant(c), setup.sensors, setup.delay_s, setup.impulse, setup.seed)
+    try:
+        return simulate(c, plant=plant).trajectory
+    finally:
+        plant.close()
+
+
+def run_chunk(scenarios: list[Scenario], engine: str = "batch", nthread: int = 1,
+              trajectories: dict[int, Trajectory] | None = None) -> list[dict[str, Any]]:
+    """Run ``scenarios`` and return one row each (scenario parameters + metrics), in order.
+
+    ``engine="batch"`` runs the MuJoCo scenarios of the chunk together, grouped by control period
+    and duration; SNF scenarios and ``engine="loop"`` use :func:`run_single`. ``trajectories``, if
+    given, receives the trajectory of every run by ``run_id`` (for .rrd export).
+    """
+    setups = [scenario_config(s.params, s.seed) for s in scenarios]
+    trajs: list[Trajectory | None] = [None] * len(setups)
+    engines = ["loop"] * len(setups)
+    if engine == "batch":
+        from .batch import batch_key, run_batch
+
+        groups: dict[Any, list[int]] = defaultdict(list)
+        for i, st in enumerate(setups):
+            if st.config.plant == "mujoco":
+                groups[batch_key(st)].append(i)
+        for idx in groups.values():
+            if len(idx) < BATCH_MIN:
+                continue  # below this size one loop per run is faster (docs/results/sweeps.md)
+            try:
+                done = run_batch([setups[i] for i in idx], nthread)
+            except SimulationError:
+                continue  # MuJoCo failed in some run: redo the group run by run, errors per row
+            for i, (traj, _) in zip(idx, done, strict=True):
+                trajs[i] = traj
+                engines[i] = "batch"
+    rows = []
+    for i, (scen, st) in enumerate(zip(scenarios, setups, strict=True)):
+        row = scen.row()
+        row["stabilizer"] = st.config.stabilizer
+        try:
+            traj = trajs[i] if trajs[i] is not None else run_single(st)
+        except (SimulationError, FloatingPointError) as exc:
+            # a failed run is a result (success False), not the end of the sweep
+            row.update(_failed_metrics())
+            row["engine"] = engines[i]
+            row["error"] = f"{type(exc).__name__}: {exc}"
+            rows.append(row)
+            continue
+        if trajectories is not None:
+            trajectories[scen.run_id] = traj
+        row.update(row_metrics(traj, st))
+        row["engine"] = engines[i]
+        row["error"] = ""
+        rows.append(row)
+    return rows
+
+
+def _failed_metrics() -> dict[str, Any]:
+    out: dict[str, Any] = {k: math.nan for k in METRIC_COLUMNS if k not in ("engine", "error")}
+    out["success"] = False
+    out["reached_orbit"] = False
+    for k in ("n_switches_to_stabilizer", "n_switches_to_swingup", "denominator_guard",
+              "acceleration_limit", "velocity_limit"):
+        out[k] = -1
+    return out

@@ -1,0 +1,425 @@
+"""Log runs to rerun (rerun-sdk 0.41): whole trajectories column-wise, or live as a Recorder sink.
+
+Entity layout (the default blueprint of :mod:`.blueprint` arranges it):
+
+====================  ===========================================================================
+``state``             theta, theta_dot, x_c, x_c_dot (one Scalars instance each, every row)
+``reference/x_c_ref`` ``x_c*`` (step line, logged where it changes); ``reference/Ebar_star``
+``energy``            ``E`` (4.4), ``Ebar`` (4.5), ``Ebar - Ebar*``
+``storage/U``         swing-up storage (4.7), every row
+``storage/Hd``        ``Hd`` of the stabiliser, rows where it is active
+``input``             ``v`` (virtual input), ``v_bar`` (held velocity command), actuator force
+``mode``              selector mode lane (StateChange + StateConfiguration)
+``events``            one TextLog per switch, with the state at that instant
+``phase/theta/axes``  ``(theta, theta_dot)``: homoclinic_orbit (4.6), trail, state (marker)
+``phase/x_p/axes``    ``(x_p, x_p_dot)``; ``phase/y_p/axes``: ``(y_p, y_p_dot)``; orbit (6.9)
+``cartpole``          animated cart (translation) and pole (rotation) on the track with its limits
+====================  ===========================================================================
+
+All series share the ``time`` timeline (seconds). Phase trails are short line strips logged at the
+time they end; the blueprint shows every strip up to the time cursor, so the portrait grows with
+time in the viewer. :class:`RerunLogger` holds only the state needed to join consecutive blocks
+(last point, last mode), so streaming a long run keeps memory bounded.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+import rerun as rr
+
+from ..coords import ExplicitState
+from ..energy import mechanical_energy, new_energy
+from ..selector import MODE_NAMES, MODE_STABILIZE
+from ..trajectory import Trajectory
+from .meta import LogMeta, homoclinic_orbit, implicit_columns, phase_theta
+
+__all__ = [
+    "APPLICATION_ID",
+    "EBAR_STAR_ENTITY",
+    "EVENTS_ENTITY",
+    "HD_ENTITY",
+    "MODE_ENTITY",
+    "PHASE_PLANES",
+    "SERIES",
+    "TIMELINE",
+    "X_REF_ENTITY",
+    "RerunLogger",
+    "log_trajectory",
+    "open_recording",
+    "viewer_executable",
+]
+
+APPLICATION_ID = "cartpole-mj"
+TIMELINE = "time"
+MODE_ENTITY = "mode"
+EVENTS_ENTITY = "events"
+
+SERIES: dict[str, tuple[str, ...]] = {
+    "state": ("theta", "theta_dot", "x_c", "x_c_dot"),
+    "energy": ("E", "Ebar", "Ebar_error"),
+    "input": ("v", "v_bar", "force"),
+    "storage/U": ("U",),
+}
+"""Entity -> trajectory columns logged at every row as one multi-instance ``Scalars`` (one series per
+instance, named by ``SeriesLines``): one time column per group keeps the file and the cost small.
+Rows with a non-finite entry (the final row's commands) are left out."""
+HD_ENTITY = "storage/Hd"
+"""``Hd`` of the stabiliser, logged only on rows where it is active."""
+X_REF_ENTITY = "reference/x_c_ref"
+"""``x_c*``: logged where it changes (and at block ends), drawn as a step line."""
+EBAR_STAR_ENTITY = "reference/Ebar_star"
+
+PHASE_PLANES: dict[str, tuple[str, str]] = {
+    "phase/theta": ("theta_phase", "theta_dot"),
+    "phase/x_p": ("x_p", "x_p_dot"),
+    "phase/y_p": ("y_p", "y_p_dot"),
+}
+"""Phase-portrait entity -> (horizontal, vertical) column."""
+
+_MODE_COLORS = {0: 0xE8A33DFF, 1: 0x3D8BE8FF}
+_SERIES_COLORS = {
+    "theta": 0x1F77B4FF, "theta_dot": 0xFF7F0EFF, "x_c": 0x2CA02CFF, "x_c_dot": 0xD62728FF,
+    "x_c_ref": 0x7F7F7FFF, "E": 0x9467BDFF, "Ebar": 0x8C564BFF, "Ebar_error": 0xE377C2FF,
+    "U": 0x17BECFFF, "v": 0xBCBD22FF, "v_bar": 0x1F77B4FF, "force": 0xD62728FF,
+}
+_STRIPS_TYPE = rr.components.LineStrip2DBatch._ARROW_DATATYPE
+_ORBIT_COLOR = 0xD62728FF
+_TRAIL_COLOR = 0x1F77B4FF
+
+
+def _time(t: np.ndarray) -> rr.TimeColumn:
+    """The ``time`` index of rows at ``t`` [s], rounded (not truncated) to nanoseconds."""
+    ns = np.round(np.asarray(t, dtype=float) * 1e9).astype(np.int64)
+    return rr.TimeColumn(TIMELINE, duration=ns.astype("timedelta64[ns]"))
+
+
+def viewer_executable() -> str:
+    """Path of the rerun viewer shipped with rerun-sdk (``rerun_cli``), else ``rerun`` on ``PATH``."""
+    import shutil
+    import sys
+
+    try:
+        import rerun_cli
+
+        exe = Path(rerun_cli.__file__).with_name("rerun")
+        if exe.is_file():
+            return str(exe)
+    except ImportError:  # pragma: no cover - rerun-sdk always ships rerun_cli
+        pass
+    sibling = Path(sys.executable).with_name("rerun")
+    if sibling.is_file():
+        return str(sibling)
+    return shutil.which("rerun") or "rerun"
+
+
+def open_recording(path: str | Path | None = None, *, spawn: bool = False, title: str = APPLICATION_ID,
+                   blueprint: Any = None, recording_id: str | None = None,
+                   footer: bool = True) -> rr.RecordingStream:
+    """A new recording stream writing to ``path`` (.rrd) and/or a spawned viewer.
+
+    Parameters
+    ----------
+    path : str or Path, optional
+        ``.rrd`` file to write (headless).
+    spawn : bool
+        Start a rerun viewer and stream to it live.
+    title : str
+        Recording name shown in the viewer.
+    blueprint : rerun blueprint, optional
+        Default layout (:func:`cartpole_mj.viz.blueprint.default_blueprint` when ``None``).
+    recording_id : str, optional
+        Fixed id (random by default, so several runs in one process stay distinct).
+    footer : bool
+        Write the ``.rrd`` footer (chunk manifest, for fast random access). The sink keeps one
+        manifest entry per chunk in memory, so long streaming runs should pass ``False``.
+    """
+    import uuid
+
+    from .blueprint import default_blueprint
+
+    rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id or str(uuid.uuid4()))
+    bp = blueprint if blueprint is not None else default_blueprint()
+    sinks: list[Any] = []
+    if path is not None:
+        sinks.append(rr.FileSink(str(path), write_footer=footer))
+    if spawn:
+        rr.spawn(connect=False, recording=rec, executable_path=viewer_executable())
+        sinks.append(rr.GrpcSink())
+    if sinks:
+        rec.set_sinks(*sinks, default_blueprint=bp)
+    rec.send_recording_name(title)
+    return rec
+
+
+class RerunLogger:
+    """Column-wise rerun logging of a run, block by block.
+
+    Call it with a block of columns (``dict`` name -> array, at least the ``RECORDED`` columns of
+    :mod:`cartpole_mj.trajectory`); it is therefore usable as ``Recorder(sink=logger)`` for live
+    streaming, and :func:`log_trajectory` calls it once with a whole trajectory. Columns missing
+    from a block (``E``, ``Ebar``; ``U``/``Hd`` when ``storages`` is given) are computed here from
+    :class:`LogMeta`.
+
+    Parameters
+    ----------
+    rec : rerun.RecordingStream
+        Where to log (file, viewer, memory).
+    meta : LogMeta
+        Nominal pendulum, ``Ebar*``, track.
+    storages : callable, optional
+        ``storages(x: ExplicitState, x_c_ref) -> (U, Hd)`` on arrays (e.g. ``ControlScheme.storages``)
+        for streamed blocks, which carry no storage columns.
+    animation_rate : float
+        Rate [Hz] of the cart-pole animation and the phase markers (decimated from the rows).
+    trail_period : float
+        Duration [s] of one phase-trail strip.
+    """
+
+    def __init__(self, rec: rr.RecordingStream, meta: LogMeta,
+                 storages: Callable[[ExplicitState, Any], tuple[Any, Any]] | None = None,
+                 animation_rate: float = 60.0, trail_period: float = 0.1) -> None:
+        self.rec = rec
+        self.meta = meta
+        self.storages = storages
+        self.animation_rate = animation_rate
+        self.trail_period = trail_period
+        self._last_mode: int | None = None
+        self._last_ref: float | None = None
+        self._last_point: dict[str, tuple[float, float]] = {}
+        self._next_anim_t = 0
+        self._next_trail_t = 0
+        self.rows = 0
+        self._log_static()
+
+    # -- static content --------------------------------------------------------------------------
+    def _log_static(self) -> None:
+        rec, meta = self.rec, self.meta
+        for entity, names in SERIES.items():
+            rec.log(entity, rr.SeriesLines(names=list(names), colors=np.array(
+                [_SERIES_COLORS[n] for n in names], dtype=np.uint32)), static=True)
+        rec.log(X_REF_ENTITY, rr.SeriesLines(names="x_c*", colors=0x7F7F7FFF,
+                                             interpolation_mode="StepAfter"), static=True)
+        rec.log(HD_ENTITY, rr.SeriesLines(names="Hd (stabiliser active)", colors=0x2CA02CFF), static=True)
+        rec.log(EBAR_STAR_ENTITY, rr.SeriesLines(names="Ebar*", colors=0x7F7F7FFF), static=True)
+        rec.log(MODE_ENTITY, rr.StateConfiguration(
+            values=[MODE_NAMES[m] for m in sorted(MODE_NAMES)],
+            colors=[_MODE_COLORS[m] for m in sorted(MODE_NAMES)]), static=True)
+        orbit = homoclinic_orbit(meta)
+        for entity, (hx, vy) in PHASE_PLANES.items():
+            hx_orbit = "theta" if hx == "theta_phase" else hx
+            # 2D views point +y down: the plane's data sit under ``axes``, mirrored relative to the
+            # view origin ``entity`` so that the vertical axis (the velocity) points up.
+            rec.log(f"{entity}/axes", rr.Transform3D(scale=[1.0, -1.0, 1.0]), static=True)
+            trail_style = rr.LineStrips2D.from_fields(colors=np.array([_TRAIL_COLOR], dtype=np.uint32),
+                                                      radii=rr.Radius.ui_points(1.0))
+            rec.log(f"{entity}/axes/trail", trail_style, static=True)
+            rec.log(f"{entity}/axes/homoclinic_orbit",
+                    rr.LineStrips2D([np.column_stack([orbit[hx_orbit], orbit[vy]])],
+                                    colors=_ORBIT_COLOR, radii=rr.Radius.ui_points(1.5),
+                                    labels="homoclinic orbit"), static=True)
+        half = meta.track_half_length
+        rec.log("cartpole", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        rec.log("cartpole/track", rr.LineStrips3D([[[-half, 0.0, 0.0], [half, 0.0, 0.0]]],
+                                                  colors=0x808080FF, radii=0.005), static=True)
+        rec.log("cartpole/track/limits", rr.Boxes3D(
+            centers=[[-half, 0.0, 0.0], [half, 0.0, 0.0]], half_sizes=[[0.01, 0.06, 0.08]] * 2,
+            colors=0xD62728FF, labels=["-limit", "+limit"]), static=True)
+        rec.log("cartpole/cart/body", rr.Boxes3D(half_sizes=[[0.08, 0.05, 0.04]], colors=0x3D8BE8FF),
+                static=True)
+        rec.log("cartpole/cart/pole/rod", rr.LineStrips3D([[[0.0, 0.0, 0.0], [0.0, 0.0, meta.l]]],
+                                                          colors=0xE8A33DFF, radii=0.008), static=True)
+        rec.log("cartpole/cart/pole/tip", rr.Points3D([[0.0, 0.0, meta.l]], radii=0.025,
+                                                      colors=0xE8A33DFF), static=True)
+
+    # -- per block ------------------------------------------------------------------------------
+    def __call__(self, block: Mapping[str, np.ndarray]) -> None:
+        """Log one block of rows (a ``Recorder`` sink)."""
+        cols = self._complete(block)
+        t = cols["t"]
+        if t.size == 0:
+            return
+        marks = self._select(t, 1.0 / self.animation_rate, "_next_anim_t")
+        self._log_scalars(cols)
+        self._log_mode(cols)
+        self._log_phase(cols, marks)
+        self._log_animation(cols, marks)
+        self.rows += int(t.size)
+
+    def _complete(self, block: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+        meta = self.meta
+        cols = {k: np.asarray(v, dtype=float) for k, v in block.items()}
+        x = ExplicitState(cols["theta"], cols["x_c"], cols["theta_dot"], cols["x_c_dot"])
+        if "E" not in cols:
+            cols["E"] = mechanical_energy(x.theta, x.theta_dot, x.x_c_dot, meta.l, meta.g)
+        if "Ebar" not in cols:
+            cols["Ebar"] = new_energy(x.theta, x.theta_dot, x.x_c_dot, meta.l, meta.g, meta.kc)
+        if ("U" not in cols or "Hd" not in cols) and self.storages is not None:
+            u, hd = self.storages(x, cols["x_c_ref"])
+            cols.setdefault("U", np.broadcast_to(np.asarray(u, dtype=float), x.theta.shape))
+            cols.setdefault("Hd", np.broadcast_to(np.asarray(hd, dtype=float), x.theta.shape))
+        cols["Ebar_error"] = cols["Ebar"] - meta.Ebar_star
+        cols["theta_phase"] = phase_theta(x.theta, meta.phase_center)
+        cols.update(implicit_columns(cols, meta.l))
+        return cols
+
+    def _send_scalar(self, entity: str, t: np.ndarray, values: np.ndarray,
+                     index: rr.TimeColumn | None = None) -> None:
+        """``values``: (rows,) or (rows, instances); rows with a non-finite entry are skipped.
+        ``index``: the time column of ``t`` if already built (reused when no row is skipped)."""
+        ok = np.isfinite(values) if values.ndim == 1 else np.all(np.isfinite(values), axis=1)
+        if not ok.all():
+            t, values, index = t[ok], values[ok], None
+        if t.size:
+            self.rec.send_columns(entity, indexes=[index or _time(t)],
+                                  columns=rr.Scalars.columns(scalars=values))
+
+    def _log_scalars(self, cols: dict[str, np.ndarray]) -> None:
+        t = cols["t"]
+        index = _time(t)
+        for entity, names in SERIES.items():
+            if all(n in cols for n in names):
+                values = cols[names[0]] if len(names) == 1 else np.column_stack([cols[n] for n in names])
+                self._send_scalar(entity, t, values, index)
+        if "Hd" in cols:
+            active = cols["mode"] == MODE_STABILIZE
+            self._send_scalar(HD_ENTITY, t[active], cols["Hd"][active])
+        ref = cols["x_c_ref"]
+        prev = np.concatenate([[np.nan if self._last_ref is None else self._last_ref], ref[:-1]])
+        change = ref != prev
+        change[-1] = True  # extend the step line to the end of the block
+        self._send_scalar(X_REF_ENTITY, t[change], ref[change])
+        self._last_ref = float(ref[-1])
+        if self.rows == 0:  # Ebar* is constant: one point at each end of the first block suffices
+            self._send_scalar(EBAR_STAR_ENTITY, t[[0, -1]], np.full(2, self.meta.Ebar_star))
+        else:
+            self._send_scalar(EBAR_STAR_ENTITY, t[-1:], np.full(1, self.meta.Ebar_star))
+
+    def _log_mode(self, cols: dict[str, np.ndarray]) -> None:
+        mode = cols["mode"].astype(np.int64)
+        t = cols["t"]
+        first = self._last_mode is None
+        prev = np.concatenate([[-1 if first else self._last_mode], mode[:-1]])
+        idx = np.flatnonzero(mode != prev)
+        self._last_mode = int(mode[-1])
+        if idx.size == 0:
+            return
+        states = [MODE_NAMES.get(int(m), str(int(m))) for m in mode[idx]]
+        self.rec.send_columns(MODE_ENTITY, indexes=[_time(t[idx])],
+                              columns=rr.StateChange.columns(state=states))
+        texts = []
+        for i in idx:
+            if first and i == 0:
+                texts.append(f"start in {MODE_NAMES.get(int(mode[i]), mode[i])} at t = {t[i]:.3f} s")
+                continue
+            texts.append(
+                f"switch to {MODE_NAMES.get(int(mode[i]), mode[i])} at t = {t[i]:.3f} s: "
+                f"theta = {phase_theta(cols['theta'][i], 0.0):+.4f} rad, "
+                f"theta_dot = {cols['theta_dot'][i]:+.4f} rad/s, x_c = {cols['x_c'][i]:+.4f} m, "
+                f"x_c_dot = {cols['x_c_dot'][i]:+.4f} m/s, Ebar = {cols['Ebar'][i]:+.4f}")
+        self.rec.send_columns(EVENTS_ENTITY, indexes=[_time(t[idx])],
+                              columns=rr.TextLog.columns(text=texts, level=["INFO"] * len(texts)))
+
+    def _select(self, t: np.ndarray, period: float, attr: str) -> np.ndarray:
+        """Rows on the grid ``k * period``: for each grid time not yet served, the first row at or
+        after it (vectorised; the grid is absolute, so blocks continue it seamlessly)."""
+        k_next = getattr(self, attr)  # first grid index not yet served
+        k_last = math.floor(t[-1] / period + 1e-9)
+        if k_last < k_next:
+            return np.empty(0, dtype=np.int64)
+        grid = np.arange(max(k_next, 0), k_last + 1) * period
+        idx = np.unique(np.searchsorted(t, grid - 1e-9 * period, side="left"))
+        setattr(self, attr, k_last + 1)
+        return idx[idx < t.size]
+
+    def _log_phase(self, cols: dict[str, np.ndarray], marks: np.ndarray) -> None:
+        t = cols["t"]
+        ends = self._select(t, self.trail_period, "_next_trail_t")
+        if ends.size == 0 or ends[-1] != t.size - 1:
+            ends = np.append(ends, t.size - 1)
+        for entity, (hx, vy) in PHASE_PLANES.items():
+            pts = np.column_stack([cols[hx], cols[vy]])
+            last = self._last_point.get(entity)
+            # rows of the block with the previous block's last point in front (continuous trail)
+            joined = pts if last is None else np.vstack([last, pts])
+            off = 0 if last is None else 1
+            e = ends + off
+            a = np.concatenate([[0], e[:-1]])  # strip j covers rows a[j]..b[j] of `joined`
+            b = e.copy()
+            seg = np.arange(e.size)
+            if hx == "theta_phase":  # break the strip where the wrapped angle jumps across the window
+                for k in np.flatnonzero(np.abs(np.diff(joined[:, 0])) > math.pi):
+                    j = int(np.searchsorted(b, k, side="right"))
+                    if j < b.size and a[j] <= k < b[j]:
+                        a = np.insert(a, j + 1, k + 1)
+                        b = np.insert(b, j, k)
+                        seg = np.insert(seg, j, seg[j])
+            ok = b > a  # a strip needs two points
+            a, b, seg = a[ok], b[ok], seg[ok]
+            self._last_point[entity] = (float(pts[-1, 0]), float(pts[-1, 1]))
+            if a.size:
+                lengths = np.bincount(seg, minlength=e.size)
+                n_pts = b - a + 1
+                offsets = np.concatenate([[0], np.cumsum(n_pts)])
+                index = np.repeat(a - offsets[:-1], n_pts) + np.arange(offsets[-1])
+                xy = pa.array(joined[index].astype(np.float32).ravel())
+                flat = pa.FixedSizeListArray.from_arrays(xy, 2)
+                strips = pa.ListArray.from_arrays(pa.array(offsets, pa.int32()), flat).cast(_STRIPS_TYPE)
+                keep = lengths > 0
+                self.rec.send_columns(f"{entity}/axes/trail", indexes=[_time(t[ends[keep]])],
+                                      columns=rr.LineStrips2D.columns(strips=strips).partition(lengths[keep]))
+            if marks.size:
+                self.rec.send_columns(f"{entity}/axes/state", indexes=[_time(t[marks])],
+                                      columns=rr.Points2D.columns(positions=pts[marks]))
+
+    def _log_animation(self, cols: dict[str, np.ndarray], idx: np.ndarray) -> None:
+        t = cols["t"]
+        if idx.size == 0:
+            return
+        x_c = cols["x_c"][idx]
+        half = 0.5 * cols["theta"][idx]
+        quat = np.column_stack([np.zeros_like(half), np.sin(half), np.zeros_like(half), np.cos(half)])
+        time = [_time(t[idx])]
+        trans = np.column_stack([x_c, np.zeros_like(x_c), np.zeros_like(x_c)])
+        self.rec.send_columns("cartpole/cart", indexes=time,
+                              columns=rr.Transform3D.columns(translation=trans))
+        self.rec.send_columns("cartpole/cart/pole", indexes=time,
+                              columns=rr.Transform3D.columns(quaternion=quat))
+
+
+def log_trajectory(traj: Trajectory, path: str | Path | None = None, *,
+                   rec: rr.RecordingStream | None = None, meta: LogMeta | None = None,
+                   title: str | None = None, spawn: bool = False) -> rr.RecordingStream:
+    """Log a finished trajectory column-wise (one ``send_columns`` per entity).
+
+    Parameters
+    ----------
+    traj : Trajectory
+        Columns ``RECORDED`` (+ ``DERIVED`` when present) and metadata.
+    path : str or Path, optional
+        ``.rrd`` file to write; the file is complete when this function returns.
+    rec : rerun.RecordingStream, optional
+        Log into this stream instead of opening one (``path``/``spawn`` are then ignored).
+    meta : LogMeta, optional
+        Defaults to :meth:`LogMeta.from_trajectory` of ``traj.meta``.
+    title : str, optional
+        Recording name.
+    spawn : bool
+        Also stream to a new viewer.
+    """
+    meta = meta or LogMeta.from_trajectory(traj.meta, title)
+    own = rec is None
+    if rec is None:
+        rec = open_recording(path, spawn=spawn, title=meta.title)
+    logger = RerunLogger(rec, meta)
+    logger(traj.columns)
+    if own:
+        rec.flush()
+        if path is not None and not spawn:
+            rec.disconnect()
+    return rec

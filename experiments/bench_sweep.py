@@ -1,0 +1,210 @@
+"""Sweep throughput benchmark (issue 5): per-run loop vs batch engine vs the mj_step floor, parallel
+efficiency of the local pool, and the Dask engine against the local pool on the same cores.
+
+Prints, in one run on this machine (env-step = one physics step of one cart-pole, controller
+included except for the floor)::
+
+    (a) per-run loop     : simulate() + plant wrappers, one run after the other
+    (b) batch engine     : cartpole_mj.sweep.batch.run_batch, one thread, B runs at once
+    (c) mj_step floor    : mujoco.mj_step(m, d, nstep=N) on one model, no controller
+    parallel efficiency  : the same sweep on 1 and 2 local worker processes, T1 / (2 T2)
+    dask vs local pool   : the same sweep on a local Dask cluster (scheduler + 2 worker processes)
+
+Goals of the issue: (b) within 1.5x of (c) per core; efficiency >= 85 %; Dask >= 80 % of the pool.
+
+    python experiments/bench_sweep.py [--batch 256] [--duration 5] [--json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import mujoco
+
+from cartpole_mj.plant.model import build_model
+from cartpole_mj.sweep import SweepSpec, parse_spec, run_sweep
+from cartpole_mj.sweep.batch import run_batch
+from cartpole_mj.sweep.runner import run_single
+from cartpole_mj.sweep.spec import scenario_config
+
+
+def _spec(n: int, duration: float, batch_size: int, name: str = "bench"):
+    return parse_spec({"sweep": {"name": name, "seed": 1, "batch_size": batch_size},
+                       "base": {"duration": duration, "theta_dot0": 3.0},
+                       "sample": {"n": n, "m_p": {"uniform": [0.1, 0.4]},
+                                  "kv": {"loguniform": [150.0, 600.0]}}}, f"{name}.toml")
+
+
+def _setups(n: int, duration: float) -> list:
+    return [scenario_config(s.params, s.seed) for s in _spec(n, duration, n).scenarios()]
+
+
+def bench_engines(batch: int, duration: float, n_loop: int) -> dict[str, float]:
+    """Env-steps per second of (a), (b), (c)."""
+    out: dict[str, float] = {}
+    setups = _setups(n_loop, duration)
+    steps = sum(round(s.config.duration / s.config.control_period) for s in setups)
+    t0 = time.perf_counter()
+    for s in setups:
+        run_single(s)
+    out["loop_steps_per_s"] = steps / (time.perf_counter() - t0)
+
+    setups = _setups(batch, duration)
+    steps = sum(round(s.config.duration / s.config.control_period) for s in setups)
+    t0 = time.perf_counter()
+    run_batch(setups, nthread=1)
+    out["batch_steps_per_s"] = steps / (time.perf_counter() - t0)
+
+    from cartpole_mj.sweep.batch import make_batch
+
+    models = [build_model(s.config.plant_params) for s in setups]
+    b = make_batch(models, nthread=1)
+    b.bind("qpos")[:, 1] = 3.0
+    ctrl = b.bind("ctrl")
+    n_ctrl = round(setups[0].config.duration / setups[0].config.control_period)
+    t0 = time.perf_counter()
+    for _ in range(n_ctrl):
+        ctrl[:, 0] = 0.1
+        b.step(nstep=1)
+    out["batch_physics_steps_per_s"] = n_ctrl * len(models) / (time.perf_counter() - t0)
+
+    m = models[0]
+    d = mujoco.MjData(m)
+    d.qpos[1] = 3.0
+    best = float("inf")
+    for _ in range(3):
+        t0 = time.perf_counter()
+        mujoco.mj_step(m, d, nstep=steps // 4)
+        best = min(best, time.perf_counter() - t0)
+    out["floor_steps_per_s"] = (steps // 4) / best
+    out["batch_over_floor"] = out["floor_steps_per_s"] / out["batch_steps_per_s"]
+    out["batch_over_loop"] = out["batch_steps_per_s"] / out["loop_steps_per_s"]
+    return out
+
+
+_CPU: dict[str, float] = {}
+
+
+def _timed_sweep(spec: SweepSpec, workers: int | None = None, scheduler: str | None = None,
+                 tag: str = "") -> float:
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        res = run_sweep(spec, Path(tmp) / "out", workers=workers, scheduler=scheduler, progress=False,
+                        quiet=True, maps=False)
+        wall = time.perf_counter() - t0
+    if tag:
+        _CPU[tag] = res.cpu_time_s
+    return wall
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _start_cluster(tmp: Path) -> tuple[str, list[subprocess.Popen]]:
+    from distributed import Client
+
+    port = _free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    log = (tmp / "dask.log").open("w")
+    procs = [subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler", "--host",
+                               "127.0.0.1", "--port", str(port), "--no-dashboard"], stdout=log,
+                              stderr=log)]
+    for i in range(2):
+        procs.append(subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", address,
+                                       "--nthreads", "1", "--no-nanny", "--no-dashboard",
+                                       "--local-directory", str(tmp / f"w{i}")], stdout=log,
+                                      stderr=log))
+    deadline = time.monotonic() + 60
+    while True:
+        try:
+            with Client(address, timeout="2s") as c:
+                c.wait_for_workers(2, timeout=30)
+            return address, procs
+        except OSError:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.2)
+
+
+def bench_parallel(n_chunks: int, batch_size: int, duration: float) -> dict[str, float]:
+    """Sweep wall times: 1 and 2 local workers, and a 2-worker Dask cluster (workers warmed up)."""
+    spec = _spec(n_chunks * batch_size, duration, batch_size, "par")
+    out: dict[str, float] = {"runs": n_chunks * batch_size}
+    out["t_workers_1"] = _timed_sweep(spec, workers=1, tag="1")
+    out["t_workers_2"] = _timed_sweep(spec, workers=2, tag="2")
+    out["cpu_workers_1"], out["cpu_workers_2"] = _CPU["1"], _CPU["2"]
+    # share of 2 cores the workers actually got, and CPU cost of the same work on 2 workers vs 1
+    out["core_share_2"] = _CPU["2"] / (2 * out["t_workers_2"])
+    out["cpu_ratio_2_vs_1"] = _CPU["2"] / _CPU["1"]
+    out["t_pool_startup"] = _timed_sweep(_spec(2, 0.01, 1, "startup"), workers=2)
+    out["parallel_efficiency"] = out["t_workers_1"] / (2 * out["t_workers_2"])
+    out["parallel_efficiency_warm"] = (out["t_workers_1"]
+                                       / (2 * max(out["t_workers_2"] - out["t_pool_startup"], 1e-9)))
+    with tempfile.TemporaryDirectory() as tmp:
+        address, procs = _start_cluster(Path(tmp))
+        try:
+            warm = _spec(2, 0.5, 1, "warm")
+            _timed_sweep(warm, scheduler=address)  # workers import cartpole_mj once
+            out["t_dask_2"] = _timed_sweep(spec, scheduler=address)
+        finally:
+            for p in procs:
+                p.terminate()
+            for p in procs:
+                try:
+                    p.wait(timeout=5)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+    out["dask_over_pool"] = out["t_workers_2"] / out["t_dask_2"]
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run both benchmarks and print them."""
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--batch", type=int, default=512, help="runs in the batch-engine measurement")
+    p.add_argument("--duration", type=float, default=5.0, help="simulated seconds per run")
+    p.add_argument("--loop-runs", type=int, default=16, help="runs in the per-run-loop measurement")
+    p.add_argument("--chunks", type=int, default=8, help="work units in the parallel measurement")
+    p.add_argument("--json", action="store_true")
+    args = p.parse_args(argv)
+    load0 = os.getloadavg()[0]
+    eng = bench_engines(args.batch, args.duration, args.loop_runs)
+    par = bench_parallel(args.chunks, max(16, args.batch // 8), args.duration)
+    load1 = os.getloadavg()[0]
+    if args.json:
+        print(json.dumps({**eng, **par, "load_before": load0, "load_after": load1}))
+        return 0
+    print(f"machine: {os.cpu_count()} cores, 1-min load average {load0:.1f} before, {load1:.1f} after")
+    print(f"(a) per-run loop  : {eng['loop_steps_per_s']:12,.0f} env-steps/s")
+    print(f"(b) batch engine  : {eng['batch_steps_per_s']:12,.0f} env-steps/s  (B = {args.batch}, "
+          f"1 thread; {eng['batch_over_loop']:.2f}x the loop)")
+    print(f"    batch physics : {eng['batch_physics_steps_per_s']:12,.0f} env-steps/s  (Batch.step alone, "
+          "no controller)")
+    print(f"(c) mj_step floor : {eng['floor_steps_per_s']:12,.0f} env-steps/s")
+    print(f"    floor / batch : {eng['batch_over_floor']:.2f}x   (goal <= 1.5x)")
+    print(f"parallel          : {par['runs']} runs, 1 worker {par['t_workers_1']:.2f} s, 2 workers "
+          f"{par['t_workers_2']:.2f} s -> efficiency {par['parallel_efficiency'] * 100:.0f} % "
+          "(goal >= 85 %)")
+    print(f"                    pool start-up {par['t_pool_startup']:.2f} s; without it "
+          f"{par['parallel_efficiency_warm'] * 100:.0f} %")
+    print(f"                    worker CPU: {par['cpu_workers_1']:.2f} s on 1 worker, "
+          f"{par['cpu_workers_2']:.2f} s on 2 ({par['cpu_ratio_2_vs_1']:.2f}x); the 2 workers got "
+          f"{par['core_share_2'] * 100:.0f} % of 2 cores")
+    print(f"dask (2 workers)  : {par['t_dask_2']:.2f} s -> {par['dask_over_pool'] * 100:.0f} % of the "
+          "local pool's speed (goal >= 80 %)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,144 @@
+"""Fault injection over loopback (real-time emulator in its own process, 500 Hz).
+
+Every case ends either normally (faults the link absorbs: duplicates, reordering) or in a controlled
+stop whose message names the cause; in all cases every command the emulator received is finite,
+within the velocity limit, changes by at most ``acceleration * Ts`` and the last one disables.
+"""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+
+from cartpole_mj.coords import ExplicitState
+from cartpole_mj.loop import run_loop
+from cartpole_mj.params import SelectorThresholds
+from cartpole_mj.reference import Schedule
+from cartpole_mj.rig.emulator import FaultConfig
+from cartpole_mj.rig.session import run_session
+from cartpole_mj.safety import SafetyConfig, SafetyEnvelope
+from cartpole_mj.scheme import ControlScheme
+from cartpole_mj.selector import Selector
+from cartpole_mj.simulate import RunConfig
+
+from .helpers import ProcessEmulator, assert_commands_safe, limits_of, udp_plant
+
+TS = 0.002
+UPRIGHT = ExplicitState(0.05, 0.0, 0.0, 0.0)
+
+
+def _run(tmp_path, faults=None, duration=1.5, stale=100, kill_after=None, law=None):
+    """One run at 500 Hz against a forked real-time emulator. ``stale`` defaults to 100 periods
+    (0.2 s): CI has 2 busy cores, and a scheduling stall must not pre-empt the fault under test."""
+    config = RunConfig(mode="stabilizer", x0=UPRIGHT, duration=duration, control_period=TS)
+    p = config.plant_params
+    log = tmp_path / "cmds.bin"
+    emu = ProcessEmulator(p, TS, log=log, faults=faults, watchdog=0.2)
+    plant = udp_plant(emu.address, p, TS, stale_periods=stale, keep_sent=True)
+    safety = SafetyEnvelope(SafetyConfig.for_plant(p, TS, stale_periods=stale))
+    safety.arm()
+    if kill_after is not None:
+        threading.Timer(kill_after, emu.kill).start()
+    if law is None:
+        result = run_session(config, plant, safety)
+        stats = result.metrics["realtime"]
+        cols = result.trajectory.columns
+    else:
+        scheme = ControlScheme(law, law, Selector(SelectorThresholds()), TS, limits_of(p), p.l, "stabilizer")
+        cols = run_loop(plant, scheme, UPRIGHT, duration, Schedule(), safety=safety).columns()
+        plant.close()
+        stats = plant.stats.summary()
+    emu.join()
+    cmds = assert_commands_safe(log, p, TS, plant.sent)
+    return safety, stats, cols, cmds, p
+
+
+@pytest.mark.parametrize(("kind", "rate"), [("drop", 0.5), ("corrupt", 0.5)])
+def test_heavy_loss_or_corruption_ends_in_a_controlled_stop(tmp_path, kind, rate):
+    # 5 periods = 10 ms without a new measurement: 50 % loss makes such gaps certain within 1.5 s
+    safety, stats, _, _, _ = _run(tmp_path, FaultConfig(direction="measurements", seed=3, **{kind: rate}),
+                                  stale=5)
+    assert safety.fault is not None and safety.fault.startswith("stale measurement"), safety.fault
+    assert stats["lost" if kind == "drop" else "corrupted"] > 0
+
+
+@pytest.mark.parametrize(("kind", "rate", "counter"), [("duplicate", 0.5, "duplicated"),
+                                                       ("reorder", 0.5, "out_of_order")])
+def test_duplicates_and_reordering_are_absorbed(tmp_path, kind, rate, counter):
+    safety, stats, cols, _, _ = _run(tmp_path, FaultConfig(direction="measurements", seed=1, **{kind: rate}),
+                                     stale=100)
+    assert safety.fault is None, safety.fault
+    assert stats[counter] > 0.2 * stats["periods"]
+    assert abs(cols["theta"][-1]) < 0.05  # still balancing
+
+
+@pytest.mark.parametrize("rate", [0.1, 0.3])
+def test_faults_in_both_directions_never_send_a_bad_command(tmp_path, rate):
+    faults = FaultConfig(drop=rate, duplicate=rate, reorder=rate, corrupt=rate, direction="both", seed=7)
+    safety, stats, _, _, _ = _run(tmp_path, faults, stale=5)
+    assert stats["lost"] + stats["corrupted"] + stats["duplicated"] + stats["out_of_order"] > 0
+    if safety.fault is not None:
+        assert safety.fault.startswith(("stale measurement", "the rig reports")), safety.fault
+
+
+def test_nan_in_a_measurement(tmp_path):
+    safety, _, cols, _, _ = _run(tmp_path, FaultConfig(nan_at=200))
+    assert safety.fault == "non-finite measurement: theta = nan"
+    assert np.isnan(cols["theta"]).any()
+
+
+def test_implausible_jump(tmp_path):
+    safety, _, _, _, _ = _run(tmp_path, FaultConfig(jump_at=200))
+    assert safety.fault.startswith("implausible measurement jump: x_c moved +0.3"), safety.fault
+
+
+def test_silent_rig(tmp_path):
+    safety, _, _, _, _ = _run(tmp_path, FaultConfig(silent_after=300))
+    assert safety.fault.startswith("stale measurement: no packet from the rig"), safety.fault
+
+
+def test_emulator_killed_mid_run(tmp_path):
+    safety, _, _, _, _ = _run(tmp_path, duration=3.0, kill_after=1.0)
+    assert safety.fault is not None
+    assert "unreachable" in safety.fault or "stale measurement" in safety.fault, safety.fault
+    assert safety.t_fault < 2.5
+
+
+@dataclass(frozen=True)
+class Push:
+    name: str = "push"
+
+    def __call__(self, x, x_c_ref):
+        return 5.0, 0
+
+    def storage(self, x, x_c_ref):
+        return 0.0
+
+
+@dataclass(frozen=True)
+class Raises:
+    name: str = "raises"
+
+    def __call__(self, x, x_c_ref):
+        if x[1] > 0.05:
+            raise RuntimeError("controller bug")
+        return 3.0, 0
+
+    def storage(self, x, x_c_ref):
+        return 0.0
+
+
+def test_cart_driven_toward_the_track_end(tmp_path):
+    safety, _, cols, _, p = _run(tmp_path, duration=4.0, law=Push())
+    assert safety.fault.startswith("soft track limit"), safety.fault
+    assert np.nanmax(cols["x_c"]) < p.track_half_length
+    assert abs(cols["x_c_dot"][-1]) < 0.05
+
+
+def test_controller_raising(tmp_path):
+    safety, _, _, cmds, _ = _run(tmp_path, duration=2.0, law=Raises())
+    assert safety.fault == "controller raised RuntimeError: controller bug"
+    assert np.max(np.abs(cmds["v_bar"])) > 0.1  # it was moving when the law failed

@@ -1,0 +1,123 @@
+"""Real time over loopback: the emulator is the clock master (separate process) at 500 Hz."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from cartpole_mj.coords import ExplicitState
+from cartpole_mj.rig.session import run_session
+from cartpole_mj.rig.wire import RIG_WATCHDOG, MeasurementPacket, decode
+from cartpole_mj.safety import SafetyConfig, SafetyEnvelope
+from cartpole_mj.simulate import RunConfig
+
+from .helpers import ProcessEmulator, assert_commands_safe, udp_plant
+
+TS = 0.002  # 500 Hz
+
+
+def test_realtime_swingup_and_stabilisation(tmp_path):
+    # a short swing-up: from 0.3 rad falling at -1 rad/s the pendulum swings through the bottom and
+    # is caught (switch ~3.9 s in simulation)
+    config = RunConfig(x0=ExplicitState(0.3, 0.0, -1.0, 0.0), duration=5.5, control_period=TS)
+    log = tmp_path / "cmds.bin"
+    emu = ProcessEmulator(config.plant_params, TS, log=log, watchdog=0.2)
+    # CI has 2 busy cores: tolerate scheduling stalls of up to 100 ms before calling the link stale
+    plant = udp_plant(emu.address, config.plant_params, TS, stale_periods=50, keep_sent=True)
+    safety = SafetyEnvelope(SafetyConfig.for_plant(config.plant_params, TS, stale_periods=50))
+    safety.arm()
+    t0 = time.perf_counter()
+    result = run_session(config, plant, safety)
+    wall = time.perf_counter() - t0
+    counters = emu.join()
+    m = result.metrics
+    assert m["safety"]["fault"] is None, m["safety"]
+    assert m["switch_time"] is not None and m["stabilized"], m
+    assert wall >= 0.9 * config.duration  # it really ran on the emulator's clock
+    rt = m["realtime"]
+    n = round(config.duration / TS)
+    assert rt["periods"] + rt["skipped_measurements"] + rt["lost"] >= n
+    for key in ("p50", "p99", "max"):
+        assert 0 < rt["latency_us"][key] < 1e6
+    assert rt["latency_us"]["p50"] <= rt["latency_us"]["p99"] <= rt["latency_us"]["max"]
+    assert rt["period_jitter_us"]["std"] is not None
+    assert 0.0 <= rt["deadline_miss_rate"] <= 1.0
+    assert counters is not None and counters["sessions"] == 1 and counters["watchdog_trips"] == 0
+    assert_commands_safe(log, config.plant_params, TS, plant.sent)
+
+
+def test_emulator_watchdog_stops_the_cart_by_itself(tmp_path):
+    config = RunConfig(control_period=TS)
+    p = config.plant_params
+    emu = ProcessEmulator(p, TS, watchdog=0.05, idle_timeout=1.0)
+    plant = udp_plant(emu.address, p, TS, stale_periods=50)
+    plant.reset(ExplicitState(0.0, 0.0, 0.0, 0.0))
+    plant.enable()
+    v_bar = 0.0
+    for _ in range(40):  # accelerate to 0.4 m/s, then the PC "hangs"
+        v_bar = min(0.4, v_bar + 0.5 * p.acceleration_limit * TS)
+        meas = plant.step(v_bar, 0.0)
+    assert meas.x.x_c_dot > 0.2
+    time.sleep(0.3)
+    last = None
+    while True:  # the measurements kept coming; read what is queued
+        try:
+            n = plant._sock.recv_into(plant._buf)
+        except BlockingIOError:
+            break
+        pkt = decode(plant._view[:n])
+        if isinstance(pkt, MeasurementPacket):
+            last = pkt
+    assert last is not None and last.flags & RIG_WATCHDOG
+    assert abs(last.x.x_c_dot) < 0.01, "the emulator must have stopped the cart"
+    plant.close()
+    counters = emu.join()
+    assert counters["watchdog_trips"] == 1
+
+
+def test_without_enable_the_emulator_does_not_move():
+    config = RunConfig(control_period=TS)
+    p = config.plant_params
+    emu = ProcessEmulator(p, TS, idle_timeout=0.3)
+    plant = udp_plant(emu.address, p, TS, stale_periods=50)
+    plant.reset(ExplicitState(0.0, 0.0, 0.0, 0.0))
+    for _ in range(50):  # never enabled: commands carry no CMD_ENABLE
+        meas = plant.step(1.0, 0.0)
+    assert abs(meas.x.x_c) < 1e-9 and abs(meas.x.x_c_dot) < 1e-9
+    plant.close()
+    emu.join()
+
+
+def test_ctrl_c_on_the_rig_command_is_a_controlled_stop(tmp_path):
+    import signal
+    import subprocess
+    import sys
+
+    from cartpole_mj.rig.emulator import read_command_log
+
+    config = RunConfig(control_period=TS)
+    p = config.plant_params
+    log = tmp_path / "cmds.bin"
+    emu = ProcessEmulator(p, TS, log=log, watchdog=0.5)
+    proc = subprocess.Popen([sys.executable, "-m", "cartpole_mj.cli", "rig", "--host", emu.address[0],
+                             "--port", str(emu.address[1]), "--arm", "--control-period", str(TS),
+                             "--duration", "30", "--stale-periods", "100", "--theta0", "0.3",
+                             "--theta-dot0", "-1"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 30.0
+        while time.monotonic() < deadline:  # wait until the swing-up is under way
+            if log.exists() and read_command_log(log).size > 500:
+                break
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    emu.join()
+    assert proc.returncode == 1, err
+    assert "safety stop" in err and "interrupted (Ctrl-C)" in err
+    cmds = assert_commands_safe(log, p, TS)
+    assert np.max(np.abs(cmds["v_bar"])) > 0.1  # it was moving when interrupted
