@@ -15,6 +15,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 from .params import ParameterError
 
 __all__ = [
@@ -97,8 +99,32 @@ class Integrator:
         vmax = self._vmax
         if nxt > vmax or nxt < -vmax:
             nxt = vmax if nxt > 0 else -vmax
-            # the state stops at the limit; the held command is the mean of the clipped ramp
+            # the state stops at the limit: what was integrated is the clipped rate, and the held
+            # command is the mean of the clipped ramp
+            v = (nxt - vb) / self.period
             cmd = 0.5 * (vb + nxt)
             status |= STATUS_VELOCITY_LIMIT
         self.v_bar = nxt
         return v, cmd, status
+
+
+def integrate_array(v_bar: np.ndarray, v: np.ndarray, period: float, v_max: np.ndarray | float,
+                    a_max: np.ndarray | float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:meth:`Integrator.step` for a batch: returns ``(v_used, v_bar_command, v_bar_next, status)``.
+
+    Same operations, element by element, as the scalar path (the batch engine relies on it).
+    """
+    bad = ~np.isfinite(v)
+    v = np.where(bad, 0.0, v)
+    status = np.where(bad, STATUS_NONFINITE, 0)
+    over_a = (v > a_max) | (v < -a_max)
+    v = np.where(v > a_max, a_max, np.where(v < -a_max, -a_max, v))
+    status = status | np.where(over_a, STATUS_ACCEL_LIMIT, 0)
+    cmd = v_bar + (0.5 * period) * v
+    nxt = v_bar + period * v
+    over_v = (nxt > v_max) | (nxt < -v_max)
+    nxt = np.where(over_v, np.where(nxt > 0, v_max, -v_max), nxt)
+    v = np.where(over_v, (nxt - v_bar) / period, v)
+    cmd = np.where(over_v, 0.5 * (v_bar + nxt), cmd)
+    status = status | np.where(over_v, STATUS_VELOCITY_LIMIT, 0)
+    return v, cmd, nxt, status

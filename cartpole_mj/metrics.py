@@ -26,9 +26,10 @@ STABILIZED_X = 0.05
 SETTLE_WINDOW = 1.0
 
 
-def _finite_max_abs(a: np.ndarray) -> float:
+def _finite_max_abs(a: np.ndarray) -> float | None:
+    """Largest finite ``|a|``; None if there is no finite value (e.g. the force of the ideal SNF)."""
     a = a[np.isfinite(a)]
-    return float(np.max(np.abs(a))) if a.size else 0.0
+    return float(np.max(np.abs(a))) if a.size else None
 
 
 def run_metrics(traj: Trajectory) -> dict[str, Any]:

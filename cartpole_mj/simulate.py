@@ -12,6 +12,7 @@ import numpy as np
 
 from ._math import wrap_angle
 from .coords import ExplicitState
+from .design.swingup import check_swingup
 from .energy import mechanical_energy, new_energy
 from .loop import run_loop
 from .metrics import run_metrics
@@ -157,6 +158,11 @@ def simulate(config: RunConfig | None = None, plant: Plant | None = None,
     if recorder is not None and not recorder.keep:
         raise ParameterError("recorder", "simulate() computes metrics from the kept rows; for a "
                              "streaming-only recorder (keep=False) call run_loop() directly")
+    if config.mode != "stabilizer":  # Assumption 4.1: the swing-up cannot leave the hanging rest
+        ph = config.design.physical
+        x0 = config.x0
+        check_swingup(config.swingup, ph, x0_energy=float(
+            new_energy(x0.theta, x0.theta_dot, x0.x_c_dot, ph.l, ph.g, config.swingup.kc)))
     plant = plant or make_plant(config)
     scheme = make_scheme(config, plant)
     if safety is True:

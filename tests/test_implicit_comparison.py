@@ -17,6 +17,7 @@ from cartpole_mj.controllers.implicit_swingup import ImplicitSwingUp
 from cartpole_mj.controllers.pid_pbc import PIDPBC
 from cartpole_mj.controllers.swingup import ExplicitSwingUp
 from cartpole_mj.coords import ExplicitState, ImplicitState, to_implicit
+from cartpole_mj.design import lqr_design
 from cartpole_mj.design.ida_pbc import pid_pbc_from_ida
 from cartpole_mj.params import Physical, PlantParams, SwingUpGains
 from cartpole_mj.reference import parse_schedule
@@ -132,7 +133,9 @@ def test_ida_pbc_tracks_the_fig_6_6_steps(plant: str) -> None:
     assert np.max(np.abs(tr["theta_wrapped"])) < math.radians(12.0)
     vb = tr["v_bar"][:-1]
     assert np.all(np.isfinite(vb)) and np.max(np.abs(vb)) < 1.2
-    assert np.max(np.abs(np.diff(vb))) < 0.05  # smooth command (the integrator's output)
+    # the largest acceleration is the linear response K_LQR[1] * 1 m to the 1-m step at t = 5 s
+    k2 = abs(lqr_design(Physical()).K.ravel()[1])
+    assert np.max(np.abs(tr["v"][:-1])) == pytest.approx(k2, rel=0.01)
     assert res.metrics["events"] == {"denominator_guard": 0, "nonfinite_command": 0,
                                      "acceleration_limit": 0, "velocity_limit": 0}
 

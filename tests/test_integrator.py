@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
 from cartpole_mj.integrator import (
@@ -12,6 +13,7 @@ from cartpole_mj.integrator import (
     STATUS_VELOCITY_LIMIT,
     CommandLimits,
     Integrator,
+    integrate_array,
 )
 from cartpole_mj.params import ParameterError
 
@@ -42,6 +44,26 @@ def test_acceleration_and_velocity_saturation_with_anti_windup() -> None:
     assert status & STATUS_VELOCITY_LIMIT
     it.step(-5.0)  # no wind-up: leaves the limit at once
     assert it.v_bar == pytest.approx(0.5)
+
+
+def test_velocity_clip_reports_the_rate_actually_integrated() -> None:
+    it = Integrator(0.1, CommandLimits(1.0, 5.0), v_bar0=0.9)
+    v, cmd, status = it.step(5.0)
+    assert status & STATUS_VELOCITY_LIMIT
+    assert v == pytest.approx(1.0)  # (1.0 - 0.9) / 0.1, not the requested 5.0
+    assert cmd == pytest.approx(0.9 + 0.5 * 0.1 * v)
+
+
+def test_array_path_equals_scalar_path() -> None:
+    rng = np.random.default_rng(4)
+    n = 400
+    v_bar = rng.uniform(-1.2, 1.2, n)
+    v = np.concatenate([rng.normal(0, 20, n - 3), [np.nan, np.inf, -np.inf]])
+    v_arr, cmd_arr, nxt_arr, st_arr = integrate_array(np.clip(v_bar, -1, 1), v, 0.01, 1.0, 30.0)
+    for i in range(n):
+        it = Integrator(0.01, CommandLimits(1.0, 30.0), v_bar0=float(v_bar[i]))
+        v_i, cmd_i, st_i = it.step(float(v[i]))
+        assert (v_i, cmd_i, it.v_bar, st_i) == (v_arr[i], cmd_arr[i], nxt_arr[i], st_arr[i])
 
 
 def test_limits_are_validated() -> None:

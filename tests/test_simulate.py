@@ -89,3 +89,14 @@ def test_safety_envelope_changes_nothing_when_nothing_trips(default_run) -> None
     assert guarded.metrics["safety"]["fault"] is None
     for name in ("theta", "x_c", "v_bar", "mode"):
         np.testing.assert_array_equal(guarded.trajectory[name], default_run.trajectory[name])
+
+
+def test_snf_cart_velocity_respects_the_velocity_limit() -> None:
+    """The ideal plant integrates the saturated rate, so x_c_dot never exceeds the velocity limit."""
+    from cartpole_mj import PlantParams
+
+    r = simulate(RunConfig(plant="snf", plant_params=PlantParams(velocity_limit=1.0), duration=15.0))
+    T = r.trajectory
+    assert np.max(np.abs(T["x_c_dot"])) <= 1.0 + 1e-9
+    assert r.metrics["events"]["velocity_limit"] > 0
+    assert r.metrics["max_abs_force"] is None  # the SNF has no force

@@ -119,4 +119,5 @@ def _print_summary(config, m: dict) -> None:
     print(f"  final: theta(wrapped)={m['final_theta_wrapped']:+.4f} rad  x_c={fs['x_c']:+.4f} m  "
           f"theta_dot={fs['theta_dot']:+.4f}  x_c_dot={fs['x_c_dot']:+.4f}")
     print(f"  peaks: |x_c|={m['max_abs_x_c']:.3f} m  |v_bar|={m['max_abs_velocity_command']:.3f} m/s  "
-          f"|F|={m['max_abs_force']:.2f} N   wall {m['wall_time_s']:.2f} s")
+          f"|F|={'-' if m['max_abs_force'] is None else format(m['max_abs_force'], '.2f')} N   "
+          f"wall {m['wall_time_s']:.2f} s")

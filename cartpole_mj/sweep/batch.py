@@ -32,7 +32,7 @@ import numpy as np
 from mujoco.batch import MODEL_FIELDS, Batch
 
 from ..coords import ExplicitState, to_implicit
-from ..integrator import STATUS_ACCEL_LIMIT, STATUS_NONFINITE, STATUS_VELOCITY_LIMIT, CommandLimits
+from ..integrator import CommandLimits, integrate_array
 from ..params import PlantParams, SwingUpGains
 from ..plant.model import build_model
 from ..plant.mujoco_plant import substeps_for
@@ -244,7 +244,7 @@ def run_batch(setups: list[RunSetup], nthread: int = 1, keep_models: bool = Fals
     # --- per-run constants --------------------------------------------------------------------
     vmax = _col(setups, lambda s: s.config.plant_params.velocity_limit)
     amax = _col(setups, lambda s: s.config.plant_params.acceleration_limit)
-    half, period = 0.5 * ts, ts
+    period = ts
     fixed_full = np.array([s.config.mode == "full" for s in setups])
     mode = np.array([sc.initial_mode() for sc in schemes], dtype=np.int64)
     selector = stack([sc.selector for sc in schemes])
@@ -328,19 +328,8 @@ def run_batch(setups: list[RunSetup], nthread: int = 1, keep_models: bool = Fals
             v = np.where(is_stab, v_st, v_sw)
             status = np.where(is_stab, st_st, st_sw)
             # integrator with saturation (Integrator.step, vectorised)
-            bad = ~np.isfinite(v)
-            v = np.where(bad, 0.0, v)
-            status = status | np.where(bad, STATUS_NONFINITE, 0)
-            over_a = (v > amax) | (v < -amax)
-            v = np.where(v > amax, amax, np.where(v < -amax, -amax, v))
-            status = status | np.where(over_a, STATUS_ACCEL_LIMIT, 0)
-            cmd = v_bar + half * v
-            nxt = v_bar + period * v
-            over_v = (nxt > vmax) | (nxt < -vmax)
-            nxt = np.where(over_v, np.where(nxt > 0, vmax, -vmax), nxt)
-            cmd = np.where(over_v, 0.5 * (v_bar + nxt), cmd)
-            status = status | np.where(over_v, STATUS_VELOCITY_LIMIT, 0)
-            v_bar = nxt
+            v, cmd, v_bar, sat = integrate_array(v_bar, v, period, vmax, amax)
+            status = status | sat
             # actuation delay and impulses (DelayedPlant, KickedPlant)
             if any_delay:
                 pipe[:, k % ring] = cmd

@@ -89,7 +89,7 @@ def row_metrics(traj: Trajectory, setup: RunSetup) -> dict[str, Any]:
         "settle_time": settle,
         "max_abs_x_c": m["max_abs_x_c"],
         "max_abs_v_bar": m["max_abs_velocity_command"],
-        "max_abs_force": m["max_abs_force"],
+        "max_abs_force": math.nan if m["max_abs_force"] is None else m["max_abs_force"],
         "final_energy_error": energy_err,
         "max_Ebar": float(np.nanmax(traj["Ebar"])),
         "reached_orbit": bool(np.nanmax(traj["Ebar"]) >= -ORBIT_TOL),

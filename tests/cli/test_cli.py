@@ -51,6 +51,7 @@ def test_run_json_prints_exactly_one_object(tmp_path, capsys) -> None:
     (["--x-ref", "0:5"], "x_ref"),
     (["--mode", "bogus"], "mode"),
     (["--kc", "1"], "kc"),
+    (["--theta-dot0", "0"], "Assumption 4.1"),
     (["--kc", "0.5"], "kc"),
     (["--target-energy", "nan"], "--target-energy"),
 ])

@@ -52,15 +52,21 @@ def test_tracks_fig_4_10_reference_steps(stabilizer: str, plant: str) -> None:
     cfg = RunConfig(plant=plant, stabilizer=stabilizer, mode="stabilizer",
                     x0=ExplicitState(0.0, 0.0, 0.0, 0.0), duration=15.0,
                     x_ref=parse_schedule("0:0.5,5:-0.5,10:0"))
-    T = simulate(cfg).trajectory
+    r = simulate(cfg)
+    T = r.trajectory
     t = T["t"]
     for t_end, target in ((5.0, 0.5), (10.0, -0.5), (15.0, 0.0)):
         i = int(np.searchsorted(t, t_end - 1e-9)) - 1
-        assert T["x_c"][i] == pytest.approx(target, abs=0.02), (t_end, target)
-    assert np.max(np.abs(T["theta_wrapped"])) < math.radians(30)  # never leaves the stabiliser's region
-    v_bar = T["v_bar"][:-1]
-    assert np.all(np.isfinite(v_bar))
-    assert np.max(np.abs(np.diff(v_bar))) < 0.05  # smooth command: small increments per 1 ms period
+        # measured 0.8-1.8e-5 m after 5 s (poles -2.7 ... -5.9 1/s)
+        assert T["x_c"][i] == pytest.approx(target, abs=1e-4), (t_end, target)
+    assert np.max(np.abs(T["theta_wrapped"])) < math.radians(12)  # never near the 30-deg exit gate
+    # bounded command without any saturation; the largest acceleration is the linear response
+    # K_LQR[1] * 1 m to the 1-m step at t = 5 s (theta = 0, velocities ~0 there)
+    assert r.metrics["events"] == {"denominator_guard": 0, "nonfinite_command": 0,
+                                   "acceleration_limit": 0, "velocity_limit": 0}
+    k2 = abs(lqr_design(Physical()).K.ravel()[1])
+    assert np.max(np.abs(T["v"][:-1])) == pytest.approx(k2 * 1.0, rel=0.01)
+    assert np.max(np.abs(T["v_bar"][:-1])) < 1.0
 
 
 def test_pid_pbc_closed_loop_energy_decreases_near_upright() -> None:

@@ -72,10 +72,14 @@ def test_near_singular_denominator_is_guarded_and_flagged() -> None:
     assert d_at_rest(math.pi / 2) < 0 < d_at_rest(0.0)  # D changes sign for these gains
     theta0 = brentq(d_at_rest, 0.0, math.pi / 2, xtol=1e-15)
     assert abs(d_at_rest(theta0)) < 1e-9  # an exactly singular state
-    v, hit = law(ExplicitState(theta0, 0.3, 0.0, 0.0), 0.0)
+    x = ExplicitState(theta0, 0.3, 0.0, 0.0)
+    v, hit = law(x, 0.0)
     assert hit
-    assert math.isfinite(v)
-    assert abs(v) <= (100.0 * 0.3 + gains.kE * 12.0 * 10.0) / gains.d_min
+    # the law divides by +d_min instead of D (~0): v = -num / d_min - ky x_c_dot, exactly
+    e_err = float(law.energy(x)) - gains.Ebar_star
+    alpha = math.sin(theta0) * 9.81 * math.cos(theta0)
+    num = gains.kE * e_err * alpha + gains.kx * 0.3
+    assert v == pytest.approx(-num / gains.d_min, rel=1e-12)
 
 
 def test_storage_at_thesis_initial_state() -> None:

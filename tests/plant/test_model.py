@@ -51,7 +51,7 @@ def test_angle_convention_tip_position() -> None:
     assert pivot[0] == pytest.approx(0.2)
 
 
-def test_hanging_pendulum_falls_towards_positive_theta_from_small_positive_angle() -> None:
+def test_pendulum_near_upright_falls_towards_positive_theta_from_small_positive_angle() -> None:
     plant = MuJoCoPlant(PlantParams())
     plant.reset(ExplicitState(0.01, 0.0, 0.0, 0.0))
     for _ in range(100):
