@@ -254,6 +254,10 @@ def load_experiment(path: str | Path) -> Experiment:
         raise ExperimentConfigError(path, "file", "no such file") from exc
     except tomllib.TOMLDecodeError as exc:
         raise ExperimentConfigError(path, "syntax", str(exc)) from exc
+    except UnicodeDecodeError as exc:
+        raise ExperimentConfigError(path, "file", "not UTF-8 text") from exc
+    except OSError as exc:
+        raise ExperimentConfigError(path, "file", f"cannot read: {exc.strerror or exc}") from exc
     exp = parse_experiment(data, path, default_name=path.stem)
     return Experiment(**{**exp.__dict__, "path": path})
 

@@ -28,6 +28,7 @@ __all__ = [
     "require_finite",
     "require_nonnegative",
     "require_positive",
+    "require_range",
 ]
 
 THESIS_L = 0.484
@@ -72,6 +73,14 @@ def require_nonnegative(obj: object, *names: str) -> None:
             raise ParameterError(name, f"must be >= 0, got {getattr(obj, name)!r}")
 
 
+def require_range(obj: object, name: str, lo: float, hi: float) -> None:
+    """Raise :class:`ParameterError` unless ``lo <= getattr(obj, name) <= hi`` (a finite number)."""
+    require_finite(obj, name)
+    value = getattr(obj, name)
+    if not lo <= value <= hi:
+        raise ParameterError(name, f"must be in [{lo:g}, {hi:g}], got {value!r}")
+
+
 def _all_fields(obj: object) -> tuple[str, ...]:
     return tuple(f.name for f in fields(obj))  # type: ignore[arg-type]
 
@@ -89,8 +98,18 @@ class Physical:
     r1: float = THESIS_R1
 
     def __post_init__(self) -> None:
-        require_positive(self, "l", "g")
-        require_nonnegative(self, "r1")
+        require_range(self, "l", 1e-2, 1e2)
+        require_range(self, "g", 0.1, 100.0)
+        require_range(self, "r1", 0.0, 10.0)
+
+
+PLANT_RANGES: tuple[tuple[str, float, float], ...] = (
+    ("m_c", 1e-3, 1e3), ("m_p", 1e-3, 1e3), ("l", 1e-2, 1e2), ("g", 0.1, 100.0), ("r1", 0.0, 10.0),
+    ("r2", 0.0, 1e4), ("kv", 1e-3, 1e7), ("velocity_limit", 1e-3, 20.0),
+    ("acceleration_limit", 1e-3, 500.0), ("force_limit", 1e-3, 1e5), ("track_half_length", 1e-2, 20.0),
+    ("timestep", 1e-5, 0.05),
+)
+"""Accepted range of each :class:`PlantParams` field (SI units)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -128,12 +147,10 @@ class PlantParams:
     timestep: float = 0.001
 
     def __post_init__(self) -> None:
-        require_positive(self, "m_c", "m_p", "l", "g", "kv", "velocity_limit", "acceleration_limit",
-                  "force_limit",
-                  "track_half_length", "timestep")
-        require_nonnegative(self, "r1", "r2")
-        if self.timestep > 0.05:
-            raise ParameterError("timestep", f"must be <= 0.05 s, got {self.timestep!r}")
+        # physically sensible ranges: beyond them MuJoCo or the design numerics break down, and a rig
+        # command limit of 1e300 would be no limit at all
+        for name, lo, hi in PLANT_RANGES:
+            require_range(self, name, lo, hi)
 
     @property
     def inner_loop_time_constant(self) -> float:
@@ -170,6 +187,11 @@ class SwingUpGains:
 
     def __post_init__(self) -> None:
         require_finite(self, *_all_fields(self))
+        for name in _all_fields(self):
+            require_range(self, name, -1e6, 1e6)
+        if self.Ebar_star < 0.0:
+            raise ParameterError("Ebar_star",
+                                 f"the target energy is non-negative (4.7), got {self.Ebar_star!r}")
         if self.kc <= 1.0:
             raise ParameterError("kc", f"must be > 1 for a positive-definite Ebar (4.5), got {self.kc!r}")
         require_positive(self, "kE", "kx", "KV", "d_min")

@@ -24,12 +24,19 @@ from .scheme import FIXED_MODES, ControlScheme
 from .schemes import DesignSpec, build_scheme
 from .trajectory import Recorder, Trajectory
 
-__all__ = ["PLANTS", "THESIS_X0", "RunConfig", "RunResult", "make_plant", "simulate"]
+__all__ = ["PLANTS", "THESIS_X0", "RunConfig", "RunResult", "SimulationError", "make_plant", "simulate"]
+
+
+class SimulationError(RuntimeError):
+    """The plant became numerically invalid during a run (not an input error)."""
+
 
 THESIS_X0 = ExplicitState(math.pi, 0.0, math.pi / 180.0, 0.0)
 """Initial state of Section 4.3.6: hanging, ``theta_dot(0) = pi/180`` (Assumption 4.1)."""
 
 PLANTS = ("mujoco", "snf")
+MAX_DURATION = 3600.0
+"""Longest run [s] (a 1-kHz hour is 3.6 M rows, about 0.5 GB of trajectory)."""
 
 
 @dataclass(frozen=True)
@@ -60,20 +67,26 @@ class RunConfig:
             raise ParameterError("plant", f"must be one of {', '.join(PLANTS)}, got {self.plant!r}")
         if self.mode not in FIXED_MODES:
             raise ParameterError("mode", f"must be one of {', '.join(FIXED_MODES)}, got {self.mode!r}")
-        if not (math.isfinite(self.duration) and self.duration > 0):
-            raise ParameterError("duration", f"must be a finite number > 0, got {self.duration!r}")
-        if not (math.isfinite(self.control_period) and 0 < self.control_period <= 0.1):
-            raise ParameterError("control_period", f"must be in (0, 0.1] s, got {self.control_period!r}")
+        if not (math.isfinite(self.duration) and 0 < self.duration <= MAX_DURATION):
+            raise ParameterError("duration", f"must be in (0, {MAX_DURATION:g}] s, got {self.duration!r}")
+        if not (math.isfinite(self.control_period) and 1e-5 <= self.control_period <= 0.1):
+            raise ParameterError("control_period", f"must be in [1e-05, 0.1] s, got {self.control_period!r}")
         if len(self.x0) != 4 or not all(math.isfinite(float(c)) for c in self.x0):
             raise ParameterError("x0", f"must be 4 finite numbers, got {self.x0!r}")
         object.__setattr__(self, "x0", ExplicitState(*(float(c) for c in self.x0)))
-        if not (math.isfinite(self.R) and self.R > 0):
-            raise ParameterError("R", f"must be > 0, got {self.R!r}")
-        if len(self.Q) != 4 or not all(math.isfinite(q) and q >= 0 for q in self.Q):
-            raise ParameterError("Q", f"must be 4 numbers >= 0, got {self.Q!r}")
+        p = self.plant_params
+        for name, value, bound in (("theta0", self.x0.theta, 100.0), ("theta_dot0", self.x0.theta_dot, 100.0),
+                                   ("x_c0", self.x0.x_c, p.track_half_length),
+                                   ("x_c_dot0", self.x0.x_c_dot, p.velocity_limit)):
+            if not abs(value) < bound:
+                raise ParameterError(name, f"must satisfy |{name}| < {bound:g}, got {value!r}")
+        if not (math.isfinite(self.R) and 1e-6 <= self.R <= 1e6):
+            raise ParameterError("R", f"must be in [1e-06, 1e+06], got {self.R!r}")
+        if len(self.Q) != 4 or not all(math.isfinite(q) and 0 <= q <= 1e6 for q in self.Q):
+            raise ParameterError("Q", f"must be 4 numbers in [0, 1e+06], got {self.Q!r}")
         if self.x_ref.max_abs() >= self.plant_params.track_half_length:
-            raise ParameterError("x_ref", "the reference leaves the track "
-                                 f"(|x_c*| <= {self.plant_params.track_half_length} m)")
+            raise ParameterError("x_ref", "the reference must stay strictly inside the track "
+                                 f"(|x_c*| < {self.plant_params.track_half_length} m)")
 
     @property
     def design(self) -> DesignSpec:
@@ -175,6 +188,9 @@ def simulate(config: RunConfig | None = None, plant: Plant | None = None,
     rec = run_loop(plant, scheme, config.x0, config.duration, config.x_ref, recorder, progress,
                    safety=safety)
     wall = time.perf_counter() - wall
+    unstable = getattr(plant, "instability", None)
+    if unstable is not None and (why := unstable()) is not None:
+        raise SimulationError(why)
     cols = with_energies(rec.columns(), scheme, config.design.physical, config.swingup.kc)
     traj = Trajectory(cols, {"config": config.to_dict(), "wall_time_s": wall})
     metrics = run_metrics(traj)

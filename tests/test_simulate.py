@@ -100,3 +100,14 @@ def test_snf_cart_velocity_respects_the_velocity_limit() -> None:
     assert np.max(np.abs(T["x_c_dot"])) <= 1.0 + 1e-9
     assert r.metrics["events"]["velocity_limit"] > 0
     assert r.metrics["max_abs_force"] is None  # the SNF has no force
+
+
+def test_mujoco_instability_is_an_error_not_a_result() -> None:
+    """A model MuJoCo cannot integrate (stiff loop, huge step, tiny masses) is reset by MuJoCo; the run
+    must fail instead of reporting numbers from the reset plant."""
+    from cartpole_mj import PlantParams
+    from cartpole_mj.simulate import SimulationError
+
+    params = PlantParams(kv=1e7, timestep=0.01, m_c=0.001, m_p=0.001)
+    with pytest.raises(SimulationError, match="reset the simulation"):
+        simulate(RunConfig(plant_params=params, control_period=0.01, duration=2.0))

@@ -36,22 +36,53 @@ class _Parser(argparse.ArgumentParser):
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with every registered subcommand."""
-    parser = _Parser(prog="cartpole-mj", description=__doc__.splitlines()[0])
+    parser = _Parser(prog="cartpole-mj", description="cartpole-mj: energy-based cart-pole control on "
+                     "MuJoCo, the ideal SNF and a real rig (thesis Fig. 4.11 / 6.8).")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for name in SUBCOMMANDS:
         importlib.import_module(f"{__name__}.{name}").register(sub)
     return parser
 
 
+FLAG_OF_FIELD = {"m_c": "--mc", "m_p": "--mp", "Ebar_star": "--target-energy", "x_ref": "--x-ref",
+                 "control_period": "--control-period", "theta0": "--theta0", "theta_dot0": "--theta-dot0",
+                 "duration": "--duration", "timestep": "--timestep", "kv": "--kv", "r1": "--r1", "r2": "--r2",
+                 "kc": "--kc", "scheme": "--scheme", "stabilizer": "--stabilizer", "mode": "--mode",
+                 "velocity_limit": "--velocity-limit", "acceleration_limit": "--acceleration-limit",
+                 "track_half_length": "--track-half-length"}
+"""Command-line option of each parameter field, so errors name what the user typed."""
+
+
+def _message(exc: Exception) -> str:
+    """One line: the option (and field) and the reason; multi-line library messages are folded."""
+    text = " ".join(str(exc).split())
+    field = getattr(exc, "field", None)
+    flag = FLAG_OF_FIELD.get(field) if field else None
+    if flag is not None and text.startswith(f"{field}: "):
+        text = f"{flag} ({field}): {text[len(field) + 2:]}"
+    return text
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``cartpole-mj`` console script."""
+    from ..simulate import SimulationError
+
     parser = build_parser()
+    if not (sys.argv[1:] if argv is None else list(argv)):
+        parser.print_help(sys.stderr)
+        return 2
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
     except INPUT_ERRORS as exc:
-        print(f"cartpole-mj: error: {exc}", file=sys.stderr)
+        print(f"cartpole-mj: error: {_message(exc)}", file=sys.stderr)
         return 2
+    except SimulationError as exc:
+        print(f"cartpole-mj: error: {_message(exc)}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("cartpole-mj: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":  # pragma: no cover

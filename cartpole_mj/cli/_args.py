@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
+import tempfile
+from pathlib import Path
 
 __all__ = ["finite_float", "nonnegative_float", "positive_float"]
 
@@ -33,6 +36,65 @@ def bounded_int(lo: int, hi: int | None = None, what: str = ""):
         return value
 
     return parse
+
+
+def _writable_dir(directory: Path) -> bool:
+    """Whether a file can really be created in ``directory`` (a probe: permission bits lie to root)."""
+    try:
+        with tempfile.TemporaryFile(dir=directory):
+            return True
+    except OSError:
+        return False
+
+
+def _creatable(path: Path) -> Path | None:
+    """The nearest existing ancestor of ``path`` if files can be created in it, else None."""
+    parent = path.parent if not path.exists() else path
+    while not parent.exists():
+        parent = parent.parent
+    if parent.is_dir() and _writable_dir(parent):
+        return parent
+    return None
+
+
+def check_output_dir(path: Path | None, option: str) -> None:
+    """Fail before any work if ``path`` cannot be (or is not) a writable directory."""
+    from . import UsageError
+
+    if path is None:
+        return
+    if path.exists():
+        if not path.is_dir():
+            raise UsageError(f"{option}: {path} exists and is not a directory")
+        if not _writable_dir(path):
+            raise UsageError(f"{option}: directory {path} is not writable")
+        return
+    if _creatable(path) is None:
+        raise UsageError(f"{option}: cannot create directory {path}")
+
+
+def check_output_file(path: Path | None, option: str, suffix: str | None = None,
+                      create_parent: bool = False) -> None:
+    """Fail before any work if the file ``path`` cannot be written.
+
+    Its directory must exist, unless ``create_parent`` (the command creates it before writing).
+    """
+    from . import UsageError
+
+    if path is None:
+        return
+    if suffix is not None and path.suffix != suffix:
+        raise UsageError(f"{option}: {path} must end in {suffix}")
+    if path.is_dir():
+        raise UsageError(f"{option}: {path} is a directory")
+    if create_parent and not path.parent.exists():
+        if _creatable(path.parent) is None:
+            raise UsageError(f"{option}: cannot create directory {path.parent}")
+        return
+    if not path.parent.is_dir():
+        raise UsageError(f"{option}: directory {path.parent} does not exist")
+    if not _writable_dir(path.parent) or (path.exists() and not os.access(path, os.W_OK)):
+        raise UsageError(f"{option}: cannot write {path}")
 
 
 def positive_float(text: str) -> float:

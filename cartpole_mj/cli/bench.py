@@ -5,13 +5,24 @@ from __future__ import annotations
 import argparse
 import json
 
+from ._args import bounded_int, positive_float
+
 __all__ = ["register"]
+
+
+def _duration(text: str) -> float:
+    value = positive_float(text)
+    if not 0.01 <= value <= 3600.0:
+        raise argparse.ArgumentTypeError(f"must be in [0.01, 3600] s, got {text!r}")
+    return value
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("bench", help="benchmark the control loop against mj_step (ratios, one run)")
-    p.add_argument("--duration", type=float, default=30.0, help="simulated seconds per measurement")
-    p.add_argument("--repeat", type=int, default=3, help="repetitions (best is kept)")
+    p.add_argument("--duration", type=_duration, default=30.0,
+                   help="simulated seconds per measurement, 0.01-3600 (default 30)")
+    p.add_argument("--repeat", type=bounded_int(1, 1000), default=3,
+                   help="repetitions, the best is kept (default 3)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_bench)
 

@@ -47,6 +47,7 @@ def _design(args: argparse.Namespace) -> int:
                                          for k, v in val.items()))
     sw = rep["swingup"]
     tb = sw["thesis_sufficient_bound"]
-    print(f"swing-up (4.11): D >= {sw['D_lower_bound']:.4f} on every state "
-          f"(thesis bound KV > {tb['rhs']:.4f}: {'holds' if tb['holds'] else 'fails, D > 0 anyway'})")
+    verdict = "also holds" if tb["holds"] else f"does not hold for KV = {tb['KV']:g}, and is not needed"
+    print(f"swing-up (4.11): singularity-free, min D over every state = {sw['D_lower_bound']:.4f} > 0 "
+          f"(the thesis's sufficient bound KV > {tb['rhs']:.4f} {verdict})")
     return 0

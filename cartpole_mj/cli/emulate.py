@@ -8,7 +8,14 @@ import signal
 import sys
 from pathlib import Path
 
-from ._args import add_plant_options, bounded_int, nonnegative_float, plant_params_from, positive_float
+from ._args import (
+    add_plant_options,
+    bounded_int,
+    check_output_file,
+    nonnegative_float,
+    plant_params_from,
+    positive_float,
+)
 
 __all__ = ["register"]
 
@@ -78,8 +85,7 @@ def _emulate(args: argparse.Namespace) -> int:
             raise UsageError(f"--rate: {args.rate} Hz disagrees with --control-period {period} s")
         period = 1.0 / args.rate
     period = 0.001 if period is None else period
-    if args.log_commands is not None and not args.log_commands.parent.is_dir():
-        raise UsageError(f"--log-commands: directory {args.log_commands.parent} does not exist")
+    check_output_file(args.log_commands, "--log-commands")
     if args.rt_priority is not None:
         from ..rig.realtime import set_realtime_priority
 

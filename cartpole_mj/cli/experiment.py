@@ -11,6 +11,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from ._args import check_output_dir, check_output_file
+
 __all__ = ["default_experiments_dir", "register"]
 
 
@@ -64,8 +66,9 @@ def _experiment(args: argparse.Namespace) -> int:
         files += sorted(folder.glob("*.toml"), key=_natural_key)
     if not files:
         raise UsageError("FILE.toml: give one or more experiment configs, or --all")
-    if args.out.exists() and not args.out.is_dir():
-        raise UsageError(f"--out: {args.out} exists and is not a directory")
+    check_output_dir(args.out, "--out")
+    check_output_file(args.markdown, "--markdown", create_parent=True)
+    check_output_dir(args.figures, "--figures")
     experiments = [load_experiment(f) for f in files]  # validate everything before running
     names = [e.name for e in experiments]
     dup = {n for n in names if names.count(n) > 1}

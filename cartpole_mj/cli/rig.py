@@ -8,7 +8,15 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from ._args import add_plant_options, add_scheme_options, bounded_int, positive_float, run_config_from
+from ._args import (
+    add_plant_options,
+    add_scheme_options,
+    bounded_int,
+    check_output_dir,
+    check_output_file,
+    positive_float,
+    run_config_from,
+)
 
 if TYPE_CHECKING:
     from ..rig.wire import EncoderScale
@@ -72,10 +80,8 @@ def _rig(args: argparse.Namespace) -> int:
     config = config.with_(plant_params=with_limits(config.plant_params, args))
     if args.stale_periods < 1:
         raise UsageError(f"--stale-periods: must be >= 1, got {args.stale_periods}")
-    if args.out is not None and args.out.exists() and not args.out.is_dir():
-        raise UsageError(f"--out: {args.out} exists and is not a directory")
-    if args.rerun is not None and (args.rerun.suffix != ".rrd" or not args.rerun.parent.is_dir()):
-        raise UsageError(f"--rerun: {args.rerun} must end in .rrd, in an existing directory")
+    check_output_dir(args.out, "--out")
+    check_output_file(args.rerun, "--rerun", ".rrd")
     if not args.arm:
         raise UsageError("--arm: motion needs the explicit arm step (pass --arm once the rig is clear)")
     encoder = _encoder(args.encoder_scale) if args.encoder_scale is not None else None

@@ -9,7 +9,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from ._args import add_plant_options, add_scheme_options, run_config_from
+from ._args import add_plant_options, add_scheme_options, check_output_dir, check_output_file, run_config_from
 
 if TYPE_CHECKING:
     from ..simulate import RunConfig, RunResult
@@ -42,17 +42,8 @@ def _run(args: argparse.Namespace) -> int:
     from ..simulate import simulate
 
     config = run_config_from(args)  # validates everything before anything runs or is written
-    if args.out is not None and args.out.exists() and not args.out.is_dir():
-        from . import UsageError
-
-        raise UsageError(f"--out: {args.out} exists and is not a directory")
-    if args.rerun is not None:
-        from . import UsageError
-
-        if args.rerun.suffix != ".rrd":
-            raise UsageError(f"--rerun: {args.rerun} must end in .rrd")
-        if not args.rerun.parent.is_dir():
-            raise UsageError(f"--rerun: directory {args.rerun.parent} does not exist")
+    check_output_dir(args.out, "--out")
+    check_output_file(args.rerun, "--rerun", ".rrd")
     progress = None
     bar = None
     if args.progress:
@@ -81,7 +72,11 @@ def _run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(m))
     else:
-        _print_summary(config, m)
+        _print_summary(config, m, result.scheme.stabilizer.name)
+    fault = (m.get("safety") or {}).get("fault")
+    if fault is not None:  # the run ended in a controlled stop: say so and fail, like `rig`
+        print(f"cartpole-mj: safety stop at t = {m['safety']['t_fault']:.3f} s: {fault}", file=sys.stderr)
+        return 1
     return 0
 
 
@@ -107,10 +102,10 @@ def _simulate_live(config: RunConfig, rrd: Path | None,
     return result
 
 
-def _print_summary(config, m: dict) -> None:
+def _print_summary(config: RunConfig, m: dict, stabilizer: str) -> None:
     st = m["switch_time"]
     p = config.plant_params
-    print(f"scheme={config.scheme} stabilizer={config.stabilizer or 'default'} plant={config.plant} "
+    print(f"scheme={config.scheme} stabilizer={stabilizer} plant={config.plant} "
           f"Ebar*={config.swingup.Ebar_star} r1={p.r1} kv={p.kv} "
           f"(tau={p.inner_loop_time_constant*1e3:.1f} ms)")
     print(f"  switch to stabiliser: {'never' if st is None else f'{st:.3f} s'}   "

@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import re
 from pathlib import Path
 
-from ._args import bounded_int
+from ._args import bounded_int, check_output_dir
 
 __all__ = ["register"]
 
@@ -36,6 +37,11 @@ def _sweep(args: argparse.Namespace) -> int:
 
     spec = load_spec(args.spec)  # validates every scenario before anything is written
     out = args.out if args.out is not None else Path("sweeps") / spec.name
+    check_output_dir(out, "--out")
+    if args.scheduler is not None and not re.fullmatch(r"([a-z]+://)?[^\s:/]+:\d{1,5}", args.scheduler):
+        from . import UsageError
+
+        raise UsageError(f"--scheduler: expected an address like tcp://HOST:PORT, got {args.scheduler!r}")
     try:
         run_sweep(spec, out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
                   progress=not args.no_progress, maps=not args.no_maps)

@@ -9,6 +9,7 @@ import numpy as np
 
 from ..params import Physical
 from ..plant.snf import linearization
+from .errors import DesignError
 
 __all__ = ["THESIS_Q", "THESIS_R", "LQRDesign", "lqr_design"]
 
@@ -55,6 +56,11 @@ def lqr_design(physical: Physical | None = None, Q: np.ndarray | None = None,
     A, B = linearization(physical)
     Q = THESIS_Q if Q is None else np.asarray(Q, dtype=float)
     R = THESIS_R if R is None else np.atleast_2d(np.asarray(R, dtype=float))
-    K, P, poles = control.lqr(A, B, Q, R)
+    try:
+        K, P, poles = control.lqr(A, B, Q, R)
+    except (np.linalg.LinAlgError, ValueError, ArithmeticError) as exc:
+        raise DesignError("LQR (4.34)", f"no stabilising solution of the Riccati equation for "
+                          f"Q = {np.diag(Q).tolist()}, R = {float(R[0, 0])}: "
+                          + " ".join(str(exc).split())) from exc
     order = np.lexsort((np.imag(poles), np.real(poles)))
     return LQRDesign(K=np.asarray(K), P=np.asarray(P), poles=np.asarray(poles)[order], A=A, B=B)

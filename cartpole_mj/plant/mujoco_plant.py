@@ -95,5 +95,20 @@ class MuJoCoPlant:
                                   _new(ExplicitState, (theta, x_c, theta_dot, x_c_dot)),
                                   self._force.item(0)))
 
+    def instability(self) -> str | None:
+        """MuJoCo's own report that it found NaN/Inf/huge values and reset the state (or None).
+
+        After such a reset the trajectory no longer belongs to the experiment; :func:`simulate` turns
+        this into an error instead of reporting numbers from a reset plant.
+        """
+        names = {mujoco.mjtWarning.mjWARN_BADQPOS: "qpos", mujoco.mjtWarning.mjWARN_BADQVEL: "qvel",
+                 mujoco.mjtWarning.mjWARN_BADQACC: "qacc"}
+        hits = [f"{label} ({self.data.warning[int(w)].number}x)" for w, label in names.items()
+                if self.data.warning[int(w)].number > 0]
+        if not hits:
+            return None
+        return ("MuJoCo found NaN/Inf or huge values in " + ", ".join(hits)
+                + " and reset the simulation: the run is invalid (reduce the timestep or the initial state)")
+
     def close(self) -> None:
         """Nothing to release."""

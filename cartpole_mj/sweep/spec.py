@@ -39,6 +39,7 @@ from __future__ import annotations
 import functools
 import itertools
 import math
+import re
 import tomllib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -211,8 +212,9 @@ def parse_spec(data: dict[str, Any], source: str = "<spec>") -> SweepSpec:
         if key not in _SWEEP_KEYS:
             raise _err(source, f"sweep.{key}", f"unknown key; expected {', '.join(sorted(_SWEEP_KEYS))}")
     name = sw.get("name", Path(source).stem)
-    if not isinstance(name, str) or not name:
-        raise _err(source, "sweep.name", f"must be a non-empty string, got {name!r}")
+    if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]*", name) or ".." in name:
+        raise _err(source, "sweep.name", "must be a plain name (letters, digits, '_', '-', '.'; it names "
+                   f"the output folder sweeps/<name>), got {name!r}")
     seed = _int(source, "sweep.seed", sw.get("seed", 0), 0)
     repeats = _int(source, "sweep.repeats", sw.get("repeats", 1), 1)
     batch_size = _int(source, "sweep.batch_size", sw.get("batch_size", 16), 1)
@@ -323,7 +325,9 @@ def load_spec(path: str | Path) -> SweepSpec:
     """Read and validate a TOML sweep spec."""
     path = Path(path)
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise SpecError(str(path), "file", "not UTF-8 text") from exc
     except OSError as exc:
         raise SpecError(str(path), "file", f"cannot read: {exc.strerror or exc}") from exc
     try:
@@ -405,6 +409,15 @@ def _check_design(gains: SwingUpGains, nominal: Physical) -> None:
     check_swingup(gains, nominal)
 
 
+@functools.lru_cache(maxsize=1024)
+def _check_stabilizer(scheme: str, stabilizer: str | None, nominal: Physical, Q: tuple[float, ...],
+                      R: float) -> None:
+    """Design the stabiliser once per distinct design (LQR, gain matching, conditions)."""
+    from ..schemes import DEFAULT_STABILIZER, DesignSpec, make_stabilizer
+
+    make_stabilizer(stabilizer or DEFAULT_STABILIZER.get(scheme, "pid-pbc"), DesignSpec(nominal, Q, R))
+
+
 def _validate(spec: SweepSpec, scen: Scenario) -> None:
     try:
         setup = scenario_config(scen.params)
@@ -421,6 +434,14 @@ def _validate(spec: SweepSpec, scen: Scenario) -> None:
                  if k in spec.grid or k in spec.sample or k in spec.base]
         where = _where(spec, swept[0]) if swept else "(default).Ebar_star"
         raise SpecError(spec.source, where, f"swing-up design fails for run {scen.run_id}: {exc}") from exc
+    cfg = setup.config
+    try:
+        _check_stabilizer(cfg.scheme, cfg.stabilizer, cfg.design.physical, tuple(cfg.Q), cfg.R)
+    except (DesignError, ParameterError) as exc:
+        swept = [k for k in ("nominal_l", "nominal_g", "nominal_r1", "stabilizer", "scheme")
+                 if k in spec.grid or k in spec.sample or k in spec.base]
+        where = _where(spec, swept[0]) if swept else "(default).stabilizer"
+        raise SpecError(spec.source, where, f"stabiliser design fails for run {scen.run_id}: {exc}") from exc
 
 
 @dataclass(frozen=True)

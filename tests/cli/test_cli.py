@@ -76,7 +76,7 @@ def test_console_script_error_path(tmp_path) -> None:
     proc = subprocess.run([sys.executable, "-m", "cartpole_mj.cli", "run", "--mc", "-1"],
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2
-    assert proc.stderr.strip() == "cartpole-mj: error: m_c: must be > 0, got -1.0"
+    assert proc.stderr.strip() == "cartpole-mj: error: --mc (m_c): must be in [0.001, 1000], got -1.0"
     assert proc.stdout == ""
 
 
@@ -91,3 +91,40 @@ def test_bench_reports_a_ratio(capsys) -> None:
     assert main(["bench", "--duration", "0.5", "--repeat", "1", "--json"]) == 0
     res = json.loads(capsys.readouterr().out)
     assert res["ratio"] > 0 and res["control_steps"] == 500
+
+
+@pytest.mark.parametrize(("args", "option"), [
+    (["run", "--duration", "0.1", "--out", "/proc/cartpole-mj-x"], "--out"),
+    (["run", "--duration", "0.1", "--rerun", "/proc/cartpole-mj-x.rrd"], "--rerun"),
+    (["bench", "--repeat", "0"], "--repeat"),
+    (["bench", "--duration", "1e-9"], "--duration"),
+    (["run", "--duration", "1e9"], "--duration"),
+    (["run", "--timestep", "1e-9"], "--timestep"),
+    (["run", "--theta0", "1e300"], "--theta0"),
+    (["run", "--mp", "1e300"], "--mp"),
+    (["run", "--target-energy", "-1"], "--target-energy"),
+    (["design", "--r1", "1e300"], "--r1"),
+    (["sweep", "experiments/sweeps/smoke.toml", "--scheduler", "foo"], "--scheduler"),
+])
+def test_unusable_outputs_and_absurd_values_are_refused_up_front(capsys, args: list[str],
+                                                                 option: str) -> None:
+    try:
+        code = main(args)
+    except SystemExit as exc:
+        code = exc.code
+    err = capsys.readouterr().err
+    assert code == 2
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(lines) == 1 and option in lines[0], err
+
+
+def test_safety_stop_is_reported_and_fails(capsys) -> None:
+    code = main(["run", "--x-ref", "0.95", "--duration", "3", "--safety"])
+    err = capsys.readouterr().err
+    assert code == 1
+    assert "safety stop at t =" in err and "soft track limit" in err
+
+
+def test_bare_command_prints_help(capsys) -> None:
+    assert main([]) == 2
+    assert "usage: cartpole-mj" in capsys.readouterr().err
