@@ -233,6 +233,9 @@ def parse_experiment(data: dict[str, Any], file: str | Path = "<config>",
         _check_design(f, vp or "run.", config, vp)
         if any(lbl == label for lbl, _ in runs):
             raise ExperimentConfigError(f, f"{vp}label", f"duplicate label {label!r}")
+        if any(_slug(lbl) == _slug(label) for lbl, _ in runs):
+            raise ExperimentConfigError(f, f"{vp}label", f"label {label!r} gives the same file name "
+                                        f"({_slug(label)!r}) as an earlier variant")
         runs.append((label, config))
     figure = data.get("figure") or runs[0][1].mode
     if figure not in FIGURES:

@@ -84,6 +84,10 @@ class RunConfig:
             raise ParameterError("R", f"must be in [1e-06, 1e+06], got {self.R!r}")
         if len(self.Q) != 4 or not all(math.isfinite(q) and 0 <= q <= 1e6 for q in self.Q):
             raise ParameterError("Q", f"must be 4 numbers in [0, 1e+06], got {self.Q!r}")
+        if self.plant == "mujoco":
+            from .plant.mujoco_plant import substeps_for
+
+            substeps_for(self.control_period, self.plant_params.timestep)  # a whole multiple
         if self.x_ref.max_abs() >= self.plant_params.track_half_length:
             raise ParameterError("x_ref", "the reference must stay strictly inside the track "
                                  f"(|x_c*| < {self.plant_params.track_half_length} m)")

@@ -9,11 +9,11 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from ._args import (
-    add_plant_options,
     add_scheme_options,
     bounded_int,
     check_output_dir,
     check_output_file,
+    nonnegative_float,
     positive_float,
     run_config_from,
 )
@@ -58,7 +58,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--rt-priority", type=int, default=None, metavar="N",
                    help="run under SCHED_FIFO priority N (1..99; Linux, needs CAP_SYS_NICE)")
     add_scheme_options(p)
-    add_plant_options(p)
+    g = p.add_argument_group("nominal pendulum (what the gains are designed for; the rig is the plant)")
+    g.add_argument("--r1", type=nonnegative_float, help="joint friction r1 of the design, default 0.0276")
     from ..rig.session import add_limit_options
 
     add_limit_options(p)

@@ -63,7 +63,7 @@ def test_rig_safety_stop_exits_1_with_the_reason(capsys):
 
 @pytest.mark.parametrize(("argv", "field"), [
     (["rig", "--host", "127.0.0.1", "--port", "9", "--duration", "1"], "--arm"),
-    (["rig", "--host", "127.0.0.1", "--port", "9", "--arm", "--mc", "-1"], "m_c"),
+    (["rig", "--host", "127.0.0.1", "--port", "9", "--arm", "--velocity-limit", "1e300"], "velocity_limit"),
     (["rig", "--host", "127.0.0.1", "--port", "9", "--arm", "--stale-periods", "0"], "--stale-periods"),
     (["rig", "--host", "127.0.0.1", "--port", "9", "--arm", "--velocity-limit", "-1"], "velocity_limit"),
     (["rig", "--host", "127.0.0.1", "--port", "9", "--arm", "--track-half-length", "0.2", "--x-ref", "0.5"],
