@@ -71,7 +71,7 @@ def run_sweep(spec: SweepSpec | str | Path, out: str | Path, workers: int | None
     quiet : bool
         Do not print the summary table.
     """
-    from .execute import pending_chunks, run_chunks
+    from .execute import check_scheduler, pending_chunks, run_chunks
     from .report import columns_of, summary_lines, write_maps
     from .runner import run_chunk
     from .store import ResultStore
@@ -80,6 +80,8 @@ def run_sweep(spec: SweepSpec | str | Path, out: str | Path, workers: int | None
         spec = load_spec(spec)
     scenarios = spec.scenarios()
     out = Path(out)
+    if scheduler is not None:
+        check_scheduler(scheduler)  # before the store writes anything
     store = ResultStore(out, spec, scenarios, resume=resume)
     done = store.done_chunks()
     todo = pending_chunks(scenarios, done)

@@ -77,6 +77,21 @@ def iter_chunks(chunks: dict[int, list[Scenario]], engine: str, workers: int = 1
                     fut.cancel()
 
 
+def check_scheduler(scheduler: str, timeout: float = 5.0) -> None:
+    """Fail fast (before anything is written) if the scheduler's TCP port does not answer."""
+    import socket
+
+    from .store import StoreError
+
+    address = scheduler.split("://", 1)[-1]
+    host, _, port = address.rpartition(":")
+    try:
+        with socket.create_connection((host, int(port)), timeout=timeout):
+            return
+    except (OSError, ValueError) as exc:
+        raise StoreError(f"--scheduler: cannot reach {scheduler}: {exc}") from exc
+
+
 def _dask(chunks: dict[int, list[Scenario]], engine: str, scheduler: str
           ) -> Iterator[ChunkResult]:
     from distributed import Client
