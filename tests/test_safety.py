@@ -19,38 +19,10 @@ from cartpole_mj.safety import STATUS_SAFETY_STOP, PlantFault, SafetyConfig, Saf
 from cartpole_mj.scheme import ControlScheme
 from cartpole_mj.selector import Selector
 from cartpole_mj.simulate import RunConfig, make_plant, make_scheme
+from tests.doubles import Push, Raises
 
 TS = 0.001
 UPRIGHT = ExplicitState(0.05, 0.0, 0.0, 0.0)
-
-
-@dataclass(frozen=True)
-class Push:
-    """A 'controller' that accelerates the cart towards +x (drives it to the track end)."""
-
-    accel: float = 5.0
-    name: str = "push"
-
-    def __call__(self, x, x_c_ref):
-        return self.accel, 0
-
-    def storage(self, x, x_c_ref):
-        return 0.0
-
-
-@dataclass(frozen=True)
-class Raises:
-    """A controller with a bug: raises after ``after`` seconds of cart motion (uses x_c)."""
-
-    name: str = "raises"
-
-    def __call__(self, x, x_c_ref):
-        if x[1] > 0.05:
-            raise ZeroDivisionError("bug in the law")
-        return 2.0, 0
-
-    def storage(self, x, x_c_ref):
-        return 0.0
 
 
 @dataclass(frozen=True)

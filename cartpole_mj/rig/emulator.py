@@ -279,15 +279,26 @@ class RigEmulator:
         while not self._stop.is_set():
             if time.monotonic() - self.last_activity > self.idle_timeout:
                 return None
-            for pkt, addr in self._receive(0.05):
-                if isinstance(pkt, Hello):
-                    if self._busy(pkt, addr):
-                        continue
-                    return pkt, addr
-                if isinstance(pkt, CommandPacket) and addr == self.peer:
-                    self._take_command(pkt)
-                    if pkt.seq == self.seq:
-                        self._advance(pkt, late=False)
+            session = self._poll(0.05, lockstep=True)
+            if session is not None:
+                return session
+        return None
+
+    def _poll(self, timeout: float, lockstep: bool = False) -> tuple[Hello, tuple] | None:
+        """Handle the packets that arrive within ``timeout``.
+
+        Commands from the peer are taken (in lockstep, the one answering the current measurement
+        advances one period); a HELLO of a new session is returned, a busy one refused.
+        """
+        for pkt, addr in self._receive(timeout):
+            if isinstance(pkt, Hello):
+                if self._busy(pkt, addr):
+                    continue
+                return pkt, addr
+            if isinstance(pkt, CommandPacket) and addr == self.peer:
+                self._take_command(pkt)
+                if lockstep and pkt.seq == self.seq:
+                    self._advance(pkt, late=False)
         return None
 
     def _run_realtime(self) -> tuple[Hello, tuple] | None:
@@ -299,15 +310,12 @@ class RigEmulator:
             if time.monotonic() - self.last_activity > self.idle_timeout:
                 return None
             timeout = 0.05 if next_tick is None else next_tick - now - self.spin
-            for pkt, addr in self._receive(max(0.0, timeout)):
-                if isinstance(pkt, Hello):
-                    if self._busy(pkt, addr):
-                        continue
-                    return pkt, addr
-                if isinstance(pkt, CommandPacket) and addr == self.peer:
-                    self._take_command(pkt)
-                    if next_tick is None:
-                        next_tick = time.perf_counter() + ts  # the clock starts at the first command
+            n_commands = self.counters["commands"]
+            session = self._poll(max(0.0, timeout))
+            if session is not None:
+                return session
+            if next_tick is None and self.counters["commands"] > n_commands:
+                next_tick = time.perf_counter() + ts  # the clock starts at the first command
             if next_tick is None:
                 if time.perf_counter() - resent > 0.02:  # measurement 0 may have been lost: repeat it
                     self._send_measurement(*self._first)
@@ -316,13 +324,9 @@ class RigEmulator:
             if time.perf_counter() < next_tick - self.spin:
                 continue  # woken by a command: sleep again until the spin window
             while time.perf_counter() < next_tick:  # short spin for a precise tick
-                for pkt, addr in self._receive(0.0):
-                    if isinstance(pkt, Hello):
-                        if self._busy(pkt, addr):
-                            continue
-                        return pkt, addr
-                    if isinstance(pkt, CommandPacket) and addr == self.peer:
-                        self._take_command(pkt)
+                session = self._poll(0.0)
+                if session is not None:
+                    return session
             # a command is late if the PC is driving (enabled) and has not answered the last measurement
             late = self.enabled and (self.cmd is None or self.cmd.seq != self.seq)
             if self.enabled and time.monotonic() - self.cmd_wall > self.watchdog \

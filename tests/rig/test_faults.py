@@ -8,7 +8,6 @@ within the velocity limit, changes by at most ``acceleration * Ts`` and the last
 from __future__ import annotations
 
 import threading
-from dataclasses import dataclass
 
 import numpy as np
 import pytest
@@ -23,6 +22,7 @@ from cartpole_mj.safety import SafetyConfig, SafetyEnvelope
 from cartpole_mj.scheme import ControlScheme
 from cartpole_mj.selector import Selector
 from cartpole_mj.simulate import RunConfig
+from tests.doubles import Push, Raises
 
 from .helpers import ProcessEmulator, assert_commands_safe, limits_of, udp_plant
 
@@ -107,30 +107,6 @@ def test_emulator_killed_mid_run(tmp_path):
     assert safety.t_fault < 2.5
 
 
-@dataclass(frozen=True)
-class Push:
-    name: str = "push"
-
-    def __call__(self, x, x_c_ref):
-        return 5.0, 0
-
-    def storage(self, x, x_c_ref):
-        return 0.0
-
-
-@dataclass(frozen=True)
-class Raises:
-    name: str = "raises"
-
-    def __call__(self, x, x_c_ref):
-        if x[1] > 0.05:
-            raise RuntimeError("controller bug")
-        return 3.0, 0
-
-    def storage(self, x, x_c_ref):
-        return 0.0
-
-
 def test_cart_driven_toward_the_track_end(tmp_path):
     safety, _, cols, _, p = _run(tmp_path, duration=4.0, law=Push())
     assert safety.fault.startswith("soft track limit"), safety.fault
@@ -139,6 +115,6 @@ def test_cart_driven_toward_the_track_end(tmp_path):
 
 
 def test_controller_raising(tmp_path):
-    safety, _, _, cmds, _ = _run(tmp_path, duration=2.0, law=Raises())
+    safety, _, _, cmds, _ = _run(tmp_path, duration=2.0, law=Raises(RuntimeError, "controller bug", 3.0))
     assert safety.fault == "controller raised RuntimeError: controller bug"
     assert np.max(np.abs(cmds["v_bar"])) > 0.1  # it was moving when the law failed
