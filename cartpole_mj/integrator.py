@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -25,6 +26,7 @@ __all__ = [
     "STATUS_VELOCITY_LIMIT",
     "CommandLimits",
     "Integrator",
+    "integrate",
 ]
 
 STATUS_NONFINITE = 2
@@ -52,12 +54,17 @@ class CommandLimits:
 class Integrator:
     """Discrete integrator of the virtual input with saturation (see module docstring).
 
+    One definition, evaluated on floats (one run) or on ``(B,)`` arrays (a batch of runs, with
+    per-run limits as arrays): :func:`integrate` is the definition; :meth:`step` on a float is its
+    fast path (``math`` instead of numpy: a measured third of the loop's Python time), checked
+    against it element by element in ``tests/test_integrator.py``.
+
     Parameters
     ----------
     period : float
         Control period ``Ts`` [s].
     limits : CommandLimits
-        Saturation applied to ``v`` and to the integrator state.
+        Saturation applied to ``v`` and to the integrator state (fields may be ``(B,)`` arrays).
     """
 
     __slots__ = ("_amax", "_half", "_vmax", "limits", "period", "v_bar")
@@ -70,19 +77,25 @@ class Integrator:
         self._half = 0.5 * period
         self._vmax = limits.velocity
         self._amax = limits.acceleration
-        self.v_bar = 0.0
+        self.v_bar: Any = 0.0
         self.reset(v_bar0)
 
-    def reset(self, v_bar0: float = 0.0) -> None:
+    def reset(self, v_bar0: Any = 0.0) -> None:
         """Set the integrator state (commanded velocity) to ``v_bar0``, clipped to the limit."""
-        self.v_bar = max(-self._vmax, min(self._vmax, float(v_bar0)))
+        if isinstance(v_bar0, np.ndarray) or isinstance(self._vmax, np.ndarray):
+            self.v_bar = np.clip(np.asarray(v_bar0, dtype=float), -self._vmax, self._vmax)
+        else:
+            self.v_bar = max(-self._vmax, min(self._vmax, float(v_bar0)))
 
-    def step(self, v: float) -> tuple[float, float, int]:
+    def step(self, v: Any) -> tuple[Any, Any, Any]:
         """Integrate one period. Returns ``(v_used, v_bar_command, status)``.
 
         ``v_used`` is the (saturated) acceleration actually integrated; ``v_bar_command`` is the
         velocity command to hold at the plant for this period.
         """
+        if type(v) is not float:
+            v, cmd, self.v_bar, status = integrate(self.v_bar, v, self.period, self._vmax, self._amax)
+            return v, cmd, status
         status = 0
         if not math.isfinite(v):
             v = 0.0
@@ -108,12 +121,16 @@ class Integrator:
         return v, cmd, status
 
 
-def integrate_array(v_bar: np.ndarray, v: np.ndarray, period: float, v_max: np.ndarray | float,
-                    a_max: np.ndarray | float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """:meth:`Integrator.step` for a batch: returns ``(v_used, v_bar_command, v_bar_next, status)``.
+def integrate(v_bar: Any, v: Any, period: float, v_max: Any, a_max: Any) -> tuple[Any, Any, Any, Any]:
+    """The integrator with saturation, element by element: ``(v_used, v_bar_command, v_bar_next, status)``.
 
-    Same operations, element by element, as the scalar path (the batch engine relies on it).
+    1. a non-finite ``v`` is replaced by 0 (:data:`STATUS_NONFINITE`);
+    2. ``v`` is clipped to ``[-a_max, a_max]`` (:data:`STATUS_ACCEL_LIMIT`);
+    3. the state advances to ``v_bar + Ts v``, the held command is the ramp's mean ``v_bar + Ts v / 2``;
+    4. a state beyond ``[-v_max, v_max]`` stops at the limit, ``v`` becomes the clipped rate and the
+       command the mean of the clipped ramp (:data:`STATUS_VELOCITY_LIMIT`).
     """
+    v = np.asarray(v, dtype=float)
     bad = ~np.isfinite(v)
     v = np.where(bad, 0.0, v)
     status = np.where(bad, STATUS_NONFINITE, 0)

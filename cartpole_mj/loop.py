@@ -16,6 +16,9 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from typing import Any
+
+import numpy as np
 
 from .coords import ExplicitState
 from .plant.base import Measurement, Plant
@@ -32,6 +35,11 @@ def run_loop(plant: Plant, scheme: ControlScheme, x0: ExplicitState, duration: f
              progress: Callable[[int, int], None] | None = None,
              progress_every: int = 1000, safety: SafetyEnvelope | None = None) -> Recorder:
     """Run ``scheme`` on ``plant`` from ``x0`` for ``duration`` seconds.
+
+    The same loop runs one plant on floats and a batch plant
+    (:class:`~cartpole_mj.plant.mujoco_batch.MuJoCoBatchPlant`) with a stacked scheme
+    (:meth:`ControlScheme.stacked`) on ``(B,)`` arrays; then ``x0`` holds arrays, ``reference`` is a
+    :class:`~cartpole_mj.reference.StackedSchedule` and every recorded column is ``(n + 1, B)``.
 
     Parameters
     ----------
@@ -53,7 +61,8 @@ def run_loop(plant: Plant, scheme: ControlScheme, x0: ExplicitState, duration: f
     safety : SafetyEnvelope, optional
         Checks measurements and commands and performs the controlled stop (see module docstring);
         it must have been armed (:meth:`SafetyEnvelope.arm`). After the run, ``safety.fault`` says
-        why the run stopped early (None if it ran to the end).
+        why the run stopped early (None if it ran to the end). Without it an exception of the scheme
+        or the plant propagates.
 
     Returns
     -------
@@ -64,60 +73,23 @@ def run_loop(plant: Plant, scheme: ControlScheme, x0: ExplicitState, duration: f
     ts = plant.control_period
     if abs(ts - scheme.control_period) > 1e-12:
         raise ValueError(f"plant period {ts} s differs from the scheme's {scheme.control_period} s")
+    if safety is not None and safety.state != ARMED:  # before the plant is touched
+        raise SafetyError(f"not armed (state {safety.state!r}): call SafetyEnvelope.arm() before any motion")
     n = round(duration / ts)
     rec = recorder if recorder is not None else Recorder()
+    append = rec.append
+    constant_ref = len(reference.times) == 1
+    x_ref = reference.values[0]
+    meas = plant.reset(x0)
+    scheme.reset(x0.x_c_dot)
+    check = None
     if safety is not None:
-        return _guarded_loop(plant, scheme, x0, n, reference, rec, progress, progress_every, safety)
-    append = rec.append
-    meas = plant.reset(x0)
-    scheme.reset(x0.x_c_dot)
+        safety.start(meas[0], meas[1], scheme.integrator.v_bar)
+        if (enable := getattr(plant, "enable", None)) is not None:
+            enable()
+        check = safety.check
     step = scheme.step
     pstep = plant.step
-    ref_times = reference.times
-    constant_ref = len(ref_times) == 1
-    x_ref = reference.values[0]
-    for k in range(n):
-        t, x, _ = meas
-        if not constant_ref:
-            x_ref = reference(t)
-        v, cmd, mode, status = step(x, x_ref)
-        meas = pstep(cmd, v)
-        append((t, x[0], x[1], x[2], x[3], v, cmd, meas[2], mode, status, x_ref))
-        if progress is not None and k % progress_every == 0:
-            progress(k, n)
-    _final_row(append, meas, scheme.mode, reference, constant_ref, x_ref)
-    if progress is not None:
-        progress(n, n)
-    return rec
-
-
-def _final_row(append: Callable, meas: Measurement, mode: int, reference: Schedule, constant_ref: bool,
-               x_ref: float) -> None:
-    t, x, _ = meas
-    nan = math.nan
-    append((t, x[0], x[1], x[2], x[3], nan, nan, nan, mode, 0, reference(t) if not constant_ref else x_ref))
-
-
-def _guarded_loop(plant: Plant, scheme: ControlScheme, x0: ExplicitState, n: int, reference: Schedule,
-                  rec: Recorder, progress: Callable[[int, int], None] | None, progress_every: int,
-                  safety: SafetyEnvelope) -> Recorder:
-    """:func:`run_loop` with the safety envelope: same rows while nothing trips, then a controlled stop."""
-    ts = plant.control_period
-    if safety.state != ARMED:  # before the plant is touched
-        raise SafetyError(f"not armed (state {safety.state!r}): call SafetyEnvelope.arm() before any motion")
-    append = rec.append
-    ref_times = reference.times
-    constant_ref = len(ref_times) == 1
-    x_ref = reference.values[0]
-    meas = plant.reset(x0)
-    scheme.reset(x0.x_c_dot)
-    safety.start(meas[0], meas[1], scheme.integrator.v_bar)
-    enable = getattr(plant, "enable", None)
-    if enable is not None:
-        enable()
-    step = scheme.step
-    pstep = plant.step
-    check = safety.check
     reason = None
     k = 0
     try:
@@ -127,22 +99,28 @@ def _guarded_loop(plant: Plant, scheme: ControlScheme, x0: ExplicitState, n: int
                 x_ref = reference(t)
             try:
                 v, cmd, mode, status = step(x, x_ref)
-            except Exception as exc:  # a controller bug must end in a controlled stop, not a crash
-                reason = (safety.check_measurement(t, x)
-                          or f"controller raised {type(exc).__name__}: {exc}")
+            except Exception as exc:  # under the envelope a controller bug ends in a controlled stop
+                if check is None:
+                    raise
+                reason = safety.check_measurement(t, x) or f"controller raised {type(exc).__name__}: {exc}"
                 break
-            # measurement and command are checked before anything is sent; once accepted, the
-            # command counts as sent (safety.last_command), as Ctrl-C may hit while the plant waits
-            reason = check(t, x, v, cmd, status)
-            if reason is not None:
-                break
+            if check is not None:
+                # measurement and command are checked before anything is sent; once accepted, the
+                # command counts as sent (safety.last_command), as Ctrl-C may hit while the plant waits
+                reason = check(t, x, v, cmd, status)
+                if reason is not None:
+                    break
             try:
                 meas = pstep(cmd, v)
             except PlantFault as exc:  # the command went out; the answer did not come back
+                if check is None:
+                    raise
                 append((t, x[0], x[1], x[2], x[3], v, cmd, math.nan, mode, status, x_ref))
                 reason = str(exc)
                 break
             except Exception as exc:
+                if check is None:
+                    raise
                 reason = f"plant raised {type(exc).__name__}: {exc}"
                 break
             append((t, x[0], x[1], x[2], x[3], v, cmd, meas[2], mode, status, x_ref))
@@ -150,23 +128,38 @@ def _guarded_loop(plant: Plant, scheme: ControlScheme, x0: ExplicitState, n: int
             if progress is not None and k % progress_every == 0:
                 progress(k, n)
     except KeyboardInterrupt:
+        if check is None:
+            raise
         reason = "interrupted (Ctrl-C)"
     except Exception as exc:  # the recorder or a progress callback: still stop under control
+        if check is None:
+            raise
         reason = f"loop raised {type(exc).__name__}: {exc}"
-    if reason is not None:
-        safety.trip(reason, meas[0])
-        meas = _controlled_stop(plant, scheme, safety, meas, append, x_ref)
-    elif (disable := getattr(plant, "disable", None)) is not None:
-        # a plant that can be disabled is real (or emulates it): never drop a moving command to 0
-        if abs(safety.last_command) > safety.config.acceleration * ts:
+    if safety is not None:
+        if reason is not None:
+            safety.trip(reason, meas[0])
             meas = _controlled_stop(plant, scheme, safety, meas, append, x_ref)
-        else:
-            disable()
-    safety.finish()
+        elif (disable := getattr(plant, "disable", None)) is not None:
+            # a plant that can be disabled is real (or emulates it): never drop a moving command to 0
+            if abs(safety.last_command) > safety.config.acceleration * ts:
+                meas = _controlled_stop(plant, scheme, safety, meas, append, x_ref)
+            else:
+                disable()
+        safety.finish()
     _final_row(append, meas, scheme.mode, reference, constant_ref, x_ref)
     if progress is not None:
         progress(n, n)
     return rec
+
+
+def _final_row(append: Callable, meas: Measurement, mode: Any, reference: Schedule, constant_ref: bool,
+               x_ref: Any) -> None:
+    """The final measurement: its command columns NaN (arrays of NaN for a batch)."""
+    t, x, _ = meas
+    nan = math.nan if type(t) is float else np.full(np.shape(t), math.nan)
+    zero = 0 if type(t) is float else np.zeros(np.shape(t))
+    append((t, x[0], x[1], x[2], x[3], nan, nan, nan, mode, zero,
+            reference(t) if not constant_ref else x_ref))
 
 
 def _controlled_stop(plant: Plant, scheme: ControlScheme, safety: SafetyEnvelope, meas: Measurement,

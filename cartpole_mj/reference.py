@@ -9,11 +9,15 @@ from __future__ import annotations
 
 import bisect
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
 
 from .params import ParameterError
 
-__all__ = ["Schedule", "parse_schedule"]
+__all__ = ["Schedule", "StackedSchedule", "parse_schedule"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -51,6 +55,30 @@ class Schedule:
 
     def __str__(self) -> str:
         return ",".join(f"{t:g}:{x:g}" for t, x in zip(self.times, self.values, strict=True))
+
+
+class StackedSchedule:
+    """The schedules of a batch of runs: ``x_c*`` of every run at ``(B,)`` times, as a ``(B,)`` array.
+
+    Has the :class:`Schedule` attributes the loop reads: ``times`` (one breakpoint when every run's
+    reference is constant) and ``values[0]`` (the ``(B,)`` initial references).
+    """
+
+    def __init__(self, schedules: Sequence[Schedule]) -> None:
+        self.schedules = tuple(schedules)
+        constant = all(len(s.times) == 1 for s in self.schedules)
+        self.times: tuple[float, ...] = (0.0,) if constant else tuple(
+            sorted({t for s in self.schedules for t in s.times}))
+        self.values = (np.array([s.values[0] for s in self.schedules]),)
+
+    def __call__(self, t: Any) -> np.ndarray:
+        """``x_c*`` of run ``i`` at ``t[i]``."""
+        t = np.broadcast_to(np.asarray(t, dtype=float), (len(self.schedules),))
+        return np.array([s(float(ti)) for s, ti in zip(self.schedules, t, strict=True)])
+
+    def max_abs(self) -> float:
+        """Largest ``|x_c*|`` of any run."""
+        return max(s.max_abs() for s in self.schedules)
 
 
 def parse_schedule(text: str) -> Schedule:

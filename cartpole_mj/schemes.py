@@ -6,6 +6,7 @@ resulting gains. New laws register with :func:`register_swingup` / :func:`regist
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -64,11 +65,13 @@ def register_swingup(scheme: str, factory: SwingUpFactory, default_stabilizer: s
     """Register the swing-up law of ``scheme`` and its thesis stabiliser."""
     SCHEMES[scheme] = factory
     DEFAULT_STABILIZER[scheme] = default_stabilizer
+    make_swingup.cache_clear()
 
 
 def register_stabilizer(name: str, factory: StabilizerFactory) -> None:
     """Register a stabiliser factory."""
     STABILIZERS[name] = factory
+    make_stabilizer.cache_clear()
 
 
 def _pid_pbc(spec: DesignSpec) -> Controller:
@@ -80,25 +83,29 @@ def _lqr(spec: DesignSpec) -> Controller:
     return LQR(d.k_tuple, tuple(tuple(float(c) for c in row) for row in d.P))
 
 
-register_swingup("explicit", lambda gains, spec: ExplicitSwingUp(gains, spec.physical), "pid-pbc")
-register_stabilizer("pid-pbc", _pid_pbc)
-register_stabilizer("lqr", _lqr)
 
 
+@functools.lru_cache(maxsize=512)
 def make_swingup(scheme: str, gains: SwingUpGains, spec: DesignSpec) -> Controller:
-    """Swing-up law of ``scheme``, after checking (4.11) for ``gains``."""
+    """Swing-up law of ``scheme``, after checking (4.11) for ``gains`` (cached: laws are immutable)."""
     if scheme not in SCHEMES:
         raise ParameterError("scheme", f"unknown scheme {scheme!r}; choose from {', '.join(SCHEMES)}")
     check_swingup(gains, spec.physical)
     return SCHEMES[scheme](gains, spec)
 
 
+@functools.lru_cache(maxsize=512)
 def make_stabilizer(name: str, spec: DesignSpec) -> Controller:
-    """Stabiliser ``name`` with gains designed for ``spec`` (linearisation = LQR)."""
+    """Stabiliser ``name`` with gains designed for ``spec`` (linearisation = LQR; cached)."""
     if name not in STABILIZERS:
         raise ParameterError("stabilizer",
                              f"unknown stabilizer {name!r}; choose from {', '.join(STABILIZERS)}")
     return STABILIZERS[name](spec)
+
+
+register_swingup("explicit", lambda gains, spec: ExplicitSwingUp(gains, spec.physical), "pid-pbc")
+register_stabilizer("pid-pbc", _pid_pbc)
+register_stabilizer("lqr", _lqr)
 
 
 def build_scheme(scheme: str, stabilizer: str | None, swingup_gains: SwingUpGains,
@@ -113,8 +120,6 @@ def build_scheme(scheme: str, stabilizer: str | None, swingup_gains: SwingUpGain
 
 
 # --- implicit scheme (Fig. 6.8): implicit swing-up (6.15) + algebraic IDA-PBC (6.21) ---------------
-
-import functools  # noqa: E402
 
 from .controllers.ida_pbc import IDAPBC, IDAPBCGains  # noqa: E402
 from .controllers.implicit_swingup import ImplicitSwingUp  # noqa: E402

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
@@ -12,6 +12,7 @@ import numpy as np
 
 from ._math import wrap_angle
 from .coords import ExplicitState
+from .design.errors import DesignError
 from .design.swingup import check_swingup
 from .energy import mechanical_energy, new_energy
 from .loop import run_loop
@@ -24,7 +25,8 @@ from .scheme import FIXED_MODES, ControlScheme
 from .schemes import DesignSpec, build_scheme
 from .trajectory import Recorder, Trajectory
 
-__all__ = ["PLANTS", "THESIS_X0", "RunConfig", "RunResult", "SimulationError", "make_plant", "simulate"]
+__all__ = ["PLANTS", "THESIS_X0", "RunConfig", "RunResult", "SimulationError", "batch_key", "check_run",
+           "make_plant", "simulate", "simulate_batch"]
 
 
 class SimulationError(RuntimeError):
@@ -151,6 +153,38 @@ def with_energies(columns: dict[str, np.ndarray], scheme: ControlScheme,
     return cols
 
 
+def check_run(config: RunConfig) -> None:
+    """Conditions of the run that the design states (raise :class:`~cartpole_mj.design.errors.DesignError`).
+
+    Assumption 4.1: the swing-up cannot leave the hanging rest (``Ebar = -2 g l`` with zero rates), so
+    a run whose swing-up is active must not start there; also checks (4.11) for the gains. Every
+    engine calls this before a run (:func:`simulate`, :func:`simulate_batch`).
+    """
+    if config.mode != "stabilizer":
+        ph = config.design.physical
+        x0 = config.x0
+        check_swingup(config.swingup, ph, x0_energy=float(
+            new_energy(x0.theta, x0.theta_dot, x0.x_c_dot, ph.l, ph.g, config.swingup.kc)))
+
+
+def _result(config: RunConfig, columns: dict[str, np.ndarray], scheme: ControlScheme, wall: float,
+            why_invalid: str | None) -> RunResult:
+    """Trajectory and metrics of one finished run; raises :class:`SimulationError` if it is invalid."""
+    if why_invalid is None and not all(np.isfinite(columns[c]).all() for c in _STATE_COLUMNS):
+        why_invalid = "the state became non-finite: the run is invalid"
+    if why_invalid is not None:
+        raise SimulationError(why_invalid)
+    cols = with_energies(columns, scheme, config.design.physical, config.swingup.kc)
+    traj = Trajectory(cols, {"config": config.to_dict(), "wall_time_s": wall})
+    metrics = run_metrics(traj)
+    metrics["wall_time_s"] = wall
+    traj.meta["metrics"] = metrics
+    return RunResult(traj, metrics, scheme)
+
+
+_STATE_COLUMNS = ("theta", "x_c", "theta_dot", "x_c_dot")
+
+
 def simulate(config: RunConfig | None = None, plant: Plant | None = None,
              progress: Callable[[int, int], None] | None = None,
              recorder: Recorder | None = None, safety: SafetyEnvelope | bool | None = None) -> RunResult:
@@ -170,16 +204,19 @@ def simulate(config: RunConfig | None = None, plant: Plant | None = None,
         Run inside the safety envelope of the rig path (:mod:`cartpole_mj.safety`); ``True`` builds and
         arms one from the plant's limits. While nothing trips the rows are identical to a run without
         it; its summary goes to ``metrics["safety"]``.
+
+    Raises
+    ------
+    DesignError
+        The run violates a design condition (:func:`check_run`), before anything runs.
+    SimulationError
+        The plant became invalid (:func:`~cartpole_mj.plant.health.instability_message`).
     """
     config = config or RunConfig()
     if recorder is not None and not recorder.keep:
         raise ParameterError("recorder", "simulate() computes metrics from the kept rows; for a "
                              "streaming-only recorder (keep=False) call run_loop() directly")
-    if config.mode != "stabilizer":  # Assumption 4.1: the swing-up cannot leave the hanging rest
-        ph = config.design.physical
-        x0 = config.x0
-        check_swingup(config.swingup, ph, x0_energy=float(
-            new_energy(x0.theta, x0.theta_dot, x0.x_c_dot, ph.l, ph.g, config.swingup.kc)))
+    check_run(config)
     plant = plant or make_plant(config)
     scheme = make_scheme(config, plant)
     if safety is True:
@@ -193,13 +230,94 @@ def simulate(config: RunConfig | None = None, plant: Plant | None = None,
                    safety=safety)
     wall = time.perf_counter() - wall
     unstable = getattr(plant, "instability", None)
-    if unstable is not None and (why := unstable()) is not None:
-        raise SimulationError(why)
-    cols = with_energies(rec.columns(), scheme, config.design.physical, config.swingup.kc)
-    traj = Trajectory(cols, {"config": config.to_dict(), "wall_time_s": wall})
-    metrics = run_metrics(traj)
-    metrics["wall_time_s"] = wall
+    result = _result(config, rec.columns(), scheme, wall, unstable() if unstable is not None else None)
     if safety is not None:
-        metrics["safety"] = safety.summary()
-    traj.meta["metrics"] = metrics
-    return RunResult(traj, metrics, scheme)
+        result.metrics["safety"] = safety.summary()
+    return result
+
+
+def batch_key(config: RunConfig) -> tuple[float, int, int]:
+    """Runs that :func:`simulate_batch` can run together: same control period, substeps and periods."""
+    from .plant.mujoco_plant import substeps_for
+
+    n = round(config.duration / config.control_period)
+    return (config.control_period, substeps_for(config.control_period, config.plant_params.timestep), n)
+
+
+def simulate_batch(configs: Sequence[RunConfig],
+                   wrap: Callable[[Plant, list[int]], Plant] | None = None,
+                   nthread: int = 1) -> list[RunResult | Exception]:
+    """Run many MuJoCo configurations at once: :func:`simulate` on ``(B,)`` arrays.
+
+    The same loop, scheme, wrappers and checks as :func:`simulate`, evaluated on a
+    :class:`~cartpole_mj.plant.mujoco_batch.MuJoCoBatchPlant` with the per-run schemes stacked
+    (:meth:`ControlScheme.stacked`). Trajectories agree with :func:`simulate` of each configuration
+    to round-off (numpy's ``sin``/``mod`` against ``math``'s in the last bit; the physics is
+    bit-identical), ``tests/sweep/test_batch.py``.
+
+    Parameters
+    ----------
+    configs : sequence of RunConfig
+        MuJoCo runs of one :func:`batch_key`.
+    wrap : callable, optional
+        ``wrap(plant, runs)`` returns the batch plant wrapped for the configurations ``runs`` (indices
+        into ``configs`` of the runs that passed :func:`check_run`), e.g. with
+        :func:`~cartpole_mj.plant.sensing.wrap_plant` and per-run sensors, delays and impulses.
+    nthread : int
+        Threads of the MuJoCo batch.
+
+    Returns
+    -------
+    list
+        Per configuration, in order, its :class:`RunResult` or the exception that failed it (a
+        :class:`~cartpole_mj.design.errors.DesignError` before the run, a :class:`SimulationError`
+        after it): one failed run never stops the others.
+    """
+    from .integrator import CommandLimits
+    from .plant.mujoco_batch import MuJoCoBatchPlant
+    from .reference import StackedSchedule
+
+    configs = list(configs)
+    if not configs:
+        return []
+    if any(c.plant != "mujoco" for c in configs):
+        raise ValueError("simulate_batch runs the mujoco plant only")
+    keys = {batch_key(c) for c in configs}
+    if len(keys) != 1:
+        raise ValueError(f"simulate_batch needs one control period / substeps / duration, got {keys}")
+    out: list[RunResult | Exception | None] = [None] * len(configs)
+    schemes: dict[int, ControlScheme] = {}
+    for i, c in enumerate(configs):
+        try:
+            check_run(c)
+            p = c.plant_params
+            schemes[i] = build_scheme(c.scheme, c.stabilizer, c.swingup, c.selector, c.design,
+                                      c.control_period, CommandLimits(p.velocity_limit, p.acceleration_limit),
+                                      c.mode)
+        except (DesignError, ParameterError) as exc:
+            out[i] = exc
+    idx = list(schemes)
+    if idx:
+        run = [configs[i] for i in idx]
+        plant: Plant = MuJoCoBatchPlant([c.plant_params for c in run], run[0].control_period, nthread)
+        if wrap is not None:
+            plant = wrap(plant, idx)
+        stacked = ControlScheme.stacked([schemes[i] for i in idx], [c.design.physical.l for c in run])
+        x0 = ExplicitState(*(np.array([c.x0[j] for c in run]) for j in range(4)))
+        wall = time.perf_counter()
+        rec = run_loop(plant, stacked, x0, run[0].duration, StackedSchedule([c.x_ref for c in run]))
+        wall = (time.perf_counter() - wall) / len(run)
+        columns = rec.columns()
+        invalid = plant.instability()
+        final_mode = np.asarray(stacked.mode)
+        for j, i in enumerate(idx):
+            sc = schemes[i]
+            sc.mode = int(final_mode[j])
+            cols = {name: np.ascontiguousarray(col[:, j]) for name, col in columns.items()}
+            try:
+                out[i] = _result(configs[i], cols, sc, wall, invalid[j])
+            except SimulationError as exc:
+                out[i] = exc
+    return out  # type: ignore[return-value]
+
+

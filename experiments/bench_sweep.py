@@ -5,7 +5,7 @@ Prints, in one run on this machine (env-step = one physics step of one cart-pole
 included except for the floor)::
 
     (a) per-run loop     : simulate() + plant wrappers, one run after the other
-    (b) batch engine     : cartpole_mj.sweep.batch.run_batch, one thread, B runs at once
+    (b) batch engine     : cartpole_mj.sweep.runner.run_setups (simulate_batch), one thread, B runs
     (c) mj_step floor    : mujoco.mj_step(m, d, nstep=N) on one model, no controller
     parallel efficiency  : the same sweep on 1 and 2 local worker processes, T1 / (2 T2)
     dask vs local pool   : the same sweep on a local Dask cluster (scheduler + 2 worker processes)
@@ -30,9 +30,9 @@ from pathlib import Path
 import mujoco
 
 from cartpole_mj.plant.model import build_model
+from cartpole_mj.plant.mujoco_batch import make_batch
 from cartpole_mj.sweep import SweepSpec, parse_spec, run_sweep
-from cartpole_mj.sweep.batch import run_batch
-from cartpole_mj.sweep.runner import run_single
+from cartpole_mj.sweep.runner import BATCH_MIN, run_setups, run_single
 from cartpole_mj.sweep.spec import scenario_config
 
 
@@ -60,10 +60,9 @@ def bench_engines(batch: int, duration: float, n_loop: int) -> dict[str, float]:
     setups = _setups(batch, duration)
     steps = sum(round(s.config.duration / s.config.control_period) for s in setups)
     t0 = time.perf_counter()
-    run_batch(setups, nthread=1)
+    assert len(setups) >= BATCH_MIN
+    run_setups(setups, "batch", nthread=1)
     out["batch_steps_per_s"] = steps / (time.perf_counter() - t0)
-
-    from cartpole_mj.sweep.batch import make_batch
 
     models = [build_model(s.config.plant_params) for s in setups]
     b = make_batch(models, nthread=1)

@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from cartpole_mj.integrator import (
     STATUS_ACCEL_LIMIT,
@@ -13,7 +15,7 @@ from cartpole_mj.integrator import (
     STATUS_VELOCITY_LIMIT,
     CommandLimits,
     Integrator,
-    integrate_array,
+    integrate,
 )
 from cartpole_mj.params import ParameterError
 
@@ -54,16 +56,45 @@ def test_velocity_clip_reports_the_rate_actually_integrated() -> None:
     assert cmd == pytest.approx(0.9 + 0.5 * 0.1 * v)
 
 
-def test_array_path_equals_scalar_path() -> None:
+def test_float_fast_path_equals_the_definition() -> None:
+    """The float path of Integrator.step is checked against integrate(), the one definition."""
     rng = np.random.default_rng(4)
     n = 400
     v_bar = rng.uniform(-1.2, 1.2, n)
     v = np.concatenate([rng.normal(0, 20, n - 3), [np.nan, np.inf, -np.inf]])
-    v_arr, cmd_arr, nxt_arr, st_arr = integrate_array(np.clip(v_bar, -1, 1), v, 0.01, 1.0, 30.0)
+    v_arr, cmd_arr, nxt_arr, st_arr = integrate(np.clip(v_bar, -1, 1), v, 0.01, 1.0, 30.0)
     for i in range(n):
         it = Integrator(0.01, CommandLimits(1.0, 30.0), v_bar0=float(v_bar[i]))
         v_i, cmd_i, st_i = it.step(float(v[i]))
         assert (v_i, cmd_i, it.v_bar, st_i) == (v_arr[i], cmd_arr[i], nxt_arr[i], st_arr[i])
+
+
+@settings(max_examples=300, deadline=None)
+@given(vb=st.floats(-5, 5), v=st.floats(allow_nan=True, allow_infinity=True),
+       vmax=st.floats(1e-3, 4), amax=st.floats(1e-3, 500), period=st.sampled_from([1e-3, 0.01, 0.05]))
+def test_float_path_equals_definition_everywhere(vb: float, v: float, vmax: float, amax: float,
+                                                 period: float) -> None:
+    it = Integrator(period, CommandLimits(vmax, amax), v_bar0=vb)
+    start = it.v_bar
+    got = it.step(v)
+    want = integrate(np.array([start]), np.array([v]), period, vmax, amax)
+    assert got == (want[0][0], want[1][0], want[3][0]) and it.v_bar == want[2][0]
+
+
+def test_batch_integrator_with_per_run_limits_equals_single_runs() -> None:
+    """An Integrator over (B,) arrays (the batch engine's) with per-run limits."""
+    from cartpole_mj.stacking import stack
+
+    limits = [CommandLimits(1.0, 30.0), CommandLimits(3.0, 5.0), CommandLimits(0.5, 30.0)]
+    batch = Integrator(0.01, stack(limits), v_bar0=np.array([0.9, -2.9, 0.0]))
+    singles = [Integrator(0.01, lim, v_bar0=v0) for lim, v0 in zip(limits, (0.9, -2.9, 0.0), strict=True)]
+    rng = np.random.default_rng(1)
+    for _ in range(50):
+        v = rng.normal(0, 40, 3)
+        vb, cb, sb = batch.step(v)
+        for i, it in enumerate(singles):
+            assert it.step(float(v[i])) == (vb[i], cb[i], sb[i])
+            assert it.v_bar == batch.v_bar[i]
 
 
 def test_limits_are_validated() -> None:

@@ -10,15 +10,20 @@ from ..coords import ExplicitState
 from ..integrator import CommandLimits
 from ..params import ParameterError, PlantParams
 from .base import Measurement
+from .health import instability_message
 from .model import build_model
 
-__all__ = ["MuJoCoPlant", "substeps_for"]
+__all__ = ["BAD_STATE_WARNINGS", "MuJoCoPlant", "substeps_for"]
 
 _mj_step = mujoco.mj_step
 _new = tuple.__new__  # NamedTuple construction without the Python-level __new__ (hot path)
 
 # qpos / qvel layout fixed by models/cartpole.xml: slider first, hinge second
 _X, _TH = 0, 1
+
+BAD_STATE_WARNINGS = {"qpos": mujoco.mjtWarning.mjWARN_BADQPOS, "qvel": mujoco.mjtWarning.mjWARN_BADQVEL,
+                      "qacc": mujoco.mjtWarning.mjWARN_BADQACC}
+"""MuJoCo's warnings that it found NaN/Inf or huge values and reset the simulation."""
 
 
 def substeps_for(control_period: float, timestep: float) -> int:
@@ -60,6 +65,7 @@ class MuJoCoPlant:
         self.limits = CommandLimits(velocity=self.params.velocity_limit,
                                     acceleration=self.params.acceleration_limit)
         self._k = 0
+        self._extreme = 0.0  # largest |x_c| of the run (NaN once a state was not finite)
         # numpy views into MjData, made once: each `data.qpos` attribute access builds a new view
         d = self.data
         self._qpos, self._qvel, self._ctrl, self._force = d.qpos, d.qvel, d.ctrl, d.actuator_force
@@ -75,6 +81,7 @@ class MuJoCoPlant:
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
         self._k = 0
+        self._extreme = abs(x0.x_c)
         d.qpos[_X], d.qpos[_TH] = x0.x_c, x0.theta
         d.qvel[_X], d.qvel[_TH] = x0.x_c_dot, x0.theta_dot
         d.ctrl[0] = x0.x_c_dot
@@ -90,25 +97,27 @@ class MuJoCoPlant:
         self._k = k = self._k + 1
         x_c, theta = self._qpos.tolist()
         x_c_dot, theta_dot = self._qvel.tolist()
+        if not abs(x_c) <= self._extreme:  # rare: a new extreme, or NaN (sticky: NaN compares false)
+            self._extreme = abs(x_c) if x_c == x_c and self._extreme == self._extreme else math.nan
         # time as k * Ts (MuJoCo's d.time accumulates rounding error over many steps)
         return _new(Measurement, (k * self.control_period,
                                   _new(ExplicitState, (theta, x_c, theta_dot, x_c_dot)),
                                   self._force.item(0)))
 
-    def instability(self) -> str | None:
-        """MuJoCo's own report that it found NaN/Inf/huge values and reset the state (or None).
+    def kick(self, dtheta_dot: float) -> None:
+        """Add ``dtheta_dot`` to the pendulum's angular velocity (an impulsive disturbance)."""
+        self.data.qvel[_TH] += dtheta_dot
 
-        After such a reset the trajectory no longer belongs to the experiment; :func:`simulate` turns
-        this into an error instead of reporting numbers from a reset plant.
+    def instability(self) -> str | None:
+        """Why the run so far is invalid (:func:`~cartpole_mj.plant.health.instability_message`), or None.
+
+        MuJoCo's own report that it found NaN/Inf/huge values and reset the state, or the cart leaving
+        its joint range: after either the trajectory no longer belongs to the experiment, and
+        :func:`~cartpole_mj.simulate.simulate` turns this into an error instead of reporting numbers.
         """
-        names = {mujoco.mjtWarning.mjWARN_BADQPOS: "qpos", mujoco.mjtWarning.mjWARN_BADQVEL: "qvel",
-                 mujoco.mjtWarning.mjWARN_BADQACC: "qacc"}
-        hits = [f"{label} ({self.data.warning[int(w)].number}x)" for w, label in names.items()
-                if self.data.warning[int(w)].number > 0]
-        if not hits:
-            return None
-        return ("MuJoCo found NaN/Inf or huge values in " + ", ".join(hits)
-                + " and reset the simulation: the run is invalid (reduce the timestep or the initial state)")
+        w = self.data.warning
+        counts = {label: int(w[int(code)].number) for label, code in BAD_STATE_WARNINGS.items()}
+        return instability_message(counts, self._extreme, self.params.track_half_length)
 
     def close(self) -> None:
         """Nothing to release."""

@@ -1,9 +1,12 @@
 """Run the scenarios of one work unit (a chunk) and reduce each run to one row of metrics.
 
 A chunk is the unit of parallel work and of persistence: a worker process (local pool or Dask)
-receives a list of :class:`~cartpole_mj.sweep.spec.Scenario`, runs them with the batch engine
-(:mod:`cartpole_mj.sweep.batch`) or one :func:`~cartpole_mj.simulate.simulate` per run, and returns
-the rows. The chunks are fixed by the spec (``run_id // batch_size``), never by the number of
+receives a list of :class:`~cartpole_mj.sweep.spec.Scenario`, runs them together
+(:func:`~cartpole_mj.simulate.simulate_batch`: the one loop on ``(B,)`` arrays) or one
+:func:`~cartpole_mj.simulate.simulate` per run, and returns the rows. Both are the same loop, scheme,
+wrappers and checks; a run that fails (a design condition such as Assumption 4.1, MuJoCo instability,
+the cart leaving the track, a non-finite state) is a row with ``error`` set in either engine.
+The chunks are fixed by the spec (``run_id // batch_size``), never by the number of
 workers, so a result never depends on where or in which order it was computed.
 
 Row metrics (:data:`METRIC_COLUMNS`), on top of :func:`cartpole_mj.metrics.run_metrics`:
@@ -19,8 +22,8 @@ Row metrics (:data:`METRIC_COLUMNS`), on top of :func:`cartpole_mj.metrics.run_m
     Largest new energy (4.5) of the run, and whether it came within :data:`ORBIT_TOL` of the
     homoclinic level ``Ebar = 0`` (the swing-up's job, Fig. 4.6-4.7: friction can stall it below).
 ``error``
-    Empty, or the MuJoCo error that ended the run (then ``success`` is False, metrics NaN, counts -1):
-    a failed run is a result, not the end of the sweep.
+    Empty, or why the run failed (``"SimulationError: ..."``, ``"DesignError: ..."``; then ``success``
+    is False, metrics NaN, counts -1): a failed run is a result, not the end of the sweep.
 ``swingup_cert_violation`` / ``stabilizer_cert_violation``
     Fraction of control periods spent in swing-up (resp. stabiliser) mode over which the storage
     function grew, ``U_{k+1} - U_k > 1e-9 max(1, |U_k|)`` (resp. ``Hd``): on the frictionless SNF the
@@ -29,21 +32,26 @@ Row metrics (:data:`METRIC_COLUMNS`), on top of :func:`cartpole_mj.metrics.run_m
 
 from __future__ import annotations
 
+import functools
 import math
 from collections import defaultdict
 from typing import Any
 
+import mujoco
 import numpy as np
-from mujoco.batch import SimulationError
 
+from ..design.errors import DesignError
 from ..metrics import STABILIZED_THETA, STABILIZED_X, run_metrics
+from ..params import ParameterError
+from ..plant.base import Plant
 from ..plant.sensing import wrap_plant
 from ..selector import MODE_STABILIZE, MODE_SWINGUP
-from ..simulate import make_plant, simulate
+from ..simulate import SimulationError, batch_key, make_plant, simulate, simulate_batch
 from ..trajectory import Trajectory
 from .spec import RunSetup, Scenario, scenario_config
 
-__all__ = ["BATCH_MIN", "CERT_TOL", "METRIC_COLUMNS", "row_metrics", "run_chunk", "run_single"]
+__all__ = ["BATCH_MIN", "CERT_TOL", "METRIC_COLUMNS", "RUN_ERRORS", "row_metrics", "run_chunk", "run_setups",
+           "run_single"]
 
 BATCH_MIN = 16
 """Smallest group of runs the batch engine takes; smaller groups run one loop each."""
@@ -105,62 +113,93 @@ def row_metrics(traj: Trajectory, setup: RunSetup) -> dict[str, Any]:
     }
 
 
+def _wrap(setups: list[RunSetup], plant: Plant, runs: list[int] | None = None) -> Plant:
+    """``plant`` (one run, or a batch of ``setups[runs]``) with the setups' sensors, delay and kick."""
+    if runs is None:
+        (s,) = setups
+        return wrap_plant(plant, s.sensors, s.delay_s, s.impulse, s.seed)
+    sel = [setups[i] for i in runs]
+    return wrap_plant(plant, [s.sensors for s in sel], [s.delay_s for s in sel], [s.impulse for s in sel],
+                      [s.seed for s in sel])
+
+
 def run_single(setup: RunSetup) -> Trajectory:
     """One run through the ordinary loop: :func:`simulate` on the wrapped plant."""
     c = setup.config
-    plant = wrap_plant(make_plant(c), setup.sensors, setup.delay_s, setup.impulse, setup.seed)
+    plant = _wrap([setup], make_plant(c))
     try:
         return simulate(c, plant=plant).trajectory
     finally:
         plant.close()
 
 
+RUN_ERRORS = (SimulationError, DesignError, ParameterError, FloatingPointError, mujoco.FatalError)
+"""Errors that fail one run (recorded in its row) instead of the sweep."""
+
+
+def run_setups(setups: list[RunSetup], engine: str = "batch", nthread: int = 1
+               ) -> list[tuple[Trajectory | Exception, str]]:
+    """Run ``setups``; per setup, in order, ``(trajectory or the exception that failed it, engine)``.
+
+    ``engine="batch"`` runs MuJoCo setups of one :func:`~cartpole_mj.simulate.batch_key` together in
+    groups of at least :data:`BATCH_MIN`; the rest, SNF setups and ``engine="loop"`` run one by one.
+    """
+    out: list[tuple[Trajectory | Exception, str] | None] = [None] * len(setups)
+    if engine == "batch":
+        groups: dict[Any, list[int]] = defaultdict(list)
+        for i, st in enumerate(setups):
+            if st.config.plant == "mujoco":
+                groups[batch_key(st.config)].append(i)
+        for idx in groups.values():
+            if len(idx) < BATCH_MIN:
+                continue  # below this size one loop per run is faster (docs/results/sweeps.md)
+            group = [setups[i] for i in idx]
+            results = simulate_batch([s.config for s in group], functools.partial(_wrap, group), nthread)
+            for i, res in zip(idx, results, strict=True):
+                out[i] = (res if isinstance(res, Exception) else res.trajectory, "batch")
+    for i, st in enumerate(setups):
+        if out[i] is None:
+            try:
+                out[i] = (run_single(st), "loop")
+            except RUN_ERRORS as exc:
+                out[i] = (exc, "loop")
+    return out  # type: ignore[return-value]
+
+
 def run_chunk(scenarios: list[Scenario], engine: str = "batch", nthread: int = 1,
               trajectories: dict[int, Trajectory] | None = None) -> list[dict[str, Any]]:
     """Run ``scenarios`` and return one row each (scenario parameters + metrics), in order.
 
-    ``engine="batch"`` runs the MuJoCo scenarios of the chunk together, grouped by control period
-    and duration; SNF scenarios and ``engine="loop"`` use :func:`run_single`. ``trajectories``, if
-    given, receives the trajectory of every run by ``run_id`` (for .rrd export).
+    See :func:`run_setups` for the engines. ``trajectories``, if given, receives the trajectory of
+    every successful run by ``run_id`` (for .rrd export). A run that fails gives a row with ``error``
+    set and NaN metrics; the other runs are not affected.
     """
-    setups = [scenario_config(s.params, s.seed) for s in scenarios]
-    trajs: list[Trajectory | None] = [None] * len(setups)
-    engines = ["loop"] * len(setups)
-    if engine == "batch":
-        from .batch import batch_key, run_batch
-
-        groups: dict[Any, list[int]] = defaultdict(list)
-        for i, st in enumerate(setups):
-            if st.config.plant == "mujoco":
-                groups[batch_key(st)].append(i)
-        for idx in groups.values():
-            if len(idx) < BATCH_MIN:
-                continue  # below this size one loop per run is faster (docs/results/sweeps.md)
-            try:
-                done = run_batch([setups[i] for i in idx], nthread)
-            except SimulationError:
-                continue  # MuJoCo failed in some run: redo the group run by run, errors per row
-            for i, (traj, _) in zip(idx, done, strict=True):
-                trajs[i] = traj
-                engines[i] = "batch"
     rows = []
-    for i, (scen, st) in enumerate(zip(scenarios, setups, strict=True)):
-        row = scen.row()
-        row["stabilizer"] = st.config.stabilizer
+    setups: list[RunSetup | None] = []
+    errors: dict[int, Exception] = {}
+    for i, s in enumerate(scenarios):
         try:
-            traj = trajs[i] if trajs[i] is not None else run_single(st)
-        except (SimulationError, FloatingPointError) as exc:
-            # a failed run is a result (success False), not the end of the sweep
+            setups.append(scenario_config(s.params, s.seed))
+        except RUN_ERRORS as exc:  # validated at load; a run-level condition can still fail here
+            setups.append(None)
+            errors[i] = exc
+    ok = [i for i, st in enumerate(setups) if st is not None]
+    results = dict(zip(ok, run_setups([setups[i] for i in ok], engine, nthread), strict=True))  # type: ignore[misc]
+    for i, scen in enumerate(scenarios):
+        row = scen.row()
+        st = setups[i]
+        row["stabilizer"] = st.config.stabilizer if st is not None else scen.params.get("stabilizer")
+        traj, used = results.get(i, (errors.get(i), "loop"))
+        if isinstance(traj, Exception):
             row.update(_failed_metrics())
-            row["engine"] = engines[i]
-            row["error"] = f"{type(exc).__name__}: {exc}"
-            rows.append(row)
-            continue
-        if trajectories is not None:
-            trajectories[scen.run_id] = traj
-        row.update(row_metrics(traj, st))
-        row["engine"] = engines[i]
-        row["error"] = ""
+            row["engine"] = used
+            row["error"] = f"{type(traj).__name__}: {traj}"
+        else:
+            if trajectories is not None:
+                trajectories[scen.run_id] = traj
+            row.update(row_metrics(traj, st))  # type: ignore[arg-type]
+            row["engine"] = used
+            row["error"] = ""
         rows.append(row)
     return rows
 

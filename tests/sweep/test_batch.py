@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import pytest
 
-from cartpole_mj.sweep.batch import make_run_scheme, run_batch, stack
-from cartpole_mj.sweep.runner import run_single
+from cartpole_mj.simulate import simulate_batch
+from cartpole_mj.stacking import UnstackableError, stack
+from cartpole_mj.sweep.runner import _wrap, run_single
 from cartpole_mj.sweep.spec import parse_spec, scenario_config
 
 COLUMNS = ("t", "theta", "x_c", "theta_dot", "x_c_dot", "v", "v_bar", "force", "mode", "status",
@@ -18,10 +21,21 @@ def _setups(data: dict) -> list:
     return [scenario_config(s.params, s.seed) for s in spec.scenarios()]
 
 
+def run_batch(setups: list) -> list:
+    return simulate_batch([s.config for s in setups], functools.partial(_wrap, setups))
+
+
+def make_run_scheme(setup):
+    from cartpole_mj.simulate import make_plant, make_scheme
+
+    return make_scheme(setup.config, make_plant(setup.config))
+
+
 def _compare(setups: list) -> None:
     out = run_batch(setups)
     assert len(out) == len(setups)
-    for st, (tb, _) in zip(setups, out, strict=True):
+    for st, res in zip(setups, out, strict=True):
+        tb = res.trajectory
         ts = run_single(st)
         assert len(ts) == len(tb)
         for c in ("t", "mode", "status"):
@@ -70,5 +84,18 @@ def test_stack_keeps_equal_fields_scalar_and_stacks_the_rest() -> None:
     v, _ = st(x, np.zeros(3))
     for i, law in enumerate(laws):
         assert v[i] == law((3.0, 0.0, 0.5, 0.1), 0.0)[0]
-    with pytest.raises(TypeError):
+    with pytest.raises(UnstackableError):
         stack([laws[0], make_run_scheme(setups[0]).stabilizer])
+
+
+def test_batch_equals_loop_entering_leaving_and_saturating_with_per_run_gains() -> None:
+    """The valid runs of specs/failures.toml (each stabiliser, two designs each, kicks, limits)."""
+    from pathlib import Path
+
+    from cartpole_mj.sweep.spec import load_spec
+
+    spec = load_spec(Path(__file__).parent / "specs" / "failures.toml")
+    setups = [scenario_config(s.params, s.seed) for s in spec.scenarios()
+              if s.params["kv"] == 325.0 and s.params["theta0"] < 1.0]
+    assert len(setups) == 24
+    _compare(setups)

@@ -78,3 +78,17 @@ def test_unreachable_scheduler_is_a_usage_error(tmp_path: Path, capsys: pytest.C
                  f"tcp://127.0.0.1:{port}", "--no-progress"])
     assert code == 2
     assert "--scheduler" in capsys.readouterr().err
+
+
+def test_dask_gives_the_rows_of_the_local_run_failed_runs_included(cluster: str, tmp_path: Path) -> None:
+    from cartpole_mj.sweep import load_spec, run_sweep
+
+    from .test_engines import FAILURES, _assert_same_rows
+
+    spec = load_spec(FAILURES)
+    local = read_rows(run_sweep(spec, tmp_path / "local", workers=1, progress=False, quiet=True,
+                                maps=False).results)
+    dask = read_rows(run_sweep(spec, tmp_path / "dask", scheduler=cluster, progress=False, quiet=True,
+                               maps=False).results)
+    assert any(r["error"] for r in dask) and any(not r["error"] for r in dask)
+    _assert_same_rows(local, dask, exact=True)

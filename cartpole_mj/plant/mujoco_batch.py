@@ -1,0 +1,184 @@
+"""``B`` MuJoCo cart-poles stepped at once, as one :class:`~Plant` on ``(B,)`` arrays.
+
+:class:`MuJoCoBatchPlant` is the batch counterpart of :class:`~cartpole_mj.plant.mujoco_plant.MuJoCoPlant`:
+the same port (``reset``, ``step``, ``kick``, ``instability``), but every quantity is a ``(B,)`` array,
+one entry per run. The one control loop (:func:`cartpole_mj.loop.run_loop`), the plant wrappers
+(:mod:`cartpole_mj.plant.sensing`) and a stacked :class:`~cartpole_mj.scheme.ControlScheme` run on it
+unchanged. :class:`mujoco.batch.Batch` (one model per run via per-simulation model fields, a
+persistent thread pool) advances every simulation by ``Ts / timestep`` physics steps: bit-identical
+to one ``mj_step`` loop per run (MuJoCo's guarantee for ``Batch``).
+
+A run in which MuJoCo raises is frozen (not stepped again) and reported by :meth:`instability`; the
+other runs go on.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import fields
+from typing import Any
+
+import mujoco
+import numpy as np
+from mujoco.batch import MODEL_FIELDS, Batch, SimulationError
+
+from ..coords import ExplicitState
+from ..integrator import CommandLimits
+from ..params import PlantParams
+from ..stacking import stack
+from .base import Measurement
+from .health import instability_message
+from .model import build_model
+from .mujoco_plant import BAD_STATE_WARNINGS, substeps_for
+
+__all__ = ["MuJoCoBatchPlant", "cached_model", "make_batch"]
+
+_X, _TH = 0, 1  # qpos / qvel layout of models/cartpole.xml, as in mujoco_plant
+_NUMBER = 1  # Batch.warning[sim, warning] holds (lastinfo, number) as MjData.warning does
+
+
+@functools.lru_cache(maxsize=512)
+def cached_model(params: PlantParams) -> mujoco.MjModel:
+    """Compiled model of ``params`` (cached: repeats and controller grids share plants; read only)."""
+    return build_model(params)
+
+
+def _field(m: mujoco.MjModel, name: str) -> np.ndarray:
+    return np.asarray(getattr(m.opt, name[4:])) if name.startswith("opt.") else getattr(m, name)
+
+
+@functools.lru_cache(maxsize=1)
+def _parameter_fields() -> tuple[str, ...]:
+    """MjModel fields that :func:`build_model` changes when any :class:`PlantParams` value changes.
+
+    Found once by compiling the default model and one with every parameter perturbed.
+    """
+    a = build_model(PlantParams())
+    base = PlantParams()
+    perturbed = {f.name: getattr(base, f.name) * 1.1 + 0.01 for f in fields(PlantParams)}
+    perturbed["timestep"] = base.timestep * 0.5
+    b = build_model(PlantParams(**perturbed))
+    out = []
+    for name in sorted(MODEL_FIELDS):
+        try:
+            x, y = np.asarray(_field(a, name)), np.asarray(_field(b, name))
+        except AttributeError:
+            continue
+        if x.shape != y.shape:
+            raise RuntimeError(f"model field {name} changes shape with the parameters")
+        if not np.array_equal(x, y, equal_nan=True):
+            out.append(name)
+    return tuple(out)
+
+
+def make_batch(models: list[mujoco.MjModel], nthread: int = 1) -> Batch:
+    """A :class:`mujoco.batch.Batch` running simulation ``i`` on ``models[i]``.
+
+    The models come from one MJCF with different parameters: the fields that differ are given
+    per-simulation values copied from the compiled models (``Batch.expand``), which keeps one shared
+    model in cache and is bit-identical to stepping each compiled model on its own.
+    """
+    batch = Batch(models[0], nsim=len(models), nthread=nthread)
+    for name in _parameter_fields():
+        ref = np.asarray(_field(models[0], name))
+        values = [np.asarray(_field(m, name)) for m in models]
+        if all(np.array_equal(ref, v) for v in values[1:]):
+            continue
+        arr = batch.expand(name)
+        for i, v in enumerate(values):
+            arr[i] = v
+    return batch
+
+
+class MuJoCoBatchPlant:
+    """``len(params)`` MuJoCo cart-poles as one plant over ``(B,)`` arrays (see module docstring).
+
+    Parameters
+    ----------
+    params : list of PlantParams
+        One plant per run; all must have the same physics timestep.
+    control_period : float
+        ``Ts`` [s], a whole multiple of the timestep.
+    nthread : int
+        Threads of the batch (1: step in this thread).
+    """
+
+    def __init__(self, params: list[PlantParams], control_period: float, nthread: int = 1) -> None:
+        if not params:
+            raise ValueError("a batch plant needs at least one run")
+        steps = {substeps_for(control_period, p.timestep) for p in params}
+        if len(steps) != 1:
+            raise ValueError(f"runs of one batch need the same substeps per period, got {sorted(steps)}")
+        self.params = list(params)
+        self.batch_size = len(params)
+        self.control_period = control_period
+        (self.substeps,) = steps
+        self.batch = make_batch([cached_model(p) for p in params], nthread)
+        self.limits = stack([CommandLimits(p.velocity_limit, p.acceleration_limit) for p in params])
+        b = self.batch
+        self._qpos, self._qvel = b.bind("qpos"), b.bind("qvel")
+        self._ctrl, self._force = b.bind("ctrl"), b.bind("actuator_force")
+        self._track = np.array([p.track_half_length for p in params])
+        self._errors: list[str | None] = [None] * self.batch_size
+        self._alive: np.ndarray = np.ones(self.batch_size, dtype=bool)
+        self._ids: np.ndarray | None = None
+        self._extreme = np.zeros(self.batch_size)
+        self._k = 0
+
+    def _measure(self) -> Measurement:
+        q, w = self._qpos, self._qvel
+        x_c = q[:, _X].copy()
+        np.maximum(self._extreme, np.abs(x_c), out=self._extreme)  # NaN propagates: sticky
+        return Measurement(np.full(self.batch_size, self._k * self.control_period),
+                           ExplicitState(q[:, _TH].copy(), x_c, w[:, _TH].copy(), w[:, _X].copy()),
+                           self._force[:, 0].copy())
+
+    def reset(self, x0: ExplicitState) -> Measurement:
+        """Put every run in its state ``x0`` (``(B,)`` arrays) at ``t = 0`` and measure."""
+        b = self.batch
+        b.reset(stage=mujoco.mjtStage.mjSTAGE_NONE)
+        q, w = self._qpos, self._qvel
+        q[:, _X], q[:, _TH] = x0.x_c, x0.theta
+        w[:, _X], w[:, _TH] = x0.x_c_dot, x0.theta_dot
+        self._ctrl[:, 0] = x0.x_c_dot
+        self._errors = [None] * self.batch_size
+        self._alive[:] = True
+        self._ids = None
+        self._k = 0
+        self._extreme = np.abs(np.asarray(x0.x_c, dtype=float)) * np.ones(self.batch_size)
+        self._call(b.forward)
+        return self._measure()
+
+    def _call(self, fn: Any, **kwargs: Any) -> None:
+        try:
+            fn(ids=self._ids, **kwargs)
+        except SimulationError as exc:  # those runs keep their state; freeze them, go on with the rest
+            for i in np.asarray(exc.ids).tolist():
+                self._errors[i] = self.batch.error(i) or str(exc)
+                self._alive[i] = False
+            self._ids = np.flatnonzero(self._alive)
+
+    def step(self, v_bar: np.ndarray, v: np.ndarray) -> Measurement:
+        """Hold each run's command ``v_bar`` for one period (``v`` is unused: a real velocity loop)."""
+        self._ctrl[:, 0] = v_bar
+        if self._ids is None or self._ids.size:
+            self._call(self.batch.step, nstep=self.substeps)
+        self._k += 1
+        return self._measure()
+
+    def kick(self, dtheta_dot: np.ndarray) -> None:
+        """Add ``dtheta_dot`` (per run) to each pendulum's angular velocity."""
+        self._qvel[:, _TH] += dtheta_dot
+
+    def instability(self) -> list[str | None]:
+        """Per run: why it is invalid (:func:`~cartpole_mj.plant.health.instability_message`), or None."""
+        w = self.batch.warning
+        out = []
+        for i in range(self.batch_size):
+            counts = {label: int(w[i, int(code), _NUMBER]) for label, code in BAD_STATE_WARNINGS.items()}
+            out.append(instability_message(counts, float(self._extreme[i]), float(self._track[i]),
+                                           self._errors[i]))
+        return out
+
+    def close(self) -> None:
+        """Nothing to release (the batch's threads end with it)."""
