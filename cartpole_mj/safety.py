@@ -22,10 +22,12 @@ the plant. Motion needs an explicit :meth:`SafetyEnvelope.arm` first.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+
+from pydantic import model_validator
 
 from .integrator import STATUS_NONFINITE, CommandLimits
-from .params import ParameterError, PlantParams, require_nonnegative, require_positive
+from .params import ParameterError, PlantParams
+from .schema import Count, NonNeg, Positive, record
 
 __all__ = [
     "ARMED",
@@ -57,7 +59,7 @@ class PlantFault(RuntimeError):  # noqa: N818 - a fault of the plant, not of thi
     """
 
 
-@dataclass(frozen=True, slots=True)
+@record
 class SafetyConfig:
     """Limits of the envelope (see the module docstring).
 
@@ -77,37 +79,28 @@ class SafetyConfig:
     hold_periods : periods ``v_bar = 0`` is held after the ramp, before the plant is disabled.
     """
 
-    velocity: float
-    acceleration: float
-    track_half_length: float
-    control_period: float
-    soft_margin: float = 0.1
-    brake_lag: float = 0.01
-    stale_periods: int = 5
-    max_cart_speed: float | None = None
-    max_theta_rate: float = 50.0
-    max_cart_accel: float = 500.0
-    max_theta_accel: float = 2000.0
-    position_tolerance: float = 0.002
-    angle_tolerance: float = 0.01
-    velocity_tolerance: float = 0.2
-    rate_tolerance: float = 0.5
-    hold_periods: int = 10
+    velocity: Positive
+    acceleration: Positive
+    track_half_length: Positive
+    control_period: Positive
+    soft_margin: Positive = 0.1
+    brake_lag: NonNeg = 0.01
+    stale_periods: Count = 5
+    max_cart_speed: Positive | None = None
+    max_theta_rate: Positive = 50.0
+    max_cart_accel: Positive = 500.0
+    max_theta_accel: Positive = 2000.0
+    position_tolerance: NonNeg = 0.002
+    angle_tolerance: NonNeg = 0.01
+    velocity_tolerance: NonNeg = 0.2
+    rate_tolerance: NonNeg = 0.5
+    hold_periods: Count = 10
 
-    def __post_init__(self) -> None:
-        require_positive(self, "velocity", "acceleration", "track_half_length", "control_period",
-                         "soft_margin", "max_theta_rate", "max_cart_accel", "max_theta_accel")
-        require_nonnegative(self, "brake_lag", "position_tolerance", "angle_tolerance",
-                            "velocity_tolerance", "rate_tolerance")
+    @model_validator(mode="after")
+    def _margin(self) -> SafetyConfig:
         if self.soft_margin >= self.track_half_length:
             raise ParameterError("soft_margin", f"must be < track_half_length {self.track_half_length}")
-        if self.max_cart_speed is not None and not (math.isfinite(self.max_cart_speed)
-                                                    and self.max_cart_speed > 0):
-            raise ParameterError("max_cart_speed", f"must be > 0, got {self.max_cart_speed!r}")
-        for name in ("stale_periods", "hold_periods"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ParameterError(name, f"must be an integer >= 1, got {value!r}")
+        return self
 
     @classmethod
     def for_plant(cls, params: PlantParams, control_period: float, **changes: float) -> SafetyConfig:

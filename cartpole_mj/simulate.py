@@ -20,7 +20,8 @@ from .params import ParameterError, Physical, PlantParams, SelectorThresholds, S
 from .plant.base import Plant
 from .reference import Schedule
 from .safety import SafetyConfig, SafetyEnvelope
-from .scheme import FIXED_MODES, ControlScheme
+from .schema import MAX_DURATION, PLANT_KINDS, check_run  # noqa: F401 - MAX_DURATION re-exported
+from .scheme import ControlScheme
 from .schemes import DesignSpec, build_scheme
 from .trajectory import Recorder, Trajectory
 
@@ -34,9 +35,7 @@ class SimulationError(RuntimeError):
 THESIS_X0 = ExplicitState(math.pi, 0.0, math.pi / 180.0, 0.0)
 """Initial state of Section 4.3.6: hanging, ``theta_dot(0) = pi/180`` (Assumption 4.1)."""
 
-PLANTS = ("mujoco", "snf")
-MAX_DURATION = 3600.0
-"""Longest run [s] (a 1-kHz hour is 3.6 M rows, about 0.5 GB of trajectory)."""
+PLANTS = PLANT_KINDS
 
 
 @dataclass(frozen=True)
@@ -63,34 +62,9 @@ class RunConfig:
     x_ref: Schedule = field(default_factory=Schedule)
 
     def __post_init__(self) -> None:
-        if self.plant not in PLANTS:
-            raise ParameterError("plant", f"must be one of {', '.join(PLANTS)}, got {self.plant!r}")
-        if self.mode not in FIXED_MODES:
-            raise ParameterError("mode", f"must be one of {', '.join(FIXED_MODES)}, got {self.mode!r}")
-        if not (math.isfinite(self.duration) and 0 < self.duration <= MAX_DURATION):
-            raise ParameterError("duration", f"must be in (0, {MAX_DURATION:g}] s, got {self.duration!r}")
-        if not (math.isfinite(self.control_period) and 1e-5 <= self.control_period <= 0.1):
-            raise ParameterError("control_period", f"must be in [1e-05, 0.1] s, got {self.control_period!r}")
-        if len(self.x0) != 4 or not all(math.isfinite(float(c)) for c in self.x0):
-            raise ParameterError("x0", f"must be 4 finite numbers, got {self.x0!r}")
-        object.__setattr__(self, "x0", ExplicitState(*(float(c) for c in self.x0)))
-        p = self.plant_params
-        for name, value, bound in (("theta0", self.x0.theta, 100.0), ("theta_dot0", self.x0.theta_dot, 100.0),
-                                   ("x_c0", self.x0.x_c, p.track_half_length),
-                                   ("x_c_dot0", self.x0.x_c_dot, p.velocity_limit)):
-            if not abs(value) < bound:
-                raise ParameterError(name, f"must satisfy |{name}| < {bound:g}, got {value!r}")
-        if not (math.isfinite(self.R) and 1e-6 <= self.R <= 1e6):
-            raise ParameterError("R", f"must be in [1e-06, 1e+06], got {self.R!r}")
-        if len(self.Q) != 4 or not all(math.isfinite(q) and 0 <= q <= 1e6 for q in self.Q):
-            raise ParameterError("Q", f"must be 4 numbers in [0, 1e+06], got {self.Q!r}")
-        if self.plant == "mujoco":
-            from .plant.mujoco_plant import substeps_for
-
-            substeps_for(self.control_period, self.plant_params.timestep)  # a whole multiple
-        if self.x_ref.max_abs() >= self.plant_params.track_half_length:
-            raise ParameterError("x_ref", "the reference must stay strictly inside the track "
-                                 f"(|x_c*| < {self.plant_params.track_half_length} m)")
+        # every rule (ranges, names, control period vs timestep, duration vs period, x0 inside the
+        # limits, reference inside the track) is in cartpole_mj.schema, written once
+        object.__setattr__(self, "x0", ExplicitState(*check_run(self)))
 
     @property
     def design(self) -> DesignSpec:

@@ -24,13 +24,13 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from ..coords import ExplicitState
 from ..params import ParameterError
+from ..schema import VELOCITY_MODES, Impulse, SensorSpec, delay_periods
 from .base import Measurement, Plant
 
 __all__ = [
@@ -50,88 +50,6 @@ __all__ = [
 
 NOISE_BLOCK = 1024
 """Noise samples are drawn in blocks of this many control periods (same stream in every engine)."""
-VELOCITY_MODES = ("auto", "true", "difference")
-
-
-def _check_nonneg(name: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise ParameterError(name, f"must be a finite number, got {value!r}")
-    if value < 0:
-        raise ParameterError(name, f"must be >= 0, got {value!r}")
-    return float(value)
-
-
-@dataclass(frozen=True, slots=True)
-class SensorSpec:
-    """What the sensors do to the state before the controller sees it.
-
-    Attributes
-    ----------
-    noise_theta : standard deviation of additive Gaussian noise on the angle [rad].
-    noise_x : standard deviation of additive Gaussian noise on the cart position [m].
-    counts_theta : encoder counts per revolution of the pendulum (0 = no quantisation).
-    counts_x : encoder counts per metre of cart travel (0 = no quantisation).
-    velocity : ``true`` (exact velocities), ``difference`` (backward difference of the measured
-        positions + first-order filter) or ``auto`` (``difference`` as soon as any position is not
-        exact, else ``true``).
-    velocity_filter_hz : cut-off ``fc`` of the velocity filter [Hz].
-    """
-
-    noise_theta: float = 0.0
-    noise_x: float = 0.0
-    counts_theta: float = 0.0
-    counts_x: float = 0.0
-    velocity: str = "auto"
-    velocity_filter_hz: float = 50.0
-
-    def __post_init__(self) -> None:
-        for name in ("noise_theta", "noise_x", "counts_theta", "counts_x"):
-            _check_nonneg(name, getattr(self, name))
-        if _check_nonneg("velocity_filter_hz", self.velocity_filter_hz) <= 0:
-            raise ParameterError("velocity_filter_hz", "must be > 0")
-        if self.velocity not in VELOCITY_MODES:
-            raise ParameterError("velocity", f"must be one of {', '.join(VELOCITY_MODES)}, "
-                                 f"got {self.velocity!r}")
-
-    @property
-    def positions_exact(self) -> bool:
-        """No noise and no quantisation on either position."""
-        return not (self.noise_theta or self.noise_x or self.counts_theta or self.counts_x)
-
-    @property
-    def differentiates(self) -> bool:
-        """Whether velocities are estimated from the measured positions."""
-        if self.velocity == "auto":
-            return not self.positions_exact
-        return self.velocity == "difference"
-
-    @property
-    def ideal(self) -> bool:
-        """The sensors return the exact state."""
-        return self.positions_exact and not self.differentiates
-
-    @property
-    def resolution_theta(self) -> float:
-        """Angle quantum ``2 pi / counts_theta`` [rad] (0 = exact)."""
-        return 2.0 * math.pi / self.counts_theta if self.counts_theta else 0.0
-
-    @property
-    def resolution_x(self) -> float:
-        """Position quantum ``1 / counts_x`` [m] (0 = exact)."""
-        return 1.0 / self.counts_x if self.counts_x else 0.0
-
-
-@dataclass(frozen=True, slots=True)
-class Impulse:
-    """Impulsive disturbance: at ``t >= time`` [s] the pendulum rate jumps by ``dtheta_dot`` [rad/s]."""
-
-    time: float
-    dtheta_dot: float
-
-    def __post_init__(self) -> None:
-        _check_nonneg("impulse_time", self.time)
-        if not (isinstance(self.dtheta_dot, int | float) and math.isfinite(self.dtheta_dot)):
-            raise ParameterError("impulse_dtheta_dot", f"must be finite, got {self.dtheta_dot!r}")
 
 
 def quantize(x: Any, resolution: float) -> Any:
@@ -149,13 +67,10 @@ def lowpass_gain(cutoff_hz: float, period: float) -> float:
 
 
 def delay_steps(delay_s: float, control_period: float) -> int:
-    """Number of control periods in ``delay_s``; it must be a whole multiple of the period."""
-    delay_s = _check_nonneg("delay_ms", delay_s)
-    n = round(delay_s / control_period)
-    if abs(n * control_period - delay_s) > 1e-9 * max(1.0, delay_s):
-        raise ParameterError("delay_ms", f"{delay_s * 1e3:g} ms is not a whole multiple of the control "
-                             f"period {control_period * 1e3:g} ms")
-    return n
+    """Number of control periods in ``delay_s``; it must be a whole multiple of the period
+    (:func:`cartpole_mj.schema.delay_periods`, errors name ``delay_ms``)."""
+    ms = delay_s * 1e3 if isinstance(delay_s, int | float) and not isinstance(delay_s, bool) else delay_s
+    return delay_periods(ms, control_period)
 
 
 class NoiseStream:

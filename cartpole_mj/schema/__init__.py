@@ -1,0 +1,84 @@
+"""One validation schema for every input of cartpole-mj, built on pydantic v2.
+
+A range, a type or a cross-field rule is written once, here, and applies everywhere a value can come
+from: the library (:class:`PlantParams`, :class:`~cartpole_mj.simulate.RunConfig`...), the CLI options,
+the experiment configs (:mod:`cartpole_mj.experiment_config`), the sweep specs
+(:mod:`cartpole_mj.sweep.spec`) and the plant file (:mod:`.plant_file`).
+
+* :mod:`.core` - :class:`ParameterError`, the field constraint :class:`Range` and the float type
+  :func:`Num`, the :func:`record` dataclass decorator, the error translator.
+* :mod:`.params` - the parameter records (plant, nominal pendulum, gains, selector, sensors,
+  impulse) and the run rules (:func:`check_run`: control period a multiple of the timestep,
+  duration of at least one period, initial state inside the limits, reference inside the track).
+* :mod:`.documents` - the TOML document models: experiment configs and sweep specs.
+* :mod:`.plant_file` - the plant file: ``[plant]`` with the :class:`PlantParams` fields.
+
+Why pydantic and not msgspec: both are well kept and fast, but pydantic gives what validation of
+hand-written files needs and msgspec does not: (1) errors located at the field (``loc`` paths such
+as ``variants[1].plant.r1``) with our own messages (``PydanticCustomError``), (2) cross-field rules as
+model validators next to the fields (``theta_exit > theta_enter``, the control period a whole
+multiple of the timestep), which msgspec leaves to ``__post_init__`` code, and (3) strict types that
+fit TOML (ints accepted as floats, booleans and strings never taken for numbers, NaN/inf refused),
+on dataclasses that stay ordinary frozen dataclasses for the rest of the code.
+"""
+
+from .core import Doc, Num, ParameterError, Range, Size, Str, located, parameter_error, record, whole_multiple
+from .params import (
+    MAX_DURATION,
+    PLANT_KINDS,
+    RUN_MODES,
+    THESIS_G,
+    THESIS_L,
+    THESIS_R1,
+    VELOCITY_MODES,
+    Count,
+    Finite,
+    Impulse,
+    NonNeg,
+    Physical,
+    PIDPBCGains,
+    PlantParams,
+    Positive,
+    SelectorThresholds,
+    SensorSpec,
+    SwingUpGains,
+    check_run,
+    delay_periods,
+    field_names,
+    field_unit,
+)
+
+__all__ = [
+    "MAX_DURATION",
+    "PLANT_KINDS",
+    "RUN_MODES",
+    "THESIS_G",
+    "THESIS_L",
+    "THESIS_R1",
+    "VELOCITY_MODES",
+    "Count",
+    "Doc",
+    "Finite",
+    "Impulse",
+    "NonNeg",
+    "Num",
+    "PIDPBCGains",
+    "ParameterError",
+    "Physical",
+    "PlantParams",
+    "Positive",
+    "Range",
+    "SelectorThresholds",
+    "SensorSpec",
+    "Size",
+    "Str",
+    "SwingUpGains",
+    "check_run",
+    "delay_periods",
+    "field_names",
+    "field_unit",
+    "located",
+    "parameter_error",
+    "record",
+    "whole_multiple",
+]

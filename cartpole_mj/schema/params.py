@@ -1,0 +1,350 @@
+"""The parameter records and the run rules: every range and cross-field rule, written once.
+
+Thesis symbols (EQUATIONS.md section 2 and Table 4.3 / 6.1):
+
+* ``l`` pendulum length [m], ``g`` gravity [m/s^2], ``r1`` joint viscous friction per unit pendulum
+  mass as it enters the SNF (4.2), so that ``theta_ddot`` is damped by ``r1 / l^2``.
+* Swing-up gains ``kc, kE, kx, KV, K_Delta, ky`` and target energy ``Ebar*``.
+
+Each field is declared once with its type, range, unit and meaning (:func:`~.core.Num`); the CLI, the
+experiment configs, the sweep specs and the plant file all build these records, so they all apply
+the same rules. Adding a plant parameter is one line in :class:`PlantParams` (sweeps, experiment
+configs and the plant file pick it up from the field list).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import fields
+from typing import Annotated, Any, Literal
+
+from pydantic import Strict, model_validator
+
+from .core import Num, ParameterError, Range, Size, record, whole_multiple
+
+__all__ = [
+    "MAX_DURATION",
+    "PLANT_KINDS",
+    "RUN_MODES",
+    "THESIS_G",
+    "THESIS_L",
+    "THESIS_R1",
+    "VELOCITY_MODES",
+    "Count",
+    "Finite",
+    "Impulse",
+    "NonNeg",
+    "PIDPBCGains",
+    "Physical",
+    "PlantParams",
+    "Positive",
+    "SelectorThresholds",
+    "SensorSpec",
+    "SwingUpGains",
+    "check_run",
+    "delay_periods",
+    "field_names",
+    "field_unit",
+]
+
+THESIS_L = 0.484
+"""Pendulum length of the thesis rig, Table 4.1 [m]."""
+THESIS_G = 9.81
+"""Gravitational acceleration, Table 4.1 [m/s^2]."""
+THESIS_R1 = 0.0276
+"""Joint viscous friction of the thesis rig, Table 4.1 (per unit pendulum mass, see EQUATIONS.md 2)."""
+
+PLANT_KINDS = ("mujoco", "snf")
+RUN_MODES = ("full", "swingup", "stabilizer")
+VELOCITY_MODES = ("auto", "true", "difference")
+MAX_DURATION = 3600.0
+"""Longest run [s] (a 1-kHz hour is 3.6 M rows, about 0.5 GB of trajectory)."""
+MAX_DELAY_MS = 10_000.0
+"""Longest actuation delay of a run [ms]."""
+
+# the quantities shared by several records: one declaration each
+Finite = Num()
+NonNeg = Num(Range(0.0))
+Positive = Num(Range(0.0, lo_open=True))
+Length = Num(Range(1e-2, 1e2), unit="m", doc="pendulum length")
+Gravity = Num(Range(0.1, 100.0), unit="m/s^2", doc="gravitational acceleration")
+JointFriction = Num(Range(0.0, 10.0), unit="m^2/s",
+                    doc="joint viscous friction per unit pendulum mass, SNF (4.2)")
+Count = Annotated[int, Strict(), Range(1)]
+
+
+def field_names(cls: type) -> tuple[str, ...]:
+    """The field names of a record, in declaration order."""
+    return tuple(f.name for f in fields(cls))
+
+
+def field_unit(cls: type, name: str) -> tuple[str, str]:
+    """``(unit, description)`` of a field (from its :func:`~.core.Num` declaration)."""
+    info = cls.__pydantic_fields__[name]  # type: ignore[attr-defined]
+    extra = info.json_schema_extra if isinstance(info.json_schema_extra, dict) else {}
+    return str(extra.get("unit", "")), info.description or ""
+
+
+@record
+class Physical:
+    """The nominal pendulum the controllers are designed for (the SNF (4.2)).
+
+    Controllers and design code only ever see these three numbers: masses, rail friction and the
+    inner loop do not appear in the SNF. The plant may differ from them (model mismatch).
+    """
+
+    l: Length = THESIS_L
+    g: Gravity = THESIS_G
+    r1: JointFriction = THESIS_R1
+
+
+@record
+class PlantParams:
+    """Physical parameters of the MuJoCo plant (and the defaults of the rig emulator).
+
+    Attributes
+    ----------
+    m_c, m_p : cart mass and pendulum (tip) mass [kg]. The thesis gives none; defaults 1.0 / 0.2 kg.
+    l, g : pendulum length [m] and gravity [m/s^2] of the *plant*.
+    r1 : joint friction per unit pendulum mass; the hinge damping is ``m_p * r1`` [N m s/rad].
+    r2 : rail viscous damping [N s/m] (4.1); absent from the SNF.
+    kv : velocity-actuator gain [N s/m]; force = kv (v_bar - x_c_dot), clipped to ``force_limit``.
+         The cart's effective mass is ``m_c + m_p sin(theta)^2`` (the point-mass pendulum adds none
+         when vertical), so the inner loop's time constant lies between ``m_c / kv`` and
+         ``(m_c + m_p) / kv`` (quoted as *the* time constant: the slower bound).
+    velocity_limit : velocity-command range [m/s] (actuator ctrlrange).
+    acceleration_limit : bound on the virtual input ``v`` the loop integrates [m/s^2].
+    force_limit : motor force limit [N] (actuator forcerange).
+    track_half_length : the slider's joint range is ``[-track_half_length, +track_half_length]`` [m].
+    timestep : physics timestep [s].
+
+    The ranges are physically sensible bounds: beyond them MuJoCo or the design numerics break
+    down, and a rig command limit of 1e300 would be no limit at all.
+    """
+
+    m_c: Num(Range(1e-3, 1e3), unit="kg", doc="cart mass") = 1.0
+    m_p: Num(Range(1e-3, 1e3), unit="kg", doc="pendulum (tip) mass") = 0.2
+    l: Length = THESIS_L
+    g: Gravity = THESIS_G
+    r1: JointFriction = THESIS_R1
+    r2: Num(Range(0.0, 1e4), unit="N s/m", doc="rail viscous damping (4.1)") = 0.0
+    kv: Num(Range(1e-3, 1e7), unit="N s/m", doc="velocity-loop gain") = 325.0
+    velocity_limit: Num(Range(1e-3, 20.0), unit="m/s", doc="velocity command range") = 3.0
+    acceleration_limit: Num(Range(1e-3, 500.0), unit="m/s^2", doc="bound on the virtual input v") = 30.0
+    force_limit: Num(Range(1e-3, 1e5), unit="N", doc="motor force limit") = 60.0
+    track_half_length: Num(Range(1e-2, 20.0), unit="m", doc="end stops at +-track_half_length") = 1.0
+    timestep: Num(Range(1e-5, 0.05), unit="s", doc="physics timestep") = 0.001
+
+    @property
+    def inner_loop_time_constant(self) -> float:
+        """``(m_c + m_p) / kv`` [s]: slowest time constant of the velocity loop (pendulum horizontal)."""
+        return (self.m_c + self.m_p) / self.kv
+
+    @property
+    def inner_loop_bandwidth_hz(self) -> float:
+        """-3 dB bandwidth of the first-order velocity loop, ``kv / (2 pi (m_c + m_p))`` [Hz]."""
+        return 1.0 / (2.0 * math.pi * self.inner_loop_time_constant)
+
+    def nominal(self) -> Physical:
+        """The SNF parameters this plant corresponds to."""
+        return Physical(l=self.l, g=self.g, r1=self.r1)
+
+
+@record
+class SwingUpGains:
+    """Swing-up gains, Table 4.3 = Table 6.1, and the target energy ``Ebar*`` (4.7)/(6.10).
+
+    ``kx`` is ``k_phi``, ``KV`` is ``K_Omega`` and ``K_Delta`` is ``K_nabla`` of the implicit law (6.15).
+    ``d_min`` is the smallest ``|D|`` the law divides by (section 6 of EQUATIONS.md): closer to the
+    singularity of (4.11) the denominator is clamped and the event is flagged.
+    """
+
+    kc: Num(Range(-1e6, 1e6), Range(1.0, lo_open=True, note=" for a positive-definite Ebar (4.5)")) = 2.0
+    kE: Num(Range(-1e6, 1e6), Range(0.0, lo_open=True)) = 1.0
+    kx: Num(Range(-1e6, 1e6), Range(0.0, lo_open=True)) = 100.0
+    KV: Num(Range(-1e6, 1e6), Range(0.0, lo_open=True)) = 20.0
+    K_Delta: Num(Range(-1e6, 1e6), Range(0.0)) = 0.0
+    ky: Num(Range(-1e6, 1e6), Range(0.0)) = 4.0
+    Ebar_star: Num(Range(-1e6, 1e6), Range(0.0, note=" (the target energy is non-negative, (4.7))"),
+                   unit="J/kg", doc="target energy Ebar*") = 1.44
+    d_min: Num(Range(-1e6, 1e6), Range(0.0, lo_open=True)) = 0.5
+
+
+@record
+class SelectorThresholds:
+    """Selector gates of Section 4.5 / Fig. 4.12 (EQUATIONS.md section 10).
+
+    Enter the stabiliser when ``|theta| <= theta_enter`` (wrapped), ``|theta_dot| <= theta_dot_enter``,
+    ``|x_c - x_c*| <= x_enter`` and ``|x_c_dot| <= x_dot_enter``; leave it when ``|theta| >= theta_exit``.
+    """
+
+    theta_enter: Num(Range(0.0, lo_open=True), unit="rad") = math.radians(5.0)
+    theta_exit: Num(Range(0.0, math.pi, lo_open=True), unit="rad") = math.radians(30.0)
+    theta_dot_enter: Num(Range(0.0, lo_open=True), unit="rad/s") = 0.4
+    x_enter: Num(Range(0.0, lo_open=True), unit="m") = 0.1
+    x_dot_enter: Num(Range(0.0, lo_open=True), unit="m/s") = 0.2
+
+    @model_validator(mode="after")
+    def _hysteresis(self) -> SelectorThresholds:
+        if self.theta_exit <= self.theta_enter:
+            raise ParameterError("theta_exit", f"must exceed theta_enter {self.theta_enter!r} (hysteresis)")
+        return self
+
+
+@record
+class PIDPBCGains:
+    """PID-PBC gains (4.20), Table 4.4: ``KP, KI, KD, ke, ka, ku``."""
+
+    KP: Finite
+    KI: Finite
+    KD: Finite
+    ke: Finite = 1.0
+    ka: Finite = 1.0
+    ku: Finite = -2.6356
+
+
+@record
+class SensorSpec:
+    """What the sensors do to the state before the controller sees it.
+
+    Attributes
+    ----------
+    noise_theta : standard deviation of additive Gaussian noise on the angle [rad].
+    noise_x : standard deviation of additive Gaussian noise on the cart position [m].
+    counts_theta : encoder counts per revolution of the pendulum (0 = no quantisation).
+    counts_x : encoder counts per metre of cart travel (0 = no quantisation).
+    velocity : ``true`` (exact velocities), ``difference`` (backward difference of the measured
+        positions + first-order filter) or ``auto`` (``difference`` as soon as any position is not
+        exact, else ``true``).
+    velocity_filter_hz : cut-off ``fc`` of the velocity filter [Hz].
+    """
+
+    noise_theta: Num(Range(0.0), unit="rad") = 0.0
+    noise_x: Num(Range(0.0), unit="m") = 0.0
+    counts_theta: Num(Range(0.0), unit="1/rev") = 0.0
+    counts_x: Num(Range(0.0), unit="1/m") = 0.0
+    velocity: Literal["auto", "true", "difference"] = "auto"
+    velocity_filter_hz: Num(Range(0.0, lo_open=True), unit="Hz") = 50.0
+
+    @property
+    def positions_exact(self) -> bool:
+        """No noise and no quantisation on either position."""
+        return not (self.noise_theta or self.noise_x or self.counts_theta or self.counts_x)
+
+    @property
+    def differentiates(self) -> bool:
+        """Whether velocities are estimated from the measured positions."""
+        if self.velocity == "auto":
+            return not self.positions_exact
+        return self.velocity == "difference"
+
+    @property
+    def ideal(self) -> bool:
+        """The sensors return the exact state."""
+        return self.positions_exact and not self.differentiates
+
+    @property
+    def resolution_theta(self) -> float:
+        """Angle quantum ``2 pi / counts_theta`` [rad] (0 = exact)."""
+        return 2.0 * math.pi / self.counts_theta if self.counts_theta else 0.0
+
+    @property
+    def resolution_x(self) -> float:
+        """Position quantum ``1 / counts_x`` [m] (0 = exact)."""
+        return 1.0 / self.counts_x if self.counts_x else 0.0
+
+
+@record(error_prefix="impulse_")
+class Impulse:
+    """Impulsive disturbance: at ``t >= time`` [s] the pendulum rate jumps by ``dtheta_dot`` [rad/s]."""
+
+    time: Num(Range(0.0), unit="s")
+    dtheta_dot: Num(unit="rad/s")
+
+
+def delay_periods(delay_ms: Any, control_period: float) -> int:
+    """Control periods in an actuation delay of ``delay_ms`` milliseconds (a whole number of them).
+
+    Errors name ``delay_ms`` and quote the value in ms, as the user gave it.
+    """
+    if isinstance(delay_ms, bool) or not isinstance(delay_ms, int | float) or not math.isfinite(delay_ms):
+        raise ParameterError("delay_ms", f"must be a finite number of ms, got {delay_ms!r}")
+    if not 0.0 <= delay_ms <= MAX_DELAY_MS:
+        raise ParameterError("delay_ms", f"must be in [0, {MAX_DELAY_MS:g}] ms, got {delay_ms!r}")
+    n = whole_multiple(delay_ms * 1e-3, control_period)
+    if n is None:
+        raise ParameterError("delay_ms", f"{delay_ms:g} ms is not a whole multiple of the control "
+                             f"period {control_period * 1e3:g} ms")
+    return n
+
+
+# --- RunConfig ------------------------------------------------------------------------------------
+
+@record
+class _RunRules:
+    """The rules of :class:`cartpole_mj.simulate.RunConfig` (built by :func:`check_run`)."""
+
+    plant: Literal["mujoco", "snf"]
+    mode: Literal["full", "swingup", "stabilizer"]
+    scheme: str
+    stabilizer: str | None
+    duration: Num(Range(0.0, MAX_DURATION, lo_open=True), unit="s")
+    control_period: Num(Range(1e-5, 0.1), unit="s")
+    theta0: Num(Range(-100.0, 100.0, lo_open=True, hi_open=True), unit="rad")
+    x_c0: Finite
+    theta_dot0: Num(Range(-100.0, 100.0, lo_open=True, hi_open=True), unit="rad/s")
+    x_c_dot0: Finite
+    Q: Annotated[tuple[NonNeg, ...], Size(4)]
+    R: Num(Range(1e-6, 1e6))
+    timestep: float
+    track_half_length: float
+    velocity_limit: float
+    x_ref_max: float
+
+    @model_validator(mode="after")
+    def _cross(self) -> _RunRules:
+        from ..schemes import SCHEMES, STABILIZERS  # registries: names are known at run time only
+
+        if self.scheme not in SCHEMES:
+            raise ParameterError("scheme", f"unknown scheme {self.scheme!r}; choose from "
+                                 f"{', '.join(SCHEMES)}")
+        if self.stabilizer is not None and self.stabilizer not in STABILIZERS:
+            raise ParameterError("stabilizer", f"unknown stabilizer {self.stabilizer!r}; choose from "
+                                 f"{', '.join(STABILIZERS)}")
+        if self.duration < self.control_period * (1.0 - 1e-9):
+            raise ParameterError("duration", f"must be at least one control period "
+                                 f"({self.control_period:g} s), got {self.duration!r}")
+        if self.plant == "mujoco" and whole_multiple(self.control_period, self.timestep) is None:
+            raise ParameterError("control_period", f"{self.control_period!r} s is not a whole multiple of "
+                                 f"the physics timestep {self.timestep!r} s")
+        if not abs(self.x_c0) < self.track_half_length:
+            raise ParameterError("x_c0", f"must be inside the track, |x_c0| < {self.track_half_length:g} m "
+                                 f"(track_half_length), got {self.x_c0!r}")
+        if not abs(self.x_c_dot0) < self.velocity_limit:
+            raise ParameterError("x_c_dot0", f"must satisfy |x_c_dot0| < {self.velocity_limit:g} m/s "
+                                 f"(velocity_limit), got {self.x_c_dot0!r}")
+        if not self.x_ref_max < self.track_half_length:
+            raise ParameterError("x_ref", "the reference must stay strictly inside the track "
+                                 f"(|x_c*| < {self.track_half_length:g} m)")
+        return self
+
+
+def check_run(config: Any) -> tuple[float, float, float, float]:
+    """Validate a :class:`~cartpole_mj.simulate.RunConfig`; returns its initial state as floats.
+
+    Field names in errors are the RunConfig's (``duration``, ``x_ref``...) and ``theta0 / x_c0 /
+    theta_dot0 / x_c_dot0`` for the entries of ``x0``.
+    """
+    x0 = tuple(config.x0)
+    if len(x0) != 4:
+        raise ParameterError("x0", f"must be 4 numbers (theta, x_c, theta_dot, x_c_dot), got {x0!r}")
+    p = config.plant_params
+    if not isinstance(p, PlantParams):
+        raise ParameterError("plant_params", f"must be a PlantParams, got {type(p).__name__}")
+    rules = _RunRules(plant=config.plant, mode=config.mode, scheme=config.scheme,
+                      stabilizer=config.stabilizer, duration=config.duration,
+                      control_period=config.control_period, theta0=x0[0], x_c0=x0[1], theta_dot0=x0[2],
+                      x_c_dot0=x0[3], Q=tuple(config.Q), R=config.R, timestep=p.timestep,
+                      track_half_length=p.track_half_length, velocity_limit=p.velocity_limit,
+                      x_ref_max=float(config.x_ref.max_abs()))
+    return rules.theta0, rules.x_c0, rules.theta_dot0, rules.x_c_dot0
