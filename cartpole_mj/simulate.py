@@ -64,7 +64,9 @@ class RunConfig:
     def __post_init__(self) -> None:
         # every rule (ranges, names, control period vs timestep, duration vs period, x0 inside the
         # limits, reference inside the track) is in cartpole_mj.schema, written once
-        object.__setattr__(self, "x0", ExplicitState(*check_run(self)))
+        x0, q = check_run(self)
+        object.__setattr__(self, "x0", ExplicitState(*x0))
+        object.__setattr__(self, "Q", q)
 
     @property
     def design(self) -> DesignSpec:

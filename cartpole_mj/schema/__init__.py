@@ -47,6 +47,7 @@ from .params import (
     field_names,
     field_unit,
 )
+from .plant_file import PlantFileError, load_plant_file, read_toml, save_plant_file
 
 __all__ = [
     "MAX_DURATION",
@@ -65,6 +66,7 @@ __all__ = [
     "PIDPBCGains",
     "ParameterError",
     "Physical",
+    "PlantFileError",
     "PlantParams",
     "Positive",
     "Range",
@@ -77,8 +79,11 @@ __all__ = [
     "delay_periods",
     "field_names",
     "field_unit",
+    "load_plant_file",
     "located",
     "parameter_error",
+    "read_toml",
     "record",
+    "save_plant_file",
     "whole_multiple",
 ]

@@ -100,11 +100,13 @@ class Size:
     """An array of exactly ``n`` entries (``Annotated[tuple[float, ...], Size(4)]``)."""
 
     n: int
+    what: str = "numbers"
 
     def check(self, x: Any) -> Any:
         """Pass ``x`` through or raise the located pydantic error."""
         if len(x) != self.n:
-            raise PydanticCustomError("size", "must be {n} numbers, got {got}", {"n": self.n, "got": len(x)})
+            raise PydanticCustomError("size", "must be {n} {what}, got {got}",
+                                      {"n": self.n, "what": self.what, "got": len(x)})
         return x
 
     def __get_pydantic_core_schema__(self, source: Any, handler: GetCoreSchemaHandler) -> Any:
@@ -165,8 +167,14 @@ class Doc(pydantic.BaseModel):
             allowed = cls.allowed_keys()
             for key in data:
                 if key not in allowed:
-                    raise ParameterError(str(key), f"unknown key; allowed: {', '.join(sorted(allowed))}")
+                    raise ParameterError(*cls.unknown_key(str(key)))
         return data
+
+    @classmethod
+    def unknown_key(cls, key: str) -> tuple[str, str]:
+        """Where and what to report for an unknown ``key`` (the key, and the allowed keys; tables of
+        many keys override it)."""
+        return key, f"unknown key; allowed: {', '.join(sorted(cls.allowed_keys()))}"
 
     @classmethod
     def allowed_keys(cls) -> tuple[str, ...]:
@@ -212,7 +220,8 @@ _MESSAGES: dict[str, Callable[[dict[str, Any]], str]] = {
     "tuple_type": lambda e: f"must be an array, {_got(e)}",
     "literal_error": lambda e: "must be one of " + e["ctx"]["expected"].replace(" or ", ", ").replace(
         "'", "") + f", got {e.get('input')!r}",
-    "too_short": lambda e: f"must have at least {e['ctx']['min_length']} entries, got "
+    "too_short": lambda e: "must not be empty" if e["ctx"]["min_length"] == 1 else
+                           f"must have at least {e['ctx']['min_length']} entries, got "
                            f"{e['ctx']['actual_length']}",
     "too_long": lambda e: f"must have at most {e['ctx']['max_length']} entries, got "
                           f"{e['ctx']['actual_length']}",

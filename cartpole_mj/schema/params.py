@@ -270,7 +270,7 @@ def delay_periods(delay_ms: Any, control_period: float) -> int:
     if isinstance(delay_ms, bool) or not isinstance(delay_ms, int | float) or not math.isfinite(delay_ms):
         raise ParameterError("delay_ms", f"must be a finite number of ms, got {delay_ms!r}")
     if not 0.0 <= delay_ms <= MAX_DELAY_MS:
-        raise ParameterError("delay_ms", f"must be in [0, {MAX_DELAY_MS:g}] ms, got {delay_ms!r}")
+        raise ParameterError("delay_ms", f"must be in [0, {MAX_DELAY_MS:g}] ms, got {delay_ms:g} ms")
     n = whole_multiple(delay_ms * 1e-3, control_period)
     if n is None:
         raise ParameterError("delay_ms", f"{delay_ms:g} ms is not a whole multiple of the control "
@@ -294,7 +294,7 @@ class _RunRules:
     x_c0: Finite
     theta_dot0: Num(Range(-100.0, 100.0, lo_open=True, hi_open=True), unit="rad/s")
     x_c_dot0: Finite
-    Q: Annotated[tuple[NonNeg, ...], Size(4)]
+    Q: Annotated[tuple[NonNeg, ...], Strict(False), Size(4)]
     R: Num(Range(1e-6, 1e6))
     timestep: float
     track_half_length: float
@@ -329,8 +329,8 @@ class _RunRules:
         return self
 
 
-def check_run(config: Any) -> tuple[float, float, float, float]:
-    """Validate a :class:`~cartpole_mj.simulate.RunConfig`; returns its initial state as floats.
+def check_run(config: Any) -> tuple[tuple[float, float, float, float], tuple[float, ...]]:
+    """Validate a :class:`~cartpole_mj.simulate.RunConfig`; returns its ``x0`` and ``Q`` as float tuples.
 
     Field names in errors are the RunConfig's (``duration``, ``x_ref``...) and ``theta0 / x_c0 /
     theta_dot0 / x_c_dot0`` for the entries of ``x0``.
@@ -347,4 +347,4 @@ def check_run(config: Any) -> tuple[float, float, float, float]:
                       x_c_dot0=x0[3], Q=tuple(config.Q), R=config.R, timestep=p.timestep,
                       track_half_length=p.track_half_length, velocity_limit=p.velocity_limit,
                       x_ref_max=float(config.x_ref.max_abs()))
-    return rules.theta0, rules.x_c0, rules.theta_dot0, rules.x_c_dot0
+    return (rules.theta0, rules.x_c0, rules.theta_dot0, rules.x_c_dot0), rules.Q

@@ -13,6 +13,8 @@ File layout (every section optional but ``[sweep]``)::
 
     [base]                  # fixed values of any parameter key
     duration = 10.0
+    plant_file = "rig.toml" # optional: plant keys from a plant file (relative to this spec);
+                            # keys given here, in [grid] or in [sample] win over the file
 
     [grid]                  # full factorial over these lists
     r1 = [0.0, 0.0276]
@@ -30,8 +32,12 @@ Parameter keys (:data:`PARAMETERS`): every :class:`~cartpole_mj.params.PlantPara
 the sensing keys of :class:`~cartpole_mj.plant.sensing.SensorSpec`, ``delay_ms``,
 ``impulse_time / impulse_dtheta_dot``, and ``duration / control_period / x_ref``.
 
-Every error is a :class:`SpecError` naming the file and the key (``smoke.toml: grid.m_p: ...``).
-The expansion is deterministic: same file, same scenarios, same seeds.
+Every error is a :class:`SpecError` naming the file and the key (``smoke.toml: grid.m_p: ...``);
+the file's shape is checked by :class:`cartpole_mj.schema.documents.SpecDoc`, each scenario by the
+records of :mod:`cartpole_mj.schema`. The expansion is deterministic: same file, same scenarios,
+same seeds. It is lazy (:meth:`SweepSpec.iter_scenarios`), and a spec of more than
+:data:`MAX_RUNS` runs (:meth:`SweepSpec.count`, computed without expanding) is refused unless the
+caller raises the cap (``cartpole-mj sweep --max-runs N``).
 """
 
 from __future__ import annotations
@@ -39,21 +45,25 @@ from __future__ import annotations
 import functools
 import itertools
 import math
-import re
-import tomllib
+from collections import ChainMap
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from pydantic import ValidationError
 
 from ..params import ParameterError, Physical, PlantParams, SelectorThresholds, SwingUpGains
-from ..plant.sensing import VELOCITY_MODES, Impulse, SensorSpec, delay_steps
+from ..plant.sensing import Impulse, SensorSpec
 from ..reference import parse_schedule
+from ..schema import delay_periods, load_plant_file, located, parameter_error, read_toml
+from ..schema.documents import ENGINES, SpecDoc
 from ..simulate import THESIS_X0, RunConfig
 
 __all__ = [
     "ENGINES",
+    "MAX_RUNS",
     "PARAMETERS",
     "Scenario",
     "SpecError",
@@ -63,19 +73,21 @@ __all__ = [
     "scenario_config",
 ]
 
-ENGINES = ("batch", "loop")
+MAX_RUNS = 1_000_000
+"""Largest sweep :func:`load_spec` / :func:`parse_spec` accept by default (``--max-runs`` raises it)."""
 
 _PLANT_KEYS = tuple(f.name for f in fields(PlantParams))
 _SWINGUP_KEYS = tuple(f.name for f in fields(SwingUpGains))
 _SELECTOR_KEYS = tuple(f.name for f in fields(SelectorThresholds))
 _SENSOR_KEYS = tuple(f.name for f in fields(SensorSpec))
-_STRING_KEYS = ("scheme", "stabilizer", "mode", "plant", "x_ref", "velocity")
+_DRAW_BLOCK = 4096
+"""Random sample points are drawn (and redrawn) in blocks of this many: bounded memory."""
 
 
 def _defaults() -> dict[str, Any]:
     out: dict[str, Any] = {}
     out.update({k: getattr(PlantParams(), k) for k in _PLANT_KEYS})
-    out.update({"nominal_l": None, "nominal_g": None, "nominal_r1": None})
+    out.update({f"nominal_{f.name}": None for f in fields(Physical)})
     out.update({k: getattr(SwingUpGains(), k) for k in _SWINGUP_KEYS})
     out.update({k: getattr(SelectorThresholds(), k) for k in _SELECTOR_KEYS})
     out.update({"scheme": "explicit", "stabilizer": "", "mode": "full", "plant": "mujoco"})
@@ -90,10 +102,6 @@ def _defaults() -> dict[str, Any]:
 PARAMETERS: dict[str, Any] = _defaults()
 """Every parameter key a spec may set, with its default (``None``: follow the base plant)."""
 
-_SWEEP_KEYS = {"name", "seed", "repeats", "batch_size", "engine", "maps", "facet", "rrd_runs"}
-_SECTIONS = {"sweep", "base", "grid", "sample"}
-_DISTRIBUTIONS = {"uniform", "loguniform", "normal", "choice"}
-
 
 class SpecError(ParameterError):
     """A spec file is invalid; ``field`` is ``"<file>: <section>.<key>"``."""
@@ -106,12 +114,15 @@ class SpecError(ParameterError):
 
 @dataclass(frozen=True)
 class Scenario:
-    """One run of a sweep: its index, noise seed, work unit and the full parameter set."""
+    """One run of a sweep: its index, noise seed, work unit and the full parameter set.
+
+    ``params`` is a read-only view: the point's own values over the sweep's shared base values.
+    """
 
     run_id: int
     seed: int
     chunk: int
-    params: dict[str, Any]
+    params: Mapping[str, Any]
 
     def row(self) -> dict[str, Any]:
         """Flat record (``run_id, seed, chunk`` + every parameter) for the scenario table."""
@@ -139,15 +150,69 @@ class SweepSpec:
     rrd_runs: tuple[int, ...] = ()
     raw: dict[str, Any] = field(default_factory=dict, repr=False)
     facet: str | None = None
+    plant_file: str | None = None
+    """The ``[base] plant_file`` as written; its values are in ``base`` (explicit keys win)."""
+    plant_file_keys: tuple[str, ...] = ()
+    """The plant keys whose base value came from the plant file."""
 
     @property
     def swept(self) -> tuple[str, ...]:
         """Keys that vary across scenarios (grid, then sample)."""
         return tuple(self.grid) + tuple(self.sample)
 
+    def count(self) -> int:
+        """Number of runs (grid points x sample points x repeats), computed without expanding."""
+        return math.prod(len(v) for v in self.grid.values()) * max(self.sample_n, 1) * self.repeats
+
+    def size_text(self) -> str:
+        """How the count arises, e.g. ``grid 1000 x 1000 x 1000, sample.n 1, repeats 1``."""
+        axes = " x ".join(str(len(v)) for v in self.grid.values()) or "1"
+        return f"grid {axes}, sample.n {max(self.sample_n, 1)}, repeats {self.repeats}"
+
+    def check_size(self, max_runs: int = MAX_RUNS) -> int:
+        """The run count; :class:`SpecError` (one line: the count, the cap, the option) above ``max_runs``."""
+        n = self.count()
+        if n > max_runs:
+            raise SpecError(self.source, "sweep", f"expands to {n:,} runs ({self.size_text()}), above the "
+                            f"cap of {max_runs:,} runs; raise it with cartpole-mj sweep --max-runs {n}")
+        return n
+
+    def iter_scenarios(self, validate: bool = True) -> Iterator[Scenario]:
+        """The scenarios (grid x samples x repeats, every seed resolved), generated one at a time.
+
+        With ``validate`` each distinct parameter point is checked (:func:`scenario_config` and the
+        design conditions) as it is generated; errors are :class:`SpecError` naming the key.
+        """
+        base = dict(PARAMETERS)
+        base.update(self.base)
+        # the design stays the base plant's unless a nominal_* key says otherwise
+        for k in ("l", "g", "r1"):
+            if base[f"nominal_{k}"] is None:
+                base[f"nominal_{k}"] = base[k]
+        keys = list(self.grid)
+        run_id = 0
+        for combo in itertools.product(*(self.grid[k] for k in keys)):
+            for point in _draw(self):
+                own = dict(zip(keys, combo, strict=True))
+                own.update(point)
+                params = ChainMap(own, base)
+                for r in range(self.repeats):
+                    scen = Scenario(run_id, _run_seed(self.seed, run_id), run_id // self.batch_size, params)
+                    if validate and r == 0:  # repeats share the parameters
+                        _validate(self, scen)
+                    yield scen
+                    run_id += 1
+
     def scenarios(self) -> list[Scenario]:
-        """The expanded, validated scenario list (grid x samples x repeats), every seed resolved."""
-        return _expand(self)
+        """The expanded, validated scenario list (see :meth:`iter_scenarios`)."""
+        return list(self.iter_scenarios())
+
+    def validate_all(self) -> int:
+        """Check every scenario (streaming: nothing is kept); returns the run count."""
+        n = 0
+        for _ in self.iter_scenarios():
+            n += 1
+        return n
 
     def shrink(self, per_axis: int = 2, duration: float | None = None,
                sample_n: int | None = None) -> SweepSpec:
@@ -165,241 +230,92 @@ class SweepSpec:
             base["duration"] = float(duration)
         return SweepSpec(self.source, self.name, self.seed, 1, self.batch_size, self.engine, base,
                          grid, min(self.sample_n, sample_n if sample_n is not None else self.sample_n),
-                         self.sample, self.maps, (), self.raw, self.facet)
+                         self.sample, self.maps, (), self.raw, self.facet, self.plant_file,
+                         self.plant_file_keys)
 
 
-def _err(spec_source: str, key: str, message: str) -> SpecError:
-    return SpecError(spec_source, key, message)
+def parse_spec(data: dict[str, Any], source: str = "<spec>", root: str | Path | None = None,
+               max_runs: int = MAX_RUNS) -> SweepSpec:
+    """Validate the parsed TOML ``data`` (``source`` names the file in error messages).
 
-
-def _value(source: str, where: str, key: str, value: Any) -> Any:
-    """Type-check one parameter value (numbers to float, strings stay strings)."""
-    if key in _STRING_KEYS:
-        if not isinstance(value, str):
-            raise _err(source, where, f"must be a string, got {value!r}")
-        if key == "velocity" and value not in VELOCITY_MODES:
-            raise _err(source, where, f"must be one of {', '.join(VELOCITY_MODES)}, got {value!r}")
-        return value
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise _err(source, where, f"must be a number, got {value!r}")
-    if not math.isfinite(value):
-        raise _err(source, where, f"must be finite, got {value!r}")
-    return float(value)
-
-
-def _int(source: str, where: str, value: Any, minimum: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-        raise _err(source, where, f"must be an integer >= {minimum}, got {value!r}")
-    return value
-
-
-def _check_key(source: str, section: str, key: str) -> None:
-    if key not in PARAMETERS:
-        close = [p for p in PARAMETERS if p.lower().startswith(key[:3].lower())][:4]
-        hint = f" (did you mean {', '.join(close)}?)" if close else ""
-        raise _err(source, f"{section}.{key}", f"unknown parameter{hint}")
-
-
-def parse_spec(data: dict[str, Any], source: str = "<spec>") -> SweepSpec:
-    """Validate the parsed TOML ``data`` (``source`` names the file in error messages)."""
-    for section in data:
-        if section not in _SECTIONS:
-            raise _err(source, section, f"unknown section; expected {', '.join(sorted(_SECTIONS))}")
-    if "sweep" not in data or not isinstance(data["sweep"], dict):
-        raise _err(source, "sweep", "missing [sweep] section")
-    sw = data["sweep"]
-    for key in sw:
-        if key not in _SWEEP_KEYS:
-            raise _err(source, f"sweep.{key}", f"unknown key; expected {', '.join(sorted(_SWEEP_KEYS))}")
-    name = sw.get("name", Path(source).stem)
-    if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]*", name) or ".." in name:
-        raise _err(source, "sweep.name", "must be a plain name (letters, digits, '_', '-', '.'; it names "
-                   f"the output folder sweeps/<name>), got {name!r}")
-    seed = _int(source, "sweep.seed", sw.get("seed", 0), 0)
-    repeats = _int(source, "sweep.repeats", sw.get("repeats", 1), 1)
-    batch_size = _int(source, "sweep.batch_size", sw.get("batch_size", 16), 1)
-    engine = sw.get("engine", "batch")
-    if engine not in ENGINES:
-        raise _err(source, "sweep.engine", f"must be one of {', '.join(ENGINES)}, got {engine!r}")
-
-    seen: dict[str, str] = {}
-
-    def claim(section: str, key: str) -> None:
-        _check_key(source, section, key)
-        if key in seen:
-            raise _err(source, f"{section}.{key}", f"also set in [{seen[key]}]")
-        seen[key] = section
-
-    base_raw = data.get("base", {})
-    if not isinstance(base_raw, dict):
-        raise _err(source, "base", "must be a table")
-    base = {}
-    for key, value in base_raw.items():
-        claim("base", key)
-        base[key] = _value(source, f"base.{key}", key, value)
-
-    grid_raw = data.get("grid", {})
-    if not isinstance(grid_raw, dict):
-        raise _err(source, "grid", "must be a table")
-    grid: dict[str, list[Any]] = {}
-    for key, values in grid_raw.items():
-        claim("grid", key)
-        if not isinstance(values, list) or not values:
-            raise _err(source, f"grid.{key}", f"must be a non-empty list, got {values!r}")
-        grid[key] = [_value(source, f"grid.{key}[{i}]", key, v) for i, v in enumerate(values)]
-        if len(set(grid[key])) != len(grid[key]):
-            raise _err(source, f"grid.{key}", "has repeated values")
-
-    sample_raw = data.get("sample", {})
-    if not isinstance(sample_raw, dict):
-        raise _err(source, "sample", "must be a table")
-    sample_n = 0
-    sample: dict[str, dict[str, Any]] = {}
-    for key, dist in sample_raw.items():
-        if key == "n":
-            sample_n = _int(source, "sample.n", dist, 1)
-            continue
-        claim("sample", key)
-        sample[key] = _distribution(source, key, dist)
-    if sample and not sample_n:
-        raise _err(source, "sample.n", "missing: how many random points to draw")
-    if sample_n and not sample:
-        raise _err(source, "sample", "n is given but no parameter distribution")
-
-    swept = tuple(grid) + tuple(sample)
-    facet = sw.get("facet")
-    maps = _maps(source, sw.get("maps"), tuple(k for k in swept if k != facet))
-    rrd = sw.get("rrd_runs", [])
-    if not isinstance(rrd, list):
-        raise _err(source, "sweep.rrd_runs", f"must be a list of run ids, got {rrd!r}")
-    rrd_runs = tuple(_int(source, f"sweep.rrd_runs[{i}]", r, 0) for i, r in enumerate(rrd))
-    if facet is not None and (facet not in grid or any(facet in m for m in maps)):
-        raise _err(source, "sweep.facet", f"must be a grid key not used by the maps, got {facet!r}")
-    return SweepSpec(source, name, seed, repeats, batch_size, engine, base, grid, sample_n, sample,
-                     maps, rrd_runs, data, facet)
-
-
-def _distribution(source: str, key: str, dist: Any) -> dict[str, Any]:
-    where = f"sample.{key}"
-    if not isinstance(dist, dict) or len(dist) != 1:
-        raise _err(source, where, "must be a table with one of uniform, loguniform, normal, choice")
-    (kind, args), = dist.items()
-    if kind not in _DISTRIBUTIONS:
-        raise _err(source, where, f"unknown distribution {kind!r}; expected "
-                   f"{', '.join(sorted(_DISTRIBUTIONS))}")
-    if not isinstance(args, list) or not args:
-        raise _err(source, f"{where}.{kind}", f"must be a non-empty list, got {args!r}")
-    values = [_value(source, f"{where}.{kind}[{i}]", key, v) for i, v in enumerate(args)]
-    if kind != "choice":
-        if len(values) != 2 or any(isinstance(v, str) for v in values):
-            raise _err(source, f"{where}.{kind}", "needs two numbers")
-        a, b = values
-        if kind in ("uniform", "loguniform") and not a < b:
-            raise _err(source, f"{where}.{kind}", f"needs low < high, got {values!r}")
-        if kind == "loguniform" and a <= 0:
-            raise _err(source, f"{where}.{kind}", "needs low > 0")
-        if kind == "normal" and b < 0:
-            raise _err(source, f"{where}.{kind}", "needs sigma >= 0")
-    return {"kind": kind, "args": values}
-
-
-def _maps(source: str, raw: Any, swept: tuple[str, ...]) -> tuple[tuple[str, str], ...]:
-    if raw is None:
-        return ((swept[0], swept[1]),) if len(swept) >= 2 else ()
-    if not isinstance(raw, list):
-        raise _err(source, "sweep.maps", "must be a list of [x, y] key pairs")
-    out = []
-    for i, pair in enumerate(raw):
-        if not (isinstance(pair, list) and len(pair) == 2 and all(isinstance(p, str) for p in pair)):
-            raise _err(source, f"sweep.maps[{i}]", f"must be a pair of key names, got {pair!r}")
-        for p in pair:
-            if p not in swept:
-                raise _err(source, f"sweep.maps[{i}]", f"{p!r} is not a swept key ({', '.join(swept)})")
-        if pair[0] == pair[1]:
-            raise _err(source, f"sweep.maps[{i}]", "needs two different keys")
-        out.append((pair[0], pair[1]))
-    return tuple(out)
-
-
-def load_spec(path: str | Path) -> SweepSpec:
-    """Read and validate a TOML sweep spec."""
-    path = Path(path)
+    ``root`` is the directory a ``[base] plant_file`` is relative to (default: the current one).
+    The run count is checked against ``max_runs`` before anything is expanded.
+    """
     try:
-        text = path.read_text(encoding="utf-8")
-    except UnicodeDecodeError as exc:
-        raise SpecError(str(path), "file", "not UTF-8 text") from exc
-    except OSError as exc:
-        raise SpecError(str(path), "file", f"cannot read: {exc.strerror or exc}") from exc
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise SpecError(str(path), "syntax", str(exc)) from exc
-    spec = parse_spec(data, path.name)
-    spec.scenarios()  # validate every scenario before anything runs
+        doc = SpecDoc.validate(data)
+    except ValidationError as exc:
+        err = parameter_error(exc)
+        raise SpecError(source, err.field, err.message) from None
+    except ParameterError as exc:
+        raise SpecError(source, exc.field, exc.message) from None
+    sw = doc.sweep
+    base = dict(doc.base)
+    file_keys: tuple[str, ...] = ()
+    if doc.plant_file is not None:
+        path = Path(root or ".") / doc.plant_file
+        plant = load_plant_file(path)  # errors name the plant file and its key
+        file_keys = tuple(k for k in _PLANT_KEYS if k not in base)
+        base = {**{k: getattr(plant, k) for k in file_keys}, **base}
+    sample = {k: {"kind": d.kind, "args": d.args} for k, d in doc.sample.items()}
+    spec = SweepSpec(source, sw.name or Path(source).stem, sw.seed, sw.repeats, sw.batch_size, sw.engine,
+                     base, doc.grid, doc.sample_n, sample, doc.maps, tuple(sw.rrd_runs), data, sw.facet,
+                     doc.plant_file, file_keys)
+    spec.check_size(max_runs)
     return spec
 
 
-def _draw(spec: SweepSpec) -> list[dict[str, Any]]:
-    """``sample_n`` random points; key order is the file's, each key from its own child seed."""
+def load_spec(path: str | Path, max_runs: int = MAX_RUNS) -> SweepSpec:
+    """Read and validate a TOML sweep spec, every scenario included (streaming, nothing is kept).
+
+    A spec of more than ``max_runs`` runs is refused before anything is expanded.
+    """
+    path = Path(path)
+    spec = parse_spec(read_toml(path, SpecError, path.name), path.name, path.parent, max_runs)
+    spec.validate_all()  # validate every scenario before anything runs
+    return spec
+
+
+def _draw(spec: SweepSpec) -> Iterator[dict[str, Any]]:
+    """The ``sample_n`` random points, generated in blocks (bounded memory); key order is the
+    file's, each key from its own child seed (the same numbers as drawing all at once)."""
     if not spec.sample_n:
-        return [{}]
-    points: list[dict[str, Any]] = [{} for _ in range(spec.sample_n)]
+        yield {}
+        return
     root = np.random.SeedSequence([spec.seed, 0x5A3F])
-    for child, (key, dist) in zip(root.spawn(len(spec.sample)), spec.sample.items(), strict=True):
-        rng = np.random.Generator(np.random.PCG64(child))
-        a = dist["args"]
-        kind = dist["kind"]
-        if kind == "uniform":
-            vals = rng.uniform(a[0], a[1], spec.sample_n)
-        elif kind == "loguniform":
-            vals = np.exp(rng.uniform(math.log(a[0]), math.log(a[1]), spec.sample_n))
-        elif kind == "normal":
-            vals = rng.normal(a[0], a[1], spec.sample_n)
-        else:
-            idx = rng.integers(0, len(a), spec.sample_n)
-            vals = [a[i] for i in idx]
-        for p, v in zip(points, vals, strict=True):
-            p[key] = v if isinstance(v, str) else float(v)
-    return points
+    rngs = [np.random.Generator(np.random.PCG64(child)) for child in root.spawn(len(spec.sample))]
+    done = 0
+    while done < spec.sample_n:
+        m = min(_DRAW_BLOCK, spec.sample_n - done)
+        cols: dict[str, Any] = {}
+        for rng, (key, dist) in zip(rngs, spec.sample.items(), strict=True):
+            a, kind = dist["args"], dist["kind"]
+            if kind == "uniform":
+                cols[key] = rng.uniform(a[0], a[1], m).tolist()
+            elif kind == "loguniform":
+                cols[key] = np.exp(rng.uniform(math.log(a[0]), math.log(a[1]), m)).tolist()
+            elif kind == "normal":
+                cols[key] = rng.normal(a[0], a[1], m).tolist()
+            else:
+                cols[key] = [a[i] for i in rng.integers(0, len(a), m)]
+        for i in range(m):
+            yield {k: v[i] for k, v in cols.items()}
+        done += m
 
 
 def _run_seed(master: int, run_id: int) -> int:
     return int(np.random.SeedSequence([master, run_id]).generate_state(1, dtype=np.uint32)[0])
 
 
-def _expand(spec: SweepSpec) -> list[Scenario]:
-    base = dict(PARAMETERS)
-    base.update(spec.base)
-    # the design stays the base plant's unless a nominal_* key says otherwise
-    for k in ("l", "g", "r1"):
-        if base[f"nominal_{k}"] is None:
-            base[f"nominal_{k}"] = base[k]
-    points = _draw(spec)
-    keys = list(spec.grid)
-    out: list[Scenario] = []
-    run_id = 0
-    for combo in itertools.product(*(spec.grid[k] for k in keys)):
-        for point in points:
-            for _ in range(spec.repeats):
-                params = dict(base)
-                params.update(zip(keys, combo, strict=True))
-                params.update(point)
-                scen = Scenario(run_id, _run_seed(spec.seed, run_id), run_id // spec.batch_size, params)
-                _validate(spec, scen)
-                out.append(scen)
-                run_id += 1
-    return out
-
-
 def _where(spec: SweepSpec, key: str) -> str:
-    for section, table in (("grid", spec.grid), ("sample", spec.sample), ("base", spec.base)):
+    """The spec key a parameter's value came from (``grid.m_p``, ``base.plant_file (...)``...)."""
+    for section, table in (("grid", spec.grid), ("sample", spec.sample)):
         if key in table:
             return f"{section}.{key}"
+    if key in spec.plant_file_keys:
+        return f"base.plant_file ({spec.plant_file}: plant.{key})"
+    if key in spec.base:
+        return f"base.{key}"
     return f"(default).{key}"
-
-
-_FIELD_TO_KEY = {"x0": "theta0", "l": "l", "r1": "r1", "g": "g", "impulse_time": "impulse_time",
-                 "impulse_dtheta_dot": "impulse_dtheta_dot"}
 
 
 @functools.lru_cache(maxsize=1024)
@@ -422,9 +338,7 @@ def _validate(spec: SweepSpec, scen: Scenario) -> None:
     try:
         setup = scenario_config(scen.params)
     except ParameterError as exc:
-        key = _FIELD_TO_KEY.get(exc.field, exc.field)
-        msg = str(exc).split(": ", 1)[-1]
-        raise SpecError(spec.source, _where(spec, key), f"{msg} (run {scen.run_id})") from exc
+        raise SpecError(spec.source, _where(spec, exc.field), f"{exc.message} (run {scen.run_id})") from exc
     from ..design.errors import DesignError
 
     try:
@@ -455,39 +369,32 @@ class RunSetup:
     seed: int = 0
 
 
-def scenario_config(params: dict[str, Any], seed: int = 0) -> RunSetup:
-    """Build the validated objects of one scenario from its flat parameter dict."""
+def scenario_config(params: Mapping[str, Any], seed: int = 0) -> RunSetup:
+    """Build the validated objects of one scenario from its flat parameter mapping.
+
+    The records check every value (:mod:`cartpole_mj.schema`); a :class:`ParameterError` names the
+    parameter key (``nominal_l``, ``impulse_time``, ``delay_ms`` in ms as given...).
+    """
     plant = PlantParams(**{k: params[k] for k in _PLANT_KEYS})
     try:
         nominal = Physical(params["nominal_l"], params["nominal_g"], params["nominal_r1"])
     except ParameterError as exc:
-        raise ParameterError(f"nominal_{exc.field}", str(exc).split(": ", 1)[-1]) from exc
+        raise located(exc, "nominal_") from exc
     swingup = SwingUpGains(**{k: params[k] for k in _SWINGUP_KEYS})
     selector = SelectorThresholds(**{k: params[k] for k in _SELECTOR_KEYS})
     sensors = SensorSpec(**{k: params[k] for k in _SENSOR_KEYS})
-    from ..schemes import DEFAULT_STABILIZER, SCHEMES, STABILIZERS
+    from ..schemes import DEFAULT_STABILIZER
 
-    if params["scheme"] not in SCHEMES:
-        raise ParameterError("scheme", f"unknown scheme {params['scheme']!r}; choose from "
-                             f"{', '.join(SCHEMES)}")
-    stab = params["stabilizer"] or DEFAULT_STABILIZER[params["scheme"]]
-    if stab not in STABILIZERS:
-        raise ParameterError("stabilizer", f"unknown stabilizer {stab!r}; choose from "
-                             f"{', '.join(STABILIZERS)}")
     x0 = (params["theta0"], params["x_c0"], params["theta_dot0"], params["x_c_dot0"])
-    config = RunConfig(scheme=params["scheme"], stabilizer=stab, mode=params["mode"],
-                       plant=params["plant"], plant_params=plant, nominal=nominal, swingup=swingup,
-                       selector=selector, x0=x0, duration=params["duration"],
+    config = RunConfig(scheme=params["scheme"],
+                       stabilizer=params["stabilizer"] or DEFAULT_STABILIZER.get(params["scheme"]),
+                       mode=params["mode"], plant=params["plant"], plant_params=plant, nominal=nominal,
+                       swingup=swingup, selector=selector, x0=x0, duration=params["duration"],
                        control_period=params["control_period"], x_ref=parse_schedule(params["x_ref"]))
-    from ..plant.mujoco_plant import substeps_for
-
-    if config.plant == "mujoco":
-        substeps_for(config.control_period, plant.timestep)
-    delay_s = params["delay_ms"] * 1e-3
-    delay_steps(delay_s, config.control_period)
+    delay_periods(params["delay_ms"], config.control_period)  # in ms, as the spec gives it
     impulse = None
     if params["impulse_dtheta_dot"]:
         impulse = Impulse(params["impulse_time"], params["impulse_dtheta_dot"])
         if config.plant != "mujoco":
             raise ParameterError("impulse_dtheta_dot", "impulses need the mujoco plant")
-    return RunSetup(config, sensors, delay_s, impulse, seed)
+    return RunSetup(config, sensors, params["delay_ms"] * 1e-3, impulse, seed)
