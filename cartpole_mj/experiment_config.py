@@ -16,6 +16,8 @@ vs LQR in Fig. 4.9, or the explicit vs implicit scheme in Fig. 6.11-6.12), each 
     x_ref = "0"                           # schedule "T:X,..." or a number
     x0 = { theta_deg = 20.0, theta_dot = 0.0 }   # missing entries: the thesis initial state
 
+    plant_file = "rig.toml"               # optional: a plant file (relative to this config);
+                                          # [plant] and the variants' plant tables override it
     [plant]                               # PlantParams fields
     r1 = 0.0
 
@@ -26,20 +28,26 @@ vs LQR in Fig. 4.9, or the explicit vs implicit scheme in Fig. 6.11-6.12), each 
 
 Validation is complete before anything runs: an unknown key, a value of the wrong type or out of
 range, an unknown scheme/stabiliser or a failed design condition raises
-:class:`ExperimentConfigError`, whose message names the file and the key (``table.key``).
+:class:`ExperimentConfigError`, whose message names the file and the key (``table.key``), the key the
+value came from: a ``[run]`` key inherited by a variant is reported as ``run.<key>``, a variant's own
+as ``variants[i].<key>``. The file's shape is checked by
+:class:`cartpole_mj.schema.documents.ExperimentDoc`, the combined values by the records of
+:mod:`cartpole_mj.schema`.
 """
 
 from __future__ import annotations
 
-import math
-import tomllib
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+from pydantic import ValidationError
 
 from .design.errors import DesignError
 from .params import ParameterError, Physical, PlantParams, SelectorThresholds, SwingUpGains
 from .reference import Schedule, parse_schedule
+from .schema import load_plant_file, parameter_error, read_toml
+from .schema.documents import ExperimentDoc, VariantTable
 from .simulate import THESIS_X0, RunConfig
 
 __all__ = [
@@ -56,14 +64,11 @@ __all__ = [
 FIGURES = ("swingup", "stabilizer", "full")
 """Figure layouts of :mod:`cartpole_mj.viz.figures` (thesis Fig. 4.6/4.7, 4.9/4.10, 4.13/4.14)."""
 
-_TOP_KEYS = {"name": str, "title": str, "thesis": str, "thesis_result": str, "figure": str,
-             "run": dict, "plant": dict, "nominal": dict, "swingup": dict, "selector": dict,
-             "variants": list}
 _TABLES = {"plant": PlantParams, "nominal": Physical, "swingup": SwingUpGains,
            "selector": SelectorThresholds}
-_RUN_KEYS = {"scheme": str, "stabilizer": str, "mode": str, "plant": str, "duration": float,
-             "control_period": float, "x_ref": (str, float), "x0": dict, "Q": list, "R": float}
-_X0_KEYS = ("theta", "x_c", "theta_dot", "x_c_dot", "theta_deg", "theta_dot_deg")
+_X0_ENTRIES = {"theta0": ("theta", "theta_deg"), "x_c0": ("x_c",),
+               "theta_dot0": ("theta_dot", "theta_dot_deg"), "x_c_dot0": ("x_c_dot",)}
+"""RunConfig's names of the initial-state entries -> the ``x0`` keys a config writes."""
 
 
 class ExperimentConfigError(ParameterError):
@@ -93,81 +98,74 @@ class Experiment:
         return tuple(label for label, _ in self.runs)
 
 
-def _type_name(t: Any) -> str:
-    if isinstance(t, tuple):
-        return " or ".join(_type_name(x) for x in t)
-    return {str: "a string", float: "a number", dict: "a table", list: "an array"}.get(t, str(t))
+def _x0(table: Any) -> tuple[float, float, float, float]:
+    """The ``x0`` table (degrees converted) over the thesis initial state."""
+    import math
 
-
-def _check_type(file: str, key: str, value: Any, want: Any) -> Any:
-    """``value`` converted to ``want`` (ints accepted as floats, bools never as numbers)."""
-    wants = want if isinstance(want, tuple) else (want,)
-    for w in wants:
-        if w is float and isinstance(value, int | float) and not isinstance(value, bool):
-            if not math.isfinite(float(value)):
-                raise ExperimentConfigError(file, key, f"must be finite, got {value!r}")
-            return float(value)
-        if w is not float and isinstance(value, w):
-            return value
-    raise ExperimentConfigError(file, key, f"must be {_type_name(want)}, got {type(value).__name__} "
-                                f"{value!r}")
-
-
-def _unknown(file: str, prefix: str, table: dict[str, Any], allowed: Any) -> None:
-    for key in table:
-        if key not in allowed:
-            raise ExperimentConfigError(file, f"{prefix}{key}",
-                                        f"unknown key; allowed: {', '.join(sorted(allowed))}")
-
-
-def _dataclass_table(file: str, prefix: str, cls: type, table: dict[str, Any]) -> Any:
-    names = [f.name for f in fields(cls)]
-    _unknown(file, prefix, table, names)
-    values = {k: _check_type(file, f"{prefix}{k}", v, float) for k, v in table.items()}
-    try:
-        return cls(**values)
-    except ParameterError as exc:
-        raise ExperimentConfigError(file, f"{prefix}{exc.field}", str(exc).split(": ", 1)[-1]) from exc
-
-
-def _x0(file: str, prefix: str, table: dict[str, Any]) -> tuple[float, float, float, float]:
-    _unknown(file, prefix, table, _X0_KEYS)
-    vals = {k: _check_type(file, f"{prefix}{k}", v, float) for k, v in table.items()}
+    vals = table.given()
     for rad, deg in (("theta", "theta_deg"), ("theta_dot", "theta_dot_deg")):
-        if rad in vals and deg in vals:
-            raise ExperimentConfigError(file, f"{prefix}{deg}", f"give either {rad} or {deg}, not both")
         if deg in vals:
             vals[rad] = math.radians(vals.pop(deg))
     return THESIS_X0._replace(**vals)
 
 
-def _schedule(file: str, key: str, value: Any) -> Schedule:
-    try:
-        return Schedule.constant(value) if isinstance(value, float) else parse_schedule(value)
-    except ParameterError as exc:
-        raise ExperimentConfigError(file, key, str(exc).split(": ", 1)[-1]) from exc
-
-
-def _run_kwargs(file: str, prefix: str, run: dict[str, Any]) -> dict[str, Any]:
-    """``[run]`` keys (or a variant's) type-checked and converted to RunConfig arguments."""
-    kwargs: dict[str, Any] = {}
-    for key, value in run.items():
-        full = f"{prefix}{key}"
-        value = _check_type(file, full, value, _RUN_KEYS[key])
-        if key == "x0":
-            kwargs["x0"] = _x0(file, f"{full}.", value)
-        elif key == "x_ref":
-            kwargs["x_ref"] = _schedule(file, full, value)
-        elif key == "Q":
-            if len(value) != 4:
-                raise ExperimentConfigError(file, full, f"must be 4 numbers, got {len(value)}")
-            kwargs["Q"] = tuple(_check_type(file, f"{full}[{i}]", q, float) for i, q in enumerate(value))
-        else:
-            kwargs[key] = value
+def _run_kwargs(run: dict[str, Any]) -> dict[str, Any]:
+    """Validated ``[run]`` keys (or a variant's) -> RunConfig arguments."""
+    kwargs = dict(run)
+    if "x0" in kwargs:
+        kwargs["x0"] = _x0(kwargs["x0"])
+    if "x_ref" in kwargs:
+        x = kwargs["x_ref"]
+        kwargs["x_ref"] = Schedule.constant(x) if isinstance(x, float) else parse_schedule(x)
     return kwargs
 
 
-def _check_design(file: str, prefix: str, config: RunConfig, variant: str = "") -> None:
+class _Provenance:
+    """Which key of the file a RunConfig field came from: the variant's, ``[run]``'s or a table's."""
+
+    def __init__(self, vp: str, base: dict[str, Any], own: dict[str, Any]) -> None:
+        self.vp, self.base, self.own = vp, base, own
+
+    def run_key(self, field: str) -> str:
+        if field in _X0_ENTRIES:
+            src, prefix = ((self.own, self.vp) if "x0" in self.own else (self.base, "run."))
+            table = src.get("x0")
+            given = table.given() if table is not None else {}
+            entry = next((e for e in _X0_ENTRIES[field] if e in given), None)
+            return f"{prefix}x0.{entry}" if entry else f"{prefix}x0"
+        return f"{self.vp}{field}" if field in self.own else f"run.{field}"
+
+
+def _tables(f: str, vp: str, doc: ExperimentDoc, variant: VariantTable,
+            file_plant: PlantParams | None, plant_file: str | None) -> dict[str, Any]:
+    """The records of ``[plant]``, ``[nominal]``... with the variant's tables on top."""
+    out: dict[str, Any] = {}
+    for name, cls in _TABLES.items():
+        base_t = getattr(doc, name)
+        var_t = getattr(variant, name)
+        if name == "plant" and isinstance(var_t, str):  # the plant kind, a run key
+            var_t = None
+        base_v = base_t.given() if base_t is not None else {}
+        var_v = var_t.given() if var_t is not None else {}
+        start: dict[str, Any] = {}
+        if name == "plant" and file_plant is not None:
+            start = {k: getattr(file_plant, k) for k in file_plant.__dataclass_fields__}
+        if base_t is None and var_t is None and not start:
+            continue
+        try:
+            out[name] = cls(**{**start, **base_v, **var_v})
+        except ParameterError as exc:
+            if exc.field in var_v:
+                key = f"{vp}{name}.{exc.field}"
+            elif exc.field in base_v or not start:
+                key = f"{name}.{exc.field}"
+            else:
+                key = f"plant_file ({plant_file}: plant.{exc.field})"
+            raise ExperimentConfigError(f, key, exc.message) from exc
+    return out
+
+
+def _check_design(f: str, where: _Provenance, config: RunConfig, swingup_key: str) -> None:
     """Build the scheme once (LQR design, gain matching, (4.11)) so design errors surface now."""
     from .integrator import CommandLimits
     from .simulate import make_scheme
@@ -180,88 +178,63 @@ def _check_design(file: str, prefix: str, config: RunConfig, variant: str = "") 
     try:
         make_scheme(config, _Limits())  # type: ignore[arg-type]
     except DesignError as exc:
-        raise ExperimentConfigError(file, f"{variant}swingup", str(exc)) from exc
+        raise ExperimentConfigError(f, swingup_key, str(exc)) from exc
     except ParameterError as exc:
-        raise ExperimentConfigError(file, f"{prefix}{exc.field}", str(exc).split(": ", 1)[-1]) from exc
+        raise ExperimentConfigError(f, where.run_key(exc.field), exc.message) from exc
 
 
 def parse_experiment(data: dict[str, Any], file: str | Path = "<config>",
-                     default_name: str = "experiment") -> Experiment:
-    """Validate a decoded TOML document (see module docstring) into an :class:`Experiment`."""
+                     default_name: str = "experiment", root: str | Path | None = None) -> Experiment:
+    """Validate a decoded TOML document (see module docstring) into an :class:`Experiment`.
+
+    ``root`` is the directory a ``plant_file`` is relative to (default: the current directory).
+    """
     f = str(file)
-    _unknown(f, "", data, _TOP_KEYS)
-    for key, want in _TOP_KEYS.items():
-        if key in data:
-            _check_type(f, key, data[key], want)
-    run = data.get("run", {})
-    _unknown(f, "run.", run, _RUN_KEYS)
-    base_tables = {name: data[name] for name in _TABLES if name in data}
-    variants = data.get("variants") or [{"label": "simulation"}]
+    try:
+        doc = ExperimentDoc.model_validate(data)
+    except ValidationError as exc:
+        err = parameter_error(exc)
+        raise ExperimentConfigError(f, err.field, err.message) from None
+    file_plant = None
+    if doc.plant_file is not None:
+        file_plant = load_plant_file(Path(root or ".") / doc.plant_file)  # errors name that file's key
+    variants = doc.variants if doc.variants is not None else [VariantTable(label="simulation")]
     runs: list[tuple[str, RunConfig]] = []
     for i, variant in enumerate(variants):
-        vp = f"variants[{i}]." if "variants" in data else ""
-        _check_type(f, vp.rstrip(".") or "variants", variant, dict)
-        label = _check_type(f, f"{vp}label", variant.get("label", f"run {i}"), str)
-        # ``plant`` is the plant kind when a string (as in [run]) and PlantParams when a table
-        vtables = {k: v for k, v in variant.items()
-                   if k in _TABLES and not (k == "plant" and isinstance(v, str))}
-        vrun = {k: v for k, v in variant.items() if k != "label" and k not in vtables}
-        _unknown(f, vp, vrun, _RUN_KEYS)
-        tables: dict[str, Any] = {}
-        for name, cls in _TABLES.items():
-            merged = dict(base_tables.get(name, {}))
-            if name in vtables:
-                merged.update(_check_type(f, f"{vp}{name}", vtables[name], dict))
-            if name in base_tables or name in vtables:
-                try:
-                    tables[name] = _dataclass_table(f, f"{name}.", cls, merged)
-                except ExperimentConfigError as exc:
-                    field_name = exc.key.split(".", 1)[1]
-                    if field_name in vtables.get(name, {}):  # the bad value came from the variant
-                        raise ExperimentConfigError(f, f"{vp}{exc.key}",
-                                                    str(exc).split(": ", 2)[-1]) from exc
-                    raise
-        base = _run_kwargs(f, "run.", run)
-        own = _run_kwargs(f, vp, vrun)
-        kwargs = {**base, **own}
+        vp = f"variants[{i}]." if doc.variants is not None else ""
+        label = variant.label if variant.label is not None else f"run {i}"
+        tables = _tables(f, vp, doc, variant, file_plant, doc.plant_file)
+        own = {k: v for k, v in variant.given().items()
+               if (k != "label" and k not in _TABLES) or (k == "plant" and isinstance(v, str))}
+        base = doc.run.given()
+        where = _Provenance(vp, base, own)
+        try:
+            kwargs = {**_run_kwargs(base), **_run_kwargs(own)}
+        except ParameterError as exc:  # a malformed x_ref schedule
+            raise ExperimentConfigError(f, where.run_key(exc.field), exc.message) from exc
         kwargs.update({("plant_params" if name == "plant" else name): tables[name] for name in tables})
         try:
             config = RunConfig(**kwargs)
         except ParameterError as exc:
-            where = vp if exc.field in own else "run."
-            raise ExperimentConfigError(f, f"{where}{exc.field}", str(exc).split(": ", 1)[-1]) from exc
-        _check_design(f, vp or "run.", config, vp)
+            raise ExperimentConfigError(f, where.run_key(exc.field), exc.message) from exc
+        _check_design(f, where, config, f"{vp}swingup" if variant.swingup is not None else "swingup")
         if any(lbl == label for lbl, _ in runs):
             raise ExperimentConfigError(f, f"{vp}label", f"duplicate label {label!r}")
         if any(_slug(lbl) == _slug(label) for lbl, _ in runs):
             raise ExperimentConfigError(f, f"{vp}label", f"label {label!r} gives the same file name "
                                         f"({_slug(label)!r}) as an earlier variant")
         runs.append((label, config))
-    figure = data.get("figure") or runs[0][1].mode
-    if figure not in FIGURES:
-        raise ExperimentConfigError(f, "figure", f"must be one of {', '.join(FIGURES)}, got {figure!r}")
-    name = data.get("name", default_name)
-    if not name or any(c in name for c in "/\\") or name.startswith("."):
-        raise ExperimentConfigError(f, "name", f"must be a plain file name, got {name!r}")
-    return Experiment(name=name, title=data.get("title", name), thesis=data.get("thesis", ""),
-                      thesis_result=data.get("thesis_result", ""), figure=figure, runs=tuple(runs))
+    figure = doc.figure or runs[0][1].mode
+    name = doc.name or default_name
+    return Experiment(name=name, title=doc.title or name, thesis=doc.thesis or "",
+                      thesis_result=doc.thesis_result or "", figure=figure, runs=tuple(runs))
 
 
 def load_experiment(path: str | Path) -> Experiment:
     """Read and validate ``path`` (TOML); every error names the file and the key."""
     path = Path(path)
-    try:
-        with path.open("rb") as fh:
-            data = tomllib.load(fh)
-    except FileNotFoundError as exc:
-        raise ExperimentConfigError(path, "file", "no such file") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise ExperimentConfigError(path, "syntax", str(exc)) from exc
-    except UnicodeDecodeError as exc:
-        raise ExperimentConfigError(path, "file", "not UTF-8 text") from exc
-    except OSError as exc:
-        raise ExperimentConfigError(path, "file", f"cannot read: {exc.strerror or exc}") from exc
-    exp = parse_experiment(data, path, default_name=path.stem)
+    exp = parse_experiment(read_toml(path, ExperimentConfigError), path, default_name=path.stem,
+                           root=path.parent)
     return Experiment(**{**exp.__dict__, "path": path})
 
 

@@ -318,11 +318,11 @@ class _RunRules:
             raise ParameterError("control_period", f"{self.control_period!r} s is not a whole multiple of "
                                  f"the physics timestep {self.timestep!r} s")
         if not abs(self.x_c0) < self.track_half_length:
-            raise ParameterError("x_c0", f"must be inside the track, |x_c0| < {self.track_half_length:g} m "
-                                 f"(track_half_length), got {self.x_c0!r}")
+            raise ParameterError("x_c0", f"must be inside the track (|x_c| < track_half_length = "
+                                 f"{self.track_half_length:g} m), got {self.x_c0!r}")
         if not abs(self.x_c_dot0) < self.velocity_limit:
-            raise ParameterError("x_c_dot0", f"must satisfy |x_c_dot0| < {self.velocity_limit:g} m/s "
-                                 f"(velocity_limit), got {self.x_c_dot0!r}")
+            raise ParameterError("x_c_dot0", f"must be within the velocity limit (|x_c_dot| < "
+                                 f"velocity_limit = {self.velocity_limit:g} m/s), got {self.x_c_dot0!r}")
         if not self.x_ref_max < self.track_half_length:
             raise ParameterError("x_ref", "the reference must stay strictly inside the track "
                                  f"(|x_c*| < {self.track_half_length:g} m)")
