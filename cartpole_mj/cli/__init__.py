@@ -49,8 +49,17 @@ FLAG_OF_FIELD = {"m_c": "--mc", "m_p": "--mp", "Ebar_star": "--target-energy", "
                  "duration": "--duration", "timestep": "--timestep", "kv": "--kv", "r1": "--r1", "r2": "--r2",
                  "kc": "--kc", "scheme": "--scheme", "stabilizer": "--stabilizer", "mode": "--mode",
                  "velocity_limit": "--velocity-limit", "acceleration_limit": "--acceleration-limit",
-                 "track_half_length": "--track-half-length"}
-"""Command-line option of each parameter field, so errors name what the user typed."""
+                 "track_half_length": "--track-half-length", "l": "--l", "g": "--g",
+                 "rt_priority": "--rt-priority", "stale_periods": "--stale-periods",
+                 "soft_margin": "--soft-margin", "theta_per_count": "--encoder-scale",
+                 "x_per_count": "--encoder-scale", "theta_offset": "--encoder-scale",
+                 "x_offset": "--encoder-scale", "port": "--port", "watchdog": "--watchdog",
+                 "idle_timeout": "--idle-timeout", "spin": "--spin", "drop": "--drop",
+                 "duplicate": "--duplicate", "reorder": "--reorder", "corrupt": "--corrupt",
+                 "direction": "--fault-direction", "seeds": "--seeds", "candidates": "--candidates",
+                 "task": "--task"}
+"""Command-line option of each parameter field, so errors name what the user typed
+(``--encoder-scale (theta_per_count): must not be 0``, never a bare internal field name)."""
 
 
 def _message(exc: Exception) -> str:

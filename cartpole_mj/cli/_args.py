@@ -117,7 +117,12 @@ def nonnegative_float(text: str) -> float:
 
 def add_plant_options(p: argparse.ArgumentParser) -> None:
     """Plant parameters (applied to the MuJoCo model through MjSpec; the gains stay nominal)."""
-    g = p.add_argument_group("plant (MuJoCo model; see PlantParams)")
+    g = p.add_argument_group("plant (MuJoCo model; see PlantParams)",
+                             "--plant-file gives every plant parameter; the options below override "
+                             "the file's values (and the defaults) one by one")
+    g.add_argument("--plant-file", type=Path, default=None, metavar="FILE",
+                   help="plant file: a TOML [plant] table of PlantParams fields (docs/notes/schema.md); "
+                   "explicit plant options override its values")
     g.add_argument("--r1", type=nonnegative_float,
                    help="joint friction r1 (plant and design), default 0.0276")
     g.add_argument("--r2", type=nonnegative_float, help="rail viscous damping [N s/m], default 0")
@@ -128,13 +133,19 @@ def add_plant_options(p: argparse.ArgumentParser) -> None:
 
 
 def plant_params_from(args: argparse.Namespace):
-    """:class:`PlantParams` from the plant options (validated; errors name the field)."""
+    """:class:`PlantParams` from ``--plant-file`` and the plant options (validated; errors name the
+    option, or the plant file and its key)."""
+    import dataclasses
+
     from ..params import PlantParams
+    from ..schema import load_plant_file
 
     mapping = {"r1": "r1", "r2": "r2", "mc": "m_c", "mp": "m_p", "kv": "kv", "timestep": "timestep"}
     changes = {field: getattr(args, opt) for opt, field in mapping.items()
                if getattr(args, opt, None) is not None}
-    return PlantParams(**changes)
+    path = getattr(args, "plant_file", None)
+    base = load_plant_file(path) if path is not None else PlantParams()
+    return dataclasses.replace(base, **changes) if changes else base
 
 
 def add_scheme_options(p: argparse.ArgumentParser) -> None:

@@ -177,12 +177,8 @@ class SweepSpec:
                             f"cap of {max_runs:,} runs; raise it with cartpole-mj sweep --max-runs {n}")
         return n
 
-    def iter_scenarios(self, validate: bool = True) -> Iterator[Scenario]:
-        """The scenarios (grid x samples x repeats, every seed resolved), generated one at a time.
-
-        With ``validate`` each distinct parameter point is checked (:func:`scenario_config` and the
-        design conditions) as it is generated; errors are :class:`SpecError` naming the key.
-        """
+    def _points(self) -> Iterator[tuple[int, Mapping[str, Any]]]:
+        """Each distinct parameter point with the run id of its first repeat."""
         base = dict(PARAMETERS)
         base.update(self.base)
         # the design stays the base plant's unless a nominal_* key says otherwise
@@ -195,24 +191,30 @@ class SweepSpec:
             for point in _draw(self):
                 own = dict(zip(keys, combo, strict=True))
                 own.update(point)
-                params = ChainMap(own, base)
-                for r in range(self.repeats):
-                    scen = Scenario(run_id, _run_seed(self.seed, run_id), run_id // self.batch_size, params)
-                    if validate and r == 0:  # repeats share the parameters
-                        _validate(self, scen)
-                    yield scen
-                    run_id += 1
+                yield run_id, ChainMap(own, base)
+                run_id += self.repeats
+
+    def iter_scenarios(self, validate: bool = True) -> Iterator[Scenario]:
+        """The scenarios (grid x samples x repeats, every seed resolved), generated one at a time.
+
+        With ``validate`` each distinct parameter point is checked (:func:`scenario_config` and the
+        design conditions) before its runs are yielded; errors are :class:`SpecError` naming the key.
+        """
+        for first, params in self._points():
+            if validate:
+                _validate(self, first, params)
+            for run_id in range(first, first + self.repeats):
+                yield Scenario(run_id, _run_seed(self.seed, run_id), run_id // self.batch_size, params)
 
     def scenarios(self) -> list[Scenario]:
         """The expanded, validated scenario list (see :meth:`iter_scenarios`)."""
         return list(self.iter_scenarios())
 
     def validate_all(self) -> int:
-        """Check every scenario (streaming: nothing is kept); returns the run count."""
-        n = 0
-        for _ in self.iter_scenarios():
-            n += 1
-        return n
+        """Check every distinct parameter point (streaming: nothing is kept); returns the run count."""
+        for first, params in self._points():
+            _validate(self, first, params)
+        return self.count()
 
     def shrink(self, per_axis: int = 2, duration: float | None = None,
                sample_n: int | None = None) -> SweepSpec:
@@ -334,11 +336,11 @@ def _check_stabilizer(scheme: str, stabilizer: str | None, nominal: Physical, Q:
     make_stabilizer(stabilizer or DEFAULT_STABILIZER.get(scheme, "pid-pbc"), DesignSpec(nominal, Q, R))
 
 
-def _validate(spec: SweepSpec, scen: Scenario) -> None:
+def _validate(spec: SweepSpec, run_id: int, params: Mapping[str, Any]) -> None:
     try:
-        setup = scenario_config(scen.params)
+        setup = scenario_config(params)
     except ParameterError as exc:
-        raise SpecError(spec.source, _where(spec, exc.field), f"{exc.message} (run {scen.run_id})") from exc
+        raise SpecError(spec.source, _where(spec, exc.field), f"{exc.message} (run {run_id})") from exc
     from ..design.errors import DesignError
 
     try:
@@ -347,7 +349,7 @@ def _validate(spec: SweepSpec, scen: Scenario) -> None:
         swept = [k for k in (*_SWINGUP_KEYS, "nominal_l", "nominal_g")
                  if k in spec.grid or k in spec.sample or k in spec.base]
         where = _where(spec, swept[0]) if swept else "(default).Ebar_star"
-        raise SpecError(spec.source, where, f"swing-up design fails for run {scen.run_id}: {exc}") from exc
+        raise SpecError(spec.source, where, f"swing-up design fails for run {run_id}: {exc}") from exc
     cfg = setup.config
     try:
         _check_stabilizer(cfg.scheme, cfg.stabilizer, cfg.design.physical, tuple(cfg.Q), cfg.R)
@@ -355,7 +357,7 @@ def _validate(spec: SweepSpec, scen: Scenario) -> None:
         swept = [k for k in ("nominal_l", "nominal_g", "nominal_r1", "stabilizer", "scheme")
                  if k in spec.grid or k in spec.sample or k in spec.base]
         where = _where(spec, swept[0]) if swept else "(default).stabilizer"
-        raise SpecError(spec.source, where, f"stabiliser design fails for run {scen.run_id}: {exc}") from exc
+        raise SpecError(spec.source, where, f"stabiliser design fails for run {run_id}: {exc}") from exc
 
 
 @dataclass(frozen=True)

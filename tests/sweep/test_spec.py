@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 from pathlib import Path
 
 import pytest
@@ -91,3 +92,70 @@ def test_shrink_keeps_ends_of_each_axis() -> None:
     assert small.grid["r1"] == [0.0, 0.04]
     assert len(small.scenarios()) == 2
     assert small.scenarios()[0].params["duration"] == 2.0
+
+
+_AXIS = [float(i) for i in range(1000)]
+
+
+@pytest.mark.parametrize("data", [
+    {"sweep": {}, "grid": {"r2": _AXIS, "kv": [v + 1.0 for v in _AXIS], "m_c": [v + 1.0 for v in _AXIS]}},
+    {"sweep": {"repeats": 1_000_000_000}},
+    {"sweep": {}, "sample": {"n": 1_000_000_000, "m_p": {"uniform": [0.1, 0.3]}}},
+], ids=["grid", "repeats", "sample"])
+def test_a_billion_runs_is_refused_before_expanding(data: dict) -> None:
+    with pytest.raises(SpecError) as info:
+        parse_spec(data, "big.toml")
+    msg = str(info.value)
+    assert "\n" not in msg and "1,000,000,000 runs" in msg and "--max-runs" in msg
+    assert msg.startswith("big.toml: sweep: ")
+    spec = parse_spec(data, "big.toml", max_runs=10**9)  # raised cap: still nothing expanded
+    assert spec.count() == 10**9
+    first = list(itertools.islice(spec.iter_scenarios(validate=False), 3))  # lazy
+    assert [s.run_id for s in first] == [0, 1, 2]
+
+
+def test_lazy_samples_are_the_numbers_of_one_draw() -> None:
+    """Block-wise drawing gives exactly the values of drawing all points at once (seed -> numbers)."""
+    import numpy as np
+
+    from cartpole_mj.sweep import spec as spec_mod
+
+    n = spec_mod._DRAW_BLOCK * 2 + 17
+    spec = parse_spec({"sweep": {"seed": 9}, "sample": {
+        "n": n, "m_p": {"uniform": [0.1, 0.3]}, "kv": {"loguniform": [50.0, 500.0]},
+        "r2": {"normal": [1.0, 0.1]}, "stabilizer": {"choice": ["lqr", "pid-pbc", "ida-pbc"]}}}, "d.toml")
+    got = list(spec_mod._draw(spec))
+    root = np.random.SeedSequence([9, 0x5A3F])
+    r = [np.random.Generator(np.random.PCG64(c)) for c in root.spawn(4)]
+    want = {"m_p": r[0].uniform(0.1, 0.3, n), "kv": np.exp(r[1].uniform(np.log(50.0), np.log(500.0), n)),
+            "r2": r[2].normal(1.0, 0.1, n)}
+    choice = r[3].integers(0, 3, n)
+    for k, v in want.items():
+        assert [p[k] for p in got] == v.tolist()
+    assert [p["stabilizer"] for p in got] == [["lqr", "pid-pbc", "ida-pbc"][i] for i in choice]
+
+
+def test_count_matches_the_expansion() -> None:
+    spec = parse_spec({"sweep": {"repeats": 2}, "grid": {"r1": [0.0, 0.01, 0.02]},
+                       "sample": {"n": 2, "m_p": {"uniform": [0.1, 0.3]}}}, "c.toml")
+    assert spec.count() == 12 == len(spec.scenarios()) == spec.validate_all()
+
+
+def test_delay_errors_quote_ms_as_written() -> None:
+    with pytest.raises(SpecError) as info:
+        parse_spec({"sweep": {}, "base": {"delay_ms": -5}}, "d.toml").scenarios()
+    assert str(info.value) == "d.toml: base.delay_ms: must be in [0, 10000] ms, got -5 ms (run 0)"
+
+
+def test_sweep_cli_cap_is_one_line_and_the_option_raises_it(tmp_path: Path, capsys) -> None:
+    from cartpole_mj.cli import main
+
+    path = tmp_path / "big.toml"
+    path.write_text("[sweep]\nrepeats = 2000000\n[base]\nduration = 0.01\n")
+    out = tmp_path / "out"
+    assert main(["sweep", str(path), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "2,000,000 runs" in err and "--max-runs" in err
+    assert not out.exists()
+    spec = load_spec(path, max_runs=2_000_000)
+    assert spec.count() == 2_000_000
