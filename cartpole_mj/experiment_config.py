@@ -135,6 +135,16 @@ class _Provenance:
             return f"{prefix}x0.{entry}" if entry else f"{prefix}x0"
         return f"{self.vp}{field}" if field in self.own else f"run.{field}"
 
+    def error(self, f: str, exc: ParameterError) -> ExperimentConfigError:
+        """``exc`` at the key it came from (a value given in degrees is quoted as given)."""
+        key = self.run_key(exc.field)
+        message = exc.message
+        if key.endswith("_deg"):
+            src = self.own if "x0" in self.own else self.base
+            unit = "deg/s" if key.endswith("dot_deg") else "deg"
+            message += f" [rad] (from {src['x0'].given()[key.rsplit('.', 1)[1]]:g} {unit})"
+        return ExperimentConfigError(f, key, message)
+
 
 def _tables(f: str, vp: str, doc: ExperimentDoc, variant: VariantTable,
             file_plant: PlantParams | None, plant_file: str | None) -> dict[str, Any]:
@@ -216,7 +226,7 @@ def parse_experiment(data: dict[str, Any], file: str | Path = "<config>",
         try:
             config = RunConfig(**kwargs)
         except ParameterError as exc:
-            raise ExperimentConfigError(f, where.run_key(exc.field), exc.message) from exc
+            raise where.error(f, exc) from exc
         _check_design(f, where, config, f"{vp}swingup" if variant.swingup is not None else "swingup")
         if any(lbl == label for lbl, _ in runs):
             raise ExperimentConfigError(f, f"{vp}label", f"duplicate label {label!r}")

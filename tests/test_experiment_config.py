@@ -175,3 +175,31 @@ def test_variant_table_errors_and_design_errors_name_their_key(tmp_path):
     with pytest.raises(ExperimentConfigError) as err:
         load_experiment(path)
     assert str(err.value).startswith(f"{path}: swingup: "), str(err.value)
+
+
+@pytest.mark.parametrize(("edit", "key", "words"), [
+    # a [run] key inherited by the variants is reported where it is written
+    (("mode = \"stabilizer\"", "mode = \"stabilizer\"\nstabilizer = \"pid\""), "run.stabilizer",
+     "unknown stabilizer"),
+    (("duration = 1.0", "duration = 0.0005"), "run.duration", "at least one control period"),
+    (("theta_dot = 0.0", "theta_dot = 0.0, x_c = 2.0"), "run.x0.x_c", "inside the track"),
+    (("r1 = 0.0", "r1 = 0.0\ntimestep = 0.003"), "run.control_period", "whole multiple"),
+])
+def test_inherited_run_keys_are_reported_as_run_keys(tmp_path, edit, key, words):
+    old, new = edit
+    variants = '[[variants]]\nlabel = "a"\n[[variants]]\nlabel = "b"\n'
+    path = _write(tmp_path, BASE.replace(old, new, 1) + variants)
+    with pytest.raises(ExperimentConfigError) as err:
+        load_experiment(path)
+    assert str(err.value).startswith(f"{path}: {key}: ") and words in str(err.value), str(err.value)
+
+
+def test_variant_keys_are_reported_as_variant_keys(tmp_path):
+    path = _write(tmp_path, BASE + '[[variants]]\nlabel = "a"\n[[variants]]\nlabel = "b"\n'
+                  'x0 = { theta_deg = 20.0, theta_dot_deg = 1e6 }\n')
+    with pytest.raises(ExperimentConfigError,
+                       match=r"variants\[1\]\.x0\.theta_dot_deg: must be in \(-100, 100\).*1e\+06 deg/s"):
+        load_experiment(path)
+    path = _write(tmp_path, BASE + '[[variants]]\nlabel = "a"\nduration = 0.0001\n')
+    with pytest.raises(ExperimentConfigError, match=r"variants\[0\]\.duration: must be at least one control"):
+        load_experiment(path)

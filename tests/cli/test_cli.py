@@ -54,6 +54,9 @@ def test_run_json_prints_exactly_one_object(tmp_path, capsys) -> None:
     (["--theta-dot0", "0"], "Assumption 4.1"),
     (["--kc", "0.5"], "kc"),
     (["--target-energy", "nan"], "--target-energy"),
+    (["--duration", "0.0005"], "--duration (duration): must be at least one control period"),
+    (["--control-period", "0.0015"], "--control-period (control_period): 0.0015 s is not a whole multiple"),
+    (["--plant-file", "/nonexistent/plant.toml"], "plant.toml: file: no such file"),
 ])
 def test_bad_input_is_one_line_exit_2_nothing_written(tmp_path, capsys, args: list[str],
                                                       field: str) -> None:
@@ -128,3 +131,15 @@ def test_safety_stop_is_reported_and_fails(capsys) -> None:
 def test_bare_command_prints_help(capsys) -> None:
     assert main([]) == 2
     assert "usage: cartpole-mj" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(("args", "start"), [
+    (["design", "--l", "1000"], "--l (l): must be in [0.01, 100]"),
+    (["emulate", "--port", "0", "--rt-priority", "0"], "--rt-priority (rt_priority): "),
+    (["rig", "--host", "127.0.0.1", "--port", "9", "--arm", "--encoder-scale", "0,1e-5"],
+     "--encoder-scale (theta_per_count): "),
+])
+def test_errors_name_the_option_the_user_typed(capsys, args: list[str], start: str) -> None:
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"cartpole-mj: error: {start}") and err.count("\n") == 1, err

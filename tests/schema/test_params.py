@@ -9,7 +9,14 @@ import pickle
 
 import pytest
 
-from cartpole_mj.params import ParameterError, Physical, PIDPBCGains, PlantParams, SelectorThresholds, SwingUpGains
+from cartpole_mj.params import (
+    ParameterError,
+    Physical,
+    PIDPBCGains,
+    PlantParams,
+    SelectorThresholds,
+    SwingUpGains,
+)
 from cartpole_mj.plant.sensing import Impulse, SensorSpec
 from cartpole_mj.reference import Schedule
 from cartpole_mj.schema import RUN_MODES, delay_periods, field_unit
