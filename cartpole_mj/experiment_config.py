@@ -41,12 +41,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from pydantic import ValidationError
-
 from .design.errors import DesignError
 from .params import ParameterError, Physical, PlantParams, SelectorThresholds, SwingUpGains
 from .reference import Schedule, parse_schedule
-from .schema import load_plant_file, parameter_error, read_toml
+from .schema import in_file, load_plant_file, read_toml
 from .schema.documents import ExperimentDoc, VariantTable
 from .simulate import THESIS_X0, RunConfig
 
@@ -200,11 +198,7 @@ def parse_experiment(data: dict[str, Any], file: str | Path = "<config>",
     ``root`` is the directory a ``plant_file`` is relative to (default: the current directory).
     """
     f = str(file)
-    try:
-        doc = ExperimentDoc.model_validate(data)
-    except ValidationError as exc:
-        err = parameter_error(exc)
-        raise ExperimentConfigError(f, err.field, err.message) from None
+    doc = in_file(f, ExperimentConfigError, lambda: ExperimentDoc.model_validate(data))
     file_plant = None
     if doc.plant_file is not None:
         file_plant = load_plant_file(Path(root or ".") / doc.plant_file)  # errors name that file's key

@@ -22,7 +22,19 @@ fit TOML (ints accepted as floats, booleans and strings never taken for numbers,
 on dataclasses that stay ordinary frozen dataclasses for the rest of the code.
 """
 
-from .core import Doc, Num, ParameterError, Range, Size, Str, located, parameter_error, record, whole_multiple
+from .core import (
+    Doc,
+    Num,
+    ParameterError,
+    Range,
+    Size,
+    Str,
+    in_file,
+    located,
+    parameter_error,
+    record,
+    whole_multiple,
+)
 from .params import (
     MAX_DURATION,
     PLANT_KINDS,
@@ -79,6 +91,7 @@ __all__ = [
     "delay_periods",
     "field_names",
     "field_unit",
+    "in_file",
     "load_plant_file",
     "located",
     "parameter_error",

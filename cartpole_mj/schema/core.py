@@ -34,6 +34,7 @@ __all__ = [
     "Range",
     "Size",
     "Str",
+    "in_file",
     "located",
     "parameter_error",
     "record",
@@ -242,6 +243,21 @@ def _path(loc: tuple[Any, ...]) -> str:
         elif isinstance(part, str) and not part.startswith("#"):  # '#...': a union branch tag
             out += f".{part}" if out else part
     return out
+
+
+def in_file(source: str, error: type, build: Callable[[], Any], prefix: str = "") -> Any:
+    """``build()``, with any validation error re-raised as ``error(source, key, message)``.
+
+    ``error`` is a file error class (``PlantFileError``, ``SpecError``...) taking the file, the key
+    (``prefix`` + the located field) and the message.
+    """
+    try:
+        return build()
+    except ValidationError as exc:
+        err = parameter_error(exc, prefix)
+    except ParameterError as exc:
+        err = located(exc, prefix)
+    raise error(source, err.field, err.message) from None
 
 
 def parameter_error(exc: ValidationError, prefix: str = "") -> ParameterError:

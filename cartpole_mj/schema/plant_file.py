@@ -22,9 +22,7 @@ from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
-from pydantic import ValidationError
-
-from .core import ParameterError, located, parameter_error
+from .core import ParameterError, in_file
 from .documents import PlantFileDoc
 from .params import PlantParams, field_unit
 
@@ -60,18 +58,8 @@ def read_toml(path: str | Path, error: type = PlantFileError, name: str | None =
 
 def parse_plant_table(data: dict[str, Any], file: str | Path = "<plant file>") -> PlantParams:
     """Validate a decoded plant file (``{"plant": {...}}``) into :class:`PlantParams`."""
-    try:
-        doc = PlantFileDoc.model_validate(data)
-    except ValidationError as exc:
-        err = parameter_error(exc)
-        raise PlantFileError(file, err.field, err.message) from None
-    except ParameterError as exc:
-        raise PlantFileError(file, exc.field, exc.message) from None
-    try:
-        return PlantParams(**doc.plant.given())
-    except ParameterError as exc:
-        err = located(exc, "plant.")
-        raise PlantFileError(file, err.field, err.message) from None
+    doc = in_file(str(file), PlantFileError, lambda: PlantFileDoc.model_validate(data))
+    return in_file(str(file), PlantFileError, lambda: PlantParams(**doc.plant.given()), "plant.")
 
 
 def load_plant_file(path: str | Path) -> PlantParams:

@@ -52,12 +52,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from pydantic import ValidationError
 
 from ..params import ParameterError, Physical, PlantParams, SelectorThresholds, SwingUpGains
 from ..plant.sensing import Impulse, SensorSpec
 from ..reference import parse_schedule
-from ..schema import delay_periods, load_plant_file, located, parameter_error, read_toml
+from ..schema import delay_periods, in_file, load_plant_file, located, read_toml
 from ..schema.documents import ENGINES, SpecDoc
 from ..simulate import THESIS_X0, RunConfig
 
@@ -243,13 +242,7 @@ def parse_spec(data: dict[str, Any], source: str = "<spec>", root: str | Path | 
     ``root`` is the directory a ``[base] plant_file`` is relative to (default: the current one).
     The run count is checked against ``max_runs`` before anything is expanded.
     """
-    try:
-        doc = SpecDoc.validate(data)
-    except ValidationError as exc:
-        err = parameter_error(exc)
-        raise SpecError(source, err.field, err.message) from None
-    except ParameterError as exc:
-        raise SpecError(source, exc.field, exc.message) from None
+    doc = in_file(source, SpecError, lambda: SpecDoc.validate(data))
     sw = doc.sweep
     base = dict(doc.base)
     file_keys: tuple[str, ...] = ()
