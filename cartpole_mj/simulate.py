@@ -21,11 +21,12 @@ from .params import ParameterError, Physical, PlantParams, SelectorThresholds, S
 from .plant.base import Plant
 from .reference import Schedule
 from .safety import SafetyConfig, SafetyEnvelope
-from .scheme import FIXED_MODES, ControlScheme
+from .schema import MAX_DURATION, PLANT_KINDS, check_run  # noqa: F401 - MAX_DURATION re-exported
+from .scheme import ControlScheme
 from .schemes import DesignSpec, build_scheme
 from .trajectory import Recorder, Trajectory
 
-__all__ = ["PLANTS", "THESIS_X0", "RunConfig", "RunResult", "SimulationError", "batch_key", "check_run",
+__all__ = ["PLANTS", "THESIS_X0", "RunConfig", "RunResult", "SimulationError", "batch_key", "check_design",
            "make_plant", "simulate", "simulate_batch"]
 
 
@@ -36,9 +37,7 @@ class SimulationError(RuntimeError):
 THESIS_X0 = ExplicitState(math.pi, 0.0, math.pi / 180.0, 0.0)
 """Initial state of Section 4.3.6: hanging, ``theta_dot(0) = pi/180`` (Assumption 4.1)."""
 
-PLANTS = ("mujoco", "snf")
-MAX_DURATION = 3600.0
-"""Longest run [s] (a 1-kHz hour is 3.6 M rows, about 0.5 GB of trajectory)."""
+PLANTS = PLANT_KINDS
 
 
 @dataclass(frozen=True)
@@ -65,34 +64,11 @@ class RunConfig:
     x_ref: Schedule = field(default_factory=Schedule)
 
     def __post_init__(self) -> None:
-        if self.plant not in PLANTS:
-            raise ParameterError("plant", f"must be one of {', '.join(PLANTS)}, got {self.plant!r}")
-        if self.mode not in FIXED_MODES:
-            raise ParameterError("mode", f"must be one of {', '.join(FIXED_MODES)}, got {self.mode!r}")
-        if not (math.isfinite(self.duration) and 0 < self.duration <= MAX_DURATION):
-            raise ParameterError("duration", f"must be in (0, {MAX_DURATION:g}] s, got {self.duration!r}")
-        if not (math.isfinite(self.control_period) and 1e-5 <= self.control_period <= 0.1):
-            raise ParameterError("control_period", f"must be in [1e-05, 0.1] s, got {self.control_period!r}")
-        if len(self.x0) != 4 or not all(math.isfinite(float(c)) for c in self.x0):
-            raise ParameterError("x0", f"must be 4 finite numbers, got {self.x0!r}")
-        object.__setattr__(self, "x0", ExplicitState(*(float(c) for c in self.x0)))
-        p = self.plant_params
-        for name, value, bound in (("theta0", self.x0.theta, 100.0), ("theta_dot0", self.x0.theta_dot, 100.0),
-                                   ("x_c0", self.x0.x_c, p.track_half_length),
-                                   ("x_c_dot0", self.x0.x_c_dot, p.velocity_limit)):
-            if not abs(value) < bound:
-                raise ParameterError(name, f"must satisfy |{name}| < {bound:g}, got {value!r}")
-        if not (math.isfinite(self.R) and 1e-6 <= self.R <= 1e6):
-            raise ParameterError("R", f"must be in [1e-06, 1e+06], got {self.R!r}")
-        if len(self.Q) != 4 or not all(math.isfinite(q) and 0 <= q <= 1e6 for q in self.Q):
-            raise ParameterError("Q", f"must be 4 numbers in [0, 1e+06], got {self.Q!r}")
-        if self.plant == "mujoco":
-            from .plant.mujoco_plant import substeps_for
-
-            substeps_for(self.control_period, self.plant_params.timestep)  # a whole multiple
-        if self.x_ref.max_abs() >= self.plant_params.track_half_length:
-            raise ParameterError("x_ref", "the reference must stay strictly inside the track "
-                                 f"(|x_c*| < {self.plant_params.track_half_length} m)")
+        # every rule (ranges, names, control period vs timestep, duration vs period, x0 inside the
+        # limits, reference inside the track) is in cartpole_mj.schema, written once
+        x0, q = check_run(self)
+        object.__setattr__(self, "x0", ExplicitState(*x0))
+        object.__setattr__(self, "Q", q)
 
     @property
     def design(self) -> DesignSpec:
@@ -153,7 +129,7 @@ def with_energies(columns: dict[str, np.ndarray], scheme: ControlScheme,
     return cols
 
 
-def check_run(config: RunConfig) -> None:
+def check_design(config: RunConfig) -> None:
     """Conditions of the run that the design states (raise :class:`~cartpole_mj.design.errors.DesignError`).
 
     Assumption 4.1: the swing-up cannot leave the hanging rest (``Ebar = -2 g l`` with zero rates), so
@@ -208,7 +184,7 @@ def simulate(config: RunConfig | None = None, plant: Plant | None = None,
     Raises
     ------
     DesignError
-        The run violates a design condition (:func:`check_run`), before anything runs.
+        The run violates a design condition (:func:`check_design`), before anything runs.
     SimulationError
         The plant became invalid (:func:`~cartpole_mj.plant.health.instability_message`).
     """
@@ -216,7 +192,7 @@ def simulate(config: RunConfig | None = None, plant: Plant | None = None,
     if recorder is not None and not recorder.keep:
         raise ParameterError("recorder", "simulate() computes metrics from the kept rows; for a "
                              "streaming-only recorder (keep=False) call run_loop() directly")
-    check_run(config)
+    check_design(config)
     plant = plant or make_plant(config)
     scheme = make_scheme(config, plant)
     if safety is True:
@@ -261,7 +237,7 @@ def simulate_batch(configs: Sequence[RunConfig],
         MuJoCo runs of one :func:`batch_key`.
     wrap : callable, optional
         ``wrap(plant, runs)`` returns the batch plant wrapped for the configurations ``runs`` (indices
-        into ``configs`` of the runs that passed :func:`check_run`), e.g. with
+        into ``configs`` of the runs that passed :func:`check_design`), e.g. with
         :func:`~cartpole_mj.plant.sensing.wrap_plant` and per-run sensors, delays and impulses.
     nthread : int
         Threads of the MuJoCo batch.
@@ -289,7 +265,7 @@ def simulate_batch(configs: Sequence[RunConfig],
     schemes: dict[int, ControlScheme] = {}
     for i, c in enumerate(configs):
         try:
-            check_run(c)
+            check_design(c)
             p = c.plant_params
             schemes[i] = build_scheme(c.scheme, c.stabilizer, c.swingup, c.selector, c.design,
                                       c.control_period, CommandLimits(p.velocity_limit, p.acceleration_limit),
