@@ -9,6 +9,7 @@ import mujoco
 from ..coords import ExplicitState
 from ..integrator import CommandLimits
 from ..params import ParameterError, PlantParams
+from ..schema import whole_multiple
 from .base import Measurement
 from .health import instability_message
 from .model import build_model
@@ -30,8 +31,8 @@ def substeps_for(control_period: float, timestep: float) -> int:
     """Number of physics steps per control period; the period must be a multiple of the timestep."""
     if not (math.isfinite(control_period) and control_period > 0):
         raise ParameterError("control_period", f"must be > 0, got {control_period!r}")
-    n = round(control_period / timestep)
-    if n < 1 or abs(n * timestep - control_period) > 1e-9 * max(1.0, control_period):
+    n = whole_multiple(control_period, timestep)
+    if n is None or n < 1:
         raise ParameterError(
             "control_period",
             f"{control_period!r} s is not a whole multiple of the physics timestep {timestep!r} s")
