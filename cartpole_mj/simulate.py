@@ -281,7 +281,9 @@ def simulate_batch(configs: Sequence[RunConfig],
         stacked = ControlScheme.stacked([schemes[i] for i in idx], [c.design.physical.l for c in run])
         x0 = ExplicitState(*(np.array([c.x0[j] for c in run]) for j in range(4)))
         wall = time.perf_counter()
-        rec = run_loop(plant, stacked, x0, run[0].duration, StackedSchedule([c.x_ref for c in run]))
+        # rows of (B,) arrays packed every 256 periods: few Python tuples alive at once
+        rec = run_loop(plant, stacked, x0, run[0].duration, StackedSchedule([c.x_ref for c in run]),
+                       Recorder(chunk=256))
         wall = (time.perf_counter() - wall) / len(run)
         columns = rec.columns()
         invalid = plant.instability()

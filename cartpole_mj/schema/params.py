@@ -171,6 +171,34 @@ class SwingUpGains:
 
 
 @record
+class EnergyPumpingGains:
+    """Gains of the saturated energy-pumping swing-up (:mod:`cartpole_mj.controllers.energy_pumping`).
+
+    ``v = sat_a_pump(k_pump (E - E_target) sgn(theta_dot cos theta)) - sat_a_cart(kx (x_c - x_c*) + kd x_c_dot)``.
+    The pumping bound must exceed the cart-keeping bound, so that far from the target energy the
+    energy rate has the sign the pump asks for whatever the cart term does. Defaults: the fastest
+    setting of a 72-point grid (a_pump 8-12, a_cart/a_pump 0.6-0.9, kx 12-40, kd 4-8, k_pump 20-40)
+    that reaches the handover region from the thesis start on the default MuJoCo plant with the cart
+    inside +-0.8 m (docs/notes/fast_swingup.md).
+    """
+
+    a_pump: Num(Range(0.0, 500.0, lo_open=True), unit="m/s^2", doc="bound of the pumping term") = 12.0
+    k_pump: Num(Range(0.0, 1e6, lo_open=True), doc="pumping gain [m/s^2 per J/kg]") = 40.0
+    a_cart: Num(Range(0.0, 500.0), unit="m/s^2", doc="bound of the cart-keeping term") = 10.8
+    kx: Num(Range(0.0, 1e6), unit="1/s^2") = 40.0
+    kd: Num(Range(0.0, 1e6), unit="1/s") = 8.0
+    E_target: Num(Range(-1.0, 5.0), unit="J/kg", doc="target pendulum energy (0 = homoclinic orbit)") = 0.05
+    w_rest: Num(Range(0.0, 10.0), unit="rad/s",
+                doc="below this |theta_dot cos theta| near the bottom the pump pushes +a_pump") = 1e-3
+
+    @model_validator(mode="after")
+    def _dominance(self) -> EnergyPumpingGains:
+        if self.a_cart >= self.a_pump:
+            raise ParameterError("a_cart", f"must be below a_pump {self.a_pump!r} (the pump must dominate)")
+        return self
+
+
+@record
 class SelectorThresholds:
     """Selector gates of Section 4.5 / Fig. 4.12 (EQUATIONS.md section 10).
 
