@@ -174,7 +174,8 @@ class SwingUpGains:
 class EnergyPumpingGains:
     """Gains of the saturated energy-pumping swing-up (:mod:`cartpole_mj.controllers.energy_pumping`).
 
-    ``v = sat_a_pump(k_pump (E - E_target) sgn(theta_dot cos theta)) - sat_a_cart(kx (x_c - x_c*) + kd x_c_dot)``.
+    ``v = sat_a_pump(k_pump (E - E_target) sgn(theta_dot cos theta))``
+    ``    - sat_a_cart(kx (x_c - x_c*) + kd x_c_dot)``.
     The pumping bound must exceed the cart-keeping bound, so that far from the target energy the
     energy rate has the sign the pump asks for whatever the cart term does. Defaults: the fastest
     setting of a 72-point grid (a_pump 8-12, a_cart/a_pump 0.6-0.9, kx 12-40, kd 4-8, k_pump 20-40)

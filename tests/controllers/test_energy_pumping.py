@@ -43,7 +43,8 @@ def test_outside_the_band_the_energy_moves_towards_the_target_whatever_the_cart_
     g = LAW.gains
     e = LAW.energy(x)
     rate = -PH.l * np.cos(x.theta) * x.theta_dot * v
-    outside = (np.abs(g.k_pump * (e - g.E_target)) >= g.a_cart) & (np.abs(x.theta_dot * np.cos(x.theta)) > 1e-2)
+    moving = np.abs(x.theta_dot * np.cos(x.theta)) > 1e-2
+    outside = (np.abs(g.k_pump * (e - g.E_target)) >= g.a_cart) & moving
     assert outside.sum() > 1000
     assert np.all(np.sign(rate[outside]) == np.sign(g.E_target - e[outside]))
 
@@ -72,7 +73,8 @@ def test_reaches_the_top_region_within_one_and_a_half_swings_on_mujoco(theta_dot
     cfg = RunConfig(mode="swingup", duration=1.5, x0=ExplicitState(math.pi, 0.0, theta_dot0, 0.0))
     plant = make_plant(cfg)
     base = make_scheme(cfg, plant)
-    scheme = ControlScheme(LAW, base.stabilizer, Selector(), cfg.control_period, plant.limits, PH.l, "swingup")
+    scheme = ControlScheme(LAW, base.stabilizer, Selector(), cfg.control_period, plant.limits, PH.l,
+                           "swingup")
     cols = run_loop(plant, scheme, cfg.x0, cfg.duration, cfg.x_ref).columns()
     near = (np.abs(np.remainder(cols["theta"] + math.pi, 2 * math.pi) - math.pi) < math.radians(20)) & (
         np.abs(cols["theta_dot"]) < 2.0)
