@@ -81,22 +81,42 @@ PHASE_PLANES: dict[str, tuple[str, str]] = {
     "phase/y_p": ("y_p", "y_p_dot"),
 }
 """Phase-portrait entity -> (horizontal, vertical) column."""
+PHASE_ASPECT: dict[str, float] = {"phase/theta": 2.2, "phase/x_p": 1.4, "phase/y_p": 1.4}
+"""Width / height of the homoclinic orbit as drawn in each phase portrait. The velocity axis is
+drawn scaled (:func:`phase_velocity_scale`) because the raw planes are 3 to 9 times taller than
+wide (e.g. ``x_p`` spans 1 m, ``x_p_dot`` 9 m/s); the default blueprint's tiles have about these
+shapes at 1440x900 and 1920x1080."""
 
 _MODE_COLORS = {0: 0xE8A33DFF, 1: 0x3D8BE8FF}
+"""swing-up orange, stabilise blue: the mode lane, the phase trails and markers, the event log."""
 _SERIES_COLORS = {
     "theta": 0x1F77B4FF, "theta_dot": 0xFF7F0EFF, "x_c": 0x2CA02CFF, "x_c_dot": 0xD62728FF,
     "x_c_ref": 0x7F7F7FFF, "E": 0x9467BDFF, "Ebar": 0x8C564BFF, "Ebar_error": 0xE377C2FF,
     "U": 0x17BECFFF, "v": 0xBCBD22FF, "v_bar": 0x1F77B4FF, "force": 0xD62728FF,
 }
 _STRIPS_TYPE = rr.components.LineStrip2DBatch._ARROW_DATATYPE
-_ORBIT_COLOR = 0xD62728FF
-_TRAIL_COLOR = 0x1F77B4FF
+_ORBIT_COLOR = 0x505050FF
 
 
 def _time(t: np.ndarray) -> rr.TimeColumn:
     """The ``time`` index of rows at ``t`` [s], rounded (not truncated) to nanoseconds."""
     ns = np.round(np.asarray(t, dtype=float) * 1e9).astype(np.int64)
     return rr.TimeColumn(TIMELINE, duration=ns.astype("timedelta64[ns]"))
+
+
+def phase_velocity_scale(meta: LogMeta) -> dict[str, float]:
+    """Factor [s] applied to the velocity axis of each phase portrait (by the ``axes`` transform).
+
+    Chosen so that the homoclinic orbit (4.6)/(6.9) spans :data:`PHASE_ASPECT` (width / height);
+    the logged points keep their physical units, only the drawing is scaled.
+    """
+    orbit = homoclinic_orbit(meta)
+    out = {}
+    for entity, (hx, vy) in PHASE_PLANES.items():
+        width = float(np.ptp(orbit["theta" if hx == "theta_phase" else hx]))
+        height = float(np.ptp(orbit[vy]))
+        out[entity] = width / (PHASE_ASPECT[entity] * height) if height > 0 else 1.0
+    return out
 
 
 def viewer_executable() -> str:
@@ -190,6 +210,7 @@ class RerunLogger:
         self.animation_rate = animation_rate
         self.trail_period = trail_period
         self._last_mode: int | None = None
+        self._last_phase_mode: int | None = None
         self._last_ref: float | None = None
         self._last_point: dict[str, tuple[float, float]] = {}
         self._next_anim_t = 0
@@ -211,18 +232,21 @@ class RerunLogger:
             values=[MODE_NAMES[m] for m in sorted(MODE_NAMES)],
             colors=[_MODE_COLORS[m] for m in sorted(MODE_NAMES)]), static=True)
         orbit = homoclinic_orbit(meta)
+        scales = phase_velocity_scale(meta)
         for entity, (hx, vy) in PHASE_PLANES.items():
             hx_orbit = "theta" if hx == "theta_phase" else hx
             # 2D views point +y down: the plane's data sit under ``axes``, mirrored relative to the
-            # view origin ``entity`` so that the vertical axis (the velocity) points up.
-            rec.log(f"{entity}/axes", rr.Transform3D(scale=[1.0, -1.0, 1.0]), static=True)
-            trail_style = rr.LineStrips2D.from_fields(colors=np.array([_TRAIL_COLOR], dtype=np.uint32),
-                                                      radii=rr.Radius.ui_points(1.0))
-            rec.log(f"{entity}/axes/trail", trail_style, static=True)
+            # view origin ``entity`` so that the vertical axis (the velocity) points up, and scaled
+            # so that the portrait is wider than tall (PHASE_ASPECT).
+            rec.log(f"{entity}/axes", rr.Transform3D(scale=[1.0, -scales[entity], 1.0]), static=True)
+            # trail colours are per strip (the mode): a static colour would shadow them
+            rec.log(f"{entity}/axes/trail", rr.LineStrips2D.from_fields(radii=rr.Radius.ui_points(1.5)),
+                    static=True)
+            rec.log(f"{entity}/axes/state", rr.Points2D.from_fields(radii=rr.Radius.ui_points(1.5)),
+                    static=True)
             rec.log(f"{entity}/axes/homoclinic_orbit",
                     rr.LineStrips2D([np.column_stack([orbit[hx_orbit], orbit[vy]])],
-                                    colors=_ORBIT_COLOR, radii=rr.Radius.ui_points(1.5),
-                                    labels="homoclinic orbit"), static=True)
+                                    colors=_ORBIT_COLOR, radii=rr.Radius.ui_points(0.75)), static=True)
         half = meta.track_half_length
         rec.log("cartpole", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         rec.log("cartpole/track", rr.LineStrips3D([[[-half, 0.0, 0.0], [half, 0.0, 0.0]]],
@@ -230,12 +254,12 @@ class RerunLogger:
         rec.log("cartpole/track/limits", rr.Boxes3D(
             centers=[[-half, 0.0, 0.0], [half, 0.0, 0.0]], half_sizes=[[0.01, 0.06, 0.08]] * 2,
             colors=0xD62728FF, labels=["-limit", "+limit"]), static=True)
-        rec.log("cartpole/cart/body", rr.Boxes3D(half_sizes=[[0.08, 0.05, 0.04]], colors=0x3D8BE8FF),
-                static=True)
+        rec.log("cartpole/cart/body", rr.Boxes3D(half_sizes=[[0.08, 0.05, 0.04]], colors=0x404040FF,
+                                                 fill_mode="solid"), static=True)
         rec.log("cartpole/cart/pole/rod", rr.LineStrips3D([[[0.0, 0.0, 0.0], [0.0, 0.0, meta.l]]],
-                                                          colors=0xE8A33DFF, radii=0.008), static=True)
-        rec.log("cartpole/cart/pole/tip", rr.Points3D([[0.0, 0.0, meta.l]], radii=0.025,
-                                                      colors=0xE8A33DFF), static=True)
+                                                          colors=0x202020FF, radii=0.008), static=True)
+        # the pole's tip takes the mode's colour (logged with the animation)
+        rec.log("cartpole/cart/pole/tip", rr.Points3D([[0.0, 0.0, meta.l]], radii=0.03), static=True)
 
     # -- per block ------------------------------------------------------------------------------
     def __call__(self, block: Mapping[str, np.ndarray]) -> None:
@@ -323,7 +347,9 @@ class RerunLogger:
                 f"theta_dot = {cols['theta_dot'][i]:+.4f} rad/s, x_c = {cols['x_c'][i]:+.4f} m, "
                 f"x_c_dot = {cols['x_c_dot'][i]:+.4f} m/s, Ebar = {cols['Ebar'][i]:+.4f}")
         self.rec.send_columns(EVENTS_ENTITY, indexes=[_time(t[idx])],
-                              columns=rr.TextLog.columns(text=texts, level=["INFO"] * len(texts)))
+                              columns=rr.TextLog.columns(
+                                  text=texts, level=["INFO"] * len(texts),
+                                  color=[_MODE_COLORS.get(int(m), 0x808080FF) for m in mode[idx]]))
 
     def _select(self, t: np.ndarray, period: float, attr: str) -> np.ndarray:
         """Rows on the grid ``k * period``: for each grid time not yet served, the first row at or
@@ -342,6 +368,14 @@ class RerunLogger:
         ends = self._select(t, self.trail_period, "_next_trail_t")
         if ends.size == 0 or ends[-1] != t.size - 1:
             ends = np.append(ends, t.size - 1)
+        mode = cols["mode"].astype(np.int64)
+        last_mode = self._last_phase_mode
+        joined_mode = mode if last_mode is None else np.concatenate([[last_mode], mode])
+        self._last_phase_mode = int(mode[-1])
+        # strips also end where the mode changes, so that each strip has one mode (its colour)
+        mode_breaks = np.flatnonzero(np.diff(joined_mode) != 0)
+        palette = np.array([_MODE_COLORS.get(int(m), 0x808080FF) for m in range(max(_MODE_COLORS) + 1)],
+                           dtype=np.uint32)
         for entity, (hx, vy) in PHASE_PLANES.items():
             pts = np.column_stack([cols[hx], cols[vy]])
             last = self._last_point.get(entity)
@@ -352,13 +386,17 @@ class RerunLogger:
             a = np.concatenate([[0], e[:-1]])  # strip j covers rows a[j]..b[j] of `joined`
             b = e.copy()
             seg = np.arange(e.size)
-            if hx == "theta_phase":  # break the strip where the wrapped angle jumps across the window
-                for k in np.flatnonzero(np.abs(np.diff(joined[:, 0])) > math.pi):
-                    j = int(np.searchsorted(b, k, side="right"))
-                    if j < b.size and a[j] <= k < b[j]:
-                        a = np.insert(a, j + 1, k + 1)
-                        b = np.insert(b, j, k)
-                        seg = np.insert(seg, j, seg[j])
+            # (row k, gap): a break between rows k and k + 1; across a wrap of the angle the strip is
+            # interrupted (gap 1), at a mode change the next strip starts at row k (gap 0)
+            breaks = [(int(k), 0) for k in mode_breaks]
+            if hx == "theta_phase":
+                breaks += [(int(k), 1) for k in np.flatnonzero(np.abs(np.diff(joined[:, 0])) > math.pi)]
+            for k, gap in sorted(breaks):
+                j = int(np.searchsorted(b, k, side="right"))
+                if j < b.size and a[j] <= k < b[j]:
+                    a = np.insert(a, j + 1, k + gap)
+                    b = np.insert(b, j, k)
+                    seg = np.insert(seg, j, seg[j])
             ok = b > a  # a strip needs two points
             a, b, seg = a[ok], b[ok], seg[ok]
             self._last_point[entity] = (float(pts[-1, 0]), float(pts[-1, 1]))
@@ -371,11 +409,15 @@ class RerunLogger:
                 flat = pa.FixedSizeListArray.from_arrays(xy, 2)
                 strips = pa.ListArray.from_arrays(pa.array(offsets, pa.int32()), flat).cast(_STRIPS_TYPE)
                 keep = lengths > 0
-                self.rec.send_columns(f"{entity}/axes/trail", indexes=[_time(t[ends[keep]])],
-                                      columns=rr.LineStrips2D.columns(strips=strips).partition(lengths[keep]))
+                colors = palette[np.clip(joined_mode[b], 0, palette.size - 1)]
+                self.rec.send_columns(
+                    f"{entity}/axes/trail", indexes=[_time(t[ends[keep]])],
+                    columns=rr.LineStrips2D.columns(strips=strips, colors=colors).partition(lengths[keep]))
             if marks.size:
                 self.rec.send_columns(f"{entity}/axes/state", indexes=[_time(t[marks])],
-                                      columns=rr.Points2D.columns(positions=pts[marks]))
+                                      columns=rr.Points2D.columns(
+                                          positions=pts[marks],
+                                          colors=palette[np.clip(mode[marks], 0, palette.size - 1)]))
 
     def _log_animation(self, cols: dict[str, np.ndarray], idx: np.ndarray) -> None:
         t = cols["t"]
@@ -390,6 +432,10 @@ class RerunLogger:
                               columns=rr.Transform3D.columns(translation=trans))
         self.rec.send_columns("cartpole/cart/pole", indexes=time,
                               columns=rr.Transform3D.columns(quaternion=quat))
+        mode = np.clip(cols["mode"][idx].astype(np.int64), 0, max(_MODE_COLORS))
+        tip = np.array([_MODE_COLORS.get(int(m), 0x808080FF) for m in mode], dtype=np.uint32)
+        self.rec.send_columns("cartpole/cart/pole/tip", indexes=time,
+                              columns=rr.Points3D.columns(colors=tip))
 
 
 def log_trajectory(traj: Trajectory, path: str | Path | None = None, *,

@@ -16,12 +16,14 @@ from cartpole_mj.viz.meta import LogMeta, homoclinic_orbit, phase_theta
 from cartpole_mj.viz.rerun_log import (
     EVENTS_ENTITY,
     MODE_ENTITY,
+    PHASE_ASPECT,
     PHASE_PLANES,
     SERIES,
     X_REF_ENTITY,
     RerunLogger,
     log_trajectory,
     open_recording,
+    phase_velocity_scale,
 )
 from cartpole_mj.viz.rrd_read import read_recording as read_rrd
 
@@ -100,8 +102,16 @@ def test_phase_portraits_and_animation(logged):
     traj = run.trajectory
     meta = LogMeta.from_trajectory(traj.meta)
     orbit = homoclinic_orbit(meta)
-    for plane in PHASE_PLANES:  # velocity axis up: the plane is mirrored in y under the view origin
-        assert ent[f"/{plane}/axes"]["static"]["Transform3D:scale"] == [[[1.0, -1.0, 1.0]]]
+    scales = phase_velocity_scale(meta)
+    for plane in PHASE_PLANES:
+        # velocity axis up (the plane is mirrored in y under the view origin) and scaled so that the
+        # drawn homoclinic orbit is PHASE_ASPECT times wider than tall
+        (sx, sy, sz), = ent[f"/{plane}/axes"]["static"]["Transform3D:scale"][0]
+        assert (sx, sz) == (1.0, 1.0) and sy == pytest.approx(-scales[plane])
+        drawn = np.asarray(ent[f"/{plane}/axes/homoclinic_orbit"]["static"]["LineStrips2D:strips"][0][0])
+        aspect = np.ptp(drawn[:, 0]) / (np.ptp(drawn[:, 1]) * scales[plane])
+        assert aspect == pytest.approx(PHASE_ASPECT[plane], rel=1e-5)
+        assert 1.0 <= aspect <= 3.0  # the raw planes are 3 to 9 times taller than wide
     strip = np.asarray(ent["/phase/theta/axes/homoclinic_orbit"]["static"]["LineStrips2D:strips"][0][0])
     np.testing.assert_allclose(strip[:, 1], orbit["theta_dot"], rtol=1e-6)  # stored as float32
     # the last trail strip ends at the final state
@@ -200,3 +210,27 @@ def test_default_blueprint_is_in_the_file(logged, tmp_path):
             origins.update(v[0] for v in batch.column("ViewBlueprint:space_origin").to_pylist())
     assert kinds == Counter({"TimeSeries": 4, "2D": 3, "3D": 1, "StateTimeline": 1, "TextLog": 1}), kinds
     assert {"/phase/theta", "/phase/x_p", "/phase/y_p", "/cartpole", "/mode", "/events"} <= origins
+
+
+def test_trails_and_markers_take_the_mode_colour(logged):
+    """Each trail strip lies in one mode and has its colour: swing-up orange, stabiliser blue."""
+    from cartpole_mj.viz.rerun_log import _MODE_COLORS
+
+    run, ent = logged
+    traj = run.trajectory
+    st = run.metrics["switch_time"]
+    for plane in PHASE_PLANES:
+        trail = ent[f"/{plane}/axes/trail"]
+        times = np.asarray(trail["time"]) / 1e9
+        colors = trail["LineStrips2D:colors"]
+        for t_end, strip_colors in zip(times, colors, strict=True):
+            want = _MODE_COLORS[0] if t_end < st - 1e-9 else _MODE_COLORS[1]
+            # a block ending right at the switch holds the last swing-up strip and the first
+            # stabiliser strip (one point)
+            assert want in strip_colors or abs(t_end - st) < 0.11, (plane, t_end)
+        assert {c for row in colors for c in row} == set(_MODE_COLORS.values())
+        marks = ent[f"/{plane}/axes/state"]
+        t_marks = np.asarray(marks["time"]) / 1e9
+        mark_colors = np.array([row[0] for row in marks["Points2D:colors"]])
+        np.testing.assert_array_equal(mark_colors == _MODE_COLORS[1], t_marks >= st - 1e-9)
+    assert len(traj) > 0
