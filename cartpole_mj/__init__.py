@@ -8,6 +8,10 @@ integrator (:mod:`cartpole_mj.integrator`) -> velocity command -> plant,
 
 composed by :class:`cartpole_mj.scheme.ControlScheme` and driven by :func:`cartpole_mj.loop.run_loop`.
 :func:`simulate` is the library entry point.
+
+Importing the package registers the Gymnasium environments ``cartpole_mj/SwingUp-v0`` and
+``cartpole_mj/Balance-v0`` (:mod:`cartpole_mj.envs.gym_env`; the environment module itself, and
+dm_control, load only when one is made).
 """
 
 from .coords import ExplicitState, ImplicitState
@@ -31,3 +35,19 @@ __all__ = [
 ]
 
 __version__ = "0.1.0"
+
+GYM_ENV_IDS = {"cartpole_mj/SwingUp-v0": {"start": "swingup"}, "cartpole_mj/Balance-v0": {"start": "balance"}}
+"""Gymnasium ids registered on import and their :class:`~cartpole_mj.envs.gym_env.CartPoleGymEnv`
+keyword arguments."""
+
+
+def _register_gymnasium() -> None:
+    import gymnasium
+
+    for env_id, kwargs in GYM_ENV_IDS.items():
+        if env_id not in gymnasium.registry:
+            gymnasium.register(id=env_id, entry_point="cartpole_mj.envs.gym_env:CartPoleGymEnv",
+                               kwargs=kwargs)
+
+
+_register_gymnasium()

@@ -10,9 +10,11 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from ._args import add_plant_options, add_scheme_options, check_output_dir, check_output_file, run_config_from
+from .view import add_web_options
 
 if TYPE_CHECKING:
     from ..simulate import RunConfig, RunResult
+    from ..viz.web import WebViewer
 
 __all__ = ["register"]
 
@@ -35,12 +37,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--rerun", type=Path, default=None, metavar="FILE.rrd",
                    help="write a rerun recording (headless; open it with 'cartpole-mj view FILE.rrd')")
     p.add_argument("--spawn", action="store_true", help="stream the run live to a new rerun viewer")
+    add_web_options(p, "the run streamed to it live")
     p.set_defaults(func=_run)
 
 
 def _run(args: argparse.Namespace) -> int:
-    from ..simulate import simulate
-
     config = run_config_from(args)  # validates everything before anything runs or is written
     check_output_dir(args.out, "--out")
     check_output_file(args.rerun, "--rerun", ".rrd")
@@ -54,8 +55,27 @@ def _run(args: argparse.Namespace) -> int:
         def progress(k: int, n: int) -> None:
             bar.update(k - bar.n)
 
-    if args.spawn:
-        result = _simulate_live(config, args.rerun, progress)
+    viewer = None
+    if args.web:
+        from . import UsageError
+        from .view import serve_from_args
+
+        if args.spawn:
+            raise UsageError("--web: stream either to a native viewer (--spawn) or to the web viewer (--web)")
+        viewer = serve_from_args(args, [], out=sys.stderr if args.json else sys.stdout)
+    try:
+        return _run_and_report(args, config, progress, bar, viewer)
+    finally:
+        if viewer is not None:
+            viewer.close()
+
+
+def _run_and_report(args: argparse.Namespace, config: RunConfig, progress: Callable[[int, int], None] | None,
+                    bar: object, viewer: WebViewer | None) -> int:
+    from ..simulate import simulate
+
+    if args.spawn or viewer is not None:
+        result = _simulate_live(config, args.rerun, progress, viewer)
     else:
         result = simulate(config, progress=progress, safety=args.safety or None)
         if args.rerun is not None:
@@ -76,21 +96,30 @@ def _run(args: argparse.Namespace) -> int:
     fault = (m.get("safety") or {}).get("fault")
     if fault is not None:  # the run ended in a controlled stop: say so and fail, like `rig`
         print(f"cartpole-mj: safety stop at t = {m['safety']['t_fault']:.3f} s: {fault}", file=sys.stderr)
-        return 1
-    return 0
+    if viewer is not None:  # the run is done; keep serving it until Ctrl-C
+        from .view import wait_until_interrupted
+
+        wait_until_interrupted(viewer, out=sys.stderr if args.json else sys.stdout)
+    return 1 if fault is not None else 0
 
 
 def _simulate_live(config: RunConfig, rrd: Path | None,
-                   progress: Callable[[int, int], None] | None) -> RunResult:
-    """Run ``config`` while streaming each 0.1-s block to a spawned viewer (and ``rrd`` if given)."""
+                   progress: Callable[[int, int], None] | None, web: WebViewer | None = None) -> RunResult:
+    """Run ``config`` while streaming each 0.1-s block to a spawned viewer, or to the web viewer
+    ``web`` (and ``rrd`` if given)."""
     from ..simulate import make_plant, make_scheme, simulate
     from ..trajectory import Recorder
     from ..viz.meta import LogMeta
-    from ..viz.rerun_log import RerunLogger, open_recording
+    from ..viz.rerun_log import NoDisplayError, RerunLogger, open_recording
+    from . import UsageError
 
     plant = make_plant(config)
     meta = LogMeta.from_trajectory({"config": config.to_dict()})
-    rec = open_recording(rrd, spawn=True, title=meta.title, footer=False)
+    try:
+        rec = open_recording(rrd, spawn=web is None, title=meta.title, footer=False,
+                             grpc_url=None if web is None else web.grpc_url)
+    except NoDisplayError as exc:
+        raise UsageError(str(exc)) from None
     logger = RerunLogger(rec, meta, storages=make_scheme(config, plant).storages)
     chunk = max(1, round(0.1 / config.control_period))
     result = simulate(config, plant=plant, progress=progress, recorder=Recorder(chunk=chunk, sink=logger))

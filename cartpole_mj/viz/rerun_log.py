@@ -45,13 +45,16 @@ __all__ = [
     "EVENTS_ENTITY",
     "HD_ENTITY",
     "MODE_ENTITY",
+    "PHASE_ASPECT",
     "PHASE_PLANES",
     "SERIES",
     "TIMELINE",
     "X_REF_ENTITY",
+    "NoDisplayError",
     "RerunLogger",
     "log_trajectory",
     "open_recording",
+    "phase_velocity_scale",
     "viewer_executable",
 ]
 
@@ -138,9 +141,13 @@ def viewer_executable() -> str:
     return shutil.which("rerun") or "rerun"
 
 
+class NoDisplayError(RuntimeError):
+    """``spawn=True`` on a machine without a display: the native viewer cannot open a window."""
+
+
 def open_recording(path: str | Path | None = None, *, spawn: bool = False, title: str = APPLICATION_ID,
                    blueprint: Any = None, recording_id: str | None = None,
-                   footer: bool = True) -> rr.RecordingStream:
+                   footer: bool = True, grpc_url: str | None = None) -> rr.RecordingStream:
     """A new recording stream writing to ``path`` (.rrd) and/or a spawned viewer.
 
     Parameters
@@ -158,11 +165,25 @@ def open_recording(path: str | Path | None = None, *, spawn: bool = False, title
     footer : bool
         Write the ``.rrd`` footer (chunk manifest, for fast random access). The sink keeps one
         manifest entry per chunk in memory, so long streaming runs should pass ``False``.
+    grpc_url : str, optional
+        Also stream to this rerun server (``rerun+http://host:port/proxy``, e.g. the web viewer of
+        :func:`cartpole_mj.viz.web.serve_web`).
+
+    Raises
+    ------
+    NoDisplayError
+        ``spawn`` without a display (the native viewer would fail to open and the run would
+        wait for it); checked before anything is written.
     """
     import uuid
 
     from .blueprint import default_blueprint
+    from .web import has_display
 
+    if spawn and not has_display():
+        raise NoDisplayError("--spawn: no display here (DISPLAY and WAYLAND_DISPLAY are unset), so the "
+                             "native viewer cannot open; use --web to serve the web viewer, or --rerun "
+                             "FILE.rrd and open it elsewhere")
     rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id or str(uuid.uuid4()))
     bp = blueprint if blueprint is not None else default_blueprint()
     sinks: list[Any] = []
@@ -171,6 +192,8 @@ def open_recording(path: str | Path | None = None, *, spawn: bool = False, title
     if spawn:
         rr.spawn(connect=False, recording=rec, executable_path=viewer_executable())
         sinks.append(rr.GrpcSink())
+    if grpc_url is not None:
+        sinks.append(rr.GrpcSink(url=grpc_url))
     if sinks:
         rec.set_sinks(*sinks, default_blueprint=bp)
     rec.send_recording_name(title)

@@ -13,8 +13,8 @@
 
 from __future__ import annotations
 
-import asyncio
 import base64
+import contextlib
 import io
 import json
 import shutil
@@ -106,50 +106,79 @@ class Chromium:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def shoot_until(self, url: str, size: tuple[int, int], done: Callable[[np.ndarray], bool],
-                    timeout: float = 150.0, poll: float = 4.0, settle: int = 1) -> Shot:
-        """Open ``url`` in a ``size`` viewport; screenshot every ``poll`` s until ``done(image)``
-        holds on ``settle + 1`` consecutive shots or ``timeout`` passes (the last shot is returned,
-        with ``done=False``)."""
-        tabs = json.load(urllib.request.urlopen(f"http://127.0.0.1:{self.port}/json"))
-        ws_url = next(t["webSocketDebuggerUrl"] for t in tabs if t.get("type") == "page")
-        return asyncio.run(self._shoot(ws_url, url, size, done, timeout, poll, settle))
+    def page(self, size: tuple[int, int]) -> Page:
+        """A new tab with a ``size`` viewport (close it with :meth:`Page.close`)."""
+        base = f"http://127.0.0.1:{self.port}/json"
+        request = urllib.request.Request(f"{base}/new?about:blank", method="PUT")
+        tab = json.load(urllib.request.urlopen(request))
+        return Page(tab, base, size)
 
-    async def _shoot(self, ws_url: str, url: str, size: tuple[int, int], done: Callable[[np.ndarray], bool],
-                     timeout: float, poll: float, settle: int) -> Shot:
-        import websockets
 
-        async with websockets.connect(ws_url, max_size=2**28, ping_interval=None) as ws:
-            ident = 0
+class Page:
+    """One Chromium tab driven over its DevTools websocket (synchronously)."""
 
-            async def call(method: str, **params: object) -> dict:
-                nonlocal ident
-                ident += 1
-                await ws.send(json.dumps({"id": ident, "method": method, "params": params}))
-                while True:
-                    msg = json.loads(await ws.recv())
-                    if msg.get("id") == ident:
-                        if "error" in msg:
-                            raise RuntimeError(f"{method}: {msg['error']}")
-                        return msg
+    def __init__(self, tab: dict, base: str, size: tuple[int, int]) -> None:
+        from websockets.sync.client import connect
 
-            w, h = size
-            await call("Emulation.setDeviceMetricsOverride", width=w, height=h, deviceScaleFactor=1,
-                       mobile=False)
-            await call("Page.enable")
-            start = time.monotonic()
-            await call("Page.navigate", url=url)
-            streak = 0
-            while True:
-                await asyncio.sleep(poll)
-                shot = await call("Page.captureScreenshot", format="png")
-                image = decode_png(base64.b64decode(shot["result"]["data"]))
-                elapsed = time.monotonic() - start
-                streak = streak + 1 if done(image) else 0
-                if streak > settle:
-                    return Shot(image, elapsed, True)
-                if elapsed > timeout:
-                    return Shot(image, elapsed, False)
+        self._tab, self._base = tab, base
+        self._ws = connect(tab["webSocketDebuggerUrl"], max_size=2**28, open_timeout=30)
+        self._id = 0
+        self.size = size
+        self.call("Page.enable")
+        self.resize(size)
+
+    def call(self, method: str, **params: object) -> dict:
+        self._id += 1
+        self._ws.send(json.dumps({"id": self._id, "method": method, "params": params}))
+        while True:
+            msg = json.loads(self._ws.recv(timeout=120))
+            if msg.get("id") == self._id:
+                if "error" in msg:
+                    raise RuntimeError(f"{method}: {msg['error']}")
+                return msg.get("result", {})
+
+    def resize(self, size: tuple[int, int]) -> None:
+        """Set the viewport (the page re-lays out without reloading)."""
+        self.size = size
+        self.call("Emulation.setDeviceMetricsOverride", width=size[0], height=size[1], deviceScaleFactor=1,
+                  mobile=False)
+
+    def open(self, url: str) -> None:
+        self.call("Page.navigate", url=url)
+
+    def screenshot(self, retries: int = 10) -> np.ndarray:
+        """The viewport as RGB; retried while the tab is between renderers (a heavy page's load
+        can briefly detach it: "Not attached to an active page")."""
+        for attempt in range(retries + 1):
+            try:
+                data = self.call("Page.captureScreenshot", format="png")["data"]
+                return decode_png(base64.b64decode(data))
+            except RuntimeError:
+                if attempt == retries:
+                    raise
+                time.sleep(2.0)
+        raise AssertionError("unreachable")
+
+    def shoot_until(self, done: Callable[[np.ndarray], bool], timeout: float = 240.0, poll: float = 3.0,
+                    settle: int = 1) -> Shot:
+        """Screenshot every ``poll`` s until ``done(image)`` holds on ``settle + 1`` consecutive shots
+        or ``timeout`` passes (then the last shot, with ``done=False``)."""
+        start = time.monotonic()
+        streak = 0
+        while True:
+            time.sleep(poll)
+            image = self.screenshot()
+            elapsed = time.monotonic() - start
+            streak = streak + 1 if done(image) else 0
+            if streak > settle:
+                return Shot(image, elapsed, True)
+            if elapsed > timeout:
+                return Shot(image, elapsed, False)
+
+    def close(self) -> None:
+        self._ws.close()
+        with contextlib.suppress(OSError):
+            urllib.request.urlopen(f"{self._base}/close/{self._tab['id']}").close()
 
 
 # -- where the views are ---------------------------------------------------------------------------
@@ -186,6 +215,47 @@ def view_rects(blueprint, size: tuple[int, int]) -> dict[str, tuple[int, int, in
 
     walk(blueprint.root_container, 0, TOP_BAR, w, h - TIME_PANEL)
     return out
+
+
+SKIP_TOP = {"TextLog": TITLE_BAR + 42}
+"""Rows [px] skipped at the top of a view: its title bar, and a text log's column header (the
+viewer highlights the active timeline's column name in blue)."""
+MIN_PIXELS = {"3D": 100}
+"""Coloured pixels a view must show to count as drawn (default :data:`DEFAULT_MIN_PIXELS`): the 3D
+cart-pole is small (the red track limits, the pole's tip); a legend alone (series without data)
+has ~150."""
+DEFAULT_MIN_PIXELS = 300
+
+
+def view_kinds(blueprint) -> dict[str, str]:
+    """``view name -> class identifier`` ("TimeSeries", "2D", "3D", "StateTimeline", "TextLog")."""
+    import rerun.blueprint as rrb
+
+    out: dict[str, str] = {}
+
+    def walk(node) -> None:
+        if isinstance(node, rrb.View):
+            out[str(node.name)] = node.class_identifier
+        else:
+            for item in node.contents:
+                walk(item)
+
+    walk(blueprint.root_container)
+    return out
+
+
+def view_pixels(image: np.ndarray, blueprint) -> dict[str, tuple[int, int]]:
+    """``view name -> (coloured pixels, pixels needed)`` for every view of ``blueprint``."""
+    h, w = image.shape[:2]
+    rects = view_rects(blueprint, (w, h))
+    kinds = view_kinds(blueprint)
+    return {name: (drawn_pixels(image, rect, SKIP_TOP.get(kinds[name], TITLE_BAR)),
+                   MIN_PIXELS.get(kinds[name], DEFAULT_MIN_PIXELS)) for name, rect in rects.items()}
+
+
+def empty_views(image: np.ndarray, blueprint) -> list[str]:
+    """Views of ``blueprint`` that show no data in ``image``."""
+    return [name for name, (n, need) in view_pixels(image, blueprint).items() if n < need]
 
 
 def drawn_pixels(image: np.ndarray, rect: tuple[int, int, int, int], skip_top: int = TITLE_BAR) -> int:
