@@ -61,14 +61,16 @@ def default_blueprint() -> rrb.Blueprint:
     )
     cartpole = rrb.Spatial3DView(
         name="cart-pole", origin="/cartpole",
-        eye_controls=rrb.EyeControls3D(kind="Orbital", position=[0.0, -2.3, 0.6], look_target=[0.0, 0.0, 0.2],
-                                       eye_up=[0.0, 0.0, 1.0]))
+        eye_controls=rrb.EyeControls3D(kind="Orbital", position=[0.0, -1.7, 0.45],
+                                       look_target=[0.0, 0.0, 0.2], eye_up=[0.0, 0.0, 1.0]))
     geometry = rrb.Vertical(
         cartpole,
         _phase("(theta, theta_dot): trail up to the cursor, homoclinic orbit (4.6)", "/phase/theta"),
         rrb.Horizontal(_phase("(x_p, x_p_dot), orbit (6.9)", "/phase/x_p"),
                        _phase("(y_p, y_p_dot), orbit (6.9)", "/phase/y_p")),
-        rrb.TextLogView(name="selector switches", origin=f"/{EVENTS_ENTITY}"),
+        # time and message only: with the entity path and level columns the message is cut off
+        rrb.TextLogView(name="selector switches", origin=f"/{EVENTS_ENTITY}",
+                        columns=rrb.TextLogColumns(text_log_columns=["Body"])),
         row_shares=[2.2, 3.0, 3.0, 1.4],
     )
     return rrb.Blueprint(rrb.Horizontal(series, geometry, column_shares=[1.1, 1.0]), collapse_panels=True)

@@ -121,7 +121,7 @@ class Page:
         from websockets.sync.client import connect
 
         self._tab, self._base = tab, base
-        self._ws = connect(tab["webSocketDebuggerUrl"], max_size=2**28, open_timeout=30)
+        self._ws = connect(tab["webSocketDebuggerUrl"], max_size=2**28, open_timeout=30).__enter__()
         self._id = 0
         self.size = size
         self.call("Page.enable")

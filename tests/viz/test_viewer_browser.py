@@ -1,0 +1,188 @@
+"""The default run's recording in rerun's web viewer, in headless Chromium, checked from screenshots.
+
+One page load (the slow part: the Wasm viewer ingests 5.6 MB and draws with SwiftShader) serves
+every check:
+
+1. at 1440x900 and then 1920x1080 (the page re-lays out, no reload), every view of the default
+   blueprint must show coloured data pixels inside its rectangle (computed from the blueprint's
+   shares, :func:`chromium.view_rects`) below its title bar: the frame, grid and text of an empty
+   view are grey;
+2. the deliberate failure: a blueprint whose ``(x_p, x_p_dot)`` view points at an entity path with
+   no data is sent to the same viewer, and the check must report exactly that view as empty
+   while the others stay drawn.
+
+Annotated screenshots (view rectangles, pixel counts) are written to ``tmp_path`` (printed with
+``-s``). Marked ``browser`` (deselected by default; CI runs ``pytest -m browser``): about 1.5 min
+on an idle 2-core machine, several minutes under load. Without Chromium the tests skip, unless
+``CARTPOLE_MJ_REQUIRE_BROWSER=1`` (CI), which turns the skip into a failure.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from cartpole_mj.cli import main
+from cartpole_mj.viz.blueprint import default_blueprint
+from tests.viz.chromium import Chromium, annotate, chromium_executable, empty_views, view_pixels, view_rects
+
+pytestmark = pytest.mark.browser
+
+SIZES = [(1440, 900), (1920, 1080)]
+LOAD_TIMEOUT = 600.0
+"""Seconds allowed for the viewer to ingest and draw the recording (a loaded CI machine)."""
+BROKEN_VIEW = "(x_p, x_p_dot), orbit (6.9)"
+
+
+def _need_chromium() -> None:
+    if chromium_executable() is None:
+        if os.environ.get("CARTPOLE_MJ_REQUIRE_BROWSER") == "1":
+            pytest.fail("CARTPOLE_MJ_REQUIRE_BROWSER=1 but no Chromium (apt-get install -y chromium)")
+        pytest.skip("no Chromium (apt-get install -y chromium)")
+
+
+@pytest.fixture(scope="module")
+def default_recording(tmp_path_factory) -> Path:
+    """``cartpole-mj run --rerun FILE.rrd``: the default run (30 s, switch at 11.808 s)."""
+    path = tmp_path_factory.mktemp("browser") / "default.rrd"
+    assert main(["run", "--rerun", str(path)]) == 0
+    return path
+
+
+@pytest.fixture(scope="module")
+def browser():
+    _need_chromium()
+    with Chromium() as chromium:
+        yield chromium
+
+
+def _save(image, blueprint, path: Path) -> None:
+    counts = {name: n for name, (n, _) in view_pixels(image, blueprint).items()}
+    h, w = image.shape[:2]
+    annotate(image, view_rects(blueprint, (w, h)), path, counts)
+    print(f"screenshot: {path}")
+
+
+def _broken_blueprint():
+    """The default blueprint with one view pointed at an entity path that holds nothing."""
+    import rerun.blueprint as rrb
+
+    bp = default_blueprint()
+    geometry = bp.root_container.contents[1]
+    phases = geometry.contents[2]
+    assert phases.contents[0].name == BROKEN_VIEW
+    empty = rrb.Spatial2DView(name=BROKEN_VIEW, origin="/no_such_entity")
+    geometry.contents = [*geometry.contents[:2], rrb.Horizontal(empty, phases.contents[1]),
+                         *geometry.contents[3:]]
+    return bp
+
+
+def test_every_view_draws_data_and_an_emptied_view_is_caught(default_recording, browser, tmp_path):
+    import rerun as rr
+
+    from cartpole_mj.viz.rerun_log import APPLICATION_ID
+    from cartpole_mj.viz.web import serve_web
+
+    blueprint = default_blueprint()
+    with serve_web([default_recording], web_port=0, grpc_port=0) as viewer:
+        page = browser.page(SIZES[0])
+        try:
+            page.open(viewer.local_url())
+            times = {}
+            for size in SIZES:
+                page.resize(size)
+                shot = page.shoot_until(lambda im: not empty_views(im, blueprint), timeout=LOAD_TIMEOUT)
+                _save(shot.image, blueprint, tmp_path / f"default_{size[0]}x{size[1]}.png")
+                times[size] = shot.seconds
+                assert shot.image.shape[:2] == (size[1], size[0])
+                assert shot.done, f"{size}: views without data: {empty_views(shot.image, blueprint)}"
+            print(f"drawn after {times[SIZES[0]]:.0f} s at {SIZES[0]}, "
+                  f"then {times[SIZES[1]]:.0f} s at {SIZES[1]}")
+
+            # the deliberate failure: the same check on a blueprint with an emptied view
+            broken = _broken_blueprint()
+            rec = rr.RecordingStream(APPLICATION_ID)
+            rec.connect_grpc(viewer.grpc_url)
+            rec.send_blueprint(broken, make_active=True)
+            rec.flush()
+            shot = page.shoot_until(lambda im: empty_views(im, broken) == [BROKEN_VIEW], timeout=120)
+            _save(shot.image, broken, tmp_path / "broken.png")
+            assert empty_views(shot.image, broken) == [BROKEN_VIEW], view_pixels(shot.image, broken)
+            rec.disconnect()
+        finally:
+            page.close()
+
+
+def _start(args: list[str]) -> tuple[subprocess.Popen, str]:
+    """Start ``cartpole-mj ARGS`` and return it with the URL it prints."""
+    proc = subprocess.Popen([sys.executable, "-m", "cartpole_mj.cli", *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, cwd=os.getcwd(), start_new_session=True)
+    end = time.monotonic() + 120
+    for line in proc.stdout:
+        if line.startswith("rerun web viewer: "):
+            return proc, line.split(": ", 1)[1].strip()
+        if time.monotonic() > end:
+            break
+    proc.kill()
+    raise AssertionError(f"no URL printed; stderr: {proc.stderr.read()}")
+
+
+def _stop(proc: subprocess.Popen) -> int:
+    proc.send_signal(signal.SIGINT)
+    try:
+        return proc.wait(30)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+
+
+def _served_page_draws(browser, url: str, blueprint, path: Path) -> list[str]:
+    page = browser.page(SIZES[0])
+    try:
+        page.open(url)
+        shot = page.shoot_until(lambda im: not empty_views(im, blueprint), timeout=LOAD_TIMEOUT)
+        _save(shot.image, blueprint, path)
+        return empty_views(shot.image, blueprint)
+    finally:
+        page.close()
+
+
+def test_view_web_serves_a_page_that_renders_the_recording(default_recording, browser, tmp_path):
+    from cartpole_mj.viz.web import free_port
+
+    web, grpc = free_port(), free_port()
+    proc, url = _start(["view", "--web", str(default_recording), "--web-port", str(web),
+                        "--grpc-port", str(grpc)])
+    try:
+        assert url.startswith(f"http://127.0.0.1:{web}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{grpc}")
+        listening = subprocess.run(["ss", "-ltnH"], capture_output=True, text=True).stdout
+        assert f"127.0.0.1:{web} " in listening and f"127.0.0.1:{grpc} " in listening  # loopback only
+        assert f"0.0.0.0:{web} " not in listening
+        assert _served_page_draws(browser, url, default_blueprint(), tmp_path / "view_web.png") == []
+    finally:
+        code = _stop(proc)
+    assert code == 0
+    listening = subprocess.run(["ss", "-ltnH"], capture_output=True, text=True).stdout
+    assert f":{web} " not in listening  # Ctrl-C stopped the server too
+
+
+def test_run_web_streams_a_live_run(browser, tmp_path):
+    from cartpole_mj.viz.web import free_port
+
+    web, grpc = free_port(), free_port()
+    rrd = tmp_path / "live.rrd"
+    proc, url = _start(["run", "--duration", "13", "--web", "--web-port", str(web), "--grpc-port", str(grpc),
+                        "--rerun", str(rrd)])
+    try:
+        # 13 s: the run switches to the stabiliser (11.808 s), so every view has data
+        assert _served_page_draws(browser, url, default_blueprint(), tmp_path / "run_web.png") == []
+    finally:
+        code = _stop(proc)
+    assert code == 0
+    assert rrd.is_file() and rrd.stat().st_size > 100_000
