@@ -107,7 +107,12 @@ def test_every_view_draws_data_and_an_emptied_view_is_caught(default_recording, 
 
             # the deliberate failure: the same check on a blueprint with an emptied view
             broken = _broken_blueprint()
-            rec = rr.RecordingStream(APPLICATION_ID)
+            # the file's own recording id: a blueprint sent from a new id would open a second,
+            # empty recording and every view would be empty
+            from rerun.chunk import RrdReader
+
+            (entry,) = RrdReader(default_recording).recordings()
+            rec = rr.RecordingStream(APPLICATION_ID, recording_id=entry.recording_id)
             rec.connect_grpc(viewer.grpc_url)
             rec.send_blueprint(broken, make_active=True)
             rec.flush()

@@ -1,0 +1,76 @@
+site_name: cartpole-mj
+site_description: Energy-based cart-pole control validated on MuJoCo and run unchanged on a real rig
+strict: true
+docs_dir: docs
+site_dir: site
+# raw HTML <img src="../figures/..."> in the pages is not rewritten: keep page URLs = file paths
+use_directory_urls: false
+theme:
+  name: material
+  features:
+    - navigation.sections
+    - content.code.copy
+markdown_extensions:
+  - admonition
+  - tables
+  - toc:
+      permalink: true
+  - pymdownx.superfences
+  - pymdownx.highlight
+plugins:
+  - search
+  - mkdocstrings:
+      default_handler: python
+      handlers:
+        python:
+          paths: [.]
+          options:
+            docstring_style: numpy
+            docstring_options:
+              warn_unknown_params: false
+              warn_missing_types: false
+            show_source: false
+            show_root_heading: true
+            show_signature_annotations: true
+            separate_signature: true
+            members_order: source
+            filters: ["!^_"]
+            merge_init_into_class: true
+validation:
+  omitted_files: warn
+  absolute_links: warn
+  unrecognized_links: warn
+  anchors: warn
+nav:
+  - Home: index.md
+  - Guide:
+      - Conventions and architecture: guide/architecture.md
+      - Plant defaults: guide/plant.md
+      - Implicit scheme: guide/implicit.md
+      - Thesis experiments: guide/experiments.md
+      - Rerun viewer and web viewer: guide/viewer.md
+      - Sweeps: guide/sweeps.md
+      - Real rig: guide/rig.md
+      - dm_control: guide/dmc.md
+      - Gymnasium environment: guide/gymnasium.md
+      - Results as DataFrames: guide/dataframes.md
+      - Documentation site: guide/docs.md
+  - Results:
+      - Measured results: results/index.md
+      - Implicit scheme (chapters 5-6): results/implicit.md
+      - Thesis experiments: results/experiments.md
+      - Sweeps: results/sweeps.md
+      - Real rig: results/rig.md
+      - dm_control: results/dmc.md
+  - API:
+      - Running: api/simulate.md
+      - Parameters and coordinates: api/params.md
+      - Controllers: api/controllers.md
+      - Design: api/design.md
+      - Scheme, selector, integrator, loop: api/scheme.md
+      - Plants: api/plant.md
+      - Environments: api/envs.md
+      - Visualisation: api/viz.md
+      - Sweeps: api/sweep.md
+      - Results: api/results.md
+      - Rig: api/rig.md
