@@ -1,0 +1,82 @@
+"""Serving rerun's web viewer (no browser here: tests/viz/test_viewer_browser.py opens the pages)."""
+
+from __future__ import annotations
+
+import socket
+import subprocess
+import time
+import urllib.parse
+import urllib.request
+
+import pytest
+
+from cartpole_mj.cli import main
+from cartpole_mj.viz import web
+
+
+def _listening() -> str:
+    return subprocess.run(["ss", "-ltnH"], capture_output=True, text=True).stdout
+
+
+def test_serves_on_loopback_and_stops(tmp_path):
+    rrd = tmp_path / "a.rrd"
+    assert main(["run", "--duration", "0.2", "--plant", "snf", "--rerun", str(rrd), "--json"]) == 0
+    with web.serve_web([rrd], web_port=0, grpc_port=0) as viewer:
+        listening = _listening()
+        for port in (viewer.web_port, viewer.grpc_port):
+            assert f"127.0.0.1:{port} " in listening and f"0.0.0.0:{port} " not in listening
+        page = urllib.request.urlopen(f"http://127.0.0.1:{viewer.web_port}/", timeout=10).read()
+        assert b"<html" in page.lower()  # the viewer's page
+        query = urllib.parse.parse_qs(urllib.parse.urlparse(viewer.url).query)
+        assert query["url"] == [f"rerun+http://127.0.0.1:{viewer.grpc_port}/proxy"]
+        pid = viewer.process.pid
+    assert viewer.process.poll() is not None
+    time.sleep(0.5)
+    assert f":{viewer.web_port} " not in _listening()
+    with pytest.raises(ProcessLookupError):
+        import os
+
+        os.killpg(pid, 0)  # the whole process group is gone
+
+
+def test_taken_port_is_an_input_error(tmp_path, capsys):
+    rrd = tmp_path / "a.rrd"
+    rrd.write_bytes(b"")
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        assert main(["view", "--web", str(rrd), "--web-port", str(port), "--grpc-port", "0"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"--web-port: cannot listen on 127.0.0.1:{port}" in err[0]
+    assert main(["view", "--web", str(rrd), "--web-port", "70000"]) == 2
+    assert "--web-port: 70000 is not a TCP port" in capsys.readouterr().err
+    assert main(["view", "--web", str(rrd), "--bind", "192.0.2.1", "--web-port", "0"]) == 2  # not local
+    assert "--bind: cannot listen on 192.0.2.1" in capsys.readouterr().err
+
+
+def test_spawn_without_display_fails_fast(tmp_path, monkeypatch, capsys):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    rrd = tmp_path / "live.rrd"
+    t0 = time.monotonic()
+    assert main(["run", "--duration", "0.2", "--plant", "snf", "--spawn", "--rerun", str(rrd)]) == 2
+    assert time.monotonic() - t0 < 10  # no 25-s wait for a viewer that cannot open
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--spawn: no display" in err[0] and "--web" in err[0]
+    assert not rrd.exists()  # nothing written
+    assert main(["run", "--duration", "0.2", "--spawn", "--web"]) == 2
+    assert "--web" in capsys.readouterr().err
+    rec = tmp_path / "x.rrd"
+    assert main(["view", str(rec)]) == 2  # missing file checked first
+    rec.write_bytes(b"")
+    assert main(["view", str(rec)]) == 2
+    assert "cartpole-mj view --web" in capsys.readouterr().err
+
+
+def test_has_display(monkeypatch):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    assert web.has_display() is False
+    monkeypatch.setenv("DISPLAY", ":0")
+    assert web.has_display() is True
