@@ -30,11 +30,19 @@ import pytest
 
 from cartpole_mj.cli import main
 from cartpole_mj.viz.blueprint import default_blueprint
-from tests.viz.chromium import Chromium, annotate, chromium_executable, empty_views, view_pixels, view_rects
+from tests.viz.chromium import (
+    Chromium,
+    annotate,
+    chromium_executable,
+    empty_views,
+    view_pixels,
+    view_rects,
+)
 
 pytestmark = pytest.mark.browser
 
 SIZES = [(1440, 900), (1920, 1080)]
+
 LOAD_TIMEOUT = 600.0
 """Seconds allowed for the viewer to ingest and draw the recording (a loaded CI machine)."""
 BROKEN_VIEW = "(x_p, x_p_dot), orbit (6.9)"
@@ -83,47 +91,6 @@ def _broken_blueprint():
     return bp
 
 
-def test_every_view_draws_data_and_an_emptied_view_is_caught(default_recording, browser, tmp_path):
-    import rerun as rr
-
-    from cartpole_mj.viz.rerun_log import APPLICATION_ID
-    from cartpole_mj.viz.web import serve_web
-
-    blueprint = default_blueprint()
-    with serve_web([default_recording], web_port=0, grpc_port=0) as viewer:
-        page = browser.page(SIZES[0])
-        try:
-            page.open(viewer.local_url())
-            times = {}
-            for size in SIZES:
-                page.resize(size)
-                shot = page.shoot_until(lambda im: not empty_views(im, blueprint), timeout=LOAD_TIMEOUT)
-                _save(shot.image, blueprint, tmp_path / f"default_{size[0]}x{size[1]}.png")
-                times[size] = shot.seconds
-                assert shot.image.shape[:2] == (size[1], size[0])
-                assert shot.done, f"{size}: views without data: {empty_views(shot.image, blueprint)}"
-            print(f"drawn after {times[SIZES[0]]:.0f} s at {SIZES[0]}, "
-                  f"then {times[SIZES[1]]:.0f} s at {SIZES[1]}")
-
-            # the deliberate failure: the same check on a blueprint with an emptied view
-            broken = _broken_blueprint()
-            # the file's own recording id: a blueprint sent from a new id would open a second,
-            # empty recording and every view would be empty
-            from rerun.chunk import RrdReader
-
-            (entry,) = RrdReader(default_recording).recordings()
-            rec = rr.RecordingStream(APPLICATION_ID, recording_id=entry.recording_id)
-            rec.connect_grpc(viewer.grpc_url)
-            rec.send_blueprint(broken, make_active=True)
-            rec.flush()
-            shot = page.shoot_until(lambda im: empty_views(im, broken) == [BROKEN_VIEW], timeout=120)
-            _save(shot.image, broken, tmp_path / "broken.png")
-            assert empty_views(shot.image, broken) == [BROKEN_VIEW], view_pixels(shot.image, broken)
-            rec.disconnect()
-        finally:
-            page.close()
-
-
 def _start(args: list[str]) -> tuple[subprocess.Popen, str]:
     """Start ``cartpole-mj ARGS`` and return it with the URL it prints."""
     proc = subprocess.Popen([sys.executable, "-m", "cartpole_mj.cli", *args], stdout=subprocess.PIPE,
@@ -151,16 +118,22 @@ def _served_page_draws(browser, url: str, blueprint, path: Path) -> list[str]:
     page = browser.page(SIZES[0])
     try:
         page.open(url)
-        shot = page.shoot_until(lambda im: not empty_views(im, blueprint), timeout=LOAD_TIMEOUT)
+        shot = page.shoot_until(lambda im: not empty_views(im, blueprint), timeout=LOAD_TIMEOUT, poll=5.0)
         _save(shot.image, blueprint, path)
         return empty_views(shot.image, blueprint)
     finally:
         page.close()
 
 
-def test_view_web_serves_a_page_that_renders_the_recording(default_recording, browser, tmp_path):
+def test_view_web_renders_every_view_and_an_emptied_view_is_caught(default_recording, browser, tmp_path):
+    """``cartpole-mj view --web FILE.rrd`` (as a user runs it), one page load for every check."""
+    import rerun as rr
+    from rerun.chunk import RrdReader
+
+    from cartpole_mj.viz.rerun_log import APPLICATION_ID
     from cartpole_mj.viz.web import free_port
 
+    blueprint = default_blueprint()
     web, grpc = free_port(), free_port()
     proc, url = _start(["view", "--web", str(default_recording), "--web-port", str(web),
                         "--grpc-port", str(grpc)])
@@ -169,7 +142,36 @@ def test_view_web_serves_a_page_that_renders_the_recording(default_recording, br
         listening = subprocess.run(["ss", "-ltnH"], capture_output=True, text=True).stdout
         assert f"127.0.0.1:{web} " in listening and f"127.0.0.1:{grpc} " in listening  # loopback only
         assert f"0.0.0.0:{web} " not in listening
-        assert _served_page_draws(browser, url, default_blueprint(), tmp_path / "view_web.png") == []
+        page = browser.page(SIZES[0])
+        try:
+            start = time.monotonic()
+            page.open(url)
+            loaded = page.shoot_until(lambda im: not empty_views(im, blueprint), timeout=LOAD_TIMEOUT,
+                                      poll=5.0)
+            missing = empty_views(loaded.image, blueprint)
+            assert loaded.done, f"not drawn after {loaded.seconds:.0f} s: {missing}"
+            for size in SIZES:
+                page.resize(size)
+                shot = page.shoot_until(lambda im: not empty_views(im, blueprint), timeout=180.0)
+                _save(shot.image, blueprint, tmp_path / f"default_{size[0]}x{size[1]}.png")
+                assert shot.image.shape[:2] == (size[1], size[0])
+                assert shot.done, f"{size}: views without data: {empty_views(shot.image, blueprint)}"
+            print(f"every view drawn {time.monotonic() - start:.0f} s after opening the page")
+
+            # the deliberate failure: the same check on a blueprint with an emptied view, sent to
+            # the file's own recording (a new recording id would open a second, empty recording)
+            broken = _broken_blueprint()
+            (entry,) = RrdReader(default_recording).recordings()
+            rec = rr.RecordingStream(APPLICATION_ID, recording_id=entry.recording_id)
+            rec.connect_grpc(f"rerun+http://127.0.0.1:{grpc}/proxy")
+            rec.send_blueprint(broken, make_active=True)
+            rec.flush()
+            shot = page.shoot_until(lambda im: empty_views(im, broken) == [BROKEN_VIEW], timeout=120)
+            _save(shot.image, broken, tmp_path / "broken.png")
+            assert empty_views(shot.image, broken) == [BROKEN_VIEW], view_pixels(shot.image, broken)
+            assert empty_views(shot.image, blueprint) != []  # the default blueprint's check fails too
+        finally:
+            page.close()
     finally:
         code = _stop(proc)
     assert code == 0
