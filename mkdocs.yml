@@ -55,6 +55,10 @@ nav:
       - Gymnasium environment: guide/gymnasium.md
       - Results as DataFrames: guide/dataframes.md
       - Documentation site: guide/docs.md
+  - Design notes:
+      - One code path (engines): notes/engine.md
+      - Validation schema and plant files: notes/schema.md
+      - Fast swing-up: notes/fast_swingup.md
   - Results:
       - Measured results: results/index.md
       - Implicit scheme (chapters 5-6): results/implicit.md
