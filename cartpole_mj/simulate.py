@@ -212,12 +212,15 @@ def simulate(config: RunConfig | None = None, plant: Plant | None = None,
     return result
 
 
-def batch_key(config: RunConfig) -> tuple[float, int, int]:
-    """Runs that :func:`simulate_batch` can run together: same control period, substeps and periods."""
+def batch_key(config: RunConfig) -> tuple[Any, ...]:
+    """Runs that :func:`simulate_batch` can run together: same control period, substeps and periods,
+    and the same model structure (inner loop and delays, :func:`~cartpole_mj.plant.model.structure`)."""
+    from .plant.model import structure
     from .plant.mujoco_plant import substeps_for
 
     n = round(config.duration / config.control_period)
-    return (config.control_period, substeps_for(config.control_period, config.plant_params.timestep), n)
+    p = config.plant_params
+    return (config.control_period, substeps_for(config.control_period, p.timestep), n, *structure(p))
 
 
 def simulate_batch(configs: Sequence[RunConfig],

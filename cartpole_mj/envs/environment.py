@@ -107,7 +107,7 @@ class CartPoleTask(base.Task):
         d = physics.data
         d.qpos[_X], d.qpos[_TH] = x, th
         d.qvel[_X], d.qvel[_TH] = xd, thd
-        d.ctrl[0] = xd  # velocity loop starts at rest relative to the cart
+        d.ctrl[:] = xd  # velocity loop starts at rest relative to the cart (every actuator: P and I)
         super().initialize_episode(physics)
 
     # --- action ------------------------------------------------------------------------------
@@ -125,7 +125,7 @@ class CartPoleTask(base.Task):
         if not np.isfinite(a[0]):
             raise ParameterError("action", f"must be finite, got {a[0]!r}")
         vmax = self.params.velocity_limit
-        physics.data.ctrl[0] = min(vmax, max(-vmax, float(a[0])))
+        physics.data.ctrl[:] = min(vmax, max(-vmax, float(a[0])))
 
     # --- observation -----------------------------------------------------------------------------
     def get_observation(self, physics: Physics) -> collections.OrderedDict:

@@ -28,8 +28,8 @@ from ..params import PlantParams
 from ..stacking import stack
 from .base import Measurement
 from .health import instability_message
-from .model import build_model
-from .mujoco_plant import BAD_STATE_WARNINGS, substeps_for
+from .model import build_model, structure
+from .mujoco_plant import BAD_STATE_WARNINGS, MuJoCoPlant, substeps_for
 
 __all__ = ["MuJoCoBatchPlant", "cached_model", "make_batch"]
 
@@ -47,17 +47,35 @@ def _field(m: mujoco.MjModel, name: str) -> np.ndarray:
     return np.asarray(getattr(m.opt, name[4:])) if name.startswith("opt.") else getattr(m, name)
 
 
-@functools.lru_cache(maxsize=1)
-def _parameter_fields() -> tuple[str, ...]:
-    """MjModel fields that :func:`build_model` changes when any :class:`PlantParams` value changes.
+_STRUCTURAL = ("inner_loop", "ki", "actuation_delay", "measurement_delay", "timestep")
 
-    Found once by compiling the default model and one with every parameter perturbed.
+
+def _representative(key: tuple[str, int, int]) -> PlantParams:
+    """A plant of structure ``key`` (:func:`~cartpole_mj.plant.model.structure`) at the default timestep."""
+    inner, n_act, n_meas = key
+    ts = PlantParams().timestep
+    return PlantParams(inner_loop=inner, ki=1.0 if inner == "pi" else 0.0,  # type: ignore[arg-type]
+                       actuation_delay=n_act * ts, measurement_delay=n_meas * ts)
+
+
+@functools.lru_cache(maxsize=16)
+def _parameter_fields(key: tuple[str, int, int] = ("p", 0, 0)) -> tuple[str, ...]:
+    """MjModel fields that :func:`build_model` changes when any :class:`PlantParams` value changes,
+    among the models of one structure ``key``.
+
+    Found once per structure by compiling one model and one with every value perturbed (the values
+    that set the structure, and the timestep when a delay ties buffer sizes to it, stay).
     """
-    a = build_model(PlantParams())
-    base = PlantParams()
-    perturbed = {f.name: getattr(base, f.name) * 1.1 + 0.01 for f in fields(PlantParams)}
-    perturbed["timestep"] = base.timestep * 0.5
-    b = build_model(PlantParams(**perturbed))
+    base = _representative(key)
+    a = build_model(base)
+    perturbed = {f.name: getattr(base, f.name) * 1.1 + 0.01 for f in fields(PlantParams)
+                 if f.name not in _STRUCTURAL}
+    if base.inner_loop == "pi":
+        perturbed["ki"] = base.ki * 1.1 + 0.01
+    if key[1:] == (0, 0):
+        perturbed["timestep"] = base.timestep * 0.5
+    b = build_model(PlantParams(**{**{f.name: getattr(base, f.name) for f in fields(PlantParams)},
+                                   **perturbed}))
     out = []
     for name in sorted(MODEL_FIELDS):
         try:
@@ -71,7 +89,8 @@ def _parameter_fields() -> tuple[str, ...]:
     return tuple(out)
 
 
-def make_batch(models: list[mujoco.MjModel], nthread: int = 1) -> Batch:
+def make_batch(models: list[mujoco.MjModel], nthread: int = 1,
+               key: tuple[str, int, int] = ("p", 0, 0)) -> Batch:
     """A :class:`mujoco.batch.Batch` running simulation ``i`` on ``models[i]``.
 
     The models come from one MJCF with different parameters: the fields that differ are given
@@ -79,7 +98,7 @@ def make_batch(models: list[mujoco.MjModel], nthread: int = 1) -> Batch:
     model in cache and is bit-identical to stepping each compiled model on its own.
     """
     batch = Batch(models[0], nsim=len(models), nthread=nthread)
-    for name in _parameter_fields():
+    for name in _parameter_fields(key):
         ref = np.asarray(_field(models[0], name))
         values = [np.asarray(_field(m, name)) for m in models]
         if all(np.array_equal(ref, v) for v in values[1:]):
@@ -109,11 +128,16 @@ class MuJoCoBatchPlant:
         steps = {substeps_for(control_period, p.timestep) for p in params}
         if len(steps) != 1:
             raise ValueError(f"runs of one batch need the same substeps per period, got {sorted(steps)}")
+        keys = {structure(p) for p in params}
+        if len(keys) != 1:
+            raise ValueError("runs of one batch need the same inner_loop, actuation_delay and "
+                             f"measurement_delay (in timesteps), got {sorted(keys)}")
         self.params = list(params)
         self.batch_size = len(params)
         self.control_period = control_period
         (self.substeps,) = steps
-        self.batch = make_batch([cached_model(p) for p in params], nthread)
+        (self._key,) = keys
+        self.batch = make_batch([cached_model(p) for p in params], nthread, self._key)
         self.limits = stack([CommandLimits(p.velocity_limit, p.acceleration_limit) for p in params])
         b = self.batch
         self._qpos, self._qvel = b.bind("qpos"), b.bind("qvel")
@@ -124,8 +148,26 @@ class MuJoCoBatchPlant:
         self._ids: np.ndarray | None = None
         self._extreme = np.zeros(self.batch_size)
         self._k = 0
+        inner, n_act, n_meas = self._key
+        self._pi = inner == "pi"
+        self._delayed = bool(n_meas)
+        self._history = bool(n_act or n_meas)
+        if self._pi:
+            self._act, self._force = b.bind("act"), b.bind("qfrc_actuator")
+            self._windup = np.array([p.force_limit / p.ki for p in params])
+        if self._delayed:
+            self._sensed = b.bind("sensordata")
+        if self._history:
+            self._hist = b.bind("history")
 
     def _measure(self) -> Measurement:
+        if self._delayed:  # the sensors' (delayed) reading
+            s = self._sensed
+            x_c = s[:, 1].copy()
+            np.maximum(self._extreme, np.abs(self._qpos[:, _X]), out=self._extreme)
+            return Measurement(np.full(self.batch_size, self._k * self.control_period),
+                               ExplicitState(s[:, 0].copy(), x_c, s[:, 2].copy(), s[:, 3].copy()),
+                               s[:, 4].copy())
         q, w = self._qpos, self._qvel
         x_c = q[:, _X].copy()
         np.maximum(self._extreme, np.abs(x_c), out=self._extreme)  # NaN propagates: sticky
@@ -140,14 +182,26 @@ class MuJoCoBatchPlant:
         q, w = self._qpos, self._qvel
         q[:, _X], q[:, _TH] = x0.x_c, x0.theta
         w[:, _X], w[:, _TH] = x0.x_c_dot, x0.theta_dot
-        self._ctrl[:, 0] = x0.x_c_dot
+        self._ctrl[:] = np.asarray(x0.x_c_dot, dtype=float).reshape(-1, 1)
+        if self._pi:
+            self._act[:, 0] = x0.x_c
+        if self._history:  # the delay buffers hold the initial command and state, per run
+            self._init_delays(x0)
         self._errors = [None] * self.batch_size
         self._alive[:] = True
         self._ids = None
         self._k = 0
         self._extreme = np.abs(np.asarray(x0.x_c, dtype=float)) * np.ones(self.batch_size)
-        self._call(b.forward)
+        self._call(b.forward)  # delayed sensors read the initial state from the filled buffers
         return self._measure()
+
+    def _init_delays(self, x0: ExplicitState) -> None:
+        """Fill each run's delay buffers as :meth:`MuJoCoPlant.reset` does (one scratch plant per run)."""
+        cols = [np.broadcast_to(np.asarray(c, dtype=float), (self.batch_size,)) for c in x0]
+        for i, p in enumerate(self.params):
+            one = MuJoCoPlant(p, self.control_period, model=cached_model(p))
+            one.reset(ExplicitState(*(float(c[i]) for c in cols)))
+            self._hist[i] = one.data.history
 
     def _call(self, fn: Any, **kwargs: Any) -> None:
         try:
@@ -160,10 +214,16 @@ class MuJoCoBatchPlant:
 
     def step(self, v_bar: np.ndarray, v: np.ndarray) -> Measurement:
         """Hold each run's command ``v_bar`` for one period (``v`` is unused: a real velocity loop)."""
-        self._ctrl[:, 0] = v_bar
+        if self._ctrl.shape[1] == 1:
+            self._ctrl[:, 0] = v_bar
+        else:
+            self._ctrl[:] = np.asarray(v_bar, dtype=float).reshape(-1, 1)
         if self._ids is None or self._ids.size:
             self._call(self.batch.step, nstep=self.substeps)
         self._k += 1
+        if self._pi:  # anti-windup, as MuJoCoPlant: |act - x_c| <= force_limit / ki
+            x_c = self._qpos[:, _X]
+            np.clip(self._act[:, 0], x_c - self._windup, x_c + self._windup, out=self._act[:, 0])
         return self._measure()
 
     def kick(self, dtheta_dot: np.ndarray) -> None:

@@ -5,13 +5,14 @@ from __future__ import annotations
 import math
 
 import mujoco
+import numpy as np
 
 from ..coords import ExplicitState
 from ..integrator import CommandLimits
 from ..params import ParameterError, PlantParams
 from .base import Measurement
 from .health import instability_message
-from .model import build_model
+from .model import build_model, sensor_samples, structure
 
 __all__ = ["BAD_STATE_WARNINGS", "MuJoCoPlant", "substeps_for"]
 
@@ -69,13 +70,27 @@ class MuJoCoPlant:
         # numpy views into MjData, made once: each `data.qpos` attribute access builds a new view
         d = self.data
         self._qpos, self._qvel, self._ctrl, self._force = d.qpos, d.qvel, d.ctrl, d.actuator_force
+        inner, self._n_act, _ = structure(self.params)
+        self._n_sens = sensor_samples(self.params)
+        self._pi = inner == "pi"
+        if self._pi:  # the force is the total at the slider (the two actuators, clipped)
+            self._force = d.qfrc_actuator
+            self._windup = self.params.force_limit / self.params.ki
+        # realism features change the measurement path: take the general (slower) step
+        self._plain = not (self._pi or self._n_act or self.params.measurement_delay)
+        if self.params.measurement_delay:
+            self._sensed = d.sensordata
 
     def _measure(self) -> Measurement:
         d = self.data
+        if self.params.measurement_delay:  # the sensors' (delayed) reading
+            theta, x_c, theta_dot, x_c_dot, force = self._sensed.tolist()
+            return Measurement(self._k * self.control_period, ExplicitState(theta, x_c, theta_dot, x_c_dot),
+                               force)
         x_c, theta = d.qpos.tolist()
         x_c_dot, theta_dot = d.qvel.tolist()
         return Measurement(self._k * self.control_period, ExplicitState(theta, x_c, theta_dot, x_c_dot),
-                           float(d.actuator_force[0]))
+                           float(self._force[0]))
 
     def reset(self, x0: ExplicitState) -> Measurement:
         m, d = self.model, self.data
@@ -84,11 +99,24 @@ class MuJoCoPlant:
         self._extreme = abs(x0.x_c)
         d.qpos[_X], d.qpos[_TH] = x0.x_c, x0.theta
         d.qvel[_X], d.qvel[_TH] = x0.x_c_dot, x0.theta_dot
-        d.ctrl[0] = x0.x_c_dot
+        d.ctrl[:] = x0.x_c_dot
+        if self._pi:
+            d.act[0] = x0.x_c  # integral state act - x_c starts at 0
+        if self._n_act:  # the delayed command holds x_c_dot(0) until the first command arrives
+            for i in range(m.nu):
+                mujoco.mj_initCtrlHistory(m, d, i, None, np.full((self._n_act, 1), x0.x_c_dot))
         mujoco.mj_forward(m, d)
+        if any(self._n_sens):  # the delayed sensors read the initial state until the delay has passed
+            values = [x0.theta, x0.x_c, x0.theta_dot, x0.x_c_dot, float(self._force[0])]
+            for i, (value, n) in enumerate(zip(values, self._n_sens, strict=True)):
+                if n:
+                    mujoco.mj_initSensorHistory(m, d, i, None, np.full((n, 1), value), 0.0)
+            mujoco.mj_forward(m, d)  # the delayed sensors now read the initial state
         return self._measure()
 
     def step(self, v_bar: float, v: float) -> Measurement:
+        if not self._plain:
+            return self._step_general(v_bar)
         self._ctrl[0] = v_bar
         if self.substeps == 1:
             _mj_step(self.model, self.data)
@@ -103,6 +131,19 @@ class MuJoCoPlant:
         return _new(Measurement, (k * self.control_period,
                                   _new(ExplicitState, (theta, x_c, theta_dot, x_c_dot)),
                                   self._force.item(0)))
+
+    def _step_general(self, v_bar: float) -> Measurement:
+        """:meth:`step` with a PI loop, a delay or delayed sensors."""
+        d = self.data
+        self._ctrl[:] = v_bar
+        _mj_step(self.model, d, nstep=self.substeps)
+        self._k += 1
+        x_c = float(self._qpos[_X])
+        if self._pi:  # anti-windup: the integral force ki (act - x_c) stays within the force limit
+            d.act[0] = min(max(d.act[0], x_c - self._windup), x_c + self._windup)
+        if not abs(x_c) <= self._extreme:
+            self._extreme = abs(x_c) if x_c == x_c and self._extreme == self._extreme else math.nan
+        return self._measure()
 
     def kick(self, dtheta_dot: float) -> None:
         """Add ``dtheta_dot`` to the pendulum's angular velocity (an impulsive disturbance)."""

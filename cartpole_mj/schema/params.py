@@ -18,12 +18,14 @@ import math
 from dataclasses import fields
 from typing import Annotated, Any, Literal
 
-from pydantic import Strict, model_validator
+from pydantic import Field, Strict, model_validator
 
 from .core import Num, ParameterError, Range, Size, record, whole_multiple
 
 __all__ = [
+    "INNER_LOOPS",
     "MAX_DURATION",
+    "MAX_PLANT_DELAY",
     "PLANT_KINDS",
     "RUN_MODES",
     "THESIS_G",
@@ -61,6 +63,9 @@ MAX_DURATION = 3600.0
 """Longest run [s] (a 1-kHz hour is 3.6 M rows, about 0.5 GB of trajectory)."""
 MAX_DELAY_MS = 10_000.0
 """Longest actuation delay of a run [ms]."""
+MAX_PLANT_DELAY = 1.0
+"""Longest actuator / sensor delay inside the MuJoCo model [s] (a ring buffer of delay / timestep)."""
+INNER_LOOPS = ("p", "pi")
 
 # the quantities shared by several records: one declaration each
 Finite = Num()
@@ -71,6 +76,8 @@ Gravity = Num(Range(0.1, 100.0), unit="m/s^2", doc="gravitational acceleration")
 JointFriction = Num(Range(0.0, 10.0), unit="m^2/s",
                     doc="joint viscous friction per unit pendulum mass, SNF (4.2)")
 Count = Annotated[int, Strict(), Range(1)]
+InnerLoop = Annotated[Literal["p", "pi"], Field(description="inner velocity loop: p or pi",
+                                                json_schema_extra={"unit": "p | pi"})]
 
 
 def field_names(cls: type) -> tuple[str, ...]:
@@ -117,6 +124,16 @@ class PlantParams:
     force_limit : motor force limit [N] (actuator forcerange).
     track_half_length : the slider's joint range is ``[-track_half_length, +track_half_length]`` [m].
     timestep : physics timestep [s].
+    rail_friction, hinge_friction : dry (Coulomb) friction of the slider [N] and of the hinge [N m],
+        MuJoCo joint ``frictionloss`` (alongside the viscous ``r2`` and ``m_p r1``).
+    m_rod : mass of a uniform rod from the pivot to the tip mass [kg] (0: massless rod, today's
+        point-mass pendulum). The controllers see the equivalent simple pendulum (:meth:`nominal`).
+    inner_loop : ``"p"`` (force = kv (v_bar - x_c_dot), clipped to force_limit) or ``"pi"``
+        (force = clip(kv e + ki int e dt, +-force_limit), e = v_bar - x_c_dot, the integral state
+        clamped to +-force_limit / ki: anti-windup). See :mod:`cartpole_mj.plant.model`.
+    ki : integral gain of the PI loop [N/m] (> 0 with ``"pi"``, 0 with ``"p"``).
+    actuation_delay, measurement_delay : MuJoCo actuator / sensor delay [s], whole multiples of the
+        timestep (the drive's and the encoder path's latency, inside the plant model).
 
     The ranges are physically sensible bounds: beyond them MuJoCo or the design numerics break
     down, and a rig command limit of 1e300 would be no limit at all.
@@ -134,11 +151,59 @@ class PlantParams:
     force_limit: Num(Range(1e-3, 1e5), unit="N", doc="motor force limit") = 60.0
     track_half_length: Num(Range(1e-2, 20.0), unit="m", doc="end stops at +-track_half_length") = 1.0
     timestep: Num(Range(1e-5, 0.05), unit="s", doc="physics timestep") = 0.001
+    rail_friction: Num(Range(0.0, 1e4), unit="N",
+                       doc="rail dry (Coulomb) friction, slider frictionloss") = 0.0
+    hinge_friction: Num(Range(0.0, 100.0), unit="N m",
+                        doc="hinge dry (Coulomb) friction, hinge frictionloss") = 0.0
+    m_rod: Num(Range(0.0, 1e3), unit="kg", doc="mass of a uniform rod from the pivot to the tip") = 0.0
+    inner_loop: InnerLoop = "p"
+    ki: Num(Range(0.0, 1e8), unit="N/m", doc="integral gain of the PI velocity loop") = 0.0
+    actuation_delay: Num(Range(0.0, MAX_PLANT_DELAY), unit="s",
+                         doc="actuator delay (MuJoCo actuator delay)") = 0.0
+    measurement_delay: Num(Range(0.0, MAX_PLANT_DELAY), unit="s",
+                           doc="measurement delay (MuJoCo sensor delay)") = 0.0
+
+    @model_validator(mode="after")
+    def _inner_loop_and_delays(self) -> PlantParams:
+        if self.inner_loop == "pi" and not self.ki > 0.0:
+            raise ParameterError("ki", f"must be > 0 with inner_loop = \"pi\", got {self.ki!r}")
+        if self.inner_loop == "p" and self.ki != 0.0:
+            raise ParameterError("ki", f"must be 0 with inner_loop = \"p\" (set inner_loop = \"pi\" for "
+                                 f"a PI loop), got {self.ki!r}")
+        for name in ("actuation_delay", "measurement_delay"):
+            value = getattr(self, name)
+            if value and whole_multiple(value, self.timestep) is None:
+                raise ParameterError(name, f"{value!r} s is not a whole multiple of the physics timestep "
+                                     f"{self.timestep!r} s")
+        return self
+
+    @property
+    def pendulum_mass(self) -> float:
+        """``m_p + m_rod`` [kg]: the whole pendulum."""
+        return self.m_p + self.m_rod
+
+    @property
+    def pivot_inertia(self) -> float:
+        """``I = (m_p + m_rod / 3) l^2`` [kg m^2]: the pendulum's inertia about the hinge."""
+        return (self.m_p + self.m_rod / 3.0) * self.l * self.l
+
+    @property
+    def com_distance(self) -> float:
+        """``h = (m_p + m_rod / 2) l / (m_p + m_rod)`` [m]: pivot to the pendulum's centre of mass."""
+        return (self.m_p + self.m_rod / 2.0) * self.l / self.pendulum_mass
+
+    @property
+    def equivalent_length(self) -> float:
+        """``l_eq = I / (m h)`` [m]: the simple pendulum with the same dynamics (``l`` if m_rod = 0)."""
+        if self.m_rod == 0.0:
+            return self.l
+        return self.pivot_inertia / (self.pendulum_mass * self.com_distance)
 
     @property
     def inner_loop_time_constant(self) -> float:
-        """``(m_c + m_p) / kv`` [s]: slowest time constant of the velocity loop (pendulum horizontal)."""
-        return (self.m_c + self.m_p) / self.kv
+        """``(m_c + m_p + m_rod) / kv`` [s]: slowest time constant of the P velocity loop (pendulum
+        horizontal)."""
+        return (self.m_c + self.m_p + self.m_rod) / self.kv
 
     @property
     def inner_loop_bandwidth_hz(self) -> float:
@@ -146,8 +211,18 @@ class PlantParams:
         return 1.0 / (2.0 * math.pi * self.inner_loop_time_constant)
 
     def nominal(self) -> Physical:
-        """The SNF parameters this plant corresponds to."""
-        return Physical(l=self.l, g=self.g, r1=self.r1)
+        """The SNF parameters this plant corresponds to.
+
+        The pendulum obeys ``I theta_ddot = m g h sin(theta) - b theta_dot - m h cos(theta) x_c_ddot``
+        (``m = m_p + m_rod``, ``b = m_p r1``). Divided by ``I`` it is the SNF (4.2) with
+        ``l = l_eq = I / (m h)`` and ``r1 = b l_eq^2 / I`` (the map of the dm_control adapter,
+        :mod:`cartpole_mj.envs.suite_design`). With ``m_rod = 0`` these are ``l`` and ``r1`` exactly.
+        Dry friction, the inner loop and the delays are not part of the SNF.
+        """
+        if self.m_rod == 0.0:
+            return Physical(l=self.l, g=self.g, r1=self.r1)
+        l_eq = self.equivalent_length
+        return Physical(l=l_eq, g=self.g, r1=self.m_p * self.r1 * l_eq * l_eq / self.pivot_inertia)
 
 
 @record

@@ -17,6 +17,7 @@ the same :class:`PlantParams` bit for bit (floats are written with ``repr``).
 
 from __future__ import annotations
 
+import json
 import tomllib
 from dataclasses import fields
 from pathlib import Path
@@ -74,7 +75,8 @@ def save_plant_file(params: PlantParams, path: str | Path, comment: str = "") ->
     lines.append("[plant]")
     for f in fields(PlantParams):
         unit, doc = field_unit(PlantParams, f.name)
-        value = f"{f.name} = {float(getattr(params, f.name))!r}"
+        v = getattr(params, f.name)
+        value = f"{f.name} = {json.dumps(v) if isinstance(v, str) else repr(float(v))}"
         note = " ".join(p for p in (f"[{unit}]" if unit else "", doc) if p)
         lines.append(f"{value:<32} # {note}" if note else value)
     path = Path(path)
