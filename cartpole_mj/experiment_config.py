@@ -192,15 +192,22 @@ def _check_design(f: str, where: _Provenance, config: RunConfig, swingup_key: st
 
 
 def parse_experiment(data: dict[str, Any], file: str | Path = "<config>",
-                     default_name: str = "experiment", root: str | Path | None = None) -> Experiment:
+                     default_name: str = "experiment", root: str | Path | None = None,
+                     plant_file: str | Path | None = None) -> Experiment:
     """Validate a decoded TOML document (see module docstring) into an :class:`Experiment`.
 
     ``root`` is the directory a ``plant_file`` is relative to (default: the current directory).
+    ``plant_file`` (``cartpole-mj experiment --plant-file``) overrides the config's plant: its values
+    replace the config's own ``plant_file`` and top-level ``[plant]`` table; a variant's plant table
+    still applies on top (it is what the variant varies).
     """
     f = str(file)
     doc = in_file(f, ExperimentConfigError, lambda: ExperimentDoc.model_validate(data))
     file_plant = None
-    if doc.plant_file is not None:
+    if plant_file is not None:
+        file_plant = load_plant_file(plant_file)  # errors name that file's key
+        doc = doc.model_copy(update={"plant_file": f"--plant-file {plant_file}", "plant": None})
+    elif doc.plant_file is not None:
         file_plant = load_plant_file(Path(root or ".") / doc.plant_file)  # errors name that file's key
     variants = doc.variants if doc.variants is not None else [VariantTable(label="simulation")]
     runs: list[tuple[str, RunConfig]] = []
@@ -234,11 +241,14 @@ def parse_experiment(data: dict[str, Any], file: str | Path = "<config>",
                       thesis_result=doc.thesis_result or "", figure=figure, runs=tuple(runs))
 
 
-def load_experiment(path: str | Path) -> Experiment:
-    """Read and validate ``path`` (TOML); every error names the file and the key."""
+def load_experiment(path: str | Path, plant_file: str | Path | None = None) -> Experiment:
+    """Read and validate ``path`` (TOML); every error names the file and the key.
+
+    ``plant_file`` overrides the config's plant (:func:`parse_experiment`).
+    """
     path = Path(path)
     exp = parse_experiment(read_toml(path, ExperimentConfigError), path, default_name=path.stem,
-                           root=path.parent)
+                           root=path.parent, plant_file=plant_file)
     return Experiment(**{**exp.__dict__, "path": path})
 
 

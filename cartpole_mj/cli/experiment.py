@@ -51,6 +51,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--figures", type=Path, default=None, metavar="DIR",
                    help="with --markdown: copy the PNGs to DIR (e.g. docs/figures) and link the copies")
     p.add_argument("--progress", action="store_true", help="progress bar (always on with --all)")
+    p.add_argument("--plant-file", type=Path, default=None, metavar="FILE",
+                   help="plant file overriding each config's plant (its plant_file and [plant]); "
+                   "a variant's own plant table still applies on top")
     p.set_defaults(func=_experiment)
 
 
@@ -69,7 +72,8 @@ def _experiment(args: argparse.Namespace) -> int:
     check_output_dir(args.out, "--out")
     check_output_file(args.markdown, "--markdown", create_parent=True)
     check_output_dir(args.figures, "--figures")
-    experiments = [load_experiment(f) for f in files]  # validate everything before running
+    # validate everything before running
+    experiments = [load_experiment(f, plant_file=args.plant_file) for f in files]
     names = [e.name for e in experiments]
     dup = {n for n in names if names.count(n) > 1}
     if dup:

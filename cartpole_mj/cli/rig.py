@@ -60,6 +60,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_scheme_options(p)
     g = p.add_argument_group("nominal pendulum (what the gains are designed for; the rig is the plant)")
     g.add_argument("--r1", type=nonnegative_float, help="joint friction r1 of the design, default 0.0276")
+    g.add_argument("--plant-file", type=Path, default=None, metavar="FILE",
+                   help="plant file of the rig: the design uses its nominal pendulum (PlantParams.nominal, "
+                   "l_eq for a distributed pendulum) and the safety envelope its limits; --r1 and the "
+                   "limit options override it")
     from ..rig.session import add_limit_options
 
     add_limit_options(p)

@@ -28,6 +28,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="continue an interrupted sweep in --out without recomputing finished runs")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--no-maps", action="store_true", help="do not draw robustness maps")
+    p.add_argument("--plant-file", type=Path, default=None, metavar="FILE",
+                   help="base plant of every scenario (instead of the spec's [base] plant_file); "
+                   "the spec's own keys override it")
     p.add_argument("--max-runs", type=bounded_int(1), default=MAX_RUNS, metavar="N",
                    help=f"refuse a spec that expands to more than N runs (default {MAX_RUNS:,}); the "
                    "count is computed before anything is expanded")
@@ -39,7 +42,8 @@ def _sweep(args: argparse.Namespace) -> int:
     from ..sweep.store import StoreError
     from . import UsageError
 
-    spec = load_spec(args.spec, max_runs=args.max_runs)  # every scenario, before anything is written
+    # every scenario, before anything is written
+    spec = load_spec(args.spec, max_runs=args.max_runs, plant_file=args.plant_file)
     out = args.out if args.out is not None else Path("sweeps") / spec.name
     check_output_dir(out, "--out")
     if args.scheduler is not None and not re.fullmatch(r"([a-z]+://)?[^\s:/]+:\d{1,5}", args.scheduler):

@@ -47,7 +47,7 @@ import itertools
 import math
 from collections import ChainMap
 from collections.abc import Iterator, Mapping
-from dataclasses import dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -180,10 +180,17 @@ class SweepSpec:
         """Each distinct parameter point with the run id of its first repeat."""
         base = dict(PARAMETERS)
         base.update(self.base)
-        # the design stays the base plant's unless a nominal_* key says otherwise
+        # the design stays the base plant's unless a nominal_* key says otherwise (its SNF
+        # equivalent, PlantParams.nominal: l_eq for a distributed pendulum)
+        nominal: Any = base
+        if base["m_rod"]:
+            try:
+                nominal = asdict(PlantParams(**{k: base[k] for k in _PLANT_KEYS}).nominal())
+            except (ParameterError, TypeError):  # a base completed by the grid: per-scenario errors
+                nominal = base
         for k in ("l", "g", "r1"):
             if base[f"nominal_{k}"] is None:
-                base[f"nominal_{k}"] = base[k]
+                base[f"nominal_{k}"] = nominal[k]
         keys = list(self.grid)
         run_id = 0
         for combo in itertools.product(*(self.grid[k] for k in keys)):
@@ -236,16 +243,21 @@ class SweepSpec:
 
 
 def parse_spec(data: dict[str, Any], source: str = "<spec>", root: str | Path | None = None,
-               max_runs: int = MAX_RUNS) -> SweepSpec:
+               max_runs: int = MAX_RUNS, plant_file: str | Path | None = None) -> SweepSpec:
     """Validate the parsed TOML ``data`` (``source`` names the file in error messages).
 
     ``root`` is the directory a ``[base] plant_file`` is relative to (default: the current one).
+    ``plant_file`` (``cartpole-mj sweep --plant-file``) is the base plant instead of the spec's
+    ``[base] plant_file``; the spec's explicit keys still override it.
     The run count is checked against ``max_runs`` before anything is expanded.
     """
     doc = in_file(source, SpecError, lambda: SpecDoc.validate(data))
     sw = doc.sweep
     base = dict(doc.base)
     file_keys: tuple[str, ...] = ()
+    if plant_file is not None:
+        doc.plant_file = str(plant_file)
+        root = None
     if doc.plant_file is not None:
         path = Path(root or ".") / doc.plant_file
         plant = load_plant_file(path)  # errors name the plant file and its key
@@ -259,13 +271,14 @@ def parse_spec(data: dict[str, Any], source: str = "<spec>", root: str | Path | 
     return spec
 
 
-def load_spec(path: str | Path, max_runs: int = MAX_RUNS) -> SweepSpec:
+def load_spec(path: str | Path, max_runs: int = MAX_RUNS, plant_file: str | Path | None = None) -> SweepSpec:
     """Read and validate a TOML sweep spec, every scenario included (streaming, nothing is kept).
 
-    A spec of more than ``max_runs`` runs is refused before anything is expanded.
+    A spec of more than ``max_runs`` runs is refused before anything is expanded. ``plant_file``
+    replaces the spec's ``[base] plant_file`` (:func:`parse_spec`).
     """
     path = Path(path)
-    spec = parse_spec(read_toml(path, SpecError, path.name), path.name, path.parent, max_runs)
+    spec = parse_spec(read_toml(path, SpecError, path.name), path.name, path.parent, max_runs, plant_file)
     spec.validate_all()  # validate every scenario before anything runs
     return spec
 
