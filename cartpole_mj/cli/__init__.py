@@ -19,7 +19,7 @@ from ..params import ParameterError
 __all__ = ["SUBCOMMANDS", "UsageError", "build_parser", "main"]
 
 SUBCOMMANDS: tuple[str, ...] = ("run", "design", "bench", "experiment", "view", "sweep", "dmc",
-                                "emulate", "rig")
+                                "emulate", "rig", "replay")
 
 
 class UsageError(ValueError):
@@ -57,7 +57,7 @@ FLAG_OF_FIELD = {"m_c": "--mc", "m_p": "--mp", "Ebar_star": "--target-energy", "
                  "idle_timeout": "--idle-timeout", "spin": "--spin", "drop": "--drop",
                  "duplicate": "--duplicate", "reorder": "--reorder", "corrupt": "--corrupt",
                  "direction": "--fault-direction", "seeds": "--seeds", "candidates": "--candidates",
-                 "task": "--task"}
+                 "task": "--task", "window": "--window"}
 """Command-line option of each parameter field, so errors name what the user typed
 (``--encoder-scale (theta_per_count): must not be 0``, never a bare internal field name)."""
 

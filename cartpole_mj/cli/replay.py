@@ -1,0 +1,39 @@
+"""``cartpole-mj replay``: replay a recording's commands on a plant in windows; print the RMS errors."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from ._args import add_plant_options, plant_params_from, positive_float
+
+__all__ = ["register"]
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("replay", help="replay a recording's commands on a plant; RMS prediction error",
+                       description="Replay the v_bar commands of a recording (trajectory.parquet of "
+                       "cartpole-mj run --out, or a rig run) on the MuJoCo plant in consecutive windows, "
+                       "each started from the recording's state at the window start; print rms_theta "
+                       "[rad] and rms_x_c [m], the means over the windows (cartpole_mj.replay).")
+    p.add_argument("recording", type=Path, metavar="RECORDING",
+                   help="trajectory file (.parquet or .npz) with t, theta, x_c, v_bar")
+    p.add_argument("--window", type=positive_float, default=2.0, help="window length [s] (default 2)")
+    add_plant_options(p)
+    p.add_argument("--json", action="store_true", help="print exactly one JSON object")
+    p.set_defaults(func=_replay)
+
+
+def _replay(args: argparse.Namespace) -> int:
+    from ..replay import load_recording, replay
+
+    params = plant_params_from(args)
+    result = replay(load_recording(args.recording), params, args.window)
+    if args.json:
+        print(json.dumps(result.as_dict()))
+    else:
+        print(f"{args.recording}: {len(result.window_rms_theta)} windows of {result.window:g} s "
+              f"(Ts = {result.control_period:g} s, velocities {result.velocities})")
+        print(f"  rms_theta = {result.rms_theta:.6g} rad   rms_x_c = {result.rms_x_c:.6g} m")
+    return 0
