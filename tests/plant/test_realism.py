@@ -260,3 +260,13 @@ def test_batch_plant_runs_every_feature_bit_identical_to_single_plants() -> None
 def test_batch_plant_refuses_mixed_structures() -> None:
     with pytest.raises(ValueError, match="inner_loop, actuation_delay and measurement_delay"):
         MuJoCoBatchPlant([PlantParams(), PlantParams(actuation_delay=0.002)], 0.002)
+
+
+def test_sweeps_batch_runs_of_one_structure_only() -> None:
+    from cartpole_mj.simulate import RunConfig, batch_key
+
+    a = RunConfig(duration=1.0)
+    assert batch_key(a) == batch_key(a.with_(plant_params=PlantParams(hinge_friction=0.01, m_rod=0.1)))
+    for p in (PlantParams(actuation_delay=0.002), PlantParams(measurement_delay=0.001),
+              PlantParams(inner_loop="pi", ki=100.0)):
+        assert batch_key(a) != batch_key(a.with_(plant_params=p))
