@@ -53,7 +53,8 @@ def main() -> None:
             if math.isnan(m["t_top"]):
                 print(f"{law:15} {name:14} {'cannot start (Assumption 4.1)':>40}")
                 continue
-            print(f"{law:15} {name:14} {m['t_top']:14.3f} {m['x_c']:14.3f} {m['v_bar']:13.3f} {m['force']:8.2f}")
+            print(f"{law:15} {name:14} {m['t_top']:14.3f} {m['x_c']:14.3f} {m['v_bar']:13.3f} "
+                  f"{m['force']:8.2f}")
 
 
 if __name__ == "__main__":
