@@ -4,6 +4,9 @@ Definitions
 -----------
 switch_time
     Time of the first swing-up -> stabiliser transition [s], or ``None``.
+time_to_stabilize
+    First time from which the stabiliser stays active to the end of the run [s], or ``None`` if
+    the run ends in swing-up (equal to ``switch_time`` when the first catch holds).
 stabilized
     The stabiliser is active over the whole final ``settle_window`` (1 s) and, at the last sample,
     ``|theta| < 2 deg`` (wrapped) and ``|x_c - x_c*| < 0.05 m``.
@@ -42,6 +45,7 @@ def run_metrics(traj: Trajectory) -> dict[str, Any]:
         entries = np.concatenate([[0], entries])
     exits = np.flatnonzero(~stab[1:] & stab[:-1]) + 1
     switch_time = float(t[entries[0]]) if entries.size and mode[0] != MODE_STABILIZE else None
+    time_to_stabilize = float(t[entries[-1]]) if entries.size and stab[-1] else None
     window = t >= t[-1] - SETTLE_WINDOW
     th_end = float(traj["theta_wrapped"][-1])
     x_err_end = float(traj["x_c"][-1] - traj["x_c_ref"][-1])
@@ -50,6 +54,7 @@ def run_metrics(traj: Trajectory) -> dict[str, Any]:
     status = traj["status"].astype(np.int64)
     return {
         "switch_time": switch_time,
+        "time_to_stabilize": time_to_stabilize,
         "stabilized": stabilized,
         "n_switches_to_stabilizer": int(entries.size),
         "n_switches_to_swingup": int(exits.size),

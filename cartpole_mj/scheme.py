@@ -84,9 +84,17 @@ class ControlScheme:
         return MODE_STABILIZE if self.fixed_mode == "stabilizer" else MODE_SWINGUP
 
     def reset(self, v_bar0: float = 0.0) -> None:
-        """Reset the mode and the integrator state (``v_bar0``: commanded velocity at ``t = 0``)."""
+        """Reset the mode and the integrator state (``v_bar0``: commanded velocity at ``t = 0``).
+
+        A law with state of its own (a block such as :class:`~cartpole_mj.adaptive.AdaptiveSwingUp`)
+        declares ``reset()``; it is called here too. The thesis laws are stateless and have none.
+        """
         self.mode = self.initial_mode()
         self.integrator.reset(v_bar0)
+        for law in self._laws:
+            reset = getattr(law, "reset", None)
+            if reset is not None:
+                reset()
 
     def step(self, x: ExplicitState, x_c_ref: float) -> tuple[float, float, int, int]:
         """One control period. Returns ``(v, v_bar_command, mode, status)``.

@@ -18,7 +18,7 @@ from ._math import wrap_angle
 from .coords import ExplicitState
 from .params import SelectorThresholds
 
-__all__ = ["MODE_NAMES", "MODE_STABILIZE", "MODE_SWINGUP", "Selector"]
+__all__ = ["MODE_NAMES", "MODE_STABILIZE", "MODE_SWINGUP", "BasinSelector", "Selector"]
 
 MODE_SWINGUP = 0
 MODE_STABILIZE = 1
@@ -55,6 +55,67 @@ class Selector:
         enter = ((a <= th.theta_enter) & (np.abs(x[2]) <= th.theta_dot_enter)
                  & (np.abs(x[1] - x_c_ref) <= th.x_enter) & (np.abs(x[3]) <= th.x_dot_enter))
         leave = a >= th.theta_exit
+        mode = np.asarray(mode)
+        return np.where(mode == MODE_SWINGUP, np.where(enter, MODE_STABILIZE, MODE_SWINGUP),
+                        np.where(leave, MODE_SWINGUP, MODE_STABILIZE))
+
+
+@dataclass(frozen=True, slots=True)
+class BasinSelector:
+    """Selector on a certified basin of the stabiliser (issue 10), same interface as :class:`Selector`.
+
+    With ``e = (wrap(theta), x_c - x_c*, theta_dot, x_c_dot)`` and ``V(x) = e^T P e`` (``P`` of the
+    LQR Riccati equation, :mod:`cartpole_mj.design.basin`):
+
+    * swing-up -> stabiliser when ``V(x) <= c_enter`` and ``|theta| < theta_max``;
+    * stabiliser -> swing-up when ``V(x) > c_exit`` or ``|theta| >= theta_max``.
+
+    ``c_enter < c_exit`` gives the hysteresis; ``theta_max`` keeps the selector from ever holding
+    PID-PBC / IDA-PBC near the sign change of ``K(theta)`` / ``b^T Md b`` (29.34 deg for the thesis
+    gains): it is a margin below that angle (:func:`cartpole_mj.design.basin.theta_max_for`).
+    Pure: floats on the single-run path, numpy arrays on the batch path.
+    """
+
+    P: tuple[tuple[float, ...], ...]
+    c_enter: float
+    c_exit: float
+    theta_max: float
+    _k: tuple[float, ...] = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        for name in ("c_enter", "c_exit", "theta_max"):
+            value = getattr(self, name)
+            if isinstance(value, float | int) and not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name}: must be a finite number > 0, got {value!r}")
+        if isinstance(self.c_enter, float | int) and isinstance(self.c_exit, float | int) \
+                and not self.c_exit > self.c_enter:
+            raise ValueError("c_exit: must exceed c_enter (hysteresis)")
+        P = self.P
+        # upper triangle with the off-diagonal terms doubled: V = sum_i e_i (P_ii e_i + 2 sum_j>i P_ij e_j)
+        object.__setattr__(self, "_k", (
+            P[0][0], 2.0 * P[0][1], 2.0 * P[0][2], 2.0 * P[0][3], P[1][1], 2.0 * P[1][2], 2.0 * P[1][3],
+            P[2][2], 2.0 * P[2][3], P[3][3]))
+
+    def value(self, x: ExplicitState, x_c_ref: Any) -> Any:
+        """``V(x) = e^T P e``."""
+        th = x[0]
+        e0 = math.remainder(th, _TWO_PI) if type(th) is float else wrap_angle(th)
+        e1, e2, e3 = x[1] - x_c_ref, x[2], x[3]
+        p00, p01, p02, p03, p11, p12, p13, p22, p23, p33 = self._k
+        return (e0 * (p00 * e0 + p01 * e1 + p02 * e2 + p03 * e3) + e1 * (p11 * e1 + p12 * e2 + p13 * e3)
+                + e2 * (p22 * e2 + p23 * e3) + p33 * e3 * e3)
+
+    def __call__(self, mode: Any, x: ExplicitState, x_c_ref: Any) -> Any:
+        V = self.value(x, x_c_ref)
+        th = x[0]
+        if type(th) is float:
+            a = abs(math.remainder(th, _TWO_PI))
+            if mode == MODE_SWINGUP:
+                return MODE_STABILIZE if (V <= self.c_enter and a < self.theta_max) else MODE_SWINGUP
+            return MODE_SWINGUP if (not V <= self.c_exit or a >= self.theta_max) else MODE_STABILIZE
+        a = np.abs(wrap_angle(th))
+        enter = (V <= self.c_enter) & (a < self.theta_max)
+        leave = ~(V <= self.c_exit) | (a >= self.theta_max)
         mode = np.asarray(mode)
         return np.where(mode == MODE_SWINGUP, np.where(enter, MODE_STABILIZE, MODE_SWINGUP),
                         np.where(leave, MODE_SWINGUP, MODE_STABILIZE))

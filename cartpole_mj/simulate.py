@@ -61,8 +61,12 @@ class RunConfig:
     duration: float = 30.0
     control_period: float = 0.001
     x_ref: Schedule = field(default_factory=Schedule)
+    robust: bool = False
+    """The robust preset (:mod:`cartpole_mj.robust`): basin selector + adaptive-target swing-up."""
 
     def __post_init__(self) -> None:
+        if not isinstance(self.robust, bool):
+            raise ParameterError("robust", f"must be true or false, got {self.robust!r}")
         if self.plant not in PLANTS:
             raise ParameterError("plant", f"must be one of {', '.join(PLANTS)}, got {self.plant!r}")
         if self.mode not in FIXED_MODES:
@@ -135,6 +139,11 @@ def make_plant(config: RunConfig) -> Plant:
 
 def make_scheme(config: RunConfig, plant: Plant) -> ControlScheme:
     """The scheme of ``config`` with the plant's command limits."""
+    if config.robust:
+        from .robust import build_robust_scheme
+
+        return build_robust_scheme(config.scheme, config.stabilizer, config.swingup, config.design,
+                                   config.control_period, plant.limits, config.mode)
     return build_scheme(config.scheme, config.stabilizer, config.swingup, config.selector,
                         config.design, config.control_period, plant.limits, config.mode)
 
@@ -175,7 +184,8 @@ def simulate(config: RunConfig | None = None, plant: Plant | None = None,
     if recorder is not None and not recorder.keep:
         raise ParameterError("recorder", "simulate() computes metrics from the kept rows; for a "
                              "streaming-only recorder (keep=False) call run_loop() directly")
-    if config.mode != "stabilizer":  # Assumption 4.1: the swing-up cannot leave the hanging rest
+    if config.mode != "stabilizer" and not config.robust:
+        # Assumption 4.1: the swing-up cannot leave the hanging rest (the robust preset excites it)
         ph = config.design.physical
         x0 = config.x0
         check_swingup(config.swingup, ph, x0_energy=float(

@@ -18,7 +18,7 @@ from ..params import ParameterError
 
 __all__ = ["SUBCOMMANDS", "UsageError", "build_parser", "main"]
 
-SUBCOMMANDS: tuple[str, ...] = ("run", "design", "bench", "experiment", "view", "sweep", "dmc",
+SUBCOMMANDS: tuple[str, ...] = ("run", "design", "bench", "experiment", "view", "sweep", "dmc", "basin",
                                 "emulate", "rig")
 
 

@@ -4,7 +4,7 @@ from .errors import DesignError
 from .ida_pbc import check_ida_pbc, ida_pbc_gains, ida_pbc_linear_gain, pid_pbc_from_ida
 from .lqr import THESIS_Q, THESIS_R, LQRDesign, lqr_design
 from .pid_pbc import check_pid_pbc, pid_pbc_gains, pid_pbc_linear_gain
-from .swingup import SwingUpCheck, check_swingup, swingup_d_lower_bound
+from .swingup import SwingUpCheck, check_swingup, max_target_energy, swingup_d_lower_bound
 
 __all__ = [
     "THESIS_Q",
@@ -18,6 +18,7 @@ __all__ = [
     "ida_pbc_gains",
     "ida_pbc_linear_gain",
     "lqr_design",
+    "max_target_energy",
     "pid_pbc_from_ida",
     "pid_pbc_gains",
     "pid_pbc_linear_gain",

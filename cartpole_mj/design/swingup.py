@@ -21,7 +21,7 @@ from scipy.optimize import minimize_scalar
 from ..params import Physical, SwingUpGains
 from .errors import DesignError
 
-__all__ = ["SwingUpCheck", "check_swingup", "swingup_d_lower_bound"]
+__all__ = ["SwingUpCheck", "check_swingup", "max_target_energy", "swingup_d_lower_bound"]
 
 
 @dataclass(frozen=True)
@@ -72,3 +72,31 @@ def check_swingup(gains: SwingUpGains, physical: Physical | None = None,
                           f"{-2.0 * physical.g * physical.l:.6g} (give theta_dot(0) != 0)")
     rhs = (2.0 * physical.g * physical.l + gains.Ebar_star) * gains.kE * gains.kc
     return SwingUpCheck(d_lower_bound=d_min, thesis_bound_holds=rhs < gains.KV, thesis_bound_rhs=rhs)
+
+
+def max_target_energy(gains: SwingUpGains, physical: Physical | None = None,
+                      floor: float | None = None) -> float:
+    """Largest ``Ebar*`` for which the global bound of ``D`` (4.11) stays ``>= floor``.
+
+    ``floor`` defaults to the law's guard ``d_min``. The bound decreases monotonically in ``Ebar*``
+    (``kc - c^2 > 0`` multiplies ``min(0, g l (c - 1) - Ebar*)``), so every target in
+    ``[0, max_target_energy]`` keeps (4.11); found by bisection (scipy ``brentq``).
+    """
+    from dataclasses import replace
+
+    from scipy.optimize import brentq
+
+    physical = physical or Physical()
+    floor = gains.d_min if floor is None else floor
+
+    def excess(e: float) -> float:
+        return swingup_d_lower_bound(replace(gains, Ebar_star=e), physical) - floor
+
+    if excess(0.0) < 0.0:
+        raise DesignError("(4.11)", f"D drops below {floor:g} even with Ebar* = 0: raise KV")
+    hi = 1.0
+    while excess(hi) > 0.0:
+        hi *= 2.0
+        if hi > 1e6:
+            return hi
+    return float(brentq(excess, 0.0, hi, xtol=1e-9))

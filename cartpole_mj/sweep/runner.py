@@ -10,6 +10,8 @@ Row metrics (:data:`METRIC_COLUMNS`), on top of :func:`cartpole_mj.metrics.run_m
 
 ``success``
     :func:`~cartpole_mj.metrics.run_metrics`'s ``stabilized``.
+``time_to_stabilize``
+    First time from which the stabiliser stays active to the end (NaN: the run ends in swing-up).
 ``settle_time``
     Start of the final stretch over which the stabiliser is active and ``|theta| < 2 deg``,
     ``|x_c - x_c*| < 0.05 m`` (NaN when the run does not end stabilised).
@@ -52,7 +54,7 @@ ORBIT_TOL = 0.05
 CERT_TOL = 1e-9
 """Relative tolerance on a storage-function increase counted as a certificate violation."""
 
-METRIC_COLUMNS = ("success", "switch_time", "settle_time", "max_abs_x_c", "max_abs_v_bar",
+METRIC_COLUMNS = ("success", "switch_time", "time_to_stabilize", "settle_time", "max_abs_x_c", "max_abs_v_bar",
                   "max_abs_force", "final_energy_error", "max_Ebar", "reached_orbit",
                   "swingup_cert_violation", "stabilizer_cert_violation", "final_theta_wrapped",
                   "final_x_c_error",
@@ -86,6 +88,8 @@ def row_metrics(traj: Trajectory, setup: RunSetup) -> dict[str, Any]:
     return {
         "success": bool(m["stabilized"]),
         "switch_time": math.nan if m["switch_time"] is None else float(m["switch_time"]),
+        "time_to_stabilize": (math.nan if m["time_to_stabilize"] is None
+                              else float(m["time_to_stabilize"])),
         "settle_time": settle,
         "max_abs_x_c": m["max_abs_x_c"],
         "max_abs_v_bar": m["max_abs_velocity_command"],
@@ -131,7 +135,8 @@ def run_chunk(scenarios: list[Scenario], engine: str = "batch", nthread: int = 1
 
         groups: dict[Any, list[int]] = defaultdict(list)
         for i, st in enumerate(setups):
-            if st.config.plant == "mujoco":
+            # the robust preset's adaptive swing-up keeps per-run state on floats: per-run loop
+            if st.config.plant == "mujoco" and not st.config.robust:
                 groups[batch_key(st)].append(i)
         for idx in groups.values():
             if len(idx) < BATCH_MIN:

@@ -28,7 +28,8 @@ Parameter keys (:data:`PARAMETERS`): every :class:`~cartpole_mj.params.PlantPara
 :class:`~cartpole_mj.params.SwingUpGains` (``Ebar_star``...), the selector thresholds,
 ``scheme / stabilizer / mode / plant``, the initial state ``theta0, x_c0, theta_dot0, x_c_dot0``,
 the sensing keys of :class:`~cartpole_mj.plant.sensing.SensorSpec`, ``delay_ms``,
-``impulse_time / impulse_dtheta_dot``, and ``duration / control_period / x_ref``.
+``impulse_time / impulse_dtheta_dot``, ``duration / control_period / x_ref``, and ``robust``
+(true: the robust preset of :mod:`cartpole_mj.robust`; such runs use the per-run loop).
 
 Every error is a :class:`SpecError` naming the file and the key (``smoke.toml: grid.m_p: ...``).
 The expansion is deterministic: same file, same scenarios, same seeds.
@@ -70,6 +71,7 @@ _SWINGUP_KEYS = tuple(f.name for f in fields(SwingUpGains))
 _SELECTOR_KEYS = tuple(f.name for f in fields(SelectorThresholds))
 _SENSOR_KEYS = tuple(f.name for f in fields(SensorSpec))
 _STRING_KEYS = ("scheme", "stabilizer", "mode", "plant", "x_ref", "velocity")
+_BOOL_KEYS = ("robust",)
 
 
 def _defaults() -> dict[str, Any]:
@@ -84,6 +86,7 @@ def _defaults() -> dict[str, Any]:
     out.update({k: getattr(SensorSpec(), k) for k in _SENSOR_KEYS})
     out.update({"delay_ms": 0.0, "impulse_time": 0.0, "impulse_dtheta_dot": 0.0})
     out.update({"duration": 10.0, "control_period": 0.001, "x_ref": "0"})
+    out["robust"] = False
     return out
 
 
@@ -173,7 +176,11 @@ def _err(spec_source: str, key: str, message: str) -> SpecError:
 
 
 def _value(source: str, where: str, key: str, value: Any) -> Any:
-    """Type-check one parameter value (numbers to float, strings stay strings)."""
+    """Type-check one parameter value (numbers to float, strings and booleans stay as they are)."""
+    if key in _BOOL_KEYS:
+        if not isinstance(value, bool):
+            raise _err(source, where, f"must be true or false, got {value!r}")
+        return value
     if key in _STRING_KEYS:
         if not isinstance(value, str):
             raise _err(source, where, f"must be a string, got {value!r}")
@@ -478,7 +485,8 @@ def scenario_config(params: dict[str, Any], seed: int = 0) -> RunSetup:
     config = RunConfig(scheme=params["scheme"], stabilizer=stab, mode=params["mode"],
                        plant=params["plant"], plant_params=plant, nominal=nominal, swingup=swingup,
                        selector=selector, x0=x0, duration=params["duration"],
-                       control_period=params["control_period"], x_ref=parse_schedule(params["x_ref"]))
+                       control_period=params["control_period"], x_ref=parse_schedule(params["x_ref"]),
+                       robust=bool(params["robust"]))
     from ..plant.mujoco_plant import substeps_for
 
     if config.plant == "mujoco":

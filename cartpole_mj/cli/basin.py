@@ -1,0 +1,72 @@
+"""``cartpole-mj basin``: region of attraction of a stabiliser as a certified level set (issue 10)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from ._args import add_plant_options, bounded_int, check_output_file, nonnegative_float, plant_params_from, positive_float
+
+__all__ = ["register"]
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("basin", help="estimate a stabiliser's region of attraction (certified level)",
+                       description="Seeded stabiliser-only runs from samples in the full 4-D state "
+                       "(with a reference offset); prints the largest level of V = e'Pe (LQR Riccati "
+                       "P) or of Hd below which every sample converged, the certified level "
+                       "(margin x level) and the exit level, and saves the estimate with the "
+                       "empirical map (cartpole_mj/design/basin.py).")
+    p.add_argument("--stabilizer", default="lqr", help="lqr | pid-pbc | ida-pbc (default lqr)")
+    p.add_argument("--plant", default="snf", choices=["snf", "mujoco"],
+                   help="snf (the nominal ideal model, default) or mujoco (the plant options)")
+    add_plant_options(p)
+    p.add_argument("--lyapunov", default="quadratic", choices=["quadratic", "storage"],
+                   help="quadratic: e'Pe (default); storage: Hd - Hd(x*) of the PBC laws")
+    p.add_argument("--samples", type=bounded_int(1, 100_000), default=256, help="samples (default 256)")
+    p.add_argument("--seed", type=bounded_int(0), default=0, help="seed (default 0)")
+    p.add_argument("--duration", type=positive_float, default=8.0, help="seconds per run (default 8)")
+    p.add_argument("--delay-ms", type=nonnegative_float, default=0.0,
+                   help="actuation delay [ms], a whole number of control periods (default 0)")
+    p.add_argument("--margin", type=positive_float, default=0.8,
+                   help="certified = margin x level, in (0, 1] (default 0.8)")
+    p.add_argument("--c-max", type=positive_float, default=None,
+                   help="largest sampled level of e'Pe (default: 4x the level touching theta_max)")
+    p.add_argument("--ref-range", type=nonnegative_float, default=0.3,
+                   help="references x_c* uniform in [-R, R] m (default 0.3)")
+    p.add_argument("--out", type=Path, default=None, metavar="FILE.json",
+                   help="save the estimate and the per-sample map")
+    p.add_argument("--json", action="store_true", help="print one JSON object (without the map)")
+    p.set_defaults(func=_basin)
+
+
+def _basin(args: argparse.Namespace) -> int:
+    from ..design.basin import estimate_basin
+    from ..params import ParameterError
+    from ..schemes import STABILIZERS
+
+    if args.stabilizer not in STABILIZERS:
+        raise ParameterError("stabilizer", f"unknown stabilizer {args.stabilizer!r}; choose from "
+                             f"{', '.join(STABILIZERS)}")
+    if not args.margin <= 1.0:
+        raise ParameterError("margin", f"must be in (0, 1], got {args.margin!r}")
+    params = plant_params_from(args)
+    check_output_file(args.out, "--out", ".json")
+    est = estimate_basin(args.stabilizer, args.plant, plant_params=params, lyapunov=args.lyapunov,
+                         samples=args.samples, seed=args.seed, duration=args.duration,
+                         delay_ms=args.delay_ms, margin=args.margin, c_max=args.c_max,
+                         ref_range=args.ref_range)
+    if args.out is not None:
+        tmp = args.out.with_name(args.out.name + ".part")
+        tmp.write_text(json.dumps(est.to_dict()) + "\n")
+        tmp.replace(args.out)
+    if args.json:
+        print(json.dumps(est.summary()))
+        return 0
+    print(f"stabilizer={est.stabilizer} plant={est.plant} V={est.lyapunov} samples={est.n_samples} "
+          f"seed={est.seed} delay={est.delay_ms:g} ms")
+    print(f"  converged: {est.n_converged}/{est.n_samples} (sampled e'Pe up to {est.c_max:.4g})")
+    print(f"  level = {est.level:.6g}   certified (x{est.margin:g}) = {est.certified:.6g}   "
+          f"exit level = {est.exit_level:.6g}   theta_max = {est.theta_max:.4f} rad")
+    return 0

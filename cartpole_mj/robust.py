@@ -1,0 +1,85 @@
+"""The robust scheme preset (issue 10): basin selector + adaptive-target swing-up.
+
+``robust = True`` (``--robust`` on the CLI, ``robust = true`` in specs and configs) builds the same
+block diagram as the thesis (Fig. 4.11 / 6.8) with two blocks exchanged:
+
+* the selector is a :class:`~cartpole_mj.selector.BasinSelector` whose levels come from the basin
+  estimate of the chosen stabiliser (:func:`cartpole_mj.design.basin.estimate_basin`) on the nominal
+  SNF, with the actuation delay :data:`PRESET_DELAY_MS` as a stand-in for an unknown, softer inner
+  loop: enter at ``certified = margin * level``, leave above ``exit_level`` (the largest level the
+  certified runs reach on their way in), and never hold the stabiliser beyond ``theta_max``;
+* the swing-up is the thesis law wrapped in :class:`~cartpole_mj.adaptive.AdaptiveSwingUp`
+  (adaptive ``Ebar*`` from the energy reached at each pass near the top, bounded; bounded
+  excitation from the hanging rest).
+
+The stabilisers, their gains and the integrator are the thesis's. The estimate is computed once per
+design and process (cached).
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+
+from .adaptive import AdaptiveSwingUp, EnergyAdaptation
+from .design.basin import BasinEstimate, estimate_basin
+from .integrator import CommandLimits
+from .params import Physical, PlantParams, SwingUpGains
+from .scheme import ControlScheme
+from .schemes import DEFAULT_STABILIZER, DesignSpec, make_stabilizer, make_swingup
+from .selector import BasinSelector
+
+__all__ = ["PRESET_DELAY_MS", "RobustPreset", "build_robust_scheme", "preset_basin", "robust_selector"]
+
+PRESET_DELAY_MS = 20.0
+"""Actuation delay the preset's basin is estimated with [ms]."""
+
+
+@dataclass(frozen=True)
+class RobustPreset:
+    """Settings of the robust preset (the defaults are what ``--robust`` uses)."""
+
+    margin: float = 0.8
+    samples: int = 256
+    seed: int = 10
+    duration: float = 6.0
+    delay_ms: float = PRESET_DELAY_MS
+    Ebar_star0: float = 2.0
+    adaptation: EnergyAdaptation = EnergyAdaptation()
+
+
+@functools.lru_cache(maxsize=32)
+def preset_basin(stabilizer: str, nominal: Physical, Q: tuple[float, ...], R: float,
+                 velocity_limit: float, acceleration_limit: float,
+                 preset: RobustPreset = RobustPreset()) -> BasinEstimate:
+    """The preset's basin estimate of ``stabilizer`` on the nominal SNF (cached per design)."""
+    params = PlantParams(l=nominal.l, g=nominal.g, r1=nominal.r1, velocity_limit=velocity_limit,
+                         acceleration_limit=acceleration_limit)
+    return estimate_basin(stabilizer, "snf", plant_params=params, nominal=nominal,
+                          samples=preset.samples, seed=preset.seed, duration=preset.duration,
+                          delay_ms=preset.delay_ms, margin=preset.margin,
+                          Q=tuple(Q), R=R)  # type: ignore[arg-type]
+
+
+def robust_selector(estimate: BasinEstimate) -> BasinSelector:
+    """The basin selector of an estimate: enter at ``certified``, leave above ``exit_level``."""
+    c_exit = max(estimate.exit_level, estimate.level)
+    return BasinSelector(estimate.P, estimate.certified, c_exit, estimate.theta_max)
+
+
+def build_robust_scheme(scheme: str, stabilizer: str | None, swingup_gains: SwingUpGains,
+                        spec: DesignSpec, control_period: float, limits: CommandLimits,
+                        mode: str = "full", preset: RobustPreset = RobustPreset()) -> ControlScheme:
+    """The robust scheme (module docstring); arguments as :func:`cartpole_mj.schemes.build_scheme`.
+
+    ``swingup_gains.Ebar_star`` is replaced by ``preset.Ebar_star0`` as the adaptation's start.
+    """
+    from dataclasses import replace
+
+    stab_name = stabilizer or DEFAULT_STABILIZER[scheme]
+    est = preset_basin(stab_name, spec.physical, tuple(spec.Q), float(spec.R), limits.velocity,
+                       limits.acceleration, preset)
+    law = make_swingup(scheme, replace(swingup_gains, Ebar_star=preset.Ebar_star0), spec)
+    swing = AdaptiveSwingUp(law, spec.physical, preset.adaptation)
+    return ControlScheme(swing, make_stabilizer(stab_name, spec), robust_selector(est), control_period,
+                         limits, spec.physical.l, mode)
