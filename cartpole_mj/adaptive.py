@@ -22,11 +22,15 @@ friction compensation of the thesis's Ebar* choice, section 4.3.6):
   half-swing came near the top, ``Ebar*_{k+1} = clip(Ebar*_k - gamma (E_pass - E_target),
   Ebar_min, Ebar_max)``; if it stayed far below and ``E_pass`` has stopped rising (by less than
   ``stall`` since the previous half-swing: friction has stalled the pumping), ``Ebar*`` is raised by
-  ``min(gamma (E_target - E_pass), max_raise)``. ``E_pass`` grows monotonically with ``Ebar*`` (a larger target pumps
-  more), so with ``0 < gamma`` small enough the iteration converges to the target at which the
-  pendulum arrives at the top with the energy ``E_target`` (0: the homoclinic orbit), whatever the
-  friction; the clip bounds it (it cannot run away); ``Ebar_max`` defaults to the largest target
-  for which the singularity-free condition (4.11) holds with ``D >= d_min``
+  ``min(gamma (E_target - E_pass), max_raise)``. Why it settles (a
+  quasi-static argument, checked by the measurements of docs/notes/robust.md, not a proof): once
+  the pumping has settled, ``E_pass`` is an increasing function ``f(Ebar*)`` of the target (a larger
+  target pumps more against the same friction) with slope ``s > 0``, and the update is the
+  fixed-point iteration of ``f(Ebar*) = E_target`` with factor ``1 - gamma s``: it converges for
+  ``0 < gamma s < 2``, whatever the friction, to the target at which the pendulum arrives at the
+  top with the energy ``E_target`` (0: the homoclinic orbit). The clip bounds it (it cannot run
+  away); ``Ebar_max`` defaults to the largest target for which the singularity-free condition
+  (4.11) holds with ``D >= d_min``
   (:func:`~cartpole_mj.design.swingup.max_target_energy`; the bound is monotone in ``Ebar*``), so
   every target the loop can choose keeps ``D`` away from 0;
 * **excitation** from the hanging rest (Assumption 4.1 fails there, the law's output is 0): while
@@ -82,7 +86,7 @@ class EnergyAdaptation:
                 raise ParameterError(name, f"must be a finite number, got {value!r}")
         if not 0.0 < self.gamma <= 2.0:
             raise ParameterError("gamma", f"must be in (0, 2], got {self.gamma!r}")
-        if not 0.0 <= self.Ebar_min or (self.Ebar_max is not None and not self.Ebar_min < self.Ebar_max):
+        if not self.Ebar_min >= 0.0 or (self.Ebar_max is not None and not self.Ebar_min < self.Ebar_max):
             raise ParameterError("Ebar_max", "needs 0 <= Ebar_min < Ebar_max")
         if not 0.0 < self.theta_pass < math.pi / 2:
             raise ParameterError("theta_pass", f"must be in (0, pi/2), got {self.theta_pass!r}")
@@ -104,9 +108,27 @@ class AdaptiveSwingUp:
         Gains and bounds.
     """
 
-    __slots__ = ("_cos_pass", "_gl", "_implicit", "_l", "_law0", "_rest", "Ebar_star", "coordinates",
-                 "law", "n_updates", "name", "pass_cos", "pass_energy", "physical", "settings",
-                 "side", "last_pass", "history", "Ebar_max")
+    __slots__ = (
+        "Ebar_max",
+        "Ebar_star",
+        "_cos_pass",
+        "_gl",
+        "_implicit",
+        "_l",
+        "_law0",
+        "_rest",
+        "coordinates",
+        "history",
+        "last_pass",
+        "law",
+        "n_updates",
+        "name",
+        "pass_cos",
+        "pass_energy",
+        "physical",
+        "settings",
+        "side",
+    )
 
     def __init__(self, law: Any, physical: Physical, settings: EnergyAdaptation | None = None) -> None:
         self.settings = settings or EnergyAdaptation()

@@ -62,7 +62,8 @@ _TOP_KEYS = {"name": str, "title": str, "thesis": str, "thesis_result": str, "fi
 _TABLES = {"plant": PlantParams, "nominal": Physical, "swingup": SwingUpGains,
            "selector": SelectorThresholds}
 _RUN_KEYS = {"scheme": str, "stabilizer": str, "mode": str, "plant": str, "duration": float,
-             "control_period": float, "x_ref": (str, float), "x0": dict, "Q": list, "R": float}
+             "control_period": float, "x_ref": (str, float), "x0": dict, "Q": list, "R": float,
+             "robust": bool}
 _X0_KEYS = ("theta", "x_c", "theta_dot", "x_c_dot", "theta_deg", "theta_dot_deg")
 
 

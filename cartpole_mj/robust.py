@@ -12,24 +12,32 @@ block diagram as the thesis (Fig. 4.11 / 6.8) with two blocks exchanged:
   (adaptive ``Ebar*`` from the energy reached at each pass near the top, bounded; bounded
   excitation from the hanging rest).
 
-The stabilisers, their gains and the integrator are the thesis's. The estimate is computed once per
+The stabiliser is :data:`ROBUST_STABILIZER` (LQR) unless one is named; its gains, the swing-up
+gains and the integrator are the thesis's. The estimate is computed once per
 design and process (cached).
 """
 
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from .adaptive import AdaptiveSwingUp, EnergyAdaptation
 from .design.basin import BasinEstimate, estimate_basin
+from .design.swingup import max_target_energy
 from .integrator import CommandLimits
 from .params import Physical, PlantParams, SwingUpGains
 from .scheme import ControlScheme
-from .schemes import DEFAULT_STABILIZER, DesignSpec, make_stabilizer, make_swingup
+from .schemes import DesignSpec, make_stabilizer, make_swingup
 from .selector import BasinSelector
 
-__all__ = ["PRESET_DELAY_MS", "RobustPreset", "build_robust_scheme", "preset_basin", "robust_selector"]
+__all__ = ["PRESET_DELAY_MS", "ROBUST_STABILIZER", "RobustPreset", "build_robust_scheme", "preset_basin",
+           "robust_selector"]
+
+ROBUST_STABILIZER = "lqr"
+"""Stabiliser of the preset unless one is named: the largest certified basin of the three
+(``cartpole-mj basin``: on the nominal SNF, 256 samples, seed 10, LQR certifies e'Pe <= 15.5, PID-PBC
+and IDA-PBC 1.59, the latter two bounded by their 29.34-deg singularity; docs/notes/robust.md)."""
 
 PRESET_DELAY_MS = 20.0
 """Actuation delay the preset's basin is estimated with [ms]."""
@@ -45,7 +53,7 @@ class RobustPreset:
     duration: float = 6.0
     delay_ms: float = PRESET_DELAY_MS
     Ebar_star0: float = 2.0
-    adaptation: EnergyAdaptation = EnergyAdaptation()
+    adaptation: EnergyAdaptation = field(default_factory=EnergyAdaptation)
 
 
 @functools.lru_cache(maxsize=32)
@@ -72,14 +80,16 @@ def build_robust_scheme(scheme: str, stabilizer: str | None, swingup_gains: Swin
                         mode: str = "full", preset: RobustPreset = RobustPreset()) -> ControlScheme:
     """The robust scheme (module docstring); arguments as :func:`cartpole_mj.schemes.build_scheme`.
 
-    ``swingup_gains.Ebar_star`` is replaced by ``preset.Ebar_star0`` as the adaptation's start.
+    ``swingup_gains.Ebar_star`` is replaced by ``preset.Ebar_star0`` (clipped to the largest target
+    that keeps (4.11)) as the adaptation's start.
     """
     from dataclasses import replace
 
-    stab_name = stabilizer or DEFAULT_STABILIZER[scheme]
+    stab_name = stabilizer or ROBUST_STABILIZER
     est = preset_basin(stab_name, spec.physical, tuple(spec.Q), float(spec.R), limits.velocity,
                        limits.acceleration, preset)
-    law = make_swingup(scheme, replace(swingup_gains, Ebar_star=preset.Ebar_star0), spec)
+    e0 = min(preset.Ebar_star0, max_target_energy(swingup_gains, spec.physical))
+    law = make_swingup(scheme, replace(swingup_gains, Ebar_star=e0), spec)
     swing = AdaptiveSwingUp(law, spec.physical, preset.adaptation)
     return ControlScheme(swing, make_stabilizer(stab_name, spec), robust_selector(est), control_period,
                          limits, spec.physical.l, mode)

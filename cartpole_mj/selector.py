@@ -16,7 +16,7 @@ import numpy as np
 
 from ._math import wrap_angle
 from .coords import ExplicitState
-from .params import SelectorThresholds
+from .params import ParameterError, SelectorThresholds
 
 __all__ = ["MODE_NAMES", "MODE_STABILIZE", "MODE_SWINGUP", "BasinSelector", "Selector"]
 
@@ -86,10 +86,10 @@ class BasinSelector:
         for name in ("c_enter", "c_exit", "theta_max"):
             value = getattr(self, name)
             if isinstance(value, float | int) and not (math.isfinite(value) and value > 0):
-                raise ValueError(f"{name}: must be a finite number > 0, got {value!r}")
+                raise ParameterError(name, f"must be a finite number > 0, got {value!r}")
         if isinstance(self.c_enter, float | int) and isinstance(self.c_exit, float | int) \
                 and not self.c_exit > self.c_enter:
-            raise ValueError("c_exit: must exceed c_enter (hysteresis)")
+            raise ParameterError("c_exit", "must exceed c_enter (hysteresis)")
         P = self.P
         # upper triangle with the off-diagonal terms doubled: V = sum_i e_i (P_ii e_i + 2 sum_j>i P_ij e_j)
         object.__setattr__(self, "_k", (
@@ -111,11 +111,11 @@ class BasinSelector:
         if type(th) is float:
             a = abs(math.remainder(th, _TWO_PI))
             if mode == MODE_SWINGUP:
-                return MODE_STABILIZE if (V <= self.c_enter and a < self.theta_max) else MODE_SWINGUP
-            return MODE_SWINGUP if (not V <= self.c_exit or a >= self.theta_max) else MODE_STABILIZE
+                return MODE_STABILIZE if (self.c_enter >= V and a < self.theta_max) else MODE_SWINGUP
+            return MODE_SWINGUP if (not self.c_exit >= V or a >= self.theta_max) else MODE_STABILIZE
         a = np.abs(wrap_angle(th))
-        enter = (V <= self.c_enter) & (a < self.theta_max)
-        leave = ~(V <= self.c_exit) | (a >= self.theta_max)
+        enter = (self.c_enter >= V) & (a < self.theta_max)
+        leave = ~(self.c_exit >= V) | (a >= self.theta_max)
         mode = np.asarray(mode)
         return np.where(mode == MODE_SWINGUP, np.where(enter, MODE_STABILIZE, MODE_SWINGUP),
                         np.where(leave, MODE_SWINGUP, MODE_STABILIZE))

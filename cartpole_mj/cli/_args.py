@@ -176,4 +176,13 @@ def run_config_from(args: argparse.Namespace):
     return RunConfig(scheme=args.scheme, stabilizer=args.stabilizer, mode=args.mode,
                      plant=getattr(args, "plant", "mujoco"), plant_params=params, swingup=swingup,
                      x0=x0, duration=args.duration, control_period=args.control_period,
-                     x_ref=parse_schedule(args.x_ref))
+                     x_ref=parse_schedule(args.x_ref), robust=getattr(args, "robust", False))
+
+
+def add_robust_option(p: argparse.ArgumentParser) -> None:
+    """``--robust``: the robust preset (basin selector + adaptive-target swing-up, issue 10)."""
+    p.add_argument("--robust", action="store_true",
+                   help="robust scheme: basin selector (certified level of the stabiliser's region "
+                   "of attraction) + swing-up with an adaptive target energy; stabiliser LQR unless "
+                   "--stabilizer names one; --target-energy and the gates are not used "
+                   "(cartpole_mj/robust.py)")

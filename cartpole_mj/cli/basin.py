@@ -6,7 +6,14 @@ import argparse
 import json
 from pathlib import Path
 
-from ._args import add_plant_options, bounded_int, check_output_file, nonnegative_float, plant_params_from, positive_float
+from ._args import (
+    add_plant_options,
+    bounded_int,
+    check_output_file,
+    nonnegative_float,
+    plant_params_from,
+    positive_float,
+)
 
 __all__ = ["register"]
 

@@ -6,7 +6,7 @@ import argparse
 import json
 import math
 
-from ._args import bounded_int, positive_float
+from ._args import add_robust_option, bounded_int, positive_float
 
 __all__ = ["register"]
 
@@ -45,6 +45,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="override the designed acceleration budget a_max [m/s^2] (study; the motor "
                    "then saturates)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    add_robust_option(p)
     p.set_defaults(func=_dmc)
 
 
@@ -75,7 +76,7 @@ def _dmc(args: argparse.Namespace) -> int:
     design = design_for_suite(pendulum, candidates=args.candidates, refine=args.refine,
                               acceleration_limit=args.acceleration_limit,
                               search_space=WIDE_SEARCH_SPACE if args.wide else None)
-    rows = score(args.task, args.seeds, design, combos, first_seed=args.first_seed)
+    rows = score(args.task, args.seeds, design, combos, first_seed=args.first_seed, robust=args.robust)
     if args.json:
         print(json.dumps(_finite_or_null({"task": args.task, "seeds": args.seeds,
                                           "first_seed": args.first_seed, "design": design.as_dict(),

@@ -11,7 +11,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from ._args import check_output_dir, check_output_file
+from ._args import add_robust_option, check_output_dir, check_output_file
 
 __all__ = ["default_experiments_dir", "register"]
 
@@ -51,6 +51,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--figures", type=Path, default=None, metavar="DIR",
                    help="with --markdown: copy the PNGs to DIR (e.g. docs/figures) and link the copies")
     p.add_argument("--progress", action="store_true", help="progress bar (always on with --all)")
+    add_robust_option(p)
     p.set_defaults(func=_experiment)
 
 
@@ -70,6 +71,11 @@ def _experiment(args: argparse.Namespace) -> int:
     check_output_file(args.markdown, "--markdown", create_parent=True)
     check_output_dir(args.figures, "--figures")
     experiments = [load_experiment(f) for f in files]  # validate everything before running
+    if args.robust:  # every run of every config with the robust preset
+        from dataclasses import replace
+
+        experiments = [replace(e, runs=tuple((lbl, c.with_(robust=True)) for lbl, c in e.runs))
+                       for e in experiments]
     names = [e.name for e in experiments]
     dup = {n for n in names if names.count(n) > 1}
     if dup:

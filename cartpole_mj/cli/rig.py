@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from ._args import (
+    add_robust_option,
     add_scheme_options,
     bounded_int,
     check_output_dir,
@@ -58,6 +59,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--rt-priority", type=int, default=None, metavar="N",
                    help="run under SCHED_FIFO priority N (1..99; Linux, needs CAP_SYS_NICE)")
     add_scheme_options(p)
+    add_robust_option(p)
     g = p.add_argument_group("nominal pendulum (what the gains are designed for; the rig is the plant)")
     g.add_argument("--r1", type=nonnegative_float, help="joint friction r1 of the design, default 0.0276")
     from ..rig.session import add_limit_options

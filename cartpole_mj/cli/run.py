@@ -9,7 +9,14 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from ._args import add_plant_options, add_scheme_options, check_output_dir, check_output_file, run_config_from
+from ._args import (
+    add_plant_options,
+    add_robust_option,
+    add_scheme_options,
+    check_output_dir,
+    check_output_file,
+    run_config_from,
+)
 
 if TYPE_CHECKING:
     from ..simulate import RunConfig, RunResult
@@ -23,6 +30,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                        "full explicit scheme, Ebar* = 1.44, r1 = 0.0276, x_c* = 0, 30 s, from "
                        "theta = pi, theta_dot = pi/180 (Fig. 4.13-4.14).")
     add_scheme_options(p)
+    add_robust_option(p)
     add_plant_options(p)
     p.add_argument("--plant", default="mujoco", choices=["mujoco", "snf"],
                    help="mujoco (default) or snf (the ideal model the thesis proves things on)")
@@ -108,8 +116,11 @@ def _print_summary(config: RunConfig, m: dict, stabilizer: str) -> None:
     print(f"scheme={config.scheme} stabilizer={stabilizer} plant={config.plant} "
           f"Ebar*={config.swingup.Ebar_star} r1={p.r1} kv={p.kv} "
           f"(tau={p.inner_loop_time_constant*1e3:.1f} ms)")
+    tts = m["time_to_stabilize"]
     print(f"  switch to stabiliser: {'never' if st is None else f'{st:.3f} s'}   "
-          f"stabilized: {m['stabilized']}")
+          f"stabilized: {m['stabilized']}"
+          + (f"   robust: stabiliser held from {'never' if tts is None else f'{tts:.3f} s'}"
+             if config.robust else ""))
     fs = m["final_state"]
     print(f"  final: theta(wrapped)={m['final_theta_wrapped']:+.4f} rad  x_c={fs['x_c']:+.4f} m  "
           f"theta_dot={fs['theta_dot']:+.4f}  x_c_dot={fs['x_c_dot']:+.4f}")

@@ -345,7 +345,7 @@ def estimate_basin(stabilizer: str = "lqr", plant: str = "snf", *, scheme: str |
     # exit level: the largest quadratic level that the converging trajectories from inside the
     # certified level reach on their way in (leaving only above it means the catch really failed)
     Vq = np.asarray(quadratic_form(P, (wrap_angle(x0[:, 0]), e[:, 1], x0[:, 2], x0[:, 3])), dtype=float)
-    inner = candidate & ok & (V <= margin * level)
+    inner = candidate & ok & (margin * level >= V)
     reach = float(peak[inner].max()) if inner.any() else float("nan")
     cols = {"theta": x0[:, 0], "x_c": x0[:, 1], "theta_dot": x0[:, 2], "x_c_dot": x0[:, 3],
             "x_c_ref": ref, "V": V, "peak_quadratic": peak, "converged": ok.astype(float)}

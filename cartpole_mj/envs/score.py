@@ -88,7 +88,7 @@ def _first_time(t: np.ndarray, mask: np.ndarray) -> tuple[float, int]:
 
 
 def run_episode(task: str, seed: int, design: SuiteDesign, scheme: str = "explicit",
-                stabilizer: str | None = None, k_vel: float = 10.0) -> EpisodeResult:
+                stabilizer: str | None = None, k_vel: float = 10.0, robust: bool = False) -> EpisodeResult:
     """Run one seeded suite episode with ``scheme`` / ``stabilizer`` designed by ``design``.
 
     The episode runs through the project's one loop (:func:`cartpole_mj.loop.run_loop`) from the
@@ -96,8 +96,14 @@ def run_episode(task: str, seed: int, design: SuiteDesign, scheme: str = "explic
     """
     plant = SuitePlant(load_suite(task, seed), design.limits, k_vel=k_vel)
     try:
-        sch = build_scheme(scheme, stabilizer, design.swingup, design.thresholds, design.spec,
-                           plant.control_period, design.limits, "full")
+        if robust:  # the robust preset (cartpole_mj.robust): basin selector + adaptive Ebar*
+            from ..robust import build_robust_scheme
+
+            sch = build_robust_scheme(scheme, stabilizer, design.swingup, design.spec,
+                                      plant.control_period, design.limits, "full")
+        else:
+            sch = build_scheme(scheme, stabilizer, design.swingup, design.thresholds, design.spec,
+                               plant.control_period, design.limits, "full")
         x0 = plant.start().x
         n = plant.episode_steps
         c = run_loop(plant, sch, x0, n * plant.control_period, Schedule()).columns()
@@ -128,7 +134,7 @@ def _stats(values: list[float]) -> dict[str, float]:
 
 def score(task: str, seeds: int, design: SuiteDesign,
           combinations: list[tuple[str, str]] | None = None, first_seed: int = 0,
-          k_vel: float = 10.0) -> list[dict]:
+          k_vel: float = 10.0, robust: bool = False) -> list[dict]:
     """Suite return over seeds ``first_seed .. first_seed + seeds - 1`` for each scheme/stabiliser.
 
     Returns one dict per combination: ``scheme, stabilizer, task, seeds, return {mean, std, min,
@@ -143,7 +149,7 @@ def score(task: str, seeds: int, design: SuiteDesign,
         raise ParameterError("seeds", f"must be an integer >= 1, got {seeds!r}")
     out = []
     for scheme, stab in combinations or scheme_combinations():
-        eps = [run_episode(task, s, design, scheme, stab, k_vel)
+        eps = [run_episode(task, s, design, scheme, stab, k_vel, robust)
                for s in range(first_seed, first_seed + seeds)]
         out.append({
             "scheme": scheme, "stabilizer": stab, "task": task, "seeds": seeds,

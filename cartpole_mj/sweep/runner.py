@@ -54,7 +54,8 @@ ORBIT_TOL = 0.05
 CERT_TOL = 1e-9
 """Relative tolerance on a storage-function increase counted as a certificate violation."""
 
-METRIC_COLUMNS = ("success", "switch_time", "time_to_stabilize", "settle_time", "max_abs_x_c", "max_abs_v_bar",
+METRIC_COLUMNS = ("success", "switch_time", "time_to_stabilize", "settle_time", "max_abs_x_c",
+                  "max_abs_v_bar",
                   "max_abs_force", "final_energy_error", "max_Ebar", "reached_orbit",
                   "swingup_cert_violation", "stabilizer_cert_violation", "final_theta_wrapped",
                   "final_x_c_error",

@@ -477,7 +477,14 @@ def scenario_config(params: dict[str, Any], seed: int = 0) -> RunSetup:
     if params["scheme"] not in SCHEMES:
         raise ParameterError("scheme", f"unknown scheme {params['scheme']!r}; choose from "
                              f"{', '.join(SCHEMES)}")
-    stab = params["stabilizer"] or DEFAULT_STABILIZER[params["scheme"]]
+    if params["stabilizer"]:
+        stab = params["stabilizer"]
+    elif params["robust"]:
+        from ..robust import ROBUST_STABILIZER
+
+        stab = ROBUST_STABILIZER
+    else:
+        stab = DEFAULT_STABILIZER[params["scheme"]]
     if stab not in STABILIZERS:
         raise ParameterError("stabilizer", f"unknown stabilizer {stab!r}; choose from "
                              f"{', '.join(STABILIZERS)}")

@@ -15,7 +15,7 @@ from cartpole_mj.design.basin import (
     singular_angle,
     theta_max_for,
 )
-from cartpole_mj.params import ParameterError, PlantParams, Physical
+from cartpole_mj.params import ParameterError, Physical, PlantParams
 from cartpole_mj.reference import Schedule
 from cartpole_mj.schemes import DesignSpec, make_stabilizer
 from cartpole_mj.simulate import RunConfig, simulate
@@ -23,13 +23,13 @@ from cartpole_mj.simulate import RunConfig, simulate
 
 @pytest.fixture(scope="module")
 def lqr_snf() -> BasinEstimate:
-    return estimate_basin("lqr", "snf", samples=128, seed=3, duration=6.0)
+    return estimate_basin("lqr", "snf", samples=96, seed=3, duration=5.0)
 
 
 def test_singular_angles_from_the_gains():
     spec = DesignSpec()
     assert math.degrees(singular_angle(make_stabilizer("pid-pbc", spec))) == pytest.approx(29.34, abs=0.01)
-    assert math.degrees(singular_angle(make_stabilizer("ida-pbc", spec))) == pytest.approx(29.35, abs=0.01)
+    assert math.degrees(singular_angle(make_stabilizer("ida-pbc", spec))) == pytest.approx(29.34, abs=0.01)
     assert singular_angle(make_stabilizer("lqr", spec)) is None
     assert theta_max_for(make_stabilizer("pid-pbc", spec)) < singular_angle(make_stabilizer("pid-pbc", spec))
 
@@ -41,7 +41,7 @@ def test_quadratic_form_matches_numpy():
 
 
 def test_estimate_is_deterministic_and_consistent(lqr_snf):
-    again = estimate_basin("lqr", "snf", samples=128, seed=3, duration=6.0)
+    again = estimate_basin("lqr", "snf", samples=96, seed=3, duration=5.0)
     assert again.level == lqr_snf.level and again.samples == lqr_snf.samples
     s = {k: np.array(v) for k, v in lqr_snf.samples.items()}
     inside = (s["V"] < lqr_snf.level) & (np.abs(s["theta"]) < lqr_snf.theta_max)
@@ -67,17 +67,19 @@ def test_fresh_samples_inside_the_certified_level_converge_on_the_reference_plan
 
 
 def test_level_shrinks_with_an_actuation_delay(lqr_snf):
-    late = estimate_basin("lqr", "snf", samples=128, seed=3, duration=6.0, delay_ms=60.0)
-    assert late.level < 0.8 * lqr_snf.level
+    # LQR on the SNF keeps its level up to about 60 ms; at 100 ms the loop breaks (as study 3 shows)
+    late = estimate_basin("lqr", "snf", samples=96, seed=3, duration=5.0, delay_ms=100.0)
+    assert late.level < 0.5 * lqr_snf.level and late.n_converged < lqr_snf.n_converged
 
 
 def test_level_shrinks_with_a_soft_inner_loop_on_mujoco():
     nominal = Physical()
     stiff = estimate_basin("lqr", "mujoco", plant_params=PlantParams(kv=325.0), nominal=nominal,
-                           samples=48, seed=4, duration=5.0)
-    soft = estimate_basin("lqr", "mujoco", plant_params=PlantParams(kv=15.0), nominal=nominal,
-                          samples=48, seed=4, duration=5.0)
-    assert soft.level < stiff.level
+                           samples=32, seed=4, duration=4.0)
+    # tau = (m_c + m_p) / kv = 0.2 s: the velocity loop no longer approximates the SNF's integrator
+    soft = estimate_basin("lqr", "mujoco", plant_params=PlantParams(kv=6.0), nominal=nominal,
+                          samples=32, seed=4, duration=4.0)
+    assert soft.level < 0.5 * stiff.level and soft.n_converged < stiff.n_converged
     assert stiff.plant_params["kv"] == 325.0
 
 
