@@ -54,7 +54,9 @@ __all__ = [
     "estimate_basin",
     "lyapunov_values",
     "quadratic_form",
+    "run_samples",
     "singular_angle",
+    "theta_max_for",
 ]
 
 BASIN_PLANTS = ("snf", "mujoco")
@@ -252,6 +254,29 @@ def _simulate_mujoco(stabilizer: str, scheme: str, params: PlantParams, nominal:
     return finals, inside, peak
 
 
+def run_samples(law: Any, stabilizer: str, scheme: str, plant: str, params: PlantParams,
+                nominal: Physical, x0: np.ndarray, ref: np.ndarray, duration: float,
+                control_period: float, delay_ms: float, theta_max: float, P: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """Stabiliser-only runs from the rows of ``x0`` (``(B, 4)``) with references ``ref``.
+
+    Returns ``(converged, peak)``: the convergence verdict of the module docstring (step 3) and the
+    largest ``e^T P e`` along each run.
+    """
+    steps = round(delay_ms * 1e-3 / control_period)
+    if plant == "snf":
+        finals, inside, peak = _simulate_snf(law, nominal, x0, ref, duration, control_period,
+                                             (params.velocity_limit, params.acceleration_limit),
+                                             steps, theta_max, params.track_half_length, P)
+    else:
+        finals, inside, peak = _simulate_mujoco(stabilizer, scheme, params, nominal, x0, ref, duration,
+                                                control_period, delay_ms, theta_max, P)
+    with np.errstate(all="ignore"):
+        ok = (inside & (np.abs(wrap_angle(finals[0])) < CONVERGED_THETA)
+              & (np.abs(finals[1] - ref) < CONVERGED_X) & (np.abs(finals[2]) < CONVERGED_THETA_DOT))
+    return ok, peak
+
+
 def estimate_basin(stabilizer: str = "lqr", plant: str = "snf", *, scheme: str | None = None,
                    plant_params: PlantParams | None = None, nominal: Physical | None = None,
                    lyapunov: str = "quadratic", samples: int = 256, seed: int = 0,
@@ -325,17 +350,10 @@ def estimate_basin(stabilizer: str = "lqr", plant: str = "snf", *, scheme: str |
     e, ref = _draw(P, samples, c_max, ref_range, rng)
     x0 = e.copy()
     x0[:, 1] += ref
-    limits = (params.velocity_limit, params.acceleration_limit)
-    x0[:, 3] = np.clip(x0[:, 3], -0.999 * limits[0], 0.999 * limits[0])
-    if plant == "snf":
-        finals, inside, peak = _simulate_snf(law, nominal, x0, ref, duration, control_period, limits,
-                                             steps, theta_max, params.track_half_length, P)
-    else:
-        finals, inside, peak = _simulate_mujoco(stabilizer, scheme, params, nominal, x0, ref, duration,
-                                                control_period, delay_ms, theta_max, P)
-    with np.errstate(all="ignore"):
-        ok = (inside & (np.abs(wrap_angle(finals[0])) < CONVERGED_THETA)
-              & (np.abs(finals[1] - ref) < CONVERGED_X) & (np.abs(finals[2]) < CONVERGED_THETA_DOT))
+    vmax = params.velocity_limit
+    x0[:, 3] = np.clip(x0[:, 3], -0.999 * vmax, 0.999 * vmax)
+    ok, peak = run_samples(law, stabilizer, scheme, plant, params, nominal, x0, ref, duration,
+                           control_period, delay_ms, theta_max, P)
     x0s = ExplicitState(x0[:, 0], x0[:, 1], x0[:, 2], x0[:, 3])
     V = np.asarray(lyapunov_values(lyapunov, P, law, x0s, ref, nominal.l), dtype=float)
     # the selector never enters beyond theta_max, so only samples inside it are candidates
