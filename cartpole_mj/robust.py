@@ -6,8 +6,9 @@ block diagram as the thesis (Fig. 4.11 / 6.8) with two blocks exchanged:
 * the selector is a :class:`~cartpole_mj.selector.BasinSelector` whose levels come from the basin
   estimate of the chosen stabiliser (:func:`cartpole_mj.design.basin.estimate_basin`) on the nominal
   SNF, with the actuation delay :data:`PRESET_DELAY_MS` as a stand-in for an unknown, softer inner
-  loop: enter at ``certified = margin * level``, leave above ``exit_level`` (the largest level the
-  certified runs reach on their way in), and never hold the stabiliser beyond ``theta_max``;
+  loop: enter at ``certified = margin * level``; leave above ``exit_level`` (the largest level the
+  certified runs reach on their way in) once the angle term alone exceeds it too (rates are what
+  sensor noise corrupts), and never hold the stabiliser beyond ``theta_max``;
 * the swing-up is the thesis law wrapped in :class:`~cartpole_mj.adaptive.AdaptiveSwingUp`
   (adaptive ``Ebar*`` from the energy reached at each pass near the top, bounded; bounded
   excitation from the hanging rest).
@@ -20,6 +21,7 @@ design and process (cached).
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass, field
 
 from .adaptive import AdaptiveSwingUp, EnergyAdaptation
@@ -70,9 +72,16 @@ def preset_basin(stabilizer: str, nominal: Physical, Q: tuple[float, ...], R: fl
 
 
 def robust_selector(estimate: BasinEstimate) -> BasinSelector:
-    """The basin selector of an estimate: enter at ``certified``, leave above ``exit_level``."""
+    """The basin selector of an estimate: enter at ``certified``; leave above ``exit_level`` once the
+    angle term alone says so (``P_11 theta^2 >= exit_level``: a noise-proof confirmation, the rates
+    being what noise corrupts), or at ``theta_max``.
+
+    Noise-free, the runs from the certified set never exceed ``exit_level`` (that is how it is
+    measured), so for them the confirmation changes nothing.
+    """
     c_exit = max(estimate.exit_level, estimate.level)
-    return BasinSelector(estimate.P, estimate.certified, c_exit, estimate.theta_max)
+    theta_exit = min(estimate.theta_max, math.sqrt(c_exit / estimate.P[0][0]))
+    return BasinSelector(estimate.P, estimate.certified, c_exit, estimate.theta_max, theta_exit)
 
 
 def build_robust_scheme(scheme: str, stabilizer: str | None, swingup_gains: SwingUpGains,

@@ -68,9 +68,16 @@ class BasinSelector:
     LQR Riccati equation, :mod:`cartpole_mj.design.basin`):
 
     * swing-up -> stabiliser when ``V(x) <= c_enter`` and ``|theta| < theta_max``;
-    * stabiliser -> swing-up when ``V(x) > c_exit`` or ``|theta| >= theta_max``.
+    * stabiliser -> swing-up when ``V(x) > c_exit`` and ``|theta| >= theta_exit``, or when
+      ``|theta| >= theta_max``.
 
-    ``c_enter < c_exit`` gives the hysteresis; ``theta_max`` keeps the selector from ever holding
+    ``c_enter < c_exit`` gives the hysteresis. ``theta_exit`` (default 0: the level alone decides)
+    confirms a level exit by the angle, which a sensor measures far better than the rates: with
+    velocities differenced from noisy positions, ``V`` exceeds ``c_exit`` at an upright pendulum
+    (0.003 rad of angle noise, differenced at 1 kHz behind a 50 Hz filter, gives rate noise of
+    about 1.7 rad/s, ``P_33 theta_dot^2 ~ 40``). The preset uses ``sqrt(c_exit / P_11)``, the angle
+    at which the angle term alone reaches ``c_exit`` (:func:`cartpole_mj.robust.robust_selector`).
+    Finally, ``theta_max`` keeps the selector from ever holding
     PID-PBC / IDA-PBC near the sign change of ``K(theta)`` / ``b^T Md b`` (29.34 deg for the thesis
     gains): it is a margin below that angle (:func:`cartpole_mj.design.basin.theta_max_for`).
     Pure: floats on the single-run path, numpy arrays on the batch path.
@@ -80,6 +87,7 @@ class BasinSelector:
     c_enter: float
     c_exit: float
     theta_max: float
+    theta_exit: float = 0.0
     _k: tuple[float, ...] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -87,6 +95,9 @@ class BasinSelector:
             value = getattr(self, name)
             if isinstance(value, float | int) and not (math.isfinite(value) and value > 0):
                 raise ParameterError(name, f"must be a finite number > 0, got {value!r}")
+        te = self.theta_exit
+        if isinstance(te, float | int) and not (math.isfinite(te) and 0.0 <= te <= self.theta_max):
+            raise ParameterError("theta_exit", f"must be in [0, theta_max], got {te!r}")
         if isinstance(self.c_enter, float | int) and isinstance(self.c_exit, float | int) \
                 and not self.c_exit > self.c_enter:
             raise ParameterError("c_exit", "must exceed c_enter (hysteresis)")
@@ -112,10 +123,12 @@ class BasinSelector:
             a = abs(math.remainder(th, _TWO_PI))
             if mode == MODE_SWINGUP:
                 return MODE_STABILIZE if (self.c_enter >= V and a < self.theta_max) else MODE_SWINGUP
-            return MODE_SWINGUP if (not self.c_exit >= V or a >= self.theta_max) else MODE_STABILIZE
+            if a >= self.theta_max or (not self.c_exit >= V and a >= self.theta_exit):
+                return MODE_SWINGUP
+            return MODE_STABILIZE
         a = np.abs(wrap_angle(th))
         enter = (self.c_enter >= V) & (a < self.theta_max)
-        leave = ~(self.c_exit >= V) | (a >= self.theta_max)
+        leave = (~(self.c_exit >= V) & (a >= self.theta_exit)) | (a >= self.theta_max)
         mode = np.asarray(mode)
         return np.where(mode == MODE_SWINGUP, np.where(enter, MODE_STABILIZE, MODE_SWINGUP),
                         np.where(leave, MODE_SWINGUP, MODE_STABILIZE))

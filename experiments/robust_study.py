@@ -12,8 +12,14 @@ Studies (specs ``experiments/sweeps/robust_<study>.toml``):
 ``grid``
     108 plants (kv 100 / 1000 / 10 000 N s/m, m_p 0.05 / 0.3 / 1 kg, m_c 0.5 / 2 kg, plant r1 0 /
     0.04 / 0.08, r2 0 / 5 N s/m; design nominal, r1 = 0.0276), both schemes, thesis and robust.
+``random``
+    the robust preset on 200 random plants inside the same ranges (kv log-uniform).
+``pbc``
+    the robust preset with PID-PBC / IDA-PBC behind the basin selector instead of LQR (grid plants).
 ``noise``
     the sensing / delay settings of study 3 on the full scheme from the thesis start.
+``catch``
+    study 3's settings (start 5 deg from the upright) with the selector running: thesis vs robust.
 ``rest``
     the robust preset from the exact hanging rest on the corners of the grid.
 ``basin``
@@ -28,6 +34,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import math
 import shutil
 from pathlib import Path
@@ -41,9 +48,10 @@ from cartpole_mj.sweep.store import ResultStore
 
 REPO = Path(__file__).resolve().parents[1]
 SPECS = REPO / "experiments" / "sweeps"
-STUDIES = ("grid", "noise", "rest", "basin")
+STUDIES = ("grid", "random", "pbc", "noise", "catch", "rest", "basin")
 GROUPS = {"grid": ("robust", "scheme"), "noise": ("robust", "scheme", "noise_theta", "delay_ms"),
-          "rest": ("scheme",)}
+          "rest": ("scheme",), "random": ("scheme",), "pbc": ("stabilizer",),
+          "catch": ("robust", "noise_theta", "delay_ms")}
 LATE_WINDOW = 5.0
 """A run 'loses the pendulum' if it is in swing-up at any time of the final 5 s after a catch."""
 
@@ -86,8 +94,10 @@ def _table(rows: list[dict[str, Any]]) -> list[str]:
 def run_grid_study(name: str, out: Path, workers: int, quick: bool, docs: bool) -> list[str]:
     """Run ``robust_<name>.toml`` (resumable) and return its table as markdown lines."""
     spec = load_spec(SPECS / f"robust_{name}.toml")
-    if quick:
-        spec = spec.shrink(per_axis=2, duration=10.0)
+    if quick:  # the first value of each numeric axis, every value of the boolean / string axes
+        small = spec.shrink(per_axis=1, duration=10.0, sample_n=2)
+        grid = {k: (spec.grid[k] if isinstance(spec.grid[k][0], bool) else v) for k, v in small.grid.items()}
+        spec = dataclasses.replace(small, grid=grid)
     res = run_sweep(spec, out / f"robust_{name}", workers=workers, resume=True, progress=not quick,
                     quiet=True, maps=False)
     cols = columns_of(ResultStore(out / f"robust_{name}", spec, spec.scenarios(), resume=True).table())
@@ -99,7 +109,7 @@ def run_grid_study(name: str, out: Path, workers: int, quick: bool, docs: bool) 
             w = csv.DictWriter(fh, fieldnames=list(rows[0]))
             w.writeheader()
             w.writerows(rows)
-    return _table(rows) + [f"wall time {res.wall_time_s:.1f} s for {res.n_runs} runs"]
+    return [*_table(rows), f"wall time {res.wall_time_s:.1f} s for {res.n_runs} runs"]
 
 
 def basin_figure(stabilizer: str, path: Path, n: int = 41, duration: float = 6.0) -> list[str]:
@@ -153,7 +163,7 @@ def basin_figure(stabilizer: str, path: Path, n: int = 41, duration: float = 6.0
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
-    inside_entry = (V <= sel.c_enter) & (np.abs(TH) < sel.theta_max)
+    inside_entry = (sel.c_enter >= V) & (np.abs(TH) < sel.theta_max)
     box = (np.abs(TH) <= t.theta_enter + 1e-9) & (np.abs(W) <= t.theta_dot_enter + 1e-9)
     okg = ok.reshape(TH.shape)
     return [f"{stabilizer}: slice points converged {int(okg.sum())}/{okg.size}; inside the robust entry "
@@ -170,7 +180,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("studies", nargs="*", help=f"any of {', '.join(STUDIES)} (default: all)")
     p.add_argument("--out", type=Path, default=REPO / "sweeps")
     p.add_argument("--workers", type=int, default=1)
-    p.add_argument("--quick", action="store_true", help="CI size (2 values per axis, 10-s runs)")
+    p.add_argument("--quick", action="store_true",
+                   help="CI size (first value of each numeric axis, 2 samples, 10-s runs)")
     args = p.parse_args(argv)
     for name in args.studies:
         if name not in STUDIES:

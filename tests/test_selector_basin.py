@@ -73,3 +73,20 @@ def test_bad_levels_are_rejected():
         BasinSelector(P, c_enter=3.0, c_exit=2.0, theta_max=0.4)
     with pytest.raises(ValueError, match="theta_max"):
         BasinSelector(P, c_enter=1.0, c_exit=2.0, theta_max=-0.4)
+
+
+def test_angle_confirmation_keeps_the_stabiliser_through_rate_noise():
+    sel = BasinSelector(P, c_enter=2.0, c_exit=6.0, theta_max=THETA_MAX,
+                        theta_exit=math.sqrt(6.0 / P[0][0]))
+    noisy = X(0.003, theta_dot=1.7)  # V = 13.9 * 1.7^2 + ... > c_exit, yet the pendulum is upright
+    assert sel.value(noisy, 0.0) > 6.0
+    assert sel(MODE_STABILIZE, noisy, 0.0) == MODE_STABILIZE
+    assert SEL(MODE_STABILIZE, noisy, 0.0) == MODE_SWINGUP  # the level alone would drop it
+    lost = X(sel.theta_exit + 0.01, theta_dot=1.0)
+    assert sel(MODE_STABILIZE, lost, 0.0) == MODE_SWINGUP
+    assert sel(MODE_STABILIZE, X(THETA_MAX), 0.0) == MODE_SWINGUP  # the hard angle bound
+    th = np.array([0.003, sel.theta_exit + 0.01, THETA_MAX])
+    got = sel(np.full(3, MODE_STABILIZE), X(th, 0.0 * th, np.array([1.7, 1.0, 0.0]), 0.0 * th), 0.0)
+    assert list(got) == [MODE_STABILIZE, MODE_SWINGUP, MODE_SWINGUP]
+    with pytest.raises(ValueError, match="theta_exit"):
+        BasinSelector(P, c_enter=1.0, c_exit=2.0, theta_max=0.4, theta_exit=0.5)

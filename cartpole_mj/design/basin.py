@@ -182,7 +182,8 @@ def _simulate_snf(law: Any, physical: Physical, x0: np.ndarray, ref: np.ndarray,
                   control_period: float, limits: tuple[float, float], delay_steps: int,
                   theta_max: float, track: float, P: np.ndarray
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Vectorised stabiliser-only runs on the SNF: ``(final states (4, B), stayed_inside, peak V)``."""
+    """Vectorised stabiliser-only runs on the SNF: ``(final states (4, B), stayed_inside, peaks)``
+    with ``peaks`` = (largest ``e^T P e``, largest ``|theta|``) of each run, shape ``(2, B)``."""
     th, xc, w, u = (x0[:, i].copy() for i in range(4))
     v_bar = np.clip(u, -limits[0], limits[0])
     implicit = getattr(law, "coordinates", "explicit") == "implicit"
@@ -192,6 +193,7 @@ def _simulate_snf(law: Any, physical: Physical, x0: np.ndarray, ref: np.ndarray,
     pipe = [np.zeros_like(th) for _ in range(delay_steps)]
     inside = np.ones(th.shape, dtype=bool)
     peak = quadratic_form(P, (wrap_angle(th), xc - ref, w, u))
+    peak_theta = np.abs(wrap_angle(th))
 
     def acc(t: np.ndarray, ww: np.ndarray, vv: np.ndarray) -> np.ndarray:
         return a * np.sin(t) - b * np.cos(t) * vv - c * ww
@@ -220,7 +222,8 @@ def _simulate_snf(law: Any, physical: Physical, x0: np.ndarray, ref: np.ndarray,
             wrapped = wrap_angle(th)
             inside &= (np.abs(wrapped) < theta_max) & (np.abs(xc) < track)
             peak = np.maximum(peak, quadratic_form(P, (wrapped, xc - ref, w, u)))
-    return np.vstack([th, xc, w, u]), inside, peak
+            peak_theta = np.maximum(peak_theta, np.abs(wrapped))
+    return np.vstack([th, xc, w, u]), inside, np.vstack([peak, peak_theta])
 
 
 def _simulate_mujoco(stabilizer: str, scheme: str, params: PlantParams, nominal: Physical,
@@ -243,9 +246,10 @@ def _simulate_mujoco(stabilizer: str, scheme: str, params: PlantParams, nominal:
         setups.append(RunSetup(cfg, SensorSpec(), delay_ms * 1e-3, None, 0))
     finals = np.empty((4, len(setups)))
     inside = np.empty(len(setups), dtype=bool)
-    peak = np.empty(len(setups))
+    peak = np.empty((2, len(setups)))
     for i, (traj, _) in enumerate(run_batch(setups)):
-        peak[i] = float(np.max(quadratic_form(P, (traj["theta_wrapped"], traj["x_c"] - traj["x_c_ref"],
+        peak[1, i] = float(np.max(np.abs(traj["theta_wrapped"])))
+        peak[0, i] = float(np.max(quadratic_form(P, (traj["theta_wrapped"], traj["x_c"] - traj["x_c_ref"],
                                                   traj["theta_dot"], traj["x_c_dot"]))))
         finals[:, i] = [traj["theta"][-1], traj["x_c"][-1], traj["theta_dot"][-1], traj["x_c_dot"][-1]]
         inside[i] = bool(np.all(np.abs(traj["theta_wrapped"]) < theta_max)
@@ -260,8 +264,8 @@ def run_samples(law: Any, stabilizer: str, scheme: str, plant: str, params: Plan
                 ) -> tuple[np.ndarray, np.ndarray]:
     """Stabiliser-only runs from the rows of ``x0`` (``(B, 4)``) with references ``ref``.
 
-    Returns ``(converged, peak)``: the convergence verdict of the module docstring (step 3) and the
-    largest ``e^T P e`` along each run.
+    Returns ``(converged, peaks)``: the convergence verdict of the module docstring (step 3) and,
+    shape ``(2, B)``, the largest ``e^T P e`` and the largest ``|theta|`` along each run.
     """
     steps = round(delay_ms * 1e-3 / control_period)
     if plant == "snf":
@@ -352,8 +356,9 @@ def estimate_basin(stabilizer: str = "lqr", plant: str = "snf", *, scheme: str |
     x0[:, 1] += ref
     vmax = params.velocity_limit
     x0[:, 3] = np.clip(x0[:, 3], -0.999 * vmax, 0.999 * vmax)
-    ok, peak = run_samples(law, stabilizer, scheme, plant, params, nominal, x0, ref, duration,
-                           control_period, delay_ms, theta_max, P)
+    ok, peaks = run_samples(law, stabilizer, scheme, plant, params, nominal, x0, ref, duration,
+                            control_period, delay_ms, theta_max, P)
+    peak, peak_theta = peaks
     x0s = ExplicitState(x0[:, 0], x0[:, 1], x0[:, 2], x0[:, 3])
     V = np.asarray(lyapunov_values(lyapunov, P, law, x0s, ref, nominal.l), dtype=float)
     # the selector never enters beyond theta_max, so only samples inside it are candidates
@@ -366,7 +371,8 @@ def estimate_basin(stabilizer: str = "lqr", plant: str = "snf", *, scheme: str |
     inner = candidate & ok & (margin * level >= V)
     reach = float(peak[inner].max()) if inner.any() else float("nan")
     cols = {"theta": x0[:, 0], "x_c": x0[:, 1], "theta_dot": x0[:, 2], "x_c_dot": x0[:, 3],
-            "x_c_ref": ref, "V": V, "peak_quadratic": peak, "converged": ok.astype(float)}
+            "x_c_ref": ref, "V": V, "peak_quadratic": peak, "peak_theta": peak_theta,
+            "converged": ok.astype(float)}
     return BasinEstimate(
         stabilizer=stabilizer, lyapunov=lyapunov, plant=plant,
         P=tuple(tuple(float(c) for c in row) for row in P), level=level, certified=margin * level,

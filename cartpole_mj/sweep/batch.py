@@ -225,6 +225,8 @@ def run_batch(setups: list[RunSetup], nthread: int = 1, keep_models: bool = Fals
     (ts, substeps, n), = keys
     if any(s.config.plant != "mujoco" for s in setups):
         raise ValueError("the batch engine runs the mujoco plant only")
+    if any(s.config.robust for s in setups):  # its adaptive swing-up keeps per-run float state
+        raise ValueError("robust scenarios run through the per-run loop (sweep.runner routes them)")
     B = len(setups)
     schemes = [make_run_scheme(s) for s in setups]
     models = [_model(s.config.plant_params) for s in setups]

@@ -1,0 +1,37 @@
+"""``cartpole-mj rig --robust`` on the lockstep emulator: the robust preset on the rig path."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from cartpole_mj.cli import main
+
+
+@pytest.fixture
+def emulator():
+    proc = subprocess.Popen([sys.executable, "-m", "cartpole_mj.cli", "emulate", "--port", "0", "--lockstep",
+                             "--once", "--idle-timeout", "0.3"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    line = proc.stdout.readline()
+    assert line.startswith("listening on 127.0.0.1:"), line + proc.stderr.read()
+    port = int(line.split(":")[1].split()[0])
+    yield port
+    try:
+        proc.wait(10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+
+
+def test_rig_robust_swings_up_from_the_hanging_rest(emulator, capsys):
+    code = main(["rig", "--host", "127.0.0.1", "--port", str(emulator), "--arm", "--json", "--robust",
+                 "--theta-dot0", "0", "--duration", "7"])
+    out = capsys.readouterr().out.strip().splitlines()
+    assert code == 0 and len(out) == 1
+    m = json.loads(out[0])
+    assert m["safety"]["fault"] is None
+    assert m["stabilized"] is True and m["time_to_stabilize"] < 7.0 and m["n_switches_to_swingup"] == 0
