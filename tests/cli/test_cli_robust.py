@@ -75,3 +75,11 @@ def test_robust_in_an_experiment_config(tmp_path, capsys) -> None:
     bad.write_text('[run]\nrobust = 1\n')
     assert main(["experiment", str(bad), "--check"]) == 2
     assert "run.robust" in capsys.readouterr().err
+
+
+def test_dmc_robust_catches_the_suite_pole(capsys) -> None:
+    argv = ["dmc", "--task", "swingup", "--seeds", "1", "--candidates", "0", "--refine", "0",
+            "--scheme", "explicit", "--stabilizer", "lqr", "--robust", "--json"]
+    assert main(argv) == 0
+    (row,) = json.loads(capsys.readouterr().out)["results"]
+    assert row["reached"] == 1 and row["return"]["mean"] > 600.0

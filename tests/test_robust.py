@@ -1,0 +1,66 @@
+"""The robust preset (issue 10): built from the basin estimate, reset per run, thesis untouched."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from cartpole_mj.adaptive import AdaptiveSwingUp
+from cartpole_mj.integrator import CommandLimits
+from cartpole_mj.params import ParameterError, Physical, SwingUpGains
+from cartpole_mj.robust import ROBUST_STABILIZER, build_robust_scheme, preset_basin, robust_selector
+from cartpole_mj.schemes import DesignSpec
+from cartpole_mj.selector import BasinSelector
+from cartpole_mj.simulate import RunConfig, simulate
+
+LIMITS = CommandLimits(3.0, 30.0)
+
+
+def test_preset_scheme_uses_the_estimate_and_resets_its_adaptation():
+    spec = DesignSpec()
+    sch = build_robust_scheme("explicit", None, SwingUpGains(), spec, 0.001, LIMITS)
+    est = preset_basin(ROBUST_STABILIZER, spec.physical, tuple(spec.Q), spec.R, 3.0, 30.0)
+    assert isinstance(sch.selector, BasinSelector) and isinstance(sch.swingup, AdaptiveSwingUp)
+    assert sch.selector == robust_selector(est)
+    assert sch.selector.c_enter == est.certified and sch.selector.c_exit >= est.level
+    assert sch.selector.theta_exit == pytest.approx(math.sqrt(sch.selector.c_exit / est.P[0][0]))
+    assert sch.stabilizer.name == "lqr"
+    sch.swingup.Ebar_star = 0.3
+    sch.reset()
+    assert sch.swingup.Ebar_star == 2.0
+
+
+def test_robust_run_on_the_snf_from_the_hanging_rest():
+    m = simulate(RunConfig(robust=True, plant="snf", x0=(math.pi, 0.0, 0.0, 0.0), duration=8.0)).metrics
+    assert m["stabilized"] and m["n_switches_to_swingup"] == 0 and m["time_to_stabilize"] < 6.0
+
+
+def test_robust_with_a_pbc_stabiliser_stays_below_its_singularity():
+    sch = build_robust_scheme("implicit", "ida-pbc", SwingUpGains(), DesignSpec(), 0.001, LIMITS)
+    assert math.degrees(sch.selector.theta_max) < 29.34
+    assert sch.swingup.coordinates == "implicit" and sch.stabilizer.name == "ida-pbc"
+
+
+def test_thesis_configuration_unchanged():
+    assert RunConfig().robust is False
+    m = simulate(RunConfig(plant="snf", duration=9.0)).metrics
+    assert m["switch_time"] == pytest.approx(8.563, abs=5e-4)
+    with pytest.raises(ParameterError, match="robust"):
+        RunConfig(robust="yes")
+
+
+def test_batch_engine_refuses_robust_scenarios():
+    from cartpole_mj.plant.sensing import SensorSpec
+    from cartpole_mj.sweep.batch import run_batch
+    from cartpole_mj.sweep.spec import RunSetup
+
+    with pytest.raises(ValueError, match="per-run loop"):
+        run_batch([RunSetup(RunConfig(robust=True, duration=0.01), SensorSpec(), 0.0, None)])
+
+
+def test_nominal_other_than_the_thesis_designs_its_own_basin():
+    spec = DesignSpec(Physical(r1=0.0))
+    sch = build_robust_scheme("explicit", None, SwingUpGains(), spec, 0.001, LIMITS)
+    assert sch.selector.P != build_robust_scheme("explicit", None, SwingUpGains(), DesignSpec(), 0.001,
+                                                 LIMITS).selector.P
