@@ -75,5 +75,8 @@ def _basin(args: argparse.Namespace) -> int:
           f"seed={est.seed} delay={est.delay_ms:g} ms")
     print(f"  converged: {est.n_converged}/{est.n_samples} (sampled e'Pe up to {est.c_max:.4g})")
     print(f"  level = {est.level:.6g}   certified (x{est.margin:g}) = {est.certified:.6g}   "
-          f"exit level = {est.exit_level:.6g}   theta_max = {est.theta_max:.4f} rad")
+          f"exit level (e'Pe) = {est.exit_level:.6g}   theta_max = {est.theta_max:.4f} rad")
+    if est.sample_bound:
+        print("  no sample with |theta| < theta_max failed: the level is the largest sampled one, a lower "
+              "bound (raise --c-max)")
     return 0

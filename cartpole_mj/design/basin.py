@@ -68,6 +68,10 @@ SINGULAR_FRACTION = 0.9
 """``theta_max`` of a PBC law is this fraction of its singular angle (a 10 % margin)."""
 C_MAX_FACTOR = 4.0
 """Default ``c_max`` is this multiple of the level whose ellipsoid touches ``|theta| = theta_max``."""
+MAX_EXPANSIONS = 2
+EXPANSION = 4.0
+"""With the default ``c_max``, a draw in which no candidate fails is repeated with ``c_max`` four
+times larger (new samples), at most twice."""
 SNF_SUBSTEPS = 2
 """RK4 steps per control period of the vectorised SNF runs (the reference plant uses 4; at
 ``Ts = 1 ms`` the difference in the states is far below the convergence tolerances)."""
@@ -138,6 +142,9 @@ class BasinEstimate:
     P: tuple[tuple[float, ...], ...]
     level: float
     """Largest sampled level below which every sample converged."""
+    sample_bound: bool
+    """No candidate failed: ``level`` is the largest sampled candidate level, a lower bound of the
+    true one (raise ``c_max`` to find the edge)."""
     certified: float
     """``margin * level``: the level a selector may enter at."""
     margin: float
@@ -309,7 +316,8 @@ def estimate_basin(stabilizer: str = "lqr", plant: str = "snf", *, scheme: str |
         Number of seeded samples.
     c_max : float, optional
         Largest sampled level of ``e^T P e``; default ``4 theta_max^2 / (P^-1)_11``, four times the
-        level whose ellipsoid touches ``|theta| = theta_max``.
+        level whose ellipsoid touches ``|theta| = theta_max``, widened by :data:`EXPANSION` (at most
+        :data:`MAX_EXPANSIONS` times, with fresh samples) while no candidate fails.
     ref_range : float
         References ``x_c*`` are uniform in ``[-ref_range, ref_range]`` [m].
     duration, control_period : float
@@ -342,28 +350,35 @@ def estimate_basin(stabilizer: str = "lqr", plant: str = "snf", *, scheme: str |
     scheme = scheme or ("implicit" if stabilizer == "ida-pbc" else "explicit")
     P = np.asarray(spec.lqr().P, dtype=float)
     theta_max = theta_max_for(law)
-    if c_max is None:
-        c_max = C_MAX_FACTOR * theta_max ** 2 / float(np.linalg.inv(P)[0, 0])
-    if not (math.isfinite(c_max) and c_max > 0):
+    if c_max is not None and not (math.isfinite(c_max) and c_max > 0):
         raise ParameterError("c_max", f"must be > 0, got {c_max!r}")
     steps = round(delay_ms * 1e-3 / control_period)
     if delay_ms < 0 or abs(steps * control_period - delay_ms * 1e-3) > 1e-9:
         raise ParameterError("delay_ms", f"must be a whole number of control periods >= 0, got {delay_ms!r}")
 
-    rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence([seed, 0xBA51])))
-    e, ref = _draw(P, samples, c_max, ref_range, rng)
-    x0 = e.copy()
-    x0[:, 1] += ref
-    vmax = params.velocity_limit
-    x0[:, 3] = np.clip(x0[:, 3], -0.999 * vmax, 0.999 * vmax)
-    ok, peaks = run_samples(law, stabilizer, scheme, plant, params, nominal, x0, ref, duration,
-                            control_period, delay_ms, theta_max, P)
-    peak, peak_theta = peaks
-    x0s = ExplicitState(x0[:, 0], x0[:, 1], x0[:, 2], x0[:, 3])
-    V = np.asarray(lyapunov_values(lyapunov, P, law, x0s, ref, nominal.l), dtype=float)
-    # the selector never enters beyond theta_max, so only samples inside it are candidates
-    candidate = np.abs(wrap_angle(x0[:, 0])) < theta_max
-    failed = V[candidate & ~ok]
+    auto = c_max is None
+    if c_max is None:
+        c_max = C_MAX_FACTOR * theta_max ** 2 / float(np.linalg.inv(P)[0, 0])
+    for attempt in range(MAX_EXPANSIONS + 1):
+        # a default range in which no candidate failed only bounds the level from below: widen it
+        words = [seed, 0xBA51] if attempt == 0 else [seed, 0xBA51, attempt]
+        rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence(words)))
+        e, ref = _draw(P, samples, c_max, ref_range, rng)
+        x0 = e.copy()
+        x0[:, 1] += ref
+        vmax = params.velocity_limit
+        x0[:, 3] = np.clip(x0[:, 3], -0.999 * vmax, 0.999 * vmax)
+        ok, peaks = run_samples(law, stabilizer, scheme, plant, params, nominal, x0, ref, duration,
+                                control_period, delay_ms, theta_max, P)
+        peak, peak_theta = peaks
+        x0s = ExplicitState(x0[:, 0], x0[:, 1], x0[:, 2], x0[:, 3])
+        V = np.asarray(lyapunov_values(lyapunov, P, law, x0s, ref, nominal.l), dtype=float)
+        # the selector never enters beyond theta_max, so only samples inside it are candidates
+        candidate = np.abs(wrap_angle(x0[:, 0])) < theta_max
+        failed = V[candidate & ~ok]
+        if failed.size or not auto or attempt == MAX_EXPANSIONS:
+            break
+        c_max *= EXPANSION
     level = float(failed.min()) if failed.size else float(V[candidate].max())
     # exit level: the largest quadratic level that the converging trajectories from inside the
     # certified level reach on their way in (leaving only above it means the catch really failed)
@@ -375,7 +390,8 @@ def estimate_basin(stabilizer: str = "lqr", plant: str = "snf", *, scheme: str |
             "converged": ok.astype(float)}
     return BasinEstimate(
         stabilizer=stabilizer, lyapunov=lyapunov, plant=plant,
-        P=tuple(tuple(float(c) for c in row) for row in P), level=level, certified=margin * level,
+        P=tuple(tuple(float(c) for c in row) for row in P), level=level,
+        sample_bound=not bool(failed.size), certified=margin * level,
         margin=margin, theta_max=theta_max, exit_level=max(reach, float(Vq[inner].max()))
         if inner.any() else float("nan"), c_max=float(c_max), n_samples=samples,
         n_converged=int(ok.sum()), seed=seed, duration=duration, delay_ms=delay_ms,
