@@ -479,7 +479,7 @@ def scenario_config(params: dict[str, Any], seed: int = 0) -> RunSetup:
                              f"{', '.join(SCHEMES)}")
     if params["stabilizer"]:
         stab = params["stabilizer"]
-    elif params["robust"]:
+    elif params.get("robust", False):
         from ..robust import ROBUST_STABILIZER
 
         stab = ROBUST_STABILIZER
@@ -493,7 +493,7 @@ def scenario_config(params: dict[str, Any], seed: int = 0) -> RunSetup:
                        plant=params["plant"], plant_params=plant, nominal=nominal, swingup=swingup,
                        selector=selector, x0=x0, duration=params["duration"],
                        control_period=params["control_period"], x_ref=parse_schedule(params["x_ref"]),
-                       robust=bool(params["robust"]))
+                       robust=bool(params.get("robust", False)))
     from ..plant.mujoco_plant import substeps_for
 
     if config.plant == "mujoco":

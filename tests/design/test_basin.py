@@ -47,7 +47,10 @@ def test_estimate_is_deterministic_and_consistent(lqr_snf):
     inside = (s["V"] < lqr_snf.level) & (np.abs(s["theta"]) < lqr_snf.theta_max)
     assert inside.sum() > 10 and np.all(s["converged"][inside] == 1.0)
     assert lqr_snf.certified == pytest.approx(lqr_snf.margin * lqr_snf.level)
-    assert lqr_snf.exit_level >= lqr_snf.certified
+    inner = (s["V"] <= lqr_snf.certified) & (np.abs(s["theta"]) < lqr_snf.theta_max)
+    # the exit level is the largest e'Pe the runs from inside the certified set reach on their way
+    assert lqr_snf.exit_level == pytest.approx(float(np.max(s["peak_quadratic"][inner])))
+    assert lqr_snf.exit_level >= float(np.max(s["V"][inner]))
     assert lqr_snf.n_converged < lqr_snf.n_samples  # the sampled range reaches beyond the basin
 
 
