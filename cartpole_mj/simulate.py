@@ -62,8 +62,12 @@ class RunConfig:
     duration: float = 30.0
     control_period: float = 0.001
     x_ref: Schedule = field(default_factory=Schedule)
+    robust: bool = False
+    """The robust preset (:mod:`cartpole_mj.robust`): basin selector + adaptive-target swing-up."""
 
     def __post_init__(self) -> None:
+        if not isinstance(self.robust, bool):
+            raise ParameterError("robust", f"must be true or false, got {self.robust!r}")
         # every rule (ranges, names, control period vs timestep, duration vs period, x0 inside the
         # limits, reference inside the track) is in cartpole_mj.schema, written once
         x0, q = check_run(self)
@@ -111,10 +115,19 @@ def make_plant(config: RunConfig) -> Plant:
                     limits=CommandLimits(p.velocity_limit, p.acceleration_limit))
 
 
-def make_scheme(config: RunConfig, plant: Plant) -> ControlScheme:
-    """The scheme of ``config`` with the plant's command limits."""
+def make_scheme(config: RunConfig, plant: Plant | None = None) -> ControlScheme:
+    """The scheme of ``config`` with the plant's command limits (default: those of ``config``'s plant)."""
+    from .integrator import CommandLimits
+
+    p = config.plant_params
+    limits = plant.limits if plant is not None else CommandLimits(p.velocity_limit, p.acceleration_limit)
+    if config.robust:
+        from .robust import build_robust_scheme
+
+        return build_robust_scheme(config.scheme, config.stabilizer, config.swingup, config.design,
+                                   config.control_period, limits, config.mode)
     return build_scheme(config.scheme, config.stabilizer, config.swingup, config.selector,
-                        config.design, config.control_period, plant.limits, config.mode)
+                        config.design, config.control_period, limits, config.mode)
 
 
 def with_energies(columns: dict[str, np.ndarray], scheme: ControlScheme,
@@ -134,9 +147,11 @@ def check_design(config: RunConfig) -> None:
 
     Assumption 4.1: the swing-up cannot leave the hanging rest (``Ebar = -2 g l`` with zero rates), so
     a run whose swing-up is active must not start there; also checks (4.11) for the gains. Every
-    engine calls this before a run (:func:`simulate`, :func:`simulate_batch`).
+    engine calls this before a run (:func:`simulate`, :func:`simulate_batch`). The robust preset
+    (:mod:`cartpole_mj.robust`) leaves the hanging rest with a bounded excitation and checks its own
+    adapted targets.
     """
-    if config.mode != "stabilizer":
+    if config.mode != "stabilizer" and not config.robust:
         ph = config.design.physical
         x0 = config.x0
         check_swingup(config.swingup, ph, x0_energy=float(
@@ -252,7 +267,6 @@ def simulate_batch(configs: Sequence[RunConfig],
         :class:`~cartpole_mj.design.errors.DesignError` before the run, a :class:`SimulationError`
         after it): one failed run never stops the others.
     """
-    from .integrator import CommandLimits
     from .plant.mujoco_batch import MuJoCoBatchPlant
     from .reference import StackedSchedule
 
@@ -261,6 +275,8 @@ def simulate_batch(configs: Sequence[RunConfig],
         return []
     if any(c.plant != "mujoco" for c in configs):
         raise ValueError("simulate_batch runs the mujoco plant only")
+    if any(c.robust for c in configs):  # AdaptiveSwingUp keeps per-run state on floats
+        raise ValueError("simulate_batch does not run the robust preset yet: use simulate() per run")
     keys = {batch_key(c) for c in configs}
     if len(keys) != 1:
         raise ValueError(f"simulate_batch needs one control period / substeps / duration, got {keys}")
@@ -269,10 +285,7 @@ def simulate_batch(configs: Sequence[RunConfig],
     for i, c in enumerate(configs):
         try:
             check_design(c)
-            p = c.plant_params
-            schemes[i] = build_scheme(c.scheme, c.stabilizer, c.swingup, c.selector, c.design,
-                                      c.control_period, CommandLimits(p.velocity_limit, p.acceleration_limit),
-                                      c.mode)
+            schemes[i] = make_scheme(c)
         except (DesignError, ParameterError) as exc:
             out[i] = exc
     idx = list(schemes)

@@ -11,7 +11,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from ._args import check_output_dir, check_output_file
+from ._args import add_robust_option, check_output_dir, check_output_file
 
 __all__ = ["default_experiments_dir", "register"]
 
@@ -54,6 +54,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--plant-file", type=Path, default=None, metavar="FILE",
                    help="plant file overriding each config's plant (its plant_file and [plant]); "
                    "a variant's own plant table still applies on top")
+    add_robust_option(p)
     p.set_defaults(func=_experiment)
 
 
@@ -74,6 +75,11 @@ def _experiment(args: argparse.Namespace) -> int:
     check_output_dir(args.figures, "--figures")
     # validate everything before running
     experiments = [load_experiment(f, plant_file=args.plant_file) for f in files]
+    if args.robust:  # every run of every config with the robust preset
+        from dataclasses import replace
+
+        experiments = [replace(e, runs=tuple((lbl, c.with_(robust=True)) for lbl, c in e.runs))
+                       for e in experiments]
     names = [e.name for e in experiments]
     dup = {n for n in names if names.count(n) > 1}
     if dup:

@@ -118,6 +118,7 @@ class RunTable(table_model(_RunRules, "_RunKeys", _RUN_RULE_KEYS)):  # type: ign
     plant: Literal["mujoco", "snf"] | None = None
     x_ref: XRef | None = None  # type: ignore[valid-type]
     x0: X0Table | None = None
+    robust: Annotated[bool, Strict()] | None = None
 
 
 class VariantTable(RunTable):
@@ -162,6 +163,7 @@ _RUN_KEY_TYPES: dict[str, Any] = {
     "theta0": Num(), "x_c0": Num(), "theta_dot0": Num(), "x_c_dot0": Num(),
     "duration": Num(), "control_period": Num(),
     "delay_ms": Num(), "impulse_time": Num(), "impulse_dtheta_dot": Num(),
+    "robust": Annotated[bool, Strict()],
 }
 
 

@@ -30,7 +30,8 @@ Parameter keys (:data:`PARAMETERS`): every :class:`~cartpole_mj.params.PlantPara
 :class:`~cartpole_mj.params.SwingUpGains` (``Ebar_star``...), the selector thresholds,
 ``scheme / stabilizer / mode / plant``, the initial state ``theta0, x_c0, theta_dot0, x_c_dot0``,
 the sensing keys of :class:`~cartpole_mj.plant.sensing.SensorSpec`, ``delay_ms``,
-``impulse_time / impulse_dtheta_dot``, and ``duration / control_period / x_ref``.
+``impulse_time / impulse_dtheta_dot``, ``duration / control_period / x_ref``, and ``robust``
+(true: the robust preset of :mod:`cartpole_mj.robust`; such runs use the per-run loop).
 
 Every error is a :class:`SpecError` naming the file and the key (``smoke.toml: grid.m_p: ...``);
 the file's shape is checked by :class:`cartpole_mj.schema.documents.SpecDoc`, each scenario by the
@@ -95,6 +96,7 @@ def _defaults() -> dict[str, Any]:
     out.update({k: getattr(SensorSpec(), k) for k in _SENSOR_KEYS})
     out.update({"delay_ms": 0.0, "impulse_time": 0.0, "impulse_dtheta_dot": 0.0})
     out.update({"duration": 10.0, "control_period": 0.001, "x_ref": "0"})
+    out["robust"] = False
     return out
 
 
@@ -394,11 +396,20 @@ def scenario_config(params: Mapping[str, Any], seed: int = 0) -> RunSetup:
     from ..schemes import DEFAULT_STABILIZER
 
     x0 = (params["theta0"], params["x_c0"], params["theta_dot0"], params["x_c_dot0"])
-    config = RunConfig(scheme=params["scheme"],
-                       stabilizer=params["stabilizer"] or DEFAULT_STABILIZER.get(params["scheme"]),
+    robust = bool(params.get("robust", False))
+    if params["stabilizer"]:
+        stab = params["stabilizer"]
+    elif robust:
+        from ..robust import ROBUST_STABILIZER
+
+        stab = ROBUST_STABILIZER
+    else:
+        stab = DEFAULT_STABILIZER.get(params["scheme"])
+    config = RunConfig(scheme=params["scheme"], stabilizer=stab,
                        mode=params["mode"], plant=params["plant"], plant_params=plant, nominal=nominal,
                        swingup=swingup, selector=selector, x0=x0, duration=params["duration"],
-                       control_period=params["control_period"], x_ref=parse_schedule(params["x_ref"]))
+                       control_period=params["control_period"], x_ref=parse_schedule(params["x_ref"]),
+                       robust=robust)
     delay_periods(params["delay_ms"], config.control_period)  # in ms, as the spec gives it
     impulse = None
     if params["impulse_dtheta_dot"]:
