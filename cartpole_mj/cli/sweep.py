@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import re
+import sys
 from pathlib import Path
 
 from ._args import bounded_int, check_output_dir
@@ -43,8 +44,15 @@ def _sweep(args: argparse.Namespace) -> int:
 
         raise UsageError(f"--scheduler: expected an address like tcp://HOST:PORT, got {args.scheduler!r}")
     try:
-        run_sweep(spec, out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
+        res = run_sweep(spec, out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
                   progress=not args.no_progress, maps=not args.no_maps)
     except StoreError as exc:
         raise UsageError(str(exc)) from exc
+    if res.all_failed:
+        print(f"cartpole-mj: error: sweep {spec.name}: all {res.n_runs} runs failed "
+              f"(first: {' '.join(res.first_error.split())}); rows in {res.results}", file=sys.stderr)
+        return 1
+    if res.n_failed:
+        print(f"cartpole-mj: warning: sweep {spec.name}: {res.n_failed} of {res.n_runs} runs failed "
+              f"(column 'error' of {res.results})", file=sys.stderr)
     return 0

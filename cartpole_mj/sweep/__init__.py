@@ -34,6 +34,15 @@ class SweepResult:
     wall_time_s: float
     cpu_time_s: float = 0.0
     """CPU seconds the workers spent computing chunks (all workers together)."""
+    n_failed: int = 0
+    """Rows of ``results.parquet`` whose ``error`` is set (the run failed; metrics NaN)."""
+    first_error: str = ""
+    """The ``error`` of the first failed run (by ``run_id``), empty if none failed."""
+
+    @property
+    def all_failed(self) -> bool:
+        """Every run of the sweep failed (the CLI then exits 1)."""
+        return self.n_runs > 0 and self.n_failed >= self.n_runs
 
 
 def _rrd(spec: SweepSpec, trajectories: dict[int, Any], out: Path) -> None:
@@ -112,7 +121,15 @@ def run_sweep(spec: SweepSpec | str | Path, out: str | Path, workers: int | None
         trajs: dict[int, Any] = {}
         run_chunk(wanted, "loop", trajectories=trajs)
         _rrd(spec, trajs, out)
-    cols = columns_of(store.table())
+    table = store.table()
+    ids = table.column("run_id").to_pylist() if table.num_columns else []
+    if ids != [sc.run_id for sc in scenarios]:  # every run exactly once (the store verifies parts)
+        from .store import StoreError
+
+        raise StoreError(f"--out: {out} holds {len(ids)} rows for {len(scenarios)} runs after the sweep")
+    cols = columns_of(table)
+    errors = [e for e in (table.column("error").to_pylist() if "error" in table.column_names else [])
+              if e]
     summary = summary_lines(cols, spec.swept, spec.name)
     paths = write_maps(cols, spec.maps, out, tuple(spec.grid), spec.name, spec.facet) if maps and cols else []
     if not quiet:
@@ -121,4 +138,5 @@ def run_sweep(spec: SweepSpec | str | Path, out: str | Path, workers: int | None
         for p in paths:
             print(f"map: {p}")
     return SweepResult(out, out / "results.parquet", len(scenarios), n_computed, len(done), paths,
-                       summary, time.perf_counter() - wall, cpu_s)
+                       summary, time.perf_counter() - wall, cpu_s, len(errors),
+                       errors[0] if errors else "")

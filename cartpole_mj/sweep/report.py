@@ -46,6 +46,13 @@ def _stats(cols: dict[str, np.ndarray], mask: np.ndarray) -> tuple[int, float, f
     return n, float(succ.mean()), med, meds
 
 
+def _nanmax(values: np.ndarray) -> float:
+    """Largest non-NaN value, NaN if none (every run failed)."""
+    finite = np.asarray(values, dtype=float)
+    finite = finite[~np.isnan(finite)]
+    return float(finite.max()) if finite.size else math.nan
+
+
 def summary_lines(cols: dict[str, np.ndarray], swept: tuple[str, ...], name: str) -> list[str]:
     """A plain-text summary: totals, then success per value of each grid key."""
     n = len(cols.get("run_id", []))
@@ -55,8 +62,8 @@ def summary_lines(cols: dict[str, np.ndarray], swept: tuple[str, ...], name: str
     _, rate, med, meds = _stats(cols, all_mask)
     lines = [f"sweep {name}: {n} runs, success {rate * 100:.1f} %, median switch time "
              f"{_fmt(med, ' s')}, median settle time {_fmt(meds, ' s')}, "
-             f"max |x_c| {_fmt(float(np.nanmax(cols['max_abs_x_c'])), ' m')}, "
-             f"max |F| {_fmt(float(np.nanmax(cols['max_abs_force'])), ' N')}"]
+             f"max |x_c| {_fmt(_nanmax(cols['max_abs_x_c']), ' m')}, "
+             f"max |F| {_fmt(_nanmax(cols['max_abs_force']), ' N')}"]
     for key in swept:
         values = np.unique(cols[key])
         if len(values) > 12:

@@ -7,15 +7,23 @@ Layout of the output directory::
     DIR/parts/chunk-000012.parquet   rows of chunk 12, written atomically as soon as it finishes
     DIR/results.parquet     all finished rows sorted by run_id (rewritten as chunks finish)
 
-A part is written to a temporary name and renamed, so a killed sweep leaves only complete parts;
-``--resume`` skips every chunk that has a part and recomputes nothing else.
+A part is written to a temporary name and renamed, so a killed sweep leaves only complete parts.
+Each part carries, in its Parquet schema metadata, the spec fingerprint, its chunk index, its run
+ids and a SHA-256 of its rows (:func:`rows_digest`). ``--resume`` trusts a part only if it can be
+read and all four match (:meth:`ResultStore.verify_part`); a part that fails (truncated, empty,
+copied over another chunk, edited, from another sweep) is moved to ``DIR/rejected/``, reported in
+one line on stderr and its chunk recomputed, so no run is lost or counted twice. Other files in
+``parts/`` are reported once and ignored.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
+import re
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -26,7 +34,11 @@ import pyarrow.parquet as pq
 
 from .spec import Scenario, SweepSpec
 
-__all__ = ["ResultStore", "StoreError", "spec_fingerprint"]
+__all__ = ["ResultStore", "StoreError", "rows_digest", "spec_fingerprint"]
+
+META_KEY = b"cartpole_mj.part"
+"""Schema-metadata key of a part's record: ``{"fingerprint", "chunk", "run_ids", "sha256"}``."""
+_PART_NAME = re.compile(r"chunk-(\d{6})\.parquet")
 
 
 class StoreError(ValueError):
@@ -36,6 +48,18 @@ class StoreError(ValueError):
 def spec_fingerprint(spec: SweepSpec) -> str:
     """SHA-256 of the spec's content (parsed TOML, canonical JSON)."""
     return hashlib.sha256(json.dumps(spec.raw, sort_keys=True, default=str).encode()).hexdigest()
+
+
+def _canonical(value: Any) -> Any:
+    if isinstance(value, float) and not math.isfinite(value):
+        return repr(value)  # nan / inf / -inf: JSON has no literal for them
+    return value
+
+
+def rows_digest(rows: list[dict[str, Any]]) -> str:
+    """SHA-256 of rows (canonical JSON: sorted keys, exact float repr), as read back from Parquet."""
+    canon = [{k: _canonical(v) for k, v in row.items()} for row in rows]
+    return hashlib.sha256(json.dumps(canon, sort_keys=True, default=str).encode()).hexdigest()
 
 
 def _atomic_write_table(table: pa.Table, path: Path) -> None:
@@ -68,11 +92,16 @@ class ResultStore:
         self.fingerprint = spec_fingerprint(spec)
         self.consolidate_every = consolidate_every
         self._last = 0.0
+        self._done: set[int] = set()
         meta_path = self.out / "sweep.json"
         if self.out.exists() and not self.out.is_dir():
             raise StoreError(f"--out: {self.out} exists and is not a directory")
+        self.n_runs = len(scenarios)
+        self.run_ids: dict[int, list[int]] = {}
+        for sc in scenarios:
+            self.run_ids.setdefault(sc.chunk, []).append(sc.run_id)
         if meta_path.exists():
-            meta = json.loads(meta_path.read_text())
+            meta = _read_meta(meta_path)
             if not resume:
                 raise StoreError(f"--out: {self.out} already holds sweep {meta.get('name')!r}; "
                                  "pass --resume to continue it or choose another directory")
@@ -95,22 +124,88 @@ class ResultStore:
         """Where chunk ``chunk`` is stored."""
         return self.parts / f"chunk-{chunk:06d}.parquet"
 
+    def verify_part(self, chunk: int, path: Path) -> str | None:
+        """Why the part ``path`` cannot be trusted as chunk ``chunk`` (None: it can)."""
+        try:
+            table = pq.read_table(path)
+        except (OSError, pa.ArrowException) as exc:
+            return f"unreadable ({' '.join(str(exc).split())})"
+        raw = (table.schema.metadata or {}).get(META_KEY)
+        if raw is None:
+            return "no part record in its metadata (not written by this version)"
+        try:
+            rec = json.loads(raw)
+            fingerprint, rec_chunk, rec_ids, digest = (rec["fingerprint"], rec["chunk"], rec["run_ids"],
+                                                        rec["sha256"])
+        except (ValueError, TypeError, KeyError):
+            return "its part record is corrupt"
+        if fingerprint != self.fingerprint:
+            return "written by another sweep spec"
+        if rec_chunk != chunk:
+            return f"holds chunk {rec_chunk}, not chunk {chunk}"
+        expected = self.run_ids.get(chunk)
+        if expected is None:
+            return f"this sweep has no chunk {chunk}"
+        rows = table.to_pylist()
+        ids = [r.get("run_id") for r in rows]
+        if rec_ids != expected or ids != expected:
+            return f"run ids {_span(ids)} instead of {_span(expected)}"
+        if rows_digest(rows) != digest:
+            return "checksum mismatch (rows changed since written)"
+        return None
+
     def done_chunks(self) -> set[int]:
-        """Chunks with a complete part on disk."""
-        return {int(p.stem.split("-")[1]) for p in self.parts.glob("chunk-*.parquet")}
+        """Chunks whose part on disk passes :meth:`verify_part`.
+
+        A part that fails is moved to ``DIR/rejected/`` (one line on stderr each) so its chunk is
+        recomputed; any other file in ``parts/`` is reported and ignored; temporary files of a
+        killed sweep are removed.
+        """
+        done: set[int] = set()
+        for path in sorted(self.parts.iterdir()):
+            if path.name.startswith(".chunk-") and path.name.endswith(".tmp"):
+                path.unlink(missing_ok=True)  # an unfinished write of a killed sweep
+                continue
+            m = _PART_NAME.fullmatch(path.name)
+            if m is None or not path.is_file() or int(m.group(1)) not in self.run_ids:
+                print(f"sweep: ignoring {path} (not a part of this sweep)", file=sys.stderr)
+                continue
+            chunk = int(m.group(1))
+            why = self.verify_part(chunk, path)
+            if why is None:
+                done.add(chunk)
+                continue
+            rejected = self.out / "rejected"
+            rejected.mkdir(exist_ok=True)
+            os.replace(path, rejected / path.name)
+            print(f"sweep: {path}: {why}; moved to {rejected}/, chunk {chunk} will be recomputed",
+                  file=sys.stderr)
+        self._done = set(done)
+        return done
 
     def write_chunk(self, chunk: int, rows: list[dict[str, Any]]) -> None:
         """Persist the rows of a finished chunk (atomically), then maybe refresh ``results.parquet``."""
-        _atomic_write_table(pa.Table.from_pylist(rows), self.part_path(chunk))
+        ids = [r["run_id"] for r in rows]
+        if ids != self.run_ids.get(chunk):
+            raise StoreError(f"chunk {chunk} returned run ids {_span(ids)}, expected "
+                             f"{_span(self.run_ids.get(chunk, []))}")
+        table = pa.Table.from_pylist(rows)
+        rec = {"fingerprint": self.fingerprint, "chunk": chunk, "run_ids": ids,
+               "sha256": rows_digest(table.to_pylist())}
+        table = table.replace_schema_metadata({**(table.schema.metadata or {}),
+                                               META_KEY: json.dumps(rec).encode()})
+        _atomic_write_table(table, self.part_path(chunk))
+        self._done.add(chunk)
         if time.monotonic() - self._last >= self.consolidate_every:
             self.consolidate()
 
     def table(self) -> pa.Table:
-        """Every finished row, sorted by ``run_id``."""
-        paths = sorted(self.parts.glob("chunk-*.parquet"))
+        """Every finished row (verified or written by this process), sorted by ``run_id``."""
+        paths = [self.part_path(c) for c in sorted(self._done)]
         if not paths:
             return pa.table({})
-        table = pa.concat_tables([pq.read_table(p) for p in paths], promote_options="default")
+        table = pa.concat_tables([pq.read_table(p).replace_schema_metadata(None) for p in paths],
+                                 promote_options="default")
         return table.sort_by("run_id")
 
     def consolidate(self) -> Path:
@@ -121,3 +216,24 @@ class ResultStore:
         if table.num_columns:
             _atomic_write_table(table, path)
         return path
+
+
+def _span(ids: list[Any]) -> str:
+    if not ids:
+        return "[]"
+    if all(isinstance(i, int) for i in ids) and ids == list(range(ids[0], ids[0] + len(ids))):
+        return f"{ids[0]}-{ids[-1]}"
+    return str(ids if len(ids) <= 8 else [*ids[:8], "..."])
+
+
+def _read_meta(path: Path) -> dict[str, Any]:
+    """``sweep.json``, or one clear :class:`StoreError` if it is not a sweep record."""
+    try:
+        meta = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise StoreError(f"--out: {path} is corrupt ({' '.join(str(exc).split())}); "
+                         "remove it to start this sweep again, or choose another directory") from exc
+    if not isinstance(meta, dict) or not isinstance(meta.get("fingerprint"), str):
+        raise StoreError(f"--out: {path} is not a sweep record (no fingerprint); "
+                         "remove it to start this sweep again, or choose another directory")
+    return meta
