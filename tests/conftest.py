@@ -1,10 +1,29 @@
-"""Shared fixtures."""
+"""Shared fixtures.
+
+Every test runs in its own temporary directory (``_run_in_tmp``), so nothing a test or a library
+call writes to the current directory lands in the checkout: MuJoCo appends its warnings (e.g. an
+unstable simulation) to ``MUJOCO_LOG.TXT`` in the current directory, and default output paths such
+as ``sweeps/<name>`` are relative. Subprocesses started by tests import this checkout's package
+through ``PYTHONPATH`` (set below), whatever their working directory.
+"""
 
 from __future__ import annotations
+
+import os
+from pathlib import Path
 
 import pytest
 
 from cartpole_mj.params import Physical
+
+REPO = Path(__file__).resolve().parents[1]
+os.environ["PYTHONPATH"] = os.pathsep.join([str(REPO), *filter(None, [os.environ.get("PYTHONPATH")])])
+
+
+@pytest.fixture(autouse=True)
+def _run_in_tmp(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Run the test with its ``tmp_path`` as the current directory."""
+    monkeypatch.chdir(tmp_path)
 
 
 @pytest.fixture(params=[0.0, 0.0276], ids=["r1=0", "r1=0.0276"])

@@ -38,7 +38,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                        "'listening on HOST:PORT' first.")
     p.add_argument("--port", type=bounded_int(0, 65535, " (0: any free port)"), required=True,
                    help="UDP port (0: any free port)")
-    p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
+    p.add_argument("--host", default="127.0.0.1",
+                   help="address to listen on (default 127.0.0.1; an explicit address is required, "
+                   "0.0.0.0 for every interface)")
+    p.add_argument("--peer", default=None, metavar="HOST[:PORT]",
+                   help="the only client whose HELLO is accepted (default: any loopback address)")
     mode = p.add_mutually_exclusive_group()
     mode.add_argument("--lockstep", action="store_true", help="one period per command (default)")
     mode.add_argument("--realtime", action="store_true", help="clock master at --rate Hz")
@@ -85,7 +89,21 @@ def _emulate(args: argparse.Namespace) -> int:
             raise UsageError(f"--rate: {args.rate} Hz disagrees with --control-period {period} s")
         period = 1.0 / args.rate
     period = 0.001 if period is None else period
-    check_output_file(args.log_commands, "--log-commands")
+    if not args.host.strip():
+        raise UsageError("--host: give an explicit address to listen on (127.0.0.1, or 0.0.0.0 for "
+                         "every interface)")
+    lossy = [f"--{n}" for n in ("drop", "reorder", "corrupt") if getattr(args, n)]
+    if lossy and not args.realtime:
+        raise UsageError(f"{lossy[0]}: needs --realtime (in lockstep a lost datagram stalls the "
+                         "session: both sides wait for each other)")
+    from ..params import ParameterError
+    from ..rig.emulator import resolve_peer
+
+    try:
+        peer = resolve_peer(args.peer)
+    except ParameterError as exc:
+        raise UsageError(f"--peer: {str(exc).removeprefix('peer: ')}") from exc
+    check_output_file(args.log_commands, "--log-commands", create_parent=True)
     if args.rt_priority is not None:
         from ..rig.realtime import set_realtime_priority
 
@@ -98,7 +116,7 @@ def _emulate(args: argparse.Namespace) -> int:
                          nan_at=args.nan_at, jump_at=args.jump_at, silent_after=args.silent_after)
     emu = RigEmulator(params, period, host=args.host, port=args.port, realtime=args.realtime,
                       watchdog=args.watchdog, idle_timeout=args.idle_timeout, faults=faults,
-                      command_log=args.log_commands, spin=args.spin)
+                      command_log=args.log_commands, spin=args.spin, peer=peer)
 
     def _terminate(signum: int, frame: object) -> None:
         emu.stop()
@@ -106,7 +124,8 @@ def _emulate(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGTERM, _terminate)
     host, port = emu.address
     mode = f"real time {1.0 / period:g} Hz" if args.realtime else "lockstep"
-    print(f"listening on {host}:{port} ({mode}, Ts = {period * 1e3:g} ms)", flush=True)
+    who = "loopback clients" if peer is None else f"peer {peer[0]}" + (f":{peer[1]}" if peer[1] else "")
+    print(f"listening on {host}:{port} ({mode}, Ts = {period * 1e3:g} ms, {who} only)", flush=True)
     try:
         emu.serve(sessions=1 if args.once else None)
     except KeyboardInterrupt:

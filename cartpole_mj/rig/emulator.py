@@ -3,7 +3,12 @@
 It behaves as the rig firmware must (``docs/results/rig.md``):
 
 * a HELLO (with the control period and, for the emulator, the initial state) starts a session; the
-  answer is an ACK (rejected when the period differs), then MEASUREMENT 0;
+  answer is an ACK, then MEASUREMENT 0. The ACK rejects (a NACK naming the field, see
+  :data:`~cartpole_mj.rig.wire.REJECT_REASONS`) a period that differs or is not finite, an initial
+  state that is not finite or outside the plant's range (``|theta| <= 100 rad``,
+  ``|theta_dot| <= 100 rad/s``, ``|x_c| <= track_half_length``, ``|x_c_dot| <= velocity_limit``, the
+  ranges of :class:`~cartpole_mj.simulate.RunConfig`), and any HELLO that does not come from the
+  configured peer (``peer``; by default any loopback address) or arrives during another's session;
 * **lockstep** (``realtime=False``): each COMMAND echoing the current sequence number advances the
   plant one period and produces the next MEASUREMENT, so a run over loopback is the direct MuJoCo run,
   number for number;
@@ -14,7 +19,11 @@ It behaves as the rig firmware must (``docs/results/rig.md``):
   only for ``watchdog`` seconds, after which the emulator latches ``RIG_WATCHDOG`` and stops by
   itself; ``CMD_ESTOP`` latches an e-stop. Every stop ramps ``v_bar`` to 0 at the deceleration limit;
 * the emulator enforces its own limits (velocity clip, slew limit ``acceleration * Ts``) whatever
-  arrives; a session without any command for ``idle_timeout`` ends (streaming stops).
+  arrives; a session without any command for ``idle_timeout`` ends (streaming stops);
+* the plant is checked after every step (:meth:`MuJoCoPlant.instability`): when MuJoCo found the
+  simulation unstable (and reset it) or the plant left its joint range, the emulator latches
+  ``RIG_FAULT``, stops following commands and sends NaN states from then on, so the PC never sees
+  a measurement of a reset plant as a normal one.
 
 Every valid command received can be logged to a binary file (:func:`read_command_log`), and
 :class:`FaultConfig` injects link faults (drop, duplicate, reorder, corrupt, NaN, jumps, silence).
@@ -23,6 +32,7 @@ Every valid command received can be logged to a binary file (:func:`read_command
 from __future__ import annotations
 
 import contextlib
+import ipaddress
 import math
 import os
 import random
@@ -57,8 +67,14 @@ from .wire import (
     encode_measurement,
 )
 
-__all__ = ["COMMAND_LOG_DTYPE", "FaultConfig", "RigEmulator", "read_command_log"]
+__all__ = ["COMMAND_LOG_DTYPE", "THETA_BOUND", "THETA_DOT_BOUND", "FaultConfig", "RigEmulator",
+           "read_command_log", "resolve_peer"]
 
+THETA_BOUND = 100.0
+"""Largest ``|theta|`` [rad] a HELLO may ask for (as :class:`~cartpole_mj.simulate.RunConfig`)."""
+THETA_DOT_BOUND = 100.0
+"""Largest ``|theta_dot|`` [rad/s] a HELLO may ask for (as :class:`~cartpole_mj.simulate.RunConfig`)."""
+_NAN_STATE = ExplicitState(math.nan, math.nan, math.nan, math.nan)
 _MASK = 0xFFFFFFFF
 _HALF = 0x80000000
 _LOG = struct.Struct("<dIddI")
@@ -158,24 +174,36 @@ class RigEmulator:
         Binary log of every valid command received (appended, unbuffered).
     spin : float
         Real time only: the last ``spin`` seconds before a tick are busy-waited for a precise clock.
+    peer : str or (str, int), optional
+        The only client whose HELLO is accepted: a host (any port) or ``(host, port)``; the host is
+        resolved once, here. Default: any loopback address (127.0.0.0/8, ::1).
     """
 
     def __init__(self, params: PlantParams | None = None, control_period: float = 0.001, *,
                  host: str = "127.0.0.1", port: int = 0, realtime: bool = False, watchdog: float = 0.05,
                  idle_timeout: float = 1.0, faults: FaultConfig | None = None,
-                 command_log: str | Path | None = None, spin: float = 2e-4) -> None:
+                 command_log: str | Path | None = None, spin: float = 2e-4,
+                 peer: str | tuple[str, int | None] | None = None) -> None:
         for name, value in (("watchdog", watchdog), ("idle_timeout", idle_timeout)):
             if not (math.isfinite(value) and value > 0):
                 raise ParameterError(name, f"must be > 0 s, got {value!r}")
         if not (isinstance(port, int) and 0 <= port < 65536):
             raise ParameterError("port", f"must be in 0..65535, got {port!r}")
+        if not (isinstance(host, str) and host.strip()):
+            raise ParameterError("host", f"must be an explicit address (e.g. 127.0.0.1; 0.0.0.0 for "
+                                 f"every interface), got {host!r}")
+        faults = faults or FaultConfig()
+        if not realtime and (faults.drop or faults.reorder or faults.corrupt):
+            raise ParameterError("faults", "drop, reorder and corrupt need the real-time emulator: in "
+                                 "lockstep a lost datagram stalls the session (both sides wait)")
+        self.allowed_peer = resolve_peer(peer)
         self.params = params or PlantParams()
         self.plant = MuJoCoPlant(self.params, control_period)
         self.control_period = control_period
         self.realtime = realtime
         self.watchdog = watchdog
         self.idle_timeout = idle_timeout
-        self.faults = faults or FaultConfig()
+        self.faults = faults
         self.spin = max(0.0, spin)
         self._vmax = self.params.velocity_limit
         self._dv = self.params.acceleration_limit * control_period
@@ -189,11 +217,14 @@ class RigEmulator:
         self.address: tuple[str, int] = self.sock.getsockname()
         self._log_fd = None
         if command_log is not None:
+            Path(command_log).parent.mkdir(parents=True, exist_ok=True)
             self._log_fd = os.open(str(command_log), os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
         self._buf = bytearray(MAX_PACKET + 1)
         self._stop = threading.Event()
         self.counters = {"sessions": 0, "commands": 0, "corrupted": 0, "late_commands": 0,
-                         "watchdog_trips": 0, "overruns": 0, "measurements_sent": 0}
+                         "watchdog_trips": 0, "overruns": 0, "measurements_sent": 0, "rejected": 0,
+                         "plant_faults": 0}
+        self.plant_fault: str | None = None
         self._reset_session(None)
 
     # --- public -------------------------------------------------------------------------------
@@ -244,16 +275,42 @@ class RigEmulator:
                 return pkt, addr
         return None
 
+    def accepts_peer(self, addr: tuple) -> bool:
+        """Whether ``addr`` is the configured peer (see ``peer``)."""
+        allowed = self.allowed_peer
+        if allowed is None:
+            try:
+                return ipaddress.ip_address(addr[0]).is_loopback
+            except ValueError:
+                return False
+        host, port = allowed
+        return addr[0] == host and (port is None or addr[1] == port)
+
+    def hello_problem(self, hello: Hello) -> int:
+        """The reject reason for ``hello`` (a key of ``REJECT_REASONS``), 0 if it is acceptable."""
+        if not abs(hello.period - self.control_period) <= 1e-12:  # NaN fails this comparison too
+            return 1
+        x = hello.x0
+        if not all(math.isfinite(c) for c in x):
+            return 2
+        if not abs(x.theta) <= THETA_BOUND:
+            return 4
+        if not abs(x.x_c) <= self.params.track_half_length:
+            return 5
+        if not abs(x.theta_dot) <= THETA_DOT_BOUND:
+            return 6
+        if not abs(x.x_c_dot) <= self._vmax:
+            return 7
+        return 0
+
     def _accept(self, hello: Hello, peer: tuple) -> bool:
-        reason = 0
-        if abs(hello.period - self.control_period) > 1e-12:
-            reason = 1
-        elif not all(math.isfinite(c) for c in hello.x0):
-            reason = 2
+        reason = 8 if not self.accepts_peer(peer) else self.hello_problem(hello)
         if reason:
+            self.counters["rejected"] += 1
             self._sendto(encode_ack(hello.seq, self.control_period, False, reason), peer)
             return False
         self._reset_session(peer)
+        self.plant_fault = None
         meas = self.plant.reset(hello.x0)
         v0 = hello.x0.x_c_dot
         self.applied = max(-self._vmax, min(self._vmax, v0))
@@ -266,7 +323,9 @@ class RigEmulator:
         """A HELLO from another address during a session is rejected (one PC drives the rig)."""
         if addr == self.peer:
             return False
-        self._sendto(encode_ack(hello.seq, self.control_period, False, 3), addr)
+        self.counters["rejected"] += 1
+        reason = 3 if self.accepts_peer(addr) else 8
+        self._sendto(encode_ack(hello.seq, self.control_period, False, reason), addr)
         return True
 
     def _run_session(self) -> tuple[Hello, tuple] | None:
@@ -374,9 +433,16 @@ class RigEmulator:
         self.applied = target
         v = cmd.v if following and math.isfinite(cmd.v) else (target - prev) / self.control_period
         meas = self.plant.step(target, v)
+        if self.plant_fault is None:
+            self.plant_fault = self.plant.instability()
+            if self.plant_fault is not None:  # the plant is no longer the experiment's: a latched fault
+                self.latched |= RIG_FAULT
+                self.counters["plant_faults"] += 1
+        if self.plant_fault is not None:
+            meas = meas._replace(x=_NAN_STATE, force=math.nan)
         self.seq = (self.seq + 1) & _MASK
         flags = self.latched
-        if following:
+        if following and not self.latched:
             flags |= RIG_ENABLED
         elif target != 0.0:
             flags |= RIG_STOPPING
@@ -428,3 +494,35 @@ class RigEmulator:
                     out.append((decode(d), addr))
                 except WireError:
                     self.counters["corrupted"] += 1
+
+
+def resolve_peer(peer: str | tuple[str, int | None] | None) -> tuple[str, int | None] | None:
+    """``peer`` as ``(ip, port or None)``, the host resolved once; ``"HOST[:PORT]"`` is parsed.
+
+    Raises :class:`ParameterError` (field ``peer``) when it cannot be parsed or resolved.
+    """
+    if peer is None:
+        return None
+    if isinstance(peer, str):
+        text = peer.strip()
+        host, port = text, None
+        if text.startswith("["):  # [v6]:port
+            host, _, rest = text[1:].partition("]")
+            if rest:
+                port = rest.removeprefix(":")
+        elif text.count(":") == 1:
+            host, port = text.split(":")
+        if port is not None:
+            if not port.isdigit() or not 0 < int(port) < 65536:
+                raise ParameterError("peer", f"port must be in 1..65535, got {peer!r}")
+            port = int(port)
+        peer = (host, port)
+    host, port = peer
+    if not host:
+        raise ParameterError("peer", f"must name a host, got {peer!r}")
+    try:
+        infos = socket.getaddrinfo(host, None, type=socket.SOCK_DGRAM)
+    except (OSError, UnicodeError) as exc:
+        raise ParameterError("peer", f"cannot resolve {host!r}: {exc}") from exc
+    v4 = [i[4][0] for i in infos if i[0] == socket.AF_INET]
+    return (v4[0] if v4 else infos[0][4][0]), port

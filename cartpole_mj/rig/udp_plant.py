@@ -236,6 +236,12 @@ class UDPPlant:
             return max(1, math.ceil(self.connect_timeout * 1e3))
         return max(1, math.ceil(self.stale_periods * self.control_period * 1e3))
 
+    def _stale_what(self) -> str:
+        """The limit that just ran out, as the user set it (periods, or the lockstep timeout)."""
+        if self.lockstep:
+            return f"{self._stale_ms} ms (the connect timeout: a lockstep rig answers every command at once)"
+        return f"{self.stale_periods} periods ({self._stale_ms} ms)"
+
     def _where(self) -> str:
         return f"{self.address[0]}:{self.address[1]}"
 
@@ -279,9 +285,8 @@ class UDPPlant:
                 remaining = wait_until - time.monotonic()
                 if remaining <= 0 or not poll(math.ceil(remaining * 1e3)):
                     if time.monotonic() >= wait_until:
-                        raise PlantFault(
-                            f"stale measurement: no packet from the rig {self._where()} for "
-                            f"{self.stale_periods} periods ({self._stale_ms} ms)")
+                        raise PlantFault(f"stale measurement: no packet from the rig {self._where()} "
+                                         f"for {self._stale_what()}")
                     continue
             try:
                 n = sock.recv_into(buf)  # type: ignore[union-attr]

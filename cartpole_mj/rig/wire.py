@@ -15,7 +15,7 @@ Packets (sizes include header and CRC):
   theta_dot, x_c_dot; the emulator resets to it, a real rig ignores it), ``flags u32`` (0).
   ``seq`` is a session nonce the ACK echoes.
 * ``ACK`` (rig -> PC, 24 B): ``period f64`` the rig's period, ``flags u32`` (bit 0 accepted, bit 1
-  lockstep emulator, bits 8-15 reject reason :data:`REJECT_REASONS`).
+  lockstep emulator, bits 8-15 reject reason :data:`REJECT_REASONS`, naming the refused field).
 * ``MEASUREMENT`` (rig -> PC, 64 B): ``t f64`` rig time since the HELLO [s], ``theta, x_c, theta_dot,
   x_c_dot f64`` (rad, m, rad/s, m/s, thesis conventions: theta = 0 upright), ``force f64`` [N] (NaN if
   unknown), ``flags u32`` (:data:`RIG_ENABLED` ...). ``seq`` counts periods from 0 at the HELLO.
@@ -103,7 +103,11 @@ ACK_ACCEPTED = 1 << 0
 """The session is accepted."""
 ACK_LOCKSTEP = 1 << 1
 """The rig is an emulator in lockstep: it waits for each command, so the PC has no deadline."""
-REJECT_REASONS = {1: "control period not supported", 2: "initial state not finite", 3: "busy"}
+REJECT_REASONS = {1: "control period not supported", 2: "initial state not finite",
+                  3: "busy", 4: "x0.theta out of range", 5: "x0.x_c outside the track",
+                  6: "x0.theta_dot out of range", 7: "x0.x_c_dot above the velocity limit",
+                  8: "not the configured peer"}
+"""ACK reject reasons (bits 8-15 of its flags); each names the HELLO field it refuses."""
 
 _HEADER = "<2sBBI"
 _CRC = struct.Struct("<I")

@@ -7,6 +7,13 @@
   (``dask scheduler`` + ``dask worker`` processes, possibly on a cluster) with
   :class:`distributed.Client`; results stream back as they finish.
 
+Local workers never outlive their driver: each one watches the driver's pid (a Linux pidfd, else a
+poll) in a daemon thread and exits when it goes, so a ``kill -9`` of ``cartpole-mj sweep`` leaves
+no worker, and with them gone the forkserver and the resource tracker exit too. The forkserver is
+started with one BLAS / OpenMP thread (the variables must be set before numpy is imported, so they
+are set in its environment, not in the workers) and preloads :mod:`._worker`, which imports and warms
+everything a chunk needs once, so no worker pays imports or model compilation inside a chunk.
+
 In every case the main process writes each finished chunk to the
 :class:`~cartpole_mj.sweep.store.ResultStore` as soon as it arrives, so a kill loses at most the
 chunks in flight. Work units and seeds are fixed by the spec, so every executor gives the same rows.
@@ -14,8 +21,11 @@ chunks in flight. Work units and seeds are fixed by the spec, so every executor 
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
 import os
+import select
+import threading
 import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -24,7 +34,7 @@ from typing import Any
 from .runner import run_chunk
 from .spec import Scenario
 
-__all__ = ["iter_chunks", "pending_chunks", "run_chunks"]
+__all__ = ["SINGLE_THREAD_ENV", "iter_chunks", "local_pool", "pending_chunks", "run_chunks", "watch_driver"]
 
 
 def pending_chunks(scenarios: list[Scenario], done: set[int]) -> dict[int, list[Scenario]]:
@@ -36,10 +46,76 @@ def pending_chunks(scenarios: list[Scenario], done: set[int]) -> dict[int, list[
     return dict(sorted(out.items()))
 
 
-def _worker_init() -> None:
-    # one core per worker process: no nested BLAS / OpenMP threads
-    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ.setdefault(var, "1")
+SINGLE_THREAD_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
+                     "BLIS_NUM_THREADS": "1", "VECLIB_MAXIMUM_THREADS": "1", "NUMEXPR_NUM_THREADS": "1"}
+"""One core per worker process: no nested BLAS / OpenMP thread pools (read when numpy is imported)."""
+POLL_S = 0.5
+"""Poll interval of the driver watchdog where no pidfd is available."""
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def watch_driver(pid: int) -> threading.Thread:
+    """Exit this process (``os._exit(1)``) as soon as process ``pid`` is gone, from a daemon thread."""
+    fd: int | None = None
+    try:
+        fd = os.pidfd_open(pid)  # Linux >= 5.3: readable when the process exits, immune to pid reuse
+    except ProcessLookupError:
+        os._exit(1)
+    except (AttributeError, OSError):
+        fd = None
+
+    def watch() -> None:
+        if fd is not None:
+            select.select([fd], [], [])
+        else:
+            while _pid_alive(pid):
+                time.sleep(POLL_S)
+        os._exit(1)
+
+    thread = threading.Thread(target=watch, name="driver-watchdog", daemon=True)
+    thread.start()
+    return thread
+
+
+def _worker_init(driver: int) -> None:
+    watch_driver(driver)
+    for var, value in SINGLE_THREAD_ENV.items():  # for anything a worker spawns itself
+        os.environ[var] = value
+
+
+@contextlib.contextmanager
+def _environ(values: dict[str, str]) -> Iterator[None]:
+    old = {k: os.environ.get(k) for k in values}
+    os.environ.update(values)
+    try:
+        yield
+    finally:
+        for k, v in old.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+def local_pool(workers: int) -> ProcessPoolExecutor:
+    """A pool of ``workers`` processes forked from a warm, single-threaded forkserver (see module doc)."""
+    from multiprocessing import forkserver
+
+    ctx = multiprocessing.get_context("forkserver")
+    ctx.set_forkserver_preload(["cartpole_mj.sweep._worker"])
+    with _environ(SINGLE_THREAD_ENV):  # the forkserver inherits this environment when it starts
+        forkserver.ensure_running()
+    return ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init,
+                               initargs=(os.getpid(),))
 
 
 ChunkResult = tuple[int, list[dict[str, Any]], float]
@@ -63,11 +139,7 @@ def iter_chunks(chunks: dict[int, list[Scenario]], engine: str, workers: int = 1
         for chunk, scen in chunks.items():
             yield _chunk_task(chunk, scen, engine)
     else:
-        # forkserver: workers fork from a clean server that imported the package once
-        ctx = multiprocessing.get_context("forkserver")
-        ctx.set_forkserver_preload(["cartpole_mj.sweep.runner"])
-        with ProcessPoolExecutor(max_workers=min(workers, len(chunks)), mp_context=ctx,
-                                 initializer=_worker_init) as pool:
+        with local_pool(min(workers, len(chunks))) as pool:
             futures = [pool.submit(_chunk_task, c, s, engine) for c, s in chunks.items()]
             try:
                 for fut in as_completed(futures):

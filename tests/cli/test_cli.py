@@ -5,10 +5,13 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
 from cartpole_mj.cli import main
+
+REPO = Path(__file__).resolve().parents[2]
 
 
 def test_design_json_keys_and_values(capsys) -> None:
@@ -104,7 +107,7 @@ def test_bench_reports_a_ratio(capsys) -> None:
     (["run", "--mp", "1e300"], "--mp"),
     (["run", "--target-energy", "-1"], "--target-energy"),
     (["design", "--r1", "1e300"], "--r1"),
-    (["sweep", "experiments/sweeps/smoke.toml", "--scheduler", "foo"], "--scheduler"),
+    (["sweep", str(REPO / "experiments/sweeps/smoke.toml"), "--scheduler", "foo"], "--scheduler"),
 ])
 def test_unusable_outputs_and_absurd_values_are_refused_up_front(capsys, args: list[str],
                                                                  option: str) -> None:

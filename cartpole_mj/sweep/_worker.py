@@ -1,0 +1,33 @@
+"""Preloaded by the local pool's forkserver (:func:`cartpole_mj.sweep.execute.local_pool`).
+
+Imported once in the forkserver, before it forks any worker: it imports every module a chunk needs
+(the batch engine is otherwise imported lazily by the first chunk) and runs one tiny chunk through
+both engines, so the lazy imports, the model-field probe of the batch engine and the default design
+are done once and inherited by every worker instead of being paid inside each worker's first chunk.
+The forkserver is started with one BLAS thread (``SINGLE_THREAD_ENV``), so numpy is imported here
+with that setting.
+"""
+
+from __future__ import annotations
+
+from . import batch, runner  # noqa: F401  (imported for the forkserver)
+from .spec import parse_spec
+
+__all__ = ["warm_up"]
+
+
+def warm_up() -> None:
+    """Run a 16-run chunk of two control periods through the batch and the loop engine."""
+    spec = parse_spec({"sweep": {"name": "warm-up", "batch_size": runner.BATCH_MIN},
+                       "base": {"duration": 0.002},
+                       "sample": {"n": runner.BATCH_MIN, "m_p": {"uniform": [0.1, 0.3]}}},
+                      "warm-up")
+    scenarios = spec.scenarios()
+    runner.run_chunk(scenarios, "batch")
+    runner.run_chunk(scenarios[:1], "loop")
+
+
+try:
+    warm_up()
+except Exception:  # noqa: BLE001 - an optimisation only: the workers then warm up in their first chunk
+    pass

@@ -1,0 +1,192 @@
+"""The emulator refuses what a rig must refuse, and never streams a reset plant as a normal one."""
+
+from __future__ import annotations
+
+import math
+import socket
+
+import pytest
+
+from cartpole_mj.cli import main
+from cartpole_mj.coords import ExplicitState
+from cartpole_mj.params import ParameterError, PlantParams
+from cartpole_mj.rig import wire
+from cartpole_mj.rig.emulator import FaultConfig, RigEmulator, resolve_peer
+from cartpole_mj.safety import PlantFault
+
+from .helpers import ThreadEmulator, udp_plant
+
+TS = 0.001
+HANG = ExplicitState(math.pi, 0.0, 0.0, 0.0)
+
+
+def _client(timeout: float = 2.0) -> socket.socket:
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    sock.settimeout(timeout)
+    return sock
+
+
+def _hello(emu: ThreadEmulator, period: float, x0: ExplicitState, sock: socket.socket | None = None):
+    own = sock is None
+    sock = sock or _client()
+    try:
+        sock.sendto(wire.encode_hello(5, period, x0), emu.address)
+        return wire.decode(sock.recv(100))
+    finally:
+        if own:
+            sock.close()
+
+
+@pytest.mark.parametrize(("period", "x0", "reason"), [
+    (math.nan, HANG, "control period not supported"),
+    (math.inf, HANG, "control period not supported"),
+    (0.002, HANG, "control period not supported"),
+    (TS, HANG._replace(theta=1e300), "x0.theta out of range"),
+    (TS, HANG._replace(theta_dot=1e6), "x0.theta_dot out of range"),
+    (TS, HANG._replace(x_c=5.0), "x0.x_c outside the track"),
+    (TS, HANG._replace(x_c=-1.001), "x0.x_c outside the track"),
+    (TS, HANG._replace(x_c_dot=50.0), "x0.x_c_dot above the velocity limit"),
+    (TS, HANG._replace(theta=math.nan), "initial state not finite"),
+])
+def test_a_bad_hello_gets_a_nack_naming_the_field(period: float, x0: ExplicitState, reason: str) -> None:
+    emu = ThreadEmulator(PlantParams(), TS, idle_timeout=0.2)
+    ack = _hello(emu, period, x0)
+    counters = emu.join(stop=True)
+    assert isinstance(ack, wire.Ack) and not ack.accepted and ack.reason == reason
+    assert counters["sessions"] == 0 and counters["measurements_sent"] == 0
+
+
+def test_the_edge_of_the_range_is_accepted() -> None:
+    emu = ThreadEmulator(PlantParams(), TS, idle_timeout=0.2)
+    ack = _hello(emu, TS, ExplicitState(100.0, 1.0, -100.0, 0.5))
+    emu.join()
+    assert isinstance(ack, wire.Ack) and ack.accepted
+
+
+def test_only_the_configured_peer_gets_the_session() -> None:
+    mine, other = _client(), _client()
+    try:
+        emu = ThreadEmulator(PlantParams(), TS, idle_timeout=0.3, peer=mine.getsockname())
+        ack = _hello(emu, TS, HANG, other)  # a third host is first: refused
+        assert not ack.accepted and ack.reason == "not the configured peer"
+        ack = _hello(emu, TS, HANG, mine)
+        assert ack.accepted
+        counters = emu.join()
+    finally:
+        mine.close()
+        other.close()
+    assert counters["sessions"] == 1 and counters["rejected"] == 1
+
+
+def test_default_peer_is_loopback_only() -> None:
+    emu = RigEmulator(PlantParams(), TS)
+    try:
+        assert emu.accepts_peer(("127.0.0.1", 4000)) and emu.accepts_peer(("127.3.2.1", 1))
+        assert not emu.accepts_peer(("192.0.2.7", 4000)) and not emu.accepts_peer(("10.0.0.1", 1))
+    finally:
+        emu.close()
+    emu = RigEmulator(PlantParams(), TS, peer="192.0.2.7")
+    try:
+        assert emu.accepts_peer(("192.0.2.7", 1234)) and not emu.accepts_peer(("127.0.0.1", 1234))
+    finally:
+        emu.close()
+
+
+@pytest.mark.parametrize(("text", "expected"), [("192.0.2.7", ("192.0.2.7", None)),
+                                                ("192.0.2.7:9000", ("192.0.2.7", 9000)),
+                                                ("localhost:5", ("127.0.0.1", 5))])
+def test_peer_parsing(text: str, expected: tuple) -> None:
+    assert resolve_peer(text) == expected
+
+
+@pytest.mark.parametrize("text", ["", ":5", "192.0.2.7:0", "192.0.2.7:x", "no-such-host.invalid"])
+def test_bad_peer_is_a_parameter_error(text: str) -> None:
+    with pytest.raises(ParameterError, match="peer"):
+        resolve_peer(text)
+
+
+def test_an_unstable_plant_is_a_latched_fault_with_no_state() -> None:
+    params = PlantParams(m_c=0.001, m_p=0.001, kv=1e7, timestep=0.01, force_limit=1e5)  # MuJoCo diverges at once
+    period = 0.01
+    emu = ThreadEmulator(params, period, idle_timeout=0.3)
+    sock = _client()
+    try:
+        ack = _hello(emu, period, HANG._replace(theta_dot=1.0), sock)
+        assert ack.accepted
+        meas = [wire.decode(sock.recv(100))]  # measurement 0: the reset state
+        for _ in range(20):
+            sock.sendto(wire.encode_command(meas[-1].seq, 0.5, 0.0, wire.CMD_ENABLE), emu.address)
+            meas.append(wire.decode(sock.recv(100)))
+    finally:
+        sock.close()
+    counters = emu.join()
+    assert counters["plant_faults"] == 1
+    faulted = [m for m in meas if m.flags & wire.RIG_FAULT]
+    assert faulted, "the instability must reach the PC"
+    first = meas.index(faulted[0])
+    for m in meas[first:]:  # latched; never a number from the reset plant, never 'enabled'
+        assert m.flags & wire.RIG_FAULT and not m.flags & wire.RIG_ENABLED
+        assert all(math.isnan(c) for c in m.x)
+    for m in meas[:first]:
+        assert all(math.isfinite(c) for c in m.x)
+
+
+def test_the_pc_stops_on_the_unstable_plant() -> None:
+    from cartpole_mj.rig.session import default_safety, run_session
+    from cartpole_mj.simulate import RunConfig
+
+    params = PlantParams(m_c=0.001, m_p=0.001, kv=1e7, timestep=0.01, force_limit=1e5)
+    config = RunConfig(plant_params=params, control_period=0.01, duration=0.5, mode="stabilizer",
+                       x0=ExplicitState(0.1, 0.0, 0.0, 0.0))
+    emu = ThreadEmulator(params, 0.01, idle_timeout=0.3)
+    safety = default_safety(config)
+    safety.arm()
+    result = run_session(config, udp_plant(emu.address, params, 0.01), safety)
+    emu.join()
+    fault = result.metrics["safety"]["fault"]
+    assert fault is not None  # a diverging plant is a controlled stop, whichever check sees it first
+    x_c = result.trajectory["x_c"]
+    assert not any((x_c[1:] == 0.0) & (result.trajectory["theta"][1:] == 0.0))  # no reset-plant row
+
+
+def test_lockstep_refuses_lossy_faults() -> None:
+    for kind in ("drop", "reorder", "corrupt"):
+        with pytest.raises(ParameterError, match="real-time"):
+            RigEmulator(PlantParams(), TS, faults=FaultConfig(**{kind: 0.1}))
+    RigEmulator(PlantParams(), TS, faults=FaultConfig(duplicate=0.1)).close()  # harmless in lockstep
+    RigEmulator(PlantParams(), TS, realtime=True, faults=FaultConfig(drop=0.1)).close()
+
+
+@pytest.mark.parametrize(("args", "option"), [
+    (["--drop", "0.1"], "--drop"),
+    (["--reorder", "0.1", "--lockstep"], "--reorder"),
+    (["--host", ""], "--host"),
+    (["--host", "  "], "--host"),
+    (["--peer", "no-such-host.invalid"], "--peer"),
+    (["--peer", "127.0.0.1:99999"], "--peer"),
+])
+def test_emulate_cli_refuses_with_one_line(args: list[str], option: str,
+                                           capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["emulate", "--port", "0", "--once", *args]) == 2
+    captured = capsys.readouterr()
+    lines = captured.err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"cartpole-mj: error: {option}"), captured.err
+    assert "listening" not in captured.out
+
+
+def test_lockstep_stale_stop_quotes_the_timeout_it_waited() -> None:
+    config_params = PlantParams()
+    emu = ThreadEmulator(config_params, TS, idle_timeout=0.5, faults=FaultConfig(silent_after=3))
+    plant = udp_plant(emu.address, config_params, TS, stale_periods=5, connect_timeout=0.2)
+    try:
+        plant.reset(HANG)
+        plant.enable()
+        with pytest.raises(PlantFault) as info:
+            for _ in range(10):
+                plant.step(0.0, 0.0)
+    finally:
+        plant.close()
+        emu.join()
+    msg = str(info.value)
+    assert "200 ms" in msg and "connect timeout" in msg and "periods" not in msg, msg
