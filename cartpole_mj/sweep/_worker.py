@@ -10,6 +10,8 @@ with that setting.
 
 from __future__ import annotations
 
+import contextlib
+
 from . import batch, runner  # noqa: F401  (imported for the forkserver)
 from .spec import parse_spec
 
@@ -27,7 +29,6 @@ def warm_up() -> None:
     runner.run_chunk(scenarios[:1], "loop")
 
 
-try:
+# an optimisation only: if it fails, each worker warms up in its first chunk instead
+with contextlib.suppress(Exception):
     warm_up()
-except Exception:  # noqa: BLE001 - an optimisation only: the workers then warm up in their first chunk
-    pass

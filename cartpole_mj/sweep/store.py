@@ -92,7 +92,7 @@ class ResultStore:
         self.fingerprint = spec_fingerprint(spec)
         self.consolidate_every = consolidate_every
         self._last = 0.0
-        self._done: set[int] = set()
+        self._done: set[int] | None = None  # verified or written chunks (None: not looked yet)
         meta_path = self.out / "sweep.json"
         if self.out.exists() and not self.out.is_dir():
             raise StoreError(f"--out: {self.out} exists and is not a directory")
@@ -185,6 +185,8 @@ class ResultStore:
 
     def write_chunk(self, chunk: int, rows: list[dict[str, Any]]) -> None:
         """Persist the rows of a finished chunk (atomically), then maybe refresh ``results.parquet``."""
+        if self._done is None:
+            self.done_chunks()
         ids = [r["run_id"] for r in rows]
         if ids != self.run_ids.get(chunk):
             raise StoreError(f"chunk {chunk} returned run ids {_span(ids)}, expected "
@@ -195,13 +197,15 @@ class ResultStore:
         table = table.replace_schema_metadata({**(table.schema.metadata or {}),
                                                META_KEY: json.dumps(rec).encode()})
         _atomic_write_table(table, self.part_path(chunk))
-        self._done.add(chunk)
+        self._done.add(chunk)  # type: ignore[union-attr]
         if time.monotonic() - self._last >= self.consolidate_every:
             self.consolidate()
 
     def table(self) -> pa.Table:
         """Every finished row (verified or written by this process), sorted by ``run_id``."""
-        paths = [self.part_path(c) for c in sorted(self._done)]
+        if self._done is None:
+            self.done_chunks()
+        paths = [self.part_path(c) for c in sorted(self._done)]  # type: ignore[arg-type]
         if not paths:
             return pa.table({})
         table = pa.concat_tables([pq.read_table(p).replace_schema_metadata(None) for p in paths],

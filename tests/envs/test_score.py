@@ -59,6 +59,17 @@ def test_bad_score_arguments_name_the_field(thesis_design) -> None:
         score("balance", 0, thesis_design)
 
 
+def test_a_small_design_search_already_beats_the_thesis_gains(thesis_design) -> None:
+    """CI-size version of the study below: 12 candidates, 8 refinement steps, 2 seeds."""
+    designed = design_for_suite(thesis_design.pendulum, candidates=12, refine=8)
+    combo = [("explicit", "pid-pbc")]
+    ours = score("swingup", 2, designed, combo)[0]
+    thesis = score("swingup", 2, thesis_design, combo)[0]
+    assert ours["reached"] == 2
+    assert ours["return"]["mean"] > thesis["return"]["mean"] + 100.0
+    assert ours["saturated"] == 0.0
+
+
 @pytest.mark.slow
 def test_designed_gains_beat_the_thesis_gains_on_the_suite(thesis_design) -> None:
     designed = design_for_suite(thesis_design.pendulum)  # the CLI's default search (about 12 s)

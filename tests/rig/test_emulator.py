@@ -107,7 +107,8 @@ def test_bad_peer_is_a_parameter_error(text: str) -> None:
 
 
 def test_an_unstable_plant_is_a_latched_fault_with_no_state() -> None:
-    params = PlantParams(m_c=0.001, m_p=0.001, kv=1e7, timestep=0.01, force_limit=1e5)  # MuJoCo diverges at once
+    # MuJoCo diverges at the first step and resets the state to zero
+    params = PlantParams(m_c=0.001, m_p=0.001, kv=1e7, timestep=0.01, force_limit=1e5)
     period = 0.01
     emu = ThreadEmulator(params, period, idle_timeout=0.3)
     sock = _client()

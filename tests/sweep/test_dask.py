@@ -71,7 +71,6 @@ def test_sweep_on_a_local_dask_cluster_matches_the_local_run(cluster: str, tmp_p
     _same(read_rows(out / "results.parquet"), smoke_reference)
 
 
-@pytest.mark.slow
 def test_unreachable_scheduler_is_a_usage_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     port = _free_port()
     code = main(["sweep", str(SMOKE), "--out", str(tmp_path / "x"), "--scheduler",

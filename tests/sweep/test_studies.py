@@ -41,3 +41,20 @@ def test_quick_study_runs_and_draws_its_maps(name: str, tmp_path: Path) -> None:
         assert clean and all(r["success"] for r in clean)
         worst = [r for r in rows if r["noise_theta"] == 0.1 and r["delay_ms"] == 80.0]
         assert worst and not any(r["success"] for r in worst)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", studies.STUDIES)
+def test_full_study_reproduces_its_published_summary(name: str, tmp_path: Path) -> None:
+    """The long study itself (minutes on 2 cores; ``-m slow``): its full-size run reproduces the
+    summary CSV published in docs/results/ exactly. The default suite runs the CI-size version above."""
+    from cartpole_mj.sweep import load_spec
+    from cartpole_mj.sweep.report import columns_of, summary_csv
+    from cartpole_mj.sweep.store import ResultStore
+
+    studies.run_study(name, tmp_path, workers=None, quick=False, docs=False)
+    spec = load_spec(REPO / "experiments" / "sweeps" / f"{name}.toml")
+    cols = columns_of(ResultStore(tmp_path / name, spec, spec.scenarios(), resume=True).table())
+    summary_csv(cols, tuple(spec.grid), tmp_path / "summary.csv")
+    published = REPO / "docs" / "results" / f"sweeps_{name}.csv"
+    assert (tmp_path / "summary.csv").read_text() == published.read_text()
