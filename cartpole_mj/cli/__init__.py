@@ -3,13 +3,15 @@
 Each subcommand lives in its own module ``cartpole_mj.cli.<name>`` with a ``register(subparsers)``
 function; :data:`SUBCOMMANDS` lists them. Every input error (a bad parameter, config key or schedule)
 ends as one line ``cartpole-mj: error: <field>: <reason>`` on stderr and exit code 2, before anything
-is written.
+is written. A reader that closes stdout early (``cartpole-mj run --json | head -c 10``) ends the
+command quietly with :data:`EXIT_BROKEN_PIPE`.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 from collections.abc import Sequence
 
@@ -27,6 +29,8 @@ class UsageError(ValueError):
 
 
 INPUT_ERRORS = (ParameterError, DesignError, UsageError)
+EXIT_BROKEN_PIPE = 141
+"""Exit status when stdout's reader closed the pipe early (128 + SIGPIPE, as a shell reports it)."""
 
 
 class _Parser(argparse.ArgumentParser):
@@ -73,7 +77,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     args = parser.parse_args(argv)
     try:
-        return int(args.func(args) or 0)
+        code = int(args.func(args) or 0)
+        sys.stdout.flush()  # a closed pipe shows here, not in the interpreter's final flush
+        return code
+    except BrokenPipeError:
+        # the reader went away (`... --json | head -c 10`): not an error of ours, and no traceback.
+        # Point stdout at /dev/null so the interpreter's final flush does not raise again.
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+        return EXIT_BROKEN_PIPE
     except INPUT_ERRORS as exc:
         print(f"cartpole-mj: error: {_message(exc)}", file=sys.stderr)
         return 2

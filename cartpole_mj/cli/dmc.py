@@ -8,9 +8,16 @@ import math
 
 from ._args import bounded_int, positive_float
 
-__all__ = ["register"]
+__all__ = ["MAX_CANDIDATES", "MAX_REFINE", "MAX_SEEDS", "register"]
 
-
+SEED_MAX = 2**32 - 1
+"""Largest episode seed (numpy's legacy seeding, used by dm_control)."""
+MAX_SEEDS = 10_000
+"""Most episodes per scheme (10 000 x 1000 steps; about an hour per combination on one core)."""
+MAX_CANDIDATES = 100_000
+"""Most random swing-up design candidates."""
+MAX_REFINE = 100_000
+"""Most refinement steps of the design search."""
 
 
 def _finite_or_null(obj: object) -> object:
@@ -31,14 +38,17 @@ def register(sub: argparse._SubParsersAction) -> None:
         "0..N-1 (1000 steps of 10 ms) through a feedback-linearising force adapter, with gains "
         "designed for the suite pole's equivalent length by the project's design code.")
     p.add_argument("--task", choices=("swingup", "balance"), default="swingup", help="suite task")
-    p.add_argument("--seeds", type=bounded_int(1), default=10, help="number of seeded episodes (default 10)")
-    p.add_argument("--first-seed", type=bounded_int(0), default=0, help="first seed (default 0)")
+    p.add_argument("--seeds", type=bounded_int(1, MAX_SEEDS), default=10,
+                   help=f"number of seeded episodes, 1..{MAX_SEEDS} (default 10)")
+    p.add_argument("--first-seed", type=bounded_int(0, SEED_MAX), default=0,
+                   help="first seed, 0..2^32-1 with the last seed too (default 0)")
     p.add_argument("--scheme", default=None, help="only this scheme (default: every registered one)")
     p.add_argument("--stabilizer", default=None, help="only this stabiliser (default: every one)")
-    p.add_argument("--candidates", type=bounded_int(0), default=120,
-                   help="random swing-up design candidates (0: thesis Table 4.3 gains, Ebar* = 0)")
-    p.add_argument("--refine", type=bounded_int(0), default=120,
-                   help="evolution-strategy refinement steps of the design (default 120)")
+    p.add_argument("--candidates", type=bounded_int(0, MAX_CANDIDATES), default=120,
+                   help=f"random swing-up design candidates, 0..{MAX_CANDIDATES} (0: thesis Table 4.3 "
+                   "gains, Ebar* = 0)")
+    p.add_argument("--refine", type=bounded_int(0, MAX_REFINE), default=120,
+                   help=f"evolution-strategy refinement steps of the design, 0..{MAX_REFINE} (default 120)")
     p.add_argument("--wide", action="store_true",
                    help="search the wider design space (with K_Delta; use with more --candidates/--refine)")
     p.add_argument("--acceleration-limit", type=positive_float, default=None,
@@ -67,7 +77,12 @@ def _dmc(args: argparse.Namespace) -> int:
     from ..envs.score import score
     from ..envs.suite_design import WIDE_SEARCH_SPACE, design_for_suite
     from ..envs.suite_plant import load_suite, suite_pendulum
+    from . import UsageError
 
+    last = args.first_seed + args.seeds - 1
+    if last > SEED_MAX:
+        raise UsageError(f"--first-seed: the last seed {last} (--first-seed + --seeds - 1) exceeds "
+                         f"2^32-1 = {SEED_MAX}")
     combos = _combinations(args)
     env = load_suite(args.task, 0)
     pendulum = suite_pendulum(env.physics)

@@ -6,7 +6,6 @@ import argparse
 import json
 import signal
 import sys
-from pathlib import Path
 
 from ._args import (
     add_plant_options,
@@ -16,6 +15,7 @@ from ._args import (
     plant_params_from,
     positive_float,
 )
+from ._paths import output_path
 
 __all__ = ["register"]
 
@@ -57,7 +57,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--once", action="store_true", help="exit after one session")
     p.add_argument("--spin", type=nonnegative_float, default=2e-4,
                    help="real time: busy-wait the last SPIN seconds before each tick (default 0.0002)")
-    p.add_argument("--log-commands", type=Path, default=None, metavar="FILE",
+    p.add_argument("--log-commands", type=output_path, default=None, metavar="FILE",
                    help="append every valid command received to FILE (binary, see read_command_log)")
     g = p.add_argument_group("fault injection (testing)")
     for name in ("drop", "duplicate", "reorder", "corrupt"):

@@ -12,8 +12,14 @@ import sys
 from pathlib import Path
 
 from ._args import check_output_dir, check_output_file
+from ._paths import output_path
 
-__all__ = ["default_experiments_dir", "register"]
+__all__ = ["MAX_PERIODS", "MAX_RUNS", "default_experiments_dir", "register"]
+
+MAX_RUNS = 64
+"""Most runs (variants) one experiment config may define (the thesis figures have at most 4)."""
+MAX_PERIODS = 100_000_000
+"""Most control periods one invocation may simulate in total (about 28 h of 1-kHz simulation)."""
 
 
 def default_experiments_dir() -> Path:
@@ -36,19 +42,20 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description="Run thesis experiments from TOML configs (experiments/*.toml): "
                        "writes OUT/<name>/metrics.json, one .rrd per variant and a PNG laid out like "
                        "the thesis figure. All configs are validated before the first run.")
-    p.add_argument("files", nargs="*", type=Path, metavar="FILE.toml", help="experiment config(s)")
+    p.add_argument("files", nargs="*", type=Path, metavar="FILE.toml",
+                   help="experiment config(s) (or --all)")
     p.add_argument("--all", action="store_true",
-                   help="run every experiments/*.toml (see --dir) with a progress bar")
+                   help="run every experiments/*.toml (see --dir) with a progress bar; not with FILE.toml")
     p.add_argument("--dir", type=Path, default=None,
                    help="directory of configs for --all (default ./experiments or the repo's)")
-    p.add_argument("--out", type=Path, default=Path("runs/experiments"),
-                   help="output directory (default runs/experiments)")
+    p.add_argument("--out", type=output_path, default=Path("runs/experiments"),
+                   help="output directory, created with its parents (default runs/experiments)")
     p.add_argument("--no-rrd", action="store_true", help="skip the rerun recordings")
     p.add_argument("--no-png", action="store_true", help="skip the figures")
     p.add_argument("--check", action="store_true", help="validate the configs only, run nothing")
-    p.add_argument("--markdown", type=Path, default=None, metavar="FILE.md",
+    p.add_argument("--markdown", type=output_path, default=None, metavar="FILE.md",
                    help="also write a Markdown table of the measured results next to the thesis results")
-    p.add_argument("--figures", type=Path, default=None, metavar="DIR",
+    p.add_argument("--figures", type=output_path, default=None, metavar="DIR",
                    help="with --markdown: copy the PNGs to DIR (e.g. docs/figures) and link the copies")
     p.add_argument("--progress", action="store_true", help="progress bar (always on with --all)")
     p.set_defaults(func=_experiment)
@@ -59,6 +66,13 @@ def _experiment(args: argparse.Namespace) -> int:
     from . import UsageError
 
     files = list(args.files)
+    if args.all and files:
+        raise UsageError(f"--all: runs every config of --dir; give FILE.toml arguments or --all, not both "
+                         f"(got {files[0]})")
+    if args.dir is not None and not args.all:
+        raise UsageError("--dir: only with --all (the directory whose configs --all runs)")
+    if args.figures is not None and args.markdown is None:
+        raise UsageError("--figures: only with --markdown (the figures are copied for that table)")
     if args.all:
         folder = args.dir or default_experiments_dir()
         if not folder.is_dir():
@@ -70,6 +84,13 @@ def _experiment(args: argparse.Namespace) -> int:
     check_output_file(args.markdown, "--markdown", create_parent=True)
     check_output_dir(args.figures, "--figures")
     experiments = [load_experiment(f) for f in files]  # validate everything before running
+    for e in experiments:
+        if len(e.runs) > MAX_RUNS:
+            raise UsageError(f"{e.path}: variants: {len(e.runs)} runs, at most {MAX_RUNS} per experiment")
+    periods = sum(round(c.duration / c.control_period) for e in experiments for _, c in e.runs)
+    if periods > MAX_PERIODS:
+        raise UsageError(f"FILE.toml: {periods:,} control periods in total, at most {MAX_PERIODS:,} "
+                         "per invocation (split the configs or shorten [run] duration)")
     names = [e.name for e in experiments]
     dup = {n for n in names if names.count(n) > 1}
     if dup:

@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from pathlib import Path
 from typing import TYPE_CHECKING
 
 from ._args import (
@@ -17,6 +16,7 @@ from ._args import (
     positive_float,
     run_config_from,
 )
+from ._paths import ensure_parent, output_path
 
 if TYPE_CHECKING:
     from ..rig.wire import EncoderScale
@@ -63,9 +63,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     from ..rig.session import add_limit_options
 
     add_limit_options(p)
-    p.add_argument("--out", type=Path, default=None, help="directory for trajectory.parquet, metrics.json")
+    p.add_argument("--out", type=output_path, default=None,
+                   help="directory for trajectory.parquet, metrics.json (created with its parents)")
     p.add_argument("--json", action="store_true", help="print exactly one JSON object")
-    p.add_argument("--rerun", type=Path, default=None, metavar="FILE.rrd",
+    p.add_argument("--rerun", type=output_path, default=None, metavar="FILE.rrd",
                    help="write a rerun recording: trajectory, per-period latency, safety summary")
     p.set_defaults(func=_rig)
 
@@ -82,7 +83,7 @@ def _rig(args: argparse.Namespace) -> int:
     if args.stale_periods < 1:
         raise UsageError(f"--stale-periods: must be >= 1, got {args.stale_periods}")
     check_output_dir(args.out, "--out")
-    check_output_file(args.rerun, "--rerun", ".rrd")
+    check_output_file(args.rerun, "--rerun", ".rrd", create_parent=True)
     if not args.arm:
         raise UsageError("--arm: motion needs the explicit arm step (pass --arm once the rig is clear)")
     encoder = _encoder(args.encoder_scale) if args.encoder_scale is not None else None
@@ -114,7 +115,7 @@ def _rig(args: argparse.Namespace) -> int:
     if args.rerun is not None:
         from ..rig.session import log_realtime
 
-        log_realtime(result, plant.stats.latencies_us(), args.rerun)
+        log_realtime(result, plant.stats.latencies_us(), ensure_parent(args.rerun))
     if args.json:
         print(json.dumps(m))
     else:

@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from ._args import add_plant_options, add_scheme_options, check_output_dir, check_output_file, run_config_from
+from ._paths import ensure_parent, output_path
 
 if TYPE_CHECKING:
     from ..simulate import RunConfig, RunResult
@@ -26,13 +27,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_plant_options(p)
     p.add_argument("--plant", default="mujoco", choices=["mujoco", "snf"],
                    help="mujoco (default) or snf (the ideal model the thesis proves things on)")
-    p.add_argument("--out", type=Path, default=None,
+    p.add_argument("--out", type=output_path, default=None,
                    help="directory for trajectory.parquet and metrics.json")
     p.add_argument("--json", action="store_true", help="print exactly one JSON object of metrics")
     p.add_argument("--progress", action="store_true", help="progress bar on stderr")
     p.add_argument("--safety", action="store_true",
                    help="run inside the rig's safety envelope (controlled stop on any violation)")
-    p.add_argument("--rerun", type=Path, default=None, metavar="FILE.rrd",
+    p.add_argument("--rerun", type=output_path, default=None, metavar="FILE.rrd",
                    help="write a rerun recording (headless; open it with 'cartpole-mj view FILE.rrd')")
     p.add_argument("--spawn", action="store_true", help="stream the run live to a new rerun viewer")
     p.set_defaults(func=_run)
@@ -43,7 +44,7 @@ def _run(args: argparse.Namespace) -> int:
 
     config = run_config_from(args)  # validates everything before anything runs or is written
     check_output_dir(args.out, "--out")
-    check_output_file(args.rerun, "--rerun", ".rrd")
+    check_output_file(args.rerun, "--rerun", ".rrd", create_parent=True)
     progress = None
     bar = None
     if args.progress:
@@ -55,13 +56,13 @@ def _run(args: argparse.Namespace) -> int:
             bar.update(k - bar.n)
 
     if args.spawn:
-        result = _simulate_live(config, args.rerun, progress)
+        result = _simulate_live(config, ensure_parent(args.rerun), progress)
     else:
         result = simulate(config, progress=progress, safety=args.safety or None)
         if args.rerun is not None:
             from ..viz.rerun_log import log_trajectory
 
-            log_trajectory(result.trajectory, args.rerun)
+            log_trajectory(result.trajectory, ensure_parent(args.rerun))
     if bar is not None:
         bar.close()
     m = result.metrics

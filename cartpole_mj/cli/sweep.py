@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from ._args import bounded_int, check_output_dir
+from ._paths import output_path
 
 __all__ = ["register"]
 
@@ -19,7 +20,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                        "a Dask distributed scheduler, and write DIR/results.parquet (one row per run), "
                        "DIR/scenarios.parquet/.csv (every seed) and robustness maps in DIR/maps/.")
     p.add_argument("spec", type=Path, help="sweep specification (TOML), e.g. experiments/sweeps/smoke.toml")
-    p.add_argument("--out", type=Path, default=None, help="output directory (default: sweeps/<name>)")
+    p.add_argument("--out", type=output_path, default=None,
+                   help="output directory, created with its parents (default: sweeps/<name>)")
     p.add_argument("--workers", type=bounded_int(1), default=None,
                    help="local worker processes (default: all cores)")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",

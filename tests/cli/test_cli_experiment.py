@@ -87,8 +87,12 @@ def test_view_validates_and_builds_command(tmp_path, capsys):
 def test_run_rerun_rejects_bad_path(tmp_path, capsys):
     assert main(["run", "--duration", "0.1", "--rerun", str(tmp_path / "a.txt")]) == 2
     assert "--rerun" in capsys.readouterr().err
-    assert main(["run", "--duration", "0.1", "--rerun", str(tmp_path / "no" / "a.rrd")]) == 2
-    assert not (tmp_path / "no").exists()
+    # one rule for every output path (docs/notes/hardening.md): missing parents are created, but a
+    # parent that cannot be created (a file in the way) is refused before anything runs
+    (tmp_path / "no").write_text("a file")
+    assert main(["run", "--duration", "0.1", "--rerun", str(tmp_path / "no" / "sub" / "a.rrd")]) == 2
+    assert "--rerun" in capsys.readouterr().err
+    assert (tmp_path / "no").read_text() == "a file"
 
 
 def test_markdown_gallery(tmp_path, capsys):
