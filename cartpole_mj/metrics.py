@@ -19,11 +19,16 @@ import numpy as np
 from .selector import MODE_STABILIZE
 from .trajectory import Trajectory
 
-__all__ = ["SETTLE_WINDOW", "STABILIZED_THETA", "STABILIZED_X", "run_metrics"]
+__all__ = ["SETTLE_WINDOW", "STABILIZED_THETA", "STABILIZED_X", "MetricsAccumulator", "run_metrics"]
 
 STABILIZED_THETA = math.radians(2.0)
 STABILIZED_X = 0.05
 SETTLE_WINDOW = 1.0
+
+
+_PEAKS = {"max_abs_x_c": "x_c", "max_abs_velocity_command": "v_bar",
+          "max_abs_acceleration_command": "v", "max_abs_force": "force"}
+_EVENTS = {"denominator_guard": 1, "nonfinite_command": 2, "acceleration_limit": 4, "velocity_limit": 8}
 
 
 def _finite_max_abs(a: np.ndarray) -> float | None:
@@ -32,43 +37,85 @@ def _finite_max_abs(a: np.ndarray) -> float | None:
     return float(np.max(np.abs(a))) if a.size else None
 
 
+class MetricsAccumulator:
+    """:func:`run_metrics` computed block by block (rows in time order), in memory independent of the
+    run's length: the one definition of the metrics, used whole by :func:`run_metrics` and fed by the
+    streaming writer of long runs (:class:`~cartpole_mj.trajectory.ParquetTrajectoryWriter`).
+
+    Each block is a ``dict`` of equal-length columns with at least ``t, theta, x_c, theta_dot,
+    x_c_dot, v, v_bar, force, mode, status, x_c_ref`` and ``theta_wrapped``.
+    """
+
+    def __init__(self) -> None:
+        self.n = 0
+        self._first_stab = False
+        self._prev_stab: bool | None = None
+        self._switch_time: float | None = None
+        self._entries = 0
+        self._exits = 0
+        self._last_unstab_t = -math.inf
+        self._peaks: dict[str, float | None] = dict.fromkeys(_PEAKS)
+        self._events = dict.fromkeys(_EVENTS, 0)
+        self._last: dict[str, float] = {}
+
+    def add(self, block: dict[str, np.ndarray]) -> None:
+        """Take the next rows."""
+        t = np.asarray(block["t"])
+        if t.size == 0:
+            return
+        stab = np.asarray(block["mode"]) == MODE_STABILIZE
+        if self._prev_stab is None:
+            self._first_stab = bool(stab[0])
+            prev = np.concatenate([[False], stab[:-1]])  # a run starting in the stabiliser enters at 0
+        else:
+            prev = np.concatenate([[self._prev_stab], stab[:-1]])
+        entries = np.flatnonzero(stab & ~prev)
+        if self._switch_time is None and not self._first_stab and entries.size:
+            self._switch_time = float(t[entries[0]])  # first swing-up -> stabiliser transition
+        self._entries += int(entries.size)
+        self._exits += int(np.count_nonzero(~stab & prev))
+        unstab = np.flatnonzero(~stab)
+        if unstab.size:
+            self._last_unstab_t = float(t[unstab[-1]])
+        for key, col in _PEAKS.items():
+            peak = _finite_max_abs(np.asarray(block[col]))
+            old = self._peaks[key]
+            if peak is not None:
+                self._peaks[key] = peak if old is None else max(old, peak)
+        status = np.asarray(block["status"]).astype(np.int64)
+        for key, bit in _EVENTS.items():
+            self._events[key] += int(np.count_nonzero(status & bit))
+        self._last = {k: float(block[k][-1]) for k in ("t", "theta", "x_c", "theta_dot", "x_c_dot",
+                                                        "theta_wrapped", "x_c_ref")}
+        self._prev_stab = bool(stab[-1])
+        self.n += int(t.size)
+
+    def result(self) -> dict[str, Any]:
+        """The metrics of every row taken (see module docstring); needs at least one row."""
+        if self.n == 0:
+            raise ValueError("no rows: a run has at least one control period")
+        last = self._last
+        th_end = last["theta_wrapped"]
+        x_err_end = last["x_c"] - last["x_c_ref"]
+        # the stabiliser is active over the whole window t >= t_end - SETTLE_WINDOW
+        in_window = self._last_unstab_t >= last["t"] - SETTLE_WINDOW
+        stabilized = bool(not in_window and abs(th_end) < STABILIZED_THETA
+                          and abs(x_err_end) < STABILIZED_X)
+        return {
+            "switch_time": self._switch_time,
+            "stabilized": stabilized,
+            "n_switches_to_stabilizer": self._entries,
+            "n_switches_to_swingup": self._exits,
+            "final_state": {k: last[k] for k in ("theta", "x_c", "theta_dot", "x_c_dot")},
+            "final_theta_wrapped": th_end,
+            "final_x_c_error": x_err_end,
+            **self._peaks,
+            "events": dict(self._events),
+        }
+
+
 def run_metrics(traj: Trajectory) -> dict[str, Any]:
     """Metrics of one run (see module docstring)."""
-    t = traj["t"]
-    mode = traj["mode"]
-    stab = mode == MODE_STABILIZE
-    entries = np.flatnonzero(stab[1:] & ~stab[:-1]) + 1
-    if stab[0]:
-        entries = np.concatenate([[0], entries])
-    exits = np.flatnonzero(~stab[1:] & stab[:-1]) + 1
-    switch_time = float(t[entries[0]]) if entries.size and mode[0] != MODE_STABILIZE else None
-    window = t >= t[-1] - SETTLE_WINDOW
-    th_end = float(traj["theta_wrapped"][-1])
-    x_err_end = float(traj["x_c"][-1] - traj["x_c_ref"][-1])
-    stabilized = bool(np.all(stab[window]) and abs(th_end) < STABILIZED_THETA
-                      and abs(x_err_end) < STABILIZED_X)
-    status = traj["status"].astype(np.int64)
-    return {
-        "switch_time": switch_time,
-        "stabilized": stabilized,
-        "n_switches_to_stabilizer": int(entries.size),
-        "n_switches_to_swingup": int(exits.size),
-        "final_state": {
-            "theta": float(traj["theta"][-1]),
-            "x_c": float(traj["x_c"][-1]),
-            "theta_dot": float(traj["theta_dot"][-1]),
-            "x_c_dot": float(traj["x_c_dot"][-1]),
-        },
-        "final_theta_wrapped": th_end,
-        "final_x_c_error": x_err_end,
-        "max_abs_x_c": _finite_max_abs(traj["x_c"]),
-        "max_abs_velocity_command": _finite_max_abs(traj["v_bar"]),
-        "max_abs_acceleration_command": _finite_max_abs(traj["v"]),
-        "max_abs_force": _finite_max_abs(traj["force"]),
-        "events": {
-            "denominator_guard": int(np.count_nonzero(status & 1)),
-            "nonfinite_command": int(np.count_nonzero(status & 2)),
-            "acceleration_limit": int(np.count_nonzero(status & 4)),
-            "velocity_limit": int(np.count_nonzero(status & 8)),
-        },
-    }
+    acc = MetricsAccumulator()
+    acc.add(traj.columns)
+    return acc.result()

@@ -165,16 +165,20 @@ def simulate(config: RunConfig | None = None, plant: Plant | None = None,
     progress : callable, optional
         ``progress(k, n)`` callback.
     recorder : Recorder, optional
-        Custom recorder (streaming sink, bounded memory).
+        Custom recorder (streaming sink). ``Recorder(sink=ParquetTrajectoryWriter(path), keep=False)``
+        streams the rows to ``path`` in bounded memory; the metrics then come from the writer and the
+        returned trajectory has no columns (read the file with :meth:`Trajectory.load`).
     safety : SafetyEnvelope or bool, optional
         Run inside the safety envelope of the rig path (:mod:`cartpole_mj.safety`); ``True`` builds and
         arms one from the plant's limits. While nothing trips the rows are identical to a run without
         it; its summary goes to ``metrics["safety"]``.
     """
     config = config or RunConfig()
-    if recorder is not None and not recorder.keep:
-        raise ParameterError("recorder", "simulate() computes metrics from the kept rows; for a "
-                             "streaming-only recorder (keep=False) call run_loop() directly")
+    stream = recorder.sink if recorder is not None and not recorder.keep else None
+    if recorder is not None and not recorder.keep and not hasattr(stream, "finish"):
+        raise ParameterError("recorder", "simulate() computes metrics from the kept rows or from a "
+                             "streaming writer (ParquetTrajectoryWriter); for another streaming-only "
+                             "recorder (keep=False) call run_loop() directly")
     if config.mode != "stabilizer":  # Assumption 4.1: the swing-up cannot leave the hanging rest
         ph = config.design.physical
         x0 = config.x0
@@ -182,6 +186,8 @@ def simulate(config: RunConfig | None = None, plant: Plant | None = None,
             new_energy(x0.theta, x0.theta_dot, x0.x_c_dot, ph.l, ph.g, config.swingup.kc)))
     plant = plant or make_plant(config)
     scheme = make_scheme(config, plant)
+    if stream is not None:
+        stream.bind(lambda cols: with_energies(cols, scheme, config.design.physical, config.swingup.kc))
     if safety is True:
         safety = SafetyEnvelope(SafetyConfig.for_limits(plant.limits, config.plant_params.track_half_length,
                                                         config.control_period))
@@ -195,6 +201,11 @@ def simulate(config: RunConfig | None = None, plant: Plant | None = None,
     unstable = getattr(plant, "instability", None)
     if unstable is not None and (why := unstable()) is not None:
         raise SimulationError(why)
+    if stream is not None:  # the rows went to the writer as they came: metrics from it, none kept
+        rec.flush()
+        extra = {"wall_time_s": wall, **({"safety": safety.summary()} if safety is not None else {})}
+        metrics = stream.finish({"config": config.to_dict(), "wall_time_s": wall}, extra)
+        return RunResult(Trajectory({}, stream.meta), metrics, scheme)
     cols = with_energies(rec.columns(), scheme, config.design.physical, config.swingup.kc)
     traj = Trajectory(cols, {"config": config.to_dict(), "wall_time_s": wall})
     metrics = run_metrics(traj)

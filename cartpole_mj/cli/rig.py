@@ -99,18 +99,34 @@ def _rig(args: argparse.Namespace) -> int:
 
         set_realtime_priority(args.rt_priority)
     safety.arm()
+    writer = None
+    recorder = None
+    if args.out is not None and args.rerun is None:  # stream the rows: memory does not grow with --duration
+        from ..trajectory import ParquetTrajectoryWriter, Recorder
+
+        writer = ParquetTrajectoryWriter(args.out / "trajectory.parquet")
+        recorder = Recorder(sink=writer, keep=False)
     try:
-        result = run_session(config, plant, safety)
+        result = run_session(config, plant, safety, recorder=recorder)
     except PlantFault as exc:  # before any motion (handshake)
+        if writer is not None:
+            writer.abort()
         print(f"cartpole-mj: rig: {exc}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
+        if writer is not None:
+            writer.abort()
         print("cartpole-mj: rig: interrupted before the run started", file=sys.stderr)
         return 130
+    except BaseException:
+        if writer is not None:
+            writer.abort()
+        raise
     m = result.metrics
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
-        result.trajectory.save(args.out / "trajectory.parquet")
+        if writer is None:
+            result.trajectory.save(args.out / "trajectory.parquet")
         (args.out / "metrics.json").write_text(json.dumps(m, indent=2) + "\n")
     if args.rerun is not None:
         from ..rig.session import log_realtime

@@ -55,8 +55,11 @@ def _run(args: argparse.Namespace) -> int:
         def progress(k: int, n: int) -> None:
             bar.update(k - bar.n)
 
+    streamed = args.out is not None and args.rerun is None and not args.spawn
     if args.spawn:
         result = _simulate_live(config, ensure_parent(args.rerun), progress)
+    elif streamed:  # rows straight to OUT/trajectory.parquet: memory does not grow with --duration
+        result = _simulate_streamed(config, args.out, progress, args.safety)
     else:
         result = simulate(config, progress=progress, safety=args.safety or None)
         if args.rerun is not None:
@@ -68,7 +71,8 @@ def _run(args: argparse.Namespace) -> int:
     m = result.metrics
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
-        result.trajectory.save(args.out / "trajectory.parquet")
+        if not streamed:
+            result.trajectory.save(args.out / "trajectory.parquet")
         (args.out / "metrics.json").write_text(json.dumps(m, indent=2) + "\n")
     if args.json:
         print(json.dumps(m))
@@ -79,6 +83,21 @@ def _run(args: argparse.Namespace) -> int:
         print(f"cartpole-mj: safety stop at t = {m['safety']['t_fault']:.3f} s: {fault}", file=sys.stderr)
         return 1
     return 0
+
+
+def _simulate_streamed(config: RunConfig, out: Path, progress: Callable[[int, int], None] | None,
+                       safety: bool) -> RunResult:
+    """:func:`simulate` with the rows streamed to ``out/trajectory.parquet`` (bounded memory)."""
+    from ..simulate import simulate
+    from ..trajectory import ParquetTrajectoryWriter, Recorder
+
+    writer = ParquetTrajectoryWriter(out / "trajectory.parquet")
+    try:
+        return simulate(config, progress=progress, safety=safety or None,
+                        recorder=Recorder(sink=writer, keep=False))
+    except BaseException:
+        writer.abort()  # nothing half-written
+        raise
 
 
 def _simulate_live(config: RunConfig, rrd: Path | None,

@@ -40,14 +40,21 @@ def run_session(config: RunConfig, plant: Plant, safety: SafetyEnvelope,
                 recorder: Recorder | None = None) -> RunResult:
     """Run ``config``'s scheme on ``plant`` under ``safety`` (armed by the caller: the arm step).
 
+    ``recorder=Recorder(sink=ParquetTrajectoryWriter(path), keep=False)`` streams the rows to ``path``
+    in bounded memory (the returned trajectory then has no columns); the caller aborts the writer if
+    this raises.
+
     Returns the :class:`~cartpole_mj.simulate.RunResult`; ``metrics["safety"]["fault"]`` is the reason
     of a controlled stop (None if the run went to the end) and ``metrics["realtime"]`` the link
     statistics when the plant keeps them (``plant.stats``).
     """
-    if recorder is not None and not recorder.keep:
-        raise ParameterError("recorder", "run_session() computes metrics from the kept rows; use a "
-                             "recorder with keep=True")
+    stream = recorder.sink if recorder is not None and not recorder.keep else None
+    if recorder is not None and not recorder.keep and not hasattr(stream, "finish"):
+        raise ParameterError("recorder", "run_session() computes metrics from the kept rows or from a "
+                             "streaming writer (ParquetTrajectoryWriter); use one of those")
     scheme = make_scheme(config, plant)
+    if stream is not None:
+        stream.bind(lambda cols: with_energies(cols, scheme, config.design.physical, config.swingup.kc))
     # real time: a full collection of the large import-time heap can pause the loop for milliseconds.
     # The loop makes no reference cycles (rows are tuples packed into numpy blocks), so the cyclic
     # collector is frozen and paused for the run; reference counting still frees everything.
@@ -65,14 +72,17 @@ def run_session(config: RunConfig, plant: Plant, safety: SafetyEnvelope,
         gc.unfreeze()
         plant.close()
     wall = time.perf_counter() - wall
-    cols = with_energies(rec.columns(), scheme, config.design.physical, config.swingup.kc)
-    traj = Trajectory(cols, {"config": config.to_dict(), "wall_time_s": wall})
-    metrics = run_metrics(traj)
-    metrics["wall_time_s"] = wall
-    metrics["safety"] = safety.summary()
+    extra: dict = {"wall_time_s": wall, "safety": safety.summary()}
     stats = getattr(plant, "stats", None)
     if stats is not None:
-        metrics["realtime"] = stats.summary()
+        extra["realtime"] = stats.summary()
+    if stream is not None:  # the rows went to the writer as they came (bounded memory)
+        rec.flush()
+        metrics = stream.finish({"config": config.to_dict(), "wall_time_s": wall}, extra)
+        return RunResult(Trajectory({}, stream.meta), metrics, scheme)
+    cols = with_energies(rec.columns(), scheme, config.design.physical, config.swingup.kc)
+    traj = Trajectory(cols, {"config": config.to_dict(), "wall_time_s": wall})
+    metrics = {**run_metrics(traj), **extra}
     traj.meta["metrics"] = metrics
     return RunResult(traj, metrics, scheme)
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import socket
 
+import numpy as np
 import pytest
 
 from cartpole_mj.cli import main
@@ -191,3 +192,34 @@ def test_lockstep_stale_stop_quotes_the_timeout_it_waited() -> None:
         emu.join()
     msg = str(info.value)
     assert "200 ms" in msg and "connect timeout" in msg and "periods" not in msg, msg
+
+
+def test_rig_session_streams_its_rows_to_the_file(tmp_path) -> None:
+    """Lockstep is deterministic: the streamed rig file holds the rows of the same session kept in
+    memory, and the metrics match."""
+    from cartpole_mj.rig.session import default_safety, run_session
+    from cartpole_mj.simulate import RunConfig
+    from cartpole_mj.trajectory import ParquetTrajectoryWriter, Recorder, Trajectory
+
+    config = RunConfig(duration=2.0, mode="stabilizer", x0=ExplicitState(0.1, 0.0, 0.0, 0.0))
+
+    def session(recorder=None):
+        emu = ThreadEmulator(config.plant_params, config.control_period)
+        safety = default_safety(config)
+        safety.arm()
+        result = run_session(config, udp_plant(emu.address, config.plant_params, config.control_period),
+                             safety, recorder=recorder)
+        emu.join()
+        return result
+
+    kept = session()
+    writer = ParquetTrajectoryWriter(tmp_path / "rig" / "trajectory.parquet")
+    result = session(Recorder(chunk=256, sink=writer, keep=False))
+    assert len(result.trajectory.columns) == 0 and "realtime" in result.metrics
+    streamed = Trajectory.load(tmp_path / "rig" / "trajectory.parquet")
+    assert list(streamed.columns) == list(kept.trajectory.columns)
+    for k, col in kept.trajectory.columns.items():
+        assert np.array_equal(streamed[k], col, equal_nan=True), k
+    assert streamed.meta["metrics"]["realtime"] == result.metrics["realtime"]
+    for key in ("switch_time", "stabilized", "final_state", "max_abs_x_c", "events", "safety"):
+        assert result.metrics[key] == kept.metrics[key], key
