@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
+from pathlib import Path
+from types import ModuleType
 
 from ._args import bounded_int, positive_float
 
-__all__ = ["register"]
+__all__ = ["load_benchmark", "register"]
 
 
 def _duration(text: str) -> float:
@@ -27,9 +30,26 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_bench)
 
 
-def _bench(args: argparse.Namespace) -> int:
-    from ..bench import bench_loop
+def load_benchmark(name: str) -> ModuleType:
+    """The benchmark module ``name`` from ``benchmarks/`` (checkout) or ``cartpole_mj/_benchmarks``
+    (installed wheel); benchmarks are not part of the library."""
+    from importlib import resources
 
+    from . import UsageError
+
+    packaged = Path(str(resources.files("cartpole_mj") / "_benchmarks" / f"{name}.py"))
+    repo = Path(__file__).resolve().parents[2] / "benchmarks" / f"{name}.py"
+    path = packaged if packaged.is_file() else repo
+    if not path.is_file():
+        raise UsageError(f"bench: benchmarks/{name}.py is neither installed nor in a checkout")
+    spec = importlib.util.spec_from_file_location(f"cartpole_mj_benchmarks.{name}", path)
+    module = importlib.util.module_from_spec(spec)  # type: ignore[arg-type]
+    spec.loader.exec_module(module)  # type: ignore[union-attr]
+    return module
+
+
+def _bench(args: argparse.Namespace) -> int:
+    bench_loop = load_benchmark("bench_loop").bench_loop
     res = bench_loop(duration=args.duration, repeat=args.repeat)
     if args.json:
         print(json.dumps(res))

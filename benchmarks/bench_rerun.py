@@ -1,6 +1,6 @@
 """Cost of rerun logging: a default run with and without logging to a ``.rrd`` file, in one process.
 
-Printed by ``python experiments/bench_rerun.py`` (or ``python -m cartpole_mj.bench_rerun``). Three
+Printed by ``python benchmarks/bench_rerun.py`` (``experiments/bench_rerun.py`` calls it). Three
 variants of the same run are timed in alternation, best of ``repeat`` after one warm-up each:
 
 ``plain``       :func:`cartpole_mj.simulate.simulate` only;
@@ -25,11 +25,11 @@ from typing import Any
 
 import numpy as np
 
-from .loop import run_loop
-from .simulate import RunConfig, make_plant, make_scheme, simulate
-from .trajectory import Recorder
-from .viz.meta import LogMeta
-from .viz.rerun_log import RerunLogger, log_trajectory, open_recording
+from cartpole_mj.loop import run_loop
+from cartpole_mj.simulate import RunConfig, make_plant, make_scheme, simulate
+from cartpole_mj.trajectory import Recorder
+from cartpole_mj.viz.meta import LogMeta
+from cartpole_mj.viz.rerun_log import RerunLogger, log_trajectory, open_recording
 
 __all__ = ["bench_rerun", "main"]
 

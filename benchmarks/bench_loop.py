@@ -1,4 +1,9 @@
-"""Benchmarks printed by ``cartpole-mj bench``: ratios measured in one run, never timed tests."""
+"""The benchmark behind ``cartpole-mj bench``: ratios measured in one run, never timed tests.
+
+Benchmarks are not part of the library: they live in ``benchmarks/`` (shipped in the wheel as
+``cartpole_mj/_benchmarks``, like ``models/``) and are loaded by file by the ``bench`` subcommand.
+Run directly: ``python benchmarks/bench_loop.py [--duration 30] [--repeat 3] [--json]``.
+"""
 
 from __future__ import annotations
 
@@ -7,8 +12,8 @@ from typing import Any
 
 import mujoco
 
-from .loop import run_loop
-from .simulate import RunConfig, make_plant, make_scheme
+from cartpole_mj.loop import run_loop
+from cartpole_mj.simulate import RunConfig, make_plant, make_scheme
 
 __all__ = ["bench_loop"]
 
@@ -47,3 +52,11 @@ def bench_loop(duration: float = 30.0, repeat: int = 3, config: RunConfig | None
     ]
     return {"control_steps": n, "loop_us_per_step": per_loop * 1e6,
             "mj_step_us_per_step": per_floor * 1e6, "ratio": ratio, "goal": 2.5, "lines": lines}
+
+
+if __name__ == "__main__":
+    import sys
+
+    from cartpole_mj.cli import main as cli_main
+
+    sys.exit(cli_main(["bench", *sys.argv[1:]]))
