@@ -137,26 +137,29 @@ def _start_cluster(tmp: Path) -> tuple[str, list[subprocess.Popen]]:
             time.sleep(0.2)
 
 
-def bench_parallel(n_chunks: int, batch_size: int, duration: float) -> dict[str, float]:
-    """Sweep wall times: 1 and 2 local workers, and a 2-worker Dask cluster (workers warmed up)."""
+def bench_parallel(n_chunks: int, batch_size: int, duration: float, repeat: int = 1) -> dict[str, float]:
+    """Sweep wall times: 1 and 2 local workers, and a 2-worker Dask cluster (workers warmed up).
+
+    The three are timed in alternation ``repeat`` times and the best of each is kept, so a change of
+    the machine's load during the benchmark does not favour one of them.
+    """
     spec = _spec(n_chunks * batch_size, duration, batch_size, "par")
-    out: dict[str, float] = {"runs": n_chunks * batch_size}
-    out["t_workers_1"] = _timed_sweep(spec, workers=1, tag="1")
-    out["t_workers_2"] = _timed_sweep(spec, workers=2, tag="2")
-    out["cpu_workers_1"], out["cpu_workers_2"] = _CPU["1"], _CPU["2"]
-    # share of 2 cores the workers actually got, and CPU cost of the same work on 2 workers vs 1
-    out["core_share_2"] = _CPU["2"] / (2 * out["t_workers_2"])
-    out["cpu_ratio_2_vs_1"] = _CPU["2"] / _CPU["1"]
-    out["t_pool_startup"] = _timed_sweep(_spec(2, 0.01, 1, "startup"), workers=2)
-    out["parallel_efficiency"] = out["t_workers_1"] / (2 * out["t_workers_2"])
-    out["parallel_efficiency_warm"] = (out["t_workers_1"]
-                                       / (2 * max(out["t_workers_2"] - out["t_pool_startup"], 1e-9)))
+    out: dict[str, float] = {"runs": n_chunks * batch_size, "repeat": repeat}
+    best: dict[str, tuple[float, float]] = {}
+
+    def keep(tag: str, wall: float) -> None:
+        if tag not in best or wall < best[tag][0]:
+            best[tag] = (wall, _CPU.get(tag, 0.0))
+
     with tempfile.TemporaryDirectory() as tmp:
         address, procs = _start_cluster(Path(tmp))
         try:
             warm = _spec(2, 0.5, 1, "warm")
             _timed_sweep(warm, scheduler=address)  # workers import cartpole_mj once
-            out["t_dask_2"] = _timed_sweep(spec, scheduler=address)
+            for _ in range(repeat):
+                keep("1", _timed_sweep(spec, workers=1, tag="1"))
+                keep("2", _timed_sweep(spec, workers=2, tag="2"))
+                keep("dask", _timed_sweep(spec, scheduler=address, tag="dask"))
         finally:
             for p in procs:
                 p.terminate()
@@ -165,6 +168,17 @@ def bench_parallel(n_chunks: int, batch_size: int, duration: float) -> dict[str,
                     p.wait(timeout=5)
                 except subprocess.TimeoutExpired:
                     p.kill()
+    out["t_workers_1"], out["cpu_workers_1"] = best["1"]
+    out["t_workers_2"], out["cpu_workers_2"] = best["2"]
+    out["t_dask_2"], out["cpu_dask_2"] = best["dask"]
+    # share of 2 cores the workers actually got, and CPU cost of the same work on 2 workers vs 1
+    out["core_share_2"] = out["cpu_workers_2"] / (2 * out["t_workers_2"])
+    out["core_share_dask"] = out["cpu_dask_2"] / (2 * out["t_dask_2"])
+    out["cpu_ratio_2_vs_1"] = out["cpu_workers_2"] / out["cpu_workers_1"]
+    out["t_pool_startup"] = _timed_sweep(_spec(2, 0.01, 1, "startup"), workers=2)
+    out["parallel_efficiency"] = out["t_workers_1"] / (2 * out["t_workers_2"])
+    out["parallel_efficiency_warm"] = (out["t_workers_1"]
+                                       / (2 * max(out["t_workers_2"] - out["t_pool_startup"], 1e-9)))
     out["dask_over_pool"] = out["t_workers_2"] / out["t_dask_2"]
     return out
 
@@ -176,11 +190,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--duration", type=float, default=5.0, help="simulated seconds per run")
     p.add_argument("--loop-runs", type=int, default=16, help="runs in the per-run-loop measurement")
     p.add_argument("--chunks", type=int, default=8, help="work units in the parallel measurement")
+    p.add_argument("--repeat", type=int, default=1,
+                   help="parallel measurement: time 1 worker, 2 workers and Dask in alternation this "
+                   "many times, keep the best of each (default 1)")
     p.add_argument("--json", action="store_true")
     args = p.parse_args(argv)
     load0 = os.getloadavg()[0]
     eng = bench_engines(args.batch, args.duration, args.loop_runs)
-    par = bench_parallel(args.chunks, max(16, args.batch // 8), args.duration)
+    par = bench_parallel(args.chunks, max(16, args.batch // 8), args.duration, args.repeat)
     load1 = os.getloadavg()[0]
     if args.json:
         print(json.dumps({**eng, **par, "load_before": load0, "load_after": load1}))
@@ -201,8 +218,10 @@ def main(argv: list[str] | None = None) -> int:
     print(f"                    worker CPU: {par['cpu_workers_1']:.2f} s on 1 worker, "
           f"{par['cpu_workers_2']:.2f} s on 2 ({par['cpu_ratio_2_vs_1']:.2f}x); the 2 workers got "
           f"{par['core_share_2'] * 100:.0f} % of 2 cores")
+    print(f"                    (best of {par['repeat']:g} alternated repetitions of each measurement)")
     print(f"dask (2 workers)  : {par['t_dask_2']:.2f} s -> {par['dask_over_pool'] * 100:.0f} % of the "
-          "local pool's speed (goal >= 80 %)")
+          f"local pool's speed (goal: <= 100 %, the pool at least as fast); worker CPU "
+          f"{par['cpu_dask_2']:.2f} s, {par['core_share_dask'] * 100:.0f} % of 2 cores")
     return 0
 
 
