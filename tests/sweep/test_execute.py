@@ -39,9 +39,9 @@ def test_kill_9_of_the_driver_leaves_no_process_behind(tmp_path: Path) -> None:
     proc = subprocess.Popen([*CLI, "sweep", str(spec), "--out", str(tmp_path / "out"), "--workers", "2",
                              "--no-progress", "--no-maps"], env=env, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)
+    children: list[psutil.Process] = []
     try:
         deadline = time.monotonic() + 90
-        children: list[psutil.Process] = []
         while time.monotonic() < deadline:
             children = _descendants(proc.pid)
             # forkserver + resource tracker + 2 workers, the workers busy in their chunk
@@ -57,8 +57,8 @@ def test_kill_9_of_the_driver_leaves_no_process_behind(tmp_path: Path) -> None:
             time.sleep(0.1)
         left = _alive(children)
         assert not left, [(p.pid, p.cmdline()) for p in left]
-    finally:
-        for p in _alive(_descendants(proc.pid)):
+    finally:  # never leave orphans behind, even when the test fails
+        for p in _alive(children + _descendants(proc.pid)):
             p.kill()
         if proc.poll() is None:
             proc.kill()
