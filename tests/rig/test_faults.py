@@ -8,6 +8,7 @@ within the velocity limit, changes by at most ``acceleration * Ts`` and the last
 from __future__ import annotations
 
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -40,8 +41,15 @@ def _run(tmp_path, faults=None, duration=1.5, stale=100, kill_after=None, law=No
     plant = udp_plant(emu.address, p, TS, stale_periods=stale, keep_sent=True)
     safety = SafetyEnvelope(SafetyConfig.for_plant(p, TS, stale_periods=stale))
     safety.arm()
-    if kill_after is not None:
-        threading.Timer(kill_after, emu.kill).start()
+    if kill_after is not None:  # kill_after seconds into the session (not counting a slow handshake)
+        def kill_mid_run() -> None:
+            deadline = time.monotonic() + 30.0
+            while time.monotonic() < deadline and not (log.exists() and log.stat().st_size > 0):
+                time.sleep(0.005)
+            time.sleep(kill_after)
+            emu.kill()
+
+        threading.Thread(target=kill_mid_run, daemon=True).start()
     if law is None:
         result = run_session(config, plant, safety)
         stats = result.metrics["realtime"]
