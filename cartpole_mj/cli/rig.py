@@ -18,6 +18,7 @@ from ._args import (
     positive_float,
     run_config_from,
 )
+from ._paths import ensure_parent, output_path
 
 if TYPE_CHECKING:
     from ..rig.wire import EncoderScale
@@ -69,9 +70,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     from ..rig.session import add_limit_options
 
     add_limit_options(p)
-    p.add_argument("--out", type=Path, default=None, help="directory for trajectory.parquet, metrics.json")
+    p.add_argument("--out", type=output_path, default=None,
+                   help="directory for trajectory.parquet, metrics.json (created with its parents)")
     p.add_argument("--json", action="store_true", help="print exactly one JSON object")
-    p.add_argument("--rerun", type=Path, default=None, metavar="FILE.rrd",
+    p.add_argument("--rerun", type=output_path, default=None, metavar="FILE.rrd",
                    help="write a rerun recording: trajectory, per-period latency, safety summary")
     p.set_defaults(func=_rig)
 
@@ -88,7 +90,7 @@ def _rig(args: argparse.Namespace) -> int:
     if args.stale_periods < 1:
         raise UsageError(f"--stale-periods: must be >= 1, got {args.stale_periods}")
     check_output_dir(args.out, "--out")
-    check_output_file(args.rerun, "--rerun", ".rrd")
+    check_output_file(args.rerun, "--rerun", ".rrd", create_parent=True)
     if not args.arm:
         raise UsageError("--arm: motion needs the explicit arm step (pass --arm once the rig is clear)")
     encoder = _encoder(args.encoder_scale) if args.encoder_scale is not None else None
@@ -104,23 +106,39 @@ def _rig(args: argparse.Namespace) -> int:
 
         set_realtime_priority(args.rt_priority)
     safety.arm()
+    writer = None
+    recorder = None
+    if args.out is not None and args.rerun is None:  # stream the rows: memory does not grow with --duration
+        from ..trajectory import ParquetTrajectoryWriter, Recorder
+
+        writer = ParquetTrajectoryWriter(args.out / "trajectory.parquet")
+        recorder = Recorder(sink=writer, keep=False)
     try:
-        result = run_session(config, plant, safety)
+        result = run_session(config, plant, safety, recorder=recorder)
     except PlantFault as exc:  # before any motion (handshake)
+        if writer is not None:
+            writer.abort()
         print(f"cartpole-mj: rig: {exc}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
+        if writer is not None:
+            writer.abort()
         print("cartpole-mj: rig: interrupted before the run started", file=sys.stderr)
         return 130
+    except BaseException:
+        if writer is not None:
+            writer.abort()
+        raise
     m = result.metrics
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
-        result.trajectory.save(args.out / "trajectory.parquet")
+        if writer is None:
+            result.trajectory.save(args.out / "trajectory.parquet")
         (args.out / "metrics.json").write_text(json.dumps(m, indent=2) + "\n")
     if args.rerun is not None:
         from ..rig.session import log_realtime
 
-        log_realtime(result, plant.stats.latencies_us(), args.rerun)
+        log_realtime(result, plant.stats.latencies_us(), ensure_parent(args.rerun))
     if args.json:
         print(json.dumps(m))
     else:

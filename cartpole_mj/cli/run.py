@@ -17,6 +17,7 @@ from ._args import (
     check_output_file,
     run_config_from,
 )
+from ._paths import ensure_parent, output_path
 from .view import add_web_options
 
 if TYPE_CHECKING:
@@ -36,13 +37,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_plant_options(p)
     p.add_argument("--plant", default="mujoco", choices=["mujoco", "snf"],
                    help="mujoco (default) or snf (the ideal model the thesis proves things on)")
-    p.add_argument("--out", type=Path, default=None,
+    p.add_argument("--out", type=output_path, default=None,
                    help="directory for trajectory.parquet and metrics.json")
     p.add_argument("--json", action="store_true", help="print exactly one JSON object of metrics")
     p.add_argument("--progress", action="store_true", help="progress bar on stderr")
     p.add_argument("--safety", action="store_true",
                    help="run inside the rig's safety envelope (controlled stop on any violation)")
-    p.add_argument("--rerun", type=Path, default=None, metavar="FILE.rrd",
+    p.add_argument("--rerun", type=output_path, default=None, metavar="FILE.rrd",
                    help="write a rerun recording (headless; open it with 'cartpole-mj view FILE.rrd')")
     p.add_argument("--spawn", action="store_true", help="stream the run live to a new rerun viewer")
     add_web_options(p, "the run streamed to it live")
@@ -52,7 +53,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _run(args: argparse.Namespace) -> int:
     config = run_config_from(args)  # validates everything before anything runs or is written
     check_output_dir(args.out, "--out")
-    check_output_file(args.rerun, "--rerun", ".rrd")
+    check_output_file(args.rerun, "--rerun", ".rrd", create_parent=True)
     progress = None
     bar = None
     if args.progress:
@@ -82,20 +83,25 @@ def _run_and_report(args: argparse.Namespace, config: RunConfig, progress: Calla
                     bar: object, viewer: WebViewer | None) -> int:
     from ..simulate import simulate
 
-    if args.spawn or viewer is not None:
-        result = _simulate_live(config, args.rerun, progress, viewer)
+    live = args.spawn or viewer is not None
+    streamed = args.out is not None and args.rerun is None and not live
+    if live:
+        result = _simulate_live(config, ensure_parent(args.rerun), progress, viewer)
+    elif streamed:  # rows straight to OUT/trajectory.parquet: memory does not grow with --duration
+        result = _simulate_streamed(config, args.out, progress, args.safety)
     else:
         result = simulate(config, progress=progress, safety=args.safety or None)
         if args.rerun is not None:
             from ..viz.rerun_log import log_trajectory
 
-            log_trajectory(result.trajectory, args.rerun)
+            log_trajectory(result.trajectory, ensure_parent(args.rerun))
     if bar is not None:
         bar.close()
     m = result.metrics
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
-        result.trajectory.save(args.out / "trajectory.parquet")
+        if not streamed:
+            result.trajectory.save(args.out / "trajectory.parquet")
         (args.out / "metrics.json").write_text(json.dumps(m, indent=2) + "\n")
     if args.json:
         print(json.dumps(m))
@@ -109,6 +115,21 @@ def _run_and_report(args: argparse.Namespace, config: RunConfig, progress: Calla
 
         wait_until_interrupted(viewer, out=sys.stderr if args.json else sys.stdout)
     return 1 if fault is not None else 0
+
+
+def _simulate_streamed(config: RunConfig, out: Path, progress: Callable[[int, int], None] | None,
+                       safety: bool) -> RunResult:
+    """:func:`simulate` with the rows streamed to ``out/trajectory.parquet`` (bounded memory)."""
+    from ..simulate import simulate
+    from ..trajectory import ParquetTrajectoryWriter, Recorder
+
+    writer = ParquetTrajectoryWriter(out / "trajectory.parquet")
+    try:
+        return simulate(config, progress=progress, safety=safety or None,
+                        recorder=Recorder(sink=writer, keep=False))
+    except BaseException:
+        writer.abort()  # nothing half-written
+        raise
 
 
 def _simulate_live(config: RunConfig, rrd: Path | None,

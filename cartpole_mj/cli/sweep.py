@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import argparse
 import re
+import sys
 from pathlib import Path
 
 from ..sweep.spec import MAX_RUNS
 from ._args import bounded_int, check_output_dir
+from ._paths import output_path
 
 __all__ = ["register"]
 
@@ -19,7 +21,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                        "a Dask distributed scheduler, and write DIR/results.parquet (one row per run), "
                        "DIR/scenarios.parquet/.csv (every seed) and robustness maps in DIR/maps/.")
     p.add_argument("spec", type=Path, help="sweep specification (TOML), e.g. experiments/sweeps/smoke.toml")
-    p.add_argument("--out", type=Path, default=None, help="output directory (default: sweeps/<name>)")
+    p.add_argument("--out", type=output_path, default=None,
+                   help="output directory, created with its parents (default: sweeps/<name>)")
     p.add_argument("--workers", type=bounded_int(1), default=None,
                    help="local worker processes (default: all cores)")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
@@ -51,8 +54,15 @@ def _sweep(args: argparse.Namespace) -> int:
 
         raise UsageError(f"--scheduler: expected an address like tcp://HOST:PORT, got {args.scheduler!r}")
     try:
-        run_sweep(spec, out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
+        res = run_sweep(spec, out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
                   progress=not args.no_progress, maps=not args.no_maps)
     except StoreError as exc:
         raise UsageError(str(exc)) from exc
+    if res.all_failed:
+        print(f"cartpole-mj: error: sweep {spec.name}: all {res.n_runs} runs failed "
+              f"(first: {' '.join(res.first_error.split())}); rows in {res.results}", file=sys.stderr)
+        return 1
+    if res.n_failed:
+        print(f"cartpole-mj: warning: sweep {spec.name}: {res.n_failed} of {res.n_runs} runs failed "
+              f"(column 'error' of {res.results})", file=sys.stderr)
     return 0
