@@ -44,7 +44,7 @@ import numpy as np
 
 from .._math import wrap_angle
 from ..coords import ExplicitState, to_implicit
-from ..integrator import integrate
+from ..integrator import CommandLimits
 from ..params import ParameterError, Physical, PlantParams
 
 __all__ = [
@@ -189,48 +189,36 @@ def _simulate_snf(law: Any, physical: Physical, x0: np.ndarray, ref: np.ndarray,
                   control_period: float, limits: tuple[float, float], delay_steps: int,
                   theta_max: float, track: float, P: np.ndarray
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Vectorised stabiliser-only runs on the SNF: ``(final states (4, B), stayed_inside, peaks)``
-    with ``peaks`` = (largest ``e^T P e``, largest ``|theta|``) of each run, shape ``(2, B)``."""
-    th, xc, w, u = (x0[:, i].copy() for i in range(4))
-    v_bar = np.clip(u, -limits[0], limits[0])
-    implicit = getattr(law, "coordinates", "explicit") == "implicit"
-    a, b, c = physical.g / physical.l, 1.0 / physical.l, physical.r1 / physical.l ** 2
-    substeps = SNF_SUBSTEPS
-    h = control_period / substeps
-    pipe = [np.zeros_like(th) for _ in range(delay_steps)]
-    inside = np.ones(th.shape, dtype=bool)
-    peak = quadratic_form(P, (wrap_angle(th), xc - ref, w, u))
-    peak_theta = np.abs(wrap_angle(th))
+    """Stabiliser-only runs on the SNF, all samples at once: ``(final states (4, B), stayed_inside,
+    peaks)`` with ``peaks`` = (largest ``e^T P e``, largest ``|theta|``) of each run, shape ``(2, B)``.
 
-    def acc(t: np.ndarray, ww: np.ndarray, vv: np.ndarray) -> np.ndarray:
-        return a * np.sin(t) - b * np.cos(t) * vv - c * ww
+    The one loop (:func:`~cartpole_mj.loop.run_loop`) on an :class:`~cartpole_mj.plant.snf.SNFPlant`
+    of ``B`` runs (RK4, :data:`SNF_SUBSTEPS` per period), the command delayed by ``delay_steps``
+    periods (:class:`~cartpole_mj.plant.sensing.DelayedPlant`), the law behind the integrator.
+    """
+    from ..loop import run_loop
+    from ..plant.sensing import wrap_plant
+    from ..plant.snf import SNFPlant
+    from ..reference import Schedule, StackedSchedule
+    from ..scheme import ControlScheme
+    from ..selector import Selector
 
+    n = x0.shape[0]
+    cmd_limits = CommandLimits(limits[0], limits[1])
+    plant = SNFPlant(physical, control_period, SNF_SUBSTEPS, cmd_limits, batch_size=n)
+    plant = wrap_plant(plant, delay_s=[delay_steps * control_period] * n)
+    one = ControlScheme(law, law, Selector(), control_period, cmd_limits, physical.l, "stabilizer")
+    scheme = ControlScheme.stacked([one] * n, [physical.l] * n)
+    refs = StackedSchedule([Schedule((0.0,), (float(r),)) for r in ref])
     with np.errstate(all="ignore"):
-        for _ in range(round(duration / control_period)):
-            x = ExplicitState(th, xc, w, u)
-            v, _st = law(to_implicit(x, physical.l) if implicit else x, ref)
-            v = np.broadcast_to(np.asarray(v, dtype=float), th.shape)
-            v, _cmd, v_bar, _sat = integrate(v_bar, v, control_period, limits[0], limits[1])
-            if delay_steps:
-                pipe.append(v)
-                v = pipe.pop(0)
-            for _ in range(substeps):
-                k1 = acc(th, w, v)
-                th2, w2 = th + 0.5 * h * w, w + 0.5 * h * k1
-                k2 = acc(th2, w2, v)
-                th3, w3 = th + 0.5 * h * w2, w + 0.5 * h * k2
-                k3 = acc(th3, w3, v)
-                th4, w4 = th + h * w3, w + h * k3
-                k4 = acc(th4, w4, v)
-                th = th + h * (w + 2.0 * w2 + 2.0 * w3 + w4) / 6.0
-                w = w + h * (k1 + 2.0 * k2 + 2.0 * k3 + k4) / 6.0
-                xc = xc + h * u + 0.5 * h * h * v
-                u = u + h * v
-            wrapped = wrap_angle(th)
-            inside &= (np.abs(wrapped) < theta_max) & (np.abs(xc) < track)
-            peak = np.maximum(peak, quadratic_form(P, (wrapped, xc - ref, w, u)))
-            peak_theta = np.maximum(peak_theta, np.abs(wrapped))
-    return np.vstack([th, xc, w, u]), inside, np.vstack([peak, peak_theta])
+        c = run_loop(plant, scheme, ExplicitState(*(x0[:, i] for i in range(4))), duration, refs).columns()
+        wrapped = wrap_angle(c["theta"])
+        inside = np.all((np.abs(wrapped) < theta_max) & (np.abs(c["x_c"]) < track), axis=0)
+        peak = np.max(quadratic_form(P, (wrapped, c["x_c"] - c["x_c_ref"], c["theta_dot"], c["x_c_dot"])),
+                      axis=0)
+        peak_theta = np.max(np.abs(wrapped), axis=0)
+    finals = np.vstack([c["theta"][-1], c["x_c"][-1], c["theta_dot"][-1], c["x_c_dot"][-1]])
+    return finals, inside, np.vstack([peak, peak_theta])
 
 
 def _simulate_mujoco(stabilizer: str, scheme: str, params: PlantParams, nominal: Physical,

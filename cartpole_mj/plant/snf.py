@@ -14,6 +14,7 @@ acceleration tracking is what the SNF assumes).
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
@@ -64,12 +65,20 @@ class SNFPlant:
         RK4 steps per control period (the ``x_c`` channel is integrated exactly).
     limits : CommandLimits, optional
         Saturation the loop applies; default: unbounded in practice (1e3 m/s, 1e4 m/s^2).
+    batch_size : int, optional
+        Run ``batch_size`` copies at once on ``(B,)`` arrays (the same integrator on arrays; the
+        plant port of a batch, as :class:`~cartpole_mj.plant.mujoco_batch.MuJoCoBatchPlant`).
     """
 
     def __init__(self, physical: Physical | None = None, control_period: float = 0.001,
-                 substeps: int = 4, limits: CommandLimits | None = None) -> None:
+                 substeps: int = 4, limits: CommandLimits | None = None,
+                 batch_size: int | None = None) -> None:
         if substeps < 1:
             raise ParameterError("substeps", f"must be >= 1, got {substeps!r}")
+        if batch_size is not None:
+            if batch_size < 1:
+                raise ParameterError("batch_size", f"must be >= 1, got {batch_size!r}")
+            self.batch_size = batch_size
         self.physical = physical or Physical()
         self.control_period = control_period
         self.substeps = substeps
@@ -78,11 +87,19 @@ class SNFPlant:
         self._k = 0
         self._x = ExplicitState(0.0, 0.0, 0.0, 0.0)
 
+    def _now(self) -> Any:
+        n = getattr(self, "batch_size", None)
+        return self._t if n is None else np.full(n, self._t)
+
     def reset(self, x0: ExplicitState) -> Measurement:
         self._k = 0
         self._t = 0.0
-        self._x = ExplicitState(*(float(c) for c in x0))
-        return Measurement(0.0, self._x, math.nan)
+        n = getattr(self, "batch_size", None)
+        if n is None:
+            self._x = ExplicitState(*(float(c) for c in x0))
+            return Measurement(0.0, self._x, math.nan)
+        self._x = ExplicitState(*(np.array(np.broadcast_to(np.asarray(c, dtype=float), (n,))) for c in x0))
+        return Measurement(self._now(), self._x, np.full(n, math.nan))
 
     def step(self, v_bar: float, v: float) -> Measurement:
         p = self.physical
@@ -91,26 +108,29 @@ class SNFPlant:
         c = p.r1 / (p.l * p.l)
         th, x, w, u = self._x
         h = self.control_period / self.substeps
+        sin, cos = (math.sin, math.cos) if type(th) is float else (np.sin, np.cos)
         for _ in range(self.substeps):
             # RK4 on (theta, theta_dot); the cart channel is polynomial and exact
-            k1w = a * math.sin(th) - b * math.cos(th) * v - c * w
+            k1w = a * sin(th) - b * cos(th) * v - c * w
             th2 = th + 0.5 * h * w
             w2 = w + 0.5 * h * k1w
-            k2w = a * math.sin(th2) - b * math.cos(th2) * v - c * w2
+            k2w = a * sin(th2) - b * cos(th2) * v - c * w2
             th3 = th + 0.5 * h * w2
             w3 = w + 0.5 * h * k2w
-            k3w = a * math.sin(th3) - b * math.cos(th3) * v - c * w3
+            k3w = a * sin(th3) - b * cos(th3) * v - c * w3
             th4 = th + h * w3
             w4 = w + h * k3w
-            k4w = a * math.sin(th4) - b * math.cos(th4) * v - c * w4
-            th += h * (w + 2.0 * w2 + 2.0 * w3 + w4) / 6.0
-            w += h * (k1w + 2.0 * k2w + 2.0 * k3w + k4w) / 6.0
-            x += h * u + 0.5 * h * h * v
-            u += h * v
+            k4w = a * sin(th4) - b * cos(th4) * v - c * w4
+            th = th + h * (w + 2.0 * w2 + 2.0 * w3 + w4) / 6.0
+            w = w + h * (k1w + 2.0 * k2w + 2.0 * k3w + k4w) / 6.0
+            x = x + h * u + 0.5 * h * h * v
+            u = u + h * v
         self._k += 1
         self._t = self._k * self.control_period
         self._x = ExplicitState(th, x, w, u)
-        return Measurement(self._t, self._x, math.nan)
+        if type(th) is float:
+            return Measurement(self._t, self._x, math.nan)
+        return Measurement(self._now(), self._x, np.full(th.shape, math.nan))
 
     def close(self) -> None:
         """Nothing to release."""
