@@ -50,4 +50,38 @@ def _register_gymnasium() -> None:
                                kwargs=kwargs)
 
 
-_register_gymnasium()
+class _RegisterWhenGymnasiumLoads:
+    """Import hook: registers the environments right after ``gymnasium`` is first imported, so that
+    ``import cartpole_mj`` does not pay for importing gymnasium (about 1 s on a busy 2-core machine,
+    enough to upset the rig's real-time fault tests) and ``gymnasium.make`` still finds the ids."""
+
+    def find_spec(self, name: str, path: object = None, target: object = None) -> object:
+        if name != "gymnasium":
+            return None
+        import importlib.util
+        import sys
+
+        sys.meta_path.remove(self)
+        spec = importlib.util.find_spec(name)
+        if spec is None or spec.loader is None:
+            return spec
+        exec_module = spec.loader.exec_module
+
+        def exec_and_register(module: object) -> None:
+            exec_module(module)
+            _register_gymnasium()
+
+        spec.loader.exec_module = exec_and_register  # type: ignore[method-assign]
+        return spec
+
+
+def _hook_gymnasium() -> None:
+    import sys
+
+    if "gymnasium" in sys.modules:
+        _register_gymnasium()
+    elif not any(isinstance(f, _RegisterWhenGymnasiumLoads) for f in sys.meta_path):
+        sys.meta_path.insert(0, _RegisterWhenGymnasiumLoads())
+
+
+_hook_gymnasium()

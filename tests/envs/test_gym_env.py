@@ -157,3 +157,10 @@ def test_rendering_without_gl_is_a_clear_error():
                                   "    print('RenderError', e); raise SystemExit(0)\nraise SystemExit(3)"))
     assert out.returncode == 0, out.stderr
     assert "MUJOCO_GL=egl" in out.stdout
+
+
+def test_import_does_not_load_gymnasium_but_registers_when_it_loads():
+    out = _python("import sys, cartpole_mj\nassert 'gymnasium' not in sys.modules\nimport gymnasium\n"
+                  "print(sorted(k for k in gymnasium.registry if k.startswith('cartpole_mj/')))")
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "['cartpole_mj/Balance-v0', 'cartpole_mj/SwingUp-v0']"
