@@ -1,7 +1,7 @@
 """The default run's recording in rerun's web viewer, in headless Chromium, checked from screenshots.
 
-One page load (the slow part: the Wasm viewer ingests 5.6 MB and draws with SwiftShader) serves
-every check:
+One page load of ``cartpole-mj view --web`` (the slow part: the Wasm viewer ingests 5.6 MB and draws
+with SwiftShader) serves every check:
 
 1. at 1440x900 and then 1920x1080 (the page re-lays out, no reload), every view of the default
    blueprint must show coloured data pixels inside its rectangle (computed from the blueprint's
@@ -12,8 +12,9 @@ every check:
    while the others stay drawn.
 
 Annotated screenshots (view rectangles, pixel counts) are written to ``tmp_path`` (printed with
-``-s``). Marked ``browser`` (deselected by default; CI runs ``pytest -m browser``): about 1.5 min
-on an idle 2-core machine, several minutes under load. Without Chromium the tests skip, unless
+``-s``). Marked ``browser`` (deselected by default; CI runs ``pytest -m browser``). Measured on
+2 cores shared with other jobs (load average about 10): every view drawn 250 s after the page
+opened; both tests 900 s. Without Chromium the tests skip, unless
 ``CARTPOLE_MJ_REQUIRE_BROWSER=1`` (CI), which turns the skip into a failure.
 """
 
