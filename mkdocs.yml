@@ -58,6 +58,9 @@ nav:
   - Design notes:
       - One code path (engines): notes/engine.md
       - Validation schema and plant files: notes/schema.md
+      - Robust handover (basin selector, adaptive target): notes/robust.md
+      - Plant realism (dry friction, rod, PI loop, delays, replay): notes/realism.md
+      - Hardening (resume, workers, emulator, streaming): notes/hardening.md
       - Fast swing-up: notes/fast_swingup.md
   - Results:
       - Measured results: results/index.md
