@@ -29,8 +29,8 @@ from .design.basin import BasinEstimate, estimate_basin
 from .design.swingup import max_target_energy
 from .integrator import CommandLimits
 from .params import Physical, PlantParams, SwingUpGains
+from .registry import DesignSpec, make_stabilizer, make_swingup
 from .scheme import ControlScheme
-from .schemes import DesignSpec, make_stabilizer, make_swingup
 from .selector import BasinSelector
 
 __all__ = ["PRESET_DELAY_MS", "ROBUST_STABILIZER", "RobustPreset", "build_robust_scheme", "preset_basin",
@@ -87,7 +87,7 @@ def robust_selector(estimate: BasinEstimate) -> BasinSelector:
 def build_robust_scheme(scheme: str, stabilizer: str | None, swingup_gains: SwingUpGains,
                         spec: DesignSpec, control_period: float, limits: CommandLimits,
                         mode: str = "full", preset: RobustPreset = RobustPreset()) -> ControlScheme:
-    """The robust scheme (module docstring); arguments as :func:`cartpole_mj.schemes.build_scheme`.
+    """The robust scheme (module docstring); arguments as :func:`cartpole_mj.registry.build_scheme`.
 
     ``swingup_gains.Ebar_star`` is replaced by ``preset.Ebar_star0`` (clipped to the largest target
     that keeps (4.11)) as the adaptation's start.

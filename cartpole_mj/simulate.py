@@ -20,10 +20,10 @@ from .metrics import run_metrics
 from .params import ParameterError, Physical, PlantParams, SelectorThresholds, SwingUpGains
 from .plant.base import Plant
 from .reference import Schedule
+from .registry import DesignSpec, build_scheme
 from .safety import SafetyConfig, SafetyEnvelope
 from .schema import MAX_DURATION, PLANT_KINDS, check_run  # noqa: F401 - MAX_DURATION re-exported
 from .scheme import ControlScheme
-from .schemes import DesignSpec, build_scheme
 from .trajectory import Recorder, Trajectory
 
 __all__ = ["PLANTS", "THESIS_X0", "RunConfig", "RunResult", "SimulationError", "batch_key", "check_design",

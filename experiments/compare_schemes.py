@@ -20,9 +20,9 @@ command ``|v_bar|`` and the peak actuator force, and prints a Markdown table.
 
 Usage::
 
-    /work/venv/bin/python experiments/compare_schemes.py            # all experiments
-    /work/venv/bin/python experiments/compare_schemes.py --only fig6.6 default
-    /work/venv/bin/python experiments/compare_schemes.py --dae      # DAE (6.4) vs SNF validation
+    /work/venv/bin/python experiments/compare_registry.py            # all experiments
+    /work/venv/bin/python experiments/compare_registry.py --only fig6.6 default
+    /work/venv/bin/python experiments/compare_registry.py --dae      # DAE (6.4) vs SNF validation
 """
 
 from __future__ import annotations
@@ -193,7 +193,7 @@ def dae_validation(duration: float = 10.0, substeps: int = 8) -> list[dict[str, 
     from cartpole_mj.params import Physical
     from cartpole_mj.plant.dae import DAEPlant
     from cartpole_mj.plant.snf import SNFPlant
-    from cartpole_mj.schemes import DesignSpec, build_scheme
+    from cartpole_mj.registry import DesignSpec, build_scheme
 
     ph = Physical()
     lim = CommandLimits(3.0, 30.0)

@@ -121,8 +121,8 @@ def basin_figure(stabilizer: str, path: Path, n: int = 41, duration: float = 6.0
 
     from cartpole_mj.design.basin import quadratic_form, run_samples
     from cartpole_mj.params import PlantParams, SelectorThresholds
+    from cartpole_mj.registry import DesignSpec, make_stabilizer
     from cartpole_mj.robust import PRESET_DELAY_MS, preset_basin, robust_selector
-    from cartpole_mj.schemes import DesignSpec, make_stabilizer
 
     spec = DesignSpec()
     params = PlantParams()

@@ -35,7 +35,7 @@ def test_shipped_experiments_cover_section_11():
     for figure in ("fig4_6", "fig4_7", "fig4_9", "fig4_10", "fig4_13", "fig6_11"):
         assert any(n.startswith(figure) for n in names), figure
     assert sum(n.startswith("fig4_7") for n in names) == 2  # Ebar* = 0 and 1.44
-    from cartpole_mj.schemes import SCHEMES
+    from cartpole_mj.registry import SCHEMES
 
     if "implicit" in SCHEMES:  # implicit versions of every experiment, and both schemes in Fig. 6.11
         for figure in ("fig6_1_", "fig6_2_", "fig6_3_", "fig6_5_", "fig6_6_", "fig6_9_"):

@@ -21,7 +21,7 @@ from cartpole_mj.design import lqr_design
 from cartpole_mj.design.ida_pbc import pid_pbc_from_ida
 from cartpole_mj.params import Physical, PlantParams, SwingUpGains
 from cartpole_mj.reference import parse_schedule
-from cartpole_mj.schemes import DesignSpec, make_stabilizer
+from cartpole_mj.registry import DesignSpec, make_stabilizer
 from cartpole_mj.simulate import RunConfig, simulate
 
 REPO = Path(__file__).resolve().parents[1]
@@ -140,10 +140,10 @@ def test_ida_pbc_tracks_the_fig_6_6_steps(plant: str) -> None:
                                      "acceleration_limit": 0, "velocity_limit": 0}
 
 
-# --- the MuJoCo comparison of 6.5.2 (short version of experiments/compare_schemes.py) --------------
+# --- the MuJoCo comparison of 6.5.2 (short version of experiments/compare_registry.py) --------------
 
 def _compare_module():
-    path = REPO / "experiments" / "compare_schemes.py"
+    path = REPO / "experiments" / "compare_registry.py"
     spec = importlib.util.spec_from_file_location("compare_schemes", path)
     mod = importlib.util.module_from_spec(spec)
     assert spec.loader is not None

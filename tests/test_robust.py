@@ -9,8 +9,8 @@ import pytest
 from cartpole_mj.adaptive import AdaptiveSwingUp
 from cartpole_mj.integrator import CommandLimits
 from cartpole_mj.params import ParameterError, Physical, SwingUpGains
+from cartpole_mj.registry import DesignSpec
 from cartpole_mj.robust import ROBUST_STABILIZER, build_robust_scheme, preset_basin, robust_selector
-from cartpole_mj.schemes import DesignSpec
 from cartpole_mj.selector import BasinSelector
 from cartpole_mj.simulate import RunConfig, simulate
 

@@ -9,7 +9,7 @@ import pytest
 
 from cartpole_mj.coords import ExplicitState
 from cartpole_mj.design.basin import quadratic_form, theta_max_for
-from cartpole_mj.schemes import DesignSpec, make_stabilizer
+from cartpole_mj.registry import DesignSpec, make_stabilizer
 from cartpole_mj.selector import MODE_STABILIZE, MODE_SWINGUP, BasinSelector
 
 P = tuple(tuple(float(c) for c in row) for row in DesignSpec().lqr().P)

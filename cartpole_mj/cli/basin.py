@@ -51,7 +51,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _basin(args: argparse.Namespace) -> int:
     from ..design.basin import estimate_basin
     from ..params import ParameterError
-    from ..schemes import STABILIZERS
+    from ..registry import STABILIZERS
 
     if args.stabilizer not in STABILIZERS:
         raise ParameterError("stabilizer", f"unknown stabilizer {args.stabilizer!r}; choose from "

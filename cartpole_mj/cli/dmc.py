@@ -61,7 +61,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def _combinations(args: argparse.Namespace) -> list[tuple[str, str]]:
     from ..envs.score import scheme_combinations
-    from ..schemes import SCHEMES, STABILIZERS
+    from ..registry import SCHEMES, STABILIZERS
     from . import UsageError
 
     if args.scheme is not None and args.scheme not in SCHEMES:

@@ -318,7 +318,7 @@ def estimate_basin(stabilizer: str = "lqr", plant: str = "snf", *, scheme: str |
     margin : float
         Safety factor in ``(0, 1]``: ``certified = margin * level``.
     """
-    from ..schemes import DesignSpec, make_stabilizer
+    from ..registry import DesignSpec, make_stabilizer
 
     if plant not in BASIN_PLANTS:
         raise ParameterError("plant", f"must be one of {', '.join(BASIN_PLANTS)}, got {plant!r}")

@@ -18,7 +18,7 @@ from ..integrator import STATUS_ACCEL_LIMIT
 from ..loop import run_loop
 from ..params import ParameterError
 from ..reference import Schedule
-from ..schemes import DEFAULT_STABILIZER, SCHEMES, STABILIZERS, build_scheme
+from ..registry import DEFAULT_STABILIZER, SCHEMES, STABILIZERS, build_scheme
 from ..selector import MODE_STABILIZE
 from .suite_design import SuiteDesign
 from .suite_plant import SUITE_TASKS, SuitePlant, load_suite

@@ -11,7 +11,7 @@ tuned on the suite environment itself:
    (4.6): that is the scheme's ``CommandLimits.acceleration``, so saturation of the motor is rare.
 3. **Stabiliser.** LQR (4.34)-(4.39) on ``(A, B)`` of the nominal pendulum with the thesis weights
    ``Q = diag(1, 60, 1, 12)``, ``R = 1``, and PID-PBC / IDA-PBC by gain matching ``K_LIN = -K_LQR``
-   (:func:`cartpole_mj.schemes.make_stabilizer`).
+   (:func:`cartpole_mj.registry.make_stabilizer`).
 4. **Swing-up gains, Ebar* and gates.** A seeded random search, refined by a (1+1) evolution
    strategy, over ``(kc, kE, KV margin, kx, ky, Ebar*, gate scale)`` (:data:`SEARCH_SPACE`;
    ``K_Delta = 0`` as in Table 4.3; :data:`WIDE_SEARCH_SPACE` also searches ``K_Delta``) on the
@@ -41,8 +41,8 @@ from ..loop import run_loop
 from ..params import ParameterError, Physical, SelectorThresholds, SwingUpGains
 from ..plant.snf import SNFPlant, snf_rhs
 from ..reference import Schedule
+from ..registry import DesignSpec, build_scheme, make_swingup
 from ..scheme import coordinate_map_for
-from ..schemes import DesignSpec, build_scheme, make_swingup
 from .suite_plant import SuitePendulum
 from .suite_reward import smooth_reward
 

@@ -407,7 +407,7 @@ class _RunRules:
 
     @model_validator(mode="after")
     def _cross(self) -> _RunRules:
-        from ..schemes import SCHEMES, STABILIZERS  # registries: names are known at run time only
+        from ..registry import SCHEMES, STABILIZERS  # registries: names are known at run time only
 
         if self.scheme not in SCHEMES:
             raise ParameterError("scheme", f"unknown scheme {self.scheme!r}; choose from "

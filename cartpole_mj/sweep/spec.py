@@ -339,7 +339,7 @@ def _check_design(gains: SwingUpGains, nominal: Physical) -> None:
 def _check_stabilizer(scheme: str, stabilizer: str | None, nominal: Physical, Q: tuple[float, ...],
                       R: float) -> None:
     """Design the stabiliser once per distinct design (LQR, gain matching, conditions)."""
-    from ..schemes import DEFAULT_STABILIZER, DesignSpec, make_stabilizer
+    from ..registry import DEFAULT_STABILIZER, DesignSpec, make_stabilizer
 
     make_stabilizer(stabilizer or DEFAULT_STABILIZER.get(scheme, "pid-pbc"), DesignSpec(nominal, Q, R))
 
@@ -393,7 +393,7 @@ def scenario_config(params: Mapping[str, Any], seed: int = 0) -> RunSetup:
     swingup = SwingUpGains(**{k: params[k] for k in _SWINGUP_KEYS})
     selector = SelectorThresholds(**{k: params[k] for k in _SELECTOR_KEYS})
     sensors = SensorSpec(**{k: params[k] for k in _SENSOR_KEYS})
-    from ..schemes import DEFAULT_STABILIZER
+    from ..registry import DEFAULT_STABILIZER
 
     x0 = (params["theta0"], params["x_c0"], params["theta_dot0"], params["x_c_dot0"])
     robust = bool(params.get("robust", False))

@@ -17,7 +17,7 @@ from cartpole_mj.design.basin import (
 )
 from cartpole_mj.params import ParameterError, Physical, PlantParams
 from cartpole_mj.reference import Schedule
-from cartpole_mj.schemes import DesignSpec, make_stabilizer
+from cartpole_mj.registry import DesignSpec, make_stabilizer
 from cartpole_mj.simulate import RunConfig, simulate
 
 

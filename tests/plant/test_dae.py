@@ -15,7 +15,7 @@ from cartpole_mj.plant.base import Plant
 from cartpole_mj.plant.dae import DAEPlant, dae_rhs
 from cartpole_mj.plant.snf import SNFPlant, snf_rhs
 from cartpole_mj.reference import Schedule, parse_schedule
-from cartpole_mj.schemes import DesignSpec, build_scheme
+from cartpole_mj.registry import DesignSpec, build_scheme
 
 PH = Physical()
 LIMITS = CommandLimits(3.0, 30.0)
