@@ -101,7 +101,12 @@ class VectorLaw:
         if len(self.groups) == 1 and self.groups[0][0] is None:  # one stacked law: no scatter
             _, law, cmap = self.groups[0]
             v, st = law(x if cmap is None else cmap(x), x_c_ref)
-            return np.broadcast_to(v, (self.n,)), np.broadcast_to(np.asarray(st, dtype=np.int64), (self.n,))
+            v, st = np.asarray(v), np.asarray(st, dtype=np.int64)
+            if v.shape != (self.n,):  # a law constant over the batch (e.g. a fixed output)
+                v = np.broadcast_to(v, (self.n,))
+            if st.shape != (self.n,):  # laws without events return a scalar status
+                st = np.broadcast_to(st, (self.n,))
+            return v, st
         ref = np.broadcast_to(np.asarray(x_c_ref, dtype=float), (self.n,))
         v = np.empty(self.n)
         status = np.zeros(self.n, dtype=np.int64)

@@ -13,6 +13,7 @@ positive, ``D`` can never vanish, whatever the plant does.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -36,8 +37,10 @@ class SwingUpCheck:
     """``(2 g l + Ebar*) kE kc``."""
 
 
+@functools.lru_cache(maxsize=1024)
 def swingup_d_lower_bound(gains: SwingUpGains, physical: Physical) -> float:
-    """Global lower bound of the swing-up denominator ``D`` (attained at some state)."""
+    """Global lower bound of the swing-up denominator ``D`` (attained at some state; cached: every
+    run of a sweep checks its gains)."""
     gl = physical.g * physical.l
 
     def d_of_c(c: float) -> float:
