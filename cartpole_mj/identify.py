@@ -1,0 +1,254 @@
+"""System identification: fit plant parameters to recordings by least squares over MuJoCo rollouts.
+
+Issue 11 item 3. The residual is the replay yardstick (:mod:`cartpole_mj.replay`) made smooth: each
+recording is cut into short windows; each window starts the batch MuJoCo plant from the recording's
+positions and (free, fitted) start velocities, applies the recorded ``v_bar`` open loop and compares
+predicted with recorded ``theta`` and ``x_c`` (positions only: a rig's encoders). The plant
+parameters are fitted in log space (all are positive) with :func:`scipy.optimize.least_squares`
+(``trf``); the per-window start velocities are nuisance parameters, each touching only its own
+window's rows, so a Jacobian sparsity pattern makes them cost two rollouts in all, and they absorb
+the error of differentiating noisy, quantised positions. An actuation delay is a 1-D scan over whole
+control periods (one fit per candidate, the smallest cost wins).
+
+Scale: motion is unchanged when every mass, force and damping is multiplied by one constant, so the
+cart mass ``m_c`` stays at its base value (weigh the cart) and the rest is identified relative to it.
+
+Confidence intervals come from the Jacobian at the optimum: ``cov = (J^T J)^-1 s^2`` with ``s^2`` the
+residual variance, taken for the plant block (the start velocities marginalised); 95 % intervals
+``exp(log p +- 1.96 sigma)``. They assume white residuals and so are optimistic under model error.
+
+Why not :mod:`mujoco.sysid`: it fits one MuJoCo model's fields from sensor data, but our parameters
+are :class:`~cartpole_mj.params.PlantParams` fields that are built into the model through ``MjSpec``
+(e.g. ``r1`` scales with ``m_p``, the PI loop and the delays are structural), so scipy over the
+project's own batch rollouts reuses the one plant definition with the least code.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .coords import ExplicitState
+from .params import ParameterError, PlantParams
+from .schema.core import whole_multiple
+
+__all__ = ["DEFAULT_FIT", "FITTABLE", "Identification", "identify", "split_recording"]
+
+DEFAULT_FIT = ("m_p", "r1", "r2", "hinge_friction", "rail_friction", "kv")
+"""Fields fitted by default (``m_c`` is the scale, see the module docstring)."""
+FITTABLE = ("m_p", "m_rod", "r1", "r2", "hinge_friction", "rail_friction", "kv", "ki", "force_limit")
+"""Fields ``--fit`` accepts (plus ``actuation_delay``, scanned)."""
+_START = {"m_rod": 0.02, "hinge_friction": 1e-3, "rail_friction": 0.05, "r2": 0.1, "r1": 1e-3, "ki": 100.0}
+"""Start values for fields whose base value is 0 (log space cannot start at 0)."""
+_X_WEIGHT = 10.0
+"""x_c residuals [m] are multiplied by this to weigh them against theta [rad]."""
+
+
+@dataclass(frozen=True)
+class Identification:
+    """Result of :func:`identify`.
+
+    Attributes
+    ----------
+    params : the identified plant (base plant with the fitted fields replaced).
+    estimates, ci_low, ci_high, rel_sigma : per fitted field: value, 95 % interval, sigma / value.
+    rms_theta, rms_x_c : residual RMS at the optimum [rad], [m] (fitting windows).
+    windows, window : number and length [s] of the fitting windows; control_period [s].
+    delay_scan : ``{periods: cost}`` of the actuation-delay scan (empty without it).
+    """
+
+    params: PlantParams
+    estimates: dict[str, float]
+    ci_low: dict[str, float]
+    ci_high: dict[str, float]
+    rel_sigma: dict[str, float]
+    rms_theta: float
+    rms_x_c: float
+    windows: int
+    window: float
+    control_period: float
+    delay_scan: dict[int, float]
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-ready summary; ``estimates`` are under the plant file's field names."""
+        est = dict(self.estimates)
+        if self.delay_scan:
+            est["actuation_delay"] = self.params.actuation_delay
+        return {"estimates": est, "ci95": {k: [self.ci_low[k], self.ci_high[k]] for k in self.ci_low},
+                "rel_sigma": self.rel_sigma, "rms_theta": self.rms_theta, "rms_x_c": self.rms_x_c,
+                "windows": self.windows, "window": self.window, "control_period": self.control_period,
+                "delay_scan": {str(k): v for k, v in self.delay_scan.items()}}
+
+
+def _period(cols: dict[str, np.ndarray]) -> tuple[float, int]:
+    t, v_bar = cols["t"], cols["v_bar"]
+    fin = np.isfinite(v_bar)
+    if not fin.any():
+        raise ParameterError("RECORDING", "no finite v_bar command in the recording")
+    rows = int(np.flatnonzero(fin)[-1]) + 2
+    rows = min(rows, len(t))
+    steps = np.diff(t[:rows])
+    ts = float(f"{np.median(steps):.12g}")
+    if not ts > 0 or np.abs(steps - ts).max() > 1e-6 * ts + 1e-9:
+        raise ParameterError("RECORDING", "t is not evenly spaced (one row per control period)")
+    for name in ("theta", "x_c"):
+        if not np.isfinite(cols[name][:rows]).all():
+            raise ParameterError("RECORDING", f"{name} is not finite in every row")
+    if not np.isfinite(v_bar[:rows - 1]).all():
+        raise ParameterError("RECORDING", "v_bar has gaps (NaN) before its last command")
+    return ts, rows
+
+
+def split_recording(cols: dict[str, np.ndarray], fraction: float = 0.75) -> tuple[dict, dict]:
+    """The first ``fraction`` of a recording (for fitting) and the rest (held out)."""
+    n = len(cols["t"])
+    k = int(n * fraction)
+    head = {c: v[:k + 1] for c, v in cols.items()}
+    tail = {c: v[k:] for c, v in cols.items()}
+    tail["t"] = tail["t"] - tail["t"][0]
+    return head, tail
+
+
+@dataclass
+class _Windows:
+    ts: float
+    n: int
+    theta0: np.ndarray
+    x0: np.ndarray
+    w0: np.ndarray
+    v0: np.ndarray
+    cmd: np.ndarray  # (W, n)
+    theta: np.ndarray  # (W, n) recorded one period after each command
+    x: np.ndarray
+
+
+def _windows(recordings: list[dict[str, np.ndarray]], window: float) -> _Windows:
+    from scipy.signal import savgol_filter
+
+    parts = []
+    ts_all = set()
+    for cols in recordings:
+        ts, rows = _period(cols)
+        ts_all.add(ts)
+        n = round(window / ts)
+        if n < 2:
+            raise ParameterError("window", f"{window!r} s is shorter than two control periods ({ts:g} s)")
+        count = (rows - 1) // n
+        if count < 1:
+            raise ParameterError("window", f"{window!r} s is longer than a recording ({(rows - 1) * ts:g} s)")
+        starts = np.arange(count) * n
+        k = min(rows, 31 if rows >= 31 else (rows // 2) * 2 - 1)
+        w = savgol_filter(cols["theta"][:rows], k, 3, deriv=1, delta=ts)
+        v = savgol_filter(cols["x_c"][:rows], k, 3, deriv=1, delta=ts)
+        idx = starts[:, None] + np.arange(n)[None, :]
+        parts.append((cols["theta"][starts], cols["x_c"][starts], w[starts], v[starts], cols["v_bar"][idx],
+                      cols["theta"][idx + 1], cols["x_c"][idx + 1], n))
+    if len(ts_all) != 1 or len({p[-1] for p in parts}) != 1:
+        raise ParameterError("RECORDING", f"recordings have different control periods {sorted(ts_all)}")
+    cat = [np.concatenate([p[i] for p in parts]) for i in range(7)]
+    return _Windows(ts_all.pop(), parts[0][-1], *cat)
+
+
+def _rollout(params: list[PlantParams], win: _Windows, w0: np.ndarray, v0: np.ndarray) -> tuple[np.ndarray, ...]:
+    from .plant.mujoco_batch import MuJoCoBatchPlant
+
+    lim = params[0].velocity_limit * 0.999
+    plant = MuJoCoBatchPlant(params, win.ts)
+    plant.reset(ExplicitState(win.theta0, win.x0, w0, np.clip(v0, -lim, lim)))
+    th = np.empty_like(win.theta)
+    xc = np.empty_like(win.x)
+    for k in range(win.n):
+        m = plant.step(win.cmd[:, k], win.cmd[:, k])
+        th[:, k] = m.x.theta
+        xc[:, k] = m.x.x_c
+    plant.close()
+    return th, xc
+
+
+def _fit(win: _Windows, base: PlantParams, fit: tuple[str, ...]) -> tuple[Any, PlantParams, np.ndarray]:
+    from scipy.optimize import least_squares
+    from scipy.sparse import lil_matrix
+
+    nw, n, p = len(win.theta0), win.n, len(fit)
+    start = [getattr(base, f) or _START.get(f, 1.0) for f in fit]
+    z0 = np.concatenate([np.log(start), win.w0, win.v0])
+
+    def unpack(z: np.ndarray) -> PlantParams:
+        values = {f: float(math.exp(zi)) for f, zi in zip(fit, z[:p], strict=True)}
+        if "ki" in values and base.inner_loop == "p":
+            values["inner_loop"] = "pi"
+        try:
+            return dataclasses.replace(base, **values)
+        except ParameterError:  # outside a field's range: a large residual steers the solver back
+            return None  # type: ignore[return-value]
+
+    def residual(z: np.ndarray) -> np.ndarray:
+        params = unpack(z)
+        if params is None:
+            return np.full(2 * nw * n, 1e3)
+        th, xc = _rollout([params] * nw, win, z[p:p + nw], z[p + nw:])
+        r = np.concatenate([(th - win.theta).ravel(), _X_WEIGHT * (xc - win.x).ravel()])
+        return np.where(np.isfinite(r), r, 1e3)
+
+    sp = lil_matrix((2 * nw * n, p + 2 * nw), dtype=int)
+    sp[:, :p] = 1
+    for j in range(nw):
+        for block in (0, nw * n):
+            sp[block + j * n: block + (j + 1) * n, p + j] = 1
+            sp[block + j * n: block + (j + 1) * n, p + nw + j] = 1
+    sol = least_squares(residual, z0, jac_sparsity=sp, method="trf", x_scale="jac",
+                        diff_step=1e-4, max_nfev=60)
+    return sol, unpack(sol.x), residual(sol.x)
+
+
+def identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None = None,
+             fit: tuple[str, ...] = DEFAULT_FIT, window: float = 0.5,
+             delay_periods: tuple[int, ...] = ()) -> Identification:
+    """Fit the fields ``fit`` of ``base`` to the recordings (positions and ``v_bar`` only).
+
+    Parameters
+    ----------
+    recordings : column dicts (:func:`cartpole_mj.replay.load_recording`), same control period.
+    base : the plant whose other fields stay (default :class:`PlantParams` ``()``).
+    fit : fields to fit (:data:`FITTABLE`).
+    window : fitting window [s] (short: open-loop predictions of a swinging pendulum diverge).
+    delay_periods : candidate actuation delays in control periods (empty: keep the base's).
+    """
+    base = base or PlantParams()
+    for f in fit:
+        if f not in FITTABLE:
+            raise ParameterError("fit", f"{f!r} is not a fittable field ({', '.join(FITTABLE)})")
+    if not fit:
+        raise ParameterError("fit", "no field to fit")
+    win = _windows(recordings, window)
+    if whole_multiple(win.ts, base.timestep) is None:
+        raise ParameterError("timestep", f"the recordings' control period {win.ts:g} s is not a whole "
+                             f"multiple of the plant's physics timestep {base.timestep!r} s")
+    scan: dict[int, float] = {}
+    best = None
+    for d in delay_periods or (None,):
+        b = base if d is None else dataclasses.replace(base, actuation_delay=d * win.ts)
+        sol, params, r = _fit(win, b, fit)
+        if d is not None:
+            scan[d] = float(sol.cost)
+        if best is None or sol.cost < best[0].cost:
+            best = (sol, params, r)
+    sol, params, r = best  # type: ignore[misc]
+    p = len(fit)
+    J = sol.jac.toarray() if hasattr(sol.jac, "toarray") else np.asarray(sol.jac)
+    dof = max(1, len(r) - J.shape[1])
+    s2 = float(r @ r) / dof
+    cov = np.linalg.pinv(J.T @ J) * s2
+    sig = np.sqrt(np.clip(np.diag(cov)[:p], 0.0, None))
+    est = {f: getattr(params, f) for f in fit}
+    lo = {f: est[f] * math.exp(-1.96 * s) for f, s in zip(fit, sig, strict=True)}
+    hi = {f: est[f] * math.exp(1.96 * s) for f, s in zip(fit, sig, strict=True)}
+    half = len(r) // 2
+    return Identification(params, est, lo, hi, {f: float(s) for f, s in zip(fit, sig, strict=True)},
+                          float(np.sqrt(np.mean(r[:half] ** 2))),
+                          float(np.sqrt(np.mean((r[half:] / _X_WEIGHT) ** 2))),
+                          len(win.theta0), win.n * win.ts, win.ts, scan)
