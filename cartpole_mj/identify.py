@@ -127,7 +127,7 @@ class _Windows:
 
 
 def _windows(recordings: list[dict[str, np.ndarray]], window: float) -> _Windows:
-    from scipy.signal import savgol_filter
+    from .replay import estimate_velocity
 
     parts = []
     ts_all = set()
@@ -141,9 +141,8 @@ def _windows(recordings: list[dict[str, np.ndarray]], window: float) -> _Windows
         if count < 1:
             raise ParameterError("window", f"{window!r} s is longer than a recording ({(rows - 1) * ts:g} s)")
         starts = np.arange(count) * n
-        k = min(rows, 31 if rows >= 31 else (rows // 2) * 2 - 1)
-        w = savgol_filter(cols["theta"][:rows], k, 3, deriv=1, delta=ts)
-        v = savgol_filter(cols["x_c"][:rows], k, 3, deriv=1, delta=ts)
+        w = estimate_velocity(cols["theta"][:rows], ts)
+        v = estimate_velocity(cols["x_c"][:rows], ts)
         idx = starts[:, None] + np.arange(n)[None, :]
         parts.append((cols["theta"][starts], cols["x_c"][starts], w[starts], v[starts], cols["v_bar"][idx],
                       cols["theta"][idx + 1], cols["x_c"][idx + 1], n))
@@ -169,7 +168,7 @@ def _rollout(params: list[PlantParams], win: _Windows, w0: np.ndarray, v0: np.nd
     return th, xc
 
 
-def _fit(win: _Windows, base: PlantParams, fit: tuple[str, ...]) -> tuple[Any, PlantParams, np.ndarray]:
+def _fit(win: _Windows, base: PlantParams, fit: tuple[str, ...], max_nfev: int = 100) -> tuple[Any, PlantParams, np.ndarray]:
     from scipy.optimize import least_squares
     from scipy.sparse import lil_matrix
 
@@ -201,13 +200,13 @@ def _fit(win: _Windows, base: PlantParams, fit: tuple[str, ...]) -> tuple[Any, P
             sp[block + j * n: block + (j + 1) * n, p + j] = 1
             sp[block + j * n: block + (j + 1) * n, p + nw + j] = 1
     sol = least_squares(residual, z0, jac_sparsity=sp, method="trf", x_scale="jac",
-                        diff_step=1e-4, max_nfev=60)
+                        diff_step=1e-4, max_nfev=max_nfev)
     return sol, unpack(sol.x), residual(sol.x)
 
 
 def identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None = None,
              fit: tuple[str, ...] = DEFAULT_FIT, window: float = 0.5,
-             delay_periods: tuple[int, ...] = ()) -> Identification:
+             delay_periods: tuple[int, ...] = (), max_nfev: int = 100) -> Identification:
     """Fit the fields ``fit`` of ``base`` to the recordings (positions and ``v_bar`` only).
 
     Parameters
@@ -217,6 +216,7 @@ def identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None =
     fit : fields to fit (:data:`FITTABLE`).
     window : fitting window [s] (short: open-loop predictions of a swinging pendulum diverge).
     delay_periods : candidate actuation delays in control periods (empty: keep the base's).
+    max_nfev : bound on residual evaluations per fit.
     """
     base = base or PlantParams()
     for f in fit:
@@ -232,7 +232,7 @@ def identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None =
     best = None
     for d in delay_periods or (None,):
         b = base if d is None else dataclasses.replace(base, actuation_delay=d * win.ts)
-        sol, params, r = _fit(win, b, fit)
+        sol, params, r = _fit(win, b, fit, max_nfev)
         if d is not None:
             scan[d] = float(sol.cost)
         if best is None or sol.cost < best[0].cost:

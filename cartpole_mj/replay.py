@@ -10,7 +10,7 @@ the RMS error of each window, and their means.
 
 Only ``t``, ``theta``, ``x_c`` and ``v_bar`` are required. Where the velocities are missing or not
 finite (a rig measuring positions only) the start state's velocities are estimated from the
-positions by second-order differences (:func:`numpy.gradient`).
+positions by a Savitzky-Golay derivative (:func:`estimate_velocity`), robust to noise and quantisation.
 
 All windows run at once on a :class:`~cartpole_mj.plant.mujoco_batch.MuJoCoBatchPlant` (one run per
 window). Limitation: a plant with an actuation delay starts each window with its buffer holding the
@@ -29,7 +29,7 @@ from .coords import ExplicitState
 from .params import ParameterError, PlantParams
 from .schema.core import whole_multiple
 
-__all__ = ["REQUIRED", "ReplayResult", "load_recording", "replay"]
+__all__ = ["REQUIRED", "ReplayResult", "estimate_velocity", "load_recording", "replay"]
 
 REQUIRED = ("t", "theta", "x_c", "v_bar")
 """Columns a recording must have (velocities are optional)."""
@@ -85,7 +85,18 @@ def _velocity(cols: dict[str, np.ndarray], name: str, position: str, ts: float) 
     v = cols.get(name)
     if v is not None and np.all(np.isfinite(v)):
         return v, True
-    return np.gradient(cols[position], ts), False
+    return estimate_velocity(cols[position], ts), False
+
+
+def estimate_velocity(position: np.ndarray, ts: float, samples: int = 31) -> np.ndarray:
+    """The derivative of noisy, quantised positions: a cubic Savitzky-Golay filter over ``samples``
+    periods (:func:`scipy.signal.savgol_filter`); :func:`numpy.gradient` for very short records."""
+    from scipy.signal import savgol_filter
+
+    k = min(samples, len(position) if len(position) % 2 else len(position) - 1)
+    if k < 5:
+        return np.gradient(position, ts)
+    return savgol_filter(position, k, 3, deriv=1, delta=ts)
 
 
 def replay(cols: dict[str, np.ndarray], params: PlantParams, window: float = 2.0) -> ReplayResult:
