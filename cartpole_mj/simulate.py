@@ -163,7 +163,8 @@ _STATE_COLUMNS = ("theta", "x_c", "theta_dot", "x_c_dot")
 
 def simulate(config: RunConfig | None = None, plant: Plant | None = None,
              progress: Callable[[int, int], None] | None = None,
-             recorder: Recorder | None = None, safety: SafetyEnvelope | bool | None = None) -> RunResult:
+             recorder: Recorder | None = None, safety: SafetyEnvelope | bool | None = None,
+             scheme: ControlScheme | None = None) -> RunResult:
     """Run ``config`` (default: the thesis's full explicit scheme on MuJoCo) and return the result.
 
     Parameters
@@ -180,6 +181,9 @@ def simulate(config: RunConfig | None = None, plant: Plant | None = None,
         Run inside the safety envelope of the rig path (:mod:`cartpole_mj.safety`); ``True`` builds and
         arms one from the plant's limits. While nothing trips the rows are identical to a run without
         it; its summary goes to ``metrics["safety"]``.
+    scheme : ControlScheme, optional
+        Run this scheme instead of the one ``config`` builds (e.g. the excitation of
+        :mod:`cartpole_mj.excite`); the design check is skipped then.
 
     Raises
     ------
@@ -192,9 +196,10 @@ def simulate(config: RunConfig | None = None, plant: Plant | None = None,
     if recorder is not None and not recorder.keep:
         raise ParameterError("recorder", "simulate() computes metrics from the kept rows; for a "
                              "streaming-only recorder (keep=False) call run_loop() directly")
-    check_design(config)
+    if scheme is None:
+        check_design(config)
     plant = plant or make_plant(config)
-    scheme = make_scheme(config, plant)
+    scheme = scheme or make_scheme(config, plant)
     if safety is True:
         safety = SafetyEnvelope(SafetyConfig.for_limits(plant.limits, config.plant_params.track_half_length,
                                                         config.control_period))
