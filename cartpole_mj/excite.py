@@ -78,8 +78,8 @@ def excite(params: PlantParams | None = None, duration: float = 20.0, control_pe
 
     Parameters
     ----------
-    amplitude : cart excursion bound [m] (default 40 % of the track half length).
-    speed : cart speed bound [m/s] (default 40 % of the velocity limit).
+    amplitude : cart excursion bound [m] (default 60 % of the track half length).
+    speed : cart speed bound [m/s] (default 65 % of the velocity limit).
     nudge : ``theta_dot(0)`` [rad/s] from the hanging rest.
     out : directory for ``trajectory.parquet`` (the format :func:`cartpole_mj.identify.identify` reads).
 
@@ -90,8 +90,8 @@ def excite(params: PlantParams | None = None, duration: float = 20.0, control_pe
     from .simulate import RunConfig, make_plant, simulate
 
     params = params or PlantParams()
-    amplitude = 0.4 * params.track_half_length if amplitude is None else amplitude
-    speed = 0.4 * params.velocity_limit if speed is None else speed
+    amplitude = 0.6 * params.track_half_length if amplitude is None else amplitude
+    speed = 0.65 * params.velocity_limit if speed is None else speed
     if not 0 < amplitude < params.track_half_length:
         raise ParameterError("amplitude", f"must be in (0, track_half_length = {params.track_half_length}) m, "
                              f"got {amplitude!r}")

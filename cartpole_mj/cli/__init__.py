@@ -19,7 +19,7 @@ from ..params import ParameterError
 __all__ = ["SUBCOMMANDS", "UsageError", "build_parser", "main"]
 
 SUBCOMMANDS: tuple[str, ...] = ("run", "design", "bench", "experiment", "view", "sweep", "dmc",
-                                "emulate", "rig", "replay")
+                                "emulate", "rig", "replay", "identify", "excite")
 
 
 class UsageError(ValueError):

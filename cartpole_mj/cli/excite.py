@@ -1,0 +1,51 @@
+"""``cartpole-mj excite``: a safe identification run (multisine cart motion, then a free swing)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from ._args import add_plant_options, check_output_dir, plant_params_from, positive_float
+
+__all__ = ["register"]
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("excite", help="safe excitation run for identify: multisine cart motion + free swing",
+                       description="Run the excitation of cartpole_mj.excite on the MuJoCo plant inside "
+                       "the safety envelope and write DIR/trajectory.parquet (what identify reads).")
+    p.add_argument("--out", type=Path, required=True, help="output directory")
+    p.add_argument("--duration", type=positive_float, default=20.0, help="run length [s] (default 20)")
+    p.add_argument("--control-period", type=positive_float, default=0.005, help="Ts [s] (default 0.005)")
+    p.add_argument("--amplitude", type=positive_float, default=None,
+                   help="cart excursion bound [m] (default 0.6 track half length)")
+    p.add_argument("--speed", type=positive_float, default=None,
+                   help="cart speed bound [m/s] (default 0.65 velocity limit)")
+    p.add_argument("--nudge", type=float, default=1.0, help="theta_dot(0) [rad/s] (default 1)")
+    p.add_argument("--seed", type=int, default=0, help="multisine phases (default 0)")
+    add_plant_options(p)
+    p.add_argument("--json", action="store_true", help="print exactly one JSON object")
+    p.set_defaults(func=_excite)
+
+
+def _excite(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from ..excite import excite
+
+    check_output_dir(args.out, "--out")
+    params = plant_params_from(args)
+    r = excite(params, args.duration, args.control_period, args.amplitude, args.speed, args.nudge,
+               args.seed, args.out)
+    c = r.trajectory.columns
+    out = {"trajectory": str(args.out / "trajectory.parquet"), "rows": len(c["t"]),
+           "max_abs_x_c": float(np.abs(c["x_c"]).max()), "max_abs_x_c_dot": float(np.abs(c["x_c_dot"]).max()),
+           "theta_range": float(np.ptp(c["theta"])), "safety": r.metrics.get("safety")}
+    if args.json:
+        print(json.dumps(out))
+    else:
+        print(f"wrote {out['trajectory']}: {out['rows']} rows, |x_c| <= {out['max_abs_x_c']:.3g} m, "
+              f"|x_c_dot| <= {out['max_abs_x_c_dot']:.3g} m/s, theta range {out['theta_range']:.3g} rad, "
+              f"safety {out['safety']['state'] if out['safety'] else None}")
+    return 0

@@ -1,0 +1,73 @@
+"""System identification (issue 11 item 3): recover a hidden plant from positions-only recordings."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from cartpole_mj.excite import excite
+from cartpole_mj.identify import identify, split_recording
+from cartpole_mj.params import ParameterError, PlantParams
+from cartpole_mj.replay import replay
+
+TRUE = dataclasses.replace(PlantParams(), m_p=0.3, r2=1.5, hinge_friction=0.005, rail_friction=0.3, kv=500.0)
+THETA_Q = 2 * math.pi / 4096  # a 4096-count encoder [rad]
+X_Q = 2e-5  # 20 um per count [m]
+
+
+def positions_only(cols: dict, seed: int) -> dict:
+    """The rig's view: noisy, quantised positions, no velocities or force."""
+    rng = np.random.default_rng(seed)
+    th = np.round((cols["theta"] + rng.normal(0, 1e-3, cols["theta"].shape)) / THETA_Q) * THETA_Q
+    x = np.round((cols["x_c"] + rng.normal(0, 1e-4, cols["x_c"].shape)) / X_Q) * X_Q
+    nan = np.full_like(th, np.nan)
+    return {"t": cols["t"], "theta": th, "x_c": x, "v_bar": cols["v_bar"], "theta_dot": nan,
+            "x_c_dot": nan, "force": nan}
+
+
+def recording(params: PlantParams, seed: int, duration: float = 12.0) -> dict:
+    return positions_only(excite(params, duration=duration, seed=seed).trajectory.columns, seed)
+
+
+@pytest.fixture(scope="module")
+def fitted():
+    fit, held = split_recording(recording(TRUE, seed=1))
+    return identify([fit], PlantParams(), window=1.0), held
+
+
+def test_identify_recovers_a_hidden_plant_from_noisy_positions(fitted) -> None:
+    res, _ = fitted
+    err = {k: abs(v / getattr(TRUE, k) - 1.0) for k, v in res.estimates.items()}
+    for k in ("m_p", "r1", "r2", "kv"):
+        assert err[k] < 0.05, (k, res.estimates[k], getattr(TRUE, k))
+    for k in ("hinge_friction", "rail_friction"):
+        assert err[k] < 0.10, (k, res.estimates[k], getattr(TRUE, k))
+    for k in res.estimates:  # the 95 % intervals are finite and bracket the estimate
+        assert res.ci_low[k] < res.estimates[k] < res.ci_high[k] < 10 * res.estimates[k]
+    assert res.rms_theta < 5e-3 and res.rms_x_c < 5e-4  # near the noise + quantisation floor
+
+
+def test_identified_plant_predicts_a_held_out_recording_better_than_the_default(fitted) -> None:
+    res, held = fitted
+    ident = replay(held, res.params, 1.0).rms_theta
+    default = replay(held, PlantParams(), 1.0).rms_theta
+    other = replay(recording(TRUE, seed=2, duration=6.0), res.params, 1.0).rms_theta
+    assert ident < 0.5 * default and other < 0.5 * replay(recording(TRUE, seed=2, duration=6.0),
+                                                          PlantParams(), 1.0).rms_theta
+
+
+def test_identify_rejects_unknown_fields() -> None:
+    with pytest.raises(ParameterError, match="fit"):
+        identify([recording(PlantParams(), 0, duration=2.0)], fit=("l",))
+
+
+@pytest.mark.slow
+def test_identify_scans_the_actuation_delay() -> None:
+    true = dataclasses.replace(TRUE, actuation_delay=0.01)  # two 5-ms periods
+    fit, _ = split_recording(recording(true, seed=3))
+    res = identify([fit], PlantParams(), fit=("m_p", "r2", "hinge_friction", "kv"), window=1.0,
+                   delay_periods=(0, 1, 2, 3, 4))
+    assert abs(res.params.actuation_delay - 0.01) <= 0.005, res.delay_scan
