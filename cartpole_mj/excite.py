@@ -50,7 +50,7 @@ class ExcitationLaw:
 
 
 def multisine_reference(duration: float, control_period: float, amplitude: float, speed: float,
-                        excite_fraction: float = 0.6, seed: int = 0) -> Schedule:
+                        excite_fraction: float = 0.5, seed: int = 0) -> Schedule:
     """``x_c*(t)``: a faded multisine for ``excite_fraction * duration`` s, then 0.
 
     Each of :data:`FREQUENCIES` gets the same velocity amplitude, scaled so that the sum of the
@@ -93,8 +93,8 @@ def excite(params: PlantParams | None = None, duration: float = 20.0, control_pe
     amplitude = 0.6 * params.track_half_length if amplitude is None else amplitude
     speed = 0.65 * params.velocity_limit if speed is None else speed
     if not 0 < amplitude < params.track_half_length:
-        raise ParameterError("amplitude", f"must be in (0, track_half_length = {params.track_half_length}) m, "
-                             f"got {amplitude!r}")
+        raise ParameterError("amplitude", f"must be in (0, track_half_length = "
+                             f"{params.track_half_length}) m, got {amplitude!r}")
     if not 0 < speed < params.velocity_limit:
         raise ParameterError("speed", f"must be in (0, velocity_limit = {params.velocity_limit}) m/s, "
                              f"got {speed!r}")

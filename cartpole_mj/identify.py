@@ -2,19 +2,20 @@
 
 Issue 11 item 3. The residual is the replay yardstick (:mod:`cartpole_mj.replay`) made smooth: each
 recording is cut into short windows; each window starts the batch MuJoCo plant from the recording's
-positions and (free, fitted) start velocities, applies the recorded ``v_bar`` open loop and compares
+(free, fitted) start state, applies the recorded ``v_bar`` open loop and compares
 predicted with recorded ``theta`` and ``x_c`` (positions only: a rig's encoders). The plant
 parameters are fitted in log space (all are positive) with :func:`scipy.optimize.least_squares`
-(``trf``); the per-window start velocities are nuisance parameters, each touching only its own
-window's rows, so a Jacobian sparsity pattern makes them cost two rollouts in all, and they absorb
-the error of differentiating noisy, quantised positions. An actuation delay is a 1-D scan over whole
+(``trf``); the per-window start states (positions and velocities, started from the recording
+and a Savitzky-Golay derivative) are nuisance parameters, each touching only its own window's rows, so a
+Jacobian sparsity pattern makes them cost four rollouts in all; they absorb the noise and
+quantisation of the start sample (fixed noisy start positions bias the dry friction by 10-30 %). An actuation delay is a 1-D scan over whole
 control periods (one fit per candidate, the smallest cost wins).
 
 Scale: motion is unchanged when every mass, force and damping is multiplied by one constant, so the
 cart mass ``m_c`` stays at its base value (weigh the cart) and the rest is identified relative to it.
 
 Confidence intervals come from the Jacobian at the optimum: ``cov = (J^T J)^-1 s^2`` with ``s^2`` the
-residual variance, taken for the plant block (the start velocities marginalised); 95 % intervals
+residual variance, taken for the plant block (the start states marginalised); 95 % intervals
 ``exp(log p +- 1.96 sigma)``. They assume white residuals and so are optimistic under model error.
 
 Why not :mod:`mujoco.sysid`: it fits one MuJoCo model's fields from sensor data, but our parameters
@@ -152,12 +153,13 @@ def _windows(recordings: list[dict[str, np.ndarray]], window: float) -> _Windows
     return _Windows(ts_all.pop(), parts[0][-1], *cat)
 
 
-def _rollout(params: list[PlantParams], win: _Windows, w0: np.ndarray, v0: np.ndarray) -> tuple[np.ndarray, ...]:
+def _rollout(params: list[PlantParams], win: _Windows, theta0: np.ndarray, x0: np.ndarray, w0: np.ndarray,
+             v0: np.ndarray) -> tuple[np.ndarray, ...]:
     from .plant.mujoco_batch import MuJoCoBatchPlant
 
     lim = params[0].velocity_limit * 0.999
     plant = MuJoCoBatchPlant(params, win.ts)
-    plant.reset(ExplicitState(win.theta0, win.x0, w0, np.clip(v0, -lim, lim)))
+    plant.reset(ExplicitState(theta0, x0, w0, np.clip(v0, -lim, lim)))
     th = np.empty_like(win.theta)
     xc = np.empty_like(win.x)
     for k in range(win.n):
@@ -168,13 +170,14 @@ def _rollout(params: list[PlantParams], win: _Windows, w0: np.ndarray, v0: np.nd
     return th, xc
 
 
-def _fit(win: _Windows, base: PlantParams, fit: tuple[str, ...], max_nfev: int = 100) -> tuple[Any, PlantParams, np.ndarray]:
+def _fit(win: _Windows, base: PlantParams, fit: tuple[str, ...],
+         max_nfev: int = 100) -> tuple[Any, PlantParams, np.ndarray]:
     from scipy.optimize import least_squares
     from scipy.sparse import lil_matrix
 
     nw, n, p = len(win.theta0), win.n, len(fit)
     start = [getattr(base, f) or _START.get(f, 1.0) for f in fit]
-    z0 = np.concatenate([np.log(start), win.w0, win.v0])
+    z0 = np.concatenate([np.log(start), win.theta0, win.x0, win.w0, win.v0])
 
     def unpack(z: np.ndarray) -> PlantParams:
         values = {f: float(math.exp(zi)) for f, zi in zip(fit, z[:p], strict=True)}
@@ -189,16 +192,16 @@ def _fit(win: _Windows, base: PlantParams, fit: tuple[str, ...], max_nfev: int =
         params = unpack(z)
         if params is None:
             return np.full(2 * nw * n, 1e3)
-        th, xc = _rollout([params] * nw, win, z[p:p + nw], z[p + nw:])
+        th, xc = _rollout([params] * nw, win, *(z[p + i * nw:p + (i + 1) * nw] for i in range(4)))
         r = np.concatenate([(th - win.theta).ravel(), _X_WEIGHT * (xc - win.x).ravel()])
         return np.where(np.isfinite(r), r, 1e3)
 
-    sp = lil_matrix((2 * nw * n, p + 2 * nw), dtype=int)
+    sp = lil_matrix((2 * nw * n, p + 4 * nw), dtype=int)
     sp[:, :p] = 1
     for j in range(nw):
         for block in (0, nw * n):
-            sp[block + j * n: block + (j + 1) * n, p + j] = 1
-            sp[block + j * n: block + (j + 1) * n, p + nw + j] = 1
+            for i in range(4):
+                sp[block + j * n: block + (j + 1) * n, p + i * nw + j] = 1
     sol = least_squares(residual, z0, jac_sparsity=sp, method="trf", x_scale="jac",
                         diff_step=1e-4, max_nfev=max_nfev)
     return sol, unpack(sol.x), residual(sol.x)

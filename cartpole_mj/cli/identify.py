@@ -81,8 +81,9 @@ def _identify(args: argparse.Namespace) -> int:
               + ", ".join(f"{k}: {v:.4g}" for k, v in res.delay_scan.items()) + ")")
     print(f"  residual rms_theta = {res.rms_theta:.3g} rad   rms_x_c = {res.rms_x_c:.3g} m")
     h = out["held_out"]
-    print(f"  held-out (last 25 %): rms_theta = {h['rms_theta']:.3g} rad (base plant {h['base_rms_theta']:.3g})"
-          f"   rms_x_c = {h['rms_x_c']:.3g} m (base {h['base_rms_x_c']:.3g})")
+    print(f"  held-out (last 25 %): rms_theta = {h['rms_theta']:.3g} rad "
+          f"(base plant {h['base_rms_theta']:.3g})   rms_x_c = {h['rms_x_c']:.3g} m "
+          f"(base {h['base_rms_x_c']:.3g})")
     print(f"wrote {args.out}")
     return 0
 
@@ -101,10 +102,11 @@ def _figure(cols: dict, params, base, path: Path) -> None:
     fig, axes = plt.subplots(2, 1, figsize=(9, 5), sharex=True)
     t = (np.arange(len(win.theta0))[:, None] * win.n + np.arange(1, win.n + 1)[None, :]) * win.ts
     for label, p, style in (("identified", params, "-"), ("base plant", base, ":")):
-        th, xc = _rollout([p] * len(win.theta0), win, win.w0, win.v0)
+        th, xc = _rollout([p] * len(win.theta0), win, win.theta0, win.x0, win.w0, win.v0)
         for j in range(len(win.theta0)):
-            axes[0].plot(t[j], th[j], style, color="C1" if style == "-" else "C2", label=label if j == 0 else None)
-            axes[1].plot(t[j], xc[j], style, color="C1" if style == "-" else "C2")
+            color = "C1" if style == "-" else "C2"
+            axes[0].plot(t[j], th[j], style, color=color, label=label if j == 0 else None)
+            axes[1].plot(t[j], xc[j], style, color=color)
     axes[0].plot(t.ravel(), win.theta.ravel(), ".", ms=1.5, color="C0", label="recording")
     axes[1].plot(t.ravel(), win.x.ravel(), ".", ms=1.5, color="C0")
     axes[0].set_ylabel("theta [rad]")
