@@ -8,7 +8,8 @@ parameters are fitted in log space (all are positive) with :func:`scipy.optimize
 (``trf``); the per-window start states (positions and velocities, started from the recording
 and a Savitzky-Golay derivative) are nuisance parameters, each touching only its own window's rows, so a
 Jacobian sparsity pattern makes them cost four rollouts in all; they absorb the noise and
-quantisation of the start sample (fixed noisy start positions bias the dry friction by 10-30 %). An actuation delay is a 1-D scan over whole
+quantisation of the start sample (fixed noisy start positions bias the dry friction by 10-30 %).
+An actuation delay is a 1-D scan over whole
 control periods (one fit per candidate, the smallest cost wins).
 
 Scale: motion is unchanged when every mass, force and damping is multiplied by one constant, so the
