@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 
 import numpy as np
@@ -71,3 +72,34 @@ def test_identify_scans_the_actuation_delay() -> None:
     res = identify([fit], PlantParams(), fit=("m_p", "r2", "hinge_friction", "kv"), window=1.0,
                    delay_periods=(0, 1, 2, 3, 4))
     assert abs(res.params.actuation_delay - 0.01) <= 0.005, res.delay_scan
+
+
+def test_cli_excite_then_identify_writes_a_plant_file_and_json(tmp_path, capsys) -> None:
+    from cartpole_mj.cli import main
+    from cartpole_mj.schema import load_plant_file
+
+    assert main(["excite", "--out", str(tmp_path / "ex"), "--duration", "4", "--mp", "0.3", "--kv", "500",
+                 "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["safety"]["fault"] is None and out["max_abs_x_c"] < 0.6
+    plant = tmp_path / "plant.toml"
+    assert main(["identify", str(tmp_path / "ex" / "trajectory.parquet"), "--out", str(plant), "--fit",
+                 "m_p,kv", "--figure", str(tmp_path / "fig.png"), "--json"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert set(res["estimates"]) == {"m_p", "kv"}
+    loaded = load_plant_file(plant)
+    assert loaded.m_p == pytest.approx(res["estimates"]["m_p"]) and abs(loaded.m_p / 0.3 - 1) < 0.01
+    assert abs(loaded.kv / 500 - 1) < 0.01 and (tmp_path / "fig.png").stat().st_size > 1000
+    assert res["held_out"]["rms_theta"] < res["held_out"]["base_rms_theta"]
+
+
+@pytest.mark.parametrize("args, field", [(["--fit", "m_p,bogus"], "fit"), (["--window", "100"], "window")])
+def test_cli_identify_bad_input_is_one_line_exit_2(tmp_path, capsys, args, field) -> None:
+    from cartpole_mj.cli import main
+
+    assert main(["excite", "--out", str(tmp_path / "ex"), "--duration", "2"]) == 0
+    capsys.readouterr()
+    plant = tmp_path / "plant.toml"
+    assert main(["identify", str(tmp_path / "ex" / "trajectory.parquet"), "--out", str(plant), *args]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and field in err and not plant.exists()
