@@ -16,11 +16,11 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
-from test_identify import TRUE, recording  # noqa: E402
+from test_identify import TRUE, recording
 
-from cartpole_mj.identify import identify, split_recording  # noqa: E402
-from cartpole_mj.params import PlantParams  # noqa: E402
-from cartpole_mj.replay import replay  # noqa: E402
+from cartpole_mj.identify import identify, split_recording
+from cartpole_mj.params import PlantParams
+from cartpole_mj.replay import replay
 
 
 def main(seeds: list[int]) -> None:
