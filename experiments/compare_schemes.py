@@ -20,9 +20,9 @@ command ``|v_bar|`` and the peak actuator force, and prints a Markdown table.
 
 Usage::
 
-    /work/venv/bin/python experiments/compare_registry.py            # all experiments
-    /work/venv/bin/python experiments/compare_registry.py --only fig6.6 default
-    /work/venv/bin/python experiments/compare_registry.py --dae      # DAE (6.4) vs SNF validation
+    /work/venv/bin/python experiments/compare_schemes.py            # all experiments
+    /work/venv/bin/python experiments/compare_schemes.py --only fig6.6 default
+    /work/venv/bin/python experiments/compare_schemes.py --dae      # DAE (6.4) vs SNF validation
 """
 
 from __future__ import annotations

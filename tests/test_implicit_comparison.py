@@ -140,10 +140,10 @@ def test_ida_pbc_tracks_the_fig_6_6_steps(plant: str) -> None:
                                      "acceleration_limit": 0, "velocity_limit": 0}
 
 
-# --- the MuJoCo comparison of 6.5.2 (short version of experiments/compare_registry.py) --------------
+# --- the MuJoCo comparison of 6.5.2 (short version of experiments/compare_schemes.py) --------------
 
 def _compare_module():
-    path = REPO / "experiments" / "compare_registry.py"
+    path = REPO / "experiments" / "compare_schemes.py"
     spec = importlib.util.spec_from_file_location("compare_schemes", path)
     mod = importlib.util.module_from_spec(spec)
     assert spec.loader is not None
