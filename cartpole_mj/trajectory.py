@@ -128,18 +128,18 @@ class Trajectory:
 class ParquetTrajectoryWriter:
     """A :class:`Recorder` sink that streams a run to a ``.parquet`` trajectory file (module docstring).
 
+    The runner binds ``derive`` (block -> block with :data:`DERIVED` columns) before the first block
+    (:meth:`bind`), calls the writer with each block, then :meth:`finish` (metadata, metrics) or, if
+    the run failed, :meth:`abort` (nothing is left behind). Blocks are derived, written and reduced
+    to metrics by a background thread, so the control loop (the rig's real-time loop included) only
+    hands over a reference; pyarrow is imported here, before the run.
+
     Parameters
     ----------
     path : path
         The trajectory file (``.parquet``); missing directories are created with the first block.
     max_pending : int
         Blocks that may wait for the writer thread (bounds the memory if the disk is slow).
-
-    The runner binds ``derive`` (block -> block with :data:`DERIVED` columns) before the first block
-    (:meth:`bind`), calls the writer with each block, then :meth:`finish` (metadata, metrics) or, if
-    the run failed, :meth:`abort` (nothing is left behind). Blocks are derived, written and reduced
-    to metrics by a background thread, so the control loop (the rig's real-time loop included) only
-    hands over a reference; pyarrow is imported here, before the run.
     """
 
     def __init__(self, path: str | Path, max_pending: int = 4) -> None:
