@@ -46,8 +46,16 @@ class StoreError(ValueError):
 
 
 def spec_fingerprint(spec: SweepSpec) -> str:
-    """SHA-256 of the spec's content (parsed TOML, canonical JSON)."""
-    return hashlib.sha256(json.dumps(spec.raw, sort_keys=True, default=str).encode()).hexdigest()
+    """SHA-256 of the spec's content (parsed TOML, canonical JSON).
+
+    With a plant file (``[base] plant_file`` or ``sweep --plant-file``) the values read from it are part
+    of the content too: resuming with another plant file, or one edited since, is refused. Specs
+    without a plant file keep the fingerprint of the TOML alone.
+    """
+    content: Any = spec.raw
+    if spec.plant_file_keys:
+        content = {"spec": spec.raw, "plant_file": {k: spec.base[k] for k in spec.plant_file_keys}}
+    return hashlib.sha256(json.dumps(content, sort_keys=True, default=str).encode()).hexdigest()
 
 
 def _canonical(value: Any) -> Any:

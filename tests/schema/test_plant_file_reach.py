@@ -119,3 +119,20 @@ def test_rig_design_uses_the_plant_file(tmp_path: Path) -> None:
     p = with_limits(config.plant_params, args)
     assert config.design.physical == EVERY_FIELD.nominal()
     assert p == dataclasses.replace(EVERY_FIELD, velocity_limit=2.0)
+
+
+def test_sweep_fingerprint_covers_the_plant_file_values(tmp_path: Path) -> None:
+    """``--resume`` with another (or an edited) plant file must not mix two plants in one store."""
+    from cartpole_mj.sweep.spec import load_spec
+    from cartpole_mj.sweep.store import spec_fingerprint
+
+    spec = tmp_path / "s.toml"
+    spec.write_text('[sweep]\nname = "s"\n[base]\nmode = "stabilizer"\nduration = 0.5\n')
+    a = save_plant_file(PlantParams(kv=100.0), tmp_path / "a.toml")
+    b = save_plant_file(PlantParams(kv=200.0), tmp_path / "b.toml")
+    plain = spec_fingerprint(load_spec(spec))
+    fa, fb = (spec_fingerprint(load_spec(spec, plant_file=p)) for p in (a, b))
+    assert len({plain, fa, fb}) == 3
+    assert spec_fingerprint(load_spec(spec, plant_file=a)) == fa  # deterministic
+    save_plant_file(PlantParams(kv=150.0), a)  # the same file name, edited
+    assert spec_fingerprint(load_spec(spec, plant_file=a)) != fa
