@@ -1,0 +1,546 @@
+"""Issue 11 item 5, the findings: dry friction, inner loop and delay against the thesis rig.
+
+Usage::
+
+    python experiments/rig_findings.py                  # every part, full size (--workers 1)
+    python experiments/rig_findings.py match sens       # some parts
+    python experiments/rig_findings.py --quick --out /tmp/rigfit   # CI size, nothing into docs/
+
+Parts (every number docs/notes/rig_findings.md quotes is printed by one of them):
+
+``match``
+    The two rig observations (switch at about 12.6 s with Ebar* = 1.44, Fig. 4.13-4.14; at about
+    4.6 s with Ebar* = 2.54, Fig. 6.11-6.12) against the paired sweeps
+    ``experiments/sweeps/rig_<family>_fig4.toml`` / ``rig_<family>_fig6.toml`` (families:
+    ``friction`` = rail x hinge dry friction x P-loop kv; ``pi`` = PI loop ki x force limit;
+    ``delay`` = actuation x measurement delay; ``nudge`` = the initial theta_dot). Writes
+    ``docs/results/rig_match_<family>.csv`` (one row per plant: both switch times).
+``sens``
+    Sensitivity of the switch time around the points that match one observation: 1-D scans in each
+    parameter (the batch sweep engine on specs built here from the matching point).
+``cert``
+    What dry friction adds to dU/dt of the storage function (4.7) along the swing-up law (4.12) +
+    (4.15): the measured dU/dt split into its four terms (damping injection, viscous hinge, dry
+    hinge, inner-loop acceleration error), closed to a small residual.
+``stuck``
+    Sticking at the hanging rest: the hinge friction above which the thesis law stays stuck from a
+    nudge theta_dot(0) (bisection on the MuJoCo plant), against the linear estimate.
+``cycles``
+    Stabilisers near the upright with dry friction (``rig_cycles.toml``): sustained oscillation
+    amplitude and period vs friction, and the describing-function estimate.
+``sweeps``
+    The thesis scheme and the robust preset over rail x hinge dry friction (``rig_success.toml``,
+    ``rig_success_pi.toml``); writes ``docs/results/rig_success*.csv``.
+
+Raw sweep results stay in ``--out`` (default ``sweeps/``) and are reused (``resume``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import sys
+from collections.abc import Callable, Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cartpole_mj.design.lqr import lqr_design
+from cartpole_mj.params import PlantParams, SwingUpGains
+from cartpole_mj.sweep import load_spec, parse_spec, run_sweep
+from cartpole_mj.sweep.report import columns_of, summary_csv
+from cartpole_mj.sweep.runner import run_chunk
+from cartpole_mj.sweep.spec import SweepSpec
+from cartpole_mj.sweep.store import ResultStore
+
+REPO = Path(__file__).resolve().parents[1]
+SPECS = REPO / "experiments" / "sweeps"
+RESULTS = REPO / "docs" / "results"
+PARTS = ("match", "sens", "cert", "stuck", "cycles", "sweeps")
+FAMILIES = ("friction", "pi", "delay", "nudge")
+RIG = {"fig4": 12.6, "fig6": 4.6}
+"""The rig's switch times [s]: Fig. 4.13-4.14 (Ebar* = 1.44) and Fig. 6.11-6.12 (Ebar* = 2.54)."""
+TOL = 0.5
+"""A plant reproduces an observation if its switch time is within +-TOL s of the rig's."""
+AXES = ("kv", "rail_friction", "hinge_friction", "inner_loop", "ki", "force_limit", "actuation_delay",
+        "measurement_delay", "theta_dot0")
+"""The plant / start keys the paired sweeps vary (every other key is the figure's base)."""
+
+
+# ----------------------------------------------------------------------------------------- engine
+def sweep_rows(spec: SweepSpec, out: Path, quick: bool = False) -> list[dict[str, Any]]:
+    """Run ``spec`` with the batch sweep engine into ``out/<name>`` (resumed) and return its rows."""
+    if quick:
+        spec = spec.shrink(per_axis=2)
+    run_sweep(spec, out / spec.name, workers=1, resume=True, progress=False, maps=False, quiet=True)
+    cols = columns_of(ResultStore(out / spec.name, spec, spec.scenarios(), resume=True).table())
+    n = len(cols["run_id"])
+    return [{k: (v[i].item() if hasattr(v[i], "item") else v[i]) for k, v in cols.items()} for i in range(n)]
+
+
+def spec_of(name: str, base: Mapping[str, Any], grid: Mapping[str, list[Any]], batch_size: int = 64
+            ) -> SweepSpec:
+    """A sweep spec built in code (same validation as a TOML file)."""
+    data = {"sweep": {"name": name, "seed": 45, "batch_size": batch_size, "maps": []},
+            "base": dict(base), "grid": {k: list(v) for k, v in grid.items()}}
+    spec = parse_spec(data, name)
+    spec.validate_all()
+    return spec
+
+
+def rows_with(spec: SweepSpec, measure: Callable[[Any], dict[str, Any]]) -> list[dict[str, Any]]:
+    """Rows of ``spec`` (batch engine, chunk by chunk) with ``measure(trajectory)`` added to each."""
+    scen = spec.scenarios()
+    rows: list[dict[str, Any]] = []
+    for chunk in sorted({s.chunk for s in scen}):
+        trajs: dict[int, Any] = {}
+        part = run_chunk([s for s in scen if s.chunk == chunk], trajectories=trajs)
+        for r in part:
+            tr = trajs.get(r["run_id"])
+            r.update(measure(tr) if tr is not None else {})
+        rows += part
+    return rows
+
+
+def write_csv(path: Path, rows: list[dict[str, Any]], keys: Iterable[str]) -> Path:
+    """``rows`` restricted to ``keys`` as CSV (floats to 6 significant digits)."""
+    keys = list(keys)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(keys)
+        for r in rows:
+            w.writerow([f"{r[k]:.6g}" if isinstance(r[k], float) else r[k] for k in keys])
+    return path
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, float):
+        return "-" if math.isnan(v) else f"{v:.6g}"
+    return str(v)
+
+
+# ------------------------------------------------------------------------------------------ match
+def paired(family: str, out: Path, quick: bool) -> list[dict[str, Any]]:
+    """One row per plant of a family: the axes, both switch times and the miss ``max |t - t_rig|``."""
+    sides = {}
+    for fig in RIG:
+        spec = load_spec(SPECS / f"rig_{family}_{fig}.toml")
+        sides[fig] = {tuple(r[k] for k in AXES): r for r in sweep_rows(spec, out, quick)}
+    rows = []
+    for key, r4 in sides["fig4"].items():
+        r6 = sides["fig6"].get(key)
+        if r6 is None:
+            continue
+        row = dict(zip(AXES, key, strict=True))
+        row["switch_fig4"] = float(r4["switch_time"])
+        row["switch_fig6"] = float(r6["switch_time"])
+        row["max_Ebar_fig6"] = float(r6["max_Ebar"])
+        miss = [abs(row[f"switch_{f}"] - t) for f, t in RIG.items()]
+        row["miss"] = max(miss) if all(math.isfinite(m) for m in miss) else math.inf
+        row["match_fig4"] = bool(miss[0] <= TOL)
+        row["match_fig6"] = bool(miss[1] <= TOL)
+        rows.append(row)
+    return rows
+
+
+def part_match(out: Path, quick: bool, docs: bool) -> dict[str, list[dict[str, Any]]]:
+    """Print, per family, how many plants reproduce each observation and both, and the closest."""
+    found = {}
+    for family in FAMILIES:
+        rows = paired(family, out, quick)
+        found[family] = rows
+        varied = [k for k in AXES if len({r[k] for r in rows}) > 1]
+        n = len(rows)
+        m4 = sum(r["match_fig4"] for r in rows)
+        m6 = sum(r["match_fig6"] for r in rows)
+        both = [r for r in rows if r["match_fig4"] and r["match_fig6"]]
+        sw6 = np.array([r["switch_fig6"] for r in rows])
+        sw4 = np.array([r["switch_fig4"] for r in rows])
+        print(f"== match {family}: {n} plants over {', '.join(varied)}")
+        print(f"  Ebar* = 1.44 switches in {np.isfinite(sw4).sum()}/{n} (within 15 s), within "
+              f"{RIG['fig4']} +- {TOL} s: {m4}/{n}; median switch "
+              f"{_fmt(float(np.nanmedian(sw4)) if np.isfinite(sw4).any() else math.nan)} s")
+        print(f"  Ebar* = 2.54 switches in {np.isfinite(sw6).sum()}/{n} (within 8 s), within "
+              f"{RIG['fig6']} +- {TOL} s: {m6}/{n}; earliest switch "
+              f"{_fmt(float(np.nanmin(sw6)) if np.isfinite(sw6).any() else math.nan)} s")
+        print(f"  both: {len(both)}/{n}")
+        best = sorted(rows, key=lambda r: (r["miss"], abs(r["switch_fig4"] - RIG["fig4"])
+                                           if math.isfinite(r["switch_fig4"]) else math.inf))[:5]
+        for r in best:
+            print("   closest: " + " ".join(f"{k}={_fmt(r[k])}" for k in varied)
+                  + f"  switch 1.44: {_fmt(r['switch_fig4'])} s  2.54: {_fmt(r['switch_fig6'])} s"
+                  + f"  miss {_fmt(r['miss'])} s")
+        if docs:
+            write_csv(RESULTS / f"rig_match_{family}.csv", rows,
+                      [*varied, "switch_fig4", "switch_fig6", "match_fig4", "match_fig6", "miss"])
+    return found
+
+
+# ------------------------------------------------------------------------------------------- sens
+FIG_BASE = {
+    "fig4": {"duration": 15.0, "scheme": "explicit", "mode": "full", "Ebar_star": 1.44, "x_ref": "0"},
+    "fig6": {"duration": 8.0, "scheme": "explicit", "mode": "full", "Ebar_star": 2.54,
+             "x_ref": "0:0,10:0.5,15:-0.5,20:0"},
+}
+SCAN = {"hinge_friction": (0.0, 0.002), "rail_friction": (0.0, 4.0), "kv": (100.0, 1000.0)}
+
+
+def scan(fig: str, point: Mapping[str, Any], key: str, values: list[float], out: Path
+         ) -> list[dict[str, Any]]:
+    """Switch time of ``fig``'s configuration at ``point`` with ``key`` over ``values``."""
+    base = {**FIG_BASE[fig], **{k: v for k, v in point.items() if k != key}}
+    spec = spec_of(f"rig_scan_{fig}_{key}", base, {key: values}, batch_size=max(len(values), 16))
+    return sweep_rows(spec, out)
+
+
+def _branches(x: np.ndarray, t: np.ndarray, jump: float = 0.3) -> list[tuple[float, float, float]]:
+    """Pieces of ``t(x)`` without a jump > ``jump`` s: ``(x_lo, x_hi, slope dt/dx)`` each."""
+    out = []
+    start = 0
+    for i in range(1, x.size + 1):
+        if i == x.size or not (np.isfinite(t[i]) and np.isfinite(t[i - 1])
+                               and abs(t[i] - t[i - 1]) <= jump):
+            seg = slice(start, i)
+            xs, ts = x[seg], t[seg]
+            if xs.size >= 2 and np.isfinite(ts).all():
+                out.append((float(xs[0]), float(xs[-1]), float(np.polyfit(xs, ts, 1)[0])))
+            start = i
+    return out
+
+
+def part_sens(out: Path, quick: bool, points: Mapping[str, Mapping[str, Any]] | None = None
+              ) -> dict[str, dict[str, Any]]:
+    """1-D scans of the switch time through a point (per figure and parameter): the slope on the
+    continuous branch through the point, the interval where it stays within +-TOL of the rig's time,
+    and where the switch jumps to another top pass (or does not happen)."""
+    n = 5 if quick else 41
+    points = points or {"fig4": {"kv": 325.0, "rail_friction": 0.0, "hinge_friction": 0.0}}
+    res: dict[str, dict[str, Any]] = {}
+    for fig, point in points.items():
+        for key, (lo, hi) in SCAN.items():
+            values = [float(v) for v in np.linspace(lo, hi, n)]
+            if key == "kv":
+                values = [float(v) for v in np.geomspace(lo, hi, n)]
+            rows = scan(fig, point, key, values, out)
+            x = np.array([r[key] for r in rows])
+            t = np.array([r["switch_time"] for r in rows])
+            order = np.argsort(x)
+            x, t = x[order], t[order]
+            inside = np.abs(t - RIG[fig]) <= TOL
+            x0 = float(point[key])
+            br = [b for b in _branches(x, t) if b[0] <= x0 <= b[1]]
+            slope = br[0][2] if br else math.nan
+            span = (br[0][0], br[0][1]) if br else (math.nan, math.nan)
+            res[f"{fig}:{key}"] = {"x": x, "t": t, "slope": slope, "branch": span,
+                                   "inside": x[inside]}
+            print(f"== sens {fig} ({', '.join(f'{k}={_fmt(v)}' for k, v in point.items())}) along {key}: "
+                  f"branch through the point {_fmt(span[0])}..{_fmt(span[1])}, slope dt/d{key} = "
+                  f"{_fmt(slope)} s per unit; within {RIG[fig]} +- {TOL} s at {inside.sum()}/{x.size} values"
+                  + (f" ({_fmt(float(x[inside].min()))}..{_fmt(float(x[inside].max()))})" if inside.any()
+                     else ""))
+            print("   " + " ".join(f"{_fmt(a)}:{_fmt(b)}" for a, b in zip(x, t, strict=True)))
+    return res
+
+
+# ------------------------------------------------------------------------------------------- cert
+def cert_terms(tr: Any, plant: PlantParams, gains: SwingUpGains) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """Measured dU/dt of (4.7) over each control period and its four predicted terms (midpoints).
+
+    With the pendulum equation ``l^2 theta_ddot = g l sin(theta) - l cos(theta) a - r1 theta_dot -
+    tau_h / m_p`` (a = actual cart acceleration, ``tau_h = F_h sgn(theta_dot)``) and the law (4.12) +
+    (4.15), whose ``D = kE (Ebar - Ebar*) beta + KV``::
+
+        dU/dt = -(K_Delta + ky D) x_c_dot^2                                    (damping, (4.10)+(4.15))
+                - kE (Ebar - Ebar*) r1 theta_dot (theta_dot + cos(theta) x_c_dot / l)      (viscous)
+                - kE (Ebar - Ebar*) (F_h / m_p) sgn(theta_dot) (theta_dot + cos(theta) x_c_dot / l)  (dry)
+                + D x_c_dot (a - v)                               (inner loop incl. rail friction)
+    """
+    ts = float(tr["t"][1] - tr["t"][0])
+    th, w, xd, v, eb, u = (np.asarray(tr[k], dtype=float) for k in ("theta", "theta_dot", "x_c_dot", "v",
+                                                                       "Ebar", "U"))
+
+    def mid(a: np.ndarray) -> np.ndarray:
+        return 0.5 * (a[1:] + a[:-1])
+
+    thm, wm, xdm, e = mid(th), mid(w), mid(xd), mid(eb) - gains.Ebar_star
+    d = gains.kE * e * (gains.kc - np.cos(thm) ** 2) + gains.KV
+    fac = wm + np.cos(thm) * xdm / plant.l
+    terms = {
+        "damping": -(gains.K_Delta + gains.ky * d) * xdm ** 2,
+        "viscous": -gains.kE * e * plant.r1 * wm * fac,
+        "dry hinge": -gains.kE * e * (plant.hinge_friction / plant.m_p) * np.sign(wm) * fac,
+        "inner loop": d * xdm * (np.diff(xd) / ts - v[:-1]),
+    }
+    return np.diff(u) / ts, terms
+
+
+CERT_CASES = ((0.0, 0.0), (0.0005, 0.0), (0.001, 0.0), (0.0015, 0.0), (0.0, 1.0), (0.0, 2.0), (0.001, 1.0))
+
+
+def part_cert(out: Path, quick: bool) -> list[dict[str, Any]]:
+    """The dU/dt decomposition along swing-up-only runs (20 s from the thesis start)."""
+    from cartpole_mj.simulate import RunConfig, simulate
+
+    gains = SwingUpGains(Ebar_star=1.44)
+    cases = CERT_CASES[:2] if quick else CERT_CASES
+    dur = 4.0 if quick else 20.0
+    rows = []
+    print(f"== cert: swing-up only (4.12)+(4.15), Ebar* = 1.44, {dur:g} s from the thesis start; "
+          "dU/dt per control period [J^2/kg^2/s]")
+    print("   rail N | hinge N m | dU/dt>0 | max dU/dt | dry>0 | max dry | |dry|>|visc| | "
+          "int damping | int viscous | int dry | int loop | residual rms / rms dU/dt")
+    for hf, rf in cases:
+        plant = PlantParams(hinge_friction=hf, rail_friction=rf)
+        tr = simulate(RunConfig(mode="swingup", plant_params=plant, duration=dur, swingup=gains)).trajectory
+        du, terms = cert_terms(tr, plant, gains)
+        ts = float(tr["t"][1] - tr["t"][0])
+        resid = du - sum(terms.values())
+        dry = terms["dry hinge"]
+        row = {"rail_friction": rf, "hinge_friction": hf,
+               "frac_dU_pos": float(np.mean(du > 1e-9 * np.maximum(1.0, np.abs(np.asarray(tr["U"][:-1]))))),
+               "max_dU": float(du.max()), "frac_dry_pos": float(np.mean(dry > 0)), "max_dry": float(dry.max()),
+               "frac_dry_dominant": float(np.mean(np.abs(dry) > np.abs(terms["viscous"]))),
+               **{f"int_{k.replace(' ', '_')}": float(v.sum() * ts) for k, v in terms.items()},
+               "resid_rel": float(np.sqrt(np.mean(resid ** 2)) / np.sqrt(np.mean(du ** 2)))}
+        rows.append(row)
+        print(f"   {rf:6g} | {hf:9g} | {row['frac_dU_pos']:7.1%} | {row['max_dU']:9.3f} | "
+              f"{row['frac_dry_pos']:5.1%} | {row['max_dry']:7.4f} | {row['frac_dry_dominant']:12.1%} | "
+              f"{row['int_damping']:11.2f} | {row['int_viscous']:11.2f} | {row['int_dry_hinge']:7.3f} | "
+              f"{row['int_inner_loop']:8.3f} | {row['resid_rel']:.4f}")
+    return rows
+
+
+# ------------------------------------------------------------------------------------------ stuck
+def linear_breakaway(plant: PlantParams, gains: SwingUpGains, omega0: float) -> float:
+    """Hinge friction [N m] above which the law cannot leave the hanging rest from ``theta_dot(0) =
+    omega0``: the pendulum-only estimate (cart following v exactly, its own terms neglected).
+
+    Near the bottom (phi = theta - pi) the law (4.12) gives ``v = c phi`` with ``c = kE W g / D0``,
+    ``W = 2 g l + Ebar*``, ``D0 = KV - kE W (kc - 1)``: a negative stiffness ``l (c - g)`` per unit mass.
+    Sliding with friction ``F`` from ``phi = 0``: ``1/2 l^2 phi_dot^2 = 1/2 l (c - g) phi^2 - (F/m_p) phi
+    + 1/2 l^2 omega0^2`` has a turning point, where static friction holds, iff
+    ``F >= m_p l^{3/2} omega0 sqrt(c - g)``. The threshold is proportional to ``omega0``.
+    """
+    w = 2.0 * plant.g * plant.l + gains.Ebar_star
+    d0 = gains.KV - gains.kE * w * (gains.kc - 1.0)
+    c = gains.kE * w * plant.g / d0
+    return plant.m_p * plant.l ** 1.5 * omega0 * math.sqrt(max(c - plant.g, 0.0))
+
+
+def stuck_rows(omega0: float, hinge: list[float], rail: list[float], duration: float, out: Path,
+               robust: bool = False) -> list[dict[str, Any]]:
+    """Full scheme from ``theta = pi, theta_dot = omega0``: does the pendulum leave the bottom?"""
+    spec = spec_of("rig_stuck", {"duration": duration, "theta_dot0": omega0, "Ebar_star": 1.44,
+                                 "robust": robust},
+                   {"hinge_friction": hinge, "rail_friction": rail}, batch_size=max(16, len(hinge) * len(rail)))
+
+    def measure(tr: Any) -> dict[str, Any]:
+        return {"max_dev": float(np.max(np.abs(np.asarray(tr["theta"]) - math.pi)))}
+
+    return rows_with(spec, measure)
+
+
+STUCK_DEV = 0.1
+"""A run is stuck if theta stays within 0.1 rad of the bottom over the whole run."""
+
+
+def part_stuck(out: Path, quick: bool) -> dict[str, Any]:
+    """Breakaway threshold of the hinge friction for two nudges (MuJoCo) vs the linear estimate."""
+    plant, gains = PlantParams(), SwingUpGains(Ebar_star=1.44)
+    res: dict[str, Any] = {}
+    for omega0 in (math.pi / 180.0, 0.05):
+        est = linear_breakaway(plant, gains, omega0)
+        grid = [float(v) for v in np.linspace(0.5 * est, 2.0 * est, 4 if quick else 31)]
+        rows = stuck_rows(omega0, grid, [0.0], 4.0 if quick else 10.0, out)
+        stuck = sorted((r["hinge_friction"], r["max_dev"] < STUCK_DEV) for r in rows)
+        free = [h for h, s in stuck if not s]
+        held = [h for h, s in stuck if s]
+        lo = max(free) if free else math.nan
+        hi = min(held) if held else math.nan
+        monotone = not free or not held or max(free) < min(held)
+        res[f"{omega0:.5f}"] = (lo, hi, est)
+        print(f"== stuck: thesis scheme, theta_dot(0) = {omega0:.5f} rad/s, rail 0: leaves the bottom up to "
+              f"hinge {_fmt(lo)} N m, stuck from {_fmt(hi)} N m (monotone: {monotone}); pendulum-only "
+              f"estimate m_p l^1.5 omega0 sqrt(c - g) = {est:.5f} N m; ratio measured/estimate "
+              f"{_fmt(0.5 * (lo + hi) / est)}")
+    # rail friction alone also holds the bottom: the P loop's dead band |v_bar| < F_r / kv
+    rail = [0.0, 0.5, 1.0, 2.0, 3.0, 4.0] if not quick else [0.0, 4.0]
+    rows = stuck_rows(math.pi / 180.0, [0.0], rail, 4.0 if quick else 10.0, out)
+    print("   rail friction alone (hinge 0, pi/180 rad/s): "
+          + ", ".join(f"{r['rail_friction']:g} N {'stuck' if r['max_dev'] < STUCK_DEV else 'leaves'}"
+                      for r in sorted(rows, key=lambda r: r["rail_friction"])))
+    return res
+
+
+# ----------------------------------------------------------------------------------------- cycles
+def linear_loop(plant: PlantParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Linearisation at the upright of the MuJoCo plant (P loop) closed by ``v = -K_LQR x``.
+
+    State ``(theta, x_c, theta_dot, x_c_dot, v_bar)``. Columns of the returned input matrix: a force
+    on the cart [N] and a torque on the hinge [N m]. All three stabilisers share this linearisation
+    (gain matching, (4.39) and Algorithm 6.1).
+    """
+    k = lqr_design(plant.nominal()).K.ravel()
+    mp, mc, l, g = plant.m_p, plant.m_c, plant.l, plant.g
+    m = np.array([[mp * l * l, mp * l], [mp * l, mc + mp]])
+    mi = np.linalg.inv(m)
+    fq = np.zeros((2, 5))
+    fq[0, 0], fq[0, 2] = mp * g * l, -mp * plant.r1
+    fq[1, 3], fq[1, 4] = -plant.kv - plant.r2, plant.kv
+    a = np.zeros((5, 5))
+    a[0, 2] = a[1, 3] = 1.0
+    a[2:4, :] = mi @ fq
+    a[4, :4] = -k
+    b = np.zeros((5, 2))
+    b[2:4, 0] = mi @ [0.0, 1.0]
+    b[2:4, 1] = mi @ [1.0, 0.0]
+    return a, b, k
+
+
+def describing_function(plant: PlantParams, which: str) -> dict[str, float]:
+    """Describing-function estimate of the friction limit cycle.
+
+    Coulomb friction ``F sgn(y)`` on the joint velocity ``y`` has the describing function
+    ``N(Y) = 4 F / (pi Y)`` (Y: amplitude of y). With ``G(s)`` the loop's transfer from a force at that
+    joint to ``y``, a cycle needs ``G(j w) = -1 / N``: ``w`` where ``G`` crosses the negative real axis,
+    then ``Y = 4 F |G(j w)| / pi``. Returned per unit friction: period, amplitudes of theta and x_c.
+    """
+    a, b, _ = linear_loop(plant)
+    col, out = (0, 3) if which == "rail" else (1, 2)
+    ws = np.geomspace(0.05, 50.0, 20001)
+
+    def tf(w: float) -> np.ndarray:
+        return np.linalg.solve(1j * w * np.eye(5) - a, b[:, col])
+
+    g = np.array([tf(w)[out] for w in ws])
+    s = np.flatnonzero((np.sign(g.imag[:-1]) != np.sign(g.imag[1:])) & (g.real[:-1] < 0))
+    if not s.size:
+        return {"period": math.nan, "theta_per_unit": math.nan, "x_c_per_unit": math.nan}
+    i = int(s[0])
+    w = float(ws[i] - g.imag[i] * (ws[i + 1] - ws[i]) / (g.imag[i + 1] - g.imag[i]))
+    resp = tf(w)
+    first = 4.0 / math.pi  # first harmonic of F sgn(y), per unit F
+    return {"period": 2 * math.pi / w, "omega": w, "G": float(abs(resp[out])),
+            "theta_per_unit": float(abs(resp[0]) * first), "x_c_per_unit": float(abs(resp[1]) * first)}
+
+
+def oscillation(tr: Any, t0: float) -> dict[str, Any]:
+    """Amplitude (half peak-to-peak) of theta and x_c after ``t0`` and the period of theta (mean
+    spacing of upward crossings of its mean); ``sustained``: the last third's theta amplitude is at
+    least half the first third's and above 1e-4 rad."""
+    t = np.asarray(tr["t"])
+    m = t >= t0
+    th, xc = np.asarray(tr["theta_wrapped"])[m], np.asarray(tr["x_c"])[m]
+    tt = t[m]
+    thirds = np.array_split(np.arange(tt.size), 3)
+    amp = [0.5 * float(np.ptp(th[i])) for i in thirds]
+    c = th - th.mean()
+    up = np.flatnonzero((c[:-1] < 0) & (c[1:] >= 0))
+    period = float(np.diff(tt[up]).mean()) if up.size >= 3 else math.nan
+    sustained = bool(amp[2] > 1e-4 and amp[2] >= 0.5 * amp[0])
+    return {"theta_amp": 0.5 * float(np.ptp(th)), "x_c_amp": 0.5 * float(np.ptp(xc)),
+            "period": period, "sustained": sustained, "final_theta": float(th[-1])}
+
+
+def part_cycles(out: Path, quick: bool, docs: bool) -> list[dict[str, Any]]:
+    """Oscillation after the transient per stabiliser and friction, and the describing function."""
+    spec = load_spec(SPECS / "rig_cycles.toml")
+    if quick:
+        spec = spec.shrink(per_axis=2, duration=8.0)
+    t0 = 4.0 if quick else 15.0
+
+    def measure(tr: Any) -> dict[str, Any]:
+        return oscillation(tr, t0)
+
+    rows = rows_with(spec, measure)
+    plant = PlantParams()
+    df = {w: describing_function(plant, w) for w in ("rail", "hinge")}
+    for w, d in df.items():
+        print(f"== cycles: describing function, {w} friction: period {_fmt(d['period'])} s, theta amplitude "
+              f"{_fmt(d['theta_per_unit'])} rad and x_c amplitude {_fmt(d['x_c_per_unit'])} m per unit friction "
+              f"({'N' if w == 'rail' else 'N m'})")
+    print(f"   measured after t = {t0:g} s (mode stabilizer, theta(0) = 0.05 rad):")
+    print("   stabiliser | rail N | hinge N m | sustained | theta amp rad | x_c amp m | period s | "
+          "DF theta amp | DF x_c amp | DF period")
+    for r in sorted(rows, key=lambda r: (r["stabilizer"], r["rail_friction"], r["hinge_friction"])):
+        only = ("rail" if r["rail_friction"] and not r["hinge_friction"]
+                else "hinge" if r["hinge_friction"] and not r["rail_friction"] else "")
+        f = r["rail_friction"] if only == "rail" else r["hinge_friction"]
+        d = df.get(only, {"theta_per_unit": math.nan, "x_c_per_unit": math.nan, "period": math.nan})
+        r["df_theta_amp"] = d["theta_per_unit"] * f if only else math.nan
+        r["df_x_c_amp"] = d["x_c_per_unit"] * f if only else math.nan
+        r["df_period"] = d["period"] if only else math.nan
+        if "theta_amp" not in r:  # the run failed (its row has the error)
+            r.update(theta_amp=math.nan, x_c_amp=math.nan, period=math.nan, sustained=False)
+        print(f"   {r['stabilizer']:10s} | {r['rail_friction']:6g} | {r['hinge_friction']:9g} | "
+              f"{str(r['sustained']):9s} | {_fmt(r['theta_amp']):13s} | {_fmt(r['x_c_amp']):9s} | "
+              f"{_fmt(r['period']):8s} | {_fmt(r['df_theta_amp']):12s} | {_fmt(r['df_x_c_amp']):10s} | "
+              f"{_fmt(r['df_period'])}" + (f"  error: {r['error'][:60]}" if r.get("error") else ""))
+    if docs:
+        write_csv(RESULTS / "rig_cycles.csv", rows,
+                  ["stabilizer", "rail_friction", "hinge_friction", "sustained", "theta_amp", "x_c_amp",
+                   "period", "df_theta_amp", "df_x_c_amp", "df_period", "success", "error"])
+    return rows
+
+
+# ----------------------------------------------------------------------------------------- sweeps
+def part_sweeps(out: Path, quick: bool, docs: bool) -> dict[str, list[dict[str, Any]]]:
+    """The thesis scheme and the robust preset over rail x hinge dry friction (P and PI loop)."""
+    res = {}
+    for name in ("rig_success", "rig_success_pi"):
+        spec = load_spec(SPECS / f"{name}.toml")
+        rows = sweep_rows(spec, out, quick)
+        res[name] = rows
+        print(f"== sweeps {name}: success (stabilised at the end of 25 s) over rail x hinge dry friction")
+        hinge = sorted({r["hinge_friction"] for r in rows})
+        for robust in (False, True):
+            print(f"   {'robust preset' if robust else 'thesis scheme'}: rows rail N, columns hinge N m "
+                  + " ".join(f"{h:g}" for h in hinge))
+            for rail in sorted({r["rail_friction"] for r in rows}):
+                cells = []
+                for h in hinge:
+                    (r,) = [r for r in rows if r["robust"] == robust and r["rail_friction"] == rail
+                            and r["hinge_friction"] == h]
+                    cells.append(("ok " + _fmt(round(r["switch_time"], 2))) if r["success"] else
+                                 ("stuck" if r["max_Ebar"] < -9.4 else "no"))
+                print(f"     {rail:4g} | " + " | ".join(f"{c:9s}" for c in cells))
+            n_ok = sum(r["success"] for r in rows if r["robust"] == robust)
+            print(f"     success {n_ok}/{sum(r['robust'] == robust for r in rows)}")
+        if docs:
+            summary_csv(columns_of(ResultStore(out / spec.name, spec, spec.scenarios(), resume=True).table()),
+                        tuple(spec.grid), RESULTS / f"{name}.csv")
+    return res
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command line of the findings."""
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("parts", nargs="*", help=f"any of {', '.join(PARTS)} (default: all)")
+    p.add_argument("--out", type=Path, default=REPO / "sweeps")
+    p.add_argument("--quick", action="store_true", help="CI size (tiny grids, short runs; nothing into docs/)")
+    args = p.parse_args(argv)
+    for name in args.parts:
+        if name not in PARTS:
+            p.error(f"unknown part {name!r}; choose from {', '.join(PARTS)}")
+    docs = not args.quick
+    for name in args.parts or PARTS:
+        if name == "match":
+            part_match(args.out, args.quick, docs)
+        elif name == "sens":
+            part_sens(args.out, args.quick)
+        elif name == "cert":
+            part_cert(args.out, args.quick)
+        elif name == "stuck":
+            part_stuck(args.out, args.quick)
+        elif name == "cycles":
+            part_cycles(args.out, args.quick, docs)
+        else:
+            part_sweeps(args.out, args.quick, docs)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
