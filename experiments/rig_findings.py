@@ -15,6 +15,9 @@ Parts (every number docs/notes/rig_findings.md quotes is printed by one of them)
     ``friction`` = rail x hinge dry friction x P-loop kv; ``pi`` = PI loop ki x force limit;
     ``delay`` = actuation x measurement delay; ``nudge`` = the initial theta_dot). Writes
     ``docs/results/rig_match_<family>.csv`` (one row per plant: both switch times).
+``arrival``
+    Why Ebar* = 2.54 does not switch at 4.6 s here: the first arrival at the top (|theta| <= 5 deg)
+    over stiffer loops, dry friction and the ideal SNF, from the thesis nudge and from 0.2 rad/s.
 ``sens``
     Sensitivity of the switch time around the points that match one observation: 1-D scans in each
     parameter (the batch sweep engine on specs built here from the matching point).
@@ -58,7 +61,7 @@ from cartpole_mj.sweep.store import ResultStore
 REPO = Path(__file__).resolve().parents[1]
 SPECS = REPO / "experiments" / "sweeps"
 RESULTS = REPO / "docs" / "results"
-PARTS = ("match", "sens", "cert", "stuck", "cycles", "sweeps")
+PARTS = ("match", "arrival", "sens", "cert", "stuck", "cycles", "sweeps")
 FAMILIES = ("friction", "pi", "delay", "nudge")
 RIG = {"fig4": 12.6, "fig6": 4.6}
 """The rig's switch times [s]: Fig. 4.13-4.14 (Ebar* = 1.44) and Fig. 6.11-6.12 (Ebar* = 2.54)."""
@@ -177,6 +180,44 @@ def part_match(out: Path, quick: bool, docs: bool) -> dict[str, list[dict[str, A
             write_csv(RESULTS / f"rig_match_{family}.csv", rows,
                       [*varied, "switch_fig4", "switch_fig6", "match_fig4", "match_fig6", "miss"])
     return found
+
+
+def first_top(tr: Any) -> dict[str, Any]:
+    """First time the pendulum comes within the entry gate |theta| <= 5 deg, and its rate there."""
+    th = np.abs(np.asarray(tr["theta_wrapped"]))
+    i = np.flatnonzero(th <= math.radians(5.0))
+    if not i.size:
+        return {"t_top": math.nan, "rate_top": math.nan}
+    return {"t_top": float(tr["t"][i[0]]), "rate_top": float(abs(tr["theta_dot"][i[0]]))}
+
+
+def part_arrival(out: Path, quick: bool) -> list[dict[str, Any]]:
+    """Why Ebar* = 2.54 cannot switch at 4.6 s from the thesis start: the first arrival at the top.
+
+    The selector can only enter at a top arrival; dry friction, a softer loop or a delay only slow
+    the swing-up down, so the earliest arrival over the plants bounds the earliest possible switch.
+    """
+    grid = {"kv": [325.0, 650.0, 1300.0, 2600.0], "hinge_friction": [0.0, 0.001], "rail_friction": [0.0, 2.0]}
+    if quick:
+        grid = {"kv": [325.0, 650.0], "hinge_friction": [0.0], "rail_friction": [0.0]}
+    rows = []
+    for fig, nudge in (("fig6", math.pi / 180.0), ("fig6", 0.2)):
+        spec = spec_of("rig_arrival", {**FIG_BASE[fig], "mode": "swingup", "theta_dot0": nudge}, grid, 16)
+        rows += [{**r, "theta_dot0": nudge} for r in rows_with(spec, first_top)]
+        snf = spec_of("rig_arrival_snf", {**FIG_BASE[fig], "mode": "swingup", "theta_dot0": nudge,
+                                          "plant": "snf"}, {"kv": [325.0]}, 16)
+        rows += [{**r, "theta_dot0": nudge, "kv": math.nan} for r in rows_with(snf, first_top)]
+    for nudge in sorted({r["theta_dot0"] for r in rows}):
+        sel = [r for r in rows if r["theta_dot0"] == nudge]
+        print(f"== arrival: Ebar* = 2.54, swing-up only, theta_dot(0) = {nudge:.4f} rad/s: first |theta| <= 5 deg")
+        for r in sel:
+            where = ("ideal SNF" if r["plant"] == "snf" else
+                     f"kv {r['kv']:g}, hinge {r['hinge_friction']:g} N m, rail {r['rail_friction']:g} N")
+            print(f"   {where:42s} t = {_fmt(r['t_top'])} s, |theta_dot| = {_fmt(r['rate_top'])} rad/s")
+        mj = [r["t_top"] for r in sel if r["plant"] == "mujoco" and math.isfinite(r["t_top"])]
+        print(f"   earliest MuJoCo arrival {_fmt(min(mj) if mj else math.nan)} s (the rig switched at "
+              f"{RIG['fig6']} s)")
+    return rows
 
 
 # ------------------------------------------------------------------------------------------- sens
@@ -410,18 +451,19 @@ def describing_function(plant: PlantParams, which: str) -> dict[str, float]:
     """
     a, b, _ = linear_loop(plant)
     col, out = (0, 3) if which == "rail" else (1, 2)
-    ws = np.geomspace(0.05, 50.0, 20001)
+    ws = np.geomspace(0.05, 50.0, 4001)
 
-    def tf(w: float) -> np.ndarray:
-        return np.linalg.solve(1j * w * np.eye(5) - a, b[:, col])
+    def tf(w: np.ndarray) -> np.ndarray:
+        rhs = np.broadcast_to(b[:, col][:, None], (w.size, 5, 1))
+        return np.linalg.solve(1j * w[:, None, None] * np.eye(5) - a, rhs)[..., 0]
 
-    g = np.array([tf(w)[out] for w in ws])
+    g = tf(ws)[:, out]
     s = np.flatnonzero((np.sign(g.imag[:-1]) != np.sign(g.imag[1:])) & (g.real[:-1] < 0))
     if not s.size:
         return {"period": math.nan, "theta_per_unit": math.nan, "x_c_per_unit": math.nan}
     i = int(s[0])
     w = float(ws[i] - g.imag[i] * (ws[i + 1] - ws[i]) / (g.imag[i + 1] - g.imag[i]))
-    resp = tf(w)
+    resp = tf(np.array([w]))[0]
     first = 4.0 / math.pi  # first harmonic of F sgn(y), per unit F
     return {"period": 2 * math.pi / w, "omega": w, "G": float(abs(resp[out])),
             "theta_per_unit": float(abs(resp[0]) * first), "x_c_per_unit": float(abs(resp[1]) * first)}
@@ -529,6 +571,8 @@ def main(argv: list[str] | None = None) -> int:
     for name in args.parts or PARTS:
         if name == "match":
             part_match(args.out, args.quick, docs)
+        elif name == "arrival":
+            part_arrival(args.out, args.quick)
         elif name == "sens":
             part_sens(args.out, args.quick)
         elif name == "cert":

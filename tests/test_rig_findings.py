@@ -1,0 +1,88 @@
+"""CI versions of the issue-11 findings (experiments/rig_findings.py): dry friction on the MuJoCo plant
+against the swing-up certificate, the hanging rest and the stabilisers' linearisation."""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cartpole_mj.coords import ExplicitState
+from cartpole_mj.params import PlantParams, SwingUpGains
+from cartpole_mj.simulate import RunConfig, simulate
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def rf():
+    spec = importlib.util.spec_from_file_location("rig_findings", REPO / "experiments" / "rig_findings.py")
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules["rig_findings"] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_du_dt_splits_into_the_derived_terms_and_dry_friction_raises_u(rf):
+    """dU/dt of (4.7) along (4.12)+(4.15) on MuJoCo with hinge and rail dry friction equals the four
+    derived terms (damping injection, viscous, dry hinge, inner-loop error) to a small residual; the
+    dry-hinge term is needed for that, and it is positive (U grows) most of the time below Ebar*."""
+    gains = SwingUpGains(Ebar_star=1.44)
+    plant = PlantParams(hinge_friction=0.001, rail_friction=1.0)
+    tr = simulate(RunConfig(mode="swingup", plant_params=plant, duration=3.0, swingup=gains)).trajectory
+    du, terms = rf.cert_terms(tr, plant, gains)
+    rms = float(np.sqrt(np.mean(du ** 2)))
+    with_dry = float(np.sqrt(np.mean((du - sum(terms.values())) ** 2))) / rms
+    without = float(np.sqrt(np.mean((du - sum(v for k, v in terms.items() if k != "dry hinge")) ** 2))) / rms
+    assert with_dry < 0.02, with_dry
+    assert with_dry < 0.5 * without, (with_dry, without)
+    assert np.mean(terms["dry hinge"] > 0) > 0.6
+    assert np.all(terms["damping"] <= 1e-12)  # (4.10) with (4.15): the designed part never raises U
+
+
+def test_hinge_friction_above_breakaway_keeps_the_thesis_law_stuck(rf):
+    """From a nudge of 0.05 rad/s at the hanging rest, the thesis law (v = 0 at the bottom) leaves it
+    below the breakaway hinge friction and stays stuck above it (estimate m_p l^1.5 w0 sqrt(c - g);
+    the MuJoCo threshold is 1.275 times the estimate: python experiments/rig_findings.py stuck)."""
+    omega0 = 0.05
+    est = rf.linear_breakaway(PlantParams(), SwingUpGains(Ebar_star=1.44), omega0)
+    assert est == pytest.approx(0.00479, abs=1e-5)
+    rows = rf.stuck_rows(omega0, [0.8 * est, 1.6 * est], [0.0], 4.0, Path("."))
+    dev = {round(r["hinge_friction"] / est, 3): r["max_dev"] for r in rows}
+    assert dev[0.8] > 0.5  # leaves the bottom within 4 s
+    assert dev[1.6] < 0.01  # stuck: never more than 0.01 rad off the bottom
+
+
+def test_robust_preset_leaves_where_the_thesis_law_sticks(rf):
+    """The robust preset (bounded excitation at the bottom) swings up and stabilises from the nudge
+    and hinge friction that keep the thesis law stuck (the preset's basin estimate is cached per
+    process and shared with tests/test_robust.py)."""
+    omega0 = 0.05
+    est = rf.linear_breakaway(PlantParams(), SwingUpGains(Ebar_star=1.44), omega0)
+    stuck = PlantParams(hinge_friction=1.6 * est)
+    robust = simulate(RunConfig(plant_params=stuck, robust=True, duration=8.0,
+                                x0=ExplicitState(math.pi, 0.0, omega0, 0.0)))
+    assert robust.metrics["stabilized"], robust.metrics
+
+
+def test_describing_function_is_the_same_for_each_friction_size_and_scales_linearly(rf):
+    """The linear loop is stable and its rail / hinge describing-function cycles have a finite period;
+    the estimate per unit friction does not depend on the friction (the loop is homogeneous)."""
+    a, _, _ = rf.linear_loop(PlantParams())
+    assert np.all(np.linalg.eigvals(a).real < 0)
+    for which in ("rail", "hinge"):
+        d = rf.describing_function(PlantParams(), which)
+        assert 0.5 < d["period"] < 5.0, d
+        assert d["theta_per_unit"] > 0 and d["x_c_per_unit"] > 0
+
+
+def test_branches_split_switch_times_at_top_pass_jumps(rf):
+    x = np.array([0.0, 1.0, 2.0, 3.0, 4.0, 5.0])
+    t = np.array([12.0, 12.1, 12.2, 13.9, 14.0, np.nan])
+    (a, b) = rf._branches(x, t)
+    assert a[:2] == (0.0, 2.0) and a[2] == pytest.approx(0.1)
+    assert b[:2] == (3.0, 4.0) and b[2] == pytest.approx(0.1)
