@@ -18,6 +18,9 @@ Parts (every number docs/notes/rig_findings.md quotes is printed by one of them)
 ``arrival``
     Why Ebar* = 2.54 does not switch at 4.6 s here: the first arrival at the top (|theta| <= 5 deg)
     over stiffer loops, dry friction and the ideal SNF, from the thesis nudge and from 0.2 rad/s.
+``search``
+    Two-stage random search for one plant reproducing both (``rig_search_fig6.toml``, then the
+    Ebar* = 1.44 configuration on its hits from five nudges); writes ``docs/results/rig_search.csv``.
 ``sens``
     Sensitivity of the switch time around the points that match one observation: 1-D scans in each
     parameter (the batch sweep engine on specs built here from the matching point).
@@ -61,7 +64,7 @@ from cartpole_mj.sweep.store import ResultStore
 REPO = Path(__file__).resolve().parents[1]
 SPECS = REPO / "experiments" / "sweeps"
 RESULTS = REPO / "docs" / "results"
-PARTS = ("match", "arrival", "sens", "cert", "stuck", "cycles", "sweeps")
+PARTS = ("match", "arrival", "search", "sens", "cert", "stuck", "cycles", "sweeps")
 FAMILIES = ("friction", "pi", "delay", "nudge")
 RIG = {"fig4": 12.6, "fig6": 4.6}
 """The rig's switch times [s]: Fig. 4.13-4.14 (Ebar* = 1.44) and Fig. 6.11-6.12 (Ebar* = 2.54)."""
@@ -149,6 +152,14 @@ def paired(family: str, out: Path, quick: bool) -> list[dict[str, Any]]:
     return rows
 
 
+def closeness(r: Mapping[str, Any]) -> tuple[int, float]:
+    """Sort key of 'closest to both observations': observations without a switch, then the largest
+    miss among those with one."""
+    miss = [abs(r[f"switch_{f}"] - t) for f, t in RIG.items()]
+    finite = [m for m in miss if math.isfinite(m)]
+    return len(miss) - len(finite), max(finite) if finite else math.inf
+
+
 def part_match(out: Path, quick: bool, docs: bool) -> dict[str, list[dict[str, Any]]]:
     """Print, per family, how many plants reproduce each observation and both, and the closest."""
     found = {}
@@ -170,12 +181,21 @@ def part_match(out: Path, quick: bool, docs: bool) -> dict[str, list[dict[str, A
               f"{RIG['fig6']} +- {TOL} s: {m6}/{n}; earliest switch "
               f"{_fmt(float(np.nanmin(sw6)) if np.isfinite(sw6).any() else math.nan)} s")
         print(f"  both: {len(both)}/{n}")
-        best = sorted(rows, key=lambda r: (r["miss"], abs(r["switch_fig4"] - RIG["fig4"])
-                                           if math.isfinite(r["switch_fig4"]) else math.inf))[:5]
+        best = sorted(rows, key=closeness)[:5]
         for r in best:
             print("   closest: " + " ".join(f"{k}={_fmt(r[k])}" for k in varied)
                   + f"  switch 1.44: {_fmt(r['switch_fig4'])} s  2.54: {_fmt(r['switch_fig6'])} s"
                   + f"  miss {_fmt(r['miss'])} s")
+        if "theta_dot0" in varied:  # the two rig runs need not have started from the same nudge
+            plants: dict[tuple[Any, ...], list[dict[str, Any]]] = {}
+            for r in rows:
+                plants.setdefault(tuple(r[k] for k in varied if k != "theta_dot0"), []).append(r)
+            either = [(p, [r["theta_dot0"] for r in rs if r["match_fig4"]],
+                       [r["theta_dot0"] for r in rs if r["match_fig6"]]) for p, rs in plants.items()]
+            ok = [(p, a, b) for p, a, b in either if a and b]
+            print(f"  plants reproducing both, each from its own nudge: {len(ok)}/{len(plants)}")
+            for p, a, b in ok:
+                print(f"   plant {p}: Ebar* = 1.44 from theta_dot(0) in {a}, 2.54 from {b}")
         if docs:
             write_csv(RESULTS / f"rig_match_{family}.csv", rows,
                       [*varied, "switch_fig4", "switch_fig6", "match_fig4", "match_fig6", "miss"])
@@ -209,7 +229,8 @@ def part_arrival(out: Path, quick: bool) -> list[dict[str, Any]]:
         rows += [{**r, "theta_dot0": nudge, "kv": math.nan} for r in rows_with(snf, first_top)]
     for nudge in sorted({r["theta_dot0"] for r in rows}):
         sel = [r for r in rows if r["theta_dot0"] == nudge]
-        print(f"== arrival: Ebar* = 2.54, swing-up only, theta_dot(0) = {nudge:.4f} rad/s: first |theta| <= 5 deg")
+        print(f"== arrival: Ebar* = 2.54, swing-up only, theta_dot(0) = {nudge:.4f} rad/s: "
+              "first |theta| <= 5 deg")
         for r in sel:
             where = ("ideal SNF" if r["plant"] == "snf" else
                      f"kv {r['kv']:g}, hinge {r['hinge_friction']:g} N m, rail {r['rail_friction']:g} N")
@@ -220,12 +241,54 @@ def part_arrival(out: Path, quick: bool) -> list[dict[str, Any]]:
     return rows
 
 
+SEARCH_NUDGES = (math.pi / 180.0, 0.03, 0.05, 0.1, 0.2)
+
+
+def part_search(out: Path, quick: bool, docs: bool) -> list[dict[str, Any]]:
+    """Two-stage search for one plant reproducing both observations (``rig_search_fig6.toml``).
+
+    Stage A: random plants and nudges on the Ebar* = 2.54 configuration. Stage B: every plant that
+    switches within 4.6 +- 0.5 s there, on the Ebar* = 1.44 configuration from :data:`SEARCH_NUDGES`
+    (the two rig runs need not have started from the same nudge).
+    """
+    spec = load_spec(SPECS / "rig_search_fig6.toml")
+    if quick:
+        spec = spec_of("rig_search_fig6_quick", spec.base, {"kv": [650.0]}, 16)
+    rows6 = sweep_rows(spec, out)
+    hits = [r for r in rows6 if abs(r["switch_time"] - RIG["fig6"]) <= TOL]
+    sw = np.array([r["switch_time"] for r in rows6])
+    print(f"== search stage A: {len(rows6)} random plants + nudges at Ebar* = 2.54: switch within 8 s in "
+          f"{np.isfinite(sw).sum()}, within {RIG['fig6']} +- {TOL} s in {len(hits)}")
+    keys = ("kv", "rail_friction", "hinge_friction")
+    found = []
+    for i, h in enumerate(hits):
+        base = {**FIG_BASE["fig4"], **{k: h[k] for k in keys}}
+        nudges = [float(v) for v in (SEARCH_NUDGES[:2] if quick else SEARCH_NUDGES)]
+        rows4 = sweep_rows(spec_of(f"rig_search_fig4_{i:03d}", base, {"theta_dot0": nudges}, 16), out)
+        t4 = {r["theta_dot0"]: r["switch_time"] for r in rows4}
+        ok = [n for n, t in t4.items() if abs(t - RIG["fig4"]) <= TOL]
+        row = {**{k: h[k] for k in keys}, "nudge_fig6": h["theta_dot0"], "switch_fig6": h["switch_time"],
+               **{f"switch_fig4_{n:.4f}": t for n, t in t4.items()}, "both": bool(ok)}
+        found.append(row)
+        print(f"   kv {h['kv']:.0f}, rail {h['rail_friction']:.3f} N, hinge "
+              f"{h['hinge_friction'] * 1e3:.3f} mN m: "
+              f"2.54 from {h['theta_dot0']:.3f} rad/s switches at {h['switch_time']:.3f} s; 1.44 switches at "
+              + ", ".join(f"{_fmt(t)} s ({n:.4f})" for n, t in t4.items())
+              + ("  <- both" if ok else ""))
+    print(f"   plants reproducing both: {sum(r['both'] for r in found)}/{len(found)}")
+    if docs and found:
+        write_csv(RESULTS / "rig_search.csv", found, list(found[0]))
+    return found
+
+
 # ------------------------------------------------------------------------------------------- sens
 FIG_BASE = {
     "fig4": {"duration": 15.0, "scheme": "explicit", "mode": "full", "Ebar_star": 1.44, "x_ref": "0"},
     "fig6": {"duration": 8.0, "scheme": "explicit", "mode": "full", "Ebar_star": 2.54,
              "x_ref": "0:0,10:0.5,15:-0.5,20:0"},
 }
+SENS_POINTS = {"fig4": {"kv": 650.0, "rail_friction": 2.0, "hinge_friction": 0.001}}
+"""The scan centres: a plant of the friction family that reproduces the Ebar* = 1.44 observation."""
 SCAN = {"hinge_friction": (0.0, 0.002), "rail_friction": (0.0, 4.0), "kv": (100.0, 1000.0)}
 
 
@@ -257,8 +320,8 @@ def part_sens(out: Path, quick: bool, points: Mapping[str, Mapping[str, Any]] | 
     """1-D scans of the switch time through a point (per figure and parameter): the slope on the
     continuous branch through the point, the interval where it stays within +-TOL of the rig's time,
     and where the switch jumps to another top pass (or does not happen)."""
-    n = 5 if quick else 41
-    points = points or {"fig4": {"kv": 325.0, "rail_friction": 0.0, "hinge_friction": 0.0}}
+    n = 5 if quick else 21
+    points = points or SENS_POINTS
     res: dict[str, dict[str, Any]] = {}
     for fig, point in points.items():
         for key, (lo, hi) in SCAN.items():
@@ -342,7 +405,8 @@ def part_cert(out: Path, quick: bool) -> list[dict[str, Any]]:
         dry = terms["dry hinge"]
         row = {"rail_friction": rf, "hinge_friction": hf,
                "frac_dU_pos": float(np.mean(du > 1e-9 * np.maximum(1.0, np.abs(np.asarray(tr["U"][:-1]))))),
-               "max_dU": float(du.max()), "frac_dry_pos": float(np.mean(dry > 0)), "max_dry": float(dry.max()),
+               "max_dU": float(du.max()), "frac_dry_pos": float(np.mean(dry > 0)),
+               "max_dry": float(dry.max()),
                "frac_dry_dominant": float(np.mean(np.abs(dry) > np.abs(terms["viscous"]))),
                **{f"int_{k.replace(' ', '_')}": float(v.sum() * ts) for k, v in terms.items()},
                "resid_rel": float(np.sqrt(np.mean(resid ** 2)) / np.sqrt(np.mean(du ** 2)))}
@@ -376,7 +440,8 @@ def stuck_rows(omega0: float, hinge: list[float], rail: list[float], duration: f
     """Full scheme from ``theta = pi, theta_dot = omega0``: does the pendulum leave the bottom?"""
     spec = spec_of("rig_stuck", {"duration": duration, "theta_dot0": omega0, "Ebar_star": 1.44,
                                  "robust": robust},
-                   {"hinge_friction": hinge, "rail_friction": rail}, batch_size=max(16, len(hinge) * len(rail)))
+                   {"hinge_friction": hinge, "rail_friction": rail},
+                   batch_size=max(16, len(hinge) * len(rail)))
 
     def measure(tr: Any) -> dict[str, Any]:
         return {"max_dev": float(np.max(np.abs(np.asarray(tr["theta"]) - math.pi)))}
@@ -502,7 +567,8 @@ def part_cycles(out: Path, quick: bool, docs: bool) -> list[dict[str, Any]]:
     df = {w: describing_function(plant, w) for w in ("rail", "hinge")}
     for w, d in df.items():
         print(f"== cycles: describing function, {w} friction: period {_fmt(d['period'])} s, theta amplitude "
-              f"{_fmt(d['theta_per_unit'])} rad and x_c amplitude {_fmt(d['x_c_per_unit'])} m per unit friction "
+              f"{_fmt(d['theta_per_unit'])} rad and x_c amplitude {_fmt(d['x_c_per_unit'])} m per unit "
+              "friction "
               f"({'N' if w == 'rail' else 'N m'})")
     print(f"   measured after t = {t0:g} s (mode stabilizer, theta(0) = 0.05 rad):")
     print("   stabiliser | rail N | hinge N m | sustained | theta amp rad | x_c amp m | period s | "
@@ -518,7 +584,7 @@ def part_cycles(out: Path, quick: bool, docs: bool) -> list[dict[str, Any]]:
         if "theta_amp" not in r:  # the run failed (its row has the error)
             r.update(theta_amp=math.nan, x_c_amp=math.nan, period=math.nan, sustained=False)
         print(f"   {r['stabilizer']:10s} | {r['rail_friction']:6g} | {r['hinge_friction']:9g} | "
-              f"{str(r['sustained']):9s} | {_fmt(r['theta_amp']):13s} | {_fmt(r['x_c_amp']):9s} | "
+              f"{r['sustained']!s:9s} | {_fmt(r['theta_amp']):13s} | {_fmt(r['x_c_amp']):9s} | "
               f"{_fmt(r['period']):8s} | {_fmt(r['df_theta_amp']):12s} | {_fmt(r['df_x_c_amp']):10s} | "
               f"{_fmt(r['df_period'])}" + (f"  error: {r['error'][:60]}" if r.get("error") else ""))
     if docs:
@@ -562,7 +628,8 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("parts", nargs="*", help=f"any of {', '.join(PARTS)} (default: all)")
     p.add_argument("--out", type=Path, default=REPO / "sweeps")
-    p.add_argument("--quick", action="store_true", help="CI size (tiny grids, short runs; nothing into docs/)")
+    p.add_argument("--quick", action="store_true",
+                   help="CI size (tiny grids, short runs; nothing into docs/)")
     args = p.parse_args(argv)
     for name in args.parts:
         if name not in PARTS:
@@ -571,6 +638,8 @@ def main(argv: list[str] | None = None) -> int:
     for name in args.parts or PARTS:
         if name == "match":
             part_match(args.out, args.quick, docs)
+        elif name == "search":
+            part_search(args.out, args.quick, docs)
         elif name == "arrival":
             part_arrival(args.out, args.quick)
         elif name == "sens":
