@@ -289,18 +289,20 @@ FIG_BASE = {
 }
 SENS_POINTS = {"fig4": {"kv": 650.0, "rail_friction": 2.0, "hinge_friction": 0.001}}
 """The scan centres: a plant of the friction family that reproduces the Ebar* = 1.44 observation."""
-SCAN = {"hinge_friction": (0.0, 0.002), "rail_friction": (0.0, 4.0), "kv": (100.0, 1000.0)}
+SCAN = {"hinge_friction": ("abs", 0.0, 0.002), "rail_friction": ("abs", 0.0, 4.0), "kv": ("rel", 0.5, 1.5)}
+"""Scan range per key: absolute bounds, or relative to the point's value (then ``_rel`` in the name)."""
 
 
 def scan(fig: str, point: Mapping[str, Any], key: str, values: list[float], out: Path
          ) -> list[dict[str, Any]]:
     """Switch time of ``fig``'s configuration at ``point`` with ``key`` over ``values``."""
     base = {**FIG_BASE[fig], **{k: v for k, v in point.items() if k != key}}
-    spec = spec_of(f"rig_scan_{fig}_{key}", base, {key: values}, batch_size=max(len(values), 16))
+    name = f"rig_scan_{fig}_{key}" + ("_rel" if SCAN[key][0] == "rel" else "")
+    spec = spec_of(name, base, {key: values}, batch_size=max(len(values), 16))
     return sweep_rows(spec, out)
 
 
-def _branches(x: np.ndarray, t: np.ndarray, jump: float = 0.3) -> list[tuple[float, float, float]]:
+def _branches(x: np.ndarray, t: np.ndarray, jump: float = 0.8) -> list[tuple[float, float, float]]:
     """Pieces of ``t(x)`` without a jump > ``jump`` s: ``(x_lo, x_hi, slope dt/dx)`` each."""
     out = []
     start = 0
@@ -324,10 +326,10 @@ def part_sens(out: Path, quick: bool, points: Mapping[str, Mapping[str, Any]] | 
     points = points or SENS_POINTS
     res: dict[str, dict[str, Any]] = {}
     for fig, point in points.items():
-        for key, (lo, hi) in SCAN.items():
-            values = [float(v) for v in np.linspace(lo, hi, n)]
-            if key == "kv":
-                values = [float(v) for v in np.geomspace(lo, hi, n)]
+        for key, (kind, lo, hi) in SCAN.items():
+            if kind == "rel":
+                lo, hi = lo * point[key], hi * point[key]
+            values = sorted({float(v) for v in np.linspace(lo, hi, n)} | {float(point[key])})
             rows = scan(fig, point, key, values, out)
             x = np.array([r[key] for r in rows])
             t = np.array([r["switch_time"] for r in rows])

@@ -82,7 +82,7 @@ def test_describing_function_is_the_same_for_each_friction_size_and_scales_linea
 
 def test_branches_split_switch_times_at_top_pass_jumps(rf):
     x = np.array([0.0, 1.0, 2.0, 3.0, 4.0, 5.0])
-    t = np.array([12.0, 12.1, 12.2, 13.9, 14.0, np.nan])
+    t = np.array([12.0, 12.1, 12.2, 13.9, 14.0, np.nan])  # a jump of 1.7 s: the next top pass
     (a, b) = rf._branches(x, t)
     assert a[:2] == (0.0, 2.0) and a[2] == pytest.approx(0.1)
     assert b[:2] == (3.0, 4.0) and b[2] == pytest.approx(0.1)
