@@ -287,9 +287,13 @@ FIG_BASE = {
     "fig6": {"duration": 8.0, "scheme": "explicit", "mode": "full", "Ebar_star": 2.54,
              "x_ref": "0:0,10:0.5,15:-0.5,20:0"},
 }
-SENS_POINTS = {"fig4": {"kv": 650.0, "rail_friction": 2.0, "hinge_friction": 0.001}}
-"""The scan centres: a plant of the friction family that reproduces the Ebar* = 1.44 observation."""
-SCAN = {"hinge_friction": ("abs", 0.0, 0.002), "rail_friction": ("abs", 0.0, 4.0), "kv": ("rel", 0.5, 1.5)}
+SENS_POINTS = {"fig4": {"kv": 650.0, "rail_friction": 2.0, "hinge_friction": 0.001},
+               "fig6": {"kv": 1145.4908503518845, "rail_friction": 4.156184565266029,
+                        "hinge_friction": 0.0018738940848088404, "theta_dot0": 0.08813646029725601}}
+"""The scan centres: a plant of the friction family that reproduces the Ebar* = 1.44 observation, and
+the stage-A hit of ``search`` closest to reproducing both (docs/results/rig_search.csv)."""
+SCAN = {"hinge_friction": ("abs", 0.0, 0.002), "rail_friction": ("abs", 0.0, 4.0), "kv": ("rel", 0.5, 1.5),
+        "theta_dot0": ("rel", 0.5, 1.5)}
 """Scan range per key: absolute bounds, or relative to the point's value (then ``_rel`` in the name)."""
 
 
@@ -327,9 +331,13 @@ def part_sens(out: Path, quick: bool, points: Mapping[str, Mapping[str, Any]] | 
     res: dict[str, dict[str, Any]] = {}
     for fig, point in points.items():
         for key, (kind, lo, hi) in SCAN.items():
+            if key not in point:
+                continue
             if kind == "rel":
                 lo, hi = lo * point[key], hi * point[key]
-            values = sorted({float(v) for v in np.linspace(lo, hi, n)} | {float(point[key])})
+            x0 = float(point[key])
+            values = sorted([float(v) for v in np.linspace(lo, hi, n)
+                             if abs(v - x0) > 1e-9 * max(1.0, abs(x0))] + [x0])
             rows = scan(fig, point, key, values, out)
             x = np.array([r[key] for r in rows])
             t = np.array([r["switch_time"] for r in rows])

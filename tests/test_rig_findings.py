@@ -86,3 +86,19 @@ def test_branches_split_switch_times_at_top_pass_jumps(rf):
     (a, b) = rf._branches(x, t)
     assert a[:2] == (0.0, 2.0) and a[2] == pytest.approx(0.1)
     assert b[:2] == (3.0, 4.0) and b[2] == pytest.approx(0.1)
+
+
+def test_hinge_dry_friction_limit_cycle_scales_with_friction_near_the_describing_function(rf):
+    """LQR alone from theta = 0.05 rad with hinge dry friction settles on a sustained oscillation whose
+    amplitude is proportional to the friction (linear loop + Coulomb is homogeneous) and within 15 %
+    of the describing-function estimate; its period is longer than the estimate (sticking phases)."""
+    spec = rf.spec_of("rig_cycles_ci", {"mode": "stabilizer", "stabilizer": "lqr", "theta0": 0.05,
+                                        "theta_dot0": 0.0, "duration": 12.0},
+                      {"hinge_friction": [0.002, 0.004]}, batch_size=16)
+    rows = {r["hinge_friction"]: r for r in rf.rows_with(spec, lambda tr: rf.oscillation(tr, 6.0))}
+    small, large = rows[0.002], rows[0.004]
+    assert small["sustained"] and large["sustained"]
+    assert large["theta_amp"] / small["theta_amp"] == pytest.approx(2.0, rel=0.02)
+    df = rf.describing_function(PlantParams(), "hinge")
+    assert small["theta_amp"] == pytest.approx(df["theta_per_unit"] * 0.002, rel=0.15)
+    assert df["period"] < small["period"] < 1.3 * df["period"]
