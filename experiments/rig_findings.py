@@ -301,7 +301,8 @@ def scan(fig: str, point: Mapping[str, Any], key: str, values: list[float], out:
          ) -> list[dict[str, Any]]:
     """Switch time of ``fig``'s configuration at ``point`` with ``key`` over ``values``."""
     base = {**FIG_BASE[fig], **{k: v for k, v in point.items() if k != key}}
-    name = f"rig_scan_{fig}_{key}" + ("_rel" if SCAN[key][0] == "rel" else "")
+    name = (f"rig_scan_{fig}_{key}" + ("_rel" if SCAN[key][0] == "rel" else "")
+            + ("" if len(values) >= 21 else "_quick"))  # a CI-size scan never meets a full one's store
     spec = spec_of(name, base, {key: values}, batch_size=max(len(values), 16))
     return sweep_rows(spec, out)
 

@@ -102,3 +102,19 @@ def test_hinge_dry_friction_limit_cycle_scales_with_friction_near_the_describing
     df = rf.describing_function(PlantParams(), "hinge")
     assert small["theta_amp"] == pytest.approx(df["theta_per_unit"] * 0.002, rel=0.15)
     assert df["period"] < small["period"] < 1.3 * df["period"]
+
+
+def test_paired_specs_share_their_grid_and_differ_only_in_the_figure_settings(rf):
+    """Every rig_<family>_fig4/fig6 pair validates, has the same grid (the join of ``match`` pairs
+    equal plants) and the two figure configurations' Ebar*."""
+    from cartpole_mj.sweep import load_spec
+
+    for family in rf.FAMILIES:
+        f4 = load_spec(rf.SPECS / f"rig_{family}_fig4.toml")
+        f6 = load_spec(rf.SPECS / f"rig_{family}_fig6.toml")
+        assert f4.grid == f6.grid and f4.count() == f6.count() > 0
+        assert (f4.base["Ebar_star"], f6.base["Ebar_star"]) == (1.44, 2.54)
+        assert {k: v for k, v in f4.base.items() if k not in ("Ebar_star", "duration", "x_ref")} == \
+            {k: v for k, v in f6.base.items() if k not in ("Ebar_star", "duration", "x_ref")}
+    for name in ("rig_search_fig6", "rig_cycles", "rig_success", "rig_success_pi"):
+        assert load_spec(rf.SPECS / f"{name}.toml").count() > 0
