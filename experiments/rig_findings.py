@@ -276,6 +276,15 @@ def part_search(out: Path, quick: bool, docs: bool) -> list[dict[str, Any]]:
               + ", ".join(f"{_fmt(t)} s ({n:.4f})" for n, t in t4.items())
               + ("  <- both" if ok else ""))
     print(f"   plants reproducing both: {sum(r['both'] for r in found)}/{len(found)}")
+    if hits:  # the rig ran Fig. 6.11-6.12 with both schemes: the implicit one on the same hits
+        base = {**FIG_BASE["fig6"], "scheme": "implicit"}
+        imp = []
+        for h in hits:
+            fixed = {**base, **{k: h[k] for k in keys if k != "kv"}, "theta_dot0": h["theta_dot0"]}
+            spec_i = spec_of(f"rig_search_fig6_implicit_{len(imp):03d}", fixed, {"kv": [h["kv"]]}, 16)
+            imp += [(h["switch_time"], r["switch_time"]) for r in sweep_rows(spec_i, out)]
+        print("   implicit scheme (6.15) on the same hits, switch explicit / implicit [s]: "
+              + ", ".join(f"{a:.3f} / {_fmt(b)}" for a, b in imp))
     if docs and found:
         write_csv(RESULTS / "rig_search.csv", found, list(found[0]))
     return found
