@@ -60,6 +60,7 @@ nav:
       - Validation schema and plant files: notes/schema.md
       - Robust handover (basin selector, adaptive target): notes/robust.md
       - Plant realism (dry friction, rod, PI loop, delays, replay): notes/realism.md
+      - Rig findings (dry friction vs the thesis rig, limit cycles): notes/rig_findings.md
       - System identification (identify, excite): notes/sysid.md
       - Hardening (resume, workers, emulator, streaming): notes/hardening.md
       - Fast swing-up: notes/fast_swingup.md

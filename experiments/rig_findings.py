@@ -21,6 +21,9 @@ Parts (every number docs/notes/rig_findings.md quotes is printed by one of them)
 ``search``
     Two-stage random search for one plant reproducing both (``rig_search_fig6.toml``, then the
     Ebar* = 1.44 configuration on its hits from five nudges); writes ``docs/results/rig_search.csv``.
+``band``
+    The search the other way round: six plants on the 12.6-s band at Ebar* = 2.54 from 57 nudges
+    (0.02-0.30 rad/s); writes ``docs/results/rig_band.csv``.
 ``sens``
     Sensitivity of the switch time around the points that match one observation: 1-D scans in each
     parameter (the batch sweep engine on specs built here from the matching point).
@@ -64,7 +67,7 @@ from cartpole_mj.sweep.store import ResultStore
 REPO = Path(__file__).resolve().parents[1]
 SPECS = REPO / "experiments" / "sweeps"
 RESULTS = REPO / "docs" / "results"
-PARTS = ("match", "arrival", "search", "sens", "cert", "stuck", "cycles", "sweeps")
+PARTS = ("match", "arrival", "search", "band", "sens", "cert", "stuck", "cycles", "sweeps")
 FAMILIES = ("friction", "pi", "delay", "nudge")
 RIG = {"fig4": 12.6, "fig6": 4.6}
 """The rig's switch times [s]: Fig. 4.13-4.14 (Ebar* = 1.44) and Fig. 6.11-6.12 (Ebar* = 2.54)."""
@@ -288,6 +291,39 @@ def part_search(out: Path, quick: bool, docs: bool) -> list[dict[str, Any]]:
     if docs and found:
         write_csv(RESULTS / "rig_search.csv", found, list(found[0]))
     return found
+
+
+BAND = ((3.75, 0.0005), (3.0, 0.00075), (2.0, 0.001), (1.5, 0.00125), (0.75, 0.0015), (0.0, 0.00175))
+"""(rail N, hinge N m) points along the 12.6-s band of the friction family at kv = 650."""
+
+
+def part_band(out: Path, quick: bool, docs: bool) -> list[dict[str, Any]]:
+    """The search the other way round: plants on the 12.6-s band (Ebar* = 1.44 from the thesis start)
+    at Ebar* = 2.54 from a fine grid of nudges theta_dot(0) = 0.02-0.30 rad/s in steps of 5 mrad/s."""
+    nudges = [round(float(v), 4) for v in np.arange(0.02, 0.3001, 0.005)]
+    band = BAND[:1] if quick else BAND
+    if quick:
+        nudges = nudges[::14]
+    rows = []
+    for rail, hinge in band:
+        base = {**FIG_BASE["fig6"], "kv": 650.0, "rail_friction": rail, "hinge_friction": hinge}
+        name = f"rig_band_fig6_{rail:g}_{hinge * 1e3:g}" + ("_quick" if quick else "")
+        got = sweep_rows(spec_of(name, base, {"theta_dot0": nudges}, 64), out)
+        sw = {r["theta_dot0"]: r["switch_time"] for r in got}
+        ok = [n for n, t in sw.items() if abs(t - RIG["fig6"]) <= TOL]
+        fin = {n: t for n, t in sw.items() if math.isfinite(t)}
+        rows += [{"kv": 650.0, "rail_friction": rail, "hinge_friction": hinge, "theta_dot0": n,
+                  "switch_fig6": t} for n, t in sw.items()]
+        print(f"== band: kv 650, rail {rail:g} N, hinge {hinge * 1e3:g} mN m (12.6-s band), Ebar* = 2.54 "
+              f"over {len(nudges)} nudges {nudges[0]:g}-{nudges[-1]:g} rad/s: switches within 8 s from "
+              f"{len(fin)}, "
+              f"within {RIG['fig6']} +- {TOL} s from {len(ok)}"
+              + (f" ({', '.join(f'{n:g}' for n in ok)})" if ok else "")
+              + (f"; earliest {min(fin.values()):.3f} s" if fin else ""))
+    if docs:
+        write_csv(RESULTS / "rig_band.csv", rows, ["kv", "rail_friction", "hinge_friction", "theta_dot0",
+                                                  "switch_fig6"])
+    return rows
 
 
 # ------------------------------------------------------------------------------------------- sens
@@ -658,6 +694,8 @@ def main(argv: list[str] | None = None) -> int:
     for name in args.parts or PARTS:
         if name == "match":
             part_match(args.out, args.quick, docs)
+        elif name == "band":
+            part_band(args.out, args.quick, docs)
         elif name == "search":
             part_search(args.out, args.quick, docs)
         elif name == "arrival":
