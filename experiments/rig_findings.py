@@ -297,9 +297,14 @@ BAND = ((3.75, 0.0005), (3.0, 0.00075), (2.0, 0.001), (1.5, 0.00125), (0.75, 0.0
 """(rail N, hinge N m) points along the 12.6-s band of the friction family at kv = 650."""
 
 
+def _span(values: list[float]) -> str:
+    return f"{min(values):g}-{max(values):g}" if values else "-"
+
+
 def part_band(out: Path, quick: bool, docs: bool) -> list[dict[str, Any]]:
     """The search the other way round: plants on the 12.6-s band (Ebar* = 1.44 from the thesis start)
-    at Ebar* = 2.54 from a fine grid of nudges theta_dot(0) = 0.02-0.30 rad/s in steps of 5 mrad/s."""
+    at Ebar* = 2.54 from a fine grid of nudges theta_dot(0) = 0.02-0.30 rad/s in steps of 5 mrad/s;
+    every nudge that reproduces 4.6 s is then tried at Ebar* = 1.44 too (one start for both runs)."""
     nudges = [round(float(v), 4) for v in np.arange(0.02, 0.3001, 0.005)]
     band = BAND[:1] if quick else BAND
     if quick:
@@ -312,17 +317,45 @@ def part_band(out: Path, quick: bool, docs: bool) -> list[dict[str, Any]]:
         sw = {r["theta_dot0"]: r["switch_time"] for r in got}
         ok = [n for n, t in sw.items() if abs(t - RIG["fig6"]) <= TOL]
         fin = {n: t for n, t in sw.items() if math.isfinite(t)}
+        same: dict[float, float] = {}
+        fine6: dict[float, float] = {}
+        window = ""
+        if ok:
+            # the nudge window at 0.5 mrad/s steps around the hits, at both configurations (the same
+            # plant and the same nudge at Ebar* = 1.44: one start for both rig runs)
+            fine = sorted({round(n + d, 4) for n in ok for d in np.arange(-0.005, 0.00501, 0.0005)})
+            if quick:
+                fine = ok
+            got6 = sweep_rows(spec_of(name + "_fine", base, {"theta_dot0": fine}, 64), out)
+            fine6 = {r["theta_dot0"]: r["switch_time"] for r in got6}
+            base4 = {**FIG_BASE["fig4"], "kv": 650.0, "rail_friction": rail, "hinge_friction": hinge}
+            spec4 = spec_of(name.replace("fig6", "fig4") + "_fine", base4, {"theta_dot0": fine}, 64)
+            got4 = sweep_rows(spec4, out)
+            same = {r["theta_dot0"]: r["switch_time"] for r in got4}
+            in6 = [n for n in fine if abs(fine6[n] - RIG["fig6"]) <= TOL]
+            in4 = [n for n in fine if abs(same[n] - RIG["fig4"]) <= TOL]
+            both = [n for n in in6 if n in in4]
+            window = (f"   nudges {fine[0]:g}-{fine[-1]:g} rad/s in 0.5 mrad/s steps: Ebar* = 2.54 within "
+                      f"{RIG['fig6']} +- {TOL} s from {len(in6)}/{len(fine)} ({_span(in6)}), Ebar* = 1.44 "
+                      f"within {RIG['fig4']} +- {TOL} s from {len(in4)}/{len(fine)} ({_span(in4)}); both "
+                      "from one "
+                      f"start: {len(both)} ({_span(both)})")
+            rows += [{"kv": 650.0, "rail_friction": rail, "hinge_friction": hinge, "theta_dot0": n,
+                      "switch_fig6": fine6[n], "switch_fig4_same_nudge": same[n]} for n in fine
+                     if n not in sw]
         rows += [{"kv": 650.0, "rail_friction": rail, "hinge_friction": hinge, "theta_dot0": n,
-                  "switch_fig6": t} for n, t in sw.items()]
+                  "switch_fig6": t, "switch_fig4_same_nudge": same.get(n, math.nan)} for n, t in sw.items()]
         print(f"== band: kv 650, rail {rail:g} N, hinge {hinge * 1e3:g} mN m (12.6-s band), Ebar* = 2.54 "
               f"over {len(nudges)} nudges {nudges[0]:g}-{nudges[-1]:g} rad/s: switches within 8 s from "
               f"{len(fin)}, "
               f"within {RIG['fig6']} +- {TOL} s from {len(ok)}"
               + (f" ({', '.join(f'{n:g}' for n in ok)})" if ok else "")
               + (f"; earliest {min(fin.values()):.3f} s" if fin else ""))
+        if window:
+            print(window)
     if docs:
         write_csv(RESULTS / "rig_band.csv", rows, ["kv", "rail_friction", "hinge_friction", "theta_dot0",
-                                                  "switch_fig6"])
+                                                  "switch_fig6", "switch_fig4_same_nudge"])
     return rows
 
 
