@@ -118,7 +118,7 @@ def write_csv(path: Path, rows: list[dict[str, Any]], keys: Iterable[str]) -> Pa
     keys = list(keys)
     path.parent.mkdir(parents=True, exist_ok=True)
     with path.open("w", newline="") as fh:
-        w = csv.writer(fh)
+        w = csv.writer(fh, lineterminator="\n")
         w.writerow(keys)
         for r in rows:
             w.writerow([f"{r[k]:.6g}" if isinstance(r[k], float) else r[k] for k in keys])
