@@ -118,3 +118,19 @@ def test_paired_specs_share_their_grid_and_differ_only_in_the_figure_settings(rf
             {k: v for k, v in f6.base.items() if k not in ("Ebar_star", "duration", "x_ref")}
     for name in ("rig_search_fig6", "rig_cycles", "rig_success", "rig_success_pi"):
         assert load_spec(rf.SPECS / f"{name}.toml").count() > 0
+
+
+def test_a_band_plant_reproduces_both_rig_switches_with_the_fig6_run_from_its_own_nudge(rf):
+    """kv 650, rail 2 N, hinge 1 mN m (on the 12.6-s band): Ebar* = 1.44 from the thesis start switches
+    within 12.6 +- 0.5 s (Fig. 4.13-4.14); Ebar* = 2.54 switches within 4.6 +- 0.5 s from 0.08 rad/s
+    (Fig. 6.11-6.12) but not from the thesis start (experiments/rig_findings.py match, band)."""
+    plant = {"kv": 650.0, "rail_friction": 2.0, "hinge_friction": 0.001}
+
+    def switch(fig, **extra):
+        spec = rf.spec_of(f"rig_band_ci_{fig}", {**rf.FIG_BASE[fig], **plant, **extra}, {"m_c": [1.0]}, 16)
+        (row,) = rf.rows_with(spec, lambda tr: {})
+        return row["switch_time"]
+
+    assert abs(switch("fig4") - rf.RIG["fig4"]) <= rf.TOL
+    assert abs(switch("fig6", theta_dot0=0.08) - rf.RIG["fig6"]) <= rf.TOL
+    assert not switch("fig6") <= rf.RIG["fig6"] + rf.TOL  # NaN (no switch) or later
