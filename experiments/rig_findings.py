@@ -81,10 +81,11 @@ AXES = ("kv", "rail_friction", "hinge_friction", "inner_loop", "ki", "force_limi
 # ----------------------------------------------------------------------------------------- engine
 def sweep_rows(spec: SweepSpec, out: Path, quick: bool = False) -> list[dict[str, Any]]:
     """Run ``spec`` with the batch sweep engine into ``out/<name>`` (resumed) and return its rows."""
+    where = out / (spec.name + ("_quick" if quick else ""))  # a CI-size run never meets a full store
     if quick:
         spec = spec.shrink(per_axis=2)
-    run_sweep(spec, out / spec.name, workers=1, resume=True, progress=False, maps=False, quiet=True)
-    cols = columns_of(ResultStore(out / spec.name, spec, spec.scenarios(), resume=True).table())
+    run_sweep(spec, where, workers=1, resume=True, progress=False, maps=False, quiet=True)
+    cols = columns_of(ResultStore(where, spec, spec.scenarios(), resume=True).table())
     n = len(cols["run_id"])
     return [{k: (v[i].item() if hasattr(v[i], "item") else v[i]) for k, v in cols.items()} for i in range(n)]
 
