@@ -156,6 +156,15 @@ def paired(family: str, out: Path, quick: bool) -> list[dict[str, Any]]:
     return rows
 
 
+BAND_SLOPE = 3000.0
+"""N of rail friction per N m of hinge friction along the 12.6-s band (3 N per mN m, read off the
+friction family's matches at kv 650; ``match`` prints the band's range in this variable)."""
+
+
+BAND_RANGE = (4.75, 5.5)
+"""The band's core, in N of ``rail + BAND_SLOPE x hinge``."""
+
+
 def closeness(r: Mapping[str, Any]) -> tuple[int, float]:
     """Sort key of 'closest to both observations': observations without a switch, then the largest
     miss among those with one."""
@@ -190,6 +199,23 @@ def part_match(out: Path, quick: bool, docs: bool) -> dict[str, list[dict[str, A
             print("   closest: " + " ".join(f"{k}={_fmt(r[k])}" for k in varied)
                   + f"  switch 1.44: {_fmt(r['switch_fig4'])} s  2.54: {_fmt(r['switch_fig6'])} s"
                   + f"  miss {_fmt(r['miss'])} s")
+        if family == "friction":  # the 12.6-s band: rail + BAND_SLOPE x hinge over the matches, per kv
+            for kv in sorted({r["kv"] for r in rows}):
+                sub = [r for r in rows if r["kv"] == kv]
+                hit = [r["rail_friction"] + BAND_SLOPE * r["hinge_friction"] for r in sub if r["match_fig4"]]
+                inband = [r for r in sub if BAND_RANGE[0] - 1e-9 <= r["rail_friction"]
+                          + BAND_SLOPE * r["hinge_friction"] <= BAND_RANGE[1] + 1e-9]
+                near = sorted((abs(r["switch_fig4"] - RIG["fig4"]), r["switch_fig4"]) for r in sub
+                              if math.isfinite(r["switch_fig4"]))[:5]
+                print(f"  kv {kv:g}: Ebar* = 1.44 within {RIG['fig4']} +- {TOL} s at {len(hit)}/{len(sub)} "
+                      f"(rail, hinge) points"
+                      + (f"; rail + {BAND_SLOPE:g} N/(N m) x hinge over them {min(hit):g}-{max(hit):g} N"
+                         if hit else "")
+                      + (f", {sum(BAND_RANGE[0] <= h <= BAND_RANGE[1] for h in hit)} of them in "
+                         f"{BAND_RANGE[0]:g}-{BAND_RANGE[1]:g} N, where "
+                         f"{sum(r['match_fig4'] for r in inband)}/{len(inband)} grid points match"
+                         if hit else "")
+                      + "; closest switches " + ", ".join(f"{t:.3f}" for _, t in near) + " s")
         if "theta_dot0" in varied:  # the two rig runs need not have started from the same nudge
             plants: dict[tuple[Any, ...], list[dict[str, Any]]] = {}
             for r in rows:
@@ -677,6 +703,19 @@ def part_cycles(out: Path, quick: bool, docs: bool) -> list[dict[str, Any]]:
               f"{r['sustained']!s:9s} | {_fmt(r['theta_amp']):13s} | {_fmt(r['x_c_amp']):9s} | "
               f"{_fmt(r['period']):8s} | {_fmt(r['df_theta_amp']):12s} | {_fmt(r['df_x_c_amp']):10s} | "
               f"{_fmt(r['df_period'])}" + (f"  error: {r['error'][:60]}" if r.get("error") else ""))
+    for which, key in (("rail", "rail_friction"), ("hinge", "hinge_friction")):
+        other = "hinge_friction" if key == "rail_friction" else "rail_friction"
+        sel = [r for r in rows if r[key] > 0 and r[other] == 0 and r["sustained"]]
+        if not sel:
+            continue
+        per = {m: np.array([r[m] / r[key] for r in sel]) for m in ("theta_amp", "x_c_amp")}
+        per_p = np.array([r["period"] for r in sel])
+        d = df[which]
+        th, xc = per["theta_amp"].mean(), per["x_c_amp"].mean()
+        print(f"   {which} friction alone ({len(sel)} runs, all stabilisers): theta {th:.4g} (spread "
+              f"{np.ptp(per['theta_amp']) / th:.1%}), x_c {xc:.4g} per unit friction, period "
+              f"{per_p.mean():.4g} s; measured / DF: theta {th / d['theta_per_unit']:.3f}, x_c "
+              f"{xc / d['x_c_per_unit']:.3f}, period {per_p.mean() / d['period']:.3f}")
     if docs:
         write_csv(RESULTS / "rig_cycles.csv", rows,
                   ["stabilizer", "rail_friction", "hinge_friction", "sustained", "theta_amp", "x_c_amp",
