@@ -2,6 +2,18 @@
 
 Design (LQR, gain matching) happens here, once, on the *nominal* pendulum; the laws only hold the
 resulting gains. New laws register with :func:`register_swingup` / :func:`register_stabilizer`.
+
+Two registries concern the swing-up:
+
+* :data:`SCHEMES` (:func:`register_swingup`): the *coordinate form* of the thesis law per scheme,
+  explicit (4.12)+(4.15) or implicit (6.15)+(6.18), and the scheme's thesis stabiliser;
+* :data:`SWINGUP_LAWS` (:func:`register_swingup_law`): swing-up laws chosen *by name*
+  (``--swingup NAME``, ``swingup = "NAME"``). ``thesis`` (the default) is the scheme's thesis law;
+  ``energy-pumping`` is :class:`~cartpole_mj.controllers.energy_pumping.EnergyPumpingSwingUp` with
+  gains designed from the limits (:func:`cartpole_mj.design.energy_pumping.energy_pumping_gains`).
+  A factory receives a :class:`SwingUpContext` and returns a pure
+  :class:`~cartpole_mj.controllers.base.Controller`; every law other than ``thesis`` hands over to the
+  stabiliser through the basin selector (:func:`cartpole_mj.robust.build_law_scheme`).
 """
 
 from __future__ import annotations
@@ -20,20 +32,28 @@ from .design.lqr import LQRDesign, lqr_design
 from .design.pid_pbc import pid_pbc_gains
 from .design.swingup import check_swingup
 from .integrator import CommandLimits
-from .params import ParameterError, Physical, SelectorThresholds, SwingUpGains
+from .params import ParameterError, Physical, PlantParams, SelectorThresholds, SwingUpGains
 from .scheme import ControlScheme
 from .selector import Selector
 
 __all__ = [
     "DEFAULT_STABILIZER",
+    "DEFAULT_SWINGUP_LAW",
     "SCHEMES",
     "STABILIZERS",
+    "SWINGUP_LAWS",
+    "SWINGUP_LAW_HELP",
     "DesignSpec",
+    "SwingUpContext",
+    "SwingUpLawFactory",
     "build_scheme",
     "make_stabilizer",
     "make_swingup",
+    "make_swingup_law",
     "register_stabilizer",
     "register_swingup",
+    "register_swingup_law",
+    "swingup_law_names",
 ]
 
 
@@ -139,3 +159,102 @@ def _ida_pbc(spec: DesignSpec) -> Controller:
 
 register_swingup("implicit", lambda gains, spec: ImplicitSwingUp(gains, spec.physical), "ida-pbc")
 register_stabilizer("ida-pbc", _ida_pbc)
+
+
+# --- swing-up laws by name (issue 13) ------------------------------------------------------------
+
+from .coords import ExplicitState  # noqa: E402
+
+
+@dataclass(frozen=True)
+class SwingUpContext:
+    """What a swing-up law factory may use to build (and design) its law.
+
+    Attributes
+    ----------
+    scheme : {"explicit", "implicit"}
+        Coordinate form of the thesis law (used by ``thesis``).
+    gains : SwingUpGains
+        Thesis swing-up gains (used by ``thesis``).
+    spec : DesignSpec
+        Nominal pendulum and LQR weights.
+    limits : CommandLimits
+        The loop's velocity / acceleration limits.
+    control_period : float
+        ``Ts`` [s].
+    x0 : ExplicitState, optional
+        The run's initial state, if known.
+    plant : PlantParams, optional
+        Nominal project plant a design may use (track, limits); None: :meth:`nominal_plant` builds
+        one from ``spec.physical`` and ``limits`` (default track).
+    """
+
+    scheme: str
+    gains: SwingUpGains
+    spec: DesignSpec
+    limits: CommandLimits
+    control_period: float
+    x0: ExplicitState | None = None
+    plant: PlantParams | None = None
+
+    def nominal_plant(self) -> PlantParams:
+        """``plant``, or the default plant with the nominal pendulum and the loop's limits."""
+        if self.plant is not None:
+            return self.plant
+        ph = self.spec.physical
+        return PlantParams(l=ph.l, g=ph.g, r1=ph.r1, velocity_limit=self.limits.velocity,
+                           acceleration_limit=self.limits.acceleration)
+
+
+SwingUpLawFactory = Callable[[SwingUpContext], Controller]
+
+DEFAULT_SWINGUP_LAW = "thesis"
+"""The thesis law of the scheme, with the thesis selector (unchanged numbers)."""
+SWINGUP_LAWS: dict[str, SwingUpLawFactory] = {}
+"""Swing-up law factories by name (``thesis``, ``energy-pumping``, ...)."""
+SWINGUP_LAW_HELP: dict[str, str] = {}
+"""One line per registered law (``--help``)."""
+
+
+def register_swingup_law(name: str, factory: SwingUpLawFactory, help: str) -> None:
+    """Register a swing-up law under ``name`` (``--swingup NAME``, ``swingup = "NAME"``)."""
+    SWINGUP_LAWS[name] = factory
+    SWINGUP_LAW_HELP[name] = help
+
+
+def swingup_law_names() -> tuple[str, ...]:
+    """Registered law names, ``thesis`` first."""
+    return tuple(SWINGUP_LAWS)
+
+
+def check_swingup_law(name: object, key: str = "swingup") -> str:
+    """``name`` if it is a registered law, else :class:`ParameterError` naming ``key``."""
+    if not isinstance(name, str) or name not in SWINGUP_LAWS:
+        raise ParameterError(key, f"unknown swing-up law {name!r}; choose from {', '.join(SWINGUP_LAWS)}")
+    return name
+
+
+def make_swingup_law(name: str, context: SwingUpContext) -> Controller:
+    """The swing-up law ``name`` built by its factory for ``context``."""
+    return SWINGUP_LAWS[check_swingup_law(name)](context)
+
+
+def _thesis_law(ctx: SwingUpContext) -> Controller:
+    return make_swingup(ctx.scheme, ctx.gains, ctx.spec)
+
+
+def _energy_pumping_law(ctx: SwingUpContext) -> Controller:
+    from .controllers.energy_pumping import EnergyPumpingSwingUp
+    from .design.energy_pumping import energy_pumping_gains
+
+    plant = ctx.nominal_plant()
+    gains = energy_pumping_gains(ctx.spec.physical, ctx.limits, plant.track_half_length)
+    return EnergyPumpingSwingUp(gains, ctx.spec.physical)
+
+
+register_swingup_law("thesis", _thesis_law,
+                     "the scheme's thesis law, (4.12)+(4.15) explicit / (6.15)+(6.18) implicit, thesis "
+                     "selector (default)")
+register_swingup_law("energy-pumping", _energy_pumping_law,
+                     "saturated energy pumping (Astrom & Furuta 2000) with a bounded cart term, gains "
+                     "from the limits and track; basin selector")

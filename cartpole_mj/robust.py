@@ -28,12 +28,22 @@ from .adaptive import AdaptiveSwingUp, EnergyAdaptation
 from .design.basin import BasinEstimate, estimate_basin
 from .design.swingup import max_target_energy
 from .integrator import CommandLimits
-from .params import Physical, PlantParams, SwingUpGains
-from .registry import DesignSpec, make_stabilizer, make_swingup
+from .coords import ExplicitState
+from .params import Physical, PlantParams, SelectorThresholds, SwingUpGains
+from .registry import (
+    DEFAULT_SWINGUP_LAW,
+    DesignSpec,
+    SwingUpContext,
+    build_scheme,
+    make_stabilizer,
+    make_swingup,
+    make_swingup_law,
+)
 from .scheme import ControlScheme
 from .selector import BasinSelector
 
-__all__ = ["PRESET_DELAY_MS", "ROBUST_STABILIZER", "RobustPreset", "build_robust_scheme", "preset_basin",
+__all__ = ["PRESET_DELAY_MS", "ROBUST_STABILIZER", "RobustPreset", "basin_selector_for",
+           "build_law_scheme", "build_robust_scheme", "build_swingup_scheme", "preset_basin",
            "robust_selector"]
 
 ROBUST_STABILIZER = "lqr"
@@ -102,3 +112,50 @@ def build_robust_scheme(scheme: str, stabilizer: str | None, swingup_gains: Swin
     swing = AdaptiveSwingUp(law, spec.physical, preset.adaptation)
     return ControlScheme(swing, make_stabilizer(stab_name, spec), robust_selector(est), control_period,
                          limits, spec.physical.l, mode)
+
+
+def basin_selector_for(stabilizer: str, spec: DesignSpec, limits: CommandLimits,
+                       preset: RobustPreset = RobustPreset()) -> BasinSelector:
+    """The preset's basin selector of ``stabilizer`` designed on ``spec`` within ``limits``."""
+    est = preset_basin(stabilizer, spec.physical, tuple(spec.Q), float(spec.R), limits.velocity,
+                       limits.acceleration, preset)
+    return robust_selector(est)
+
+
+def build_law_scheme(swingup_law: str, scheme: str, stabilizer: str | None, swingup_gains: SwingUpGains,
+                     spec: DesignSpec, control_period: float, limits: CommandLimits, mode: str = "full",
+                     x0: ExplicitState | None = None, plant: PlantParams | None = None,
+                     preset: RobustPreset = RobustPreset()) -> ControlScheme:
+    """A scheme with the registered swing-up law ``swingup_law`` handing over through the basin selector.
+
+    The law comes from its factory (:func:`cartpole_mj.registry.make_swingup_law`) with a
+    :class:`~cartpole_mj.registry.SwingUpContext` of the run; the selector is the preset's
+    :func:`basin_selector_for` the stabiliser (LQR unless one is named, as in the robust preset); the
+    stabiliser's coordinates follow its law (IDA-PBC: implicit), the swing-up's its own.
+    """
+    stab_name = stabilizer or ROBUST_STABILIZER
+    ctx = SwingUpContext(scheme, swingup_gains, spec, limits, control_period, x0, plant)
+    law = make_swingup_law(swingup_law, ctx)
+    return ControlScheme(law, make_stabilizer(stab_name, spec), basin_selector_for(stab_name, spec, limits, preset),
+                         control_period, limits, spec.physical.l, mode)
+
+
+def build_swingup_scheme(swingup_law: str, scheme: str, stabilizer: str | None, swingup_gains: SwingUpGains,
+                         thresholds: SelectorThresholds, spec: DesignSpec, control_period: float,
+                         limits: CommandLimits, mode: str = "full", robust: bool = False,
+                         x0: ExplicitState | None = None, plant: PlantParams | None = None) -> ControlScheme:
+    """The one place that combines ``swingup_law`` with ``robust`` (used by every command).
+
+    * ``thesis`` without ``robust``: the thesis scheme, thesis selector gates
+      (:func:`cartpole_mj.registry.build_scheme`; numbers unchanged);
+    * ``thesis`` with ``robust``: the robust preset (:func:`build_robust_scheme`: basin selector and
+      the adaptive-target wrapper of the thesis law);
+    * any other law: :func:`build_law_scheme`, always with the basin selector; ``robust`` adds nothing
+      (the adaptive wrapper adapts the thesis law's ``Ebar*`` and applies to it alone).
+    """
+    if swingup_law == DEFAULT_SWINGUP_LAW:
+        if robust:
+            return build_robust_scheme(scheme, stabilizer, swingup_gains, spec, control_period, limits, mode)
+        return build_scheme(scheme, stabilizer, swingup_gains, thresholds, spec, control_period, limits, mode)
+    return build_law_scheme(swingup_law, scheme, stabilizer, swingup_gains, spec, control_period, limits,
+                            mode, x0, plant)

@@ -20,7 +20,7 @@ from .metrics import run_metrics
 from .params import ParameterError, Physical, PlantParams, SelectorThresholds, SwingUpGains
 from .plant.base import Plant
 from .reference import Schedule
-from .registry import DesignSpec, build_scheme
+from .registry import DEFAULT_SWINGUP_LAW, DesignSpec, check_swingup_law
 from .safety import SafetyConfig, SafetyEnvelope
 from .schema import MAX_DURATION, PLANT_KINDS, check_run  # noqa: F401 - MAX_DURATION re-exported
 from .scheme import ControlScheme
@@ -64,10 +64,15 @@ class RunConfig:
     x_ref: Schedule = field(default_factory=Schedule)
     robust: bool = False
     """The robust preset (:mod:`cartpole_mj.robust`): basin selector + adaptive-target swing-up."""
+    swingup_law: str = DEFAULT_SWINGUP_LAW
+    """Swing-up law by name (:data:`cartpole_mj.registry.SWINGUP_LAWS`; ``--swingup``, key ``swingup``).
+    ``thesis``: the scheme's law with the gains ``swingup``; any other law hands over through the
+    basin selector (:func:`cartpole_mj.robust.build_swingup_scheme`)."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.robust, bool):
             raise ParameterError("robust", f"must be true or false, got {self.robust!r}")
+        check_swingup_law(self.swingup_law)
         # every rule (ranges, names, control period vs timestep, duration vs period, x0 inside the
         # limits, reference inside the track) is in cartpole_mj.schema, written once
         x0, q = check_run(self)
@@ -119,15 +124,13 @@ def make_scheme(config: RunConfig, plant: Plant | None = None) -> ControlScheme:
     """The scheme of ``config`` with the plant's command limits (default: those of ``config``'s plant)."""
     from .integrator import CommandLimits
 
+    from .robust import build_swingup_scheme
+
     p = config.plant_params
     limits = plant.limits if plant is not None else CommandLimits(p.velocity_limit, p.acceleration_limit)
-    if config.robust:
-        from .robust import build_robust_scheme
-
-        return build_robust_scheme(config.scheme, config.stabilizer, config.swingup, config.design,
-                                   config.control_period, limits, config.mode)
-    return build_scheme(config.scheme, config.stabilizer, config.swingup, config.selector,
-                        config.design, config.control_period, limits, config.mode)
+    return build_swingup_scheme(config.swingup_law, config.scheme, config.stabilizer, config.swingup,
+                                config.selector, config.design, config.control_period, limits,
+                                config.mode, config.robust, config.x0, p)
 
 
 def with_energies(columns: dict[str, np.ndarray], scheme: ControlScheme,
@@ -149,9 +152,9 @@ def check_design(config: RunConfig) -> None:
     a run whose swing-up is active must not start there; also checks (4.11) for the gains. Every
     engine calls this before a run (:func:`simulate`, :func:`simulate_batch`). The robust preset
     (:mod:`cartpole_mj.robust`) leaves the hanging rest with a bounded excitation and checks its own
-    adapted targets.
+    adapted targets; a swing-up law other than ``thesis`` has its own design (its factory).
     """
-    if config.mode != "stabilizer" and not config.robust:
+    if config.mode != "stabilizer" and not config.robust and config.swingup_law == DEFAULT_SWINGUP_LAW:
         ph = config.design.physical
         x0 = config.x0
         check_swingup(config.swingup, ph, x0_energy=float(
@@ -293,7 +296,8 @@ def simulate_batch(configs: Sequence[RunConfig],
         return []
     if any(c.plant != "mujoco" for c in configs):
         raise ValueError("simulate_batch runs the mujoco plant only")
-    if any(c.robust for c in configs):  # AdaptiveSwingUp keeps per-run state on floats
+    if any(c.robust and c.swingup_law == DEFAULT_SWINGUP_LAW for c in configs):
+        # AdaptiveSwingUp keeps per-run state on floats
         raise ValueError("simulate_batch does not run the robust preset yet: use simulate() per run")
     keys = {batch_key(c) for c in configs}
     if len(keys) != 1:
