@@ -12,6 +12,7 @@ vs LQR in Fig. 4.9, or the explicit vs implicit scheme in Fig. 6.11-6.12), each 
 
     [run]                                 # RunConfig fields
     mode = "stabilizer"
+    swingup = "thesis"                    # optional: a swing-up law by name (default thesis)
     duration = 10.0
     x_ref = "0"                           # schedule "T:X,..." or a number
     x0 = { theta_deg = 20.0, theta_dot = 0.0 }   # missing entries: the thesis initial state
@@ -25,6 +26,12 @@ vs LQR in Fig. 4.9, or the explicit vs implicit scheme in Fig. 6.11-6.12), each 
     label = "PID-PBC"
     stabilizer = "pid-pbc"                # plant = "snf" picks the plant kind,
                                           # plant = { r1 = 0.0 } overrides PlantParams
+
+``swingup`` is two things, told apart by the value's type: a *string* in ``[run]`` or a variant
+names the swing-up law (:data:`cartpole_mj.registry.SWINGUP_LAWS`, ``swingup = "energy-pumping"``);
+the top-level ``[swingup]`` *table* (or ``swingup = { ... }`` in a variant) holds the thesis law's
+gains (:class:`~cartpole_mj.params.SwingUpGains`). An unknown law name is reported at the key it came
+from (``run.swingup`` / ``variants[i].swingup``); a string at the top level is refused with the rule.
 
 Validation is complete before anything runs: an unknown key, a value of the wrong type or out of
 range, an unknown scheme/stabiliser or a failed design condition raises
@@ -45,7 +52,7 @@ from .design.errors import DesignError
 from .params import ParameterError, Physical, PlantParams, SelectorThresholds, SwingUpGains
 from .reference import Schedule, parse_schedule
 from .schema import in_file, load_plant_file, read_toml
-from .schema.documents import ExperimentDoc, VariantTable
+from .schema.documents import ExperimentDoc, SwingUpTable, VariantTable
 from .simulate import THESIS_X0, RunConfig
 
 __all__ = [
@@ -110,6 +117,8 @@ def _x0(table: Any) -> tuple[float, float, float, float]:
 def _run_kwargs(run: dict[str, Any]) -> dict[str, Any]:
     """Validated ``[run]`` keys (or a variant's) -> RunConfig arguments."""
     kwargs = dict(run)
+    if "swingup" in kwargs:  # a law name (the [swingup] table of gains is not a run key)
+        kwargs["swingup_law"] = kwargs.pop("swingup")
     if "x0" in kwargs:
         kwargs["x0"] = _x0(kwargs["x0"])
     if "x_ref" in kwargs:
@@ -151,7 +160,7 @@ def _tables(f: str, vp: str, doc: ExperimentDoc, variant: VariantTable,
     for name, cls in _TABLES.items():
         base_t = getattr(doc, name)
         var_t = getattr(variant, name)
-        if name == "plant" and isinstance(var_t, str):  # the plant kind, a run key
+        if name in ("plant", "swingup") and isinstance(var_t, str):  # the plant kind / law name: run keys
             var_t = None
         base_v = base_t.given() if base_t is not None else {}
         var_v = var_t.given() if var_t is not None else {}
@@ -216,7 +225,7 @@ def parse_experiment(data: dict[str, Any], file: str | Path = "<config>",
         label = variant.label if variant.label is not None else f"run {i}"
         tables = _tables(f, vp, doc, variant, file_plant, doc.plant_file)
         own = {k: v for k, v in variant.given().items()
-               if (k != "label" and k not in _TABLES) or (k == "plant" and isinstance(v, str))}
+               if (k != "label" and k not in _TABLES) or (k in ("plant", "swingup") and isinstance(v, str))}
         base = doc.run.given()
         where = _Provenance(vp, base, own)
         try:
@@ -228,7 +237,8 @@ def parse_experiment(data: dict[str, Any], file: str | Path = "<config>",
             config = RunConfig(**kwargs)
         except ParameterError as exc:
             raise where.error(f, exc) from exc
-        _check_design(f, where, config, f"{vp}swingup" if variant.swingup is not None else "swingup")
+        _check_design(f, where, config,
+                      f"{vp}swingup" if isinstance(variant.swingup, SwingUpTable) else "swingup")
         if any(lbl == label for lbl, _ in runs):
             raise ExperimentConfigError(f, f"{vp}label", f"duplicate label {label!r}")
         if any(_slug(lbl) == _slug(label) for lbl, _ in runs):

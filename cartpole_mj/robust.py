@@ -25,10 +25,10 @@ import math
 from dataclasses import dataclass, field
 
 from .adaptive import AdaptiveSwingUp, EnergyAdaptation
+from .coords import ExplicitState
 from .design.basin import BasinEstimate, estimate_basin
 from .design.swingup import max_target_energy
 from .integrator import CommandLimits
-from .coords import ExplicitState
 from .params import Physical, PlantParams, SelectorThresholds, SwingUpGains
 from .registry import (
     DEFAULT_SWINGUP_LAW,
@@ -136,8 +136,9 @@ def build_law_scheme(swingup_law: str, scheme: str, stabilizer: str | None, swin
     stab_name = stabilizer or ROBUST_STABILIZER
     ctx = SwingUpContext(scheme, swingup_gains, spec, limits, control_period, x0, plant)
     law = make_swingup_law(swingup_law, ctx)
-    return ControlScheme(law, make_stabilizer(stab_name, spec), basin_selector_for(stab_name, spec, limits, preset),
-                         control_period, limits, spec.physical.l, mode)
+    selector = basin_selector_for(stab_name, spec, limits, preset)
+    return ControlScheme(law, make_stabilizer(stab_name, spec), selector, control_period, limits,
+                         spec.physical.l, mode)
 
 
 def build_swingup_scheme(swingup_law: str, scheme: str, stabilizer: str | None, swingup_gains: SwingUpGains,

@@ -123,7 +123,6 @@ def make_plant(config: RunConfig) -> Plant:
 def make_scheme(config: RunConfig, plant: Plant | None = None) -> ControlScheme:
     """The scheme of ``config`` with the plant's command limits (default: those of ``config``'s plant)."""
     from .integrator import CommandLimits
-
     from .robust import build_swingup_scheme
 
     p = config.plant_params

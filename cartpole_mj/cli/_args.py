@@ -187,7 +187,8 @@ def run_config_from(args: argparse.Namespace):
     return RunConfig(scheme=args.scheme, stabilizer=args.stabilizer, mode=args.mode,
                      plant=getattr(args, "plant", "mujoco"), plant_params=params, swingup=swingup,
                      x0=x0, duration=args.duration, control_period=args.control_period,
-                     x_ref=parse_schedule(args.x_ref), robust=getattr(args, "robust", False))
+                     x_ref=parse_schedule(args.x_ref), robust=getattr(args, "robust", False),
+                     swingup_law=getattr(args, "swingup", None) or "thesis")
 
 
 def add_robust_option(p: argparse.ArgumentParser) -> None:
@@ -196,4 +197,21 @@ def add_robust_option(p: argparse.ArgumentParser) -> None:
                    help="robust scheme: basin selector (certified level of the stabiliser's region "
                    "of attraction) + swing-up with an adaptive target energy; stabiliser LQR unless "
                    "--stabilizer names one; --target-energy and the gates are not used "
-                   "(cartpole_mj/robust.py)")
+                   "(cartpole_mj/robust.py). With --swingup other than thesis it adds nothing: "
+                   "those laws always hand over through the basin selector")
+
+
+def add_swingup_option(p: argparse.ArgumentParser, default: str | None = "thesis", extra: str = "") -> None:
+    """``--swingup NAME``: a registered swing-up law (:data:`cartpole_mj.registry.SWINGUP_LAWS`).
+
+    The choices are the registry's names when the parser is built (``--help`` lists them).
+    """
+    from ..registry import DEFAULT_SWINGUP_LAW, SWINGUP_LAW_HELP, SWINGUP_LAWS
+
+    names = "; ".join(f"{n}: {h}" for n, h in SWINGUP_LAW_HELP.items()).replace("%", "%%")
+    p.add_argument("--swingup", choices=tuple(SWINGUP_LAWS), default=default, metavar="NAME",
+                   help=f"swing-up law, one of {{{', '.join(SWINGUP_LAWS)}}} "
+                   f"(default {default or DEFAULT_SWINGUP_LAW}). "
+                   f"{names}. Every law but thesis hands over to the stabiliser (LQR unless --stabilizer "
+                   "names one) through the basin selector; --target-energy and the gates apply to "
+                   "thesis only" + extra)

@@ -6,7 +6,7 @@ import argparse
 import json
 import math
 
-from ._args import add_robust_option, bounded_int, positive_float
+from ._args import add_robust_option, add_swingup_option, bounded_int, positive_float
 
 __all__ = ["MAX_CANDIDATES", "MAX_REFINE", "MAX_SEEDS", "register"]
 
@@ -36,7 +36,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         "dmc", help="score the schemes on dm_control's cartpole (mean/spread of the suite return)",
         description="Runs every registered scheme/stabiliser on suite.load('cartpole', TASK) for seeds "
         "0..N-1 (1000 steps of 10 ms) through a feedback-linearising force adapter, with gains "
-        "designed for the suite pole's equivalent length by the project's design code.")
+        "designed for the suite pole's equivalent length by the project's design code. Every "
+        "swing-up law hands over through the basin selector (levels of the stabiliser's basin "
+        "estimate on the suite pole's SNF with the suite's limits; no hand-scaled gates).")
     p.add_argument("--task", choices=("swingup", "balance"), default="swingup", help="suite task")
     p.add_argument("--seeds", type=bounded_int(1, MAX_SEEDS), default=10,
                    help=f"number of seeded episodes, 1..{MAX_SEEDS} (default 10)")
@@ -45,8 +47,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--scheme", default=None, help="only this scheme (default: every registered one)")
     p.add_argument("--stabilizer", default=None, help="only this stabiliser (default: every one)")
     p.add_argument("--candidates", type=bounded_int(0, MAX_CANDIDATES), default=120,
-                   help=f"random swing-up design candidates, 0..{MAX_CANDIDATES} (0: thesis Table 4.3 "
-                   "gains, Ebar* = 0)")
+                   help=f"random swing-up design candidates of the thesis law, 0..{MAX_CANDIDATES} (0: "
+                   "thesis Table 4.3 gains, Ebar* = 0; not used by other --swingup laws)")
     p.add_argument("--refine", type=bounded_int(0, MAX_REFINE), default=120,
                    help=f"evolution-strategy refinement steps of the design, 0..{MAX_REFINE} (default 120)")
     p.add_argument("--wide", action="store_true",
@@ -56,6 +58,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "then saturates)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     add_robust_option(p)
+    add_swingup_option(p, extra=". On the suite the thesis law hands over through the basin selector too")
     p.set_defaults(func=_dmc)
 
 
@@ -88,10 +91,14 @@ def _dmc(args: argparse.Namespace) -> int:
     env = load_suite(args.task, 0)
     pendulum = suite_pendulum(env.physics)
     env.close()
-    design = design_for_suite(pendulum, candidates=args.candidates, refine=args.refine,
+    thesis = args.swingup == "thesis"  # the search designs the thesis law's gains only
+    stabs = tuple(dict.fromkeys(st for _, st in combos))
+    design = design_for_suite(pendulum, candidates=args.candidates if thesis else 0,
+                              refine=args.refine if thesis else 0,
                               acceleration_limit=args.acceleration_limit,
-                              search_space=WIDE_SEARCH_SPACE if args.wide else None)
-    rows = score(args.task, args.seeds, design, combos, first_seed=args.first_seed, robust=args.robust)
+                              search_space=WIDE_SEARCH_SPACE if args.wide else None, stabilizers=stabs)
+    rows = score(args.task, args.seeds, design, combos, first_seed=args.first_seed, robust=args.robust,
+                 swingup_law=args.swingup)
     if args.json:
         print(json.dumps(_finite_or_null({"task": args.task, "seeds": args.seeds,
                                           "first_seed": args.first_seed, "design": design.as_dict(),
@@ -100,8 +107,14 @@ def _dmc(args: argparse.Namespace) -> int:
     d = design.as_dict()
     sw = d["swingup"]
     print(f"suite cartpole-{args.task}, seeds {args.first_seed}..{args.first_seed + args.seeds - 1}; "
-          f"nominal l_eq = {d['nominal']['l_eq']:.4f} m, a_max = {d['limits']['acceleration']:.3f} m/s^2")
-    print("swing-up: " + "  ".join(f"{k} = {sw[k]:.4g}" for k in ("kc", "kE", "KV", "kx", "ky", "Ebar_star")))
+          f"nominal l_eq = {d['nominal']['l_eq']:.4f} m, a_max = {d['limits']['acceleration']:.3f} m/s^2; "
+          f"swing-up law {args.swingup}")
+    if thesis:
+        keys = ("kc", "kE", "KV", "kx", "ky", "Ebar_star")
+        print("swing-up: " + "  ".join(f"{k} = {sw[k]:.4g}" for k in keys))
+    for name, b in d["basin_selector"].items():
+        print(f"basin selector ({name}): enter e'Pe <= {b['c_enter']:.3f}, leave > {b['c_exit']:.3f} "
+              f"and |theta| >= {b['theta_exit_deg']:.1f} deg, never beyond {b['theta_max_deg']:.1f} deg")
     print(f"{'scheme':<10} {'stabilizer':<10} {'mean':>8} {'std':>7} {'min':>8} {'max':>8} "
           f"{'t_esc[s]':>8} {'t_up[s]':>8} {'t_sw[s]':>8} {'caught':>7} {'bound':>7} {'sat':>5}")
     for r in rows:

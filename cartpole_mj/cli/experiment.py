@@ -11,7 +11,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from ._args import add_robust_option, check_output_dir, check_output_file
+from ._args import add_robust_option, add_swingup_option, check_output_dir, check_output_file
 from ._paths import output_path
 
 __all__ = ["MAX_PERIODS", "MAX_RUNS", "default_experiments_dir", "register"]
@@ -62,6 +62,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="plant file overriding each config's plant (its plant_file and [plant]); "
                    "a variant's own plant table still applies on top")
     add_robust_option(p)
+    add_swingup_option(p, default=None, extra=". Given, it replaces the swing-up law of every run of "
+                       "every config (default: each config's own, [run] swingup = \"NAME\")")
     p.set_defaults(func=_experiment)
 
 
@@ -93,6 +95,11 @@ def _experiment(args: argparse.Namespace) -> int:
         from dataclasses import replace
 
         experiments = [replace(e, runs=tuple((lbl, c.with_(robust=True)) for lbl, c in e.runs))
+                       for e in experiments]
+    if args.swingup is not None:  # every run of every config with this swing-up law
+        from dataclasses import replace
+
+        experiments = [replace(e, runs=tuple((lbl, c.with_(swingup_law=args.swingup)) for lbl, c in e.runs))
                        for e in experiments]
     for e in experiments:
         if len(e.runs) > MAX_RUNS:

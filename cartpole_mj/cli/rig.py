@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING
 from ._args import (
     add_robust_option,
     add_scheme_options,
+    add_swingup_option,
     bounded_int,
     check_output_dir,
     check_output_file,
@@ -61,6 +62,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="run under SCHED_FIFO priority N (1..99; Linux, needs CAP_SYS_NICE)")
     add_scheme_options(p)
     add_robust_option(p)
+    add_swingup_option(p)
     g = p.add_argument_group("nominal pendulum (what the gains are designed for; the rig is the plant)")
     g.add_argument("--r1", type=nonnegative_float, help="joint friction r1 of the design, default 0.0276")
     g.add_argument("--plant-file", type=Path, default=None, metavar="FILE",

@@ -13,6 +13,7 @@ from ._args import (
     add_plant_options,
     add_robust_option,
     add_scheme_options,
+    add_swingup_option,
     check_output_dir,
     check_output_file,
     run_config_from,
@@ -34,6 +35,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                        "theta = pi, theta_dot = pi/180 (Fig. 4.13-4.14).")
     add_scheme_options(p)
     add_robust_option(p)
+    add_swingup_option(p)
     add_plant_options(p)
     p.add_argument("--plant", default="mujoco", choices=["mujoco", "snf"],
                    help="mujoco (default) or snf (the ideal model the thesis proves things on)")
@@ -163,14 +165,14 @@ def _simulate_live(config: RunConfig, rrd: Path | None,
 def _print_summary(config: RunConfig, m: dict, stabilizer: str) -> None:
     st = m["switch_time"]
     p = config.plant_params
-    print(f"scheme={config.scheme} stabilizer={stabilizer} plant={config.plant} "
+    print(f"scheme={config.scheme} swingup={config.swingup_law} stabilizer={stabilizer} plant={config.plant} "
           f"Ebar*={config.swingup.Ebar_star} r1={p.r1} kv={p.kv} "
           f"(tau={p.inner_loop_time_constant*1e3:.1f} ms)")
     tts = m["time_to_stabilize"]
     print(f"  switch to stabiliser: {'never' if st is None else f'{st:.3f} s'}   "
           f"stabilized: {m['stabilized']}"
           + (f"   robust: stabiliser held from {'never' if tts is None else f'{tts:.3f} s'}"
-             if config.robust else ""))
+             if config.robust or config.swingup_law != "thesis" else ""))
     fs = m["final_state"]
     print(f"  final: theta(wrapped)={m['final_theta_wrapped']:+.4f} rad  x_c={fs['x_c']:+.4f} m  "
           f"theta_dot={fs['theta_dot']:+.4f}  x_c_dot={fs['x_c_dot']:+.4f}")

@@ -24,13 +24,16 @@ integrated square wave). Three bounds follow:
    most of the acceleration budget.
 
 ``a_pump`` is the largest value meeting 1-3 (a fixed point in ``rho``, solved by iteration). The
-cart PD term ``kx (x_c - x_c*) + kd x_c_dot`` has the natural frequency ``cart_frequency * w0`` and
-damping ratio ``cart_damping`` (``w0 = sqrt(g / l)``: the cart is held on the pendulum's own time
-scale); the pumping gain sets the band to ``band_fraction`` of ``2 g l``
+cart PD term ``kx (x_c - x_c*) + kd x_c_dot`` saturates (reaches ``a_cart``) at the offset
+``cart_saturation * L`` (``kx = a_cart / (cart_saturation L)``), with the damping ratio
+``cart_damping`` (``kd = 2 cart_damping sqrt(kx)``): on a long track the cart may roam further
+before the term pushes back with all it has (scaling ``kx`` with the pendulum frequency instead held
+the suite's cart within 6 cm of the centre at full strength, fighting the pump: return 695 vs 770
+with this rule, 3 seeds); the pumping gain sets the band to ``band_fraction`` of ``2 g l``
 (``k_pump = a_cart / (band_fraction 2 g l)``); the target energy ``E_target = target_fraction 2 g l``
 (slightly above the orbit, against the joint friction the law does not model).
 
-The fractions ``rho_max, cart_frequency, cart_damping, band_fraction, target_fraction`` are those of
+The fractions ``rho_max, cart_saturation, cart_damping, band_fraction, target_fraction`` are those of
 the fastest point of the earlier 72-point grid on the default plant (``a_pump 12, a_cart 10.8,
 k_pump 40, kx 40, kd 8, E_target 0.05``, docs/notes/fast_swingup.md), expressed in the pendulum's
 units. ``track_fraction`` (0.71 would give ``a_pump = 11.7``, the grid's 12) was then chosen on the
@@ -58,7 +61,7 @@ class EnergyPumpingDesign:
     headroom: float = 0.95
     track_fraction: float = 0.65
     rho_max: float = 0.9
-    cart_frequency: float = 1.405
+    cart_saturation: float = 0.24
     cart_damping: float = 0.633
     band_fraction: float = 0.0284
     target_fraction: float = 0.00526
@@ -102,9 +105,9 @@ def energy_pumping_gains(physical: Physical, limits: CommandLimits, track_half_l
         a_pump = new
     a_pump = new
     a_cart = rho * a_pump
-    w0 = math.sqrt(physical.g / physical.l)
     e_scale = 2.0 * physical.g * physical.l
-    wc = design.cart_frequency * w0
+    # the cart term saturates (at a_cart) at cart_saturation of the track: kx L cart_saturation = a_cart
+    wc = math.sqrt(max(a_cart, 1e-9 * a_lim) / (design.cart_saturation * track_half_length))
     return EnergyPumpingGains(a_pump=a_pump, k_pump=a_cart / (design.band_fraction * e_scale) if a_cart > 0
                               else 1.0 / (design.band_fraction * e_scale),
                               a_cart=a_cart, kx=wc * wc, kd=2.0 * design.cart_damping * wc,

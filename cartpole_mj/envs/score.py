@@ -18,7 +18,7 @@ from ..integrator import STATUS_ACCEL_LIMIT
 from ..loop import run_loop
 from ..params import ParameterError
 from ..reference import Schedule
-from ..registry import DEFAULT_STABILIZER, SCHEMES, STABILIZERS, build_scheme
+from ..registry import DEFAULT_STABILIZER, DEFAULT_SWINGUP_LAW, SCHEMES, STABILIZERS
 from ..selector import MODE_STABILIZE
 from .suite_design import SuiteDesign
 from .suite_plant import SUITE_TASKS, SuitePlant, load_suite
@@ -88,23 +88,19 @@ def _first_time(t: np.ndarray, mask: np.ndarray) -> tuple[float, int]:
 
 
 def run_episode(task: str, seed: int, design: SuiteDesign, scheme: str = "explicit",
-                stabilizer: str | None = None, k_vel: float = 10.0, robust: bool = False) -> EpisodeResult:
-    """Run one seeded suite episode with ``scheme`` / ``stabilizer`` designed by ``design``.
+                stabilizer: str | None = None, k_vel: float = 10.0, robust: bool = False,
+                swingup_law: str = DEFAULT_SWINGUP_LAW) -> EpisodeResult:
+    """Run one seeded suite episode with ``swingup_law`` / ``scheme`` / ``stabilizer`` designed by ``design``.
 
-    The episode runs through the project's one loop (:func:`cartpole_mj.loop.run_loop`) from the
-    suite's own initial state, for the suite's full episode; the metrics come from the recorded rows.
+    Every law hands over through the basin selector (:meth:`SuiteDesign.scheme`); ``robust`` adds the
+    adaptive target energy to the thesis law. The episode runs through the project's one loop
+    (:func:`cartpole_mj.loop.run_loop`) from the suite's own initial state, for the suite's full
+    episode; the metrics come from the recorded rows.
     """
     plant = SuitePlant(load_suite(task, seed), design.limits, k_vel=k_vel)
     try:
-        if robust:  # the robust preset (cartpole_mj.robust): basin selector + adaptive Ebar*
-            from ..robust import build_robust_scheme
-
-            sch = build_robust_scheme(scheme, stabilizer, design.swingup, design.spec,
-                                      plant.control_period, design.limits, "full")
-        else:
-            sch = build_scheme(scheme, stabilizer, design.swingup, design.thresholds, design.spec,
-                               plant.control_period, design.limits, "full")
         x0 = plant.start().x
+        sch = design.scheme(swingup_law, scheme, stabilizer, robust, x0)
         n = plant.episode_steps
         c = run_loop(plant, sch, x0, n * plant.control_period, Schedule()).columns()
     finally:
@@ -134,7 +130,7 @@ def _stats(values: list[float]) -> dict[str, float]:
 
 def score(task: str, seeds: int, design: SuiteDesign,
           combinations: list[tuple[str, str]] | None = None, first_seed: int = 0,
-          k_vel: float = 10.0, robust: bool = False) -> list[dict]:
+          k_vel: float = 10.0, robust: bool = False, swingup_law: str = DEFAULT_SWINGUP_LAW) -> list[dict]:
     """Suite return over seeds ``first_seed .. first_seed + seeds - 1`` for each scheme/stabiliser.
 
     Returns one dict per combination: ``scheme, stabilizer, task, seeds, return {mean, std, min,
@@ -149,10 +145,10 @@ def score(task: str, seeds: int, design: SuiteDesign,
         raise ParameterError("seeds", f"must be an integer >= 1, got {seeds!r}")
     out = []
     for scheme, stab in combinations or scheme_combinations():
-        eps = [run_episode(task, s, design, scheme, stab, k_vel, robust)
+        eps = [run_episode(task, s, design, scheme, stab, k_vel, robust, swingup_law)
                for s in range(first_seed, first_seed + seeds)]
         out.append({
-            "scheme": scheme, "stabilizer": stab, "task": task, "seeds": seeds,
+            "swingup": swingup_law, "scheme": scheme, "stabilizer": stab, "task": task, "seeds": seeds,
             "return": _stats([e.episode_return for e in eps]),
             "t_upright": _stats([e.t_upright for e in eps])["mean"],
             "t_switch": _stats([e.t_switch for e in eps])["mean"],

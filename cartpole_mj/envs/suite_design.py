@@ -12,8 +12,14 @@ tuned on the suite environment itself:
 3. **Stabiliser.** LQR (4.34)-(4.39) on ``(A, B)`` of the nominal pendulum with the thesis weights
    ``Q = diag(1, 60, 1, 12)``, ``R = 1``, and PID-PBC / IDA-PBC by gain matching ``K_LIN = -K_LQR``
    (:func:`cartpole_mj.registry.make_stabilizer`).
-4. **Swing-up gains, Ebar* and gates.** A seeded random search, refined by a (1+1) evolution
-   strategy, over ``(kc, kE, KV margin, kx, ky, Ebar*, gate scale)`` (:data:`SEARCH_SPACE`;
+4. **Selector: gates from the basin estimate.** The handover goes through the
+   :class:`~cartpole_mj.selector.BasinSelector` for every swing-up law, with the levels of the
+   robust preset's basin estimate of the stabiliser (:func:`cartpole_mj.robust.preset_basin`) on the
+   SNF of the suite pole (``l_eq``, ``r1``) with the suite's limits (:meth:`SuiteDesign.selector_for`).
+   Nothing is scaled by hand (the earlier search of a ``gate_scale`` of the thesis gates, which ended
+   at 4.73x, is gone); :attr:`SuiteDesign.thresholds` keeps the thesis gates for reference only.
+5. **Swing-up gains and Ebar* of the thesis law.** A seeded random search, refined by a (1+1) evolution
+   strategy, over ``(kc, kE, KV margin, kx, ky, Ebar*)`` (:data:`SEARCH_SPACE`;
    ``K_Delta = 0`` as in Table 4.3; :data:`WIDE_SEARCH_SPACE` also searches ``K_Delta``) on the
    project's SNF plant (:class:`~cartpole_mj.plant.snf.SNFPlant`, the
    model the laws are derived on) with the acceleration budget above. ``KV`` is not searched: it is
@@ -22,9 +28,12 @@ tuned on the suite environment itself:
    scored by the suite's smooth reward (:mod:`cartpole_mj.envs.suite_reward`) along SNF runs from
    initial states drawn like the suite's swing-up task but with a *design* seed (never the scoring
    seeds), with the force the partial feedback linearisation would apply
-   (:meth:`SuitePendulum.pfl_force`). Candidates whose cart leaves ``rail - cart_clearance`` score 0.
-   The selector gates are the thesis gates (Section 4.5) times the searched scale, with the exit
-   angle kept above the entry angle.
+   (:meth:`SuitePendulum.pfl_force`), handing over through the basin selector of item 4.
+   Candidates whose cart leaves ``rail - cart_clearance`` score 0.
+6. **Other swing-up laws** (``--swingup NAME``) are built by their registered factory
+   (:func:`cartpole_mj.registry.make_swingup_law`) from the suite's nominal pendulum, limits and
+   rail (:meth:`SuiteDesign.context`); e.g. energy pumping designs its gains from those
+   (:func:`cartpole_mj.design.energy_pumping.energy_pumping_gains`). No search, no suite tuning.
 """
 
 from __future__ import annotations
@@ -38,11 +47,20 @@ from ..coords import ExplicitState
 from ..design.swingup import check_swingup, swingup_d_lower_bound
 from ..integrator import CommandLimits
 from ..loop import run_loop
-from ..params import ParameterError, Physical, SelectorThresholds, SwingUpGains
+from ..params import ParameterError, Physical, PlantParams, SelectorThresholds, SwingUpGains
 from ..plant.snf import SNFPlant, snf_rhs
 from ..reference import Schedule
-from ..registry import DesignSpec, build_scheme, make_swingup
-from ..scheme import coordinate_map_for
+from ..registry import (
+    DEFAULT_STABILIZER,
+    DEFAULT_SWINGUP_LAW,
+    DesignSpec,
+    SwingUpContext,
+    make_stabilizer,
+    make_swingup,
+    make_swingup_law,
+)
+from ..scheme import ControlScheme, coordinate_map_for
+from ..selector import BasinSelector
 from .suite_plant import SuitePendulum
 from .suite_reward import smooth_reward
 
@@ -64,7 +82,6 @@ SEARCH_SPACE: dict[str, tuple[float, float, str]] = {
     "kx": (0.3, 300.0, "log"),
     "ky": (0.1, 30.0, "log"),
     "Ebar_star": (0.0, 1.0, "lin"),
-    "gate_scale": (1.0, 5.0, "lin"),
 }
 """Ranges of the swing-up search: ``(low, high, log|lin)`` per design variable."""
 
@@ -75,7 +92,6 @@ WIDE_SEARCH_SPACE: dict[str, tuple[float, float, str]] = {
     "kx": (0.01, 1000.0, "log"),
     "ky": (0.01, 100.0, "log"),
     "Ebar_star": (0.0, 5.0, "lin"),
-    "gate_scale": (1.0, 8.0, "lin"),
     "K_Delta": (0.0, 30.0, "lin"),
 }
 """A wider space (with ``K_Delta``) for the study of the swing-up's best achievable return."""
@@ -94,7 +110,8 @@ class SuiteDesign:
     swingup : SwingUpGains
         Swing-up gains and ``Ebar*`` (passes (4.11) by construction).
     thresholds : SelectorThresholds
-        Selector gates.
+        The thesis gates (reference only: every scheme on the suite hands over through the basin
+        selector, :meth:`selector_for`).
     limits : CommandLimits
         Acceleration budget and velocity limit of the integrator.
     design_return : float
@@ -110,6 +127,47 @@ class SuiteDesign:
     limits: CommandLimits
     design_return: float = math.nan
     candidates: int = 0
+    _stabilizers: tuple[str, ...] = ()
+    """Stabilisers whose basin selector :meth:`as_dict` reports (those the command runs)."""
+
+    def selector_for(self, stabilizer: str) -> BasinSelector:
+        """The basin selector of ``stabilizer`` on the suite pole (levels of the preset's estimate)."""
+        from ..robust import basin_selector_for
+
+        return basin_selector_for(stabilizer, self.spec, self.limits)
+
+    def plant(self) -> PlantParams:
+        """The nominal project plant of the suite pole a law's design may use (limits, rail)."""
+        ph = self.spec.physical
+        return PlantParams(l=ph.l, g=ph.g, r1=ph.r1, velocity_limit=self.limits.velocity,
+                           acceleration_limit=self.limits.acceleration, track_half_length=self.pendulum.rail)
+
+    def context(self, scheme: str = "explicit", x0: ExplicitState | None = None) -> SwingUpContext:
+        """The :class:`~cartpole_mj.registry.SwingUpContext` of a law on the suite."""
+        return SwingUpContext(scheme, self.swingup, self.spec, self.limits, self.pendulum.timestep, x0,
+                              self.plant())
+
+    def scheme(self, swingup_law: str = "thesis", scheme: str = "explicit", stabilizer: str | None = None,
+               robust: bool = False, x0: ExplicitState | None = None) -> ControlScheme:
+        """The scheme on the suite: ``swingup_law`` + stabiliser + the basin selector (every law).
+
+        ``thesis`` uses the searched gains (with ``robust``: the robust preset's adaptive wrapper);
+        the stabiliser defaults to the scheme's thesis one for ``thesis`` and to LQR (the preset's)
+        for the other laws.
+        """
+        from ..robust import ROBUST_STABILIZER, build_robust_scheme
+
+        ts = self.pendulum.timestep
+        if swingup_law == DEFAULT_SWINGUP_LAW:
+            if robust:
+                return build_robust_scheme(scheme, stabilizer, self.swingup, self.spec, ts, self.limits)
+            stab = stabilizer or DEFAULT_STABILIZER[scheme]
+            law = make_swingup(scheme, self.swingup, self.spec)
+        else:
+            stab = stabilizer or ROBUST_STABILIZER
+            law = make_swingup_law(swingup_law, self.context(scheme, x0))
+        return ControlScheme(law, make_stabilizer(stab, self.spec), self.selector_for(stab), ts, self.limits,
+                             self.spec.physical.l, "full")
 
     def as_dict(self) -> dict:
         """JSON-friendly summary (gains, gates, limits, nominal pendulum)."""
@@ -125,6 +183,11 @@ class SuiteDesign:
                          "theta_exit_deg": math.degrees(th.theta_exit),
                          "theta_dot_enter": th.theta_dot_enter, "x_enter": th.x_enter,
                          "x_dot_enter": th.x_dot_enter},
+            "basin_selector": {
+                name: {"c_enter": sel.c_enter, "c_exit": sel.c_exit,
+                       "theta_exit_deg": math.degrees(sel.theta_exit),
+                       "theta_max_deg": math.degrees(sel.theta_max)}
+                for name, sel in ((n, self.selector_for(n)) for n in self._stabilizers)},
             "Q": list(self.spec.Q), "R": self.spec.R,
             "design_return_snf": self.design_return, "candidates": self.candidates,
             "hanging_growth_rate": hanging_growth_rate(sw, ph),
@@ -165,18 +228,21 @@ def suite_initial_states(task: str, n: int, seed: int) -> list[ExplicitState]:
 
 
 def snf_suite_return(pendulum: SuitePendulum, spec: DesignSpec, gains: SwingUpGains,
-                     thresholds: SelectorThresholds, limits: CommandLimits, x0: ExplicitState,
+                     selector: BasinSelector, limits: CommandLimits, x0: ExplicitState,
                      scheme: str = "explicit", stabilizer: str | None = None, time_limit: float = 10.0,
                      cart_clearance: float = 0.2) -> float:
     """Suite smooth return of one scheme run on the nominal SNF plant (the design's objective).
 
-    Reward of step ``k`` is taken at the state after the step with the action the feedback
-    linearisation would apply during it, as the suite does; 0 if the cart passes
-    ``rail - cart_clearance``.
+    The thesis law with ``gains`` hands over through ``selector`` (the design's basin selector of
+    the stabiliser, :meth:`SuiteDesign.selector_for`). Reward of step ``k`` is taken at the state
+    after the step with the action the feedback linearisation would apply during it, as the suite
+    does; 0 if the cart passes ``rail - cart_clearance``.
     """
     ts = pendulum.timestep
     plant = SNFPlant(spec.physical, ts, 4, limits)
-    sch = build_scheme(scheme, stabilizer, gains, thresholds, spec, ts, limits, "full")
+    stab = stabilizer or DEFAULT_STABILIZER[scheme]
+    sch = ControlScheme(make_swingup(scheme, gains, spec), make_stabilizer(stab, spec), selector, ts, limits,
+                        spec.physical.l, "full")
     c = run_loop(plant, sch, x0, time_limit, Schedule()).columns()
     if not np.all(np.isfinite(c["x_c"])) or np.max(np.abs(c["x_c"])) > pendulum.rail - cart_clearance:
         return 0.0
@@ -216,20 +282,13 @@ def _decode(u: np.ndarray, space: dict[str, tuple[float, float, str]]) -> dict[s
     return out
 
 
-def _candidate(z: dict[str, float], physical: Physical) -> tuple[SwingUpGains, SelectorThresholds]:
+def _candidate(z: dict[str, float], physical: Physical) -> SwingUpGains:
     probe = SwingUpGains(kc=z["kc"], kE=z["kE"], KV=1.0, Ebar_star=z["Ebar_star"])
     kv = 1.0 - swingup_d_lower_bound(probe, physical) + z["KV_margin"]
     gains = SwingUpGains(kc=z["kc"], kE=z["kE"], kx=z["kx"], KV=kv, K_Delta=z.get("K_Delta", 0.0), ky=z["ky"],
                          Ebar_star=z["Ebar_star"], d_min=min(0.5, 0.5 * z["KV_margin"]))
     check_swingup(gains, physical)
-    base = SelectorThresholds()
-    s = z["gate_scale"]
-    enter = min(base.theta_enter * s, math.radians(60.0))
-    exit_ = max(base.theta_exit, enter + math.radians(15.0))
-    thresholds = SelectorThresholds(theta_enter=enter, theta_exit=exit_,
-                                    theta_dot_enter=base.theta_dot_enter * s, x_enter=base.x_enter * s,
-                                    x_dot_enter=base.x_dot_enter * s)
-    return gains, thresholds
+    return gains
 
 
 def design_for_suite(pendulum: SuitePendulum, candidates: int = 120, refine: int = 120,
@@ -237,7 +296,8 @@ def design_for_suite(pendulum: SuitePendulum, candidates: int = 120, refine: int
                      design_episodes: int = 3, Q: tuple[float, float, float, float] = (1.0, 60.0, 1.0, 12.0),
                      R: float = 1.0, scheme: str = "explicit", stabilizer: str | None = None,
                      velocity_limit: float | None = None, acceleration_limit: float | None = None,
-                     search_space: dict[str, tuple[float, float, str]] | None = None) -> SuiteDesign:
+                     search_space: dict[str, tuple[float, float, str]] | None = None,
+                     stabilizers: tuple[str, ...] = ()) -> SuiteDesign:
     """Design the scheme for the suite pendulum (module docstring). Deterministic for a given seed.
 
     Parameters
@@ -263,6 +323,8 @@ def design_for_suite(pendulum: SuitePendulum, candidates: int = 120, refine: int
         with more force; on the suite the motor then saturates).
     search_space : dict, optional
         Ranges of the design variables (default :data:`SEARCH_SPACE`; see :data:`WIDE_SEARCH_SPACE`).
+    stabilizers : tuple of str
+        Stabilisers whose basin selector the summary (:meth:`SuiteDesign.as_dict`) reports.
     """
     if candidates < 0 or refine < 0 or design_episodes < 1:
         raise ParameterError("candidates", "candidates and refine must be >= 0, design_episodes >= 1")
@@ -273,18 +335,23 @@ def design_for_suite(pendulum: SuitePendulum, candidates: int = 120, refine: int
         raise ParameterError("acceleration_limit", f"must be a finite number > 0, got {a_max!r}")
     vmax = velocity_limit if velocity_limit is not None else math.sqrt(a_max * pendulum.rail)
     limits = CommandLimits(velocity=vmax, acceleration=a_max)
+    stabs = tuple(stabilizers)
     if candidates == 0:
         gains = SwingUpGains(Ebar_star=0.0)
         check_swingup(gains, physical)
-        return SuiteDesign(pendulum, spec, gains, SelectorThresholds(), limits, candidates=0)
+        return SuiteDesign(pendulum, spec, gains, SelectorThresholds(), limits, candidates=0,
+                           _stabilizers=stabs)
     rng = np.random.default_rng(design_seed)
     x0s = suite_initial_states("swingup", design_episodes, design_seed)
+    from ..robust import basin_selector_for
 
-    def score(u: np.ndarray) -> tuple[float, SwingUpGains, SelectorThresholds]:
-        gains, thresholds = _candidate(_decode(u, space), physical)
-        value = float(np.mean([snf_suite_return(pendulum, spec, gains, thresholds, limits, x0,
+    selector = basin_selector_for(stabilizer or DEFAULT_STABILIZER[scheme], spec, limits)
+
+    def score(u: np.ndarray) -> tuple[float, SwingUpGains]:
+        gains = _candidate(_decode(u, space), physical)
+        value = float(np.mean([snf_suite_return(pendulum, spec, gains, selector, limits, x0,
                                                 scheme, stabilizer) for x0 in x0s]))
-        return value, gains, thresholds
+        return value, gains
 
     space = SEARCH_SPACE if search_space is None else search_space
     dim = len(space)
@@ -305,5 +372,5 @@ def design_for_suite(pendulum: SuitePendulum, candidates: int = 120, refine: int
             sigma = min(0.3, sigma * 1.5)
         else:
             sigma = max(0.01, sigma * 0.9)
-    return SuiteDesign(pendulum, spec, best[1], best[2], limits, design_return=best[0],
-                       candidates=candidates + refine)
+    return SuiteDesign(pendulum, spec, best[1], SelectorThresholds(), limits, design_return=best[0],
+                       candidates=candidates + refine, _stabilizers=stabs)

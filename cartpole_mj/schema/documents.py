@@ -14,7 +14,16 @@ import re
 from dataclasses import fields
 from typing import Annotated, Any, Literal, Union
 
-from pydantic import Discriminator, Field, Strict, Tag, create_model, field_validator, model_validator
+from pydantic import (
+    AfterValidator,
+    Discriminator,
+    Field,
+    Strict,
+    Tag,
+    create_model,
+    field_validator,
+    model_validator,
+)
 
 from .core import Doc, Num, ParameterError, Range, Size, Str
 from .params import (
@@ -119,6 +128,8 @@ class RunTable(table_model(_RunRules, "_RunKeys", _RUN_RULE_KEYS)):  # type: ign
     x_ref: XRef | None = None  # type: ignore[valid-type]
     x0: X0Table | None = None
     robust: Annotated[bool, Strict()] | None = None
+    swingup: Str | None = None
+    """A swing-up law by name (``"energy-pumping"``); the thesis gains are the ``[swingup]`` table."""
 
 
 class VariantTable(RunTable):
@@ -127,8 +138,17 @@ class VariantTable(RunTable):
     label: Str | None = None
     plant: _by_type({"#text": Literal["mujoco", "snf"], "#table": PlantTable}) | None = None  # type: ignore[valid-type]
     nominal: NominalTable | None = None  # type: ignore[valid-type]
-    swingup: SwingUpTable | None = None  # type: ignore[valid-type]
+    # a string names the swing-up law (as in [run]); a table gives the thesis gains
+    swingup: _by_type({"#text": Str, "#table": SwingUpTable}) | None = None  # type: ignore[valid-type]
     selector: SelectorTable | None = None  # type: ignore[valid-type]
+
+
+def _law_not_here(value: str) -> str:
+    raise ParameterError("", f"a swing-up law name ({value!r}) goes in [run] (swingup = {value!r}) or a "
+                         "variant; the top-level [swingup] table holds the thesis law's gains")
+
+
+_LawNotHere = Annotated[str, Strict(), AfterValidator(_law_not_here)]
 
 
 class ExperimentDoc(Doc):
@@ -143,7 +163,7 @@ class ExperimentDoc(Doc):
     run: RunTable = Field(default_factory=RunTable)
     plant: PlantTable | None = None  # type: ignore[valid-type]
     nominal: NominalTable | None = None  # type: ignore[valid-type]
-    swingup: SwingUpTable | None = None  # type: ignore[valid-type]
+    swingup: _by_type({"#text": _LawNotHere, "#table": SwingUpTable}) | None = None  # type: ignore[valid-type]
     selector: SelectorTable | None = None  # type: ignore[valid-type]
     variants: list[VariantTable] | None = None
 
@@ -164,6 +184,7 @@ _RUN_KEY_TYPES: dict[str, Any] = {
     "duration": Num(), "control_period": Num(),
     "delay_ms": Num(), "impulse_time": Num(), "impulse_dtheta_dot": Num(),
     "robust": Annotated[bool, Strict()],
+    "swingup": Str,
 }
 
 

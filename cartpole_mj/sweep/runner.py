@@ -153,9 +153,11 @@ def run_setups(setups: list[RunSetup], engine: str = "batch", nthread: int = 1
     if engine == "batch":
         groups: dict[Any, list[int]] = defaultdict(list)
         for i, st in enumerate(setups):
-            # the robust preset's adaptive swing-up keeps per-run state on floats: per-run loop
-            if st.config.plant == "mujoco" and not st.config.robust:
-                groups[batch_key(st.config)].append(i)
+            # the robust preset's adaptive swing-up keeps per-run state on floats: per-run loop;
+            # one batch per swing-up law (thesis gates and basin selectors do not stack together)
+            thesis = st.config.swingup_law == "thesis"
+            if st.config.plant == "mujoco" and not (st.config.robust and thesis):
+                groups[(batch_key(st.config), st.config.swingup_law)].append(i)
         for idx in groups.values():
             if len(idx) < BATCH_MIN:
                 continue  # below this size one loop per run is faster (docs/results/sweeps.md)

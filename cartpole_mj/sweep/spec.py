@@ -30,8 +30,12 @@ Parameter keys (:data:`PARAMETERS`): every :class:`~cartpole_mj.params.PlantPara
 :class:`~cartpole_mj.params.SwingUpGains` (``Ebar_star``...), the selector thresholds,
 ``scheme / stabilizer / mode / plant``, the initial state ``theta0, x_c0, theta_dot0, x_c_dot0``,
 the sensing keys of :class:`~cartpole_mj.plant.sensing.SensorSpec`, ``delay_ms``,
-``impulse_time / impulse_dtheta_dot``, ``duration / control_period / x_ref``, and ``robust``
-(true: the robust preset of :mod:`cartpole_mj.robust`; such runs use the per-run loop).
+``impulse_time / impulse_dtheta_dot``, ``duration / control_period / x_ref``, ``robust``
+(true: the robust preset of :mod:`cartpole_mj.robust`; with the thesis law such runs use the per-run
+loop) and ``swingup`` (a swing-up law by name, :data:`cartpole_mj.registry.SWINGUP_LAWS`; default
+``thesis``; any other law hands over through the basin selector, stabiliser LQR unless
+``stabilizer`` names one, and runs in the batch engine). The swing-up *gains* of the thesis law are
+the flat keys ``kc, kE, ...`` above, so ``swingup`` names only the law.
 
 Every error is a :class:`SpecError` naming the file and the key (``smoke.toml: grid.m_p: ...``);
 the file's shape is checked by :class:`cartpole_mj.schema.documents.SpecDoc`, each scenario by the
@@ -97,6 +101,7 @@ def _defaults() -> dict[str, Any]:
     out.update({"delay_ms": 0.0, "impulse_time": 0.0, "impulse_dtheta_dot": 0.0})
     out.update({"duration": 10.0, "control_period": 0.001, "x_ref": "0"})
     out["robust"] = False
+    out["swingup"] = "thesis"
     return out
 
 
@@ -397,9 +402,10 @@ def scenario_config(params: Mapping[str, Any], seed: int = 0) -> RunSetup:
 
     x0 = (params["theta0"], params["x_c0"], params["theta_dot0"], params["x_c_dot0"])
     robust = bool(params.get("robust", False))
+    law = params.get("swingup", "thesis")
     if params["stabilizer"]:
         stab = params["stabilizer"]
-    elif robust:
+    elif robust or law != "thesis":
         from ..robust import ROBUST_STABILIZER
 
         stab = ROBUST_STABILIZER
@@ -409,7 +415,7 @@ def scenario_config(params: Mapping[str, Any], seed: int = 0) -> RunSetup:
                        mode=params["mode"], plant=params["plant"], plant_params=plant, nominal=nominal,
                        swingup=swingup, selector=selector, x0=x0, duration=params["duration"],
                        control_period=params["control_period"], x_ref=parse_schedule(params["x_ref"]),
-                       robust=robust)
+                       robust=robust, swingup_law=law)
     delay_periods(params["delay_ms"], config.control_period)  # in ms, as the spec gives it
     impulse = None
     if params["impulse_dtheta_dot"]:
