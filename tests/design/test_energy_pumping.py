@@ -1,0 +1,66 @@
+"""Energy-pumping gains from the limits, the track and the nominal pendulum (design/energy_pumping.py)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from cartpole_mj.design.energy_pumping import EnergyPumpingDesign, energy_pumping_gains, pump_excursion
+from cartpole_mj.integrator import CommandLimits
+from cartpole_mj.params import EnergyPumpingGains, ParameterError, Physical
+
+DEFAULT = CommandLimits(3.0, 30.0)
+
+
+def test_default_plant_gives_the_grid_point_it_was_derived_from() -> None:
+    g = energy_pumping_gains(Physical(), DEFAULT, 1.0)
+    grid = EnergyPumpingGains()  # the fastest point of the earlier 72-point grid
+    assert g.kx == pytest.approx(grid.kx, rel=0.01) and g.kd == pytest.approx(grid.kd, rel=0.01)
+    assert g.E_target == pytest.approx(grid.E_target, rel=0.01)
+    assert g.a_cart / g.a_pump == pytest.approx(grid.a_cart / grid.a_pump)  # rho_max = 0.9 on this track
+    assert g.a_cart / g.k_pump == pytest.approx(grid.a_cart / grid.k_pump, rel=0.01)  # same band
+    assert 8.0 <= g.a_pump <= 12.0  # inside the grid's range (10.68: the track bound, 0.65 of it)
+    assert g.a_pump == pytest.approx(10.679, abs=1e-3)
+
+
+@pytest.mark.parametrize(("physical", "limits", "track"), [
+    (Physical(), DEFAULT, 1.0),
+    (Physical(), CommandLimits(3.0, 5.0), 1.0),        # acceleration-bound
+    (Physical(), DEFAULT, 0.4),                        # track-bound
+    (Physical(l=0.6885, r1=2.75e-5), CommandLimits(3.61, 7.247), 1.8),  # the dm_control pole
+    (Physical(l=1.5), CommandLimits(5.0, 100.0), 20.0),
+])
+def test_the_three_bounds_hold(physical: Physical, limits: CommandLimits, track: float) -> None:
+    d = EnergyPumpingDesign()
+    g = energy_pumping_gains(physical, limits, track)
+    assert g.a_cart < g.a_pump                                            # dominance (the law's bound)
+    assert g.a_pump + g.a_cart <= d.headroom * limits.acceleration * (1 + 1e-9)  # never clipped
+    assert pump_excursion(g.a_pump, physical) <= d.track_fraction * track * (1 + 1e-9)
+    # the cart term saturates at cart_saturation of the track
+    assert g.a_cart / g.kx == pytest.approx(d.cart_saturation * track)
+    assert g.E_target == pytest.approx(d.target_fraction * 2 * physical.g * physical.l)
+
+
+def test_it_scales_with_the_plant() -> None:
+    base = energy_pumping_gains(Physical(), DEFAULT, 1.0)
+    weak = energy_pumping_gains(Physical(), CommandLimits(3.0, 6.0), 1.0)
+    short = energy_pumping_gains(Physical(), DEFAULT, 0.5)
+    suite = energy_pumping_gains(Physical(l=0.6885, r1=2.75e-5), CommandLimits(3.61, 7.247), 1.8)
+    assert weak.a_pump + weak.a_cart < base.a_pump + base.a_cart
+    assert weak.a_cart / weak.a_pump < base.a_cart / base.a_pump  # the pump uses less of the track
+    assert short.a_pump == pytest.approx(0.5 * base.a_pump)        # the track bound is linear in L
+    # the suite's long rail and small budget: the pump gets most of the budget
+    assert suite.a_cart / suite.a_pump < 0.5
+    assert suite.a_pump + suite.a_cart == pytest.approx(0.95 * 7.247)
+    assert pump_excursion(1.0, Physical()) == pytest.approx((2 * math.pi) ** 2 * 0.484 / 9.81 / 32)
+
+
+def test_bad_input_names_the_field() -> None:
+    class Unchecked:  # limits not validated by CommandLimits
+        acceleration = float("nan")
+
+    with pytest.raises(ParameterError, match=r"^acceleration_limit"):
+        energy_pumping_gains(Physical(), Unchecked(), 1.0)  # type: ignore[arg-type]
+    with pytest.raises(ParameterError, match=r"^track_half_length"):
+        energy_pumping_gains(Physical(), DEFAULT, 0.0)

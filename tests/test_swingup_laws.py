@@ -1,0 +1,98 @@
+"""Swing-up laws by name (issue 13): the registry, the handover through the basin selector, the batch."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cartpole_mj.controllers.energy_pumping import EnergyPumpingSwingUp
+from cartpole_mj.controllers.swingup import ExplicitSwingUp
+from cartpole_mj.integrator import CommandLimits
+from cartpole_mj.params import ParameterError, SwingUpGains
+from cartpole_mj.registry import (
+    SWINGUP_LAW_HELP,
+    SWINGUP_LAWS,
+    DesignSpec,
+    SwingUpContext,
+    make_swingup_law,
+    register_swingup_law,
+)
+from cartpole_mj.robust import basin_selector_for, build_swingup_scheme
+from cartpole_mj.selector import BasinSelector, Selector
+from cartpole_mj.simulate import THESIS_X0, RunConfig, simulate, simulate_batch
+
+LIMITS = CommandLimits(3.0, 30.0)
+REST = THESIS_X0._replace(theta_dot=0.0)
+
+
+def test_registry_names_thesis_first_and_energy_pumping() -> None:
+    assert list(SWINGUP_LAWS)[:2] == ["thesis", "energy-pumping"]
+    assert set(SWINGUP_LAW_HELP) == set(SWINGUP_LAWS)
+    ctx = SwingUpContext("explicit", SwingUpGains(), DesignSpec(), LIMITS, 0.001)
+    assert isinstance(make_swingup_law("thesis", ctx), ExplicitSwingUp)
+    ep = make_swingup_law("energy-pumping", ctx)
+    assert isinstance(ep, EnergyPumpingSwingUp) and ep.gains.a_pump + ep.gains.a_cart <= 30.0
+    assert ctx.nominal_plant().acceleration_limit == 30.0 and ctx.nominal_plant().track_half_length == 1.0
+    with pytest.raises(ParameterError, match=r"^swingup: unknown swing-up law .bogus.; choose from thesis"):
+        make_swingup_law("bogus", ctx)
+
+
+def test_a_registered_factory_gets_the_run_context() -> None:
+    seen: list[SwingUpContext] = []
+
+    def factory(ctx: SwingUpContext) -> EnergyPumpingSwingUp:
+        seen.append(ctx)
+        return EnergyPumpingSwingUp(physical=ctx.spec.physical)
+
+    register_swingup_law("test-law", factory, "a test law")
+    try:
+        cfg = RunConfig(swingup_law="test-law", plant="snf", duration=0.01, x0=REST)
+        res = simulate(cfg)
+        assert isinstance(res.scheme.swingup, EnergyPumpingSwingUp)
+        assert isinstance(res.scheme.selector, BasinSelector)
+        ctx = seen[-1]
+        assert ctx.x0 == REST and ctx.control_period == 0.001 and ctx.limits == LIMITS
+        assert ctx.plant == cfg.plant_params and ctx.scheme == "explicit"
+    finally:
+        del SWINGUP_LAWS["test-law"], SWINGUP_LAW_HELP["test-law"]
+
+
+def test_thesis_keeps_its_selector_and_every_other_law_uses_the_basin_selector() -> None:
+    spec = DesignSpec()
+    args = (SwingUpGains(), Selector().thresholds, spec, 0.001, LIMITS)
+    thesis = build_swingup_scheme("thesis", "explicit", None, *args)
+    assert type(thesis.selector) is Selector and thesis.stabilizer.name == "pid-pbc"
+    robust = build_swingup_scheme("thesis", "explicit", None, *args, robust=True)
+    assert robust.selector == basin_selector_for("lqr", spec, LIMITS)
+    for rob in (False, True):  # --robust adds nothing to a non-thesis law
+        ep = build_swingup_scheme("energy-pumping", "explicit", None, *args, robust=rob)
+        assert ep.selector == basin_selector_for("lqr", spec, LIMITS) and ep.stabilizer.name == "lqr"
+        assert isinstance(ep.swingup, EnergyPumpingSwingUp)
+    implicit = build_swingup_scheme("energy-pumping", "implicit", None, *args)  # LQR unless named
+    assert implicit.selector == ep.selector and implicit.stabilizer.name == "lqr"
+
+
+def test_bad_law_name_in_a_run_config_names_the_key() -> None:
+    with pytest.raises(ParameterError, match=r"^swingup"):
+        RunConfig(swingup_law="fast")
+    assert RunConfig().swingup_law == "thesis"
+
+
+@pytest.mark.parametrize("x0", [THESIS_X0, REST], ids=["thesis-start", "hanging-rest"])
+def test_energy_pumping_stabilises_within_3_s_on_the_default_plant(x0) -> None:
+    m = simulate(RunConfig(swingup_law="energy-pumping", duration=5.0, x0=x0)).metrics
+    assert m["stabilized"] is True and m["n_switches_to_swingup"] == 0
+    assert m["time_to_stabilize"] is not None and m["time_to_stabilize"] <= 3.0
+    assert m["max_abs_x_c"] < 1.0 and m["max_abs_velocity_command"] <= 3.0
+
+
+def test_energy_pumping_runs_in_the_batch_engine_like_one_run() -> None:
+    configs = [RunConfig(swingup_law="energy-pumping", duration=2.5, x0=x0,
+                         plant_params=RunConfig().plant_params.__class__(kv=kv))
+               for x0, kv in ((THESIS_X0, 325.0), (REST, 1000.0))]
+    batch = simulate_batch(configs)
+    for cfg, res in zip(configs, batch, strict=True):
+        one = simulate(cfg)
+        for col in ("theta", "x_c", "v_bar", "mode"):
+            np.testing.assert_allclose(res.trajectory[col], one.trajectory[col], rtol=0, atol=1e-8)
+        assert res.metrics["switch_time"] == one.metrics["switch_time"]
