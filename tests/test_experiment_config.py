@@ -203,3 +203,47 @@ def test_variant_keys_are_reported_as_variant_keys(tmp_path):
     path = _write(tmp_path, BASE + '[[variants]]\nlabel = "a"\nduration = 0.0001\n')
     with pytest.raises(ExperimentConfigError, match=r"variants\[0\]\.duration: must be at least one control"):
         load_experiment(path)
+
+
+# --- swing-up law by name (issue 13): a string names the law, the [swingup] table holds gains ----
+
+FULL = """
+title = "t"
+[run]
+duration = 0.5
+swingup = "energy-pumping"
+[swingup]
+Ebar_star = 1.0
+"""
+
+
+def test_swingup_law_in_run_and_variants_beside_the_gains_table(tmp_path):
+    text = FULL + """
+[[variants]]
+label = "inherits"
+[[variants]]
+label = "thesis law"
+swingup = "thesis"
+[[variants]]
+label = "gains"
+swingup = { Ebar_star = 2.0 }
+"""
+    runs = dict(load_experiment(_write(tmp_path, text)).runs)
+    assert runs["inherits"].swingup_law == "energy-pumping"
+    assert runs["thesis law"].swingup_law == "thesis"
+    assert runs["gains"].swingup_law == "energy-pumping" and runs["gains"].swingup.Ebar_star == 2.0
+    assert runs["inherits"].swingup.Ebar_star == 1.0  # the [swingup] table still gives the thesis gains
+
+
+@pytest.mark.parametrize(("text", "key", "words"), [
+    (FULL.replace('"energy-pumping"', '"fast"'), "run.swingup", "unknown swing-up law 'fast'"),
+    (FULL + '[[variants]]\nlabel = "a"\nswingup = "fast"\n', "variants[0].swingup", "choose from thesis"),
+    ('title = "t"\nswingup = "energy-pumping"\n[run]\nduration = 0.5\n', "swingup", "goes in [run]"),
+    (FULL.replace('"energy-pumping"', "3"), "run.swingup", ""),
+])
+def test_bad_swingup_law_names_its_key(tmp_path, text, key, words):
+    path = _write(tmp_path, text)
+    with pytest.raises(ExperimentConfigError) as err:
+        load_experiment(path)
+    assert str(err.value).startswith(f"{path}: {key}: "), str(err.value)
+    assert words in str(err.value)

@@ -130,3 +130,18 @@ def test_batch_trajectories_of_failed_runs_are_not_numbers() -> None:
             assert isinstance(r, DesignError)
         elif not isinstance(r, SimulationError):
             assert np.isfinite(r.trajectory["theta"]).all()
+
+
+def test_swingup_laws_run_in_the_batch_engine_one_batch_per_law() -> None:
+    """Energy pumping is pure and array-capable: batched (issue 13); mixed laws do not share a batch
+    (thesis gates and basin selectors cannot be stacked), the thesis robust preset runs per run."""
+    from cartpole_mj.sweep.spec import parse_spec
+
+    kv = [100.0 * (1 + i) for i in range(16)]
+    spec = parse_spec({"sweep": {"batch_size": 64}, "base": {"duration": 0.2},
+                       "grid": {"swingup": ["thesis", "energy-pumping"], "kv": kv}}, "laws.toml")
+    rows = run_chunk(spec.scenarios(), "batch")
+    assert [r["engine"] for r in rows] == ["batch"] * 32 and not any(r["error"] for r in rows)
+    loop = run_chunk(spec.scenarios()[16:18], "loop")
+    for a, b in zip(rows[16:18], loop, strict=True):
+        assert a["max_abs_x_c"] == pytest.approx(b["max_abs_x_c"], abs=1e-9)

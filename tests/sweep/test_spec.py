@@ -159,3 +159,28 @@ def test_sweep_cli_cap_is_one_line_and_the_option_raises_it(tmp_path: Path, caps
     assert not out.exists()
     spec = load_spec(path, max_runs=2_000_000)
     assert spec.count() == 2_000_000
+
+
+def test_swingup_law_key_in_base_and_grid() -> None:
+    """``swingup`` names the law (issue 13); the thesis gains stay the flat keys (kc, Ebar_star...)."""
+    spec = parse_spec({"sweep": {}, "base": {"swingup": "energy-pumping", "Ebar_star": 1.0},
+                       "grid": {"kv": [100.0, 1000.0]}}, "a.toml")
+    cfgs = [scenario_config(s.params).config for s in spec.scenarios()]
+    assert [c.swingup_law for c in cfgs] == ["energy-pumping"] * 2
+    assert all(c.stabilizer == "lqr" and c.swingup.Ebar_star == 1.0 for c in cfgs)  # LQR unless named
+    grid = parse_spec({"sweep": {}, "grid": {"swingup": ["thesis", "energy-pumping"]}}, "b.toml")
+    cfgs = [scenario_config(s.params).config for s in grid.scenarios()]
+    assert [(c.swingup_law, c.stabilizer) for c in cfgs] == [("thesis", "pid-pbc"), ("energy-pumping", "lqr")]
+    assert scenario_config(parse_spec({"sweep": {}}, "c.toml").scenarios()[0].params).config.swingup_law \
+        == "thesis"
+
+
+@pytest.mark.parametrize(("data", "key"), [
+    ({"sweep": {}, "base": {"swingup": "fast"}}, "base.swingup"),
+    ({"sweep": {}, "grid": {"swingup": ["thesis", "fast"]}}, "grid.swingup"),
+    ({"sweep": {}, "base": {"swingup": 1}}, "base.swingup"),
+])
+def test_bad_swingup_law_names_the_spec_key(data: dict, key: str) -> None:
+    with pytest.raises(SpecError) as err:
+        parse_spec(data, "a.toml").scenarios()
+    assert f"a.toml: {key}" in str(err.value)
