@@ -52,8 +52,9 @@ def measure(law: str, x0: ExplicitState, duration: float = 20.0) -> dict[str, An
         return {"law": law, "tts": None, "note": "cannot start (Assumption 4.1)"}
     res = simulate(RunConfig(duration=duration, x0=x0, **kw))
     m = res.metrics
-    return {"law": law, "tts": m["time_to_stabilize"], "switch": m["switch_time"], "x_c": m["max_abs_x_c"], "v_bar": m["max_abs_velocity_command"],
-            "force": m["max_abs_force"], "stabilized": m["stabilized"],
+    return {"law": law, "tts": m["time_to_stabilize"], "switch": m["switch_time"], "x_c": m["max_abs_x_c"],
+            "v_bar": m["max_abs_velocity_command"], "force": m["max_abs_force"],
+            "stabilized": m["stabilized"],
             "stabilizer": res.scheme.stabilizer.name, "note": ""}
 
 
