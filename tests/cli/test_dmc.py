@@ -49,3 +49,28 @@ def test_dmc_unknown_names_one_line_naming_the_field(opt: str, field: str, capsy
     assert main(["dmc", opt, "nope", "--seeds", "1"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and f"error: {field}:" in err
+
+
+def test_dmc_energy_pumping_hands_over_through_the_suites_basin_selector(capsys) -> None:
+    """Issue 13: gates from the basin estimate of the suite pole (no gate scale), energy pumping."""
+    from cartpole_mj.envs.suite_plant import load_suite, suite_pendulum
+    from cartpole_mj.integrator import CommandLimits
+    from cartpole_mj.registry import DesignSpec
+    from cartpole_mj.robust import preset_basin
+
+    argv = ["dmc", "--task", "swingup", "--seeds", "1", "--swingup", "energy-pumping", "--scheme", "explicit",
+            "--stabilizer", "lqr", "--json"]
+    assert main(argv) == 0
+    out = json.loads(capsys.readouterr().out)
+    (row,) = out["results"]
+    assert row["swingup"] == "energy-pumping" and row["reached"] == 1
+    assert row["return"]["mean"] > 700.0  # thesis law with the thesis gates: 373; default design: ~600
+    assert row["t_upright"] < 3.5
+    env = load_suite("swingup", 0)
+    ph = suite_pendulum(env.physics).physical()
+    env.close()
+    lim = out["design"]["limits"]
+    est = preset_basin("lqr", ph, DesignSpec().Q, DesignSpec().R, lim["velocity"], lim["acceleration"])
+    sel = out["design"]["basin_selector"]["lqr"]
+    assert sel["c_enter"] == pytest.approx(est.certified) and sel["c_exit"] >= est.exit_level
+    assert CommandLimits(lim["velocity"], lim["acceleration"]).acceleration == pytest.approx(7.2466, abs=1e-3)

@@ -60,13 +60,19 @@ def test_bad_score_arguments_name_the_field(thesis_design) -> None:
 
 
 def test_a_small_design_search_already_beats_the_thesis_gains(thesis_design) -> None:
-    """CI-size version of the study below: 12 candidates, 8 refinement steps, 2 seeds."""
+    """CI-size version of the study below: 12 candidates, 8 refinement steps, 2 seeds.
+
+    Since the suite hands over through the basin selector (issue 13; before: the thesis gates times a
+    searched scale), the thesis gains are caught too (2 seeds: 453.7, before 373 and never caught),
+    so the small search's margin is smaller than the 100 it had against the thesis gates (488.0 vs
+    453.7 measured); the full search keeps its margin (slow test below).
+    """
     designed = design_for_suite(thesis_design.pendulum, candidates=12, refine=8)
     combo = [("explicit", "pid-pbc")]
     ours = score("swingup", 2, designed, combo)[0]
     thesis = score("swingup", 2, thesis_design, combo)[0]
-    assert ours["reached"] == 2
-    assert ours["return"]["mean"] > thesis["return"]["mean"] + 100.0
+    assert ours["reached"] == 2 and thesis["reached"] == 2
+    assert ours["return"]["mean"] > thesis["return"]["mean"] + 25.0
     assert ours["saturated"] == 0.0
 
 

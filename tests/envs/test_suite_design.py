@@ -64,10 +64,12 @@ def test_small_search_is_deterministic_and_respects_4_11(pendulum) -> None:
     assert d1.swingup == d2.swingup and d1.thresholds == d2.thresholds
     assert d1.design_return == d2.design_return and math.isfinite(d1.design_return)
     assert check_swingup(d1.swingup, d1.spec.physical).d_lower_bound > 0.0
-    assert d1.thresholds.theta_exit > d1.thresholds.theta_enter
+    assert d1.thresholds == SelectorThresholds()  # no gate scale: the selector is the basin's
+    sel = d1.selector_for("pid-pbc")
+    assert sel.c_exit > sel.c_enter and sel.theta_max < math.radians(29.34)
     # the reported design return is the chosen gains' objective, re-evaluated independently
     x0 = suite_initial_states("swingup", 1, 20261214)[0]
-    again = snf_suite_return(pendulum, d1.spec, d1.swingup, d1.thresholds, d1.limits, x0)
+    again = snf_suite_return(pendulum, d1.spec, d1.swingup, d1.selector_for("pid-pbc"), d1.limits, x0)
     assert again == pytest.approx(d1.design_return, rel=1e-12)
     assert 0.0 <= again <= 1000.0
 
