@@ -1,0 +1,28 @@
+"""CI version of the issue-13 study (experiments/fast_swingup.py --quick): the same code path, short."""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _study():
+    spec = importlib.util.spec_from_file_location("fast_swingup", REPO / "experiments" / "fast_swingup.py")
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules["fast_swingup"] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_quick_default_table(capsys) -> None:
+    assert _study().main(["default", "--quick"]) == 0
+    rows = [ln.split("|")[1:-1] for ln in capsys.readouterr().out.splitlines() if ln.startswith("| ")]
+    rows = [[c.strip() for c in r] for r in rows[1:]]
+    energy = [r for r in rows if r[0] == "energy-pumping"]
+    assert [r[1] for r in energy] == ["thesis start", "hanging rest"]
+    assert all(r[2] == "lqr" and float(r[3]) <= 3.0 and r[-1] == "yes" for r in energy)
+    assert any(r[0] == "thesis" and "Assumption 4.1" in r[3] for r in rows)
+    assert all(float(r[3]) < 4.0 for r in rows if r[0] == "thesis --robust")
