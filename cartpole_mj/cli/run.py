@@ -166,7 +166,8 @@ def _print_summary(config: RunConfig, m: dict, stabilizer: str) -> None:
     st = m["switch_time"]
     p = config.plant_params
     print(f"scheme={config.scheme} swingup={config.swingup_law} stabilizer={stabilizer} plant={config.plant} "
-          f"Ebar*={config.swingup.Ebar_star} r1={p.r1} kv={p.kv} "
+          + (f"Ebar*={config.swingup.Ebar_star} " if config.swingup_law == "thesis" else "")
+          + f"r1={p.r1} kv={p.kv} "
           f"(tau={p.inner_loop_time_constant*1e3:.1f} ms)")
     tts = m["time_to_stabilize"]
     print(f"  switch to stabiliser: {'never' if st is None else f'{st:.3f} s'}   "
