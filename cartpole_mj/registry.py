@@ -186,7 +186,10 @@ class SwingUpContext:
         The run's initial state, if known.
     plant : PlantParams, optional
         Nominal project plant a design may use (track, limits); None: :meth:`nominal_plant` builds
-        one from ``spec.physical`` and ``limits`` (default track).
+        one from ``spec.physical`` and ``limits`` (default track). ``simulate`` passes
+        :func:`cartpole_mj.simulate.design_plant`: the run's plant when no ``nominal`` is declared,
+        else the default plant with the nominal pendulum, limits and track (so a sweep's design
+        stays nominal while the swept plant varies).
     """
 
     scheme: str

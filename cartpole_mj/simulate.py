@@ -27,6 +27,7 @@ from .scheme import ControlScheme
 from .trajectory import Recorder, Trajectory
 
 __all__ = ["PLANTS", "THESIS_X0", "RunConfig", "RunResult", "SimulationError", "batch_key", "check_design",
+           "design_plant",
            "make_plant", "simulate", "simulate_batch"]
 
 
@@ -129,7 +130,23 @@ def make_scheme(config: RunConfig, plant: Plant | None = None) -> ControlScheme:
     limits = plant.limits if plant is not None else CommandLimits(p.velocity_limit, p.acceleration_limit)
     return build_swingup_scheme(config.swingup_law, config.scheme, config.stabilizer, config.swingup,
                                 config.selector, config.design, config.control_period, limits,
-                                config.mode, config.robust, config.x0, p)
+                                config.mode, config.robust, config.x0, design_plant(config))
+
+
+def design_plant(config: RunConfig) -> PlantParams:
+    """The nominal project plant a swing-up law's design may use (:class:`SwingUpContext` ``plant``).
+
+    Without a declared ``nominal`` the plant *is* the design's (no mismatch): its parameters. With one
+    (a mismatch study, every sweep scenario), the design must not see the true plant: the default
+    plant with the nominal pendulum, the run's limits and its track (geometry the user knows).
+    """
+    p = config.plant_params
+    if config.nominal is None:
+        return p
+    ph = config.nominal
+    return PlantParams(l=ph.l, g=ph.g, r1=ph.r1, velocity_limit=p.velocity_limit,
+                       acceleration_limit=p.acceleration_limit, track_half_length=p.track_half_length,
+                       timestep=p.timestep)
 
 
 def with_energies(columns: dict[str, np.ndarray], scheme: ControlScheme,

@@ -8,7 +8,7 @@ import pytest
 from cartpole_mj.controllers.energy_pumping import EnergyPumpingSwingUp
 from cartpole_mj.controllers.swingup import ExplicitSwingUp
 from cartpole_mj.integrator import CommandLimits
-from cartpole_mj.params import ParameterError, SwingUpGains
+from cartpole_mj.params import ParameterError, Physical, PlantParams, SwingUpGains
 from cartpole_mj.registry import (
     SWINGUP_LAW_HELP,
     SWINGUP_LAWS,
@@ -19,7 +19,7 @@ from cartpole_mj.registry import (
 )
 from cartpole_mj.robust import basin_selector_for, build_swingup_scheme
 from cartpole_mj.selector import BasinSelector, Selector
-from cartpole_mj.simulate import THESIS_X0, RunConfig, simulate, simulate_batch
+from cartpole_mj.simulate import THESIS_X0, RunConfig, design_plant, simulate, simulate_batch
 
 LIMITS = CommandLimits(3.0, 30.0)
 REST = THESIS_X0._replace(theta_dot=0.0)
@@ -52,7 +52,13 @@ def test_a_registered_factory_gets_the_run_context() -> None:
         assert isinstance(res.scheme.selector, BasinSelector)
         ctx = seen[-1]
         assert ctx.x0 == REST and ctx.control_period == 0.001 and ctx.limits == LIMITS
-        assert ctx.plant == cfg.plant_params and ctx.scheme == "explicit"
+        assert ctx.plant == cfg.plant_params and ctx.scheme == "explicit"  # no mismatch: the plant
+        # a declared nominal (mismatch study, every sweep): the design sees the nominal plant only
+        true = PlantParams(kv=100.0, m_p=1.0, track_half_length=0.8)
+        nominal = design_plant(RunConfig(plant_params=true, nominal=Physical(l=0.5)))
+        assert nominal.l == 0.5 and nominal.kv == PlantParams().kv and nominal.m_p == PlantParams().m_p
+        assert nominal.track_half_length == 0.8
+        assert design_plant(RunConfig(plant_params=true)) == true
     finally:
         del SWINGUP_LAWS["test-law"], SWINGUP_LAW_HELP["test-law"]
 
@@ -88,7 +94,7 @@ def test_energy_pumping_stabilises_within_3_s_on_the_default_plant(x0) -> None:
 
 def test_energy_pumping_runs_in_the_batch_engine_like_one_run() -> None:
     configs = [RunConfig(swingup_law="energy-pumping", duration=2.5, x0=x0,
-                         plant_params=RunConfig().plant_params.__class__(kv=kv))
+                         plant_params=PlantParams(kv=kv))
                for x0, kv in ((THESIS_X0, 325.0), (REST, 1000.0))]
     batch = simulate_batch(configs)
     for cfg, res in zip(configs, batch, strict=True):
