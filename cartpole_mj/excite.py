@@ -73,8 +73,8 @@ def multisine_reference(duration: float, control_period: float, amplitude: float
 
 def excite(params: PlantParams | None = None, duration: float = 20.0, control_period: float = 0.005,
            amplitude: float | None = None, speed: float | None = None, nudge: float = 1.0,
-           seed: int = 0, out: str | Path | None = None) -> Any:
-    """Run the excitation on the MuJoCo plant ``params`` inside the safety envelope.
+           seed: int = 0, out: str | Path | None = None, plant: Any = None) -> Any:
+    """Run the excitation on the MuJoCo plant ``params`` (or on ``plant``) inside the safety envelope.
 
     Parameters
     ----------
@@ -82,6 +82,9 @@ def excite(params: PlantParams | None = None, duration: float = 20.0, control_pe
     speed : cart speed bound [m/s] (default 65 % of the velocity limit).
     nudge : ``theta_dot(0)`` [rad/s] from the hanging rest.
     out : directory for ``trajectory.parquet`` (the format :func:`cartpole_mj.identify.identify` reads).
+    plant : a plant to run on instead of the MuJoCo plant ``params``, e.g. the rig adapter
+        :class:`~cartpole_mj.rig.udp_plant.UDPPlant` (``cartpole-mj excite --rig``); ``params`` then
+        gives the limits (excursion, speed, safety envelope). It is closed after the run.
 
     Returns the :class:`~cartpole_mj.simulate.RunResult`.
     """
@@ -101,10 +104,13 @@ def excite(params: PlantParams | None = None, duration: float = 20.0, control_pe
     ref = multisine_reference(duration, control_period, amplitude, speed, seed=seed)
     config = RunConfig(plant_params=params, mode="swingup", duration=duration, control_period=control_period,
                        x0=ExplicitState(math.pi, 0.0, nudge, 0.0), x_ref=ref)
-    plant = make_plant(config)
+    plant = plant if plant is not None else make_plant(config)
     law = ExcitationLaw()
     scheme = ControlScheme(law, law, Selector(), control_period, plant.limits, params.l, fixed_mode="swingup")
-    result = simulate(config, plant=plant, scheme=scheme, safety=True)
+    try:
+        result = simulate(config, plant=plant, scheme=scheme, safety=True)
+    finally:
+        plant.close()
     if out is not None:
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)

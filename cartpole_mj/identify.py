@@ -119,16 +119,21 @@ def split_recording(cols: dict[str, np.ndarray], fraction: float = 0.75) -> tupl
 class _Windows:
     ts: float
     n: int
+    lead: int  # commands kept before each window start (the longest delay scanned, in periods)
     theta0: np.ndarray
     x0: np.ndarray
     w0: np.ndarray
     v0: np.ndarray
-    cmd: np.ndarray  # (W, n)
+    hist: np.ndarray  # (W, lead + n): v_bar from lead periods before the start to the window's end
     theta: np.ndarray  # (W, n) recorded one period after each command
     x: np.ndarray
 
+    def cmd(self, delay: int) -> np.ndarray:
+        """``(W, n)`` commands acting in each period for an actuation delay of ``delay`` periods."""
+        return self.hist[:, self.lead - delay:self.lead - delay + self.n]
 
-def _windows(recordings: list[dict[str, np.ndarray]], window: float) -> _Windows:
+
+def _windows(recordings: list[dict[str, np.ndarray]], window: float, lead: int = 0) -> _Windows:
     from .replay import estimate_velocity
 
     parts = []
@@ -139,46 +144,75 @@ def _windows(recordings: list[dict[str, np.ndarray]], window: float) -> _Windows
         n = round(window / ts)
         if n < 2:
             raise ParameterError("window", f"{window!r} s is shorter than two control periods ({ts:g} s)")
-        count = (rows - 1) // n
+        count = (rows - 1 - lead) // n
         if count < 1:
             raise ParameterError("window", f"{window!r} s is longer than a recording ({(rows - 1) * ts:g} s)")
-        starts = np.arange(count) * n
+        starts = lead + np.arange(count) * n
         w = estimate_velocity(cols["theta"][:rows], ts)
         v = estimate_velocity(cols["x_c"][:rows], ts)
         idx = starts[:, None] + np.arange(n)[None, :]
-        parts.append((cols["theta"][starts], cols["x_c"][starts], w[starts], v[starts], cols["v_bar"][idx],
+        hist = cols["v_bar"][starts[:, None] - lead + np.arange(lead + n)[None, :]]
+        parts.append((cols["theta"][starts], cols["x_c"][starts], w[starts], v[starts], hist,
                       cols["theta"][idx + 1], cols["x_c"][idx + 1], n))
     if len(ts_all) != 1 or len({p[-1] for p in parts}) != 1:
         raise ParameterError("RECORDING", f"recordings have different control periods {sorted(ts_all)}")
     cat = [np.concatenate([p[i] for p in parts]) for i in range(7)]
-    return _Windows(ts_all.pop(), parts[0][-1], *cat)
+    return _Windows(ts_all.pop(), parts[0][-1], lead, *cat)
+
+
+def _delay_periods(params: PlantParams, ts: float) -> int | None:
+    """The actuation delay in whole control periods (None: not a whole number of periods)."""
+    if not params.actuation_delay:
+        return 0
+    d = round(params.actuation_delay / ts)
+    return d if abs(d * ts - params.actuation_delay) <= 1e-9 * ts else None
 
 
 def _rollout(params: list[PlantParams], win: _Windows, theta0: np.ndarray, x0: np.ndarray, w0: np.ndarray,
-             v0: np.ndarray) -> tuple[np.ndarray, ...]:
+             v0: np.ndarray, integral0: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
+    """Open-loop runs of the windows' commands from the given start states.
+
+    An actuation delay of ``d`` whole control periods is applied by feeding the commands of ``d``
+    periods earlier to the undelayed plant (the same dynamics: MuJoCo's actuator delay is a pure
+    shift of the held control), so each window starts with the commands really in flight.
+    ``integral0`` (PI loop): the integral state ``act - x_c`` [m] at each window start (default 0).
+    """
     from .plant.mujoco_batch import MuJoCoBatchPlant
 
+    d = _delay_periods(params[0], win.ts)
+    if d is not None and d <= win.lead:
+        params = [dataclasses.replace(p, actuation_delay=0.0) for p in params]
+    else:
+        d = 0  # the plant's own delay buffers (they start holding the start velocity)
+    cmd = win.cmd(d)
     lim = params[0].velocity_limit * 0.999
     plant = MuJoCoBatchPlant(params, win.ts)
     plant.reset(ExplicitState(theta0, x0, w0, np.clip(v0, -lim, lim)))
+    if integral0 is not None and params[0].inner_loop == "pi":
+        act = plant.batch.bind("act")
+        act[:, 0] = x0 + integral0
     th = np.empty_like(win.theta)
     xc = np.empty_like(win.x)
     for k in range(win.n):
-        m = plant.step(win.cmd[:, k], win.cmd[:, k])
+        m = plant.step(cmd[:, k], cmd[:, k])
         th[:, k] = m.x.theta
         xc[:, k] = m.x.x_c
     plant.close()
     return th, xc
 
 
-def _fit(win: _Windows, base: PlantParams, fit: tuple[str, ...],
-         max_nfev: int = 100) -> tuple[Any, PlantParams, np.ndarray]:
+def _fit(win: _Windows, base: PlantParams, fit: tuple[str, ...], max_nfev: int = 100,
+         z0: np.ndarray | None = None) -> tuple[Any, PlantParams, np.ndarray]:
     from scipy.optimize import least_squares
     from scipy.sparse import lil_matrix
 
     nw, n, p = len(win.theta0), win.n, len(fit)
-    start = [getattr(base, f) or _START.get(f, 1.0) for f in fit]
-    z0 = np.concatenate([np.log(start), win.theta0, win.x0, win.w0, win.v0])
+    pi = base.inner_loop == "pi" or "ki" in fit
+    ns = 5 if pi else 4  # per-window start unknowns: theta, x_c, theta_dot, x_c_dot (+ PI integral)
+    if z0 is None:
+        start = [getattr(base, f) or _START.get(f, 1.0) for f in fit]
+        z0 = np.concatenate([np.log(start), win.theta0, win.x0, win.w0, win.v0]
+                            + ([np.zeros(nw)] if pi else []))
 
     def unpack(z: np.ndarray) -> PlantParams:
         values = {f: float(math.exp(zi)) for f, zi in zip(fit, z[:p], strict=True)}
@@ -193,15 +227,15 @@ def _fit(win: _Windows, base: PlantParams, fit: tuple[str, ...],
         params = unpack(z)
         if params is None:
             return np.full(2 * nw * n, 1e3)
-        th, xc = _rollout([params] * nw, win, *(z[p + i * nw:p + (i + 1) * nw] for i in range(4)))
+        th, xc = _rollout([params] * nw, win, *(z[p + i * nw:p + (i + 1) * nw] for i in range(ns)))
         r = np.concatenate([(th - win.theta).ravel(), _X_WEIGHT * (xc - win.x).ravel()])
         return np.where(np.isfinite(r), r, 1e3)
 
-    sp = lil_matrix((2 * nw * n, p + 4 * nw), dtype=int)
+    sp = lil_matrix((2 * nw * n, p + ns * nw), dtype=int)
     sp[:, :p] = 1
     for j in range(nw):
         for block in (0, nw * n):
-            for i in range(4):
+            for i in range(ns):
                 sp[block + j * n: block + (j + 1) * n, p + i * nw + j] = 1
     sol = least_squares(residual, z0, jac_sparsity=sp, method="trf", x_scale="jac",
                         diff_step=1e-4, max_nfev=max_nfev)
@@ -228,20 +262,38 @@ def identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None =
             raise ParameterError("fit", f"{f!r} is not a fittable field ({', '.join(FITTABLE)})")
     if not fit:
         raise ParameterError("fit", "no field to fit")
-    win = _windows(recordings, window)
+    from .replay import recording_period
+
+    ts = recording_period(recordings[0])
+    own = _delay_periods(base, ts)
+    lead = max(delay_periods or (own or 0,))
+    win = _windows(recordings, window, lead)
     if whole_multiple(win.ts, base.timestep) is None:
         raise ParameterError("timestep", f"the recordings' control period {win.ts:g} s is not a whole "
                              f"multiple of the plant's physics timestep {base.timestep!r} s")
     scan: dict[int, float] = {}
     best = None
+    full = set()
     for d in delay_periods or (None,):
         b = base if d is None else dataclasses.replace(base, actuation_delay=d * win.ts)
-        sol, params, r = _fit(win, b, fit, max_nfev)
+        # the first candidate is fitted in full; each further one starts from the best fit so far
+        # (plant and start states) with a quarter of the evaluations, and the winner is refined below
+        sol, params, r = _fit(win, b, fit, max_nfev if best is None else max(10, max_nfev // 4),
+                              None if best is None else best[0].x)
+        if best is None:
+            full.add(d)
         if d is not None:
             scan[d] = float(sol.cost)
         if best is None or sol.cost < best[0].cost:
-            best = (sol, params, r)
-    sol, params, r = best  # type: ignore[misc]
+            best = (sol, params, r, d)
+    if best[3] not in full:  # type: ignore[index]
+        d = best[3]  # type: ignore[index]
+        sol, params, r = _fit(win, dataclasses.replace(base, actuation_delay=d * win.ts), fit, max_nfev,
+                              best[0].x)  # type: ignore[index]
+        scan[d] = min(scan[d], float(sol.cost))
+        if sol.cost <= best[0].cost:  # type: ignore[index]
+            best = (sol, params, r, d)
+    sol, params, r, _ = best  # type: ignore[misc]
     p = len(fit)
     J = sol.jac.toarray() if hasattr(sol.jac, "toarray") else np.asarray(sol.jac)
     dof = max(1, len(r) - J.shape[1])

@@ -13,12 +13,16 @@ finite (a rig measuring positions only) the start state's velocities are estimat
 positions by a Savitzky-Golay derivative (:func:`estimate_velocity`), robust to noise and quantisation.
 
 All windows run at once on a :class:`~cartpole_mj.plant.mujoco_batch.MuJoCoBatchPlant` (one run per
-window). Limitation: a plant with an actuation delay starts each window with its buffer holding the
-start velocity, not the commands in flight in the recording.
+window). An actuation delay of ``d`` whole control periods (``d`` shorter than a window) is applied
+as a shift of the recorded commands on the undelayed plant (MuJoCo's actuator delay is a pure shift
+of the held control), so each window starts with the commands really in flight; the windows then
+start ``d`` periods into the recording. Other delays use the plant's own buffers, which start holding
+the start velocity.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -99,13 +103,12 @@ def estimate_velocity(position: np.ndarray, ts: float, samples: int = 31) -> np.
     return savgol_filter(position, k, 3, deriv=1, delta=ts)
 
 
-def replay(cols: dict[str, np.ndarray], params: PlantParams, window: float = 2.0) -> ReplayResult:
-    """Replay the recording ``cols`` on the MuJoCo plant ``params`` in windows of ``window`` s."""
-    from .plant.mujoco_batch import MuJoCoBatchPlant
-
+def _period_rows(cols: dict[str, np.ndarray]) -> tuple[float, int]:
+    """The control period of a recording and its rows with a command (+ the last measurement)."""
     t = cols["t"]
     v_bar = cols["v_bar"]
     rows = int(np.flatnonzero(np.isfinite(v_bar))[-1]) + 2 if np.isfinite(v_bar).any() else 0
+    rows = min(rows, len(t))
     if rows < 2:
         raise ParameterError("RECORDING", "no finite v_bar command in the recording")
     steps = np.diff(t[:rows])
@@ -117,20 +120,39 @@ def replay(cols: dict[str, np.ndarray], params: PlantParams, window: float = 2.0
     for name in ("theta", "x_c"):
         if not np.isfinite(cols[name][:rows]).all():
             raise ParameterError("RECORDING", f"{name} is not finite in every row")
+    return ts, rows
+
+
+def recording_period(cols: dict[str, np.ndarray]) -> float:
+    """The control period [s] of a recording (errors name ``RECORDING``)."""
+    return _period_rows(cols)[0]
+
+
+def replay(cols: dict[str, np.ndarray], params: PlantParams, window: float = 2.0) -> ReplayResult:
+    """Replay the recording ``cols`` on the MuJoCo plant ``params`` in windows of ``window`` s."""
+    from .plant.mujoco_batch import MuJoCoBatchPlant
+
+    ts, rows = _period_rows(cols)
+    v_bar = cols["v_bar"]
     if not (np.isfinite(window) and window > 0):
         raise ParameterError("window", f"must be > 0 s, got {window!r}")
     n = round(window / ts)
     if n < 1 or abs(n * ts - window) > 1e-9 * max(1.0, window):
         raise ParameterError("window", f"{window!r} s is not a whole number of control periods ({ts:g} s)")
-    count = (rows - 1) // n
+    d = round(params.actuation_delay / ts)
+    shift = d < n and abs(d * ts - params.actuation_delay) <= 1e-9 * ts
+    lead = d if shift else 0
+    count = (rows - 1 - lead) // n
     if count < 1:
         raise ParameterError("window", f"{window!r} s is longer than the recording ({(rows - 1) * ts:g} s)")
     if whole_multiple(ts, params.timestep) is None:
         raise ParameterError("timestep", f"the recording's control period {ts:g} s is not a whole multiple "
                              f"of the plant's physics timestep {params.timestep!r} s")
+    if shift and d:  # the delay as a shift of the commands: each window starts with those in flight
+        params = dataclasses.replace(params, actuation_delay=0.0)
     theta_dot, rec_w = _velocity(cols, "theta_dot", "theta", ts)
     x_c_dot, rec_v = _velocity(cols, "x_c_dot", "x_c", ts)
-    starts = np.arange(count) * n
+    starts = lead + np.arange(count) * n
     x_c_dot0 = np.clip(x_c_dot[starts], -0.999 * params.velocity_limit, 0.999 * params.velocity_limit)
     x0 = ExplicitState(cols["theta"][starts], cols["x_c"][starts], theta_dot[starts], x_c_dot0)
     plant = MuJoCoBatchPlant([params] * count, ts)
@@ -138,7 +160,7 @@ def replay(cols: dict[str, np.ndarray], params: PlantParams, window: float = 2.0
     err_theta = np.zeros(count)
     err_x = np.zeros(count)
     for k in range(n):
-        m = plant.step(v_bar[starts + k], v_bar[starts + k])
+        m = plant.step(v_bar[starts + k - lead], v_bar[starts + k - lead])
         err_theta += (np.asarray(m.x.theta) - cols["theta"][starts + k + 1]) ** 2
         err_x += (np.asarray(m.x.x_c) - cols["x_c"][starts + k + 1]) ** 2
     plant.close()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 from ._args import add_plant_options, check_output_dir, plant_params_from, positive_float
@@ -24,6 +25,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="cart speed bound [m/s] (default 0.65 velocity limit)")
     p.add_argument("--nudge", type=float, default=1.0, help="theta_dot(0) [rad/s] (default 1)")
     p.add_argument("--seed", type=int, default=0, help="multisine phases (default 0)")
+    p.add_argument("--rig", default=None, metavar="HOST:PORT",
+                   help="run on the rig (or cartpole-mj emulate) over UDP instead of the MuJoCo plant; "
+                   "the plant options / --plant-file then give the limits only; needs --arm")
+    p.add_argument("--arm", action="store_true", help="with --rig: the explicit arm step (allow motion)")
     add_plant_options(p)
     p.add_argument("--json", action="store_true", help="print exactly one JSON object")
     p.set_defaults(func=_excite)
@@ -36,8 +41,17 @@ def _excite(args: argparse.Namespace) -> int:
 
     check_output_dir(args.out, "--out")
     params = plant_params_from(args)
-    r = excite(params, args.duration, args.control_period, args.amplitude, args.speed, args.nudge,
-               args.seed, args.out)
+    plant = None
+    if args.rig is not None:
+        plant = _rig_plant(args, params)
+    from ..safety import PlantFault
+
+    try:
+        r = excite(params, args.duration, args.control_period, args.amplitude, args.speed, args.nudge,
+                   args.seed, args.out, plant=plant)
+    except PlantFault as exc:  # before any motion (the rig's handshake): nothing written
+        print(f"cartpole-mj: excite: {exc}", file=sys.stderr)
+        return 1
     c = r.trajectory.columns
     out = {"trajectory": str(args.out / "trajectory.parquet"), "rows": len(c["t"]),
            "max_abs_x_c": float(np.abs(c["x_c"]).max()), "max_abs_x_c_dot": float(np.abs(c["x_c_dot"]).max()),
@@ -48,4 +62,20 @@ def _excite(args: argparse.Namespace) -> int:
         print(f"wrote {out['trajectory']}: {out['rows']} rows, |x_c| <= {out['max_abs_x_c']:.3g} m, "
               f"|x_c_dot| <= {out['max_abs_x_c_dot']:.3g} m/s, theta range {out['theta_range']:.3g} rad, "
               f"safety {out['safety']['state'] if out['safety'] else None}")
-    return 0
+    return 1 if out["safety"] and out["safety"].get("fault") else 0
+
+
+def _rig_plant(args: argparse.Namespace, params):
+    """The rig adapter for ``--rig HOST:PORT`` (validated before anything is sent)."""
+    from ..integrator import CommandLimits
+    from ..rig.udp_plant import UDPPlant
+    from . import UsageError
+
+    host, sep, port = args.rig.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise UsageError(f"--rig: expected HOST:PORT with a port in 1..65535, got {args.rig!r}")
+    if not args.arm:
+        raise UsageError("--arm: motion on the rig needs the explicit arm step (pass --arm once the rig "
+                         "is clear)")
+    return UDPPlant(host, int(port), args.control_period,
+                    CommandLimits(params.velocity_limit, params.acceleration_limit))
