@@ -127,14 +127,16 @@ class _Windows:
     hist: np.ndarray  # (W, lead + n): v_bar from lead periods before the start to the window's end
     theta: np.ndarray  # (W, n) recorded one period after each command
     x: np.ndarray
+    e0: np.ndarray  # PI integral state at each start, rebuilt with the base plant (a start value)
 
     def cmd(self, delay: int) -> np.ndarray:
         """``(W, n)`` commands acting in each period for an actuation delay of ``delay`` periods."""
         return self.hist[:, self.lead - delay:self.lead - delay + self.n]
 
 
-def _windows(recordings: list[dict[str, np.ndarray]], window: float, lead: int = 0) -> _Windows:
-    from .replay import estimate_velocity
+def _windows(recordings: list[dict[str, np.ndarray]], window: float, lead: int = 0,
+             base: PlantParams | None = None) -> _Windows:
+    from .replay import estimate_velocity, pi_integral
 
     parts = []
     ts_all = set()
@@ -152,11 +154,15 @@ def _windows(recordings: list[dict[str, np.ndarray]], window: float, lead: int =
         v = estimate_velocity(cols["x_c"][:rows], ts)
         idx = starts[:, None] + np.arange(n)[None, :]
         hist = cols["v_bar"][starts[:, None] - lead + np.arange(lead + n)[None, :]]
+        if base is not None and base.inner_loop == "pi":
+            e0 = pi_integral(cols, base, ts, _delay_periods(base, ts) or 0)[starts]
+        else:
+            e0 = np.zeros(count)
         parts.append((cols["theta"][starts], cols["x_c"][starts], w[starts], v[starts], hist,
-                      cols["theta"][idx + 1], cols["x_c"][idx + 1], n))
+                      cols["theta"][idx + 1], cols["x_c"][idx + 1], e0, n))
     if len(ts_all) != 1 or len({p[-1] for p in parts}) != 1:
         raise ParameterError("RECORDING", f"recordings have different control periods {sorted(ts_all)}")
-    cat = [np.concatenate([p[i] for p in parts]) for i in range(7)]
+    cat = [np.concatenate([p[i] for p in parts]) for i in range(8)]
     return _Windows(ts_all.pop(), parts[0][-1], lead, *cat)
 
 
@@ -212,7 +218,7 @@ def _fit(win: _Windows, base: PlantParams, fit: tuple[str, ...], max_nfev: int =
     if z0 is None:
         start = [getattr(base, f) or _START.get(f, 1.0) for f in fit]
         z0 = np.concatenate([np.log(start), win.theta0, win.x0, win.w0, win.v0]
-                            + ([np.zeros(nw)] if pi else []))
+                            + ([win.e0] if pi else []))
 
     def unpack(z: np.ndarray) -> PlantParams:
         values = {f: float(math.exp(zi)) for f, zi in zip(fit, z[:p], strict=True)}
@@ -267,7 +273,7 @@ def identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None =
     ts = recording_period(recordings[0])
     own = _delay_periods(base, ts)
     lead = max(delay_periods or (own or 0,))
-    win = _windows(recordings, window, lead)
+    win = _windows(recordings, window, lead, base)
     if whole_multiple(win.ts, base.timestep) is None:
         raise ParameterError("timestep", f"the recordings' control period {win.ts:g} s is not a whole "
                              f"multiple of the plant's physics timestep {base.timestep!r} s")

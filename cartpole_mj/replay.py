@@ -17,7 +17,8 @@ window). An actuation delay of ``d`` whole control periods (``d`` shorter than a
 as a shift of the recorded commands on the undelayed plant (MuJoCo's actuator delay is a pure shift
 of the held control), so each window starts with the commands really in flight; the windows then
 start ``d`` periods into the recording. Other delays use the plant's own buffers, which start holding
-the start velocity.
+the start velocity. A PI loop's integral state at each window start is rebuilt from the recording
+(:func:`pi_integral`).
 """
 
 from __future__ import annotations
@@ -33,7 +34,8 @@ from .coords import ExplicitState
 from .params import ParameterError, PlantParams
 from .schema.core import whole_multiple
 
-__all__ = ["REQUIRED", "ReplayResult", "estimate_velocity", "load_recording", "replay"]
+__all__ = ["REQUIRED", "ReplayResult", "estimate_velocity", "load_recording", "pi_integral", "recording_period",
+           "replay"]
 
 REQUIRED = ("t", "theta", "x_c", "v_bar")
 """Columns a recording must have (velocities are optional)."""
@@ -128,6 +130,24 @@ def recording_period(cols: dict[str, np.ndarray]) -> float:
     return _period_rows(cols)[0]
 
 
+def pi_integral(cols: dict[str, np.ndarray], params: PlantParams, ts: float, delay: int = 0) -> np.ndarray:
+    """The PI loop's integral state ``act - x_c`` [m] in every row, rebuilt from the recording.
+
+    ``act`` integrates the (delayed) command, ``act - x_c`` is clamped to ``+-force_limit / ki``
+    once per period (the anti-windup of :mod:`cartpole_mj.plant.model`) and starts at 0, as the
+    plant does at the start of a run: ``e[k+1] = clip(e[k] + Ts v_bar[k - delay] - (x_c[k+1] - x_c[k]))``.
+    The position noise enters once, not summed (the differences telescope).
+    """
+    x = cols["x_c"]
+    u = np.nan_to_num(cols["v_bar"])
+    bound = params.force_limit / params.ki if params.ki > 0 else np.inf
+    e = np.zeros(len(x))
+    for k in range(len(x) - 1):
+        cmd = u[k - delay] if k >= delay else 0.0
+        e[k + 1] = min(bound, max(-bound, e[k] + ts * cmd - (x[k + 1] - x[k])))
+    return e
+
+
 def replay(cols: dict[str, np.ndarray], params: PlantParams, window: float = 2.0) -> ReplayResult:
     """Replay the recording ``cols`` on the MuJoCo plant ``params`` in windows of ``window`` s."""
     from .plant.mujoco_batch import MuJoCoBatchPlant
@@ -157,6 +177,8 @@ def replay(cols: dict[str, np.ndarray], params: PlantParams, window: float = 2.0
     x0 = ExplicitState(cols["theta"][starts], cols["x_c"][starts], theta_dot[starts], x_c_dot0)
     plant = MuJoCoBatchPlant([params] * count, ts)
     plant.reset(x0)
+    if params.inner_loop == "pi":  # the integral state the recording implies, not 0
+        plant.batch.bind("act")[:, 0] = x0.x_c + pi_integral(cols, params, ts, d)[starts]
     err_theta = np.zeros(count)
     err_x = np.zeros(count)
     for k in range(n):

@@ -96,13 +96,17 @@ def _figure(cols: dict, params, base, path: Path) -> None:
     import matplotlib.pyplot as plt
     import numpy as np
 
-    from ..identify import _rollout, _windows
+    from ..identify import _delay_periods, _rollout, _windows
+    from ..replay import recording_period
 
-    win = _windows([cols], 1.0)
+    ts = recording_period(cols)
+    lead = max(_delay_periods(p, ts) or 0 for p in (params, base))
+    win = _windows([cols], 1.0, lead)
     fig, axes = plt.subplots(2, 1, figsize=(9, 5), sharex=True)
-    t = (np.arange(len(win.theta0))[:, None] * win.n + np.arange(1, win.n + 1)[None, :]) * win.ts
+    t = (lead + np.arange(len(win.theta0))[:, None] * win.n + np.arange(1, win.n + 1)[None, :]) * win.ts
     for label, p, style in (("identified", params, "-"), ("base plant", base, ":")):
-        th, xc = _rollout([p] * len(win.theta0), win, win.theta0, win.x0, win.w0, win.v0)
+        e0 = _windows([cols], 1.0, lead, p).e0
+        th, xc = _rollout([p] * len(win.theta0), win, win.theta0, win.x0, win.w0, win.v0, e0)
         for j in range(len(win.theta0)):
             color = "C1" if style == "-" else "C2"
             axes[0].plot(t[j], th[j], style, color=color, label=label if j == 0 else None)

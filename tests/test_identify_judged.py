@@ -1,0 +1,128 @@
+"""Issue 11's judged identification cases: recordings from plants the fit does not see.
+
+The emulator case goes through the rig path end to end (``cartpole-mj emulate --plant-file`` and
+``cartpole-mj excite --rig``); the independent case through a hand-written MJCF
+(``tests/data/independent_cartpole.xml``, map in ``tests/sysid_cases.py``). All recordings are
+positions only, with noise and quantisation. The CI versions use short recordings and the fit sets
+a user who knows part of the plant would choose; the ``slow`` versions fit everything from 12 s.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from sysid_cases import (
+    HIDDEN_EMULATOR,
+    HIDDEN_PI,
+    INDEPENDENT_TRUTH,
+    TS,
+    IndependentPlant,
+    emulator_recording,
+    independent_recording,
+)
+
+from cartpole_mj.identify import identify, split_recording
+from cartpole_mj.params import PlantParams
+from cartpole_mj.replay import replay
+from cartpole_mj.schema import save_plant_file
+
+MASS_VISCOUS = ("m_p", "m_rod", "r1", "r2", "kv", "ki")
+DRY = ("hinge_friction", "rail_friction", "force_limit")
+P_FIT = ("m_p", "m_rod", "r1", "r2", "hinge_friction", "rail_friction", "kv")
+
+
+def assert_recovered(res, truth: PlantParams, delay: bool = True) -> None:
+    """The issue's limits: 5 % masses / inertia / viscous / loop gains, 10 % dry friction and force
+    limit, the delay within one control period; intervals finite and around the estimate."""
+    for k, v in res.estimates.items():
+        err = abs(v / getattr(truth, k) - 1.0)
+        assert err < (0.05 if k in MASS_VISCOUS else 0.10), (k, v, getattr(truth, k))
+        assert res.ci_low[k] < v < res.ci_high[k], k
+    if delay:
+        assert abs(res.params.actuation_delay - truth.actuation_delay) <= TS * (1 + 1e-9), res.delay_scan
+
+
+def test_independent_plant_matches_its_truth_map_without_friction() -> None:
+    """The map of the MJCF onto PlantParams: with the friction and delay off, the project's plant
+    built from INDEPENDENT_TRUTH follows the independent model open loop (the map is right)."""
+    from cartpole_mj.coords import ExplicitState
+    from cartpole_mj.plant.mujoco_plant import MuJoCoPlant
+
+    ind = IndependentPlant(delay_periods=0)
+    ind.model.dof_frictionloss[:] = 0.0
+    ours = MuJoCoPlant(dataclasses.replace(INDEPENDENT_TRUTH, hinge_friction=0.0, rail_friction=0.0,
+                                           actuation_delay=0.0), TS)
+    x0 = ExplicitState(2.5, 0.0, 0.0, 0.0)
+    ind.reset(x0)
+    ours.reset(x0)
+    err = 0.0
+    for k in range(400):  # 2 s of a 1-Hz cart motion
+        u = 0.3 * np.sin(2 * np.pi * k * TS)
+        a, b = ind.step(u, 0.0), ours.step(u, 0.0)
+        err = max(err, abs(a.x.theta - b.x.theta))
+    assert err < 2e-3, err
+
+
+def test_emulator_recording_identifies_mass_delay_and_viscous_terms(tmp_path) -> None:
+    """CI: an 8-s emulator recording of the hidden plant file; the base knows the dry friction."""
+    truth = HIDDEN_EMULATOR
+    rec = emulator_recording(save_plant_file(truth, tmp_path / "hidden.toml"), tmp_path / "ex", 1, 8.0)
+    head, held = split_recording(rec)
+    base = PlantParams(hinge_friction=truth.hinge_friction, rail_friction=truth.rail_friction)
+    res = identify([head], base, ("m_p", "m_rod", "r1", "kv"), window=1.0, delay_periods=(0, 2, 4))
+    assert_recovered(res, truth)
+    assert replay(held, res.params, 2.0).rms_theta < 0.5 * replay(held, PlantParams(), 2.0).rms_theta
+
+
+def test_independent_recording_identifies_masses_and_friction() -> None:
+    """CI: a 8-s recording of the independent MJCF model."""
+    truth = INDEPENDENT_TRUTH
+    head, held = split_recording(independent_recording(1, 8.0))
+    base = PlantParams(actuation_delay=truth.actuation_delay)
+    res = identify([head], base, ("m_p", "m_rod", "r1", "hinge_friction", "kv"), window=1.0)
+    assert_recovered(res, truth, delay=False)
+    assert replay(held, res.params, 2.0).rms_theta < 0.5 * replay(held, PlantParams(), 2.0).rms_theta
+
+
+def test_pi_drive_with_its_force_limit_reached(tmp_path) -> None:
+    """CI: a hidden PI drive (ki, force limit reached) behind the emulator; loop fields fitted."""
+    truth = HIDDEN_PI
+    rec = emulator_recording(save_plant_file(truth, tmp_path / "pi.toml"), tmp_path / "ex", 1, 8.0)
+    head, _ = split_recording(rec)
+    base = dataclasses.replace(truth, kv=325.0, ki=100.0, force_limit=60.0)
+    res = identify([head], base, ("kv", "ki", "force_limit"), window=1.0)
+    assert_recovered(res, truth, delay=False)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [1, 2, 3])
+@pytest.mark.parametrize("name", ["emulator", "independent"])
+def test_full_fit_from_the_default_plant(tmp_path, name: str, seed: int) -> None:
+    """Slow: 12-s recordings, every P-loop field and the delay fitted from the default plant."""
+    if name == "emulator":
+        truth = HIDDEN_EMULATOR
+        rec = emulator_recording(save_plant_file(truth, tmp_path / "h.toml"), tmp_path / "ex", seed, 12.0)
+        base = PlantParams()
+    else:
+        truth = INDEPENDENT_TRUTH
+        rec = independent_recording(seed, 12.0)
+        base = PlantParams(m_c=truth.m_c)
+    head, held = split_recording(rec)
+    res = identify([head], base, P_FIT, window=1.0, delay_periods=(0, 1, 2, 3, 4))
+    assert_recovered(res, truth)
+    assert replay(held, res.params, 2.0).rms_theta < 0.5 * replay(held, PlantParams(), 2.0).rms_theta
+
+
+@pytest.mark.parametrize("truth", [HIDDEN_EMULATOR, HIDDEN_PI], ids=["delay", "pi"])
+def test_replay_of_an_emulator_recording_on_its_own_plant_is_exact(tmp_path, truth) -> None:
+    """With recorded velocities, replay restarts each window exactly: the delay as a shift of the
+    commands in flight, the PI integral rebuilt from the recording (both were a bias before)."""
+    from cartpole_mj.replay import load_recording
+
+    emulator_recording(save_plant_file(truth, tmp_path / "h.toml"), tmp_path / "ex", 1, 4.0)
+    cols = load_recording(tmp_path / "ex" / "trajectory.parquet")
+    r = replay(cols, truth, 1.0)
+    assert r.velocities == "recorded" and r.rms_theta < 1e-9 and r.rms_x_c < 1e-9
+    assert replay(cols, dataclasses.replace(truth, actuation_delay=0.005), 1.0).rms_theta > 1e-4
