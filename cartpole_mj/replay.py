@@ -34,8 +34,8 @@ from .coords import ExplicitState
 from .params import ParameterError, PlantParams
 from .schema.core import whole_multiple
 
-__all__ = ["REQUIRED", "ReplayResult", "estimate_velocity", "load_recording", "pi_integral", "recording_period",
-           "replay"]
+__all__ = ["REQUIRED", "ReplayResult", "estimate_velocity", "load_recording", "pi_integral",
+           "recording_period", "replay"]
 
 REQUIRED = ("t", "theta", "x_c", "v_bar")
 """Columns a recording must have (velocities are optional)."""

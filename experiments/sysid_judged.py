@@ -27,9 +27,10 @@ import tempfile
 import time
 from pathlib import Path
 
-sys.path[:0] = [str(Path(__file__).resolve().parents[1]), str(Path(__file__).resolve().parents[1] / "tests")]
+_ROOT = Path(__file__).resolve().parents[1]
+sys.path[:0] = [str(_ROOT), str(_ROOT / "tests")]  # this checkout's package and the test helpers
 
-from sysid_cases import (
+from sysid_cases import (  # noqa: E402
     HIDDEN_EMULATOR,
     HIDDEN_PI,
     INDEPENDENT_TRUTH,
@@ -37,10 +38,10 @@ from sysid_cases import (
     independent_recording,
 )
 
-from cartpole_mj.identify import identify, split_recording
-from cartpole_mj.params import PlantParams
-from cartpole_mj.replay import replay
-from cartpole_mj.schema import save_plant_file
+from cartpole_mj.identify import identify, split_recording  # noqa: E402
+from cartpole_mj.params import PlantParams  # noqa: E402
+from cartpole_mj.replay import replay  # noqa: E402
+from cartpole_mj.schema import save_plant_file  # noqa: E402
 
 P_FIT = ("m_p", "m_rod", "r1", "r2", "hinge_friction", "rail_friction", "kv")
 PI_FIT = ("kv", "ki", "force_limit")
