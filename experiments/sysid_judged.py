@@ -28,20 +28,19 @@ import time
 from pathlib import Path
 
 _ROOT = Path(__file__).resolve().parents[1]
-sys.path[:0] = [str(_ROOT), str(_ROOT / "tests")]  # this checkout's package and the test helpers
+sys.path.insert(0, str(_ROOT))  # this checkout: its package and tests/sysid_cases.py
 
-from sysid_cases import (  # noqa: E402
+from cartpole_mj.identify import identify, split_recording  # noqa: E402
+from cartpole_mj.params import PlantParams  # noqa: E402
+from cartpole_mj.replay import replay  # noqa: E402
+from cartpole_mj.schema import save_plant_file  # noqa: E402
+from tests.sysid_cases import (  # noqa: E402
     HIDDEN_EMULATOR,
     HIDDEN_PI,
     INDEPENDENT_TRUTH,
     emulator_recording,
     independent_recording,
 )
-
-from cartpole_mj.identify import identify, split_recording  # noqa: E402
-from cartpole_mj.params import PlantParams  # noqa: E402
-from cartpole_mj.replay import replay  # noqa: E402
-from cartpole_mj.schema import save_plant_file  # noqa: E402
 
 P_FIT = ("m_p", "m_rod", "r1", "r2", "hinge_friction", "rail_friction", "kv")
 PI_FIT = ("kv", "ki", "force_limit")
@@ -56,7 +55,7 @@ def case(name: str, seed: int, duration: float,
         return truth, independent_recording(seed, duration), PlantParams(m_c=truth.m_c), P_FIT, DELAYS
     truth = HIDDEN_EMULATOR if name == "emulator" else HIDDEN_PI
     plant_file = save_plant_file(truth, tmp / f"{name}.toml")
-    rec = emulator_recording(plant_file, tmp / f"{name}-{seed}", seed, duration)
+    rec = emulator_recording(plant_file, tmp / f"{name}-{seed}", seed, duration, processes=True)
     if name == "emulator":
         return truth, rec, PlantParams(), P_FIT, DELAYS
     base = dataclasses.replace(truth, kv=325.0, ki=100.0, force_limit=60.0)

@@ -140,9 +140,36 @@ def independent_recording(seed: int, duration: float) -> dict:
     return positions_only(r.trajectory.columns, seed)
 
 
-def emulator_recording(plant_file: Path, out: Path, seed: int, duration: float) -> dict:
-    """``cartpole-mj emulate --lockstep --plant-file`` + ``cartpole-mj excite --rig``, positions only."""
+def emulator_recording(plant_file: Path, out: Path, seed: int, duration: float,
+                       processes: bool = False) -> dict:
+    """``cartpole-mj emulate --lockstep --plant-file`` + ``cartpole-mj excite --rig``, positions only.
+
+    ``processes=False`` (the tests): the emulator serves from a thread of this process (the
+    :class:`RigEmulator` that ``emulate`` runs, on the plant file's params) and ``excite --rig`` runs
+    through :func:`cartpole_mj.cli.main`; ``True``: both commands as subprocesses.
+    """
     from cartpole_mj.replay import load_recording
+
+    if not processes:
+        import threading
+
+        from cartpole_mj.cli import main
+        from cartpole_mj.rig.emulator import RigEmulator
+        from cartpole_mj.schema import load_plant_file
+
+        emu = RigEmulator(load_plant_file(plant_file), TS, idle_timeout=0.5)
+        thread = threading.Thread(target=emu.serve, kwargs={"sessions": 1}, daemon=True)
+        thread.start()
+        try:
+            code = main(["excite", "--rig", f"127.0.0.1:{emu.address[1]}", "--arm", "--out", str(out),
+                         "--duration", str(duration), "--seed", str(seed), "--control-period", str(TS),
+                         "--json"])
+            assert code == 0, code
+            thread.join(10.0)
+        finally:
+            emu.stop()
+            emu.close()
+        return positions_only(load_recording(out / "trajectory.parquet"), seed)
 
     emu = subprocess.Popen([sys.executable, "-m", "cartpole_mj.cli", "emulate", "--port", "0", "--lockstep",
                             "--once", "--idle-timeout", "0.5", "--control-period", str(TS),

@@ -13,7 +13,12 @@ import dataclasses
 
 import numpy as np
 import pytest
-from sysid_cases import (
+
+from cartpole_mj.identify import identify, split_recording
+from cartpole_mj.params import PlantParams
+from cartpole_mj.replay import replay
+from cartpole_mj.schema import save_plant_file
+from tests.sysid_cases import (
     HIDDEN_EMULATOR,
     HIDDEN_PI,
     INDEPENDENT_TRUTH,
@@ -22,11 +27,6 @@ from sysid_cases import (
     emulator_recording,
     independent_recording,
 )
-
-from cartpole_mj.identify import identify, split_recording
-from cartpole_mj.params import PlantParams
-from cartpole_mj.replay import replay
-from cartpole_mj.schema import save_plant_file
 
 MASS_VISCOUS = ("m_p", "m_rod", "r1", "r2", "kv", "ki")
 DRY = ("hinge_friction", "rail_friction", "force_limit")
