@@ -46,6 +46,8 @@ FITTABLE = ("m_p", "m_rod", "r1", "r2", "hinge_friction", "rail_friction", "kv",
 """Fields ``--fit`` accepts (plus ``actuation_delay``, scanned)."""
 _START = {"m_rod": 0.02, "hinge_friction": 1e-3, "rail_friction": 0.05, "r2": 0.1, "r1": 1e-3, "ki": 100.0}
 """Start values for fields whose base value is 0 (log space cannot start at 0)."""
+_KI_STARTS = (1.0, 10.0, 100.0)
+"""Multi-start of ``ki`` [1/s x the kv start]: integral corners of 1, 10 and 100 rad/s."""
 _X_WEIGHT = 10.0
 """x_c residuals [m] are multiplied by this to weigh them against theta [rad]."""
 
@@ -61,6 +63,8 @@ class Identification:
     rms_theta, rms_x_c : residual RMS at the optimum [rad], [m] (fitting windows).
     windows, window : number and length [s] of the fitting windows; control_period [s].
     delay_scan : ``{periods: cost}`` of the actuation-delay scan (empty without it).
+    window_rms_theta, window_rms_x_c : residual RMS of each fitting window [rad], [m] (a window far
+        above the others points at an event the model lacks, e.g. an end stop or a slipping belt).
     """
 
     params: PlantParams
@@ -74,6 +78,8 @@ class Identification:
     window: float
     control_period: float
     delay_scan: dict[int, float]
+    window_rms_theta: tuple[float, ...] = ()
+    window_rms_x_c: tuple[float, ...] = ()
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-ready summary; ``estimates`` are under the plant file's field names."""
@@ -83,7 +89,9 @@ class Identification:
         return {"estimates": est, "ci95": {k: [self.ci_low[k], self.ci_high[k]] for k in self.ci_low},
                 "rel_sigma": self.rel_sigma, "rms_theta": self.rms_theta, "rms_x_c": self.rms_x_c,
                 "windows": self.windows, "window": self.window, "control_period": self.control_period,
-                "delay_scan": {str(k): v for k, v in self.delay_scan.items()}}
+                "delay_scan": {str(k): v for k, v in self.delay_scan.items()},
+                "inner_loop": self.params.inner_loop,
+                "window_rms_theta": list(self.window_rms_theta), "window_rms_x_c": list(self.window_rms_x_c)}
 
 
 def _period(cols: dict[str, np.ndarray]) -> tuple[float, int]:
@@ -207,8 +215,26 @@ def _rollout(params: list[PlantParams], win: _Windows, theta0: np.ndarray, x0: n
     return th, xc
 
 
+def _start_values(win: _Windows, base: PlantParams, fit: tuple[str, ...]) -> dict[str, float]:
+    """Start values of the fitted fields: the base's, a small positive value where it is 0, and for
+    ``force_limit`` the largest force the recording implies (mass x the peak cart acceleration of a
+    Savitzky-Golay second derivative, plus the base's rail friction): a limit far above every force
+    in the data has no gradient, so starting there would never move."""
+    from scipy.signal import savgol_filter
+
+    start = {f: getattr(base, f) or _START.get(f, 1.0) for f in fit}
+    if "force_limit" in fit:
+        k = min(31, win.n - (1 - win.n % 2))
+        acc = savgol_filter(win.x, k, 3, deriv=2, delta=win.ts, axis=1)[:, k // 2:-(k // 2) or None]
+        vel = savgol_filter(win.x, k, 3, deriv=1, delta=win.ts, axis=1)[:, k // 2:-(k // 2) or None]
+        need = (base.m_c + base.m_p + base.m_rod) * np.abs(acc) + base.rail_friction + base.r2 * np.abs(vel)
+        start["force_limit"] = float(np.clip(need.max(), 1e-2, base.force_limit))
+    return start
+
+
 def _fit(win: _Windows, base: PlantParams, fit: tuple[str, ...], max_nfev: int = 100,
-         z0: np.ndarray | None = None) -> tuple[Any, PlantParams, np.ndarray]:
+         z0: np.ndarray | None = None,
+         start: dict[str, float] | None = None) -> tuple[Any, PlantParams, np.ndarray]:
     from scipy.optimize import least_squares
     from scipy.sparse import lil_matrix
 
@@ -216,8 +242,8 @@ def _fit(win: _Windows, base: PlantParams, fit: tuple[str, ...], max_nfev: int =
     pi = base.inner_loop == "pi" or "ki" in fit
     ns = 5 if pi else 4  # per-window start unknowns: theta, x_c, theta_dot, x_c_dot (+ PI integral)
     if z0 is None:
-        start = [getattr(base, f) or _START.get(f, 1.0) for f in fit]
-        z0 = np.concatenate([np.log(start), win.theta0, win.x0, win.w0, win.v0]
+        start = {**_start_values(win, base, fit), **(start or {})}
+        z0 = np.concatenate([np.log([start[f] for f in fit]), win.theta0, win.x0, win.w0, win.v0]
                             + ([win.e0] if pi else []))
 
     def unpack(z: np.ndarray) -> PlantParams:
@@ -279,13 +305,20 @@ def identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None =
                              f"multiple of the plant's physics timestep {base.timestep!r} s")
     scan: dict[int, float] = {}
     best = None
+    first = None
+    if "ki" in fit:  # multi-start: the integral corner ki / kv is unknown within decades
+        kv0 = _start_values(win, base, fit).get("kv", base.kv)
+        for factor in _KI_STARTS:
+            sol = _fit(win, base, fit, max(10, max_nfev // 4), start={"ki": factor * kv0})[0]
+            if first is None or sol.cost < first.cost:
+                first = sol
     full = set()
     for d in delay_periods or (None,):
         b = base if d is None else dataclasses.replace(base, actuation_delay=d * win.ts)
         # the first candidate is fitted in full; each further one starts from the best fit so far
         # (plant and start states) with a quarter of the evaluations, and the winner is refined below
         sol, params, r = _fit(win, b, fit, max_nfev if best is None else max(10, max_nfev // 4),
-                              None if best is None else best[0].x)
+                              (None if first is None else first.x) if best is None else best[0].x)
         if best is None:
             full.add(d)
         if d is not None:
@@ -310,7 +343,10 @@ def identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None =
     lo = {f: est[f] * math.exp(-1.96 * s) for f, s in zip(fit, sig, strict=True)}
     hi = {f: est[f] * math.exp(1.96 * s) for f, s in zip(fit, sig, strict=True)}
     half = len(r) // 2
+    per_th = np.sqrt(np.mean(r[:half].reshape(-1, win.n) ** 2, axis=1))
+    per_x = np.sqrt(np.mean((r[half:] / _X_WEIGHT).reshape(-1, win.n) ** 2, axis=1))
     return Identification(params, est, lo, hi, {f: float(s) for f, s in zip(fit, sig, strict=True)},
                           float(np.sqrt(np.mean(r[:half] ** 2))),
                           float(np.sqrt(np.mean((r[half:] / _X_WEIGHT) ** 2))),
-                          len(win.theta0), win.n * win.ts, win.ts, scan)
+                          len(win.theta0), win.n * win.ts, win.ts, scan,
+                          tuple(per_th.tolist()), tuple(per_x.tolist()))

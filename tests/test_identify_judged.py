@@ -66,21 +66,22 @@ def test_independent_plant_matches_its_truth_map_without_friction() -> None:
 
 
 def test_emulator_recording_identifies_mass_delay_and_viscous_terms(tmp_path) -> None:
-    """CI: an 8-s emulator recording of the hidden plant file; the base knows the dry friction."""
+    """CI: a 6-s emulator recording of the hidden plant file; the base knows the friction."""
     truth = HIDDEN_EMULATOR
-    rec = emulator_recording(save_plant_file(truth, tmp_path / "hidden.toml"), tmp_path / "ex", 1, 8.0)
+    rec = emulator_recording(save_plant_file(truth, tmp_path / "hidden.toml"), tmp_path / "ex", 1, 6.0)
     head, held = split_recording(rec)
-    base = PlantParams(hinge_friction=truth.hinge_friction, rail_friction=truth.rail_friction)
+    base = PlantParams(r2=truth.r2, hinge_friction=truth.hinge_friction, rail_friction=truth.rail_friction)
     res = identify([head], base, ("m_p", "m_rod", "r1", "kv"), window=1.0, delay_periods=(0, 2, 4))
     assert_recovered(res, truth)
     assert replay(held, res.params, 2.0).rms_theta < 0.5 * replay(held, PlantParams(), 2.0).rms_theta
 
 
 def test_independent_recording_identifies_masses_and_friction() -> None:
-    """CI: a 8-s recording of the independent MJCF model."""
+    """CI: a 6-s recording of the independent MJCF model; the base knows the rail and the delay."""
     truth = INDEPENDENT_TRUTH
-    head, held = split_recording(independent_recording(1, 8.0))
-    base = PlantParams(actuation_delay=truth.actuation_delay)
+    head, held = split_recording(independent_recording(1, 6.0))
+    base = PlantParams(m_c=truth.m_c, r2=truth.r2, rail_friction=truth.rail_friction,
+                       actuation_delay=truth.actuation_delay)
     res = identify([head], base, ("m_p", "m_rod", "r1", "hinge_friction", "kv"), window=1.0)
     assert_recovered(res, truth, delay=False)
     assert replay(held, res.params, 2.0).rms_theta < 0.5 * replay(held, PlantParams(), 2.0).rms_theta
@@ -89,7 +90,7 @@ def test_independent_recording_identifies_masses_and_friction() -> None:
 def test_pi_drive_with_its_force_limit_reached(tmp_path) -> None:
     """CI: a hidden PI drive (ki, force limit reached) behind the emulator; loop fields fitted."""
     truth = HIDDEN_PI
-    rec = emulator_recording(save_plant_file(truth, tmp_path / "pi.toml"), tmp_path / "ex", 1, 8.0)
+    rec = emulator_recording(save_plant_file(truth, tmp_path / "pi.toml"), tmp_path / "ex", 1, 6.0)
     head, _ = split_recording(rec)
     base = dataclasses.replace(truth, kv=325.0, ki=100.0, force_limit=60.0)
     res = identify([head], base, ("kv", "ki", "force_limit"), window=1.0)

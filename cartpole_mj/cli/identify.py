@@ -75,11 +75,13 @@ def _identify(args: argparse.Namespace) -> int:
     print(f"identified from {len(recs)} recording(s): {res.windows} windows of {res.window:g} s "
           f"(Ts = {res.control_period:g} s)")
     for k, v in res.estimates.items():
-        print(f"  {k:<16} = {v:.6g}   95 % [{res.ci_low[k]:.6g}, {res.ci_high[k]:.6g}]")
+        weak = "   (weak: rel_sigma > 0.05, not well excited)" if res.rel_sigma[k] > 0.05 else ""
+        print(f"  {k:<16} = {v:.6g}   95 % [{res.ci_low[k]:.6g}, {res.ci_high[k]:.6g}]{weak}")
     if res.delay_scan:
         print(f"  actuation_delay  = {res.params.actuation_delay:.6g} s   (scan cost: "
               + ", ".join(f"{k}: {v:.4g}" for k, v in res.delay_scan.items()) + ")")
-    print(f"  residual rms_theta = {res.rms_theta:.3g} rad   rms_x_c = {res.rms_x_c:.3g} m")
+    print(f"  residual rms_theta = {res.rms_theta:.3g} rad   rms_x_c = {res.rms_x_c:.3g} m   (worst window "
+          f"{max(res.window_rms_theta):.3g} rad)")
     h = out["held_out"]
     print(f"  held-out (last 25 %): rms_theta = {h['rms_theta']:.3g} rad "
           f"(base plant {h['base_rms_theta']:.3g})   rms_x_c = {h['rms_x_c']:.3g} m "
