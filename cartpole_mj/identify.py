@@ -247,12 +247,12 @@ def _fit(win: _Windows, base: PlantParams, fit: tuple[str, ...], max_nfev: int =
                             + ([win.e0] if pi else []))
 
     def unpack(z: np.ndarray) -> PlantParams:
-        values = {f: float(math.exp(zi)) for f, zi in zip(fit, z[:p], strict=True)}
-        if "ki" in values and base.inner_loop == "p":
-            values["inner_loop"] = "pi"
         try:
+            values = {f: float(math.exp(zi)) for f, zi in zip(fit, z[:p], strict=True)}
+            if "ki" in values and base.inner_loop == "p":
+                values["inner_loop"] = "pi"
             return dataclasses.replace(base, **values)
-        except ParameterError:  # outside a field's range: a large residual steers the solver back
+        except (ParameterError, OverflowError):  # outside a field's range: a large residual steers the solver back
             return None  # type: ignore[return-value]
 
     def residual(z: np.ndarray) -> np.ndarray:
