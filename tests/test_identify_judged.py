@@ -166,3 +166,28 @@ def test_replay_of_an_emulator_recording_on_its_own_plant_is_exact(tmp_path, tru
     r = replay(cols, truth, 1.0)
     assert r.velocities == "recorded" and r.rms_theta < 1e-9 and r.rms_x_c < 1e-9
     assert replay(cols, dataclasses.replace(truth, actuation_delay=0.005), 1.0).rms_theta > 1e-4
+
+
+@pytest.mark.parametrize("args, field", [(["--rig", "nohost"], "--rig"), (["--rig", "127.0.0.1:0"], "--rig"),
+                                         (["--rig", "127.0.0.1:5555"], "--arm")])
+def test_cli_excite_rig_bad_input_is_one_line_exit_2(tmp_path, capsys, args, field) -> None:
+    from cartpole_mj.cli import main
+
+    assert main(["excite", "--out", str(tmp_path / "ex"), "--duration", "1", *args]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and field in err and not (tmp_path / "ex").exists()
+
+
+def test_cli_excite_rig_without_a_rig_is_one_line_exit_1(tmp_path, capsys) -> None:
+    import socket
+
+    from cartpole_mj.cli import main
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:  # a port nobody answers on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+        assert main(["excite", "--out", str(tmp_path / "ex"), "--duration", "1", "--rig", f"127.0.0.1:{port}",
+                     "--arm"]) == 1
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "HELLO" in err
+    assert not (tmp_path / "ex" / "trajectory.parquet").exists()
