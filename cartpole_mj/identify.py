@@ -48,6 +48,8 @@ _START = {"m_rod": 0.02, "hinge_friction": 1e-3, "rail_friction": 0.05, "r2": 0.
 """Start values for fields whose base value is 0 (log space cannot start at 0)."""
 _KI_STARTS = (1.0, 10.0, 100.0)
 """Multi-start of ``ki`` [1/s x the kv start]: integral corners of 1, 10 and 100 rad/s."""
+_FORCE_STARTS = (0.5, 1.0)
+"""Multi-start of ``force_limit`` [x the force the recording implies]."""
 _X_WEIGHT = 10.0
 """x_c residuals [m] are multiplied by this to weigh them against theta [rad]."""
 
@@ -232,6 +234,16 @@ def _start_values(win: _Windows, base: PlantParams, fit: tuple[str, ...]) -> dic
     return start
 
 
+def _multi_starts(start: dict[str, float], fit: tuple[str, ...]) -> list[dict[str, float]]:
+    """Start points of the inner loop's fields: ``ki`` at integral corners :data:`_KI_STARTS` x the
+    kv start (unknown within decades), ``force_limit`` at :data:`_FORCE_STARTS` x the force the
+    recording implies (that peak is inflated by the noise of a second derivative; a limit below
+    it binds, so it has a gradient)."""
+    ki = [{"ki": f * start.get("kv", 1.0)} for f in _KI_STARTS] if "ki" in fit else [{}]
+    fl = [{"force_limit": f * start["force_limit"]} for f in _FORCE_STARTS] if "force_limit" in fit else [{}]
+    return [{**a, **b} for a in ki for b in fl]
+
+
 def _fit(win: _Windows, base: PlantParams, fit: tuple[str, ...], max_nfev: int = 100,
          z0: np.ndarray | None = None,
          start: dict[str, float] | None = None) -> tuple[Any, PlantParams, np.ndarray]:
@@ -252,7 +264,7 @@ def _fit(win: _Windows, base: PlantParams, fit: tuple[str, ...], max_nfev: int =
             if "ki" in values and base.inner_loop == "p":
                 values["inner_loop"] = "pi"
             return dataclasses.replace(base, **values)
-        except (ParameterError, OverflowError):  # outside a field's range: a large residual steers the solver back
+        except (ParameterError, OverflowError):  # outside a range: a large residual steers the solver back
             return None  # type: ignore[return-value]
 
     def residual(z: np.ndarray) -> np.ndarray:
@@ -306,12 +318,11 @@ def identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None =
     scan: dict[int, float] = {}
     best = None
     first = None
-    if "ki" in fit:  # multi-start: the integral corner ki / kv is unknown within decades
-        kv0 = _start_values(win, base, fit).get("kv", base.kv)
-        for factor in _KI_STARTS:
-            sol = _fit(win, base, fit, max(10, max_nfev // 4), start={"ki": factor * kv0})[0]
-            if first is None or sol.cost < first.cost:
-                first = sol
+    starts = _multi_starts(_start_values(win, base, fit), fit)
+    for s0 in starts if len(starts) > 1 else ():  # a quarter of the evaluations each, the best goes on
+        sol = _fit(win, base, fit, max(10, max_nfev // 4), start=s0)[0]
+        if first is None or sol.cost < first.cost:
+            first = sol
     full = set()
     for d in delay_periods or (None,):
         b = base if d is None else dataclasses.replace(base, actuation_delay=d * win.ts)
