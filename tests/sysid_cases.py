@@ -49,8 +49,9 @@ HIDDEN_EMULATOR = PlantParams(m_p=0.25, m_rod=0.06, r1=0.04, r2=1.2, hinge_frict
                               kv=420.0, actuation_delay=0.01)
 """The hidden plant served by the emulator (P loop, distributed pendulum, 2-period delay)."""
 HIDDEN_PI = PlantParams(m_p=0.25, m_rod=0.06, r1=0.04, r2=1.2, hinge_friction=0.004, rail_friction=0.4,
-                        kv=420.0, inner_loop="pi", ki=3000.0, force_limit=6.0)
-"""A hidden PI drive whose force limit the excitation reaches (emulator)."""
+                        kv=420.0, inner_loop="pi", ki=3000.0, force_limit=10.0)
+"""A hidden PI drive whose force limit the excitation reaches in about 1 % of the rows (emulator; at
+8 N the saturated cart loses the excitation's track and sits at the limit in 72 % of the rows)."""
 INDEPENDENT_DELAY_PERIODS = 2
 
 
