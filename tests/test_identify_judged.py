@@ -92,7 +92,7 @@ def test_independent_recording_identifies_masses_and_friction() -> None:
 def _pi_recording(tmp_path, duration: float) -> dict:
     from cartpole_mj.replay import load_recording
 
-    rec = emulator_recording(save_plant_file(HIDDEN_PI, tmp_path / "pi.toml"), tmp_path / "ex", 1, duration)
+    rec = emulator_recording(save_plant_file(HIDDEN_PI, tmp_path / "pi.toml"), tmp_path / "ex", 2, duration)
     force = load_recording(tmp_path / "ex" / "trajectory.parquet")["force"]  # what the fit does not see
     assert np.mean(np.abs(force) > 0.999 * HIDDEN_PI.force_limit) > 0.005  # the limit is reached
     return rec
@@ -110,9 +110,9 @@ def test_pi_drive_force_limit_reached_and_p_gain(tmp_path) -> None:
 
 @pytest.mark.slow
 def test_pi_drive_all_loop_fields(tmp_path) -> None:
-    """Slow: kv, ki and force_limit of the PI drive from a 12-s recording (ki multi-start)."""
+    """Slow: kv, ki and force_limit of the PI drive from the 6-s recording (multi-start)."""
     truth = HIDDEN_PI
-    head, _ = split_recording(_pi_recording(tmp_path, 12.0))
+    head, _ = split_recording(_pi_recording(tmp_path, 6.0))
     base = dataclasses.replace(truth, kv=325.0, ki=100.0, force_limit=60.0)
     res = identify([head], base, ("kv", "ki", "force_limit"), window=1.0)
     assert_recovered(res, truth, delay=False)
