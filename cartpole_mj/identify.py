@@ -324,13 +324,16 @@ def identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None =
         if first is None or sol.cost < first.cost:
             first = sol
     full = set()
+    scanning = len(delay_periods) > 1
     for d in delay_periods or (None,):
         b = base if d is None else dataclasses.replace(base, actuation_delay=d * win.ts)
-        # the first candidate is fitted in full; each further one starts from the best fit so far
-        # (plant and start states) with a quarter of the evaluations, and the winner is refined below
-        sol, params, r = _fit(win, b, fit, max_nfev if best is None else max(10, max_nfev // 4),
-                              (None if first is None else first.x) if best is None else best[0].x)
-        if best is None:
+        # scanning: every candidate starts from the same start values with a quarter of the
+        # evaluations and the winner is refined below. (Warm starts from the best candidate so far
+        # were trapped: a slow inner loop without delay mimics a fast one with delay, measured on
+        # the independent model: every mass and kv -77 %, delay 2 periods short.)
+        sol, params, r = _fit(win, b, fit, max(10, max_nfev // 4) if scanning else max_nfev,
+                              None if first is None else first.x)
+        if not scanning:
             full.add(d)
         if d is not None:
             scan[d] = float(sol.cost)
