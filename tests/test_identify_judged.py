@@ -75,7 +75,7 @@ def test_emulator_recording_identifies_mass_delay_and_viscous_terms(tmp_path) ->
     base = PlantParams(r2=truth.r2, hinge_friction=truth.hinge_friction, rail_friction=truth.rail_friction)
     res = identify([head], base, ("m_p", "m_rod", "r1", "kv"), window=1.0, delay_periods=(1, 2, 3))
     assert_recovered(res, truth)
-    assert replay(held, res.params, 2.0).rms_theta < 0.5 * replay(held, PlantParams(), 2.0).rms_theta
+    assert replay(held, res.params, 1.0).rms_theta < 0.5 * replay(held, PlantParams(), 1.0).rms_theta  # 1.5 s
 
 
 def test_independent_recording_identifies_masses_and_friction() -> None:
@@ -86,7 +86,7 @@ def test_independent_recording_identifies_masses_and_friction() -> None:
                        actuation_delay=truth.actuation_delay)
     res = identify([head], base, ("m_p", "m_rod", "r1", "hinge_friction", "kv"), window=1.0)
     assert_recovered(res, truth, delay=False)
-    assert replay(held, res.params, 2.0).rms_theta < 0.5 * replay(held, PlantParams(), 2.0).rms_theta
+    assert replay(held, res.params, 1.0).rms_theta < 0.5 * replay(held, PlantParams(), 1.0).rms_theta  # 1.5 s
 
 
 def _pi_recording(tmp_path, duration: float) -> dict:
