@@ -148,8 +148,8 @@ def test_full_fit_from_the_default_plant(tmp_path, name: str, seed: int) -> None
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason="not met: r2 and rail_friction are not separable from one excite run behind a "
-                   "stiff velocity loop (docs/notes/sysid.md, measured table)", strict=False)
+@pytest.mark.xfail(reason="not met on seed 1: r2 -7.5 % (emulator) / -8.4 % (independent), limit 5 %: r2 and "
+                   "rail_friction trade off behind a stiff velocity loop (docs/notes/sysid.md)", strict=False)
 @pytest.mark.parametrize("name", ["emulator", "independent"])
 def test_full_fit_separates_the_rail_terms(tmp_path, name: str) -> None:
     truth, _, res = _full_fit(tmp_path, name, 1)
