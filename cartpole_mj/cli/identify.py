@@ -75,11 +75,13 @@ def _identify(args: argparse.Namespace) -> int:
     print(f"identified from {len(recs)} recording(s): {res.windows} windows of {res.window:g} s "
           f"(Ts = {res.control_period:g} s)")
     for k, v in res.estimates.items():
-        print(f"  {k:<16} = {v:.6g}   95 % [{res.ci_low[k]:.6g}, {res.ci_high[k]:.6g}]")
+        weak = "   (weak: rel_sigma > 0.05, not well excited)" if res.rel_sigma[k] > 0.05 else ""
+        print(f"  {k:<16} = {v:.6g}   95 % [{res.ci_low[k]:.6g}, {res.ci_high[k]:.6g}]{weak}")
     if res.delay_scan:
         print(f"  actuation_delay  = {res.params.actuation_delay:.6g} s   (scan cost: "
               + ", ".join(f"{k}: {v:.4g}" for k, v in res.delay_scan.items()) + ")")
-    print(f"  residual rms_theta = {res.rms_theta:.3g} rad   rms_x_c = {res.rms_x_c:.3g} m")
+    print(f"  residual rms_theta = {res.rms_theta:.3g} rad   rms_x_c = {res.rms_x_c:.3g} m   (worst window "
+          f"{max(res.window_rms_theta):.3g} rad)")
     h = out["held_out"]
     print(f"  held-out (last 25 %): rms_theta = {h['rms_theta']:.3g} rad "
           f"(base plant {h['base_rms_theta']:.3g})   rms_x_c = {h['rms_x_c']:.3g} m "
@@ -96,13 +98,17 @@ def _figure(cols: dict, params, base, path: Path) -> None:
     import matplotlib.pyplot as plt
     import numpy as np
 
-    from ..identify import _rollout, _windows
+    from ..identify import _delay_periods, _rollout, _windows
+    from ..replay import recording_period
 
-    win = _windows([cols], 1.0)
+    ts = recording_period(cols)
+    lead = max(_delay_periods(p, ts) or 0 for p in (params, base))
+    win = _windows([cols], 1.0, lead)
     fig, axes = plt.subplots(2, 1, figsize=(9, 5), sharex=True)
-    t = (np.arange(len(win.theta0))[:, None] * win.n + np.arange(1, win.n + 1)[None, :]) * win.ts
+    t = (lead + np.arange(len(win.theta0))[:, None] * win.n + np.arange(1, win.n + 1)[None, :]) * win.ts
     for label, p, style in (("identified", params, "-"), ("base plant", base, ":")):
-        th, xc = _rollout([p] * len(win.theta0), win, win.theta0, win.x0, win.w0, win.v0)
+        e0 = _windows([cols], 1.0, lead, p).e0
+        th, xc = _rollout([p] * len(win.theta0), win, win.theta0, win.x0, win.w0, win.v0, e0)
         for j in range(len(win.theta0)):
             color = "C1" if style == "-" else "C2"
             axes[0].plot(t[j], th[j], style, color=color, label=label if j == 0 else None)
