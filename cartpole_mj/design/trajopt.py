@@ -1,0 +1,766 @@
+"""Optimal-control swing-up on the plant's own MuJoCo model: iLQR with box limits, then TVLQR (issue 13).
+
+The design is the reference for "how fast is possible" within the loop's limits. It optimises the
+virtual input ``v`` (the commanded cart acceleration the scheme's integrator integrates into the
+velocity command ``v_bar``, Fig. 4.11) on the *compiled MuJoCo model* of the plant, stepped exactly
+as the loop steps it:
+
+* **project plant** (:func:`cartpole_mj.plant.model.build_model`): per control period ``Ts`` the
+  actuator holds ``v_bar_k + Ts v / 2`` (the integrator's mean command), then ``v_bar_{k+1} = v_bar_k
+  + Ts v``; the velocity actuator's force range (the motor limit) and ctrl range act inside MuJoCo;
+* **dm_control suite** (:mod:`cartpole_mj.envs.suite_plant`): the force is the partial feedback
+  linearisation of ``a = v + k_vel (v_bar_k - x_c_dot)`` with the suite's constants, clipped to the
+  motor's ``ctrlrange`` (what :class:`~cartpole_mj.envs.suite_plant.SuitePlant` sends).
+
+The state is ``z = (theta, x_c, theta_dot, x_c_dot, v_bar)``: the plant's four plus the integrator.
+Its Jacobians come from MuJoCo's finite-differenced transition matrices ``mujoco.mjd_transitionFD``
+(one call per physics step, chained through the command map) -- no hand-written model of the plant.
+
+**Optimiser.** Iterative LQR (Li & Todorov, ICINCO 2004) in the form with a scalar box-constrained
+input and Levenberg-Marquardt regularisation of Tassa, Mansard & Todorov ("Control-limited
+differential dynamic programming", ICRA 2014): the backward pass solves the one-dimensional box QP
+in closed form (clamp the Newton step; a clamped input gets no feedback), the forward pass is a
+backtracking line search on the true MuJoCo rollout. The limits:
+
+* ``|v| <= acceleration limit``: the box (hard, exact);
+* ``|v_bar| <= velocity limit`` and ``|x_c| <= track_half_length - margin``: quadratic exterior
+  penalties (checked on the result: a design that violates them is not reported as feasible);
+* the motor force: inside the MuJoCo model (``forcerange`` / ``ctrlrange``).
+
+**Minimum time** (:func:`minimum_time`): bisection on the horizon ``T`` (a multiple of the knot
+period) for the shortest one whose optimum ends inside the stabiliser's certified basin
+``e^T P e <= c`` (the selector's entry gate, :func:`cartpole_mj.robust.robust_selector`) within the
+limits. The optimiser is local, so the number is the shortest time *found* (an upper bound of the
+true minimum over the discretised inputs), the bound a feedback swing-up is compared against.
+
+**Tracking** (:func:`tvlqr`): the finite-horizon discrete Riccati recursion on the Jacobians along
+the optimal trajectory, at the control period, ending in the infinite-horizon LQR of the upright
+(:func:`scipy.linalg.solve_discrete_are` on the same MuJoCo linearisation). The law
+(:class:`~cartpole_mj.controllers.trajectory_tracking.TrajectoryTracker`) holds the result.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import mujoco
+import numpy as np
+import scipy.linalg
+
+from ..coords import ExplicitState
+from ..params import PlantParams
+from .errors import DesignError
+
+__all__ = ["CostWeights", "KnotModel", "MinimumTime", "Plan", "SwingUpPlan", "design_swingup", "ilqr",
+           "minimum_time", "project_model", "suite_model", "tvlqr"]
+
+NZ = 5
+"""State size: ``theta, x_c, theta_dot, x_c_dot, v_bar``."""
+_TH, _X, _THD, _XD, _VB = range(NZ)
+
+
+def _to_mj(z: np.ndarray) -> tuple[list[float], list[float]]:
+    """``(qpos, qvel)`` of the cart-pole models (slider first, hinge second)."""
+    return [z[_X], z[_TH]], [z[_XD], z[_THD]]
+
+
+# MuJoCo's transition state is (dq_slider, dq_hinge, qd_slider, qd_hinge); ours (theta, x_c, theta_dot,
+# x_c_dot): the same permutation both ways
+_PERM = np.array([1, 0, 3, 2])
+
+
+class KnotModel:
+    """One knot of the optimisation: ``n_periods`` control periods of ``substeps`` physics steps each,
+    with ``v`` held (module docstring).
+
+    Parameters
+    ----------
+    model : mujoco.MjModel
+        The plant's compiled model (``nv = 2``, one actuator, no delays).
+    control_period : float
+        ``Ts`` [s] of the loop and the integrator.
+    n_periods : int
+        Control periods per knot.
+    command : {"velocity", "suite"}
+        How ``(z, v)`` becomes the actuator's ``ctrl`` (module docstring).
+    suite : SuitePendulum, optional
+        The suite's constants (``command = "suite"``).
+    k_vel : float
+        The suite adapter's velocity-loop gain [1/s].
+    """
+
+    def __init__(self, model: mujoco.MjModel, control_period: float, n_periods: int = 1,
+                 command: str = "velocity", suite: Any = None, k_vel: float = 10.0) -> None:
+        if model.nv != 2 or model.nu < 1 or model.na:
+            raise DesignError("model", f"expected a cart-pole with nv=2, one actuator, no activations; "
+                              f"got nv={model.nv}, nu={model.nu}, na={model.na}")
+        if command not in ("velocity", "suite") or (command == "suite" and suite is None):
+            raise DesignError("command", f"must be 'velocity' or 'suite' (with its constants), got {command!r}")
+        self.model = model
+        self.data = mujoco.MjData(model)
+        self.ts = float(control_period)
+        self.substeps = max(1, round(control_period / model.opt.timestep))
+        if abs(self.substeps * model.opt.timestep - control_period) > 1e-9:
+            raise DesignError("control_period", f"{control_period} s is not a multiple of the timestep "
+                              f"{model.opt.timestep} s")
+        self.n_periods = int(n_periods)
+        self.dt = self.n_periods * self.ts
+        self.command = command
+        self.suite = suite
+        self.k_vel = float(k_vel)
+        self._A = np.zeros((4, 4))
+        self._B = np.zeros((4, model.nu))
+
+    # --- the command map ------------------------------------------------------------------------
+    def _ctrl(self, z: np.ndarray, v: float, i: int) -> float:
+        """Actuator control for period ``i`` of the knot (``z``: the state at the period's start)."""
+        if self.command == "velocity":
+            return z[_VB] + 0.5 * self.ts * v
+        sp = self.suite
+        a = v + self.k_vel * (z[_VB] - z[_XD])
+        force = float(sp.pfl_force(z[_TH], z[_THD], z[_XD], a))
+        return max(-sp.ctrl_max, min(sp.ctrl_max, force / sp.gear))
+
+    def _ctrl_jac(self, z: np.ndarray, v: float, i: int) -> tuple[np.ndarray, float]:
+        """``(d ctrl / d z, d ctrl / d v)`` (closed form for the velocity command, central differences
+        of the closed-form force for the suite)."""
+        if self.command == "velocity":
+            dz = np.zeros(NZ)
+            dz[_VB] = 1.0
+            return dz, 0.5 * self.ts
+        h = 1e-6
+        dz = np.zeros(NZ)
+        for j in (_TH, _THD, _XD, _VB):
+            zp, zm = z.copy(), z.copy()
+            zp[j] += h
+            zm[j] -= h
+            dz[j] = (self._ctrl(zp, v, i) - self._ctrl(zm, v, i)) / (2 * h)
+        dv = (self._ctrl(z, v + h, i) - self._ctrl(z, v - h, i)) / (2 * h)
+        return dz, dv
+
+    # --- stepping --------------------------------------------------------------------------------
+    def period(self, z: np.ndarray, v: float, i: int = 0, jac: bool = False
+               ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+        """One control period from ``z`` with input ``v``: ``(z_next, dz_next/dz, dz_next/dv)``."""
+        m, d = self.model, self.data
+        qpos, qvel = _to_mj(z)
+        d.qpos[:] = qpos
+        d.qvel[:] = qvel
+        d.time = 0.0
+        c = self._ctrl(z, v, i)
+        d.ctrl[0] = c
+        if jac:
+            cz, cv = self._ctrl_jac(z, v, i)
+            phi = np.eye(4)  # d s / d s0 over the physics steps (our ordering)
+            gam = np.zeros(4)  # d s / d ctrl
+            for _ in range(self.substeps):
+                mujoco.mjd_transitionFD(m, d, 1e-6, True, self._A, self._B, None, None)
+                A = self._A[np.ix_(_PERM, _PERM)]
+                B = self._B[_PERM, 0]
+                phi = A @ phi
+                gam = A @ gam + B
+                mujoco.mj_step(m, d)
+        else:
+            mujoco.mj_step(m, d, nstep=self.substeps)
+        x_c, theta = d.qpos
+        x_c_dot, theta_dot = d.qvel
+        z1 = np.array([theta, x_c, theta_dot, x_c_dot, z[_VB] + self.ts * v])
+        if not jac:
+            return z1, None, None
+        Fz = np.zeros((NZ, NZ))
+        Fz[:4, :4] = phi
+        Fz[:4, :] += np.outer(gam, cz)
+        Fz[_VB, _VB] = 1.0
+        Fv = np.zeros(NZ)
+        Fv[:4] = gam * cv
+        Fv[_VB] = self.ts
+        return z1, Fz, Fv
+
+    def knot(self, z: np.ndarray, v: float, jac: bool = False, record: list | None = None
+             ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+        """One knot (``n_periods`` periods, ``v`` held); appends per-period ``(z, Fz, Fv)`` to ``record``."""
+        if self.command == "velocity" and record is None and self.substeps == 1:
+            return self._knot_velocity(z, v, jac)
+        Fz = np.eye(NZ) if jac else None
+        Fv = np.zeros(NZ) if jac else None
+        for i in range(self.n_periods):
+            z1, fz, fv = self.period(z, v, i, jac)
+            if record is not None:
+                record.append((z, fz, fv))
+            if jac:
+                Fz = fz @ Fz
+                Fv = fz @ Fv + fv
+            z = z1
+        return z, Fz, Fv
+
+
+    def _knot_velocity(self, z: np.ndarray, v: float, jac: bool
+                       ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+        """:meth:`knot` for the velocity command, one physics step per period (the same arithmetic,
+        in MuJoCo's state order, without per-period allocations)."""
+        m, d = self.model, self.data
+        d.qpos[0], d.qpos[1] = z[_X], z[_TH]
+        d.qvel[0], d.qvel[1] = z[_XD], z[_THD]
+        d.time = 0.0
+        ts = self.ts
+        vb = float(z[_VB])
+        ctrl = d.ctrl
+        if not jac:
+            for _ in range(self.n_periods):
+                ctrl[0] = vb + 0.5 * ts * v
+                mujoco.mj_step(m, d)
+                vb += ts * v
+            return np.array([d.qpos[1], d.qpos[0], d.qvel[1], d.qvel[0], vb]), None, None
+        A, B = self._A, self._B
+        F = np.eye(NZ)  # MuJoCo order (x_c, theta, x_c_dot, theta_dot, v_bar)
+        Fv = np.zeros(NZ)
+        G = np.eye(NZ)
+        gv = np.zeros(NZ)
+        gv[4] = ts
+        for _ in range(self.n_periods):
+            ctrl[0] = vb + 0.5 * ts * v
+            mujoco.mjd_transitionFD(m, d, 1e-6, True, A, B, None, None)
+            G[:4, :4] = A
+            G[:4, 4] = B[:, 0]
+            gv[:4] = B[:, 0] * (0.5 * ts)
+            F = G @ F
+            Fv = G @ Fv + gv
+            mujoco.mj_step(m, d)
+            vb += ts * v
+        perm = _PERM5
+        z1 = np.array([d.qpos[1], d.qpos[0], d.qvel[1], d.qvel[0], vb])
+        return z1, F[np.ix_(perm, perm)], Fv[perm]
+
+
+_PERM5 = np.array([1, 0, 3, 2, 4])
+
+
+def project_model(params: PlantParams | None = None) -> mujoco.MjModel:
+    """The project plant's model as the loop runs it (:func:`~cartpole_mj.plant.model.build_model`)."""
+    from ..plant.model import build_model
+
+    p = params or PlantParams()
+    if p.inner_loop != "p" or p.actuation_delay or p.measurement_delay:
+        raise DesignError("plant", "the trajectory design supports the P velocity loop without delays")
+    return build_model(p)
+
+
+def suite_model(task: str = "swingup") -> tuple[mujoco.MjModel, Any]:
+    """The dm_control cart-pole's compiled model and its constants (``SuitePendulum``)."""
+    from ..envs.suite_plant import load_suite, suite_pendulum
+
+    env = load_suite(task, 0)
+    model = env.physics.model.ptr
+    return model, suite_pendulum(env.physics)
+
+
+@dataclass(frozen=True)
+class CostWeights:
+    """Cost of the swing-up optimisation (per second for running terms).
+
+    ``J = sum_k dt [ r v_k^2 / 2 + w_up (1 - cos theta_k) + w_x x_c_k^2 / 2 + w_w theta_dot_k^2 / 2
+    + penalties ] + w_final e_N^T P e_N / 2 + w_vb (v_bar_N - x_c_dot_N)^2 / 2`` with ``e`` the error
+    from the upright at ``x_c*`` and ``P`` the stabiliser's Lyapunov matrix (the basin's). The
+    running ``w_up, w_x, w_w`` terms mirror a dense reward (the suite's: upright, centred, small
+    angular velocity); with ``w_up = 0`` only the final state and the input matter.
+    """
+
+    r: float = 1e-3
+    w_up: float = 0.0
+    w_x: float = 0.0
+    w_w: float = 0.0
+    w_final: float = 100.0
+    w_vb: float = 10.0
+    w_pen: float = 1e5
+
+
+@dataclass(frozen=True)
+class Plan:
+    """Result of :func:`ilqr` on the knot grid."""
+
+    z: np.ndarray
+    """``(N + 1, 5)`` knot states."""
+    v: np.ndarray
+    """``(N,)`` inputs."""
+    cost: float
+    iterations: int
+    converged: bool
+
+
+class _Cost:
+    """Cost terms with gradients and Gauss-Newton Hessians (see :class:`CostWeights`)."""
+
+    def __init__(self, w: CostWeights, P: np.ndarray, dt: float, a_max: float, v_max: float,
+                 x_max: float, x_ref: float) -> None:
+        self.w, self.dt, self.a, self.vmax, self.xmax, self.xref = w, dt, a_max, v_max, x_max, x_ref
+        self.P = np.asarray(P, dtype=float)
+
+    def _pen(self, val: float, bound: float) -> tuple[float, float, float]:
+        over = abs(val) - bound
+        if over <= 0.0:
+            return 0.0, 0.0, 0.0
+        s = math.copysign(1.0, val)
+        return 0.5 * over * over, over * s, 1.0
+
+    def running(self, z: np.ndarray, v: float) -> tuple[float, np.ndarray, np.ndarray, float, float]:
+        """``(l, l_z, l_zz, l_v, l_vv)`` of one knot."""
+        w, dt = self.w, self.dt
+        lz = np.zeros(NZ)
+        lzz = np.zeros((NZ, NZ))
+        c = 0.5 * w.r * v * v
+        if w.w_up:
+            th = z[_TH]
+            c += w.w_up * (1.0 - math.cos(th))
+            lz[_TH] += w.w_up * math.sin(th)
+            lzz[_TH, _TH] += w.w_up * max(math.cos(th), 0.0)
+        dx = z[_X] - self.xref
+        c += 0.5 * w.w_x * dx * dx + 0.5 * w.w_w * z[_THD] ** 2
+        lz[_X] += w.w_x * dx
+        lzz[_X, _X] += w.w_x
+        lz[_THD] += w.w_w * z[_THD]
+        lzz[_THD, _THD] += w.w_w
+        for j, bound in ((_X, self.xmax),):
+            p, g, h = self._pen(z[j], bound)
+            c += w.w_pen * p
+            lz[j] += w.w_pen * g
+            lzz[j, j] += w.w_pen * h
+        return dt * c, dt * lz, dt * lzz, dt * w.r * v, dt * w.r
+
+    def error(self, z: np.ndarray) -> np.ndarray:
+        """``e = (wrap(theta), x_c - x_c*, theta_dot, x_c_dot)``."""
+        return np.array([math.remainder(z[_TH], 2 * math.pi), z[_X] - self.xref, z[_THD], z[_XD]])
+
+    def final(self, z: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+        w = self.w
+        e = self.error(z)
+        c = 0.5 * w.w_final * e @ self.P @ e
+        lz = np.zeros(NZ)
+        lzz = np.zeros((NZ, NZ))
+        lz[:4] = w.w_final * self.P @ e
+        lzz[:4, :4] = w.w_final * self.P
+        dv = z[_VB] - z[_XD]
+        c += 0.5 * w.w_vb * dv * dv
+        g = np.zeros(NZ)
+        g[_VB], g[_XD] = 1.0, -1.0
+        lz += w.w_vb * dv * g
+        lzz += w.w_vb * np.outer(g, g)
+        for j, bound in ((_X, self.xmax),):
+            p, gg, h = self._pen(z[j], bound)
+            c += w.w_pen * p
+            lz[j] += w.w_pen * gg
+            lzz[j, j] += w.w_pen * h
+        return c, lz, lzz
+
+    def total(self, zs: np.ndarray, vs: np.ndarray) -> float:
+        return sum(self.running(z, v)[0] for z, v in zip(zs[:-1], vs, strict=True)) + self.final(zs[-1])[0]
+
+
+def _box(z: np.ndarray, a: float, v_max: float, dt: float) -> tuple[float, float]:
+    """Bounds of ``v`` at knot state ``z``: ``|v| <= a`` and ``|v_bar|`` at the knot's end ``<= v_max``
+    (the integrator's clamp, made part of the input set)."""
+    vb = z[_VB]
+    return max(-a, (-v_max - vb) / dt), min(a, (v_max - vb) / dt)
+
+
+def _rollout(km: KnotModel, z0: np.ndarray, vs: np.ndarray, cost: _Cost) -> np.ndarray:
+    zs = np.empty((len(vs) + 1, NZ))
+    zs[0] = z = z0
+    for k, v in enumerate(vs):
+        lo, hi = _box(z, cost.a, cost.vmax, km.dt)
+        z = km.knot(z, min(hi, max(lo, float(v))))[0]
+        zs[k + 1] = z
+    return zs
+
+
+def ilqr(km: KnotModel, cost: _Cost, z0: np.ndarray, v_init: np.ndarray, max_iter: int = 100,
+         tol: float = 1e-5) -> Plan:
+    """Box-constrained iLQR (module docstring) from ``v_init``; ``|v| <= cost.a`` is hard."""
+    a = cost.a
+    vs = np.asarray(v_init, dtype=float)
+    zs = _rollout(km, z0, vs, cost)
+    vs = zs[1:, _VB] - zs[:-1, _VB]
+    vs /= km.dt
+    J = cost.total(zs, vs)
+    mu, mu_min = 1e-6, 1e-8
+    n = len(vs)
+    converged = False
+    it = 0
+    for it in range(1, max_iter + 1):  # noqa: B007
+        Fz = np.empty((n, NZ, NZ))
+        Fv = np.empty((n, NZ))
+        for k in range(n):
+            _, Fz[k], Fv[k] = km.knot(zs[k], float(vs[k]), jac=True)
+        while True:  # backward pass (retried with more regularisation if Quu is not positive)
+            _, Vz, Vzz = cost.final(zs[-1])
+            kff = np.zeros(n)
+            Kfb = np.zeros((n, NZ))
+            dJ = 0.0
+            ok = True
+            for k in range(n - 1, -1, -1):
+                _, lz, lzz, lv, lvv = cost.running(zs[k], float(vs[k]))
+                A, B = Fz[k], Fv[k]
+                Qz = lz + A.T @ Vz
+                Qv = lv + B @ Vz
+                Qzz = lzz + A.T @ Vzz @ A
+                Qvv = lvv + B @ Vzz @ B
+                Qvz = B @ Vzz @ A
+                Qvv_r = Qvv + mu * (B @ B)
+                Qvz_r = Qvz + mu * (B @ A)
+                if not Qvv_r > 0.0:
+                    ok = False
+                    break
+                step = -Qv / Qvv_r
+                target = vs[k] + step
+                lo, hi = _box(zs[k], a, cost.vmax, km.dt)
+                if target > hi or target < lo:  # box QP in 1-D: clamp, no feedback on a clamped input
+                    kff[k] = (hi if target > hi else lo) - vs[k]
+                    Kfb[k] = 0.0
+                else:
+                    kff[k] = step
+                    Kfb[k] = -Qvz_r / Qvv_r
+                K, kk = Kfb[k], kff[k]
+                dJ += kk * Qv + 0.5 * kk * kk * Qvv
+                Vz = Qz + K * Qvv * kk + K * Qv + Qvz * kk
+                Vzz = Qzz + np.outer(K, K) * Qvv + np.outer(K, Qvz) + np.outer(Qvz, K)
+                Vzz = 0.5 * (Vzz + Vzz.T)
+            if ok:
+                break
+            mu = max(mu * 10.0, 1e-4)
+            if mu > 1e10:
+                return Plan(zs, vs, J, it, False)
+        accepted = False
+        for alpha in (1.0, 0.5, 0.25, 0.1, 0.03, 0.01):  # forward pass: line search on the true rollout
+            z = z0.copy()
+            new_z = np.empty_like(zs)
+            new_v = np.empty_like(vs)
+            new_z[0] = z
+            for k in range(n):
+                lo, hi = _box(z, a, cost.vmax, km.dt)
+                v = min(hi, max(lo, float(vs[k] + alpha * kff[k] + Kfb[k] @ (z - zs[k]))))
+                new_v[k] = v
+                z = km.knot(z, v)[0]
+                new_z[k + 1] = z
+            J_new = cost.total(new_z, new_v)
+            if J_new < J:
+                accepted = True
+                break
+        if accepted:
+            rel = (J - J_new) / max(abs(J), 1e-12)
+            zs, vs, J = new_z, new_v, J_new
+            mu = max(mu / 3.0, mu_min) if mu > mu_min else 0.0
+            if rel < tol:
+                converged = True
+                break
+        else:
+            mu = max(mu * 10.0, 1e-4)
+            if mu > 1e10 or abs(dJ) < 1e-12:
+                converged = abs(dJ) < 1e-12
+                break
+    return Plan(zs, vs, J, it, converged)
+
+
+def _initial_guesses(n: int, dt: float, a: float, omega: float) -> list[np.ndarray]:
+    """Warm starts: a push one way then the other at the pendulum's hanging frequency, both signs."""
+    t = (np.arange(n) + 0.5) * dt
+    s = np.sin(omega * t)
+    return [0.5 * a * s, -0.5 * a * s]
+
+
+@dataclass(frozen=True)
+class SwingUpPlan:
+    """An optimised swing-up and its tracking gains, at the control period (what the law holds).
+
+    Attributes
+    ----------
+    control_period : float
+    z : ``(n + 1, 5)`` nominal ``theta, x_c, theta_dot, x_c_dot, v_bar`` per control period.
+    v : ``(n,)`` nominal input per control period.
+    K : ``(n, 5)`` TVLQR gains (``v = v_nom - K (z - z_nom)``).
+    K_hold : ``(5,)`` infinite-horizon gain of the upright (held after the plan).
+    t_basin : float
+        First time [s] the nominal enters the certified basin ``e^T P e <= c_enter`` (NaN if never).
+    feasible : bool
+        The nominal keeps ``|x_c| <= x_max``, ``|v_bar| <= v_max`` and ends in the basin.
+    peak : dict
+        ``x_c``, ``v_bar``, ``v`` peaks of the nominal [m, m/s, m/s^2].
+    cost : float
+    x_ref : float
+    """
+
+    control_period: float
+    z: np.ndarray
+    v: np.ndarray
+    K: np.ndarray
+    K_hold: np.ndarray
+    t_basin: float
+    feasible: bool
+    peak: dict = field(default_factory=dict)
+    cost: float = math.nan
+    x_ref: float = 0.0
+
+    @property
+    def duration(self) -> float:
+        """Plan length [s]."""
+        return len(self.v) * self.control_period
+
+
+def _basin_value(z: np.ndarray, P: np.ndarray, x_ref: float) -> float:
+    e = np.array([math.remainder(z[_TH], 2 * math.pi), z[_X] - x_ref, z[_THD], z[_XD]])
+    return float(e @ P @ e)
+
+
+def tvlqr(Fz: np.ndarray, Fv: np.ndarray, A_up: np.ndarray, B_up: np.ndarray, Q: np.ndarray, R: float,
+          ts: float) -> tuple[np.ndarray, np.ndarray]:
+    """Time-varying LQR along a trajectory: ``(K (n, 5), K_hold (5,))``.
+
+    Discrete Riccati recursion ``P_k = Q ts + A^T P_{k+1} (A - B K_k)``, ``K_k = (R ts + B^T P B)^{-1}
+    B^T P A`` from ``P_n`` = the DARE solution of the upright linearisation ``(A_up, B_up)``.
+    """
+    Qd, Rd = Q * ts, R * ts
+    P = scipy.linalg.solve_discrete_are(A_up, B_up[:, None], Qd, np.array([[Rd]]))
+    K_hold = (B_up @ P @ A_up) / (Rd + B_up @ P @ B_up)
+    n = len(Fv)
+    K = np.empty((n, NZ))
+    for k in range(n - 1, -1, -1):
+        A, B = Fz[k], Fv[k]
+        PB = P @ B
+        Kk = (B @ P @ A) / (Rd + B @ PB)
+        K[k] = Kk
+        P = Qd + A.T @ P @ (A - np.outer(B, Kk))
+        P = 0.5 * (P + P.T)
+    return K, K_hold
+
+
+@dataclass(frozen=True)
+class MinimumTime:
+    """Result of :func:`minimum_time`: the shortest horizon found whose optimum ends in the basin."""
+
+    t_min: float
+    plan: Plan | None
+    tried: tuple[tuple[float, bool, float], ...]
+    """``(T, feasible, final e^T P e)`` of every horizon tried."""
+
+
+class _Problem:
+    """Everything one design needs, built once (model, knot model, cost pieces)."""
+
+    def __init__(self, km: KnotModel, P: np.ndarray, c_enter: float, a_max: float, v_max: float,
+                 x_max: float, x_ref: float, weights: CostWeights, omega: float) -> None:
+        self.km, self.P, self.c_enter = km, np.asarray(P, dtype=float), float(c_enter)
+        self.a, self.vmax, self.xmax, self.xref = a_max, v_max, x_max, x_ref
+        self.weights, self.omega = weights, omega
+
+    def cost(self) -> _Cost:
+        return _Cost(self.weights, self.P, self.km.dt, self.a, self.vmax, self.xmax, self.xref)
+
+    def feasible(self, plan: Plan, tol: float = 1e-3) -> tuple[bool, float]:
+        zs = plan.z
+        V = _basin_value(zs[-1], self.P, self.xref)
+        ok = (V <= self.c_enter and float(np.max(np.abs(zs[:, _X]))) <= self.xmax + tol
+              and float(np.max(np.abs(zs[:, _VB]))) <= self.vmax + tol)
+        return ok, V
+
+    def solve(self, z0: np.ndarray, n: int, max_iter: int, guesses: list[np.ndarray] | None = None) -> Plan:
+        best = None
+        cost = self.cost()
+        for g in guesses or _initial_guesses(n, self.km.dt, self.a, self.omega):
+            plan = ilqr(self.km, cost, z0, g[:n] if len(g) >= n else np.pad(g, (0, n - len(g))), max_iter)
+            if best is None or plan.cost < best.cost:
+                best = plan
+        assert best is not None
+        return best
+
+
+def minimum_time(problem: _Problem, z0: np.ndarray, t_lo: float, t_hi: float, resolution: float,
+                 max_iter: int = 80) -> MinimumTime:
+    """Bisection on the horizon (module docstring): shortest ``T`` in ``[t_lo, t_hi]`` whose optimum
+    is feasible, to ``resolution`` [s] (knot periods)."""
+    dt = problem.km.dt
+    lo, hi = max(1, round(t_lo / dt)), round(t_hi / dt)
+    tried = []
+    best: Plan | None = None
+    plan = problem.solve(z0, hi, max_iter)
+    ok, V = problem.feasible(plan)
+    tried.append((hi * dt, ok, V))
+    if not ok:
+        return MinimumTime(math.nan, None, tuple(tried))
+    best = plan
+    step = max(1, round(resolution / dt))
+    while hi - lo > step:
+        mid = (lo + hi) // 2
+        # warm start from the shorter prefix of the best plan so far and the standard guesses
+        guesses = [best.v[:mid], *_initial_guesses(mid, dt, problem.a, problem.omega)]
+        plan = problem.solve(z0, mid, max_iter, guesses)
+        ok, V = problem.feasible(plan)
+        tried.append((mid * dt, ok, V))
+        if ok:
+            hi, best = mid, plan
+        else:
+            lo = mid
+    return MinimumTime(hi * dt, best, tuple(tried))
+
+
+def _refine(problem: _Problem, plan: Plan, z0: np.ndarray, Q: np.ndarray, R: float) -> SwingUpPlan:
+    """The plan at the control period, with TVLQR gains (the law's data)."""
+    km = problem.km
+    record: list = []
+    z = z0.copy()
+    for v in plan.v:
+        z = km.knot(z, float(v), jac=True, record=record)[0]
+    zs = np.array([r[0] for r in record] + [z])
+    Fz = np.array([r[1] for r in record])
+    Fv = np.array([r[2] for r in record])
+    v_fine = np.repeat(plan.v, km.n_periods)
+    up = np.array([0.0, problem.xref, 0.0, 0.0, 0.0])
+    _, A_up, B_up = km.period(up, 0.0, jac=True)
+    K, K_hold = tvlqr(Fz, Fv, A_up, B_up, Q, R, km.ts)
+    Vs = np.array([_basin_value(zz, problem.P, problem.xref) for zz in zs])
+    inside = np.nonzero(Vs <= problem.c_enter)[0]
+    t_basin = float(inside[0] * km.ts) if inside.size else math.nan
+    ok, _ = problem.feasible(plan)
+    peak = {"x_c": float(np.max(np.abs(zs[:, _X]))), "v_bar": float(np.max(np.abs(zs[:, _VB]))),
+            "v": float(np.max(np.abs(v_fine)))}
+    return SwingUpPlan(km.ts, zs, v_fine, K, K_hold, t_basin, ok, peak, plan.cost, problem.xref)
+
+
+TRACK_Q = np.diag([50.0, 20.0, 1.0, 2.0, 1.0])
+"""TVLQR state weight on ``theta, x_c, theta_dot, x_c_dot, v_bar`` (per second)."""
+TRACK_R = 0.02
+"""TVLQR input weight (per second)."""
+
+
+@functools.lru_cache(maxsize=64)
+def design_swingup(target: tuple, x0: tuple[float, float, float, float], horizon: float,
+                   knot_period: float, a_max: float, v_max: float, x_max: float,
+                   P: tuple[tuple[float, ...], ...], c_enter: float, x_ref: float = 0.0,
+                   weights: CostWeights = CostWeights(), max_iter: int = 100,
+                   omega: float | None = None) -> SwingUpPlan:
+    """Optimise a swing-up of ``horizon`` seconds from ``x0`` and compute its TVLQR gains (cached).
+
+    Parameters
+    ----------
+    target : tuple
+        ``("project", PlantParams, control_period)`` or ``("suite", task, k_vel)``: the model.
+    x0 : (theta, x_c, theta_dot, x_c_dot)
+        Initial state (``v_bar(0) = x_c_dot(0)``, as the loop resets the integrator).
+    horizon, knot_period : float
+        Plan length and the optimiser's knot period [s] (a multiple of the control period).
+    a_max, v_max, x_max : float
+        ``|v|``, ``|v_bar|``, ``|x_c|`` bounds (``x_max``: the track half-length minus a margin).
+    P, c_enter : the stabiliser's Lyapunov matrix and the basin's entry level (the final state's target).
+    x_ref : float
+        Cart reference ``x_c*``.
+    weights : CostWeights
+    max_iter : int
+        iLQR iterations per initial guess.
+    omega : float, optional
+        Frequency of the warm-start push [rad/s] (default ``sqrt(g / l)`` of the model).
+    """
+    problem, z0 = _problem(target, x0, knot_period, a_max, v_max, x_max, P, c_enter, x_ref, weights, omega)
+    n = max(1, round(horizon / problem.km.dt))
+    plan = problem.solve(z0, n, max_iter)
+    return _refine(problem, plan, z0, TRACK_Q, TRACK_R)
+
+
+def _problem(target: tuple, x0: tuple, knot_period: float, a_max: float, v_max: float, x_max: float,
+             P: Any, c_enter: float, x_ref: float, weights: CostWeights,
+             omega: float | None) -> tuple[_Problem, np.ndarray]:
+    kind = target[0]
+    if kind == "project":
+        params, ts = target[1], float(target[2])
+        model = project_model(params)
+        km = KnotModel(model, ts, max(1, round(knot_period / ts)), "velocity")
+        w0 = math.sqrt(params.g / params.nominal().l)
+    elif kind == "suite":
+        model, sp = suite_model(target[1])
+        ts = sp.timestep
+        km = KnotModel(model, ts, max(1, round(knot_period / ts)), "suite", sp, float(target[2]))
+        w0 = math.sqrt(sp.g / sp.l_eq)
+    else:
+        raise DesignError("target", f"must be ('project', ...) or ('suite', ...), got {kind!r}")
+    x = ExplicitState(*x0)
+    z0 = np.array([x.theta, x.x_c, x.theta_dot, x.x_c_dot, x.x_c_dot], dtype=float)
+    return _Problem(km, np.asarray(P), c_enter, a_max, v_max, x_max, x_ref, weights, omega or w0), z0
+
+
+def time_to_basin(target: tuple, x0: tuple[float, float, float, float], t_lo: float, t_hi: float,
+                  resolution: float, knot_period: float, a_max: float, v_max: float, x_max: float,
+                  P: Any, c_enter: float, x_ref: float = 0.0, weights: CostWeights = CostWeights(),
+                  max_iter: int = 80) -> MinimumTime:
+    """:func:`minimum_time` for a target (arguments as :func:`design_swingup`)."""
+    problem, z0 = _problem(target, x0, knot_period, a_max, v_max, x_max, P, c_enter, x_ref, weights, None)
+    return minimum_time(problem, z0, t_lo, t_hi, resolution, max_iter)
+
+
+# --- factories for the swing-up law registry (SwingUpContext, duck-typed) -------------------------
+
+OPTIMAL_HORIZON = 1.3
+"""Plan length on the project plant [s]: above the minimum time to the basin from the hanging
+states (``experiments/optimal_swingup.py``), so that the plan ends deep inside it."""
+TRACK_MARGIN = 0.1
+"""Distance [m] the plan keeps from the end stops."""
+KNOT_PERIOD = 0.01
+"""The optimiser's knot period [s] (the tracker runs at the control period)."""
+SUITE_HORIZON = 2.5
+"""Plan length on the dm_control cart-pole [s]."""
+
+
+def _basin(spec: Any, limits: Any) -> Any:
+    from ..robust import preset_basin
+
+    return preset_basin("lqr", spec.physical, tuple(spec.Q), float(spec.R), limits.velocity,
+                        limits.acceleration)
+
+
+def _x0(ctx: Any) -> tuple[float, float, float, float]:
+    from ..simulate import THESIS_X0
+
+    x = ctx.x0 if getattr(ctx, "x0", None) is not None else THESIS_X0
+    return tuple(float(c) for c in x)  # type: ignore[return-value]
+
+
+def _law(plan: SwingUpPlan, name: str) -> Any:
+    from ..controllers.trajectory_tracking import TrajectoryTracker
+
+    return TrajectoryTracker(plan.z, plan.v, plan.K, plan.K_hold, name)
+
+
+def optimal_swingup(ctx: Any, horizon: float = OPTIMAL_HORIZON) -> Any:
+    """Swing-up law ``optimal`` on the project plant: the iLQR plan from the run's ``x0`` (default the
+    thesis start) on the MuJoCo model of ``ctx.plant`` (default :class:`PlantParams` with the
+    nominal pendulum and the loop's limits), tracked by TVLQR (cached per design input).
+
+    ``ctx`` is a ``SwingUpContext`` (``spec``, ``limits``, ``control_period``, ``x0``, ``plant``).
+    """
+    plant = getattr(ctx, "plant", None)
+    if plant is None:
+        ph = ctx.spec.physical
+        plant = PlantParams(l=ph.l, g=ph.g, r1=ph.r1, velocity_limit=ctx.limits.velocity,
+                            acceleration_limit=ctx.limits.acceleration)
+    est = _basin(ctx.spec, ctx.limits)
+    plan = design_swingup(("project", plant, float(ctx.control_period)), _x0(ctx), horizon, KNOT_PERIOD,
+                          float(ctx.limits.acceleration), float(ctx.limits.velocity),
+                          plant.track_half_length - TRACK_MARGIN, est.P, est.certified)
+    return _law(plan, "optimal")
+
+
+SUITE_WEIGHTS = CostWeights(r=0.02, w_up=1.0, w_x=0.1, w_w=0.01, w_final=100.0, w_vb=10.0)
+"""Cost on the suite: the dense terms mirror its reward (upright, centred, small angular velocity,
+small control)."""
+
+
+def optimal_swingup_suite(ctx: Any, task: str = "swingup", k_vel: float = 10.0,
+                          horizon: float = SUITE_HORIZON, weights: CostWeights = SUITE_WEIGHTS) -> Any:
+    """Swing-up law ``optimal`` on dm_control's cart-pole: planned on the suite's own model from the
+    episode's initial state ``ctx.x0`` through the adapter's command map (``k_vel``), cost
+    :data:`SUITE_WEIGHTS`; the rail bound is ``ctx.plant.track_half_length`` (default the suite's)."""
+    model, sp = suite_model(task)
+    rail = ctx.plant.track_half_length if getattr(ctx, "plant", None) is not None else sp.rail
+    est = _basin(ctx.spec, ctx.limits)
+    plan = design_swingup(("suite", task, float(k_vel)), _x0(ctx), horizon, sp.timestep,
+                          float(ctx.limits.acceleration), float(ctx.limits.velocity), rail - TRACK_MARGIN,
+                          est.P, est.certified, 0.0, weights)
+    return _law(plan, "optimal")
