@@ -121,7 +121,14 @@ class KnotModel:
             return z[_VB] + 0.5 * self.ts * v
         sp = self.suite
         a = v + self.k_vel * (z[_VB] - z[_XD])
-        force = float(sp.pfl_force(z[_TH], z[_THD], z[_XD], a))
+        # SuitePendulum.pfl_force on floats (the same elimination, without numpy's scalar overhead)
+        th, thd, xd = float(z[_TH]), float(z[_THD]), float(z[_XD])
+        s, c = math.sin(th), math.cos(th)
+        ml = sp.m_p * sp.l_com
+        m12 = ml * c
+        h1 = -ml * s * thd * thd + sp.slider_damping * xd
+        h2 = -ml * sp.g * s + sp.hinge_damping * thd
+        force = (sp.m_c + sp.m_p) * a + m12 * (-(h2 + m12 * a) / sp.inertia) + h1
         return max(-sp.ctrl_max, min(sp.ctrl_max, force / sp.gear))
 
     def _ctrl_jac(self, z: np.ndarray, v: float, i: int) -> tuple[np.ndarray, float]:
@@ -141,6 +148,32 @@ class KnotModel:
         dv = (self._ctrl(z, v + h, i) - self._ctrl(z, v - h, i)) / (2 * h)
         return dz, dv
 
+    def _transition(self, m: mujoco.MjModel, d: mujoco.MjData) -> None:
+        """``A, B`` of one physics step at ``d``: ``mujoco.mjd_transitionFD``, or for the RK4
+        integrator (which it does not support; the suite's) central differences of ``mj_step``."""
+        if m.opt.integrator != mujoco.mjtIntegrator.mjINT_RK4:
+            mujoco.mjd_transitionFD(m, d, 1e-6, False, self._A, self._B, None, None)
+            return
+        q0, w0, c0 = d.qpos.copy(), d.qvel.copy(), d.ctrl.copy()
+        eps = 1e-6
+
+        def step(dq: np.ndarray, dw: np.ndarray, dc: float) -> np.ndarray:
+            d.qpos[:] = q0 + dq
+            d.qvel[:] = w0 + dw
+            d.ctrl[:] = c0 + dc
+            d.time = 0.0
+            mujoco.mj_step(m, d)
+            return np.concatenate([d.qpos, d.qvel])
+
+        zero = np.zeros(2)
+        for j in range(4):
+            e = np.zeros(4)
+            e[j] = eps
+            self._A[:, j] = (step(e[:2], e[2:], 0.0) - step(-e[:2], -e[2:], 0.0)) / (2 * eps)
+        self._B[:, 0] = (step(zero, zero, eps) - step(zero, zero, -eps)) / (2 * eps)
+        d.qpos[:], d.qvel[:], d.ctrl[:] = q0, w0, c0
+        d.time = 0.0
+
     # --- stepping --------------------------------------------------------------------------------
     def period(self, z: np.ndarray, v: float, i: int = 0, jac: bool = False
                ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
@@ -157,7 +190,7 @@ class KnotModel:
             phi = np.eye(4)  # d s / d s0 over the physics steps (our ordering)
             gam = np.zeros(4)  # d s / d ctrl
             for _ in range(self.substeps):
-                mujoco.mjd_transitionFD(m, d, 1e-6, True, self._A, self._B, None, None)
+                self._transition(m, d)
                 A = self._A[np.ix_(_PERM, _PERM)]
                 B = self._B[_PERM, 0]
                 phi = A @ phi
@@ -222,7 +255,7 @@ class KnotModel:
         gv[4] = ts
         for _ in range(self.n_periods):
             ctrl[0] = vb + 0.5 * ts * v
-            mujoco.mjd_transitionFD(m, d, 1e-6, True, A, B, None, None)
+            mujoco.mjd_transitionFD(m, d, 1e-6, False, A, B, None, None)
             G[:4, :4] = A
             G[:4, 4] = B[:, 0]
             gv[:4] = B[:, 0] * (0.5 * ts)
@@ -376,7 +409,7 @@ def _rollout(km: KnotModel, z0: np.ndarray, vs: np.ndarray, cost: _Cost) -> np.n
 
 
 def ilqr(km: KnotModel, cost: _Cost, z0: np.ndarray, v_init: np.ndarray, max_iter: int = 100,
-         tol: float = 1e-5) -> Plan:
+         tol: float = 1e-4) -> Plan:
     """Box-constrained iLQR (module docstring) from ``v_init``; ``|v| <= cost.a`` is hard."""
     a = cost.a
     vs = np.asarray(v_init, dtype=float)
@@ -432,7 +465,7 @@ def ilqr(km: KnotModel, cost: _Cost, z0: np.ndarray, v_init: np.ndarray, max_ite
             if mu > 1e10:
                 return Plan(zs, vs, J, it, False)
         accepted = False
-        for alpha in (1.0, 0.5, 0.25, 0.1, 0.03, 0.01):  # forward pass: line search on the true rollout
+        for alpha in (1.0, 0.3, 0.1, 0.03):  # forward pass: line search on the true rollout
             z = z0.copy()
             new_z = np.empty_like(zs)
             new_v = np.empty_like(vs)
@@ -570,6 +603,8 @@ class _Problem:
             plan = ilqr(self.km, cost, z0, g[:n] if len(g) >= n else np.pad(g, (0, n - len(g))), max_iter)
             if best is None or plan.cost < best.cost:
                 best = plan
+            if self.feasible(best)[0]:  # the first feasible optimum: the other guesses are skipped
+                break
         assert best is not None
         return best
 
@@ -753,7 +788,8 @@ small control)."""
 
 
 def optimal_swingup_suite(ctx: Any, task: str = "swingup", k_vel: float = 10.0,
-                          horizon: float = SUITE_HORIZON, weights: CostWeights = SUITE_WEIGHTS) -> Any:
+                          horizon: float = SUITE_HORIZON, weights: CostWeights = SUITE_WEIGHTS,
+                          acceleration: float | None = None) -> Any:
     """Swing-up law ``optimal`` on dm_control's cart-pole: planned on the suite's own model from the
     episode's initial state ``ctx.x0`` through the adapter's command map (``k_vel``), cost
     :data:`SUITE_WEIGHTS`; the rail bound is ``ctx.plant.track_half_length`` (default the suite's)."""
@@ -761,6 +797,7 @@ def optimal_swingup_suite(ctx: Any, task: str = "swingup", k_vel: float = 10.0,
     rail = ctx.plant.track_half_length if getattr(ctx, "plant", None) is not None else sp.rail
     est = _basin(ctx.spec, ctx.limits)
     plan = design_swingup(("suite", task, float(k_vel)), _x0(ctx), horizon, sp.timestep,
-                          float(ctx.limits.acceleration), float(ctx.limits.velocity), rail - TRACK_MARGIN,
+                          float(acceleration or ctx.limits.acceleration), float(ctx.limits.velocity),
+                          rail - TRACK_MARGIN,
                           est.P, est.certified, 0.0, weights)
     return _law(plan, "optimal")
