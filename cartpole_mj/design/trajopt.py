@@ -98,7 +98,8 @@ class KnotModel:
             raise DesignError("model", f"expected a cart-pole with nv=2, one actuator, no activations; "
                               f"got nv={model.nv}, nu={model.nu}, na={model.na}")
         if command not in ("velocity", "suite") or (command == "suite" and suite is None):
-            raise DesignError("command", f"must be 'velocity' or 'suite' (with its constants), got {command!r}")
+            raise DesignError("command", f"must be 'velocity' or 'suite' (with its constants), "
+                              f"got {command!r}")
         self.model = model
         self.data = mujoco.MjData(model)
         self.ts = float(control_period)
@@ -307,7 +308,7 @@ class CostWeights:
     w_w: float = 0.0
     w_final: float = 100.0
     w_vb: float = 10.0
-    w_pen: float = 1e5
+    w_pen: float = 1e7
 
 
 @dataclass(frozen=True)
@@ -421,7 +422,7 @@ def ilqr(km: KnotModel, cost: _Cost, z0: np.ndarray, v_init: np.ndarray, max_ite
     n = len(vs)
     converged = False
     it = 0
-    for it in range(1, max_iter + 1):  # noqa: B007
+    for it in range(1, max_iter + 1):
         Fz = np.empty((n, NZ, NZ))
         Fv = np.empty((n, NZ))
         for k in range(n):
@@ -577,6 +578,11 @@ class MinimumTime:
     """``(T, feasible, final e^T P e)`` of every horizon tried."""
 
 
+THETA_MAX = math.pi / 2
+"""The basin selector's angle gate (the preset's ``theta_max`` for LQR): a final state counts as in the
+basin only below it."""
+
+
 class _Problem:
     """Everything one design needs, built once (model, knot model, cost pieces)."""
 
@@ -592,7 +598,8 @@ class _Problem:
     def feasible(self, plan: Plan, tol: float = 1e-3) -> tuple[bool, float]:
         zs = plan.z
         V = _basin_value(zs[-1], self.P, self.xref)
-        ok = (V <= self.c_enter and float(np.max(np.abs(zs[:, _X]))) <= self.xmax + tol
+        ok = (self.c_enter >= V and abs(math.remainder(zs[-1, _TH], 2 * math.pi)) < THETA_MAX
+              and float(np.max(np.abs(zs[:, _X]))) <= self.xmax + tol
               and float(np.max(np.abs(zs[:, _VB]))) <= self.vmax + tol)
         return ok, V
 
@@ -739,7 +746,7 @@ TRACK_MARGIN = 0.1
 """Distance [m] the plan keeps from the end stops."""
 KNOT_PERIOD = 0.01
 """The optimiser's knot period [s] (the tracker runs at the control period)."""
-SUITE_HORIZON = 2.5
+SUITE_HORIZON = 2.0
 """Plan length on the dm_control cart-pole [s]."""
 
 
@@ -782,18 +789,24 @@ def optimal_swingup(ctx: Any, horizon: float = OPTIMAL_HORIZON) -> Any:
     return _law(plan, "optimal")
 
 
-SUITE_WEIGHTS = CostWeights(r=0.02, w_up=1.0, w_x=0.1, w_w=0.01, w_final=100.0, w_vb=10.0)
+SUITE_WEIGHTS = CostWeights(r=0.0044, w_up=1.5, w_x=0.05, w_w=0.01, w_final=100.0, w_vb=10.0)
 """Cost on the suite: the dense terms mirror its reward (upright, centred, small angular velocity,
 small control)."""
 
 
+SUITE_ACCELERATION = 15.0
+"""Bound on ``v`` of the plan on the suite [m/s^2]: above what the 10-N motor gives (about 9 m/s^2),
+so the motor's force range (in the model) is the binding limit, not the thesis adapter's budget.
+The scheme's :class:`~cartpole_mj.integrator.CommandLimits` must allow it."""
+
+
 def optimal_swingup_suite(ctx: Any, task: str = "swingup", k_vel: float = 10.0,
                           horizon: float = SUITE_HORIZON, weights: CostWeights = SUITE_WEIGHTS,
-                          acceleration: float | None = None) -> Any:
+                          acceleration: float | None = SUITE_ACCELERATION) -> Any:
     """Swing-up law ``optimal`` on dm_control's cart-pole: planned on the suite's own model from the
     episode's initial state ``ctx.x0`` through the adapter's command map (``k_vel``), cost
     :data:`SUITE_WEIGHTS`; the rail bound is ``ctx.plant.track_half_length`` (default the suite's)."""
-    model, sp = suite_model(task)
+    _, sp = suite_model(task)
     rail = ctx.plant.track_half_length if getattr(ctx, "plant", None) is not None else sp.rail
     est = _basin(ctx.spec, ctx.limits)
     plan = design_swingup(("suite", task, float(k_vel)), _x0(ctx), horizon, sp.timestep,
