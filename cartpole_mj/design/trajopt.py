@@ -809,7 +809,11 @@ def optimal_swingup_suite(ctx: Any, task: str = "swingup", k_vel: float = 10.0,
     _, sp = suite_model(task)
     rail = ctx.plant.track_half_length if getattr(ctx, "plant", None) is not None else sp.rail
     est = _basin(ctx.spec, ctx.limits)
-    plan = design_swingup(("suite", task, float(k_vel)), _x0(ctx), horizon, sp.timestep,
+    x0 = _x0(ctx)
+    if _basin_value(np.array([*x0, x0[3]]), np.asarray(est.P), 0.0) <= est.certified \
+            and abs(math.remainder(x0[0], 2 * math.pi)) < THETA_MAX:
+        horizon = sp.timestep  # already inside the entry gate (the balance task): nothing to plan
+    plan = design_swingup(("suite", task, float(k_vel)), x0, horizon, sp.timestep,
                           float(acceleration or ctx.limits.acceleration), float(ctx.limits.velocity),
                           rail - TRACK_MARGIN,
                           est.P, est.certified, 0.0, weights)

@@ -25,7 +25,8 @@ P = tuple(tuple(float(c) for c in row) for row in SPEC.lqr().P)
 C_ENTER = 15.5  # the preset's certified LQR level on this plant (docs/notes/robust.md)
 
 
-def _fd_jacobian(km: trajopt.KnotModel, z: np.ndarray, v: float, h: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
+def _fd_jacobian(km: trajopt.KnotModel, z: np.ndarray, v: float,
+                 h: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
     Fz = np.zeros((5, 5))
     for j in range(5):
         e = np.zeros(5)

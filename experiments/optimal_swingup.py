@@ -1,0 +1,157 @@
+"""The optimal-control swing-up (issue 13, item 2): minimum time, closed loop, dm_control score.
+
+Project plant (default :class:`~cartpole_mj.params.PlantParams`, control period 1 ms), from the
+thesis start (hanging, ``theta_dot = 1 deg/s``) and from the exact hanging rest:
+
+* the open-loop minimum time to the stabiliser's certified basin (bisection on the iLQR horizon,
+  :func:`cartpole_mj.design.trajopt.time_to_basin`);
+* the closed loop: TVLQR tracking of the plan (:func:`cartpole_mj.design.trajopt.optimal_swingup`)
+  -> basin selector (:func:`cartpole_mj.robust.robust_selector`) -> LQR on the MuJoCo plant: time to
+  stabilise (first time from which the stabiliser stays active), time to the top region (within 20
+  deg at under 2 rad/s, as experiments/fast_swingup.py), peak |x_c|, |v_bar|, |force|.
+
+dm_control (``--suite``): ``suite.load('cartpole', task)`` seeds 0..N-1 through the project's adapter
+(:class:`~cartpole_mj.envs.suite_plant.SuitePlant`), a plan per episode from its initial state on the
+suite's model (:func:`cartpole_mj.design.trajopt.optimal_swingup_suite`), the suite's reward.
+
+    python experiments/optimal_swingup.py                 # project plant (about 10-20 min on 2 cores)
+    python experiments/optimal_swingup.py --suite --seeds 10 [--task balance]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from cartpole_mj import robust
+from cartpole_mj.coords import ExplicitState
+from cartpole_mj.design import trajopt
+from cartpole_mj.integrator import CommandLimits
+from cartpole_mj.loop import run_loop
+from cartpole_mj.params import PlantParams, SwingUpGains
+from cartpole_mj.plant.mujoco_plant import MuJoCoPlant
+from cartpole_mj.reference import Schedule
+from cartpole_mj.registry import DesignSpec, make_stabilizer
+from cartpole_mj.scheme import ControlScheme
+from cartpole_mj.selector import MODE_STABILIZE
+from cartpole_mj.simulate import THESIS_X0
+
+STARTS = {"thesis start": THESIS_X0, "hanging rest": ExplicitState(math.pi, 0.0, 0.0, 0.0)}
+REGION = (math.radians(20.0), 2.0)
+
+
+@dataclass(frozen=True)
+class Context:
+    """The registry's ``SwingUpContext`` fields the factories read (duck-typed)."""
+
+    scheme: str
+    gains: SwingUpGains
+    spec: DesignSpec
+    limits: CommandLimits
+    control_period: float
+    x0: ExplicitState | None = None
+    plant: PlantParams | None = None
+
+
+def t_stabilise(c: dict) -> float:
+    """First time from which the stabiliser stays active (NaN if it is not active at the end)."""
+    mode = c["mode"][:-1]
+    if mode[-1] != MODE_STABILIZE:
+        return math.nan
+    off = np.flatnonzero(mode != MODE_STABILIZE)
+    return float(c["t"][off[-1] + 1]) if off.size else 0.0
+
+
+def project(resolution: float) -> None:
+    p = PlantParams()
+    spec = DesignSpec(p.nominal())
+    limits = CommandLimits(p.velocity_limit, p.acceleration_limit)
+    est = trajopt._basin(spec, limits)
+    x_max = p.track_half_length - trajopt.TRACK_MARGIN
+    print(f"default plant: a_max {p.acceleration_limit} m/s^2, v_max {p.velocity_limit} m/s, track "
+          f"+-{p.track_half_length} m (plan within +-{x_max} m), force {p.force_limit} N; basin: LQR, "
+          f"e'Pe <= {est.certified:.3f}, |theta| < {math.degrees(trajopt.THETA_MAX):.0f} deg")
+    print("| start | open-loop minimum time to the basin [s] | closed loop: stabilised from [s] | top "
+          "region [s] | peak abs x_c [m] | peak abs v_bar [m/s] | peak abs F [N] | design [s] |")
+    print("|---|---|---|---|---|---|---|---|")
+    for label, x0 in STARTS.items():
+        w = time.perf_counter()
+        mt = trajopt.time_to_basin(("project", p, 0.001), tuple(x0), 0.6, trajopt.OPTIMAL_HORIZON,
+                                   resolution, trajopt.KNOT_PERIOD, p.acceleration_limit, p.velocity_limit,
+                                   x_max, est.P, est.certified)
+        tried = ", ".join(f"{t:.2f}:{'ok' if ok else 'no'}" for t, ok, _ in mt.tried)
+        law = trajopt.optimal_swingup(Context("explicit", SwingUpGains(), spec, limits, 0.001, x0, p))
+        w = time.perf_counter() - w
+        sch = ControlScheme(law, make_stabilizer("lqr", spec), robust.robust_selector(est), 0.001, limits,
+                            spec.physical.l)
+        c = run_loop(MuJoCoPlant(p, 0.001), sch, x0, 5.0, Schedule()).columns()
+        wrapped = np.abs(np.remainder(c["theta"] + math.pi, 2 * math.pi) - math.pi)
+        near = np.flatnonzero((wrapped < REGION[0]) & (np.abs(c["theta_dot"]) < REGION[1]))
+        t_top = float(c["t"][near[0]]) if near.size else math.nan
+        print(f"| {label} | {mt.t_min:.2f} (tried {tried}) | {t_stabilise(c):.3f} | {t_top:.3f} | "
+              f"{np.max(np.abs(c['x_c'])):.3f} | {np.nanmax(np.abs(c['v_bar'])):.3f} | "
+              f"{np.nanmax(np.abs(c['force'])):.2f} | {w:.0f} |", flush=True)
+
+
+def suite(task: str, seeds: int, k_vel: float) -> None:
+    from cartpole_mj.envs.suite_design import design_for_suite
+    from cartpole_mj.envs.suite_plant import SuitePlant, load_suite, suite_pendulum
+
+    env = load_suite(task, 0)
+    pend = suite_pendulum(env.physics)
+    env.close()
+    base = design_for_suite(pend, candidates=0, refine=0)  # nominal pendulum, LQR spec, velocity budget
+    limits = CommandLimits(base.limits.velocity, trajopt.SUITE_ACCELERATION)
+    est = trajopt._basin(base.spec, limits)
+    print(f"suite {task}: l_eq {pend.l_eq:.4f} m, force limit {pend.force_limit} N, plan |v| <= "
+          f"{limits.acceleration} m/s^2, |v_bar| <= {limits.velocity:.3f} m/s, |x_c| <= "
+          f"{pend.rail - trajopt.TRACK_MARGIN} m; basin e'Pe <= {est.certified:.3f}")
+    print("| seed | return | stabilised from [s] | first within 20 deg [s] | peak abs x_c [m] | motor "
+          "saturated | design [s] |")
+    print("|---|---|---|---|---|---|---|")
+    returns = []
+    for seed in range(seeds):
+        plant = SuitePlant(load_suite(task, seed), limits, k_vel=k_vel)
+        try:
+            x0 = plant.start().x
+            w = time.perf_counter()
+            law = trajopt.optimal_swingup_suite(Context("explicit", SwingUpGains(), base.spec, limits,
+                                                        plant.control_period, x0, None), task, k_vel)
+            w = time.perf_counter() - w
+            sch = ControlScheme(law, make_stabilizer("lqr", base.spec), robust.robust_selector(est),
+                                plant.control_period, limits, base.spec.physical.l)
+            c = run_loop(plant, sch, x0, plant.episode_steps * plant.control_period, Schedule()).columns()
+        finally:
+            plant.close()
+        wrapped = np.abs(np.remainder(c["theta"] + math.pi, 2 * math.pi) - math.pi)
+        up = np.flatnonzero(wrapped <= math.radians(20.0))
+        returns.append(plant.episode_return)
+        sat = float(np.mean(np.abs(c["force"][:-1]) >= pend.force_limit - 1e-9))
+        t_up = c["t"][up[0]] if up.size else math.nan
+        print(f"| {seed} | {plant.episode_return:.1f} | {t_stabilise(c):.2f} | {t_up:.2f} | "
+              f"{np.max(np.abs(c['x_c'])):.2f} | {sat:.2f} | {w:.0f} |", flush=True)
+    r = np.asarray(returns)
+    print(f"{task}: mean return {r.mean():.1f} +- {r.std(ddof=1) if r.size > 1 else 0.0:.1f} "
+          f"(min {r.min():.1f}, max {r.max():.1f}) over seeds 0..{seeds - 1}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--suite", action="store_true", help="dm_control cart-pole instead of the project plant")
+    ap.add_argument("--task", default="swingup", choices=("swingup", "balance"))
+    ap.add_argument("--seeds", type=int, default=10)
+    ap.add_argument("--k-vel", type=float, default=10.0)
+    ap.add_argument("--resolution", type=float, default=0.05, help="bisection resolution [s]")
+    a = ap.parse_args()
+    if a.suite:
+        suite(a.task, a.seeds, a.k_vel)
+    else:
+        project(a.resolution)
+
+
+if __name__ == "__main__":
+    main()
