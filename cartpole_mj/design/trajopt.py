@@ -800,18 +800,32 @@ so the motor's force range (in the model) is the binding limit, not the thesis a
 The scheme's :class:`~cartpole_mj.integrator.CommandLimits` must allow it."""
 
 
+SUITE_PLAN_START = (math.pi, 0.0, 0.0, 0.0)
+"""Where the suite plan starts unless ``per_episode``: the exact hanging rest (the suite's swing-up
+episodes start within about 0.01 of it)."""
+
+
+def _in_gate(x0: tuple, est: Any) -> bool:
+    return (_basin_value(np.array([*x0, x0[3]]), np.asarray(est.P), 0.0) <= est.certified
+            and abs(math.remainder(x0[0], 2 * math.pi)) < THETA_MAX)
+
+
 def optimal_swingup_suite(ctx: Any, task: str = "swingup", k_vel: float = 10.0,
                           horizon: float = SUITE_HORIZON, weights: CostWeights = SUITE_WEIGHTS,
-                          acceleration: float | None = SUITE_ACCELERATION) -> Any:
-    """Swing-up law ``optimal`` on dm_control's cart-pole: planned on the suite's own model from the
-    episode's initial state ``ctx.x0`` through the adapter's command map (``k_vel``), cost
-    :data:`SUITE_WEIGHTS`; the rail bound is ``ctx.plant.track_half_length`` (default the suite's)."""
+                          acceleration: float | None = SUITE_ACCELERATION, per_episode: bool = False) -> Any:
+    """Swing-up law ``optimal`` on dm_control's cart-pole: planned on the suite's own model through
+    the adapter's command map (``k_vel``), cost :data:`SUITE_WEIGHTS`, from the exact hanging rest
+    (:data:`SUITE_PLAN_START`; with ``per_episode`` from the episode's ``ctx.x0``: a plan per episode,
+    which lands in different local optima), tracked by TVLQR; no plan when ``ctx.x0`` is already
+    inside the basin's entry gate (the balance task). The rail bound is ``ctx.plant.track_half_length``
+    (default the suite's) minus :data:`TRACK_MARGIN`."""
     _, sp = suite_model(task)
     rail = ctx.plant.track_half_length if getattr(ctx, "plant", None) is not None else sp.rail
     est = _basin(ctx.spec, ctx.limits)
     x0 = _x0(ctx)
-    if _basin_value(np.array([*x0, x0[3]]), np.asarray(est.P), 0.0) <= est.certified \
-            and abs(math.remainder(x0[0], 2 * math.pi)) < THETA_MAX:
+    if not per_episode and not _in_gate(x0, est):
+        x0 = SUITE_PLAN_START  # one plan for every episode; TVLQR absorbs the seeds' 0.01 deviations
+    if _in_gate(x0, est):
         horizon = sp.timestep  # already inside the entry gate (the balance task): nothing to plan
     plan = design_swingup(("suite", task, float(k_vel)), x0, horizon, sp.timestep,
                           float(acceleration or ctx.limits.acceleration), float(ctx.limits.velocity),
