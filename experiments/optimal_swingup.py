@@ -15,7 +15,7 @@ dm_control (``--suite``): ``suite.load('cartpole', task)`` seeds 0..N-1 through 
 suite's model (:func:`cartpole_mj.design.trajopt.optimal_swingup_suite`), the suite's reward.
 
     python experiments/optimal_swingup.py                 # project plant (about 10-20 min on 2 cores)
-    python experiments/optimal_swingup.py --suite --seeds 10 [--task balance]
+    python experiments/optimal_swingup.py --suite --seeds 10 [--task balance] [--per-episode]
 """
 
 from __future__ import annotations
@@ -97,7 +97,7 @@ def project(resolution: float) -> None:
               f"{np.nanmax(np.abs(c['force'])):.2f} | {w:.0f} |", flush=True)
 
 
-def suite(task: str, seeds: int, k_vel: float) -> None:
+def suite(task: str, seeds: int, k_vel: float, per_episode: bool = False) -> None:
     from cartpole_mj.envs.suite_design import design_for_suite
     from cartpole_mj.envs.suite_plant import SuitePlant, load_suite, suite_pendulum
 
@@ -120,7 +120,8 @@ def suite(task: str, seeds: int, k_vel: float) -> None:
             x0 = plant.start().x
             w = time.perf_counter()
             law = trajopt.optimal_swingup_suite(Context("explicit", SwingUpGains(), base.spec, limits,
-                                                        plant.control_period, x0, None), task, k_vel)
+                                                        plant.control_period, x0, None), task, k_vel,
+                                                per_episode=per_episode)
             w = time.perf_counter() - w
             sch = ControlScheme(law, make_stabilizer("lqr", base.spec), robust.robust_selector(est),
                                 plant.control_period, limits, base.spec.physical.l)
@@ -145,10 +146,12 @@ def main() -> None:
     ap.add_argument("--task", default="swingup", choices=("swingup", "balance"))
     ap.add_argument("--seeds", type=int, default=10)
     ap.add_argument("--k-vel", type=float, default=10.0)
+    ap.add_argument("--per-episode", action="store_true",
+                    help="suite: plan from each episode's initial state (default: one plan from rest)")
     ap.add_argument("--resolution", type=float, default=0.05, help="bisection resolution [s]")
     a = ap.parse_args()
     if a.suite:
-        suite(a.task, a.seeds, a.k_vel)
+        suite(a.task, a.seeds, a.k_vel, a.per_episode)
     else:
         project(a.resolution)
 
