@@ -496,11 +496,13 @@ def ilqr(km: KnotModel, cost: _Cost, z0: np.ndarray, v_init: np.ndarray, max_ite
     return Plan(zs, vs, J, it, converged)
 
 
-def _initial_guesses(n: int, dt: float, a: float, omega: float) -> list[np.ndarray]:
-    """Warm starts: a push one way then the other at the pendulum's hanging frequency, both signs."""
+def _initial_guesses(n: int, dt: float, a: float, omega: float,
+                     amplitudes: tuple[float, ...] = (0.5, -0.5)) -> list[np.ndarray]:
+    """Warm starts: ``amplitude * a * sin(omega t)``, a push one way then the other at the pendulum's
+    hanging frequency (default: half the bound, both signs)."""
     t = (np.arange(n) + 0.5) * dt
     s = np.sin(omega * t)
-    return [0.5 * a * s, -0.5 * a * s]
+    return [amp * a * s for amp in amplitudes]
 
 
 @dataclass(frozen=True)
@@ -587,10 +589,12 @@ class _Problem:
     """Everything one design needs, built once (model, knot model, cost pieces)."""
 
     def __init__(self, km: KnotModel, P: np.ndarray, c_enter: float, a_max: float, v_max: float,
-                 x_max: float, x_ref: float, weights: CostWeights, omega: float) -> None:
+                 x_max: float, x_ref: float, weights: CostWeights, omega: float,
+                 amplitudes: tuple[float, ...] = (0.5, -0.5), best_of: bool = False) -> None:
         self.km, self.P, self.c_enter = km, np.asarray(P, dtype=float), float(c_enter)
         self.a, self.vmax, self.xmax, self.xref = a_max, v_max, x_max, x_ref
         self.weights, self.omega = weights, omega
+        self.amplitudes, self.best_of = amplitudes, best_of
 
     def cost(self) -> _Cost:
         return _Cost(self.weights, self.P, self.km.dt, self.a, self.vmax, self.xmax, self.xref)
@@ -606,11 +610,13 @@ class _Problem:
     def solve(self, z0: np.ndarray, n: int, max_iter: int, guesses: list[np.ndarray] | None = None) -> Plan:
         best = None
         cost = self.cost()
-        for g in guesses or _initial_guesses(n, self.km.dt, self.a, self.omega):
+        best_ok = False
+        for g in guesses or _initial_guesses(n, self.km.dt, self.a, self.omega, self.amplitudes):
             plan = ilqr(self.km, cost, z0, g[:n] if len(g) >= n else np.pad(g, (0, n - len(g))), max_iter)
-            if best is None or plan.cost < best.cost:
-                best = plan
-            if self.feasible(best)[0]:  # the first feasible optimum: the other guesses are skipped
+            ok = self.feasible(plan)[0]
+            if best is None or (ok and not best_ok) or (ok == best_ok and plan.cost < best.cost):
+                best, best_ok = plan, ok
+            if best_ok and not self.best_of:  # the first feasible optimum: the other guesses are skipped
                 break
         assert best is not None
         return best
@@ -679,7 +685,8 @@ def design_swingup(target: tuple, x0: tuple[float, float, float, float], horizon
                    knot_period: float, a_max: float, v_max: float, x_max: float,
                    P: tuple[tuple[float, ...], ...], c_enter: float, x_ref: float = 0.0,
                    weights: CostWeights = CostWeights(), max_iter: int = 100,
-                   omega: float | None = None) -> SwingUpPlan:
+                   omega: float | None = None, amplitudes: tuple[float, ...] = (0.5, -0.5),
+                   best_of: bool = False) -> SwingUpPlan:
     """Optimise a swing-up of ``horizon`` seconds from ``x0`` and compute its TVLQR gains (cached).
 
     Parameters
@@ -700,8 +707,13 @@ def design_swingup(target: tuple, x0: tuple[float, float, float, float], horizon
         iLQR iterations per initial guess.
     omega : float, optional
         Frequency of the warm-start push [rad/s] (default ``sqrt(g / l)`` of the model).
+    amplitudes : tuple of float
+        Warm starts ``amplitude * a_max * sin(omega t)``, tried in order.
+    best_of : bool
+        Keep the lowest-cost feasible optimum of all warm starts (default: the first feasible one).
     """
     problem, z0 = _problem(target, x0, knot_period, a_max, v_max, x_max, P, c_enter, x_ref, weights, omega)
+    problem.amplitudes, problem.best_of = amplitudes, best_of
     n = max(1, round(horizon / problem.km.dt))
     plan = problem.solve(z0, n, max_iter)
     return _refine(problem, plan, z0, TRACK_Q, TRACK_R)
@@ -800,6 +812,10 @@ so the motor's force range (in the model) is the binding limit, not the thesis a
 The scheme's :class:`~cartpole_mj.integrator.CommandLimits` must allow it."""
 
 
+SUITE_AMPLITUDES = (0.5, 0.75)
+"""Warm starts of the suite plan (fractions of the bound); the lowest-cost optimum is kept. From the
+exact rest 0.5 converges to a plan of cost 4.78 that rides out to 1.25 m, 0.75 to one of cost 3.39
+(docs/notes/optimal_swingup.md)."""
 SUITE_PLAN_START = (math.pi, 0.0, 0.0, 0.0)
 """Where the suite plan starts unless ``per_episode``: the exact hanging rest (the suite's swing-up
 episodes start within about 0.01 of it)."""
@@ -830,5 +846,5 @@ def optimal_swingup_suite(ctx: Any, task: str = "swingup", k_vel: float = 10.0,
     plan = design_swingup(("suite", task, float(k_vel)), x0, horizon, sp.timestep,
                           float(acceleration or ctx.limits.acceleration), float(ctx.limits.velocity),
                           rail - TRACK_MARGIN,
-                          est.P, est.certified, 0.0, weights)
+                          est.P, est.certified, 0.0, weights, amplitudes=SUITE_AMPLITUDES, best_of=True)
     return _law(plan, "optimal")
