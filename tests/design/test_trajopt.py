@@ -134,3 +134,22 @@ def test_optimal_swingup_stabilises_within_one_second_on_the_default_plant(x0):
     k = np.nonzero(mode != MODE_STABILIZE)[0][-1] + 1
     assert c["t"][k] <= 1.0
     assert np.max(np.abs(c["x_c"])) <= PLANT.track_half_length - trajopt.TRACK_MARGIN
+
+
+@pytest.mark.slow
+def test_optimal_swingup_on_the_suite_scores_above_880_on_seed_0():
+    from cartpole_mj import robust
+    from cartpole_mj.envs.suite_design import design_for_suite
+    from cartpole_mj.envs.suite_plant import SuitePlant, load_suite, suite_pendulum
+
+    env = load_suite("swingup", 0)
+    base = design_for_suite(suite_pendulum(env.physics), candidates=0, refine=0)
+    env.close()
+    limits = CommandLimits(base.limits.velocity, trajopt.SUITE_ACCELERATION)
+    plant = SuitePlant(load_suite("swingup", 0), limits, k_vel=10.0)
+    x0 = plant.start().x
+    law = trajopt.optimal_swingup_suite(_Ctx("explicit", SwingUpGains(), base.spec, limits, 0.01, x0))
+    selector = robust.robust_selector(trajopt._basin(base.spec, limits))
+    sch = ControlScheme(law, make_stabilizer("lqr", base.spec), selector, 0.01, limits, base.spec.physical.l)
+    run_loop(plant, sch, x0, plant.episode_steps * plant.control_period, Schedule())
+    assert plant.episode_return >= 880.0
