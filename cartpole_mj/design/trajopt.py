@@ -23,13 +23,16 @@ in closed form (clamp the Newton step; a clamped input gets no feedback), the fo
 backtracking line search on the true MuJoCo rollout. The limits:
 
 * ``|v| <= acceleration limit``: the box (hard, exact);
-* ``|v_bar| <= velocity limit`` and ``|x_c| <= track_half_length - margin``: quadratic exterior
-  penalties (checked on the result: a design that violates them is not reported as feasible);
+* ``|v_bar| <= velocity limit``: part of the box, the bound on ``v`` that keeps the integrator's
+  state inside over the knot (what the integrator's clamp does), hard;
+* ``|x_c| <= track_half_length - margin``: a quadratic exterior penalty (checked on the result: a
+  design that violates it is not reported as feasible);
 * the motor force: inside the MuJoCo model (``forcerange`` / ``ctrlrange``).
 
 **Minimum time** (:func:`minimum_time`): bisection on the horizon ``T`` (a multiple of the knot
 period) for the shortest one whose optimum ends inside the stabiliser's certified basin
-``e^T P e <= c`` (the selector's entry gate, :func:`cartpole_mj.robust.robust_selector`) within the
+``e^T P e <= c``, ``|theta| < theta_max`` (the selector's entry gate,
+:func:`cartpole_mj.robust.robust_selector`) within the
 limits. The optimiser is local, so the number is the shortest time *found* (an upper bound of the
 true minimum over the discretised inputs), the bound a feedback swing-up is compared against.
 
