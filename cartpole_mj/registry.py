@@ -43,6 +43,8 @@ __all__ = [
     "STABILIZERS",
     "SWINGUP_LAWS",
     "SWINGUP_LAW_HELP",
+    "SWINGUP_LAW_PER_RUN",
+    "SWINGUP_LAW_SUITE_ACCELERATION",
     "DesignSpec",
     "SwingUpContext",
     "SwingUpLawFactory",
@@ -190,6 +192,9 @@ class SwingUpContext:
         :func:`cartpole_mj.simulate.design_plant`: the run's plant when no ``nominal`` is declared,
         else the default plant with the nominal pendulum, limits and track (so a sweep's design
         stays nominal while the swept plant varies).
+    suite_task : {"swingup", "balance"}, optional
+        Set by the dm_control adapter (:meth:`cartpole_mj.envs.suite_design.SuiteDesign.context`):
+        the law runs on the suite's cart-pole, whose MuJoCo model a design may plan on.
     """
 
     scheme: str
@@ -199,6 +204,7 @@ class SwingUpContext:
     control_period: float
     x0: ExplicitState | None = None
     plant: PlantParams | None = None
+    suite_task: str | None = None
 
     def nominal_plant(self) -> PlantParams:
         """``plant``, or the default plant with the nominal pendulum and the loop's limits."""
@@ -217,12 +223,30 @@ SWINGUP_LAWS: dict[str, SwingUpLawFactory] = {}
 """Swing-up law factories by name (``thesis``, ``energy-pumping``, ...)."""
 SWINGUP_LAW_HELP: dict[str, str] = {}
 """One line per registered law (``--help``)."""
+SWINGUP_LAW_PER_RUN: set[str] = set()
+"""Laws that keep per-run state on floats (a clock, an adaptation): the batch engine routes their runs
+to the per-run loop (:func:`cartpole_mj.simulate.per_run_only`)."""
+SWINGUP_LAW_SUITE_ACCELERATION: dict[str, float] = {}
+"""Bound on ``v`` [m/s^2] a law is designed for on dm_control's cart-pole when it is not the adapter's
+acceleration budget (a design on the suite's model whose binding limit is the motor itself)."""
 
 
-def register_swingup_law(name: str, factory: SwingUpLawFactory, help: str) -> None:
-    """Register a swing-up law under ``name`` (``--swingup NAME``, ``swingup = "NAME"``)."""
+def register_swingup_law(name: str, factory: SwingUpLawFactory, help: str, per_run: bool = False,
+                         suite_acceleration: float | None = None) -> None:
+    """Register a swing-up law under ``name`` (``--swingup NAME``, ``swingup = "NAME"``).
+
+    ``per_run``: the law keeps state of its own on floats (runs go to the per-run loop, not the batch
+    engine); ``suite_acceleration``: the bound on ``v`` its suite design assumes (default: the
+    adapter's acceleration budget).
+    """
     SWINGUP_LAWS[name] = factory
     SWINGUP_LAW_HELP[name] = help
+    SWINGUP_LAW_PER_RUN.discard(name)
+    SWINGUP_LAW_SUITE_ACCELERATION.pop(name, None)
+    if per_run:
+        SWINGUP_LAW_PER_RUN.add(name)
+    if suite_acceleration is not None:
+        SWINGUP_LAW_SUITE_ACCELERATION[name] = float(suite_acceleration)
 
 
 def swingup_law_names() -> tuple[str, ...]:
@@ -261,3 +285,21 @@ register_swingup_law("thesis", _thesis_law,
 register_swingup_law("energy-pumping", _energy_pumping_law,
                      "saturated energy pumping (Astrom & Furuta 2000) with a bounded cart term, gains "
                      "from the limits and track; basin selector")
+
+
+def _optimal_law(ctx: SwingUpContext) -> Controller:
+    from .design.optimal_swingup import optimal_law
+
+    return optimal_law(ctx)
+
+
+def _optimal_suite_acceleration() -> float:
+    from .design.optimal_swingup import SUITE_ACCELERATION
+
+    return SUITE_ACCELERATION
+
+
+register_swingup_law("optimal", _optimal_law,
+                     "iLQR plan on the plant's own MuJoCo model (mjd_transitionFD), tracked by TVLQR; "
+                     "the reference for how fast is possible; designed once per process (1-2 min); "
+                     "basin selector", per_run=True, suite_acceleration=_optimal_suite_acceleration())

@@ -20,7 +20,7 @@ from .metrics import run_metrics
 from .params import ParameterError, Physical, PlantParams, SelectorThresholds, SwingUpGains
 from .plant.base import Plant
 from .reference import Schedule
-from .registry import DEFAULT_SWINGUP_LAW, DesignSpec, check_swingup_law
+from .registry import DEFAULT_SWINGUP_LAW, SWINGUP_LAW_PER_RUN, DesignSpec, check_swingup_law
 from .safety import SafetyConfig, SafetyEnvelope
 from .schema import MAX_DURATION, PLANT_KINDS, check_run  # noqa: F401 - MAX_DURATION re-exported
 from .scheme import ControlScheme
@@ -275,6 +275,15 @@ def batch_key(config: RunConfig) -> tuple[Any, ...]:
     return (config.control_period, substeps_for(config.control_period, p.timestep), n, *structure(p))
 
 
+def per_run_only(config: RunConfig) -> bool:
+    """Whether ``config``'s swing-up keeps per-run state on floats, so that it runs on the per-run loop
+    and not in :func:`simulate_batch`: the robust preset (its :class:`~cartpole_mj.adaptive.AdaptiveSwingUp`)
+    and the laws registered with ``per_run=True`` (:data:`cartpole_mj.registry.SWINGUP_LAW_PER_RUN`)."""
+    if config.swingup_law == DEFAULT_SWINGUP_LAW:
+        return config.robust
+    return config.swingup_law in SWINGUP_LAW_PER_RUN
+
+
 def simulate_batch(configs: Sequence[RunConfig],
                    wrap: Callable[[Plant, list[int]], Plant] | None = None,
                    nthread: int = 1) -> list[RunResult | Exception]:
@@ -312,9 +321,9 @@ def simulate_batch(configs: Sequence[RunConfig],
         return []
     if any(c.plant != "mujoco" for c in configs):
         raise ValueError("simulate_batch runs the mujoco plant only")
-    if any(c.robust and c.swingup_law == DEFAULT_SWINGUP_LAW for c in configs):
-        # AdaptiveSwingUp keeps per-run state on floats
-        raise ValueError("simulate_batch does not run the robust preset yet: use simulate() per run")
+    if any(per_run_only(c) for c in configs):
+        raise ValueError("simulate_batch does not run laws with per-run state (the robust preset, "
+                         f"{', '.join(sorted(SWINGUP_LAW_PER_RUN))}): use simulate() per run")
     keys = {batch_key(c) for c in configs}
     if len(keys) != 1:
         raise ValueError(f"simulate_batch needs one control period / substeps / duration, got {keys}")

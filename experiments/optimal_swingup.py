@@ -5,14 +5,14 @@ thesis start (hanging, ``theta_dot = 1 deg/s``) and from the exact hanging rest:
 
 * the open-loop minimum time to the stabiliser's certified basin (bisection on the iLQR horizon,
   :func:`cartpole_mj.design.trajopt.time_to_basin`);
-* the closed loop: TVLQR tracking of the plan (:func:`cartpole_mj.design.trajopt.optimal_swingup`)
+* the closed loop: TVLQR tracking of the plan (:func:`cartpole_mj.design.optimal.optimal_swingup`)
   -> basin selector (:func:`cartpole_mj.robust.robust_selector`) -> LQR on the MuJoCo plant: time to
   stabilise (first time from which the stabiliser stays active), time to the top region (within 20
   deg at under 2 rad/s, as experiments/fast_swingup.py), peak |x_c|, |v_bar|, |force|.
 
 dm_control (``--suite``): ``suite.load('cartpole', task)`` seeds 0..N-1 through the project's adapter
 (:class:`~cartpole_mj.envs.suite_plant.SuitePlant`), a plan per episode from its initial state on the
-suite's model (:func:`cartpole_mj.design.trajopt.optimal_swingup_suite`), the suite's reward.
+suite's model (:func:`cartpole_mj.design.optimal.optimal_swingup_suite`), the suite's reward.
 
     python experiments/optimal_swingup.py                 # project plant (about 10-20 min on 2 cores)
     python experiments/optimal_swingup.py --suite --seeds 10 [--task balance] [--per-episode]
@@ -29,6 +29,7 @@ import numpy as np
 
 from cartpole_mj import robust
 from cartpole_mj.coords import ExplicitState
+from cartpole_mj.design import optimal_swingup as optimal
 from cartpole_mj.design import trajopt
 from cartpole_mj.integrator import CommandLimits
 from cartpole_mj.loop import run_loop
@@ -70,8 +71,8 @@ def project(resolution: float) -> None:
     p = PlantParams()
     spec = DesignSpec(p.nominal())
     limits = CommandLimits(p.velocity_limit, p.acceleration_limit)
-    est = trajopt._basin(spec, limits)
-    x_max = p.track_half_length - trajopt.TRACK_MARGIN
+    est = optimal._basin(spec, limits)
+    x_max = p.track_half_length - optimal.TRACK_MARGIN
     print(f"default plant: a_max {p.acceleration_limit} m/s^2, v_max {p.velocity_limit} m/s, track "
           f"+-{p.track_half_length} m (plan within +-{x_max} m), force {p.force_limit} N; basin: LQR, "
           f"e'Pe <= {est.certified:.3f}, |theta| < {math.degrees(trajopt.THETA_MAX):.0f} deg")
@@ -80,11 +81,11 @@ def project(resolution: float) -> None:
     print("|---|---|---|---|---|---|---|---|")
     for label, x0 in STARTS.items():
         w = time.perf_counter()
-        mt = trajopt.time_to_basin(("project", p, 0.001), tuple(x0), 0.6, trajopt.OPTIMAL_HORIZON,
-                                   resolution, trajopt.KNOT_PERIOD, p.acceleration_limit, p.velocity_limit,
+        mt = trajopt.time_to_basin(("project", p, 0.001), tuple(x0), 0.6, optimal.OPTIMAL_HORIZON,
+                                   resolution, optimal.KNOT_PERIOD, p.acceleration_limit, p.velocity_limit,
                                    x_max, est.P, est.certified)
         tried = ", ".join(f"{t:.2f}:{'ok' if ok else 'no'}" for t, ok, _ in mt.tried)
-        law = trajopt.optimal_swingup(Context("explicit", SwingUpGains(), spec, limits, 0.001, x0, p))
+        law = optimal.optimal_swingup(Context("explicit", SwingUpGains(), spec, limits, 0.001, x0, p))
         w = time.perf_counter() - w
         sch = ControlScheme(law, make_stabilizer("lqr", spec), robust.robust_selector(est), 0.001, limits,
                             spec.physical.l)
@@ -105,11 +106,11 @@ def suite(task: str, seeds: int, k_vel: float, per_episode: bool = False) -> Non
     pend = suite_pendulum(env.physics)
     env.close()
     base = design_for_suite(pend, candidates=0, refine=0)  # nominal pendulum, LQR spec, velocity budget
-    limits = CommandLimits(base.limits.velocity, trajopt.SUITE_ACCELERATION)
-    est = trajopt._basin(base.spec, limits)
+    limits = CommandLimits(base.limits.velocity, optimal.SUITE_ACCELERATION)
+    est = optimal._basin(base.spec, limits)
     print(f"suite {task}: l_eq {pend.l_eq:.4f} m, force limit {pend.force_limit} N, plan |v| <= "
           f"{limits.acceleration} m/s^2, |v_bar| <= {limits.velocity:.3f} m/s, |x_c| <= "
-          f"{pend.rail - trajopt.TRACK_MARGIN} m; basin e'Pe <= {est.certified:.3f}")
+          f"{pend.rail - optimal.TRACK_MARGIN} m; basin e'Pe <= {est.certified:.3f}")
     print("| seed | return | stabilised from [s] | first within 20 deg [s] | peak abs x_c [m] | motor "
           "saturated | design [s] |")
     print("|---|---|---|---|---|---|---|")
@@ -119,7 +120,7 @@ def suite(task: str, seeds: int, k_vel: float, per_episode: bool = False) -> Non
         try:
             x0 = plant.start().x
             w = time.perf_counter()
-            law = trajopt.optimal_swingup_suite(Context("explicit", SwingUpGains(), base.spec, limits,
+            law = optimal.optimal_swingup_suite(Context("explicit", SwingUpGains(), base.spec, limits,
                                                         plant.control_period, x0, None), task, k_vel,
                                                 per_episode=per_episode)
             w = time.perf_counter() - w

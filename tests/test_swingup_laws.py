@@ -102,3 +102,60 @@ def test_energy_pumping_runs_in_the_batch_engine_like_one_run() -> None:
         for col in ("theta", "x_c", "v_bar", "mode"):
             np.testing.assert_allclose(res.trajectory[col], one.trajectory[col], rtol=0, atol=1e-8)
         assert res.metrics["switch_time"] == one.metrics["switch_time"]
+
+
+def test_the_optimal_law_is_registered_as_per_run_and_with_its_suite_bound() -> None:
+    """``optimal`` keeps a clock (per-run loop only) and plans on the suite with the motor as its limit."""
+    from cartpole_mj.design.optimal_swingup import SUITE_ACCELERATION
+    from cartpole_mj.registry import SWINGUP_LAW_PER_RUN, SWINGUP_LAW_SUITE_ACCELERATION
+    from cartpole_mj.simulate import per_run_only
+
+    assert "optimal" in SWINGUP_LAWS and "optimal" in SWINGUP_LAW_PER_RUN
+    assert SWINGUP_LAW_SUITE_ACCELERATION == {"optimal": SUITE_ACCELERATION}
+    assert per_run_only(RunConfig(swingup_law="optimal"))
+    assert per_run_only(RunConfig(robust=True)) and not per_run_only(RunConfig())
+    assert not per_run_only(RunConfig(swingup_law="energy-pumping", robust=True))
+    # refused before any design is computed (the design takes minutes)
+    with pytest.raises(ValueError, match=r"per-run state .*optimal"):
+        simulate_batch([RunConfig(duration=0.1), RunConfig(swingup_law="optimal", duration=0.1)])
+
+
+def test_a_per_run_law_in_a_sweep_runs_on_the_loop(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The sweep runner routes laws registered ``per_run`` to the per-run loop, never the batch."""
+    from cartpole_mj.registry import SWINGUP_LAW_PER_RUN
+    from cartpole_mj.sweep import runner
+
+    calls: list[int] = []
+    real = runner.simulate_batch
+    monkeypatch.setattr(runner, "simulate_batch",
+                        lambda cfgs, *a, **k: calls.append(len(cfgs)) or real(cfgs, *a, **k))
+    monkeypatch.setattr(runner, "BATCH_MIN", 2)
+    register_swingup_law("clocked", lambda ctx: make_swingup_law("energy-pumping", ctx), "test", per_run=True)
+    try:
+        assert "clocked" in SWINGUP_LAW_PER_RUN
+        from cartpole_mj.plant.sensing import SensorSpec
+
+        setups = [runner.RunSetup(RunConfig(swingup_law="clocked", duration=0.05), SensorSpec(), 0.0, None)
+                  for _ in range(3)]
+        out = runner.run_setups(setups, engine="batch")
+        assert calls == [] and [engine for _, engine in out] == ["loop"] * 3
+    finally:
+        del SWINGUP_LAWS["clocked"], SWINGUP_LAW_HELP["clocked"]
+        SWINGUP_LAW_PER_RUN.discard("clocked")
+
+
+def test_on_the_suite_the_optimal_law_gets_its_acceleration_bound_and_the_task() -> None:
+    from cartpole_mj.design.optimal_swingup import SUITE_ACCELERATION
+    from cartpole_mj.envs.suite_design import design_for_suite
+    from cartpole_mj.envs.suite_plant import load_suite, suite_pendulum
+
+    env = load_suite("swingup", 0)
+    design = design_for_suite(suite_pendulum(env.physics), candidates=0, refine=0)
+    env.close()
+    assert design.limits_for("energy-pumping") == design.limits  # the adapter's acceleration budget
+    opt = design.limits_for("optimal")
+    assert opt.acceleration == SUITE_ACCELERATION > design.limits.acceleration
+    assert opt.velocity == design.limits.velocity
+    ctx = design.context("explicit", None, "optimal", "balance")
+    assert ctx.suite_task == "balance" and ctx.limits == opt
+    assert design.context().suite_task == "swingup" and design.context().limits == design.limits

@@ -97,10 +97,10 @@ def run_episode(task: str, seed: int, design: SuiteDesign, scheme: str = "explic
     (:func:`cartpole_mj.loop.run_loop`) from the suite's own initial state, for the suite's full
     episode; the metrics come from the recorded rows.
     """
-    plant = SuitePlant(load_suite(task, seed), design.limits, k_vel=k_vel)
+    plant = SuitePlant(load_suite(task, seed), design.limits_for(swingup_law), k_vel=k_vel)
     try:
         x0 = plant.start().x
-        sch = design.scheme(swingup_law, scheme, stabilizer, robust, x0)
+        sch = design.scheme(swingup_law, scheme, stabilizer, robust, x0, task)
         n = plant.episode_steps
         c = run_loop(plant, sch, x0, n * plant.control_period, Schedule()).columns()
     finally:

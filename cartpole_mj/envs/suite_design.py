@@ -53,6 +53,7 @@ from ..reference import Schedule
 from ..registry import (
     DEFAULT_STABILIZER,
     DEFAULT_SWINGUP_LAW,
+    SWINGUP_LAW_SUITE_ACCELERATION,
     DesignSpec,
     SwingUpContext,
     make_stabilizer,
@@ -130,11 +131,12 @@ class SuiteDesign:
     _stabilizers: tuple[str, ...] = ()
     """Stabilisers whose basin selector :meth:`as_dict` reports (those the command runs)."""
 
-    def selector_for(self, stabilizer: str) -> BasinSelector:
-        """The basin selector of ``stabilizer`` on the suite pole (levels of the preset's estimate)."""
+    def selector_for(self, stabilizer: str, limits: CommandLimits | None = None) -> BasinSelector:
+        """The basin selector of ``stabilizer`` on the suite pole (levels of the preset's estimate for
+        ``limits``, default the acceleration budget)."""
         from ..robust import basin_selector_for
 
-        return basin_selector_for(stabilizer, self.spec, self.limits)
+        return basin_selector_for(stabilizer, self.spec, limits or self.limits)
 
     def plant(self) -> PlantParams:
         """The nominal project plant of the suite pole a law's design may use (limits, rail)."""
@@ -142,13 +144,21 @@ class SuiteDesign:
         return PlantParams(l=ph.l, g=ph.g, r1=ph.r1, velocity_limit=self.limits.velocity,
                            acceleration_limit=self.limits.acceleration, track_half_length=self.pendulum.rail)
 
-    def context(self, scheme: str = "explicit", x0: ExplicitState | None = None) -> SwingUpContext:
-        """The :class:`~cartpole_mj.registry.SwingUpContext` of a law on the suite."""
-        return SwingUpContext(scheme, self.swingup, self.spec, self.limits, self.pendulum.timestep, x0,
-                              self.plant())
+    def limits_for(self, swingup_law: str) -> CommandLimits:
+        """The loop's limits for ``swingup_law``: the acceleration budget, unless the law's suite design
+        assumes another bound on ``v`` (:data:`cartpole_mj.registry.SWINGUP_LAW_SUITE_ACCELERATION`: a
+        plan on the suite's model whose binding limit is the motor's force range)."""
+        a = SWINGUP_LAW_SUITE_ACCELERATION.get(swingup_law)
+        return self.limits if a is None else CommandLimits(self.limits.velocity, a)
+
+    def context(self, scheme: str = "explicit", x0: ExplicitState | None = None,
+                swingup_law: str = DEFAULT_SWINGUP_LAW, task: str = "swingup") -> SwingUpContext:
+        """The :class:`~cartpole_mj.registry.SwingUpContext` of ``swingup_law`` on the suite (``task``)."""
+        return SwingUpContext(scheme, self.swingup, self.spec, self.limits_for(swingup_law),
+                              self.pendulum.timestep, x0, self.plant(), task)
 
     def scheme(self, swingup_law: str = "thesis", scheme: str = "explicit", stabilizer: str | None = None,
-               robust: bool = False, x0: ExplicitState | None = None) -> ControlScheme:
+               robust: bool = False, x0: ExplicitState | None = None, task: str = "swingup") -> ControlScheme:
         """The scheme on the suite: ``swingup_law`` + stabiliser + the basin selector (every law).
 
         ``thesis`` uses the searched gains (with ``robust``: the robust preset's adaptive wrapper);
@@ -165,9 +175,10 @@ class SuiteDesign:
             law = make_swingup(scheme, self.swingup, self.spec)
         else:
             stab = stabilizer or ROBUST_STABILIZER
-            law = make_swingup_law(swingup_law, self.context(scheme, x0))
-        return ControlScheme(law, make_stabilizer(stab, self.spec), self.selector_for(stab), ts, self.limits,
-                             self.spec.physical.l, "full")
+            law = make_swingup_law(swingup_law, self.context(scheme, x0, swingup_law, task))
+        limits = self.limits_for(swingup_law)
+        return ControlScheme(law, make_stabilizer(stab, self.spec), self.selector_for(stab, limits), ts,
+                             limits, self.spec.physical.l, "full")
 
     def as_dict(self) -> dict:
         """JSON-friendly summary (gains, gates, limits, nominal pendulum)."""

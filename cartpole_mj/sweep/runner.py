@@ -48,7 +48,7 @@ from ..params import ParameterError
 from ..plant.base import Plant
 from ..plant.sensing import wrap_plant
 from ..selector import MODE_STABILIZE, MODE_SWINGUP
-from ..simulate import SimulationError, batch_key, make_plant, simulate, simulate_batch
+from ..simulate import SimulationError, batch_key, make_plant, per_run_only, simulate, simulate_batch
 from ..trajectory import Trajectory
 from .spec import RunSetup, Scenario, scenario_config
 
@@ -153,10 +153,9 @@ def run_setups(setups: list[RunSetup], engine: str = "batch", nthread: int = 1
     if engine == "batch":
         groups: dict[Any, list[int]] = defaultdict(list)
         for i, st in enumerate(setups):
-            # the robust preset's adaptive swing-up keeps per-run state on floats: per-run loop;
+            # laws with per-run float state go to the per-run loop (simulate.per_run_only);
             # one batch per swing-up law (thesis gates and basin selectors do not stack together)
-            thesis = st.config.swingup_law == "thesis"
-            if st.config.plant == "mujoco" and not (st.config.robust and thesis):
+            if st.config.plant == "mujoco" and not per_run_only(st.config):
                 groups[(batch_key(st.config), st.config.swingup_law)].append(i)
         for idx in groups.values():
             if len(idx) < BATCH_MIN:

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from cartpole_mj.coords import ExplicitState
+from cartpole_mj.design import optimal_swingup as optimal
 from cartpole_mj.design import trajopt
 from cartpole_mj.integrator import CommandLimits
 from cartpole_mj.loop import run_loop
@@ -95,7 +96,7 @@ def test_ilqr_lowers_the_cost_of_its_initial_guess():
 
 
 def test_tracker_hands_over_to_lqr_through_the_basin_selector(short_plan):
-    law = trajopt._law(short_plan, "optimal")
+    law = optimal._law(short_plan, "optimal")
     sel = BasinSelector(P, C_ENTER, 53.6, math.pi / 2, 0.4)
     limits = CommandLimits(PLANT.velocity_limit, PLANT.acceleration_limit)
     sch = ControlScheme(law, make_stabilizer("lqr", SPEC), sel, 0.001, limits, SPEC.physical.l)
@@ -125,15 +126,15 @@ def test_optimal_swingup_stabilises_within_one_second_on_the_default_plant(x0):
     from cartpole_mj import robust
 
     limits = CommandLimits(PLANT.velocity_limit, PLANT.acceleration_limit)
-    law = trajopt.optimal_swingup(_Ctx("explicit", SwingUpGains(), SPEC, limits, 0.001, x0, PLANT))
-    est = trajopt._basin(SPEC, limits)
+    law = optimal.optimal_swingup(_Ctx("explicit", SwingUpGains(), SPEC, limits, 0.001, x0, PLANT))
+    est = optimal._basin(SPEC, limits)
     sch = ControlScheme(law, make_stabilizer("lqr", SPEC), robust.robust_selector(est), 0.001, limits,
                         SPEC.physical.l)
     c = run_loop(MuJoCoPlant(PLANT, 0.001), sch, x0, 4.0, Schedule()).columns()
     mode = c["mode"][:-1]
     k = np.nonzero(mode != MODE_STABILIZE)[0][-1] + 1
     assert c["t"][k] <= 1.0
-    assert np.max(np.abs(c["x_c"])) <= PLANT.track_half_length - trajopt.TRACK_MARGIN
+    assert np.max(np.abs(c["x_c"])) <= PLANT.track_half_length - optimal.TRACK_MARGIN
 
 
 @pytest.mark.slow
@@ -145,11 +146,11 @@ def test_optimal_swingup_on_the_suite_scores_above_880_on_seed_0():
     env = load_suite("swingup", 0)
     base = design_for_suite(suite_pendulum(env.physics), candidates=0, refine=0)
     env.close()
-    limits = CommandLimits(base.limits.velocity, trajopt.SUITE_ACCELERATION)
+    limits = CommandLimits(base.limits.velocity, optimal.SUITE_ACCELERATION)
     plant = SuitePlant(load_suite("swingup", 0), limits, k_vel=10.0)
     x0 = plant.start().x
-    law = trajopt.optimal_swingup_suite(_Ctx("explicit", SwingUpGains(), base.spec, limits, 0.01, x0))
-    selector = robust.robust_selector(trajopt._basin(base.spec, limits))
+    law = optimal.optimal_swingup_suite(_Ctx("explicit", SwingUpGains(), base.spec, limits, 0.01, x0))
+    selector = robust.robust_selector(optimal._basin(base.spec, limits))
     sch = ControlScheme(law, make_stabilizer("lqr", base.spec), selector, 0.01, limits, base.spec.physical.l)
     run_loop(plant, sch, x0, plant.episode_steps * plant.control_period, Schedule())
     assert plant.episode_return >= 880.0
