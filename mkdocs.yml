@@ -63,7 +63,8 @@ nav:
       - Rig findings (dry friction vs the thesis rig, limit cycles): notes/rig_findings.md
       - System identification (identify, excite): notes/sysid.md
       - Hardening (resume, workers, emulator, streaming): notes/hardening.md
-      - Fast swing-up: notes/fast_swingup.md
+      - Fast swing-up (swing-up laws by name, energy pumping): notes/fast_swingup.md
+      - Optimal-control swing-up (iLQR + TVLQR): notes/optimal_swingup.md
   - Results:
       - Measured results: results/index.md
       - Implicit scheme (chapters 5-6): results/implicit.md
