@@ -23,7 +23,6 @@ from __future__ import annotations
 import argparse
 import math
 import time
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -36,7 +35,7 @@ from cartpole_mj.loop import run_loop
 from cartpole_mj.params import PlantParams, SwingUpGains
 from cartpole_mj.plant.mujoco_plant import MuJoCoPlant
 from cartpole_mj.reference import Schedule
-from cartpole_mj.registry import DesignSpec, make_stabilizer
+from cartpole_mj.registry import DesignSpec, SwingUpContext, make_stabilizer
 from cartpole_mj.scheme import ControlScheme
 from cartpole_mj.selector import MODE_STABILIZE
 from cartpole_mj.simulate import THESIS_X0
@@ -44,18 +43,6 @@ from cartpole_mj.simulate import THESIS_X0
 STARTS = {"thesis start": THESIS_X0, "hanging rest": ExplicitState(math.pi, 0.0, 0.0, 0.0)}
 REGION = (math.radians(20.0), 2.0)
 
-
-@dataclass(frozen=True)
-class Context:
-    """The registry's ``SwingUpContext`` fields the factories read (duck-typed)."""
-
-    scheme: str
-    gains: SwingUpGains
-    spec: DesignSpec
-    limits: CommandLimits
-    control_period: float
-    x0: ExplicitState | None = None
-    plant: PlantParams | None = None
 
 
 def t_stabilise(c: dict) -> float:
@@ -85,7 +72,7 @@ def project(resolution: float) -> None:
                                    resolution, optimal.KNOT_PERIOD, p.acceleration_limit, p.velocity_limit,
                                    x_max, est.P, est.certified)
         tried = ", ".join(f"{t:.2f}:{'ok' if ok else 'no'}" for t, ok, _ in mt.tried)
-        law = optimal.optimal_swingup(Context("explicit", SwingUpGains(), spec, limits, 0.001, x0, p))
+        law = optimal.optimal_swingup(SwingUpContext("explicit", SwingUpGains(), spec, limits, 0.001, x0, p))
         w = time.perf_counter() - w
         sch = ControlScheme(law, make_stabilizer("lqr", spec), robust.robust_selector(est), 0.001, limits,
                             spec.physical.l)
@@ -120,7 +107,7 @@ def suite(task: str, seeds: int, k_vel: float, per_episode: bool = False) -> Non
         try:
             x0 = plant.start().x
             w = time.perf_counter()
-            law = optimal.optimal_swingup_suite(Context("explicit", SwingUpGains(), base.spec, limits,
+            law = optimal.optimal_swingup_suite(SwingUpContext("explicit", SwingUpGains(), base.spec, limits,
                                                         plant.control_period, x0, None), task, k_vel,
                                                 per_episode=per_episode)
             w = time.perf_counter() - w

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 import pytest
@@ -16,7 +15,7 @@ from cartpole_mj.loop import run_loop
 from cartpole_mj.params import PlantParams, SwingUpGains
 from cartpole_mj.plant.mujoco_plant import MuJoCoPlant
 from cartpole_mj.reference import Schedule
-from cartpole_mj.registry import DesignSpec, make_stabilizer
+from cartpole_mj.registry import DesignSpec, SwingUpContext, make_stabilizer
 from cartpole_mj.scheme import ControlScheme
 from cartpole_mj.selector import MODE_STABILIZE, BasinSelector
 
@@ -108,16 +107,6 @@ def test_tracker_hands_over_to_lqr_through_the_basin_selector(short_plan):
     assert abs(math.remainder(c["theta"][-1], 2 * math.pi)) < 0.01
 
 
-@dataclass(frozen=True)
-class _Ctx:
-    scheme: str
-    gains: SwingUpGains
-    spec: DesignSpec
-    limits: CommandLimits
-    control_period: float
-    x0: ExplicitState | None = None
-    plant: PlantParams | None = None
-
 
 @pytest.mark.slow
 @pytest.mark.parametrize("x0", [ExplicitState(math.pi, 0.0, math.pi / 180, 0.0),
@@ -126,7 +115,7 @@ def test_optimal_swingup_stabilises_within_one_second_on_the_default_plant(x0):
     from cartpole_mj import robust
 
     limits = CommandLimits(PLANT.velocity_limit, PLANT.acceleration_limit)
-    law = optimal.optimal_swingup(_Ctx("explicit", SwingUpGains(), SPEC, limits, 0.001, x0, PLANT))
+    law = optimal.optimal_swingup(SwingUpContext("explicit", SwingUpGains(), SPEC, limits, 0.001, x0, PLANT))
     est = optimal._basin(SPEC, limits)
     sch = ControlScheme(law, make_stabilizer("lqr", SPEC), robust.robust_selector(est), 0.001, limits,
                         SPEC.physical.l)
@@ -149,7 +138,8 @@ def test_optimal_swingup_on_the_suite_scores_above_880_on_seed_0():
     limits = CommandLimits(base.limits.velocity, optimal.SUITE_ACCELERATION)
     plant = SuitePlant(load_suite("swingup", 0), limits, k_vel=10.0)
     x0 = plant.start().x
-    law = optimal.optimal_swingup_suite(_Ctx("explicit", SwingUpGains(), base.spec, limits, 0.01, x0))
+    ctx = SwingUpContext("explicit", SwingUpGains(), base.spec, limits, 0.01, x0)
+    law = optimal.optimal_swingup_suite(ctx)
     selector = robust.robust_selector(optimal._basin(base.spec, limits))
     sch = ControlScheme(law, make_stabilizer("lqr", base.spec), selector, 0.01, limits, base.spec.physical.l)
     run_loop(plant, sch, x0, plant.episode_steps * plant.control_period, Schedule())
