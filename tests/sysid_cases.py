@@ -132,17 +132,18 @@ def positions_only(cols: dict, seed: int) -> dict:
             "x_c_dot": nan, "force": nan}
 
 
-def independent_recording(seed: int, duration: float) -> dict:
+def independent_recording(seed: int, duration: float, plateaus: bool = False) -> dict:
     """An ``excite`` run (the project's excitation, loop and safety envelope) on :class:`IndependentPlant`,
     positions only."""
     from cartpole_mj.excite import excite
 
-    r = excite(INDEPENDENT_TRUTH, duration=duration, control_period=TS, seed=seed, plant=IndependentPlant())
+    r = excite(INDEPENDENT_TRUTH, duration=duration, control_period=TS, seed=seed, plant=IndependentPlant(),
+               plateaus=plateaus)
     return positions_only(r.trajectory.columns, seed)
 
 
 def emulator_recording(plant_file: Path, out: Path, seed: int, duration: float,
-                       processes: bool = False) -> dict:
+                       processes: bool = False, plateaus: bool = False) -> dict:
     """``cartpole-mj emulate --lockstep --plant-file`` + ``cartpole-mj excite --rig``, positions only.
 
     ``processes=False`` (the tests): the emulator serves from a thread of this process (the
@@ -164,7 +165,7 @@ def emulator_recording(plant_file: Path, out: Path, seed: int, duration: float,
         try:
             code = main(["excite", "--rig", f"127.0.0.1:{emu.address[1]}", "--arm", "--out", str(out),
                          "--duration", str(duration), "--seed", str(seed), "--control-period", str(TS),
-                         "--json"])
+                         "--json", *(["--plateaus"] if plateaus else [])])
             assert code == 0, code
             thread.join(10.0)
         finally:
@@ -183,7 +184,8 @@ def emulator_recording(plant_file: Path, out: Path, seed: int, duration: float,
         port = line.split(":")[1].split()[0]
         subprocess.run([sys.executable, "-m", "cartpole_mj.cli", "excite", "--rig", f"127.0.0.1:{port}",
                         "--arm", "--out", str(out), "--duration", str(duration), "--seed", str(seed),
-                        "--control-period", str(TS), "--json"], check=True, capture_output=True, text=True)
+                        "--control-period", str(TS), "--json", *(["--plateaus"] if plateaus else [])],
+                       check=True, capture_output=True, text=True)
         emu.wait(20)
     finally:
         if emu.poll() is None:

@@ -25,6 +25,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="cart speed bound [m/s] (default 0.65 velocity limit)")
     p.add_argument("--nudge", type=float, default=1.0, help="theta_dot(0) [rad/s] (default 1)")
     p.add_argument("--seed", type=int, default=0, help="multisine phases (default 0)")
+    p.add_argument("--plateaus", action="store_true",
+                   help="add constant-speed moves across the track at 0.4, 0.7 and 1 x --speed after a "
+                   "shorter multisine (separates the rail's viscous and dry friction; --duration >= 12)")
     p.add_argument("--rig", default=None, metavar="HOST:PORT",
                    help="run on the rig (or cartpole-mj emulate) over UDP instead of the MuJoCo plant; "
                    "the plant options / --plant-file then give the limits only; needs --arm")
@@ -48,7 +51,8 @@ def _excite(args: argparse.Namespace) -> int:
 
     try:
         r = excite(params, args.duration, args.control_period, args.amplitude, args.speed, args.nudge,
-                   args.seed, args.out, plant=plant)
+                   args.seed, args.out, plant=plant,
+                   plateaus=args.plateaus)
     except PlantFault as exc:  # before any motion (the rig's handshake): nothing written
         print(f"cartpole-mj: excite: {exc}", file=sys.stderr)
         return 1
