@@ -155,13 +155,18 @@ def excite(params: PlantParams | None = None, duration: float = 20.0, control_pe
     params = params or PlantParams()
     amplitude = 0.6 * params.track_half_length if amplitude is None else amplitude
     speed = 0.65 * params.velocity_limit if speed is None else speed
-    if not 0 < amplitude < params.track_half_length:
-        raise ParameterError("amplitude", f"must be in (0, track_half_length = "
-                             f"{params.track_half_length}) m, got {amplitude!r}")
-    if not 0 < speed < params.velocity_limit:
-        raise ParameterError("speed", f"must be in (0, velocity_limit = {params.velocity_limit}) m/s, "
-                             f"got {speed!r}")
-    ref = multisine_reference(duration, control_period, amplitude, speed, seed=seed, plateaus=plateaus)
+    try:
+        if not 0 < amplitude < params.track_half_length:
+            raise ParameterError("amplitude", f"must be in (0, track_half_length = "
+                                 f"{params.track_half_length}) m, got {amplitude!r}")
+        if not 0 < speed < params.velocity_limit:
+            raise ParameterError("speed", f"must be in (0, velocity_limit = {params.velocity_limit}) m/s, "
+                                 f"got {speed!r}")
+        ref = multisine_reference(duration, control_period, amplitude, speed, seed=seed, plateaus=plateaus)
+    except ParameterError:
+        if plant is not None:  # a rig adapter opened by the caller: release it before reporting
+            plant.close()
+        raise
     config = RunConfig(plant_params=params, mode="swingup", duration=duration, control_period=control_period,
                        x0=ExplicitState(math.pi, 0.0, nudge, 0.0), x_ref=ref)
     plant = plant if plant is not None else make_plant(config)
