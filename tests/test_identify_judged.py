@@ -4,7 +4,8 @@ The emulator case goes through the rig path end to end (``cartpole-mj emulate --
 ``cartpole-mj excite --rig``); the independent case through a hand-written MJCF
 (``tests/data/independent_cartpole.xml``, map in ``tests/sysid_cases.py``). All recordings are
 positions only, with noise and quantisation. The CI versions use short recordings and the fit sets
-a user who knows part of the plant would choose; the ``slow`` versions fit everything from 12 s.
+a user who knows part of the plant would choose; the ``slow`` versions fit everything from 14 s
+with the excitation's constant-speed plateaus.
 """
 
 from __future__ import annotations
@@ -120,17 +121,16 @@ def test_pi_drive_all_loop_fields(tmp_path) -> None:
     assert_recovered(res, truth, delay=False)
 
 
-RAIL = ("r2", "rail_friction")
-
-
 def _full_fit(tmp_path, name: str, seed: int):
+    """A 14-s ``excite(..., plateaus=True)`` recording (multisine, constant-speed moves, free swing)."""
     if name == "emulator":
         truth = HIDDEN_EMULATOR
-        rec = emulator_recording(save_plant_file(truth, tmp_path / "h.toml"), tmp_path / "ex", seed, 12.0)
+        rec = emulator_recording(save_plant_file(truth, tmp_path / "h.toml"), tmp_path / "ex", seed, 14.0,
+                                 plateaus=True)
         base = PlantParams()
     else:
         truth = INDEPENDENT_TRUTH
-        rec = independent_recording(seed, 12.0)
+        rec = independent_recording(seed, 14.0, plateaus=True)
         base = PlantParams(m_c=truth.m_c)
     head, held = split_recording(rec)
     return truth, held, identify([head], base, P_FIT, window=1.0, delay_periods=(0, 1, 2, 3, 4))
@@ -140,21 +140,12 @@ def _full_fit(tmp_path, name: str, seed: int):
 @pytest.mark.parametrize("seed", [1, 2, 3])
 @pytest.mark.parametrize("name", ["emulator", "independent"])
 def test_full_fit_from_the_default_plant(tmp_path, name: str, seed: int) -> None:
-    """Slow: 12-s recordings, every P-loop field and the delay fitted from the default plant. The
-    rail's viscous and dry terms are checked separately (below): they trade off against each other."""
+    """Slow: 14-s recordings with the constant-speed plateaus, every P-loop field and the delay
+    fitted from the default plant, every field within the issue's limits (the rail's viscous and
+    dry terms too: with the multisine alone they traded off, r2 -7.5 % / -8.4 % on seed 1)."""
     truth, held, res = _full_fit(tmp_path, name, seed)
-    assert_recovered(res, truth, skip=RAIL)
+    assert_recovered(res, truth)
     assert replay(held, res.params, 2.0).rms_theta < 0.5 * replay(held, PlantParams(), 2.0).rms_theta
-
-
-@pytest.mark.slow
-@pytest.mark.xfail(reason="not met on seed 1: r2 -7.5 % (emulator) / -8.4 % (independent), limit 5 %: r2 and "
-                   "rail_friction trade off behind a stiff velocity loop (docs/notes/sysid.md)", strict=False)
-@pytest.mark.parametrize("name", ["emulator", "independent"])
-def test_full_fit_separates_the_rail_terms(tmp_path, name: str) -> None:
-    truth, _, res = _full_fit(tmp_path, name, 1)
-    for k in RAIL:
-        assert abs(res.estimates[k] / getattr(truth, k) - 1.0) < (0.05 if k == "r2" else 0.10), k
 
 
 @pytest.mark.parametrize("truth", [HIDDEN_EMULATOR, HIDDEN_PI], ids=["delay", "pi"])
