@@ -10,6 +10,10 @@ amplitudes chosen so that ``|x_c*|`` stays within ``amplitude`` and its velocity
 law, the pendulum decaying from the motion the multisine left: the hinge's viscous and dry friction
 in isolation). The run goes through :func:`cartpole_mj.simulate.simulate` with ``safety=True`` (the
 rig path's envelope), from the hanging pendulum with a nudge ``theta_dot(0)``.
+
+Optionally (``plateaus=True``, ``excite --plateaus``) constant-speed moves across the track at three
+speeds follow a shorter multisine (:func:`plateau_moves`): they separate the rail's viscous and
+Coulomb friction, which the multisine alone leaves traded off behind a stiff velocity loop.
 """
 
 from __future__ import annotations
@@ -24,7 +28,8 @@ from .coords import ExplicitState
 from .params import ParameterError, PlantParams
 from .reference import Schedule
 
-__all__ = ["FREQUENCIES", "PLATEAU_SPEEDS", "ExcitationLaw", "excite", "multisine_reference", "plateau_moves"]
+__all__ = ["FREQUENCIES", "PLATEAU_ACCELERATION", "PLATEAU_SPEEDS", "ExcitationLaw", "excite",
+           "multisine_reference", "plateau_moves"]
 
 FREQUENCIES = (0.23, 0.41, 0.67, 0.97, 1.31, 1.79, 2.33, 2.99)
 """Multisine frequencies [Hz]: around the pendulum's natural 0.72 Hz and up to the cart's loop."""
@@ -103,7 +108,7 @@ def multisine_reference(duration: float, control_period: float, amplitude: float
     position amplitudes is ``amplitude`` [m] and the sum of the velocity amplitudes at most
     ``speed`` [m/s] (bounds that hold for any phases, drawn from ``seed``). With ``plateaus``, the
     multisine runs for ``0.4 duration`` s and the constant-speed moves of :func:`plateau_moves`
-    follow it (about 3.7 s at the default bounds); the rest is the free swing at ``x_c* = 0``.
+    follow it (4.05 s at the default bounds, 0.6 m and 1.95 m/s); the rest is the free swing at ``x_c* = 0``.
     """
     if plateaus:
         excite_fraction = 0.4
@@ -144,7 +149,8 @@ def excite(params: PlantParams | None = None, duration: float = 20.0, control_pe
         gives the limits (excursion, speed, safety envelope). It is closed after the run.
     plateaus : add constant-speed moves across the track at 3 speeds (0.4, 0.7 and 1 x ``speed``)
         after a shorter multisine (:func:`multisine_reference`): they separate the rail's viscous
-        and Coulomb friction. Needs ``duration`` of at least about 10 s (12-16 s recommended).
+        and Coulomb friction. They need ``0.4 duration + 4.05 s <= duration`` at the default bounds
+        (else a :class:`ParameterError` naming ``duration``); 14-20 s leave a free swing after them.
 
     Returns the :class:`~cartpole_mj.simulate.RunResult`.
     """

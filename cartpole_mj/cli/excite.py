@@ -27,7 +27,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0, help="multisine phases (default 0)")
     p.add_argument("--plateaus", action="store_true",
                    help="add constant-speed moves across the track at 0.4, 0.7 and 1 x --speed after a "
-                   "shorter multisine (separates the rail's viscous and dry friction; --duration >= 12)")
+                   "shorter multisine (separates the rail's viscous and dry friction; 14-20 s --duration)")
     p.add_argument("--rig", default=None, metavar="HOST:PORT",
                    help="run on the rig (or cartpole-mj emulate) over UDP instead of the MuJoCo plant; "
                    "the plant options / --plant-file then give the limits only; needs --arm")
