@@ -50,7 +50,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--port", type=bounded_int(1, 65535), required=True, help="rig UDP port")
     p.add_argument("--arm", action="store_true", help="the explicit arm step: allow motion")
     p.add_argument("--stale-periods", type=int, default=5,
-                   help="periods without a measurement before a controlled stop (default 5)")
+                   help="periods without a new measurement before a controlled stop, for the link and "
+                   "the safety envelope alike (default 5)")
     p.add_argument("--deadline", type=positive_float, default=None,
                    help="latency counted as a deadline miss [s] (default Ts)")
     p.add_argument("--connect-timeout", type=positive_float, default=2.0, help="handshake timeout [s]")
@@ -97,8 +98,8 @@ def _rig(args: argparse.Namespace) -> int:
         raise UsageError("--arm: motion needs the explicit arm step (pass --arm once the rig is clear)")
     encoder = _encoder(args.encoder_scale) if args.encoder_scale is not None else None
     p = config.plant_params
-    safety = SafetyEnvelope(SafetyConfig.for_plant(p, config.control_period,
-                                                   soft_margin=args.soft_margin))
+    safety = SafetyEnvelope(SafetyConfig.for_plant(p, config.control_period, soft_margin=args.soft_margin,
+                                                   stale_periods=args.stale_periods))
     plant = UDPPlant(args.host, args.port, config.control_period,
                      CommandLimits(p.velocity_limit, p.acceleration_limit),
                      stale_periods=args.stale_periods, connect_timeout=args.connect_timeout,

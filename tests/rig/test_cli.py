@@ -71,3 +71,22 @@ def test_argparse_errors_exit_2(argv):
     with pytest.raises(SystemExit) as exc:
         main(argv)
     assert exc.value.code == 2
+
+
+def test_stale_periods_sets_the_safety_envelope_too(monkeypatch):
+    """``--stale-periods`` is one limit: the link's and the safety envelope's stale check alike."""
+    import cartpole_mj.safety as safety
+
+    seen = []
+
+    class StopError(Exception):
+        pass
+
+    def envelope(config):
+        seen.append(config)
+        raise StopError
+
+    monkeypatch.setattr(safety, "SafetyEnvelope", envelope)
+    with pytest.raises(StopError):
+        main(["rig", "--host", "127.0.0.1", "--port", "9", "--arm", "--stale-periods", "40"])
+    assert seen[0].stale_periods == 40
