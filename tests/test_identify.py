@@ -4,29 +4,16 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 
-import numpy as np
 import pytest
 
 from cartpole_mj.excite import excite
 from cartpole_mj.identify import identify, split_recording
 from cartpole_mj.params import ParameterError, PlantParams
 from cartpole_mj.replay import replay
+from tests.sysid_cases import positions_only
 
 TRUE = dataclasses.replace(PlantParams(), m_p=0.3, r2=1.5, hinge_friction=0.005, rail_friction=0.3, kv=500.0)
-THETA_Q = 2 * math.pi / 4096  # a 4096-count encoder [rad]
-X_Q = 2e-5  # 20 um per count [m]
-
-
-def positions_only(cols: dict, seed: int) -> dict:
-    """The rig's view: noisy, quantised positions, no velocities or force."""
-    rng = np.random.default_rng(seed)
-    th = np.round((cols["theta"] + rng.normal(0, 1e-3, cols["theta"].shape)) / THETA_Q) * THETA_Q
-    x = np.round((cols["x_c"] + rng.normal(0, 1e-4, cols["x_c"].shape)) / X_Q) * X_Q
-    nan = np.full_like(th, np.nan)
-    return {"t": cols["t"], "theta": th, "x_c": x, "v_bar": cols["v_bar"], "theta_dot": nan,
-            "x_c_dot": nan, "force": nan}
 
 
 def recording(params: PlantParams, seed: int, duration: float = 12.0) -> dict:
