@@ -17,13 +17,22 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ..params import PlantParams
-from .trajopt import THETA_MAX, CostWeights, SwingUpPlan, _basin_value, design_swingup, suite_model
+from .trajopt import (
+    THETA_MAX,
+    CostWeights,
+    RewardWeights,
+    SwingUpPlan,
+    _basin_value,
+    design_swingup,
+    suite_model,
+)
 
 if TYPE_CHECKING:
     from ..controllers.trajectory_tracking import TrajectoryTracker
     from ..registry import SwingUpContext
 
-__all__ = ["KNOT_PERIOD", "OPTIMAL_HORIZON", "SUITE_ACCELERATION", "SUITE_HORIZON", "SUITE_WEIGHTS",
+__all__ = ["KNOT_PERIOD", "OPTIMAL_HORIZON", "SUITE_ACCELERATION", "SUITE_HORIZON", "SUITE_POLISH",
+           "SUITE_POLISH_HORIZON", "SUITE_WEIGHTS",
            "TRACK_MARGIN", "optimal_law", "optimal_swingup", "optimal_swingup_suite"]
 
 
@@ -78,8 +87,15 @@ def optimal_swingup(ctx: SwingUpContext, horizon: float = OPTIMAL_HORIZON) -> Tr
 
 
 SUITE_WEIGHTS = CostWeights(r=0.0044, w_up=1.5, w_x=0.05, w_w=0.01, w_final=100.0, w_vb=10.0)
-"""Cost on the suite: the dense terms mirror its reward (upright, centred, small angular velocity,
-small control)."""
+"""First-stage cost on the suite: the dense terms mirror its reward (upright, centred, small angular
+velocity, small control). Its optimum is the warm start of the reward-exact stage
+(:data:`SUITE_POLISH`)."""
+SUITE_POLISH = RewardWeights()
+"""Second-stage cost on the suite: minus the suite's own smooth reward per step
+(:class:`~cartpole_mj.design.trajopt.RewardCost`), no hand-set weight in the running cost."""
+SUITE_POLISH_HORIZON = 3.0
+"""Length of the reward-exact plan [s]: the pole is up and settled (reward 0.9999 per step) before
+its end, so the terminal term is negligible (docs/notes/optimal_swingup.md)."""
 
 
 SUITE_ACCELERATION = 15.0
@@ -104,10 +120,13 @@ def _in_gate(x0: tuple, est: Any) -> bool:
 
 def optimal_swingup_suite(ctx: SwingUpContext, task: str = "swingup", k_vel: float = 10.0,
                           horizon: float = SUITE_HORIZON, weights: CostWeights = SUITE_WEIGHTS,
-                          acceleration: float | None = SUITE_ACCELERATION, per_episode: bool = False
-                          ) -> TrajectoryTracker:
+                          acceleration: float | None = SUITE_ACCELERATION, per_episode: bool = False,
+                          polish: RewardWeights | None = SUITE_POLISH,
+                          polish_horizon: float = SUITE_POLISH_HORIZON) -> TrajectoryTracker:
     """Swing-up law ``optimal`` on dm_control's cart-pole: planned on the suite's own model through
-    the adapter's command map (``k_vel``), cost :data:`SUITE_WEIGHTS`, from the exact hanging rest
+    the adapter's command map (``k_vel``), cost :data:`SUITE_WEIGHTS` then the suite's reward itself
+    (``polish``, :data:`SUITE_POLISH`, over ``polish_horizon``; ``None``: the first stage only), from the
+    exact hanging rest
     (:data:`SUITE_PLAN_START`; with ``per_episode`` from the episode's ``ctx.x0``: a plan per episode,
     which lands in different local optima), tracked by TVLQR; no plan when ``ctx.x0`` is already
     inside the basin's entry gate (the balance task). The rail bound is ``ctx.plant.track_half_length``
@@ -123,7 +142,8 @@ def optimal_swingup_suite(ctx: SwingUpContext, task: str = "swingup", k_vel: flo
     plan = design_swingup(("suite", task, float(k_vel)), x0, horizon, sp.timestep,
                           float(acceleration or ctx.limits.acceleration), float(ctx.limits.velocity),
                           rail - TRACK_MARGIN,
-                          est.P, est.certified, 0.0, weights, amplitudes=SUITE_AMPLITUDES, best_of=True)
+                          est.P, est.certified, 0.0, weights, amplitudes=SUITE_AMPLITUDES, best_of=True,
+                          polish=polish if horizon > sp.timestep else None, polish_horizon=polish_horizon)
     return _law(plan, "optimal")
 
 

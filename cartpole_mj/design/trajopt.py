@@ -57,8 +57,9 @@ from ..coords import ExplicitState
 from ..params import PlantParams
 from .errors import DesignError
 
-__all__ = ["CostWeights", "KnotModel", "MinimumTime", "Plan", "SwingUpPlan", "design_swingup", "ilqr",
-           "minimum_time", "project_model", "suite_model", "tvlqr"]
+__all__ = ["CostWeights", "KnotModel", "MinimumTime", "Plan", "RewardCost", "RewardWeights", "SwingUpPlan",
+           "bang_bang_guesses", "design_swingup", "ilqr", "minimum_time", "project_model", "suite_model",
+           "tvlqr"]
 
 NZ = 5
 """State size: ``theta, x_c, theta_dot, x_c_dot, v_bar``."""
@@ -123,6 +124,11 @@ class KnotModel:
         """Actuator control for period ``i`` of the knot (``z``: the state at the period's start)."""
         if self.command == "velocity":
             return z[_VB] + 0.5 * self.ts * v
+        c = self.suite.ctrl_max
+        return max(-c, min(c, self.ctrl_demand(z, v)))
+
+    def ctrl_demand(self, z: np.ndarray, v: float) -> float:
+        """Suite: the control the command map asks for before the ``ctrlrange`` clip (``F / gear``)."""
         sp = self.suite
         a = v + self.k_vel * (z[_VB] - z[_XD])
         # SuitePendulum.pfl_force on floats (the same elimination, without numpy's scalar overhead)
@@ -133,7 +139,7 @@ class KnotModel:
         h1 = -ml * s * thd * thd + sp.slider_damping * xd
         h2 = -ml * sp.g * s + sp.hinge_damping * thd
         force = (sp.m_c + sp.m_p) * a + m12 * (-(h2 + m12 * a) / sp.inertia) + h1
-        return max(-sp.ctrl_max, min(sp.ctrl_max, force / sp.gear))
+        return force / sp.gear
 
     def _ctrl_jac(self, z: np.ndarray, v: float, i: int) -> tuple[np.ndarray, float]:
         """``(d ctrl / d z, d ctrl / d v)`` (closed form for the velocity command, central differences
@@ -177,6 +183,24 @@ class KnotModel:
         self._B[:, 0] = (step(zero, zero, eps) - step(zero, zero, -eps)) / (2 * eps)
         d.qpos[:], d.qvel[:], d.ctrl[:] = q0, w0, c0
         d.time = 0.0
+
+    def input_for_ctrl(self, z: np.ndarray, ctrl: float) -> float:
+        """The input ``v`` whose command at state ``z`` is the actuator control ``ctrl`` (the command
+        map's inverse, for the first period of a knot). Suite: the partial feedback linearisation is
+        affine in ``a``, ``F = m_eff a + F_0``, so ``a = (gear ctrl - F_0) / m_eff`` and ``v = a -
+        k_vel (v_bar - x_c_dot)``; velocity command: ``v = 2 (ctrl - v_bar) / Ts``."""
+        if self.command == "velocity":
+            return 2.0 * (ctrl - float(z[_VB])) / self.ts
+        sp = self.suite
+        th, thd, xd = float(z[_TH]), float(z[_THD]), float(z[_XD])
+        s, c = math.sin(th), math.cos(th)
+        ml = sp.m_p * sp.l_com
+        m12 = ml * c
+        h1 = -ml * s * thd * thd + sp.slider_damping * xd
+        h2 = -ml * sp.g * s + sp.hinge_damping * thd
+        m_eff = sp.m_c + sp.m_p - m12 * m12 / sp.inertia
+        a = (sp.gear * ctrl - (h1 - m12 * h2 / sp.inertia)) / m_eff
+        return a - self.k_vel * (float(z[_VB]) - xd)
 
     # --- stepping --------------------------------------------------------------------------------
     def period(self, z: np.ndarray, v: float, i: int = 0, jac: bool = False
@@ -394,6 +418,131 @@ class _Cost:
     def total(self, zs: np.ndarray, vs: np.ndarray) -> float:
         return sum(self.running(z, v)[0] for z, v in zip(zs[:-1], vs, strict=True)) + self.final(zs[-1])[0]
 
+    def stages(self, zs: np.ndarray, vs: np.ndarray, Fz: np.ndarray, Fv: np.ndarray) -> list[tuple]:
+        """Per knot ``(l_z, l_zz, l_v, l_vv, l_vz)`` for the backward pass (no cross term here: None)."""
+        out = []
+        for z, v in zip(zs[:-1], vs, strict=True):
+            _, lz, lzz, lv, lvv = self.running(z, float(v))
+            out.append((lz, lzz, lv, lvv, None))
+        return out
+
+
+@dataclass(frozen=True)
+class RewardWeights:
+    """Cost of the swing-up optimisation that *is* a task's dense reward (:class:`RewardCost`).
+
+    ``J = - sum_k r(z_{k+1}, u_k) + w_final e_N^T P e_N / 2 + w_vb (v_bar_N - x_c_dot_N)^2 / 2
+    + w_pen sum_k max(|x_c,k+1| - x_max, 0)^2 / 2`` in reward points (one term per control period),
+    with ``u_k`` the actuator control the command map sends (what the suite's reward sees) and
+    ``r`` = :func:`cartpole_mj.envs.suite_reward.smooth_reward` (``reward = "suite"``, the only one
+    so far). No weight is chosen by hand: the running cost is the reward; the final terms only keep
+    the plan's end inside the stabiliser's basin (at the optimum they are below 0.01 points).
+    """
+
+    reward: str = "suite"
+    w_final: float = 10.0
+    w_vb: float = 10.0
+    w_pen: float = 1e5
+    w_sat: float = 1e3
+    """``w_sat sum_k max(|c_k| - c_max, 0)^2 / 2`` on the control the command map *demands* before the
+    motor's clip: beyond the bound the reward is flat in ``v`` and the optimiser would leave inputs
+    anywhere past it, driving the integrator away from the cart (what the tracker cannot follow)."""
+
+
+class RewardCost:
+    """Minus the reward, on the knot model's own command map (:class:`RewardWeights`).
+
+    The suite rewards the state *after* a step together with the control of that step, so the stage
+    cost of knot ``k`` depends on ``(z_{k+1}, u_k)``; its derivatives in ``(z_k, v_k)`` are the
+    reward's gradient and Hessian (:func:`~cartpole_mj.envs.suite_reward.smooth_reward_jet`) chained
+    through the knot's Jacobians ``F_z, F_v`` and the command map's ``d u / d(z, v)``, the reward's
+    Hessian projected onto the positive semidefinite cone (Gauss-Newton: no second derivatives of
+    the dynamics), which gives the backward pass a cross term ``l_vz``. Knots of one control period
+    only (one reward per knot).
+    """
+
+    def __init__(self, w: RewardWeights, km: KnotModel, P: np.ndarray, a_max: float, v_max: float,
+                 x_max: float, x_ref: float) -> None:
+        if w.reward != "suite":
+            raise DesignError("reward", f"only 'suite' (dm_control's smooth cart-pole reward) is known, "
+                              f"got {w.reward!r}")
+        if km.n_periods != 1:
+            raise DesignError("knot_period", "a reward cost needs knots of one control period")
+        self.w, self.km, self.dt, self.a, self.vmax, self.xmax, self.xref = w, km, km.dt, a_max, v_max, \
+            x_max, x_ref
+        self.P = np.asarray(P, dtype=float)
+        self._final = _Cost(CostWeights(r=0.0, w_final=w.w_final, w_vb=w.w_vb, w_pen=w.w_pen), self.P,
+                            km.dt, a_max, v_max, x_max, x_ref)
+
+    def controls(self, zs: np.ndarray, vs: np.ndarray) -> np.ndarray:
+        """The actuator control of every knot."""
+        return np.array([self.km._ctrl(z, float(v), 0) for z, v in zip(zs[:-1], vs, strict=True)])
+
+    def rewards(self, zs: np.ndarray, vs: np.ndarray) -> np.ndarray:
+        """Reward of every knot, ``r(z_{k+1}, u_k)``."""
+        from ..envs.suite_reward import smooth_reward
+
+        u = self.controls(zs, vs)
+        return np.asarray(smooth_reward(zs[1:, _TH], zs[1:, _X], zs[1:, _THD], u), dtype=float)
+
+    def _penalty(self, x: np.ndarray) -> np.ndarray:
+        over = np.maximum(np.abs(x) - self.xmax, 0.0)
+        return 0.5 * self.w.w_pen * over * over
+
+    def final(self, z: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+        return self._final.final(z)
+
+    def _excess(self, zs: np.ndarray, vs: np.ndarray) -> np.ndarray:
+        """Demanded control beyond the motor's bound, signed (0 inside)."""
+        d = np.array([self.km.ctrl_demand(z, float(v)) for z, v in zip(zs[:-1], vs, strict=True)])
+        return np.sign(d) * np.maximum(np.abs(d) - self.km.suite.ctrl_max, 0.0)
+
+    def total(self, zs: np.ndarray, vs: np.ndarray) -> float:
+        return float(-np.sum(self.rewards(zs, vs)) + np.sum(self._penalty(zs[1:, _X]))
+                     + 0.5 * self.w.w_sat * np.sum(self._excess(zs, vs) ** 2) + self.final(zs[-1])[0])
+
+    def stages(self, zs: np.ndarray, vs: np.ndarray, Fz: np.ndarray, Fv: np.ndarray) -> list[tuple]:
+        from ..envs.suite_reward import smooth_reward_jet
+
+        n = len(vs)
+        u = self.controls(zs, vs)
+        _, g, H = smooth_reward_jet(zs[1:, _TH], zs[1:, _X], zs[1:, _THD], u)
+        g, H = -g, -H
+        x1 = zs[1:, _X]
+        over = np.abs(x1) - self.xmax
+        hit = over > 0.0
+        g[hit, 1] += self.w.w_pen * over[hit] * np.sign(x1[hit])
+        H[hit, 1, 1] += self.w.w_pen
+        lam, vec = np.linalg.eigh(H)
+        H = np.einsum("nij,nj,nkj->nik", vec, np.maximum(lam, 0.0), vec)
+        excess = self._excess(zs, vs)
+        w_sat = self.w.w_sat
+        out = []
+        for k in range(n):
+            dz, dv = self._demand_jac(zs[k], float(vs[k]))
+            cz, cv = (dz, dv) if excess[k] == 0.0 else (np.zeros(NZ), 0.0)  # the clip
+            Jz = np.vstack([Fz[k][[_TH, _X, _THD]], cz])  # d(theta', x_c', theta_dot', u) / d z_k
+            Jv = np.append(Fv[k][[_TH, _X, _THD]], cv)
+            HJz, HJv = H[k] @ Jz, H[k] @ Jv
+            lz, lzz, lv, lvv, lvz = Jz.T @ g[k], Jz.T @ HJz, float(Jv @ g[k]), float(Jv @ HJv), Jv @ HJz
+            if excess[k] != 0.0:
+                e = w_sat * excess[k]
+                lz, lv = lz + e * dz, lv + e * dv
+                lzz, lvv, lvz = lzz + w_sat * np.outer(dz, dz), lvv + w_sat * dv * dv, lvz + w_sat * dv * dz
+            out.append((lz, lzz, lv, lvv, lvz))
+        return out
+
+    def _demand_jac(self, z: np.ndarray, v: float, h: float = 1e-6) -> tuple[np.ndarray, float]:
+        """Central differences of :meth:`KnotModel.ctrl_demand` in ``(z, v)``."""
+        f = self.km.ctrl_demand
+        dz = np.zeros(NZ)
+        for j in (_TH, _THD, _XD, _VB):
+            zp, zm = z.copy(), z.copy()
+            zp[j] += h
+            zm[j] -= h
+            dz[j] = (f(zp, v) - f(zm, v)) / (2 * h)
+        return dz, (f(z, v + h) - f(z, v - h)) / (2 * h)
+
 
 def _box(z: np.ndarray, a: float, v_max: float, dt: float) -> tuple[float, float]:
     """Bounds of ``v`` at knot state ``z``: ``|v| <= a`` and ``|v_bar|`` at the knot's end ``<= v_max``
@@ -430,6 +579,7 @@ def ilqr(km: KnotModel, cost: _Cost, z0: np.ndarray, v_init: np.ndarray, max_ite
         Fv = np.empty((n, NZ))
         for k in range(n):
             _, Fz[k], Fv[k] = km.knot(zs[k], float(vs[k]), jac=True)
+        stages = cost.stages(zs, vs, Fz, Fv)
         while True:  # backward pass (retried with more regularisation if Quu is not positive)
             _, Vz, Vzz = cost.final(zs[-1])
             kff = np.zeros(n)
@@ -437,13 +587,13 @@ def ilqr(km: KnotModel, cost: _Cost, z0: np.ndarray, v_init: np.ndarray, max_ite
             dJ = 0.0
             ok = True
             for k in range(n - 1, -1, -1):
-                _, lz, lzz, lv, lvv = cost.running(zs[k], float(vs[k]))
+                lz, lzz, lv, lvv, lvz = stages[k]
                 A, B = Fz[k], Fv[k]
                 Qz = lz + A.T @ Vz
                 Qv = lv + B @ Vz
                 Qzz = lzz + A.T @ Vzz @ A
                 Qvv = lvv + B @ Vzz @ B
-                Qvz = B @ Vzz @ A
+                Qvz = B @ Vzz @ A if lvz is None else lvz + B @ Vzz @ A
                 Qvv_r = Qvv + mu * (B @ B)
                 Qvz_r = Qvz + mu * (B @ A)
                 if not Qvv_r > 0.0:
@@ -506,6 +656,80 @@ def _initial_guesses(n: int, dt: float, a: float, omega: float,
     t = (np.arange(n) + 0.5) * dt
     s = np.sin(omega * t)
     return [amp * a * s for amp in amplitudes]
+
+
+def bang_bang_guesses(km: KnotModel, z0: np.ndarray, n: int, a_max: float, v_max: float, x_max: float,
+                      score: Any = None, count: int = 3, screen: int = 24, step: float = 0.05,
+                      x_ref: float = 0.0) -> list[np.ndarray]:
+    """Warm starts with the structure of a time-optimal swing-up: the motor at its bound one way, the
+    other way, the first way again (switching times ``t1, t2, t3``), then caught at the upright.
+
+    Under a force bound the minimum-time swing-up is bang-bang (Pontryagin's principle). A grid
+    search on the knot model screens the switching times by how close their run comes to the upright
+    at rest (``min_k |theta_k| + 0.1 |theta_dot_k|`` while ``|x_c| <= x_max``); each of the ``screen``
+    best is completed from its closest approach by the upright's LQR gain (the tracker's weights,
+    clipped to the box) to a full ``n``-knot input sequence, and the ``count`` with the lowest
+    ``score(zs, vs)`` (the design's own cost; default the closest-approach measure) are returned.
+    Grid: ``t1`` up to half the hanging period ``T0``, ``t2`` up to ``0.6 T0``, ``t3`` up to ``0.3 T0``,
+    in steps of ``step`` seconds. Suite command map only (a force bound; the control is held at the
+    bound through the inverse command map, :meth:`KnotModel.input_for_ctrl`).
+    """
+    if km.command != "suite":
+        raise DesignError("warm_start", "the bang-bang warm start needs the suite's force command")
+    sp = km.suite
+    t0 = 2.0 * math.pi / math.sqrt(sp.g / sp.l_eq)
+    umax = sp.ctrl_max * (1.0 - 1e-9)
+    dt = km.dt
+
+    def segment(z: np.ndarray, t: float, ends: tuple[float, float, float]) -> float:
+        sign = 1.0 if t < ends[0] else -1.0 if t < ends[1] else 1.0 if t < ends[2] else 0.0
+        lo, hi = _box(z, a_max, v_max, dt)
+        return min(hi, max(lo, km.input_for_ctrl(z, sign * umax)))
+
+    screened = []
+    for t1 in np.arange(step, 0.5 * t0 + 1e-9, step):
+        for t2 in np.arange(step, 0.6 * t0 + 1e-9, step):
+            for t3 in np.arange(0.0, 0.3 * t0 + 1e-9, step):
+                ends = (t1, t1 + t2, t1 + t2 + t3)
+                z = z0.copy()
+                best, k_best = math.inf, 0
+                for k in range(n):
+                    z = km.knot(z, segment(z, (k + 0.5) * dt, ends))[0]
+                    if abs(z[_X]) > x_max:
+                        best = math.inf
+                        break
+                    d = abs(math.remainder(z[_TH], 2 * math.pi)) + 0.1 * abs(z[_THD])
+                    if d < best:
+                        best, k_best = d, k + 1
+                    if (k + 0.5) * dt > ends[2] + 0.5 * t0:
+                        break
+                if math.isfinite(best):
+                    screened.append((best, ends, k_best))
+    screened.sort(key=lambda c: c[0])
+    up = np.array([0.0, x_ref, 0.0, 0.0, 0.0])
+    K_up = _upright_gain(km, up)
+    done = []
+    for d, ends, k_best in screened[:screen]:
+        z = z0.copy()
+        zs = np.empty((n + 1, NZ))
+        vs = np.empty(n)
+        zs[0] = z
+        for k in range(n):
+            if k < k_best:
+                v = segment(z, (k + 0.5) * dt, ends)
+            else:
+                e = z - up
+                e[_TH] = math.remainder(e[_TH], 2 * math.pi)
+                lo, hi = _box(z, a_max, v_max, dt)
+                v = min(hi, max(lo, -float(K_up @ e)))
+            vs[k] = v
+            z = km.knot(z, v)[0]
+            zs[k + 1] = z
+        if float(np.max(np.abs(zs[:, _X]))) > x_max:
+            continue
+        done.append((d if score is None else float(score(zs, vs)), vs))
+    done.sort(key=lambda c: c[0])
+    return [c[1] for c in done[:count]]
 
 
 @dataclass(frozen=True)
@@ -592,14 +816,17 @@ class _Problem:
     """Everything one design needs, built once (model, knot model, cost pieces)."""
 
     def __init__(self, km: KnotModel, P: np.ndarray, c_enter: float, a_max: float, v_max: float,
-                 x_max: float, x_ref: float, weights: CostWeights, omega: float,
+                 x_max: float, x_ref: float, weights: CostWeights | RewardWeights, omega: float,
                  amplitudes: tuple[float, ...] = (0.5, -0.5), best_of: bool = False) -> None:
         self.km, self.P, self.c_enter = km, np.asarray(P, dtype=float), float(c_enter)
         self.a, self.vmax, self.xmax, self.xref = a_max, v_max, x_max, x_ref
         self.weights, self.omega = weights, omega
         self.amplitudes, self.best_of = amplitudes, best_of
+        self.warm_start = "sine"
 
-    def cost(self) -> _Cost:
+    def cost(self) -> _Cost | RewardCost:
+        if isinstance(self.weights, RewardWeights):
+            return RewardCost(self.weights, self.km, self.P, self.a, self.vmax, self.xmax, self.xref)
         return _Cost(self.weights, self.P, self.km.dt, self.a, self.vmax, self.xmax, self.xref)
 
     def feasible(self, plan: Plan, tol: float = 1e-3) -> tuple[bool, float]:
@@ -614,6 +841,9 @@ class _Problem:
         best = None
         cost = self.cost()
         best_ok = False
+        if guesses is None and self.warm_start == "bang-bang":
+            guesses = bang_bang_guesses(self.km, z0, n, self.a, self.vmax, self.xmax, self.cost().total,
+                                        x_ref=self.xref)
         for g in guesses or _initial_guesses(n, self.km.dt, self.a, self.omega, self.amplitudes):
             plan = ilqr(self.km, cost, z0, g[:n] if len(g) >= n else np.pad(g, (0, n - len(g))), max_iter)
             ok = self.feasible(plan)[0]
@@ -687,9 +917,10 @@ TRACK_R = 0.02
 def design_swingup(target: tuple, x0: tuple[float, float, float, float], horizon: float,
                    knot_period: float, a_max: float, v_max: float, x_max: float,
                    P: tuple[tuple[float, ...], ...], c_enter: float, x_ref: float = 0.0,
-                   weights: CostWeights = CostWeights(), max_iter: int = 100,
+                   weights: CostWeights | RewardWeights = CostWeights(), max_iter: int = 100,
                    omega: float | None = None, amplitudes: tuple[float, ...] = (0.5, -0.5),
-                   best_of: bool = False) -> SwingUpPlan:
+                   best_of: bool = False, warm_start: str = "sine",
+                   polish: RewardWeights | None = None, polish_horizon: float | None = None) -> SwingUpPlan:
     """Optimise a swing-up of ``horizon`` seconds from ``x0`` and compute its TVLQR gains (cached).
 
     Parameters
@@ -705,7 +936,8 @@ def design_swingup(target: tuple, x0: tuple[float, float, float, float], horizon
     P, c_enter : the stabiliser's Lyapunov matrix and the basin's entry level (the final state's target).
     x_ref : float
         Cart reference ``x_c*``.
-    weights : CostWeights
+    weights : CostWeights or RewardWeights
+        A weighted quadratic-type cost, or the task's reward itself (:class:`RewardCost`).
     max_iter : int
         iLQR iterations per initial guess.
     omega : float, optional
@@ -714,16 +946,56 @@ def design_swingup(target: tuple, x0: tuple[float, float, float, float], horizon
         Warm starts ``amplitude * a_max * sin(omega t)``, tried in order.
     best_of : bool
         Keep the lowest-cost feasible optimum of all warm starts (default: the first feasible one).
+    warm_start : {"sine", "bang-bang"}
+        ``amplitudes`` of a push at ``omega``, or the switching-time search of
+        :func:`bang_bang_guesses` (suite command map).
+    polish : RewardWeights, optional
+        Continuation: the optimum of ``weights`` (extended to ``polish_horizon`` by holding the
+        upright with its LQR gain) is the warm start of a second optimisation whose cost is the
+        task's reward itself (:class:`RewardCost`); the plan returned is that one's optimum.
+    polish_horizon : float, optional
+        Length of the polished plan [s] (default ``horizon``).
     """
+    if warm_start not in ("sine", "bang-bang"):
+        raise DesignError("warm_start", f"must be 'sine' or 'bang-bang', got {warm_start!r}")
     problem, z0 = _problem(target, x0, knot_period, a_max, v_max, x_max, P, c_enter, x_ref, weights, omega)
-    problem.amplitudes, problem.best_of = amplitudes, best_of
+    problem.amplitudes, problem.best_of, problem.warm_start = amplitudes, best_of, warm_start
     n = max(1, round(horizon / problem.km.dt))
     plan = problem.solve(z0, n, max_iter)
+    if polish is not None:
+        problem.weights = polish
+        n2 = max(n, round((polish_horizon or horizon) / problem.km.dt))
+        plan = ilqr(problem.km, problem.cost(), z0, _hold_after(problem, plan, n2), max_iter, tol=1e-7)
     return _refine(problem, plan, z0, TRACK_Q, TRACK_R)
 
 
+def _upright_gain(km: KnotModel, up: np.ndarray) -> np.ndarray:
+    """Infinite-horizon LQR gain of the upright ``up`` on the knot model's linearisation (the
+    tracker's weights; :func:`tvlqr` with an empty trajectory)."""
+    _, A_up, B_up = km.period(up, 0.0, jac=True)
+    return tvlqr(np.empty((0, NZ, NZ)), np.empty((0, NZ)), A_up, B_up, TRACK_Q, TRACK_R, km.ts)[1]
+
+
+def _hold_after(problem: _Problem, plan: Plan, n: int) -> np.ndarray:
+    """``plan.v`` continued to ``n`` knots by the upright's LQR gain (the tracker's weights), clipped
+    to the box: a warm start of a longer horizon that does not fall from the top."""
+    km = problem.km
+    up = np.array([0.0, problem.xref, 0.0, 0.0, 0.0])
+    K_up = _upright_gain(km, up)
+    vs = list(plan.v)
+    z = plan.z[-1].copy()
+    for _ in range(n - len(vs)):
+        e = z - up
+        e[_TH] = math.remainder(e[_TH], 2 * math.pi)
+        lo, hi = _box(z, problem.a, problem.vmax, km.dt)
+        v = min(hi, max(lo, -float(K_up @ e)))
+        vs.append(v)
+        z = km.knot(z, v)[0]
+    return np.asarray(vs)
+
+
 def _problem(target: tuple, x0: tuple, knot_period: float, a_max: float, v_max: float, x_max: float,
-             P: Any, c_enter: float, x_ref: float, weights: CostWeights,
+             P: Any, c_enter: float, x_ref: float, weights: CostWeights | RewardWeights,
              omega: float | None) -> tuple[_Problem, np.ndarray]:
     kind = target[0]
     if kind == "project":

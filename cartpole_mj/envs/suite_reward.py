@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 from dm_control.utils import rewards
 
-__all__ = ["ANGLE_COSINE_RANGE", "CART_RANGE", "smooth_reward", "sparse_reward"]
+__all__ = ["ANGLE_COSINE_RANGE", "CART_RANGE", "smooth_reward", "smooth_reward_jet", "sparse_reward"]
 
 CART_RANGE = (-0.25, 0.25)
 """Sparse reward: cart interval [m] (suite ``Balance._CART_RANGE``)."""
@@ -49,3 +49,50 @@ def sparse_reward(theta: Any, x_c: Any) -> Any:
     cart = rewards.tolerance(np.asarray(x_c, dtype=float), CART_RANGE)
     angle = rewards.tolerance(np.cos(np.asarray(theta, dtype=float)), ANGLE_COSINE_RANGE)
     return cart * angle
+
+
+_JET_STEP = 1e-4
+"""Difference step of :func:`smooth_reward_jet` (the reward's factors vary on scales of 0.1 and more)."""
+
+
+def smooth_reward_jet(theta: Any, x_c: Any, theta_dot: Any, u: Any,
+                      h: float = _JET_STEP) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`smooth_reward` with its gradient and Hessian in ``(theta, x_c, theta_dot, u)``.
+
+    Central differences of :func:`smooth_reward` itself (so the derivatives belong to the suite's
+    formula, not to a transcription of it), all stencil points in one vectorised call. The reward is
+    smooth in each argument except the control factor's kink at ``|u| = 1`` (where the suite's
+    quadratic sigmoid reaches 0); a design keeps ``|u| <= 1`` and sees the one-sided value there.
+
+    Parameters
+    ----------
+    theta, x_c, theta_dot, u : float or array of shape ``(n,)``
+    h : float
+        Difference step.
+
+    Returns
+    -------
+    r : ``(n,)``
+    grad : ``(n, 4)``
+    hess : ``(n, 4, 4)`` (symmetric)
+    """
+    y = np.stack(np.broadcast_arrays(*(np.atleast_1d(np.asarray(a, dtype=float))
+                                       for a in (theta, x_c, theta_dot, u))), axis=-1)  # (n, 4)
+    n = y.shape[0]
+    eye = np.eye(4) * h
+    pairs = [(i, j) for i in range(4) for j in range(i + 1, 4)]
+    offsets = [np.zeros(4)] + [eye[i] for i in range(4)] + [-eye[i] for i in range(4)]
+    for i, j in pairs:
+        offsets += [eye[i] + eye[j], eye[i] - eye[j], -eye[i] + eye[j], -eye[i] - eye[j]]
+    pts = y[:, None, :] + np.asarray(offsets)[None, :, :]  # (n, m, 4)
+    f = smooth_reward(pts[..., 0], pts[..., 1], pts[..., 2], pts[..., 3])
+    f0, fp, fm = f[:, 0], f[:, 1:5], f[:, 5:9]
+    grad = (fp - fm) / (2.0 * h)
+    hess = np.zeros((n, 4, 4))
+    idx = np.arange(4)
+    hess[:, idx, idx] = (fp - 2.0 * f0[:, None] + fm) / (h * h)
+    for p, (i, j) in enumerate(pairs):
+        q = f[:, 9 + 4 * p: 13 + 4 * p]
+        hij = (q[:, 0] - q[:, 1] - q[:, 2] + q[:, 3]) / (4.0 * h * h)
+        hess[:, i, j] = hess[:, j, i] = hij
+    return f0, grad, hess
