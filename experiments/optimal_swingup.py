@@ -16,6 +16,7 @@ suite's model (:func:`cartpole_mj.design.optimal.optimal_swingup_suite`), the su
 
     python experiments/optimal_swingup.py                 # project plant (about 10-20 min on 2 cores)
     python experiments/optimal_swingup.py --suite --seeds 10 [--task balance] [--per-episode]
+    python experiments/optimal_swingup.py --suite-bound [--starts 8]   # what any policy can score
 """
 
 from __future__ import annotations
@@ -128,6 +129,63 @@ def suite(task: str, seeds: int, k_vel: float, per_episode: bool = False) -> Non
           f"(min {r.min():.1f}, max {r.max():.1f}) over seeds 0..{seeds - 1}")
 
 
+def suite_bound(task: str, starts: int, horizon: float = optimal.SUITE_POLISH_HORIZON) -> None:
+    """What any policy can score from the exact hanging rest: the reward-exact optimisation in the
+    suite's own action space (``("suite-action", task)``: no adapter, no velocity or acceleration
+    budget; the force bound and the rail only), from ``starts`` bang-bang warm starts and from the
+    actions the ``optimal`` law's plan sends. Each optimum's return is its reward over ``horizon``
+    plus at most 1 per remaining step (every optimum ends at the upright at rest, where the reward
+    is 0.9999...)."""
+    from cartpole_mj.design.trajopt import RewardWeights, bang_bang_guesses, ilqr
+    from cartpole_mj.envs.suite_design import design_for_suite
+    from cartpole_mj.envs.suite_plant import SuitePlant, load_suite, suite_pendulum
+
+    env = load_suite(task, 0)
+    pend = suite_pendulum(env.physics)
+    steps = SuitePlant(env, CommandLimits(1.0, 1.0)).episode_steps
+    env.close()
+    base = design_for_suite(pend, candidates=0, refine=0)
+    limits = CommandLimits(base.limits.velocity, optimal.SUITE_ACCELERATION)
+    est = optimal._basin(base.spec, limits)
+    x_max = pend.rail - optimal.TRACK_MARGIN
+    z_start = optimal.SUITE_PLAN_START
+    problem, z0 = trajopt._problem(("suite-action", task), z_start, pend.timestep, pend.ctrl_max, math.inf,
+                                   x_max, est.P, est.certified, 0.0, RewardWeights(w_vb=0.0), None)
+    cost = problem.cost()
+    n = round(horizon / pend.timestep)
+    w = time.perf_counter()
+    found = bang_bang_guesses(problem.km, z0, n, pend.ctrl_max, math.inf, x_max, cost.total, count=starts,
+                              screen=12 * starts)
+    guesses = [("bang-bang", g) for g in found]
+    print(f"suite {task} from the exact rest, action space, {n} steps of {pend.timestep} s, |x_c| <= "
+          f"{x_max} m; bang-bang search {time.perf_counter() - w:.0f} s")
+    law = optimal.optimal_swingup_suite(SwingUpContext("explicit", SwingUpGains(), base.spec, limits,
+                                                       pend.timestep, None, None), task)
+    from cartpole_mj.design.trajopt import KnotModel, suite_model
+
+    model, sp = suite_model(task)
+    km_law = KnotModel(model, sp.timestep, 1, "suite", sp, 10.0)
+    actions = np.array([km_law._ctrl(z, float(v), 0) for z, v in zip(law.z[:-1], law.v, strict=True)])
+    guesses.append(("the optimal law's actions", np.pad(actions, (0, max(0, n - len(actions))))[:n]))
+    print("| warm start | its return | optimum's return (upper estimate) | peak abs x_c [m] | first within "
+          "20 deg [s] | design [s] |")
+    print("|---|---|---|---|---|---|")
+    best = -math.inf
+    for label, g in guesses:
+        w = time.perf_counter()
+        zs = trajopt._rollout(problem.km, z0, g, cost)
+        r0 = float(cost.rewards(zs, g).sum()) + steps - n
+        plan = ilqr(problem.km, cost, z0, g, 150, tol=1e-8)
+        r = float(cost.rewards(plan.z, plan.v).sum()) + steps - n
+        wrapped = np.abs(np.remainder(plan.z[:, 0] + math.pi, 2 * math.pi) - math.pi)
+        up = np.flatnonzero(wrapped <= math.radians(20.0))
+        best = max(best, r)
+        t_up = up[0] * pend.timestep if up.size else math.nan
+        print(f"| {label} | {r0:.2f} | {r:.2f} | {np.max(np.abs(plan.z[:, 1])):.2f} | {t_up:.2f} | "
+              f"{time.perf_counter() - w:.0f} |", flush=True)
+    print(f"best optimum found: {best:.2f}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--suite", action="store_true", help="dm_control cart-pole instead of the project plant")
@@ -137,8 +195,13 @@ def main() -> None:
     ap.add_argument("--per-episode", action="store_true",
                     help="suite: plan from each episode's initial state (default: one plan from rest)")
     ap.add_argument("--resolution", type=float, default=0.05, help="bisection resolution [s]")
+    ap.add_argument("--suite-bound", action="store_true",
+                    help="dm_control: reward-exact optimum in the suite's action space (a policy's bound)")
+    ap.add_argument("--starts", type=int, default=8, help="--suite-bound: bang-bang warm starts")
     a = ap.parse_args()
-    if a.suite:
+    if a.suite_bound:
+        suite_bound(a.task, a.starts)
+    elif a.suite:
         suite(a.task, a.seeds, a.k_vel, a.per_episode)
     else:
         project(a.resolution)

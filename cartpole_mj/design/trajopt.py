@@ -88,10 +88,13 @@ class KnotModel:
         ``Ts`` [s] of the loop and the integrator.
     n_periods : int
         Control periods per knot.
-    command : {"velocity", "suite"}
-        How ``(z, v)`` becomes the actuator's ``ctrl`` (module docstring).
+    command : {"velocity", "suite", "action"}
+        How ``(z, v)`` becomes the actuator's ``ctrl`` (module docstring); ``"action"``: ``v`` *is* the
+        suite's normalised action (clipped to ``ctrlrange``), with no adapter in between -- the input
+        space of any suite policy, for bounds on what a policy can score (``v_bar`` then integrates a
+        meaningless quantity and must not be constrained or costed).
     suite : SuitePendulum, optional
-        The suite's constants (``command = "suite"``).
+        The suite's constants (``command = "suite"`` or ``"action"``).
     k_vel : float
         The suite adapter's velocity-loop gain [1/s].
     """
@@ -101,9 +104,9 @@ class KnotModel:
         if model.nv != 2 or model.nu < 1 or model.na:
             raise DesignError("model", f"expected a cart-pole with nv=2, one actuator, no activations; "
                               f"got nv={model.nv}, nu={model.nu}, na={model.na}")
-        if command not in ("velocity", "suite") or (command == "suite" and suite is None):
-            raise DesignError("command", f"must be 'velocity' or 'suite' (with its constants), "
-                              f"got {command!r}")
+        if command not in ("velocity", "suite", "action") or (command != "velocity" and suite is None):
+            raise DesignError("command", f"must be 'velocity', 'suite' or 'action' (the last two with the "
+                              f"suite's constants), got {command!r}")
         self.model = model
         self.data = mujoco.MjData(model)
         self.ts = float(control_period)
@@ -129,6 +132,8 @@ class KnotModel:
 
     def ctrl_demand(self, z: np.ndarray, v: float) -> float:
         """Suite: the control the command map asks for before the ``ctrlrange`` clip (``F / gear``)."""
+        if self.command == "action":
+            return float(v)
         sp = self.suite
         a = v + self.k_vel * (z[_VB] - z[_XD])
         # SuitePendulum.pfl_force on floats (the same elimination, without numpy's scalar overhead)
@@ -148,6 +153,8 @@ class KnotModel:
             dz = np.zeros(NZ)
             dz[_VB] = 1.0
             return dz, 0.5 * self.ts
+        if self.command == "action":
+            return np.zeros(NZ), (1.0 if abs(v) < self.suite.ctrl_max else 0.0)
         h = 1e-6
         dz = np.zeros(NZ)
         for j in (_TH, _THD, _XD, _VB):
@@ -191,6 +198,8 @@ class KnotModel:
         k_vel (v_bar - x_c_dot)``; velocity command: ``v = 2 (ctrl - v_bar) / Ts``."""
         if self.command == "velocity":
             return 2.0 * (ctrl - float(z[_VB])) / self.ts
+        if self.command == "action":
+            return float(ctrl)
         sp = self.suite
         th, thd, xd = float(z[_TH]), float(z[_THD]), float(z[_XD])
         s, c = math.sin(th), math.cos(th)
@@ -674,7 +683,7 @@ def bang_bang_guesses(km: KnotModel, z0: np.ndarray, n: int, a_max: float, v_max
     in steps of ``step`` seconds. Suite command map only (a force bound; the control is held at the
     bound through the inverse command map, :meth:`KnotModel.input_for_ctrl`).
     """
-    if km.command != "suite":
+    if km.command == "velocity":
         raise DesignError("warm_start", "the bang-bang warm start needs the suite's force command")
     sp = km.suite
     t0 = 2.0 * math.pi / math.sqrt(sp.g / sp.l_eq)
@@ -926,7 +935,9 @@ def design_swingup(target: tuple, x0: tuple[float, float, float, float], horizon
     Parameters
     ----------
     target : tuple
-        ``("project", PlantParams, control_period)`` or ``("suite", task, k_vel)``: the model.
+        ``("project", PlantParams, control_period)``, ``("suite", task, k_vel)`` (through the adapter's
+        command map) or ``("suite-action", task)`` (the suite's own action, for bounds; ``a_max`` is then
+        the action bound and ``v_max`` infinite): the model.
     x0 : (theta, x_c, theta_dot, x_c_dot)
         Initial state (``v_bar(0) = x_c_dot(0)``, as the loop resets the integrator).
     horizon, knot_period : float
@@ -1003,13 +1014,15 @@ def _problem(target: tuple, x0: tuple, knot_period: float, a_max: float, v_max: 
         model = project_model(params)
         km = KnotModel(model, ts, max(1, round(knot_period / ts)), "velocity")
         w0 = math.sqrt(params.g / params.nominal().l)
-    elif kind == "suite":
+    elif kind in ("suite", "suite-action"):
         model, sp = suite_model(target[1])
         ts = sp.timestep
-        km = KnotModel(model, ts, max(1, round(knot_period / ts)), "suite", sp, float(target[2]))
+        command, k_vel = ("suite", float(target[2])) if kind == "suite" else ("action", 0.0)
+        km = KnotModel(model, ts, max(1, round(knot_period / ts)), command, sp, k_vel)
         w0 = math.sqrt(sp.g / sp.l_eq)
     else:
-        raise DesignError("target", f"must be ('project', ...) or ('suite', ...), got {kind!r}")
+        raise DesignError("target", f"must be ('project', ...), ('suite', ...) or ('suite-action', task), "
+                          f"got {kind!r}")
     x = ExplicitState(*x0)
     z0 = np.array([x.theta, x.x_c, x.theta_dot, x.x_c_dot, x.x_c_dot], dtype=float)
     return _Problem(km, np.asarray(P), c_enter, a_max, v_max, x_max, x_ref, weights, omega or w0), z0

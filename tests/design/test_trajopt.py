@@ -127,7 +127,7 @@ def test_optimal_swingup_stabilises_within_one_second_on_the_default_plant(x0):
 
 
 @pytest.mark.slow
-def test_optimal_swingup_on_the_suite_scores_above_880_on_seed_0():
+def test_optimal_swingup_on_the_suite_scores_above_883_on_seed_0():
     from cartpole_mj import robust
     from cartpole_mj.envs.suite_design import design_for_suite
     from cartpole_mj.envs.suite_plant import SuitePlant, load_suite, suite_pendulum
@@ -143,4 +143,4 @@ def test_optimal_swingup_on_the_suite_scores_above_880_on_seed_0():
     selector = robust.robust_selector(optimal._basin(base.spec, limits))
     sch = ControlScheme(law, make_stabilizer("lqr", base.spec), selector, 0.01, limits, base.spec.physical.l)
     run_loop(plant, sch, x0, plant.episode_steps * plant.control_period, Schedule())
-    assert plant.episode_return >= 880.0
+    assert plant.episode_return >= 883.0  # 883.7 measured (docs/notes/optimal_swingup.md)
