@@ -5,14 +5,14 @@ thesis start (hanging, ``theta_dot = 1 deg/s``) and from the exact hanging rest:
 
 * the open-loop minimum time to the stabiliser's certified basin (bisection on the iLQR horizon,
   :func:`cartpole_mj.design.trajopt.time_to_basin`);
-* the closed loop: TVLQR tracking of the plan (:func:`cartpole_mj.design.optimal.optimal_swingup`)
+* the closed loop: TVLQR tracking of the plan (:func:`cartpole_mj.design.optimal_swingup.optimal_swingup`)
   -> basin selector (:func:`cartpole_mj.robust.robust_selector`) -> LQR on the MuJoCo plant: time to
   stabilise (first time from which the stabiliser stays active), time to the top region (within 20
   deg at under 2 rad/s, as experiments/fast_swingup.py), peak |x_c|, |v_bar|, |force|.
 
 dm_control (``--suite``): ``suite.load('cartpole', task)`` seeds 0..N-1 through the project's adapter
 (:class:`~cartpole_mj.envs.suite_plant.SuitePlant`), a plan per episode from its initial state on the
-suite's model (:func:`cartpole_mj.design.optimal.optimal_swingup_suite`), the suite's reward.
+suite's model (:func:`cartpole_mj.design.optimal_swingup.optimal_swingup_suite`), the suite's reward.
 
     python experiments/optimal_swingup.py                 # project plant (about 10-20 min on 2 cores)
     python experiments/optimal_swingup.py --suite --seeds 10 [--task balance] [--per-episode]
@@ -135,7 +135,7 @@ def suite_bound(task: str, starts: int, horizon: float = optimal.SUITE_POLISH_HO
     budget; the force bound and the rail only), from ``starts`` bang-bang warm starts and from the
     actions the ``optimal`` law's plan sends. Each optimum's return is its reward over ``horizon``
     plus at most 1 per remaining step (every optimum ends at the upright at rest, where the reward
-    is 0.9999...)."""
+    is above 0.9999)."""
     from cartpole_mj.design.trajopt import RewardWeights, bang_bang_guesses, ilqr
     from cartpole_mj.envs.suite_design import design_for_suite
     from cartpole_mj.envs.suite_plant import SuitePlant, load_suite, suite_pendulum

@@ -94,7 +94,7 @@ SUITE_POLISH = RewardWeights()
 """Second-stage cost on the suite: minus the suite's own smooth reward per step
 (:class:`~cartpole_mj.design.trajopt.RewardCost`), no hand-set weight in the running cost."""
 SUITE_POLISH_HORIZON = 3.0
-"""Length of the reward-exact plan [s]: the pole is up and settled (reward 0.9999 per step) before
+"""Length of the reward-exact plan [s]: the pole is up and settled (reward above 0.9999 per step) before
 its end, so the terminal term is negligible (docs/notes/optimal_swingup.md)."""
 
 

@@ -46,6 +46,7 @@ from __future__ import annotations
 
 import functools
 import math
+import warnings
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -147,23 +148,31 @@ class KnotModel:
         return force / sp.gear
 
     def _ctrl_jac(self, z: np.ndarray, v: float, i: int) -> tuple[np.ndarray, float]:
-        """``(d ctrl / d z, d ctrl / d v)`` (closed form for the velocity command, central differences
-        of the closed-form force for the suite)."""
+        """``(d ctrl / d z, d ctrl / d v)``: closed form for the velocity command; otherwise the
+        derivative of the demanded control (:meth:`demand_jac`) up to and at the motor's bound and
+        zero beyond it (the clip): a control held exactly at the bound keeps its one-sided (inside)
+        slope, as :class:`RewardCost` assumes."""
         if self.command == "velocity":
             dz = np.zeros(NZ)
             dz[_VB] = 1.0
             return dz, 0.5 * self.ts
+        if abs(self.ctrl_demand(z, v)) > self.suite.ctrl_max:
+            return np.zeros(NZ), 0.0
+        return self.demand_jac(z, v)
+
+    def demand_jac(self, z: np.ndarray, v: float, h: float = 1e-6) -> tuple[np.ndarray, float]:
+        """``d ctrl_demand / d(z, v)`` (suite: central differences of the closed-form force, which is
+        smooth; action: ``(0, 1)``)."""
         if self.command == "action":
-            return np.zeros(NZ), (1.0 if abs(v) < self.suite.ctrl_max else 0.0)
-        h = 1e-6
+            return np.zeros(NZ), 1.0
+        f = self.ctrl_demand
         dz = np.zeros(NZ)
         for j in (_TH, _THD, _XD, _VB):
             zp, zm = z.copy(), z.copy()
             zp[j] += h
             zm[j] -= h
-            dz[j] = (self._ctrl(zp, v, i) - self._ctrl(zm, v, i)) / (2 * h)
-        dv = (self._ctrl(z, v + h, i) - self._ctrl(z, v - h, i)) / (2 * h)
-        return dz, dv
+            dz[j] = (f(zp, v) - f(zm, v)) / (2 * h)
+        return dz, (f(z, v + h) - f(z, v - h)) / (2 * h)
 
     def _transition(self, m: mujoco.MjModel, d: mujoco.MjData) -> None:
         """``A, B`` of one physics step at ``d``: ``mujoco.mjd_transitionFD``, or for the RK4
@@ -187,7 +196,15 @@ class KnotModel:
             e = np.zeros(4)
             e[j] = eps
             self._A[:, j] = (step(e[:2], e[2:], 0.0) - step(-e[:2], -e[2:], 0.0)) / (2 * eps)
-        self._B[:, 0] = (step(zero, zero, eps) - step(zero, zero, -eps)) / (2 * eps)
+        hi = float(m.actuator_ctrlrange[0, 1]) if m.actuator_ctrllimited[0] else math.inf
+        lo = float(m.actuator_ctrlrange[0, 0]) if m.actuator_ctrllimited[0] else -math.inf
+        c = float(c0[0])
+        if c + eps > hi:  # at the bound MuJoCo clamps ctrl: the inside (one-sided) difference
+            self._B[:, 0] = (step(zero, zero, 0.0) - step(zero, zero, -eps)) / eps
+        elif c - eps < lo:
+            self._B[:, 0] = (step(zero, zero, eps) - step(zero, zero, 0.0)) / eps
+        else:
+            self._B[:, 0] = (step(zero, zero, eps) - step(zero, zero, -eps)) / (2 * eps)
         d.qpos[:], d.qvel[:], d.ctrl[:] = q0, w0, c0
         d.time = 0.0
 
@@ -440,12 +457,16 @@ class _Cost:
 class RewardWeights:
     """Cost of the swing-up optimisation that *is* a task's dense reward (:class:`RewardCost`).
 
-    ``J = - sum_k r(z_{k+1}, u_k) + w_final e_N^T P e_N / 2 + w_vb (v_bar_N - x_c_dot_N)^2 / 2
-    + w_pen sum_k max(|x_c,k+1| - x_max, 0)^2 / 2`` in reward points (one term per control period),
-    with ``u_k`` the actuator control the command map sends (what the suite's reward sees) and
-    ``r`` = :func:`cartpole_mj.envs.suite_reward.smooth_reward` (``reward = "suite"``, the only one
-    so far). No weight is chosen by hand: the running cost is the reward; the final terms only keep
-    the plan's end inside the stabiliser's basin (at the optimum they are below 0.01 points).
+    ``J = - sum_k r(z_{k+1}, u_k) + w_sat sum_k max(|c_k| - c_max, 0)^2 / 2
+    + w_pen sum_k max(|x_c,k+1| - x_max, 0)^2 / 2 + w_final e_N^T P e_N / 2
+    + w_vb (v_bar_N - x_c_dot_N)^2 / 2 (+ the final state's track penalty)`` in reward points (one
+    term per control period), with ``u_k`` the actuator control the command map sends (what the
+    suite's reward sees), ``c_k`` the control it demands before the clip and ``r`` =
+    :func:`cartpole_mj.envs.suite_reward.smooth_reward` (``reward = "suite"``, the only one so far).
+    The running cost is the reward; the penalties are zero on a plan within the motor's bound and
+    the track, and the final terms only keep the plan's end inside the stabiliser's basin with the
+    integrator on the cart (together below 0.01 points at the suite optimum). In the ``"action"``
+    command mode ``w_vb`` must be 0 (``v_bar`` is not a velocity there).
     """
 
     reward: str = "suite"
@@ -477,6 +498,9 @@ class RewardCost:
                               f"got {w.reward!r}")
         if km.n_periods != 1:
             raise DesignError("knot_period", "a reward cost needs knots of one control period")
+        if km.command == "velocity":
+            raise DesignError("weights", "the suite's reward needs the suite's model ('suite' or "
+                              "'suite-action' target), not the project plant's velocity command")
         self.w, self.km, self.dt, self.a, self.vmax, self.xmax, self.xref = w, km, km.dt, a_max, v_max, \
             x_max, x_ref
         self.P = np.asarray(P, dtype=float)
@@ -528,7 +552,7 @@ class RewardCost:
         w_sat = self.w.w_sat
         out = []
         for k in range(n):
-            dz, dv = self._demand_jac(zs[k], float(vs[k]))
+            dz, dv = self.km.demand_jac(zs[k], float(vs[k]))
             cz, cv = (dz, dv) if excess[k] == 0.0 else (np.zeros(NZ), 0.0)  # the clip
             Jz = np.vstack([Fz[k][[_TH, _X, _THD]], cz])  # d(theta', x_c', theta_dot', u) / d z_k
             Jv = np.append(Fv[k][[_TH, _X, _THD]], cv)
@@ -540,17 +564,6 @@ class RewardCost:
                 lzz, lvv, lvz = lzz + w_sat * np.outer(dz, dz), lvv + w_sat * dv * dv, lvz + w_sat * dv * dz
             out.append((lz, lzz, lv, lvv, lvz))
         return out
-
-    def _demand_jac(self, z: np.ndarray, v: float, h: float = 1e-6) -> tuple[np.ndarray, float]:
-        """Central differences of :meth:`KnotModel.ctrl_demand` in ``(z, v)``."""
-        f = self.km.ctrl_demand
-        dz = np.zeros(NZ)
-        for j in (_TH, _THD, _XD, _VB):
-            zp, zm = z.copy(), z.copy()
-            zp[j] += h
-            zm[j] -= h
-            dz[j] = (f(zp, v) - f(zm, v)) / (2 * h)
-        return dz, (f(z, v + h) - f(z, v - h)) / (2 * h)
 
 
 def _box(z: np.ndarray, a: float, v_max: float, dt: float) -> tuple[float, float]:
@@ -792,8 +805,7 @@ def tvlqr(Fz: np.ndarray, Fv: np.ndarray, A_up: np.ndarray, B_up: np.ndarray, Q:
     B^T P A`` from ``P_n`` = the DARE solution of the upright linearisation ``(A_up, B_up)``.
     """
     Qd, Rd = Q * ts, R * ts
-    P = scipy.linalg.solve_discrete_are(A_up, B_up[:, None], Qd, np.array([[Rd]]))
-    K_hold = (B_up @ P @ A_up) / (Rd + B_up @ P @ B_up)
+    K_hold, P = _dare_gain(A_up, B_up, Q, R, ts)
     n = len(Fv)
     K = np.empty((n, NZ))
     for k in range(n - 1, -1, -1):
@@ -969,22 +981,48 @@ def design_swingup(target: tuple, x0: tuple[float, float, float, float], horizon
     """
     if warm_start not in ("sine", "bang-bang"):
         raise DesignError("warm_start", f"must be 'sine' or 'bang-bang', got {warm_start!r}")
+    if target[0] == "suite-action":
+        raise DesignError("target", "'suite-action' plans the suite's raw action, which no law tracks; use "
+                          "it for bounds (experiments/optimal_swingup.py --suite-bound)")
+    if polish is not None and polish_horizon is not None and polish_horizon < horizon:
+        raise DesignError("polish_horizon", f"must be >= horizon ({horizon} s), got {polish_horizon}")
     problem, z0 = _problem(target, x0, knot_period, a_max, v_max, x_max, P, c_enter, x_ref, weights, omega)
     problem.amplitudes, problem.best_of, problem.warm_start = amplitudes, best_of, warm_start
     n = max(1, round(horizon / problem.km.dt))
     plan = problem.solve(z0, n, max_iter)
     if polish is not None:
+        first_ok = problem.feasible(plan)[0]
+        weights0 = problem.weights
         problem.weights = polish
         n2 = max(n, round((polish_horizon or horizon) / problem.km.dt))
-        plan = ilqr(problem.km, problem.cost(), z0, _hold_after(problem, plan, n2), max_iter, tol=1e-7)
+        polished = ilqr(problem.km, problem.cost(), z0, _hold_after(problem, plan, n2), max_iter, tol=1e-7)
+        if problem.feasible(polished)[0] or not first_ok:
+            plan = polished
+        else:  # the reward stage left the basin or the limits: keep the feasible first stage
+            warnings.warn("the reward-exact stage ended outside the basin or the limits; the first-stage "
+                          "plan is kept", RuntimeWarning, stacklevel=2)
+            problem.weights = weights0
     return _refine(problem, plan, z0, TRACK_Q, TRACK_R)
 
 
 def _upright_gain(km: KnotModel, up: np.ndarray) -> np.ndarray:
     """Infinite-horizon LQR gain of the upright ``up`` on the knot model's linearisation (the
-    tracker's weights; :func:`tvlqr` with an empty trajectory)."""
+    tracker's weights; :func:`tvlqr` with an empty trajectory). In the ``"action"`` mode ``v_bar``
+    (the action's integral) is left out: the gain on it is 0."""
     _, A_up, B_up = km.period(up, 0.0, jac=True)
+    if km.command == "action":
+        K = np.zeros(NZ)
+        K[:4] = _dare_gain(A_up[:4, :4], B_up[:4], TRACK_Q[:4, :4], TRACK_R, km.ts)[0]
+        return K
     return tvlqr(np.empty((0, NZ, NZ)), np.empty((0, NZ)), A_up, B_up, TRACK_Q, TRACK_R, km.ts)[1]
+
+
+def _dare_gain(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: float, ts: float
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """Discrete LQR ``(K, P)``: ``P`` the DARE solution for ``Q ts, R ts``, ``K = (R ts + B^T P B)^{-1}
+    B^T P A``."""
+    P = scipy.linalg.solve_discrete_are(A, B[:, None], Q * ts, np.array([[R * ts]]))
+    return (B @ P @ A) / (R * ts + B @ P @ B), P
 
 
 def _hold_after(problem: _Problem, plan: Plan, n: int) -> np.ndarray:
@@ -1015,6 +1053,9 @@ def _problem(target: tuple, x0: tuple, knot_period: float, a_max: float, v_max: 
         km = KnotModel(model, ts, max(1, round(knot_period / ts)), "velocity")
         w0 = math.sqrt(params.g / params.nominal().l)
     elif kind in ("suite", "suite-action"):
+        if kind == "suite-action" and (math.isfinite(v_max) or getattr(weights, "w_vb", 0.0)):
+            raise DesignError("target", "'suite-action' needs v_max = inf and w_vb = 0 (its v_bar is the "
+                              "integral of the action, not a velocity)")
         model, sp = suite_model(target[1])
         ts = sp.timestep
         command, k_vel = ("suite", float(target[2])) if kind == "suite" else ("action", 0.0)

@@ -62,7 +62,9 @@ def smooth_reward_jet(theta: Any, x_c: Any, theta_dot: Any, u: Any,
     Central differences of :func:`smooth_reward` itself (so the derivatives belong to the suite's
     formula, not to a transcription of it), all stencil points in one vectorised call. The reward is
     smooth in each argument except the control factor's kink at ``|u| = 1`` (where the suite's
-    quadratic sigmoid reaches 0); a design keeps ``|u| <= 1`` and sees the one-sided value there.
+    quadratic sigmoid reaches 0): for ``|u| > 1 - h`` the stencil is centred at ``+-(1 - h)`` instead,
+    so that a control at the motor's bound gets the inside (one-sided) derivatives, an error of
+    order ``h``; ``r`` is always the value at the point itself.
 
     Parameters
     ----------
@@ -84,7 +86,9 @@ def smooth_reward_jet(theta: Any, x_c: Any, theta_dot: Any, u: Any,
     offsets = [np.zeros(4)] + [eye[i] for i in range(4)] + [-eye[i] for i in range(4)]
     for i, j in pairs:
         offsets += [eye[i] + eye[j], eye[i] - eye[j], -eye[i] + eye[j], -eye[i] - eye[j]]
-    pts = y[:, None, :] + np.asarray(offsets)[None, :, :]  # (n, m, 4)
+    centre = y.copy()
+    centre[:, 3] = np.clip(centre[:, 3], -1.0 + h, 1.0 - h)  # the inside of the control factor's kink
+    pts = centre[:, None, :] + np.asarray(offsets)[None, :, :]  # (n, m, 4)
     f = smooth_reward(pts[..., 0], pts[..., 1], pts[..., 2], pts[..., 3])
     f0, fp, fm = f[:, 0], f[:, 1:5], f[:, 5:9]
     grad = (fp - fm) / (2.0 * h)
@@ -95,4 +99,4 @@ def smooth_reward_jet(theta: Any, x_c: Any, theta_dot: Any, u: Any,
         q = f[:, 9 + 4 * p: 13 + 4 * p]
         hij = (q[:, 0] - q[:, 1] - q[:, 2] + q[:, 3]) / (4.0 * h * h)
         hess[:, i, j] = hess[:, j, i] = hij
-    return f0, grad, hess
+    return np.asarray(smooth_reward(y[:, 0], y[:, 1], y[:, 2], y[:, 3]), dtype=float), grad, hess

@@ -136,3 +136,65 @@ def test_bang_bang_guesses_on_the_default_grid_swing_the_pole_up():
         zs = trajopt._rollout(km, z0, g, cost)
         wrapped = np.abs(np.remainder(zs[:, 0] + math.pi, 2 * math.pi) - math.pi)
         assert wrapped.min() < math.radians(20.0)
+
+
+def test_reward_cost_pairs_each_step_as_the_suite_does():
+    # the suite's own rewards for random actions, against RewardCost.rewards on the action-mode model
+    from cartpole_mj.envs.suite_plant import load_suite
+
+    env = load_suite("swingup", 5)
+    env.reset()
+    ph = env.physics
+    km, cost, _ = _action_problem()
+    z = np.array([ph.data.qpos[1], ph.data.qpos[0], ph.data.qvel[1], ph.data.qvel[0], 0.0])
+    actions = np.random.default_rng(1).uniform(-1.0, 1.0, 40)
+    suite = [float(env.step(np.array([a])).reward) for a in actions]
+    env.close()
+    zs = trajopt._rollout(km, z, actions, cost)
+    assert np.allclose(cost.rewards(zs, actions), suite, rtol=0.0, atol=1e-9)
+
+
+def test_derivatives_at_the_motor_bound_are_the_inside_ones(suite_km):
+    # a control held exactly at the bound (bang-bang) keeps its one-sided slope, in the reward and the map
+    _, g, _ = smooth_reward_jet(0.0, 0.0, 0.0, 1.0 - 1e-9)
+    assert g[0, 3] == pytest.approx(-2.0 / 5.0, rel=1e-3)  # d/du (4 + 1 - u^2) / 5 at u = 1
+    model, sp = trajopt.suite_model("swingup")
+    action = trajopt.KnotModel(model, sp.timestep, 1, "action", sp)
+    z = np.array([2.0, 0.2, -2.0, 0.5, 0.4])
+    assert action._ctrl_jac(z, 1.0, 0)[1] == 1.0 and action._ctrl_jac(z, -1.0, 0)[1] == 1.0
+    _, Fz, Fv = action.knot(z, 1.0, jac=True)  # the action at its bound still moves the state
+    assert np.abs(Fv[:4]).max() > 1e-3
+    # the reward cost differentiates the demanded control (smooth) and clips only beyond the bound
+    v = suite_km.input_for_ctrl(z, 1.0 - 1e-9)
+    cost = _cost(suite_km)
+    z1, Fz, Fv = suite_km.knot(z, v, jac=True)
+    lv = cost.stages(np.array([z, z1]), np.array([v]), Fz[None], Fv[None])[0][2]
+    h = 1e-7
+
+    def stage(vv: float) -> float:
+        zs = np.array([z, suite_km.knot(z, vv)[0]])
+        return cost.total(zs, np.array([vv])) - cost.final(zs[-1])[0]
+
+    assert lv == pytest.approx((stage(v) - stage(v - h)) / h, rel=1e-3)  # the inside (one-sided) slope
+    assert suite_km._ctrl_jac(z, suite_km.input_for_ctrl(z, 1.2), 0)[1] == 0.0  # beyond: clipped
+
+
+def test_reward_designs_refuse_what_they_cannot_mean():
+    model, sp = trajopt.suite_model("swingup")
+    P = np.eye(4)
+    with pytest.raises(trajopt.DesignError, match="weights"):
+        trajopt.RewardCost(trajopt.RewardWeights(), trajopt.KnotModel(trajopt.project_model(), 0.001, 1), P,
+                           30.0, 3.0, 0.9, 0.0)
+    with pytest.raises(trajopt.DesignError, match="knot_period"):
+        trajopt.RewardCost(trajopt.RewardWeights(), trajopt.KnotModel(model, sp.timestep, 2, "suite", sp), P,
+                           15.0, 3.6, 1.7, 0.0)
+    with pytest.raises(trajopt.DesignError, match="target"):
+        trajopt.design_swingup(("suite-action", "swingup"), (math.pi, 0.0, 0.0, 0.0), 1.0, 0.01, 1.0,
+                               math.inf, 1.7, ((1.0,) * 4,) * 4, 1.0, weights=trajopt.RewardWeights(w_vb=0.0))
+    with pytest.raises(trajopt.DesignError, match="target"):  # v_bar is the action's integral there
+        trajopt._problem(("suite-action", "swingup"), (math.pi, 0.0, 0.0, 0.0), 0.01, 1.0, 3.6, 1.7, P, 1.0,
+                         0.0, trajopt.RewardWeights(), None)
+    with pytest.raises(trajopt.DesignError, match="polish_horizon"):
+        trajopt.design_swingup(("suite", "swingup", 10.0), (math.pi, 0.0, 0.0, 0.0), 2.0, 0.01, 15.0, 3.6,
+                               1.7, ((1.0,) * 4,) * 4, 1.0, polish=trajopt.RewardWeights(),
+                               polish_horizon=1.0)
