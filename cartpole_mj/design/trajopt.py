@@ -40,6 +40,12 @@ true minimum over the discretised inputs), the bound a feedback swing-up is comp
 the optimal trajectory, at the control period, ending in the infinite-horizon LQR of the upright
 (:func:`scipy.linalg.solve_discrete_are` on the same MuJoCo linearisation). The law
 (:class:`~cartpole_mj.controllers.trajectory_tracking.TrajectoryTracker`) holds the result.
+
+**Reward as the cost** (:class:`RewardCost`, ``design_swingup(..., polish=RewardWeights())``): on
+dm_control's cart-pole the running cost can be minus the suite's own reward per step, with the
+first optimum as the warm start; :func:`bang_bang_guesses` gives warm starts with the bang-bang
+structure of a force-bounded minimum-time swing-up, and the ``"action"`` command mode optimises the
+suite's raw action (no adapter), what bounds any policy's return (docs/notes/optimal_swingup.md).
 """
 
 from __future__ import annotations
