@@ -216,23 +216,16 @@ class KnotModel:
 
     def input_for_ctrl(self, z: np.ndarray, ctrl: float) -> float:
         """The input ``v`` whose command at state ``z`` is the actuator control ``ctrl`` (the command
-        map's inverse, for the first period of a knot). Suite: the partial feedback linearisation is
-        affine in ``a``, ``F = m_eff a + F_0``, so ``a = (gear ctrl - F_0) / m_eff`` and ``v = a -
-        k_vel (v_bar - x_c_dot)``; velocity command: ``v = 2 (ctrl - v_bar) / Ts``."""
+        map's inverse, for the first period of a knot). Suite: the demanded control is affine in
+        ``v`` (the partial feedback linearisation is affine in ``a = v + k_vel (v_bar - x_c_dot)``),
+        so ``v = (ctrl - c(0)) / (c(1) - c(0))`` with ``c`` = :meth:`ctrl_demand`; velocity command:
+        ``v = 2 (ctrl - v_bar) / Ts``; action: ``v = ctrl``."""
         if self.command == "velocity":
             return 2.0 * (ctrl - float(z[_VB])) / self.ts
         if self.command == "action":
             return float(ctrl)
-        sp = self.suite
-        th, thd, xd = float(z[_TH]), float(z[_THD]), float(z[_XD])
-        s, c = math.sin(th), math.cos(th)
-        ml = sp.m_p * sp.l_com
-        m12 = ml * c
-        h1 = -ml * s * thd * thd + sp.slider_damping * xd
-        h2 = -ml * sp.g * s + sp.hinge_damping * thd
-        m_eff = sp.m_c + sp.m_p - m12 * m12 / sp.inertia
-        a = (sp.gear * ctrl - (h1 - m12 * h2 / sp.inertia)) / m_eff
-        return a - self.k_vel * (float(z[_VB]) - xd)
+        c0 = self.ctrl_demand(z, 0.0)
+        return (ctrl - c0) / (self.ctrl_demand(z, 1.0) - c0)
 
     # --- stepping --------------------------------------------------------------------------------
     def period(self, z: np.ndarray, v: float, i: int = 0, jac: bool = False
