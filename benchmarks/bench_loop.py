@@ -12,8 +12,8 @@ from typing import Any
 
 import mujoco
 
-from cartpole_mj.loop import run_loop
-from cartpole_mj.simulate import RunConfig, make_plant, make_scheme
+from cartpole_mj.compose.simulate import RunConfig, make_plant, make_scheme
+from cartpole_mj.simulation.loop import run_loop
 
 __all__ = ["bench_loop"]
 

@@ -3,7 +3,7 @@
 Printed by ``python benchmarks/bench_rerun.py`` (``experiments/bench_rerun.py`` calls it). Three
 variants of the same run are timed in alternation, best of ``repeat`` after one warm-up each:
 
-``plain``       :func:`cartpole_mj.simulate.simulate` only;
+``plain``       :func:`cartpole_mj.compose.simulate.simulate` only;
 ``file``        the same, then :func:`cartpole_mj.viz.rerun_log.log_trajectory` to a file
                 (column-wise; what ``cartpole-mj run --rerun FILE.rrd`` does);
 ``streaming``   the loop with ``Recorder(sink=RerunLogger)`` writing 100-ms blocks to a file as the
@@ -25,9 +25,9 @@ from typing import Any
 
 import numpy as np
 
-from cartpole_mj.loop import run_loop
-from cartpole_mj.simulate import RunConfig, make_plant, make_scheme, simulate
-from cartpole_mj.trajectory import Recorder
+from cartpole_mj.compose.simulate import RunConfig, make_plant, make_scheme, simulate
+from cartpole_mj.simulation.loop import run_loop
+from cartpole_mj.simulation.trajectory import Recorder
 from cartpole_mj.viz.meta import LogMeta
 from cartpole_mj.viz.rerun_log import RerunLogger, log_trajectory, open_recording
 

@@ -2,11 +2,12 @@
 
 The block diagram of the thesis (Fig. 4.11 / 6.8) maps onto the package as
 
-measurement (:mod:`cartpole_mj.plant`) -> coordinate map (:mod:`cartpole_mj.coords`) ->
-selector (:mod:`cartpole_mj.selector`) -> active controller (:mod:`cartpole_mj.controllers`) ->
-integrator (:mod:`cartpole_mj.integrator`) -> velocity command -> plant,
+measurement (:mod:`cartpole_mj.plant`) -> coordinate map (:mod:`cartpole_mj.core.coords`) ->
+selector (:mod:`cartpole_mj.blocks.selector`) -> active controller (:mod:`cartpole_mj.controllers`) ->
+integrator (:mod:`cartpole_mj.blocks.integrator`) -> velocity command -> plant,
 
-composed by :class:`cartpole_mj.scheme.ControlScheme` and driven by :func:`cartpole_mj.loop.run_loop`.
+composed by :class:`cartpole_mj.blocks.scheme.ControlScheme` and driven by
+:func:`cartpole_mj.simulation.loop.run_loop`.
 :func:`simulate` is the library entry point.
 
 Importing the package registers the Gymnasium environments ``cartpole_mj/SwingUp-v0`` and
@@ -14,10 +15,10 @@ Importing the package registers the Gymnasium environments ``cartpole_mj/SwingUp
 dm_control, load only when one is made).
 """
 
-from .coords import ExplicitState, ImplicitState
-from .params import ParameterError, Physical, PlantParams, SelectorThresholds, SwingUpGains
-from .reference import Schedule, parse_schedule
-from .simulate import RunConfig, RunResult, simulate
+from cartpole_mj.compose.simulate import RunConfig, RunResult, simulate
+from cartpole_mj.core.coords import ExplicitState, ImplicitState
+from cartpole_mj.core.params import ParameterError, Physical, PlantParams, SelectorThresholds, SwingUpGains
+from cartpole_mj.core.reference import Schedule, parse_schedule
 
 __all__ = [
     "ExplicitState",

@@ -81,7 +81,7 @@ def _sweep(directory: Path) -> pd.DataFrame:
 
 
 def _run(directory: Path) -> pd.DataFrame:
-    from .trajectory import Trajectory
+    from cartpole_mj.simulation.trajectory import Trajectory
 
     try:
         traj = Trajectory.load(directory / "trajectory.parquet")

@@ -15,10 +15,10 @@ import time
 
 import numpy as np
 
-from cartpole_mj.coords import ExplicitState
-from cartpole_mj.integrator import CommandLimits, Integrator, integrate
-from cartpole_mj.scheme import ControlScheme
-from cartpole_mj.simulate import RunConfig, make_plant, make_scheme
+from cartpole_mj.blocks.integrator import CommandLimits, Integrator, integrate
+from cartpole_mj.blocks.scheme import ControlScheme
+from cartpole_mj.compose.simulate import RunConfig, make_plant, make_scheme
+from cartpole_mj.core.coords import ExplicitState
 
 
 def _best(fn, n: int, repeat: int = 5) -> float:

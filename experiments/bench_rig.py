@@ -22,13 +22,13 @@ import os
 import subprocess
 import sys
 
-from cartpole_mj.coords import ExplicitState
-from cartpole_mj.integrator import CommandLimits
-from cartpole_mj.rig.realtime import set_realtime_priority
+from cartpole_mj.blocks.integrator import CommandLimits
+from cartpole_mj.blocks.safety import SafetyConfig, SafetyEnvelope
+from cartpole_mj.compose.simulate import RunConfig
+from cartpole_mj.core.coords import ExplicitState
+from cartpole_mj.plant.rig.realtime import set_realtime_priority
+from cartpole_mj.plant.rig.udp_plant import UDPPlant
 from cartpole_mj.rig.session import run_session
-from cartpole_mj.rig.udp_plant import UDPPlant
-from cartpole_mj.safety import SafetyConfig, SafetyEnvelope
-from cartpole_mj.simulate import RunConfig
 
 GOAL_P99_US = 200.0
 GOAL_MISS_RATE = 0.001
@@ -76,8 +76,8 @@ def loop_cost(duration: float = 10.0, repeat: int = 5) -> dict:
     """Cost per control step of ``run_loop`` on MuJoCo without and with the safety envelope."""
     import time
 
-    from cartpole_mj.loop import run_loop
-    from cartpole_mj.simulate import make_plant, make_scheme
+    from cartpole_mj.compose.simulate import make_plant, make_scheme
+    from cartpole_mj.simulation.loop import run_loop
 
     config = RunConfig(duration=duration)
     plant = make_plant(config)

@@ -36,11 +36,11 @@ from typing import Any
 
 import numpy as np
 
-from cartpole_mj.coords import ExplicitState
-from cartpole_mj.params import PlantParams, SelectorThresholds, SwingUpGains
-from cartpole_mj.reference import parse_schedule
-from cartpole_mj.selector import MODE_STABILIZE
-from cartpole_mj.simulate import THESIS_X0, RunConfig, simulate
+from cartpole_mj.blocks.selector import MODE_STABILIZE
+from cartpole_mj.compose.simulate import THESIS_X0, RunConfig, simulate
+from cartpole_mj.core.coords import ExplicitState
+from cartpole_mj.core.params import PlantParams, SelectorThresholds, SwingUpGains
+from cartpole_mj.core.reference import parse_schedule
 
 __all__ = ["EXPERIMENTS", "SCHEMES", "Experiment", "compare", "dae_validation", "main", "markdown_table",
            "run_metrics_row"]
@@ -188,12 +188,12 @@ def dae_validation(duration: float = 10.0, substeps: int = 8) -> list[dict[str, 
     Returns, per run, the largest state difference over ``duration`` and the constraint residuals of
     the DAE (with projection: per-step residual before projection; without: accumulated drift).
     """
-    from cartpole_mj.integrator import CommandLimits
-    from cartpole_mj.loop import run_loop
-    from cartpole_mj.params import Physical
+    from cartpole_mj.blocks.integrator import CommandLimits
+    from cartpole_mj.compose.registry import DesignSpec, build_scheme
+    from cartpole_mj.core.params import Physical
     from cartpole_mj.plant.dae import DAEPlant
     from cartpole_mj.plant.snf import SNFPlant
-    from cartpole_mj.registry import DesignSpec, build_scheme
+    from cartpole_mj.simulation.loop import run_loop
 
     ph = Physical()
     lim = CommandLimits(3.0, 30.0)

@@ -35,8 +35,8 @@ from typing import Any
 
 import numpy as np
 
-from cartpole_mj.coords import ExplicitState
-from cartpole_mj.simulate import THESIS_X0, RunConfig, simulate
+from cartpole_mj.compose.simulate import THESIS_X0, RunConfig, simulate
+from cartpole_mj.core.coords import ExplicitState
 
 REPO = Path(__file__).resolve().parents[1]
 SPECS = REPO / "experiments" / "sweeps"
@@ -125,7 +125,7 @@ def dmc_table(seeds: int, candidates: int = 120, refine: int = 120,
     """dm_control cartpole-swingup: suite return and the same columns (peaks from the episodes)."""
     from cartpole_mj.envs.score import score
     from cartpole_mj.envs.suite_design import design_for_suite
-    from cartpole_mj.envs.suite_plant import load_suite, suite_pendulum
+    from cartpole_mj.plant.suite_plant import load_suite, suite_pendulum
 
     env = load_suite("swingup", 0)
     pendulum = suite_pendulum(env.physics)

@@ -1,18 +1,18 @@
 """The optimal-control swing-up (issue 13, item 2): minimum time, closed loop, dm_control score.
 
-Project plant (default :class:`~cartpole_mj.params.PlantParams`, control period 1 ms), from the
+Project plant (default :class:`~cartpole_mj.core.params.PlantParams`, control period 1 ms), from the
 thesis start (hanging, ``theta_dot = 1 deg/s``) and from the exact hanging rest:
 
 * the open-loop minimum time to the stabiliser's certified basin (bisection on the iLQR horizon,
   :func:`cartpole_mj.design.trajopt.time_to_basin`);
-* the closed loop: TVLQR tracking of the plan (:func:`cartpole_mj.design.optimal_swingup.optimal_swingup`)
-  -> basin selector (:func:`cartpole_mj.robust.robust_selector`) -> LQR on the MuJoCo plant: time to
+* the closed loop: TVLQR tracking of the plan (:func:`cartpole_mj.compose.optimal_swingup.optimal_swingup`)
+  -> basin selector (:func:`cartpole_mj.compose.robust.robust_selector`) -> LQR on the MuJoCo plant: time to
   stabilise (first time from which the stabiliser stays active), time to the top region (within 20
   deg at under 2 rad/s), peak |x_c|, |v_bar|, |force|.
 
 dm_control (``--suite``): ``suite.load('cartpole', task)`` seeds 0..N-1 through the project's adapter
-(:class:`~cartpole_mj.envs.suite_plant.SuitePlant`), a plan per episode from its initial state on the
-suite's model (:func:`cartpole_mj.design.optimal_swingup.optimal_swingup_suite`), the suite's reward.
+(:class:`~cartpole_mj.plant.suite_plant.SuitePlant`), a plan per episode from its initial state on the
+suite's model (:func:`cartpole_mj.compose.optimal_swingup.optimal_swingup_suite`), the suite's reward.
 
     python experiments/optimal_swingup.py                 # project plant (about 10-20 min on 2 cores)
     python experiments/optimal_swingup.py --suite --seeds 10 [--task balance] [--per-episode]
@@ -28,19 +28,19 @@ import time
 
 import numpy as np
 
-from cartpole_mj import robust
-from cartpole_mj.coords import ExplicitState
-from cartpole_mj.design import optimal_swingup as optimal
+from cartpole_mj.blocks.integrator import CommandLimits
+from cartpole_mj.blocks.scheme import ControlScheme
+from cartpole_mj.blocks.selector import MODE_STABILIZE
+from cartpole_mj.compose import optimal_swingup as optimal
+from cartpole_mj.compose import robust
+from cartpole_mj.compose.registry import DesignSpec, SwingUpContext, make_stabilizer
+from cartpole_mj.compose.simulate import THESIS_X0
+from cartpole_mj.core.coords import ExplicitState
+from cartpole_mj.core.params import PlantParams, SwingUpGains
+from cartpole_mj.core.reference import Schedule
 from cartpole_mj.design import trajopt
-from cartpole_mj.integrator import CommandLimits
-from cartpole_mj.loop import run_loop
-from cartpole_mj.params import PlantParams, SwingUpGains
 from cartpole_mj.plant.mujoco_plant import MuJoCoPlant
-from cartpole_mj.reference import Schedule
-from cartpole_mj.registry import DesignSpec, SwingUpContext, make_stabilizer
-from cartpole_mj.scheme import ControlScheme
-from cartpole_mj.selector import MODE_STABILIZE
-from cartpole_mj.simulate import THESIS_X0
+from cartpole_mj.simulation.loop import run_loop
 
 STARTS = {"thesis start": THESIS_X0, "hanging rest": ExplicitState(math.pi, 0.0, 0.0, 0.0)}
 REGION = (math.radians(20.0), 2.0)
@@ -89,7 +89,7 @@ def project(resolution: float) -> None:
 
 def suite(task: str, seeds: int, k_vel: float, per_episode: bool = False) -> None:
     from cartpole_mj.envs.suite_design import design_for_suite
-    from cartpole_mj.envs.suite_plant import SuitePlant, load_suite, suite_pendulum
+    from cartpole_mj.plant.suite_plant import SuitePlant, load_suite, suite_pendulum
 
     env = load_suite(task, 0)
     pend = suite_pendulum(env.physics)
@@ -142,7 +142,7 @@ def suite_bound(task: str, starts: int, horizon: float = optimal.SUITE_POLISH_HO
     plan may bounce off its soft end stop)."""
     from cartpole_mj.design.trajopt import RewardWeights, bang_bang_guesses, ilqr
     from cartpole_mj.envs.suite_design import design_for_suite
-    from cartpole_mj.envs.suite_plant import SuitePlant, load_suite, suite_pendulum
+    from cartpole_mj.plant.suite_plant import SuitePlant, load_suite, suite_pendulum
 
     env = load_suite(task, 0)
     pend = suite_pendulum(env.physics)

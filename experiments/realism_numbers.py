@@ -25,7 +25,7 @@ from test_realism import (
     turning_points,
 )
 
-from cartpole_mj.params import PlantParams
+from cartpole_mj.core.params import PlantParams
 from cartpole_mj.plant.model import build_spec
 from cartpole_mj.plant.mujoco_plant import MuJoCoPlant
 

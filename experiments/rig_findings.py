@@ -56,8 +56,8 @@ from typing import Any
 
 import numpy as np
 
+from cartpole_mj.core.params import PlantParams, SwingUpGains
 from cartpole_mj.design.lqr import lqr_design
-from cartpole_mj.params import PlantParams, SwingUpGains
 from cartpole_mj.sweep import load_spec, parse_spec, run_sweep
 from cartpole_mj.sweep.report import columns_of, summary_csv
 from cartpole_mj.sweep.runner import run_chunk
@@ -502,7 +502,7 @@ CERT_CASES = ((0.0, 0.0), (0.0005, 0.0), (0.001, 0.0), (0.0015, 0.0), (0.0, 1.0)
 
 def part_cert(out: Path, quick: bool) -> list[dict[str, Any]]:
     """The dU/dt decomposition along swing-up-only runs (20 s from the thesis start)."""
-    from cartpole_mj.simulate import RunConfig, simulate
+    from cartpole_mj.compose.simulate import RunConfig, simulate
 
     gains = SwingUpGains(Ebar_star=1.44)
     cases = CERT_CASES[:2] if quick else CERT_CASES

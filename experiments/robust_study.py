@@ -119,10 +119,10 @@ def basin_figure(stabilizer: str, path: Path, n: int = 41, duration: float = 6.0
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from cartpole_mj.design.basin import quadratic_form, run_samples
-    from cartpole_mj.params import PlantParams, SelectorThresholds
-    from cartpole_mj.registry import DesignSpec, make_stabilizer
-    from cartpole_mj.robust import PRESET_DELAY_MS, preset_basin, robust_selector
+    from cartpole_mj.compose.basin import quadratic_form, run_samples
+    from cartpole_mj.compose.registry import DesignSpec, make_stabilizer
+    from cartpole_mj.compose.robust import PRESET_DELAY_MS, preset_basin, robust_selector
+    from cartpole_mj.core.params import PlantParams, SelectorThresholds
 
     spec = DesignSpec()
     params = PlantParams()

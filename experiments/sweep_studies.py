@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from cartpole_mj.params import SelectorThresholds
+from cartpole_mj.core.params import SelectorThresholds
 from cartpole_mj.sweep import load_spec, run_sweep
 from cartpole_mj.sweep.report import columns_of, map_cells, plot_map, plot_metric, summary_csv
 from cartpole_mj.sweep.store import ResultStore

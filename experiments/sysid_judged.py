@@ -32,10 +32,10 @@ from pathlib import Path
 _ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(_ROOT))  # this checkout: its package and tests/sysid_cases.py
 
-from cartpole_mj.identify import identify, split_recording  # noqa: E402
-from cartpole_mj.params import PlantParams  # noqa: E402
-from cartpole_mj.replay import replay  # noqa: E402
+from cartpole_mj.core.params import PlantParams  # noqa: E402
 from cartpole_mj.schema import save_plant_file  # noqa: E402
+from cartpole_mj.sysid.identify import identify, split_recording  # noqa: E402
+from cartpole_mj.sysid.replay import replay  # noqa: E402
 from tests.sysid_cases import (  # noqa: E402
     HIDDEN_EMULATOR,
     HIDDEN_PI,

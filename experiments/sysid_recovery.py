@@ -19,9 +19,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests.sysid_case
 
 from test_identify import TRUE, recording
 
-from cartpole_mj.identify import identify, split_recording
-from cartpole_mj.params import PlantParams
-from cartpole_mj.replay import replay
+from cartpole_mj.core.params import PlantParams
+from cartpole_mj.sysid.identify import identify, split_recording
+from cartpole_mj.sysid.replay import replay
 
 
 def main(seeds: list[int]) -> None:

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 
-from cartpole_mj.params import Physical
+from cartpole_mj.core.params import Physical
 
 REPO = Path(__file__).resolve().parents[1]
 os.environ["PYTHONPATH"] = os.pathsep.join([str(REPO), *filter(None, [os.environ.get("PYTHONPATH")])])

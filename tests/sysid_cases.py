@@ -33,9 +33,9 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from cartpole_mj.coords import ExplicitState
-from cartpole_mj.integrator import CommandLimits
-from cartpole_mj.params import PlantParams
+from cartpole_mj.blocks.integrator import CommandLimits
+from cartpole_mj.core.coords import ExplicitState
+from cartpole_mj.core.params import PlantParams
 from cartpole_mj.plant.base import Measurement
 
 DATA = Path(__file__).resolve().parent / "data"
@@ -135,7 +135,7 @@ def positions_only(cols: dict, seed: int) -> dict:
 def independent_recording(seed: int, duration: float, plateaus: bool = False) -> dict:
     """An ``excite`` run (the project's excitation, loop and safety envelope) on :class:`IndependentPlant`,
     positions only."""
-    from cartpole_mj.excite import excite
+    from cartpole_mj.sysid.excite import excite
 
     r = excite(INDEPENDENT_TRUTH, duration=duration, control_period=TS, seed=seed, plant=IndependentPlant(),
                plateaus=plateaus)
@@ -150,13 +150,13 @@ def emulator_recording(plant_file: Path, out: Path, seed: int, duration: float,
     :class:`RigEmulator` that ``emulate`` runs, on the plant file's params) and ``excite --rig`` runs
     through :func:`cartpole_mj.cli.main`; ``True``: both commands as subprocesses.
     """
-    from cartpole_mj.replay import load_recording
+    from cartpole_mj.sysid.replay import load_recording
 
     if not processes:
         import threading
 
         from cartpole_mj.cli import main
-        from cartpole_mj.rig.emulator import RigEmulator
+        from cartpole_mj.plant.rig.emulator import RigEmulator
         from cartpole_mj.schema import load_plant_file
 
         emu = RigEmulator(load_plant_file(plant_file), TS, idle_timeout=0.5)

@@ -6,12 +6,12 @@ import math
 
 import pytest
 
-from cartpole_mj.adaptive import AdaptiveSwingUp, EnergyAdaptation
+from cartpole_mj.compose.adaptive import AdaptiveSwingUp, EnergyAdaptation
 from cartpole_mj.controllers.implicit_swingup import ImplicitSwingUp
 from cartpole_mj.controllers.swingup import ExplicitSwingUp
-from cartpole_mj.coords import ExplicitState, to_implicit
+from cartpole_mj.core.coords import ExplicitState, to_implicit
+from cartpole_mj.core.params import ParameterError, Physical, SwingUpGains
 from cartpole_mj.design.swingup import max_target_energy, swingup_d_lower_bound
-from cartpole_mj.params import ParameterError, Physical, SwingUpGains
 
 PH = Physical()
 GL = PH.g * PH.l

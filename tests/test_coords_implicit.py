@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from cartpole_mj.coords import ExplicitState, ImplicitState, check_implicit, to_explicit, to_implicit
-from cartpole_mj.params import ParameterError
+from cartpole_mj.core.coords import ExplicitState, ImplicitState, check_implicit, to_explicit, to_implicit
+from cartpole_mj.core.params import ParameterError
 
 L = 0.484
 

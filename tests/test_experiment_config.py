@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from cartpole_mj.experiment_config import ExperimentConfigError, load_experiment
-from cartpole_mj.params import ParameterError
+from cartpole_mj.core.params import ParameterError
+from cartpole_mj.experiment.config import ExperimentConfigError, load_experiment
 
 EXPERIMENTS = sorted((Path(__file__).resolve().parents[1] / "experiments").glob("*.toml"))
 
@@ -35,7 +35,7 @@ def test_shipped_experiments_cover_section_11():
     for figure in ("fig4_6", "fig4_7", "fig4_9", "fig4_10", "fig4_13", "fig6_11"):
         assert any(n.startswith(figure) for n in names), figure
     assert sum(n.startswith("fig4_7") for n in names) == 2  # Ebar* = 0 and 1.44
-    from cartpole_mj.registry import SCHEMES
+    from cartpole_mj.compose.registry import SCHEMES
 
     if "implicit" in SCHEMES:  # implicit versions of every experiment, and both schemes in Fig. 6.11
         for figure in ("fig6_1_", "fig6_2_", "fig6_3_", "fig6_5_", "fig6_6_", "fig6_9_"):
@@ -148,8 +148,8 @@ plant = { r1 = 0.01 }
 def test_orbit_summary_on_synthetic_runs():
     import numpy as np
 
-    from cartpole_mj.experiment_config import orbit_summary
-    from cartpole_mj.trajectory import Trajectory
+    from cartpole_mj.experiment.config import orbit_summary
+    from cartpole_mj.simulation.trajectory import Trajectory
 
     t = np.linspace(0.0, 10.0, 1001)
     whirl = -np.pi + 2.0 * t  # passes upright at speed 2 rad/s, 3 full turns

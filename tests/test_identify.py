@@ -7,10 +7,10 @@ import json
 
 import pytest
 
-from cartpole_mj.excite import excite
-from cartpole_mj.identify import identify, split_recording
-from cartpole_mj.params import ParameterError, PlantParams
-from cartpole_mj.replay import replay
+from cartpole_mj.core.params import ParameterError, PlantParams
+from cartpole_mj.sysid.excite import excite
+from cartpole_mj.sysid.identify import identify, split_recording
+from cartpole_mj.sysid.replay import replay
 from tests.sysid_cases import positions_only
 
 TRUE = dataclasses.replace(PlantParams(), m_p=0.3, r2=1.5, hinge_friction=0.005, rail_friction=0.3, kv=500.0)

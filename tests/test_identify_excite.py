@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from cartpole_mj.excite import PLATEAU_ACCELERATION, PLATEAU_SPEEDS, multisine_reference, plateau_moves
+from cartpole_mj.sysid.excite import PLATEAU_ACCELERATION, PLATEAU_SPEEDS, multisine_reference, plateau_moves
 
 TS = 0.005
 

@@ -15,10 +15,10 @@ import dataclasses
 import numpy as np
 import pytest
 
-from cartpole_mj.identify import identify, split_recording
-from cartpole_mj.params import PlantParams
-from cartpole_mj.replay import replay
+from cartpole_mj.core.params import PlantParams
 from cartpole_mj.schema import save_plant_file
+from cartpole_mj.sysid.identify import identify, split_recording
+from cartpole_mj.sysid.replay import replay
 from tests.sysid_cases import (
     HIDDEN_EMULATOR,
     HIDDEN_PI,
@@ -50,7 +50,7 @@ def assert_recovered(res, truth: PlantParams, delay: bool = True, skip: tuple[st
 def test_independent_plant_matches_its_truth_map_without_friction() -> None:
     """The map of the MJCF onto PlantParams: with the friction and delay off, the project's plant
     built from INDEPENDENT_TRUTH follows the independent model open loop (the map is right)."""
-    from cartpole_mj.coords import ExplicitState
+    from cartpole_mj.core.coords import ExplicitState
     from cartpole_mj.plant.mujoco_plant import MuJoCoPlant
 
     ind = IndependentPlant(delay_periods=0)
@@ -91,7 +91,7 @@ def test_independent_recording_identifies_masses_and_friction() -> None:
 
 
 def _pi_recording(tmp_path, duration: float) -> dict:
-    from cartpole_mj.replay import load_recording
+    from cartpole_mj.sysid.replay import load_recording
 
     rec = emulator_recording(save_plant_file(HIDDEN_PI, tmp_path / "pi.toml"), tmp_path / "ex", 2, duration)
     force = load_recording(tmp_path / "ex" / "trajectory.parquet")["force"]  # what the fit does not see
@@ -152,7 +152,7 @@ def test_full_fit_from_the_default_plant(tmp_path, name: str, seed: int) -> None
 def test_replay_of_an_emulator_recording_on_its_own_plant_is_exact(tmp_path, truth) -> None:
     """With recorded velocities, replay restarts each window exactly: the delay as a shift of the
     commands in flight, the PI integral rebuilt from the recording (both were a bias before)."""
-    from cartpole_mj.replay import load_recording
+    from cartpole_mj.sysid.replay import load_recording
 
     emulator_recording(save_plant_file(truth, tmp_path / "h.toml"), tmp_path / "ex", 1, 4.0)
     cols = load_recording(tmp_path / "ex" / "trajectory.parquet")

@@ -12,17 +12,17 @@ import numpy as np
 import pytest
 
 from cartpole_mj.cli import main
+from cartpole_mj.compose.registry import DesignSpec, make_stabilizer
+from cartpole_mj.compose.simulate import RunConfig, simulate
 from cartpole_mj.controllers.ida_pbc import IDAPBC, IDAPBCGains, md_matrix
 from cartpole_mj.controllers.implicit_swingup import ImplicitSwingUp
 from cartpole_mj.controllers.pid_pbc import PIDPBC
 from cartpole_mj.controllers.swingup import ExplicitSwingUp
-from cartpole_mj.coords import ExplicitState, ImplicitState, to_implicit
+from cartpole_mj.core.coords import ExplicitState, ImplicitState, to_implicit
+from cartpole_mj.core.params import Physical, PlantParams, SwingUpGains
+from cartpole_mj.core.reference import parse_schedule
 from cartpole_mj.design import lqr_design
 from cartpole_mj.design.ida_pbc import pid_pbc_from_ida
-from cartpole_mj.params import Physical, PlantParams, SwingUpGains
-from cartpole_mj.reference import parse_schedule
-from cartpole_mj.registry import DesignSpec, make_stabilizer
-from cartpole_mj.simulate import RunConfig, simulate
 
 REPO = Path(__file__).resolve().parents[1]
 GAIN_SETS = [IDAPBCGains(0.0978, 0.2102, -0.0309, 1.0, 1.1302),   # Table 6.2

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from cartpole_mj.integrator import (
+from cartpole_mj.blocks.integrator import (
     STATUS_ACCEL_LIMIT,
     STATUS_NONFINITE,
     STATUS_VELOCITY_LIMIT,
@@ -17,7 +17,7 @@ from cartpole_mj.integrator import (
     Integrator,
     integrate,
 )
-from cartpole_mj.params import ParameterError
+from cartpole_mj.core.params import ParameterError
 
 
 def test_held_command_is_mean_of_the_ramp() -> None:
@@ -83,7 +83,7 @@ def test_float_path_equals_definition_everywhere(vb: float, v: float, vmax: floa
 
 def test_batch_integrator_with_per_run_limits_equals_single_runs() -> None:
     """An Integrator over (B,) arrays (the batch engine's) with per-run limits."""
-    from cartpole_mj.stacking import stack
+    from cartpole_mj.blocks.stacking import stack
 
     limits = [CommandLimits(1.0, 30.0), CommandLimits(3.0, 5.0), CommandLimits(0.5, 30.0)]
     batch = Integrator(0.01, stack(limits), v_bar0=np.array([0.9, -2.9, 0.0]))

@@ -2,15 +2,16 @@
 
 Tested
 ------
-* :func:`cartpole_mj.simulate` of a :class:`~cartpole_mj.simulate.RunConfig` with
+* :func:`cartpole_mj.compose.simulate` of a :class:`~cartpole_mj.compose.simulate.RunConfig` with
   ``swingup_law="optimal"`` (the TOML key and ``--swingup`` value ``optimal``) from a start the plan
   is cheap to design for: the pendulum at rest 0.7 rad from the upright (``theta = 0`` is upright,
-  ``theta = pi`` hanging, :mod:`cartpole_mj.coords`), outside the entry gate of the LQR basin. The run
+  ``theta = pi`` hanging, :mod:`cartpole_mj.core.coords`), outside the entry gate of the LQR basin. The run
   stabilises; the swing-up law is the
   :class:`~cartpole_mj.controllers.trajectory_tracking.TrajectoryTracker` named ``optimal``; the
   stabiliser (LQR) takes over through the preset's
-  :class:`~cartpole_mj.selector.BasinSelector`, at the first sample inside its entry level; and the run
-  goes through the per-run loop (one call of :func:`~cartpole_mj.loop.run_loop` on floats; the batch
+  :class:`~cartpole_mj.blocks.selector.BasinSelector`, at the first sample inside its entry level; and the run
+  goes through the per-run loop (one call of :func:`~cartpole_mj.simulation.loop.run_loop` on floats; the
+  batch
   engine refuses the law).
 * ``cartpole-mj run --swingup optimal --theta0 0.7 --theta-dot0 0 --json`` in-process
   (:func:`cartpole_mj.cli.main`): exit 0, one JSON object, stabilised with a finite switch time that
@@ -31,26 +32,27 @@ from typing import Any
 import numpy as np
 import pytest
 
+from cartpole_mj.blocks.integrator import CommandLimits
+from cartpole_mj.blocks.selector import MODE_STABILIZE, MODE_SWINGUP, BasinSelector
 from cartpole_mj.cli import main
+from cartpole_mj.compose.registry import SWINGUP_LAW_PER_RUN
+from cartpole_mj.compose.robust import ROBUST_STABILIZER, basin_selector_for
+from cartpole_mj.compose.simulate import RunConfig, RunResult, per_run_only, simulate, simulate_batch
 from cartpole_mj.controllers.trajectory_tracking import TrajectoryTracker
-from cartpole_mj.coords import ExplicitState
-from cartpole_mj.integrator import CommandLimits
-from cartpole_mj.registry import SWINGUP_LAW_PER_RUN
-from cartpole_mj.robust import ROBUST_STABILIZER, basin_selector_for
-from cartpole_mj.selector import MODE_STABILIZE, MODE_SWINGUP, BasinSelector
-from cartpole_mj.simulate import RunConfig, RunResult, per_run_only, simulate, simulate_batch
+from cartpole_mj.core.coords import ExplicitState
 
 THETA0 = 0.7
 """Start angle from the upright [rad], at rest: outside the LQR basin's entry gate (about 0.23 rad
 at rest), and a plan that converges in about 10 s of design (0.3-0.9 rad take 10-18 s)."""
 DURATION = 3.0
-SIMULATE_MODULE = importlib.import_module("cartpole_mj.simulate")
-"""The module (``cartpole_mj.simulate`` the attribute is the function, re-exported by the package)."""
+SIMULATE_MODULE = importlib.import_module("cartpole_mj.compose.simulate")
+"""The module (``cartpole_mj.compose.simulate`` the attribute is the function, re-exported by the package)."""
 CONFIG = RunConfig(swingup_law="optimal", x0=ExplicitState(THETA0, 0.0, 0.0, 0.0), duration=DURATION)
 
 
 class _LoopCalls:
-    """Wraps :func:`cartpole_mj.loop.run_loop` as :mod:`cartpole_mj.simulate` calls it, recording calls."""
+    """Wraps :func:`cartpole_mj.simulation.loop.run_loop` as :mod:`cartpole_mj.compose.simulate` calls
+    it, recording calls."""
 
     def __init__(self, run_loop: Any) -> None:
         self.run_loop = run_loop

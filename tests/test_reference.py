@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from cartpole_mj.params import ParameterError
-from cartpole_mj.reference import Schedule, parse_schedule
+from cartpole_mj.core.params import ParameterError
+from cartpole_mj.core.reference import Schedule, parse_schedule
 
 
 def test_fig_4_10_schedule() -> None:

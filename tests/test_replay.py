@@ -1,4 +1,4 @@
-"""Replay of a recording's commands on a plant (cartpole_mj.replay, cartpole-mj replay)."""
+"""Replay of a recording's commands on a plant (cartpole_mj.sysid.replay, cartpole-mj replay)."""
 
 from __future__ import annotations
 
@@ -8,10 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cartpole_mj.params import ParameterError, PlantParams
-from cartpole_mj.replay import load_recording, replay
+from cartpole_mj.compose.simulate import RunConfig, simulate
+from cartpole_mj.core.params import ParameterError, PlantParams
 from cartpole_mj.schema import save_plant_file
-from cartpole_mj.simulate import RunConfig, simulate
+from cartpole_mj.sysid.replay import load_recording, replay
 
 
 @pytest.fixture(scope="module")

@@ -11,9 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cartpole_mj.coords import ExplicitState
-from cartpole_mj.params import PlantParams, SwingUpGains
-from cartpole_mj.simulate import RunConfig, simulate
+from cartpole_mj.compose.simulate import RunConfig, simulate
+from cartpole_mj.core.coords import ExplicitState
+from cartpole_mj.core.params import PlantParams, SwingUpGains
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -6,13 +6,13 @@ import math
 
 import pytest
 
-from cartpole_mj.adaptive import AdaptiveSwingUp
-from cartpole_mj.integrator import CommandLimits
-from cartpole_mj.params import ParameterError, Physical, SwingUpGains
-from cartpole_mj.registry import DesignSpec
-from cartpole_mj.robust import ROBUST_STABILIZER, build_robust_scheme, preset_basin, robust_selector
-from cartpole_mj.selector import BasinSelector
-from cartpole_mj.simulate import RunConfig, simulate
+from cartpole_mj.blocks.integrator import CommandLimits
+from cartpole_mj.blocks.selector import BasinSelector
+from cartpole_mj.compose.adaptive import AdaptiveSwingUp
+from cartpole_mj.compose.registry import DesignSpec
+from cartpole_mj.compose.robust import ROBUST_STABILIZER, build_robust_scheme, preset_basin, robust_selector
+from cartpole_mj.compose.simulate import RunConfig, simulate
+from cartpole_mj.core.params import ParameterError, Physical, SwingUpGains
 
 LIMITS = CommandLimits(3.0, 30.0)
 
@@ -51,7 +51,7 @@ def test_thesis_configuration_unchanged():
 
 
 def test_batch_engine_refuses_robust_scenarios():
-    from cartpole_mj.simulate import simulate_batch
+    from cartpole_mj.compose.simulate import simulate_batch
 
     with pytest.raises(ValueError, match="robust preset"):
         simulate_batch([RunConfig(robust=True, duration=0.01)])

@@ -9,16 +9,22 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from cartpole_mj.coords import ExplicitState
-from cartpole_mj.loop import run_loop
-from cartpole_mj.params import ParameterError, PlantParams, SelectorThresholds
+from cartpole_mj.blocks.safety import (
+    STATUS_SAFETY_STOP,
+    PlantFault,
+    SafetyConfig,
+    SafetyEnvelope,
+    SafetyError,
+)
+from cartpole_mj.blocks.scheme import ControlScheme
+from cartpole_mj.blocks.selector import Selector
+from cartpole_mj.compose.simulate import RunConfig, make_plant, make_scheme
+from cartpole_mj.core.coords import ExplicitState
+from cartpole_mj.core.params import ParameterError, PlantParams, SelectorThresholds
+from cartpole_mj.core.reference import Schedule
 from cartpole_mj.plant.base import Measurement
 from cartpole_mj.plant.mujoco_plant import MuJoCoPlant
-from cartpole_mj.reference import Schedule
-from cartpole_mj.safety import STATUS_SAFETY_STOP, PlantFault, SafetyConfig, SafetyEnvelope, SafetyError
-from cartpole_mj.scheme import ControlScheme
-from cartpole_mj.selector import Selector
-from cartpole_mj.simulate import RunConfig, make_plant, make_scheme
+from cartpole_mj.simulation.loop import run_loop
 from tests.doubles import Push, Raises
 
 TS = 0.001

@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from cartpole_mj.coords import ExplicitState
-from cartpole_mj.params import ParameterError, SelectorThresholds
-from cartpole_mj.selector import MODE_STABILIZE, MODE_SWINGUP, Selector
+from cartpole_mj.blocks.selector import MODE_STABILIZE, MODE_SWINGUP, Selector
+from cartpole_mj.core.coords import ExplicitState
+from cartpole_mj.core.params import ParameterError, SelectorThresholds
 
 SEL = Selector()
 DEG = math.pi / 180

@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from cartpole_mj.coords import ExplicitState
-from cartpole_mj.design.basin import quadratic_form, theta_max_for
-from cartpole_mj.registry import DesignSpec, make_stabilizer
-from cartpole_mj.selector import MODE_STABILIZE, MODE_SWINGUP, BasinSelector
+from cartpole_mj.blocks.selector import MODE_STABILIZE, MODE_SWINGUP, BasinSelector
+from cartpole_mj.compose.basin import quadratic_form, theta_max_for
+from cartpole_mj.compose.registry import DesignSpec, make_stabilizer
+from cartpole_mj.core.coords import ExplicitState
 
 P = tuple(tuple(float(c) for c in row) for row in DesignSpec().lqr().P)
 THETA_MAX = theta_max_for(make_stabilizer("pid-pbc", DesignSpec()))

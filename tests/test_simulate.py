@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from cartpole_mj import ParameterError, RunConfig, Schedule, simulate
-from cartpole_mj.trajectory import DERIVED, RECORDED, Trajectory
+from cartpole_mj.simulation.trajectory import DERIVED, RECORDED, Trajectory
 
 
 @pytest.fixture(scope="module")
@@ -78,7 +78,7 @@ def test_bad_config_names_the_field() -> None:
 
 
 def test_streaming_only_recorder_is_refused_with_a_clear_error() -> None:
-    from cartpole_mj.trajectory import Recorder
+    from cartpole_mj.simulation.trajectory import Recorder
 
     with pytest.raises(ParameterError, match="recorder"):
         simulate(RunConfig(duration=0.01), recorder=Recorder(keep=False))
@@ -106,7 +106,7 @@ def test_mujoco_instability_is_an_error_not_a_result() -> None:
     """A model MuJoCo cannot integrate (stiff loop, huge step, tiny masses) is reset by MuJoCo; the run
     must fail instead of reporting numbers from the reset plant."""
     from cartpole_mj import PlantParams
-    from cartpole_mj.simulate import SimulationError
+    from cartpole_mj.compose.simulate import SimulationError
 
     params = PlantParams(kv=1e7, timestep=0.01, m_c=0.001, m_p=0.001)
     with pytest.raises(SimulationError, match="reset the simulation"):

@@ -5,11 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cartpole_mj.controllers.energy_pumping import EnergyPumpingSwingUp
-from cartpole_mj.controllers.swingup import ExplicitSwingUp
-from cartpole_mj.integrator import CommandLimits
-from cartpole_mj.params import ParameterError, Physical, PlantParams, SwingUpGains
-from cartpole_mj.registry import (
+from cartpole_mj.blocks.integrator import CommandLimits
+from cartpole_mj.blocks.selector import BasinSelector, Selector
+from cartpole_mj.compose.registry import (
     SWINGUP_LAW_HELP,
     SWINGUP_LAWS,
     DesignSpec,
@@ -17,9 +15,11 @@ from cartpole_mj.registry import (
     make_swingup_law,
     register_swingup_law,
 )
-from cartpole_mj.robust import basin_selector_for, build_swingup_scheme
-from cartpole_mj.selector import BasinSelector, Selector
-from cartpole_mj.simulate import THESIS_X0, RunConfig, design_plant, simulate, simulate_batch
+from cartpole_mj.compose.robust import basin_selector_for, build_swingup_scheme
+from cartpole_mj.compose.simulate import THESIS_X0, RunConfig, design_plant, simulate, simulate_batch
+from cartpole_mj.controllers.energy_pumping import EnergyPumpingSwingUp
+from cartpole_mj.controllers.swingup import ExplicitSwingUp
+from cartpole_mj.core.params import ParameterError, Physical, PlantParams, SwingUpGains
 
 LIMITS = CommandLimits(3.0, 30.0)
 REST = THESIS_X0._replace(theta_dot=0.0)
@@ -106,9 +106,9 @@ def test_energy_pumping_runs_in_the_batch_engine_like_one_run() -> None:
 
 def test_the_optimal_law_is_registered_as_per_run_and_with_its_suite_bound() -> None:
     """``optimal`` keeps a clock (per-run loop only) and plans on the suite with the motor as its limit."""
-    from cartpole_mj.design.optimal_swingup import SUITE_ACCELERATION
-    from cartpole_mj.registry import SWINGUP_LAW_PER_RUN, SWINGUP_LAW_SUITE_ACCELERATION
-    from cartpole_mj.simulate import per_run_only
+    from cartpole_mj.compose.optimal_swingup import SUITE_ACCELERATION
+    from cartpole_mj.compose.registry import SWINGUP_LAW_PER_RUN, SWINGUP_LAW_SUITE_ACCELERATION
+    from cartpole_mj.compose.simulate import per_run_only
 
     assert "optimal" in SWINGUP_LAWS and "optimal" in SWINGUP_LAW_PER_RUN
     assert SWINGUP_LAW_SUITE_ACCELERATION == {"optimal": SUITE_ACCELERATION}
@@ -122,7 +122,7 @@ def test_the_optimal_law_is_registered_as_per_run_and_with_its_suite_bound() -> 
 
 def test_a_per_run_law_in_a_sweep_runs_on_the_loop(monkeypatch: pytest.MonkeyPatch) -> None:
     """The sweep runner routes laws registered ``per_run`` to the per-run loop, never the batch."""
-    from cartpole_mj.registry import SWINGUP_LAW_PER_RUN
+    from cartpole_mj.compose.registry import SWINGUP_LAW_PER_RUN
     from cartpole_mj.sweep import runner
 
     calls: list[int] = []
@@ -145,9 +145,9 @@ def test_a_per_run_law_in_a_sweep_runs_on_the_loop(monkeypatch: pytest.MonkeyPat
 
 
 def test_on_the_suite_the_optimal_law_gets_its_acceleration_bound_and_the_task() -> None:
-    from cartpole_mj.design.optimal_swingup import SUITE_ACCELERATION
+    from cartpole_mj.compose.optimal_swingup import SUITE_ACCELERATION
     from cartpole_mj.envs.suite_design import design_for_suite
-    from cartpole_mj.envs.suite_plant import load_suite, suite_pendulum
+    from cartpole_mj.plant.suite_plant import load_suite, suite_pendulum
 
     env = load_suite("swingup", 0)
     design = design_for_suite(suite_pendulum(env.physics), candidates=0, refine=0)

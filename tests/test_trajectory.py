@@ -10,11 +10,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cartpole_mj.coords import ExplicitState
-from cartpole_mj.metrics import MetricsAccumulator, run_metrics
-from cartpole_mj.selector import MODE_STABILIZE, MODE_SWINGUP
-from cartpole_mj.simulate import RunConfig, simulate
-from cartpole_mj.trajectory import RECORDED, ParquetTrajectoryWriter, Recorder, Trajectory
+from cartpole_mj.blocks.selector import MODE_STABILIZE, MODE_SWINGUP
+from cartpole_mj.compose.simulate import RunConfig, simulate
+from cartpole_mj.core.coords import ExplicitState
+from cartpole_mj.simulation.metrics import MetricsAccumulator, run_metrics
+from cartpole_mj.simulation.trajectory import RECORDED, ParquetTrajectoryWriter, Recorder, Trajectory
 
 
 def _synthetic(n: int, seed: int, start_stab: bool) -> dict[str, np.ndarray]:
@@ -92,7 +92,7 @@ def test_a_failing_streamed_cli_run_leaves_no_file(tmp_path: Path, monkeypatch: 
 
     from cartpole_mj.cli import main
 
-    sim = importlib.import_module("cartpole_mj.simulate")  # the module, not the function of that name
+    sim = importlib.import_module("cartpole_mj.compose.simulate")  # the module, not the function of that name
 
     real = sim.run_loop
 

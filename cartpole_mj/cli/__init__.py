@@ -15,8 +15,8 @@ import os
 import sys
 from collections.abc import Sequence
 
-from ..design.errors import DesignError
-from ..params import ParameterError
+from cartpole_mj.core.params import ParameterError
+from cartpole_mj.design.errors import DesignError
 
 __all__ = ["SUBCOMMANDS", "UsageError", "build_parser", "main"]
 
@@ -78,7 +78,7 @@ def _message(exc: Exception) -> str:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``cartpole-mj`` console script."""
-    from ..simulate import SimulationError
+    from cartpole_mj.compose.simulate import SimulationError
 
     parser = build_parser()
     if not (sys.argv[1:] if argv is None else list(argv)):

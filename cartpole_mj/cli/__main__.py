@@ -2,6 +2,6 @@
 
 import sys
 
-from . import main
+from cartpole_mj.cli import main
 
 sys.exit(main())

@@ -59,7 +59,7 @@ def _creatable(path: Path) -> Path | None:
 
 def check_output_dir(path: Path | None, option: str) -> None:
     """Fail before any work if ``path`` cannot be (or is not) a writable directory."""
-    from . import UsageError
+    from cartpole_mj.cli import UsageError
 
     if path is None:
         return
@@ -79,7 +79,7 @@ def check_output_file(path: Path | None, option: str, suffix: str | None = None,
 
     Its directory must exist, unless ``create_parent`` (the command creates it before writing).
     """
-    from . import UsageError
+    from cartpole_mj.cli import UsageError
 
     if path is None:
         return
@@ -130,6 +130,10 @@ def add_plant_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--mp", type=finite_float, help="pendulum mass [kg], default 0.2")
     g.add_argument("--kv", type=finite_float, help="velocity-loop gain [N s/m], default 325")
     g.add_argument("--timestep", type=finite_float, help="physics timestep [s], default 0.001")
+    g.add_argument("--design", choices=("plant", "nominal"), default=None,
+                   help="design source of the gains, basin and swing-up plan: plant = the plant's own "
+                   "parameters (the plant file / options; default), nominal = the thesis's nominal "
+                   "pendulum with the plant's limits and track (RunConfig.design_source)")
 
 
 def plant_params_from(args: argparse.Namespace):
@@ -137,8 +141,8 @@ def plant_params_from(args: argparse.Namespace):
     option, or the plant file and its key)."""
     import dataclasses
 
-    from ..params import PlantParams
-    from ..schema import load_plant_file
+    from cartpole_mj.core.params import PlantParams
+    from cartpole_mj.schema import load_plant_file
 
     mapping = {"r1": "r1", "r2": "r2", "mc": "m_c", "mp": "m_p", "kv": "kv", "timestep": "timestep"}
     changes = {field: getattr(args, opt) for opt, field in mapping.items()
@@ -168,9 +172,9 @@ def add_scheme_options(p: argparse.ArgumentParser) -> None:
 
 def run_config_from(args: argparse.Namespace):
     """:class:`RunConfig` from the plant and scheme options (validated)."""
-    from ..params import SwingUpGains
-    from ..reference import parse_schedule
-    from ..simulate import THESIS_X0, RunConfig
+    from cartpole_mj.compose.simulate import THESIS_X0, RunConfig
+    from cartpole_mj.core.params import SwingUpGains
+    from cartpole_mj.core.reference import parse_schedule
 
     params = plant_params_from(args)
     gains = {}
@@ -188,7 +192,8 @@ def run_config_from(args: argparse.Namespace):
                      plant=getattr(args, "plant", "mujoco"), plant_params=params, swingup=swingup,
                      x0=x0, duration=args.duration, control_period=args.control_period,
                      x_ref=parse_schedule(args.x_ref), robust=getattr(args, "robust", False),
-                     swingup_law=getattr(args, "swingup", None) or "thesis")
+                     swingup_law=getattr(args, "swingup", None) or "thesis",
+                     design_source=getattr(args, "design", None))
 
 
 def add_robust_option(p: argparse.ArgumentParser) -> None:
@@ -197,16 +202,16 @@ def add_robust_option(p: argparse.ArgumentParser) -> None:
                    help="robust scheme: basin selector (certified level of the stabiliser's region "
                    "of attraction) + swing-up with an adaptive target energy; stabiliser LQR unless "
                    "--stabilizer names one; --target-energy and the gates are not used "
-                   "(cartpole_mj/robust.py). With --swingup other than thesis it adds nothing: "
+                   "(cartpole_mj/compose/robust.py). With --swingup other than thesis it adds nothing: "
                    "those laws always hand over through the basin selector")
 
 
 def add_swingup_option(p: argparse.ArgumentParser, default: str | None = "thesis", extra: str = "") -> None:
-    """``--swingup NAME``: a registered swing-up law (:data:`cartpole_mj.registry.SWINGUP_LAWS`).
+    """``--swingup NAME``: a registered swing-up law (:data:`cartpole_mj.compose.registry.SWINGUP_LAWS`).
 
     The choices are the registry's names when the parser is built (``--help`` lists them).
     """
-    from ..registry import DEFAULT_SWINGUP_LAW, SWINGUP_LAW_HELP, SWINGUP_LAWS
+    from cartpole_mj.compose.registry import DEFAULT_SWINGUP_LAW, SWINGUP_LAW_HELP, SWINGUP_LAWS
 
     names = "; ".join(f"{n}: {h}" for n, h in SWINGUP_LAW_HELP.items()).replace("%", "%%")
     p.add_argument("--swingup", choices=tuple(SWINGUP_LAWS), default=default, metavar="NAME",

@@ -6,7 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
-from ._args import (
+from cartpole_mj.cli._args import (
     add_plant_options,
     bounded_int,
     check_output_file,
@@ -24,7 +24,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                        "(with a reference offset); prints the largest level of V = e'Pe (LQR Riccati "
                        "P) or of Hd below which every sample converged, the certified level "
                        "(margin x level) and the exit level, and saves the estimate with the "
-                       "empirical map (cartpole_mj/design/basin.py).")
+                       "empirical map (cartpole_mj/compose/basin.py).")
     p.add_argument("--stabilizer", default="lqr", help="lqr | pid-pbc | ida-pbc (default lqr)")
     p.add_argument("--plant", default="snf", choices=["snf", "mujoco"],
                    help="snf (the nominal ideal model, default) or mujoco (the plant options)")
@@ -49,9 +49,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _basin(args: argparse.Namespace) -> int:
-    from ..design.basin import estimate_basin
-    from ..params import ParameterError
-    from ..registry import STABILIZERS
+    from cartpole_mj.compose.basin import estimate_basin
+    from cartpole_mj.compose.registry import STABILIZERS
+    from cartpole_mj.core.params import ParameterError
 
     if args.stabilizer not in STABILIZERS:
         raise ParameterError("stabilizer", f"unknown stabilizer {args.stabilizer!r}; choose from "

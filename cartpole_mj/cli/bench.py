@@ -8,7 +8,7 @@ import json
 from pathlib import Path
 from types import ModuleType
 
-from ._args import bounded_int, positive_float
+from cartpole_mj.cli._args import bounded_int, positive_float
 
 __all__ = ["load_benchmark", "register"]
 
@@ -35,7 +35,7 @@ def load_benchmark(name: str) -> ModuleType:
     (installed wheel); benchmarks are not part of the library."""
     from importlib import resources
 
-    from . import UsageError
+    from cartpole_mj.cli import UsageError
 
     packaged = Path(str(resources.files("cartpole_mj") / "_benchmarks" / f"{name}.py"))
     repo = Path(__file__).resolve().parents[2] / "benchmarks" / f"{name}.py"

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from ._args import finite_float, nonnegative_float, positive_float
+from cartpole_mj.cli._args import finite_float, nonnegative_float, positive_float
 
 __all__ = ["register"]
 
@@ -23,8 +23,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _design(args: argparse.Namespace) -> int:
-    from ..design.report import design_report
-    from ..params import Physical, SwingUpGains
+    from cartpole_mj.core.params import Physical, SwingUpGains
+    from cartpole_mj.design.report import design_report
 
     rep = design_report(Physical(l=args.l, g=args.g, r1=args.r1),
                         swingup=SwingUpGains(Ebar_star=args.target_energy))

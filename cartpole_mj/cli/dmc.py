@@ -6,7 +6,7 @@ import argparse
 import json
 import math
 
-from ._args import add_robust_option, add_swingup_option, bounded_int, positive_float
+from cartpole_mj.cli._args import add_robust_option, add_swingup_option, bounded_int, positive_float
 
 __all__ = ["MAX_CANDIDATES", "MAX_REFINE", "MAX_SEEDS", "register"]
 
@@ -63,9 +63,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _combinations(args: argparse.Namespace) -> list[tuple[str, str]]:
-    from ..envs.score import scheme_combinations
-    from ..registry import SCHEMES, STABILIZERS
-    from . import UsageError
+    from cartpole_mj.cli import UsageError
+    from cartpole_mj.compose.registry import SCHEMES, STABILIZERS
+    from cartpole_mj.envs.score import scheme_combinations
 
     if args.scheme is not None and args.scheme not in SCHEMES:
         raise UsageError(f"scheme: unknown scheme {args.scheme!r}; choose from {', '.join(SCHEMES)}")
@@ -78,10 +78,10 @@ def _combinations(args: argparse.Namespace) -> list[tuple[str, str]]:
 
 
 def _dmc(args: argparse.Namespace) -> int:
-    from ..envs.score import score
-    from ..envs.suite_design import WIDE_SEARCH_SPACE, design_for_suite
-    from ..envs.suite_plant import load_suite, suite_pendulum
-    from . import UsageError
+    from cartpole_mj.cli import UsageError
+    from cartpole_mj.envs.score import score
+    from cartpole_mj.envs.suite_design import WIDE_SEARCH_SPACE, design_for_suite
+    from cartpole_mj.plant.suite_plant import load_suite, suite_pendulum
 
     last = args.first_seed + args.seeds - 1
     if last > SEED_MAX:

@@ -7,7 +7,7 @@ import json
 import signal
 import sys
 
-from ._args import (
+from cartpole_mj.cli._args import (
     add_plant_options,
     bounded_int,
     check_output_file,
@@ -15,7 +15,7 @@ from ._args import (
     plant_params_from,
     positive_float,
 )
-from ._paths import output_path
+from cartpole_mj.cli._paths import output_path
 
 __all__ = ["register"]
 
@@ -71,15 +71,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--rt-priority", type=int, default=None, metavar="N",
                    help="run under SCHED_FIFO priority N (1..99; Linux, needs CAP_SYS_NICE)")
     add_plant_options(p)
-    from ..rig.session import add_limit_options
+    from cartpole_mj.rig.session import add_limit_options
 
     add_limit_options(p)
     p.set_defaults(func=_emulate)
 
 
 def _emulate(args: argparse.Namespace) -> int:
-    from ..rig.emulator import FaultConfig, RigEmulator
-    from . import UsageError
+    from cartpole_mj.cli import UsageError
+    from cartpole_mj.plant.rig.emulator import FaultConfig, RigEmulator
 
     if args.rate is not None and not args.realtime:
         raise UsageError("--rate: only with --realtime (lockstep has no clock)")
@@ -96,8 +96,8 @@ def _emulate(args: argparse.Namespace) -> int:
     if lossy and not args.realtime:
         raise UsageError(f"{lossy[0]}: needs --realtime (in lockstep a lost datagram stalls the "
                          "session: both sides wait for each other)")
-    from ..params import ParameterError
-    from ..rig.emulator import resolve_peer
+    from cartpole_mj.core.params import ParameterError
+    from cartpole_mj.plant.rig.emulator import resolve_peer
 
     try:
         peer = resolve_peer(args.peer)
@@ -105,10 +105,10 @@ def _emulate(args: argparse.Namespace) -> int:
         raise UsageError(f"--peer: {str(exc).removeprefix('peer: ')}") from exc
     check_output_file(args.log_commands, "--log-commands", create_parent=True)
     if args.rt_priority is not None:
-        from ..rig.realtime import set_realtime_priority
+        from cartpole_mj.plant.rig.realtime import set_realtime_priority
 
         set_realtime_priority(args.rt_priority)
-    from ..rig.session import with_limits
+    from cartpole_mj.rig.session import with_limits
 
     params = with_limits(plant_params_from(args), args)
     faults = FaultConfig(drop=args.drop, duplicate=args.duplicate, reorder=args.reorder,

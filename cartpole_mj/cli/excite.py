@@ -7,15 +7,16 @@ import json
 import sys
 from pathlib import Path
 
-from ._args import add_plant_options, check_output_dir, plant_params_from, positive_float
+from cartpole_mj.cli._args import add_plant_options, check_output_dir, plant_params_from, positive_float
 
 __all__ = ["register"]
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("excite", help="safe excitation run for identify: multisine cart motion + free swing",
-                       description="Run the excitation of cartpole_mj.excite on the MuJoCo plant inside "
-                       "the safety envelope and write DIR/trajectory.parquet (what identify reads).")
+                       description="Run the excitation of cartpole_mj.sysid.excite on the MuJoCo "
+                       "plant inside the safety envelope and write DIR/trajectory.parquet "
+                       "(what identify reads).")
     p.add_argument("--out", type=Path, required=True, help="output directory")
     p.add_argument("--duration", type=positive_float, default=20.0, help="run length [s] (default 20)")
     p.add_argument("--control-period", type=positive_float, default=0.005, help="Ts [s] (default 0.005)")
@@ -40,14 +41,14 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _excite(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from ..excite import excite
+    from cartpole_mj.sysid.excite import excite
 
     check_output_dir(args.out, "--out")
     params = plant_params_from(args)
     plant = None
     if args.rig is not None:
         plant = _rig_plant(args, params)
-    from ..safety import PlantFault
+    from cartpole_mj.blocks.safety import PlantFault
 
     try:
         r = excite(params, args.duration, args.control_period, args.amplitude, args.speed, args.nudge,
@@ -71,9 +72,9 @@ def _excite(args: argparse.Namespace) -> int:
 
 def _rig_plant(args: argparse.Namespace, params):
     """The rig adapter for ``--rig HOST:PORT`` (validated before anything is sent)."""
-    from ..integrator import CommandLimits
-    from ..rig.udp_plant import UDPPlant
-    from . import UsageError
+    from cartpole_mj.blocks.integrator import CommandLimits
+    from cartpole_mj.cli import UsageError
+    from cartpole_mj.plant.rig.udp_plant import UDPPlant
 
     host, sep, port = args.rig.rpartition(":")
     if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:

@@ -11,8 +11,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from ._args import add_robust_option, add_swingup_option, check_output_dir, check_output_file
-from ._paths import output_path
+from cartpole_mj.cli._args import add_robust_option, add_swingup_option, check_output_dir, check_output_file
+from cartpole_mj.cli._paths import output_path
 
 __all__ = ["MAX_PERIODS", "MAX_RUNS", "default_experiments_dir", "register"]
 
@@ -68,8 +68,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _experiment(args: argparse.Namespace) -> int:
-    from ..experiment_config import load_experiment, run_experiment
-    from . import UsageError
+    from cartpole_mj.cli import UsageError
+    from cartpole_mj.experiment.config import load_experiment, run_experiment
 
     files = list(args.files)
     if args.all and files:
@@ -153,7 +153,7 @@ def _experiment(args: argparse.Namespace) -> int:
                   f"(|theta_dot| {orbit['theta_dot_at_closest']:.2f})  turns {orbit['full_turns']:>2}  "
                   f"E(end) {orbit['E_final_mean']:+.3f}  |x_c|max {m['max_abs_x_c']:.3f} m")
     if args.markdown is not None:
-        from ..experiment_config import gallery_markdown
+        from cartpole_mj.experiment.config import gallery_markdown
 
         table = gallery_markdown(summaries, args.out, args.markdown, args.figures)
         args.markdown.parent.mkdir(parents=True, exist_ok=True)

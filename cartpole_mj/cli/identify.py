@@ -6,18 +6,25 @@ import argparse
 import json
 from pathlib import Path
 
-from ._args import add_plant_options, bounded_int, check_output_file, plant_params_from, positive_float
+from cartpole_mj.cli._args import (
+    add_plant_options,
+    bounded_int,
+    check_output_file,
+    plant_params_from,
+    positive_float,
+)
 
 __all__ = ["register"]
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from ..identify import DEFAULT_FIT, FITTABLE
+    from cartpole_mj.sysid.identify import DEFAULT_FIT, FITTABLE
 
     p = sub.add_parser("identify", help="fit plant parameters to recordings (positions + v_bar); write a "
                        "plant file", description="Least squares over windowed MuJoCo rollouts "
-                       "(cartpole_mj.identify): fits --fit fields of the base plant to the first 75 %% of "
-                       "each recording, reports 95 %% intervals and the residual RMS, and the prediction "
+                       "(cartpole_mj.sysid.identify): fits --fit fields of the base plant to the first "
+                       "75 %% of each recording, reports 95 %% intervals and the residual RMS, and the "
+                       "prediction "
                        "error on the held-out last 25 %%.")
     p.add_argument("recordings", type=Path, nargs="+", metavar="RECORDING",
                    help="trajectory files (.parquet / .npz) with t, theta, x_c, v_bar")
@@ -37,10 +44,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _identify(args: argparse.Namespace) -> int:
-    from ..identify import identify, split_recording
-    from ..params import ParameterError
-    from ..replay import load_recording, replay
-    from ..schema import save_plant_file
+    from cartpole_mj.core.params import ParameterError
+    from cartpole_mj.schema import save_plant_file
+    from cartpole_mj.sysid.identify import identify, split_recording
+    from cartpole_mj.sysid.replay import load_recording, replay
 
     check_output_file(args.out, "--out")
     check_output_file(args.figure, "--figure", ".png")
@@ -98,8 +105,8 @@ def _figure(cols: dict, params, base, path: Path) -> None:
     import matplotlib.pyplot as plt
     import numpy as np
 
-    from ..identify import _delay_periods, _rollout, _windows
-    from ..replay import recording_period
+    from cartpole_mj.sysid.identify import _delay_periods, _rollout, _windows
+    from cartpole_mj.sysid.replay import recording_period
 
     ts = recording_period(cols)
     lead = max(_delay_periods(p, ts) or 0 for p in (params, base))

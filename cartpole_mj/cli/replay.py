@@ -6,7 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
-from ._args import add_plant_options, plant_params_from, positive_float
+from cartpole_mj.cli._args import add_plant_options, plant_params_from, positive_float
 
 __all__ = ["register"]
 
@@ -16,7 +16,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description="Replay the v_bar commands of a recording (trajectory.parquet of "
                        "cartpole-mj run --out, or a rig run) on the MuJoCo plant in consecutive windows, "
                        "each started from the recording's state at the window start; print rms_theta "
-                       "[rad] and rms_x_c [m], the means over the windows (cartpole_mj.replay).")
+                       "[rad] and rms_x_c [m], the means over the windows (cartpole_mj.sysid.replay).")
     p.add_argument("recording", type=Path, metavar="RECORDING",
                    help="trajectory file (.parquet or .npz) with t, theta, x_c, v_bar")
     p.add_argument("--window", type=positive_float, default=2.0, help="window length [s] (default 2)")
@@ -26,7 +26,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _replay(args: argparse.Namespace) -> int:
-    from ..replay import load_recording, replay
+    from cartpole_mj.sysid.replay import load_recording, replay
 
     params = plant_params_from(args)
     result = replay(load_recording(args.recording), params, args.window)

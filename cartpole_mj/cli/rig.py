@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from ._args import (
+from cartpole_mj.cli._args import (
     add_robust_option,
     add_scheme_options,
     add_swingup_option,
@@ -19,18 +19,18 @@ from ._args import (
     positive_float,
     run_config_from,
 )
-from ._paths import ensure_parent, output_path
+from cartpole_mj.cli._paths import ensure_parent, output_path
 
 if TYPE_CHECKING:
-    from ..rig.wire import EncoderScale
+    from cartpole_mj.plant.rig.wire import EncoderScale
 
 __all__ = ["register"]
 
 
 
 def _encoder(text: str) -> EncoderScale:
-    from ..rig.wire import EncoderScale
-    from . import UsageError
+    from cartpole_mj.cli import UsageError
+    from cartpole_mj.plant.rig.wire import EncoderScale
 
     try:
         values = [float(v) for v in text.split(",")]
@@ -70,7 +70,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="plant file of the rig: the design uses its nominal pendulum (PlantParams.nominal, "
                    "l_eq for a distributed pendulum) and the safety envelope its limits; --r1 and the "
                    "limit options override it")
-    from ..rig.session import add_limit_options
+    from cartpole_mj.rig.session import add_limit_options
 
     add_limit_options(p)
     p.add_argument("--out", type=output_path, default=None,
@@ -82,11 +82,11 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _rig(args: argparse.Namespace) -> int:
-    from ..integrator import CommandLimits
-    from ..rig.session import run_session, with_limits
-    from ..rig.udp_plant import UDPPlant
-    from ..safety import PlantFault, SafetyConfig, SafetyEnvelope
-    from . import UsageError
+    from cartpole_mj.blocks.integrator import CommandLimits
+    from cartpole_mj.blocks.safety import PlantFault, SafetyConfig, SafetyEnvelope
+    from cartpole_mj.cli import UsageError
+    from cartpole_mj.plant.rig.udp_plant import UDPPlant
+    from cartpole_mj.rig.session import run_session, with_limits
 
     config = run_config_from(args)  # validates everything before anything is sent
     config = config.with_(plant_params=with_limits(config.plant_params, args))
@@ -105,14 +105,14 @@ def _rig(args: argparse.Namespace) -> int:
                      stale_periods=args.stale_periods, connect_timeout=args.connect_timeout,
                      deadline=args.deadline, encoder=encoder)
     if args.rt_priority is not None:
-        from ..rig.realtime import set_realtime_priority
+        from cartpole_mj.plant.rig.realtime import set_realtime_priority
 
         set_realtime_priority(args.rt_priority)
     safety.arm()
     writer = None
     recorder = None
     if args.out is not None and args.rerun is None:  # stream the rows: memory does not grow with --duration
-        from ..trajectory import ParquetTrajectoryWriter, Recorder
+        from cartpole_mj.simulation.trajectory import ParquetTrajectoryWriter, Recorder
 
         writer = ParquetTrajectoryWriter(args.out / "trajectory.parquet")
         recorder = Recorder(sink=writer, keep=False)
@@ -139,7 +139,7 @@ def _rig(args: argparse.Namespace) -> int:
             result.trajectory.save(args.out / "trajectory.parquet")
         (args.out / "metrics.json").write_text(json.dumps(m, indent=2) + "\n")
     if args.rerun is not None:
-        from ..rig.session import log_realtime
+        from cartpole_mj.rig.session import log_realtime
 
         log_realtime(result, plant.stats.latencies_us(), ensure_parent(args.rerun))
     if args.json:

@@ -9,7 +9,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from ._args import (
+from cartpole_mj.cli._args import (
     add_plant_options,
     add_robust_option,
     add_scheme_options,
@@ -18,12 +18,12 @@ from ._args import (
     check_output_file,
     run_config_from,
 )
-from ._paths import ensure_parent, output_path
-from .view import add_web_options
+from cartpole_mj.cli._paths import ensure_parent, output_path
+from cartpole_mj.cli.view import add_web_options
 
 if TYPE_CHECKING:
-    from ..simulate import RunConfig, RunResult
-    from ..viz.web import WebViewer
+    from cartpole_mj.compose.simulate import RunConfig, RunResult
+    from cartpole_mj.viz.web import WebViewer
 
 __all__ = ["register"]
 
@@ -68,8 +68,8 @@ def _run(args: argparse.Namespace) -> int:
 
     viewer = None
     if args.web:
-        from . import UsageError
-        from .view import serve_from_args
+        from cartpole_mj.cli import UsageError
+        from cartpole_mj.cli.view import serve_from_args
 
         if args.spawn:
             raise UsageError("--web: stream either to a native viewer (--spawn) or to the web viewer (--web)")
@@ -83,7 +83,7 @@ def _run(args: argparse.Namespace) -> int:
 
 def _run_and_report(args: argparse.Namespace, config: RunConfig, progress: Callable[[int, int], None] | None,
                     bar: object, viewer: WebViewer | None) -> int:
-    from ..simulate import simulate
+    from cartpole_mj.compose.simulate import simulate
 
     live = args.spawn or viewer is not None
     streamed = args.out is not None and args.rerun is None and not live
@@ -94,7 +94,7 @@ def _run_and_report(args: argparse.Namespace, config: RunConfig, progress: Calla
     else:
         result = simulate(config, progress=progress, safety=args.safety or None)
         if args.rerun is not None:
-            from ..viz.rerun_log import log_trajectory
+            from cartpole_mj.viz.rerun_log import log_trajectory
 
             log_trajectory(result.trajectory, ensure_parent(args.rerun))
     if bar is not None:
@@ -113,7 +113,7 @@ def _run_and_report(args: argparse.Namespace, config: RunConfig, progress: Calla
     if fault is not None:  # the run ended in a controlled stop: say so and fail, like `rig`
         print(f"cartpole-mj: safety stop at t = {m['safety']['t_fault']:.3f} s: {fault}", file=sys.stderr)
     if viewer is not None:  # the run is done; keep serving it until Ctrl-C
-        from .view import wait_until_interrupted
+        from cartpole_mj.cli.view import wait_until_interrupted
 
         wait_until_interrupted(viewer, out=sys.stderr if args.json else sys.stdout)
     return 1 if fault is not None else 0
@@ -122,8 +122,8 @@ def _run_and_report(args: argparse.Namespace, config: RunConfig, progress: Calla
 def _simulate_streamed(config: RunConfig, out: Path, progress: Callable[[int, int], None] | None,
                        safety: bool) -> RunResult:
     """:func:`simulate` with the rows streamed to ``out/trajectory.parquet`` (bounded memory)."""
-    from ..simulate import simulate
-    from ..trajectory import ParquetTrajectoryWriter, Recorder
+    from cartpole_mj.compose.simulate import simulate
+    from cartpole_mj.simulation.trajectory import ParquetTrajectoryWriter, Recorder
 
     writer = ParquetTrajectoryWriter(out / "trajectory.parquet")
     try:
@@ -138,11 +138,11 @@ def _simulate_live(config: RunConfig, rrd: Path | None,
                    progress: Callable[[int, int], None] | None, web: WebViewer | None = None) -> RunResult:
     """Run ``config`` while streaming each 0.1-s block to a spawned viewer, or to the web viewer
     ``web`` (and ``rrd`` if given)."""
-    from ..simulate import make_plant, make_scheme, simulate
-    from ..trajectory import Recorder
-    from ..viz.meta import LogMeta
-    from ..viz.rerun_log import NoDisplayError, RerunLogger, open_recording
-    from . import UsageError
+    from cartpole_mj.cli import UsageError
+    from cartpole_mj.compose.simulate import make_plant, make_scheme, simulate
+    from cartpole_mj.simulation.trajectory import Recorder
+    from cartpole_mj.viz.meta import LogMeta
+    from cartpole_mj.viz.rerun_log import NoDisplayError, RerunLogger, open_recording
 
     plant = make_plant(config)
     meta = LogMeta.from_trajectory({"config": config.to_dict()})
@@ -166,6 +166,7 @@ def _print_summary(config: RunConfig, m: dict, stabilizer: str) -> None:
     st = m["switch_time"]
     p = config.plant_params
     print(f"scheme={config.scheme} swingup={config.swingup_law} stabilizer={stabilizer} plant={config.plant} "
+          f"design={config.design_source} "
           + (f"Ebar*={config.swingup.Ebar_star} " if config.swingup_law == "thesis" else "")
           + f"r1={p.r1} kv={p.kv} "
           f"(tau={p.inner_loop_time_constant*1e3:.1f} ms)")

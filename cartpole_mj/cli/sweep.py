@@ -7,9 +7,9 @@ import re
 import sys
 from pathlib import Path
 
-from ..sweep.spec import MAX_RUNS
-from ._args import bounded_int, check_output_dir
-from ._paths import output_path
+from cartpole_mj.cli._args import bounded_int, check_output_dir
+from cartpole_mj.cli._paths import output_path
+from cartpole_mj.sweep.spec import MAX_RUNS
 
 __all__ = ["register"]
 
@@ -41,16 +41,16 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _sweep(args: argparse.Namespace) -> int:
-    from ..sweep import load_spec, run_sweep
-    from ..sweep.store import StoreError
-    from . import UsageError
+    from cartpole_mj.cli import UsageError
+    from cartpole_mj.sweep import load_spec, run_sweep
+    from cartpole_mj.sweep.store import StoreError
 
     # every scenario, before anything is written
     spec = load_spec(args.spec, max_runs=args.max_runs, plant_file=args.plant_file)
     out = args.out if args.out is not None else Path("sweeps") / spec.name
     check_output_dir(out, "--out")
     if args.scheduler is not None and not re.fullmatch(r"([a-z]+://)?[^\s:/]+:\d{1,5}", args.scheduler):
-        from . import UsageError
+        from cartpole_mj.cli import UsageError
 
         raise UsageError(f"--scheduler: expected an address like tcp://HOST:PORT, got {args.scheduler!r}")
     try:

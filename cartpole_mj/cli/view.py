@@ -15,21 +15,21 @@ from pathlib import Path
 from typing import TYPE_CHECKING, TextIO
 
 if TYPE_CHECKING:
-    from ..viz.web import WebViewer
+    from cartpole_mj.viz.web import WebViewer
 
 __all__ = ["add_web_options", "register", "serve_from_args", "viewer_command", "wait_until_interrupted"]
 
 
 def viewer_command(files: list[Path]) -> list[str]:
     """The command line that opens ``files`` in the viewer shipped with rerun-sdk."""
-    from ..viz.rerun_log import viewer_executable
+    from cartpole_mj.viz.web import viewer_executable
 
     return [viewer_executable(), *map(str, files)]
 
 
 def add_web_options(p: argparse.ArgumentParser, what: str) -> None:
     """``--web``, ``--bind``, ``--web-port``, ``--grpc-port`` (also used by ``run``)."""
-    from ..viz.web import DEFAULT_GRPC_PORT, DEFAULT_WEB_PORT, LOOPBACK
+    from cartpole_mj.viz.web import DEFAULT_GRPC_PORT, DEFAULT_WEB_PORT, LOOPBACK
 
     p.add_argument("--web", action="store_true",
                    help=f"serve rerun's web viewer with {what}, print its URL and serve until Ctrl-C")
@@ -45,8 +45,8 @@ def add_web_options(p: argparse.ArgumentParser, what: str) -> None:
 def serve_from_args(args: argparse.Namespace, files: list[Path], out: TextIO | None = None) -> WebViewer:
     """Start the web viewer of ``add_web_options`` and print its URL on ``out`` (stdout); a bad
     option is a :class:`UsageError`."""
-    from ..viz.web import WebViewerError, serve_web
-    from . import UsageError
+    from cartpole_mj.cli import UsageError
+    from cartpole_mj.viz.web import WebViewerError, serve_web
 
     for option, port in (("--web-port", args.web_port), ("--grpc-port", args.grpc_port)):
         if not 0 <= port <= 65535:
@@ -94,8 +94,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _view(args: argparse.Namespace) -> int:
-    from ..viz.web import has_display
-    from . import UsageError
+    from cartpole_mj.cli import UsageError
+    from cartpole_mj.viz.web import has_display
 
     for f in args.files:
         if f.suffix not in (".rrd", ".rbl"):

@@ -41,7 +41,7 @@ invariant and ``|x_c| <= x_guard`` for every start inside it, provided ``a_guard
 loop's acceleration limit (the design takes ``a_pump + a_cart``) and the two sides' bounds do not
 cross, ``hi >= lo``: ``hi - lo = -2 a_guard + k_guard (sqrt(2 a_guard d_+) + sqrt(2 a_guard d_-))``
 is smallest at ``|x_c| = x_guard``, so this holds inside the track iff
-``k_guard >= sqrt(a_guard / x_guard)`` (checked by :class:`~cartpole_mj.params.EnergyPumpingGains`;
+``k_guard >= sqrt(a_guard / x_guard)`` (checked by :class:`~cartpole_mj.core.params.EnergyPumpingGains`;
 the design's ``k_guard`` is about ten times that). Inside
 the set, ``k_guard`` relaxes the bound linearly with the velocity margin ``V - x_c_dot``; where the
 pump's command is below it the law is unchanged (bit for bit). On a plant whose velocity loop lags
@@ -64,9 +64,9 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from .._math import absval, cos
-from ..coords import ExplicitState, ImplicitState
-from ..params import EnergyPumpingGains, Physical
+from cartpole_mj.core._math import absval, cos
+from cartpole_mj.core.coords import ExplicitState, ImplicitState
+from cartpole_mj.core.params import EnergyPumpingGains, Physical
 
 __all__ = ["EnergyPumpingSwingUp", "ImplicitEnergyPumpingSwingUp"]
 

@@ -28,7 +28,7 @@ Two denominators can vanish and are guarded (status bit 1, never a NaN/inf):
 
 The scalar path is pure float arithmetic: the 3x3 / 3x2 algebra is written out and the constants
 (Md, Md^-1, Md grad(psi), Md grad(y_p) g / Dx) are computed once at construction. The same code runs
-on numpy arrays (a batch) through :mod:`cartpole_mj._math`.
+on numpy arrays (a batch) through :mod:`cartpole_mj.core._math`.
 """
 
 from __future__ import annotations
@@ -37,9 +37,9 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
-from .._math import guard_denominator
-from ..coords import ImplicitState
-from ..params import ParameterError, Physical
+from cartpole_mj.core._math import guard_denominator
+from cartpole_mj.core.coords import ImplicitState
+from cartpole_mj.core.params import ParameterError, Physical
 
 __all__ = ["IDAPBC", "IDAPBCGains", "md_matrix"]
 
@@ -87,7 +87,7 @@ def md_matrix(gains: IDAPBCGains) -> tuple[tuple[float, float, float], ...]:
 
 @dataclass(frozen=True, slots=True)
 class IDAPBC:
-    """Implicit algebraic IDA-PBC law (6.21) on :class:`~cartpole_mj.coords.ImplicitState`.
+    """Implicit algebraic IDA-PBC law (6.21) on :class:`~cartpole_mj.core.coords.ImplicitState`.
 
     Parameters
     ----------

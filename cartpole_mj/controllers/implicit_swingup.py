@@ -18,9 +18,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
-from .._math import guard_denominator
-from ..coords import ImplicitState
-from ..params import Physical, SwingUpGains
+from cartpole_mj.core._math import guard_denominator
+from cartpole_mj.core.coords import ImplicitState
+from cartpole_mj.core.params import Physical, SwingUpGains
 
 __all__ = ["ImplicitSwingUp"]
 

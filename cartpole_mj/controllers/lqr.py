@@ -5,8 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from .._math import wrap_angle
-from ..coords import ExplicitState
+from cartpole_mj.core._math import wrap_angle
+from cartpole_mj.core.coords import ExplicitState
 
 __all__ = ["LQR"]
 

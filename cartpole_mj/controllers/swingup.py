@@ -17,9 +17,9 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-from .._math import cos, guard_denominator, sin
-from ..coords import ExplicitState
-from ..params import Physical, SwingUpGains
+from cartpole_mj.core._math import cos, guard_denominator, sin
+from cartpole_mj.core.coords import ExplicitState
+from cartpole_mj.core.params import Physical, SwingUpGains
 
 __all__ = ["ExplicitSwingUp"]
 

@@ -13,7 +13,7 @@ After the plan it holds the upright ``(0, x_c*, 0, 0)`` with the infinite-horizo
 (the Riccati recursion's terminal gain) until the basin selector hands over to the stabiliser.
 
 The Controller protocol has no time argument, so the block counts its own samples (as the
-adaptive swing-up keeps its own detector state): :class:`~cartpole_mj.scheme.ControlScheme` calls
+adaptive swing-up keeps its own detector state): :class:`~cartpole_mj.blocks.scheme.ControlScheme` calls
 :meth:`TrajectoryTracker.reset` at the start of every run, and the law must be evaluated once per
 control period from ``t = 0`` -- the swing-up is the active law from the start (Section 4.5). It runs
 on the per-run loop (floats) only. The plan and the gains are its data; it does no design, no

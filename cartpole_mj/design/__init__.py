@@ -1,10 +1,10 @@
 """Design: LQR, gain matching and condition checks, kept apart from the control laws they tune."""
 
-from .errors import DesignError
-from .ida_pbc import check_ida_pbc, ida_pbc_gains, ida_pbc_linear_gain, pid_pbc_from_ida
-from .lqr import THESIS_Q, THESIS_R, LQRDesign, lqr_design
-from .pid_pbc import check_pid_pbc, pid_pbc_gains, pid_pbc_linear_gain
-from .swingup import SwingUpCheck, check_swingup, max_target_energy, swingup_d_lower_bound
+from cartpole_mj.design.errors import DesignError
+from cartpole_mj.design.ida_pbc import check_ida_pbc, ida_pbc_gains, ida_pbc_linear_gain, pid_pbc_from_ida
+from cartpole_mj.design.lqr import THESIS_Q, THESIS_R, LQRDesign, lqr_design
+from cartpole_mj.design.pid_pbc import check_pid_pbc, pid_pbc_gains, pid_pbc_linear_gain
+from cartpole_mj.design.swingup import SwingUpCheck, check_swingup, max_target_energy, swingup_d_lower_bound
 
 __all__ = [
     "THESIS_Q",

@@ -55,8 +55,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from ..integrator import CommandLimits
-from ..params import EnergyPumpingGains, ParameterError, Physical
+from cartpole_mj.blocks.integrator import CommandLimits
+from cartpole_mj.core.params import EnergyPumpingGains, ParameterError, Physical
 
 __all__ = ["EnergyPumpingDesign", "energy_pumping_gains", "pump_excursion"]
 

@@ -30,10 +30,10 @@ from collections.abc import Sequence
 import numpy as np
 from scipy.optimize import root
 
-from ..controllers.ida_pbc import IDAPBC, IDAPBCGains
-from ..coords import ExplicitState, to_implicit
-from ..params import ParameterError, Physical, PIDPBCGains
-from .errors import DesignError
+from cartpole_mj.controllers.ida_pbc import IDAPBC, IDAPBCGains
+from cartpole_mj.core.coords import ExplicitState, to_implicit
+from cartpole_mj.core.params import ParameterError, Physical, PIDPBCGains
+from cartpole_mj.design.errors import DesignError
 
 __all__ = ["FD_STEP", "INITIAL_GUESS", "check_ida_pbc", "ida_pbc_gains", "ida_pbc_linear_gain",
            "ida_pbc_linear_gain_fd", "pid_pbc_from_ida"]

@@ -7,7 +7,7 @@ integrator (Fig. 4.11). The input ``v`` becomes the actuator's ``ctrl`` through 
 * ``"velocity"`` (project plant, :func:`cartpole_mj.plant.model.build_model`): per control period
   ``Ts`` the velocity actuator holds ``v_bar_k + Ts v / 2``, then ``v_bar_{k+1} = v_bar_k + Ts v``;
   the force range (the motor limit) and ctrl range act inside MuJoCo;
-* ``"suite"`` (:mod:`cartpole_mj.envs.suite_plant`): the force is the partial feedback linearisation
+* ``"suite"`` (:mod:`cartpole_mj.plant.suite_plant`): the force is the partial feedback linearisation
   of ``a = v + k_vel (v_bar_k - x_c_dot)`` with the suite's constants, clipped to the motor's
   ``ctrlrange``;
 * ``"action"``: ``v`` is the suite's normalised action itself (the input space of any suite policy).
@@ -25,8 +25,8 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from ..params import PlantParams
-from .errors import DesignError
+from cartpole_mj.core.params import PlantParams
+from cartpole_mj.design.errors import DesignError
 
 __all__ = ["NZ", "KnotModel", "project_model", "suite_model"]
 
@@ -288,7 +288,7 @@ _PERM5 = np.array([1, 0, 3, 2, 4])
 
 def project_model(params: PlantParams | None = None) -> mujoco.MjModel:
     """The project plant's model as the loop runs it (:func:`~cartpole_mj.plant.model.build_model`)."""
-    from ..plant.model import build_model
+    from cartpole_mj.plant.model import build_model
 
     p = params or PlantParams()
     if p.inner_loop != "p" or p.actuation_delay or p.measurement_delay:
@@ -298,7 +298,7 @@ def project_model(params: PlantParams | None = None) -> mujoco.MjModel:
 
 def suite_model(task: str = "swingup") -> tuple[mujoco.MjModel, Any]:
     """The dm_control cart-pole's compiled model and its constants (``SuitePendulum``)."""
-    from ..envs.suite_plant import load_suite, suite_pendulum
+    from cartpole_mj.plant.suite_plant import load_suite, suite_pendulum
 
     env = load_suite(task, 0)
     model = env.physics.model.ptr

@@ -7,9 +7,9 @@ from dataclasses import dataclass
 import control
 import numpy as np
 
-from ..params import Physical
-from ..plant.snf import linearization
-from .errors import DesignError
+from cartpole_mj.core.params import Physical
+from cartpole_mj.design.errors import DesignError
+from cartpole_mj.plant.snf import linearization
 
 __all__ = ["THESIS_Q", "THESIS_R", "LQRDesign", "lqr_design"]
 

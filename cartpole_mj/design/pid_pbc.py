@@ -13,8 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..params import Physical, PIDPBCGains
-from .errors import DesignError
+from cartpole_mj.core.params import Physical, PIDPBCGains
+from cartpole_mj.design.errors import DesignError
 
 __all__ = ["check_pid_pbc", "pid_pbc_gains", "pid_pbc_linear_gain"]
 

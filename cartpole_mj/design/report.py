@@ -7,11 +7,11 @@ from typing import Any
 
 import numpy as np
 
-from ..params import Physical, SwingUpGains
-from ..plant.snf import controllability_determinant
-from .lqr import lqr_design
-from .pid_pbc import pid_pbc_gains
-from .swingup import check_swingup
+from cartpole_mj.core.params import Physical, SwingUpGains
+from cartpole_mj.design.lqr import lqr_design
+from cartpole_mj.design.pid_pbc import pid_pbc_gains
+from cartpole_mj.design.swingup import check_swingup
+from cartpole_mj.plant.snf import controllability_determinant
 
 __all__ = ["design_report"]
 
@@ -49,7 +49,7 @@ def design_report(physical: Physical | None = None, Q: np.ndarray | None = None,
 
 def _ida_pbc_entry(K: np.ndarray, physical: Physical) -> dict[str, float]:
     """``{a1, a2, Dx, Kpsi, Ku}`` of Algorithm 6.1; ``Ku`` is the scalar ``k`` of ``Ku = k I_2``."""
-    from .ida_pbc import ida_pbc_gains
+    from cartpole_mj.design.ida_pbc import ida_pbc_gains
 
     ida = ida_pbc_gains(K, physical)
     return {"a1": ida.a1, "a2": ida.a2, "Dx": ida.Dx, "Kpsi": ida.Kpsi, "Ku": ida.k}

@@ -19,8 +19,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import minimize_scalar
 
-from ..params import Physical, SwingUpGains
-from .errors import DesignError
+from cartpole_mj.core.params import Physical, SwingUpGains
+from cartpole_mj.design.errors import DesignError
 
 __all__ = ["SwingUpCheck", "check_swingup", "max_target_energy", "swingup_d_lower_bound"]
 

@@ -24,7 +24,7 @@ backtracking line search on the true MuJoCo rollout. The limits:
 **Minimum time** (:func:`minimum_time`): bisection on the horizon ``T`` (a multiple of the knot
 period) for the shortest one whose optimum ends inside the stabiliser's certified basin
 ``e^T P e <= c``, ``|theta| < theta_max`` (the selector's entry gate,
-:func:`cartpole_mj.robust.robust_selector`) within the
+:func:`cartpole_mj.compose.robust.robust_selector`) within the
 limits. The optimiser is local, so the number is the shortest time *found* (an upper bound of the
 true minimum over the discretised inputs), the bound a feedback swing-up is compared against.
 
@@ -51,11 +51,11 @@ from typing import Any
 import numpy as np
 import scipy.linalg
 
-from ..coords import ExplicitState
-from .design_cache import disk_cached
-from .errors import DesignError
-from .knot_model import _TH, _THD, _VB, _X, _XD, NZ, KnotModel, project_model, suite_model
-from .trajopt_cost import CostWeights, RewardCost, RewardWeights, _Cost
+from cartpole_mj.core.coords import ExplicitState
+from cartpole_mj.design.design_cache import disk_cached
+from cartpole_mj.design.errors import DesignError
+from cartpole_mj.design.knot_model import _TH, _THD, _VB, _X, _XD, NZ, KnotModel, project_model, suite_model
+from cartpole_mj.design.trajopt_cost import CostWeights, RewardCost, RewardWeights, _Cost
 
 __all__ = ["CostWeights", "KnotModel", "MinimumTime", "Plan", "RewardCost", "RewardWeights", "SwingUpPlan",
            "bang_bang_guesses", "design_swingup", "ilqr", "minimum_time", "project_model", "suite_model",

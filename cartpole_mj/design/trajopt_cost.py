@@ -13,8 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import DesignError
-from .knot_model import _TH, _THD, _VB, _X, _XD, NZ, KnotModel
+from cartpole_mj.design.errors import DesignError
+from cartpole_mj.design.knot_model import _TH, _THD, _VB, _X, _XD, NZ, KnotModel
 
 __all__ = ["CostWeights", "RewardCost", "RewardWeights"]
 
@@ -126,7 +126,7 @@ class RewardWeights:
     + w_vb (v_bar_N - x_c_dot_N)^2 / 2 (+ the final state's track penalty)`` in reward points (one
     term per control period), with ``u_k`` the actuator control the command map sends (what the
     suite's reward sees), ``c_k`` the control it demands before the clip and ``r`` =
-    :func:`cartpole_mj.envs.suite_reward.smooth_reward` (``reward = "suite"``, the only one so far).
+    :func:`cartpole_mj.plant.suite_reward.smooth_reward` (``reward = "suite"``, the only one so far).
     The running cost is the reward; the penalties are zero on a plan within the motor's bound and
     the track, and the final terms only keep the plan's end inside the stabiliser's basin with the
     integrator on the cart (together below 0.01 points at the suite optimum). In the ``"action"``
@@ -148,7 +148,7 @@ class RewardCost:
 
     The suite rewards the state *after* a step together with the control of that step, so the stage
     cost of knot ``k`` depends on ``(z_{k+1}, u_k)``; its derivatives in ``(z_k, v_k)`` are the
-    reward's gradient and Hessian (:func:`~cartpole_mj.envs.suite_reward.smooth_reward_jet`) chained
+    reward's gradient and Hessian (:func:`~cartpole_mj.plant.suite_reward.smooth_reward_jet`) chained
     through the knot's Jacobians ``F_z, F_v`` and the command map's ``d u / d(z, v)``, the reward's
     Hessian projected onto the positive semidefinite cone (Gauss-Newton: no second derivatives of
     the dynamics), which gives the backward pass a cross term ``l_vz``. Knots of one control period
@@ -177,7 +177,7 @@ class RewardCost:
 
     def rewards(self, zs: np.ndarray, vs: np.ndarray) -> np.ndarray:
         """Reward of every knot, ``r(z_{k+1}, u_k)``."""
-        from ..envs.suite_reward import smooth_reward
+        from cartpole_mj.plant.suite_reward import smooth_reward
 
         u = self.controls(zs, vs)
         return np.asarray(smooth_reward(zs[1:, _TH], zs[1:, _X], zs[1:, _THD], u), dtype=float)
@@ -199,7 +199,7 @@ class RewardCost:
                      + 0.5 * self.w.w_sat * np.sum(self._excess(zs, vs) ** 2) + self.final(zs[-1])[0])
 
     def stages(self, zs: np.ndarray, vs: np.ndarray, Fz: np.ndarray, Fv: np.ndarray) -> list[tuple]:
-        from ..envs.suite_reward import smooth_reward_jet
+        from cartpole_mj.plant.suite_reward import smooth_reward_jet
 
         n = len(vs)
         u = self.controls(zs, vs)

@@ -13,10 +13,10 @@ import warnings
 # dm_control probes GLFW at import; on a headless machine that only warns (nothing here renders)
 warnings.filterwarnings("ignore", message=".*The DISPLAY environment variable is missing")
 
-from .environment import CartPoleTask, make_env  # noqa: E402
-from .score import EpisodeResult, run_episode, scheme_combinations, score  # noqa: E402
-from .suite_design import SuiteDesign, acceleration_budget, design_for_suite  # noqa: E402
-from .suite_plant import SuitePendulum, SuitePlant, load_suite, suite_pendulum  # noqa: E402
+from cartpole_mj.envs.environment import CartPoleTask, make_env  # noqa: E402
+from cartpole_mj.envs.score import EpisodeResult, run_episode, scheme_combinations, score  # noqa: E402
+from cartpole_mj.envs.suite_design import SuiteDesign, acceleration_budget, design_for_suite  # noqa: E402
+from cartpole_mj.plant.suite_plant import SuitePendulum, SuitePlant, load_suite, suite_pendulum  # noqa: E402
 
 __all__ = [
            "CartPoleTask",

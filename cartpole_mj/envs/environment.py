@@ -1,6 +1,6 @@
 """The project's MuJoCo cart-pole as a ``dm_env`` environment (dm_control ``control.Environment``).
 
-The physics is the project's own MJCF plant, built from :class:`~cartpole_mj.params.PlantParams` by
+The physics is the project's own MJCF plant, built from :class:`~cartpole_mj.core.params.PlantParams` by
 :func:`cartpole_mj.plant.model.build_model` (velocity actuator ``F = kv (v_bar - x_c_dot)``, thesis
 geometry, finite track), so a learned policy and the thesis controllers act on the same plant.
 
@@ -8,13 +8,13 @@ Action
     ``v_bar``, the commanded cart velocity [m/s] (the real input of Fig. 4.2 / 4.11), shape ``(1,)``,
     bounded by ``[-velocity_limit, velocity_limit]``. Finite actions outside the bounds are clipped
     (as MuJoCo's ctrlrange would); a non-finite action or a wrong shape raises
-    :class:`~cartpole_mj.params.ParameterError` naming ``action``.
+    :class:`~cartpole_mj.core.params.ParameterError` naming ``action``.
 Observation (``coordinates``)
     ``explicit``: ``position = (theta, x_c)`` with ``theta`` wrapped to (-pi, pi] (0 upright),
     ``velocity = (theta_dot, x_c_dot)``. ``implicit``: ``position = (x_p, y_p, x_c)``,
     ``velocity = (x_p_dot, y_p_dot, x_c_dot)`` (EQUATIONS.md section 4, ``y_p = +l`` upright).
 Reward (``reward``), one value in ``[0, 1]`` per control step, from the state after the step
-    ``suite``: dm_control's smooth cart-pole reward (:func:`~cartpole_mj.envs.suite_reward.smooth_reward`)
+    ``suite``: dm_control's smooth cart-pole reward (:func:`~cartpole_mj.plant.suite_reward.smooth_reward`)
     with the action normalised by the velocity limit. ``sparse``: the suite's sparse reward.
     ``quadratic``: ``exp(-1/2 (e^T Q e + R (v_bar / velocity_limit)^2))`` with the thesis LQR
     weights ``Q = diag(1, 60, 1, 12)``, ``R = 1`` (4.37) and ``e = (wrap(theta), x_c, theta_dot,
@@ -42,11 +42,11 @@ from dm_control.rl import control
 from dm_control.suite import base
 from dm_env import specs
 
-from .._math import wrap_angle
-from ..params import ParameterError, PlantParams
-from ..plant.model import build_model
-from ..plant.mujoco_plant import substeps_for
-from .suite_reward import smooth_reward, sparse_reward
+from cartpole_mj.core._math import wrap_angle
+from cartpole_mj.core.params import ParameterError, PlantParams
+from cartpole_mj.plant.model import build_model
+from cartpole_mj.plant.mujoco_plant import substeps_for
+from cartpole_mj.plant.suite_reward import smooth_reward, sparse_reward
 
 __all__ = ["COORDINATES", "REWARDS", "STARTS", "THESIS_Q", "CartPoleTask", "make_env"]
 

@@ -11,7 +11,7 @@ dm_env environment by construction:
   vector: ``(theta, x_c, theta_dot, x_c_dot)`` in explicit coordinates, ``(x_p, y_p, x_c, x_p_dot,
   y_p_dot, x_c_dot)`` in implicit ones (EQUATIONS.md section 4).
 - ``action``: ``v_bar`` [m/s], ``Box(-velocity_limit, velocity_limit, (1,))``; finite actions outside are
-  clipped, a non-finite one raises :class:`~cartpole_mj.params.ParameterError`.
+  clipped, a non-finite one raises :class:`~cartpole_mj.core.params.ParameterError`.
 - ``terminated``: the cart reached the end of the track (dm_env discount 0); ``truncated``: the time
   limit (dm_env's last step with discount 1).
 
@@ -32,8 +32,8 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
-from ..params import PlantParams
-from .environment import make_env
+from cartpole_mj.core.params import PlantParams
+from cartpole_mj.envs.environment import make_env
 
 __all__ = ["CartPoleGymEnv", "RenderError"]
 
@@ -65,7 +65,7 @@ class CartPoleGymEnv(gymnasium.Env):
                  terminate_off_track: bool = True, render_mode: str | None = None,
                  width: int = 480, height: int = 320) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            from ..params import ParameterError
+            from cartpole_mj.core.params import ParameterError
 
             raise ParameterError("render_mode", f"must be None or 'rgb_array', got {render_mode!r}")
         self.dm_env = make_env(params, start=start, coordinates=coordinates, reward=reward,

@@ -1,7 +1,7 @@
 """Score the thesis schemes on dm_control's cart-pole: the suite's return over seeded episodes.
 
 One episode = ``suite.load('cartpole', task, task_kwargs={'random': seed})``, 1000 control steps of
-10 ms, the project's :class:`~cartpole_mj.scheme.ControlScheme` (selector + swing-up + stabiliser +
+10 ms, the project's :class:`~cartpole_mj.blocks.scheme.ControlScheme` (selector + swing-up + stabiliser +
 integrator, ``mode = full``, ``x_c* = 0``) driving the suite through :class:`SuitePlant`. The same
 scheme and gains serve both tasks: in ``balance`` the selector's entry gates hold at ``t = 0``.
 """
@@ -13,15 +13,15 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from .._math import wrap_angle
-from ..integrator import STATUS_ACCEL_LIMIT
-from ..loop import run_loop
-from ..params import ParameterError
-from ..reference import Schedule
-from ..registry import DEFAULT_STABILIZER, DEFAULT_SWINGUP_LAW, SCHEMES, STABILIZERS
-from ..selector import MODE_STABILIZE
-from .suite_design import SuiteDesign
-from .suite_plant import SUITE_TASKS, SuitePlant, load_suite
+from cartpole_mj.blocks.integrator import STATUS_ACCEL_LIMIT
+from cartpole_mj.blocks.selector import MODE_STABILIZE
+from cartpole_mj.compose.registry import DEFAULT_STABILIZER, DEFAULT_SWINGUP_LAW, SCHEMES, STABILIZERS
+from cartpole_mj.core._math import wrap_angle
+from cartpole_mj.core.params import ParameterError
+from cartpole_mj.core.reference import Schedule
+from cartpole_mj.envs.suite_design import SuiteDesign
+from cartpole_mj.plant.suite_plant import SUITE_TASKS, SuitePlant, load_suite
+from cartpole_mj.simulation.loop import run_loop
 
 __all__ = ["ESCAPE_RAD", "UPRIGHT_DEG", "EpisodeResult", "run_episode", "scheme_combinations", "score"]
 
@@ -100,7 +100,7 @@ def run_episode(task: str, seed: int, design: SuiteDesign, scheme: str = "explic
 
     Every law hands over through the basin selector (:meth:`SuiteDesign.scheme`); ``robust`` adds the
     adaptive target energy to the thesis law. The episode runs through the project's one loop
-    (:func:`cartpole_mj.loop.run_loop`) from the suite's own initial state, for the suite's full
+    (:func:`cartpole_mj.simulation.loop.run_loop`) from the suite's own initial state, for the suite's full
     episode; the metrics come from the recorded rows.
     """
     plant = SuitePlant(load_suite(task, seed), design.limits_for(swingup_law), k_vel=k_vel)

@@ -11,10 +11,10 @@ tuned on the suite environment itself:
    (4.6): that is the scheme's ``CommandLimits.acceleration``, so saturation of the motor is rare.
 3. **Stabiliser.** LQR (4.34)-(4.39) on ``(A, B)`` of the nominal pendulum with the thesis weights
    ``Q = diag(1, 60, 1, 12)``, ``R = 1``, and PID-PBC / IDA-PBC by gain matching ``K_LIN = -K_LQR``
-   (:func:`cartpole_mj.registry.make_stabilizer`).
+   (:func:`cartpole_mj.compose.registry.make_stabilizer`).
 4. **Selector: gates from the basin estimate.** The handover goes through the
-   :class:`~cartpole_mj.selector.BasinSelector` for every swing-up law, with the levels of the
-   robust preset's basin estimate of the stabiliser (:func:`cartpole_mj.robust.preset_basin`) on the
+   :class:`~cartpole_mj.blocks.selector.BasinSelector` for every swing-up law, with the levels of the
+   robust preset's basin estimate of the stabiliser (:func:`cartpole_mj.compose.robust.preset_basin`) on the
    SNF of the suite pole (``l_eq``, ``r1``) with the suite's limits (:meth:`SuiteDesign.selector_for`).
    Nothing is scaled by hand (the earlier search of a ``gate_scale`` of the thesis gates, which ended
    at 4.73x, is gone); :attr:`SuiteDesign.thresholds` keeps the thesis gates for reference only.
@@ -25,13 +25,13 @@ tuned on the suite environment itself:
    model the laws are derived on) with the acceleration budget above. ``KV`` is not searched: it is
    set from the exact lower bound of the denominator ``D`` (:func:`swingup_d_lower_bound`, (4.11))
    plus the searched margin, so every candidate passes :func:`check_swingup`. Each candidate is
-   scored by the suite's smooth reward (:mod:`cartpole_mj.envs.suite_reward`) along SNF runs from
+   scored by the suite's smooth reward (:mod:`cartpole_mj.plant.suite_reward`) along SNF runs from
    initial states drawn like the suite's swing-up task but with a *design* seed (never the scoring
    seeds), with the force the partial feedback linearisation would apply
    (:meth:`SuitePendulum.pfl_force`), handing over through the basin selector of item 4.
    Candidates whose cart leaves ``rail - cart_clearance`` score 0.
 6. **Other swing-up laws** (``--swingup NAME``) are built by their registered factory
-   (:func:`cartpole_mj.registry.make_swingup_law`) from the suite's nominal pendulum, limits and
+   (:func:`cartpole_mj.compose.registry.make_swingup_law`) from the suite's nominal pendulum, limits and
    rail (:meth:`SuiteDesign.context`); e.g. energy pumping designs its gains from those
    (:func:`cartpole_mj.design.energy_pumping.energy_pumping_gains`). No search, no suite tuning.
 """
@@ -43,14 +43,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..coords import ExplicitState
-from ..design.swingup import check_swingup, swingup_d_lower_bound
-from ..integrator import CommandLimits
-from ..loop import run_loop
-from ..params import ParameterError, Physical, PlantParams, SelectorThresholds, SwingUpGains
-from ..plant.snf import SNFPlant, snf_rhs
-from ..reference import Schedule
-from ..registry import (
+from cartpole_mj.blocks.integrator import CommandLimits
+from cartpole_mj.blocks.scheme import ControlScheme, coordinate_map_for
+from cartpole_mj.blocks.selector import BasinSelector
+from cartpole_mj.compose.registry import (
     DEFAULT_STABILIZER,
     DEFAULT_SWINGUP_LAW,
     SWINGUP_LAW_SUITE_ACCELERATION,
@@ -60,10 +56,14 @@ from ..registry import (
     make_swingup,
     make_swingup_law,
 )
-from ..scheme import ControlScheme, coordinate_map_for
-from ..selector import BasinSelector
-from .suite_plant import SuitePendulum
-from .suite_reward import smooth_reward
+from cartpole_mj.core.coords import ExplicitState
+from cartpole_mj.core.params import ParameterError, Physical, PlantParams, SelectorThresholds, SwingUpGains
+from cartpole_mj.core.reference import Schedule
+from cartpole_mj.design.swingup import check_swingup, swingup_d_lower_bound
+from cartpole_mj.plant.snf import SNFPlant, snf_rhs
+from cartpole_mj.plant.suite_plant import SuitePendulum
+from cartpole_mj.plant.suite_reward import smooth_reward
+from cartpole_mj.simulation.loop import run_loop
 
 __all__ = [
     "SEARCH_SPACE",
@@ -134,7 +134,7 @@ class SuiteDesign:
     def selector_for(self, stabilizer: str, limits: CommandLimits | None = None) -> BasinSelector:
         """The basin selector of ``stabilizer`` on the suite pole (levels of the preset's estimate for
         ``limits``, default the acceleration budget)."""
-        from ..robust import basin_selector_for
+        from cartpole_mj.compose.robust import basin_selector_for
 
         return basin_selector_for(stabilizer, self.spec, limits or self.limits)
 
@@ -146,14 +146,15 @@ class SuiteDesign:
 
     def limits_for(self, swingup_law: str) -> CommandLimits:
         """The loop's limits for ``swingup_law``: the acceleration budget, unless the law's suite design
-        assumes another bound on ``v`` (:data:`cartpole_mj.registry.SWINGUP_LAW_SUITE_ACCELERATION`: a
+        assumes another bound on ``v`` (:data:`cartpole_mj.compose.registry.SWINGUP_LAW_SUITE_ACCELERATION`: a
         plan on the suite's model whose binding limit is the motor's force range)."""
         a = SWINGUP_LAW_SUITE_ACCELERATION.get(swingup_law)
         return self.limits if a is None else CommandLimits(self.limits.velocity, a)
 
     def context(self, scheme: str = "explicit", x0: ExplicitState | None = None,
                 swingup_law: str = DEFAULT_SWINGUP_LAW, task: str = "swingup") -> SwingUpContext:
-        """The :class:`~cartpole_mj.registry.SwingUpContext` of ``swingup_law`` on the suite (``task``)."""
+        """The :class:`~cartpole_mj.compose.registry.SwingUpContext` of ``swingup_law`` on the suite
+        (``task``)."""
         return SwingUpContext(scheme, self.swingup, self.spec, self.limits_for(swingup_law),
                               self.pendulum.timestep, x0, self.plant(), task)
 
@@ -165,7 +166,7 @@ class SuiteDesign:
         the stabiliser defaults to the scheme's thesis one for ``thesis`` and to LQR (the preset's)
         for the other laws.
         """
-        from ..robust import ROBUST_STABILIZER, build_robust_scheme
+        from cartpole_mj.compose.robust import ROBUST_STABILIZER, build_robust_scheme
 
         ts = self.pendulum.timestep
         if swingup_law == DEFAULT_SWINGUP_LAW:
@@ -314,7 +315,7 @@ def design_for_suite(pendulum: SuitePendulum, candidates: int = 120, refine: int
     Parameters
     ----------
     pendulum : SuitePendulum
-        From :func:`~cartpole_mj.envs.suite_plant.suite_pendulum`.
+        From :func:`~cartpole_mj.plant.suite_plant.suite_pendulum`.
     candidates : int
         Swing-up candidates of the random search (0: the thesis Table 4.3 gains with ``Ebar* = 0``
         and the thesis gates, no search).
@@ -354,7 +355,7 @@ def design_for_suite(pendulum: SuitePendulum, candidates: int = 120, refine: int
                            _stabilizers=stabs)
     rng = np.random.default_rng(design_seed)
     x0s = suite_initial_states("swingup", design_episodes, design_seed)
-    from ..robust import basin_selector_for
+    from cartpole_mj.compose.robust import basin_selector_for
 
     selector = basin_selector_for(stabilizer or DEFAULT_STABILIZER[scheme], spec, limits)
 

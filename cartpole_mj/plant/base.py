@@ -9,8 +9,8 @@ from __future__ import annotations
 
 from typing import NamedTuple, Protocol, runtime_checkable
 
-from ..coords import ExplicitState
-from ..integrator import CommandLimits
+from cartpole_mj.blocks.integrator import CommandLimits
+from cartpole_mj.core.coords import ExplicitState
 
 __all__ = ["Measurement", "Plant"]
 

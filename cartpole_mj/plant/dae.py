@@ -25,7 +25,7 @@ integrates the index-reduced ODE as it is, and :attr:`DAEPlant.drift` then holds
 
 The plant uses the virtual input ``v`` (like :class:`~cartpole_mj.plant.snf.SNFPlant`: perfect
 acceleration tracking is what the SNF assumes) and reports the explicit state mapped back with
-:func:`~cartpole_mj.coords.to_explicit` (``theta`` unwrapped continuously).
+:func:`~cartpole_mj.core.coords.to_explicit` (``theta`` unwrapped continuously).
 """
 
 from __future__ import annotations
@@ -33,10 +33,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from ..coords import ExplicitState, ImplicitState, to_explicit, to_implicit
-from ..integrator import CommandLimits
-from ..params import ParameterError, Physical
-from .base import Measurement
+from cartpole_mj.blocks.integrator import CommandLimits
+from cartpole_mj.core.coords import ExplicitState, ImplicitState, to_explicit, to_implicit
+from cartpole_mj.core.params import ParameterError, Physical
+from cartpole_mj.plant.base import Measurement
 
 __all__ = ["STABILIZATIONS", "ConstraintDrift", "DAEPlant", "dae_rhs"]
 

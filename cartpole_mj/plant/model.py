@@ -1,4 +1,4 @@
-"""Build the MuJoCo cart-pole from ``models/cartpole.xml`` and :class:`~cartpole_mj.params.PlantParams`.
+"""Build the MuJoCo cart-pole from ``models/cartpole.xml`` and :class:`~cartpole_mj.core.params.PlantParams`.
 
 Every physical parameter is applied through :class:`mujoco.MjSpec` at load time; the XML holds only
 the structure. Mapping of the thesis quantities onto MJCF (EQUATIONS.md sections 2-3):
@@ -43,7 +43,7 @@ from pathlib import Path
 
 import mujoco
 
-from ..params import PlantParams
+from cartpole_mj.core.params import PlantParams
 
 __all__ = ["INTEGRAL_ACTUATOR", "POINT_MASS_INERTIA", "SENSORS", "STICKY_FRICTION", "build_model",
            "build_spec", "delay_samples", "model_path", "sensor_samples", "structure"]

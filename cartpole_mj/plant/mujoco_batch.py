@@ -2,8 +2,8 @@
 
 :class:`MuJoCoBatchPlant` is the batch counterpart of :class:`~cartpole_mj.plant.mujoco_plant.MuJoCoPlant`:
 the same port (``reset``, ``step``, ``kick``, ``instability``), but every quantity is a ``(B,)`` array,
-one entry per run. The one control loop (:func:`cartpole_mj.loop.run_loop`), the plant wrappers
-(:mod:`cartpole_mj.plant.sensing`) and a stacked :class:`~cartpole_mj.scheme.ControlScheme` run on it
+one entry per run. The one control loop (:func:`cartpole_mj.simulation.loop.run_loop`), the plant wrappers
+(:mod:`cartpole_mj.plant.sensing`) and a stacked :class:`~cartpole_mj.blocks.scheme.ControlScheme` run on it
 unchanged. :class:`mujoco.batch.Batch` (one model per run via per-simulation model fields, a
 persistent thread pool) advances every simulation by ``Ts / timestep`` physics steps: bit-identical
 to one ``mj_step`` loop per run (MuJoCo's guarantee for ``Batch``).
@@ -22,14 +22,14 @@ import mujoco
 import numpy as np
 from mujoco.batch import MODEL_FIELDS, Batch, SimulationError
 
-from ..coords import ExplicitState
-from ..integrator import CommandLimits
-from ..params import PlantParams
-from ..stacking import stack
-from .base import Measurement
-from .health import instability_message
-from .model import build_model, structure
-from .mujoco_plant import BAD_STATE_WARNINGS, MuJoCoPlant, substeps_for
+from cartpole_mj.blocks.integrator import CommandLimits
+from cartpole_mj.blocks.stacking import stack
+from cartpole_mj.core.coords import ExplicitState
+from cartpole_mj.core.params import PlantParams
+from cartpole_mj.plant.base import Measurement
+from cartpole_mj.plant.health import instability_message
+from cartpole_mj.plant.model import build_model, structure
+from cartpole_mj.plant.mujoco_plant import BAD_STATE_WARNINGS, MuJoCoPlant, substeps_for
 
 __all__ = ["MuJoCoBatchPlant", "cached_model", "make_batch"]
 

@@ -7,13 +7,13 @@ import math
 import mujoco
 import numpy as np
 
-from ..coords import ExplicitState
-from ..integrator import CommandLimits
-from ..params import ParameterError, PlantParams
-from ..schema import whole_multiple
-from .base import Measurement
-from .health import instability_message
-from .model import build_model, sensor_samples, structure
+from cartpole_mj.blocks.integrator import CommandLimits
+from cartpole_mj.core.coords import ExplicitState
+from cartpole_mj.core.params import ParameterError, PlantParams
+from cartpole_mj.plant.base import Measurement
+from cartpole_mj.plant.health import instability_message
+from cartpole_mj.plant.model import build_model, sensor_samples, structure
+from cartpole_mj.schema import whole_multiple
 
 __all__ = ["BAD_STATE_WARNINGS", "MuJoCoPlant", "substeps_for"]
 
@@ -155,7 +155,7 @@ class MuJoCoPlant:
 
         MuJoCo's own report that it found NaN/Inf/huge values and reset the state, or the cart leaving
         its joint range: after either the trajectory no longer belongs to the experiment, and
-        :func:`~cartpole_mj.simulate.simulate` turns this into an error instead of reporting numbers.
+        :func:`~cartpole_mj.compose.simulate.simulate` turns this into an error instead of reporting numbers.
         """
         w = self.data.warning
         counts = {label: int(w[int(code)].number) for label, code in BAD_STATE_WARNINGS.items()}

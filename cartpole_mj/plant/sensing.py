@@ -27,10 +27,10 @@ from typing import Any
 
 import numpy as np
 
-from ..coords import ExplicitState
-from ..params import ParameterError
-from ..schema import VELOCITY_MODES, Impulse, SensorSpec, delay_periods
-from .base import Measurement, Plant
+from cartpole_mj.core.coords import ExplicitState
+from cartpole_mj.core.params import ParameterError
+from cartpole_mj.plant.base import Measurement, Plant
+from cartpole_mj.schema import VELOCITY_MODES, Impulse, SensorSpec, delay_periods
 
 __all__ = [
     "NOISE_BLOCK",

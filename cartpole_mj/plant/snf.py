@@ -18,10 +18,10 @@ from typing import Any
 
 import numpy as np
 
-from ..coords import ExplicitState
-from ..integrator import CommandLimits
-from ..params import ParameterError, Physical
-from .base import Measurement
+from cartpole_mj.blocks.integrator import CommandLimits
+from cartpole_mj.core.coords import ExplicitState
+from cartpole_mj.core.params import ParameterError, Physical
+from cartpole_mj.plant.base import Measurement
 
 __all__ = ["SNFPlant", "controllability_determinant", "linearization", "snf_rhs"]
 

@@ -1,9 +1,10 @@
 """One run of a control scheme on the rig (or its emulator): the library call behind ``cartpole-mj rig``.
 
-The same :func:`~cartpole_mj.loop.run_loop`, scheme and post-processing as
-:func:`~cartpole_mj.simulate.simulate`; only the plant differs (:class:`~cartpole_mj.rig.udp_plant.UDPPlant`),
+The same :func:`~cartpole_mj.simulation.loop.run_loop`, scheme and post-processing as
+:func:`~cartpole_mj.compose.simulate.simulate`; only the plant differs
+(:class:`~cartpole_mj.plant.rig.udp_plant.UDPPlant`),
 and the safety envelope is always on. The metrics gain two blocks: ``realtime``
-(:meth:`~cartpole_mj.rig.stats.LinkStats.summary`) and ``safety`` (how the run ended).
+(:meth:`~cartpole_mj.plant.rig.stats.LinkStats.summary`) and ``safety`` (how the run ended).
 """
 
 from __future__ import annotations
@@ -18,13 +19,13 @@ from pathlib import Path
 
 import numpy as np
 
-from ..loop import run_loop
-from ..metrics import run_metrics
-from ..params import ParameterError, PlantParams
-from ..plant.base import Plant
-from ..safety import SafetyConfig, SafetyEnvelope
-from ..simulate import RunConfig, RunResult, make_scheme, with_energies
-from ..trajectory import Recorder, Trajectory
+from cartpole_mj.blocks.safety import SafetyConfig, SafetyEnvelope
+from cartpole_mj.compose.simulate import RunConfig, RunResult, make_scheme, with_energies
+from cartpole_mj.core.params import ParameterError, PlantParams
+from cartpole_mj.plant.base import Plant
+from cartpole_mj.simulation.loop import run_loop
+from cartpole_mj.simulation.metrics import run_metrics
+from cartpole_mj.simulation.trajectory import Recorder, Trajectory
 
 __all__ = ["LIMIT_OPTIONS", "REALTIME_ENTITY", "SAFETY_ENTITY", "add_limit_options", "default_safety",
            "log_realtime", "run_session", "with_limits"]
@@ -44,7 +45,7 @@ def run_session(config: RunConfig, plant: Plant, safety: SafetyEnvelope,
     in bounded memory (the returned trajectory then has no columns); the caller aborts the writer if
     this raises.
 
-    Returns the :class:`~cartpole_mj.simulate.RunResult`; ``metrics["safety"]["fault"]`` is the reason
+    Returns the :class:`~cartpole_mj.compose.simulate.RunResult`; ``metrics["safety"]["fault"]`` is the reason
     of a controlled stop (None if the run went to the end) and ``metrics["realtime"]`` the link
     statistics when the plant keeps them (``plant.stats``).
     """
@@ -72,7 +73,7 @@ def run_session(config: RunConfig, plant: Plant, safety: SafetyEnvelope,
         gc.unfreeze()
         plant.close()
     wall = time.perf_counter() - wall
-    extra: dict = {"wall_time_s": wall, "safety": safety.summary()}
+    extra: dict = {"wall_time_s": wall, "design": config.design_source, "safety": safety.summary()}
     stats = getattr(plant, "stats", None)
     if stats is not None:
         extra["realtime"] = stats.summary()
@@ -99,7 +100,7 @@ def log_realtime(result: RunResult, latencies_us: np.ndarray, path: str | Path) 
     measurement it answered) and a :data:`SAFETY_ENTITY` text with the real-time summary and the stop."""
     import rerun as rr
 
-    from ..viz.rerun_log import TIMELINE, log_trajectory, open_recording
+    from cartpole_mj.viz.rerun_log import TIMELINE, log_trajectory, open_recording
 
     def _time(t: np.ndarray) -> rr.TimeColumn:
         ns = np.round(np.asarray(t, dtype=float) * 1e9).astype(np.int64)

@@ -1,8 +1,9 @@
 """One validation schema for every input of cartpole-mj, built on pydantic v2.
 
 A range, a type or a cross-field rule is written once, here, and applies everywhere a value can come
-from: the library (:class:`PlantParams`, :class:`~cartpole_mj.simulate.RunConfig`...), the CLI options,
-the experiment configs (:mod:`cartpole_mj.experiment_config`), the sweep specs
+from: the library (:class:`PlantParams`, :class:`~cartpole_mj.compose.simulate.RunConfig`...), the CLI
+options,
+the experiment configs (:mod:`cartpole_mj.experiment.config`), the sweep specs
 (:mod:`cartpole_mj.sweep.spec`) and the plant file (:mod:`.plant_file`).
 
 * :mod:`.core` - :class:`ParameterError`, the field constraint :class:`Range` and the float type
@@ -22,7 +23,7 @@ fit TOML (ints accepted as floats, booleans and strings never taken for numbers,
 on dataclasses that stay ordinary frozen dataclasses for the rest of the code.
 """
 
-from .core import (
+from cartpole_mj.schema.core import (
     Doc,
     Num,
     ParameterError,
@@ -35,7 +36,7 @@ from .core import (
     record,
     whole_multiple,
 )
-from .params import (
+from cartpole_mj.schema.params import (
     MAX_DURATION,
     PLANT_KINDS,
     RUN_MODES,
@@ -60,7 +61,7 @@ from .params import (
     field_names,
     field_unit,
 )
-from .plant_file import PlantFileError, load_plant_file, read_toml, save_plant_file
+from cartpole_mj.schema.plant_file import PlantFileError, load_plant_file, read_toml, save_plant_file
 
 __all__ = [
     "MAX_DURATION",

@@ -25,8 +25,8 @@ from pydantic import (
     model_validator,
 )
 
-from .core import Doc, Num, ParameterError, Range, Size, Str
-from .params import (
+from cartpole_mj.schema.core import Doc, Num, ParameterError, Range, Size, Str
+from cartpole_mj.schema.params import (
     Impulse,
     Physical,
     PlantParams,
@@ -122,12 +122,15 @@ XRef = _by_type({"#text": Str, "#value": Num()})
 
 
 class RunTable(table_model(_RunRules, "_RunKeys", _RUN_RULE_KEYS)):  # type: ignore[misc]
-    """The ``[run]`` table (and a variant's run keys): :class:`~cartpole_mj.simulate.RunConfig` fields."""
+    """The ``[run]`` table (and a variant's run keys): :class:`~cartpole_mj.compose.simulate.RunConfig`
+    fields."""
 
     plant: Literal["mujoco", "snf"] | None = None
     x_ref: XRef | None = None  # type: ignore[valid-type]
     x0: X0Table | None = None
     robust: Annotated[bool, Strict()] | None = None
+    design: Literal["plant", "nominal"] | None = None
+    """Design source (``RunConfig.design_source``): the plant's own parameters or the nominal ones."""
     swingup: Str | None = None
     """A swing-up law by name (``"energy-pumping"``); the thesis gains are the ``[swingup]`` table."""
 
@@ -152,7 +155,7 @@ _LawNotHere = Annotated[str, Strict(), AfterValidator(_law_not_here)]
 
 
 class ExperimentDoc(Doc):
-    """An experiment config (see :mod:`cartpole_mj.experiment_config`)."""
+    """An experiment config (see :mod:`cartpole_mj.experiment.config`)."""
 
     name: Str | None = None
     title: Str | None = None
@@ -185,6 +188,7 @@ _RUN_KEY_TYPES: dict[str, Any] = {
     "delay_ms": Num(), "impulse_time": Num(), "impulse_dtheta_dot": Num(),
     "robust": Annotated[bool, Strict()],
     "swingup": Str,
+    "design": Literal["plant", "nominal"],
 }
 
 

@@ -15,12 +15,13 @@ configs and the plant file pick it up from the field list).
 from __future__ import annotations
 
 import math
+from collections.abc import Collection
 from dataclasses import fields
 from typing import Annotated, Any, Literal
 
 from pydantic import Field, Strict, model_validator
 
-from .core import Num, ParameterError, Range, Size, record, whole_multiple
+from cartpole_mj.schema.core import Num, ParameterError, Range, Size, record, whole_multiple
 
 __all__ = [
     "INNER_LOOPS",
@@ -396,7 +397,7 @@ def delay_periods(delay_ms: Any, control_period: float) -> int:
 
 @record
 class _RunRules:
-    """The rules of :class:`cartpole_mj.simulate.RunConfig` (built by :func:`check_run`)."""
+    """The rules of :class:`cartpole_mj.compose.simulate.RunConfig` (built by :func:`check_run`)."""
 
     plant: Literal["mujoco", "snf"]
     mode: Literal["full", "swingup", "stabilizer"]
@@ -417,14 +418,6 @@ class _RunRules:
 
     @model_validator(mode="after")
     def _cross(self) -> _RunRules:
-        from ..registry import SCHEMES, STABILIZERS  # registries: names are known at run time only
-
-        if self.scheme not in SCHEMES:
-            raise ParameterError("scheme", f"unknown scheme {self.scheme!r}; choose from "
-                                 f"{', '.join(SCHEMES)}")
-        if self.stabilizer is not None and self.stabilizer not in STABILIZERS:
-            raise ParameterError("stabilizer", f"unknown stabilizer {self.stabilizer!r}; choose from "
-                                 f"{', '.join(STABILIZERS)}")
         if self.duration < self.control_period * (1.0 - 1e-9):
             raise ParameterError("duration", f"must be at least one control period "
                                  f"({self.control_period:g} s), got {self.duration!r}")
@@ -443,12 +436,22 @@ class _RunRules:
         return self
 
 
-def check_run(config: Any) -> tuple[tuple[float, float, float, float], tuple[float, ...]]:
-    """Validate a :class:`~cartpole_mj.simulate.RunConfig`; returns its ``x0`` and ``Q`` as float tuples.
+def check_run(config: Any, schemes: Collection[str], stabilizers: Collection[str]
+              ) -> tuple[tuple[float, float, float, float], tuple[float, ...]]:
+    """Validate a :class:`~cartpole_mj.compose.simulate.RunConfig`; returns its ``x0`` and ``Q`` as float
+    tuples.
 
-    Field names in errors are the RunConfig's (``duration``, ``x_ref``...) and ``theta0 / x_c0 /
-    theta_dot0 / x_c_dot0`` for the entries of ``x0``.
+    ``schemes`` / ``stabilizers`` are the names the caller's registry knows (the schema sits below the
+    registry and names no law). Field names in errors are the RunConfig's (``duration``,
+    ``x_ref``...) and ``theta0 / x_c0 / theta_dot0 / x_c_dot0`` for the entries of ``x0``.
     """
+    if not isinstance(config.scheme, str) or config.scheme not in schemes:
+        raise ParameterError("scheme", f"unknown scheme {config.scheme!r}; choose from "
+                             f"{', '.join(schemes)}")
+    if config.stabilizer is not None and (not isinstance(config.stabilizer, str)
+                                          or config.stabilizer not in stabilizers):
+        raise ParameterError("stabilizer", f"unknown stabilizer {config.stabilizer!r}; choose from "
+                             f"{', '.join(stabilizers)}")
     x0 = tuple(config.x0)
     if len(x0) != 4:
         raise ParameterError("x0", f"must be 4 numbers (theta, x_c, theta_dot, x_c_dot), got {x0!r}")

@@ -23,9 +23,9 @@ from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
-from .core import ParameterError, in_file
-from .documents import PlantFileDoc
-from .params import PlantParams, field_unit
+from cartpole_mj.schema.core import ParameterError, in_file
+from cartpole_mj.schema.documents import PlantFileDoc
+from cartpole_mj.schema.params import PlantParams, field_unit
 
 __all__ = ["PlantFileError", "load_plant_file", "parse_plant_table", "read_toml", "save_plant_file"]
 

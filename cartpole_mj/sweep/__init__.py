@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .spec import Scenario, SpecError, SweepSpec, load_spec, parse_spec
+from cartpole_mj.sweep.spec import Scenario, SpecError, SweepSpec, load_spec, parse_spec
 
 __all__ = ["Scenario", "SpecError", "SweepResult", "SweepSpec", "load_spec", "parse_spec", "run_sweep"]
 
@@ -47,7 +47,7 @@ class SweepResult:
 
 def _rrd(spec: SweepSpec, trajectories: dict[int, Any], out: Path) -> None:
     try:
-        from ..viz.rerun_log import log_trajectory
+        from cartpole_mj.viz.rerun_log import log_trajectory
     except ImportError:  # the viz module is optional
         print("sweep: cartpole_mj.viz not available; .rrd export skipped", file=sys.stderr)
         return
@@ -80,10 +80,10 @@ def run_sweep(spec: SweepSpec | str | Path, out: str | Path, workers: int | None
     quiet : bool
         Do not print the summary table.
     """
-    from .execute import check_scheduler, pending_chunks, run_chunks
-    from .report import columns_of, summary_lines, write_maps
-    from .runner import run_chunk
-    from .store import ResultStore
+    from cartpole_mj.sweep.execute import check_scheduler, pending_chunks, run_chunks
+    from cartpole_mj.sweep.report import columns_of, summary_lines, write_maps
+    from cartpole_mj.sweep.runner import run_chunk
+    from cartpole_mj.sweep.store import ResultStore
 
     if not isinstance(spec, SweepSpec):
         spec = load_spec(spec)
@@ -124,7 +124,7 @@ def run_sweep(spec: SweepSpec | str | Path, out: str | Path, workers: int | None
     table = store.table()
     ids = table.column("run_id").to_pylist() if table.num_columns else []
     if ids != [sc.run_id for sc in scenarios]:  # every run exactly once (the store verifies parts)
-        from .store import StoreError
+        from cartpole_mj.sweep.store import StoreError
 
         raise StoreError(f"--out: {out} holds {len(ids)} rows for {len(scenarios)} runs after the sweep")
     cols = columns_of(table)

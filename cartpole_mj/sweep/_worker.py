@@ -12,8 +12,8 @@ from __future__ import annotations
 
 import contextlib
 
-from . import batch, runner  # noqa: F401  (imported for the forkserver)
-from .spec import parse_spec
+from cartpole_mj.sweep import runner
+from cartpole_mj.sweep.spec import parse_spec
 
 __all__ = ["warm_up"]
 

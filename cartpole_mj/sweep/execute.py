@@ -31,8 +31,8 @@ from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import Any
 
-from .runner import run_chunk
-from .spec import Scenario
+from cartpole_mj.sweep.runner import run_chunk
+from cartpole_mj.sweep.spec import Scenario
 
 __all__ = ["SINGLE_THREAD_ENV", "iter_chunks", "local_pool", "pending_chunks", "run_chunks", "watch_driver"]
 
@@ -153,7 +153,7 @@ def check_scheduler(scheduler: str, timeout: float = 5.0) -> None:
     """Fail fast (before anything is written) if the scheduler's TCP port does not answer."""
     import socket
 
-    from .store import StoreError
+    from cartpole_mj.sweep.store import StoreError
 
     address = scheduler.split("://", 1)[-1]
     host, _, port = address.rpartition(":")
@@ -169,7 +169,7 @@ def _dask(chunks: dict[int, list[Scenario]], engine: str, scheduler: str
     from distributed import Client
     from distributed import as_completed as dask_completed
 
-    from .store import StoreError
+    from cartpole_mj.sweep.store import StoreError
 
     try:
         client = Client(scheduler, timeout="10s")

@@ -2,17 +2,17 @@
 
 A chunk is the unit of parallel work and of persistence: a worker process (local pool or Dask)
 receives a list of :class:`~cartpole_mj.sweep.spec.Scenario`, runs them together
-(:func:`~cartpole_mj.simulate.simulate_batch`: the one loop on ``(B,)`` arrays) or one
-:func:`~cartpole_mj.simulate.simulate` per run, and returns the rows. Both are the same loop, scheme,
+(:func:`~cartpole_mj.compose.simulate.simulate_batch`: the one loop on ``(B,)`` arrays) or one
+:func:`~cartpole_mj.compose.simulate.simulate` per run, and returns the rows. Both are the same loop, scheme,
 wrappers and checks; a run that fails (a design condition such as Assumption 4.1, MuJoCo instability,
 the cart leaving the track, a non-finite state) is a row with ``error`` set in either engine.
 The chunks are fixed by the spec (``run_id // batch_size``), never by the number of
 workers, so a result never depends on where or in which order it was computed.
 
-Row metrics (:data:`METRIC_COLUMNS`), on top of :func:`cartpole_mj.metrics.run_metrics`:
+Row metrics (:data:`METRIC_COLUMNS`), on top of :func:`cartpole_mj.simulation.metrics.run_metrics`:
 
 ``success``
-    :func:`~cartpole_mj.metrics.run_metrics`'s ``stabilized``.
+    :func:`~cartpole_mj.simulation.metrics.run_metrics`'s ``stabilized``.
 ``time_to_stabilize``
     First time from which the stabiliser stays active to the end (NaN: the run ends in swing-up).
 ``settle_time``
@@ -42,15 +42,22 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from ..design.errors import DesignError
-from ..metrics import STABILIZED_THETA, STABILIZED_X, run_metrics
-from ..params import ParameterError
-from ..plant.base import Plant
-from ..plant.sensing import wrap_plant
-from ..selector import MODE_STABILIZE, MODE_SWINGUP
-from ..simulate import SimulationError, batch_key, make_plant, per_run_only, simulate, simulate_batch
-from ..trajectory import Trajectory
-from .spec import RunSetup, Scenario, scenario_config
+from cartpole_mj.blocks.selector import MODE_STABILIZE, MODE_SWINGUP
+from cartpole_mj.compose.simulate import (
+    SimulationError,
+    batch_key,
+    make_plant,
+    per_run_only,
+    simulate,
+    simulate_batch,
+)
+from cartpole_mj.core.params import ParameterError
+from cartpole_mj.design.errors import DesignError
+from cartpole_mj.plant.base import Plant
+from cartpole_mj.plant.sensing import wrap_plant
+from cartpole_mj.simulation.metrics import STABILIZED_THETA, STABILIZED_X, run_metrics
+from cartpole_mj.simulation.trajectory import Trajectory
+from cartpole_mj.sweep.spec import RunSetup, Scenario, scenario_config
 
 __all__ = ["BATCH_MIN", "CERT_TOL", "METRIC_COLUMNS", "RUN_ERRORS", "row_metrics", "run_chunk", "run_setups",
            "run_single"]
@@ -146,7 +153,7 @@ def run_setups(setups: list[RunSetup], engine: str = "batch", nthread: int = 1
                ) -> list[tuple[Trajectory | Exception, str]]:
     """Run ``setups``; per setup, in order, ``(trajectory or the exception that failed it, engine)``.
 
-    ``engine="batch"`` runs MuJoCo setups of one :func:`~cartpole_mj.simulate.batch_key` together in
+    ``engine="batch"`` runs MuJoCo setups of one :func:`~cartpole_mj.compose.simulate.batch_key` together in
     groups of at least :data:`BATCH_MIN`; the rest, SNF setups and ``engine="loop"`` run one by one.
     """
     out: list[tuple[Trajectory | Exception, str] | None] = [None] * len(setups)

@@ -24,15 +24,18 @@ File layout (every section optional but ``[sweep]``)::
     n = 4
     m_p = { uniform = [0.1, 0.3] }     # also loguniform = [a, b], normal = [mu, sigma], choice = [...]
 
-Parameter keys (:data:`PARAMETERS`): every :class:`~cartpole_mj.params.PlantParams` field (the plant),
-``nominal_l / nominal_g / nominal_r1`` (the pendulum the controllers are designed for; by default the
-*base* plant's, so the design stays fixed while the swept plant varies), the swing-up gains of
-:class:`~cartpole_mj.params.SwingUpGains` (``Ebar_star``...), the selector thresholds,
+Parameter keys (:data:`PARAMETERS`): every :class:`~cartpole_mj.core.params.PlantParams` field (the plant),
+``design`` (the design source, :attr:`cartpole_mj.compose.simulate.RunConfig.design_source`: ``"plant"``,
+the default, designs every row on its own plant wherever its values are written, [base], [grid],
+[sample] or a plant file; ``"nominal"`` keeps the thesis's design fixed while the swept plant varies),
+``nominal_l / nominal_g / nominal_r1`` (with ``design = "nominal"``: the pendulum the controllers are
+designed for, default the thesis's), the swing-up gains of
+:class:`~cartpole_mj.core.params.SwingUpGains` (``Ebar_star``...), the selector thresholds,
 ``scheme / stabilizer / mode / plant``, the initial state ``theta0, x_c0, theta_dot0, x_c_dot0``,
 the sensing keys of :class:`~cartpole_mj.plant.sensing.SensorSpec`, ``delay_ms``,
 ``impulse_time / impulse_dtheta_dot``, ``duration / control_period / x_ref``, ``robust``
-(true: the robust preset of :mod:`cartpole_mj.robust`; with the thesis law such runs use the per-run
-loop) and ``swingup`` (a swing-up law by name, :data:`cartpole_mj.registry.SWINGUP_LAWS`; default
+(true: the robust preset of :mod:`cartpole_mj.compose.robust`; with the thesis law such runs use the per-run
+loop) and ``swingup`` (a swing-up law by name, :data:`cartpole_mj.compose.registry.SWINGUP_LAWS`; default
 ``thesis``; any other law hands over through the basin selector, stabiliser LQR unless
 ``stabilizer`` names one, and runs in the batch engine). The swing-up *gains* of the thesis law are
 the flat keys ``kc, kE, ...`` above, so ``swingup`` names only the law.
@@ -58,12 +61,12 @@ from typing import Any
 
 import numpy as np
 
-from ..params import ParameterError, Physical, PlantParams, SelectorThresholds, SwingUpGains
-from ..plant.sensing import Impulse, SensorSpec
-from ..reference import parse_schedule
-from ..schema import delay_periods, in_file, load_plant_file, located, read_toml
-from ..schema.documents import ENGINES, SpecDoc
-from ..simulate import THESIS_X0, RunConfig
+from cartpole_mj.compose.simulate import THESIS_X0, RunConfig
+from cartpole_mj.core.params import ParameterError, Physical, PlantParams, SelectorThresholds, SwingUpGains
+from cartpole_mj.core.reference import parse_schedule
+from cartpole_mj.plant.sensing import Impulse, SensorSpec
+from cartpole_mj.schema import delay_periods, in_file, load_plant_file, located, read_toml
+from cartpole_mj.schema.documents import ENGINES, SpecDoc
 
 __all__ = [
     "ENGINES",
@@ -94,7 +97,8 @@ def _defaults() -> dict[str, Any]:
     out.update({f"nominal_{f.name}": None for f in fields(Physical)})
     out.update({k: getattr(SwingUpGains(), k) for k in _SWINGUP_KEYS})
     out.update({k: getattr(SelectorThresholds(), k) for k in _SELECTOR_KEYS})
-    out.update({"scheme": "explicit", "stabilizer": "", "mode": "full", "plant": "mujoco"})
+    out.update({"scheme": "explicit", "stabilizer": "", "mode": "full", "plant": "mujoco",
+                "design": "plant"})
     out.update({"theta0": THESIS_X0.theta, "x_c0": THESIS_X0.x_c, "theta_dot0": THESIS_X0.theta_dot,
                 "x_c_dot0": THESIS_X0.x_c_dot})
     out.update({k: getattr(SensorSpec(), k) for k in _SENSOR_KEYS})
@@ -187,17 +191,14 @@ class SweepSpec:
         """Each distinct parameter point with the run id of its first repeat."""
         base = dict(PARAMETERS)
         base.update(self.base)
-        # the design stays the base plant's unless a nominal_* key says otherwise (its SNF
-        # equivalent, PlantParams.nominal: l_eq for a distributed pendulum)
-        nominal: Any = base
-        if base["m_rod"]:
-            try:
-                nominal = asdict(PlantParams(**{k: base[k] for k in _PLANT_KEYS}).nominal())
-            except (ParameterError, TypeError):  # a base completed by the grid: per-scenario errors
-                nominal = base
-        for k in ("l", "g", "r1"):
-            if base[f"nominal_{k}"] is None:
-                base[f"nominal_{k}"] = nominal[k]
+        # the design source (RunConfig.design_source): "plant" designs every row on its own plant
+        # (grid, sample, base and plant file alike); "nominal" on the thesis's nominal pendulum unless
+        # nominal_* keys say otherwise
+        if base.get("design") == "nominal":
+            thesis = asdict(PlantParams().nominal())
+            for k in ("l", "g", "r1"):
+                if base[f"nominal_{k}"] is None:
+                    base[f"nominal_{k}"] = thesis[k]
         keys = list(self.grid)
         run_id = 0
         for combo in itertools.product(*(self.grid[k] for k in keys)):
@@ -335,7 +336,7 @@ def _where(spec: SweepSpec, key: str) -> str:
 
 @functools.lru_cache(maxsize=1024)
 def _check_design(gains: SwingUpGains, nominal: Physical) -> None:
-    from ..design.swingup import check_swingup
+    from cartpole_mj.design.swingup import check_swingup
 
     check_swingup(gains, nominal)
 
@@ -344,7 +345,7 @@ def _check_design(gains: SwingUpGains, nominal: Physical) -> None:
 def _check_stabilizer(scheme: str, stabilizer: str | None, nominal: Physical, Q: tuple[float, ...],
                       R: float) -> None:
     """Design the stabiliser once per distinct design (LQR, gain matching, conditions)."""
-    from ..registry import DEFAULT_STABILIZER, DesignSpec, make_stabilizer
+    from cartpole_mj.compose.registry import DEFAULT_STABILIZER, DesignSpec, make_stabilizer
 
     make_stabilizer(stabilizer or DEFAULT_STABILIZER.get(scheme, "pid-pbc"), DesignSpec(nominal, Q, R))
 
@@ -354,7 +355,7 @@ def _validate(spec: SweepSpec, run_id: int, params: Mapping[str, Any]) -> None:
         setup = scenario_config(params)
     except ParameterError as exc:
         raise SpecError(spec.source, _where(spec, exc.field), f"{exc.message} (run {run_id})") from exc
-    from ..design.errors import DesignError
+    from cartpole_mj.design.errors import DesignError
 
     try:
         _check_design(setup.config.swingup, setup.config.design.physical)
@@ -391,14 +392,23 @@ def scenario_config(params: Mapping[str, Any], seed: int = 0) -> RunSetup:
     parameter key (``nominal_l``, ``impulse_time``, ``delay_ms`` in ms as given...).
     """
     plant = PlantParams(**{k: params[k] for k in _PLANT_KEYS})
-    try:
-        nominal = Physical(params["nominal_l"], params["nominal_g"], params["nominal_r1"])
-    except ParameterError as exc:
-        raise located(exc, "nominal_") from exc
+    design = params.get("design", "plant")
+    given = [k for k in ("nominal_l", "nominal_g", "nominal_r1") if params[k] is not None]
+    nominal = None
+    if design == "nominal" or given:
+        if design != "nominal":
+            raise ParameterError(given[0], "a nominal pendulum is a design on nominal parameters: add "
+                                 "design = \"nominal\"")
+        thesis = PlantParams().nominal()
+        try:
+            nominal = Physical(*(thesis_v if params[f"nominal_{k}"] is None else params[f"nominal_{k}"]
+                                 for k, thesis_v in (("l", thesis.l), ("g", thesis.g), ("r1", thesis.r1))))
+        except ParameterError as exc:
+            raise located(exc, "nominal_") from exc
     swingup = SwingUpGains(**{k: params[k] for k in _SWINGUP_KEYS})
     selector = SelectorThresholds(**{k: params[k] for k in _SELECTOR_KEYS})
     sensors = SensorSpec(**{k: params[k] for k in _SENSOR_KEYS})
-    from ..registry import DEFAULT_STABILIZER
+    from cartpole_mj.compose.registry import DEFAULT_STABILIZER
 
     x0 = (params["theta0"], params["x_c0"], params["theta_dot0"], params["x_c_dot0"])
     robust = bool(params.get("robust", False))
@@ -406,13 +416,14 @@ def scenario_config(params: Mapping[str, Any], seed: int = 0) -> RunSetup:
     if params["stabilizer"]:
         stab = params["stabilizer"]
     elif robust or law != "thesis":
-        from ..robust import ROBUST_STABILIZER
+        from cartpole_mj.compose.robust import ROBUST_STABILIZER
 
         stab = ROBUST_STABILIZER
     else:
         stab = DEFAULT_STABILIZER.get(params["scheme"])
     config = RunConfig(scheme=params["scheme"], stabilizer=stab,
                        mode=params["mode"], plant=params["plant"], plant_params=plant, nominal=nominal,
+                       design_source=design,
                        swingup=swingup, selector=selector, x0=x0, duration=params["duration"],
                        control_period=params["control_period"], x_ref=parse_schedule(params["x_ref"]),
                        robust=robust, swingup_law=law)

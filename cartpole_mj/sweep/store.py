@@ -32,7 +32,7 @@ import pyarrow as pa
 import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 
-from .spec import Scenario, SweepSpec
+from cartpole_mj.sweep.spec import Scenario, SweepSpec
 
 __all__ = ["ResultStore", "StoreError", "rows_digest", "spec_fingerprint"]
 

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import rerun.blueprint as rrb
 
-from .rerun_log import EVENTS_ENTITY, MODE_ENTITY, TIMELINE
+from cartpole_mj.viz.meta import EVENTS_ENTITY, MODE_ENTITY, TIMELINE
 
 __all__ = ["SERIES_ROW_SHARES", "default_blueprint"]
 

@@ -21,9 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..selector import MODE_STABILIZE
-from ..trajectory import Trajectory
-from .meta import LogMeta, homoclinic_orbit, implicit_columns, phase_theta
+from cartpole_mj.blocks.selector import MODE_STABILIZE
+from cartpole_mj.simulation.trajectory import Trajectory
+from cartpole_mj.viz.meta import LogMeta, homoclinic_orbit, implicit_columns, phase_theta
 
 __all__ = ["LAYOUTS", "MAX_POINTS", "experiment_figure"]
 

@@ -1,7 +1,8 @@
 """What the loggers and figures need to know about a run besides its columns.
 
 :class:`LogMeta` holds the nominal pendulum, the swing-up target and the track, and is built from a
-trajectory's metadata (``Trajectory.meta["config"]``, as written by :func:`cartpole_mj.simulate.simulate`)
+trajectory's metadata (``Trajectory.meta["config"]``, as written by
+:func:`cartpole_mj.compose.simulate.simulate`)
 or given directly (the rig). The homoclinic orbit (4.6)/(6.9) and the phase-portrait coordinates are
 computed here so that rerun and matplotlib draw the same curves.
 """
@@ -15,10 +16,18 @@ from typing import Any
 
 import numpy as np
 
-from ..coords import ExplicitState, to_implicit
-from ..params import THESIS_G, THESIS_L, SwingUpGains
+from cartpole_mj.core.coords import ExplicitState, to_implicit
+from cartpole_mj.core.params import THESIS_G, THESIS_L, SwingUpGains
 
-__all__ = ["LogMeta", "homoclinic_orbit", "implicit_columns", "phase_theta"]
+__all__ = ["EVENTS_ENTITY", "MODE_ENTITY", "TIMELINE", "LogMeta", "homoclinic_orbit", "implicit_columns",
+"phase_theta"]
+
+TIMELINE = "time"
+"""The recordings' timeline (simulated time [s])."""
+MODE_ENTITY = "mode"
+"""Entity of the selector's mode lane."""
+EVENTS_ENTITY = "events"
+"""Entity of the selector's switch log."""
 
 
 @dataclass(frozen=True)

@@ -33,11 +33,20 @@ import numpy as np
 import pyarrow as pa
 import rerun as rr
 
-from ..coords import ExplicitState
-from ..energy import mechanical_energy, new_energy
-from ..selector import MODE_NAMES, MODE_STABILIZE
-from ..trajectory import Trajectory
-from .meta import LogMeta, homoclinic_orbit, implicit_columns, phase_theta
+from cartpole_mj.blocks.selector import MODE_NAMES, MODE_STABILIZE
+from cartpole_mj.core.coords import ExplicitState
+from cartpole_mj.core.energy import mechanical_energy, new_energy
+from cartpole_mj.simulation.trajectory import Trajectory
+from cartpole_mj.viz.meta import (
+    EVENTS_ENTITY,
+    MODE_ENTITY,
+    TIMELINE,
+    LogMeta,
+    homoclinic_orbit,
+    implicit_columns,
+    phase_theta,
+)
+from cartpole_mj.viz.web import NoDisplayError, has_display, viewer_executable
 
 __all__ = [
     "APPLICATION_ID",
@@ -55,13 +64,9 @@ __all__ = [
     "log_trajectory",
     "open_recording",
     "phase_velocity_scale",
-    "viewer_executable",
 ]
 
 APPLICATION_ID = "cartpole-mj"
-TIMELINE = "time"
-MODE_ENTITY = "mode"
-EVENTS_ENTITY = "events"
 
 SERIES: dict[str, tuple[str, ...]] = {
     "state": ("theta", "theta_dot", "x_c", "x_c_dot"),
@@ -122,29 +127,6 @@ def phase_velocity_scale(meta: LogMeta) -> dict[str, float]:
     return out
 
 
-def viewer_executable() -> str:
-    """Path of the rerun viewer shipped with rerun-sdk (``rerun_cli``), else ``rerun`` on ``PATH``."""
-    import shutil
-    import sys
-
-    try:
-        import rerun_cli
-
-        exe = Path(rerun_cli.__file__).with_name("rerun")
-        if exe.is_file():
-            return str(exe)
-    except ImportError:  # pragma: no cover - rerun-sdk always ships rerun_cli
-        pass
-    sibling = Path(sys.executable).with_name("rerun")
-    if sibling.is_file():
-        return str(sibling)
-    return shutil.which("rerun") or "rerun"
-
-
-class NoDisplayError(RuntimeError):
-    """``spawn=True`` on a machine without a display: the native viewer cannot open a window."""
-
-
 def open_recording(path: str | Path | None = None, *, spawn: bool = False, title: str = APPLICATION_ID,
                    blueprint: Any = None, recording_id: str | None = None,
                    footer: bool = True, grpc_url: str | None = None) -> rr.RecordingStream:
@@ -177,8 +159,7 @@ def open_recording(path: str | Path | None = None, *, spawn: bool = False, title
     """
     import uuid
 
-    from .blueprint import default_blueprint
-    from .web import has_display
+    from cartpole_mj.viz.blueprint import default_blueprint
 
     if spawn and not has_display():
         raise NoDisplayError("--spawn: no display here (DISPLAY and WAYLAND_DISPLAY are unset), so the "
@@ -204,7 +185,7 @@ class RerunLogger:
     """Column-wise rerun logging of a run, block by block.
 
     Call it with a block of columns (``dict`` name -> array, at least the ``RECORDED`` columns of
-    :mod:`cartpole_mj.trajectory`); it is therefore usable as ``Recorder(sink=logger)`` for live
+    :mod:`cartpole_mj.simulation.trajectory`); it is therefore usable as ``Recorder(sink=logger)`` for live
     streaming, and :func:`log_trajectory` calls it once with a whole trajectory. Columns missing
     from a block (``E``, ``Ebar``; ``U``/``Hd`` when ``storages`` is given) are computed here from
     :class:`LogMeta`.

@@ -21,7 +21,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-__all__ = ["LOOPBACK", "WebViewer", "WebViewerError", "free_port", "serve_web"]
+__all__ = ["LOOPBACK", "NoDisplayError", "WebViewer", "WebViewerError", "free_port", "serve_web",
+"viewer_executable"]
 
 LOOPBACK = "127.0.0.1"
 DEFAULT_WEB_PORT = 9090
@@ -155,7 +156,6 @@ def serve_web(files: Sequence[str | Path] = (), *, bind: str = LOOPBACK, web_por
     WebViewerError
         A port is taken, the address is not local, or the server did not start.
     """
-    from .rerun_log import viewer_executable
 
     ports = {}
     for option, port, default in (("--web-port", web_port, DEFAULT_WEB_PORT),
@@ -188,3 +188,26 @@ def has_display() -> bool:
     if sys.platform.startswith(("darwin", "win")):
         return True
     return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+def viewer_executable() -> str:
+    """Path of the rerun viewer shipped with rerun-sdk (``rerun_cli``), else ``rerun`` on ``PATH``."""
+    import shutil
+    import sys
+
+    try:
+        import rerun_cli
+
+        exe = Path(rerun_cli.__file__).with_name("rerun")
+        if exe.is_file():
+            return str(exe)
+    except ImportError:  # pragma: no cover - rerun-sdk always ships rerun_cli
+        pass
+    sibling = Path(sys.executable).with_name("rerun")
+    if sibling.is_file():
+        return str(sibling)
+    return shutil.which("rerun") or "rerun"
+
+
+class NoDisplayError(RuntimeError):
+    """``spawn=True`` on a machine without a display: the native viewer cannot open a window."""

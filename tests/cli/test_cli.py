@@ -87,7 +87,7 @@ def test_console_script_error_path(tmp_path) -> None:
 
 
 def test_kc_must_exceed_one() -> None:
-    from cartpole_mj.params import ParameterError, SwingUpGains
+    from cartpole_mj.core.params import ParameterError, SwingUpGains
 
     with pytest.raises(ParameterError, match="kc"):
         SwingUpGains(kc=1.0)

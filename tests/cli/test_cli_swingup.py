@@ -7,7 +7,7 @@ import json
 import pytest
 
 from cartpole_mj.cli import build_parser, main
-from cartpole_mj.registry import SWINGUP_LAWS
+from cartpole_mj.compose.registry import SWINGUP_LAWS
 
 
 def _help(command: str) -> str:
@@ -50,6 +50,6 @@ def test_experiment_swingup_replaces_every_runs_law(tmp_path, capsys) -> None:
     m = json.loads((out / "e" / "metrics.json").read_text())
     run = next(iter(m["runs"].values()))
     assert run["metrics"]["stabilized"] is True and run["metrics"]["time_to_stabilize"] <= 3.0
-    from cartpole_mj.experiment_config import load_experiment
+    from cartpole_mj.experiment.config import load_experiment
 
     assert load_experiment(cfg).runs[0][1].swingup_law == "thesis"  # the config's own law otherwise

@@ -53,10 +53,10 @@ def test_dmc_unknown_names_one_line_naming_the_field(opt: str, field: str, capsy
 
 def test_dmc_energy_pumping_hands_over_through_the_suites_basin_selector(capsys) -> None:
     """Issue 13: gates from the basin estimate of the suite pole (no gate scale), energy pumping."""
-    from cartpole_mj.envs.suite_plant import load_suite, suite_pendulum
-    from cartpole_mj.integrator import CommandLimits
-    from cartpole_mj.registry import DesignSpec
-    from cartpole_mj.robust import preset_basin
+    from cartpole_mj.blocks.integrator import CommandLimits
+    from cartpole_mj.compose.registry import DesignSpec
+    from cartpole_mj.compose.robust import preset_basin
+    from cartpole_mj.plant.suite_plant import load_suite, suite_pendulum
 
     argv = ["dmc", "--task", "swingup", "--seeds", "1", "--swingup", "energy-pumping", "--scheme", "explicit",
             "--stabilizer", "lqr", "--json"]

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from cartpole_mj.controllers.energy_pumping import EnergyPumpingSwingUp
-from cartpole_mj.coords import ExplicitState
-from cartpole_mj.params import EnergyPumpingGains, ParameterError, Physical
+from cartpole_mj.core.coords import ExplicitState
+from cartpole_mj.core.params import EnergyPumpingGains, ParameterError, Physical
 
 LAW = EnergyPumpingSwingUp()
 PH = Physical()
@@ -65,10 +65,10 @@ def test_gains_are_validated() -> None:
 def test_reaches_the_top_region_within_one_and_a_half_swings_on_mujoco(theta_dot0: float) -> None:
     """From the thesis start and the exact hanging rest, on the default MuJoCo plant (swing-up only):
     within 1.5 s the pendulum is within 20 deg of upright at under 2 rad/s, the cart inside the track."""
-    from cartpole_mj.loop import run_loop
-    from cartpole_mj.scheme import ControlScheme
-    from cartpole_mj.selector import Selector
-    from cartpole_mj.simulate import RunConfig, make_plant, make_scheme
+    from cartpole_mj.blocks.scheme import ControlScheme
+    from cartpole_mj.blocks.selector import Selector
+    from cartpole_mj.compose.simulate import RunConfig, make_plant, make_scheme
+    from cartpole_mj.simulation.loop import run_loop
 
     cfg = RunConfig(mode="swingup", duration=1.5, x0=ExplicitState(math.pi, 0.0, theta_dot0, 0.0))
     plant = make_plant(cfg)
@@ -148,7 +148,7 @@ def test_the_guard_is_the_same_on_floats_and_arrays() -> None:
 
 def test_the_implicit_law_is_the_explicit_law_on_the_constraint_manifold() -> None:
     from cartpole_mj.controllers.energy_pumping import ImplicitEnergyPumpingSwingUp
-    from cartpole_mj.coords import to_implicit
+    from cartpole_mj.core.coords import to_implicit
 
     for gains in (EnergyPumpingGains(), GUARDED):
         exp, imp = EnergyPumpingSwingUp(gains, PH), ImplicitEnergyPumpingSwingUp(gains, PH)
@@ -166,8 +166,8 @@ def test_the_implicit_law_is_the_explicit_law_on_the_constraint_manifold() -> No
 
 
 def test_the_implicit_scheme_runs_the_implicit_law() -> None:
+    from cartpole_mj.compose.simulate import RunConfig, make_scheme
     from cartpole_mj.controllers.energy_pumping import ImplicitEnergyPumpingSwingUp
-    from cartpole_mj.simulate import RunConfig, make_scheme
 
     assert isinstance(make_scheme(RunConfig(scheme="implicit", swingup_law="energy-pumping")).swingup,
                       ImplicitEnergyPumpingSwingUp)

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from cartpole_mj.controllers.ida_pbc import IDAPBC, IDAPBCGains, md_matrix
-from cartpole_mj.coords import ExplicitState, ImplicitState, to_implicit
-from cartpole_mj.params import ParameterError, Physical
+from cartpole_mj.core.coords import ExplicitState, ImplicitState, to_implicit
+from cartpole_mj.core.params import ParameterError, Physical
 
 TABLE_6_2 = IDAPBCGains(a1=0.0978, a2=0.2102, Dx=-0.0309, Kpsi=1.0, k=1.1302)
 

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from cartpole_mj.controllers.implicit_swingup import ImplicitSwingUp
-from cartpole_mj.coords import ExplicitState, ImplicitState, to_implicit
-from cartpole_mj.params import Physical, SwingUpGains
+from cartpole_mj.core.coords import ExplicitState, ImplicitState, to_implicit
+from cartpole_mj.core.params import Physical, SwingUpGains
 from cartpole_mj.plant.snf import snf_rhs
 
 

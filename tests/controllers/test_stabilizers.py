@@ -7,12 +7,12 @@ import math
 import numpy as np
 import pytest
 
+from cartpole_mj.compose.simulate import RunConfig, simulate
 from cartpole_mj.controllers.pid_pbc import PIDPBC
-from cartpole_mj.coords import ExplicitState
+from cartpole_mj.core.coords import ExplicitState
+from cartpole_mj.core.params import Physical, PlantParams
+from cartpole_mj.core.reference import parse_schedule
 from cartpole_mj.design import lqr_design, pid_pbc_gains
-from cartpole_mj.params import Physical, PlantParams
-from cartpole_mj.reference import parse_schedule
-from cartpole_mj.simulate import RunConfig, simulate
 
 STABILIZERS = ["pid-pbc", "lqr"]
 PLANTS = ["snf", "mujoco"]

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
+from cartpole_mj.compose.simulate import THESIS_X0, RunConfig, simulate
 from cartpole_mj.controllers.swingup import ExplicitSwingUp
-from cartpole_mj.coords import ExplicitState
-from cartpole_mj.params import Physical, PlantParams, SwingUpGains
-from cartpole_mj.simulate import THESIS_X0, RunConfig, simulate
+from cartpole_mj.core.coords import ExplicitState
+from cartpole_mj.core.params import Physical, PlantParams, SwingUpGains
 
 
 @pytest.fixture(scope="module")

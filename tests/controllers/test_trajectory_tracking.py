@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from cartpole_mj.controllers.trajectory_tracking import TrajectoryTracker
-from cartpole_mj.coords import ExplicitState
+from cartpole_mj.core.coords import ExplicitState
 
 
 def _plan(n: int = 4, seed: int = 0) -> TrajectoryTracker:

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from cartpole_mj.design.basin import (
+from cartpole_mj.compose.basin import (
     BasinEstimate,
     _draw,
     estimate_basin,
@@ -15,10 +15,10 @@ from cartpole_mj.design.basin import (
     singular_angle,
     theta_max_for,
 )
-from cartpole_mj.params import ParameterError, Physical, PlantParams
-from cartpole_mj.reference import Schedule
-from cartpole_mj.registry import DesignSpec, make_stabilizer
-from cartpole_mj.simulate import RunConfig, simulate
+from cartpole_mj.compose.registry import DesignSpec, make_stabilizer
+from cartpole_mj.compose.simulate import RunConfig, simulate
+from cartpole_mj.core.params import ParameterError, Physical, PlantParams
+from cartpole_mj.core.reference import Schedule
 
 
 @pytest.fixture(scope="module")

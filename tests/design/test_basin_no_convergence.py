@@ -3,10 +3,10 @@
 Tested
 ------
 * With a tiny acceleration limit (0.05 m/s^2) no sampled start of the LQR stabiliser inside a
-  certifiable level converges: :func:`~cartpole_mj.design.basin.estimate_basin` returns an estimate
+  certifiable level converges: :func:`~cartpole_mj.compose.basin.estimate_basin` returns an estimate
   whose ``exit_level`` is NaN (the source of the old message ``c_exit: must be a finite number > 0,
-  got nan`` from :class:`~cartpole_mj.selector.BasinSelector`).
-* :func:`cartpole_mj.robust.preset_basin` (behind every basin selector) turns that into one
+  got nan`` from :class:`~cartpole_mj.blocks.selector.BasinSelector`).
+* :func:`cartpole_mj.compose.robust.preset_basin` (behind every basin selector) turns that into one
   :class:`~cartpole_mj.design.errors.DesignError` naming ``acceleration_limit`` and its value, and
   caches nothing on disk.
 * ``cartpole-mj run --plant-file F --swingup energy-pumping`` with that limit in ``F``: exit 2, one
@@ -22,10 +22,10 @@ from pathlib import Path
 import pytest
 
 from cartpole_mj.cli import main
-from cartpole_mj.design.basin import estimate_basin
+from cartpole_mj.compose.basin import estimate_basin
+from cartpole_mj.compose.robust import PRESET_DELAY_MS, RobustPreset, preset_basin
+from cartpole_mj.core.params import PlantParams
 from cartpole_mj.design.errors import DesignError
-from cartpole_mj.params import PlantParams
-from cartpole_mj.robust import PRESET_DELAY_MS, RobustPreset, preset_basin
 
 TINY = 0.05
 """Acceleration limit [m/s^2] far too small for the stabiliser to catch the pendulum."""

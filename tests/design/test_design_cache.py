@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from cartpole_mj.core.params import PlantParams
 from cartpole_mj.design import design_cache, trajopt
-from cartpole_mj.params import PlantParams
 
 
 @pytest.fixture
@@ -105,7 +105,7 @@ def test_a_cached_swingup_plan_is_bit_for_bit_the_computed_one(cache: Path, monk
     refine = trajopt._refine
     monkeypatch.setattr(trajopt, "_refine", lambda *a: refined.append(1) or refine(*a))
     plant = PlantParams()
-    from cartpole_mj.registry import DesignSpec
+    from cartpole_mj.compose.registry import DesignSpec
 
     P = tuple(tuple(float(c) for c in row) for row in DesignSpec(plant.nominal()).lqr().P)
     args = (("project", plant, 0.001), (0.4, 0.0, 0.0, 0.0), 0.1, 0.01, plant.acceleration_limit,

@@ -6,9 +6,9 @@ import math
 
 import pytest
 
+from cartpole_mj.blocks.integrator import CommandLimits
+from cartpole_mj.core.params import EnergyPumpingGains, ParameterError, Physical
 from cartpole_mj.design.energy_pumping import EnergyPumpingDesign, energy_pumping_gains, pump_excursion
-from cartpole_mj.integrator import CommandLimits
-from cartpole_mj.params import EnergyPumpingGains, ParameterError, Physical
 
 DEFAULT = CommandLimits(3.0, 30.0)
 

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from cartpole_mj.controllers.ida_pbc import IDAPBC, IDAPBCGains
+from cartpole_mj.core.params import Physical
 from cartpole_mj.design import DesignError, lqr_design, pid_pbc_gains, pid_pbc_linear_gain
 from cartpole_mj.design.ida_pbc import (
     INITIAL_GUESS,
@@ -18,7 +19,6 @@ from cartpole_mj.design.ida_pbc import (
     pid_pbc_from_ida,
 )
 from cartpole_mj.design.report import design_report
-from cartpole_mj.params import Physical
 
 THESIS = {0.0: dict(a1=0.0967, a2=0.2105, Dx=-0.0311, Kpsi=1.0, k=1.1243),       # section 6.3.4
           0.0276: dict(a1=0.0978, a2=0.2102, Dx=-0.0309, Kpsi=1.0, k=1.1302)}    # Table 6.2

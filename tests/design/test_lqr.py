@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from cartpole_mj.core.params import Physical
 from cartpole_mj.design import lqr_design
-from cartpole_mj.params import Physical
 from cartpole_mj.plant.snf import controllability_determinant, linearization
 
 # EQUATIONS.md section 12 (thesis (4.38), (4.39) and their poles)

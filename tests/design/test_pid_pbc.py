@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from cartpole_mj.controllers.pid_pbc import PIDPBC
-from cartpole_mj.coords import ExplicitState
+from cartpole_mj.core.coords import ExplicitState
+from cartpole_mj.core.params import Physical
 from cartpole_mj.design import DesignError, check_pid_pbc, lqr_design, pid_pbc_gains, pid_pbc_linear_gain
-from cartpole_mj.params import Physical
 
 THESIS = {0.0: dict(KP=5.5799, KI=4.9629, KD=0.9899, ke=1.0, ka=1.0, ku=-2.6575),
           0.0276: dict(KP=5.5239, KI=4.8876, KD=0.9972, ke=1.0, ka=1.0, ku=-2.6356)}

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from cartpole_mj.design import trajopt
-from cartpole_mj.envs.suite_reward import smooth_reward, smooth_reward_jet
+from cartpole_mj.plant.suite_reward import smooth_reward, smooth_reward_jet
 
 _GAUSS = -2.0 * math.log(0.1)  # dm_control's gaussian tolerance: exp(-x^2 (-2 ln 0.1) / 2 / margin^2)
 
@@ -140,7 +140,7 @@ def test_bang_bang_guesses_on_the_default_grid_swing_the_pole_up():
 
 def test_reward_cost_pairs_each_step_as_the_suite_does():
     # the suite's own rewards for random actions, against RewardCost.rewards on the action-mode model
-    from cartpole_mj.envs.suite_plant import load_suite
+    from cartpole_mj.plant.suite_plant import load_suite
 
     env = load_suite("swingup", 5)
     env.reset()

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from cartpole_mj.controllers.swingup import ExplicitSwingUp
-from cartpole_mj.coords import ExplicitState
+from cartpole_mj.core.coords import ExplicitState
+from cartpole_mj.core.params import Physical, SwingUpGains
 from cartpole_mj.design import DesignError, check_swingup
-from cartpole_mj.params import Physical, SwingUpGains
 
 
 @pytest.mark.parametrize("e_star", [0.0, 1.44, 2.54])

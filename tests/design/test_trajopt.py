@@ -7,17 +7,17 @@ import math
 import numpy as np
 import pytest
 
-from cartpole_mj.coords import ExplicitState
-from cartpole_mj.design import optimal_swingup as optimal
+from cartpole_mj.blocks.integrator import CommandLimits
+from cartpole_mj.blocks.scheme import ControlScheme
+from cartpole_mj.blocks.selector import MODE_STABILIZE, BasinSelector
+from cartpole_mj.compose import optimal_swingup as optimal
+from cartpole_mj.compose.registry import DesignSpec, SwingUpContext, make_stabilizer
+from cartpole_mj.core.coords import ExplicitState
+from cartpole_mj.core.params import PlantParams, SwingUpGains
+from cartpole_mj.core.reference import Schedule
 from cartpole_mj.design import trajopt
-from cartpole_mj.integrator import CommandLimits
-from cartpole_mj.loop import run_loop
-from cartpole_mj.params import PlantParams, SwingUpGains
 from cartpole_mj.plant.mujoco_plant import MuJoCoPlant
-from cartpole_mj.reference import Schedule
-from cartpole_mj.registry import DesignSpec, SwingUpContext, make_stabilizer
-from cartpole_mj.scheme import ControlScheme
-from cartpole_mj.selector import MODE_STABILIZE, BasinSelector
+from cartpole_mj.simulation.loop import run_loop
 
 PLANT = PlantParams()
 SPEC = DesignSpec(PLANT.nominal())
@@ -112,7 +112,7 @@ def test_tracker_hands_over_to_lqr_through_the_basin_selector(short_plan):
 @pytest.mark.parametrize("x0", [ExplicitState(math.pi, 0.0, math.pi / 180, 0.0),
                                 ExplicitState(math.pi, 0.0, 0.0, 0.0)], ids=["thesis-start", "hanging-rest"])
 def test_optimal_swingup_stabilises_within_one_second_on_the_default_plant(x0):
-    from cartpole_mj import robust
+    from cartpole_mj.compose import robust
 
     limits = CommandLimits(PLANT.velocity_limit, PLANT.acceleration_limit)
     law = optimal.optimal_swingup(SwingUpContext("explicit", SwingUpGains(), SPEC, limits, 0.001, x0, PLANT))
@@ -128,9 +128,9 @@ def test_optimal_swingup_stabilises_within_one_second_on_the_default_plant(x0):
 
 @pytest.mark.slow
 def test_optimal_swingup_on_the_suite_scores_above_883_on_seed_0():
-    from cartpole_mj import robust
+    from cartpole_mj.compose import robust
     from cartpole_mj.envs.suite_design import design_for_suite
-    from cartpole_mj.envs.suite_plant import SuitePlant, load_suite, suite_pendulum
+    from cartpole_mj.plant.suite_plant import SuitePlant, load_suite, suite_pendulum
 
     env = load_suite("swingup", 0)
     base = design_for_suite(suite_pendulum(env.physics), candidates=0, refine=0)

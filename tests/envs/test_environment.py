@@ -9,8 +9,8 @@ import pytest
 from absl.testing import absltest
 from dm_env import StepType, test_utils
 
+from cartpole_mj.core.params import ParameterError, PlantParams
 from cartpole_mj.envs.environment import make_env
-from cartpole_mj.params import ParameterError, PlantParams
 
 # 0.3 s episodes: the mixin's action sequence below runs through several episode ends
 _SHORT = 0.3

@@ -13,9 +13,9 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import cartpole_mj
+from cartpole_mj.core.params import ParameterError, PlantParams
 from cartpole_mj.envs.environment import make_env
 from cartpole_mj.envs.gym_env import CartPoleGymEnv
-from cartpole_mj.params import ParameterError, PlantParams
 
 
 def _dm_rollout(env, actions):

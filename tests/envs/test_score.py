@@ -6,10 +6,10 @@ import math
 
 import pytest
 
+from cartpole_mj.core.params import ParameterError
 from cartpole_mj.envs.score import run_episode, scheme_combinations, score
 from cartpole_mj.envs.suite_design import design_for_suite
-from cartpole_mj.envs.suite_plant import load_suite, suite_pendulum
-from cartpole_mj.params import ParameterError
+from cartpole_mj.plant.suite_plant import load_suite, suite_pendulum
 
 
 @pytest.fixture(scope="module")

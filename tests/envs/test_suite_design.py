@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from cartpole_mj.core.params import ParameterError, SelectorThresholds, SwingUpGains
 from cartpole_mj.design.swingup import check_swingup
 from cartpole_mj.envs.suite_design import (
     acceleration_budget,
@@ -14,8 +15,7 @@ from cartpole_mj.envs.suite_design import (
     snf_suite_return,
     suite_initial_states,
 )
-from cartpole_mj.envs.suite_plant import load_suite, suite_pendulum
-from cartpole_mj.params import ParameterError, SelectorThresholds, SwingUpGains
+from cartpole_mj.plant.suite_plant import load_suite, suite_pendulum
 
 
 @pytest.fixture(scope="module")

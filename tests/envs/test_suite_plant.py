@@ -8,9 +8,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from cartpole_mj.envs.suite_plant import SuitePlant, load_suite, suite_pendulum
-from cartpole_mj.integrator import CommandLimits
-from cartpole_mj.params import ParameterError
+from cartpole_mj.blocks.integrator import CommandLimits
+from cartpole_mj.core.params import ParameterError
+from cartpole_mj.plant.suite_plant import SuitePlant, load_suite, suite_pendulum
 
 LIMITS = CommandLimits(velocity=3.0, acceleration=7.0)
 

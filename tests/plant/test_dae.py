@@ -7,15 +7,15 @@ import math
 import numpy as np
 import pytest
 
-from cartpole_mj.coords import ExplicitState, ImplicitState, to_implicit
-from cartpole_mj.integrator import CommandLimits
-from cartpole_mj.loop import run_loop
-from cartpole_mj.params import ParameterError, Physical, SelectorThresholds, SwingUpGains
+from cartpole_mj.blocks.integrator import CommandLimits
+from cartpole_mj.compose.registry import DesignSpec, build_scheme
+from cartpole_mj.core.coords import ExplicitState, ImplicitState, to_implicit
+from cartpole_mj.core.params import ParameterError, Physical, SelectorThresholds, SwingUpGains
+from cartpole_mj.core.reference import Schedule, parse_schedule
 from cartpole_mj.plant.base import Plant
 from cartpole_mj.plant.dae import DAEPlant, dae_rhs
 from cartpole_mj.plant.snf import SNFPlant, snf_rhs
-from cartpole_mj.reference import Schedule, parse_schedule
-from cartpole_mj.registry import DesignSpec, build_scheme
+from cartpole_mj.simulation.loop import run_loop
 
 PH = Physical()
 LIMITS = CommandLimits(3.0, 30.0)

@@ -8,8 +8,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from cartpole_mj.coords import ExplicitState
-from cartpole_mj.params import ParameterError, PlantParams
+from cartpole_mj.core.coords import ExplicitState
+from cartpole_mj.core.params import ParameterError, PlantParams
 from cartpole_mj.plant.model import build_model, model_path
 from cartpole_mj.plant.mujoco_plant import MuJoCoPlant, substeps_for
 

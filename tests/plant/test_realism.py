@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from cartpole_mj.coords import ExplicitState
-from cartpole_mj.params import ParameterError, PlantParams
+from cartpole_mj.core.coords import ExplicitState
+from cartpole_mj.core.params import ParameterError, PlantParams
 from cartpole_mj.plant.model import build_model
 from cartpole_mj.plant.mujoco_batch import MuJoCoBatchPlant
 from cartpole_mj.plant.mujoco_plant import MuJoCoPlant
@@ -263,7 +263,7 @@ def test_batch_plant_refuses_mixed_structures() -> None:
 
 
 def test_sweeps_batch_runs_of_one_structure_only() -> None:
-    from cartpole_mj.simulate import RunConfig, batch_key
+    from cartpole_mj.compose.simulate import RunConfig, batch_key
 
     a = RunConfig(duration=1.0)
     assert batch_key(a) == batch_key(a.with_(plant_params=PlantParams(hinge_friction=0.01, m_rod=0.1)))

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from cartpole_mj.coords import ExplicitState
-from cartpole_mj.params import ParameterError, Physical, PlantParams
+from cartpole_mj.core.coords import ExplicitState
+from cartpole_mj.core.params import ParameterError, Physical, PlantParams
 from cartpole_mj.plant.mujoco_plant import MuJoCoPlant
 from cartpole_mj.plant.sensing import (
     DelayedPlant,

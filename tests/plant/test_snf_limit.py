@@ -9,10 +9,10 @@ import mujoco
 import numpy as np
 import pytest
 
-from cartpole_mj.coords import ExplicitState
-from cartpole_mj.params import PlantParams
+from cartpole_mj.compose.simulate import RunConfig, simulate
+from cartpole_mj.core.coords import ExplicitState
+from cartpole_mj.core.params import PlantParams
 from cartpole_mj.plant.mujoco_plant import MuJoCoPlant
-from cartpole_mj.simulate import RunConfig, simulate
 
 KVS = (100.0, 300.0, 1000.0, 3000.0)
 

@@ -8,11 +8,11 @@ from pathlib import Path
 
 import numpy as np
 
-from cartpole_mj.integrator import CommandLimits
-from cartpole_mj.params import PlantParams
-from cartpole_mj.rig.emulator import FaultConfig, RigEmulator, read_command_log
-from cartpole_mj.rig.udp_plant import UDPPlant
-from cartpole_mj.rig.wire import CMD_ENABLE
+from cartpole_mj.blocks.integrator import CommandLimits
+from cartpole_mj.core.params import PlantParams
+from cartpole_mj.plant.rig.emulator import FaultConfig, RigEmulator, read_command_log
+from cartpole_mj.plant.rig.udp_plant import UDPPlant
+from cartpole_mj.plant.rig.wire import CMD_ENABLE
 
 
 def limits_of(p: PlantParams) -> CommandLimits:

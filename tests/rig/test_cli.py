@@ -75,7 +75,7 @@ def test_argparse_errors_exit_2(argv):
 
 def test_stale_periods_sets_the_safety_envelope_too(monkeypatch):
     """``--stale-periods`` is one limit: the link's and the safety envelope's stale check alike."""
-    import cartpole_mj.safety as safety
+    import cartpole_mj.blocks.safety as safety
 
     seen = []
 

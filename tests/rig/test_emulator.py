@@ -8,12 +8,12 @@ import socket
 import numpy as np
 import pytest
 
+from cartpole_mj.blocks.safety import PlantFault
 from cartpole_mj.cli import main
-from cartpole_mj.coords import ExplicitState
-from cartpole_mj.params import ParameterError, PlantParams
-from cartpole_mj.rig import wire
-from cartpole_mj.rig.emulator import FaultConfig, RigEmulator, resolve_peer
-from cartpole_mj.safety import PlantFault
+from cartpole_mj.core.coords import ExplicitState
+from cartpole_mj.core.params import ParameterError, PlantParams
+from cartpole_mj.plant.rig import wire
+from cartpole_mj.plant.rig.emulator import FaultConfig, RigEmulator, resolve_peer
 
 from .helpers import ThreadEmulator, udp_plant
 
@@ -135,8 +135,8 @@ def test_an_unstable_plant_is_a_latched_fault_with_no_state() -> None:
 
 
 def test_the_pc_stops_on_the_unstable_plant() -> None:
+    from cartpole_mj.compose.simulate import RunConfig
     from cartpole_mj.rig.session import default_safety, run_session
-    from cartpole_mj.simulate import RunConfig
 
     params = PlantParams(m_c=0.001, m_p=0.001, kv=1e7, timestep=0.01, force_limit=1e5)
     config = RunConfig(plant_params=params, control_period=0.01, duration=0.5, mode="stabilizer",
@@ -197,9 +197,9 @@ def test_lockstep_stale_stop_quotes_the_timeout_it_waited() -> None:
 def test_rig_session_streams_its_rows_to_the_file(tmp_path) -> None:
     """Lockstep is deterministic: the streamed rig file holds the rows of the same session kept in
     memory, and the metrics match."""
+    from cartpole_mj.compose.simulate import RunConfig
     from cartpole_mj.rig.session import default_safety, run_session
-    from cartpole_mj.simulate import RunConfig
-    from cartpole_mj.trajectory import ParquetTrajectoryWriter, Recorder, Trajectory
+    from cartpole_mj.simulation.trajectory import ParquetTrajectoryWriter, Recorder, Trajectory
 
     config = RunConfig(duration=2.0, mode="stabilizer", x0=ExplicitState(0.1, 0.0, 0.0, 0.0))
 

@@ -13,16 +13,16 @@ import time
 import numpy as np
 import pytest
 
-from cartpole_mj.coords import ExplicitState
-from cartpole_mj.loop import run_loop
-from cartpole_mj.params import SelectorThresholds
-from cartpole_mj.reference import Schedule
-from cartpole_mj.rig.emulator import FaultConfig
+from cartpole_mj.blocks.safety import SafetyConfig, SafetyEnvelope
+from cartpole_mj.blocks.scheme import ControlScheme
+from cartpole_mj.blocks.selector import Selector
+from cartpole_mj.compose.simulate import RunConfig
+from cartpole_mj.core.coords import ExplicitState
+from cartpole_mj.core.params import SelectorThresholds
+from cartpole_mj.core.reference import Schedule
+from cartpole_mj.plant.rig.emulator import FaultConfig
 from cartpole_mj.rig.session import run_session
-from cartpole_mj.safety import SafetyConfig, SafetyEnvelope
-from cartpole_mj.scheme import ControlScheme
-from cartpole_mj.selector import Selector
-from cartpole_mj.simulate import RunConfig
+from cartpole_mj.simulation.loop import run_loop
 from tests.doubles import Push, Raises
 
 from .helpers import ProcessEmulator, ThreadEmulator, assert_commands_safe, limits_of, udp_plant

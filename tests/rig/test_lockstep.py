@@ -7,11 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from cartpole_mj.coords import ExplicitState
-from cartpole_mj.reference import parse_schedule
+from cartpole_mj.blocks.safety import STATUS_SAFETY_STOP, PlantFault, SafetyError
+from cartpole_mj.compose.simulate import RunConfig, simulate
+from cartpole_mj.core.coords import ExplicitState
+from cartpole_mj.core.reference import parse_schedule
 from cartpole_mj.rig.session import default_safety, run_session
-from cartpole_mj.safety import STATUS_SAFETY_STOP, PlantFault, SafetyError
-from cartpole_mj.simulate import RunConfig, simulate
 
 from .helpers import ThreadEmulator, assert_commands_safe, udp_plant
 
@@ -89,7 +89,7 @@ def test_x0_is_sent_to_the_emulator(tmp_path):
 
 
 def test_emulator_enforces_its_own_limits_whatever_arrives():
-    from cartpole_mj.rig.wire import RIG_FAULT
+    from cartpole_mj.plant.rig.wire import RIG_FAULT
 
     config = RunConfig(control_period=0.001)
     p = config.plant_params
@@ -112,7 +112,7 @@ def test_emulator_enforces_its_own_limits_whatever_arrives():
 def test_emulator_survives_garbage_then_serves_a_session(tmp_path):
     import socket
 
-    from cartpole_mj.rig import wire
+    from cartpole_mj.plant.rig import wire
 
     config = RunConfig(mode="stabilizer", x0=ExplicitState(0.05, 0.0, 0.0, 0.0), duration=0.2)
     emu = ThreadEmulator(config.plant_params, config.control_period)
@@ -133,7 +133,7 @@ def test_emulator_survives_garbage_then_serves_a_session(tmp_path):
 def test_a_second_pc_is_rejected_while_a_session_runs():
     import socket
 
-    from cartpole_mj.rig.wire import Ack, decode, encode_hello
+    from cartpole_mj.plant.rig.wire import Ack, decode, encode_hello
 
     config = RunConfig(mode="stabilizer", x0=ExplicitState(0.05, 0.0, 0.0, 0.0), duration=0.05)
     emu = ThreadEmulator(config.plant_params, config.control_period, idle_timeout=0.5)

@@ -6,12 +6,12 @@ import time
 
 import numpy as np
 
-from cartpole_mj.coords import ExplicitState
+from cartpole_mj.blocks.safety import SafetyConfig, SafetyEnvelope
+from cartpole_mj.blocks.selector import MODE_STABILIZE
+from cartpole_mj.compose.simulate import RunConfig
+from cartpole_mj.core.coords import ExplicitState
+from cartpole_mj.plant.rig.wire import RIG_WATCHDOG, MeasurementPacket, decode
 from cartpole_mj.rig.session import run_session
-from cartpole_mj.rig.wire import RIG_WATCHDOG, MeasurementPacket, decode
-from cartpole_mj.safety import SafetyConfig, SafetyEnvelope
-from cartpole_mj.selector import MODE_STABILIZE
-from cartpole_mj.simulate import RunConfig
 from tests.doubles import sigint_default
 
 from .helpers import ProcessEmulator, assert_commands_safe, udp_plant
@@ -101,7 +101,7 @@ def test_ctrl_c_on_the_rig_command_is_a_controlled_stop(tmp_path):
     import subprocess
     import sys
 
-    from cartpole_mj.rig.emulator import read_command_log
+    from cartpole_mj.plant.rig.emulator import read_command_log
 
     config = RunConfig(control_period=TS)
     p = config.plant_params

@@ -10,11 +10,11 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from cartpole_mj.coords import ExplicitState
-from cartpole_mj.integrator import CommandLimits
-from cartpole_mj.rig import wire
-from cartpole_mj.rig.udp_plant import UDPPlant
-from cartpole_mj.safety import PlantFault
+from cartpole_mj.blocks.integrator import CommandLimits
+from cartpole_mj.blocks.safety import PlantFault
+from cartpole_mj.core.coords import ExplicitState
+from cartpole_mj.plant.rig import wire
+from cartpole_mj.plant.rig.udp_plant import UDPPlant
 
 TS = 0.001
 X = ExplicitState(0.0, 0.0, 0.0, 0.0)
@@ -144,7 +144,7 @@ def test_fuzz_garbage_between_measurements_never_crashes(garbage):
 def test_raw_encoder_counts_are_scaled():
     import math
 
-    from cartpole_mj.rig.wire import EncoderScale
+    from cartpole_mj.plant.rig.wire import EncoderScale
 
     raw = wire.encode_measurement_raw(1, TS, 4096, 1000, -4096.0, 0.0, 0.5)
     rig = FakeRig([[raw]])

@@ -10,10 +10,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from cartpole_mj.coords import ExplicitState
-from cartpole_mj.params import ParameterError
-from cartpole_mj.rig import wire
-from cartpole_mj.rig.wire import EncoderScale, WireError, decode
+from cartpole_mj.core.coords import ExplicitState
+from cartpole_mj.core.params import ParameterError
+from cartpole_mj.plant.rig import wire
+from cartpole_mj.plant.rig.wire import EncoderScale, WireError, decode
 
 floats = st.floats(allow_nan=True, allow_infinity=True, width=64)
 u32 = st.integers(0, 0xFFFFFFFF)

@@ -9,7 +9,8 @@ import pickle
 
 import pytest
 
-from cartpole_mj.params import (
+from cartpole_mj.compose.simulate import RunConfig
+from cartpole_mj.core.params import (
     ParameterError,
     Physical,
     PIDPBCGains,
@@ -17,11 +18,10 @@ from cartpole_mj.params import (
     SelectorThresholds,
     SwingUpGains,
 )
+from cartpole_mj.core.reference import Schedule
 from cartpole_mj.plant.sensing import Impulse, SensorSpec
-from cartpole_mj.reference import Schedule
 from cartpole_mj.schema import RUN_MODES, delay_periods, field_unit
 from cartpole_mj.schema.documents import PlantTable, parameter_types
-from cartpole_mj.simulate import RunConfig
 
 RECORDS = (PlantParams, Physical, SwingUpGains, SelectorThresholds, SensorSpec)
 
@@ -121,7 +121,7 @@ def test_delay_is_given_and_reported_in_ms() -> None:
 
 
 def test_run_modes_are_the_schemes_modes() -> None:
-    from cartpole_mj.scheme import FIXED_MODES
+    from cartpole_mj.blocks.scheme import FIXED_MODES
 
     assert RUN_MODES == FIXED_MODES
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from cartpole_mj.params import PlantParams
+from cartpole_mj.core.params import PlantParams
 from cartpole_mj.schema import PlantFileError, load_plant_file, save_plant_file
 
 
@@ -83,7 +83,7 @@ def test_bad_plant_file_on_the_command_line_is_one_line_exit_2(tmp_path: Path, c
 
 
 def test_experiment_config_plant_file_is_relative_and_overridden(tmp_path: Path) -> None:
-    from cartpole_mj.experiment_config import load_experiment
+    from cartpole_mj.experiment.config import load_experiment
 
     (tmp_path / "plants").mkdir()
     save_plant_file(PlantParams(kv=100.0, r2=2.0), tmp_path / "plants" / "rig.toml")

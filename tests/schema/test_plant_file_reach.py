@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from cartpole_mj.params import PlantParams
+from cartpole_mj.core.params import PlantParams
 from cartpole_mj.schema import PlantFileError, load_plant_file, save_plant_file
 
 # every field away from its default (and the realism features on)
@@ -61,7 +61,7 @@ def test_run_uses_every_field_of_the_plant_file(tmp_path: Path, capsys) -> None:
 
 
 def test_experiment_plant_file_option_overrides_the_config(tmp_path: Path) -> None:
-    from cartpole_mj.experiment_config import load_experiment
+    from cartpole_mj.experiment.config import load_experiment
 
     save_plant_file(PlantParams(kv=100.0), tmp_path / "own.toml")
     cli = save_plant_file(EVERY_FIELD, tmp_path / "cli.toml")

@@ -7,8 +7,8 @@ import functools
 import numpy as np
 import pytest
 
-from cartpole_mj.simulate import simulate_batch
-from cartpole_mj.stacking import UnstackableError, stack
+from cartpole_mj.blocks.stacking import UnstackableError, stack
+from cartpole_mj.compose.simulate import simulate_batch
 from cartpole_mj.sweep.runner import _wrap, run_single
 from cartpole_mj.sweep.spec import parse_spec, scenario_config
 
@@ -26,7 +26,7 @@ def run_batch(setups: list) -> list:
 
 
 def make_run_scheme(setup):
-    from cartpole_mj.simulate import make_plant, make_scheme
+    from cartpole_mj.compose.simulate import make_plant, make_scheme
 
     return make_scheme(setup.config, make_plant(setup.config))
 

@@ -115,8 +115,8 @@ def test_a_hanging_start_in_a_tiny_sweep_is_a_row_not_a_crash(tmp_path: Path) ->
 
 def test_batch_trajectories_of_failed_runs_are_not_numbers() -> None:
     """simulate_batch returns the exception of a failed run and the trajectories of the others."""
+    from cartpole_mj.compose.simulate import SimulationError, simulate_batch
     from cartpole_mj.design.errors import DesignError
-    from cartpole_mj.simulate import SimulationError, simulate_batch
     from cartpole_mj.sweep.runner import _wrap
     from cartpole_mj.sweep.spec import scenario_config
 

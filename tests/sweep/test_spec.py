@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from cartpole_mj.params import PlantParams
+from cartpole_mj.core.params import PlantParams
 from cartpole_mj.sweep.spec import SpecError, load_spec, parse_spec, scenario_config
 
 SMOKE = Path(__file__).resolve().parents[2] / "experiments" / "sweeps" / "smoke.toml"

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from cartpole_mj.simulate import RunConfig, RunResult, simulate
+from cartpole_mj.compose.simulate import RunConfig, RunResult, simulate
 
 
 @pytest.fixture(scope="session")

@@ -8,10 +8,10 @@ import math
 import numpy as np
 import pytest
 
-from cartpole_mj.loop import run_loop
-from cartpole_mj.selector import MODE_STABILIZE
-from cartpole_mj.simulate import RunConfig, make_plant, make_scheme, simulate
-from cartpole_mj.trajectory import Recorder, Trajectory
+from cartpole_mj.blocks.selector import MODE_STABILIZE
+from cartpole_mj.compose.simulate import RunConfig, make_plant, make_scheme, simulate
+from cartpole_mj.simulation.loop import run_loop
+from cartpole_mj.simulation.trajectory import Recorder, Trajectory
 from cartpole_mj.viz.meta import LogMeta, homoclinic_orbit, phase_theta
 from cartpole_mj.viz.rerun_log import (
     EVENTS_ENTITY,

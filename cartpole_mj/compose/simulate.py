@@ -1,0 +1,394 @@
+"""``simulate()``: one run of a control scheme on a plant, the library call behind ``cartpole-mj run``."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from cartpole_mj.blocks.safety import SafetyConfig, SafetyEnvelope
+from cartpole_mj.blocks.scheme import ControlScheme
+from cartpole_mj.compose import laws  # noqa: F401 - registers the laws that need composition
+from cartpole_mj.compose.registry import (
+    DEFAULT_SWINGUP_LAW,
+    SCHEMES,
+    STABILIZERS,
+    SWINGUP_LAW_PER_RUN,
+    DesignSpec,
+    check_swingup_law,
+)
+from cartpole_mj.core._math import wrap_angle
+from cartpole_mj.core.coords import THESIS_X0, ExplicitState
+from cartpole_mj.core.energy import mechanical_energy, new_energy
+from cartpole_mj.core.params import ParameterError, Physical, PlantParams, SelectorThresholds, SwingUpGains
+from cartpole_mj.core.reference import Schedule
+from cartpole_mj.design.errors import DesignError
+from cartpole_mj.design.swingup import check_swingup
+from cartpole_mj.plant.base import Plant
+from cartpole_mj.schema import MAX_DURATION, PLANT_KINDS, check_run  # noqa: F401 - MAX_DURATION re-exported
+from cartpole_mj.simulation.loop import run_loop
+from cartpole_mj.simulation.metrics import run_metrics
+from cartpole_mj.simulation.trajectory import Recorder, Trajectory
+
+__all__ = ["DESIGN_SOURCES", "PLANTS", "THESIS_X0", "RunConfig", "RunResult", "SimulationError", "batch_key", "check_design",
+           "design_plant",
+           "make_plant", "simulate", "simulate_batch"]
+
+
+class SimulationError(RuntimeError):
+    """The plant became numerically invalid during a run (not an input error)."""
+
+PLANTS = PLANT_KINDS
+DESIGN_SOURCES = ("plant", "nominal")
+"""Design sources of :attr:`RunConfig.design_source` (``--design``, ``design = "..."``)."""
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Everything one run needs. Defaults: the thesis's full explicit scheme (Fig. 4.13-4.14) on MuJoCo.
+
+    ``nominal`` is the pendulum the controllers are designed for; by default it is the plant's own
+    ``(l, g, r1)`` (no model mismatch). Give it to study mismatch: the plant changes, the gains do not.
+    """
+
+    scheme: str = "explicit"
+    stabilizer: str | None = None
+    mode: str = "full"
+    plant: str = "mujoco"
+    plant_params: PlantParams = field(default_factory=PlantParams)
+    nominal: Physical | None = None
+    swingup: SwingUpGains = field(default_factory=SwingUpGains)
+    selector: SelectorThresholds = field(default_factory=SelectorThresholds)
+    Q: tuple[float, float, float, float] = (1.0, 60.0, 1.0, 12.0)
+    R: float = 1.0
+    x0: ExplicitState = THESIS_X0
+    duration: float = 30.0
+    control_period: float = 0.001
+    x_ref: Schedule = field(default_factory=Schedule)
+    robust: bool = False
+    """The robust preset (:mod:`cartpole_mj.compose.robust`): basin selector + adaptive-target swing-up."""
+    swingup_law: str = DEFAULT_SWINGUP_LAW
+    """Swing-up law by name (:data:`cartpole_mj.compose.registry.SWINGUP_LAWS`; ``--swingup``, key
+    ``swingup``).
+    ``thesis``: the scheme's law with the gains ``swingup``; any other law hands over through the
+    basin selector (:func:`cartpole_mj.compose.robust.build_swingup_scheme`)."""
+
+    design_source: str | None = None
+    """Where the gains, the basin and the swing-up plan are designed (``--design``, key ``design``):
+    ``"plant"``, on the run's own plant (``plant_params.nominal()``, its limits, track and, for the
+    ``optimal`` law, its MuJoCo model); ``"nominal"``, on the nominal pendulum ``nominal`` (default: the
+    thesis's, :meth:`PlantParams.nominal` of the default plant) with the run's limits and track, so the
+    plant may differ from what the controllers assume. None: ``"nominal"`` when ``nominal`` is given,
+    else ``"plant"`` (the documented default of every entry point). Resolved at construction, stored in
+    the metrics (``design``) and in every sweep row."""
+
+    def __post_init__(self) -> None:
+        src = self.design_source
+        if src is None:
+            src = "nominal" if self.nominal is not None else "plant"
+        if src not in DESIGN_SOURCES:
+            raise ParameterError("design", f"must be one of {', '.join(DESIGN_SOURCES)}, got {src!r}")
+        if src == "plant" and self.nominal is not None:
+            raise ParameterError("design", "a nominal pendulum is given, so the design is on nominal "
+                                 "parameters: use design = 'nominal' or drop the nominal pendulum")
+        if src == "nominal" and self.nominal is None:
+            object.__setattr__(self, "nominal", PlantParams().nominal())
+        object.__setattr__(self, "design_source", src)
+        if not isinstance(self.robust, bool):
+            raise ParameterError("robust", f"must be true or false, got {self.robust!r}")
+        check_swingup_law(self.swingup_law)
+        # every rule (ranges, names, control period vs timestep, duration vs period, x0 inside the
+        # limits, reference inside the track) is in cartpole_mj.schema, written once
+        x0, q = check_run(self, SCHEMES, STABILIZERS)
+        object.__setattr__(self, "x0", ExplicitState(*x0))
+        object.__setattr__(self, "Q", q)
+
+    @property
+    def design(self) -> DesignSpec:
+        """Nominal pendulum and weights the gains are designed for."""
+        return DesignSpec(self.nominal or self.plant_params.nominal(), self.Q, self.R)
+
+    def with_(self, **changes: Any) -> RunConfig:
+        """A copy with ``changes`` applied (validated again)."""
+        return replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-serialisable form (stored in trajectory metadata)."""
+        out = asdict(self)
+        out["x_ref"] = str(self.x_ref)
+        out["x0"] = list(self.x0)
+        out["nominal"] = asdict(self.design.physical)
+        return out
+
+
+@dataclass
+class RunResult:
+    """Trajectory, metrics and the scheme object that produced them."""
+
+    trajectory: Trajectory
+    metrics: dict[str, Any]
+    scheme: ControlScheme
+
+
+def make_plant(config: RunConfig) -> Plant:
+    """The plant object ``config.plant`` names."""
+    if config.plant == "mujoco":
+        from cartpole_mj.plant.mujoco_plant import MuJoCoPlant
+
+        return MuJoCoPlant(config.plant_params, config.control_period)
+    from cartpole_mj.blocks.integrator import CommandLimits
+    from cartpole_mj.plant.snf import SNFPlant
+
+    p = config.plant_params
+    return SNFPlant(p.nominal(), config.control_period, substeps=4,
+                    limits=CommandLimits(p.velocity_limit, p.acceleration_limit))
+
+
+def make_scheme(config: RunConfig, plant: Plant | None = None) -> ControlScheme:
+    """The scheme of ``config`` with the plant's command limits (default: those of ``config``'s plant)."""
+    from cartpole_mj.blocks.integrator import CommandLimits
+    from cartpole_mj.compose.robust import build_swingup_scheme
+
+    p = config.plant_params
+    limits = plant.limits if plant is not None else CommandLimits(p.velocity_limit, p.acceleration_limit)
+    return build_swingup_scheme(config.swingup_law, config.scheme, config.stabilizer, config.swingup,
+                                config.selector, config.design, config.control_period, limits,
+                                config.mode, config.robust, config.x0, design_plant(config))
+
+
+def design_plant(config: RunConfig) -> PlantParams:
+    """The nominal project plant a swing-up law's design may use (:class:`SwingUpContext` ``plant``).
+
+    Without a declared ``nominal`` the plant *is* the design's (no mismatch): its parameters. With one
+    (a mismatch study, every sweep scenario), the design must not see the true plant: the default
+    plant with the nominal pendulum, the run's limits and its track (geometry the user knows).
+    """
+    p = config.plant_params
+    if config.nominal is None:
+        return p
+    ph = config.nominal
+    return PlantParams(l=ph.l, g=ph.g, r1=ph.r1, velocity_limit=p.velocity_limit,
+                       acceleration_limit=p.acceleration_limit, track_half_length=p.track_half_length,
+                       timestep=p.timestep)
+
+
+def with_energies(columns: dict[str, np.ndarray], scheme: ControlScheme,
+                  physical: Physical, kc: float) -> dict[str, np.ndarray]:
+    """Add ``theta_wrapped``, ``E`` (4.4), ``Ebar`` (4.5), ``U`` (4.7) and ``Hd`` (nominal l, g)."""
+    x = ExplicitState(columns["theta"], columns["x_c"], columns["theta_dot"], columns["x_c_dot"])
+    cols = dict(columns)
+    cols["theta_wrapped"] = wrap_angle(x.theta)
+    cols["E"] = mechanical_energy(x.theta, x.theta_dot, x.x_c_dot, physical.l, physical.g)
+    cols["Ebar"] = new_energy(x.theta, x.theta_dot, x.x_c_dot, physical.l, physical.g, kc)
+    cols["U"], cols["Hd"] = (np.asarray(a, dtype=float) for a in scheme.storages(x, columns["x_c_ref"]))
+    return cols
+
+
+def check_design(config: RunConfig) -> None:
+    """Conditions of the run that the design states (raise :class:`~cartpole_mj.design.errors.DesignError`).
+
+    Assumption 4.1: the swing-up cannot leave the hanging rest (``Ebar = -2 g l`` with zero rates), so
+    a run whose swing-up is active must not start there; also checks (4.11) for the gains. Every
+    engine calls this before a run (:func:`simulate`, :func:`simulate_batch`). The robust preset
+    (:mod:`cartpole_mj.compose.robust`) leaves the hanging rest with a bounded excitation and checks its own
+    adapted targets; a swing-up law other than ``thesis`` has its own design (its factory).
+    """
+    if config.mode != "stabilizer" and not config.robust and config.swingup_law == DEFAULT_SWINGUP_LAW:
+        ph = config.design.physical
+        x0 = config.x0
+        check_swingup(config.swingup, ph, x0_energy=float(
+            new_energy(x0.theta, x0.theta_dot, x0.x_c_dot, ph.l, ph.g, config.swingup.kc)))
+
+
+def _result(config: RunConfig, columns: dict[str, np.ndarray], scheme: ControlScheme, wall: float,
+            why_invalid: str | None) -> RunResult:
+    """Trajectory and metrics of one finished run; raises :class:`SimulationError` if it is invalid."""
+    if why_invalid is None and not all(np.isfinite(columns[c]).all() for c in _STATE_COLUMNS):
+        why_invalid = "the state became non-finite: the run is invalid"
+    if why_invalid is not None:
+        raise SimulationError(why_invalid)
+    cols = with_energies(columns, scheme, config.design.physical, config.swingup.kc)
+    traj = Trajectory(cols, {"config": config.to_dict(), "wall_time_s": wall})
+    metrics = run_metrics(traj)
+    metrics["wall_time_s"] = wall
+    metrics["design"] = config.design_source
+    traj.meta["metrics"] = metrics
+    return RunResult(traj, metrics, scheme)
+
+
+_STATE_COLUMNS = ("theta", "x_c", "theta_dot", "x_c_dot")
+
+
+def simulate(config: RunConfig | None = None, plant: Plant | None = None,
+             progress: Callable[[int, int], None] | None = None,
+             recorder: Recorder | None = None, safety: SafetyEnvelope | bool | None = None,
+             scheme: ControlScheme | None = None) -> RunResult:
+    """Run ``config`` (default: the thesis's full explicit scheme on MuJoCo) and return the result.
+
+    Parameters
+    ----------
+    config : RunConfig
+        The run; defaults to :class:`RunConfig` ``()``.
+    plant : Plant, optional
+        Use this plant instead of building ``config.plant`` (e.g. a rig emulator).
+    progress : callable, optional
+        ``progress(k, n)`` callback.
+    recorder : Recorder, optional
+        Custom recorder (streaming sink). ``Recorder(sink=ParquetTrajectoryWriter(path), keep=False)``
+        streams the rows to ``path`` in bounded memory; the metrics then come from the writer and the
+        returned trajectory has no columns (read the file with :meth:`Trajectory.load`).
+    safety : SafetyEnvelope or bool, optional
+        Run inside the safety envelope of the rig path (:mod:`cartpole_mj.blocks.safety`); ``True`` builds and
+        arms one from the plant's limits. While nothing trips the rows are identical to a run without
+        it; its summary goes to ``metrics["safety"]``.
+    scheme : ControlScheme, optional
+        Run this scheme instead of the one ``config`` builds (e.g. the excitation of
+        :mod:`cartpole_mj.sysid.excite`); the design check is skipped then.
+
+    Raises
+    ------
+    DesignError
+        The run violates a design condition (:func:`check_design`), before anything runs.
+    SimulationError
+        The plant became invalid (:func:`~cartpole_mj.plant.health.instability_message`).
+    """
+    config = config or RunConfig()
+    stream = recorder.sink if recorder is not None and not recorder.keep else None
+    if recorder is not None and not recorder.keep and not hasattr(stream, "finish"):
+        raise ParameterError("recorder", "simulate() computes metrics from the kept rows or from a "
+                             "streaming writer (ParquetTrajectoryWriter); for another streaming-only "
+                             "recorder (keep=False) call run_loop() directly")
+    if scheme is None:
+        check_design(config)
+    plant = plant or make_plant(config)
+    scheme = scheme or make_scheme(config, plant)
+    if stream is not None:
+        stream.bind(lambda cols: with_energies(cols, scheme, config.design.physical, config.swingup.kc))
+    if safety is True:
+        safety = SafetyEnvelope(SafetyConfig.for_limits(plant.limits, config.plant_params.track_half_length,
+                                                        config.control_period))
+        safety.arm()
+    elif safety is False:
+        safety = None
+    wall = time.perf_counter()
+    rec = run_loop(plant, scheme, config.x0, config.duration, config.x_ref, recorder, progress,
+                   safety=safety)
+    wall = time.perf_counter() - wall
+    unstable = getattr(plant, "instability", None)
+    if stream is not None:  # the rows went to the writer as they came: metrics from it, none kept
+        if unstable is not None and (why := unstable()) is not None:
+            raise SimulationError(why)
+        rec.flush()
+        extra = {"wall_time_s": wall, "design": config.design_source,
+                 **({"safety": safety.summary()} if safety is not None else {})}
+        metrics = stream.finish({"config": config.to_dict(), "wall_time_s": wall}, extra)
+        return RunResult(Trajectory({}, stream.meta), metrics, scheme)
+    result = _result(config, rec.columns(), scheme, wall, unstable() if unstable is not None else None)
+    if safety is not None:
+        result.metrics["safety"] = safety.summary()
+    return result
+
+
+def batch_key(config: RunConfig) -> tuple[Any, ...]:
+    """Runs that :func:`simulate_batch` can run together: same control period, substeps and periods,
+    and the same model structure (inner loop and delays, :func:`~cartpole_mj.plant.model.structure`)."""
+    from cartpole_mj.plant.model import structure
+    from cartpole_mj.plant.mujoco_plant import substeps_for
+
+    n = round(config.duration / config.control_period)
+    p = config.plant_params
+    return (config.control_period, substeps_for(config.control_period, p.timestep), n, *structure(p))
+
+
+def per_run_only(config: RunConfig) -> bool:
+    """Whether ``config``'s swing-up keeps per-run state on floats, so that it runs on the per-run loop
+    and not in :func:`simulate_batch`: the robust preset (its
+    :class:`~cartpole_mj.compose.adaptive.AdaptiveSwingUp`)
+    and the laws registered with ``per_run=True``
+    (:data:`cartpole_mj.compose.registry.SWINGUP_LAW_PER_RUN`)."""
+    if config.swingup_law == DEFAULT_SWINGUP_LAW:
+        return config.robust
+    return config.swingup_law in SWINGUP_LAW_PER_RUN
+
+
+def simulate_batch(configs: Sequence[RunConfig],
+                   wrap: Callable[[Plant, list[int]], Plant] | None = None,
+                   nthread: int = 1) -> list[RunResult | Exception]:
+    """Run many MuJoCo configurations at once: :func:`simulate` on ``(B,)`` arrays.
+
+    The same loop, scheme, wrappers and checks as :func:`simulate`, evaluated on a
+    :class:`~cartpole_mj.plant.mujoco_batch.MuJoCoBatchPlant` with the per-run schemes stacked
+    (:meth:`ControlScheme.stacked`). Trajectories agree with :func:`simulate` of each configuration
+    to round-off (numpy's ``sin``/``mod`` against ``math``'s in the last bit; the physics is
+    bit-identical), ``tests/sweep/test_batch.py``.
+
+    Parameters
+    ----------
+    configs : sequence of RunConfig
+        MuJoCo runs of one :func:`batch_key`.
+    wrap : callable, optional
+        ``wrap(plant, runs)`` returns the batch plant wrapped for the configurations ``runs`` (indices
+        into ``configs`` of the runs that passed :func:`check_design`), e.g. with
+        :func:`~cartpole_mj.plant.sensing.wrap_plant` and per-run sensors, delays and impulses.
+    nthread : int
+        Threads of the MuJoCo batch.
+
+    Returns
+    -------
+    list
+        Per configuration, in order, its :class:`RunResult` or the exception that failed it (a
+        :class:`~cartpole_mj.design.errors.DesignError` before the run, a :class:`SimulationError`
+        after it): one failed run never stops the others.
+    """
+    from cartpole_mj.core.reference import StackedSchedule
+    from cartpole_mj.plant.mujoco_batch import MuJoCoBatchPlant
+
+    configs = list(configs)
+    if not configs:
+        return []
+    if any(c.plant != "mujoco" for c in configs):
+        raise ValueError("simulate_batch runs the mujoco plant only")
+    if any(per_run_only(c) for c in configs):
+        raise ValueError("simulate_batch does not run laws with per-run state (the robust preset, "
+                         f"{', '.join(sorted(SWINGUP_LAW_PER_RUN))}): use simulate() per run")
+    keys = {batch_key(c) for c in configs}
+    if len(keys) != 1:
+        raise ValueError(f"simulate_batch needs one control period / substeps / duration, got {keys}")
+    out: list[RunResult | Exception | None] = [None] * len(configs)
+    schemes: dict[int, ControlScheme] = {}
+    for i, c in enumerate(configs):
+        try:
+            check_design(c)
+            schemes[i] = make_scheme(c)
+        except (DesignError, ParameterError) as exc:
+            out[i] = exc
+    idx = list(schemes)
+    if idx:
+        run = [configs[i] for i in idx]
+        plant: Plant = MuJoCoBatchPlant([c.plant_params for c in run], run[0].control_period, nthread)
+        if wrap is not None:
+            plant = wrap(plant, idx)
+        stacked = ControlScheme.stacked([schemes[i] for i in idx], [c.design.physical.l for c in run])
+        x0 = ExplicitState(*(np.array([c.x0[j] for c in run]) for j in range(4)))
+        wall = time.perf_counter()
+        # rows of (B,) arrays packed every 256 periods: few Python tuples alive at once
+        rec = run_loop(plant, stacked, x0, run[0].duration, StackedSchedule([c.x_ref for c in run]),
+                       Recorder(chunk=256))
+        wall = (time.perf_counter() - wall) / len(run)
+        columns = rec.columns()
+        invalid = plant.instability()
+        final_mode = np.asarray(stacked.mode)
+        for j, i in enumerate(idx):
+            sc = schemes[i]
+            sc.mode = int(final_mode[j])
+            cols = {name: np.ascontiguousarray(col[:, j]) for name, col in columns.items()}
+            try:
+                out[i] = _result(configs[i], cols, sc, wall, invalid[j])
+            except SimulationError as exc:
+                out[i] = exc
+    return out  # type: ignore[return-value]
+
+

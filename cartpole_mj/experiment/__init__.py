@@ -1,0 +1,1 @@
+"""Application: the thesis experiments as TOML configs (:mod:`.config`)."""

@@ -1,0 +1,236 @@
+"""Recorded trajectories: a chunked recorder for the loop and a column container with save/load.
+
+Row ``k`` holds the state measured at ``t_k``, the command held over ``[t_k, t_k + Ts)`` and the
+actuator force during that period. Energies (``E`` (4.4), ``Ebar`` (4.5)) and storages (``U`` (4.7),
+``Hd`` of the stabiliser) are computed once, vectorised, after the run (:func:`with_energies`).
+
+Long runs stream instead: a ``Recorder(sink=ParquetTrajectoryWriter(path), keep=False)`` hands each
+packed block to the writer, which adds the derived columns to the block, appends it to the Parquet
+file as one row group and feeds the metrics
+(:class:`~cartpole_mj.simulation.metrics.MetricsAccumulator`), so memory does not grow with the duration; the
+file is the one :meth:`Trajectory.save` writes for the same run, written to a temporary name and
+renamed when :meth:`ParquetTrajectoryWriter.finish` succeeds.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import queue
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["DERIVED", "RECORDED", "ParquetTrajectoryWriter", "Recorder", "Trajectory"]
+
+META_KEY = "cartpole_mj"
+"""Parquet schema-metadata key of a trajectory file's metadata (JSON)."""
+
+RECORDED = ("t", "theta", "x_c", "theta_dot", "x_c_dot", "v", "v_bar", "force", "mode", "status",
+            "x_c_ref")
+"""Columns the loop records each period (``v_bar`` is the command held at the plant)."""
+DERIVED = ("theta_wrapped", "E", "Ebar", "U", "Hd")
+"""Columns computed after the run."""
+
+
+class Recorder:
+    """Collects rows as tuples and packs them into numpy blocks of ``chunk`` rows.
+
+    Memory per row is 8 bytes a column once packed; at most ``chunk`` rows are held as Python tuples.
+    ``sink`` (optional) receives each packed block (``dict`` of column arrays), e.g. a streaming logger.
+    """
+
+    __slots__ = ("_blocks", "_rows", "chunk", "keep", "sink")
+
+    def __init__(self, chunk: int = 8192, sink: Any = None, keep: bool = True) -> None:
+        self._rows: list[tuple[float, ...]] = []
+        self._blocks: list[np.ndarray] = []
+        self.chunk = chunk
+        self.sink = sink
+        self.keep = keep
+
+    def append(self, row: tuple[float, ...]) -> None:
+        """Add one row in :data:`RECORDED` order."""
+        self._rows.append(row)
+        if len(self._rows) >= self.chunk:
+            self.flush()
+
+    def flush(self) -> None:
+        """Pack the pending rows."""
+        if not self._rows:
+            return
+        block = np.array(self._rows, dtype=float)
+        self._rows.clear()
+        if self.sink is not None:
+            self.sink({name: block[:, i] for i, name in enumerate(RECORDED)})
+        if self.keep:
+            self._blocks.append(block)
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """All kept rows as columns."""
+        self.flush()
+        data = np.concatenate(self._blocks) if self._blocks else np.empty((0, len(RECORDED)))
+        return {name: np.ascontiguousarray(data[:, i]) for i, name in enumerate(RECORDED)}
+
+
+@dataclass
+class Trajectory:
+    """Columns of a run (numpy arrays of equal length) plus metadata (JSON-serialisable)."""
+
+    columns: dict[str, np.ndarray]
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.columns[name]
+
+    def __len__(self) -> int:
+        return len(self.columns["t"])
+
+    def save(self, path: str | Path) -> Path:
+        """Write ``.parquet`` (pyarrow, metadata in the schema) or ``.npz`` by the suffix."""
+        path = Path(path)
+        if path.suffix == ".parquet":
+            import pyarrow as pa
+            import pyarrow.parquet as pq
+
+            table = pa.table(self.columns)
+            table = table.replace_schema_metadata({META_KEY: json.dumps(self.meta)})
+            pq.write_table(table, path)
+        elif path.suffix == ".npz":
+            np.savez_compressed(path, **self.columns, __meta__=np.array(json.dumps(self.meta)))
+        else:
+            raise ValueError(f"trajectory file must end in .parquet or .npz, got {path.name!r}")
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> Trajectory:
+        """Read a file written by :meth:`save`."""
+        path = Path(path)
+        if path.suffix == ".parquet":
+            import pyarrow.parquet as pq
+
+            table = pq.read_table(path)
+            raw = (table.schema.metadata or {}).get(META_KEY.encode())
+            if raw is None:  # a streamed file: the metadata is in the footer, written at the end
+                raw = (pq.read_metadata(path).metadata or {}).get(META_KEY.encode(), b"{}")
+            cols = {name: table.column(name).to_numpy() for name in table.column_names}
+            return cls(cols, json.loads(raw))
+        with np.load(path) as data:
+            cols = {k: data[k] for k in data.files if k != "__meta__"}
+            meta = json.loads(str(data["__meta__"])) if "__meta__" in data.files else {}
+        return cls(cols, meta)
+
+
+class ParquetTrajectoryWriter:
+    """A :class:`Recorder` sink that streams a run to a ``.parquet`` trajectory file (module docstring).
+
+    The runner binds ``derive`` (block -> block with :data:`DERIVED` columns) before the first block
+    (:meth:`bind`), calls the writer with each block, then :meth:`finish` (metadata, metrics) or, if
+    the run failed, :meth:`abort` (nothing is left behind). Blocks are derived, written and reduced
+    to metrics by a background thread, so the control loop (the rig's real-time loop included) only
+    hands over a reference; pyarrow is imported here, before the run.
+
+    Parameters
+    ----------
+    path : path
+        The trajectory file (``.parquet``); missing directories are created with the first block.
+    max_pending : int
+        Blocks that may wait for the writer thread (bounds the memory if the disk is slow).
+    """
+
+    def __init__(self, path: str | Path, max_pending: int = 4) -> None:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        from cartpole_mj.simulation.metrics import MetricsAccumulator
+
+        self.path = Path(path)
+        if self.path.suffix != ".parquet":
+            raise ValueError(f"trajectory file must end in .parquet, got {self.path.name!r}")
+        self._pa, self._pq = pa, pq
+        self._tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}.tmp")
+        self._writer: Any = None
+        self._derive: Callable[[dict[str, np.ndarray]], dict[str, np.ndarray]] | None = None
+        self.accumulator = MetricsAccumulator()
+        self.meta: dict[str, Any] = {}
+        self.rows = 0
+        self._created: list[Path] = []
+        self._queue: queue.Queue = queue.Queue(maxsize=max(1, max_pending))
+        self._thread: threading.Thread | None = None
+        self._error: BaseException | None = None
+
+    def bind(self, derive: Callable[[dict[str, np.ndarray]], dict[str, np.ndarray]]) -> None:
+        """Set the function adding the derived columns to a block."""
+        self._derive = derive
+
+    def __call__(self, block: dict[str, np.ndarray]) -> None:
+        if self._error is not None:
+            raise self._error
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._work, name="trajectory-writer", daemon=True)
+            self._thread.start()
+        self._queue.put(block)
+
+    def _work(self) -> None:
+        while True:
+            block = self._queue.get()
+            if block is None:
+                return
+            if self._error is None:
+                try:
+                    self._write(block)
+                except BaseException as exc:  # reported by the next call, finish() or abort()
+                    self._error = exc
+
+    def _write(self, block: dict[str, np.ndarray]) -> None:
+        cols = self._derive(block) if self._derive is not None else block
+        table = self._pa.table({k: np.ascontiguousarray(v) for k, v in cols.items()})
+        if self._writer is None:
+            missing = [d for d in (self.path.parent, *self.path.parent.parents) if not d.exists()]
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._created = missing  # removed again by abort() if still empty
+            self._writer = self._pq.ParquetWriter(self._tmp, table.schema)
+        self._writer.write_table(table)
+        self.accumulator.add(cols)
+        self.rows += table.num_rows
+
+    def _drain(self) -> None:
+        if self._thread is not None:
+            self._queue.put(None)
+            self._thread.join()
+            self._thread = None
+
+    def finish(self, meta: dict[str, Any], extra_metrics: dict[str, Any] | None = None) -> dict[str, Any]:
+        """Close the file with ``meta`` (plus ``metrics``) in its schema metadata; return the metrics.
+
+        ``extra_metrics`` are added to the metrics of the rows (e.g. ``wall_time_s``, ``safety``).
+        """
+        self._drain()
+        if self._error is not None:
+            self.abort()
+            raise self._error
+        if self._writer is None:
+            raise ValueError("no rows were written: a run has at least one control period")
+        metrics = {**self.accumulator.result(), **(extra_metrics or {})}
+        self.meta = {**meta, "metrics": metrics}
+        self._writer.add_key_value_metadata({META_KEY: json.dumps(self.meta)})
+        self._writer.close()
+        self._writer = None
+        os.replace(self._tmp, self.path)
+        return metrics
+
+    def abort(self) -> None:
+        """Drop the partial file (the run failed)."""
+        self._drain()
+        if self._writer is not None:
+            self._writer.close()
+            self._writer = None
+        self._tmp.unlink(missing_ok=True)
+        for d in self._created:  # innermost first: only the directories this writer made, if empty
+            if d.is_dir() and not any(d.iterdir()):
+                d.rmdir()
+        self._created = []

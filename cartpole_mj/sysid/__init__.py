@@ -1,0 +1,1 @@
+"""Application: system identification from recordings (excitation, open-loop replay, fit)."""
