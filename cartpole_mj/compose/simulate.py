@@ -33,7 +33,8 @@ from cartpole_mj.simulation.loop import run_loop
 from cartpole_mj.simulation.metrics import run_metrics
 from cartpole_mj.simulation.trajectory import Recorder, Trajectory
 
-__all__ = ["DESIGN_SOURCES", "PLANTS", "THESIS_X0", "RunConfig", "RunResult", "SimulationError", "batch_key", "check_design",
+__all__ = ["DESIGN_SOURCES", "PLANTS", "THESIS_X0", "RunConfig", "RunResult", "SimulationError", "batch_key",
+           "check_design",
            "design_plant",
            "make_plant", "simulate", "simulate_batch"]
 

@@ -15,7 +15,11 @@ import contextlib
 from cartpole_mj.sweep import runner
 from cartpole_mj.sweep.spec import parse_spec
 
-__all__ = ["warm_up"]
+__all__ = ["WARMED", "warm_up"]
+
+WARMED = False
+"""Whether :func:`warm_up` ran at import (the forkserver ignores an ``ImportError`` in a preload module,
+so ``tests/sweep/test_worker.py`` imports this module in a fresh interpreter and checks this flag)."""
 
 
 def warm_up() -> None:
@@ -32,3 +36,4 @@ def warm_up() -> None:
 # an optimisation only: if it fails, each worker warms up in its first chunk instead
 with contextlib.suppress(Exception):
     warm_up()
+    WARMED = True

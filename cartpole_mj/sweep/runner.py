@@ -203,6 +203,7 @@ def run_chunk(scenarios: list[Scenario], engine: str = "batch", nthread: int = 1
         row = scen.row()
         st = setups[i]
         row["stabilizer"] = st.config.stabilizer if st is not None else scen.params.get("stabilizer")
+        row["design"] = st.config.design_source if st is not None else scen.params.get("design")
         traj, used = results.get(i, (errors.get(i), "loop"))
         if isinstance(traj, Exception):
             row.update(_failed_metrics())

@@ -25,9 +25,10 @@ File layout (every section optional but ``[sweep]``)::
     m_p = { uniform = [0.1, 0.3] }     # also loguniform = [a, b], normal = [mu, sigma], choice = [...]
 
 Parameter keys (:data:`PARAMETERS`): every :class:`~cartpole_mj.core.params.PlantParams` field (the plant),
-``design`` (the design source, :attr:`cartpole_mj.compose.simulate.RunConfig.design_source`: ``"plant"``,
-the default, designs every row on its own plant wherever its values are written, [base], [grid],
-[sample] or a plant file; ``"nominal"`` keeps the thesis's design fixed while the swept plant varies),
+``design`` (the design source, :attr:`cartpole_mj.compose.simulate.RunConfig.design_source`:
+``"plant"``, the default unless a ``nominal_*`` key is given, designs every row on its own plant
+wherever its values are written, [base], [grid], [sample] or a plant file; ``"nominal"`` keeps the
+thesis's design fixed while the swept plant varies),
 ``nominal_l / nominal_g / nominal_r1`` (with ``design = "nominal"``: the pendulum the controllers are
 designed for, default the thesis's), the swing-up gains of
 :class:`~cartpole_mj.core.params.SwingUpGains` (``Ebar_star``...), the selector thresholds,
@@ -98,7 +99,7 @@ def _defaults() -> dict[str, Any]:
     out.update({k: getattr(SwingUpGains(), k) for k in _SWINGUP_KEYS})
     out.update({k: getattr(SelectorThresholds(), k) for k in _SELECTOR_KEYS})
     out.update({"scheme": "explicit", "stabilizer": "", "mode": "full", "plant": "mujoco",
-                "design": "plant"})
+                "design": None})
     out.update({"theta0": THESIS_X0.theta, "x_c0": THESIS_X0.x_c, "theta_dot0": THESIS_X0.theta_dot,
                 "x_c_dot0": THESIS_X0.x_c_dot})
     out.update({k: getattr(SensorSpec(), k) for k in _SENSOR_KEYS})
@@ -392,13 +393,13 @@ def scenario_config(params: Mapping[str, Any], seed: int = 0) -> RunSetup:
     parameter key (``nominal_l``, ``impulse_time``, ``delay_ms`` in ms as given...).
     """
     plant = PlantParams(**{k: params[k] for k in _PLANT_KEYS})
-    design = params.get("design", "plant")
     given = [k for k in ("nominal_l", "nominal_g", "nominal_r1") if params[k] is not None]
+    design = params.get("design") or ("nominal" if given else "plant")  # as RunConfig resolves it
     nominal = None
     if design == "nominal" or given:
         if design != "nominal":
-            raise ParameterError(given[0], "a nominal pendulum is a design on nominal parameters: add "
-                                 "design = \"nominal\"")
+            raise ParameterError(given[0], "a nominal pendulum is a design on nominal parameters: "
+                                 "drop it or use design = \"nominal\"")
         thesis = PlantParams().nominal()
         try:
             nominal = Physical(*(thesis_v if params[f"nominal_{k}"] is None else params[f"nominal_{k}"]

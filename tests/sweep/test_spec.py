@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from cartpole_mj.core.params import PlantParams
+from cartpole_mj.core.params import ParameterError, PlantParams
 from cartpole_mj.sweep.spec import SpecError, load_spec, parse_spec, scenario_config
 
 SMOKE = Path(__file__).resolve().parents[2] / "experiments" / "sweeps" / "smoke.toml"
@@ -38,17 +38,31 @@ def test_expansion_grid_times_samples_times_repeats_and_seeds() -> None:
     assert other[0].params["m_p"] != scen[0].params["m_p"]
 
 
-def test_nominal_design_stays_at_the_base_plant() -> None:
-    """The plant's r1 and l vary; the controllers keep the base plant's nominal pendulum."""
-    scen = parse_spec({"sweep": {}, "grid": {"r1": [0.0, 0.05], "l": [0.4, 0.6]}}, "n.toml").scenarios()
+def test_nominal_design_stays_at_the_thesis_pendulum() -> None:
+    """With ``design = "nominal"`` the plant's r1 and l vary; the controllers keep the thesis pendulum."""
+    grid = {"r1": [0.0, 0.05], "l": [0.4, 0.6]}
+    scen = parse_spec({"sweep": {}, "base": {"design": "nominal"}, "grid": grid}, "n.toml").scenarios()
     base = PlantParams()
     for s in scen:
         setup = scenario_config(s.params)
+        assert setup.config.design_source == "nominal"
         assert setup.config.design.physical.r1 == base.r1
         assert setup.config.design.physical.l == base.l
         assert setup.config.plant_params.r1 == s.params["r1"]
     s = parse_spec({"sweep": {}, "base": {"nominal_l": 0.5}}, "n.toml").scenarios()[0]
     assert scenario_config(s.params).config.design.physical.l == 0.5
+    assert scenario_config(s.params).config.design_source == "nominal"
+
+
+def test_plant_design_follows_every_row() -> None:
+    """By default (``design = "plant"``) each row is designed on its own plant, wherever it is written."""
+    scen = parse_spec({"sweep": {}, "grid": {"r1": [0.0, 0.05], "l": [0.4, 0.6]}}, "n.toml").scenarios()
+    for s in scen:
+        setup = scenario_config(s.params)
+        assert setup.config.design_source == "plant"
+        assert setup.config.design.physical == setup.config.plant_params.nominal()
+    with pytest.raises(ParameterError, match="design"):
+        scenario_config({**scen[0].params, "design": "plant", "nominal_l": 0.5})
 
 
 @pytest.mark.parametrize(("data", "key"), [
