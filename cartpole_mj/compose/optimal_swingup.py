@@ -19,7 +19,6 @@ import numpy as np
 
 from cartpole_mj.compose.registry import OPTIMAL_SUITE_ACCELERATION
 from cartpole_mj.core.coords import THESIS_X0
-from cartpole_mj.core.params import PlantParams
 from cartpole_mj.design.trajopt import (
     THETA_MAX,
     CostWeights,
@@ -76,11 +75,7 @@ def optimal_swingup(ctx: SwingUpContext, horizon: float = OPTIMAL_HORIZON) -> Tr
 
     ``ctx`` is a ``SwingUpContext`` (``spec``, ``limits``, ``control_period``, ``x0``, ``plant``).
     """
-    plant = getattr(ctx, "plant", None)
-    if plant is None:
-        ph = ctx.spec.physical
-        plant = PlantParams(l=ph.l, g=ph.g, r1=ph.r1, velocity_limit=ctx.limits.velocity,
-                            acceleration_limit=ctx.limits.acceleration)
+    plant = ctx.nominal_plant()
     est = _basin(ctx.spec, ctx.limits)
     plan = design_swingup(("project", plant, float(ctx.control_period)), _x0(ctx), horizon, KNOT_PERIOD,
                           float(ctx.limits.acceleration), float(ctx.limits.velocity),

@@ -32,7 +32,14 @@ from cartpole_mj.controllers.base import Controller
 from cartpole_mj.controllers.lqr import LQR
 from cartpole_mj.controllers.pid_pbc import PIDPBC
 from cartpole_mj.controllers.swingup import ExplicitSwingUp
-from cartpole_mj.core.params import ParameterError, Physical, PlantParams, SelectorThresholds, SwingUpGains
+from cartpole_mj.core.params import (
+    ParameterError,
+    Physical,
+    PlantParams,
+    SelectorThresholds,
+    SwingUpGains,
+    nominal_design_plant,
+)
 from cartpole_mj.design.lqr import LQRDesign, lqr_design
 from cartpole_mj.design.pid_pbc import pid_pbc_gains
 from cartpole_mj.design.swingup import check_swingup
@@ -219,9 +226,7 @@ class SwingUpContext:
         """``plant``, or the default plant with the nominal pendulum and the loop's limits."""
         if self.plant is not None:
             return self.plant
-        ph = self.spec.physical
-        return PlantParams(l=ph.l, g=ph.g, r1=ph.r1, velocity_limit=self.limits.velocity,
-                           acceleration_limit=self.limits.acceleration)
+        return nominal_design_plant(self.spec.physical, self.limits.velocity, self.limits.acceleration)
 
 
 SwingUpLawFactory = Callable[[SwingUpContext], Controller]

@@ -23,6 +23,7 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 from cartpole_mj.analysis.basin import BasinEstimate, estimate_basin
 from cartpole_mj.blocks.integrator import CommandLimits
@@ -30,6 +31,7 @@ from cartpole_mj.blocks.scheme import ControlScheme
 from cartpole_mj.blocks.selector import BasinSelector
 from cartpole_mj.compose.adaptive import AdaptiveSwingUp, EnergyAdaptation
 from cartpole_mj.compose.registry import (
+    DEFAULT_STABILIZER,
     DEFAULT_SWINGUP_LAW,
     DesignSpec,
     SwingUpContext,
@@ -40,13 +42,21 @@ from cartpole_mj.compose.registry import (
     stabilizer_system,
 )
 from cartpole_mj.core.coords import ExplicitState
-from cartpole_mj.core.params import Physical, PlantParams, SelectorThresholds, SwingUpGains
+from cartpole_mj.core.params import (
+    ParameterError,
+    Physical,
+    PlantParams,
+    SelectorThresholds,
+    SwingUpGains,
+    nominal_design_plant,
+)
 from cartpole_mj.design.design_cache import disk_cached
 from cartpole_mj.design.errors import DesignError
 from cartpole_mj.design.swingup import max_target_energy
 
 __all__ = ["PRESET_DELAY_MS", "ROBUST_STABILIZER", "RobustPreset", "basin_selector_for",
            "build_law_scheme", "build_robust_scheme", "build_swingup_scheme", "preset_basin",
+           "resolve_stabilizer",
            "robust_selector"]
 
 ROBUST_STABILIZER = "lqr"
@@ -78,8 +88,7 @@ def preset_basin(stabilizer: str, nominal: Physical, Q: tuple[float, ...], R: fl
                  preset: RobustPreset = RobustPreset()) -> BasinEstimate:
     """The preset's basin estimate of ``stabilizer`` on the nominal SNF (cached per design, in the process
     and on disk: :mod:`cartpole_mj.design.design_cache`)."""
-    params = PlantParams(l=nominal.l, g=nominal.g, r1=nominal.r1, velocity_limit=velocity_limit,
-                         acceleration_limit=acceleration_limit)
+    params = nominal_design_plant(nominal, velocity_limit, acceleration_limit)
     law, P = stabilizer_system(stabilizer, DesignSpec(nominal, tuple(Q), R))  # type: ignore[arg-type]
     est = estimate_basin(law, P, name=stabilizer, plant="snf", plant_params=params, nominal=nominal,
                          samples=preset.samples, seed=preset.seed, duration=preset.duration,
@@ -110,26 +119,6 @@ def robust_selector(estimate: BasinEstimate) -> BasinSelector:
     return BasinSelector(estimate.P, estimate.certified, c_exit, estimate.theta_max, theta_exit)
 
 
-def build_robust_scheme(scheme: str, stabilizer: str | None, swingup_gains: SwingUpGains,
-                        spec: DesignSpec, control_period: float, limits: CommandLimits,
-                        mode: str = "full", preset: RobustPreset = RobustPreset()) -> ControlScheme:
-    """The robust scheme (module docstring); arguments as :func:`cartpole_mj.compose.registry.build_scheme`.
-
-    ``swingup_gains.Ebar_star`` is replaced by ``preset.Ebar_star0`` (clipped to the largest target
-    that keeps (4.11)) as the adaptation's start.
-    """
-    from dataclasses import replace
-
-    stab_name = stabilizer or ROBUST_STABILIZER
-    est = preset_basin(stab_name, spec.physical, tuple(spec.Q), float(spec.R), limits.velocity,
-                       limits.acceleration, preset)
-    e0 = min(preset.Ebar_star0, max_target_energy(swingup_gains, spec.physical))
-    law = make_swingup(scheme, replace(swingup_gains, Ebar_star=e0), spec)
-    swing = AdaptiveSwingUp(law, spec.physical, preset.adaptation)
-    return ControlScheme(swing, make_stabilizer(stab_name, spec), robust_selector(est), control_period,
-                         limits, spec.physical.l, mode)
-
-
 def basin_selector_for(stabilizer: str, spec: DesignSpec, limits: CommandLimits,
                        preset: RobustPreset = RobustPreset()) -> BasinSelector:
     """The preset's basin selector of ``stabilizer`` designed on ``spec`` within ``limits``."""
@@ -138,41 +127,73 @@ def basin_selector_for(stabilizer: str, spec: DesignSpec, limits: CommandLimits,
     return robust_selector(est)
 
 
-def build_law_scheme(swingup_law: str, scheme: str, stabilizer: str | None, swingup_gains: SwingUpGains,
-                     spec: DesignSpec, control_period: float, limits: CommandLimits, mode: str = "full",
-                     x0: ExplicitState | None = None, plant: PlantParams | None = None,
-                     preset: RobustPreset = RobustPreset()) -> ControlScheme:
-    """A scheme with the registered swing-up law ``swingup_law`` handing over through the basin selector.
-
-    The law comes from its factory (:func:`cartpole_mj.compose.registry.make_swingup_law`) with a
-    :class:`~cartpole_mj.compose.registry.SwingUpContext` of the run; the selector is the preset's
-    :func:`basin_selector_for` the stabiliser (LQR unless one is named, as in the robust preset); the
-    stabiliser's coordinates follow its law (IDA-PBC: implicit), the swing-up's its own.
-    """
-    stab_name = stabilizer or ROBUST_STABILIZER
-    ctx = SwingUpContext(scheme, swingup_gains, spec, limits, control_period, x0, plant)
-    law = make_swingup_law(swingup_law, ctx)
-    selector = basin_selector_for(stab_name, spec, limits, preset)
-    return ControlScheme(law, make_stabilizer(stab_name, spec), selector, control_period, limits,
-                         spec.physical.l, mode)
+def resolve_stabilizer(swingup_law: str, scheme: str, stabilizer: str | None, robust: bool = False) -> str:
+    """The stabiliser a scheme uses: the one named, else the scheme's thesis stabiliser for the thesis
+    law without ``robust``, else the preset's (:data:`ROBUST_STABILIZER`)."""
+    if stabilizer:
+        return stabilizer
+    if swingup_law == DEFAULT_SWINGUP_LAW and not robust:
+        if scheme not in DEFAULT_STABILIZER:
+            raise ParameterError("scheme", f"unknown scheme {scheme!r}; choose from "
+                                 f"{', '.join(DEFAULT_STABILIZER)}")
+        return DEFAULT_STABILIZER[scheme]
+    return ROBUST_STABILIZER
 
 
 def build_swingup_scheme(swingup_law: str, scheme: str, stabilizer: str | None, swingup_gains: SwingUpGains,
                          thresholds: SelectorThresholds, spec: DesignSpec, control_period: float,
                          limits: CommandLimits, mode: str = "full", robust: bool = False,
-                         x0: ExplicitState | None = None, plant: PlantParams | None = None) -> ControlScheme:
-    """The one place that combines ``swingup_law`` with ``robust`` (used by every command).
+                         x0: ExplicitState | None = None, plant: PlantParams | None = None, *,
+                         basin_handover: bool = False, suite_task: str | None = None,
+                         preset: RobustPreset = RobustPreset()) -> ControlScheme:
+    """The one assembly of a control scheme from a run's description (every entry point calls it:
+    ``simulate`` and so ``run``, sweeps, experiments, the rig, and the dm_control adapter).
 
-    * ``thesis`` without ``robust``: the thesis scheme, thesis selector gates
-      (:func:`cartpole_mj.compose.registry.build_scheme`; numbers unchanged);
-    * ``thesis`` with ``robust``: the robust preset (:func:`build_robust_scheme`: basin selector and
-      the adaptive-target wrapper of the thesis law);
-    * any other law: :func:`build_law_scheme`, always with the basin selector; ``robust`` adds nothing
-      (the adaptive wrapper adapts the thesis law's ``Ebar*`` and applies to it alone).
+    * ``thesis`` without ``robust``: the thesis scheme with the thesis selector gates
+      (:func:`cartpole_mj.compose.registry.build_scheme`; numbers unchanged), or with
+      ``basin_handover`` the thesis law handed over by the stabiliser's basin selector (the suite);
+    * ``thesis`` with ``robust``: the robust preset (the adaptive-target wrapper of the thesis law,
+      ``Ebar*`` starting at ``preset.Ebar_star0`` clipped to the largest target that keeps (4.11), and the
+      basin selector);
+    * any other law: built by its registered factory from a
+      :class:`~cartpole_mj.compose.registry.SwingUpContext` of the run (``x0``, the design plant
+      ``plant``, ``suite_task``), always handed over through the basin selector; ``robust`` adds
+      nothing (the adaptive wrapper adapts the thesis law's ``Ebar*`` and applies to it alone).
+
+    The stabiliser is :func:`resolve_stabilizer`'s; the basin selector is :func:`basin_selector_for`
+    it, designed on ``spec`` within ``limits``.
     """
-    if swingup_law == DEFAULT_SWINGUP_LAW:
-        if robust:
-            return build_robust_scheme(scheme, stabilizer, swingup_gains, spec, control_period, limits, mode)
-        return build_scheme(scheme, stabilizer, swingup_gains, thresholds, spec, control_period, limits, mode)
-    return build_law_scheme(swingup_law, scheme, stabilizer, swingup_gains, spec, control_period, limits,
-                            mode, x0, plant)
+    from dataclasses import replace
+
+    stab_name = resolve_stabilizer(swingup_law, scheme, stabilizer, robust)
+    if swingup_law == DEFAULT_SWINGUP_LAW and not robust and not basin_handover:
+        return build_scheme(scheme, stab_name, swingup_gains, thresholds, spec, control_period, limits, mode)
+    if swingup_law == DEFAULT_SWINGUP_LAW and robust:
+        e0 = min(preset.Ebar_star0, max_target_energy(swingup_gains, spec.physical))
+        law: Any = AdaptiveSwingUp(make_swingup(scheme, replace(swingup_gains, Ebar_star=e0), spec),
+                                   spec.physical, preset.adaptation)
+    elif swingup_law == DEFAULT_SWINGUP_LAW:
+        law = make_swingup(scheme, swingup_gains, spec)
+    else:
+        ctx = SwingUpContext(scheme, swingup_gains, spec, limits, control_period, x0, plant, suite_task)
+        law = make_swingup_law(swingup_law, ctx)
+    selector = basin_selector_for(stab_name, spec, limits, preset)
+    return ControlScheme(law, make_stabilizer(stab_name, spec), selector, control_period, limits,
+                         spec.physical.l, mode)
+
+
+def build_robust_scheme(scheme: str, stabilizer: str | None, swingup_gains: SwingUpGains,
+                        spec: DesignSpec, control_period: float, limits: CommandLimits,
+                        mode: str = "full", preset: RobustPreset = RobustPreset()) -> ControlScheme:
+    """The robust preset's scheme of the thesis law: :func:`build_swingup_scheme` with ``robust``."""
+    return build_swingup_scheme(DEFAULT_SWINGUP_LAW, scheme, stabilizer, swingup_gains, SelectorThresholds(),
+                                spec, control_period, limits, mode, robust=True, preset=preset)
+
+
+def build_law_scheme(swingup_law: str, scheme: str, stabilizer: str | None, swingup_gains: SwingUpGains,
+                     spec: DesignSpec, control_period: float, limits: CommandLimits, mode: str = "full",
+                     x0: ExplicitState | None = None, plant: PlantParams | None = None,
+                     preset: RobustPreset = RobustPreset()) -> ControlScheme:
+    """A registered swing-up law handed over through the basin selector: :func:`build_swingup_scheme`."""
+    return build_swingup_scheme(swingup_law, scheme, stabilizer, swingup_gains, SelectorThresholds(), spec,
+                                control_period, limits, mode, False, x0, plant, preset=preset)

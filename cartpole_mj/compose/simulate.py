@@ -23,7 +23,14 @@ from cartpole_mj.compose.registry import (
 from cartpole_mj.core._math import wrap_angle
 from cartpole_mj.core.coords import THESIS_X0, ExplicitState
 from cartpole_mj.core.energy import mechanical_energy, new_energy
-from cartpole_mj.core.params import ParameterError, Physical, PlantParams, SelectorThresholds, SwingUpGains
+from cartpole_mj.core.params import (
+    ParameterError,
+    Physical,
+    PlantParams,
+    SelectorThresholds,
+    SwingUpGains,
+    nominal_design_plant,
+)
 from cartpole_mj.core.reference import Schedule
 from cartpole_mj.design.errors import DesignError
 from cartpole_mj.design.swingup import check_swingup
@@ -170,10 +177,8 @@ def design_plant(config: RunConfig) -> PlantParams:
     p = config.plant_params
     if config.nominal is None:
         return p
-    ph = config.nominal
-    return PlantParams(l=ph.l, g=ph.g, r1=ph.r1, velocity_limit=p.velocity_limit,
-                       acceleration_limit=p.acceleration_limit, track_half_length=p.track_half_length,
-                       timestep=p.timestep)
+    return nominal_design_plant(config.nominal, p.velocity_limit, p.acceleration_limit,
+                                p.track_half_length, p.timestep)
 
 
 def with_energies(columns: dict[str, np.ndarray], scheme: ControlScheme,

@@ -38,4 +38,24 @@ __all__ = [
     "PlantParams",
     "SelectorThresholds",
     "SwingUpGains",
+    "nominal_design_plant",
 ]
+
+
+def nominal_design_plant(physical: Physical, velocity_limit: float, acceleration_limit: float,
+                         track_half_length: float | None = None,
+                         timestep: float | None = None) -> PlantParams:
+    """The one nominal design plant: the default plant with the nominal pendulum ``physical`` (``l``,
+    ``g``, ``r1``), the given command limits and, if given, the track and physics timestep.
+
+    What a design on nominal parameters may assume of a plant (``design = "nominal"``, the robust
+    preset's basin estimate, a swing-up law's design without a plant of its own): the geometry and the
+    limits the user states, nothing the plant hides (masses, friction, loop gains, delays).
+    """
+    extra: dict[str, float] = {}
+    if track_half_length is not None:
+        extra["track_half_length"] = track_half_length
+    if timestep is not None:
+        extra["timestep"] = timestep
+    return PlantParams(l=physical.l, g=physical.g, r1=physical.r1, velocity_limit=velocity_limit,
+                       acceleration_limit=acceleration_limit, **extra)

@@ -54,10 +54,16 @@ from cartpole_mj.compose.registry import (
     SwingUpContext,
     make_stabilizer,
     make_swingup,
-    make_swingup_law,
 )
 from cartpole_mj.core.coords import ExplicitState
-from cartpole_mj.core.params import ParameterError, Physical, PlantParams, SelectorThresholds, SwingUpGains
+from cartpole_mj.core.params import (
+    ParameterError,
+    Physical,
+    PlantParams,
+    SelectorThresholds,
+    SwingUpGains,
+    nominal_design_plant,
+)
 from cartpole_mj.core.reference import Schedule
 from cartpole_mj.design.swingup import check_swingup, swingup_d_lower_bound
 from cartpole_mj.plant.snf import SNFPlant, snf_rhs
@@ -140,9 +146,8 @@ class SuiteDesign:
 
     def plant(self) -> PlantParams:
         """The nominal project plant of the suite pole a law's design may use (limits, rail)."""
-        ph = self.spec.physical
-        return PlantParams(l=ph.l, g=ph.g, r1=ph.r1, velocity_limit=self.limits.velocity,
-                           acceleration_limit=self.limits.acceleration, track_half_length=self.pendulum.rail)
+        return nominal_design_plant(self.spec.physical, self.limits.velocity, self.limits.acceleration,
+                                    self.pendulum.rail)
 
     def limits_for(self, swingup_law: str) -> CommandLimits:
         """The loop's limits for ``swingup_law``: the acceleration budget, unless the law's suite design
@@ -166,20 +171,11 @@ class SuiteDesign:
         the stabiliser defaults to the scheme's thesis one for ``thesis`` and to LQR (the preset's)
         for the other laws.
         """
-        from cartpole_mj.compose.robust import ROBUST_STABILIZER, build_robust_scheme
+        from cartpole_mj.compose.robust import build_swingup_scheme
 
-        ts = self.pendulum.timestep
-        if swingup_law == DEFAULT_SWINGUP_LAW:
-            if robust:
-                return build_robust_scheme(scheme, stabilizer, self.swingup, self.spec, ts, self.limits)
-            stab = stabilizer or DEFAULT_STABILIZER[scheme]
-            law = make_swingup(scheme, self.swingup, self.spec)
-        else:
-            stab = stabilizer or ROBUST_STABILIZER
-            law = make_swingup_law(swingup_law, self.context(scheme, x0, swingup_law, task))
-        limits = self.limits_for(swingup_law)
-        return ControlScheme(law, make_stabilizer(stab, self.spec), self.selector_for(stab, limits), ts,
-                             limits, self.spec.physical.l, "full")
+        return build_swingup_scheme(swingup_law, scheme, stabilizer, self.swingup, self.thresholds,
+                                    self.spec, self.pendulum.timestep, self.limits_for(swingup_law), "full",
+                                    robust, x0, self.plant(), basin_handover=True, suite_task=task)
 
     def as_dict(self) -> dict:
         """JSON-friendly summary (gains, gates, limits, nominal pendulum)."""
