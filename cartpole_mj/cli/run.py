@@ -91,8 +91,9 @@ def _run_and_report(args: argparse.Namespace, config: RunConfig, progress: Calla
         result = _simulate_live(config, ensure_parent(args.rerun), progress, viewer)
     elif streamed:  # rows straight to OUT/trajectory.parquet: memory does not grow with --duration
         result = _simulate_streamed(config, args.out, progress, args.safety)
-    else:
-        result = simulate(config, progress=progress, safety=args.safety or None)
+    else:  # without --out or --rerun no row is needed: the metrics are reduced as the run goes
+        result = simulate(config, progress=progress, safety=args.safety or None,
+                          keep_trajectory=args.rerun is not None or args.out is not None)
         if args.rerun is not None:
             from cartpole_mj.viz.rerun_log import log_trajectory
 
@@ -109,6 +110,8 @@ def _run_and_report(args: argparse.Namespace, config: RunConfig, progress: Calla
         print(json.dumps(m))
     else:
         _print_summary(config, m, result.scheme.stabilizer.name)
+    if m.get("end_stop_contacts"):  # never silent: the verdict is already False (metrics docstring)
+        print(f"cartpole-mj: warning: {_end_stop_text(config, m)}: the run is not a success", file=sys.stderr)
     fault = (m.get("safety") or {}).get("fault")
     if fault is not None:  # the run ended in a controlled stop: say so and fail, like `rig`
         print(f"cartpole-mj: safety stop at t = {m['safety']['t_fault']:.3f} s: {fault}", file=sys.stderr)
@@ -181,3 +184,15 @@ def _print_summary(config: RunConfig, m: dict, stabilizer: str) -> None:
     print(f"  peaks: |x_c|={m['max_abs_x_c']:.3f} m  |v_bar|={m['max_abs_velocity_command']:.3f} m/s  "
           f"|F|={'-' if m['max_abs_force'] is None else format(m['max_abs_force'], '.2f')} N   "
           f"wall {m['wall_time_s']:.2f} s")
+    if m.get("end_stop_contacts") is not None:
+        print(f"  end stops: {_end_stop_text(config, m)}")
+
+
+def _end_stop_text(config: RunConfig, m: dict) -> str:
+    """The end-stop metrics in words."""
+    n, t = m["end_stop_contacts"], m["end_stop_time"]
+    track = f"+-{config.plant_params.track_half_length:.3f} m"
+    if not n:
+        return f"{track}, never reached"
+    return (f"the cart hit the end stop ({track}) {n} time{'s' if n != 1 else ''}, {t:.3f} s at the "
+            f"stop, peak |x_c| = {m['max_abs_x_c']:.3f} m")

@@ -37,7 +37,7 @@ from cartpole_mj.design.swingup import check_swingup
 from cartpole_mj.plant.base import Plant
 from cartpole_mj.schema import MAX_DURATION, PLANT_KINDS, check_run  # noqa: F401 - MAX_DURATION re-exported
 from cartpole_mj.simulation.loop import run_loop
-from cartpole_mj.simulation.metrics import run_metrics
+from cartpole_mj.simulation.metrics import MetricsAccumulator, MetricsSink, run_metrics
 from cartpole_mj.simulation.trajectory import Recorder, Trajectory
 
 __all__ = ["DESIGN_SOURCES", "PLANTS", "THESIS_X0", "RunConfig", "RunResult", "SimulationError", "batch_key",
@@ -152,7 +152,8 @@ def make_plant(config: RunConfig) -> Plant:
 
     p = config.plant_params
     return SNFPlant(p.nominal(), config.control_period, substeps=4,
-                    limits=CommandLimits(p.velocity_limit, p.acceleration_limit))
+                    limits=CommandLimits(p.velocity_limit, p.acceleration_limit),
+                    track_half_length=p.track_half_length)
 
 
 def make_scheme(config: RunConfig, plant: Plant | None = None) -> ControlScheme:
@@ -218,7 +219,7 @@ def _result(config: RunConfig, columns: dict[str, np.ndarray], scheme: ControlSc
         raise SimulationError(why_invalid)
     cols = with_energies(columns, scheme, config.design.physical, config.swingup.kc)
     traj = Trajectory(cols, {"config": config.to_dict(), "wall_time_s": wall})
-    metrics = run_metrics(traj)
+    metrics = run_metrics(traj, config.plant_params.track_half_length, config.control_period)
     metrics["wall_time_s"] = wall
     metrics["design"] = config.design_source
     traj.meta["metrics"] = metrics
@@ -231,7 +232,7 @@ _STATE_COLUMNS = ("theta", "x_c", "theta_dot", "x_c_dot")
 def simulate(config: RunConfig | None = None, plant: Plant | None = None,
              progress: Callable[[int, int], None] | None = None,
              recorder: Recorder | None = None, safety: SafetyEnvelope | bool | None = None,
-             scheme: ControlScheme | None = None) -> RunResult:
+             scheme: ControlScheme | None = None, keep_trajectory: bool = True) -> RunResult:
     """Run ``config`` (default: the thesis's full explicit scheme on MuJoCo) and return the result.
 
     Parameters
@@ -253,6 +254,13 @@ def simulate(config: RunConfig | None = None, plant: Plant | None = None,
     scheme : ControlScheme, optional
         Run this scheme instead of the one ``config`` builds (e.g. the excitation of
         :mod:`cartpole_mj.sysid.excite`); the design check is skipped then.
+    keep_trajectory : bool
+        ``True`` (default): the result holds the whole trajectory. ``False``: the metrics are computed
+        block by block as the run goes (:class:`~cartpole_mj.simulation.metrics.MetricsSink`, equal to
+        the metrics
+        of the kept trajectory) and no row is kept: memory does not grow with ``config.duration``; the
+        returned trajectory has no columns (its ``meta`` holds the config and the metrics). Not with
+        ``recorder`` (a recorder decides itself what it keeps).
 
     Raises
     ------
@@ -262,6 +270,13 @@ def simulate(config: RunConfig | None = None, plant: Plant | None = None,
         The plant became invalid (:func:`~cartpole_mj.plant.health.instability_message`).
     """
     config = config or RunConfig()
+    if not isinstance(keep_trajectory, bool):
+        raise ParameterError("keep_trajectory", f"must be true or false, got {keep_trajectory!r}")
+    if not keep_trajectory:
+        if recorder is not None:
+            raise ParameterError("keep_trajectory", "give either a recorder or keep_trajectory=False "
+                                 "(a recorder decides itself what it keeps)")
+        recorder = Recorder(sink=MetricsSink(), keep=False)
     stream = recorder.sink if recorder is not None and not recorder.keep else None
     if recorder is not None and not recorder.keep and not hasattr(stream, "finish"):
         raise ParameterError("recorder", "simulate() computes metrics from the kept rows or from a "
@@ -273,6 +288,9 @@ def simulate(config: RunConfig | None = None, plant: Plant | None = None,
     scheme = scheme or make_scheme(config, plant)
     if stream is not None:
         stream.bind(lambda cols: with_energies(cols, scheme, config.design.physical, config.swingup.kc))
+        if hasattr(stream, "accumulator"):  # the end-stop metrics need the track and the period
+            stream.accumulator = MetricsAccumulator(config.plant_params.track_half_length,
+                                                    config.control_period)
     if safety is True:
         safety = SafetyEnvelope(SafetyConfig.for_limits(plant.limits, config.plant_params.track_half_length,
                                                         config.control_period))
@@ -288,6 +306,8 @@ def simulate(config: RunConfig | None = None, plant: Plant | None = None,
         if unstable is not None and (why := unstable()) is not None:
             raise SimulationError(why)
         rec.flush()
+        if getattr(stream, "nonfinite", False):  # as _result() for a kept trajectory
+            raise SimulationError("the state became non-finite: the run is invalid")
         extra = {"wall_time_s": wall, "design": config.design_source,
                  **({"safety": safety.summary()} if safety is not None else {})}
         metrics = stream.finish({"config": config.to_dict(), "wall_time_s": wall}, extra)

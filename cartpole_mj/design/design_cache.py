@@ -13,8 +13,20 @@ again on a hit.
 Where: ``$CARTPOLE_MJ_CACHE`` (a directory; ``off``, ``0`` or empty disables the cache), default
 ``$XDG_CACHE_HOME/cartpole-mj`` (``~/.cache/cartpole-mj``). Files are ``.npz`` (no pickle) plus a JSON
 header, written atomically (a temporary file renamed into place), so concurrent workers do not see a
-half-written entry. An unreadable entry is recomputed and replaced, with a warning. Remove the
-directory to clear the cache.
+half-written entry. Remove the directory to clear the cache.
+
+An entry proves what it is: its header stores the full key material (the design's name, the ``repr``
+of its arguments, which name the law, the stabiliser, the plant parameters and any design source, and
+the code fingerprint) and a SHA-256 digest of the stored result (every array's name, dtype, shape and
+bytes, the result header and the stored warnings). A lookup uses an entry only if its key material
+equals the lookup's exactly and its digest matches its content; anything else (an entry copied or
+renamed over another, an edited, truncated or foreign file, a file from before this check) is
+recomputed and replaced, with one ``RuntimeWarning`` naming the file. Only regular files are read:
+the entry's path is checked with ``os.lstat`` before it is opened, and opened with
+``O_NONBLOCK | O_NOFOLLOW`` (checked again with ``fstat``), so a FIFO, a directory, a socket or a
+symlink (to a device or anywhere) at an entry's path is never opened or followed; it is ignored
+with the same warning, and replaced by the new entry where the rename can (a directory stays, the
+design is then not stored).
 """
 
 from __future__ import annotations
@@ -24,6 +36,7 @@ import functools
 import hashlib
 import json
 import os
+import stat
 import sys
 import tempfile
 import warnings
@@ -68,9 +81,94 @@ def _code_fingerprint() -> str:
     return h.hexdigest()
 
 
+def _key_material(name: str, args: tuple, kwargs: dict) -> str:
+    """The full text the key hashes: the design's name, its arguments and the code fingerprint."""
+    return repr((name, args, sorted(kwargs.items()), _code_fingerprint()))
+
+
 def _key(name: str, args: tuple, kwargs: dict) -> str:
-    text = repr((name, args, sorted(kwargs.items()), _code_fingerprint()))
-    return hashlib.sha256(text.encode()).hexdigest()[:32]
+    return hashlib.sha256(_key_material(name, args, kwargs).encode()).hexdigest()[:32]
+
+
+def _digest(arrays: dict[str, np.ndarray], result_header: Any, raised: Any) -> str:
+    """SHA-256 of a stored result: each array's name, dtype, shape and bytes, then the result header
+    and the warnings to raise again."""
+    h = hashlib.sha256()
+    for k in sorted(arrays):
+        a = np.ascontiguousarray(arrays[k])
+        h.update(f"{k}|{a.dtype.str}|{a.shape}|".encode())
+        h.update(a.tobytes())
+    h.update(json.dumps([result_header, raised], sort_keys=True).encode())
+    return h.hexdigest()
+
+
+_KINDS = ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO"), (stat.S_ISLNK, "a symlink"),
+          (stat.S_ISSOCK, "a socket"), (stat.S_ISCHR, "a character device"),
+          (stat.S_ISBLK, "a block device"))
+
+
+def _kind(mode: int) -> str:
+    """What a non-regular file is, in words."""
+    return next((word for test, word in _KINDS if test(mode)), "not a regular file")
+
+
+class _BadEntryError(Exception):
+    """An entry that is not the lookup's design (message: why); ``replaceable``: the rename can replace
+    it (every kind but a directory)."""
+
+    def __init__(self, message: str, replaceable: bool = True) -> None:
+        super().__init__(message)
+        self.replaceable = replaceable
+
+
+def _read_entry(path: Path, material: str) -> tuple[dict[str, np.ndarray], dict] | None:
+    """The arrays and header of the entry at ``path`` if it is the design of key ``material``;
+    ``None`` if there is no entry. Raises :class:`_BadEntryError` for anything else (module docstring)."""
+    try:
+        st = os.lstat(path)
+    except (FileNotFoundError, NotADirectoryError):  # no entry (the write then says why it fails)
+        return None
+    except OSError as exc:  # e.g. a directory without search permission
+        raise _BadEntryError(f"cannot be inspected ({exc})", replaceable=False) from None
+    if not stat.S_ISREG(st.st_mode):
+        raise _BadEntryError(f"is {_kind(st.st_mode)}, not a regular file; ignored without opening it",
+                        replaceable=not stat.S_ISDIR(st.st_mode))
+    flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_NOFOLLOW", 0)
+    try:
+        fd = os.open(path, flags)
+    except OSError as exc:
+        raise _BadEntryError(f"unreadable ({exc})") from None
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):  # swapped between lstat and open
+            raise _BadEntryError(f"is {_kind(st.st_mode)}, not a regular file; ignored")
+        with os.fdopen(fd, "rb", closefd=False) as raw:
+            try:  # the header first: a foreign entry's arrays are never loaded
+                with np.load(raw, allow_pickle=False) as f:
+                    header = json.loads(str(f["__header__"]))
+                    stored_material, digest = header["key_material"], header["digest"]
+                    result_header = header["result"]
+                    if stored_material != material:
+                        raise _BadEntryError(f"holds another design ({_summary(stored_material)}), not the "
+                                             f"one looked up ({_summary(material)})")
+                    arrays = {k: f[k] for k in f.files if k != "__header__"}
+            except _BadEntryError:
+                raise
+            except Exception as exc:  # corrupt, truncated, foreign or older file
+                raise _BadEntryError(f"unreadable ({type(exc).__name__}: {exc})") from None
+    except OSError as exc:
+        raise _BadEntryError(f"unreadable ({exc})") from None
+    finally:
+        os.close(fd)
+    if digest != _digest(arrays, result_header, header.get("warnings", [])):
+        raise _BadEntryError("content does not match its digest (edited or damaged)")
+    return arrays, header
+
+
+def _summary(material: Any, width: int = 160) -> str:
+    """The start of a key material, for a warning."""
+    text = str(material)
+    return text if len(text) <= width else text[:width] + "..."
 
 
 def disk_cached(name: str, to_arrays: Callable[[Any], tuple[dict[str, np.ndarray], dict]],
@@ -93,22 +191,27 @@ def disk_cached(name: str, to_arrays: Callable[[Any], tuple[dict[str, np.ndarray
             root = cache_dir()
             if root is None:
                 return fn(*args, **kwargs)
-            path = root / f"{name}-{_key(name, args, kwargs)}.npz"
-            if path.exists():
-                try:
-                    with np.load(path, allow_pickle=False) as f:
-                        arrays = {k: f[k] for k in f.files if k != "__header__"}
-                        header = json.loads(str(f["__header__"]))
+            material = _key_material(name, args, kwargs)
+            path = root / f"{name}-{hashlib.sha256(material.encode()).hexdigest()[:32]}.npz"
+            store = True
+            try:
+                entry = _read_entry(path, material)
+                if entry is not None:
+                    arrays, header = entry
                     result = from_arrays(arrays, header["result"])
                     replay = [(_category(str(c)), str(m)) for c, m in header.get("warnings", [])]
-                except Exception as exc:  # corrupt or foreign file: recompute and replace it
-                    warnings.warn(f"design cache entry {path} unreadable ({exc}); recomputing",
-                                  RuntimeWarning, stacklevel=2)
-                else:
+            except Exception as exc:  # not this design: recompute and replace it (one warning)
+                why = (str(exc) if isinstance(exc, _BadEntryError)
+                       else f"unreadable ({type(exc).__name__}: {exc})")
+                store = getattr(exc, "replaceable", True)
+                tail = "" if store else " (the result is not stored: the path cannot be replaced)"
+                warnings.warn(f"design cache entry {path} {why}; recomputing{tail}", RuntimeWarning,
+                              stacklevel=2)
+            else:
+                if entry is not None:
                     for cat, message in replay:
                         warnings.warn(message, cat, stacklevel=2)
                     return result
-            else:
                 print(f"cartpole-mj: computing the {name} design (cached in {root})", file=sys.stderr,
                       flush=True)
             caught: list[warnings.WarningMessage] = []
@@ -124,7 +227,10 @@ def disk_cached(name: str, to_arrays: Callable[[Any], tuple[dict[str, np.ndarray
                         warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
             arrays, header = to_arrays(result)
             raised = [[c.__name__, m] for c, m in seen]
-            _write(root, path, name, arrays, {"result": header, "warnings": raised})
+            if store:
+                _write(root, path, name, arrays, {"result": header, "warnings": raised,
+                                                  "key_material": material,
+                                                  "digest": _digest(arrays, header, raised)})
             return result
 
         return wrapper

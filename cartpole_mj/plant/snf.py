@@ -9,6 +9,15 @@
 :class:`SNFPlant` integrates the SNF with the virtual input held over each control period, behind the
 same :class:`~cartpole_mj.plant.base.Plant` port as MuJoCo (it uses ``v``, not ``v_bar``: perfect
 acceleration tracking is what the SNF assumes).
+
+End stops: with ``track_half_length`` (what :func:`~cartpole_mj.compose.simulate.make_plant` passes, the
+plant's own track) the cart is stopped at ``|x_c| = track_half_length`` by a rigid, inelastic stop.
+A substep that ends beyond the stop puts the cart at the stop with ``x_c_dot = 0`` and gives the
+pendulum the impulse of that velocity change (from (4.2), ``theta_dot`` jumps by
+``cos(theta) x_c_dot / l``); at the stop, a command ``v`` that pushes into it is not applied (the
+cart does not move, so the pendulum feels no acceleration), one pulling away is. The crossing is
+resolved to the substep (``Ts / substeps``), not to the instant. Without it (``None``, the default of
+a direct construction, as for the basin estimate on the nominal SNF) the rail is unbounded.
 """
 
 from __future__ import annotations
@@ -68,13 +77,19 @@ class SNFPlant:
     batch_size : int, optional
         Run ``batch_size`` copies at once on ``(B,)`` arrays (the same integrator on arrays; the
         plant port of a batch, as :class:`~cartpole_mj.plant.mujoco_batch.MuJoCoBatchPlant`).
+    track_half_length : float, optional
+        End stops at ``+-track_half_length`` [m] (module docstring); ``None``: an unbounded rail.
     """
 
     def __init__(self, physical: Physical | None = None, control_period: float = 0.001,
                  substeps: int = 4, limits: CommandLimits | None = None,
-                 batch_size: int | None = None) -> None:
+                 batch_size: int | None = None, track_half_length: float | None = None) -> None:
         if substeps < 1:
             raise ParameterError("substeps", f"must be >= 1, got {substeps!r}")
+        if track_half_length is not None and not (math.isfinite(track_half_length)
+                                                  and track_half_length > 0.0):
+            raise ParameterError("track_half_length", f"must be > 0 and finite, got {track_half_length!r}")
+        self.track_half_length = track_half_length
         if batch_size is not None:
             if batch_size < 1:
                 raise ParameterError("batch_size", f"must be >= 1, got {batch_size!r}")
@@ -108,8 +123,16 @@ class SNFPlant:
         c = p.r1 / (p.l * p.l)
         th, x, w, u = self._x
         h = self.control_period / self.substeps
-        sin, cos = (math.sin, math.cos) if type(th) is float else (np.sin, np.cos)
+        scalar = type(th) is float
+        sin, cos = (math.sin, math.cos) if scalar else (np.sin, np.cos)
+        stop = self.track_half_length
+        v_cmd = v
         for _ in range(self.substeps):
+            if stop is not None:  # at the stop, a command pushing into it is not applied
+                if scalar:
+                    v = 0.0 if (x >= stop and v_cmd > 0.0) or (x <= -stop and v_cmd < 0.0) else v_cmd
+                else:
+                    v = np.where(((x >= stop) & (v_cmd > 0.0)) | ((x <= -stop) & (v_cmd < 0.0)), 0.0, v_cmd)
             # RK4 on (theta, theta_dot); the cart channel is polynomial and exact
             k1w = a * sin(th) - b * cos(th) * v - c * w
             th2 = th + 0.5 * h * w
@@ -125,6 +148,17 @@ class SNFPlant:
             w = w + h * (k1w + 2.0 * k2w + 2.0 * k3w + k4w) / 6.0
             x = x + h * u + 0.5 * h * h * v
             u = u + h * v
+            if stop is not None:  # a rigid, inelastic stop (module docstring)
+                if scalar:
+                    if x > stop or x < -stop:  # (NaN is neither: it stays NaN, for the health check)
+                        w = w + b * cos(th) * u
+                        x, u = (stop if x > 0.0 else -stop), 0.0
+                else:
+                    hit = np.abs(x) > stop
+                    if hit.any():
+                        w = np.where(hit, w + b * cos(th) * u, w)
+                        x = np.clip(x, -stop, stop)
+                        u = np.where(hit, 0.0, u)
         self._k += 1
         self._t = self._k * self.control_period
         self._x = ExplicitState(th, x, w, u)

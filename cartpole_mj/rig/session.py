@@ -24,7 +24,7 @@ from cartpole_mj.compose.simulate import RunConfig, RunResult, make_scheme, with
 from cartpole_mj.core.params import ParameterError, PlantParams
 from cartpole_mj.plant.base import Plant
 from cartpole_mj.simulation.loop import run_loop
-from cartpole_mj.simulation.metrics import run_metrics
+from cartpole_mj.simulation.metrics import MetricsAccumulator, run_metrics
 from cartpole_mj.simulation.trajectory import Recorder, Trajectory
 
 __all__ = ["LIMIT_OPTIONS", "REALTIME_ENTITY", "SAFETY_ENTITY", "add_limit_options", "default_safety",
@@ -56,6 +56,9 @@ def run_session(config: RunConfig, plant: Plant, safety: SafetyEnvelope,
     scheme = make_scheme(config, plant)
     if stream is not None:
         stream.bind(lambda cols: with_energies(cols, scheme, config.design.physical, config.swingup.kc))
+        if hasattr(stream, "accumulator"):  # the end-stop metrics, as for the kept rows (run_metrics)
+            stream.accumulator = MetricsAccumulator(config.plant_params.track_half_length,
+                                                    config.control_period)
     # real time: a full collection of the large import-time heap can pause the loop for milliseconds.
     # The loop makes no reference cycles (rows are tuples packed into numpy blocks), so the cyclic
     # collector is frozen and paused for the run; reference counting still frees everything.

@@ -9,19 +9,38 @@ time_to_stabilize
     the run ends in swing-up (equal to ``switch_time`` when the first catch holds).
 stabilized
     The stabiliser is active over the whole final ``settle_window`` (1 s) and, at the last sample,
-    ``|theta| < 2 deg`` (wrapped) and ``|x_c - x_c*| < 0.05 m``.
+    ``|theta| < 2 deg`` (wrapped) and ``|x_c - x_c*| < 0.05 m``; and the cart never touched an end
+    stop (``end_stop_contacts == 0``; a run that reached the stop is not a success, whatever its end).
+end_stop_contacts
+    Number of contacts with an end stop: a row (one per control period) is *at the stop* when its
+    recorded ``|x_c| >= track_half_length``, the slider's joint range (``plant/model.py``: the MuJoCo
+    limit constraint acts from there on; the SNF plant holds the cart there,
+    :class:`~cartpole_mj.plant.snf.SNFPlant`); a contact is a row at the stop whose previous row was
+    not (a run starting at the stop starts with one). ``None`` when the track is not known.
+end_stop_time
+    Time at the stop [s]: rows at the stop times the control period (``None`` when the track or the
+    period is not known). The peak ``|x_c|`` is ``max_abs_x_c``.
+
+The contact is sampled at the control period on the recorded ``x_c`` (the measurement: with sensor
+noise or delay, what the sensors report), like every other metric here: a contact shorter than one
+control period can fall between two samples. On MuJoCo's soft stop a cart driven in at 1-3 m/s stays
+beyond the range for 29-45 ms, a grazing touch at 0.01-0.1 m/s that the command pulls away from at
+once for 3-5 ms (so at the default 1-ms period every contact is seen); on the SNF's rigid stop a
+grazing touch the command pulls away from within the same period is not counted.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
 from cartpole_mj.blocks.selector import MODE_STABILIZE
 
-__all__ = ["SETTLE_WINDOW", "STABILIZED_THETA", "STABILIZED_X", "MetricsAccumulator", "run_metrics"]
+__all__ = ["SETTLE_WINDOW", "STABILIZED_THETA", "STABILIZED_X", "MetricsAccumulator", "MetricsSink",
+           "at_end_stop", "run_metrics"]
 
 STABILIZED_THETA = math.radians(2.0)
 STABILIZED_X = 0.05
@@ -31,6 +50,11 @@ SETTLE_WINDOW = 1.0
 _PEAKS = {"max_abs_x_c": "x_c", "max_abs_velocity_command": "v_bar",
           "max_abs_acceleration_command": "v", "max_abs_force": "force"}
 _EVENTS = {"denominator_guard": 1, "nonfinite_command": 2, "acceleration_limit": 4, "velocity_limit": 8}
+
+
+def at_end_stop(x_c: np.ndarray, track_half_length: float) -> np.ndarray:
+    """Rows at an end stop: ``|x_c| >= track_half_length`` (module docstring; NaN is not at the stop)."""
+    return np.abs(np.asarray(x_c, dtype=float)) >= track_half_length
 
 
 def _finite_max_abs(a: np.ndarray) -> float | None:
@@ -46,9 +70,21 @@ class MetricsAccumulator:
 
     Each block is a ``dict`` of equal-length columns with at least ``t, theta, x_c, theta_dot,
     x_c_dot, v, v_bar, force, mode, status, x_c_ref`` and ``theta_wrapped``.
+
+    Parameters
+    ----------
+    track_half_length : float, optional
+        End stops at ``+-track_half_length`` [m]; without it the end-stop metrics are ``None``.
+    control_period : float, optional
+        ``Ts`` [s] of a row, for ``end_stop_time``.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, track_half_length: float | None = None, control_period: float | None = None) -> None:
+        self.track_half_length = track_half_length
+        self.control_period = control_period
+        self._stop_rows = 0
+        self._contacts = 0
+        self._prev_at_stop = False
         self.n = 0
         self._first_stab = False
         self._prev_stab: bool | None = None
@@ -90,6 +126,12 @@ class MetricsAccumulator:
         status = np.asarray(block["status"]).astype(np.int64)
         for key, bit in _EVENTS.items():
             self._events[key] += int(np.count_nonzero(status & bit))
+        if self.track_half_length is not None:
+            stop = at_end_stop(block["x_c"], self.track_half_length)
+            prev_stop = np.concatenate([[self._prev_at_stop], stop[:-1]])
+            self._contacts += int(np.count_nonzero(stop & ~prev_stop))
+            self._stop_rows += int(np.count_nonzero(stop))
+            self._prev_at_stop = bool(stop[-1])
         self._last = {k: float(block[k][-1]) for k in ("t", "theta", "x_c", "theta_dot", "x_c_dot",
                                                         "theta_wrapped", "x_c_ref")}
         self._prev_stab = bool(stab[-1])
@@ -104,8 +146,12 @@ class MetricsAccumulator:
         x_err_end = last["x_c"] - last["x_c_ref"]
         # the stabiliser is active over the whole window t >= t_end - SETTLE_WINDOW
         in_window = self._last_unstab_t >= last["t"] - SETTLE_WINDOW
+        known = self.track_half_length is not None
+        contacts = self._contacts if known else None
+        stop_time = (self._stop_rows * self.control_period
+                     if known and self.control_period is not None else None)
         stabilized = bool(not in_window and abs(th_end) < STABILIZED_THETA
-                          and abs(x_err_end) < STABILIZED_X)
+                          and abs(x_err_end) < STABILIZED_X and not contacts)
         return {
             "switch_time": self._switch_time,
             # the first time from which the stabiliser stays active to the end
@@ -117,14 +163,69 @@ class MetricsAccumulator:
             "final_theta_wrapped": th_end,
             "final_x_c_error": x_err_end,
             **self._peaks,
+            "end_stop_contacts": contacts,
+            "end_stop_time": stop_time,
             "events": dict(self._events),
         }
 
 
-def run_metrics(traj: Any) -> dict[str, Any]:
+_STATE = ("theta", "x_c", "theta_dot", "x_c_dot")
+
+
+class MetricsSink:
+    """A :class:`~cartpole_mj.simulation.trajectory.Recorder` sink that reduces each block to the metrics
+    at once
+    and keeps no row: the metrics of a run without its trajectory, in memory independent of the run's
+    length (``simulate(..., keep_trajectory=False)``; ``cartpole-mj run`` without ``--out``).
+
+    The same interface as :class:`~cartpole_mj.simulation.trajectory.ParquetTrajectoryWriter` (``bind``, call,
+    ``finish``, ``abort``, ``accumulator``, ``meta``), synchronous: a block is derived (the bound
+    ``derive`` adds :data:`~cartpole_mj.simulation.trajectory.DERIVED`), reduced and dropped before the
+    loop goes
+    on, so at most one block (plus the recorder's pending rows) is alive. ``nonfinite`` says whether a
+    state column held a non-finite value (the run is then invalid, as :func:`run_metrics`'s caller
+    decides for a kept trajectory).
+    """
+
+    def __init__(self, track_half_length: float | None = None, control_period: float | None = None) -> None:
+        self.accumulator = MetricsAccumulator(track_half_length, control_period)
+        self.meta: dict[str, Any] = {}
+        self.nonfinite = False
+        self._derive: Callable[[dict[str, np.ndarray]], dict[str, np.ndarray]] | None = None
+
+    def bind(self, derive: Callable[[dict[str, np.ndarray]], dict[str, np.ndarray]]) -> None:
+        """Set the function adding the derived columns to a block."""
+        self._derive = derive
+
+    def __call__(self, block: dict[str, np.ndarray]) -> None:
+        if not self.nonfinite and not all(np.isfinite(block[c]).all() for c in _STATE):
+            self.nonfinite = True
+        self.accumulator.add(self._derive(block) if self._derive is not None else block)
+
+    def finish(self, meta: dict[str, Any], extra_metrics: dict[str, Any] | None = None) -> dict[str, Any]:
+        """The metrics of every block (plus ``extra_metrics``); ``meta`` gets them as ``metrics``."""
+        metrics = {**self.accumulator.result(), **(extra_metrics or {})}
+        self.meta = {**meta, "metrics": metrics}
+        return metrics
+
+    def abort(self) -> None:
+        """Nothing to release (nothing was written)."""
+
+
+def run_metrics(traj: Any, track_half_length: float | None = None,
+                control_period: float | None = None) -> dict[str, Any]:
     """Metrics of one run (see module docstring): ``traj`` is a
-    :class:`~cartpole_mj.simulation.trajectory.Trajectory` (anything with its ``columns``; not imported
-    here, the trajectory module imports this one)."""
-    acc = MetricsAccumulator()
+    :class:`~cartpole_mj.simulation.trajectory.Trajectory` (not imported here: the trajectory module
+    imports this one).
+
+    ``track_half_length`` and ``control_period`` default to those of the run's configuration in
+    ``traj.meta["config"]`` (as :func:`~cartpole_mj.compose.simulate.simulate` stores it), if there is one.
+    """
+    config = traj.meta.get("config") or {}
+    if track_half_length is None:
+        track_half_length = (config.get("plant_params") or {}).get("track_half_length")
+    if control_period is None:
+        control_period = config.get("control_period")
+    acc = MetricsAccumulator(track_half_length, control_period)
     acc.add(traj.columns)
     return acc.result()

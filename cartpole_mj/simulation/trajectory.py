@@ -25,7 +25,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["DERIVED", "RECORDED", "ParquetTrajectoryWriter", "Recorder", "Trajectory"]
+__all__ = ["DERIVED", "RECORDED", "ROW_BYTES_BLOCK", "ROW_BYTES_PENDING", "ROW_BYTES_WORK",
+           "ParquetTrajectoryWriter", "Recorder", "Trajectory", "streamed_memory_bound"]
 
 META_KEY = "cartpole_mj"
 """Parquet schema-metadata key of a trajectory file's metadata (JSON)."""
@@ -35,6 +36,34 @@ RECORDED = ("t", "theta", "x_c", "theta_dot", "x_c_dot", "v", "v_bar", "force", 
 """Columns the loop records each period (``v_bar`` is the command held at the plant)."""
 DERIVED = ("theta_wrapped", "E", "Ebar", "U", "Hd")
 """Columns computed after the run."""
+
+
+ROW_BYTES_PENDING = len(RECORDED) * 32 + 136
+"""Upper bound [bytes] of one row pending in a :class:`Recorder` as a Python tuple: its 11 values
+(floats, at most 32 bytes each even as numpy scalars), the tuple (128 bytes with its GC header) and
+the list slot (8)."""
+ROW_BYTES_BLOCK = len(RECORDED) * 8
+"""Bytes of one row of a packed block (float64 columns)."""
+ROW_BYTES_WORK = 3 * (len(RECORDED) + len(DERIVED)) * 8
+"""Upper bound [bytes] a row costs while its block is reduced: three float64 copies of all its
+columns (the derived block, contiguous copies for Parquet, the energies' and the metrics' temporaries;
+Parquet's own buffers are in pyarrow's pool)."""
+
+
+def streamed_memory_bound(chunk: int, max_pending: int | None = None) -> int:
+    """Bytes of traced memory that the rows of a streamed run can hold at once, whatever its duration
+    and however the writer thread keeps up (``tracemalloc``; the plant, the scheme and the writer's own
+    objects come on top as a constant).
+
+    ``chunk`` rows pending as tuples, plus the packed blocks alive at once: with a
+    :class:`ParquetTrajectoryWriter` of ``max_pending`` queued blocks, ``max_pending`` in its queue,
+    one being written and one waiting in ``put`` (the loop is blocked then); with a synchronous sink
+    (``max_pending = None``: :class:`~cartpole_mj.simulation.metrics.MetricsSink`) the one being reduced
+    and the
+    one being packed; and one block's working set while it is reduced.
+    """
+    blocks = 2 if max_pending is None else max(1, max_pending) + 2
+    return chunk * (ROW_BYTES_PENDING + blocks * ROW_BYTES_BLOCK + ROW_BYTES_WORK)
 
 
 class Recorder:
@@ -139,7 +168,8 @@ class ParquetTrajectoryWriter:
     path : path
         The trajectory file (``.parquet``); missing directories are created with the first block.
     max_pending : int
-        Blocks that may wait for the writer thread (bounds the memory if the disk is slow).
+        Blocks that may wait for the writer thread (bounds the memory if the disk is slow:
+        :func:`streamed_memory_bound`).
     """
 
     def __init__(self, path: str | Path, max_pending: int = 4) -> None:

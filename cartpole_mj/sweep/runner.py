@@ -12,7 +12,12 @@ workers, so a result never depends on where or in which order it was computed.
 Row metrics (:data:`METRIC_COLUMNS`), on top of :func:`cartpole_mj.simulation.metrics.run_metrics`:
 
 ``success``
-    :func:`~cartpole_mj.simulation.metrics.run_metrics`'s ``stabilized``.
+    :func:`~cartpole_mj.simulation.metrics.run_metrics`'s ``stabilized`` (False for a run whose cart
+    touched an
+    end stop, ``end_stop_contacts > 0``).
+``end_stop_contacts`` / ``end_stop_time``
+    Contacts with an end stop (rows with ``|x_c| >= track_half_length`` entered from inside) and the
+    time spent there [s] (:mod:`cartpole_mj.simulation.metrics`); the peak ``|x_c|`` is ``max_abs_x_c``.
 ``time_to_stabilize``
     First time from which the stabiliser stays active to the end (NaN: the run ends in swing-up).
 ``settle_time``
@@ -70,7 +75,7 @@ CERT_TOL = 1e-9
 """Relative tolerance on a storage-function increase counted as a certificate violation."""
 
 METRIC_COLUMNS = ("success", "switch_time", "time_to_stabilize", "settle_time", "max_abs_x_c",
-                  "max_abs_v_bar",
+                  "max_abs_v_bar", "end_stop_contacts", "end_stop_time",
                   "max_abs_force", "final_energy_error", "max_Ebar", "reached_orbit",
                   "swingup_cert_violation", "stabilizer_cert_violation", "final_theta_wrapped",
                   "final_x_c_error",
@@ -89,7 +94,8 @@ def _violation(storage: np.ndarray, mode: np.ndarray, which: int) -> float:
 
 def row_metrics(traj: Trajectory, setup: RunSetup) -> dict[str, Any]:
     """The metric columns of one run (see module docstring)."""
-    m = run_metrics(traj)
+    c = setup.config
+    m = run_metrics(traj, c.plant_params.track_half_length, c.control_period)
     mode = traj["mode"].astype(np.int64)
     ok = ((mode == MODE_STABILIZE) & (np.abs(traj["theta_wrapped"]) < STABILIZED_THETA)
           & (np.abs(traj["x_c"] - traj["x_c_ref"]) < STABILIZED_X))
@@ -109,6 +115,8 @@ def row_metrics(traj: Trajectory, setup: RunSetup) -> dict[str, Any]:
         "settle_time": settle,
         "max_abs_x_c": m["max_abs_x_c"],
         "max_abs_v_bar": m["max_abs_velocity_command"],
+        "end_stop_contacts": m["end_stop_contacts"],
+        "end_stop_time": m["end_stop_time"],
         "max_abs_force": math.nan if m["max_abs_force"] is None else m["max_abs_force"],
         "final_energy_error": energy_err,
         "max_Ebar": float(np.nanmax(traj["Ebar"])),
@@ -224,6 +232,6 @@ def _failed_metrics() -> dict[str, Any]:
     out["success"] = False
     out["reached_orbit"] = False
     for k in ("n_switches_to_stabilizer", "n_switches_to_swingup", "denominator_guard",
-              "acceleration_limit", "velocity_limit"):
+              "acceleration_limit", "velocity_limit", "end_stop_contacts"):
         out[k] = -1
     return out

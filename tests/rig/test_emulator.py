@@ -221,5 +221,6 @@ def test_rig_session_streams_its_rows_to_the_file(tmp_path) -> None:
     for k, col in kept.trajectory.columns.items():
         assert np.array_equal(streamed[k], col, equal_nan=True), k
     assert streamed.meta["metrics"]["realtime"] == result.metrics["realtime"]
-    for key in ("switch_time", "stabilized", "final_state", "max_abs_x_c", "events", "safety"):
+    for key in ("switch_time", "stabilized", "final_state", "max_abs_x_c", "events", "safety",
+                "end_stop_contacts", "end_stop_time"):
         assert result.metrics[key] == kept.metrics[key], key
