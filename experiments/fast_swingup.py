@@ -82,9 +82,7 @@ def default_table(duration: float = 20.0) -> list[str]:
 def grid_table(out: Path, workers: int, quick: bool) -> list[str]:
     """The 108-plant grid with energy pumping and the optimal law (resumable), beside the published
     thesis/robust rows; the peak ``|v_bar|`` and ``|F|`` columns are not in the published CSV (blank)."""
-    from cartpole_mj.sweep import load_spec, run_sweep
-    from cartpole_mj.sweep.report import columns_of
-    from cartpole_mj.sweep.store import ResultStore
+    from cartpole_mj.sweep import load_columns, load_spec, run_sweep
 
     sys.path.insert(0, str(REPO / "experiments"))
     from robust_study import group_rows
@@ -98,7 +96,7 @@ def grid_table(out: Path, workers: int, quick: bool) -> list[str]:
             spec = spec.shrink(per_axis=1, duration=10.0, sample_n=2)
         res = run_sweep(spec, out / name, workers=workers, resume=True, progress=not quick, quiet=True,
                         maps=False)
-        cols = columns_of(ResultStore(out / name, spec, spec.scenarios(), resume=True).table())
+        cols = load_columns(out / name)
         cols["law"] = np.array([law] * len(cols["success"]))
         row = group_rows(cols, ("law",))[0]
         row["max_peak_abs_v_bar_m_s"] = round(float(np.max(cols["max_abs_v_bar"])), 3)

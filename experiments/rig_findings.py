@@ -56,13 +56,23 @@ from typing import Any
 
 import numpy as np
 
+from cartpole_mj.analysis.friction import (
+    breakaway_friction as linear_breakaway,
+)
+from cartpole_mj.analysis.friction import (
+    continuous_branches as _branches,
+)
+from cartpole_mj.analysis.friction import (
+    describing_function,
+    oscillation,
+)
+from cartpole_mj.analysis.friction import (
+    storage_rate_terms as cert_terms,
+)
 from cartpole_mj.core.params import PlantParams, SwingUpGains
-from cartpole_mj.design.lqr import lqr_design
-from cartpole_mj.sweep import load_spec, parse_spec, run_sweep
-from cartpole_mj.sweep.report import columns_of, summary_csv
-from cartpole_mj.sweep.runner import run_chunk
+from cartpole_mj.sweep import load_columns, load_spec, measure_rows, parse_spec, run_sweep
+from cartpole_mj.sweep.report import summary_csv
 from cartpole_mj.sweep.spec import SweepSpec
-from cartpole_mj.sweep.store import ResultStore
 
 REPO = Path(__file__).resolve().parents[1]
 SPECS = REPO / "experiments" / "sweeps"
@@ -85,7 +95,7 @@ def sweep_rows(spec: SweepSpec, out: Path, quick: bool = False) -> list[dict[str
     if quick:
         spec = spec.shrink(per_axis=2)
     run_sweep(spec, where, workers=1, resume=True, progress=False, maps=False, quiet=True)
-    cols = columns_of(ResultStore(where, spec, spec.scenarios(), resume=True).table())
+    cols = load_columns(where)
     n = len(cols["run_id"])
     return [{k: (v[i].item() if hasattr(v[i], "item") else v[i]) for k, v in cols.items()} for i in range(n)]
 
@@ -102,16 +112,7 @@ def spec_of(name: str, base: Mapping[str, Any], grid: Mapping[str, list[Any]], b
 
 def rows_with(spec: SweepSpec, measure: Callable[[Any], dict[str, Any]]) -> list[dict[str, Any]]:
     """Rows of ``spec`` (batch engine, chunk by chunk) with ``measure(trajectory)`` added to each."""
-    scen = spec.scenarios()
-    rows: list[dict[str, Any]] = []
-    for chunk in sorted({s.chunk for s in scen}):
-        trajs: dict[int, Any] = {}
-        part = run_chunk([s for s in scen if s.chunk == chunk], trajectories=trajs)
-        for r in part:
-            tr = trajs.get(r["run_id"])
-            r.update(measure(tr) if tr is not None else {})
-        rows += part
-    return rows
+    return measure_rows(spec, measure)
 
 
 def write_csv(path: Path, rows: list[dict[str, Any]], keys: Iterable[str]) -> Path:
@@ -412,19 +413,6 @@ def scan(fig: str, point: Mapping[str, Any], key: str, values: list[float], out:
     return sweep_rows(spec, out)
 
 
-def _branches(x: np.ndarray, t: np.ndarray, jump: float = 0.8) -> list[tuple[float, float, float]]:
-    """Pieces of ``t(x)`` without a jump > ``jump`` s: ``(x_lo, x_hi, slope dt/dx)`` each."""
-    out = []
-    start = 0
-    for i in range(1, x.size + 1):
-        if i == x.size or not (np.isfinite(t[i]) and np.isfinite(t[i - 1])
-                               and abs(t[i] - t[i - 1]) <= jump):
-            seg = slice(start, i)
-            xs, ts = x[seg], t[seg]
-            if xs.size >= 2 and np.isfinite(ts).all():
-                out.append((float(xs[0]), float(xs[-1]), float(np.polyfit(xs, ts, 1)[0])))
-            start = i
-    return out
 
 
 def part_sens(out: Path, quick: bool, points: Mapping[str, Mapping[str, Any]] | None = None
@@ -466,35 +454,6 @@ def part_sens(out: Path, quick: bool, points: Mapping[str, Mapping[str, Any]] | 
 
 
 # ------------------------------------------------------------------------------------------- cert
-def cert_terms(tr: Any, plant: PlantParams, gains: SwingUpGains) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-    """Measured dU/dt of (4.7) over each control period and its four predicted terms (midpoints).
-
-    With the pendulum equation ``l^2 theta_ddot = g l sin(theta) - l cos(theta) a - r1 theta_dot -
-    tau_h / m_p`` (a = actual cart acceleration, ``tau_h = F_h sgn(theta_dot)``) and the law (4.12) +
-    (4.15), whose ``D = kE (Ebar - Ebar*) beta + KV``::
-
-        dU/dt = -(K_Delta + ky D) x_c_dot^2                                    (damping, (4.10)+(4.15))
-                - kE (Ebar - Ebar*) r1 theta_dot (theta_dot + cos(theta) x_c_dot / l)      (viscous)
-                - kE (Ebar - Ebar*) (F_h / m_p) sgn(theta_dot) (theta_dot + cos(theta) x_c_dot / l)  (dry)
-                + D x_c_dot (a - v)                               (inner loop incl. rail friction)
-    """
-    ts = float(tr["t"][1] - tr["t"][0])
-    th, w, xd, v, eb, u = (np.asarray(tr[k], dtype=float) for k in ("theta", "theta_dot", "x_c_dot", "v",
-                                                                       "Ebar", "U"))
-
-    def mid(a: np.ndarray) -> np.ndarray:
-        return 0.5 * (a[1:] + a[:-1])
-
-    thm, wm, xdm, e = mid(th), mid(w), mid(xd), mid(eb) - gains.Ebar_star
-    d = gains.kE * e * (gains.kc - np.cos(thm) ** 2) + gains.KV
-    fac = wm + np.cos(thm) * xdm / plant.l
-    terms = {
-        "damping": -(gains.K_Delta + gains.ky * d) * xdm ** 2,
-        "viscous": -gains.kE * e * plant.r1 * wm * fac,
-        "dry hinge": -gains.kE * e * (plant.hinge_friction / plant.m_p) * np.sign(wm) * fac,
-        "inner loop": d * xdm * (np.diff(xd) / ts - v[:-1]),
-    }
-    return np.diff(u) / ts, terms
 
 
 CERT_CASES = ((0.0, 0.0), (0.0005, 0.0), (0.001, 0.0), (0.0015, 0.0), (0.0, 1.0), (0.0, 2.0), (0.001, 1.0))
@@ -535,20 +494,6 @@ def part_cert(out: Path, quick: bool) -> list[dict[str, Any]]:
 
 
 # ------------------------------------------------------------------------------------------ stuck
-def linear_breakaway(plant: PlantParams, gains: SwingUpGains, omega0: float) -> float:
-    """Hinge friction [N m] above which the law cannot leave the hanging rest from ``theta_dot(0) =
-    omega0``: the pendulum-only estimate (cart following v exactly, its own terms neglected).
-
-    Near the bottom (phi = theta - pi) the law (4.12) gives ``v = c phi`` with ``c = kE W g / D0``,
-    ``W = 2 g l + Ebar*``, ``D0 = KV - kE W (kc - 1)``: a negative stiffness ``l (c - g)`` per unit mass.
-    Sliding with friction ``F`` from ``phi = 0``: ``1/2 l^2 phi_dot^2 = 1/2 l (c - g) phi^2 - (F/m_p) phi
-    + 1/2 l^2 omega0^2`` has a turning point, where static friction holds, iff
-    ``F >= m_p l^{3/2} omega0 sqrt(c - g)``. The threshold is proportional to ``omega0``.
-    """
-    w = 2.0 * plant.g * plant.l + gains.Ebar_star
-    d0 = gains.KV - gains.kE * w * (gains.kc - 1.0)
-    c = gains.kE * w * plant.g / d0
-    return plant.m_p * plant.l ** 1.5 * omega0 * math.sqrt(max(c - plant.g, 0.0))
 
 
 def stuck_rows(omega0: float, hinge: list[float], rail: list[float], duration: float, out: Path,
@@ -598,74 +543,10 @@ def part_stuck(out: Path, quick: bool) -> dict[str, Any]:
 
 
 # ----------------------------------------------------------------------------------------- cycles
-def linear_loop(plant: PlantParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Linearisation at the upright of the MuJoCo plant (P loop) closed by ``v = -K_LQR x``.
-
-    State ``(theta, x_c, theta_dot, x_c_dot, v_bar)``. Columns of the returned input matrix: a force
-    on the cart [N] and a torque on the hinge [N m]. All three stabilisers share this linearisation
-    (gain matching, (4.39) and Algorithm 6.1).
-    """
-    k = lqr_design(plant.nominal()).K.ravel()
-    mp, mc, l, g = plant.m_p, plant.m_c, plant.l, plant.g
-    m = np.array([[mp * l * l, mp * l], [mp * l, mc + mp]])
-    mi = np.linalg.inv(m)
-    fq = np.zeros((2, 5))
-    fq[0, 0], fq[0, 2] = mp * g * l, -mp * plant.r1
-    fq[1, 3], fq[1, 4] = -plant.kv - plant.r2, plant.kv
-    a = np.zeros((5, 5))
-    a[0, 2] = a[1, 3] = 1.0
-    a[2:4, :] = mi @ fq
-    a[4, :4] = -k
-    b = np.zeros((5, 2))
-    b[2:4, 0] = mi @ [0.0, 1.0]
-    b[2:4, 1] = mi @ [1.0, 0.0]
-    return a, b, k
 
 
-def describing_function(plant: PlantParams, which: str) -> dict[str, float]:
-    """Describing-function estimate of the friction limit cycle.
-
-    Coulomb friction ``F sgn(y)`` on the joint velocity ``y`` has the describing function
-    ``N(Y) = 4 F / (pi Y)`` (Y: amplitude of y). With ``G(s)`` the loop's transfer from a force at that
-    joint to ``y``, a cycle needs ``G(j w) = -1 / N``: ``w`` where ``G`` crosses the negative real axis,
-    then ``Y = 4 F |G(j w)| / pi``. Returned per unit friction: period, amplitudes of theta and x_c.
-    """
-    a, b, _ = linear_loop(plant)
-    col, out = (0, 3) if which == "rail" else (1, 2)
-    ws = np.geomspace(0.05, 50.0, 4001)
-
-    def tf(w: np.ndarray) -> np.ndarray:
-        rhs = np.broadcast_to(b[:, col][:, None], (w.size, 5, 1))
-        return np.linalg.solve(1j * w[:, None, None] * np.eye(5) - a, rhs)[..., 0]
-
-    g = tf(ws)[:, out]
-    s = np.flatnonzero((np.sign(g.imag[:-1]) != np.sign(g.imag[1:])) & (g.real[:-1] < 0))
-    if not s.size:
-        return {"period": math.nan, "theta_per_unit": math.nan, "x_c_per_unit": math.nan}
-    i = int(s[0])
-    w = float(ws[i] - g.imag[i] * (ws[i + 1] - ws[i]) / (g.imag[i + 1] - g.imag[i]))
-    resp = tf(np.array([w]))[0]
-    first = 4.0 / math.pi  # first harmonic of F sgn(y), per unit F
-    return {"period": 2 * math.pi / w, "omega": w, "G": float(abs(resp[out])),
-            "theta_per_unit": float(abs(resp[0]) * first), "x_c_per_unit": float(abs(resp[1]) * first)}
 
 
-def oscillation(tr: Any, t0: float) -> dict[str, Any]:
-    """Amplitude (half peak-to-peak) of theta and x_c after ``t0`` and the period of theta (mean
-    spacing of upward crossings of its mean); ``sustained``: the last third's theta amplitude is at
-    least half the first third's and above 1e-4 rad."""
-    t = np.asarray(tr["t"])
-    m = t >= t0
-    th, xc = np.asarray(tr["theta_wrapped"])[m], np.asarray(tr["x_c"])[m]
-    tt = t[m]
-    thirds = np.array_split(np.arange(tt.size), 3)
-    amp = [0.5 * float(np.ptp(th[i])) for i in thirds]
-    c = th - th.mean()
-    up = np.flatnonzero((c[:-1] < 0) & (c[1:] >= 0))
-    period = float(np.diff(tt[up]).mean()) if up.size >= 3 else math.nan
-    sustained = bool(amp[2] > 1e-4 and amp[2] >= 0.5 * amp[0])
-    return {"theta_amp": 0.5 * float(np.ptp(th)), "x_c_amp": 0.5 * float(np.ptp(xc)),
-            "period": period, "sustained": sustained, "final_theta": float(th[-1])}
 
 
 def part_cycles(out: Path, quick: bool, docs: bool) -> list[dict[str, Any]]:
@@ -747,7 +628,7 @@ def part_sweeps(out: Path, quick: bool, docs: bool) -> dict[str, list[dict[str, 
             n_ok = sum(r["success"] for r in rows if r["robust"] == robust)
             print(f"     success {n_ok}/{sum(r['robust'] == robust for r in rows)}")
         if docs:
-            summary_csv(columns_of(ResultStore(out / spec.name, spec, spec.scenarios(), resume=True).table()),
+            summary_csv(load_columns(out / spec.name),
                         tuple(spec.grid), RESULTS / f"{name}.csv")
     return res
 

@@ -42,9 +42,7 @@ from typing import Any
 
 import numpy as np
 
-from cartpole_mj.sweep import load_spec, run_sweep
-from cartpole_mj.sweep.report import columns_of
-from cartpole_mj.sweep.store import ResultStore
+from cartpole_mj.sweep import load_columns, load_spec, run_sweep
 
 REPO = Path(__file__).resolve().parents[1]
 SPECS = REPO / "experiments" / "sweeps"
@@ -100,7 +98,7 @@ def run_grid_study(name: str, out: Path, workers: int, quick: bool, docs: bool) 
         spec = dataclasses.replace(small, grid=grid)
     res = run_sweep(spec, out / f"robust_{name}", workers=workers, resume=True, progress=not quick,
                     quiet=True, maps=False)
-    cols = columns_of(ResultStore(out / f"robust_{name}", spec, spec.scenarios(), resume=True).table())
+    cols = load_columns(out / f"robust_{name}")
     rows = group_rows(cols, GROUPS[name])
     if docs:
         path = REPO / "docs" / "results" / f"robust_{name}.csv"

@@ -22,9 +22,8 @@ from typing import Any
 import numpy as np
 
 from cartpole_mj.core.params import SelectorThresholds
-from cartpole_mj.sweep import load_spec, run_sweep
-from cartpole_mj.sweep.report import columns_of, map_cells, plot_map, plot_metric, summary_csv
-from cartpole_mj.sweep.store import ResultStore
+from cartpole_mj.sweep import load_columns, load_spec, run_sweep
+from cartpole_mj.sweep.report import map_cells, plot_map, plot_metric, summary_csv
 
 REPO = Path(__file__).resolve().parents[1]
 SPECS = REPO / "experiments" / "sweeps"
@@ -84,7 +83,7 @@ def run_study(name: str, out: Path, workers: int | None, quick: bool, docs: bool
         spec = spec.shrink(per_axis=per_axis, duration=duration)
     res = run_sweep(spec, out / name, workers=workers, resume=True, progress=not quick, quiet=True,
                     maps=True)
-    store_cols = columns_of(ResultStore(out / name, spec, spec.scenarios(), resume=True).table())
+    store_cols = load_columns(out / name)
     lines = list(res.summary)
     figures = list(res.maps)
     if name == "basin":

@@ -2,19 +2,15 @@
 
 from __future__ import annotations
 
-import importlib.util
-import sys
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 
 
 def _study():
-    spec = importlib.util.spec_from_file_location("fast_swingup", REPO / "experiments" / "fast_swingup.py")
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules["fast_swingup"] = mod
-    spec.loader.exec_module(mod)
-    return mod
+    from experiments import fast_swingup
+
+    return fast_swingup
 
 
 def test_quick_default_table(capsys) -> None:

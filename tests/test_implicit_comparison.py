@@ -2,10 +2,8 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -143,14 +141,9 @@ def test_ida_pbc_tracks_the_fig_6_6_steps(plant: str) -> None:
 # --- the MuJoCo comparison of 6.5.2 (short version of experiments/compare_schemes.py) --------------
 
 def _compare_module():
-    path = REPO / "experiments" / "compare_schemes.py"
-    spec = importlib.util.spec_from_file_location("compare_schemes", path)
-    mod = importlib.util.module_from_spec(spec)
-    assert spec.loader is not None
-    sys.modules.setdefault("compare_schemes", mod)  # dataclasses look their module up there
-    spec.loader.exec_module(sys.modules["compare_schemes"])
-    mod = sys.modules["compare_schemes"]
-    return mod
+    from experiments import compare_schemes
+
+    return compare_schemes
 
 
 def test_full_schemes_side_by_side_on_mujoco() -> None:

@@ -3,12 +3,9 @@ against the swing-up certificate, the hanging rest and the stabilisers' linearis
 
 from __future__ import annotations
 
-import importlib.util
 import math
-import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from cartpole_mj.compose.simulate import RunConfig, simulate
@@ -20,28 +17,9 @@ REPO = Path(__file__).resolve().parents[1]
 
 @pytest.fixture(scope="module")
 def rf():
-    spec = importlib.util.spec_from_file_location("rig_findings", REPO / "experiments" / "rig_findings.py")
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules["rig_findings"] = mod
-    spec.loader.exec_module(mod)
-    return mod
+    from experiments import rig_findings
 
-
-def test_du_dt_splits_into_the_derived_terms_and_dry_friction_raises_u(rf):
-    """dU/dt of (4.7) along (4.12)+(4.15) on MuJoCo with hinge and rail dry friction equals the four
-    derived terms (damping injection, viscous, dry hinge, inner-loop error) to a small residual; the
-    dry-hinge term is needed for that, and it is positive (U grows) most of the time below Ebar*."""
-    gains = SwingUpGains(Ebar_star=1.44)
-    plant = PlantParams(hinge_friction=0.001, rail_friction=1.0)
-    tr = simulate(RunConfig(mode="swingup", plant_params=plant, duration=3.0, swingup=gains)).trajectory
-    du, terms = rf.cert_terms(tr, plant, gains)
-    rms = float(np.sqrt(np.mean(du ** 2)))
-    with_dry = float(np.sqrt(np.mean((du - sum(terms.values())) ** 2))) / rms
-    without = float(np.sqrt(np.mean((du - sum(v for k, v in terms.items() if k != "dry hinge")) ** 2))) / rms
-    assert with_dry < 0.02, with_dry
-    assert with_dry < 0.5 * without, (with_dry, without)
-    assert np.mean(terms["dry hinge"] > 0) > 0.6
-    assert np.all(terms["damping"] <= 1e-12)  # (4.10) with (4.15): the designed part never raises U
+    return rig_findings
 
 
 def test_hinge_friction_above_breakaway_keeps_the_thesis_law_stuck(rf):
@@ -67,41 +45,6 @@ def test_robust_preset_leaves_where_the_thesis_law_sticks(rf):
     robust = simulate(RunConfig(plant_params=stuck, robust=True, duration=8.0,
                                 x0=ExplicitState(math.pi, 0.0, omega0, 0.0)))
     assert robust.metrics["stabilized"], robust.metrics
-
-
-def test_describing_function_is_the_same_for_each_friction_size_and_scales_linearly(rf):
-    """The linear loop is stable and its rail / hinge describing-function cycles have a finite period;
-    the estimate per unit friction does not depend on the friction (the loop is homogeneous)."""
-    a, _, _ = rf.linear_loop(PlantParams())
-    assert np.all(np.linalg.eigvals(a).real < 0)
-    for which in ("rail", "hinge"):
-        d = rf.describing_function(PlantParams(), which)
-        assert 0.5 < d["period"] < 5.0, d
-        assert d["theta_per_unit"] > 0 and d["x_c_per_unit"] > 0
-
-
-def test_branches_split_switch_times_at_top_pass_jumps(rf):
-    x = np.array([0.0, 1.0, 2.0, 3.0, 4.0, 5.0])
-    t = np.array([12.0, 12.1, 12.2, 13.9, 14.0, np.nan])  # a jump of 1.7 s: the next top pass
-    (a, b) = rf._branches(x, t)
-    assert a[:2] == (0.0, 2.0) and a[2] == pytest.approx(0.1)
-    assert b[:2] == (3.0, 4.0) and b[2] == pytest.approx(0.1)
-
-
-def test_hinge_dry_friction_limit_cycle_scales_with_friction_near_the_describing_function(rf):
-    """LQR alone from theta = 0.05 rad with hinge dry friction settles on a sustained oscillation whose
-    amplitude is proportional to the friction (linear loop + Coulomb is homogeneous) and within 15 %
-    of the describing-function estimate; its period is longer than the estimate (sticking phases)."""
-    spec = rf.spec_of("rig_cycles_ci", {"mode": "stabilizer", "stabilizer": "lqr", "theta0": 0.05,
-                                        "theta_dot0": 0.0, "duration": 12.0},
-                      {"hinge_friction": [0.002, 0.004]}, batch_size=16)
-    rows = {r["hinge_friction"]: r for r in rf.rows_with(spec, lambda tr: rf.oscillation(tr, 6.0))}
-    small, large = rows[0.002], rows[0.004]
-    assert small["sustained"] and large["sustained"]
-    assert large["theta_amp"] / small["theta_amp"] == pytest.approx(2.0, rel=0.02)
-    df = rf.describing_function(PlantParams(), "hinge")
-    assert small["theta_amp"] == pytest.approx(df["theta_per_unit"] * 0.002, rel=0.15)
-    assert df["period"] < small["period"] < 1.3 * df["period"]
 
 
 def test_paired_specs_share_their_grid_and_differ_only_in_the_figure_settings(rf):

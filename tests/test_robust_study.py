@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
-import sys
 from pathlib import Path
 
 import pytest
@@ -13,11 +11,9 @@ REPO = Path(__file__).resolve().parents[1]
 
 @pytest.fixture(scope="module")
 def study():
-    spec = importlib.util.spec_from_file_location("robust_study", REPO / "experiments" / "robust_study.py")
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules["robust_study"] = mod
-    spec.loader.exec_module(mod)
-    return mod
+    from experiments import robust_study
+
+    return robust_study
 
 
 def test_quick_grid_and_rest_studies(study, tmp_path, capsys):

@@ -1,9 +1,13 @@
 """Headless batch experiments: parameter sweeps of the control schemes on the MuJoCo plant.
 
 ``run_sweep(spec, out)`` expands a :mod:`TOML spec <cartpole_mj.sweep.spec>` into scenarios, runs
-them in fixed work units (:mod:`.runner`, with the batch engine of :mod:`.batch`) in this process,
+them in fixed work units (:mod:`.runner`, with the batch engine of ``simulate_batch``) in this process,
 on a local process pool or on a Dask cluster (:mod:`.execute`), persists every finished unit at
 once (:mod:`.store`) and ends with a summary table and robustness maps (:mod:`.report`).
+
+The public API: :func:`run_sweep`, :func:`load_spec` / :func:`parse_spec`, :func:`load_columns` (a
+finished sweep's rows as numpy columns; ``cartpole_mj.results.load`` as a DataFrame) and
+:func:`measure_rows` (rows with a measurement of each trajectory).
 """
 
 from __future__ import annotations
@@ -15,9 +19,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from cartpole_mj.sweep.rows import load_columns, measure_rows
 from cartpole_mj.sweep.spec import Scenario, SpecError, SweepSpec, load_spec, parse_spec
 
-__all__ = ["Scenario", "SpecError", "SweepResult", "SweepSpec", "load_spec", "parse_spec", "run_sweep"]
+__all__ = ["Scenario", "SpecError", "SweepResult", "SweepSpec", "load_columns", "load_spec", "measure_rows",
+           "parse_spec", "run_sweep"]
 
 
 @dataclass

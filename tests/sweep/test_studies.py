@@ -2,17 +2,14 @@
 
 from __future__ import annotations
 
-import importlib.util
 from pathlib import Path
 
 import pyarrow.parquet as pq
 import pytest
 
-from .conftest import REPO
+from experiments import sweep_studies as studies
 
-_spec = importlib.util.spec_from_file_location("sweep_studies", REPO / "experiments" / "sweep_studies.py")
-studies = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(studies)  # type: ignore[union-attr]
+from .conftest import REPO
 
 
 def _rows(out: Path, name: str) -> list[dict]:
