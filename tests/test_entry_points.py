@@ -3,7 +3,8 @@
 For plant files no default was tuned for (a PI loop with delays, a distributed rod, dry friction
 with ``r1`` off the design), the library call ``simulate`` (what ``run --plant-file F`` calls), a
 one-row sweep with ``plant_file = F``, one with F's values in ``[base]``, in ``[grid]`` and drawn in
-``[sample]`` (a one-value ``choice``), and the same run inside a batch of 16 give identical
+``[sample]`` (a one-value ``choice``), a lockstep emulator run over the rig's wire format, and the
+same run inside a batch of 16 give identical
 ``time_to_stabilize``, switch time and final state (the batch to the last bit of its numpy
 arithmetic: 1e-12), under either design source; each result says which design it used.
 """
@@ -33,6 +34,15 @@ PLANTS = {
 DURATION = 6.0
 SWINGUP = "energy-pumping"
 """A law that swings up in about 2 s, so the handover happens within the short runs."""
+LAWS = {"energy-pumping": ("energy-pumping", False), "robust": ("thesis", True), "thesis": ("thesis", False),
+        "optimal": ("optimal", False)}
+"""Swing-up law (and the robust preset) by test name: ``(swingup, robust)``."""
+QUICK = [("energy-pumping", "pi-delay", "plant"), ("energy-pumping", "rod", "nominal"),
+         ("robust", "friction-r1", "plant"), ("thesis", "rod", "plant")]
+"""The default suite's cases; the whole matrix (every law, plant and design source) is marked slow."""
+FULL = [(law, name, design) for law in LAWS for name in PLANTS for design in ("plant", "nominal")
+        if (law, name, design) not in QUICK and (law, name, design) != ("optimal", "pi-delay", "plant")]
+"""(The optimal law has no design for a PI loop with delays: it refuses one from every entry point.)"""
 
 
 def _changed(p: PlantParams) -> dict[str, object]:
@@ -47,8 +57,10 @@ def _toml(values: dict[str, object]) -> str:
     return "".join(f"{k} = {fmt(v)}\n" for k, v in values.items())
 
 
-def _library(plant: PlantParams, design: str) -> dict[str, float]:
-    cfg = RunConfig(plant_params=plant, duration=DURATION, swingup_law=SWINGUP, design_source=design)
+def _library(plant: PlantParams, design: str, law: str = "energy-pumping") -> dict[str, float]:
+    swingup, robust = LAWS[law]
+    cfg = RunConfig(plant_params=plant, duration=DURATION, swingup_law=swingup, robust=robust,
+                    design_source=design)
     r = simulate(cfg)
     assert r.metrics["design"] == design
     return _outcome(r.metrics, r.trajectory.columns)
@@ -64,8 +76,11 @@ def _outcome(m: dict, cols: dict) -> dict[str, float]:
     return out
 
 
-def _sweep(tmp: Path, tag: str, base: str, grid: str = "", sample: str = "") -> dict[str, float]:
-    text = (f'[sweep]\nname = "{tag}"\n[base]\nduration = {DURATION}\nswingup = "{SWINGUP}"\n{base}'
+def _sweep(tmp: Path, tag: str, base: str, grid: str = "", sample: str = "", law: str = "energy-pumping"
+           ) -> dict[str, float]:
+    swingup, robust = LAWS[law]
+    text = (f'[sweep]\nname = "{tag}"\n[base]\nduration = {DURATION}\nswingup = "{swingup}"\n'
+            f'robust = {str(robust).lower()}\n{base}'
             + (f"[grid]\n{grid}" if grid else "") + (f"[sample]\nn = 1\n{sample}" if sample else ""))
     (tmp / f"{tag}.toml").write_text(text)
     import tomllib
@@ -88,27 +103,39 @@ def _row_outcome(row) -> dict[str, float]:
             **{k: val(k) for k in FINAL}}
 
 
-@pytest.mark.parametrize("design", ["plant", "nominal"])
-@pytest.mark.parametrize("name", list(PLANTS))
-def test_every_entry_point_gives_the_same_answer(tmp_path: Path, name: str, design: str) -> None:
+def _every_entry_point(tmp_path: Path, law: str, name: str, design: str) -> None:
     plant = PLANTS[name]
-    want = _library(plant, design)
-    assert want["time_to_stabilize"] is not None  # the comparison is about a real handover
+    want = _library(plant, design, law)
+    if law != "thesis":  # the thesis law switches after 11.8 s: its rows are compared all the same
+        assert want["time_to_stabilize"] is not None  # the comparison is about a real handover
     values = _changed(plant)
     (tmp_path / "plant.toml").write_text("[plant]\n" + _toml(values))
     d = f'design = "{design}"\n'
     rows = {
-        "plant_file": _sweep(tmp_path, "file", d + 'plant_file = "plant.toml"\n'),
-        "base": _sweep(tmp_path, "base", d + _toml(values)),
+        "plant_file": _sweep(tmp_path, "file", d + 'plant_file = "plant.toml"\n', law=law),
+        "base": _sweep(tmp_path, "base", d + _toml(values), law=law),
         "grid": _sweep(tmp_path, "grid", d, grid="".join(f"{k} = [{_toml({k: v}).split(' = ')[1].strip()}]\n"
-                                                      for k, v in values.items())),
+                                                      for k, v in values.items()), law=law),
         "sample": _sweep(tmp_path, "sample", d, sample="".join(
-            f"{k} = {{ choice = [{_toml({k: v}).split(' = ')[1].strip()}] }}\n" for k, v in values.items())),
+            f"{k} = {{ choice = [{_toml({k: v}).split(' = ')[1].strip()}] }}\n" for k, v in values.items()),
+            law=law),
     }
     want_row = {k: want[k] for k in ("time_to_stabilize", "switch_time", *FINAL)}
     for where, row in rows.items():
         assert row["design"] == design, where
         assert _row_outcome(row) == want_row, where
+
+
+@pytest.mark.parametrize(("law", "name", "design"), QUICK)
+def test_every_entry_point_gives_the_same_answer(tmp_path: Path, law: str, name: str, design: str) -> None:
+    _every_entry_point(tmp_path, law, name, design)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("law", "name", "design"), FULL)
+def test_every_entry_point_gives_the_same_answer_every_law(tmp_path: Path, law: str, name: str,
+                                                          design: str) -> None:
+    _every_entry_point(tmp_path, law, name, design)
 
 
 @pytest.mark.parametrize("design", ["plant", "nominal"])
@@ -128,6 +155,29 @@ def test_the_same_run_inside_a_batch_of_16(design: str) -> None:
         k: want[k] for k in ("time_to_stabilize", "switch_time")}
     assert got == pytest.approx(want, rel=1e-12, abs=1e-12)
     assert res.metrics["design"] == design
+
+
+@pytest.mark.parametrize("design", ["plant", "nominal"])
+@pytest.mark.parametrize("name", ["pi-delay", "rod"])
+def test_a_lockstep_emulator_run_gives_the_same_answer(name: str, design: str) -> None:
+    """``cartpole-mj emulate --plant-file F`` + ``cartpole-mj rig``: the rig's wire format in lockstep,
+    the same scheme; the rows up to the run's end (before the rig's stop ramp) equal the library's."""
+    from cartpole_mj.rig.session import default_safety, run_session
+    from tests.rig.helpers import ThreadEmulator, udp_plant
+
+    plant = PLANTS[name]
+    cfg = RunConfig(plant_params=plant, duration=DURATION, swingup_law=SWINGUP, design_source=design)
+    direct = simulate(cfg)
+    emu = ThreadEmulator(plant, cfg.control_period)
+    safety = default_safety(cfg)
+    safety.arm()
+    rig = run_session(cfg, udp_plant(emu.address, plant, cfg.control_period), safety)
+    emu.join()
+    assert rig.metrics["design"] == design
+    n = len(direct.trajectory)
+    for k in ("theta", "x_c", "theta_dot", "x_c_dot", "mode"):
+        assert np.array_equal(rig.trajectory[k][:n], direct.trajectory[k]), k
+    assert rig.metrics["time_to_stabilize"] == direct.metrics["time_to_stabilize"]
 
 
 def test_the_design_source_decides_the_gains() -> None:
