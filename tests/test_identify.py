@@ -36,6 +36,7 @@ def test_identify_recovers_a_hidden_plant_from_noisy_positions(fitted) -> None:
     for k in res.estimates:  # the 95 % intervals are finite and bracket the estimate
         assert res.ci_low[k] < res.estimates[k] < res.ci_high[k] < 10 * res.estimates[k]
     assert res.rms_theta < 5e-3 and res.rms_x_c < 5e-4  # near the noise + quantisation floor
+    assert res.verdict == "good" and res.noise_ratio < 1.5, res.noise_ratio  # the residual is the noise
 
 
 def test_identified_plant_predicts_a_held_out_recording_better_than_the_default(fitted) -> None:
@@ -73,7 +74,7 @@ def test_cli_excite_then_identify_writes_a_plant_file_and_json(tmp_path, capsys)
     assert main(["identify", str(tmp_path / "ex" / "trajectory.parquet"), "--out", str(plant), "--fit",
                  "m_p,kv", "--figure", str(tmp_path / "fig.png"), "--json"]) == 0
     res = json.loads(capsys.readouterr().out)
-    assert set(res["estimates"]) == {"m_p", "kv"}
+    assert set(res["estimates"]) == {"m_p", "kv"} and res["verdict"] == "good", res["noise_ratio"]
     loaded = load_plant_file(plant)
     assert loaded.m_p == pytest.approx(res["estimates"]["m_p"]) and abs(loaded.m_p / 0.3 - 1) < 0.01
     assert abs(loaded.kv / 500 - 1) < 0.01 and (tmp_path / "fig.png").stat().st_size > 1000

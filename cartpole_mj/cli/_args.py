@@ -8,7 +8,17 @@ import os
 import tempfile
 from pathlib import Path
 
-__all__ = ["finite_float", "nonnegative_float", "positive_float"]
+__all__ = ["MAX_SEED", "bounded_float", "bounded_int", "finite_float", "nonnegative_float", "positive_float"]
+
+MAX_SEED = 2**32 - 1
+"""Largest seed (numpy's legacy seeds, the DMC suite's)."""
+MAX_WORKERS = 1024
+"""Most local worker processes (``sweep --workers``)."""
+MAX_SEQ = 2**32 - 1
+"""Largest sequence number of the rig wire format (``uint32``)."""
+MAX_TIMEOUT = 3600.0
+"""Largest timeout or wait option [s] (a longer one is no timeout at all; Python's own limits overflow
+far above it: ``rig --stale-periods 1e12`` ended in ``OverflowError`` at t = 0)."""
 
 
 def finite_float(text: str) -> float:
@@ -20,6 +30,19 @@ def finite_float(text: str) -> float:
     if not math.isfinite(value):
         raise argparse.ArgumentTypeError(f"must be finite, got {text!r}")
     return value
+
+
+def bounded_float(lo: float, hi: float, lo_open: bool = False, what: str = ""):
+    """An argparse type: a finite float in ``[lo, hi]`` (``(lo, hi]`` with ``lo_open``)."""
+
+    def parse(text: str) -> float:
+        value = finite_float(text)
+        if value < lo or (lo_open and value == lo) or value > hi:
+            span = f"{'(' if lo_open else '['}{lo:g}, {hi:g}]"
+            raise argparse.ArgumentTypeError(f"must be in {span}{what}, got {text!r}")
+        return value
+
+    return parse
 
 
 def bounded_int(lo: int, hi: int | None = None, what: str = ""):

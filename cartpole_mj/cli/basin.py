@@ -7,13 +7,14 @@ import json
 from pathlib import Path
 
 from cartpole_mj.cli._args import (
+    MAX_SEED,
     add_plant_options,
+    bounded_float,
     bounded_int,
     check_output_file,
-    nonnegative_float,
     plant_params_from,
-    positive_float,
 )
+from cartpole_mj.schema import MAX_DURATION
 
 __all__ = ["register"]
 
@@ -32,15 +33,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--lyapunov", default="quadratic", choices=["quadratic", "storage"],
                    help="quadratic: e'Pe (default); storage: Hd - Hd(x*) of the PBC laws")
     p.add_argument("--samples", type=bounded_int(1, 100_000), default=256, help="samples (default 256)")
-    p.add_argument("--seed", type=bounded_int(0), default=0, help="seed (default 0)")
-    p.add_argument("--duration", type=positive_float, default=8.0, help="seconds per run (default 8)")
-    p.add_argument("--delay-ms", type=nonnegative_float, default=0.0,
+    p.add_argument("--seed", type=bounded_int(0, MAX_SEED), default=0, help="seed (default 0)")
+    p.add_argument("--duration", type=bounded_float(0.1, MAX_DURATION), default=8.0,
+                   help="seconds per run (default 8)")
+    p.add_argument("--delay-ms", type=bounded_float(0.0, 1000.0), default=0.0,
                    help="actuation delay [ms], a whole number of control periods (default 0)")
-    p.add_argument("--margin", type=positive_float, default=0.8,
+    p.add_argument("--margin", type=bounded_float(0.0, 1.0, True), default=0.8,
                    help="certified = margin x level, in (0, 1] (default 0.8)")
-    p.add_argument("--c-max", type=positive_float, default=None,
+    p.add_argument("--c-max", type=bounded_float(0.0, 1e6, True), default=None,
                    help="largest sampled level of e'Pe (default: 4x the level touching theta_max)")
-    p.add_argument("--ref-range", type=nonnegative_float, default=0.3,
+    p.add_argument("--ref-range", type=bounded_float(0.0, 20.0), default=0.3,
                    help="references x_c* uniform in [-R, R] m (default 0.3)")
     p.add_argument("--out", type=Path, default=None, metavar="FILE.json",
                    help="save the estimate and the per-sample map")

@@ -6,7 +6,7 @@ import argparse
 import json
 import math
 
-from cartpole_mj.cli._args import add_robust_option, add_swingup_option, bounded_int, positive_float
+from cartpole_mj.cli._args import add_robust_option, add_swingup_option, bounded_float, bounded_int
 
 __all__ = ["MAX_CANDIDATES", "MAX_REFINE", "MAX_SEEDS", "register"]
 
@@ -53,7 +53,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help=f"evolution-strategy refinement steps of the design, 0..{MAX_REFINE} (default 120)")
     p.add_argument("--wide", action="store_true",
                    help="search the wider design space (with K_Delta; use with more --candidates/--refine)")
-    p.add_argument("--acceleration-limit", type=positive_float, default=None,
+    p.add_argument("--acceleration-limit", type=bounded_float(1e-3, 500.0), default=None,
                    help="override the designed acceleration budget a_max [m/s^2] (study; the motor "
                    "then saturates)")
     p.add_argument("--json", action="store_true", help="print one JSON object")

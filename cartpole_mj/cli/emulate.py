@@ -8,12 +8,15 @@ import signal
 import sys
 
 from cartpole_mj.cli._args import (
+    MAX_SEED,
+    MAX_SEQ,
+    MAX_TIMEOUT,
     add_plant_options,
+    bounded_float,
     bounded_int,
     check_output_file,
     nonnegative_float,
     plant_params_from,
-    positive_float,
 )
 from cartpole_mj.cli._paths import output_path
 
@@ -46,16 +49,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     mode = p.add_mutually_exclusive_group()
     mode.add_argument("--lockstep", action="store_true", help="one period per command (default)")
     mode.add_argument("--realtime", action="store_true", help="clock master at --rate Hz")
-    p.add_argument("--rate", type=positive_float, default=None,
+    p.add_argument("--rate", type=bounded_float(10.0, 1e5), default=None,
                    help="real-time rate [Hz] (default 1 / --control-period)")
-    p.add_argument("--control-period", type=positive_float, default=None,
+    p.add_argument("--control-period", type=bounded_float(1e-5, 0.1), default=None,
                    help="Ts [s] (default 0.001, or 1 / --rate)")
-    p.add_argument("--watchdog", type=positive_float, default=0.05,
+    p.add_argument("--watchdog", type=bounded_float(1e-3, 60.0), default=0.05,
                    help="seconds the last command is held before the emulator stops (default 0.05)")
-    p.add_argument("--idle-timeout", type=positive_float, default=1.0,
+    p.add_argument("--idle-timeout", type=bounded_float(1e-3, MAX_TIMEOUT), default=1.0,
                    help="seconds without commands that end a session (default 1)")
     p.add_argument("--once", action="store_true", help="exit after one session")
-    p.add_argument("--spin", type=nonnegative_float, default=2e-4,
+    p.add_argument("--spin", type=bounded_float(0.0, 0.1), default=2e-4,
                    help="real time: busy-wait the last SPIN seconds before each tick (default 0.0002)")
     p.add_argument("--log-commands", type=output_path, default=None, metavar="FILE",
                    help="append every valid command received to FILE (binary, see read_command_log)")
@@ -63,11 +66,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     for name in ("drop", "duplicate", "reorder", "corrupt"):
         g.add_argument(f"--{name}", type=_probability, default=0.0, help=f"{name} rate per datagram")
     g.add_argument("--fault-direction", default="both", choices=["measurements", "commands", "both"])
-    g.add_argument("--seed", type=int, default=0, help="fault RNG seed")
-    g.add_argument("--nan-at", type=bounded_int(0), default=None, help="measurement seq whose theta is NaN")
-    g.add_argument("--jump-at", type=bounded_int(0), default=None,
+    g.add_argument("--seed", type=bounded_int(0, MAX_SEED), default=0, help="fault RNG seed")
+    g.add_argument("--nan-at", type=bounded_int(0, MAX_SEQ), default=None,
+                   help="measurement seq whose theta is NaN")
+    g.add_argument("--jump-at", type=bounded_int(0, MAX_SEQ), default=None,
                    help="measurement seq whose x_c jumps 0.3 m")
-    g.add_argument("--silent-after", type=bounded_int(0), default=None, help="stop sending after this seq")
+    g.add_argument("--silent-after", type=bounded_int(0, MAX_SEQ), default=None,
+                   help="stop sending after this seq")
     p.add_argument("--rt-priority", type=int, default=None, metavar="N",
                    help="run under SCHED_FIFO priority N (1..99; Linux, needs CAP_SYS_NICE)")
     add_plant_options(p)

@@ -3,11 +3,18 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
-from cartpole_mj.cli._args import add_plant_options, check_output_dir, plant_params_from, positive_float
+from cartpole_mj.cli._args import (
+    MAX_SEED,
+    add_plant_options,
+    bounded_float,
+    bounded_int,
+    check_output_dir,
+    plant_params_from,
+)
+from cartpole_mj.schema import MAX_DURATION
 
 __all__ = ["register"]
 
@@ -18,14 +25,17 @@ def register(sub: argparse._SubParsersAction) -> None:
                        "plant inside the safety envelope and write DIR/trajectory.parquet "
                        "(what identify reads).")
     p.add_argument("--out", type=Path, required=True, help="output directory")
-    p.add_argument("--duration", type=positive_float, default=20.0, help="run length [s] (default 20)")
-    p.add_argument("--control-period", type=positive_float, default=0.005, help="Ts [s] (default 0.005)")
-    p.add_argument("--amplitude", type=positive_float, default=None,
+    p.add_argument("--duration", type=bounded_float(0.1, MAX_DURATION), default=20.0,
+                   help="run length [s] (default 20)")
+    p.add_argument("--control-period", type=bounded_float(1e-5, 0.1), default=0.005,
+                   help="Ts [s] (default 0.005)")
+    p.add_argument("--amplitude", type=bounded_float(1e-3, 20.0), default=None,
                    help="cart excursion bound [m] (default 0.6 track half length)")
-    p.add_argument("--speed", type=positive_float, default=None,
+    p.add_argument("--speed", type=bounded_float(1e-3, 20.0), default=None,
                    help="cart speed bound [m/s] (default 0.65 velocity limit)")
-    p.add_argument("--nudge", type=float, default=1.0, help="theta_dot(0) [rad/s] (default 1)")
-    p.add_argument("--seed", type=int, default=0, help="multisine phases (default 0)")
+    p.add_argument("--nudge", type=bounded_float(-100.0, 100.0), default=1.0,
+                   help="theta_dot(0) [rad/s] (default 1)")
+    p.add_argument("--seed", type=bounded_int(0, MAX_SEED), default=0, help="multisine phases (default 0)")
     p.add_argument("--plateaus", action="store_true",
                    help="add constant-speed moves across the track at 0.4, 0.7 and 1 x --speed after a "
                    "shorter multisine (separates the rail's viscous and dry friction; 14-20 s --duration)")
@@ -62,7 +72,9 @@ def _excite(args: argparse.Namespace) -> int:
            "max_abs_x_c": float(np.abs(c["x_c"]).max()), "max_abs_x_c_dot": float(np.abs(c["x_c_dot"]).max()),
            "theta_range": float(np.ptp(c["theta"])), "safety": r.metrics.get("safety")}
     if args.json:
-        print(json.dumps(out))
+        from cartpole_mj.core.jsonsafe import dumps
+
+        print(dumps(out))  # strict: a NaN (a rig without velocities) is null with a reason
     else:
         print(f"wrote {out['trajectory']}: {out['rows']} rows, |x_c| <= {out['max_abs_x_c']:.3g} m, "
               f"|x_c_dot| <= {out['max_abs_x_c_dot']:.3g} m/s, theta range {out['theta_range']:.3g} rad, "

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import argparse
-import json
+import sys
 from pathlib import Path
 
 from cartpole_mj.cli._args import (
@@ -14,7 +14,10 @@ from cartpole_mj.cli._args import (
     positive_float,
 )
 
-__all__ = ["register"]
+__all__ = ["EXIT_POOR_MODEL", "register"]
+
+EXIT_POOR_MODEL = 3
+"""Exit status of a fit whose verdict is poor (without ``--accept-poor``)."""
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -39,14 +42,20 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--base-plant-file", type=Path, default=None, metavar="F",
                    help="plant file whose fields not fitted stay (same as --plant-file)")
     add_plant_options(p)
-    p.add_argument("--json", action="store_true", help="print exactly one JSON object")
+    p.add_argument("--accept-poor", action="store_true",
+                   help="write the plant file and exit 0 even if the verdict is poor (residual above "
+                   "POOR_RATIO x the recordings' noise floor; without it a poor fit writes no plant file "
+                   f"and exits {EXIT_POOR_MODEL})")
+    p.add_argument("--json", action="store_true", help="print exactly one JSON object (strict JSON: a "
+                   "non-finite number is null, listed under null_reasons)")
     p.set_defaults(func=_identify)
 
 
 def _identify(args: argparse.Namespace) -> int:
+    from cartpole_mj.core.jsonsafe import dumps
     from cartpole_mj.core.params import ParameterError
     from cartpole_mj.schema import save_plant_file
-    from cartpole_mj.sysid.identify import identify, split_recording
+    from cartpole_mj.sysid.identify import POOR_RATIO, identify
     from cartpole_mj.sysid.replay import load_recording, replay
 
     check_output_file(args.out, "--out")
@@ -60,25 +69,36 @@ def _identify(args: argparse.Namespace) -> int:
     delay = "actuation_delay" in fields
     fields = tuple(f for f in fields if f != "actuation_delay")
     recs = [load_recording(r) for r in args.recordings]
-    parts = [split_recording(c) for c in recs]
+    parts = _check_before_fit(args, recs, base, fields, delay)
     res = identify([a for a, _ in parts], base, fields, args.window,
                    tuple(range(args.max_delay_periods + 1)) if delay else ())
     held = [replay(b, res.params, args.window) for _, b in parts]
     held_default = [replay(b, base, args.window) for _, b in parts]
-    save_plant_file(res.params, args.out, comment=f"identified by cartpole-mj identify from "
-                    f"{', '.join(str(r) for r in args.recordings)}")
+    poor = res.verdict == "poor"
+    write = not poor or args.accept_poor
+    if write:
+        save_plant_file(res.params, args.out, comment=f"identified by cartpole-mj identify from "
+                        f"{', '.join(str(r) for r in args.recordings)}")
     out = res.as_dict()
     out["held_out"] = {"rms_theta": sum(h.rms_theta for h in held) / len(held),
                        "rms_x_c": sum(h.rms_x_c for h in held) / len(held),
                        "base_rms_theta": sum(h.rms_theta for h in held_default) / len(held),
                        "base_rms_x_c": sum(h.rms_x_c for h in held_default) / len(held)}
-    out["plant_file"] = str(args.out)
+    out["plant_file"] = str(args.out) if write else None
+    if not write:
+        out["plant_file_reason"] = "poor model, not written (--accept-poor writes it)"
     if args.figure is not None:
         _figure(parts[0][1], res.params, base, args.figure)
         out["figure"] = str(args.figure)
+    code = EXIT_POOR_MODEL if poor and not args.accept_poor else 0
+    verdict = (f"verdict: {res.verdict}: residual {res.noise_ratio:.3g} x the noise floor (theta "
+               f"{res.noise_theta:.3g} rad, x_c {res.noise_x_c:.3g} m; poor above {POOR_RATIO:g} x)")
+    if code:
+        print(f"cartpole-mj: error: identify: poor model ({verdict}); plant file {args.out} not written "
+              "(--accept-poor writes it)", file=sys.stderr)
     if args.json:
-        print(json.dumps(out))
-        return 0
+        print(dumps(out))
+        return code
     print(f"identified from {len(recs)} recording(s): {res.windows} windows of {res.window:g} s "
           f"(Ts = {res.control_period:g} s)")
     for k, v in res.estimates.items():
@@ -93,8 +113,47 @@ def _identify(args: argparse.Namespace) -> int:
     print(f"  held-out (last 25 %): rms_theta = {h['rms_theta']:.3g} rad "
           f"(base plant {h['base_rms_theta']:.3g})   rms_x_c = {h['rms_x_c']:.3g} m "
           f"(base {h['base_rms_x_c']:.3g})")
-    print(f"wrote {args.out}")
-    return 0
+    print(f"  {verdict}" + ("   (POOR MODEL: the residual is far above the noise)" if poor else ""))
+    if write:
+        print(f"wrote {args.out}")
+    return code
+
+
+def _check_before_fit(args: argparse.Namespace, recs: list[dict], base, fields: tuple[str, ...],
+                      delay: bool) -> list[tuple[dict, dict]]:
+    """Every input check before any fit: each recording's physical sense (for the base plant's track
+    and limits), its fitting part against the window and the delay lead, its held-out part against
+    the replays (and the figure's 1-s windows) with every candidate delay. Returns the parts."""
+    import dataclasses
+
+    from cartpole_mj.core.params import ParameterError
+    from cartpole_mj.sysid.identify import _delay_periods, check_identify, split_recording
+    from cartpole_mj.sysid.recording import check_recording, count_windows
+    from cartpole_mj.sysid.replay import check_replay
+
+    parts = []
+    for path, cols in zip(args.recordings, recs, strict=True):
+        check_recording(cols, base, source=str(path))
+        head, tail = split_recording(cols)
+        check_recording(head, base, source=f"{path} (fitting part, first 75 %)")
+        check_recording(tail, base, source=f"{path} (held-out part, last 25 %)")
+        parts.append((head, tail))
+    check_identify([a for a, _ in parts], base, fields, args.window,
+                   tuple(range(args.max_delay_periods + 1)) if delay else ())
+    for path, (_, tail) in zip(args.recordings, parts, strict=True):
+        ts = check_recording(tail, base).control_period
+        own = _delay_periods(base, ts) or 0
+        candidates = sorted(set(range(args.max_delay_periods + 1) if delay else ()) | {own})
+        for d in candidates:
+            try:
+                check_replay(tail, dataclasses.replace(base, actuation_delay=d * ts), args.window)
+            except ParameterError as exc:
+                raise ParameterError(exc.field, f"{exc.message} (held-out part, last 25 % of {path}, "
+                                     "checked before the fit)") from exc
+        if args.figure is not None and path == args.recordings[0]:
+            count_windows(check_recording(tail, base), 1.0, max(candidates),
+                          f"the held-out part of {path} for --figure (1-s windows)")
+    return parts
 
 
 def _figure(cols: dict, params, base, path: Path) -> None:
@@ -108,9 +167,9 @@ def _figure(cols: dict, params, base, path: Path) -> None:
     from cartpole_mj.sysid.identify import _delay_periods, _rollout, _windows
     from cartpole_mj.sysid.replay import recording_period
 
-    ts = recording_period(cols)
+    ts = recording_period(cols, base)  # checked for the base plant's track and limits, as the fit was
     lead = max(_delay_periods(p, ts) or 0 for p in (params, base))
-    win = _windows([cols], 1.0, lead)
+    win = _windows([cols], 1.0, lead, base)
     fig, axes = plt.subplots(2, 1, figsize=(9, 5), sharex=True)
     t = (lead + np.arange(len(win.theta0))[:, None] * win.n + np.arange(1, win.n + 1)[None, :]) * win.ts
     for label, p, style in (("identified", params, "-"), ("base plant", base, ":")):

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 from cartpole_mj.cli._args import add_plant_options, plant_params_from, positive_float
@@ -21,17 +20,22 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="trajectory file (.parquet or .npz) with t, theta, x_c, v_bar")
     p.add_argument("--window", type=positive_float, default=2.0, help="window length [s] (default 2)")
     add_plant_options(p)
-    p.add_argument("--json", action="store_true", help="print exactly one JSON object")
+    p.add_argument("--json", action="store_true", help="print exactly one JSON object (strict JSON: a "
+                   "non-finite number is null, listed under null_reasons)")
     p.set_defaults(func=_replay)
 
 
 def _replay(args: argparse.Namespace) -> int:
+    from cartpole_mj.core.jsonsafe import dumps
+    from cartpole_mj.sysid.recording import check_recording
     from cartpole_mj.sysid.replay import load_recording, replay
 
     params = plant_params_from(args)
-    result = replay(load_recording(args.recording), params, args.window)
+    cols = load_recording(args.recording)
+    check_recording(cols, params, source=str(args.recording))
+    result = replay(cols, params, args.window)
     if args.json:
-        print(json.dumps(result.as_dict()))
+        print(dumps(result.as_dict()))
     else:
         print(f"{args.recording}: {len(result.window_rms_theta)} windows of {result.window:g} s "
               f"(Ts = {result.control_period:g} s, velocities {result.velocities})")

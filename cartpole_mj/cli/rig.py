@@ -4,19 +4,21 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 from cartpole_mj.cli._args import (
+    MAX_TIMEOUT,
     add_robust_option,
     add_scheme_options,
     add_swingup_option,
+    bounded_float,
     bounded_int,
     check_output_dir,
     check_output_file,
     nonnegative_float,
-    positive_float,
     run_config_from,
 )
 from cartpole_mj.cli._paths import ensure_parent, output_path
@@ -41,6 +43,41 @@ def _encoder(text: str) -> EncoderScale:
     return EncoderScale(*values)
 
 
+ENCODER_BOUNDS = {"theta_per_count": 1.0, "x_per_count": 1.0, "theta_offset": 1000.0, "x_offset": 20.0}
+"""Largest magnitude of each ``--encoder-scale`` number (rad or m per count, rad, m)."""
+
+
+MAX_STALE_PERIODS = 10_000
+"""Largest ``--stale-periods`` (10 s at 1 ms; ``1e12`` overflowed the socket timeout at t = 0)."""
+
+
+def _stale_periods(text: str) -> int:
+    """An argparse type: an integer <= :data:`MAX_STALE_PERIODS` (``>= 1`` is checked with the
+    other run options, before anything is sent)."""
+    try:
+        value = int(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from exc
+    if value > MAX_STALE_PERIODS:
+        raise argparse.ArgumentTypeError(f"must be in 1..{MAX_STALE_PERIODS}, got {text!r}")
+    return value
+
+
+def _encoder_option(text: str) -> str:
+    """An argparse type: the magnitudes of ``--encoder-scale`` checked at parse time (finite, within
+    :data:`ENCODER_BOUNDS`); the count, non-numbers and a zero scale are refused by :func:`_encoder`
+    and ``EncoderScale`` with the other run options. The text is kept for :func:`_encoder`."""
+    for name, part in zip(ENCODER_BOUNDS, text.split(","), strict=False):
+        try:
+            value = float(part)
+        except ValueError:
+            return text  # not numbers: _encoder's message (as a wrong count is)
+        if not (math.isfinite(value) and abs(value) <= ENCODER_BOUNDS[name]):  # 0: EncoderScale's message
+            raise argparse.ArgumentTypeError(f"{name}: must be finite with |value| <= "
+                                             f"{ENCODER_BOUNDS[name]:g}, got {part!r}")
+    return text
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("rig", help="run a control scheme on the rig or its emulator over UDP",
                        description="Run a control scheme on the rig (wire format: docs/results/rig.md) "
@@ -49,17 +86,19 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--host", required=True, help="rig address")
     p.add_argument("--port", type=bounded_int(1, 65535), required=True, help="rig UDP port")
     p.add_argument("--arm", action="store_true", help="the explicit arm step: allow motion")
-    p.add_argument("--stale-periods", type=int, default=5,
+    p.add_argument("--stale-periods", type=_stale_periods, default=5,
                    help="periods without a new measurement before a controlled stop, for the link and "
                    "the safety envelope alike (default 5)")
-    p.add_argument("--deadline", type=positive_float, default=None,
+    p.add_argument("--deadline", type=bounded_float(1e-6, 1.0), default=None,
                    help="latency counted as a deadline miss [s] (default Ts)")
-    p.add_argument("--connect-timeout", type=positive_float, default=2.0, help="handshake timeout [s]")
-    p.add_argument("--encoder-scale", default=None, metavar="RAD_PER_COUNT,M_PER_COUNT[,THETA0,X0]",
+    p.add_argument("--connect-timeout", type=bounded_float(1e-3, MAX_TIMEOUT), default=2.0,
+                   help="handshake timeout [s]")
+    p.add_argument("--encoder-scale", type=_encoder_option,
+                   default=None, metavar="RAD_PER_COUNT,M_PER_COUNT[,THETA0,X0]",
                    help="the rig sends raw encoder counts (MEASUREMENT_RAW): scale factors and offsets")
-    p.add_argument("--soft-margin", type=positive_float, default=0.1,
+    p.add_argument("--soft-margin", type=bounded_float(1e-3, 20.0), default=0.1,
                    help="soft track limit = track half length - margin [m] (default 0.1)")
-    p.add_argument("--rt-priority", type=int, default=None, metavar="N",
+    p.add_argument("--rt-priority", type=bounded_int(1, 99), default=None, metavar="N",
                    help="run under SCHED_FIFO priority N (1..99; Linux, needs CAP_SYS_NICE)")
     add_scheme_options(p)
     add_robust_option(p)

@@ -7,7 +7,7 @@ import re
 import sys
 from pathlib import Path
 
-from cartpole_mj.cli._args import bounded_int, check_output_dir
+from cartpole_mj.cli._args import MAX_WORKERS, bounded_int, check_output_dir
 from cartpole_mj.cli._paths import output_path
 from cartpole_mj.sweep.spec import MAX_RUNS
 
@@ -23,7 +23,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("spec", type=Path, help="sweep specification (TOML), e.g. experiments/sweeps/smoke.toml")
     p.add_argument("--out", type=output_path, default=None,
                    help="output directory, created with its parents (default: sweeps/<name>)")
-    p.add_argument("--workers", type=bounded_int(1), default=None,
+    p.add_argument("--workers", type=bounded_int(1, MAX_WORKERS), default=None,
                    help="local worker processes (default: all cores)")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="Dask scheduler address, e.g. tcp://127.0.0.1:8786 (runs on that cluster)")
@@ -34,7 +34,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--plant-file", type=Path, default=None, metavar="FILE",
                    help="base plant of every scenario (instead of the spec's [base] plant_file); "
                    "the spec's own keys override it")
-    p.add_argument("--max-runs", type=bounded_int(1), default=MAX_RUNS, metavar="N",
+    p.add_argument("--max-runs", type=bounded_int(1, 100 * MAX_RUNS), default=MAX_RUNS, metavar="N",
                    help=f"refuse a spec that expands to more than N runs (default {MAX_RUNS:,}); the "
                    "count is computed before anything is expanded")
     p.set_defaults(func=_sweep)

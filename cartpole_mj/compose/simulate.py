@@ -110,7 +110,7 @@ class RunConfig:
         check_swingup_law(self.swingup_law)
         # every rule (ranges, names, control period vs timestep, duration vs period, x0 inside the
         # limits, reference inside the track) is in cartpole_mj.schema, written once
-        x0, q = check_run(self, SCHEMES, STABILIZERS)
+        x0, q = check_run(self, SCHEMES, STABILIZERS, Schedule)
         object.__setattr__(self, "x0", ExplicitState(*x0))
         object.__setattr__(self, "Q", q)
 

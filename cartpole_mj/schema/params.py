@@ -436,15 +436,31 @@ class _RunRules:
         return self
 
 
-def check_run(config: Any, schemes: Collection[str], stabilizers: Collection[str]
+def check_run(config: Any, schemes: Collection[str], stabilizers: Collection[str], schedule_type: type
               ) -> tuple[tuple[float, float, float, float], tuple[float, ...]]:
     """Validate a :class:`~cartpole_mj.compose.simulate.RunConfig`; returns its ``x0`` and ``Q`` as float
     tuples.
 
-    ``schemes`` / ``stabilizers`` are the names the caller's registry knows (the schema sits below the
-    registry and names no law). Field names in errors are the RunConfig's (``duration``,
+    ``schemes`` / ``stabilizers`` are the names the caller's registry knows and ``schedule_type`` the
+    reference schedule's class (the schema sits below the core records and the registry and imports
+    neither). Field names in errors are the RunConfig's (``duration``,
     ``x_ref``...) and ``theta0 / x_c0 / theta_dot0 / x_c_dot0`` for the entries of ``x0``.
     """
+    for name, cls, optional in (("plant_params", PlantParams, False), ("nominal", Physical, True),
+                                ("swingup", SwingUpGains, False), ("selector", SelectorThresholds, False),
+                                ("x_ref", schedule_type, False)):
+        value = getattr(config, name)
+        if not (isinstance(value, cls) or (optional and value is None)):
+            hint = (" (parse 'T:X,...' with cartpole_mj.core.reference.parse_schedule)"
+                    if name == "x_ref" else "")
+            kind = getattr(cls, "__name__", cls)
+            raise ParameterError(name, f"must be a {kind}{' or None' if optional else ''}, got "
+                                 f"{type(value).__name__} {value!r}{hint}")
+    for name in ("x0", "Q"):
+        value = getattr(config, name)
+        if isinstance(value, (str, bytes, dict)) or not hasattr(value, "__iter__"):
+            raise ParameterError(name, f"must be a sequence of 4 numbers, got {type(value).__name__} "
+                                 f"{value!r}")
     if not isinstance(config.scheme, str) or config.scheme not in schemes:
         raise ParameterError("scheme", f"unknown scheme {config.scheme!r}; choose from "
                              f"{', '.join(schemes)}")
@@ -456,8 +472,6 @@ def check_run(config: Any, schemes: Collection[str], stabilizers: Collection[str
     if len(x0) != 4:
         raise ParameterError("x0", f"must be 4 numbers (theta, x_c, theta_dot, x_c_dot), got {x0!r}")
     p = config.plant_params
-    if not isinstance(p, PlantParams):
-        raise ParameterError("plant_params", f"must be a PlantParams, got {type(p).__name__}")
     rules = _RunRules(plant=config.plant, mode=config.mode, scheme=config.scheme,
                       stabilizer=config.stabilizer, duration=config.duration,
                       control_period=config.control_period, theta0=x0[0], x_c0=x0[1], theta_dot0=x0[2],

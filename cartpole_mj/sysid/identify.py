@@ -37,8 +37,10 @@ import numpy as np
 from cartpole_mj.core.coords import ExplicitState
 from cartpole_mj.core.params import ParameterError, PlantParams
 from cartpole_mj.schema.core import whole_multiple
+from cartpole_mj.sysid.recording import check_recording, count_windows, noise_floor
 
-__all__ = ["DEFAULT_FIT", "FITTABLE", "Identification", "identify", "split_recording"]
+__all__ = ["DEFAULT_FIT", "FITTABLE", "POOR_RATIO", "Identification", "check_identify", "identify",
+           "split_recording"]
 
 DEFAULT_FIT = ("m_p", "r1", "r2", "hinge_friction", "rail_friction", "kv")
 """Fields fitted by default (``m_c`` is the scale, see the module docstring)."""
@@ -50,6 +52,13 @@ _KI_STARTS = (1.0, 10.0, 100.0)
 """Multi-start of ``ki`` [1/s x the kv start]: integral corners of 1, 10 and 100 rad/s."""
 _FORCE_STARTS = (0.5, 1.0)
 """Multi-start of ``force_limit`` [x the force the recording implies]."""
+POOR_RATIO = 3.0
+"""A fit is ``"poor"`` when its residual RMS exceeds this many times the recording's noise floor
+(:func:`cartpole_mj.sysid.recording.noise_floor`) in ``theta`` or ``x_c``. A right model leaves only the
+measurement noise, a ratio near 1 (1.02-1.09 measured: the hidden plant of ``tests/test_identify.py``,
+the independent MJCF fitted with its delay); 3 means a model error whose variance is 8 times the
+noise's. Measured structural mismatches: a P loop fitted to a PI drive 3.9, 4 unmodelled delay
+periods 6.5, the independent MJCF fitted without its delay 8.8."""
 _X_WEIGHT = 10.0
 """x_c residuals [m] are multiplied by this to weigh them against theta [rad]."""
 
@@ -82,6 +91,19 @@ class Identification:
     delay_scan: dict[int, float]
     window_rms_theta: tuple[float, ...] = ()
     window_rms_x_c: tuple[float, ...] = ()
+    noise_theta: float = float("nan")
+    noise_x_c: float = float("nan")
+
+    @property
+    def noise_ratio(self) -> float:
+        """The larger of ``rms_theta / noise_theta`` and ``rms_x_c / noise_x_c`` (see :data:`POOR_RATIO`)."""
+        return max(self.rms_theta / self.noise_theta, self.rms_x_c / self.noise_x_c)
+
+    @property
+    def verdict(self) -> str:
+        """``"good"`` or ``"poor"`` (:attr:`noise_ratio` above :data:`POOR_RATIO`, or not finite)."""
+        r = self.noise_ratio
+        return "good" if math.isfinite(r) and r <= POOR_RATIO else "poor"
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-ready summary; ``estimates`` are under the plant file's field names."""
@@ -93,26 +115,9 @@ class Identification:
                 "windows": self.windows, "window": self.window, "control_period": self.control_period,
                 "delay_scan": {str(k): v for k, v in self.delay_scan.items()},
                 "inner_loop": self.params.inner_loop,
-                "window_rms_theta": list(self.window_rms_theta), "window_rms_x_c": list(self.window_rms_x_c)}
-
-
-def _period(cols: dict[str, np.ndarray]) -> tuple[float, int]:
-    t, v_bar = cols["t"], cols["v_bar"]
-    fin = np.isfinite(v_bar)
-    if not fin.any():
-        raise ParameterError("RECORDING", "no finite v_bar command in the recording")
-    rows = int(np.flatnonzero(fin)[-1]) + 2
-    rows = min(rows, len(t))
-    steps = np.diff(t[:rows])
-    ts = float(f"{np.median(steps):.12g}")
-    if not ts > 0 or np.abs(steps - ts).max() > 1e-6 * ts + 1e-9:
-        raise ParameterError("RECORDING", "t is not evenly spaced (one row per control period)")
-    for name in ("theta", "x_c"):
-        if not np.isfinite(cols[name][:rows]).all():
-            raise ParameterError("RECORDING", f"{name} is not finite in every row")
-    if not np.isfinite(v_bar[:rows - 1]).all():
-        raise ParameterError("RECORDING", "v_bar has gaps (NaN) before its last command")
-    return ts, rows
+                "window_rms_theta": list(self.window_rms_theta), "window_rms_x_c": list(self.window_rms_x_c),
+                "noise_floor": {"theta": self.noise_theta, "x_c": self.noise_x_c},
+                "noise_ratio": self.noise_ratio, "poor_ratio": POOR_RATIO, "verdict": self.verdict}
 
 
 def split_recording(cols: dict[str, np.ndarray], fraction: float = 0.75) -> tuple[dict, dict]:
@@ -151,14 +156,12 @@ def _windows(recordings: list[dict[str, np.ndarray]], window: float, lead: int =
     parts = []
     ts_all = set()
     for cols in recordings:
-        ts, rows = _period(cols)
+        info = check_recording(cols, base)
+        ts, rows = info.control_period, info.rows
         ts_all.add(ts)
-        n = round(window / ts)
-        if n < 2:
+        if round(window / ts) < 2:
             raise ParameterError("window", f"{window!r} s is shorter than two control periods ({ts:g} s)")
-        count = (rows - 1 - lead) // n
-        if count < 1:
-            raise ParameterError("window", f"{window!r} s is longer than a recording ({(rows - 1) * ts:g} s)")
+        n, count = count_windows(info, window, lead, "a recording")
         starts = lead + np.arange(count) * n
         w = estimate_velocity(cols["theta"][:rows], ts)
         v = estimate_velocity(cols["x_c"][:rows], ts)
@@ -286,6 +289,35 @@ def _fit(win: _Windows, base: PlantParams, fit: tuple[str, ...], max_nfev: int =
     return sol, unpack(sol.x), residual(sol.x)
 
 
+def _check(recordings: list[dict[str, np.ndarray]], base: PlantParams, fit: tuple[str, ...], window: float,
+           delay_periods: tuple[int, ...]) -> tuple[_Windows, list]:
+    for f in fit:
+        if f not in FITTABLE:
+            raise ParameterError("fit", f"{f!r} is not a fittable field ({', '.join(FITTABLE)})")
+    if not fit:
+        raise ParameterError("fit", "no field to fit")
+    if not recordings:
+        raise ParameterError("RECORDING", "no recording")
+    infos = [check_recording(c, base) for c in recordings]
+    ts = infos[0].control_period
+    own = _delay_periods(base, ts)
+    lead = max(delay_periods or (own or 0,))
+    win = _windows(recordings, window, lead, base)
+    if whole_multiple(win.ts, base.timestep) is None:
+        raise ParameterError("timestep", f"the recordings' control period {win.ts:g} s is not a whole "
+                             f"multiple of the plant's physics timestep {base.timestep!r} s")
+    return win, infos
+
+
+def check_identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None = None,
+                   fit: tuple[str, ...] = DEFAULT_FIT, window: float = 0.5,
+                   delay_periods: tuple[int, ...] = ()) -> None:
+    """Raise the input error :func:`identify` would raise on these arguments, without any fit
+    (the recordings' physical sense, :func:`cartpole_mj.sysid.recording.check_recording`, and their
+    length against ``window`` and the delay lead)."""
+    _check(recordings, base or PlantParams(), fit, window, delay_periods)
+
+
 def identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None = None,
              fit: tuple[str, ...] = DEFAULT_FIT, window: float = 0.5,
              delay_periods: tuple[int, ...] = (), max_nfev: int = 100) -> Identification:
@@ -301,20 +333,7 @@ def identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None =
     max_nfev : bound on residual evaluations per fit.
     """
     base = base or PlantParams()
-    for f in fit:
-        if f not in FITTABLE:
-            raise ParameterError("fit", f"{f!r} is not a fittable field ({', '.join(FITTABLE)})")
-    if not fit:
-        raise ParameterError("fit", "no field to fit")
-    from cartpole_mj.sysid.replay import recording_period
-
-    ts = recording_period(recordings[0])
-    own = _delay_periods(base, ts)
-    lead = max(delay_periods or (own or 0,))
-    win = _windows(recordings, window, lead, base)
-    if whole_multiple(win.ts, base.timestep) is None:
-        raise ParameterError("timestep", f"the recordings' control period {win.ts:g} s is not a whole "
-                             f"multiple of the plant's physics timestep {base.timestep!r} s")
+    win, infos = _check(recordings, base, fit, window, delay_periods)
     scan: dict[int, float] = {}
     best = None
     first = None
@@ -359,8 +378,11 @@ def identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None =
     half = len(r) // 2
     per_th = np.sqrt(np.mean(r[:half].reshape(-1, win.n) ** 2, axis=1))
     per_x = np.sqrt(np.mean((r[half:] / _X_WEIGHT).reshape(-1, win.n) ** 2, axis=1))
+    floors = {c: float(np.sqrt(np.mean([noise_floor(rec[c][:i.rows], c)["floor"] ** 2
+                                         for rec, i in zip(recordings, infos, strict=True)])))
+              for c in ("theta", "x_c")}
     return Identification(params, est, lo, hi, {f: float(s) for f, s in zip(fit, sig, strict=True)},
                           float(np.sqrt(np.mean(r[:half] ** 2))),
                           float(np.sqrt(np.mean((r[half:] / _X_WEIGHT) ** 2))),
                           len(win.theta0), win.n * win.ts, win.ts, scan,
-                          tuple(per_th.tolist()), tuple(per_x.tolist()))
+                          tuple(per_th.tolist()), tuple(per_x.tolist()), floors["theta"], floors["x_c"])

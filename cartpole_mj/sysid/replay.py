@@ -33,8 +33,9 @@ import numpy as np
 from cartpole_mj.core.coords import ExplicitState
 from cartpole_mj.core.params import ParameterError, PlantParams
 from cartpole_mj.schema.core import whole_multiple
+from cartpole_mj.sysid.recording import FORMATS, check_recording, count_windows
 
-__all__ = ["REQUIRED", "ReplayResult", "estimate_velocity", "load_recording", "pi_integral",
+__all__ = ["REQUIRED", "ReplayResult", "check_replay", "estimate_velocity", "load_recording", "pi_integral",
            "recording_period", "replay"]
 
 REQUIRED = ("t", "theta", "x_c", "v_bar")
@@ -75,6 +76,10 @@ def load_recording(path: str | Path) -> dict[str, np.ndarray]:
     path = Path(path)
     if not path.is_file():
         raise ParameterError("RECORDING", f"{path}: no such file")
+    if path.suffix not in FORMATS:
+        raise ParameterError("RECORDING", f"{path}: unsupported format {path.suffix or '(no suffix)'!r}; "
+                             f"a recording is a trajectory file ({' or '.join(FORMATS)}, as "
+                             "cartpole-mj run --out / excite --out write it)")
     try:
         cols = Trajectory.load(path).columns
     except Exception as exc:  # a corrupt or foreign file: one line, never a traceback
@@ -84,7 +89,13 @@ def load_recording(path: str | Path) -> dict[str, np.ndarray]:
         if name not in cols:
             raise ParameterError("RECORDING", f"{path}: column {name!r} missing "
                                  f"(needs {', '.join(REQUIRED)})")
-    return {k: np.asarray(v, dtype=float) for k, v in cols.items()}
+    out = {}
+    for k, v in cols.items():
+        try:
+            out[k] = np.asarray(v, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise ParameterError("RECORDING", f"{path}: column {k!r} is not numeric ({exc})") from exc
+    return out
 
 
 def _velocity(cols: dict[str, np.ndarray], name: str, position: str, ts: float) -> tuple[np.ndarray, bool]:
@@ -105,29 +116,10 @@ def estimate_velocity(position: np.ndarray, ts: float, samples: int = 31) -> np.
     return savgol_filter(position, k, 3, deriv=1, delta=ts)
 
 
-def _period_rows(cols: dict[str, np.ndarray]) -> tuple[float, int]:
-    """The control period of a recording and its rows with a command (+ the last measurement)."""
-    t = cols["t"]
-    v_bar = cols["v_bar"]
-    rows = int(np.flatnonzero(np.isfinite(v_bar))[-1]) + 2 if np.isfinite(v_bar).any() else 0
-    rows = min(rows, len(t))
-    if rows < 2:
-        raise ParameterError("RECORDING", "no finite v_bar command in the recording")
-    steps = np.diff(t[:rows])
-    ts = float(f"{np.median(steps):.12g}")  # the period, without the rounding of t = k * Ts
-    if not ts > 0 or np.abs(steps - ts).max() > 1e-6 * ts + 1e-9:
-        raise ParameterError("RECORDING", "t is not evenly spaced (one row per control period)")
-    if not np.isfinite(v_bar[:rows - 1]).all():
-        raise ParameterError("RECORDING", "v_bar has gaps (NaN) before its last command")
-    for name in ("theta", "x_c"):
-        if not np.isfinite(cols[name][:rows]).all():
-            raise ParameterError("RECORDING", f"{name} is not finite in every row")
-    return ts, rows
-
-
-def recording_period(cols: dict[str, np.ndarray]) -> float:
-    """The control period [s] of a recording (errors name ``RECORDING``)."""
-    return _period_rows(cols)[0]
+def recording_period(cols: dict[str, np.ndarray], params: PlantParams | None = None) -> float:
+    """The control period [s] of a recording checked for ``params``
+    (:func:`~cartpole_mj.sysid.recording.check_recording`; errors name ``RECORDING``)."""
+    return check_recording(cols, params).control_period
 
 
 def pi_integral(cols: dict[str, np.ndarray], params: PlantParams, ts: float, delay: int = 0) -> np.ndarray:
@@ -148,12 +140,11 @@ def pi_integral(cols: dict[str, np.ndarray], params: PlantParams, ts: float, del
     return e
 
 
-def replay(cols: dict[str, np.ndarray], params: PlantParams, window: float = 2.0) -> ReplayResult:
-    """Replay the recording ``cols`` on the MuJoCo plant ``params`` in windows of ``window`` s."""
-    from cartpole_mj.plant.mujoco_batch import MuJoCoBatchPlant
-
-    ts, rows = _period_rows(cols)
-    v_bar = cols["v_bar"]
+def _plan(cols: dict[str, np.ndarray], params: PlantParams,
+          window: float) -> tuple[float, int, int, int, bool, int, int]:
+    """Every check of :func:`replay` before a rollout: ``(ts, rows, n, d, shift, lead, count)``."""
+    info = check_recording(cols, params)
+    ts = info.control_period
     if not (np.isfinite(window) and window > 0):
         raise ParameterError("window", f"must be > 0 s, got {window!r}")
     n = round(window / ts)
@@ -162,12 +153,24 @@ def replay(cols: dict[str, np.ndarray], params: PlantParams, window: float = 2.0
     d = round(params.actuation_delay / ts)
     shift = d < n and abs(d * ts - params.actuation_delay) <= 1e-9 * ts
     lead = d if shift else 0
-    count = (rows - 1 - lead) // n
-    if count < 1:
-        raise ParameterError("window", f"{window!r} s is longer than the recording ({(rows - 1) * ts:g} s)")
+    _, count = count_windows(info, window, lead)
     if whole_multiple(ts, params.timestep) is None:
         raise ParameterError("timestep", f"the recording's control period {ts:g} s is not a whole multiple "
                              f"of the plant's physics timestep {params.timestep!r} s")
+    return ts, info.rows, n, d, shift, lead, count
+
+
+def check_replay(cols: dict[str, np.ndarray], params: PlantParams, window: float = 2.0) -> None:
+    """Raise the error :func:`replay` would raise on these inputs, without a rollout."""
+    _plan(cols, params, window)
+
+
+def replay(cols: dict[str, np.ndarray], params: PlantParams, window: float = 2.0) -> ReplayResult:
+    """Replay the recording ``cols`` on the MuJoCo plant ``params`` in windows of ``window`` s."""
+    from cartpole_mj.plant.mujoco_batch import MuJoCoBatchPlant
+
+    ts, _, n, d, shift, lead, count = _plan(cols, params, window)
+    v_bar = cols["v_bar"]
     if shift and d:  # the delay as a shift of the commands: each window starts with those in flight
         params = dataclasses.replace(params, actuation_delay=0.0)
     theta_dot, rec_w = _velocity(cols, "theta_dot", "theta", ts)
