@@ -354,6 +354,10 @@ def estimate_basin(law: Any, P: Any, *, name: str, plant: str = "snf",
         if failed.size or not auto or attempt == MAX_EXPANSIONS:
             break
         c_max *= EXPANSION
+    if not candidate.any():
+        raise ParameterError("samples", f"none of the {samples} sampled starts lies inside |theta| < "
+                             f"theta_max = {theta_max:.3f} rad, so no level can be estimated; use more "
+                             "samples")
     level = float(failed.min()) if failed.size else float(V[candidate].max())
     # exit level: the largest quadratic level that the converging trajectories from inside the
     # certified level reach on their way in (leaving only above it means the catch really failed)

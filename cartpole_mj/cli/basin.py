@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 from cartpole_mj.cli._args import (
@@ -14,6 +13,7 @@ from cartpole_mj.cli._args import (
     check_output_file,
     plant_params_from,
 )
+from cartpole_mj.core import jsonsafe
 from cartpole_mj.schema import MAX_DURATION
 
 __all__ = ["register"]
@@ -68,10 +68,10 @@ def _basin(args: argparse.Namespace) -> int:
                          ref_range=args.ref_range)
     if args.out is not None:
         tmp = args.out.with_name(args.out.name + ".part")
-        tmp.write_text(json.dumps(est.to_dict()) + "\n")
+        tmp.write_text(jsonsafe.dumps(est.to_dict()) + "\n")
         tmp.replace(args.out)
     if args.json:
-        print(json.dumps(est.summary()))
+        print(jsonsafe.dumps(est.summary()))
         return 0
     print(f"stabilizer={est.stabilizer} plant={est.plant} V={est.lyapunov} samples={est.n_samples} "
           f"seed={est.seed} delay={est.delay_ms:g} ms")

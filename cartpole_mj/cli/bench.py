@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
-import json
 from pathlib import Path
 from types import ModuleType
 
 from cartpole_mj.cli._args import bounded_int, positive_float
+from cartpole_mj.core import jsonsafe
 
 __all__ = ["load_benchmark", "register"]
 
@@ -52,7 +52,7 @@ def _bench(args: argparse.Namespace) -> int:
     bench_loop = load_benchmark("bench_loop").bench_loop
     res = bench_loop(duration=args.duration, repeat=args.repeat)
     if args.json:
-        print(json.dumps(res))
+        print(jsonsafe.dumps(res))
     else:
         for line in res["lines"]:
             print(line)

@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import argparse
-import json
 
 from cartpole_mj.cli._args import finite_float, nonnegative_float, positive_float
+from cartpole_mj.core import jsonsafe
 
 __all__ = ["register"]
 
@@ -31,7 +31,7 @@ def _design(args: argparse.Namespace) -> int:
     if args.json:
         out = {k: v for k, v in rep.items()}
         out["lqr"] = {k: v for k, v in rep["lqr"].items() if k != "P"}
-        print(json.dumps(out))
+        print(jsonsafe.dumps(out))
         return 0
     ph = rep["physical"]
     print(f"nominal pendulum: l = {ph['l']} m, g = {ph['g']} m/s^2, r1 = {ph['r1']}")

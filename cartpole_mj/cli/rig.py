@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 from pathlib import Path
@@ -22,6 +21,7 @@ from cartpole_mj.cli._args import (
     run_config_from,
 )
 from cartpole_mj.cli._paths import ensure_parent, output_path
+from cartpole_mj.core import jsonsafe
 
 if TYPE_CHECKING:
     from cartpole_mj.plant.rig.wire import EncoderScale
@@ -176,13 +176,13 @@ def _rig(args: argparse.Namespace) -> int:
         args.out.mkdir(parents=True, exist_ok=True)
         if writer is None:
             result.trajectory.save(args.out / "trajectory.parquet")
-        (args.out / "metrics.json").write_text(json.dumps(m, indent=2) + "\n")
+        (args.out / "metrics.json").write_text(jsonsafe.dumps(m, indent=2) + "\n")
     if args.rerun is not None:
         from cartpole_mj.rig.session import log_realtime
 
         log_realtime(result, plant.stats.latencies_us(), ensure_parent(args.rerun))
     if args.json:
-        print(json.dumps(m))
+        print(jsonsafe.dumps(m))
     else:
         st = m["switch_time"]
         print(f"scheme={config.scheme} stabilizer={config.stabilizer or 'default'} "

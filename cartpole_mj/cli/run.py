@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -20,6 +19,7 @@ from cartpole_mj.cli._args import (
 )
 from cartpole_mj.cli._paths import ensure_parent, output_path
 from cartpole_mj.cli.view import add_web_options
+from cartpole_mj.core import jsonsafe
 
 if TYPE_CHECKING:
     from cartpole_mj.compose.simulate import RunConfig, RunResult
@@ -105,9 +105,9 @@ def _run_and_report(args: argparse.Namespace, config: RunConfig, progress: Calla
         args.out.mkdir(parents=True, exist_ok=True)
         if not streamed:
             result.trajectory.save(args.out / "trajectory.parquet")
-        (args.out / "metrics.json").write_text(json.dumps(m, indent=2) + "\n")
+        (args.out / "metrics.json").write_text(jsonsafe.dumps(m, indent=2) + "\n")
     if args.json:
-        print(json.dumps(m))
+        print(jsonsafe.dumps(m))
     else:
         _print_summary(config, m, result.scheme.stabilizer.name)
     if m.get("end_stop_contacts"):  # never silent: the verdict is already False (metrics docstring)

@@ -50,6 +50,7 @@ from pathlib import Path
 from typing import Any
 
 from cartpole_mj.compose.simulate import THESIS_X0, RunConfig
+from cartpole_mj.core import jsonsafe
 from cartpole_mj.core.params import ParameterError, Physical, PlantParams, SelectorThresholds, SwingUpGains
 from cartpole_mj.core.reference import Schedule, parse_schedule
 from cartpole_mj.design.errors import DesignError
@@ -319,7 +320,6 @@ def run_experiment(exp: Experiment, out_dir: str | Path,
     dict
         The ``metrics.json`` content: experiment metadata and the metrics of each variant.
     """
-    import json
 
     from cartpole_mj.compose.simulate import simulate
     from cartpole_mj.viz.meta import LogMeta
@@ -355,7 +355,7 @@ def run_experiment(exp: Experiment, out_dir: str | Path,
                          "orbit": orbit_summary(res.trajectory)}
                  for label, res in results},
     }
-    (target / "metrics.json").write_text(json.dumps(summary, indent=2) + "\n")
+    (target / "metrics.json").write_text(jsonsafe.dumps(summary, indent=2) + "\n")
     return summary
 
 

@@ -103,3 +103,9 @@ def test_an_estimate_survives_its_json_form_exactly(lqr_snf):
     again = BasinEstimate.from_dict(json.loads(json.dumps(lqr_snf.to_dict())))
     assert again == lqr_snf and again.samples == lqr_snf.samples
     assert isinstance(again.P, tuple) and all(isinstance(row, tuple) for row in again.P)
+
+
+def test_no_sample_inside_the_angle_bound_is_one_error_naming_samples():
+    """One sample drawn outside |theta| < theta_max (every retry): no level exists; one clear error."""
+    with pytest.raises(ParameterError, match="samples"):
+        estimate_basin("lqr", "snf", samples=1, duration=1.0)
