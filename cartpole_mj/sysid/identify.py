@@ -37,6 +37,7 @@ import numpy as np
 from cartpole_mj.core.coords import ExplicitState
 from cartpole_mj.core.params import ParameterError, PlantParams
 from cartpole_mj.schema.core import whole_multiple
+from cartpole_mj.simulation.rollout import open_loop_rollout
 from cartpole_mj.sysid.recording import check_recording, count_windows, noise_floor
 
 __all__ = ["DEFAULT_FIT", "FITTABLE", "POOR_RATIO", "Identification", "check_identify", "identify",
@@ -196,28 +197,12 @@ def _rollout(params: list[PlantParams], win: _Windows, theta0: np.ndarray, x0: n
     shift of the held control), so each window starts with the commands really in flight.
     ``integral0`` (PI loop): the integral state ``act - x_c`` [m] at each window start (default 0).
     """
-    from cartpole_mj.plant.mujoco_batch import MuJoCoBatchPlant
-
     d = _delay_periods(params[0], win.ts)
     if d is not None and d <= win.lead:
         params = [dataclasses.replace(p, actuation_delay=0.0) for p in params]
     else:
         d = 0  # the plant's own delay buffers (they start holding the start velocity)
-    cmd = win.cmd(d)
-    lim = params[0].velocity_limit * 0.999
-    plant = MuJoCoBatchPlant(params, win.ts)
-    plant.reset(ExplicitState(theta0, x0, w0, np.clip(v0, -lim, lim)))
-    if integral0 is not None and params[0].inner_loop == "pi":
-        act = plant.batch.bind("act")
-        act[:, 0] = x0 + integral0
-    th = np.empty_like(win.theta)
-    xc = np.empty_like(win.x)
-    for k in range(win.n):
-        m = plant.step(cmd[:, k], cmd[:, k])
-        th[:, k] = m.x.theta
-        xc[:, k] = m.x.x_c
-    plant.close()
-    return th, xc
+    return open_loop_rollout(params, win.ts, ExplicitState(theta0, x0, w0, v0), win.cmd(d), integral0)
 
 
 def _start_values(win: _Windows, base: PlantParams, fit: tuple[str, ...]) -> dict[str, float]:

@@ -33,6 +33,7 @@ import numpy as np
 from cartpole_mj.core.coords import ExplicitState
 from cartpole_mj.core.params import ParameterError, PlantParams
 from cartpole_mj.schema.core import whole_multiple
+from cartpole_mj.simulation.rollout import open_loop_rollout
 from cartpole_mj.sysid.recording import FORMATS, check_recording, count_windows
 
 __all__ = ["REQUIRED", "ReplayResult", "check_replay", "estimate_velocity", "load_recording", "pi_integral",
@@ -167,8 +168,6 @@ def check_replay(cols: dict[str, np.ndarray], params: PlantParams, window: float
 
 def replay(cols: dict[str, np.ndarray], params: PlantParams, window: float = 2.0) -> ReplayResult:
     """Replay the recording ``cols`` on the MuJoCo plant ``params`` in windows of ``window`` s."""
-    from cartpole_mj.plant.mujoco_batch import MuJoCoBatchPlant
-
     ts, _, n, d, shift, lead, count = _plan(cols, params, window)
     v_bar = cols["v_bar"]
     if shift and d:  # the delay as a shift of the commands: each window starts with those in flight
@@ -176,19 +175,13 @@ def replay(cols: dict[str, np.ndarray], params: PlantParams, window: float = 2.0
     theta_dot, rec_w = _velocity(cols, "theta_dot", "theta", ts)
     x_c_dot, rec_v = _velocity(cols, "x_c_dot", "x_c", ts)
     starts = lead + np.arange(count) * n
-    x_c_dot0 = np.clip(x_c_dot[starts], -0.999 * params.velocity_limit, 0.999 * params.velocity_limit)
-    x0 = ExplicitState(cols["theta"][starts], cols["x_c"][starts], theta_dot[starts], x_c_dot0)
-    plant = MuJoCoBatchPlant([params] * count, ts)
-    plant.reset(x0)
-    if params.inner_loop == "pi":  # the integral state the recording implies, not 0
-        plant.batch.bind("act")[:, 0] = x0.x_c + pi_integral(cols, params, ts, d)[starts]
-    err_theta = np.zeros(count)
-    err_x = np.zeros(count)
-    for k in range(n):
-        m = plant.step(v_bar[starts + k - lead], v_bar[starts + k - lead])
-        err_theta += (np.asarray(m.x.theta) - cols["theta"][starts + k + 1]) ** 2
-        err_x += (np.asarray(m.x.x_c) - cols["x_c"][starts + k + 1]) ** 2
-    plant.close()
+    x0 = ExplicitState(cols["theta"][starts], cols["x_c"][starts], theta_dot[starts], x_c_dot[starts])
+    steps = starts[:, None] + np.arange(n)[None, :]
+    integral0 = pi_integral(cols, params, ts, d)[starts] if params.inner_loop == "pi" else None
+    # the integral state the recording implies (PI loop), not 0
+    th, xc = open_loop_rollout([params] * count, ts, x0, v_bar[steps - lead], integral0)
+    err_theta = np.sum((th - cols["theta"][steps + 1]) ** 2, axis=1)
+    err_x = np.sum((xc - cols["x_c"][steps + 1]) ** 2, axis=1)
     rms_theta = np.sqrt(err_theta / n)
     rms_x = np.sqrt(err_x / n)
     return ReplayResult(float(rms_theta.mean()), float(rms_x.mean()), tuple(rms_theta.tolist()),

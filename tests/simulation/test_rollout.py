@@ -1,0 +1,41 @@
+"""The one open-loop rollout (:func:`cartpole_mj.simulation.rollout.open_loop_rollout`)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from cartpole_mj.core.coords import ExplicitState
+from cartpole_mj.core.params import PlantParams
+from cartpole_mj.plant.mujoco_plant import MuJoCoPlant
+from cartpole_mj.simulation.rollout import open_loop_rollout
+
+
+def test_each_run_equals_the_single_plant_driven_by_the_same_commands() -> None:
+    """Batch rows = a single MuJoCo plant stepped by the same commands from the same start (the start
+    speed clipped to the actuator's range), for P and PI loops (one loop kind per batch)."""
+    for params in ([PlantParams(), PlantParams(m_p=0.3)],
+                   [PlantParams(inner_loop="pi", ki=3000.0),
+                    PlantParams(m_p=0.3, inner_loop="pi", ki=3000.0)]):
+        _check(params)
+
+
+def _check(params: list[PlantParams]) -> None:
+    ts, n = 0.002, 200
+    rng = np.random.default_rng(4)
+    start = ExplicitState(np.array([3.0, 0.2]), np.array([0.1, -0.2]), np.array([0.5, 0.0]),
+                          np.array([5.0, 0.3]))  # 5 m/s: above the 3-m/s limit, clipped
+    cmd = np.clip(np.cumsum(rng.normal(0.0, 0.05, (2, n)), axis=1), -1.0, 1.0)
+    th, xc = open_loop_rollout(params, ts, start, cmd, integral0=np.array([0.0, 0.01]))
+    assert th.shape == xc.shape == (2, n)
+    for i, p in enumerate(params):
+        plant = MuJoCoPlant(p, ts)
+        v0 = float(np.clip(start.x_c_dot[i], -0.999 * p.velocity_limit, 0.999 * p.velocity_limit))
+        plant.reset(ExplicitState(float(start.theta[i]), float(start.x_c[i]), float(start.theta_dot[i]), v0))
+        if p.inner_loop == "pi":
+            plant.data.act[0] = float(start.x_c[i]) + 0.01
+        got = []
+        for k in range(n):
+            m = plant.step(float(cmd[i, k]), float(cmd[i, k]))
+            got.append((m.x.theta, m.x.x_c))
+        plant.close()
+        np.testing.assert_allclose(np.array(got).T, np.vstack([th[i], xc[i]]), rtol=0, atol=1e-12)
