@@ -19,6 +19,7 @@ raises :class:`ImportError` saying how to install it. The files are Parquet, so 
 
 from __future__ import annotations
 
+import contextlib
 import json
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -59,21 +60,95 @@ def _read(path: Path) -> pa.Table:
         raise ResultsError(f"{path}: cannot read Parquet ({exc})") from None
 
 
+def _verified_parts(directory: Path, fingerprint: str, chunks: dict[int, list[int]] | None
+                    ) -> pa.Table | None:
+    """The parts of a sweep still running, each checked against ``sweep.json`` (one check: ``--resume``'s)."""
+    from cartpole_mj.sweep.store import _PART_NAME, check_part
+
+    parts = sorted((directory / "parts").glob("chunk-*.parquet"))
+    tables = []
+    for p in parts:
+        m = _PART_NAME.fullmatch(p.name)
+        if m is None:
+            continue
+        chunk = int(m.group(1))
+        expected = chunks.get(chunk) if chunks is not None else None
+        if chunks is None:  # no scenario table: trust the part's own run ids, the rest is checked
+            rec = (pq.read_metadata(p).metadata or {}) if p.is_file() else {}
+            with contextlib.suppress(ValueError, TypeError, KeyError):
+                expected = json.loads(rec[b"cartpole_mj.part"])["run_ids"]
+        why = check_part(p, fingerprint, chunk, expected)
+        if why is not None:
+            raise ResultsError(f"{p}: refused, not a part of this sweep ({why})")
+        tables.append(_read(p).replace_schema_metadata(None))
+    return pa.concat_tables(tables, promote_options="default") if tables else None
+
+
+def _check_results(path: Path, table: pa.Table, fingerprint: str, ids: list[int] | None) -> None:
+    """``results.parquet`` must be this sweep's (its record) and hold each run at most once."""
+    from cartpole_mj.sweep.store import RESULTS_KEY
+
+    raw = (table.schema.metadata or {}).get(RESULTS_KEY)
+    if raw is not None:  # files of earlier versions have no record: only the run ids are checked
+        try:
+            rec = json.loads(raw)
+            rec_fp, n_rows = rec["fingerprint"], rec["n_rows"]
+        except (ValueError, TypeError, KeyError):
+            raise ResultsError(f"{path}: refused, its results record is corrupt") from None
+        if rec_fp != fingerprint:
+            raise ResultsError(f"{path}: refused, written by another sweep spec than "
+                               f"{path.parent / 'sweep.json'}")
+        if n_rows != table.num_rows:
+            raise ResultsError(f"{path}: refused, {table.num_rows} rows where its record says {n_rows}")
+        digests = rec.get("chunks")
+        if isinstance(digests, dict) and "chunk" in table.column_names:
+            from cartpole_mj.sweep.store import rows_digest
+
+            by_chunk: dict[str, list[dict[str, Any]]] = {}
+            for row in table.replace_schema_metadata(None).to_pylist():
+                by_chunk.setdefault(str(row["chunk"]), []).append(row)
+            if set(by_chunk) != set(digests):
+                raise ResultsError(f"{path}: refused, its chunks differ from its record")
+            bad = sorted((c for c, rows in by_chunk.items() if rows_digest(rows) != digests[c]), key=int)
+            if bad:
+                raise ResultsError(f"{path}: refused, checksum mismatch in chunk {bad[0]} "
+                                   "(rows changed since written)")
+    if "run_id" not in table.column_names:
+        raise ResultsError(f"{path}: refused, no run_id column")
+    run_ids = table.column("run_id").to_pylist()
+    if len(set(run_ids)) != len(run_ids):
+        raise ResultsError(f"{path}: refused, a run appears more than once")
+    if ids is not None and not set(run_ids) <= set(ids):
+        raise ResultsError(f"{path}: refused, run ids that are not in {path.parent / 'scenarios.parquet'}")
+
+
 def _sweep(directory: Path) -> pd.DataFrame:
+    meta = _json(directory / "sweep.json")
+    fingerprint = meta.get("fingerprint") if isinstance(meta, dict) else None
+    if not isinstance(fingerprint, str):
+        raise ResultsError(f"{directory / 'sweep.json'}: not a sweep record (no fingerprint)")
+    scenarios = directory / "scenarios.parquet"
+    ids: list[int] | None = None
+    chunks: dict[int, list[int]] | None = None
+    if scenarios.is_file():
+        scen = _read(scenarios)
+        ids = scen.column("run_id").to_pylist()
+        if "chunk" in scen.column_names:
+            chunks = {}
+            for rid, c in zip(ids, scen.column("chunk").to_pylist(), strict=True):
+                chunks.setdefault(c, []).append(rid)
     results = directory / "results.parquet"
     if results.is_file():
         table = _read(results)
-    else:  # a sweep still running: only its finished chunks
-        parts = sorted((directory / "parts").glob("chunk-*.parquet"))
-        table = pa.concat_tables([_read(p) for p in parts], promote_options="default") if parts else None
-    meta = _json(directory / "sweep.json")
+        _check_results(results, table, fingerprint, ids)
+        table = table.replace_schema_metadata(None)
+    else:  # a sweep still running: only its finished chunks, each verified
+        table = _verified_parts(directory, fingerprint, chunks)
     df = table.to_pandas() if table is not None else _pandas().DataFrame()
     if "run_id" in df.columns:
         df = df.sort_values("run_id", kind="stable").reset_index(drop=True)
     pending: list[int] = []
-    scenarios = directory / "scenarios.parquet"
-    if scenarios.is_file():
-        ids = _read(scenarios).column("run_id").to_pylist()
+    if ids is not None:
         done = set(df["run_id"].tolist()) if "run_id" in df.columns else set()
         pending = sorted(int(i) for i in ids if i not in done)
     df.attrs.update({"kind": "sweep", "path": str(directory), "sweep": meta, "pending_run_ids": pending})

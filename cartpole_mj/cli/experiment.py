@@ -8,11 +8,16 @@ before the first run starts, so a bad key in any file stops everything with one 
 from __future__ import annotations
 
 import argparse
+import os
+import shlex
 import sys
 from pathlib import Path
+from typing import Any
 
 from cartpole_mj.cli._args import add_robust_option, add_swingup_option, check_output_dir, check_output_file
 from cartpole_mj.cli._paths import output_path
+from cartpole_mj.cli._stopped import Stopped, stop_on_signals
+from cartpole_mj.simulation.outdir import OutputError, replace_dir
 
 __all__ = ["MAX_PERIODS", "MAX_RUNS", "default_experiments_dir", "register"]
 
@@ -67,9 +72,49 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_experiment)
 
 
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError):
+        return True
+    return True
+
+
+def _run_staged(exp: Any, out: Path, progress: Any, rrd: bool, png: bool) -> dict:
+    """:func:`run_experiment` into a hidden staging directory of ``out``, then moved to ``out/<name>``.
+
+    ``out/<name>`` is therefore either its previous content or the complete new one: a stop signal, a
+    full disk or an error while the files are written leaves no partial directory (the staging one is
+    removed).
+    """
+    import shutil
+
+    from cartpole_mj.experiment.config import run_experiment
+
+    stage = out / f".{exp.name}.{os.getpid()}.tmp"
+    for old in out.glob(f".{exp.name}.*.tmp"):  # left by a killed run (kill -9): its pid is gone
+        pid = old.name[len(exp.name) + 2:-4]
+        if pid.isdigit() and not _alive(int(pid)):
+            shutil.rmtree(old, ignore_errors=True)
+    try:
+        try:
+            stage.mkdir(parents=True, exist_ok=True)
+            summary = run_experiment(exp, stage, progress=progress, rrd=rrd, png=png)
+            replace_dir(stage / exp.name, out / exp.name)
+        except OSError as exc:
+            raise OutputError(exc.errno, f"--out: cannot write {out / exp.name}: "
+                              f"{exc.strerror or ' '.join(str(exc).split())}") from None
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
+    return summary
+
+
 def _experiment(args: argparse.Namespace) -> int:
     from cartpole_mj.cli import UsageError
-    from cartpole_mj.experiment.config import load_experiment, run_experiment
+    from cartpole_mj.experiment.config import load_experiment
+    from cartpole_mj.simulation.outdir import write_text
 
     files = list(args.files)
     if args.all and files:
@@ -134,12 +179,24 @@ def _experiment(args: argparse.Namespace) -> int:
             if k == n:
                 done[0] += n
 
-    summaries = []
-    for exp in experiments:
+    summaries: list[dict] = []
+    try:
+        with stop_on_signals():  # SIGINT, SIGTERM, SIGHUP: finished experiments kept, none half-written
+            for exp in experiments:
+                if bar is not None:
+                    bar.set_postfix_str(exp.name)
+                summaries.append(_run_staged(exp, args.out, progress, not args.no_rrd, not args.no_png))
+    except Stopped as exc:
         if bar is not None:
-            bar.set_postfix_str(exp.name)
-        summaries.append(run_experiment(exp, args.out, progress=progress, rrd=not args.no_rrd,
-                                        png=not args.no_png))
+            bar.close()
+        rest = [str(e.path) for e in experiments[len(summaries):]]
+        again = shlex.join(["cartpole-mj", "experiment", *rest, "--out", str(args.out)])
+        print(f"cartpole-mj: experiment stopped by {exc.name}: {len(summaries)} of {len(experiments)} "
+              f"written to {args.out}, none half-written; run the rest with: {again}", file=sys.stderr)
+        return exc.exit_code
+    except OutputError as exc:
+        print(f"cartpole-mj: error: {exc.strerror}", file=sys.stderr)
+        return 1
     if bar is not None:
         bar.close()
     for s in summaries:
@@ -157,7 +214,7 @@ def _experiment(args: argparse.Namespace) -> int:
 
         table = gallery_markdown(summaries, args.out, args.markdown, args.figures)
         args.markdown.parent.mkdir(parents=True, exist_ok=True)
-        args.markdown.write_text(table)
+        write_text(args.markdown, table, "--markdown")
         print(f"wrote {args.markdown}")
     print(f"wrote {len(summaries)} experiment(s) to {args.out}")
     return 0

@@ -23,6 +23,7 @@ from cartpole_mj.core import jsonsafe
 
 if TYPE_CHECKING:
     from cartpole_mj.compose.simulate import RunConfig, RunResult
+    from cartpole_mj.simulation.trajectory import ParquetTrajectoryWriter
     from cartpole_mj.viz.web import WebViewer
 
 __all__ = ["register"]
@@ -56,6 +57,31 @@ def _run(args: argparse.Namespace) -> int:
     config = run_config_from(args)  # validates everything before anything runs or is written
     check_output_dir(args.out, "--out")
     check_output_file(args.rerun, "--rerun", ".rrd", create_parent=True)
+    if args.out is None:
+        return _run_checked(args, config)
+    from cartpole_mj.cli import UsageError
+    from cartpole_mj.simulation.outdir import ClaimError, OutputError, claim
+
+    try:  # this process is --out's only writer (a second run or sweep into it is refused)
+        owned = claim(args.out, "--out", "run")
+    except ClaimError as exc:
+        raise UsageError(str(exc)) from None
+    except OutputError as exc:
+        print(f"cartpole-mj: error: {exc.strerror}", file=sys.stderr)
+        return 1
+    ok = False
+    try:
+        code = _run_checked(args, config)
+        ok = True
+        return code
+    except OutputError as exc:  # a full disk, a read-only directory: one line, nothing half-written
+        print(f"cartpole-mj: error: {exc.strerror}", file=sys.stderr)
+        return 1
+    finally:
+        owned.release(keep=ok)  # failed: the directories it created go again if still empty
+
+
+def _run_checked(args: argparse.Namespace, config: RunConfig) -> int:
     progress = None
     bar = None
     if args.progress:
@@ -86,11 +112,12 @@ def _run_and_report(args: argparse.Namespace, config: RunConfig, progress: Calla
     from cartpole_mj.compose.simulate import simulate
 
     live = args.spawn or viewer is not None
+    writer = None
     streamed = args.out is not None and args.rerun is None and not live
     if live:
         result = _simulate_live(config, ensure_parent(args.rerun), progress, viewer)
     elif streamed:  # rows straight to OUT/trajectory.parquet: memory does not grow with --duration
-        result = _simulate_streamed(config, args.out, progress, args.safety)
+        result, writer = _simulate_streamed(config, args.out, progress, args.safety)
     else:  # without --out or --rerun no row is needed: the metrics are reduced as the run goes
         result = simulate(config, progress=progress, safety=args.safety or None,
                           keep_trajectory=args.rerun is not None or args.out is not None)
@@ -102,10 +129,12 @@ def _run_and_report(args: argparse.Namespace, config: RunConfig, progress: Calla
         bar.close()
     m = result.metrics
     if args.out is not None:
-        args.out.mkdir(parents=True, exist_ok=True)
-        if not streamed:
-            result.trajectory.save(args.out / "trajectory.parquet")
-        (args.out / "metrics.json").write_text(jsonsafe.dumps(m, indent=2) + "\n")
+        try:
+            _write_run(args.out, result, m, writer if streamed else None)
+        except BaseException:
+            if writer is not None:
+                writer.abort()  # its temporary file too (interrupted here)
+            raise
     if args.json:
         print(jsonsafe.dumps(m))
     else:
@@ -122,18 +151,47 @@ def _run_and_report(args: argparse.Namespace, config: RunConfig, progress: Calla
     return 1 if fault is not None else 0
 
 
+def _write_run(out: Path, result: RunResult, metrics: dict, writer: ParquetTrajectoryWriter | None) -> None:
+    """``out/trajectory.parquet`` and ``out/metrics.json``, whole or not at all.
+
+    Both are written to temporary files first (the streamed trajectory by ``writer``) and renamed at
+    the end, so a full disk leaves the directory as it was
+    (:class:`~cartpole_mj.simulation.outdir.OutputError`
+    names the file).
+    """
+    from cartpole_mj.simulation.outdir import OutputError, atomic_write
+
+    with atomic_write(out / "metrics.json") as tmp_metrics:
+        tmp_metrics.write_text(jsonsafe.dumps(metrics, indent=2) + "\n")
+        if writer is None:
+            with atomic_write(out / "trajectory.parquet", keep_suffix=True) as tmp:
+                result.trajectory.save(tmp)
+        else:
+            try:
+                writer.commit()
+            except OSError as exc:
+                raise OutputError(exc.errno, f"--out: cannot write {writer.path}: {exc.strerror}") from None
+
+
 def _simulate_streamed(config: RunConfig, out: Path, progress: Callable[[int, int], None] | None,
-                       safety: bool) -> RunResult:
-    """:func:`simulate` with the rows streamed to ``out/trajectory.parquet`` (bounded memory)."""
+                       safety: bool) -> tuple[RunResult, ParquetTrajectoryWriter]:
+    """:func:`simulate` with the rows streamed to ``out/trajectory.parquet`` (bounded memory).
+
+    The file is left under its temporary name: :func:`_write_run` renames it with ``metrics.json``.
+    """
     from cartpole_mj.compose.simulate import simulate
+    from cartpole_mj.simulation.outdir import OutputError
     from cartpole_mj.simulation.trajectory import ParquetTrajectoryWriter, Recorder
 
-    writer = ParquetTrajectoryWriter(out / "trajectory.parquet")
+    writer = ParquetTrajectoryWriter(out / "trajectory.parquet", commit=False)
     try:
         return simulate(config, progress=progress, safety=safety or None,
-                        recorder=Recorder(sink=writer, keep=False))
-    except BaseException:
+                        recorder=Recorder(sink=writer, keep=False)), writer
+    except BaseException as exc:
         writer.abort()  # nothing half-written
+        if isinstance(exc, OSError) and writer.error is exc:  # the disk, not the run, failed
+            raise OutputError(exc.errno, f"--out: cannot write {writer.path}: "
+                              f"{exc.strerror or ' '.join(str(exc).split())}") from None
         raise
 
 

@@ -4,14 +4,26 @@ from __future__ import annotations
 
 import argparse
 import re
+import shlex
 import sys
 from pathlib import Path
 
-from cartpole_mj.cli._args import MAX_WORKERS, bounded_int, check_output_dir
+from cartpole_mj.cli._args import MAX_WORKERS, bounded_int, check_output_dir, positive_float
 from cartpole_mj.cli._paths import output_path
+from cartpole_mj.cli._stopped import Stopped, stop_on_signals
 from cartpole_mj.sweep.spec import MAX_RUNS
 
-__all__ = ["register"]
+__all__ = ["MAX_CONNECT_TIMEOUT", "register"]
+
+MAX_CONNECT_TIMEOUT = 3600.0
+"""Longest ``--connect-timeout`` [s] (socket timeouts overflow far beyond it)."""
+
+
+def _connect_timeout(text: str) -> float:
+    value = positive_float(text)
+    if value > MAX_CONNECT_TIMEOUT:
+        raise argparse.ArgumentTypeError(f"at most {MAX_CONNECT_TIMEOUT:g} s, got {text!r}")
+    return value
 
 
 
@@ -27,6 +39,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="local worker processes (default: all cores)")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="Dask scheduler address, e.g. tcp://127.0.0.1:8786 (runs on that cluster)")
+    p.add_argument("--connect-timeout", type=_connect_timeout, default=10.0, metavar="SECONDS",
+                   help=f"with --scheduler: seconds the scheduler has to answer (default 10, at most "
+                   f"{MAX_CONNECT_TIMEOUT:g}); else one error line, exit 2, nothing written")
     p.add_argument("--resume", action="store_true",
                    help="continue an interrupted sweep in --out without recomputing finished runs")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -42,6 +57,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def _sweep(args: argparse.Namespace) -> int:
     from cartpole_mj.cli import UsageError
+    from cartpole_mj.simulation.outdir import OutputError
     from cartpole_mj.sweep import load_spec, run_sweep
     from cartpole_mj.sweep.store import StoreError
 
@@ -54,10 +70,23 @@ def _sweep(args: argparse.Namespace) -> int:
 
         raise UsageError(f"--scheduler: expected an address like tcp://HOST:PORT, got {args.scheduler!r}")
     try:
-        res = run_sweep(spec, out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
-                  progress=not args.no_progress, maps=not args.no_maps)
+        with stop_on_signals():  # SIGINT, SIGTERM, SIGHUP: finished parts kept, nothing half-written
+            res = run_sweep(spec, out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
+                            progress=not args.no_progress, maps=not args.no_maps,
+                            connect_timeout=args.connect_timeout)
+    except Stopped as exc:
+        n = len(list((out / "parts").glob("chunk-*.parquet"))) if (out / "parts").is_dir() else 0
+        again = shlex.join(["cartpole-mj", "sweep", str(args.spec), "--out", str(out), "--resume",
+                            *(["--plant-file", str(args.plant_file)] if args.plant_file else [])])
+        print(f"cartpole-mj: sweep {spec.name} stopped by {exc.name}: {n} finished chunk(s) kept in {out}; "
+              f"continue with: {again}", file=sys.stderr)
+        return exc.exit_code
     except StoreError as exc:
         raise UsageError(str(exc)) from exc
+    except OutputError as exc:  # a full disk, a read-only directory: the finished parts are kept
+        print(f"cartpole-mj: error: {exc.strerror}; finished parts are kept, rerun with --resume "
+              "once it can be written", file=sys.stderr)
+        return 1
     if res.all_failed:
         print(f"cartpole-mj: error: sweep {spec.name}: all {res.n_runs} runs failed "
               f"(first: {' '.join(res.first_error.split())}); rows in {res.results}", file=sys.stderr)

@@ -170,9 +170,12 @@ class ParquetTrajectoryWriter:
     max_pending : int
         Blocks that may wait for the writer thread (bounds the memory if the disk is slow:
         :func:`streamed_memory_bound`).
+    commit : bool
+        :meth:`finish` renames the finished file to ``path``; with False the caller does it with
+        :meth:`commit` (after writing the files that belong with it), or drops it with :meth:`abort`.
     """
 
-    def __init__(self, path: str | Path, max_pending: int = 4) -> None:
+    def __init__(self, path: str | Path, max_pending: int = 4, commit: bool = True) -> None:
         import pyarrow as pa
         import pyarrow.parquet as pq
 
@@ -192,6 +195,7 @@ class ParquetTrajectoryWriter:
         self._queue: queue.Queue = queue.Queue(maxsize=max(1, max_pending))
         self._thread: threading.Thread | None = None
         self._error: BaseException | None = None
+        self._commit = commit
 
     def bind(self, derive: Callable[[dict[str, np.ndarray]], dict[str, np.ndarray]]) -> None:
         """Set the function adding the derived columns to a block."""
@@ -228,6 +232,11 @@ class ParquetTrajectoryWriter:
         self.accumulator.add(cols)
         self.rows += table.num_rows
 
+    @property
+    def error(self) -> BaseException | None:
+        """The exception that stopped the writer thread (a full disk: ``OSError``), or None."""
+        return self._error
+
     def _drain(self) -> None:
         if self._thread is not None:
             self._queue.put(None)
@@ -250,8 +259,13 @@ class ParquetTrajectoryWriter:
         self._writer.add_key_value_metadata({META_KEY: json.dumps(self.meta)})
         self._writer.close()
         self._writer = None
-        os.replace(self._tmp, self.path)
+        if self._commit:
+            self.commit()
         return metrics
+
+    def commit(self) -> None:
+        """Rename the finished file to ``path`` (done by :meth:`finish` unless ``commit=False``)."""
+        os.replace(self._tmp, self.path)
 
     def abort(self) -> None:
         """Drop the partial file (the run failed)."""

@@ -64,7 +64,7 @@ def _rrd(spec: SweepSpec, trajectories: dict[int, Any], out: Path) -> None:
 
 def run_sweep(spec: SweepSpec | str | Path, out: str | Path, workers: int | None = None,
               scheduler: str | None = None, resume: bool = False, progress: bool = True,
-              maps: bool = True, quiet: bool = False) -> SweepResult:
+              maps: bool = True, quiet: bool = False, connect_timeout: float = 10.0) -> SweepResult:
     """Run a sweep and write ``out/results.parquet`` (one row per run) and its companions.
 
     Parameters
@@ -77,6 +77,9 @@ def run_sweep(spec: SweepSpec | str | Path, out: str | Path, workers: int | None
         Local worker processes (default: all cores); ignored with ``scheduler``.
     scheduler : str, optional
         Address of a Dask distributed scheduler (``tcp://host:port``).
+    connect_timeout : float
+        Seconds the scheduler has to answer; else :class:`~.store.StoreError` before anything is
+        written (nothing is left in ``out``).
     resume : bool
         Continue an interrupted sweep in ``out``: finished chunks are not recomputed.
     progress : bool
@@ -86,18 +89,32 @@ def run_sweep(spec: SweepSpec | str | Path, out: str | Path, workers: int | None
     quiet : bool
         Do not print the summary table.
     """
-    from cartpole_mj.sweep.execute import check_scheduler, pending_chunks, run_chunks
-    from cartpole_mj.sweep.report import columns_of, summary_lines, write_maps
-    from cartpole_mj.sweep.runner import run_chunk
+    from cartpole_mj.sweep.execute import connect_scheduler
     from cartpole_mj.sweep.store import ResultStore
 
     if not isinstance(spec, SweepSpec):
         spec = load_spec(spec)
     scenarios = spec.scenarios()
     out = Path(out)
-    if scheduler is not None:
-        check_scheduler(scheduler)  # before the store writes anything
-    store = ResultStore(out, spec, scenarios, resume=resume)
+    # connected before the store writes anything: an unreachable scheduler leaves nothing behind
+    client = connect_scheduler(scheduler, connect_timeout) if scheduler is not None else None
+    try:
+        store = ResultStore(out, spec, scenarios, resume=resume)  # claims out: refused if another owns it
+        try:
+            return _run_store(spec, scenarios, store, out, workers, scheduler, progress, maps, quiet, client)
+        finally:
+            store.close()
+    finally:
+        if client is not None:
+            client.close()
+
+
+def _run_store(spec: SweepSpec, scenarios: list[Scenario], store: Any, out: Path, workers: int | None,
+               scheduler: str | None, progress: bool, maps: bool, quiet: bool, client: Any) -> SweepResult:
+    from cartpole_mj.sweep.execute import pending_chunks, run_chunks
+    from cartpole_mj.sweep.report import columns_of, summary_lines, write_maps
+    from cartpole_mj.sweep.runner import run_chunk
+
     done = store.done_chunks()
     todo = pending_chunks(scenarios, done)
     workers = workers or os.cpu_count() or 1
@@ -117,7 +134,7 @@ def run_sweep(spec: SweepSpec | str | Path, out: str | Path, workers: int | None
 
     cpu_s = 0.0
     try:
-        n_computed, cpu_s = run_chunks(todo, spec.engine, workers, scheduler, on_chunk)
+        n_computed, cpu_s = run_chunks(todo, spec.engine, workers, scheduler, on_chunk, client)
     finally:
         if bar is not None:
             bar.close()

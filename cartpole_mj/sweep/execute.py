@@ -14,6 +14,14 @@ started with one BLAS / OpenMP thread (the variables must be set before numpy is
 are set in its environment, not in the workers) and preloads :mod:`._worker`, which imports and warms
 everything a chunk needs once, so no worker pays imports or model compilation inside a chunk.
 
+A dead worker costs one chunk, not the sweep: at most ``workers`` chunks are in flight, and when a
+worker process dies (killed, out of memory, a crash in native code) the pool breaks and its
+in-flight chunks are retried once, each alone on a fresh one-worker pool (so an innocent chunk that
+was only running next to the culprit gives its normal rows); a chunk whose worker dies again is
+recorded as failed rows (``error = "WorkerDied: ..."``) and the other chunks go on on a fresh pool.
+On a Dask cluster the scheduler retries a chunk on another worker; one that still kills its workers
+(``KilledWorker``) becomes failed rows in the same way. Test hook: :data:`WORKER_EXIT_HOOK`.
+
 In every case the main process writes each finished chunk to the
 :class:`~cartpole_mj.sweep.store.ResultStore` as soon as it arrives, so a kill loses at most the
 chunks in flight. Work units and seeds are fixed by the spec, so every executor gives the same rows.
@@ -25,16 +33,24 @@ import contextlib
 import multiprocessing
 import os
 import select
+import signal
 import threading
 import time
 from collections.abc import Callable, Iterator
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
-from cartpole_mj.sweep.runner import run_chunk
+from cartpole_mj.sweep.runner import failed_rows, run_chunk
 from cartpole_mj.sweep.spec import Scenario
 
-__all__ = ["SINGLE_THREAD_ENV", "iter_chunks", "local_pool", "pending_chunks", "run_chunks", "watch_driver"]
+__all__ = ["SINGLE_THREAD_ENV", "WORKER_EXIT_HOOK", "check_scheduler", "connect_scheduler", "iter_chunks",
+           "local_pool", "pending_chunks", "run_chunks", "watch_driver"]
+
+WORKER_EXIT_HOOK = "CARTPOLE_MJ_TEST_WORKER_EXIT"
+"""Test hook (read by the driver, acted on in the pool worker): ``"RUN_ID"`` makes the local-pool worker
+that receives the chunk of that run die (``os._exit``) every time; ``"RUN_ID:FILE"`` only while
+``FILE`` does not exist (it is created first: the worker dies on the first attempt only)."""
 
 
 def pending_chunks(scenarios: list[Scenario], done: set[int]) -> dict[int, list[Scenario]]:
@@ -128,71 +144,230 @@ def _chunk_task(chunk: int, scenarios: list[Scenario], engine: str) -> ChunkResu
     return chunk, rows, time.process_time() - cpu
 
 
+def _pool_task(chunk: int, scenarios: list[Scenario], engine: str, hook: str | None) -> ChunkResult:
+    if hook:  # tests only (WORKER_EXIT_HOOK)
+        run, _, once = hook.partition(":")
+        if int(run) in {s.run_id for s in scenarios}:
+            try:
+                if once:
+                    os.close(os.open(once, os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+                os._exit(70)
+            except FileExistsError:
+                pass
+    return _chunk_task(chunk, scenarios, engine)
+
+
+def _terminate(pool: ProcessPoolExecutor) -> None:
+    """Stop the pool's workers now (their chunks are lost, the finished ones are stored already)."""
+    for proc in list((getattr(pool, "_processes", None) or {}).values()):
+        with contextlib.suppress(Exception):
+            proc.terminate()
+
+
+def _exit_reason(pool: ProcessPoolExecutor) -> str:
+    """How the pool's dead worker ended (best effort: ``"exit code 70"``, ``"signal SIGKILL"``)."""
+    for proc in list((getattr(pool, "_processes", None) or {}).values()):
+        code = getattr(proc, "exitcode", None)
+        if code is None or code == 0:
+            continue
+        if code < 0:
+            with contextlib.suppress(ValueError):
+                return f"signal {signal.Signals(-code).name}"
+        return f"exit code {code}"
+    return "terminated abruptly"
+
+
+def _local(chunks: dict[int, list[Scenario]], engine: str, workers: int) -> Iterator[ChunkResult]:
+    """The local pool, at most ``workers`` chunks in flight; a dead worker costs one chunk (module doc)."""
+    hook = os.environ.get(WORKER_EXIT_HOOK) or None
+    todo = list(chunks.items())
+    while todo:
+        suspects: list[tuple[int, list[Scenario]]] = []
+        with local_pool(min(workers, len(todo))) as pool:
+            flying: dict[Future, tuple[int, list[Scenario]]] = {}
+            try:
+                broken = False
+                while (todo or flying) and not broken:
+                    while todo and len(flying) < workers:
+                        try:
+                            fut = pool.submit(_pool_task, *todo[0], engine, hook)
+                        except BrokenProcessPool:  # a worker died before we noticed
+                            broken = True
+                            break
+                        flying[fut] = todo.pop(0)
+                    if not flying:
+                        break
+                    wait(flying, timeout=None if not broken else 60, return_when=FIRST_COMPLETED)
+                    for fut in [f for f in flying if f.done()]:
+                        item = flying.pop(fut)
+                        try:
+                            result = fut.result()
+                        except BrokenProcessPool:
+                            suspects.append(item)
+                            broken = True
+                            continue
+                        yield result
+                if broken:  # every chunk still in the broken pool is a suspect
+                    wait(flying, timeout=60)  # a broken pool settles all its futures at once
+                    for fut in list(flying):
+                        item = flying.pop(fut)
+                        if fut.done() and not fut.cancelled() and fut.exception() is None:
+                            yield fut.result()  # finished just before the break
+                        else:
+                            suspects.append(item)
+            except BaseException:  # stopped (a signal, the consumer gave up): do not wait for the chunks
+                _terminate(pool)
+                raise
+            finally:
+                for fut in flying:
+                    fut.cancel()
+        if suspects:
+            yield from _isolated(sorted(suspects, key=lambda cs: cs[0]), engine, workers, hook)
+
+
+def _isolated(suspects: list[tuple[int, list[Scenario]]], engine: str, workers: int,
+              hook: str | None) -> Iterator[ChunkResult]:
+    """Each chunk alone on a fresh one-worker pool (``workers`` at a time); a dead one gives failed rows."""
+    for start in range(0, len(suspects), workers):
+        batch = suspects[start:start + workers]
+        pools = [local_pool(1) for _ in batch]
+        try:
+            futures = [(pool, pool.submit(_pool_task, c, scen, engine, hook), c, scen)
+                       for pool, (c, scen) in zip(pools, batch, strict=True)]
+            for pool, fut, c, scen in futures:
+                try:
+                    yield fut.result()
+                except BrokenProcessPool:
+                    why = (f"WorkerDied: the worker process running chunk {c} died twice "
+                           f"({_exit_reason(pool)}); its runs were not computed")
+                    yield c, failed_rows(scen, why), 0.0
+        except BaseException:
+            for pool in pools:
+                _terminate(pool)
+            raise
+        finally:
+            for pool in pools:
+                pool.shutdown(wait=True, cancel_futures=True)
+
+
 def iter_chunks(chunks: dict[int, list[Scenario]], engine: str, workers: int = 1,
-                scheduler: str | None = None) -> Iterator[ChunkResult]:
-    """Yield ``(chunk, rows, cpu_seconds)`` as chunks finish (completion order)."""
+                scheduler: str | None = None, client: Any = None) -> Iterator[ChunkResult]:
+    """Yield ``(chunk, rows, cpu_seconds)`` as chunks finish (completion order).
+
+    ``client``: a connected :class:`distributed.Client` of ``scheduler`` (:func:`connect_scheduler`;
+    the caller closes it), else one is connected here.
+    """
     if not chunks:
         return
     if scheduler:
-        yield from _dask(chunks, engine, scheduler)
+        yield from _dask(chunks, engine, scheduler, client)
     elif workers <= 1:
         for chunk, scen in chunks.items():
             yield _chunk_task(chunk, scen, engine)
     else:
-        with local_pool(min(workers, len(chunks))) as pool:
-            futures = [pool.submit(_chunk_task, c, s, engine) for c, s in chunks.items()]
-            try:
-                for fut in as_completed(futures):
-                    yield fut.result()
-            finally:
-                for fut in futures:
-                    fut.cancel()
+        yield from _local(chunks, engine, workers)
 
 
-def check_scheduler(scheduler: str, timeout: float = 5.0) -> None:
-    """Fail fast (before anything is written) if the scheduler's TCP port does not answer."""
+def check_scheduler(scheduler: str, timeout: float = 10.0) -> None:
+    """Fail fast (before anything is written) unless the scheduler answers within ``timeout`` seconds.
+
+    The TCP connection must open, and on ``tcp://`` the peer must speak: a Dask scheduler sends its
+    handshake as soon as it accepts, so a peer that accepts and stays silent (not a scheduler, or a
+    hung one) is refused here instead of blocking :class:`distributed.Client` for minutes.
+    """
     import socket
 
     from cartpole_mj.sweep.store import StoreError
 
-    address = scheduler.split("://", 1)[-1]
+    scheme, _, address = scheduler.rpartition("://")
     host, _, port = address.rpartition(":")
+    deadline = time.monotonic() + timeout
     try:
-        with socket.create_connection((host, int(port)), timeout=timeout):
-            return
+        with socket.create_connection((host, int(port)), timeout=timeout) as sock:
+            if scheme not in ("", "tcp"):
+                return  # e.g. tls://: the client speaks first
+            sock.settimeout(max(0.001, deadline - time.monotonic()))
+            try:
+                first = sock.recv(1)
+            except TimeoutError:
+                raise StoreError(f"--scheduler: {scheduler} accepted the connection but did not answer "
+                                 f"within --connect-timeout {timeout:g} s (a Dask scheduler?)") from None
+            if not first:
+                raise StoreError(f"--scheduler: {scheduler} closed the connection without answering "
+                                 "(is it a Dask scheduler?)")
+    except StoreError:
+        raise
     except (OSError, ValueError) as exc:
-        raise StoreError(f"--scheduler: cannot reach {scheduler}: {exc}") from exc
+        raise StoreError(f"--scheduler: cannot reach {scheduler} within --connect-timeout {timeout:g} s: "
+                         f"{' '.join(str(exc).split())}") from exc
 
 
-def _dask(chunks: dict[int, list[Scenario]], engine: str, scheduler: str
-          ) -> Iterator[ChunkResult]:
-    from distributed import Client
-    from distributed import as_completed as dask_completed
+def connect_scheduler(scheduler: str, timeout: float = 10.0) -> Any:
+    """A :class:`distributed.Client` of ``scheduler``, or :class:`StoreError` within about ``timeout`` s.
 
+    :func:`check_scheduler` first; the client is then created in a helper thread and abandoned if it
+    is not connected by the deadline (its own ``timeout`` does not bound every step of the handshake).
+    """
     from cartpole_mj.sweep.store import StoreError
 
+    check_scheduler(scheduler, timeout)
+    box: dict[str, Any] = {}
+
+    def connect() -> None:
+        try:
+            from distributed import Client
+
+            box["client"] = Client(scheduler, timeout=f"{timeout}s")
+        except BaseException as exc:  # reported by the caller
+            box["error"] = exc
+
+    thread = threading.Thread(target=connect, name="dask-connect", daemon=True)
+    thread.start()
+    thread.join(timeout + 2.0)
+    if thread.is_alive() or "error" in box:
+        exc = box.get("error")
+        why = (f"no answer within --connect-timeout {timeout:g} s" if exc is None
+               else " ".join(str(exc).split()))
+        raise StoreError(f"--scheduler: cannot connect to {scheduler}: {why}") from exc
+    return box["client"]
+
+
+def _dask(chunks: dict[int, list[Scenario]], engine: str, scheduler: str, client: Any = None
+          ) -> Iterator[ChunkResult]:
+    from distributed import as_completed as dask_completed
+
     try:
-        client = Client(scheduler, timeout="10s")
-    except OSError as exc:
-        raise StoreError(f"--scheduler: cannot reach {scheduler}: {exc}") from exc
+        from distributed import KilledWorker
+    except ImportError:  # pragma: no cover - older distributed
+        from distributed.scheduler import KilledWorker  # type: ignore[no-redef]
+
+    own = client is None
+    if own:
+        client = connect_scheduler(scheduler)
     try:
-        futures = [client.submit(_chunk_task, c, s, engine, pure=False) for c, s in chunks.items()]
-        for fut in dask_completed(futures):
-            yield fut.result()
+        futures = {client.submit(_chunk_task, c, s, engine, pure=False): (c, s) for c, s in chunks.items()}
+        for fut in dask_completed(list(futures)):
+            try:
+                yield fut.result()
+            except KilledWorker as exc:  # the scheduler retried it on other workers: they died too
+                c, scen = futures[fut]
+                yield c, failed_rows(scen, f"WorkerDied: chunk {c} killed every Dask worker that ran it "
+                                           f"({' '.join(str(exc).split())})"), 0.0
     finally:
-        client.close()
+        if own:
+            client.close()
 
 
 def run_chunks(chunks: dict[int, list[Scenario]], engine: str, workers: int,
-               scheduler: str | None, on_chunk: Callable[[int, list[dict[str, Any]]], None]
-               ) -> tuple[int, float]:
+               scheduler: str | None, on_chunk: Callable[[int, list[dict[str, Any]]], None],
+               client: Any = None) -> tuple[int, float]:
     """Run ``chunks``, call ``on_chunk(chunk, rows)`` as each finishes.
 
     Returns the number of chunks run and the CPU seconds the workers spent on them.
     """
     n = 0
     cpu = 0.0
-    for chunk, rows, cpu_s in iter_chunks(chunks, engine, workers, scheduler):
+    for chunk, rows, cpu_s in iter_chunks(chunks, engine, workers, scheduler, client):
         on_chunk(chunk, rows)
         n += 1
         cpu += cpu_s

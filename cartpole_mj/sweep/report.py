@@ -16,6 +16,8 @@ from typing import Any
 import numpy as np
 import pyarrow as pa
 
+from cartpole_mj.simulation.outdir import atomic_write
+
 __all__ = ["columns_of", "map_cells", "plot_map", "plot_metric", "summary_csv", "summary_lines",
            "write_maps"]
 
@@ -143,8 +145,11 @@ def plot_map(cells: dict[str, Any], path: Path, title: str = "",
         fig.suptitle(title, fontsize=10)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
+    try:
+        with atomic_write(path, keep_suffix=True) as tmp:  # a stop or a full disk: no half a PNG
+            fig.savefig(tmp)
+    finally:
+        plt.close(fig)
     return path
 
 
@@ -182,8 +187,11 @@ def plot_metric(cols: dict[str, np.ndarray], x: str, y: str, metric: str, path: 
     ax.set_title(title, fontsize=9)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
+    try:
+        with atomic_write(path, keep_suffix=True) as tmp:  # a stop or a full disk: no half a PNG
+            fig.savefig(tmp)
+    finally:
+        plt.close(fig)
     return path
 
 
@@ -228,5 +236,6 @@ def summary_csv(cols: dict[str, np.ndarray], keys: tuple[str, ...], path: Path) 
                                f"{fmax:.4g}", f"{orbit:.4f}", *cert_s]))
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text("\n".join(lines) + "\n")
+    with atomic_write(path) as tmp:
+        tmp.write_text("\n".join(lines) + "\n")
     return path

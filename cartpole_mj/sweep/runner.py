@@ -64,8 +64,8 @@ from cartpole_mj.simulation.metrics import STABILIZED_THETA, STABILIZED_X, run_m
 from cartpole_mj.simulation.trajectory import Trajectory
 from cartpole_mj.sweep.spec import RunSetup, Scenario, scenario_config
 
-__all__ = ["BATCH_MIN", "CERT_TOL", "METRIC_COLUMNS", "RUN_ERRORS", "row_metrics", "run_chunk", "run_setups",
-           "run_single"]
+__all__ = ["BATCH_MIN", "CERT_TOL", "METRIC_COLUMNS", "RUN_ERRORS", "failed_rows", "row_metrics", "run_chunk",
+           "run_setups", "run_single"]
 
 BATCH_MIN = 16
 """Smallest group of runs the batch engine takes; smaller groups run one loop each."""
@@ -211,7 +211,6 @@ def run_chunk(scenarios: list[Scenario], engine: str = "batch", nthread: int = 1
         row = scen.row()
         st = setups[i]
         row["stabilizer"] = st.config.stabilizer if st is not None else scen.params.get("stabilizer")
-        row["design"] = st.config.design_source if st is not None else scen.params.get("design")
         traj, used = results.get(i, (errors.get(i), "loop"))
         if isinstance(traj, Exception):
             row.update(_failed_metrics())
@@ -223,6 +222,25 @@ def run_chunk(scenarios: list[Scenario], engine: str = "batch", nthread: int = 1
             row.update(row_metrics(traj, st))  # type: ignore[arg-type]
             row["engine"] = used
             row["error"] = ""
+        rows.append(row)
+    return rows
+
+
+def failed_rows(scenarios: list[Scenario], error: str, engine: str = "loop") -> list[dict[str, Any]]:
+    """Rows of ``scenarios`` that could not be computed (e.g. their worker died): ``error`` set, metrics NaN.
+
+    The same columns, in the same order, as a failed run of :func:`run_chunk`.
+    """
+    rows = []
+    for scen in scenarios:
+        row = scen.row()
+        try:
+            row["stabilizer"] = scenario_config(scen.params, scen.seed).config.stabilizer
+        except Exception:  # the row is a failure anyway: keep the spec's value
+            row["stabilizer"] = scen.params.get("stabilizer")
+        row.update(_failed_metrics())
+        row["engine"] = engine
+        row["error"] = error
         rows.append(row)
     return rows
 

@@ -140,6 +140,7 @@ class Scenario:
         out: dict[str, Any] = {"run_id": self.run_id, "seed": self.seed, "chunk": self.chunk}
         for k, v in self.params.items():
             out[k] = math.nan if v is None else v
+        out["design"] = design_source(self.params)
         return out
 
 
@@ -386,6 +387,13 @@ class RunSetup:
     seed: int = 0
 
 
+def design_source(params: Mapping[str, Any]) -> str:
+    """The design source of a scenario, resolved as :class:`RunConfig` resolves it: the ``design`` key,
+    else ``"nominal"`` when a ``nominal_*`` key is given, else ``"plant"``."""
+    given = any(params.get(k) is not None for k in ("nominal_l", "nominal_g", "nominal_r1"))
+    return params.get("design") or ("nominal" if given else "plant")
+
+
 def scenario_config(params: Mapping[str, Any], seed: int = 0) -> RunSetup:
     """Build the validated objects of one scenario from its flat parameter mapping.
 
@@ -394,7 +402,7 @@ def scenario_config(params: Mapping[str, Any], seed: int = 0) -> RunSetup:
     """
     plant = PlantParams(**{k: params[k] for k in _PLANT_KEYS})
     given = [k for k in ("nominal_l", "nominal_g", "nominal_r1") if params[k] is not None]
-    design = params.get("design") or ("nominal" if given else "plant")  # as RunConfig resolves it
+    design = design_source(params)
     nominal = None
     if design == "nominal" or given:
         if design != "nominal":

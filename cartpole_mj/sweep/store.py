@@ -18,6 +18,7 @@ one line on stderr and its chunk recomputed, so no run is lost or counted twice.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import math
@@ -32,12 +33,16 @@ import pyarrow as pa
 import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 
+from cartpole_mj.simulation.outdir import ClaimError, OutputError, atomic_write, claim
 from cartpole_mj.sweep.spec import Scenario, SweepSpec
 
-__all__ = ["ResultStore", "StoreError", "rows_digest", "spec_fingerprint"]
+__all__ = ["ResultStore", "StoreError", "check_part", "rows_digest", "spec_fingerprint"]
 
 META_KEY = b"cartpole_mj.part"
 """Schema-metadata key of a part's record: ``{"fingerprint", "chunk", "run_ids", "sha256"}``."""
+RESULTS_KEY = b"cartpole_mj.results"
+"""Schema-metadata key of ``results.parquet``'s record: ``{"fingerprint", "n_rows", "chunks"}`` (the
+:func:`rows_digest` of each chunk's rows, by chunk index: :func:`cartpole_mj.results.load` checks them)."""
 _PART_NAME = re.compile(r"chunk-(\d{6})\.parquet")
 
 
@@ -71,9 +76,43 @@ def rows_digest(rows: list[dict[str, Any]]) -> str:
 
 
 def _atomic_write_table(table: pa.Table, path: Path) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    pq.write_table(table, tmp)
-    os.replace(tmp, path)
+    """Write ``path`` whole or not at all (:func:`cartpole_mj.simulation.outdir.atomic_write`)."""
+    with atomic_write(path) as tmp:
+        pq.write_table(table, tmp)
+
+
+def check_part(path: Path, fingerprint: str, chunk: int, expected: list[int] | None) -> str | None:
+    """Why the part ``path`` cannot be trusted as chunk ``chunk`` of the sweep ``fingerprint`` (None: it can).
+
+    The one check of a part, used by ``--resume`` (:meth:`ResultStore.verify_part`) and by
+    :func:`cartpole_mj.results.load`: readable, its record present, written by this sweep spec, for
+    this chunk, with the chunk's run ids (``expected``) and an unchanged checksum of its rows.
+    """
+    try:
+        table = pq.read_table(path)
+    except (OSError, pa.ArrowException) as exc:
+        return f"unreadable ({' '.join(str(exc).split())})"
+    raw = (table.schema.metadata or {}).get(META_KEY)
+    if raw is None:
+        return "no part record in its metadata (not written by this version)"
+    try:
+        rec = json.loads(raw)
+        rec_fp, rec_chunk, rec_ids, digest = rec["fingerprint"], rec["chunk"], rec["run_ids"], rec["sha256"]
+    except (ValueError, TypeError, KeyError):
+        return "its part record is corrupt"
+    if rec_fp != fingerprint:
+        return "written by another sweep spec"
+    if rec_chunk != chunk:
+        return f"holds chunk {rec_chunk}, not chunk {chunk}"
+    if expected is None:
+        return f"this sweep has no chunk {chunk}"
+    rows = table.to_pylist()
+    ids = [r.get("run_id") for r in rows]
+    if rec_ids != expected or ids != expected:
+        return f"run ids {_span(ids)} instead of {_span(expected)}"
+    if rows_digest(rows) != digest:
+        return "checksum mismatch (rows changed since written)"
+    return None
 
 
 class ResultStore:
@@ -108,6 +147,21 @@ class ResultStore:
         self.run_ids: dict[int, list[int]] = {}
         for sc in scenarios:
             self.run_ids.setdefault(sc.chunk, []).append(sc.run_id)
+        try:  # this process is the directory's only writer until close() (before looking into it)
+            self._claim = claim(self.out, "--out", f"sweep {spec.name}")
+        except ClaimError as exc:
+            raise StoreError(str(exc)) from None
+        try:
+            self._open(spec, scenarios, meta_path, resume)
+        except BaseException:
+            self._claim.release(keep=False)
+            raise
+
+    def close(self) -> None:
+        """Give up the claim on the directory (the sweep is over, or failed)."""
+        self._claim.release()
+
+    def _open(self, spec: SweepSpec, scenarios: list[Scenario], meta_path: Path, resume: bool) -> None:
         if meta_path.exists():
             meta = _read_meta(meta_path)
             if not resume:
@@ -116,51 +170,37 @@ class ResultStore:
             if meta.get("fingerprint") != self.fingerprint:
                 raise StoreError(f"--resume: {self.out} holds a different sweep "
                                  f"({meta.get('name')!r}, other spec content)")
-        self.parts.mkdir(parents=True, exist_ok=True)
-        if not meta_path.exists():
-            meta = {"name": spec.name, "source": spec.source, "fingerprint": self.fingerprint,
-                    "seed": spec.seed, "n_runs": len(scenarios),
-                    "n_chunks": len({s.chunk for s in scenarios}), "engine": spec.engine}
-            tmp = meta_path.with_suffix(".tmp")
-            tmp.write_text(json.dumps(meta, indent=2) + "\n")
-            os.replace(tmp, meta_path)
-        table = pa.Table.from_pylist([s.row() for s in scenarios])
-        _atomic_write_table(table, self.out / "scenarios.parquet")
-        pacsv.write_csv(table, self.out / "scenarios.csv")
+        fresh = not meta_path.exists()
+        made = [p for p in (self.parts, self.out / "scenarios.parquet", self.out / "scenarios.csv",
+                            meta_path) if not p.exists()]
+        try:  # sweep.json last: it marks the directory as this sweep's
+            try:
+                self.parts.mkdir(parents=True, exist_ok=True)
+            except OSError as exc:
+                raise OutputError(exc.errno, f"--out: cannot create {self.parts}: {exc.strerror}") from None
+            table = pa.Table.from_pylist([s.row() for s in scenarios])
+            _atomic_write_table(table, self.out / "scenarios.parquet")
+            with atomic_write(self.out / "scenarios.csv") as tmp:
+                pacsv.write_csv(table, tmp)
+            if fresh:
+                meta = {"name": spec.name, "source": spec.source, "fingerprint": self.fingerprint,
+                        "seed": spec.seed, "n_runs": len(scenarios),
+                        "n_chunks": len({s.chunk for s in scenarios}), "engine": spec.engine}
+                with atomic_write(meta_path) as tmp:
+                    tmp.write_text(json.dumps(meta, indent=2) + "\n")
+        except BaseException:
+            for p in reversed(made):  # a new directory that could not be set up is left as it was
+                with contextlib.suppress(OSError):
+                    p.rmdir() if p == self.parts else p.unlink()
+            raise
 
     def part_path(self, chunk: int) -> Path:
         """Where chunk ``chunk`` is stored."""
         return self.parts / f"chunk-{chunk:06d}.parquet"
 
     def verify_part(self, chunk: int, path: Path) -> str | None:
-        """Why the part ``path`` cannot be trusted as chunk ``chunk`` (None: it can)."""
-        try:
-            table = pq.read_table(path)
-        except (OSError, pa.ArrowException) as exc:
-            return f"unreadable ({' '.join(str(exc).split())})"
-        raw = (table.schema.metadata or {}).get(META_KEY)
-        if raw is None:
-            return "no part record in its metadata (not written by this version)"
-        try:
-            rec = json.loads(raw)
-            fingerprint, rec_chunk, rec_ids, digest = (rec["fingerprint"], rec["chunk"], rec["run_ids"],
-                                                        rec["sha256"])
-        except (ValueError, TypeError, KeyError):
-            return "its part record is corrupt"
-        if fingerprint != self.fingerprint:
-            return "written by another sweep spec"
-        if rec_chunk != chunk:
-            return f"holds chunk {rec_chunk}, not chunk {chunk}"
-        expected = self.run_ids.get(chunk)
-        if expected is None:
-            return f"this sweep has no chunk {chunk}"
-        rows = table.to_pylist()
-        ids = [r.get("run_id") for r in rows]
-        if rec_ids != expected or ids != expected:
-            return f"run ids {_span(ids)} instead of {_span(expected)}"
-        if rows_digest(rows) != digest:
-            return "checksum mismatch (rows changed since written)"
-        return None
+        """Why the part ``path`` cannot be trusted as chunk ``chunk`` (None: it can); :func:`check_part`."""
+        return check_part(path, self.fingerprint, chunk, self.run_ids.get(chunk))
 
     def done_chunks(self) -> set[int]:
         """Chunks whose part on disk passes :meth:`verify_part`.
@@ -171,7 +211,7 @@ class ResultStore:
         """
         done: set[int] = set()
         for path in sorted(self.parts.iterdir()):
-            if path.name.startswith(".chunk-") and path.name.endswith(".tmp"):
+            if path.name.startswith(".") and path.name.endswith(".tmp"):
                 path.unlink(missing_ok=True)  # an unfinished write of a killed sweep
                 continue
             m = _PART_NAME.fullmatch(path.name)
@@ -216,8 +256,14 @@ class ResultStore:
         paths = [self.part_path(c) for c in sorted(self._done)]  # type: ignore[arg-type]
         if not paths:
             return pa.table({})
-        table = pa.concat_tables([pq.read_table(p).replace_schema_metadata(None) for p in paths],
-                                 promote_options="default")
+        tables = []
+        self._digests: dict[int, str] = {}
+        for chunk, p in zip(sorted(self._done), paths, strict=True):  # type: ignore[arg-type]
+            t = pq.read_table(p)
+            with contextlib.suppress(ValueError, TypeError, KeyError):
+                self._digests[chunk] = json.loads((t.schema.metadata or {})[META_KEY])["sha256"]
+            tables.append(t.replace_schema_metadata(None))
+        table = pa.concat_tables(tables, promote_options="default")
         return table.sort_by("run_id")
 
     def consolidate(self) -> Path:
@@ -226,7 +272,9 @@ class ResultStore:
         path = self.out / "results.parquet"
         table = self.table()
         if table.num_columns:
-            _atomic_write_table(table, path)
+            rec = {"fingerprint": self.fingerprint, "n_rows": table.num_rows,
+                   "chunks": {str(c): d for c, d in sorted(self._digests.items())}}
+            _atomic_write_table(table.replace_schema_metadata({RESULTS_KEY: json.dumps(rec).encode()}), path)
         return path
 
 
