@@ -141,6 +141,8 @@ class SafetyEnvelope:
         Plant time of the trip [s].
     last_command : float
         The last ``v_bar`` sent to the plant.
+    stop_signal : str or None
+        ``SIGINT``, ``SIGTERM`` or ``SIGHUP`` when a stop signal ended the run (set by the loop).
     """
 
     __slots__ = (
@@ -171,6 +173,7 @@ class SafetyEnvelope:
         "fault",
         "last_command",
         "state",
+        "stop_signal",
         "t_fault",
     )
 
@@ -179,6 +182,7 @@ class SafetyEnvelope:
         self.state = DISARMED
         self.fault: str | None = None
         self.t_fault: float | None = None
+        self.stop_signal: str | None = None
         self.last_command = 0.0
         ts = c.control_period
         eps = 1e-9

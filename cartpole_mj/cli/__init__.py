@@ -4,7 +4,8 @@ Each subcommand lives in its own module ``cartpole_mj.cli.<name>`` with a ``regi
 function; :data:`SUBCOMMANDS` lists them. Every input error (a bad parameter, config key or schedule)
 ends as one line ``cartpole-mj: error: <field>: <reason>`` on stderr and exit code 2, before anything
 is written. A reader that closes stdout early (``cartpole-mj run --json | head -c 10``) ends the
-command quietly with :data:`EXIT_BROKEN_PIPE`.
+command quietly with :data:`EXIT_BROKEN_PIPE`. SIGINT, SIGTERM and SIGHUP end every subcommand the
+same way (:mod:`cartpole_mj.core.stopsignals`): as Ctrl-C, one line, exit ``128 + signal``.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import sys
 from collections.abc import Sequence
 
 from cartpole_mj.core.params import ParameterError
+from cartpole_mj.core.stopsignals import exit_code, stop_reason, stop_signals
 from cartpole_mj.design.errors import DesignError
 
 __all__ = ["SUBCOMMANDS", "UsageError", "build_parser", "main"]
@@ -61,7 +63,7 @@ FLAG_OF_FIELD = {"m_c": "--mc", "m_p": "--mp", "Ebar_star": "--target-energy", "
                  "idle_timeout": "--idle-timeout", "spin": "--spin", "drop": "--drop",
                  "duplicate": "--duplicate", "reorder": "--reorder", "corrupt": "--corrupt",
                  "direction": "--fault-direction", "seeds": "--seeds", "candidates": "--candidates",
-                 "task": "--task", "window": "--window"}
+                 "task": "--task", "window": "--window", "command_log": "--log-commands"}
 """Command-line option of each parameter field, so errors name what the user typed
 (``--encoder-scale (theta_per_count): must not be 0``, never a bare internal field name)."""
 
@@ -86,7 +88,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     args = parser.parse_args(argv)
     try:
-        code = int(args.func(args) or 0)
+        with stop_signals():  # SIGINT, SIGTERM and SIGHUP all end a command as Ctrl-C does
+            code = int(args.func(args) or 0)
         sys.stdout.flush()  # a closed pipe shows here, not in the interpreter's final flush
         return code
     except BrokenPipeError:
@@ -102,9 +105,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SimulationError as exc:
         print(f"cartpole-mj: error: {_message(exc)}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
-        print("cartpole-mj: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM / SIGHUP (stopsignals.StopSignal)
+        print(f"cartpole-mj: {stop_reason(exc)}", file=sys.stderr)
+        return exit_code(exc)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -115,7 +115,8 @@ def check_output_file(path: Path | None, option: str, suffix: str | None = None,
             raise UsageError(f"{option}: cannot create directory {path.parent}")
         return
     if not path.parent.is_dir():
-        raise UsageError(f"{option}: directory {path.parent} does not exist")
+        what = "is not a directory" if path.parent.exists() else "does not exist"
+        raise UsageError(f"{option}: cannot write {path}: {path.parent} {what}")
     if not _writable_dir(path.parent) or (path.exists() and not os.access(path, os.W_OK)):
         raise UsageError(f"{option}: cannot write {path}")
 

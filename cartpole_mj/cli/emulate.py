@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import signal
 import sys
 
 from cartpole_mj.cli._args import (
@@ -121,20 +120,25 @@ def _emulate(args: argparse.Namespace) -> int:
                          nan_at=args.nan_at, jump_at=args.jump_at, silent_after=args.silent_after)
     emu = RigEmulator(params, period, host=args.host, port=args.port, realtime=args.realtime,
                       watchdog=args.watchdog, idle_timeout=args.idle_timeout, faults=faults,
-                      command_log=args.log_commands, spin=args.spin, peer=peer)
+                      command_log=args.log_commands, spin=args.spin, peer=peer,
+                      warn=lambda message: print(f"cartpole-mj: emulate: warning: {message}",
+                                                 file=sys.stderr, flush=True))
 
-    def _terminate(signum: int, frame: object) -> None:
-        emu.stop()
-
-    signal.signal(signal.SIGTERM, _terminate)
     host, port = emu.address
     mode = f"real time {1.0 / period:g} Hz" if args.realtime else "lockstep"
     who = "loopback clients" if peer is None else f"peer {peer[0]}" + (f":{peer[1]}" if peer[1] else "")
-    print(f"listening on {host}:{port} ({mode}, Ts = {period * 1e3:g} ms, {who} only)", flush=True)
+    from cartpole_mj.core.stopsignals import deferred, exit_code, stop_reason, take_pending
+
     try:
+        print(f"listening on {host}:{port} ({mode}, Ts = {period * 1e3:g} ms, {who} only)", flush=True)
         emu.serve(sessions=1 if args.once else None)
-    except KeyboardInterrupt:
-        pass
+    except KeyboardInterrupt as exc:  # Ctrl-C, SIGTERM, SIGHUP (stopsignals): one line, 128 + signal
+        with deferred():  # a second signal does not cut the message short
+            emu.close()
+            print(f"cartpole-mj: emulate: {stop_reason(exc)}; counters {json.dumps(emu.counters)}",
+                  file=sys.stderr, flush=True)
+            take_pending()
+        return exit_code(exc)
     finally:
         emu.close()
     print(json.dumps(emu.counters), file=sys.stderr, flush=True)

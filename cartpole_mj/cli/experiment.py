@@ -16,7 +16,7 @@ from typing import Any
 
 from cartpole_mj.cli._args import add_robust_option, add_swingup_option, check_output_dir, check_output_file
 from cartpole_mj.cli._paths import output_path
-from cartpole_mj.cli._stopped import Stopped, stop_on_signals
+from cartpole_mj.core.stopsignals import exit_code, signal_name, stop_once
 from cartpole_mj.simulation.outdir import OutputError, replace_dir
 
 __all__ = ["MAX_PERIODS", "MAX_RUNS", "default_experiments_dir", "register"]
@@ -181,19 +181,20 @@ def _experiment(args: argparse.Namespace) -> int:
 
     summaries: list[dict] = []
     try:
-        with stop_on_signals():  # SIGINT, SIGTERM, SIGHUP: finished experiments kept, none half-written
+        with stop_once():  # SIGINT, SIGTERM, SIGHUP: finished experiments kept, none half-written
             for exp in experiments:
                 if bar is not None:
                     bar.set_postfix_str(exp.name)
                 summaries.append(_run_staged(exp, args.out, progress, not args.no_rrd, not args.no_png))
-    except Stopped as exc:
+    except KeyboardInterrupt as exc:  # StopSignal: SIGINT, SIGTERM, SIGHUP (cli.main)
         if bar is not None:
             bar.close()
         rest = [str(e.path) for e in experiments[len(summaries):]]
         again = shlex.join(["cartpole-mj", "experiment", *rest, "--out", str(args.out)])
-        print(f"cartpole-mj: experiment stopped by {exc.name}: {len(summaries)} of {len(experiments)} "
-              f"written to {args.out}, none half-written; run the rest with: {again}", file=sys.stderr)
-        return exc.exit_code
+        print(f"cartpole-mj: experiment stopped by {signal_name(exc)}: {len(summaries)} of "
+              f"{len(experiments)} written to {args.out}, none half-written; run the rest with: {again}",
+              file=sys.stderr)
+        return exit_code(exc)
     except OutputError as exc:
         print(f"cartpole-mj: error: {exc.strerror}", file=sys.stderr)
         return 1

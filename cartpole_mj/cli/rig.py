@@ -24,6 +24,9 @@ from cartpole_mj.cli._paths import ensure_parent, output_path
 from cartpole_mj.core import jsonsafe
 
 if TYPE_CHECKING:
+    from cartpole_mj.blocks.safety import SafetyEnvelope
+    from cartpole_mj.compose.simulate import RunConfig
+    from cartpole_mj.plant.rig.udp_plant import UDPPlant
     from cartpole_mj.plant.rig.wire import EncoderScale
 
 __all__ = ["register"]
@@ -122,10 +125,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def _rig(args: argparse.Namespace) -> int:
     from cartpole_mj.blocks.integrator import CommandLimits
-    from cartpole_mj.blocks.safety import PlantFault, SafetyConfig, SafetyEnvelope
+    from cartpole_mj.blocks.safety import SafetyConfig, SafetyEnvelope
     from cartpole_mj.cli import UsageError
     from cartpole_mj.plant.rig.udp_plant import UDPPlant
-    from cartpole_mj.rig.session import run_session, with_limits
+    from cartpole_mj.rig.session import with_limits
 
     config = run_config_from(args)  # validates everything before anything is sent
     config = config.with_(plant_params=with_limits(config.plant_params, args))
@@ -148,6 +151,18 @@ def _rig(args: argparse.Namespace) -> int:
 
         set_realtime_priority(args.rt_priority)
     safety.arm()
+    from cartpole_mj.core.stopsignals import deferred
+
+    with deferred():  # a stop signal from here on: a controlled stop, then what was recorded is written
+        return _session(args, config, plant, safety)
+
+
+def _session(args: argparse.Namespace, config: RunConfig, plant: UDPPlant, safety: SafetyEnvelope) -> int:
+    """The armed run and its report (stop signals deferred: see :mod:`cartpole_mj.core.stopsignals`)."""
+    from cartpole_mj.blocks.safety import PlantFault
+    from cartpole_mj.core.stopsignals import exit_code, stop_reason, take_pending
+    from cartpole_mj.rig.session import run_session
+
     writer = None
     recorder = None
     if args.out is not None and args.rerun is None:  # stream the rows: memory does not grow with --duration
@@ -162,11 +177,21 @@ def _rig(args: argparse.Namespace) -> int:
             writer.abort()
         print(f"cartpole-mj: rig: {exc}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:  # a stop signal in the design or the handshake: nothing moved
         if writer is not None:
             writer.abort()
-        print("cartpole-mj: rig: interrupted before the run started", file=sys.stderr)
-        return 130
+        take_pending()
+        print(f"cartpole-mj: rig: {stop_reason(exc)} before the run started: nothing was enabled, "
+              "nothing written", file=sys.stderr)
+        return exit_code(exc)
+    except Exception as exc:  # after the stop (the plant is disabled): e.g. the recording failed
+        if writer is not None:
+            writer.abort()
+        take_pending()
+        stop = f"safety stop at t = {safety.t_fault:.3f} s: {safety.fault}; " if safety.fault else ""
+        print(f"cartpole-mj: rig: {stop}the recording failed, nothing written: {type(exc).__name__}: "
+              f"{' '.join(str(exc).split())}", file=sys.stderr)
+        return 1
     except BaseException:
         if writer is not None:
             writer.abort()
@@ -176,7 +201,7 @@ def _rig(args: argparse.Namespace) -> int:
         args.out.mkdir(parents=True, exist_ok=True)
         if writer is None:
             result.trajectory.save(args.out / "trajectory.parquet")
-        (args.out / "metrics.json").write_text(jsonsafe.dumps(m, indent=2) + "\n")
+        _write_atomic(args.out / "metrics.json", jsonsafe.dumps(m, indent=2) + "\n")
     if args.rerun is not None:
         from cartpole_mj.rig.session import log_realtime
 
@@ -192,7 +217,27 @@ def _rig(args: argparse.Namespace) -> int:
               f"|v_bar|={m['max_abs_velocity_command']:.3f} m/s")
         for line in plant.stats.lines():
             print(line)
+    late = take_pending()  # a stop signal while the results were written: they are complete
     if safety.fault is not None:
         print(f"cartpole-mj: safety stop at t = {safety.t_fault:.3f} s: {safety.fault}", file=sys.stderr)
         return 1
+    if late is not None:
+        import signal
+
+        print(f"cartpole-mj: rig: interrupted ({late}) after the run ended; the results are complete",
+              file=sys.stderr)
+        return 128 + signal.Signals[late].value
     return 0
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file and a rename (never half-written)."""
+    import os
+
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        tmp.write_text(text)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise

@@ -147,7 +147,8 @@ def _run_and_report(args: argparse.Namespace, config: RunConfig, progress: Calla
     if viewer is not None:  # the run is done; keep serving it until Ctrl-C
         from cartpole_mj.cli.view import wait_until_interrupted
 
-        wait_until_interrupted(viewer, out=sys.stderr if args.json else sys.stdout)
+        served = wait_until_interrupted(viewer, out=sys.stderr if args.json else sys.stdout)
+        return 1 if fault is not None else served
     return 1 if fault is not None else 0
 
 

@@ -10,7 +10,7 @@ from pathlib import Path
 
 from cartpole_mj.cli._args import MAX_WORKERS, bounded_int, check_output_dir, positive_float
 from cartpole_mj.cli._paths import output_path
-from cartpole_mj.cli._stopped import Stopped, stop_on_signals
+from cartpole_mj.core.stopsignals import exit_code, signal_name, stop_once
 from cartpole_mj.sweep.spec import MAX_RUNS
 
 __all__ = ["MAX_CONNECT_TIMEOUT", "register"]
@@ -70,17 +70,17 @@ def _sweep(args: argparse.Namespace) -> int:
 
         raise UsageError(f"--scheduler: expected an address like tcp://HOST:PORT, got {args.scheduler!r}")
     try:
-        with stop_on_signals():  # SIGINT, SIGTERM, SIGHUP: finished parts kept, nothing half-written
+        with stop_once():  # SIGINT, SIGTERM, SIGHUP: finished parts kept, nothing half-written
             res = run_sweep(spec, out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
                             progress=not args.no_progress, maps=not args.no_maps,
                             connect_timeout=args.connect_timeout)
-    except Stopped as exc:
+    except KeyboardInterrupt as exc:  # StopSignal: SIGINT, SIGTERM, SIGHUP (cli.main)
         n = len(list((out / "parts").glob("chunk-*.parquet"))) if (out / "parts").is_dir() else 0
         again = shlex.join(["cartpole-mj", "sweep", str(args.spec), "--out", str(out), "--resume",
                             *(["--plant-file", str(args.plant_file)] if args.plant_file else [])])
-        print(f"cartpole-mj: sweep {spec.name} stopped by {exc.name}: {n} finished chunk(s) kept in {out}; "
-              f"continue with: {again}", file=sys.stderr)
-        return exc.exit_code
+        print(f"cartpole-mj: sweep {spec.name} stopped by {signal_name(exc)}: {n} finished chunk(s) kept "
+              f"in {out}; continue with: {again}", file=sys.stderr)
+        return exit_code(exc)
     except StoreError as exc:
         raise UsageError(str(exc)) from exc
     except OutputError as exc:  # a full disk, a read-only directory: the finished parts are kept

@@ -8,7 +8,6 @@ server through an SSH tunnel: ``ssh -L 9090:localhost:9090 -L 9876:localhost:987
 from __future__ import annotations
 
 import argparse
-import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -64,21 +63,24 @@ def serve_from_args(args: argparse.Namespace, files: list[Path], out: TextIO | N
 
 
 def wait_until_interrupted(viewer: WebViewer, out: TextIO | None = None) -> int:
-    """Serve until Ctrl-C (or SIGTERM), then stop the server; 0, or 1 if the server died."""
-    def _stop(signum: int, frame: object) -> None:
-        raise KeyboardInterrupt
+    """Serve until Ctrl-C, SIGTERM or SIGHUP (:mod:`cartpole_mj.core.stopsignals`), then stop the server
+    and say so in one line; returns ``128 + signal`` (130 after a plain KeyboardInterrupt), or 1 if
+    the server died."""
+    from cartpole_mj.core.stopsignals import deferred, exit_code, stop_reason, take_pending
 
-    previous = signal.signal(signal.SIGTERM, _stop)
-    print("serving; press Ctrl-C to stop", file=out or sys.stdout, flush=True)
     try:
+        print("serving; press Ctrl-C to stop", file=out or sys.stdout, flush=True)
         code = viewer.process.wait()
         print(f"cartpole-mj: the web viewer exited ({code}); log: {viewer.log_path}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
-        return 0
+    except KeyboardInterrupt as exc:
+        with deferred():  # a second signal does not cut the shutdown short
+            viewer.close()
+            print(f"cartpole-mj: web viewer stopped: {stop_reason(exc)}", file=sys.stderr, flush=True)
+            take_pending()
+        return exit_code(exc)
     finally:
         viewer.close()
-        signal.signal(signal.SIGTERM, previous)
 
 
 def register(sub: argparse._SubParsersAction) -> None:

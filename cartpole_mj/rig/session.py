@@ -22,6 +22,7 @@ import numpy as np
 from cartpole_mj.blocks.safety import SafetyConfig, SafetyEnvelope
 from cartpole_mj.compose.simulate import RunConfig, RunResult, make_scheme, with_energies
 from cartpole_mj.core.params import ParameterError, PlantParams
+from cartpole_mj.core.stopsignals import deferred, interruptible
 from cartpole_mj.plant.base import Plant
 from cartpole_mj.simulation.loop import run_loop
 from cartpole_mj.simulation.metrics import MetricsAccumulator, run_metrics
@@ -46,14 +47,24 @@ def run_session(config: RunConfig, plant: Plant, safety: SafetyEnvelope,
     this raises.
 
     Returns the :class:`~cartpole_mj.compose.simulate.RunResult`; ``metrics["safety"]["fault"]`` is the reason
-    of a controlled stop (None if the run went to the end) and ``metrics["realtime"]`` the link
-    statistics when the plant keeps them (``plant.stats``).
+    of a controlled stop (None if the run went to the end), ``metrics["stop_reason"]`` the stop signal
+    that ended the run (``SIGINT``, ``SIGTERM``, ``SIGHUP``), else that fault, and
+    ``metrics["realtime"]`` the link statistics when the plant keeps them (``plant.stats``).
+    Under :func:`~cartpole_mj.core.stopsignals.stop_signals` a stop signal during the handshake or the
+    design aborts (nothing was sent); from the first measurement on it is a controlled stop.
     """
     stream = recorder.sink if recorder is not None and not recorder.keep else None
     if recorder is not None and not recorder.keep and not hasattr(stream, "finish"):
         raise ParameterError("recorder", "run_session() computes metrics from the kept rows or from a "
                              "streaming writer (ParquetTrajectoryWriter); use one of those")
-    scheme = make_scheme(config, plant)
+    with interruptible():  # nothing was sent yet
+        scheme = make_scheme(config, plant)
+    with deferred():  # from here on a stop signal is a controlled stop (in the loop), never a lost run
+        return _run(config, plant, safety, progress, recorder, stream, scheme)
+
+
+def _run(config: RunConfig, plant: Plant, safety: SafetyEnvelope, progress: Callable[[int, int], None] | None,
+         recorder: Recorder | None, stream: object, scheme: object) -> RunResult:
     if stream is not None:
         stream.bind(lambda cols: with_energies(cols, scheme, config.design.physical, config.swingup.kc))
         if hasattr(stream, "accumulator"):  # the end-stop metrics, as for the kept rows (run_metrics)
@@ -76,7 +87,8 @@ def run_session(config: RunConfig, plant: Plant, safety: SafetyEnvelope,
         gc.unfreeze()
         plant.close()
     wall = time.perf_counter() - wall
-    extra: dict = {"wall_time_s": wall, "design": config.design_source, "safety": safety.summary()}
+    extra: dict = {"wall_time_s": wall, "design": config.design_source, "safety": safety.summary(),
+                   "stop_reason": safety.stop_signal or safety.fault}
     stats = getattr(plant, "stats", None)
     if stats is not None:
         extra["realtime"] = stats.summary()

@@ -24,6 +24,15 @@ from cartpole_mj.blocks.safety import ARMED, STATUS_SAFETY_STOP, PlantFault, Saf
 from cartpole_mj.blocks.scheme import ControlScheme
 from cartpole_mj.core.coords import ExplicitState
 from cartpole_mj.core.reference import Schedule
+from cartpole_mj.core.stopsignals import (
+    deferred,
+    interruptible,
+    pending_signals,
+    signal_name,
+    stop_reason,
+    take_pending,
+    take_stop,
+)
 from cartpole_mj.plant.base import Measurement, Plant
 from cartpole_mj.simulation.trajectory import Recorder
 
@@ -80,72 +89,84 @@ def run_loop(plant: Plant, scheme: ControlScheme, x0: ExplicitState, duration: f
     append = rec.append
     constant_ref = len(reference.times) == 1
     x_ref = reference.values[0]
-    meas = plant.reset(x0)
+    with interruptible():  # nothing was sent yet: a stop signal aborts the handshake at once
+        meas = plant.reset(x0)
     scheme.reset(x0.x_c_dot)
     check = None
+    enable = None
     if safety is not None:
         safety.start(meas[0], meas[1], scheme.integrator.v_bar)
-        if (enable := getattr(plant, "enable", None)) is not None:
-            enable()
+        enable = getattr(plant, "enable", None)
         check = safety.check
     step = scheme.step
     pstep = plant.step
     reason = None
     k = 0
+    sig_pending = pending_signals()
     try:
-        while k < n:
-            t, x, _ = meas
-            if not constant_ref:
-                x_ref = reference(t)
-            try:
-                v, cmd, mode, status = step(x, x_ref)
-            except Exception as exc:  # under the envelope a controller bug ends in a controlled stop
-                if check is None:
-                    raise
-                reason = safety.check_measurement(t, x) or f"controller raised {type(exc).__name__}: {exc}"
-                break
-            if check is not None:
-                # measurement and command are checked before anything is sent; once accepted, the
-                # command counts as sent (safety.last_command), as Ctrl-C may hit while the plant waits
-                reason = check(t, x, v, cmd, status)
-                if reason is not None:
+        # a stop signal (SIGINT, SIGTERM, SIGHUP) is taken here, once per period, where nothing is
+        # half-recorded (or by a plant that waits interruptibly): a controlled stop
+        with deferred():
+            if enable is not None:
+                enable()
+            while k < n:
+                if sig_pending:
+                    raise take_stop()
+                t, x, _ = meas
+                if not constant_ref:
+                    x_ref = reference(t)
+                try:
+                    v, cmd, mode, status = step(x, x_ref)
+                except Exception as exc:  # under the envelope a controller bug ends in a controlled stop
+                    if check is None:
+                        raise
+                    reason = (safety.check_measurement(t, x)
+                              or f"controller raised {type(exc).__name__}: {exc}")
                     break
-            try:
-                meas = pstep(cmd, v)
-            except PlantFault as exc:  # the command went out; the answer did not come back
-                if check is None:
-                    raise
-                append((t, x[0], x[1], x[2], x[3], v, cmd, math.nan, mode, status, x_ref))
-                reason = str(exc)
-                break
-            except Exception as exc:
-                if check is None:
-                    raise
-                reason = f"plant raised {type(exc).__name__}: {exc}"
-                break
-            append((t, x[0], x[1], x[2], x[3], v, cmd, meas[2], mode, status, x_ref))
-            k += 1
-            if progress is not None and k % progress_every == 0:
-                progress(k, n)
-    except KeyboardInterrupt:
+                if check is not None:
+                    # measurement and command are checked before anything is sent; once accepted, the
+                    # command counts as sent (safety.last_command), as Ctrl-C may hit while the plant waits
+                    reason = check(t, x, v, cmd, status)
+                    if reason is not None:
+                        break
+                try:
+                    meas = pstep(cmd, v)
+                except PlantFault as exc:  # the command went out; the answer did not come back
+                    if check is None:
+                        raise
+                    append((t, x[0], x[1], x[2], x[3], v, cmd, math.nan, mode, status, x_ref))
+                    reason = str(exc)
+                    break
+                except Exception as exc:
+                    if check is None:
+                        raise
+                    reason = f"plant raised {type(exc).__name__}: {exc}"
+                    break
+                append((t, x[0], x[1], x[2], x[3], v, cmd, meas[2], mode, status, x_ref))
+                k += 1
+                if progress is not None and k % progress_every == 0:
+                    progress(k, n)
+    except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM / SIGHUP (stopsignals.StopSignal)
         if check is None:
             raise
-        reason = "interrupted (Ctrl-C)"
+        reason = stop_reason(exc)
+        safety.stop_signal = signal_name(exc)
     except Exception as exc:  # the recorder or a progress callback: still stop under control
         if check is None:
             raise
         reason = f"loop raised {type(exc).__name__}: {exc}"
     if safety is not None:
-        if reason is not None:
-            safety.trip(reason, meas[0])
-            meas = _controlled_stop(plant, scheme, safety, meas, append, x_ref)
-        elif (disable := getattr(plant, "disable", None)) is not None:
-            # a plant that can be disabled is real (or emulates it): never drop a moving command to 0
-            if abs(safety.last_command) > safety.config.acceleration * ts:
+        with deferred():  # the stop is not cut short: a further stop signal makes it an e-stop
+            if reason is not None:
+                safety.trip(reason, meas[0])
                 meas = _controlled_stop(plant, scheme, safety, meas, append, x_ref)
-            else:
-                disable()
-        safety.finish()
+            elif (disable := getattr(plant, "disable", None)) is not None:
+                # a plant that can be disabled is real (or emulates it): never drop a moving command to 0
+                if abs(safety.last_command) > safety.config.acceleration * ts:
+                    meas = _controlled_stop(plant, scheme, safety, meas, append, x_ref)
+                else:
+                    disable()
+            safety.finish()
     _final_row(append, meas, scheme.mode, reference, constant_ref, x_ref)
     if progress is not None:
         progress(n, n)
@@ -175,8 +196,11 @@ def _controlled_stop(plant: Plant, scheme: ControlScheme, safety: SafetyEnvelope
     link_lost = False
     zeros = 0
     disable = getattr(plant, "disable", None)
+    recording = True
     try:
         while zeros < hold:
+            if (again := take_pending()) is not None:  # a further stop signal (stopsignals.deferred)
+                raise KeyboardInterrupt(again)
             nxt = safety.ramp(cmd)
             v = (nxt - cmd) / ts
             t, x, _ = meas
@@ -193,14 +217,23 @@ def _controlled_stop(plant: Plant, scheme: ControlScheme, safety: SafetyEnvelope
                 if link_lost and coast is None:
                     break
             safety.last_command = cmd = nxt
-            append((t, x[0], x[1], x[2], x[3], v, nxt, math.nan if new is None else new[2], mode,
-                    STATUS_SAFETY_STOP, x_ref))
+            if recording:
+                try:
+                    append((t, x[0], x[1], x[2], x[3], v, nxt, math.nan if new is None else new[2], mode,
+                            STATUS_SAFETY_STOP, x_ref))
+                except Exception:  # a broken recorder (it raises again at its end): finish the ramp
+                    recording = False
             if new is not None:
                 meas = new
             if nxt == 0.0:
                 zeros += 1
-    except KeyboardInterrupt:  # a second Ctrl-C: the rig's own e-stop ramp takes over
-        safety.fault = f"{safety.fault}; interrupted again during the stop ramp: e-stop sent"
+    except KeyboardInterrupt as exc:  # a second Ctrl-C / stop signal: the rig's own e-stop ramp takes over
+        again = exc.args[0] if exc.args and isinstance(exc.args[0], str) else signal_name(exc)
+        if safety.fault is None:  # the ramp at the normal end of a run
+            safety.trip(f"interrupted ({again}) during the final stop ramp: e-stop sent", meas[0])
+            safety.stop_signal = again
+        else:
+            safety.fault = f"{safety.fault}; interrupted again ({again}) during the stop ramp: e-stop sent"
         if disable is not None:
             disable(estop=True)
         return meas

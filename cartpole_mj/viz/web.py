@@ -177,7 +177,11 @@ def serve_web(files: Sequence[str | Path] = (), *, bind: str = LOOPBACK, web_por
     log.close()
     viewer = WebViewer(bind=bind, web_port=ports["--web-port"], grpc_port=ports["--grpc-port"],
                        host=_public_host(bind), process=proc, log_path=Path(log.name))
-    _wait_ready(viewer, timeout)
+    try:
+        _wait_ready(viewer, timeout)
+    except BaseException:  # a stop signal while it starts: no server left behind
+        viewer.close()
+        raise
     return viewer
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 import socket
 
 import numpy as np
@@ -224,3 +225,107 @@ def test_rig_session_streams_its_rows_to_the_file(tmp_path) -> None:
     for key in ("switch_time", "stabilized", "final_state", "max_abs_x_c", "events", "safety",
                 "end_stop_contacts", "end_stop_time"):
         assert result.metrics[key] == kept.metrics[key], key
+
+
+@pytest.mark.parametrize("direction", [1.0, -1.0])
+def test_the_end_stop_is_a_latched_rig_fault(direction: float) -> None:
+    """The cart driven into the emulator's own track end (0.25 m): RIG_FAULT latched at the stop,
+    commands no longer followed (the emulator brakes by itself), measurements still finite."""
+    params = PlantParams(track_half_length=0.25)
+    emu = ThreadEmulator(params, TS, idle_timeout=0.3)
+    sock = _client()
+    try:
+        assert _hello(emu, TS, ExplicitState(0.0, 0.2 * direction, 0.0, 0.0), sock).accepted
+        meas = [wire.decode(sock.recv(100))]
+        for _ in range(400):  # 0.5 m/s towards the stop: it is 5 cm away
+            sock.sendto(wire.encode_command(meas[-1].seq, 0.5 * direction, 0.0, wire.CMD_ENABLE),
+                        emu.address)
+            meas.append(wire.decode(sock.recv(100)))
+    finally:
+        sock.close()
+    counters = emu.join()
+    assert counters["end_stops"] == 1 and emu.emu.fault.startswith("end stop: x_c = ")
+    x = np.array([m.x.x_c for m in meas])
+    faulted = np.array([bool(m.flags & wire.RIG_FAULT) for m in meas])
+    first = int(np.argmax(faulted))
+    assert faulted[first:].all() and not faulted[:first].any()
+    assert abs(x[first]) >= 0.25 > abs(x[first - 1])  # at the stop, not before it
+    assert not any(m.flags & wire.RIG_ENABLED for m in meas[first:])
+    assert np.isfinite(x).all() and abs(meas[-1].x.x_c_dot) < 1e-3  # stopped, real numbers
+    assert np.abs(x).max() < 0.25 + 0.03
+
+
+def test_the_rig_session_stops_at_the_emulators_end_stop() -> None:
+    """The PC believes in a 1-m track, the emulator's is 0.25 m: the session ends in a controlled stop
+    on the rig's fault report, not at 0.258 m with no fault (issue 21, item 5)."""
+    from cartpole_mj.compose.simulate import RunConfig
+    from cartpole_mj.rig.session import default_safety, run_session
+
+    config = RunConfig(duration=10.0)
+    emu = ThreadEmulator(PlantParams(track_half_length=0.25), TS, idle_timeout=0.3)
+    safety = default_safety(config)
+    safety.arm()
+    result = run_session(config, udp_plant(emu.address, config.plant_params, TS), safety)
+    counters = emu.join()
+    assert counters["end_stops"] == 1
+    assert "the rig reports fault" in result.metrics["safety"]["fault"]
+    assert result.metrics["stop_reason"] == result.metrics["safety"]["fault"]
+    assert np.nanmax(np.abs(result.trajectory["x_c"])) < 0.25 + 0.03
+
+
+def test_a_command_log_that_cannot_be_opened_is_refused_with_one_line(tmp_path, capsys) -> None:
+    fifo = tmp_path / "fifo"
+    os.mkfifo(fifo)  # no reader: opening it for writing would block forever
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    for path in (fifo, blocker / "cmds.bin", tmp_path):
+        assert main(["emulate", "--port", "0", "--once", "--log-commands", str(path)]) == 2
+        captured = capsys.readouterr()
+        lines = captured.err.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("cartpole-mj: error: --log-commands") \
+            and str(path) in lines[0], captured.err
+        assert "listening" not in captured.out
+    with pytest.raises(ParameterError, match="command_log: cannot open"):
+        RigEmulator(PlantParams(), TS, command_log=fifo)
+
+
+def test_a_full_disk_ends_the_command_log_not_the_session() -> None:
+    """/dev/full: every write fails with ENOSPC. The emulator warns once and serves the session to the
+    end; the commands it could not log are counted."""
+    from cartpole_mj.compose.simulate import RunConfig
+    from cartpole_mj.rig.session import default_safety, run_session
+
+    if not os.path.exists("/dev/full"):
+        pytest.skip("needs /dev/full (Linux)")
+    config = RunConfig(duration=0.3, mode="stabilizer", x0=ExplicitState(0.05, 0.0, 0.0, 0.0))
+    warned: list[str] = []
+    emu = ThreadEmulator(config.plant_params, TS, command_log="/dev/full", warn=warned.append)
+    safety = default_safety(config)
+    safety.arm()
+    result = run_session(config, udp_plant(emu.address, config.plant_params, TS), safety)
+    counters = emu.join()
+    assert result.metrics["safety"]["fault"] is None  # the session went to the end
+    assert len(warned) == 1 and "/dev/full" in warned[0] and "No space left" in warned[0]
+    assert counters["unlogged_commands"] == counters["commands"] >= 300
+
+
+def test_a_short_write_never_leaves_a_torn_record(tmp_path, monkeypatch) -> None:
+    """The disk fills in the middle of a record: the partial record is cut off, the log stays aligned."""
+    from cartpole_mj.plant.rig import emulator as emulator_module
+    from cartpole_mj.plant.rig.emulator import read_command_log
+
+    log = tmp_path / "cmds.bin"
+    emu = RigEmulator(PlantParams(), TS, command_log=log, warn=lambda m: None)
+    real_write = os.write
+    calls = []
+
+    def write(fd, data):
+        calls.append(len(data))
+        return real_write(fd, data if len(calls) < 3 else data[:13])  # the 3rd record: 13 of 32 bytes
+
+    monkeypatch.setattr(emulator_module.os, "write", write)
+    for seq in range(5):
+        emu._take_command(wire.CommandPacket(seq, 0.1, 0.0, 0))
+    emu.close()
+    assert log.stat().st_size == 2 * 32 and read_command_log(log)["seq"].tolist() == [0, 1]
+    assert emu.log_error is not None and emu.counters["unlogged_commands"] == 3

@@ -177,7 +177,7 @@ def test_view_web_renders_every_view_and_an_emptied_view_is_caught(default_recor
             page.close()
     finally:
         code = _stop(proc)
-    assert code == 0
+    assert code == 130  # Ctrl-C ends the server: one line, 128 + SIGINT
     listening = subprocess.run(["ss", "-ltnH"], capture_output=True, text=True).stdout
     assert f":{web} " not in listening  # Ctrl-C stopped the server too
 
@@ -194,5 +194,5 @@ def test_run_web_streams_a_live_run(browser, tmp_path):
         assert _served_page_draws(browser, url, default_blueprint(), tmp_path / "run_web.png") == []
     finally:
         code = _stop(proc)
-    assert code == 0
+    assert code == 130  # Ctrl-C ends the server: one line, 128 + SIGINT
     assert rrd.is_file() and rrd.stat().st_size > 100_000

@@ -80,3 +80,53 @@ def test_has_display(monkeypatch):
     assert web.has_display() is False
     monkeypatch.setenv("DISPLAY", ":0")
     assert web.has_display() is True
+
+
+def _serve_and_signal(args: list[str], sig: int) -> tuple[int, list[str], str]:
+    """Start ``cartpole-mj ARGS`` (a web viewer), wait for its 'serving' line, send ``sig``; returns
+    the exit status, the stderr lines and the stdout."""
+    import sys
+
+    from tests.doubles import sigint_default
+
+    proc = subprocess.Popen([sys.executable, "-m", "cartpole_mj.cli", *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, preexec_fn=sigint_default)
+    try:
+        seen = []
+        for line in proc.stdout:  # bounded by the viewer's own start timeout (30 s)
+            seen.append(line)
+            if line.startswith("serving; press Ctrl-C"):
+                break
+        assert seen and seen[-1].startswith("serving"), "".join(seen) + proc.stderr.read()
+        proc.send_signal(sig)
+        out, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    return proc.returncode, err.strip().splitlines(), "".join(seen) + out
+
+
+@pytest.mark.parametrize("signame", ["SIGTERM", "SIGHUP"])
+def test_view_web_ends_on_a_stop_signal_with_one_line(signame, tmp_path):
+    import signal
+
+    from cartpole_mj.viz.web import free_port
+
+    sig = signal.Signals[signame]
+    rrd = tmp_path / "a.rrd"
+    assert main(["run", "--duration", "0.2", "--plant", "snf", "--rerun", str(rrd), "--json"]) == 0
+    web_port = free_port()
+    code, err, out = _serve_and_signal(["view", "--web", str(rrd), "--web-port", str(web_port),
+                                        "--grpc-port", "0"], sig)
+    reason = "interrupted (Ctrl-C)" if sig == signal.SIGINT else f"interrupted ({signame})"
+    assert code == 128 + sig and err == [f"cartpole-mj: web viewer stopped: {reason}"], (code, err, out)
+    assert f":{web_port} " not in _listening()  # the server went with it
+
+
+def test_run_web_ends_on_sigterm_with_one_line(tmp_path):
+    import signal
+
+    code, err, _ = _serve_and_signal(["run", "--duration", "0.2", "--plant", "snf", "--web",
+                                      "--web-port", "0", "--grpc-port", "0"], signal.SIGTERM)
+    assert code == 128 + signal.SIGTERM and err == ["cartpole-mj: web viewer stopped: interrupted (SIGTERM)"]

@@ -23,7 +23,11 @@ It behaves as the rig firmware must (``docs/results/rig.md``):
 * the plant is checked after every step (:meth:`MuJoCoPlant.instability`): when MuJoCo found the
   simulation unstable (and reset it) or the plant left its joint range, the emulator latches
   ``RIG_FAULT``, stops following commands and sends NaN states from then on, so the PC never sees
-  a measurement of a reset plant as a normal one.
+  a measurement of a reset plant as a normal one;
+* **end stops** (the rig's limit switches): a cart at or beyond its own track end
+  (``|x_c| >= track_half_length``, whatever the PC believes the track to be) latches ``RIG_FAULT``
+  (counted in ``end_stops``; :attr:`RigEmulator.fault` says where): the emulator stops following
+  commands and ramps to zero by itself, and keeps sending the (real, finite) measurements.
 
 Every valid command received can be logged to a binary file (:func:`read_command_log`), and
 :class:`FaultConfig` injects link faults (drop, duplicate, reorder, corrupt, NaN, jumps, silence).
@@ -32,6 +36,7 @@ Every valid command received can be logged to a binary file (:func:`read_command
 from __future__ import annotations
 
 import contextlib
+import errno
 import ipaddress
 import math
 import os
@@ -41,6 +46,8 @@ import socket
 import struct
 import threading
 import time
+import warnings
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -59,6 +66,7 @@ from cartpole_mj.plant.rig.wire import (
     RIG_LATE_COMMAND,
     RIG_STOPPING,
     RIG_WATCHDOG,
+    SIZES,
     CommandPacket,
     Hello,
     WireError,
@@ -76,12 +84,39 @@ THETA_DOT_BOUND = 100.0
 """Largest ``|theta_dot|`` [rad/s] a HELLO may ask for (as
 :class:`~cartpole_mj.compose.simulate.RunConfig`)."""
 _NAN_STATE = ExplicitState(math.nan, math.nan, math.nan, math.nan)
+SOURCE_RATE = 100.0
+"""Datagrams per second parsed from each foreign source (HELLOs of new clients, junk); more are
+dropped unparsed and counted in ``flood_dropped``."""
+SOURCE_BURST = 20.0
+"""Burst allowance of :data:`SOURCE_RATE`."""
+LISTEN_BATCH = 64
+"""Datagrams read from the listening socket per poll (bounds the time a flood can take)."""
+LISTEN_INTERVAL = 0.002
+"""During a session the listening socket is read at most this often [s]; the peer's socket always."""
+PEER_BATCH = 1024
+"""Datagrams read from the session peer's socket per poll."""
+SIZES_SET = frozenset(SIZES.values())
 _MASK = 0xFFFFFFFF
 _HALF = 0x80000000
 _LOG = struct.Struct("<dIddI")
 COMMAND_LOG_DTYPE = np.dtype([("t", "<f8"), ("seq", "<u4"), ("v_bar", "<f8"), ("v", "<f8"),
                               ("flags", "<u4")])
 """One record per valid command received: emulator plant time, echoed seq, v_bar, v, flags."""
+
+
+def _open_log(path: Path) -> int:
+    """Open the command log for appending; a FIFO without a reader fails at once (no hang), and a
+    file that is not regular (or a character device such as /dev/null) is refused."""
+    import stat
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd = os.open(str(path), os.O_WRONLY | os.O_CREAT | os.O_APPEND | os.O_NONBLOCK, 0o644)
+    mode = os.fstat(fd).st_mode
+    if not (stat.S_ISREG(mode) or stat.S_ISCHR(mode)):
+        os.close(fd)
+        raise OSError(errno.EINVAL, "not a regular file")
+    os.set_blocking(fd, True)
+    return fd
 
 
 def read_command_log(path: str | Path) -> np.ndarray:
@@ -178,13 +213,18 @@ class RigEmulator:
     peer : str or (str, int), optional
         The only client whose HELLO is accepted: a host (any port) or ``(host, port)``; the host is
         resolved once, here. Default: any loopback address (127.0.0.0/8, ::1).
+    warn : callable, optional
+        Called once with a message when the command log cannot be written any more (a full disk):
+        the emulator serves on without it (default: :func:`warnings.warn`). A log that cannot be
+        opened is a :class:`ParameterError` (field ``command_log``) here.
     """
 
     def __init__(self, params: PlantParams | None = None, control_period: float = 0.001, *,
                  host: str = "127.0.0.1", port: int = 0, realtime: bool = False, watchdog: float = 0.05,
                  idle_timeout: float = 1.0, faults: FaultConfig | None = None,
                  command_log: str | Path | None = None, spin: float = 2e-4,
-                 peer: str | tuple[str, int | None] | None = None) -> None:
+                 peer: str | tuple[str, int | None] | None = None,
+                 warn: Callable[[str], None] | None = None) -> None:
         for name, value in (("watchdog", watchdog), ("idle_timeout", idle_timeout)):
             if not (math.isfinite(value) and value > 0):
                 raise ParameterError(name, f"must be > 0 s, got {value!r}")
@@ -217,15 +257,29 @@ class RigEmulator:
         self.sock.setblocking(False)
         self.address: tuple[str, int] = self.sock.getsockname()
         self._log_fd = None
+        self.command_log = None if command_log is None else Path(command_log)
+        self.log_error: str | None = None
+        """Why the command log stopped (a failed write: ENOSPC, EIO, ...); None while it works."""
+        self._warn = warn
         if command_log is not None:
-            Path(command_log).parent.mkdir(parents=True, exist_ok=True)
-            self._log_fd = os.open(str(command_log), os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
+            try:
+                self._log_fd = _open_log(self.command_log)
+            except OSError as exc:
+                self.sock.close()
+                raise ParameterError("command_log", f"cannot open {command_log}: "
+                                     f"{exc.strerror or exc}") from exc
         self._buf = bytearray(MAX_PACKET + 1)
+        self._view = memoryview(self._buf)
+        self._session: socket.socket | None = None  # connected to the session's peer (see _open_session)
+        self._limiter = _SourceLimiter(SOURCE_RATE, SOURCE_BURST)
+        self._next_listen = 0.0
         self._stop = threading.Event()
         self.counters = {"sessions": 0, "commands": 0, "corrupted": 0, "late_commands": 0,
                          "watchdog_trips": 0, "overruns": 0, "measurements_sent": 0, "rejected": 0,
-                         "plant_faults": 0}
+                         "plant_faults": 0, "end_stops": 0, "unlogged_commands": 0, "flood_dropped": 0}
         self.plant_fault: str | None = None
+        self.fault: str | None = None
+        """Why ``RIG_FAULT`` is latched in the current session (None if it is not)."""
         self._reset_session(None)
 
     # --- public -------------------------------------------------------------------------------
@@ -243,7 +297,10 @@ class RigEmulator:
                 pending = None
                 continue
             self.counters["sessions"] += 1
-            pending = self._run_session()
+            try:
+                pending = self._run_session()
+            finally:
+                self._close_session()
             done += 1
 
     def stop(self) -> None:
@@ -251,7 +308,8 @@ class RigEmulator:
         self._stop.set()
 
     def close(self) -> None:
-        """Close the socket and the command log."""
+        """Close the sockets and the command log."""
+        self._close_session()
         self.sock.close()
         if self._log_fd is not None:
             os.close(self._log_fd)
@@ -311,7 +369,9 @@ class RigEmulator:
             self._sendto(encode_ack(hello.seq, self.control_period, False, reason), peer)
             return False
         self._reset_session(peer)
+        self._open_session(peer)
         self.plant_fault = None
+        self.fault = None
         meas = self.plant.reset(hello.x0)
         v0 = hello.x0.x_c_dot
         self.applied = max(-self._vmax, min(self._vmax, v0))
@@ -404,7 +464,9 @@ class RigEmulator:
         self.last_activity = time.monotonic()
         self.counters["commands"] += 1
         if self._log_fd is not None:
-            os.write(self._log_fd, _LOG.pack(self.plant.data.time, pkt.seq, pkt.v_bar, pkt.v, pkt.flags))
+            self._log(_LOG.pack(self.plant.data.time, pkt.seq, pkt.v_bar, pkt.v, pkt.flags))
+        elif self.log_error is not None:
+            self.counters["unlogged_commands"] += 1
         if self.cmd is not None:
             d = (pkt.seq - self.cmd.seq) & _MASK
             if d >= _HALF:  # older than the command already taken
@@ -417,6 +479,27 @@ class RigEmulator:
             self.latched |= RIG_ESTOP
         self.enabled = bool(pkt.flags & CMD_ENABLE)
 
+    def _log(self, record: bytes) -> None:
+        """Append one record; a failed or short write (full disk) ends the log, never the session."""
+        fd = self._log_fd
+        try:
+            n = os.write(fd, record)
+            if n != len(record):  # a torn record would misalign every later one: cut it off
+                os.ftruncate(fd, os.lseek(fd, 0, os.SEEK_END) - n)
+                raise OSError(errno.ENOSPC, f"short write ({n} of {len(record)} bytes)")
+        except OSError as exc:
+            with contextlib.suppress(OSError):
+                os.close(fd)
+            self._log_fd = None
+            self.log_error = f"{exc.strerror or exc}"
+            self.counters["unlogged_commands"] += 1
+            message = (f"cannot write the command log {self.command_log}: {self.log_error}; serving on, "
+                       "commands are no longer logged")
+            if self._warn is not None:
+                self._warn(message)
+            else:
+                warnings.warn(message, RuntimeWarning, stacklevel=2)
+
     def _advance(self, cmd: CommandPacket | None, late: bool) -> None:
         """Apply the command (within the rig's own limits), step one period, send the measurement."""
         prev = self.applied
@@ -424,6 +507,7 @@ class RigEmulator:
         target = cmd.v_bar if following else 0.0
         if not math.isfinite(target):
             self.latched |= RIG_FAULT
+            self.fault = self.fault or f"non-finite command v_bar = {target!r}"
             target = 0.0
         target = max(-self._vmax, min(self._vmax, target))
         dv = self._dv
@@ -440,7 +524,15 @@ class RigEmulator:
                 self.latched |= RIG_FAULT
                 self.counters["plant_faults"] += 1
         if self.plant_fault is not None:
+            if self.fault is None:
+                self.fault = self.plant_fault
             meas = meas._replace(x=_NAN_STATE, force=math.nan)
+        elif not self.latched & RIG_FAULT and abs(meas.x.x_c) >= self.params.track_half_length:
+            # the end stop's limit switch: a latched fault; the emulator brakes by itself
+            self.latched |= RIG_FAULT
+            self.counters["end_stops"] += 1
+            self.fault = (f"end stop: x_c = {meas.x.x_c:+.4f} m at t = {meas.t:.3f} s, track end "
+                          f"+-{self.params.track_half_length:g} m")
         self.seq = (self.seq + 1) & _MASK
         flags = self.latched
         if following and not self.latched:
@@ -467,34 +559,125 @@ class RigEmulator:
         self.counters["measurements_sent"] += 1
 
     # --- socket -------------------------------------------------------------------------------
+    def _open_session(self, peer: tuple) -> None:
+        """A second socket on the emulator's port, connected to ``peer``: the kernel delivers the
+        peer's datagrams to it (a connected socket wins the lookup) and everything else to the
+        listening socket, so a flood from other sources cannot fill the session's receive buffer.
+        The port is shared (SO_REUSEPORT) only while this socket is bound; without SO_REUSEPORT the
+        listening socket serves the session too."""
+        self._close_session()
+        reuse = getattr(socket, "SO_REUSEPORT", None)
+        if reuse is None:
+            return
+        sess = socket.socket(self.sock.family, socket.SOCK_DGRAM)
+        try:
+            self.sock.setsockopt(socket.SOL_SOCKET, reuse, 1)
+            sess.setsockopt(socket.SOL_SOCKET, reuse, 1)
+            sess.bind(self.address)
+            sess.connect(peer)
+            sess.setsockopt(socket.SOL_SOCKET, reuse, 0)
+            sess.setblocking(False)
+        except OSError:
+            sess.close()
+            return
+        finally:
+            with contextlib.suppress(OSError):  # the port is exclusive again
+                self.sock.setsockopt(socket.SOL_SOCKET, reuse, 0)
+        self._session = sess
+
+    def _close_session(self) -> None:
+        if self._session is not None:
+            self._session.close()
+            self._session = None
+
     def _sendto(self, data: bytes, addr: tuple | None) -> None:
         if addr is None:
             return
         with contextlib.suppress(OSError):  # peer gone or buffer full: a real link loses it too
-            self.sock.sendto(data, addr)
+            if self._session is not None and addr == self.peer:
+                self._session.send(data)
+            else:
+                self.sock.sendto(data, addr)
 
     def _receive(self, timeout: float) -> list[tuple[object, tuple]]:
+        """Decoded datagrams: the session peer's first (all of them), then at most
+        :data:`LISTEN_BATCH` from the listening socket, read at most every :data:`LISTEN_INTERVAL`
+        during a session and rate-limited per source before any parsing (:class:`_SourceLimiter`)."""
         out: list[tuple[object, tuple]] = []
+        sess = self._session
         try:
-            ready, _, _ = select.select([self.sock], [], [], timeout)
+            ready, _, _ = select.select([sess if sess is not None else self.sock], [], [], max(0.0, timeout))
         except (OSError, ValueError):
             return out
-        if not ready:
+        if sess is None:
+            if ready:
+                self._read_listening(out, time.monotonic())
             return out
+        if ready:
+            self._read_peer(sess, out)
+        now = time.monotonic()
+        if now >= self._next_listen:
+            self._next_listen = now + LISTEN_INTERVAL
+            self._read_listening(out, now)
+        return out
+
+    def _decode_peer(self, data: bytes, addr: tuple, out: list) -> None:
         inject = self._in if self.faults.any_rate else None
-        while True:
+        for d in (inject(data) if inject is not None else (data,)):
+            try:
+                out.append((decode(d), addr))
+            except WireError:
+                self.counters["corrupted"] += 1
+
+    def _read_peer(self, sock: socket.socket, out: list) -> None:
+        addr = self.peer
+        for _ in range(PEER_BATCH):
+            try:
+                n = sock.recv_into(self._buf)
+            except OSError:  # BlockingIOError (drained), ConnectionRefusedError (peer gone), ...
+                return
+            self._decode_peer(bytes(self._buf[:n]), addr, out)
+
+    def _read_listening(self, out: list, now: float) -> None:
+        allow = self._limiter.allow
+        for _ in range(LISTEN_BATCH):
             try:
                 n, addr = self.sock.recvfrom_into(self._buf)
-            except (BlockingIOError, ConnectionRefusedError):
-                return out
             except OSError:
-                return out
-            data = bytes(self._buf[:n])
-            for d in (inject(data) if inject is not None and addr == self.peer else (data,)):
-                try:
-                    out.append((decode(d), addr))
-                except WireError:
-                    self.counters["corrupted"] += 1
+                return
+            if addr == self.peer:  # no session socket (or a datagram queued before it existed)
+                self._decode_peer(bytes(self._buf[:n]), addr, out)
+                continue
+            if n not in SIZES_SET or not allow(addr, now):  # junk or a flood: dropped before parsing
+                self.counters["flood_dropped" if n in SIZES_SET else "corrupted"] += 1
+                continue
+            try:
+                out.append((decode(self._view[:n]), addr))
+            except WireError:
+                self.counters["corrupted"] += 1
+
+
+class _SourceLimiter:
+    """Token bucket per source address: ``rate`` datagrams/s, bursts of ``burst`` (bounded table)."""
+
+    def __init__(self, rate: float, burst: float, max_sources: int = 4096) -> None:
+        self.rate, self.burst, self.max_sources = rate, burst, max_sources
+        self.buckets: dict[tuple, list[float]] = {}
+
+    def allow(self, addr: tuple, now: float) -> bool:
+        b = self.buckets.get(addr)
+        if b is None:
+            if len(self.buckets) >= self.max_sources:
+                self.buckets.clear()
+            self.buckets[addr] = [self.burst - 1.0, now]
+            return True
+        tokens = min(self.burst, b[0] + (now - b[1]) * self.rate)
+        b[1] = now
+        if tokens >= 1.0:
+            b[0] = tokens - 1.0
+            return True
+        b[0] = tokens
+        return False
 
 
 def resolve_peer(peer: str | tuple[str, int | None] | None) -> tuple[str, int | None] | None:

@@ -31,6 +31,7 @@ from cartpole_mj.blocks.integrator import CommandLimits
 from cartpole_mj.blocks.safety import PlantFault
 from cartpole_mj.core.coords import ExplicitState
 from cartpole_mj.core.params import ParameterError
+from cartpole_mj.core.stopsignals import interruptible
 from cartpole_mj.plant.base import Measurement
 from cartpole_mj.plant.rig.stats import LinkStats
 from cartpole_mj.plant.rig.wire import (
@@ -208,8 +209,8 @@ class UDPPlant:
     def disable(self, estop: bool = False) -> None:
         """Send a command without CMD_ENABLE (with CMD_ESTOP if ``estop``) a few times; never raises."""
         self._flags = CMD_ESTOP if estop else 0
-        self._enabled = False
         if self._sock is None:
+            self._enabled = False
             return
         pkt = encode_command(self._seq, 0.0, 0.0, self._flags)
         if self.sent is not None:
@@ -220,12 +221,13 @@ class UDPPlant:
             except OSError:
                 break
         self.last_command = 0.0
+        self._enabled = False  # only now: close() sends it again if this was cut short
 
     def close(self) -> None:
         """Disable (if enabled) and close the socket."""
         if self._sock is not None:
             if self._enabled:
-                self.disable()
+                self.disable(estop=bool(self._flags & CMD_ESTOP))
             self._sock.close()
             self._sock = None
 
@@ -241,6 +243,12 @@ class UDPPlant:
         if self.lockstep:
             return f"{self._stale_ms} ms (the connect timeout: a lockstep rig answers every command at once)"
         return f"{self.stale_periods} periods ({self._stale_ms} ms)"
+
+    def _wait(self, timeout_ms: int) -> list:
+        """``poll`` for the next datagram; a stop signal (:mod:`cartpole_mj.core.stopsignals`) may end the
+        wait at once: nothing of the period is consumed yet."""
+        with interruptible():
+            return self._poll.poll(timeout_ms)
 
     def _where(self) -> str:
         return f"{self.address[0]}:{self.address[1]}"
@@ -275,7 +283,7 @@ class UDPPlant:
         stats = self.stats
         sock = self._sock
         buf, view, enc = self._buf, self._view, self.encoder
-        poll = self._poll.poll
+        poll = self._wait
         got = None
         t_got = 0
         start_seq = self._seq
