@@ -7,6 +7,7 @@ import math
 import os
 import tempfile
 from pathlib import Path
+from typing import Any
 
 __all__ = ["MAX_SEED", "bounded_float", "bounded_int", "finite_float", "nonnegative_float", "positive_float"]
 
@@ -244,3 +245,31 @@ def add_swingup_option(p: argparse.ArgumentParser, default: str | None = "thesis
                    f"{names}. Every law but thesis hands over to the stabiliser (LQR unless --stabilizer "
                    "names one) through the basin selector; --target-energy and the gates apply to "
                    "thesis only" + extra)
+
+
+LIMIT_OPTIONS = {"velocity_limit": "--velocity-limit", "acceleration_limit": "--acceleration-limit",
+                 "track_half_length": "--track-half-length"}
+"""The rig limits settable on the command line (``PlantParams`` fields -> option)."""
+
+
+def add_limit_options(p: argparse.ArgumentParser) -> None:
+    """``--velocity-limit``, ``--acceleration-limit``, ``--track-half-length`` (the rig's limits: the
+    safety envelope and the emulator take them from ``PlantParams``)."""
+    from cartpole_mj.core.params import PlantParams
+
+    d = PlantParams()
+    g = p.add_argument_group("rig limits (safety envelope; emulator actuator)")
+    g.add_argument("--velocity-limit", type=float, default=None,
+                   help=f"|v_bar| limit [m/s] (default {d.velocity_limit})")
+    g.add_argument("--acceleration-limit", type=float, default=None,
+                   help=f"|v| and braking limit [m/s^2] (default {d.acceleration_limit})")
+    g.add_argument("--track-half-length", type=float, default=None,
+                   help=f"hard end of the track [m] (default {d.track_half_length})")
+
+
+def with_limits(params: Any, args: argparse.Namespace) -> Any:
+    """``params`` (a ``PlantParams``) with the limit options applied (validated: errors name the field)."""
+    import dataclasses
+
+    changes = {f: getattr(args, f) for f in LIMIT_OPTIONS if getattr(args, f, None) is not None}
+    return dataclasses.replace(params, **changes) if changes else params

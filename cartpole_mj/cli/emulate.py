@@ -75,7 +75,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--rt-priority", type=int, default=None, metavar="N",
                    help="run under SCHED_FIFO priority N (1..99; Linux, needs CAP_SYS_NICE)")
     add_plant_options(p)
-    from cartpole_mj.rig.session import add_limit_options
+    from cartpole_mj.cli._args import add_limit_options
 
     add_limit_options(p)
     p.set_defaults(func=_emulate)
@@ -112,7 +112,7 @@ def _emulate(args: argparse.Namespace) -> int:
         from cartpole_mj.plant.rig.realtime import set_realtime_priority
 
         set_realtime_priority(args.rt_priority)
-    from cartpole_mj.rig.session import with_limits
+    from cartpole_mj.cli._args import with_limits
 
     params = with_limits(plant_params_from(args), args)
     faults = FaultConfig(drop=args.drop, duplicate=args.duplicate, reorder=args.reorder,

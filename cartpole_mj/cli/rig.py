@@ -112,7 +112,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="plant file of the rig: the design uses its nominal pendulum (PlantParams.nominal, "
                    "l_eq for a distributed pendulum) and the safety envelope its limits; --r1 and the "
                    "limit options override it")
-    from cartpole_mj.rig.session import add_limit_options
+    from cartpole_mj.cli._args import add_limit_options
 
     add_limit_options(p)
     p.add_argument("--out", type=output_path, default=None,
@@ -127,8 +127,8 @@ def _rig(args: argparse.Namespace) -> int:
     from cartpole_mj.blocks.integrator import CommandLimits
     from cartpole_mj.blocks.safety import SafetyConfig, SafetyEnvelope
     from cartpole_mj.cli import UsageError
+    from cartpole_mj.cli._args import with_limits
     from cartpole_mj.plant.rig.udp_plant import UDPPlant
-    from cartpole_mj.rig.session import with_limits
 
     config = run_config_from(args)  # validates everything before anything is sent
     config = config.with_(plant_params=with_limits(config.plant_params, args))

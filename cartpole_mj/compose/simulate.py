@@ -40,10 +40,22 @@ from cartpole_mj.simulation.loop import run_loop
 from cartpole_mj.simulation.metrics import MetricsAccumulator, MetricsSink, run_metrics
 from cartpole_mj.simulation.trajectory import Recorder, Trajectory
 
-__all__ = ["DESIGN_SOURCES", "PLANTS", "THESIS_X0", "RunConfig", "RunResult", "SimulationError", "batch_key",
-           "check_design",
-           "design_plant",
-           "make_plant", "simulate", "simulate_batch"]
+__all__ = [
+    "DESIGN_SOURCES",
+    "PLANTS",
+    "THESIS_X0",
+    "RunConfig",
+    "RunResult",
+    "SimulationError",
+    "batch_key",
+    "bind_stream",
+    "check_design",
+    "design_plant",
+    "finish_run",
+    "make_plant",
+    "simulate",
+    "simulate_batch",
+]
 
 
 class SimulationError(RuntimeError):
@@ -210,18 +222,55 @@ def check_design(config: RunConfig) -> None:
             new_energy(x0.theta, x0.theta_dot, x0.x_c_dot, ph.l, ph.g, config.swingup.kc)))
 
 
+def bind_stream(config: RunConfig, scheme: ControlScheme, stream: Any) -> None:
+    """Prepare a streaming sink (:class:`~cartpole_mj.simulation.trajectory.ParquetTrajectoryWriter`,
+    :class:`~cartpole_mj.simulation.metrics.MetricsSink`) for a run of ``config``: each block gets the
+    derived columns (:func:`with_energies`) and the metrics know the track and the period."""
+    stream.bind(lambda cols: with_energies(cols, scheme, config.design.physical, config.swingup.kc))
+    if hasattr(stream, "accumulator"):  # the end-stop metrics need the track and the period
+        stream.accumulator = MetricsAccumulator(config.plant_params.track_half_length, config.control_period)
+
+
+def finish_run(config: RunConfig, scheme: ControlScheme, rec: Recorder, wall: float,
+               extra: dict[str, Any] | None = None, why_invalid: str | None = None,
+               strict: bool = True) -> RunResult:
+    """The one path from a finished loop to a :class:`RunResult` (``simulate``, ``simulate_batch`` per
+    run, the rig session): the rows (kept, or streamed to ``rec.sink``) become the trajectory with its
+    energies, the metrics (:func:`~cartpole_mj.simulation.metrics.run_metrics`, streamed or whole),
+    ``wall_time_s``, the design source ``design`` and ``extra`` (safety, real-time statistics, the stop
+    reason).
+
+    ``strict`` (simulation): a plant that became invalid (``why_invalid``, the plant's health check) or
+    a non-finite state raises :class:`SimulationError` (a sweep records it as a failed row). The rig
+    passes ``strict=False``: what the rig measured is the record of a real run, kept whatever it holds.
+    """
+    extra = {"wall_time_s": wall, "design": config.design_source, **(extra or {})}
+    meta = {"config": config.to_dict(), "wall_time_s": wall}
+    stream = rec.sink if not rec.keep else None
+    if stream is not None:  # the rows went to the writer as they came: metrics from it, none kept
+        if strict and why_invalid is not None:
+            raise SimulationError(why_invalid)
+        rec.flush()
+        if strict and getattr(stream, "nonfinite", False):
+            raise SimulationError("the state became non-finite: the run is invalid")
+        metrics = stream.finish(meta, extra)
+        return RunResult(Trajectory({}, stream.meta), metrics, scheme)
+    return _result(config, rec.columns(), scheme, wall, why_invalid, extra, strict)
+
+
 def _result(config: RunConfig, columns: dict[str, np.ndarray], scheme: ControlScheme, wall: float,
-            why_invalid: str | None) -> RunResult:
-    """Trajectory and metrics of one finished run; raises :class:`SimulationError` if it is invalid."""
-    if why_invalid is None and not all(np.isfinite(columns[c]).all() for c in _STATE_COLUMNS):
-        why_invalid = "the state became non-finite: the run is invalid"
-    if why_invalid is not None:
-        raise SimulationError(why_invalid)
+            why_invalid: str | None, extra: dict[str, Any] | None = None, strict: bool = True) -> RunResult:
+    """Trajectory and metrics of one finished run from its kept rows (:func:`finish_run`); raises
+    :class:`SimulationError` if it is invalid (``strict``)."""
+    if strict:
+        if why_invalid is None and not all(np.isfinite(columns[c]).all() for c in _STATE_COLUMNS):
+            why_invalid = "the state became non-finite: the run is invalid"
+        if why_invalid is not None:
+            raise SimulationError(why_invalid)
     cols = with_energies(columns, scheme, config.design.physical, config.swingup.kc)
     traj = Trajectory(cols, {"config": config.to_dict(), "wall_time_s": wall})
     metrics = run_metrics(traj, config.plant_params.track_half_length, config.control_period)
-    metrics["wall_time_s"] = wall
-    metrics["design"] = config.design_source
+    metrics.update(extra if extra is not None else {"wall_time_s": wall, "design": config.design_source})
     traj.meta["metrics"] = metrics
     return RunResult(traj, metrics, scheme)
 
@@ -287,10 +336,7 @@ def simulate(config: RunConfig | None = None, plant: Plant | None = None,
     plant = plant or make_plant(config)
     scheme = scheme or make_scheme(config, plant)
     if stream is not None:
-        stream.bind(lambda cols: with_energies(cols, scheme, config.design.physical, config.swingup.kc))
-        if hasattr(stream, "accumulator"):  # the end-stop metrics need the track and the period
-            stream.accumulator = MetricsAccumulator(config.plant_params.track_half_length,
-                                                    config.control_period)
+        bind_stream(config, scheme, stream)
     if safety is True:
         safety = SafetyEnvelope(SafetyConfig.for_limits(plant.limits, config.plant_params.track_half_length,
                                                         config.control_period))
@@ -302,20 +348,8 @@ def simulate(config: RunConfig | None = None, plant: Plant | None = None,
                    safety=safety)
     wall = time.perf_counter() - wall
     unstable = getattr(plant, "instability", None)
-    if stream is not None:  # the rows went to the writer as they came: metrics from it, none kept
-        if unstable is not None and (why := unstable()) is not None:
-            raise SimulationError(why)
-        rec.flush()
-        if getattr(stream, "nonfinite", False):  # as _result() for a kept trajectory
-            raise SimulationError("the state became non-finite: the run is invalid")
-        extra = {"wall_time_s": wall, "design": config.design_source,
-                 **({"safety": safety.summary()} if safety is not None else {})}
-        metrics = stream.finish({"config": config.to_dict(), "wall_time_s": wall}, extra)
-        return RunResult(Trajectory({}, stream.meta), metrics, scheme)
-    result = _result(config, rec.columns(), scheme, wall, unstable() if unstable is not None else None)
-    if safety is not None:
-        result.metrics["safety"] = safety.summary()
-    return result
+    return finish_run(config, scheme, rec, wall, {"safety": safety.summary()} if safety is not None else None,
+                      unstable() if unstable is not None else None)
 
 
 def batch_key(config: RunConfig) -> tuple[Any, ...]:

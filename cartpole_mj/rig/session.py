@@ -9,8 +9,6 @@ and the safety envelope is always on. The metrics gain two blocks: ``realtime``
 
 from __future__ import annotations
 
-import argparse
-import dataclasses
 import gc
 import json
 import time
@@ -20,16 +18,14 @@ from pathlib import Path
 import numpy as np
 
 from cartpole_mj.blocks.safety import SafetyConfig, SafetyEnvelope
-from cartpole_mj.compose.simulate import RunConfig, RunResult, make_scheme, with_energies
-from cartpole_mj.core.params import ParameterError, PlantParams
+from cartpole_mj.compose.simulate import RunConfig, RunResult, bind_stream, finish_run, make_scheme
+from cartpole_mj.core.params import ParameterError
 from cartpole_mj.core.stopsignals import deferred, interruptible
 from cartpole_mj.plant.base import Plant
 from cartpole_mj.simulation.loop import run_loop
-from cartpole_mj.simulation.metrics import MetricsAccumulator, run_metrics
-from cartpole_mj.simulation.trajectory import Recorder, Trajectory
+from cartpole_mj.simulation.trajectory import Recorder
 
-__all__ = ["LIMIT_OPTIONS", "REALTIME_ENTITY", "SAFETY_ENTITY", "add_limit_options", "default_safety",
-           "log_realtime", "run_session", "with_limits"]
+__all__ = ["REALTIME_ENTITY", "SAFETY_ENTITY", "default_safety", "log_realtime", "run_session"]
 
 
 def default_safety(config: RunConfig) -> SafetyEnvelope:
@@ -66,10 +62,7 @@ def run_session(config: RunConfig, plant: Plant, safety: SafetyEnvelope,
 def _run(config: RunConfig, plant: Plant, safety: SafetyEnvelope, progress: Callable[[int, int], None] | None,
          recorder: Recorder | None, stream: object, scheme: object) -> RunResult:
     if stream is not None:
-        stream.bind(lambda cols: with_energies(cols, scheme, config.design.physical, config.swingup.kc))
-        if hasattr(stream, "accumulator"):  # the end-stop metrics, as for the kept rows (run_metrics)
-            stream.accumulator = MetricsAccumulator(config.plant_params.track_half_length,
-                                                    config.control_period)
+        bind_stream(config, scheme, stream)
     # real time: a full collection of the large import-time heap can pause the loop for milliseconds.
     # The loop makes no reference cycles (rows are tuples packed into numpy blocks), so the cyclic
     # collector is frozen and paused for the run; reference counting still frees everything.
@@ -87,20 +80,12 @@ def _run(config: RunConfig, plant: Plant, safety: SafetyEnvelope, progress: Call
         gc.unfreeze()
         plant.close()
     wall = time.perf_counter() - wall
-    extra: dict = {"wall_time_s": wall, "design": config.design_source, "safety": safety.summary(),
-                   "stop_reason": safety.stop_signal or safety.fault}
+    extra: dict = {"safety": safety.summary(), "stop_reason": safety.stop_signal or safety.fault}
     stats = getattr(plant, "stats", None)
     if stats is not None:
         extra["realtime"] = stats.summary()
-    if stream is not None:  # the rows went to the writer as they came (bounded memory)
-        rec.flush()
-        metrics = stream.finish({"config": config.to_dict(), "wall_time_s": wall}, extra)
-        return RunResult(Trajectory({}, stream.meta), metrics, scheme)
-    cols = with_energies(rec.columns(), scheme, config.design.physical, config.swingup.kc)
-    traj = Trajectory(cols, {"config": config.to_dict(), "wall_time_s": wall})
-    metrics = {**run_metrics(traj), **extra}
-    traj.meta["metrics"] = metrics
-    return RunResult(traj, metrics, scheme)
+    # what the rig measured is the record of a real run: kept whatever it holds (strict=False)
+    return finish_run(config, scheme, rec, wall, extra, strict=False)
 
 
 REALTIME_ENTITY = "realtime/latency_us"
@@ -137,27 +122,3 @@ def log_realtime(result: RunResult, latencies_us: np.ndarray, path: str | Path) 
                      columns=rr.TextLog.columns(text=[text], level=[level]))
     rec.flush()
     rec.disconnect()
-
-
-LIMIT_OPTIONS = {"velocity_limit": "--velocity-limit", "acceleration_limit": "--acceleration-limit",
-                 "track_half_length": "--track-half-length"}
-"""The rig limits settable on the command line (``PlantParams`` fields -> option)."""
-
-
-def add_limit_options(p: argparse.ArgumentParser) -> None:
-    """``--velocity-limit``, ``--acceleration-limit``, ``--track-half-length`` (the rig's limits: the
-    safety envelope and the emulator take them from ``PlantParams``)."""
-    d = PlantParams()
-    g = p.add_argument_group("rig limits (safety envelope; emulator actuator)")
-    g.add_argument("--velocity-limit", type=float, default=None,
-                   help=f"|v_bar| limit [m/s] (default {d.velocity_limit})")
-    g.add_argument("--acceleration-limit", type=float, default=None,
-                   help=f"|v| and braking limit [m/s^2] (default {d.acceleration_limit})")
-    g.add_argument("--track-half-length", type=float, default=None,
-                   help=f"hard end of the track [m] (default {d.track_half_length})")
-
-
-def with_limits(params: PlantParams, args: argparse.Namespace) -> PlantParams:
-    """``params`` with the limit options applied (validated: errors name the field)."""
-    changes = {f: getattr(args, f) for f in LIMIT_OPTIONS if getattr(args, f, None) is not None}
-    return dataclasses.replace(params, **changes) if changes else params

@@ -109,8 +109,7 @@ def test_sweep_plant_file_option_is_the_base_plant(tmp_path: Path) -> None:
 
 def test_rig_design_uses_the_plant_file(tmp_path: Path) -> None:
     from cartpole_mj.cli import build_parser
-    from cartpole_mj.cli._args import run_config_from
-    from cartpole_mj.rig.session import with_limits
+    from cartpole_mj.cli._args import run_config_from, with_limits
 
     path = save_plant_file(EVERY_FIELD, tmp_path / "rig.toml")
     args = build_parser().parse_args(["rig", "--host", "127.0.0.1", "--port", "9", "--plant-file", str(path),
