@@ -73,14 +73,15 @@ nav:
       - Real rig: results/rig.md
       - dm_control: results/dmc.md
   - API:
-      - Running: api/simulate.md
-      - Parameters and coordinates: api/params.md
-      - Controllers: api/controllers.md
-      - Design: api/design.md
-      - Scheme, selector, integrator, loop: api/scheme.md
-      - Plants: api/plant.md
-      - Environments: api/envs.md
-      - Visualisation: api/viz.md
-      - Sweeps: api/sweep.md
-      - Results: api/results.md
-      - Rig: api/rig.md
+      - Validation (layer 0): api/schema.md
+      - Core records (layer 1): api/core.md
+      - Laws (layer 2): api/controllers.md
+      - Blocks (layer 3): api/blocks.md
+      - Plants (layer 4): api/plant.md
+      - Design (layer 5): api/design.md
+      - Simulation (layer 6): api/simulation.md
+      - Analysis (layer 7): api/analysis.md
+      - Composition (layer 8): api/compose.md
+      - Viewer (layer 9): api/viz.md
+      - Applications (layer 10): api/applications.md
+      - Public face: api/results.md

@@ -117,3 +117,21 @@ def test_importing_the_package_is_light() -> None:
 def test_the_root_holds_only_the_public_face() -> None:
     files = {p.name for p in PACKAGE.iterdir() if p.is_file() and p.suffix == ".py"}
     assert files == PUBLIC_FACE
+
+
+def test_every_public_module_is_in_the_api_reference() -> None:
+    """docs/api/<layer>.md (one page per layer) names every public module, so a new module cannot be
+    missing from the reference."""
+    listed = set()
+    for page in (ROOT / "docs" / "api").glob("*.md"):
+        listed |= {line.split()[1] for line in page.read_text().splitlines() if line.startswith("::: ")}
+    missing = []
+    for path in PACKAGE.rglob("*.py"):
+        rel = path.relative_to(ROOT).with_suffix("")
+        parts = rel.parts
+        if path.name.startswith("_") or parts[1] == "cli":
+            continue
+        module = ".".join(parts)
+        if module not in listed:
+            missing.append(module)
+    assert missing == []
