@@ -21,7 +21,7 @@ Three tables, every number computed here:
 
     python experiments/fast_swingup.py                 # default + dmc (10 seeds)
     python experiments/fast_swingup.py grid            # both 108-plant grids (~2-3 min, resumable)
-    python experiments/fast_swingup.py --quick         # CI version (tests/test_fast_swingup_study.py)
+    python experiments/fast_swingup.py --quick         # CI version (tests/experiments/test_fast_swingup.py)
 """
 
 from __future__ import annotations

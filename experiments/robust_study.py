@@ -5,7 +5,7 @@ Usage::
     python experiments/robust_study.py                   # every study, full size, --workers 1
     python experiments/robust_study.py grid noise        # some of them
     python experiments/robust_study.py basin             # the basin figures only
-    python experiments/robust_study.py --quick --out /tmp/robust   # CI size (tests/test_robust_study.py)
+    python experiments/robust_study.py --quick --out /tmp/robust   # CI size (its test)
 
 Studies (specs ``experiments/sweeps/robust_<study>.toml``):
 

@@ -1,6 +1,6 @@
 """Recovery errors of ``identify`` on hidden plants (docs/notes/sysid.md).
 
-For each seed: a 12-s ``excite`` run on the hidden plant of tests/test_identify.py (m_p 0.3,
+For each seed: a 12-s ``excite`` run on the hidden plant of tests/sysid/test_identify.py (m_p 0.3,
 r2 1.5, hinge_friction 0.005, rail_friction 0.3, kv 500), positions only with noise (1e-3 rad,
 1e-4 m) and quantisation (4096 counts/rev, 20 um), the first 75 % fitted from the default plant,
 the last 25 % held out; prints relative errors, 1-sigma relative intervals and held-out rms_theta.

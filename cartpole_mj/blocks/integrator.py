@@ -57,7 +57,7 @@ class Integrator:
     One definition, evaluated on floats (one run) or on ``(B,)`` arrays (a batch of runs, with
     per-run limits as arrays): :func:`integrate` is the definition; :meth:`step` on a float is its
     fast path (``math`` instead of numpy: a measured third of the loop's Python time), checked
-    against it element by element in ``tests/test_integrator.py``.
+    against it element by element in ``tests/blocks/test_integrator.py``.
 
     Parameters
     ----------

@@ -56,7 +56,7 @@ _FORCE_STARTS = (0.5, 1.0)
 POOR_RATIO = 3.0
 """A fit is ``"poor"`` when its residual RMS exceeds this many times the recording's noise floor
 (:func:`cartpole_mj.sysid.recording.noise_floor`) in ``theta`` or ``x_c``. A right model leaves only the
-measurement noise, a ratio near 1 (1.02-1.09 measured: the hidden plant of ``tests/test_identify.py``,
+measurement noise, a ratio near 1 (1.02-1.09 measured: the hidden plant of ``tests/sysid/test_identify.py``,
 the independent MJCF fitted with its delay); 3 means a model error whose variance is 8 times the
 noise's. Measured structural mismatches: a P loop fitted to a PI drive 3.9, 4 unmodelled delay
 periods 6.5, the independent MJCF fitted without its delay 8.8."""

@@ -12,7 +12,7 @@ from cartpole_mj.compose.simulate import RunConfig, simulate
 from cartpole_mj.core.coords import ExplicitState
 from cartpole_mj.core.params import PlantParams, SwingUpGains
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module")
@@ -38,7 +38,7 @@ def test_hinge_friction_above_breakaway_keeps_the_thesis_law_stuck(rf):
 def test_robust_preset_leaves_where_the_thesis_law_sticks(rf):
     """The robust preset (bounded excitation at the bottom) swings up and stabilises from the nudge
     and hinge friction that keep the thesis law stuck (the preset's basin estimate is cached per
-    process and shared with tests/test_robust.py)."""
+    process and shared with tests/compose/test_robust.py)."""
     omega0 = 0.05
     est = rf.linear_breakaway(PlantParams(), SwingUpGains(Ebar_star=1.44), omega0)
     stuck = PlantParams(hinge_friction=1.6 * est)

@@ -16,8 +16,7 @@ from cartpole_mj.core.params import PlantParams
 from cartpole_mj.plant.rig import wire
 from cartpole_mj.plant.rig.udp_plant import UDPPlant
 from cartpole_mj.rig.session import default_safety, run_session
-
-from .helpers import ProcessEmulator, limits_of
+from tests.rig.helpers import ProcessEmulator, limits_of
 
 TS = 0.001
 N_FLOOD = 2000

@@ -22,7 +22,7 @@ from cartpole_mj.core.reference import parse_schedule
 from cartpole_mj.design import lqr_design
 from cartpole_mj.design.ida_pbc import pid_pbc_from_ida
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 GAIN_SETS = [IDAPBCGains(0.0978, 0.2102, -0.0309, 1.0, 1.1302),   # Table 6.2
              IDAPBCGains(0.0967, 0.2105, -0.0311, 1.0, 1.1243),   # r1 = 0 set
              IDAPBCGains(0.4, 1.3, -0.25, 3.0, 0.7)]              # arbitrary, (6.22) holds

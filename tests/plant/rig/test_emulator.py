@@ -15,8 +15,7 @@ from cartpole_mj.core.coords import ExplicitState
 from cartpole_mj.core.params import ParameterError, PlantParams
 from cartpole_mj.plant.rig import wire
 from cartpole_mj.plant.rig.emulator import FaultConfig, RigEmulator, resolve_peer
-
-from .helpers import ThreadEmulator, udp_plant
+from tests.rig.helpers import ThreadEmulator, udp_plant
 
 TS = 0.001
 HANG = ExplicitState(math.pi, 0.0, 0.0, 0.0)

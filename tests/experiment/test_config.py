@@ -10,7 +10,7 @@ import pytest
 from cartpole_mj.core.params import ParameterError
 from cartpole_mj.experiment.config import ExperimentConfigError, load_experiment
 
-EXPERIMENTS = sorted((Path(__file__).resolve().parents[1] / "experiments").glob("*.toml"))
+EXPERIMENTS = sorted((Path(__file__).resolve().parents[2] / "experiments").glob("*.toml"))
 
 BASE = """
 title = "t"

@@ -23,7 +23,7 @@ from cartpole_mj.core.stopsignals import (
 )
 from cartpole_mj.simulation.loop import run_loop
 from cartpole_mj.simulation.trajectory import Recorder
-from tests.test_safety import FaultyPlant, armed, assert_controlled_stop, scheme_with
+from tests.blocks.test_safety import FaultyPlant, armed, assert_controlled_stop, scheme_with
 
 SIGNALS = [signal.SIGINT, signal.SIGTERM, signal.SIGHUP]
 MOVING = ExplicitState(0.05, 0.0, 0.0, 0.4)
