@@ -112,6 +112,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="plant file of the rig: the design uses its nominal pendulum (PlantParams.nominal, "
                    "l_eq for a distributed pendulum) and the safety envelope its limits; --r1 and the "
                    "limit options override it")
+    g.add_argument("--design", choices=("plant", "nominal"), default=None,
+                   help="design source: plant = the plant file's own parameters (default), nominal = the "
+                   "thesis's nominal pendulum with the rig's limits and track (RunConfig.design_source)")
     from cartpole_mj.cli._args import add_limit_options
 
     add_limit_options(p)
@@ -210,7 +213,8 @@ def _session(args: argparse.Namespace, config: RunConfig, plant: UDPPlant, safet
         print(jsonsafe.dumps(m))
     else:
         st = m["switch_time"]
-        print(f"scheme={config.scheme} stabilizer={config.stabilizer or 'default'} "
+        print(f"scheme={config.scheme} swingup={config.swingup_law} "
+              f"stabilizer={result.scheme.stabilizer.name} design={config.design_source} "
               f"rig={args.host}:{args.port}")
         print(f"  switch to stabiliser: {'never' if st is None else f'{st:.3f} s'}   "
               f"stabilized: {m['stabilized']}   peaks: |x_c|={m['max_abs_x_c']:.3f} m  "

@@ -247,3 +247,18 @@ def test_bad_swingup_law_names_its_key(tmp_path, text, key, words):
         load_experiment(path)
     assert str(err.value).startswith(f"{path}: {key}: "), str(err.value)
     assert words in str(err.value)
+
+
+def test_the_design_source_is_a_run_key() -> None:
+    """``design = "nominal"`` in [run] (or a variant) is the RunConfig's design source; the default is
+    the plant's own design, as for ``cartpole-mj run``."""
+    from cartpole_mj.experiment.config import parse_experiment
+
+    doc = {"run": {"duration": 1.0, "design": "nominal"}, "plant": {"r1": 0.05},
+           "variants": [{"label": "nominal"}, {"label": "own", "design": "plant"}]}
+    exp = parse_experiment(doc, "d.toml")
+    (_, nominal), (_, own) = exp.runs
+    assert nominal.design_source == "nominal" and nominal.design.physical.r1 == 0.0276
+    assert own.design_source == "plant" and own.design.physical.r1 == 0.05
+    with pytest.raises(ExperimentConfigError, match="design"):
+        parse_experiment({"run": {"design": "identified"}}, "d.toml")
