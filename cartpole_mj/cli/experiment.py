@@ -82,15 +82,18 @@ def _alive(pid: int) -> bool:
     return True
 
 
-def _run_staged(exp: Any, out: Path, progress: Any, rrd: bool, png: bool) -> dict:
-    """:func:`run_experiment` into a hidden staging directory of ``out``, then moved to ``out/<name>``.
+def _run_staged(exp: Any, out: Path, progress: Any, rrd: bool, png: bool, written: list[dict]) -> None:
+    """:func:`run_experiment` into a hidden staging directory of ``out``, then moved to ``out/<name>``
+    and its summary appended to ``written``.
 
     ``out/<name>`` is therefore either its previous content or the complete new one: a stop signal, a
     full disk or an error while the files are written leaves no partial directory (the staging one is
-    removed).
+    removed). The move and the append are one step for a stop signal (:func:`deferred`), so
+    ``written`` always lists exactly the experiments in ``out``.
     """
     import shutil
 
+    from cartpole_mj.core.stopsignals import deferred
     from cartpole_mj.experiment.config import run_experiment
 
     stage = out / f".{exp.name}.{os.getpid()}.tmp"
@@ -102,13 +105,14 @@ def _run_staged(exp: Any, out: Path, progress: Any, rrd: bool, png: bool) -> dic
         try:
             stage.mkdir(parents=True, exist_ok=True)
             summary = run_experiment(exp, stage, progress=progress, rrd=rrd, png=png)
-            replace_dir(stage / exp.name, out / exp.name)
+            with deferred():  # a stop signal here is raised after both, not between them
+                replace_dir(stage / exp.name, out / exp.name)
+                written.append(summary)
         except OSError as exc:
             raise OutputError(exc.errno, f"--out: cannot write {out / exp.name}: "
                               f"{exc.strerror or ' '.join(str(exc).split())}") from None
     finally:
         shutil.rmtree(stage, ignore_errors=True)
-    return summary
 
 
 def _experiment(args: argparse.Namespace) -> int:
@@ -185,7 +189,7 @@ def _experiment(args: argparse.Namespace) -> int:
             for exp in experiments:
                 if bar is not None:
                     bar.set_postfix_str(exp.name)
-                summaries.append(_run_staged(exp, args.out, progress, not args.no_rrd, not args.no_png))
+                _run_staged(exp, args.out, progress, not args.no_rrd, not args.no_png, summaries)
     except KeyboardInterrupt as exc:  # StopSignal: SIGINT, SIGTERM, SIGHUP (cli.main)
         if bar is not None:
             bar.close()
