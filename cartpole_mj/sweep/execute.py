@@ -14,7 +14,9 @@ started with one BLAS / OpenMP thread (the variables must be set before numpy is
 are set in its environment, not in the workers) and preloads :mod:`._worker`, which imports and warms
 everything a chunk needs once, so no worker pays imports or model compilation inside a chunk.
 
-A dead worker costs one chunk, not the sweep: at most ``workers`` chunks are in flight, and when a
+Each worker has :data:`IN_FLIGHT_PER_WORKER` chunks submitted to it at a time (one running, one
+queued), so a worker that finishes starts its next chunk at once while the driver stores the
+finished one. A dead worker costs one chunk, not the sweep: when a
 worker process dies (killed, out of memory, a crash in native code) the pool breaks and its
 in-flight chunks are retried once, each alone on a fresh one-worker pool (so an innocent chunk that
 was only running next to the culprit gives its normal rows); a chunk whose worker dies again is
@@ -177,8 +179,13 @@ def _exit_reason(pool: ProcessPoolExecutor) -> str:
     return "terminated abruptly"
 
 
+IN_FLIGHT_PER_WORKER = 2
+"""Chunks submitted per local worker at a time: the running one and the next (module docstring)."""
+
+
 def _local(chunks: dict[int, list[Scenario]], engine: str, workers: int) -> Iterator[ChunkResult]:
-    """The local pool, at most ``workers`` chunks in flight; a dead worker costs one chunk (module doc)."""
+    """The local pool, ``IN_FLIGHT_PER_WORKER * workers`` chunks in flight; a dead worker costs one chunk
+    (module doc)."""
     hook = os.environ.get(WORKER_EXIT_HOOK) or None
     todo = list(chunks.items())
     while todo:
@@ -188,7 +195,7 @@ def _local(chunks: dict[int, list[Scenario]], engine: str, workers: int) -> Iter
             try:
                 broken = False
                 while (todo or flying) and not broken:
-                    while todo and len(flying) < workers:
+                    while todo and len(flying) < IN_FLIGHT_PER_WORKER * workers:
                         try:
                             fut = pool.submit(_pool_task, *todo[0], engine, hook)
                         except BrokenProcessPool:  # a worker died before we noticed
