@@ -196,3 +196,30 @@ def test_the_design_source_decides_the_gains() -> None:
     with pytest.raises(ParameterError, match="design"):
         RunConfig(nominal=DEFAULT.nominal(), design_source="plant")
     assert np.isfinite(plant.nominal().l)
+    # with_() changes the design source from the values as given, not as resolved
+    back = RunConfig(plant_params=plant, design_source="nominal").with_(design_source="plant")
+    assert back.design_source == "plant" and back.design.physical == plant.nominal()
+    study = RunConfig(plant_params=plant).with_(nominal=DEFAULT.nominal())
+    assert study.design_source == "nominal"
+    assert study.with_(duration=2.0).design_source == "nominal"
+
+
+def test_the_design_source_on_the_command_line(capsys: pytest.CaptureFixture[str]) -> None:
+    """``--design`` where something is designed (run, rig, basin), refused where nothing is."""
+    import json
+
+    from cartpole_mj.cli import main
+
+    assert main(["run", "--r1", "0.05", "--design", "nominal", "--duration", "0.5", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["design"] == "nominal"
+    args = ["basin", "--r1", "0.06", "--samples", "16", "--duration", "1", "--json"]
+    assert main([*args, "--design", "nominal"]) == 0
+    nominal = json.loads(capsys.readouterr().out)
+    assert main(args) == 0
+    own = json.loads(capsys.readouterr().out)
+    assert (nominal["design"], own["design"]) == ("nominal", "plant")
+    assert nominal["P"] != own["P"]  # the r1 of the design differs
+    with pytest.raises(SystemExit) as exc:
+        main(["emulate", "--design", "nominal"])
+    assert exc.value.code == 2
+    capsys.readouterr()

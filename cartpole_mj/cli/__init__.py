@@ -81,6 +81,7 @@ def _message(exc: Exception) -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``cartpole-mj`` console script."""
     from cartpole_mj.compose.simulate import SimulationError
+    from cartpole_mj.schema.files import OutputError
 
     parser = build_parser()
     if not (sys.argv[1:] if argv is None else list(argv)):
@@ -99,6 +100,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         os.dup2(devnull, sys.stdout.fileno())
         os.close(devnull)
         return EXIT_BROKEN_PIPE
+    except OutputError as exc:  # a full disk, an unwritable path: nothing was half-written
+        print(f"cartpole-mj: error: {exc.strerror or exc}", file=sys.stderr)
+        return 1
     except INPUT_ERRORS as exc:
         print(f"cartpole-mj: error: {_message(exc)}", file=sys.stderr)
         return 2

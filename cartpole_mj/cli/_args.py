@@ -155,10 +155,15 @@ def add_plant_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--mp", type=finite_float, help="pendulum mass [kg], default 0.2")
     g.add_argument("--kv", type=finite_float, help="velocity-loop gain [N s/m], default 325")
     g.add_argument("--timestep", type=finite_float, help="physics timestep [s], default 0.001")
-    g.add_argument("--design", choices=("plant", "nominal"), default=None,
-                   help="design source of the gains, basin and swing-up plan: plant = the plant's own "
-                   "parameters (the plant file / options; default), nominal = the thesis's nominal "
-                   "pendulum with the plant's limits and track (RunConfig.design_source)")
+
+
+def add_design_option(p: argparse.ArgumentParser, what: str = "the gains, basin and swing-up plan") -> None:
+    """``--design plant|nominal``: the design source (:attr:`RunConfig.design_source`), on the commands
+    that design something (run, rig, basin)."""
+    p.add_argument("--design", choices=("plant", "nominal"), default=None,
+                   help=f"design source of {what}: plant = the plant's own parameters (the plant file / "
+                   "options; default), nominal = the thesis's nominal pendulum with the plant's limits "
+                   "and track (RunConfig.design_source)")
 
 
 def plant_params_from(args: argparse.Namespace):

@@ -7,6 +7,7 @@ from pathlib import Path
 
 from cartpole_mj.cli._args import (
     MAX_SEED,
+    add_design_option,
     add_plant_options,
     bounded_float,
     bounded_int,
@@ -30,6 +31,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--plant", default="snf", choices=["snf", "mujoco"],
                    help="snf (the nominal ideal model, default) or mujoco (the plant options)")
     add_plant_options(p)
+    add_design_option(p, "the stabiliser (its gains and P)")
     p.add_argument("--lyapunov", default="quadratic", choices=["quadratic", "storage"],
                    help="quadratic: e'Pe (default); storage: Hd - Hd(x*) of the PBC laws")
     p.add_argument("--samples", type=bounded_int(1, 100_000), default=256, help="samples (default 256)")
@@ -53,7 +55,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _basin(args: argparse.Namespace) -> int:
     from cartpole_mj.compose.basin import estimate_basin
     from cartpole_mj.compose.registry import STABILIZERS
-    from cartpole_mj.core.params import ParameterError
+    from cartpole_mj.core.params import ParameterError, PlantParams
 
     if args.stabilizer not in STABILIZERS:
         raise ParameterError("stabilizer", f"unknown stabilizer {args.stabilizer!r}; choose from "
@@ -62,19 +64,22 @@ def _basin(args: argparse.Namespace) -> int:
         raise ParameterError("margin", f"must be in (0, 1], got {args.margin!r}")
     params = plant_params_from(args)
     check_output_file(args.out, "--out", ".json")
-    est = estimate_basin(args.stabilizer, args.plant, plant_params=params, lyapunov=args.lyapunov,
+    design = args.design or "plant"  # as RunConfig resolves it without a nominal pendulum
+    nominal = params.nominal() if design == "plant" else PlantParams().nominal()
+    est = estimate_basin(args.stabilizer, args.plant, plant_params=params, nominal=nominal,
+                         lyapunov=args.lyapunov,
                          samples=args.samples, seed=args.seed, duration=args.duration,
                          delay_ms=args.delay_ms, margin=args.margin, c_max=args.c_max,
                          ref_range=args.ref_range)
     if args.out is not None:
-        tmp = args.out.with_name(args.out.name + ".part")
-        tmp.write_text(jsonsafe.dumps(est.to_dict()) + "\n")
-        tmp.replace(args.out)
+        from cartpole_mj.schema.files import write_text
+
+        write_text(args.out, jsonsafe.dumps(est.to_dict()) + "\n")
     if args.json:
-        print(jsonsafe.dumps(est.summary()))
+        print(jsonsafe.dumps({**est.summary(), "design": design}))
         return 0
-    print(f"stabilizer={est.stabilizer} plant={est.plant} V={est.lyapunov} samples={est.n_samples} "
-          f"seed={est.seed} delay={est.delay_ms:g} ms")
+    print(f"stabilizer={est.stabilizer} plant={est.plant} design={design} V={est.lyapunov} "
+          f"samples={est.n_samples} seed={est.seed} delay={est.delay_ms:g} ms")
     print(f"  converged: {est.n_converged}/{est.n_samples} (sampled e'Pe up to {est.c_max:.4g})")
     print(f"  level = {est.level:.6g}   certified (x{est.margin:g}) = {est.certified:.6g}   "
           f"exit level (e'Pe) = {est.exit_level:.6g}   theta_max = {est.theta_max:.4f} rad")

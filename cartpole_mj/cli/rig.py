@@ -112,10 +112,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="plant file of the rig: the design uses its nominal pendulum (PlantParams.nominal, "
                    "l_eq for a distributed pendulum) and the safety envelope its limits; --r1 and the "
                    "limit options override it")
-    g.add_argument("--design", choices=("plant", "nominal"), default=None,
-                   help="design source: plant = the plant file's own parameters (default), nominal = the "
-                   "thesis's nominal pendulum with the rig's limits and track (RunConfig.design_source)")
-    from cartpole_mj.cli._args import add_limit_options
+    from cartpole_mj.cli._args import add_design_option, add_limit_options
+
+    add_design_option(g)
 
     add_limit_options(p)
     p.add_argument("--out", type=output_path, default=None,
@@ -204,7 +203,9 @@ def _session(args: argparse.Namespace, config: RunConfig, plant: UDPPlant, safet
         args.out.mkdir(parents=True, exist_ok=True)
         if writer is None:
             result.trajectory.save(args.out / "trajectory.parquet")
-        _write_atomic(args.out / "metrics.json", jsonsafe.dumps(m, indent=2) + "\n")
+        from cartpole_mj.schema.files import write_text
+
+        write_text(args.out / "metrics.json", jsonsafe.dumps(m, indent=2) + "\n")
     if args.rerun is not None:
         from cartpole_mj.rig.session import log_realtime
 
@@ -234,14 +235,3 @@ def _session(args: argparse.Namespace, config: RunConfig, plant: UDPPlant, safet
     return 0
 
 
-def _write_atomic(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file and a rename (never half-written)."""
-    import os
-
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        tmp.write_text(text)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise

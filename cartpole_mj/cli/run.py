@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from cartpole_mj.cli._args import (
+    add_design_option,
     add_plant_options,
     add_robust_option,
     add_scheme_options,
@@ -38,6 +39,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_robust_option(p)
     add_swingup_option(p)
     add_plant_options(p)
+    add_design_option(p)
     p.add_argument("--plant", default="mujoco", choices=["mujoco", "snf"],
                    help="mujoco (default) or snf (the ideal model the thesis proves things on)")
     p.add_argument("--out", type=output_path, default=None,
@@ -165,8 +167,7 @@ def _write_run(out: Path, result: RunResult, metrics: dict, writer: ParquetTraje
     with atomic_write(out / "metrics.json") as tmp_metrics:
         tmp_metrics.write_text(jsonsafe.dumps(metrics, indent=2) + "\n")
         if writer is None:
-            with atomic_write(out / "trajectory.parquet", keep_suffix=True) as tmp:
-                result.trajectory.save(tmp)
+            result.trajectory.save(out / "trajectory.parquet")  # atomic itself
         else:
             try:
                 writer.commit()

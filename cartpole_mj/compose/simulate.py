@@ -106,6 +106,8 @@ class RunConfig:
     the metrics (``design``) and in every sweep row."""
 
     def __post_init__(self) -> None:
+        # as given, before the design source is resolved (with_() starts from these)
+        object.__setattr__(self, "_given_design", (self.design_source, self.nominal))
         src = self.design_source
         if src is None:
             src = "nominal" if self.nominal is not None else "plant"
@@ -132,7 +134,15 @@ class RunConfig:
         return DesignSpec(self.nominal or self.plant_params.nominal(), self.Q, self.R)
 
     def with_(self, **changes: Any) -> RunConfig:
-        """A copy with ``changes`` applied (validated again)."""
+        """A copy with ``changes`` applied (validated again).
+
+        A change of ``design_source`` or ``nominal`` starts from the values as given, not as resolved:
+        ``RunConfig(design_source="nominal").with_(design_source="plant")`` drops the thesis pendulum
+        it had filled in, ``RunConfig().with_(nominal=...)`` becomes a nominal design.
+        """
+        if "design_source" in changes or "nominal" in changes:
+            src, nominal = getattr(self, "_given_design", (self.design_source, self.nominal))
+            changes = {"design_source": src, "nominal": nominal, **changes}
         return replace(self, **changes)
 
     def to_dict(self) -> dict[str, Any]:

@@ -25,6 +25,7 @@ from typing import Any
 
 from cartpole_mj.schema.core import ParameterError, in_file
 from cartpole_mj.schema.documents import PlantFileDoc
+from cartpole_mj.schema.files import write_text
 from cartpole_mj.schema.params import PlantParams, field_unit
 
 __all__ = ["PlantFileError", "load_plant_file", "parse_plant_table", "read_toml", "save_plant_file"]
@@ -68,8 +69,10 @@ def load_plant_file(path: str | Path) -> PlantParams:
     return parse_plant_table(read_toml(path), path)
 
 
-def save_plant_file(params: PlantParams, path: str | Path, comment: str = "") -> Path:
-    """Write ``params`` as a plant file (every field, declaration order, units in comments)."""
+def save_plant_file(params: PlantParams, path: str | Path, comment: str = "", option: str = "--out") -> Path:
+    """Write ``params`` as a plant file (every field, declaration order, units in comments), whole or
+    not at all (:func:`cartpole_mj.schema.files.write_text`; a failure is an ``OutputError`` naming
+    ``option`` and the file)."""
     lines = ["# cartpole-mj plant file: PlantParams fields in SI units (docs/notes/schema.md)"]
     lines += [f"# {c}" for c in comment.splitlines()]
     lines.append("[plant]")
@@ -79,6 +82,4 @@ def save_plant_file(params: PlantParams, path: str | Path, comment: str = "") ->
         value = f"{f.name} = {json.dumps(v) if isinstance(v, str) else repr(float(v))}"
         note = " ".join(p for p in (f"[{unit}]" if unit else "", doc) if p)
         lines.append(f"{value:<32} # {note}" if note else value)
-    path = Path(path)
-    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
-    return path
+    return write_text(Path(path), "\n".join(lines) + "\n", option)

@@ -23,9 +23,10 @@ import os
 import socket
 import sys
 import time
-from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
+
+from cartpole_mj.schema.files import OutputError, atomic_path, atomic_write, write_text, write_with
 
 __all__ = ["LOCK_NAME", "Claim", "ClaimError", "OutputError", "atomic_path", "atomic_write", "claim",
            "replace_dir", "write_text", "write_with"]
@@ -43,10 +44,6 @@ except ImportError:  # pragma: no cover - not POSIX
 
 class ClaimError(ValueError):
     """The directory is owned by another live process (the message names it and the owner)."""
-
-
-class OutputError(OSError):
-    """An output file could not be written (full disk, read-only, permissions); names the path."""
 
 
 def _pid_alive(pid: int) -> bool:
@@ -240,55 +237,6 @@ def claim(directory: str | Path, option: str = "--out", command: str = "") -> Cl
                         d.rmdir()
             raise
     raise ClaimError(f"{option}: could not claim {directory} (its claim file {lock} keeps changing)")
-
-
-def atomic_path(path: Path, keep_suffix: bool = False) -> Path:
-    """The temporary name :func:`atomic_write` uses for ``path`` (same directory, hidden, per pid)."""
-    return path.with_name(f".{path.name}.{os.getpid()}.tmp" + (path.suffix if keep_suffix else ""))
-
-
-@contextlib.contextmanager
-def atomic_write(path: str | Path, option: str = "--out", keep_suffix: bool = False) -> Iterator[Path]:
-    """Yield a temporary path to write; on success it is renamed to ``path`` (module docstring).
-
-    Any ``OSError`` while writing or renaming becomes :class:`OutputError` naming ``path``; the
-    temporary file is removed and ``path`` is left as it was. ``keep_suffix``: the temporary name
-    ends in ``path``'s suffix too (for writers that choose the format by it).
-    """
-    path = Path(path)
-    tmp = atomic_path(path, keep_suffix)
-    try:
-        yield tmp
-        os.replace(tmp, path)
-    except OutputError:  # from a nested write: it names its own file
-        with contextlib.suppress(OSError):
-            tmp.unlink()
-        raise
-    except OSError as exc:
-        with contextlib.suppress(OSError):
-            tmp.unlink()
-        raise OutputError(exc.errno, f"{option}: cannot write {path}: "
-                          f"{exc.strerror or ' '.join(str(exc).split())}") from None
-    except BaseException:
-        with contextlib.suppress(OSError):
-            tmp.unlink()
-        raise
-
-
-def write_text(path: str | Path, text: str, option: str = "--out") -> Path:
-    """Write ``text`` to ``path`` atomically (:func:`atomic_write`)."""
-    path = Path(path)
-    with atomic_write(path, option) as tmp:
-        tmp.write_text(text)
-    return path
-
-
-def write_with(path: str | Path, write: Callable[[Path], Any], option: str = "--out") -> Path:
-    """Call ``write(tmp)`` and rename ``tmp`` to ``path`` (:func:`atomic_write`)."""
-    path = Path(path)
-    with atomic_write(path, option) as tmp:
-        write(tmp)
-    return path
 
 
 def _exchange(a: Path, b: Path) -> bool:

@@ -25,6 +25,8 @@ from typing import Any
 
 import numpy as np
 
+from cartpole_mj.schema.files import atomic_write
+
 __all__ = ["DERIVED", "RECORDED", "ROW_BYTES_BLOCK", "ROW_BYTES_PENDING", "ROW_BYTES_WORK",
            "ParquetTrajectoryWriter", "Recorder", "Trajectory", "streamed_memory_bound"]
 
@@ -119,20 +121,22 @@ class Trajectory:
     def __len__(self) -> int:
         return len(self.columns["t"])
 
-    def save(self, path: str | Path) -> Path:
-        """Write ``.parquet`` (pyarrow, metadata in the schema) or ``.npz`` by the suffix."""
+    def save(self, path: str | Path, option: str = "--out") -> Path:
+        """Write ``.parquet`` (pyarrow, metadata in the schema) or ``.npz`` by the suffix, whole or not at
+        all (a failure is an :class:`~cartpole_mj.schema.files.OutputError` naming ``option``)."""
         path = Path(path)
-        if path.suffix == ".parquet":
-            import pyarrow as pa
-            import pyarrow.parquet as pq
-
-            table = pa.table(self.columns)
-            table = table.replace_schema_metadata({META_KEY: json.dumps(self.meta)})
-            pq.write_table(table, path)
-        elif path.suffix == ".npz":
-            np.savez_compressed(path, **self.columns, __meta__=np.array(json.dumps(self.meta)))
-        else:
+        if path.suffix not in (".parquet", ".npz"):
             raise ValueError(f"trajectory file must end in .parquet or .npz, got {path.name!r}")
+        with atomic_write(path, option, keep_suffix=True) as tmp:  # whole or not at all
+            if path.suffix == ".parquet":
+                import pyarrow as pa
+                import pyarrow.parquet as pq
+
+                table = pa.table(self.columns)
+                table = table.replace_schema_metadata({META_KEY: json.dumps(self.meta)})
+                pq.write_table(table, tmp)
+            else:
+                np.savez_compressed(tmp, **self.columns, __meta__=np.array(json.dumps(self.meta)))
         return path
 
     @classmethod
