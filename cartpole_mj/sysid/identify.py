@@ -94,6 +94,8 @@ class Identification:
     window_rms_x_c: tuple[float, ...] = ()
     noise_theta: float = float("nan")
     noise_x_c: float = float("nan")
+    unidentifiable: tuple[str, ...] = ()
+    """Fitted fields the recordings cannot tell (their interval is unbounded: null in JSON)."""
 
     @property
     def noise_ratio(self) -> float:
@@ -102,9 +104,10 @@ class Identification:
 
     @property
     def verdict(self) -> str:
-        """``"good"`` or ``"poor"`` (:attr:`noise_ratio` above :data:`POOR_RATIO`, or not finite)."""
+        """``"good"`` or ``"poor"`` (:attr:`noise_ratio` above :data:`POOR_RATIO`, or not finite, or a
+        fitted field the recordings cannot tell: :attr:`unidentifiable`)."""
         r = self.noise_ratio
-        return "good" if math.isfinite(r) and r <= POOR_RATIO else "poor"
+        return "good" if math.isfinite(r) and r <= POOR_RATIO and not self.unidentifiable else "poor"
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-ready summary; ``estimates`` are under the plant file's field names."""
@@ -118,7 +121,8 @@ class Identification:
                 "inner_loop": self.params.inner_loop,
                 "window_rms_theta": list(self.window_rms_theta), "window_rms_x_c": list(self.window_rms_x_c),
                 "noise_floor": {"theta": self.noise_theta, "x_c": self.noise_x_c},
-                "noise_ratio": self.noise_ratio, "poor_ratio": POOR_RATIO, "verdict": self.verdict}
+                "noise_ratio": self.noise_ratio, "poor_ratio": POOR_RATIO, "verdict": self.verdict,
+                "unidentifiable": list(self.unidentifiable)}
 
 
 def split_recording(cols: dict[str, np.ndarray], fraction: float = 0.75) -> tuple[dict, dict]:
@@ -284,6 +288,8 @@ def _check(recordings: list[dict[str, np.ndarray]], base: PlantParams, fit: tupl
     if not recordings:
         raise ParameterError("RECORDING", "no recording")
     infos = [check_recording(c, base) for c in recordings]
+    for i, (cols, info) in enumerate(zip(recordings, infos, strict=True)):
+        _check_excited(cols, info.rows, i)
     ts = infos[0].control_period
     own = _delay_periods(base, ts)
     lead = max(delay_periods or (own or 0,))
@@ -292,6 +298,46 @@ def _check(recordings: list[dict[str, np.ndarray]], base: PlantParams, fit: tupl
         raise ParameterError("timestep", f"the recordings' control period {win.ts:g} s is not a whole "
                              f"multiple of the plant's physics timestep {base.timestep!r} s")
     return win, infos
+
+
+IDENTIFIABLE_RCOND = 1e-9
+"""Directions of the fit whose singular value of the Jacobian is below this fraction of the largest
+are not seen by the data; a fitted field that loads on them is *unidentifiable*."""
+
+
+def _sigmas(J: np.ndarray, s2: float, p: int, fit: tuple[str, ...]) -> tuple[np.ndarray, tuple[str, ...]]:
+    """Standard deviations of the first ``p`` (log) parameters and the unidentifiable fitted fields
+    (infinite sigma: the data cannot tell their value)."""
+    _, sv, vt = np.linalg.svd(J, full_matrices=False)
+    small = sv < IDENTIFIABLE_RCOND * (sv[0] if sv.size and sv[0] > 0 else 1.0)
+    cov = (vt[~small].T / sv[~small] ** 2) @ vt[~small] * s2
+    sig = np.sqrt(np.clip(np.diag(cov)[:p], 0.0, None))
+    blind = np.sum(vt[small, :p] ** 2, axis=0) if small.any() else np.zeros(p)
+    bad = tuple(f for f, w in zip(fit, blind, strict=True) if w > 1e-3)
+    sig = np.where(blind > 1e-3, np.inf, sig)
+    return sig, bad
+
+
+EXCITATION_FACTOR = 10.0
+"""A recording is *excited* when ``x_c`` or ``theta`` spans at least this many noise floors and the
+command ``v_bar`` varies: below that no parameter of the model can be seen in the data."""
+
+
+def _check_excited(cols: dict[str, np.ndarray], rows: int, index: int) -> None:
+    """Refuse a recording in which nothing moved above the noise floor (no information to fit)."""
+    spans = {}
+    for c in ("theta", "x_c"):
+        x = np.asarray(cols[c][:rows], dtype=float)
+        spans[c] = (float(np.ptp(x)), noise_floor(x, c)["floor"])
+    v = np.asarray(cols["v_bar"][:rows], dtype=float)
+    v = v[np.isfinite(v)]
+    moved = any(span >= EXCITATION_FACTOR * floor for span, floor in spans.values())
+    if not moved or v.size == 0 or float(np.ptp(v)) == 0.0:
+        what = ", ".join(f"{c} spans {span:.3g} (noise floor {floor:.3g})" for c, (span, floor) in
+        spans.items())
+        raise ParameterError("RECORDING", f"recording {index}: no excitation ({what}; v_bar "
+                             f"{'constant' if v.size and float(np.ptp(v)) == 0.0 else 'varies'}): nothing "
+                             "to identify; record an excitation first (cartpole-mj excite)")
 
 
 def check_identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None = None,
@@ -354,20 +400,23 @@ def identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None =
     p = len(fit)
     J = sol.jac.toarray() if hasattr(sol.jac, "toarray") else np.asarray(sol.jac)
     dof = max(1, len(r) - J.shape[1])
-    s2 = float(r @ r) / dof
-    cov = np.linalg.pinv(J.T @ J) * s2
-    sig = np.sqrt(np.clip(np.diag(cov)[:p], 0.0, None))
+    floors = {c: float(np.sqrt(np.mean([noise_floor(rec[c][:i.rows], c)["floor"] ** 2
+                                         for rec, i in zip(recordings, infos, strict=True)])))
+              for c in ("theta", "x_c")}
+    # the residual variance is never taken below the measurement noise's (a noise-free recording
+    # would otherwise certify any fit as exact)
+    noise_var = 0.5 * (floors["theta"] ** 2 + (_X_WEIGHT * floors["x_c"]) ** 2)
+    s2 = max(float(r @ r) / dof, noise_var)
+    sig, unidentifiable = _sigmas(J, s2, p, fit)
     est = {f: getattr(params, f) for f in fit}
     lo = {f: est[f] * math.exp(-1.96 * s) for f, s in zip(fit, sig, strict=True)}
     hi = {f: est[f] * math.exp(1.96 * s) for f, s in zip(fit, sig, strict=True)}
     half = len(r) // 2
     per_th = np.sqrt(np.mean(r[:half].reshape(-1, win.n) ** 2, axis=1))
     per_x = np.sqrt(np.mean((r[half:] / _X_WEIGHT).reshape(-1, win.n) ** 2, axis=1))
-    floors = {c: float(np.sqrt(np.mean([noise_floor(rec[c][:i.rows], c)["floor"] ** 2
-                                         for rec, i in zip(recordings, infos, strict=True)])))
-              for c in ("theta", "x_c")}
     return Identification(params, est, lo, hi, {f: float(s) for f, s in zip(fit, sig, strict=True)},
                           float(np.sqrt(np.mean(r[:half] ** 2))),
                           float(np.sqrt(np.mean((r[half:] / _X_WEIGHT) ** 2))),
                           len(win.theta0), win.n * win.ts, win.ts, scan,
-                          tuple(per_th.tolist()), tuple(per_x.tolist()), floors["theta"], floors["x_c"])
+                          tuple(per_th.tolist()), tuple(per_x.tolist()), floors["theta"], floors["x_c"],
+                          unidentifiable)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -326,3 +327,41 @@ def test_replay_of_the_clean_recording_is_strict_json(clean: dict, tmp_path: Pat
     out = _strict(capsys.readouterr().out)
     assert out["windows"] == 6 and "null_reasons" not in out
     assert replay(clean, PlantParams(), 1.0).rms_theta == pytest.approx(out["rms_theta"])
+
+
+def test_a_recording_without_excitation_is_refused_before_any_fit(clean: dict, tmp_path: Path, capsys,
+                                                                   no_fit: list) -> None:
+    """Nothing moved above the noise floor (a rig that never moved; the review's flat recording): no
+    parameter can be seen, so there is nothing to fit, not a precise fit."""
+    flat = {k: np.asarray(v, dtype=float).copy() for k, v in clean.items()}
+    for c in ("x_c", "v_bar", "x_c_dot", "theta_dot"):
+        if c in flat:
+            flat[c][:] = 0.0
+    flat["theta"][:] = math.pi
+    with pytest.raises(ParameterError, match="no excitation"):
+        identify([split_recording(flat)[0]], BASE, ("m_p", "kv"), window=1.0)
+    rc = main(["identify", str(_save(flat, tmp_path / "flat.parquet")), "--out", str(tmp_path / "p.toml")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "no excitation" in err[0]
+    assert not (tmp_path / "p.toml").exists() and no_fit == []
+
+
+def test_a_field_the_recording_cannot_tell_is_unidentifiable_and_the_fit_poor() -> None:
+    """A fitted field the residuals do not depend on (a zero Jacobian column), or only in a fixed
+    combination with another (collinear columns), gets an unbounded interval, is listed as
+    unidentifiable, and makes the verdict poor; the others keep finite sigmas."""
+    from cartpole_mj.sysid.identify import Identification, _sigmas
+
+    rng = np.random.default_rng(0)
+    J = rng.normal(size=(200, 5))
+    J[:, 1] = 0.0  # field "b": no effect at all
+    J[:, 3] = 2.0 * J[:, 2]  # "c" and "d": only their combination is seen
+    sig, bad = _sigmas(J, 1.0, 4, ("a", "b", "c", "d"))
+    assert bad == ("b", "c", "d")
+    assert math.isfinite(sig[0]) and all(math.isinf(v) for v in sig[1:4])
+    res = identify([split_recording(_recording(TRUE))[0]], BASE, ("m_p", "kv"), window=1.0)
+    assert res.verdict == "good" and res.unidentifiable == ()
+    blind = Identification(**{**res.__dict__, "unidentifiable": ("kv",)})
+    assert blind.verdict == "poor"
+    out = _strict(dumps({**blind.as_dict(), "x": math.inf}))
+    assert out["unidentifiable"] == ["kv"] and out["x"] is None
