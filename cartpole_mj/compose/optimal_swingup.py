@@ -49,11 +49,15 @@ SUITE_HORIZON = 2.0
 """Plan length on the dm_control cart-pole [s]."""
 
 
-def _basin(spec: Any, limits: Any) -> Any:
-    from cartpole_mj.compose.robust import preset_basin
+def _basin(ctx: Any) -> Any:
+    """The LQR basin the plan must end in: the robust preset's, as the scheme's basin selector uses it
+    (same arguments, so one estimate and one cache entry serve both)."""
+    from cartpole_mj.compose.robust import PRESET_TRACK, RobustPreset, preset_basin
 
+    spec, limits = ctx.spec, ctx.limits
+    track = min(ctx.nominal_plant().track_half_length, PRESET_TRACK)
     return preset_basin("lqr", spec.physical, tuple(spec.Q), float(spec.R), limits.velocity,
-                        limits.acceleration)
+                        limits.acceleration, RobustPreset(), float(track))
 
 
 def _x0(ctx: Any) -> tuple[float, float, float, float]:
@@ -76,7 +80,7 @@ def optimal_swingup(ctx: SwingUpContext, horizon: float = OPTIMAL_HORIZON) -> Tr
     ``ctx`` is a ``SwingUpContext`` (``spec``, ``limits``, ``control_period``, ``x0``, ``plant``).
     """
     plant = ctx.nominal_plant()
-    est = _basin(ctx.spec, ctx.limits)
+    est = _basin(ctx)
     plan = design_swingup(("project", plant, float(ctx.control_period)), _x0(ctx), horizon, KNOT_PERIOD,
                           float(ctx.limits.acceleration), float(ctx.limits.velocity),
                           plant.track_half_length - TRACK_MARGIN, est.P, est.certified)
@@ -130,7 +134,7 @@ def optimal_swingup_suite(ctx: SwingUpContext, task: str = "swingup", k_vel: flo
     (default the suite's) minus :data:`TRACK_MARGIN`."""
     _, sp = suite_model(task)
     rail = ctx.plant.track_half_length if getattr(ctx, "plant", None) is not None else sp.rail
-    est = _basin(ctx.spec, ctx.limits)
+    est = _basin(ctx)
     x0 = _x0(ctx)
     if not per_episode and not _in_gate(x0, est):
         x0 = SUITE_PLAN_START  # one plan for every episode; TVLQR absorbs the seeds' 0.01 deviations

@@ -68,6 +68,14 @@ PRESET_DELAY_MS = 20.0
 """Actuation delay the preset's basin is estimated with [ms]."""
 
 
+PRESET_TRACK = 1.0
+"""Largest distance from the centre [m] within which the preset's basin estimate certifies a catch:
+a sample converges only if the cart stays within ``min(track_half_length, PRESET_TRACK)``. A shorter
+track shrinks the certified level (measured on the default pendulum: 0.5 m gives 5.03, 1 m 15.5); a
+longer rail (the dm_control cart-pole's 1.8 m) keeps the 1-m certificate, whose catches stay within
+1 m of the centre."""
+
+
 @dataclass(frozen=True)
 class RobustPreset:
     """Settings of the robust preset (the defaults are what ``--robust`` uses)."""
@@ -85,10 +93,11 @@ class RobustPreset:
 @disk_cached("basin", lambda est: ({}, est.to_dict()), lambda _, d: BasinEstimate.from_dict(d))
 def preset_basin(stabilizer: str, nominal: Physical, Q: tuple[float, ...], R: float,
                  velocity_limit: float, acceleration_limit: float,
-                 preset: RobustPreset = RobustPreset()) -> BasinEstimate:
+                 preset: RobustPreset = RobustPreset(), track_half_length: float = 1.0) -> BasinEstimate:
     """The preset's basin estimate of ``stabilizer`` on the nominal SNF (cached per design, in the process
-    and on disk: :mod:`cartpole_mj.design.design_cache`)."""
-    params = nominal_design_plant(nominal, velocity_limit, acceleration_limit)
+    and on disk: :mod:`cartpole_mj.design.design_cache`); a sample converges only if the cart stays
+    inside ``track_half_length`` (the design plant's track)."""
+    params = nominal_design_plant(nominal, velocity_limit, acceleration_limit, track_half_length)
     law, P = stabilizer_system(stabilizer, DesignSpec(nominal, tuple(Q), R))  # type: ignore[arg-type]
     est = estimate_basin(law, P, name=stabilizer, plant="snf", plant_params=params, nominal=nominal,
                          samples=preset.samples, seed=preset.seed, duration=preset.duration,
@@ -120,10 +129,12 @@ def robust_selector(estimate: BasinEstimate) -> BasinSelector:
 
 
 def basin_selector_for(stabilizer: str, spec: DesignSpec, limits: CommandLimits,
-                       preset: RobustPreset = RobustPreset()) -> BasinSelector:
-    """The preset's basin selector of ``stabilizer`` designed on ``spec`` within ``limits``."""
+                       preset: RobustPreset = RobustPreset(),
+                       track_half_length: float = PRESET_TRACK) -> BasinSelector:
+    """The preset's basin selector of ``stabilizer`` designed on ``spec`` within ``limits`` and the
+    track."""
     est = preset_basin(stabilizer, spec.physical, tuple(spec.Q), float(spec.R), limits.velocity,
-                       limits.acceleration, preset)
+                       limits.acceleration, preset, float(track_half_length))
     return robust_selector(est)
 
 
@@ -177,7 +188,8 @@ def build_swingup_scheme(swingup_law: str, scheme: str, stabilizer: str | None, 
     else:
         ctx = SwingUpContext(scheme, swingup_gains, spec, limits, control_period, x0, plant, suite_task)
         law = make_swingup_law(swingup_law, ctx)
-    selector = basin_selector_for(stab_name, spec, limits, preset)
+    track = min(plant.track_half_length, PRESET_TRACK) if plant is not None else PRESET_TRACK
+    selector = basin_selector_for(stab_name, spec, limits, preset, track)
     return ControlScheme(law, make_stabilizer(stab_name, spec), selector, control_period, limits,
                          spec.physical.l, mode)
 

@@ -62,3 +62,22 @@ def test_nominal_other_than_the_thesis_designs_its_own_basin():
     sch = build_robust_scheme("explicit", None, SwingUpGains(), spec, 0.001, LIMITS)
     assert sch.selector.P != build_robust_scheme("explicit", None, SwingUpGains(), DesignSpec(), 0.001,
                                                  LIMITS).selector.P
+
+
+def test_the_basin_respects_a_short_track_and_keeps_the_preset_certificate_on_a_long_rail() -> None:
+    """The preset's basin is estimated within ``min(track, PRESET_TRACK)``: a 0.5-m track certifies a
+    smaller level than the 1-m default, a longer rail the same one (the suite's 1.8 m)."""
+    from cartpole_mj.blocks.integrator import CommandLimits
+    from cartpole_mj.compose.registry import DesignSpec
+    from cartpole_mj.compose.robust import PRESET_TRACK, basin_selector_for, build_swingup_scheme
+    from cartpole_mj.core.params import PlantParams, SelectorThresholds, SwingUpGains
+
+    spec = DesignSpec(PlantParams().nominal())
+    limits = CommandLimits(3.0, 30.0)
+
+    def selector(track: float):
+        return build_swingup_scheme("energy-pumping", "explicit", None, SwingUpGains(), SelectorThresholds(),
+                                    spec, 0.001, limits, plant=PlantParams(track_half_length=track)).selector
+
+    assert selector(1.8) == selector(PRESET_TRACK) == basin_selector_for("lqr", spec, limits)
+    assert selector(0.5).c_enter < selector(1.0).c_enter

@@ -115,8 +115,9 @@ def test_optimal_swingup_stabilises_within_one_second_on_the_default_plant(x0):
     from cartpole_mj.compose import robust
 
     limits = CommandLimits(PLANT.velocity_limit, PLANT.acceleration_limit)
-    law = optimal.optimal_swingup(SwingUpContext("explicit", SwingUpGains(), SPEC, limits, 0.001, x0, PLANT))
-    est = optimal._basin(SPEC, limits)
+    ctx = SwingUpContext("explicit", SwingUpGains(), SPEC, limits, 0.001, x0, PLANT)
+    law = optimal.optimal_swingup(ctx)
+    est = optimal._basin(ctx)
     sch = ControlScheme(law, make_stabilizer("lqr", SPEC), robust.robust_selector(est), 0.001, limits,
                         SPEC.physical.l)
     c = run_loop(MuJoCoPlant(PLANT, 0.001), sch, x0, 4.0, Schedule()).columns()
@@ -140,7 +141,7 @@ def test_optimal_swingup_on_the_suite_scores_above_883_on_seed_0():
     x0 = plant.start().x
     ctx = SwingUpContext("explicit", SwingUpGains(), base.spec, limits, 0.01, x0)
     law = optimal.optimal_swingup_suite(ctx)
-    selector = robust.robust_selector(optimal._basin(base.spec, limits))
+    selector = robust.robust_selector(optimal._basin(ctx))
     sch = ControlScheme(law, make_stabilizer("lqr", base.spec), selector, 0.01, limits, base.spec.physical.l)
     run_loop(plant, sch, x0, plant.episode_steps * plant.control_period, Schedule())
     assert plant.episode_return >= 883.0  # 883.7 measured (docs/notes/optimal_swingup.md)
