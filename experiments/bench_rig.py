@@ -1,7 +1,8 @@
 """Real-time benchmark of the rig path on loopback (not a timed test; prints what this machine gives).
 
 Starts ``cartpole-mj emulate --realtime --rate HZ`` in its own process (the clock master), runs the
-full explicit scheme with the safety envelope through :class:`cartpole_mj.rig.UDPPlant` against it,
+full explicit scheme with the safety envelope through
+:class:`cartpole_mj.plant.rig.udp_plant.UDPPlant` against it,
 and prints the latency from measurement receipt to command send (p50 / p99 / max), the period jitter,
 and the deadline misses: commands later than one period, measurements skipped because a newer one had
 arrived, and commands the emulator flagged as arriving after its next tick. Goals (issue 6):

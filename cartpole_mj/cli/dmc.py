@@ -3,10 +3,9 @@
 from __future__ import annotations
 
 import argparse
-import json
-import math
 
 from cartpole_mj.cli._args import add_robust_option, add_swingup_option, bounded_float, bounded_int
+from cartpole_mj.core import jsonsafe
 
 __all__ = ["MAX_CANDIDATES", "MAX_REFINE", "MAX_SEEDS", "register"]
 
@@ -18,17 +17,6 @@ MAX_CANDIDATES = 100_000
 """Most random swing-up design candidates."""
 MAX_REFINE = 100_000
 """Most refinement steps of the design search."""
-
-
-def _finite_or_null(obj: object) -> object:
-    """Replace NaN / inf floats by None (JSON has no NaN)."""
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _finite_or_null(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_finite_or_null(v) for v in obj]
-    return obj
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -100,9 +88,9 @@ def _dmc(args: argparse.Namespace) -> int:
     rows = score(args.task, args.seeds, design, combos, first_seed=args.first_seed, robust=args.robust,
                  swingup_law=args.swingup)
     if args.json:
-        print(json.dumps(_finite_or_null({"task": args.task, "seeds": args.seeds,
-                                          "first_seed": args.first_seed, "design": design.as_dict(),
-                                          "results": rows})))
+        # the suite adapter designs on the suite pole's own parameters: design source "plant"
+        print(jsonsafe.dumps({"task": args.task, "seeds": args.seeds, "first_seed": args.first_seed,
+                              "design_source": "plant", "design": design.as_dict(), "results": rows}))
         return 0
     d = design.as_dict()
     sw = d["swingup"]

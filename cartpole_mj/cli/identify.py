@@ -26,9 +26,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("identify", help="fit plant parameters to recordings (positions + v_bar); write a "
                        "plant file", description="Least squares over windowed MuJoCo rollouts "
                        "(cartpole_mj.sysid.identify): fits --fit fields of the base plant to the first "
-                       "75 %% of each recording, reports 95 %% intervals and the residual RMS, and the "
+                       "75 % of each recording, reports 95 % intervals and the residual RMS, and the "
                        "prediction "
-                       "error on the held-out last 25 %%.")
+                       "error on the held-out last 25 %.")
     p.add_argument("recordings", type=Path, nargs="+", metavar="RECORDING",
                    help="trajectory files (.parquet / .npz) with t, theta, x_c, v_bar")
     p.add_argument("--out", type=Path, required=True, help="plant file to write (TOML)")

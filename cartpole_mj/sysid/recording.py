@@ -152,11 +152,12 @@ def check_recording(cols: dict[str, Any], params: PlantParams | None = None,
         bad = ~np.isfinite(v[:rows])
         if bad.any():
             k = _first(bad)
-            raise refuse(f"column {name!r} is not finite ({v[k]!r}) in {_where(cols, k)}")
+            raise refuse(f"column {name!r} is not finite ({float(v[k])}) in {_where(cols, k)}")
     bad = ~fin[:rows - 1]
     if bad.any():
         k = _first(bad)
-        raise refuse(f"column 'v_bar' has a gap ({v_bar[k]!r}) in {_where(cols, k)} before its last command")
+        raise refuse(f"column 'v_bar' has a gap ({float(v_bar[k])}) in {_where(cols, k)} before its last "
+                     "command")
     steps = np.diff(t[:rows])
     if not (steps > 0).all():
         k = _first(~(steps > 0)) + 1
