@@ -34,7 +34,8 @@ def reference(spec_file: Path) -> list[dict]:
                                maps=False).results)
 
 
-@pytest.mark.parametrize("sig", [signal.SIGTERM])
+@pytest.mark.parametrize("sig", [signal.SIGTERM, pytest.param(signal.SIGHUP, marks=pytest.mark.slow),
+                                 pytest.param(signal.SIGINT, marks=pytest.mark.slow)])
 def test_a_signalled_sweep_says_how_to_resume_and_resume_completes(spec_file: Path, reference: list[dict],
                                                                    tmp_path: Path, sig: int) -> None:
     out = tmp_path / "out"
