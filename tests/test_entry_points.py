@@ -180,6 +180,44 @@ def test_a_lockstep_emulator_run_gives_the_same_answer(name: str, design: str) -
     assert rig.metrics["time_to_stabilize"] == direct.metrics["time_to_stabilize"]
 
 
+@pytest.mark.parametrize("design", ["plant", "nominal"])
+def test_emulate_plus_rig_on_the_command_line_gives_the_same_answer(tmp_path: Path, design: str,
+                                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    """``cartpole-mj emulate --plant-file F --lockstep`` (its own process) + ``cartpole-mj rig
+    --plant-file F --design D --arm --json``: the rig's metrics are the library's."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    from cartpole_mj.cli import main
+
+    plant = PLANTS["pi-delay"]
+    f = tmp_path / "plant.toml"
+    f.write_text("[plant]\n" + _toml(_changed(plant)))
+    root = Path(__file__).resolve().parents[1]
+    emu = subprocess.Popen([sys.executable, "-m", "cartpole_mj.cli", "emulate", "--port", "0", "--lockstep",
+                            "--once", "--idle-timeout", "0.3", "--plant-file", str(f)],
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                           env={**os.environ, "PYTHONPATH": str(root)})
+    try:
+        line = emu.stdout.readline()
+        assert line.startswith("listening on 127.0.0.1:"), line + emu.stderr.read()
+        port = line.split(":")[1].split()[0]
+        code = main(["rig", "--host", "127.0.0.1", "--port", port, "--arm", "--json", "--plant-file", str(f),
+                     "--design", design, "--swingup", SWINGUP, "--duration", str(DURATION)])
+        emu.wait(30)
+    finally:
+        if emu.poll() is None:
+            emu.kill()
+    m = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert code == 0 and m["design"] == design
+    direct = simulate(RunConfig(plant_params=plant, duration=DURATION, swingup_law=SWINGUP,
+                                design_source=design))
+    assert m["time_to_stabilize"] == direct.metrics["time_to_stabilize"]
+    assert m["switch_time"] == direct.metrics["switch_time"]
+
+
 def test_the_design_source_decides_the_gains() -> None:
     plant = PLANTS["friction-r1"]
     own = RunConfig(plant_params=plant, design_source="plant")
