@@ -17,7 +17,7 @@ from typing import Any
 from cartpole_mj.cli._args import add_robust_option, add_swingup_option, check_output_dir, check_output_file
 from cartpole_mj.cli._paths import output_path
 from cartpole_mj.core.stopsignals import exit_code, signal_name, stop_once
-from cartpole_mj.simulation.outdir import OutputError, replace_dir
+from cartpole_mj.simulation.outdir import OutputError, pid_alive, replace_dir
 
 __all__ = ["MAX_PERIODS", "MAX_RUNS", "default_experiments_dir", "register"]
 
@@ -72,16 +72,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_experiment)
 
 
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except (PermissionError, OverflowError):
-        return True
-    return True
-
-
 def _run_staged(exp: Any, out: Path, progress: Any, rrd: bool, png: bool, written: list[dict]) -> None:
     """:func:`run_experiment` into a hidden staging directory of ``out``, then moved to ``out/<name>``
     and its summary appended to ``written``.
@@ -99,7 +89,7 @@ def _run_staged(exp: Any, out: Path, progress: Any, rrd: bool, png: bool, writte
     stage = out / f".{exp.name}.{os.getpid()}.tmp"
     for old in out.glob(f".{exp.name}.*.tmp"):  # left by a killed run (kill -9): its pid is gone
         pid = old.name[len(exp.name) + 2:-4]
-        if pid.isdigit() and not _alive(int(pid)):
+        if pid.isdigit() and not pid_alive(int(pid)):
             shutil.rmtree(old, ignore_errors=True)
     try:
         try:

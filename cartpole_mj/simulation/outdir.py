@@ -29,7 +29,7 @@ from typing import Any
 from cartpole_mj.schema.files import OutputError, atomic_path, atomic_write, write_text, write_with
 
 __all__ = ["LOCK_NAME", "Claim", "ClaimError", "OutputError", "atomic_path", "atomic_write", "claim",
-           "replace_dir", "write_text", "write_with"]
+           "pid_alive", "replace_dir", "write_text", "write_with"]
 
 LOCK_NAME = ".cartpole-mj.lock"
 """Name of the claim file inside a claimed directory."""
@@ -46,7 +46,8 @@ class ClaimError(ValueError):
     """The directory is owned by another live process (the message names it and the owner)."""
 
 
-def _pid_alive(pid: int) -> bool:
+def pid_alive(pid: int) -> bool:
+    """Whether a process ``pid`` exists on this host (one we may not signal counts as alive)."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
@@ -212,7 +213,7 @@ def claim(directory: str | Path, option: str = "--out", command: str = "") -> Cl
                     raise ClaimError(f"{option}: {directory} is in use by {_describe(owner)} "
                                      f"(claim {lock}); remove that file if the process is gone")
                 elif (isinstance(owner.get("pid"), int) and owner["pid"] != os.getpid()
-                      and _pid_alive(owner["pid"])):
+                      and pid_alive(owner["pid"])):
                     raise ClaimError(f"{option}: {directory} is in use by {_describe(owner)} "
                                      f"(claim {lock}); wait for it or choose another directory")
                 # else: stale (its process is gone on this host) -> take it over in place

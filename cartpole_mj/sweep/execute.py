@@ -43,6 +43,7 @@ from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wai
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
+from cartpole_mj.simulation.outdir import pid_alive
 from cartpole_mj.sweep.runner import failed_rows, run_chunk
 from cartpole_mj.sweep.spec import Scenario
 
@@ -71,16 +72,6 @@ POLL_S = 0.5
 """Poll interval of the driver watchdog where no pidfd is available."""
 
 
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
 def watch_driver(pid: int) -> threading.Thread:
     """Exit this process (``os._exit(1)``) as soon as process ``pid`` is gone, from a daemon thread."""
     fd: int | None = None
@@ -95,7 +86,7 @@ def watch_driver(pid: int) -> threading.Thread:
         if fd is not None:
             select.select([fd], [], [])
         else:
-            while _pid_alive(pid):
+            while pid_alive(pid):
                 time.sleep(POLL_S)
         os._exit(1)
 
