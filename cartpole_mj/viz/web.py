@@ -43,8 +43,12 @@ def free_port(bind: str = LOOPBACK) -> int:
 
 
 def _check_port(bind: str, port: int, option: str) -> None:
+    """Refuse ``port`` if a server could not listen on it now. The check binds as the servers do, with
+    ``SO_REUSEADDR``: connections of a viewer stopped a moment ago (TIME-WAIT) do not block the port,
+    a live listener does."""
     family = socket.AF_INET6 if ":" in bind else socket.AF_INET
     with socket.socket(family) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
             s.bind((bind, port))
         except OSError as exc:

@@ -130,3 +130,26 @@ def test_run_web_ends_on_sigterm_with_one_line(tmp_path):
     code, err, _ = _serve_and_signal(["run", "--duration", "0.2", "--plant", "snf", "--web",
                                       "--web-port", "0", "--grpc-port", "0"], signal.SIGTERM)
     assert code == 128 + signal.SIGTERM and err == ["cartpole-mj: web viewer stopped: interrupted (SIGTERM)"]
+
+
+def test_the_port_check_ignores_time_wait_and_refuses_a_live_listener() -> None:
+    """A viewer stopped a moment ago leaves its connections in TIME-WAIT: the port is free for a new
+    server (which binds with SO_REUSEADDR), so the check must not call it in use; a port with a live
+    listener is refused with one message naming the option (loopback only)."""
+    import socket as _socket
+
+    from cartpole_mj.viz.web import WebViewerError, _check_port
+
+    server = _socket.socket()
+    server.setsockopt(_socket.SOL_SOCKET, _socket.SO_REUSEADDR, 1)
+    server.bind(("127.0.0.1", 0))
+    server.listen(1)
+    port = server.getsockname()[1]
+    with pytest.raises(WebViewerError, match="--web-port"):
+        _check_port("127.0.0.1", port, "--web-port")
+    client = _socket.create_connection(("127.0.0.1", port))
+    conn, _ = server.accept()
+    conn.close()  # the server side closes first: its end of the connection is in TIME-WAIT
+    client.close()
+    server.close()
+    _check_port("127.0.0.1", port, "--web-port")  # free for a new server
