@@ -55,6 +55,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _basin(args: argparse.Namespace) -> int:
     from cartpole_mj.compose.basin import estimate_basin
     from cartpole_mj.compose.registry import STABILIZERS
+    from cartpole_mj.compose.simulate import resolve_design_source
     from cartpole_mj.core.params import ParameterError, PlantParams
 
     if args.stabilizer not in STABILIZERS:
@@ -64,7 +65,7 @@ def _basin(args: argparse.Namespace) -> int:
         raise ParameterError("margin", f"must be in (0, 1], got {args.margin!r}")
     params = plant_params_from(args)
     check_output_file(args.out, "--out", ".json")
-    design = args.design or "plant"  # as RunConfig resolves it without a nominal pendulum
+    design = resolve_design_source(args.design, False)  # basin takes no nominal pendulum
     nominal = params.nominal() if design == "plant" else PlantParams().nominal()
     est = estimate_basin(args.stabilizer, args.plant, plant_params=params, nominal=nominal,
                          lyapunov=args.lyapunov,

@@ -53,6 +53,7 @@ __all__ = [
     "design_plant",
     "finish_run",
     "make_plant",
+    "resolve_design_source",
     "simulate",
     "simulate_batch",
 ]
@@ -64,6 +65,15 @@ class SimulationError(RuntimeError):
 PLANTS = PLANT_KINDS
 DESIGN_SOURCES = ("plant", "nominal")
 """Design sources of :attr:`RunConfig.design_source` (``--design``, ``design = "..."``)."""
+
+
+def resolve_design_source(design: str | None, nominal_given: bool) -> str:
+    """The one rule of the default design source, for a run, a sweep row and a command: ``design`` as
+    given, else ``"nominal"`` when a nominal pendulum is given, else ``"plant"`` (validated by
+    :class:`RunConfig`)."""
+    if design is None:
+        return "nominal" if nominal_given else "plant"
+    return design
 
 
 @dataclass(frozen=True)
@@ -108,9 +118,7 @@ class RunConfig:
     def __post_init__(self) -> None:
         # as given, before the design source is resolved (with_() starts from these)
         object.__setattr__(self, "_given_design", (self.design_source, self.nominal))
-        src = self.design_source
-        if src is None:
-            src = "nominal" if self.nominal is not None else "plant"
+        src = resolve_design_source(self.design_source, self.nominal is not None)
         if src not in DESIGN_SOURCES:
             raise ParameterError("design", f"must be one of {', '.join(DESIGN_SOURCES)}, got {src!r}")
         if src == "plant" and self.nominal is not None:

@@ -62,7 +62,7 @@ from typing import Any
 
 import numpy as np
 
-from cartpole_mj.compose.simulate import THESIS_X0, RunConfig
+from cartpole_mj.compose.simulate import THESIS_X0, RunConfig, resolve_design_source
 from cartpole_mj.core.params import ParameterError, Physical, PlantParams, SelectorThresholds, SwingUpGains
 from cartpole_mj.core.reference import parse_schedule
 from cartpole_mj.plant.sensing import Impulse, SensorSpec
@@ -391,7 +391,7 @@ def design_source(params: Mapping[str, Any]) -> str:
     """The design source of a scenario, resolved as :class:`RunConfig` resolves it: the ``design`` key,
     else ``"nominal"`` when a ``nominal_*`` key is given, else ``"plant"``."""
     given = any(params.get(k) is not None for k in ("nominal_l", "nominal_g", "nominal_r1"))
-    return params.get("design") or ("nominal" if given else "plant")
+    return resolve_design_source(params.get("design") or None, given)
 
 
 def scenario_config(params: Mapping[str, Any], seed: int = 0) -> RunSetup:
