@@ -19,9 +19,13 @@ Registered on ``import cartpole_mj`` as ``cartpole_mj/SwingUp-v0`` (start hangin
 ``cartpole_mj/Balance-v0`` (start near upright), 10 s episodes at 10 ms, like dm_control's suite.
 
 ``render_mode="rgb_array"`` draws the scene with MuJoCo's offscreen renderer (``mujoco.Renderer``).
-On a machine without a display it needs ``MUJOCO_GL=egl`` (or ``osmesa``) in the environment
-*before* ``cartpole_mj``/``mujoco`` is imported; without an OpenGL context :meth:`render` raises
-:class:`RenderError` saying so.
+On a machine without a display ``import cartpole_mj.envs`` (which ``gymnasium.make`` does) sets
+``MUJOCO_GL=egl``, else ``osmesa``, before mujoco is imported (:mod:`cartpole_mj.envs.headless`), so
+rendering and ``gymnasium.utils.env_checker.check_env`` work there as they are; without an OpenGL
+context :meth:`render` raises :class:`RenderError` saying why and what to install or set.
+
+:attr:`CartPoleGymEnv.episodes` counts the resets, so that a policy bound to the environment
+(:mod:`cartpole_mj.envs.policy`) resets its state at each episode start without being told.
 """
 
 from __future__ import annotations
@@ -39,7 +43,22 @@ __all__ = ["CartPoleGymEnv", "RenderError"]
 
 
 class RenderError(RuntimeError):
-    """``render_mode="rgb_array"`` without an OpenGL context (set ``MUJOCO_GL=egl`` headless)."""
+    """``render_mode="rgb_array"`` without an OpenGL context (headless: EGL or OSMesa, see
+    :mod:`cartpole_mj.envs.headless`)."""
+
+
+def _render_hint() -> str:
+    """Why there is no OpenGL context and what to do (the ``MUJOCO_GL`` in force and the choice)."""
+    import os
+
+    from cartpole_mj.envs.headless import APT_PACKAGES, last_choice
+
+    backend, reason = last_choice()
+    gl = os.environ.get("MUJOCO_GL") or "unset"
+    what = f"MUJOCO_GL={gl}" + (f" (chosen by cartpole_mj: {reason})" if backend else f"; {reason}")
+    return (f"render_mode='rgb_array' needs an OpenGL context; {what}. On a machine without a display set "
+            f"MUJOCO_GL=egl (apt-get install {APT_PACKAGES['egl']}) or MUJOCO_GL=osmesa (apt-get install "
+            f"{APT_PACKAGES['osmesa']}) before mujoco is imported")
 
 
 class CartPoleGymEnv(gymnasium.Env):
@@ -83,6 +102,10 @@ class CartPoleGymEnv(gymnasium.Env):
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(n,), dtype=np.float64)
         self._renderer: Any = None
         self._camera: Any = None
+        self.control_period = float(control_period)
+        self.time_limit = float(time_limit)
+        self.episodes = 0
+        """Number of :meth:`reset` calls (a bound policy resets its state when it changes)."""
 
     @staticmethod
     def _flat(observation: Any) -> np.ndarray:
@@ -95,6 +118,7 @@ class CartPoleGymEnv(gymnasium.Env):
         if seed is not None:
             self.task.random.seed(seed)
         ts = self.dm_env.reset()
+        self.episodes += 1
         return self._flat(ts.observation), {"time": float(self.dm_env.physics.data.time)}
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
@@ -117,10 +141,7 @@ class CartPoleGymEnv(gymnasium.Env):
             try:
                 self._renderer = mujoco.Renderer(physics.model.ptr, self.height, self.width)
             except Exception as exc:  # no display and no offscreen GL platform
-                raise RenderError(
-                    "render_mode='rgb_array' needs an OpenGL context; on a machine without a display "
-                    "set MUJOCO_GL=egl (or osmesa) before importing cartpole_mj "
-                    f"({type(exc).__name__}: {exc})") from None
+                raise RenderError(f"{_render_hint()} ({type(exc).__name__}: {exc})") from None
             cam = mujoco.MjvCamera()
             cam.type = mujoco.mjtCamera.mjCAMERA_FREE
             cam.lookat[:] = (0.0, 0.0, 0.15)

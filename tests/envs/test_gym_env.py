@@ -152,9 +152,11 @@ def test_rgb_array_rendering_headless_with_egl():
 
 
 def test_rendering_without_gl_is_a_clear_error():
+    # rendering switched off (headless, MUJOCO_GL unset would choose EGL: tests/envs/test_headless.py)
     out = _python(_RENDER.replace("frame = env.render()", "from cartpole_mj.envs.gym_env import RenderError\n"
                                   "try:\n    env.render()\nexcept RenderError as e:\n"
-                                  "    print('RenderError', e); raise SystemExit(0)\nraise SystemExit(3)"))
+                                  "    print('RenderError', e); raise SystemExit(0)\nraise SystemExit(3)"),
+                  MUJOCO_GL="disable")
     assert out.returncode == 0, out.stderr
     assert "MUJOCO_GL=egl" in out.stdout
 
