@@ -160,7 +160,8 @@ class SchemePolicy:
         assert sch is not None
         t = self._k * self.control_period
         x_ref = self.reference(t)
-        self.last = v, v_bar, mode, status = sch.step(x, x_ref)
+        self.last = sch.step(x, x_ref)
+        v, v_bar = self.last[0], self.last[1]
         self._k += 1
         if self.kind != "suite":
             return np.array([float(v_bar)])
@@ -183,7 +184,8 @@ def _reference(x_ref: Any) -> Schedule:
     try:
         value = float(x_ref)
     except (TypeError, ValueError):
-        raise ParameterError("x_ref", f"must be a Schedule, a schedule text or a number, got {x_ref!r}") from None
+        raise ParameterError("x_ref", f"must be a Schedule, a schedule text or a number, got {x_ref!r}"
+                             ) from None
     return parse_schedule(f"0:{value!r}")
 
 
@@ -244,7 +246,8 @@ def _project_source(scheme: Any, params: Any, control_period: float, time_limit:
     return build, base.x_ref
 
 
-def _suite_source(env: Any, scheme: Any, options: dict[str, Any]) -> tuple[SchemeSource, Schedule, Any, float]:
+def _suite_source(env: Any, scheme: Any, options: dict[str, Any]
+                  ) -> tuple[SchemeSource, Schedule, Any, float]:
     """The scheme source on dm_control's suite cart-pole (the suite design, as ``cartpole-mj dmc``)."""
     from cartpole_mj.envs.suite_design import design_for_suite
     from cartpole_mj.plant.suite_plant import suite_pendulum
@@ -257,19 +260,21 @@ def _suite_source(env: Any, scheme: Any, options: dict[str, Any]) -> tuple[Schem
     task = "swingup" if getattr(env.task, "_swing_up", True) else "balance"
     if isinstance(scheme, ControlScheme) or (callable(scheme) and not _is_law(scheme)):
         if options:
-            raise ParameterError(next(iter(options)), "scheme options apply only when the scheme is built here")
+            raise ParameterError(next(iter(options)), "scheme options apply only when the scheme is "
+                                 "built here")
         src = (lambda x0, s=scheme: s) if isinstance(scheme, ControlScheme) else scheme
         return src, x_ref, pendulum, k_vel
     design = options.pop("design", None) or design_for_suite(pendulum, candidates=0, refine=0)
     if _is_law(scheme):
         if options:
             raise ParameterError(next(iter(options)), "a single law takes no scheme options")
-        return _single_law(scheme, pendulum.timestep, design.limits, design.spec.physical.l), x_ref, pendulum, k_vel
+        law = _single_law(scheme, pendulum.timestep, design.limits, design.spec.physical.l)
+        return law, x_ref, pendulum, k_vel
     allowed = {"stabilizer", "swingup_law", "robust"}
     unknown = set(options) - allowed
     if unknown:
-        raise ParameterError(sorted(unknown)[0], f"not an option on the suite (scheme, {', '.join(sorted(allowed))}, "
-                             "design, k_vel, x_ref)")
+        raise ParameterError(sorted(unknown)[0], "not an option on the suite (scheme, "
+                             f"{', '.join(sorted(allowed))}, design, k_vel, x_ref)")
     name = scheme if isinstance(scheme, str) else "explicit"
     law = options.get("swingup_law", "thesis")
     stab, robust = options.get("stabilizer"), bool(options.get("robust", False))
@@ -321,8 +326,8 @@ def scheme_policy(env: Any, scheme: Any = None, **options: Any) -> SchemePolicy:
         src, ref, pendulum, k_vel = _suite_source(env, scheme, dict(options))
         return SchemePolicy(src, float(env.control_timestep()), "suite", "suite", ref, suite=pendulum,
                             k_vel=k_vel)
-    raise ParameterError("env", "expected a cartpole_mj Gymnasium environment, cartpole_mj.envs.make_env() or "
-                         f"dm_control's suite cartpole, got {type(env).__name__}")
+    raise ParameterError("env", "expected a cartpole_mj Gymnasium environment, cartpole_mj.envs.make_env() "
+                         f"or dm_control's suite cartpole, got {type(env).__name__}")
 
 
 def episode_return(env: Any, policy: Callable[[Any], Any], seed: int | None = None,

@@ -114,16 +114,16 @@ def test_angle_is_unwrapped_continuously() -> None:
 
 def test_bad_inputs_name_the_field() -> None:
     env = CartPoleGymEnv()
-    with pytest.raises(ParameterError, match="^env"):
+    with pytest.raises(ParameterError, match=r"^env"):
         scheme_policy(object())
-    with pytest.raises(ParameterError, match="^observation"):
+    with pytest.raises(ParameterError, match=r"^observation"):
         scheme_policy(env)(np.zeros(3))
-    with pytest.raises(ParameterError, match="^stabilizer"):
+    with pytest.raises(ParameterError, match=r"^stabilizer"):
         scheme_policy(env, stabilizer="nonsense")(np.zeros(4))
-    with pytest.raises(ParameterError, match="^scheme"):
+    with pytest.raises(ParameterError, match=r"^scheme"):
         scheme_policy(env, colour="red")
     other = make_scheme(RunConfig())  # 1 ms, the env steps at 10 ms
-    with pytest.raises(ParameterError, match="^scheme.*control period"):
+    with pytest.raises(ParameterError, match=r"^scheme.*control period"):
         scheme_policy(env, other)(np.zeros(4))
 
 
