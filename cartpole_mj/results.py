@@ -10,11 +10,20 @@
 - a **run directory** (``cartpole-mj run --out DIR``): ``trajectory.parquet`` -- one row per
   control period -- with ``attrs["metrics"]`` (``metrics.json``) and ``attrs["meta"]`` (the
   trajectory's metadata: the run's configuration).
-- a single ``results.parquet`` or ``trajectory.parquet`` file: its directory, as above.
+- an **experiment directory** (``cartpole-mj experiment FILE.toml --out DIR``: ``DIR/<name>/``) or
+  the ``--out`` directory of several (``experiment --all --out DIR``): one row per variant of each
+  experiment, from its ``metrics.json`` -- ``experiment``, ``variant``, the thesis reference, the
+  run's scheme/mode/plant, its metrics (nested ones flattened: ``final_state.theta``), the orbit
+  summary (``orbit.closest_to_upright_deg``, ...) and the ``.rrd`` file of the variant -- with
+  ``attrs["experiments"]`` (title, thesis, figure, files of each) and ``attrs["configs"]`` (the full
+  configuration of every variant).
+- a single ``results.parquet``, ``trajectory.parquet`` or experiment ``metrics.json``: its directory.
 
-pandas is an optional dependency (``pip install 'cartpole-mj[pandas]'``); without it :func:`load`
-raises :class:`ImportError` saying how to install it. The files are Parquet, so polars
-(``polars.read_parquet``) or pyarrow read them directly too.
+``backend="pandas"`` (default) returns a pandas DataFrame with the metadata in ``df.attrs``;
+``backend="polars"`` a polars DataFrame and ``backend="arrow"`` a ``pyarrow.Table`` (the same
+columns; the metadata of any backend: :func:`info`). pandas and polars are optional
+(``pip install 'cartpole-mj[pandas]'`` / ``'cartpole-mj[polars]'``); without the one asked for,
+:func:`load` raises :class:`ImportError` saying how to install it.
 """
 
 from __future__ import annotations
@@ -22,19 +31,28 @@ from __future__ import annotations
 import contextlib
 import json
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-if TYPE_CHECKING:
-    import pandas as pd
+__all__ = ["BACKENDS", "ResultsError", "info", "load"]
 
-__all__ = ["ResultsError", "load"]
+BACKENDS = ("pandas", "polars", "arrow")
+"""What :func:`load` can return."""
 
 
 class ResultsError(ValueError):
     """The path is neither a sweep nor a run directory (or its files are damaged)."""
+
+
+def _polars() -> Any:
+    try:
+        import polars
+    except ImportError:
+        raise ImportError("cartpole_mj.results.load(..., backend='polars') needs polars: "
+                          "pip install 'cartpole-mj[polars]'") from None
+    return polars
 
 
 def _pandas() -> Any:
@@ -122,7 +140,7 @@ def _check_results(path: Path, table: pa.Table, fingerprint: str, ids: list[int]
         raise ResultsError(f"{path}: refused, run ids that are not in {path.parent / 'scenarios.parquet'}")
 
 
-def _sweep(directory: Path) -> pd.DataFrame:
+def _sweep(directory: Path) -> tuple[pa.Table | None, dict[str, Any]]:
     meta = _json(directory / "sweep.json")
     fingerprint = meta.get("fingerprint") if isinstance(meta, dict) else None
     if not isinstance(fingerprint, str):
@@ -144,18 +162,15 @@ def _sweep(directory: Path) -> pd.DataFrame:
         table = table.replace_schema_metadata(None)
     else:  # a sweep still running: only its finished chunks, each verified
         table = _verified_parts(directory, fingerprint, chunks)
-    df = table.to_pandas() if table is not None else _pandas().DataFrame()
-    if "run_id" in df.columns:
-        df = df.sort_values("run_id", kind="stable").reset_index(drop=True)
-    pending: list[int] = []
-    if ids is not None:
-        done = set(df["run_id"].tolist()) if "run_id" in df.columns else set()
-        pending = sorted(int(i) for i in ids if i not in done)
-    df.attrs.update({"kind": "sweep", "path": str(directory), "sweep": meta, "pending_run_ids": pending})
-    return df
+    done: set[Any] = set()
+    if table is not None and "run_id" in table.column_names:
+        table = table.sort_by("run_id")  # a stable sort
+        done = set(table.column("run_id").to_pylist())
+    pending = sorted(int(i) for i in ids if i not in done) if ids is not None else []
+    return table, {"kind": "sweep", "path": str(directory), "sweep": meta, "pending_run_ids": pending}
 
 
-def _run(directory: Path) -> pd.DataFrame:
+def _run(directory: Path) -> tuple[pa.Table, dict[str, Any]]:
     from cartpole_mj.simulation.trajectory import Trajectory
 
     try:
@@ -163,38 +178,80 @@ def _run(directory: Path) -> pd.DataFrame:
     except (OSError, pa.ArrowException, ValueError) as exc:
         path = directory / "trajectory.parquet"
         raise ResultsError(f"{path}: cannot read the trajectory ({exc})") from None
-    pandas = _pandas()
-    df = pandas.DataFrame(dict(traj.columns))
+    table = pa.table(dict(traj.columns))
     metrics_path = directory / "metrics.json"
     metrics = _json(metrics_path) if metrics_path.is_file() else {}
-    df.attrs.update({"kind": "run", "path": str(directory), "metrics": metrics, "meta": traj.meta})
-    return df
+    return table, {"kind": "run", "path": str(directory), "metrics": metrics, "meta": traj.meta}
 
 
-def load(path: str | Path) -> pd.DataFrame:
-    """A sweep or run directory (or its ``results.parquet`` / ``trajectory.parquet``) as a DataFrame.
+EXPERIMENT_CONFIG_COLUMNS = ("scheme", "mode", "plant", "stabilizer", "swingup_law", "robust",
+                             "design_source", "duration", "control_period", "x_ref")
+"""Configuration fields of a variant that :func:`load` puts in columns (all of it: ``attrs["configs"]``)."""
 
-    Parameters
-    ----------
-    path : str or Path
-        ``cartpole-mj sweep --out DIR`` or ``cartpole-mj run --out DIR`` (module docstring).
 
-    Returns
-    -------
-    pandas.DataFrame
-        Rows of the results (one per run) or of the trajectory (one per control period), with
-        ``attrs["kind"]`` (``"sweep"`` or ``"run"``), ``attrs["path"]`` and the metadata.
+def _is_experiment(path: Path) -> bool:
+    """``path`` is an experiment's ``metrics.json`` (``cartpole-mj experiment``: name and runs)."""
+    if not path.is_file():
+        return False
+    try:
+        doc = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return False
+    return isinstance(doc, dict) and isinstance(doc.get("runs"), dict) and "name" in doc
 
-    Raises
-    ------
-    ImportError
-        pandas is not installed.
-    ResultsError
-        ``path`` is not a sweep or run directory, or a file in it cannot be read.
-    """
-    _pandas()
+
+def _flat(prefix: str, value: Any, out: dict[str, Any]) -> None:
+    """Nested dicts as ``a.b`` columns; lists stay lists."""
+    if isinstance(value, dict):
+        for k, v in value.items():
+            _flat(f"{prefix}.{k}" if prefix else str(k), v, out)
+    else:
+        out[prefix] = value
+
+
+def _experiments(paths: list[Path], directory: Path) -> tuple[pa.Table, dict[str, Any]]:
+    rows: list[dict[str, Any]] = []
+    summaries: dict[str, Any] = {}
+    configs: dict[str, dict[str, Any]] = {}
+    for mpath in paths:
+        doc = _json(mpath)
+        runs = doc.get("runs")
+        if not isinstance(runs, dict):
+            raise ResultsError(f"{mpath}: not an experiment record (no runs)")
+        name = str(doc.get("name", mpath.parent.name))
+        files = doc.get("files") or {}
+        summaries[name] = {k: doc.get(k) for k in ("title", "thesis", "thesis_result", "figure")}
+        summaries[name].update(files=files, path=str(mpath.parent))
+        configs[name] = {}
+        for label, run in runs.items():
+            if not isinstance(run, dict):
+                raise ResultsError(f"{mpath}: runs.{label}: not a run record")
+            config = run.get("config") or {}
+            configs[name][label] = config
+            rrd = files.get(f"rrd:{label}")
+            row: dict[str, Any] = {"experiment": name, "variant": label, "thesis": doc.get("thesis"),
+                                   "thesis_result": doc.get("thesis_result"),
+                                   "rrd": str(mpath.parent / rrd) if rrd else None}
+            row.update({k: config.get(k) for k in EXPERIMENT_CONFIG_COLUMNS})
+            _flat("", run.get("metrics") or {}, row)
+            _flat("orbit", run.get("orbit") or {}, row)
+            rows.append(row)
+    names = list(dict.fromkeys(k for r in rows for k in r))
+    try:
+        table = pa.Table.from_pylist([{k: r.get(k) for k in names} for r in rows])
+    except (pa.ArrowException, TypeError, ValueError) as exc:
+        raise ResultsError(f"{directory}: experiment records of mixed types ({exc})") from None
+    for i, field in enumerate(table.schema):  # a metric that is None in every row (a switch that never came)
+        if pa.types.is_null(field.type):
+            table = table.set_column(i, field.name, table.column(i).cast(pa.float64()))
+    return table, {"kind": "experiment", "path": str(directory), "experiments": summaries, "configs": configs}
+
+
+def _table(path: str | Path) -> tuple[pa.Table | None, dict[str, Any]]:
+    """The table and the metadata of whatever ``path`` is (module docstring)."""
     p = Path(path)
-    if p.is_file() and p.name in ("results.parquet", "trajectory.parquet"):
+    if p.is_file() and (p.name in ("results.parquet", "trajectory.parquet")
+                        or (p.name == "metrics.json" and _is_experiment(p))):
         p = p.parent
     if not p.is_dir():
         raise ResultsError(f"{p}: no such directory")
@@ -202,5 +259,58 @@ def load(path: str | Path) -> pd.DataFrame:
         return _sweep(p)
     if (p / "trajectory.parquet").is_file():
         return _run(p)
-    raise ResultsError(f"{p}: neither a sweep directory (sweep.json, results.parquet) nor a run "
-                       "directory (trajectory.parquet, metrics.json)")
+    if _is_experiment(p / "metrics.json"):
+        return _experiments([p / "metrics.json"], p)
+    inner = sorted((d / "metrics.json" for d in p.iterdir() if d.is_dir() and not d.name.startswith(".")),
+                   key=lambda m: m.parent.name)
+    found = [m for m in inner if _is_experiment(m)]
+    if found:
+        return _experiments(found, p)
+    raise ResultsError(f"{p}: neither a sweep directory (sweep.json, results.parquet), a run directory "
+                       "(trajectory.parquet, metrics.json) nor experiment output (<name>/metrics.json)")
+
+
+def info(path: str | Path) -> dict[str, Any]:
+    """The metadata :func:`load` puts in ``df.attrs`` (``kind``, ``path`` and those of the kind), for
+    any backend."""
+    return _table(path)[1]
+
+
+def load(path: str | Path, backend: str = "pandas") -> Any:
+    """A sweep, run or experiment directory (or its main file) as a DataFrame.
+
+    Parameters
+    ----------
+    path : str or Path
+        ``cartpole-mj sweep --out DIR``, ``cartpole-mj run --out DIR`` or ``cartpole-mj experiment ...
+        --out DIR`` (``DIR`` or ``DIR/<name>``; module docstring).
+    backend : {"pandas", "polars", "arrow"}
+        What to return (the same columns and rows).
+
+    Returns
+    -------
+    pandas.DataFrame, polars.DataFrame or pyarrow.Table
+        Rows of the results (one per run), of the trajectory (one per control period) or of the
+        experiments (one per variant). pandas: ``attrs["kind"]`` (``"sweep"``, ``"run"`` or
+        ``"experiment"``), ``attrs["path"]`` and the metadata; the others: :func:`info`.
+
+    Raises
+    ------
+    ImportError
+        The backend's library is not installed.
+    ResultsError
+        ``path`` is none of these, or a file in it cannot be read.
+    ValueError
+        An unknown ``backend``.
+    """
+    if backend not in BACKENDS:
+        raise ValueError(f"backend: must be one of {', '.join(BACKENDS)}, got {backend!r}")
+    lib = _pandas() if backend == "pandas" else _polars() if backend == "polars" else None
+    table, attrs = _table(path)
+    if backend == "arrow":
+        return table if table is not None else pa.table({})
+    if backend == "polars":
+        return lib.from_arrow(table) if table is not None else lib.DataFrame()
+    df = table.to_pandas() if table is not None else lib.DataFrame()
+    df.attrs.update(attrs)
+    return df

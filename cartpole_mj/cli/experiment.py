@@ -105,6 +105,19 @@ def _run_staged(exp: Any, out: Path, progress: Any, rrd: bool, png: bool, writte
         shutil.rmtree(stage, ignore_errors=True)
 
 
+def _progress_counter(bar: Any, total: int) -> Any:
+    """``progress(k, n)`` of each run (:func:`~cartpole_mj.simulation.loop.run_loop`: ``k`` periods of the
+    run's ``n`` done, ``(n, n)`` once at its end) summed over the runs onto ``bar``, never past ``total``."""
+    done = [0]
+
+    def progress(k: int, n: int) -> None:
+        bar.update(max(0, min(total, done[0] + k) - bar.n))
+        if k >= n:
+            done[0] += n
+
+    return progress
+
+
 def _experiment(args: argparse.Namespace) -> int:
     from cartpole_mj.cli import UsageError
     from cartpole_mj.experiment.config import load_experiment
@@ -164,14 +177,8 @@ def _experiment(args: argparse.Namespace) -> int:
     if args.all or args.progress:
         from tqdm import tqdm
 
-        total = sum(round(c.duration / c.control_period) for e in experiments for _, c in e.runs)
-        bar = tqdm(total=total, unit="step", file=sys.stderr, desc="experiments")
-        done = [0]
-
-        def progress(k: int, n: int) -> None:
-            bar.update(done[0] + k - bar.n)
-            if k == n:
-                done[0] += n
+        bar = tqdm(total=periods, unit="step", file=sys.stderr, desc="experiments")
+        progress = _progress_counter(bar, periods)
 
     summaries: list[dict] = []
     try:

@@ -213,11 +213,11 @@ def _session(args: argparse.Namespace, config: RunConfig, plant: UDPPlant, safet
     if args.json:
         print(jsonsafe.dumps(m))
     else:
-        st = m["switch_time"]
-        print(f"scheme={config.scheme} swingup={config.swingup_law} "
-              f"stabilizer={result.scheme.stabilizer.name} design={config.design_source} "
+        from cartpole_mj.cli._summary import scheme_header, switch_text
+
+        print(f"{scheme_header(config, result.scheme.stabilizer.name)} design={config.design_source} "
               f"rig={args.host}:{args.port}")
-        print(f"  switch to stabiliser: {'never' if st is None else f'{st:.3f} s'}   "
+        print(f"  {switch_text(config, m)}"
               f"stabilized: {m['stabilized']}   peaks: |x_c|={m['max_abs_x_c']:.3f} m  "
               f"|v_bar|={m['max_abs_velocity_command']:.3f} m/s")
         for line in plant.stats.lines():

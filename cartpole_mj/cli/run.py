@@ -226,18 +226,17 @@ def _simulate_live(config: RunConfig, rrd: Path | None,
 
 
 def _print_summary(config: RunConfig, m: dict, stabilizer: str) -> None:
-    st = m["switch_time"]
+    from cartpole_mj.cli._summary import scheme_header, switch_text, uses_target_energy
+
     p = config.plant_params
-    print(f"scheme={config.scheme} swingup={config.swingup_law} stabilizer={stabilizer} plant={config.plant} "
-          f"design={config.design_source} "
-          + (f"Ebar*={config.swingup.Ebar_star} " if config.swingup_law == "thesis" else "")
+    print(f"{scheme_header(config, stabilizer)} plant={config.plant} design={config.design_source} "
+          + (f"Ebar*={config.swingup.Ebar_star} " if uses_target_energy(config) else "")
           + f"r1={p.r1} kv={p.kv} "
           f"(tau={p.inner_loop_time_constant*1e3:.1f} ms)")
     tts = m["time_to_stabilize"]
-    print(f"  switch to stabiliser: {'never' if st is None else f'{st:.3f} s'}   "
-          f"stabilized: {m['stabilized']}"
+    print(f"  {switch_text(config, m)}stabilized: {m['stabilized']}"
           + (f"   robust: stabiliser held from {'never' if tts is None else f'{tts:.3f} s'}"
-             if config.robust or config.swingup_law != "thesis" else ""))
+             if config.mode == "full" and (config.robust or config.swingup_law != "thesis") else ""))
     fs = m["final_state"]
     print(f"  final: theta(wrapped)={m['final_theta_wrapped']:+.4f} rad  x_c={fs['x_c']:+.4f} m  "
           f"theta_dot={fs['theta_dot']:+.4f}  x_c_dot={fs['x_c_dot']:+.4f}")

@@ -66,7 +66,8 @@ def run_loop(plant: Plant, scheme: ControlScheme, x0: ExplicitState, duration: f
     recorder : Recorder, optional
         Where rows go (a new one by default).
     progress : callable, optional
-        ``progress(k, n)`` every ``progress_every`` periods.
+        ``progress(k, n)`` every ``progress_every`` periods, and ``progress(n, n)`` exactly once at the
+        end (also after an early stop).
     safety : SafetyEnvelope, optional
         Checks measurements and commands and performs the controlled stop (see module docstring);
         it must have been armed (:meth:`SafetyEnvelope.arm`). After the run, ``safety.fault`` says
@@ -168,8 +169,8 @@ def run_loop(plant: Plant, scheme: ControlScheme, x0: ExplicitState, duration: f
                     disable()
             safety.finish()
     _final_row(append, meas, scheme.mode, reference, constant_ref, x_ref)
-    if progress is not None:
-        progress(n, n)
+    if progress is not None and not (k == n and n > 0 and n % progress_every == 0):
+        progress(n, n)  # once per run: a run that reached n on a multiple of progress_every has had it
     return rec
 
 
