@@ -12,7 +12,8 @@ composed by :class:`cartpole_mj.blocks.scheme.ControlScheme` and driven by
 
 Importing the package registers the Gymnasium environments ``cartpole_mj/SwingUp-v0`` and
 ``cartpole_mj/Balance-v0`` (:mod:`cartpole_mj.envs.gym_env`; the environment module itself, and
-dm_control, load only when one is made).
+dm_control, load only when one is made), and chooses MuJoCo's OpenGL platform for a machine without
+a display right before mujoco is first imported (:mod:`cartpole_mj.core.headless`).
 """
 
 from cartpole_mj.compose.simulate import RunConfig, RunResult, simulate
@@ -76,6 +77,31 @@ class _RegisterWhenGymnasiumLoads:
         return spec
 
 
+class _ChooseGLBeforeMuJoCo:
+    """Import hook: right before ``mujoco`` or ``dm_control`` is first imported, choose MuJoCo's OpenGL
+    platform for a machine without a display (:func:`cartpole_mj.core.headless.choose_headless_gl`:
+    ``MUJOCO_GL=egl``, else ``osmesa``, only when it is unset and there is no display). Costs nothing
+    at ``import cartpole_mj``; the normal finders then import the module."""
+
+    def find_spec(self, name: str, path: object = None, target: object = None) -> None:
+        if name not in ("mujoco", "dm_control"):
+            return None
+        import sys
+
+        sys.meta_path.remove(self)
+        from cartpole_mj.core.headless import choose_headless_gl
+
+        choose_headless_gl()
+        return None
+
+
+def _hook_mujoco() -> None:
+    import sys
+
+    if "mujoco" not in sys.modules and not any(isinstance(f, _ChooseGLBeforeMuJoCo) for f in sys.meta_path):
+        sys.meta_path.insert(0, _ChooseGLBeforeMuJoCo())
+
+
 def _hook_gymnasium() -> None:
     import sys
 
@@ -86,3 +112,4 @@ def _hook_gymnasium() -> None:
 
 
 _hook_gymnasium()
+_hook_mujoco()

@@ -6,14 +6,14 @@
 * :mod:`.suite_design`: gains, Ebar* and gates for the suite pole from the project's design code.
 * :mod:`.score`: suite returns of every scheme/stabiliser over seeded episodes.
 * :mod:`.suite_reward`: the suite's reward formulas as functions of the explicit state.
-* :mod:`.headless`: ``MUJOCO_GL`` chosen (EGL, else OSMesa) when there is no display, here, before
-  dm_control and mujoco are imported.
+* :func:`cartpole_mj.core.headless.choose_headless_gl` (called here, before dm_control and mujoco are
+  imported): ``MUJOCO_GL`` chosen (EGL, else OSMesa) when there is no display.
 * :mod:`.policy`: any scheme of the package as a Gymnasium or dm_env policy.
 """
 
 import warnings
 
-from cartpole_mj.envs.headless import choose_headless_gl
+from cartpole_mj.core.headless import choose_headless_gl
 
 choose_headless_gl()  # before anything below imports mujoco / dm_control (they read MUJOCO_GL once)
 

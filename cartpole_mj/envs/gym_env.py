@@ -20,7 +20,7 @@ Registered on ``import cartpole_mj`` as ``cartpole_mj/SwingUp-v0`` (start hangin
 
 ``render_mode="rgb_array"`` draws the scene with MuJoCo's offscreen renderer (``mujoco.Renderer``).
 On a machine without a display ``import cartpole_mj.envs`` (which ``gymnasium.make`` does) sets
-``MUJOCO_GL=egl``, else ``osmesa``, before mujoco is imported (:mod:`cartpole_mj.envs.headless`), so
+``MUJOCO_GL=egl``, else ``osmesa``, before mujoco is imported (:mod:`cartpole_mj.core.headless`), so
 rendering and ``gymnasium.utils.env_checker.check_env`` work there as they are; without an OpenGL
 context :meth:`render` raises :class:`RenderError` saying why and what to install or set.
 
@@ -44,14 +44,14 @@ __all__ = ["CartPoleGymEnv", "RenderError"]
 
 class RenderError(RuntimeError):
     """``render_mode="rgb_array"`` without an OpenGL context (headless: EGL or OSMesa, see
-    :mod:`cartpole_mj.envs.headless`)."""
+    :mod:`cartpole_mj.core.headless`)."""
 
 
 def _render_hint() -> str:
     """Why there is no OpenGL context and what to do (the ``MUJOCO_GL`` in force and the choice)."""
     import os
 
-    from cartpole_mj.envs.headless import APT_PACKAGES, last_choice
+    from cartpole_mj.core.headless import APT_PACKAGES, last_choice
 
     backend, reason = last_choice()
     gl = os.environ.get("MUJOCO_GL") or "unset"

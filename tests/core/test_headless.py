@@ -1,4 +1,5 @@
-"""Headless rendering chosen automatically (cartpole_mj/envs/headless.py)."""
+"""Headless rendering chosen automatically (cartpole_mj/core/headless.py, applied by cartpole_mj and
+cartpole_mj.envs)."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ import sys
 
 import pytest
 
-from cartpole_mj.envs.headless import (
+from cartpole_mj.core.headless import (
     APT_PACKAGES,
     EGL_LIBRARIES,
     OSMESA_LIBRARIES,
@@ -75,16 +76,44 @@ print(os.environ["MUJOCO_GL"], *img.shape, float(img.std()))
 """
 
 
-def test_check_env_with_defaults_passes_headless_in_a_fresh_interpreter():
-    """No DISPLAY, no MUJOCO_GL: ``import cartpole_mj.envs`` chooses EGL/OSMesa and check_env renders."""
+def _headless_python(code: str) -> subprocess.CompletedProcess:
     if not (library_loads(EGL_LIBRARIES) or library_loads(OSMESA_LIBRARIES)):
         pytest.skip(f"neither EGL nor OSMesa here: apt-get install {APT_PACKAGES['egl']} "
                     f"(or {APT_PACKAGES['osmesa']})")
     drop = ("MUJOCO_GL", "DISPLAY", "WAYLAND_DISPLAY", "PYOPENGL_PLATFORM")
     env = {k: v for k, v in os.environ.items() if k not in drop}
-    out = subprocess.run([sys.executable, "-c", _CHECK_ENV], capture_output=True, text=True, timeout=180,
-                         env=env, cwd=os.getcwd())
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=180,
+                          env=env, cwd=os.getcwd())
+
+
+def test_check_env_with_defaults_passes_headless_in_a_fresh_interpreter():
+    """No DISPLAY, no MUJOCO_GL: ``import cartpole_mj.envs`` chooses EGL/OSMesa and check_env renders."""
+    out = _headless_python(_CHECK_ENV)
     assert out.returncode == 0, out.stderr
     gl, h, w, c, spread = out.stdout.split()
     assert gl == ("egl" if library_loads(EGL_LIBRARIES) else "osmesa")
     assert (h, w, c) == ("64", "96", "3") and float(spread) > 5.0  # a drawn scene, not a blank frame
+
+
+_ORDER = """
+import os, sys
+import cartpole_mj
+assert "MUJOCO_GL" not in os.environ and "mujoco" not in sys.modules   # import cartpole_mj: nothing yet
+from cartpole_mj.plant.mujoco_plant import MuJoCoPlant                 # the package's plant loads mujoco
+print(os.environ.get("MUJOCO_GL"))
+"""
+
+
+def test_the_choice_is_made_before_the_first_mujoco_import_after_import_cartpole_mj():
+    out = _headless_python(_ORDER)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == ("egl" if library_loads(EGL_LIBRARIES) else "osmesa")
+
+
+def test_mujoco_imported_first_is_left_alone_and_said():
+    out = _headless_python("import os, mujoco, cartpole_mj.envs\n"
+                           "from cartpole_mj.core.headless import last_choice\n"
+                           "print(os.environ.get('MUJOCO_GL'), '|', last_choice()[1])")
+    assert out.returncode == 0, out.stderr
+    gl, reason = out.stdout.strip().split(" | ")
+    assert gl == "None" and "imported before cartpole_mj" in reason

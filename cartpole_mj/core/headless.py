@@ -5,8 +5,10 @@ when they are imported**; unset, they try GLFW, which needs a display. On a mach
 server, CI, a container) ``render_mode="rgb_array"`` and Gymnasium's ``check_env`` (which renders)
 then fail unless the user knew to set ``MUJOCO_GL=egl``.
 
-:func:`choose_headless_gl` runs when :mod:`cartpole_mj.envs` is imported, before the environments
-import dm_control or mujoco. On Linux, when ``MUJOCO_GL`` is unset (or empty), neither ``DISPLAY`` nor
+:func:`choose_headless_gl` runs right before mujoco or dm_control is first imported in a process that
+imported ``cartpole_mj`` (an import hook of ``cartpole_mj/__init__.py``: the package's own plants,
+the environments, or your code importing mujoco after ``cartpole_mj``), and again when
+:mod:`cartpole_mj.envs` is imported. On Linux, when ``MUJOCO_GL`` is unset (or empty), neither ``DISPLAY`` nor
 ``WAYLAND_DISPLAY`` is set and mujoco is not imported yet, it sets ``MUJOCO_GL`` to
 
 1. ``egl`` if the EGL library loads (``libEGL.so.1``; Debian: ``libegl1`` with ``libegl-mesa0``,
@@ -18,8 +20,10 @@ import dm_control or mujoco. On Linux, when ``MUJOCO_GL`` is unset (or empty), n
 A ``PYOPENGL_PLATFORM`` of ``egl`` or ``osmesa`` set by the user is followed (mujoco refuses a
 ``MUJOCO_GL`` that contradicts it); any other value of it, a ``MUJOCO_GL`` given, a display, or
 another operating system leaves everything as it is. ``import cartpole_mj`` alone changes nothing
-(it does not import mujoco). If mujoco was imported *before* ``cartpole_mj.envs`` with no
-``MUJOCO_GL``, its choice is already made: set ``MUJOCO_GL=egl`` yourself in that case.
+and probes nothing (it does not import mujoco). If mujoco was imported *before* ``cartpole_mj`` with
+no ``MUJOCO_GL``, its choice is already made: set ``MUJOCO_GL=egl`` yourself in that case.
+
+Stdlib only (``ctypes``), so that it can live in the core layer and run before anything heavy loads.
 """
 
 from __future__ import annotations
@@ -46,7 +50,7 @@ OSMESA_LIBRARIES = ("libOSMesa.so.8", "libOSMesa.so.6", "libOSMesa.so")
 APT_PACKAGES = {"egl": "libegl1 libegl-mesa0", "osmesa": "libosmesa6"}
 """Debian packages that provide each platform (``apt-get install ...``)."""
 
-_choice: dict[str, str | None] = {"backend": None, "reason": "cartpole_mj.envs not imported yet"}
+_choice: dict[str, str | None] = {"backend": None, "reason": "not run yet (mujoco not imported)"}
 
 
 def library_loads(names: Iterable[str]) -> bool:
@@ -100,8 +104,9 @@ def choose_headless_gl(environ: MutableMapping[str, str] | None = None,
                        modules: Iterable[str] | None = None) -> str | None:
     """Set ``MUJOCO_GL`` for a machine without a display, before mujoco is imported.
 
-    Called once by ``import cartpole_mj.envs``. Returns the value set (``"egl"``, ``"osmesa"``) or
-    None when nothing was changed; :func:`last_choice` tells which and why.
+    Called before mujoco's first import (``cartpole_mj``'s import hook) and by ``import
+    cartpole_mj.envs``; once ``MUJOCO_GL`` is set it is left alone. Returns the value set (``"egl"``,
+    ``"osmesa"``) or None when nothing was changed; :func:`last_choice` tells which and why.
 
     Parameters
     ----------
@@ -113,9 +118,11 @@ def choose_headless_gl(environ: MutableMapping[str, str] | None = None,
     """
     env = os.environ if environ is None else environ
     loaded = sys.modules if modules is None else set(modules)
+    if _choice["backend"] is not None and env.get("MUJOCO_GL") == _choice["backend"]:
+        return None  # chosen already (by the import hook); keep its reason
     backend, reason = headless_gl_backend(env)
     if backend is not None and "mujoco" in loaded:
-        backend, reason = None, ("mujoco was imported before cartpole_mj.envs with MUJOCO_GL unset: "
+        backend, reason = None, ("mujoco was imported before cartpole_mj with MUJOCO_GL unset: "
                                  "its OpenGL platform is already chosen")
     if backend is not None:
         env["MUJOCO_GL"] = backend
