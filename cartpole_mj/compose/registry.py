@@ -211,6 +211,10 @@ class SwingUpContext:
     suite_task : {"swingup", "balance"}, optional
         Set by the dm_control adapter (:meth:`cartpole_mj.envs.suite_design.SuiteDesign.context`):
         the law runs on the suite's cart-pole, whose MuJoCo model a design may plan on.
+    design_source : {"nominal", "plant"}
+        ``"plant"``: ``plant`` is the run's own plant (its masses, motor, loop and delays may be
+        designed for: :mod:`cartpole_mj.design.limits`); ``"nominal"`` (default): only its
+        pendulum, limits and track are the user's statement, the rest are defaults.
     """
 
     scheme: str
@@ -221,6 +225,7 @@ class SwingUpContext:
     x0: ExplicitState | None = None
     plant: PlantParams | None = None
     suite_task: str | None = None
+    design_source: str = "nominal"
 
     def nominal_plant(self) -> PlantParams:
         """``plant``, or the default plant with the nominal pendulum and the loop's limits."""
@@ -290,7 +295,9 @@ def _energy_pumping_law(ctx: SwingUpContext) -> Controller:
     from cartpole_mj.design.energy_pumping import energy_pumping_gains
 
     plant = ctx.nominal_plant()
-    gains = energy_pumping_gains(ctx.spec.physical, ctx.limits, plant.track_half_length)
+    own = plant if ctx.design_source == "plant" and ctx.plant is not None else None
+    gains = energy_pumping_gains(ctx.spec.physical, ctx.limits, plant.track_half_length, plant=own,
+                                 control_period=ctx.control_period)
     law = ImplicitEnergyPumpingSwingUp if ctx.scheme == "implicit" else EnergyPumpingSwingUp
     return law(gains, ctx.spec.physical)
 

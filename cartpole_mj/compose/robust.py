@@ -156,7 +156,8 @@ def build_swingup_scheme(swingup_law: str, scheme: str, stabilizer: str | None, 
                          limits: CommandLimits, mode: str = "full", robust: bool = False,
                          x0: ExplicitState | None = None, plant: PlantParams | None = None, *,
                          basin_handover: bool = False, suite_task: str | None = None,
-                         preset: RobustPreset = RobustPreset()) -> ControlScheme:
+                         preset: RobustPreset = RobustPreset(),
+                         design_source: str = "nominal") -> ControlScheme:
     """The one assembly of a control scheme from a run's description (every entry point calls it:
     ``simulate`` and so ``run``, sweeps, experiments, the rig, and the dm_control adapter).
 
@@ -168,7 +169,7 @@ def build_swingup_scheme(swingup_law: str, scheme: str, stabilizer: str | None, 
       basin selector);
     * any other law: built by its registered factory from a
       :class:`~cartpole_mj.compose.registry.SwingUpContext` of the run (``x0``, the design plant
-      ``plant``, ``suite_task``), always handed over through the basin selector; ``robust`` adds
+      ``plant``, ``suite_task``, ``design_source``: ``"plant"`` when ``plant`` is the run's own), always handed over through the basin selector; ``robust`` adds
       nothing (the adaptive wrapper adapts the thesis law's ``Ebar*`` and applies to it alone).
 
     The stabiliser is :func:`resolve_stabilizer`'s; the basin selector is :func:`basin_selector_for`
@@ -186,7 +187,8 @@ def build_swingup_scheme(swingup_law: str, scheme: str, stabilizer: str | None, 
     elif swingup_law == DEFAULT_SWINGUP_LAW:
         law = make_swingup(scheme, swingup_gains, spec)
     else:
-        ctx = SwingUpContext(scheme, swingup_gains, spec, limits, control_period, x0, plant, suite_task)
+        ctx = SwingUpContext(scheme, swingup_gains, spec, limits, control_period, x0, plant, suite_task,
+                             design_source)
         law = make_swingup_law(swingup_law, ctx)
     track = min(plant.track_half_length, PRESET_TRACK) if plant is not None else PRESET_TRACK
     selector = basin_selector_for(stab_name, spec, limits, preset, track)

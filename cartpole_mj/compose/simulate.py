@@ -195,7 +195,8 @@ def make_scheme(config: RunConfig, plant: Plant | None = None) -> ControlScheme:
     limits = plant.limits if plant is not None else CommandLimits(p.velocity_limit, p.acceleration_limit)
     return build_swingup_scheme(config.swingup_law, config.scheme, config.stabilizer, config.swingup,
                                 config.selector, config.design, config.control_period, limits,
-                                config.mode, config.robust, config.x0, design_plant(config))
+                                config.mode, config.robust, config.x0, design_plant(config),
+                                design_source=config.design_source)
 
 
 def design_plant(config: RunConfig) -> PlantParams:

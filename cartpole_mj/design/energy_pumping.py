@@ -30,6 +30,19 @@ integrated square wave). Three bounds and a guard follow:
    1-3 do not keep the cart on the track (the pump dominates the cart term); the guard does, for the
    SNF cart, whatever the pump asks.
 
+5. **limits of the plant** (``plant`` given: the design source is the plant,
+   :mod:`cartpole_mj.design.limits`): ``a_lim`` is the *achievable* acceleration ``min(acceleration_limit,
+   a_motor)``, ``a_motor = (F_max - F_rail - R_g) / (m_c + m)`` ((L1): the force limit over the whole
+   mass, less the rail's dry friction and the pendulum's gravity reaction), so ``a_pump``, ``a_cart``,
+   ``a_guard``, ``kx`` and ``kd`` (they scale with ``a_cart``) are all within what the motor delivers;
+   and the guard's distance from the end stop is at least the overshoot of a cart braking at
+   ``a_guard`` after the loop delay ``T`` ((L2): actuation + measurement delay + one period + the
+   velocity loop's ``tau``), ``2 u T + a_guard T^2`` ((L4) with ``a = a_b``) at the fastest speed
+   ``u = min(v_lim, sqrt(4 a_guard L))`` the cart can have on the braking curve. On a plant whose
+   motor does not bind and whose delay is short (the default plant: ``a_motor`` 49 m/s^2, overshoot
+   0.029 m) nothing changes. Without ``plant`` (a nominal design: the plant's masses, loop and delays
+   are not known) rules 1-4 use the loop's ``acceleration_limit`` and the fixed margin.
+
 ``a_pump`` is the largest value meeting 1-3 (a fixed point in ``rho``, solved by iteration). The
 cart PD term ``kx (x_c - x_c*) + kd x_c_dot`` saturates (reaches ``a_cart``) at the offset
 ``cart_saturation * L`` (``kx = a_cart / (cart_saturation L)``), with the damping ratio
@@ -56,7 +69,8 @@ import math
 from dataclasses import dataclass
 
 from cartpole_mj.blocks.integrator import CommandLimits
-from cartpole_mj.core.params import EnergyPumpingGains, ParameterError, Physical
+from cartpole_mj.core.params import EnergyPumpingGains, ParameterError, Physical, PlantParams
+from cartpole_mj.design.limits import guard_overshoot, plant_limits
 
 __all__ = ["EnergyPumpingDesign", "energy_pumping_gains", "pump_excursion"]
 
@@ -83,7 +97,8 @@ def pump_excursion(a_pump: float, physical: Physical) -> float:
 
 
 def energy_pumping_gains(physical: Physical, limits: CommandLimits, track_half_length: float,
-                         design: EnergyPumpingDesign = EnergyPumpingDesign()) -> EnergyPumpingGains:
+                         design: EnergyPumpingDesign = EnergyPumpingDesign(),
+                         plant: PlantParams | None = None, control_period: float = 0.001) -> EnergyPumpingGains:
     """Energy-pumping gains for a nominal pendulum, the loop's limits and the track (module docstring).
 
     Parameters
@@ -96,10 +111,22 @@ def energy_pumping_gains(physical: Physical, limits: CommandLimits, track_half_l
         End stops at ``+-track_half_length`` [m].
     design : EnergyPumpingDesign
         Fractions of the rule.
+    plant : PlantParams, optional
+        The plant itself (design source ``plant``): rule 5 caps the acceleration to what its motor
+        delivers and keeps the guard's braking overshoot after its delays off the end stop.
+    control_period : float
+        ``Ts`` [s] (rule 5's delay).
     """
     a_lim = float(limits.acceleration)
     if not (math.isfinite(a_lim) and a_lim > 0.0):
         raise ParameterError("acceleration_limit", f"must be a finite number > 0, got {a_lim!r}")
+    loop_delay = None
+    if plant is not None:
+        lim = plant_limits(plant, control_period)
+        # a motor that cannot move the cart (the design check says so before the run) still gets a
+        # well-formed law: a small positive bound
+        a_lim = min(a_lim, max(lim.a_motor, 1e-3 * a_lim))
+        loop_delay = lim.loop_delay
     if not (math.isfinite(track_half_length) and track_half_length > 0.0):
         raise ParameterError("track_half_length", f"must be > 0, got {track_half_length!r}")
     room = design.track_fraction * track_half_length
@@ -117,9 +144,13 @@ def energy_pumping_gains(physical: Physical, limits: CommandLimits, track_half_l
     e_scale = 2.0 * physical.g * physical.l
     # the cart term saturates (at a_cart) at cart_saturation of the track: kx L cart_saturation = a_cart
     wc = math.sqrt(max(a_cart, 1e-9 * a_lim) / (design.cart_saturation * track_half_length))
-    a_guard = a_pump + a_cart if design.guard_margin < track_half_length else 0.0
-    x_guard = max(track_half_length - design.guard_margin, 1e-3)
     v_lim = float(limits.velocity)
+    margin = design.guard_margin
+    if loop_delay is not None:
+        u = min(v_lim, math.sqrt(4.0 * (a_pump + a_cart) * track_half_length))
+        margin = max(margin, guard_overshoot(u, loop_delay, a_pump + a_cart))
+    a_guard = a_pump + a_cart if margin < track_half_length else 0.0
+    x_guard = max(track_half_length - margin, 1e-3)
     k_guard = 2.0 * a_guard / (design.guard_band * v_lim) if math.isfinite(v_lim) and v_lim > 0 else 1e3
     k_guard = min(max(k_guard, 2.0 * math.sqrt(a_guard / x_guard), 1e-3), 1e6)  # >= the bounds' condition
     return EnergyPumpingGains(a_pump=a_pump, k_pump=a_cart / (design.band_fraction * e_scale) if a_cart > 0
