@@ -299,16 +299,20 @@ def _energy_pumping_law(ctx: SwingUpContext) -> Controller:
     gains = energy_pumping_gains(ctx.spec.physical, ctx.limits, plant.track_half_length, plant=own,
                                  control_period=ctx.control_period)
     law = ImplicitEnergyPumpingSwingUp if ctx.scheme == "implicit" else EnergyPumpingSwingUp
-    return law(gains, ctx.spec.physical)
+    from cartpole_mj.compose.adaptive_pumping import AdaptivePumping
+
+    # the adaptive target energy (issue 23): raised only when the pumping stalls below the top
+    return AdaptivePumping(law(gains, ctx.spec.physical), ctx.spec.physical)  # type: ignore[return-value]
 
 
 register_swingup_law("thesis", _thesis_law,
                      "the scheme's thesis law, (4.12)+(4.15) explicit / (6.15)+(6.18) implicit, thesis "
                      "selector (default)")
 register_swingup_law("energy-pumping", _energy_pumping_law,
-                     "saturated energy pumping (Astrom & Furuta 2000) with a bounded cart term and a "
-                     "track guard, gains from the limits and track, explicit or implicit coordinates "
-                     "(--scheme); basin selector")
+                     "saturated energy pumping (Astrom & Furuta 2000) with a bounded cart term, a "
+                     "track guard and an adaptive target energy, gains from the limits and track (on "
+                     "the plant: its motor and delays), explicit or implicit coordinates (--scheme); "
+                     "basin selector")
 
 
 OPTIMAL_SUITE_ACCELERATION = 15.0
