@@ -241,6 +241,15 @@ def check_design(config: RunConfig) -> None:
             new_energy(x0.theta, x0.theta_dot, x0.x_c_dot, ph.l, ph.g, config.swingup.kc)))
 
 
+def _design_check_metrics(config: RunConfig) -> dict[str, Any]:
+    """``design_check`` (``ok`` / ``warning`` / ``infeasible``) and ``design_check_reason`` of the run's
+    plant (:func:`cartpole_mj.compose.design_check.design_check`), for its metrics."""
+    from cartpole_mj.compose.design_check import design_check
+
+    verdict = design_check(config)
+    return {"design_check": verdict.level, "design_check_reason": verdict.reason}
+
+
 def bind_stream(config: RunConfig, scheme: ControlScheme, stream: Any) -> None:
     """Prepare a streaming sink (:class:`~cartpole_mj.simulation.trajectory.ParquetTrajectoryWriter`,
     :class:`~cartpole_mj.simulation.metrics.MetricsSink`) for a run of ``config``: each block gets the
@@ -350,8 +359,10 @@ def simulate(config: RunConfig | None = None, plant: Plant | None = None,
         raise ParameterError("recorder", "simulate() computes metrics from the kept rows or from a "
                              "streaming writer (ParquetTrajectoryWriter); for another streaming-only "
                              "recorder (keep=False) call run_loop() directly")
+    checked: dict[str, Any] = {}
     if scheme is None:
         check_design(config)
+        checked = _design_check_metrics(config)
     plant = plant or make_plant(config)
     scheme = scheme or make_scheme(config, plant)
     if stream is not None:
@@ -367,8 +378,8 @@ def simulate(config: RunConfig | None = None, plant: Plant | None = None,
                    safety=safety)
     wall = time.perf_counter() - wall
     unstable = getattr(plant, "instability", None)
-    return finish_run(config, scheme, rec, wall, {"safety": safety.summary()} if safety is not None else None,
-                      unstable() if unstable is not None else None)
+    extra = {**checked, **({"safety": safety.summary()} if safety is not None else {})}
+    return finish_run(config, scheme, rec, wall, extra or None, unstable() if unstable is not None else None)
 
 
 def batch_key(config: RunConfig) -> tuple[Any, ...]:
@@ -465,7 +476,9 @@ def simulate_batch(configs: Sequence[RunConfig],
             sc.mode = int(final_mode[j])
             cols = {name: np.ascontiguousarray(col[:, j]) for name, col in columns.items()}
             try:
-                out[i] = _result(configs[i], cols, sc, wall, invalid[j])
+                out[i] = _result(configs[i], cols, sc, wall, invalid[j],
+                                 {"wall_time_s": wall, "design": configs[i].design_source,
+                                  **_design_check_metrics(configs[i])})
             except SimulationError as exc:
                 out[i] = exc
     return out  # type: ignore[return-value]

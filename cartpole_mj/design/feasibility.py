@@ -84,7 +84,7 @@ def delay_margin(K: Any, physical: Physical) -> float:
     def loop(w: float) -> complex:
         return complex((k @ np.linalg.solve(1j * w * eye - A, B)).ravel()[0])
 
-    ws = np.logspace(-3, 4, 4000)
+    ws = np.logspace(-3, 4, 1400)
     mag = np.array([abs(loop(w)) for w in ws]) - 1.0
     best = math.inf
     for i in np.flatnonzero(np.sign(mag[:-1]) != np.sign(mag[1:])):

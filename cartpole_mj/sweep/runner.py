@@ -188,6 +188,13 @@ def run_setups(setups: list[RunSetup], engine: str = "batch", nthread: int = 1
     return out  # type: ignore[return-value]
 
 
+def check_columns(setup: RunSetup | None) -> dict[str, Any]:
+    """The design check's row columns (:func:`cartpole_mj.sweep.checks.check_columns`)."""
+    from cartpole_mj.sweep.checks import check_columns as columns
+
+    return columns(setup)
+
+
 def run_chunk(scenarios: list[Scenario], engine: str = "batch", nthread: int = 1,
               trajectories: dict[int, Trajectory] | None = None) -> list[dict[str, Any]]:
     """Run ``scenarios`` and return one row each (scenario parameters + metrics), in order.
@@ -222,6 +229,7 @@ def run_chunk(scenarios: list[Scenario], engine: str = "batch", nthread: int = 1
             row.update(row_metrics(traj, st))  # type: ignore[arg-type]
             row["engine"] = used
             row["error"] = ""
+        row.update(check_columns(st))  # the design check's verdict (issue 23)
         rows.append(row)
     return rows
 
@@ -241,6 +249,7 @@ def failed_rows(scenarios: list[Scenario], error: str, engine: str = "loop") -> 
         row.update(_failed_metrics())
         row["engine"] = engine
         row["error"] = error
+        row.update({"design_check": "", "design_check_reason": ""})
         rows.append(row)
     return rows
 
