@@ -28,7 +28,8 @@ __all__ = ["design_check", "stabilizer_delay_margin"]
 
 @functools.lru_cache(maxsize=256)
 def stabilizer_delay_margin(physical: Physical, Q: tuple[float, ...], R: float) -> float:
-    """Delay margin [s] of the LQR design on ``physical`` (:func:`~cartpole_mj.design.feasibility.delay_margin`)."""
+    """Delay margin [s] of the LQR design on ``physical``
+    (:func:`~cartpole_mj.design.feasibility.delay_margin`)."""
     return delay_margin(DesignSpec(physical, Q, R).lqr().K, physical)  # type: ignore[arg-type]
 
 
@@ -43,8 +44,9 @@ def _pump_bound(config: Any) -> float | None:
     p = config.plant_params
     plant = design_plant(config)
     own = plant if config.design_source == "plant" else None
-    gains = energy_pumping_gains(config.design.physical, CommandLimits(p.velocity_limit, p.acceleration_limit),
-                                 plant.track_half_length, plant=own, control_period=config.control_period)
+    limits = CommandLimits(p.velocity_limit, p.acceleration_limit)
+    gains = energy_pumping_gains(config.design.physical, limits, plant.track_half_length, plant=own,
+                                 control_period=config.control_period)
     return gains.a_pump
 
 

@@ -169,7 +169,8 @@ def build_swingup_scheme(swingup_law: str, scheme: str, stabilizer: str | None, 
       basin selector);
     * any other law: built by its registered factory from a
       :class:`~cartpole_mj.compose.registry.SwingUpContext` of the run (``x0``, the design plant
-      ``plant``, ``suite_task``, ``design_source``: ``"plant"`` when ``plant`` is the run's own), always handed over through the basin selector; ``robust`` adds
+      ``plant``, ``suite_task``, ``design_source``: ``"plant"`` when ``plant`` is the run's own),
+      always handed over through the basin selector; ``robust`` adds
       nothing (the adaptive wrapper adapts the thesis law's ``Ebar*`` and applies to it alone).
 
     The stabiliser is :func:`resolve_stabilizer`'s; the basin selector is :func:`basin_selector_for`

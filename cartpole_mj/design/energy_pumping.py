@@ -98,7 +98,8 @@ def pump_excursion(a_pump: float, physical: Physical) -> float:
 
 def energy_pumping_gains(physical: Physical, limits: CommandLimits, track_half_length: float,
                          design: EnergyPumpingDesign = EnergyPumpingDesign(),
-                         plant: PlantParams | None = None, control_period: float = 0.001) -> EnergyPumpingGains:
+                         plant: PlantParams | None = None,
+                         control_period: float = 0.001) -> EnergyPumpingGains:
     """Energy-pumping gains for a nominal pendulum, the loop's limits and the track (module docstring).
 
     Parameters

@@ -108,7 +108,8 @@ def pump_balance(plant: PlantParams, a_net: float) -> tuple[float, float]:
     for a net pumping acceleration ``a_net`` on ``plant``'s equivalent pendulum."""
     ph = plant.nominal()
     gain = 4.0 * max(a_net, 0.0) * ph.l
-    loss = 8.0 * ph.r1 * math.sqrt(ph.g / ph.l) + 2.0 * math.pi * plant.hinge_friction * ph.l ** 2 / plant.pivot_inertia
+    coulomb = 2.0 * math.pi * plant.hinge_friction * ph.l ** 2 / plant.pivot_inertia
+    loss = 8.0 * ph.r1 * math.sqrt(ph.g / ph.l) + coulomb
     return gain, loss
 
 

@@ -8,7 +8,8 @@ of the plant bound what ``v`` the cart actually follows; they are derived here f
 **Motor.** The cart with the pendulum obeys (EQUATIONS.md section 1, (4.1) with a distributed
 pendulum of mass ``m``, centre of mass ``h``, pivot inertia ``I``; ``theta`` from the upright)::
 
-    (m_c + m) x_c_ddot + m h (cos(theta) theta_ddot - sin(theta) theta_dot^2) = F - r2 x_c_dot - F_rail sgn(x_c_dot)
+    (m_c + m) x_c_ddot + m h (cos(theta) theta_ddot - sin(theta) theta_dot^2)
+        = F - r2 x_c_dot - F_rail sgn(x_c_dot)
 
 With the pendulum's ``I theta_ddot = m g h sin(theta) - m h cos(theta) x_c_ddot`` the horizontal
 force the pendulum takes from the motor is ``m h (cos theta theta_ddot - sin theta theta_dot^2)``; its

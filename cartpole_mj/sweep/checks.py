@@ -34,7 +34,7 @@ def design_checks(scenarios: Iterable[Scenario]) -> list[tuple[int, DesignVerdic
     for s in scenarios:
         try:
             st = scenario_config(s.params, s.seed)
-        except Exception:  # noqa: BLE001 - the run's row reports it
+        except Exception:  # the run's row reports it
             continue
         out.append((s.run_id, design_check(st.config, st.delay_s)))
     return out

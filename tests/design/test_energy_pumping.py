@@ -82,3 +82,41 @@ def test_the_track_guard_brakes_at_the_command_bound_short_of_the_end_stop(limit
 def test_no_guard_when_the_margin_is_the_whole_track() -> None:
     g = energy_pumping_gains(Physical(), DEFAULT, 0.1)
     assert g.a_guard == 0.0
+
+
+# --- limits of the plant (issue 23, rule 5) ---------------------------------------------------------
+
+def test_on_the_default_plant_the_plant_rule_changes_nothing() -> None:
+    from cartpole_mj.core.params import PlantParams
+
+    assert energy_pumping_gains(Physical(), DEFAULT, 1.0, plant=PlantParams()) == \
+        energy_pumping_gains(Physical(), DEFAULT, 1.0)
+
+
+def test_a_weak_motor_caps_every_acceleration_bound() -> None:
+    from cartpole_mj.core.params import PlantParams
+    from cartpole_mj.design.limits import plant_limits
+
+    p = PlantParams(force_limit=12.0, rail_friction=4.0)  # a_motor = (12 - 4 - 0.981) / 1.2 = 5.85
+    a_motor = plant_limits(p).a_motor
+    assert a_motor == pytest.approx(5.849, abs=1e-3)
+    g = energy_pumping_gains(p.nominal(), DEFAULT, 1.0, plant=p)
+    free = energy_pumping_gains(p.nominal(), DEFAULT, 1.0)
+    assert g.a_pump + g.a_cart <= 0.95 * a_motor * (1 + 1e-9)
+    assert g.a_guard == pytest.approx(g.a_pump + g.a_cart) and g.a_guard <= a_motor
+    assert g.kx < free.kx and g.kd < free.kd  # the cart term scales with the capped a_cart
+    assert free.a_guard > 3 * a_motor  # what the guard asked for before: 20 m/s^2 of a 5.85 motor
+
+
+def test_the_guard_keeps_the_delayed_braking_overshoot_off_the_end_stop() -> None:
+    from cartpole_mj.core.params import PlantParams
+    from cartpole_mj.design.limits import guard_overshoot, plant_limits
+
+    p = PlantParams(force_limit=20.0, actuation_delay=0.012, measurement_delay=0.004, kv=200.0)
+    g = energy_pumping_gains(p.nominal(), DEFAULT, 1.0, plant=p)
+    T = plant_limits(p).loop_delay  # 12 + 4 + 1 ms + tau 6 ms
+    assert pytest.approx(0.017 + 1.2 / 200.0) == T
+    u = min(3.0, math.sqrt(4.0 * g.a_guard * 1.0))
+    # the margin is the overshoot (L4), 2 u T + a T^2, and more than the fixed 0.1 m
+    assert 1.0 - g.x_guard == pytest.approx(2 * u * T + g.a_guard * T * T)
+    assert 1.0 - g.x_guard == pytest.approx(guard_overshoot(u, T, g.a_guard)) and 1.0 - g.x_guard > 0.1
