@@ -69,11 +69,6 @@ def _sweep(args: argparse.Namespace) -> int:
         from cartpole_mj.cli import UsageError
 
         raise UsageError(f"--scheduler: expected an address like tcp://HOST:PORT, got {args.scheduler!r}")
-    from cartpole_mj.sweep.checks import design_checks, summary_line
-
-    # the design check of every scenario, before anything runs (issue 23)
-    print(f"cartpole-mj: {summary_line(spec.name, design_checks(spec.iter_scenarios(validate=False)))}",
-          file=sys.stderr)
     try:
         with stop_once():  # SIGINT, SIGTERM, SIGHUP: finished parts kept, nothing half-written
             res = run_sweep(spec, out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,

@@ -60,4 +60,5 @@ def design_check(config: Any, extra_delay: float = 0.0) -> DesignVerdict:
     return check_plant(config.plant_params, control_period=config.control_period, extra_delay=extra_delay,
                        a_pump_net=_pump_bound(config), duration=config.duration,
                        stabilizer_margin=stabilizer_delay_margin(spec.physical, tuple(spec.Q), float(spec.R)),
-                       gate_delay=PRESET_DELAY_MS * 1e-3 if basin_gate else None, law=config.swingup_law)
+                       gate_delay=PRESET_DELAY_MS * 1e-3 if basin_gate else None, law=config.swingup_law,
+                       swingup=config.mode != "stabilizer")

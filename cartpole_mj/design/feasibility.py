@@ -23,7 +23,8 @@ that no gain choice can get around:
    pumping), capped by the achievable acceleration. ``dE_gain <= dE_loss``: the pendulum cannot be
    brought to the orbit. The number of half swings to bring it up from the hanging rest is at least
    ``2 g l_eq / (dE_gain - dE_loss)``; with the half-swing time at least ``T0 / 2 = pi sqrt(l_eq /
-   g)`` the check refuses a swing-up that needs more than the run's duration.
+   g)`` the check warns of a swing-up that needs more than the run's duration (a setting of the run,
+   not a limit of the plant).
 
 3. **The stabiliser survives the delay.** A stabiliser ``v = -K x`` on the SNF's linearisation (4.31)
    loses stability when the loop delay ``T`` ((L2) of :mod:`cartpole_mj.design.limits`: actuation,
@@ -116,9 +117,10 @@ def pump_balance(plant: PlantParams, a_net: float) -> tuple[float, float]:
 def check_plant(plant: PlantParams, *, control_period: float = 0.001, extra_delay: float = 0.0,
                 a_pump_net: float | None = None, duration: float | None = None,
                 stabilizer_margin: float | None = None, gate_delay: float | None = None,
-                law: str = "swing-up") -> DesignVerdict:
+                law: str = "swing-up", swingup: bool = True) -> DesignVerdict:
     """The design check of ``plant`` (module docstring): conditions 1-3 in that order; the first that
-    fails decides (``infeasible``), else a warning for a delay beyond ``gate_delay``, else ``ok``.
+    fails decides (``infeasible``), else the warnings (a swing-up longer than ``duration``, a delay
+    beyond ``gate_delay``), else ``ok``.
 
     Parameters
     ----------
@@ -130,7 +132,9 @@ def check_plant(plant: PlantParams, *, control_period: float = 0.001, extra_dela
         The law's net pumping acceleration (energy pumping: ``a_pump - a_cart``); default: the
         achievable acceleration (the best any law can do).
     duration : float, optional
-        The run's duration [s]; a swing-up that needs longer is refused.
+        The run's duration [s]; a swing-up that needs longer gets a warning.
+    swingup : bool
+        The run swings up (False: a stabiliser-only run, conditions 1 and 3 only).
     stabilizer_margin : float, optional
         The stabiliser's delay margin [s] (:func:`delay_margin`).
     gate_delay : float, optional
@@ -149,20 +153,23 @@ def check_plant(plant: PlantParams, *, control_period: float = 0.001, extra_dela
     a_net = lim.a_achievable if a_pump_net is None else min(a_pump_net, lim.a_achievable)
     gain, loss = pump_balance(plant, a_net)
     nums.update(pump_gain=gain, pump_loss=loss)
+    if not swingup:
+        gain, loss, duration = math.inf, 0.0, None
     if gain <= loss:
         return DesignVerdict("infeasible", (
             f"{law} cannot pump the energy against the friction: a net pumping acceleration of "
             f"{a_net:.3g} m/s^2 gains at most 4 a l_eq = {gain:.3g} J/kg per half swing near the orbit, "
             f"the friction takes {loss:.3g} J/kg"), nums)
     ph = plant.nominal()
-    half_swings = 2.0 * ph.g * ph.l / (gain - loss)
+    half_swings = 2.0 * ph.g * ph.l / (gain - loss) if swingup else 0.0
     t_min = half_swings * math.pi * math.sqrt(ph.l / ph.g)
     nums.update(half_swings=half_swings, swingup_time_min=t_min)
+    warnings = []
     if duration is not None and t_min > duration:
-        return DesignVerdict("infeasible", (
+        warnings.append(
             f"{law} needs at least {half_swings:.3g} half swings ({t_min:.3g} s) to pump 2 g l_eq = "
             f"{2 * ph.g * ph.l:.3g} J/kg at {gain - loss:.3g} J/kg per half swing; the run lasts "
-            f"{duration:g} s"), nums)
+            f"{duration:g} s")
     if stabilizer_margin is not None:
         nums["stabilizer_delay_margin"] = stabilizer_margin
         if lim.loop_delay >= stabilizer_margin:
@@ -173,10 +180,12 @@ def check_plant(plant: PlantParams, *, control_period: float = 0.001, extra_dela
     if gate_delay is not None:
         nums["gate_delay"] = gate_delay
         if lim.loop_delay > gate_delay:
-            return DesignVerdict("warning", (
+            warnings.append(
                 f"the loop delay {lim.loop_delay * 1e3:.3g} ms exceeds the {gate_delay * 1e3:.3g} ms the "
-                f"handover gate's basin was estimated with: its level is not certified"), nums)
+                f"handover gate's basin was estimated with: its level is not certified")
+    if warnings:
+        return DesignVerdict("warning", "; ".join(warnings), nums)
     motor = (f"the motor binds (a_motor {lim.a_motor:.3g} < acceleration_limit {lim.a_loop:g} m/s^2)"
              if lim.motor_binds else f"a_achievable {lim.a_achievable:.3g} m/s^2")
-    return DesignVerdict("ok", (f"{motor}; pump {gain:.3g} > friction {loss:.3g} J/kg per half swing; "
-                                f"loop delay {lim.loop_delay * 1e3:.3g} ms"), nums)
+    pump = f"pump {gain:.3g} > friction {loss:.3g} J/kg per half swing; " if swingup else ""
+    return DesignVerdict("ok", f"{motor}; {pump}loop delay {lim.loop_delay * 1e3:.3g} ms", nums)

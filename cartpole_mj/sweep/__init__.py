@@ -87,7 +87,8 @@ def run_sweep(spec: SweepSpec | str | Path, out: str | Path, workers: int | None
     maps : bool
         Draw the robustness maps of ``spec.maps`` into ``out/maps/``.
     quiet : bool
-        Do not print the summary table.
+        Do not print the summary table (nor the design check's line, printed on stderr before the
+        runs: :mod:`cartpole_mj.sweep.checks`).
     """
     from cartpole_mj.sweep.execute import connect_scheduler
     from cartpole_mj.sweep.store import ResultStore
@@ -117,6 +118,12 @@ def _run_store(spec: SweepSpec, scenarios: list[Scenario], store: Any, out: Path
 
     done = store.done_chunks()
     todo = pending_chunks(scenarios, done)
+    if not quiet and todo:  # the design check of every scenario, before the runs (issue 23)
+        from cartpole_mj.sweep.checks import design_checks, summary_line
+
+        checks = design_checks(scenarios)
+        if any(v.level != "ok" for _, v in checks):  # said when there is something to say
+            print(f"cartpole-mj: {summary_line(spec.name, checks)}", file=sys.stderr)
     workers = workers or os.cpu_count() or 1
     wall = time.perf_counter()
     bar = None

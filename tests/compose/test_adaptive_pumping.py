@@ -53,7 +53,8 @@ def test_on_the_plant_design_the_law_uses_l_eq_and_the_motor() -> None:
     # the same plant as a nominal design (its motor unknown): the loop's 30 m/s^2
     free = make_swingup_law("energy-pumping", SwingUpContext(
         "explicit", SwingUpGains(), DesignSpec(weak.nominal()), CommandLimits(3.0, 30.0), 0.001, None, weak))
-    assert free.gains.a_pump + free.gains.a_cart == pytest.approx(0.95 * 30.0)
+    assert free.gains == energy_pumping_gains(weak.nominal(), CommandLimits(3.0, 30.0), 1.0)
+    assert free.gains.a_pump > 3 * g.a_pump
 
 
 def test_default_plant_never_raises_the_target_and_keeps_its_time() -> None:

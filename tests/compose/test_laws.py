@@ -31,7 +31,7 @@ def test_registry_names_thesis_first_and_energy_pumping() -> None:
     ctx = SwingUpContext("explicit", SwingUpGains(), DesignSpec(), LIMITS, 0.001)
     assert isinstance(make_swingup_law("thesis", ctx), ExplicitSwingUp)
     ep = make_swingup_law("energy-pumping", ctx)
-    assert isinstance(ep, EnergyPumpingSwingUp) and ep.gains.a_pump + ep.gains.a_cart <= 30.0
+    assert isinstance(ep.law, EnergyPumpingSwingUp) and ep.gains.a_pump + ep.gains.a_cart <= 30.0
     assert ctx.nominal_plant().acceleration_limit == 30.0 and ctx.nominal_plant().track_half_length == 1.0
     with pytest.raises(ParameterError, match=r"^swingup: unknown swing-up law .bogus.; choose from thesis"):
         make_swingup_law("bogus", ctx)
@@ -73,7 +73,7 @@ def test_thesis_keeps_its_selector_and_every_other_law_uses_the_basin_selector()
     for rob in (False, True):  # --robust adds nothing to a non-thesis law
         ep = build_swingup_scheme("energy-pumping", "explicit", None, *args, robust=rob)
         assert ep.selector == basin_selector_for("lqr", spec, LIMITS) and ep.stabilizer.name == "lqr"
-        assert isinstance(ep.swingup, EnergyPumpingSwingUp)
+        assert isinstance(ep.swingup.law, EnergyPumpingSwingUp)  # inside the adaptive-target block
     implicit = build_swingup_scheme("energy-pumping", "implicit", None, *args)  # LQR unless named
     assert implicit.selector == ep.selector and implicit.stabilizer.name == "lqr"
 

@@ -169,9 +169,10 @@ def test_the_implicit_scheme_runs_the_implicit_law() -> None:
     from cartpole_mj.compose.simulate import RunConfig, make_scheme
     from cartpole_mj.controllers.energy_pumping import ImplicitEnergyPumpingSwingUp
 
-    assert isinstance(make_scheme(RunConfig(scheme="implicit", swingup_law="energy-pumping")).swingup,
+    # the registered law is the adaptive-target block around the pure law (compose.adaptive_pumping)
+    assert isinstance(make_scheme(RunConfig(scheme="implicit", swingup_law="energy-pumping")).swingup.law,
                       ImplicitEnergyPumpingSwingUp)
-    assert type(make_scheme(RunConfig(swingup_law="energy-pumping")).swingup) is EnergyPumpingSwingUp
+    assert type(make_scheme(RunConfig(swingup_law="energy-pumping")).swingup.law) is EnergyPumpingSwingUp
 
 
 def test_guard_gains_whose_bounds_cross_are_refused() -> None:

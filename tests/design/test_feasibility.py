@@ -43,11 +43,13 @@ def test_hinge_dry_friction_enters_the_loss_by_hand() -> None:
     assert loss == pytest.approx(2 * math.pi * 0.01 * 0.484 ** 2 / p.pivot_inertia)
 
 
-def test_a_swingup_longer_than_the_run_is_infeasible() -> None:
+def test_a_swingup_longer_than_the_run_is_a_warning() -> None:
     p = PlantParams(force_limit=10.0, rail_friction=8.0)  # about 20 half swings, 14 s at least
-    assert check_plant(p, duration=20.0).ok
+    assert check_plant(p, duration=20.0).level == "ok"
     v = check_plant(p, duration=5.0)
-    assert v.level == "infeasible" and "half swings" in v.reason and "the run lasts 5 s" in v.reason
+    assert v.level == "warning" and "half swings" in v.reason and "the run lasts 5 s" in v.reason
+    # a stabiliser-only run: no swing-up conditions
+    assert check_plant(PlantParams(force_limit=10.0, rail_friction=8.5), swingup=False).level == "ok"
 
 
 def test_delay_beyond_the_gate_warns_beyond_the_margin_refuses() -> None:
