@@ -112,12 +112,12 @@ def _run_checked(args: argparse.Namespace, config: RunConfig) -> int:
 def _run_and_report(args: argparse.Namespace, config: RunConfig, progress: Callable[[int, int], None] | None,
                     bar: object, viewer: WebViewer | None) -> int:
     from cartpole_mj.compose.design_check import design_check
-    from cartpole_mj.compose.simulate import check_design, simulate
+    from cartpole_mj.compose.simulate import check_design, design_plant, simulate
 
     # the design check, before the run (issue 23): one line when the plant is infeasible or the
     # gate uncertified (the verdict is in the metrics either way); the run goes on whatever it says
     check_design(config)  # the design's own conditions first (their error is the one line)
-    verdict = design_check(config)
+    verdict = design_check(config, design_plant(config))
     if verdict.level != "ok":
         print(f"cartpole-mj: {verdict.line()}", file=sys.stderr)
     live = args.spawn or viewer is not None

@@ -20,7 +20,7 @@ import functools
 from typing import Any
 
 from cartpole_mj.compose.registry import DEFAULT_SWINGUP_LAW, DesignSpec
-from cartpole_mj.core.params import Physical
+from cartpole_mj.core.params import Physical, PlantParams
 from cartpole_mj.design.feasibility import DesignVerdict, check_plant, delay_margin
 
 __all__ = ["design_check", "stabilizer_delay_margin"]
@@ -33,16 +33,15 @@ def stabilizer_delay_margin(physical: Physical, Q: tuple[float, ...], R: float) 
     return delay_margin(DesignSpec(physical, Q, R).lqr().K, physical)  # type: ignore[arg-type]
 
 
-def _pump_bound(config: Any) -> float | None:
-    """The energy-pumping law's designed ``a_pump`` for ``config`` (None for the other laws)."""
+def _pump_bound(config: Any, plant: PlantParams) -> float | None:
+    """The energy-pumping law's designed ``a_pump`` for ``config`` on the design plant ``plant``
+    (None for the other laws)."""
     if config.swingup_law != "energy-pumping":
         return None
     from cartpole_mj.blocks.integrator import CommandLimits
-    from cartpole_mj.compose.simulate import design_plant
     from cartpole_mj.design.energy_pumping import energy_pumping_gains
 
     p = config.plant_params
-    plant = design_plant(config)
     own = plant if config.design_source == "plant" else None
     limits = CommandLimits(p.velocity_limit, p.acceleration_limit)
     gains = energy_pumping_gains(config.design.physical, limits, plant.track_half_length, plant=own,
@@ -50,15 +49,19 @@ def _pump_bound(config: Any) -> float | None:
     return gains.a_pump
 
 
-def design_check(config: Any, extra_delay: float = 0.0) -> DesignVerdict:
-    """The verdict of ``config``'s plant (module docstring); ``extra_delay``: a delay outside the
-    plant model [s] (a run's or a sweep row's ``delay_ms``)."""
+def design_check(config: Any, design_plant: PlantParams, extra_delay: float = 0.0) -> DesignVerdict:
+    """The verdict of ``config``'s plant (module docstring).
+
+    ``design_plant``: the plant the swing-up law is designed on
+    (:func:`cartpole_mj.compose.simulate.design_plant`); ``extra_delay``: a delay outside the plant
+    model [s] (a run's or a sweep row's ``delay_ms``).
+    """
     from cartpole_mj.compose.robust import PRESET_DELAY_MS
 
     basin_gate = config.swingup_law != DEFAULT_SWINGUP_LAW or config.robust
     spec = config.design
     return check_plant(config.plant_params, control_period=config.control_period, extra_delay=extra_delay,
-                       a_pump_net=_pump_bound(config), duration=config.duration,
+                       a_pump_net=_pump_bound(config, design_plant), duration=config.duration,
                        stabilizer_margin=stabilizer_delay_margin(spec.physical, tuple(spec.Q), float(spec.R)),
                        gate_delay=PRESET_DELAY_MS * 1e-3 if basin_gate else None, law=config.swingup_law,
                        swingup=config.mode != "stabilizer")

@@ -246,7 +246,7 @@ def _design_check_metrics(config: RunConfig) -> dict[str, Any]:
     plant (:func:`cartpole_mj.compose.design_check.design_check`), for its metrics."""
     from cartpole_mj.compose.design_check import design_check
 
-    verdict = design_check(config)
+    verdict = design_check(config, design_plant(config))
     return {"design_check": verdict.level, "design_check_reason": verdict.reason}
 
 

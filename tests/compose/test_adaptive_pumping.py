@@ -112,9 +112,9 @@ def test_track_guard_holds_on_harsh_plants_with_the_plant_design(plant: PlantPar
 def test_design_check_of_a_run_states_why_it_cannot_swing_up() -> None:
     weak = RunConfig(plant_params=PlantParams(force_limit=10.0, rail_friction=9.5),
                      swingup_law="energy-pumping")
-    v = design_check(weak)
+    v = design_check(weak, weak.plant_params)
     assert v.level == "infeasible" and "force_limit 10 N" in v.reason
     m = simulate(weak.with_(duration=0.5), keep_trajectory=False).metrics
     assert m["design_check"] == "infeasible" and m["design_check_reason"] == v.reason
-    assert design_check(RunConfig(swingup_law="energy-pumping", plant_params=PlantParams(
-        actuation_delay=0.02))).level == "warning"
+    delayed = RunConfig(swingup_law="energy-pumping", plant_params=PlantParams(actuation_delay=0.02))
+    assert design_check(delayed, delayed.plant_params).level == "warning"
