@@ -44,9 +44,30 @@ is smallest at ``|x_c| = x_guard``, so this holds inside the track iff
 ``k_guard >= sqrt(a_guard / x_guard)`` (checked by :class:`~cartpole_mj.core.params.EnergyPumpingGains`;
 the design's ``k_guard`` is about ten times that). Inside
 the set, ``k_guard`` relaxes the bound linearly with the velocity margin ``V - x_c_dot``; where the
-pump's command is below it the law is unchanged (bit for bit). On a plant whose velocity loop lags
-the command, the cart overshoots the braking curve by about ``tau x_c_dot`` (tau: the loop's time
-constant), which the design's distance from the end stop absorbs.
+pump's command is below it the law is unchanged (bit for bit).
+
+**The guard with a force limit and a delay** (issue 23). The invariance above holds for the SNF
+cart ``x_c_ddot = v``. A real cart follows ``v`` only up to the motor's acceleration
+``a_motor = (F_max - F_rail - R_g) / (m_c + m)`` and only after the loop delay ``T = T_a + T_m +
+Ts + tau`` (actuation and measurement delay, one period, the velocity loop's time constant;
+:mod:`cartpole_mj.design.limits`, (L1)-(L2)). Braking at ``a_b`` from the speed ``u``, after ``T``
+during which the cart may still be pushed outwards at ``a``, takes the distance::
+
+    d(u) = u T + a T^2 / 2 + (u + a T)^2 / (2 a_b)
+
+so the cart stops beyond the guard's curve ``u^2 / (2 a_b)`` by::
+
+    d(u) - u^2 / (2 a_b) = u T (1 + a / a_b) + a T^2 (1 + a / a_b) / 2
+
+which is ``2 u T + a_guard T^2`` when ``a = a_b = a_guard`` (the guard's own bound), and grows by
+``u^2 (1 / a_motor - 1 / a_guard) / 2`` when ``a_guard > a_motor`` (the motor cannot brake as hard
+as the curve assumes: with ``a_guard`` 20 m/s^2 on a 10-20 N motor of ``a_motor`` 5-10 m/s^2 the
+cart reached 1.01-1.02 m on a 1-m track). The design on the plant
+(:func:`cartpole_mj.design.energy_pumping.energy_pumping_gains` with ``plant``) therefore takes
+``a_guard = a_pump + a_cart <= 0.95 min(acceleration_limit, a_motor)`` and puts ``x_guard`` at
+``L - max(0.1, 2 u T + a_guard T^2)`` with ``u = min(v_lim, sqrt(4 a_guard L))``, the fastest the
+cart can be on the braking curve: then ``|x_c| <= x_guard + 2 u T + a_guard T^2 <= L`` (tested on
+harsh plants, ``tests/compose/test_adaptive_pumping.py``; ``experiments/pump_guard_harsh.py``).
 
 At the exact hanging rest ``theta_dot cos theta = 0`` and the law would not move (as the thesis law,
 Assumption 4.1): below ``w_rest`` near the bottom it pushes ``+a_pump``, a bounded excitation.
