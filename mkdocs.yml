@@ -72,6 +72,7 @@ nav:
       - Sweeps: results/sweeps.md
       - Real rig: results/rig.md
       - dm_control: results/dmc.md
+      - Energy pumping within limits: results/energy_pumping.md
   - API:
       - Validation (layer 0): api/schema.md
       - Core records (layer 1): api/core.md
