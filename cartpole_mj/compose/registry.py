@@ -211,6 +211,10 @@ class SwingUpContext:
     suite_task : {"swingup", "balance"}, optional
         Set by the dm_control adapter (:meth:`cartpole_mj.envs.suite_design.SuiteDesign.context`):
         the law runs on the suite's cart-pole, whose MuJoCo model a design may plan on.
+    design_source : {"nominal", "plant"}
+        ``"plant"``: ``plant`` is the run's own plant (its masses, motor, loop and delays may be
+        designed for: :mod:`cartpole_mj.design.limits`); ``"nominal"`` (default): only its
+        pendulum, limits and track are the user's statement, the rest are defaults.
     """
 
     scheme: str
@@ -221,6 +225,7 @@ class SwingUpContext:
     x0: ExplicitState | None = None
     plant: PlantParams | None = None
     suite_task: str | None = None
+    design_source: str = "nominal"
 
     def nominal_plant(self) -> PlantParams:
         """``plant``, or the default plant with the nominal pendulum and the loop's limits."""
@@ -290,18 +295,24 @@ def _energy_pumping_law(ctx: SwingUpContext) -> Controller:
     from cartpole_mj.design.energy_pumping import energy_pumping_gains
 
     plant = ctx.nominal_plant()
-    gains = energy_pumping_gains(ctx.spec.physical, ctx.limits, plant.track_half_length)
+    own = plant if ctx.design_source == "plant" and ctx.plant is not None else None
+    gains = energy_pumping_gains(ctx.spec.physical, ctx.limits, plant.track_half_length, plant=own,
+                                 control_period=ctx.control_period)
     law = ImplicitEnergyPumpingSwingUp if ctx.scheme == "implicit" else EnergyPumpingSwingUp
-    return law(gains, ctx.spec.physical)
+    from cartpole_mj.compose.adaptive_pumping import AdaptivePumping
+
+    # the adaptive target energy (issue 23): raised only when the pumping stalls below the top
+    return AdaptivePumping(law(gains, ctx.spec.physical), ctx.spec.physical)  # type: ignore[return-value]
 
 
 register_swingup_law("thesis", _thesis_law,
                      "the scheme's thesis law, (4.12)+(4.15) explicit / (6.15)+(6.18) implicit, thesis "
                      "selector (default)")
 register_swingup_law("energy-pumping", _energy_pumping_law,
-                     "saturated energy pumping (Astrom & Furuta 2000) with a bounded cart term and a "
-                     "track guard, gains from the limits and track, explicit or implicit coordinates "
-                     "(--scheme); basin selector")
+                     "saturated energy pumping (Astrom & Furuta 2000) with a bounded cart term, a "
+                     "track guard and an adaptive target energy, gains from the limits and track (on "
+                     "the plant: its motor and delays), explicit or implicit coordinates (--scheme); "
+                     "basin selector")
 
 
 OPTIMAL_SUITE_ACCELERATION = 15.0
