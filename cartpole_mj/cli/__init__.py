@@ -23,7 +23,7 @@ from cartpole_mj.design.errors import DesignError
 __all__ = ["SUBCOMMANDS", "UsageError", "build_parser", "main"]
 
 SUBCOMMANDS: tuple[str, ...] = ("run", "design", "bench", "experiment", "view", "sweep", "dmc", "basin",
-                                "emulate", "rig", "replay", "identify", "excite")
+                                "emulate", "rig", "replay", "identify", "excite", "calibrate")
 
 
 class UsageError(ValueError):

@@ -29,8 +29,7 @@ if TYPE_CHECKING:
     from cartpole_mj.plant.rig.udp_plant import UDPPlant
     from cartpole_mj.plant.rig.wire import EncoderScale
 
-__all__ = ["register"]
-
+__all__ = ["add_link_options", "check_armed", "link_from", "register", "set_priority"]
 
 
 def _encoder(text: str) -> EncoderScale:
@@ -81,13 +80,8 @@ def _encoder_option(text: str) -> str:
     return text
 
 
-def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("rig", help="run a control scheme on the rig or its emulator over UDP",
-                       description="Run a control scheme on the rig (wire format: docs/results/rig.md) "
-                       "with the safety envelope on. Motion needs the explicit --arm. Prints the run "
-                       "metrics and the real-time statistics; exit 1 after a safety stop.")
-    p.add_argument("--host", required=True, help="rig address")
-    p.add_argument("--port", type=bounded_int(1, 65535), required=True, help="rig UDP port")
+def add_link_options(p: argparse.ArgumentParser) -> None:
+    """The arm step and the link's options (``rig`` and ``calibrate``: one set, one meaning)."""
     p.add_argument("--arm", action="store_true", help="the explicit arm step: allow motion")
     p.add_argument("--stale-periods", type=_stale_periods, default=5,
                    help="periods without a new measurement before a controlled stop, for the link and "
@@ -103,6 +97,45 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="soft track limit = track half length - margin [m] (default 0.1)")
     p.add_argument("--rt-priority", type=bounded_int(1, 99), default=None, metavar="N",
                    help="run under SCHED_FIFO priority N (1..99; Linux, needs CAP_SYS_NICE)")
+
+
+def link_from(args: argparse.Namespace, host: str, port: int):
+    """The :class:`~cartpole_mj.rig.session.RigLink` of the link options, validated (before anything is
+    sent); the arm step is checked by :func:`check_armed`."""
+    from cartpole_mj.cli import UsageError
+    from cartpole_mj.rig.session import RigLink
+
+    if args.stale_periods < 1:
+        raise UsageError(f"--stale-periods: must be >= 1, got {args.stale_periods}")
+    encoder = _encoder(args.encoder_scale) if args.encoder_scale is not None else None
+    return RigLink(host, port, stale_periods=args.stale_periods, connect_timeout=args.connect_timeout,
+                   deadline=args.deadline, encoder=encoder, soft_margin=args.soft_margin)
+
+
+def check_armed(args: argparse.Namespace) -> None:
+    """The explicit arm step: without ``--arm`` nothing may move."""
+    from cartpole_mj.cli import UsageError
+
+    if not args.arm:
+        raise UsageError("--arm: motion needs the explicit arm step (pass --arm once the rig is clear)")
+
+
+def set_priority(args: argparse.Namespace) -> None:
+    """``--rt-priority``: SCHED_FIFO for this process (before the handshake)."""
+    if args.rt_priority is not None:
+        from cartpole_mj.plant.rig.realtime import set_realtime_priority
+
+        set_realtime_priority(args.rt_priority)
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("rig", help="run a control scheme on the rig or its emulator over UDP",
+                       description="Run a control scheme on the rig (wire format: docs/results/rig.md) "
+                       "with the safety envelope on. Motion needs the explicit --arm. Prints the run "
+                       "metrics and the real-time statistics; exit 1 after a safety stop.")
+    p.add_argument("--host", required=True, help="rig address")
+    p.add_argument("--port", type=bounded_int(1, 65535), required=True, help="rig UDP port")
+    add_link_options(p)
     add_scheme_options(p)
     add_robust_option(p)
     add_swingup_option(p)
@@ -126,32 +159,17 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _rig(args: argparse.Namespace) -> int:
-    from cartpole_mj.blocks.integrator import CommandLimits
-    from cartpole_mj.blocks.safety import SafetyConfig, SafetyEnvelope
-    from cartpole_mj.cli import UsageError
     from cartpole_mj.cli._args import with_limits
-    from cartpole_mj.plant.rig.udp_plant import UDPPlant
+    from cartpole_mj.rig.session import open_rig
 
     config = run_config_from(args)  # validates everything before anything is sent
     config = config.with_(plant_params=with_limits(config.plant_params, args))
-    if args.stale_periods < 1:
-        raise UsageError(f"--stale-periods: must be >= 1, got {args.stale_periods}")
+    link = link_from(args, args.host, args.port)
     check_output_dir(args.out, "--out")
     check_output_file(args.rerun, "--rerun", ".rrd", create_parent=True)
-    if not args.arm:
-        raise UsageError("--arm: motion needs the explicit arm step (pass --arm once the rig is clear)")
-    encoder = _encoder(args.encoder_scale) if args.encoder_scale is not None else None
-    p = config.plant_params
-    safety = SafetyEnvelope(SafetyConfig.for_plant(p, config.control_period, soft_margin=args.soft_margin,
-                                                   stale_periods=args.stale_periods))
-    plant = UDPPlant(args.host, args.port, config.control_period,
-                     CommandLimits(p.velocity_limit, p.acceleration_limit),
-                     stale_periods=args.stale_periods, connect_timeout=args.connect_timeout,
-                     deadline=args.deadline, encoder=encoder)
-    if args.rt_priority is not None:
-        from cartpole_mj.plant.rig.realtime import set_realtime_priority
-
-        set_realtime_priority(args.rt_priority)
+    check_armed(args)
+    plant, safety = open_rig(link, config.plant_params, config.control_period)
+    set_priority(args)
     safety.arm()
     from cartpole_mj.core.stopsignals import deferred
 

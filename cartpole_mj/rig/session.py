@@ -13,7 +13,9 @@ import gc
 import json
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -25,7 +27,54 @@ from cartpole_mj.plant.base import Plant
 from cartpole_mj.simulation.loop import run_loop
 from cartpole_mj.simulation.trajectory import Recorder
 
-__all__ = ["REALTIME_ENTITY", "SAFETY_ENTITY", "default_safety", "log_realtime", "run_session"]
+if TYPE_CHECKING:
+    from cartpole_mj.core.params import PlantParams
+    from cartpole_mj.plant.rig.udp_plant import UDPPlant
+    from cartpole_mj.plant.rig.wire import EncoderScale
+
+__all__ = ["REALTIME_ENTITY", "SAFETY_ENTITY", "RigLink", "default_safety", "log_realtime", "open_rig",
+           "run_session"]
+
+
+@dataclass(frozen=True)
+class RigLink:
+    """How to reach the rig and the link's limits (the options of ``cartpole-mj rig``).
+
+    Attributes
+    ----------
+    host, port : the rig's (or ``cartpole-mj emulate``'s) address.
+    stale_periods : periods without a new measurement before a controlled stop (the link's and the
+        safety envelope's stale check alike).
+    connect_timeout : handshake timeout [s].
+    deadline : latency counted as a deadline miss [s] (None: ``Ts``).
+    encoder : scale factors of a rig that sends raw counts (MEASUREMENT_RAW), or None.
+    soft_margin : soft track limit = track half length - margin [m].
+    """
+
+    host: str
+    port: int
+    stale_periods: int = 5
+    connect_timeout: float = 2.0
+    deadline: float | None = None
+    encoder: EncoderScale | None = None
+    soft_margin: float = 0.1
+
+
+def open_rig(link: RigLink, params: PlantParams, control_period: float) -> tuple[UDPPlant, SafetyEnvelope]:
+    """The rig adapter and its safety envelope (not yet armed: the caller's arm step), with the limits
+    of ``params`` (velocity, acceleration, track) and the link's (stale periods, soft margin): the one
+    construction of ``cartpole-mj rig``, ``cartpole-mj calibrate`` and their library callers. Nothing is
+    sent before the plant's ``reset`` (the handshake)."""
+    from cartpole_mj.blocks.integrator import CommandLimits
+    from cartpole_mj.plant.rig.udp_plant import UDPPlant
+
+    safety = SafetyEnvelope(SafetyConfig.for_plant(params, control_period, soft_margin=link.soft_margin,
+                                                   stale_periods=link.stale_periods))
+    plant = UDPPlant(link.host, link.port, control_period,
+                     CommandLimits(params.velocity_limit, params.acceleration_limit),
+                     stale_periods=link.stale_periods, connect_timeout=link.connect_timeout,
+                     deadline=link.deadline, encoder=link.encoder)
+    return plant, safety
 
 
 def default_safety(config: RunConfig) -> SafetyEnvelope:

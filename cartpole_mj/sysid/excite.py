@@ -135,7 +135,8 @@ def multisine_reference(duration: float, control_period: float, amplitude: float
 
 def excite(params: PlantParams | None = None, duration: float = 20.0, control_period: float = 0.005,
            amplitude: float | None = None, speed: float | None = None, nudge: float = 1.0,
-           seed: int = 0, out: str | Path | None = None, plant: Any = None, plateaus: bool = False) -> Any:
+           seed: int = 0, out: str | Path | None = None, plant: Any = None, plateaus: bool = False,
+           safety: Any = True) -> Any:
     """Run the excitation on the MuJoCo plant ``params`` (or on ``plant``) inside the safety envelope.
 
     Parameters
@@ -151,6 +152,9 @@ def excite(params: PlantParams | None = None, duration: float = 20.0, control_pe
         after a shorter multisine (:func:`multisine_reference`): they separate the rail's viscous
         and Coulomb friction. They need ``0.4 duration + 4.05 s <= duration`` at the default bounds
         (else a :class:`ParameterError` naming ``duration``); 14-20 s leave a free swing after them.
+    safety : ``True`` (default): an envelope armed with the plant's limits; or an armed
+        :class:`~cartpole_mj.blocks.safety.SafetyEnvelope` of the caller (the rig's, with its soft
+        margin and stale check: :func:`cartpole_mj.rig.session.open_rig`).
 
     Returns the :class:`~cartpole_mj.compose.simulate.RunResult`.
     """
@@ -179,7 +183,7 @@ def excite(params: PlantParams | None = None, duration: float = 20.0, control_pe
     law = ExcitationLaw()
     scheme = ControlScheme(law, law, Selector(), control_period, plant.limits, params.l, fixed_mode="swingup")
     try:
-        result = simulate(config, plant=plant, scheme=scheme, safety=True)
+        result = simulate(config, plant=plant, scheme=scheme, safety=safety)
     finally:
         plant.close()
     if out is not None:
