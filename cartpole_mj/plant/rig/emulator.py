@@ -217,6 +217,11 @@ class RigEmulator:
         Called once with a message when the command log cannot be written any more (a full disk):
         the emulator serves on without it (default: :func:`warnings.warn`). A log that cannot be
         opened is a :class:`ParameterError` (field ``command_log``) here.
+    plant : Plant, optional
+        The plant served instead of ``MuJoCoPlant(params, control_period)``: any object with the
+        :class:`~cartpole_mj.plant.base.Plant` port's ``reset`` and ``step`` (e.g. a hand-written MJCF
+        driven by its own ``mj_step`` loop); ``params`` still gives the emulator's limits and track, and
+        a ``plant.instability()`` method, if it has one, is checked after every step.
     """
 
     def __init__(self, params: PlantParams | None = None, control_period: float = 0.001, *,
@@ -224,7 +229,7 @@ class RigEmulator:
                  idle_timeout: float = 1.0, faults: FaultConfig | None = None,
                  command_log: str | Path | None = None, spin: float = 2e-4,
                  peer: str | tuple[str, int | None] | None = None,
-                 warn: Callable[[str], None] | None = None) -> None:
+                 warn: Callable[[str], None] | None = None, plant: object | None = None) -> None:
         for name, value in (("watchdog", watchdog), ("idle_timeout", idle_timeout)):
             if not (math.isfinite(value) and value > 0):
                 raise ParameterError(name, f"must be > 0 s, got {value!r}")
@@ -239,7 +244,9 @@ class RigEmulator:
                                  "lockstep a lost datagram stalls the session (both sides wait)")
         self.allowed_peer = resolve_peer(peer)
         self.params = params or PlantParams()
-        self.plant = MuJoCoPlant(self.params, control_period)
+        self.plant = MuJoCoPlant(self.params, control_period) if plant is None else plant
+        self._instability = getattr(self.plant, "instability", None)
+        self._t_plant = 0.0
         self.control_period = control_period
         self.realtime = realtime
         self.watchdog = watchdog
@@ -373,6 +380,7 @@ class RigEmulator:
         self.plant_fault = None
         self.fault = None
         meas = self.plant.reset(hello.x0)
+        self._t_plant = meas.t
         v0 = hello.x0.x_c_dot
         self.applied = max(-self._vmax, min(self._vmax, v0))
         self._sendto(encode_ack(hello.seq, self.control_period, True, lockstep=not self.realtime), peer)
@@ -464,7 +472,7 @@ class RigEmulator:
         self.last_activity = time.monotonic()
         self.counters["commands"] += 1
         if self._log_fd is not None:
-            self._log(_LOG.pack(self.plant.data.time, pkt.seq, pkt.v_bar, pkt.v, pkt.flags))
+            self._log(_LOG.pack(self._t_plant, pkt.seq, pkt.v_bar, pkt.v, pkt.flags))
         elif self.log_error is not None:
             self.counters["unlogged_commands"] += 1
         if self.cmd is not None:
@@ -518,8 +526,9 @@ class RigEmulator:
         self.applied = target
         v = cmd.v if following and math.isfinite(cmd.v) else (target - prev) / self.control_period
         meas = self.plant.step(target, v)
-        if self.plant_fault is None:
-            self.plant_fault = self.plant.instability()
+        self._t_plant = meas.t
+        if self.plant_fault is None and self._instability is not None:
+            self.plant_fault = self._instability()
             if self.plant_fault is not None:  # the plant is no longer the experiment's: a latched fault
                 self.latched |= RIG_FAULT
                 self.counters["plant_faults"] += 1
