@@ -191,7 +191,8 @@ def _signal(name: str) -> StopSignal:
 
 
 def _success(m: dict[str, Any]) -> bool:
-    """A run is a success when it stabilised (which excludes an end-stop contact) and no safety stop ended it."""
+    """A run is a success when it stabilised (which excludes an end-stop contact) and no safety stop
+    ended it."""
     safety = m.get("safety") or {}
     return bool(m.get("stabilized")) and not safety.get("fault")
 
@@ -219,7 +220,7 @@ def stage_excite(settings: CalibrationSettings, out: Path) -> dict[str, Any]:
     except PlantFault as exc:  # the handshake: nothing moved
         raise CalibrationStopped("excite", f"the rig did not answer: {exc}; nothing moved", 1) from exc
     m = r.metrics
-    if safety.stop_signal is not None:  # the loop's controlled stop is done; the partial excitation is not kept
+    if safety.stop_signal is not None:  # the loop's controlled stop is done; a partial excitation is dropped
         raise _signal(safety.stop_signal)
     if safety.fault is not None:
         raise CalibrationStopped("excite", f"safety stop at t = {safety.t_fault:.3f} s: {safety.fault}; the "
@@ -249,9 +250,10 @@ def stage_identify(settings: CalibrationSettings, out: Path) -> dict[str, Any]:
                      "this cart mass (from the base plant): positions under a velocity command cannot tell "
                      "one overall mass scale"}
     with deferred():
+        rec_path = out / "excite" / "trajectory.parquet"
         save_plant_file(res.params, out / "plant.toml",
-                        comment=f"identified by cartpole-mj calibrate from {out / 'excite' / 'trajectory.parquet'}"
-                        f" (verdict: {res.verdict})")
+                        comment=f"identified by cartpole-mj calibrate from {rec_path} "
+                        f"(verdict: {res.verdict})")
         _write_json(out / "identification.json", info)
     return info
 
@@ -278,8 +280,9 @@ def stage_design(settings: CalibrationSettings, out: Path) -> dict[str, Any]:
     spec = config.design
     preset = RobustPreset()
     stab = resolve_stabilizer(config.swingup_law, config.scheme, config.stabilizer, config.robust)
+    track = float(min(params.track_half_length, PRESET_TRACK))
     basin = preset_basin(stab, spec.physical, tuple(spec.Q), float(spec.R), params.velocity_limit,
-                         params.acceleration_limit, preset, float(min(params.track_half_length, PRESET_TRACK)))
+                         params.acceleration_limit, preset, track)
     rep = design_report(spec.physical, np.diag(spec.Q), np.array([[float(spec.R)]]), config.swingup)
     sel = scheme.selector
     e0 = min(preset.Ebar_star0, max_target_energy(config.swingup, spec.physical))
@@ -319,11 +322,13 @@ def poor_gate(settings: CalibrationSettings, out: Path) -> None:
     info = _read_json(out / "identification.json")
     if info.get("verdict") != "good" and not settings.accept_poor:
         ratio = info.get("noise_ratio")
-        what = f"residual {ratio:.3g} x the noise floor" if isinstance(ratio, int | float) else "no finite residual"
-        extra = (f"; unidentifiable: {', '.join(info['unidentifiable'])}" if info.get("unidentifiable") else "")
+        what = (f"residual {ratio:.3g} x the noise floor" if isinstance(ratio, int | float)
+                else "no finite residual")
+        blind = info.get("unidentifiable")
+        extra = f"; unidentifiable: {', '.join(blind)}" if blind else ""
         raise CalibrationStopped("identify", f"poor identification verdict ({what}, poor above "
-                                 f"{info.get('poor_ratio')} x{extra}): the identified plant is not trusted, so "
-                                 "the scheme was not run on the rig (--accept-poor runs it anyway)",
+                                 f"{info.get('poor_ratio')} x{extra}): the identified plant is not trusted, "
+                                 "so the scheme was not run on the rig (--accept-poor runs it anyway)",
                                  EXIT_POOR_MODEL)
 
 
@@ -481,12 +486,14 @@ def _markdown(s: dict[str, Any], figure: bool) -> str:
         lines += ["## Design (robust preset on the identified plant)", "",
                   f"Stabiliser {d['stabilizer']}, K = [{', '.join(f'{k:.4g}' for k in d['K_lqr'])}], "
                   f"basin level {d['basin_level']:.4g} (selector enters at {d['basin_certified']:.4g}), "
-                  f"swing-up target Ebar*0 = {d['Ebar_star0']:.4g} J/kg (adaptive). Details: `design.json`.", ""]
+                  f"swing-up target Ebar*0 = {d['Ebar_star0']:.4g} J/kg (adaptive). Details: "
+                  "`design.json`.", ""]
     rows = [("success", "success", "", ""), ("time to stabilise", "time_to_stabilize", ".3f", " s"),
             ("switch time", "switch_time", ".3f", " s"), ("max \\|x_c\\|", "max_abs_x_c", ".3f", " m"),
             ("end-stop contacts", "end_stop_contacts", "d", ""), ("stop reason", "stop_reason", "", "")]
     if s["predicted"] is not None or s["rig"] is not None:
-        lines += ["## Closed loop: predicted vs measured", "", "| | predicted | measured (rig) |", "|---|---|---|"]
+        lines += ["## Closed loop: predicted vs measured", "", "| | predicted | measured (rig) |",
+                  "|---|---|---|"]
         for label, key, spec, unit in rows:
             pv = (s["predicted"] or {}).get(key)
             rv = (s["rig"] or {}).get(key)
@@ -495,7 +502,8 @@ def _markdown(s: dict[str, Any], figure: bool) -> str:
         if c is not None:
             dt = c["time_to_stabilize"]["difference"]
             lines += ["", f"Measured minus predicted time to stabilise: {_fmt(dt, '+.3f', ' s')}; rms "
-                      f"difference over {c['rows']} rows: theta {c['rms_theta']:.4g} rad, x_c {c['rms_x_c']:.4g} m."]
+                      f"difference over {c['rows']} rows: theta {c['rms_theta']:.4g} rad, x_c "
+                      f"{c['rms_x_c']:.4g} m."]
         lines.append("")
     if figure:
         lines += ["![predicted vs measured theta and x_c](report.png)", ""]
@@ -503,7 +511,8 @@ def _markdown(s: dict[str, Any], figure: bool) -> str:
 
 
 def write_report(settings: CalibrationSettings, out: Path, stopped: CalibrationStopped | None = None) -> dict:
-    """Write ``summary.json``, ``report.md`` and ``report.png`` from the files on disk; returns the summary."""
+    """Write ``summary.json``, ``report.md`` and ``report.png`` from the files on disk; returns the
+    summary."""
     from cartpole_mj.schema.files import write_text
 
     with deferred():
@@ -532,8 +541,10 @@ def calibrate(settings: CalibrationSettings, out: str | Path, start: str = "exci
     settings.check()
     check_stage_inputs(out, start)
     say = progress or (lambda line: None)
-    stages = {"excite": lambda: stage_excite(settings, out), "identify": lambda: stage_identify(settings, out),
-              "design": lambda: stage_design(settings, out), "predict": lambda: stage_predict(settings, out),
+    stages = {"excite": lambda: stage_excite(settings, out),
+              "identify": lambda: stage_identify(settings, out),
+              "design": lambda: stage_design(settings, out),
+              "predict": lambda: stage_predict(settings, out),
               "run": lambda: stage_run(settings, out, confirm)}
     out.mkdir(parents=True, exist_ok=True)
     with deferred():

@@ -19,9 +19,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("calibrate", help="from an unknown rig to a stabilised pendulum: excite, identify, "
                        "design, predict, run and compare",
                        description="Five stages, each writing its files to --out (docs/guide/rig.md): (1) a "
-                       "safe excitation on the rig, (2) identify with its defaults (the base plant file gives "
-                       "the cart mass, the length and the limits), (3) the robust preset designed on the "
-                       "identified plant, (4) the closed-loop run predicted in simulation, (5) after a "
+                       "safe excitation on the rig, (2) identify with its defaults (the base plant file "
+                       "gives the cart mass, the length and the limits), (3) the robust preset designed on "
+                       "the identified plant, (4) the closed-loop run predicted in simulation, (5) after a "
                        "confirmation (--yes skips it), the run on the rig with the safety envelope and arm "
                        "step of `rig`, compared with the prediction (report.md, report.png). A poor "
                        "identification verdict stops before the rig run (exit 3). --from reruns one stage "
@@ -64,9 +64,9 @@ def host_port(text: str) -> tuple[str, int]:
 
 def _confirm(predicted: dict, where: str) -> bool:
     t = predicted.get("time_to_stabilize")
+    peak = predicted.get("max_abs_x_c", float("nan"))
     print(f"calibrate: predicted: success {predicted.get('success')}, time to stabilise "
-          f"{'never' if t is None else f'{t:.3f} s'}, max |x_c| {predicted.get('max_abs_x_c', float('nan')):.3f} m",
-          file=sys.stderr)
+          f"{'never' if t is None else f'{t:.3f} s'}, max |x_c| {peak:.3f} m", file=sys.stderr)
     print(f"calibrate: run the scheme on the rig at {where} now? The cart will move. [y/N] ", end="",
           file=sys.stderr, flush=True)
     answer = sys.stdin.readline().strip().lower()
@@ -107,8 +107,8 @@ def _calibrate(args: argparse.Namespace) -> int:
                               (lambda predicted: _confirm(predicted, args.rig)),
                               progress=say)
     if summary.get("stopped"):
-        print(f"cartpole-mj: calibrate: stopped at {summary['stopped']['stage']}: {summary['stopped']['reason']}",
-              file=sys.stderr)
+        stop = summary["stopped"]
+        print(f"cartpole-mj: calibrate: stopped at {stop['stage']}: {stop['reason']}", file=sys.stderr)
     if args.json:
         print(jsonsafe.dumps(summary))
         return code
@@ -118,15 +118,17 @@ def _calibrate(args: argparse.Namespace) -> int:
 
 def _print_text(s: dict) -> None:
     if s["combinations"] is not None:
-        print(f"identified ({s['verdict']['verdict']}, residual {s['verdict']['noise_ratio']:.3g} x the noise "
-              f"floor; masses relative to m_c = {s['scale']['m_c']:g} kg): {s['plant_file']}")
+        v = s["verdict"]
+        print(f"identified ({v['verdict']}, residual {v['noise_ratio']:.3g} x the noise floor;"
+              f" masses relative to m_c = {s['scale']['m_c']:g} kg): {s['plant_file']}")
         for k, v in s["combinations"].items():
             print(f"  {k:<28} = {v:.6g}")
     for key, label in (("predicted", "predicted"), ("rig", "measured ")):
         m = s[key]
         if m is not None:
             t = m.get("time_to_stabilize")
-            print(f"{label}: success {m['success']}, time to stabilise {'never' if t is None else f'{t:.3f} s'}, "
+            ts = "never" if t is None else f"{t:.3f} s"
+            print(f"{label}: success {m['success']}, time to stabilise {ts}, "
                   f"max |x_c| {m['max_abs_x_c']:.3f} m")
     c = s["comparison"]
     if c is not None and c["time_to_stabilize"]["difference"] is not None:

@@ -74,7 +74,8 @@ def dry(tmp_path_factory):
     out = tmp_path_factory.mktemp("calibrate") / "dry"
     emu = Emulator(DRY)
     code, stdout, stderr = _calibrate(["--rig", emu.rig, "--arm", "--yes", "--out", str(out), "--json",
-                                       "--control-period", str(TS), "--excite-duration", "7", "--duration", "8"])
+                                       "--control-period", str(TS), "--excite-duration", "7",
+                                       "--duration", "8"])
     yield {"out": out, "code": code, "stdout": stdout, "stderr": stderr, "emu": emu}
     emu.close()
 
@@ -163,8 +164,9 @@ def test_a_poor_verdict_stops_before_the_rig_run(dry, tmp_path):
     s = json.loads(stdout)
     assert s["rig"] is None and s["stopped"]["stage"] == "identify"
     assert not (out / "rig" / "metrics.json").exists()
-    code, _, stderr = _calibrate(["--rig", dry["emu"].rig, "--arm", "--yes", "--out", str(out), "--accept-poor",
-                                  "--control-period", str(TS), "--duration", "8", "--from", "run"])
+    code, _, stderr = _calibrate(["--rig", dry["emu"].rig, "--arm", "--yes", "--out", str(out),
+                                  "--accept-poor", "--control-period", str(TS), "--duration", "8",
+                                  "--from", "run"])
     assert code == 0, stderr
     assert (out / "rig" / "metrics.json").is_file()
 
@@ -238,8 +240,10 @@ def test_sigterm_during_the_rig_run_is_a_controlled_stop_and_whole_files(dry, tm
     log = tmp_path / "cmds.bin"
     cli = [sys.executable, "-m", "cartpole_mj.cli"]
     emu = subprocess.Popen([*cli, "emulate", "--port", "0", "--lockstep", "--once", "--idle-timeout", "0.5",
-                            "--control-period", str(TS), "--plant-file", str(hidden), "--log-commands", str(log)],
-                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=sigint_default)
+                            "--control-period", str(TS), "--plant-file", str(hidden),
+                            "--log-commands", str(log)],
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                           preexec_fn=sigint_default)
     try:
         line = emu.stdout.readline()
         assert line.startswith("listening on 127.0.0.1:"), line + emu.stderr.read()
@@ -272,7 +276,8 @@ def test_sigterm_during_the_rig_run_is_a_controlled_stop_and_whole_files(dry, tm
 # --- plants no one tuned for (slow) --------------------------------------------------------------------
 
 HIDDEN = {
-    "rod": PlantParams(m_p=0.25, m_rod=0.06, r1=0.04, r2=1.2, hinge_friction=0.004, rail_friction=0.4, kv=420.0),
+    "rod": PlantParams(m_p=0.25, m_rod=0.06, r1=0.04, r2=1.2, hinge_friction=0.004, rail_friction=0.4,
+                       kv=420.0),
     "pi_loop": PlantParams(m_p=0.22, r1=0.03, r2=0.8, hinge_friction=0.003, rail_friction=0.3, kv=380.0,
                            inner_loop="pi", ki=3000.0, force_limit=12.0),
     "delay": PlantParams(m_p=0.3, r1=0.05, r2=1.0, hinge_friction=0.002, rail_friction=0.25, kv=450.0,
@@ -287,8 +292,8 @@ HIDDEN = {
 
 def _known(p: PlantParams) -> PlantParams:
     """What a lab knows of a rig: the cart mass (the scale), the length, the limits and the track."""
-    return PlantParams(m_c=p.m_c, l=p.l, velocity_limit=p.velocity_limit, acceleration_limit=p.acceleration_limit,
-                       track_half_length=p.track_half_length)
+    return PlantParams(m_c=p.m_c, l=p.l, velocity_limit=p.velocity_limit,
+                       acceleration_limit=p.acceleration_limit, track_half_length=p.track_half_length)
 
 
 def _calibrate_plant(hidden: PlantParams, tmp_path: Path, period: float, plant=None) -> dict:
