@@ -38,7 +38,10 @@ DRY = PlantParams(m_p=0.25, r1=0.04, r2=1.2, hinge_friction=0.004, rail_friction
 
 
 class Emulator:
-    """A lockstep emulator serving any number of sessions from a thread (until :meth:`close`)."""
+    """A lockstep emulator serving any number of sessions from a thread (until :meth:`close`).
+
+    The calls give ``--connect-timeout 30``: in lockstep it is also the stale limit, and on a loaded
+    machine a thread of this process can wait seconds for the interpreter (a 2-s stall was seen)."""
 
     def __init__(self, params: PlantParams, period: float = TS, **kw) -> None:
         self.emu = RigEmulator(params, period, idle_timeout=0.5, **kw)
@@ -75,7 +78,7 @@ def dry(tmp_path_factory):
     emu = Emulator(DRY)
     code, stdout, stderr = _calibrate(["--rig", emu.rig, "--arm", "--yes", "--out", str(out), "--json",
                                        "--control-period", str(TS), "--excite-duration", "7",
-                                       "--duration", "8"])
+                                       "--connect-timeout", "30", "--duration", "8"])
     yield {"out": out, "code": code, "stdout": stdout, "stderr": stderr, "emu": emu}
     emu.close()
 
@@ -227,6 +230,40 @@ def test_a_rig_that_does_not_answer_stops_the_first_stage_with_nothing_moved(tmp
     assert not (tmp_path / "o" / "excite" / "trajectory.parquet").exists()
 
 
+def test_sigterm_in_process_during_the_rig_run_is_a_controlled_stop(dry, tmp_path):
+    """The same stop in this process (fast): SIGTERM once the emulator counts 200 commands of the run."""
+    import os
+
+    out = _copy(dry, tmp_path)
+    emu = dry["emu"].emu
+    start = emu.counters["commands"]
+    done = threading.Event()
+
+    def watch() -> None:
+        end = time.monotonic() + 120
+        while not done.is_set() and time.monotonic() < end:
+            if emu.counters["commands"] >= start + 200:
+                os.kill(os.getpid(), signal.SIGTERM)
+                return
+            time.sleep(0.005)
+
+    watcher = threading.Thread(target=watch, daemon=True)
+    watcher.start()
+    try:
+        code, _, stderr = _calibrate(["--rig", dry["emu"].rig, "--arm", "--yes", "--out", str(out),
+                                      "--control-period", str(TS), "--duration", "300", "--from", "run"])
+    finally:
+        done.set()
+        watcher.join(5)
+    assert code == 128 + signal.SIGTERM, stderr
+    assert "interrupted (SIGTERM)" in stderr and "controlled stop" in stderr
+    m = json.loads((out / "rig" / "metrics.json").read_text())
+    assert m["stop_reason"] == "SIGTERM" and "interrupted" in m["safety"]["fault"]
+    assert json.loads((out / "summary.json").read_text())["stopped"]["stage"] == "run"
+    assert emu.counters["commands"] < start + 30000  # it did not run to the end
+
+
+@pytest.mark.slow
 def test_sigterm_during_the_rig_run_is_a_controlled_stop_and_whole_files(dry, tmp_path):
     """``calibrate --from run`` as a process against ``emulate`` as a process; SIGTERM once the
     emulator has received commands: the last command disables at v_bar = 0, the run's files are
@@ -304,7 +341,8 @@ def _calibrate_plant(hidden: PlantParams, tmp_path: Path, period: float, plant=N
     try:
         code, stdout, stderr = _calibrate(["--rig", emu.rig, "--arm", "--yes", "--out", str(out), "--json",
                                            "--base-plant-file", str(base), "--control-period", str(period),
-                                           "--excite-duration", "20", "--duration", "15"])
+                                           "--excite-duration", "20", "--duration", "15",
+                                           "--connect-timeout", "30"])
     finally:
         emu.close()
     assert code == 0, stderr
