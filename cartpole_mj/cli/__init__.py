@@ -63,7 +63,7 @@ FLAG_OF_FIELD = {"m_c": "--mc", "m_p": "--mp", "Ebar_star": "--target-energy", "
                  "idle_timeout": "--idle-timeout", "spin": "--spin", "drop": "--drop",
                  "duplicate": "--duplicate", "reorder": "--reorder", "corrupt": "--corrupt",
                  "direction": "--fault-direction", "seeds": "--seeds", "candidates": "--candidates",
-                 "task": "--task", "window": "--window", "command_log": "--log-commands"}
+                 "task": "--task", "window": "--window", "command_log": "--log-commands", "mjcf": "--mjcf"}
 """Command-line option of each parameter field, so errors name what the user typed
 (``--encoder-scale (theta_per_count): must not be 0``, never a bare internal field name)."""
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
 from cartpole_mj.cli._args import (
     MAX_SEED,
@@ -75,6 +76,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--rt-priority", type=int, default=None, metavar="N",
                    help="run under SCHED_FIFO priority N (1..99; Linux, needs CAP_SYS_NICE)")
     add_plant_options(p)
+    m = p.add_argument_group("an MJCF file of your own (instead of the project's plant)")
+    m.add_argument("--mjcf", type=Path, default=None, metavar="FILE",
+                   help="serve this MJCF (a slide joint 'rail', a hinge 'pivot' with theta = 0 upright, one "
+                   "velocity actuator; cartpole_mj/plant/rig/mjcf_plant.py) stepped by a plain mj_step loop; "
+                   "the plant options / --plant-file then give the emulator's limits and track only")
+    m.add_argument("--mjcf-delay-periods", type=bounded_int(0, 1000), default=0, metavar="N",
+                   help="with --mjcf: command buffer of N control periods (an actuation delay)")
     from cartpole_mj.cli._args import add_limit_options
 
     add_limit_options(p)
@@ -115,12 +123,22 @@ def _emulate(args: argparse.Namespace) -> int:
     from cartpole_mj.cli._args import with_limits
 
     params = with_limits(plant_params_from(args), args)
+    plant = None
+    if args.mjcf is not None:
+        from cartpole_mj.blocks.integrator import CommandLimits
+        from cartpole_mj.plant.rig.mjcf_plant import MJCFPlant
+
+        plant = MJCFPlant(args.mjcf, period, CommandLimits(params.velocity_limit, params.acceleration_limit),
+                          args.mjcf_delay_periods)
+    elif args.mjcf_delay_periods:
+        raise UsageError("--mjcf-delay-periods: only with --mjcf (the project's plant takes actuation_delay "
+                         "from --plant-file)")
     faults = FaultConfig(drop=args.drop, duplicate=args.duplicate, reorder=args.reorder,
                          corrupt=args.corrupt, direction=args.fault_direction, seed=args.seed,
                          nan_at=args.nan_at, jump_at=args.jump_at, silent_after=args.silent_after)
     emu = RigEmulator(params, period, host=args.host, port=args.port, realtime=args.realtime,
                       watchdog=args.watchdog, idle_timeout=args.idle_timeout, faults=faults,
-                      command_log=args.log_commands, spin=args.spin, peer=peer,
+                      command_log=args.log_commands, spin=args.spin, peer=peer, plant=plant,
                       warn=lambda message: print(f"cartpole-mj: emulate: warning: {message}",
                                                  file=sys.stderr, flush=True))
 

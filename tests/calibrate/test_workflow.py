@@ -363,11 +363,17 @@ def test_calibrate_on_hidden_plants(name, tmp_path):
 @pytest.mark.slow
 def test_calibrate_on_the_independent_mjcf_over_the_wire_format(tmp_path):
     """``tests/data/independent_cartpole.xml`` (a hand-written MJCF with its own ``mj_step`` loop and a
-    command buffer) served behind the wire format by the emulator (``RigEmulator(plant=...)``)."""
-    from tests.sysid_cases import INDEPENDENT_TRUTH, IndependentPlant
+    command buffer) served behind the wire format by the emulator (``RigEmulator(plant=MJCFPlant(...))``)."""
+    from cartpole_mj.blocks.integrator import CommandLimits
+    from cartpole_mj.plant.rig.mjcf_plant import MJCFPlant
+    from tests.sysid_cases import INDEPENDENT_DELAY_PERIODS, INDEPENDENT_TRUTH, INDEPENDENT_XML
     from tests.sysid_cases import TS as TS_IND
 
-    j = _calibrate_plant(INDEPENDENT_TRUTH, tmp_path, TS_IND, plant=IndependentPlant(TS_IND))
+    t = INDEPENDENT_TRUTH
+    # what `cartpole-mj emulate --mjcf F --mjcf-delay-periods 2` serves
+    plant = MJCFPlant(INDEPENDENT_XML, TS_IND, CommandLimits(t.velocity_limit, t.acceleration_limit),
+                      INDEPENDENT_DELAY_PERIODS)
+    j = _calibrate_plant(t, tmp_path, TS_IND, plant=plant)
     assert j["rig_success"] is True
     assert j["worst"] <= 0.05, j["errors"]
     assert abs(j["dt"]) <= 0.5, j
