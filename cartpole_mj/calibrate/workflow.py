@@ -68,7 +68,7 @@ REST = ExplicitState(math.pi, 0.0, 0.0, 0.0)
 """Start of the closed-loop run: hanging at rest (where a rig is; the preset leaves it by itself)."""
 EXIT_POOR_MODEL = 3
 """Exit status of a calibration stopped by a poor identification verdict (as ``identify``)."""
-EXCITE_STAGE_TITLE = {"excite": "safe excitation on the rig", "identify": "identification",
+STAGE_TITLE = {"excite": "safe excitation on the rig", "identify": "identification",
                       "design": "design on the identified plant", "predict": "prediction in simulation",
                       "run": "closed-loop run on the rig"}
 
@@ -527,10 +527,11 @@ def write_report(settings: CalibrationSettings, out: Path, stopped: CalibrationS
 
 def calibrate(settings: CalibrationSettings, out: str | Path, start: str = "excite",
               confirm: Callable[[dict[str, Any]], bool] = lambda predicted: True,
-              progress: Callable[[str], None] | None = None) -> tuple[dict[str, Any], int]:
-    """Run the stages from ``start`` to the end (module docstring); returns the summary and the exit
-    status (0: the rig run ended without a safety stop; 1: a safety stop, a rig that did not answer,
-    or a run not confirmed; :data:`EXIT_POOR_MODEL`: stopped by a poor verdict).
+              progress: Callable[[str], None] | None = None, stop: str = "run") -> tuple[dict[str, Any], int]:
+    """Run the stages from ``start`` to ``stop`` (default: the end; module docstring); returns the
+    summary and the exit status (0: the rig run ended without a safety stop; 1: a safety stop, a rig
+    that did not answer, or a run not confirmed; :data:`EXIT_POOR_MODEL`: stopped by a poor verdict
+    before the rig run; with ``stop`` before ``run`` a poor verdict does not stop the offline stages).
 
     ``confirm(predicted_metrics)`` is asked before the rig run (the command line's prompt, or ``--yes``).
     ``progress(line)`` gets one line per stage. A stop signal (Ctrl-C, SIGTERM, SIGHUP) during a rig
@@ -540,6 +541,9 @@ def calibrate(settings: CalibrationSettings, out: str | Path, start: str = "exci
     out = Path(out)
     settings.check()
     check_stage_inputs(out, start)
+    if stop not in STAGES or STAGES.index(stop) < STAGES.index(start):
+        raise ParameterError("--to", f"must be one of {', '.join(STAGES[STAGES.index(start):])} (not before "
+                             f"--from {start}), got {stop!r}")
     say = progress or (lambda line: None)
     stages = {"excite": lambda: stage_excite(settings, out),
               "identify": lambda: stage_identify(settings, out),
@@ -552,8 +556,8 @@ def calibrate(settings: CalibrationSettings, out: str | Path, start: str = "exci
     first = STAGES.index(start)
     code = 0
     stopped = None
-    for i, stage in enumerate(STAGES[first:], start=first + 1):
-        say(f"[{i}/{len(STAGES)}] {stage}: {EXCITE_STAGE_TITLE[stage]} ...")
+    for i, stage in enumerate(STAGES[first:STAGES.index(stop) + 1], start=first + 1):
+        say(f"[{i}/{len(STAGES)}] {stage}: {STAGE_TITLE[stage]} ...")
         wall = time.perf_counter()
         try:
             result = stages[stage]()
@@ -570,7 +574,7 @@ def calibrate(settings: CalibrationSettings, out: str | Path, start: str = "exci
             break
         say(f"[{i}/{len(STAGES)}] {stage}: done in {time.perf_counter() - wall:.1f} s: "
             f"{_stage_line(stage, result)}")
-        if stage == "identify":
+        if stage == "identify" and stop == "run":  # stop early: the run will refuse this model
             try:
                 poor_gate(settings, out)
             except CalibrationStopped as exc:

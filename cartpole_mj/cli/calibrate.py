@@ -34,6 +34,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--from", dest="start", choices=STAGES[1:], default=STAGES[0], metavar="STAGE",
                    help=f"rerun from this stage ({', '.join(STAGES[1:])}) with the earlier stages' files in "
                    "--out (checked first)")
+    p.add_argument("--to", dest="stop", choices=STAGES, default=STAGES[-1], metavar="STAGE",
+                   help="stop after this stage (default run); e.g. --to predict: everything but the rig run "
+                   "(no --yes needed), --from design --to design: one stage alone")
     p.add_argument("--yes", action="store_true", help="run on the rig without the confirmation prompt "
                    "(needed without a terminal)")
     p.add_argument("--accept-poor", action="store_true",
@@ -74,7 +77,7 @@ def _confirm(predicted: dict, where: str) -> bool:
 
 
 def _calibrate(args: argparse.Namespace) -> int:
-    from cartpole_mj.calibrate import CalibrationSettings, calibrate, check_stage_inputs
+    from cartpole_mj.calibrate import STAGES, CalibrationSettings, calibrate, check_stage_inputs
     from cartpole_mj.cli import UsageError
     from cartpole_mj.cli.rig import check_armed, link_from, set_priority
     from cartpole_mj.core import jsonsafe
@@ -89,12 +92,13 @@ def _calibrate(args: argparse.Namespace) -> int:
                                    seed=args.seed, duration=args.duration, accept_poor=args.accept_poor)
     settings.check()  # every input error before anything is sent
     check_output_dir(args.out, "--out")
-    try:
-        check_stage_inputs(args.out, args.start)
-    except ValueError as exc:
-        raise UsageError(str(exc)) from exc
-    check_armed(args)
-    if not args.yes and not sys.stdin.isatty():
+    check_stage_inputs(args.out, args.start)
+    stages = STAGES[STAGES.index(args.start):STAGES.index(args.stop) + 1]
+    if not stages:
+        raise UsageError(f"--to: {args.stop} comes before --from {args.start}")
+    if "excite" in stages or "run" in stages:  # the stages that move the rig
+        check_armed(args)
+    if "run" in stages and not args.yes and not sys.stdin.isatty():
         raise UsageError("--yes: the rig run needs a confirmation and there is no terminal to ask on; "
                          "pass --yes to run without it")
     set_priority(args)
@@ -105,7 +109,7 @@ def _calibrate(args: argparse.Namespace) -> int:
     summary, code = calibrate(settings, args.out, args.start,
                               confirm=(lambda predicted: True) if args.yes else
                               (lambda predicted: _confirm(predicted, args.rig)),
-                              progress=say)
+                              progress=say, stop=args.stop)
     if summary.get("stopped"):
         stop = summary["stopped"]
         print(f"cartpole-mj: calibrate: stopped at {stop['stage']}: {stop['reason']}", file=sys.stderr)

@@ -155,6 +155,24 @@ def test_from_a_stage_whose_inputs_are_missing_names_the_file(dry, tmp_path, sta
     assert sorted(p.relative_to(out) for p in out.rglob("*")) == listing  # nothing touched
 
 
+def test_to_stops_after_a_stage_and_one_stage_runs_alone(dry, tmp_path):
+    out = _copy(dry, tmp_path)
+    # --to predict: no rig run, so neither --yes nor --arm is needed (nothing moves)
+    code, stdout, stderr = _calibrate(["--rig", "127.0.0.1:9", "--out", str(out), "--json", "--control-period",
+                                       str(TS), "--duration", "8", "--from", "design", "--to", "predict"])
+    assert code == 0, stderr
+    s = json.loads(stdout)
+    assert s["predicted"]["success"] is True and s["rig"] is None
+    assert "[5/5]" not in stderr and not (out / "rig" / "metrics.json").exists()
+    code, _, stderr = _calibrate(["--rig", "127.0.0.1:9", "--out", str(out), "--control-period", str(TS),
+                                  "--from", "design", "--to", "design"])
+    assert code == 0 and "[3/5] design: done" in stderr and "[4/5]" not in stderr
+    assert not (out / "predicted" / "metrics.json").exists()  # stale after a new design
+    code, _, stderr = _calibrate(["--rig", "127.0.0.1:9", "--out", str(out), "--from", "predict", "--to",
+                                  "identify"])
+    assert code == 2 and "--to" in stderr
+
+
 def test_a_poor_verdict_stops_before_the_rig_run(dry, tmp_path):
     out = _copy(dry, tmp_path)
     info = json.loads((out / "identification.json").read_text())
