@@ -158,8 +158,9 @@ def test_from_a_stage_whose_inputs_are_missing_names_the_file(dry, tmp_path, sta
 def test_to_stops_after_a_stage_and_one_stage_runs_alone(dry, tmp_path):
     out = _copy(dry, tmp_path)
     # --to predict: no rig run, so neither --yes nor --arm is needed (nothing moves)
-    code, stdout, stderr = _calibrate(["--rig", "127.0.0.1:9", "--out", str(out), "--json", "--control-period",
-                                       str(TS), "--duration", "8", "--from", "design", "--to", "predict"])
+    code, stdout, stderr = _calibrate(["--rig", "127.0.0.1:9", "--out", str(out), "--json",
+                                       "--control-period", str(TS), "--duration", "8", "--from", "design",
+                                       "--to", "predict"])
     assert code == 0, stderr
     s = json.loads(stdout)
     assert s["predicted"]["success"] is True and s["rig"] is None
