@@ -34,6 +34,7 @@ BASE = {  # arguments that make each command valid and short (an accepted absurd
     "replay": ["REC"],
     "identify": ["REC", "--out", "OUT.toml"],
     "excite": ["--out", "OUT", "--duration", "0.1"],
+    "calibrate": ["--rig", "127.0.0.1:9", "--out", "OUT"],  # no --arm: refused at the end
 }
 TEXT_NUMERIC = {"--x-ref": "0:1e300", "--encoder-scale": "1e300,1e-5", "--peer": "127.0.0.1:1e12",
                 "--rig": "127.0.0.1:1e12", "--scheduler": "127.0.0.1:1e12"}
@@ -44,7 +45,9 @@ TINY = {("rig", "--connect-timeout"), ("rig", "--deadline"), ("rig", "--soft-mar
         ("emulate", "--control-period"), ("excite", "--amplitude"), ("excite", "--speed"),
         ("excite", "--duration"), ("excite", "--control-period"), ("run", "--duration"),
         ("run", "--control-period"), ("basin", "--duration"), ("identify", "--window"),
-        ("replay", "--window")}
+        ("replay", "--window"), ("calibrate", "--connect-timeout"), ("calibrate", "--deadline"),
+        ("calibrate", "--soft-margin"), ("calibrate", "--duration"), ("calibrate", "--control-period"),
+        ("calibrate", "--excite-duration")}
 """Options where a vanishing positive value (1e-300) is absurd too (a timeout, a period, a size)."""
 ALLOWED = {  # values of an option that are legitimately accepted (documented meaning)
     ("--theta0", "0"), ("--theta-dot0", "0"), ("--target-energy", "0"), ("--r1", "0"), ("--r2", "0"),
