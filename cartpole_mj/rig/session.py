@@ -66,6 +66,7 @@ def open_rig(link: RigLink, params: PlantParams, control_period: float) -> tuple
     construction of ``cartpole-mj rig``, ``cartpole-mj calibrate`` and their library callers. Nothing is
     sent before the plant's ``reset`` (the handshake)."""
     from cartpole_mj.blocks.integrator import CommandLimits
+    from cartpole_mj.blocks.safety import SafetyConfig, SafetyEnvelope  # read at call time (tests patch it)
     from cartpole_mj.plant.rig.udp_plant import UDPPlant
 
     safety = SafetyEnvelope(SafetyConfig.for_plant(params, control_period, soft_margin=link.soft_margin,
