@@ -242,7 +242,14 @@ def stage_identify(settings: CalibrationSettings, out: Path) -> dict[str, Any]:
 
     rec = load_recording(out / "excite" / "trajectory.parquet")
     cols = {c: rec[c] for c in ("t", "theta", "x_c", "v_bar")}  # positions and the command: a rig's view
-    res = identify([cols], settings.base)
+    try:
+        res = identify([cols], settings.base)
+    except ParameterError:  # an input error (the recording, the base plant): exit 2 as identify's own
+        raise
+    except Exception as exc:  # a numerical failure of the fit: a stated stop, not a traceback
+        raise CalibrationStopped("identify", f"the identification failed ({type(exc).__name__}: "
+                                 f"{' '.join(str(exc).split())}); nothing was written for this stage, "
+                                 "the rig is disabled", 1) from exc
     info = res.as_dict()
     info["combinations"] = combinations(res.params)
     info["combination_units"] = dict(COMBINATIONS)
