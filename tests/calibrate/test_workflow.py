@@ -174,6 +174,23 @@ def test_to_stops_after_a_stage_and_one_stage_runs_alone(dry, tmp_path):
     assert code == 2 and "--to" in stderr
 
 
+def test_a_failing_identification_is_a_stated_stop_not_a_traceback(dry, tmp_path, monkeypatch):
+    import cartpole_mj.sysid.identify as ident
+
+    def overflow(*args, **kwargs):
+        raise OverflowError("math range error")
+
+    monkeypatch.setattr(ident, "identify", overflow)
+    out = _copy(dry, tmp_path)
+    code, stdout, stderr = _calibrate(["--rig", "127.0.0.1:9", "--arm", "--yes", "--out", str(out), "--json",
+                                       "--control-period", str(TS), "--from", "identify"])
+    assert code == 1 and "Traceback" not in stderr
+    assert "the identification failed (OverflowError: math range error)" in stderr
+    s = json.loads(stdout)
+    assert s["stopped"]["stage"] == "identify" and s["plant"] is None
+    assert not (out / "plant.toml").exists() and (out / "excite" / "trajectory.parquet").is_file()
+
+
 def test_a_poor_verdict_stops_before_the_rig_run(dry, tmp_path):
     out = _copy(dry, tmp_path)
     info = json.loads((out / "identification.json").read_text())
