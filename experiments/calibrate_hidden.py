@@ -91,6 +91,9 @@ def calibrate_one(name: str, period: float, excite_duration: float, duration: fl
     if not stdout.getvalue().strip():
         return {"plant": name, "code": code, "error": stderr.getvalue().strip().splitlines()[-1:]}
     s = json.loads(stdout.getvalue())
+    if not (out / "plant.toml").is_file():  # stopped before the identification wrote a plant
+        return {"plant": name, "code": code, "error": [f"stopped at {s['stopped']['stage']}: "
+                                                      f"{s['stopped']['reason']}"]}
     errors = relative_errors(load_plant_file(out / "plant.toml"), hidden)
     worst = max(errors, key=errors.get)
     c = s["comparison"] or {"time_to_stabilize": {}}
