@@ -571,8 +571,9 @@ def calibrate(settings: CalibrationSettings, out: str | Path, start: str = "exci
         except KeyboardInterrupt as exc:  # Ctrl-C, SIGTERM, SIGHUP: the stage's files are whole or absent
             why = stop_reason(exc)
             moving = stage in ("excite", "run")
-            say(f"[{i}/{len(STAGES)}] {stage}: {why}" + ("; the rig was brought to a controlled stop and "
-                                                         "disabled" if moving else "; nothing was moving"))
+            what = ("any motion ended in a controlled stop (ramp to 0, then disable)" if moving
+                    else "nothing was moving")
+            say(f"[{i}/{len(STAGES)}] {stage}: {why}; {what}")
             write_report(settings, out, CalibrationStopped(stage, why, 130))
             raise
         except CalibrationStopped as exc:

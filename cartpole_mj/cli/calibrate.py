@@ -113,6 +113,10 @@ def _calibrate(args: argparse.Namespace) -> int:
     if summary.get("stopped"):
         stop = summary["stopped"]
         print(f"cartpole-mj: calibrate: stopped at {stop['stage']}: {stop['reason']}", file=sys.stderr)
+    fault = ((summary.get("rig") or {}).get("safety") or {}).get("fault")
+    if fault:
+        t_fault = summary["rig"]["safety"]["t_fault"]
+        print(f"cartpole-mj: calibrate: safety stop at t = {t_fault:.3f} s: {fault}", file=sys.stderr)
     if args.json:
         print(jsonsafe.dumps(summary))
         return code
