@@ -174,6 +174,21 @@ def test_to_stops_after_a_stage_and_one_stage_runs_alone(dry, tmp_path):
     assert code == 2 and "--to" in stderr
 
 
+def test_a_safety_stop_of_the_rig_run_exits_1_with_what_was_measured(dry, tmp_path):
+    """The envelope of ``rig``: a soft track limit 0.1 m from the centre (``--soft-margin 0.9``) stops
+    the swing-up's first excursion; the run is kept with its fault, the report says so."""
+    out = _copy(dry, tmp_path)
+    code, stdout, stderr = _calibrate(["--rig", dry["emu"].rig, "--arm", "--yes", "--out", str(out), "--json",
+                                       "--control-period", str(TS), "--duration", "8", "--from", "run",
+                                       "--soft-margin", "0.9"])
+    assert code == 1
+    assert "cartpole-mj: calibrate: safety stop at t = " in stderr
+    s = json.loads(stdout)
+    assert s["rig"]["safety"]["fault"] and s["rig"]["success"] is False
+    assert json.loads((out / "rig" / "metrics.json").read_text())["safety"]["fault"]
+    assert "| success | yes | no |" in (out / "report.md").read_text()
+
+
 def test_a_failing_identification_is_a_stated_stop_not_a_traceback(dry, tmp_path, monkeypatch):
     import cartpole_mj.sysid.identify as ident
 
