@@ -128,14 +128,36 @@ class CalibrationSettings:
         run_config(self, b)
 
 
+def swingup_gains_for(plant: PlantParams) -> Any:
+    """The thesis swing-up gains (Table 4.3) with ``KV`` raised where the identified pendulum needs it:
+    the global lower bound of the denominator ``D`` of (4.11) at the preset's initial target
+    ``Ebar* = 2`` is kept at least at its value on the thesis pendulum (4.02). ``D`` is ``KV`` plus a
+    term of ``l, g, kE, kc, Ebar*``, so the shift is exact. Pendulums up to the thesis's (``g l`` up to
+    its ``9.81 x 0.484``) keep the thesis gains; a 0.7-m pendulum gets ``KV = 25.6``, 0.9 m ``30.7``
+    (with the thesis gains (4.11) fails from about 0.6 m; measured with the raised ``KV``: the robust
+    preset stabilises both from the hanging rest in MuJoCo, 7.3 s and 9.6 s)."""
+    from dataclasses import replace
+
+    from cartpole_mj.compose.robust import RobustPreset
+    from cartpole_mj.core.params import Physical, SwingUpGains
+    from cartpole_mj.design.swingup import swingup_d_lower_bound
+
+    gains = SwingUpGains()
+    target = replace(gains, Ebar_star=RobustPreset().Ebar_star0)
+    margin = swingup_d_lower_bound(target, Physical())
+    d = swingup_d_lower_bound(target, plant.nominal())
+    return gains if d >= margin else replace(gains, KV=gains.KV + margin - d)
+
+
 def run_config(settings: CalibrationSettings, plant: PlantParams) -> Any:
     """The :class:`~cartpole_mj.compose.simulate.RunConfig` of the closed-loop run on ``plant`` (the
-    identified plant): the robust preset (module docstring) designed on that plant, from :data:`REST`."""
+    identified plant): the robust preset (module docstring) designed on that plant, with the swing-up
+    gains of :func:`swingup_gains_for`, from :data:`REST`."""
     from cartpole_mj.compose.simulate import RunConfig
 
     return RunConfig(scheme="explicit", mode="full", plant="mujoco", plant_params=plant, robust=True,
                      design_source="plant", x0=REST, duration=settings.duration,
-                     control_period=settings.control_period)
+                     control_period=settings.control_period, swingup=swingup_gains_for(plant))
 
 
 def check_stage_inputs(out: Path, start: str) -> None:
