@@ -56,6 +56,7 @@ ALLOWED = {  # values of an option that are legitimately accepted (documented me
     ("--jump-at", "0"), ("--silent-after", "0"), ("--port", "0"), ("--web-port", "0"), ("--grpc-port", "0"),
     ("--nudge", "0"), ("--nudge", "-1"), ("--theta0", "-1"), ("--theta-dot0", "-1"),
     ("--drop", "0"), ("--duplicate", "0"), ("--reorder", "0"), ("--corrupt", "0"),
+    ("--mjcf-delay-periods", "0"),
 }
 
 
