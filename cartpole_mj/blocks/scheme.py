@@ -49,11 +49,18 @@ class ControlScheme:
         Nominal pendulum length used by the coordinate maps.
     fixed_mode : {"full", "swingup", "stabilizer"}
         ``full`` runs the selector; the others run one law only.
+    estimator : StateObserver, optional
+        A state estimate in the measurement path (:mod:`cartpole_mj.blocks.estimator`): the selector
+        gates on the estimate instead of the measurement; with ``estimate_laws`` the laws get it too.
+        Its state is owned here, beside the mode and the integrator. None (default): the measurement
+        goes straight on, as in the thesis.
+    estimate_laws : bool
+        Whether the laws (not only the selector) get the estimate.
     """
 
     def __init__(self, swingup: Controller, stabilizer: Controller, selector: Selector,
                  control_period: float, limits: CommandLimits, l: float,
-                 fixed_mode: str = "full") -> None:
+                 fixed_mode: str = "full", estimator: Any = None, estimate_laws: bool = False) -> None:
         if fixed_mode not in FIXED_MODES:
             raise ParameterError("mode", f"must be one of {', '.join(FIXED_MODES)}, got {fixed_mode!r}")
         self.swingup = swingup
@@ -65,6 +72,10 @@ class ControlScheme:
         self._maps = (coordinate_map_for(swingup, l), coordinate_map_for(stabilizer, l))
         self._laws = (swingup, stabilizer)
         self.mode = MODE_SWINGUP
+        self.estimator = estimator
+        self.estimate_laws = bool(estimate_laws) and estimator is not None
+        self.estimate: ExplicitState | None = None  # the estimator's state (None until the first step)
+        self._v_prev: Any = 0.0
         self._initial: np.ndarray | None = None  # per-run initial modes of a stacked scheme
         self.reset()
 
@@ -87,6 +98,8 @@ class ControlScheme:
         """
         self.mode = self.initial_mode()
         self.integrator.reset(v_bar0)
+        self.estimate = None
+        self._v_prev = 0.0
         for law in self._laws:
             reset = getattr(law, "reset", None)
             if reset is not None:
@@ -119,6 +132,13 @@ class ControlScheme:
         out.integrator = Integrator(first.control_period, stack([sc.integrator.limits for sc in schemes]))
         out._maps = (None, None)
         out._laws = (out.swingup, out.stabilizer)
+        ests = [sc.estimator for sc in schemes]
+        if all(e is None for e in ests):
+            out.estimator, out.estimate_laws = None, False
+        elif any(e is None for e in ests) or len({sc.estimate_laws for sc in schemes}) != 1:
+            raise ValueError("stacked schemes need an estimator in every run or in none, used alike")
+        else:
+            out.estimator, out.estimate_laws = stack(ests), first.estimate_laws
         out.mode = out._initial.copy()
         out.reset()
         return out
@@ -133,12 +153,19 @@ class ControlScheme:
         On a stacked scheme every quantity is a ``(B,)`` array.
         """
         select = self._select
+        xs = x
+        est = self.estimator
+        if est is not None:  # the measurement path: positions -> state estimate (blocks/estimator.py)
+            xh = self.estimate
+            self.estimate = xs = est.initial(x) if xh is None else est.step(xh, x, self._v_prev)
+            if self.estimate_laws:
+                x = xs
         if select is True:
-            self.mode = mode = self.selector(self.mode, x, x_c_ref)
+            self.mode = mode = self.selector(self.mode, xs, x_c_ref)
         elif select is False:
             mode = self.mode
         else:  # a batch mixing selector runs and fixed-law runs
-            self.mode = mode = np.where(select, self.selector(self.mode, x, x_c_ref), self.mode)
+            self.mode = mode = np.where(select, self.selector(self.mode, xs, x_c_ref), self.mode)
         if type(mode) is int:
             cmap = self._maps[mode]
             v, status = self._laws[mode](x if cmap is None else cmap(x), x_c_ref)
@@ -149,6 +176,8 @@ class ControlScheme:
             v = np.where(stab, v_st, v_sw)
             status = np.where(stab, st_st, st_sw)
         v, cmd, sat = self.integrator.step(v)
+        if est is not None:
+            self._v_prev = v
         return v, cmd, mode, status | sat  # bool | int -> int
 
     def storages(self, x: ExplicitState, x_c_ref: Any) -> tuple[Any, Any]:

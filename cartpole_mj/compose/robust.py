@@ -25,7 +25,15 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from cartpole_mj.analysis.basin import BasinEstimate, estimate_basin
+from cartpole_mj.blocks.estimator import (
+    StateObserver,
+    alpha_beta_gains,
+    bias_per_acceleration,
+    noise_covariance,
+)
 from cartpole_mj.blocks.integrator import CommandLimits
 from cartpole_mj.blocks.scheme import ControlScheme
 from cartpole_mj.blocks.selector import BasinSelector
@@ -54,8 +62,9 @@ from cartpole_mj.design.design_cache import disk_cached
 from cartpole_mj.design.errors import DesignError
 from cartpole_mj.design.swingup import max_target_energy
 
-__all__ = ["PRESET_DELAY_MS", "ROBUST_STABILIZER", "RobustPreset", "basin_selector_for",
-           "build_law_scheme", "build_robust_scheme", "build_swingup_scheme", "preset_basin",
+__all__ = ["CHI2_4", "PRESET_DELAY_MS", "ROBUST_STABILIZER", "Handover", "RobustPreset", "basin_selector_for",
+           "build_law_scheme", "build_robust_scheme", "build_swingup_scheme", "handover_design",
+           "measurement_sigmas", "preset_basin",
            "resolve_stabilizer",
            "robust_selector"]
 
@@ -87,6 +96,114 @@ class RobustPreset:
     delay_ms: float = PRESET_DELAY_MS
     Ebar_star0: float = 2.0
     adaptation: EnergyAdaptation = field(default_factory=EnergyAdaptation)
+    estimator: bool = True
+    """With sensors that do not give the rates (noise, quantisation, differenced velocities), gate the
+    handover on the observer's estimate with the margin of :func:`handover_design` (issue 23); False:
+    the selector gates on the measurement as before."""
+    residual_theta: float = 20.0
+    """Largest angular acceleration [rad/s^2] the observer's model (4.2) misses near the upright
+    (cart acceleration lost in the inner loop, delays, friction; measured: docs/notes/handover.md)."""
+    residual_x: float = 5.0
+    """Largest cart acceleration [m/s^2] the model ``x_c'' = v`` misses near the upright."""
+    estimate_laws: bool = False
+    """Give the laws the estimate too (default: only the selector; the laws keep the measurement)."""
+
+
+CHI2_4 = 18.4668
+"""0.999 quantile of the chi-square distribution with 4 degrees of freedom: the noise part of the
+estimate's P-norm error stays below ``sqrt(CHI2_4 lambda_max)`` with probability 0.999 per sample."""
+
+
+@dataclass(frozen=True)
+class Handover:
+    """The handover rule of the robust preset with a state estimate (docs/notes/handover.md).
+
+    ``noise_margin + lag_margin`` bounds ``||x_hat - x||_P = sqrt((x_hat - x)' P (x_hat - x))``;
+    the selector enters at ``c_enter = min(certified, (sqrt(level) - margin)^2)`` and leaves above
+    ``c_exit = (sqrt(exit_level) + margin)^2`` (triangle inequality of the P-norm: an estimate inside
+    ``c_enter`` means a true state inside ``level``, below which every sampled start converged; an
+    estimate beyond ``c_exit`` means the true state left the exit level the certified runs stay
+    inside).
+    """
+
+    observer: StateObserver
+    noise_margin: float
+    lag_margin: float
+    c_enter: float
+    c_exit: float
+    theta_exit: float
+    clamped: bool
+    """The margin exceeded the radius of ``level``: ``c_enter`` is the floor ``0.1 certified`` and
+    the entry is no longer certified against the estimate's error (say so in studies)."""
+
+    @property
+    def margin(self) -> float:
+        """``noise_margin + lag_margin``."""
+        return self.noise_margin + self.lag_margin
+
+
+def measurement_sigmas(sensors: Any) -> tuple[float, float] | None:
+    """``(sigma_theta, sigma_x)`` of the measured positions (noise and quantisation ``q / sqrt(12)``),
+    or None when the sensors give the rates exactly (no estimate needed)."""
+    if sensors is None or not getattr(sensors, "differentiates", False):
+        return None
+    s_th = math.hypot(sensors.noise_theta, sensors.resolution_theta / math.sqrt(12.0))
+    s_x = math.hypot(sensors.noise_x, sensors.resolution_x / math.sqrt(12.0))
+    return s_th, s_x
+
+
+def _channel(sigma: float, lam: float, period: float) -> tuple[float, float, np.ndarray, np.ndarray]:
+    a, b = alpha_beta_gains(sigma, lam * sigma / (period * period) if sigma else 1.0, period)
+    return a, b, noise_covariance(a, b, sigma, period), bias_per_acceleration(a, b, period)
+
+
+@functools.lru_cache(maxsize=64)
+def handover_design(P: tuple[tuple[float, ...], ...], level: float, certified: float, exit_level: float,
+                    theta_max: float,
+                    sigma_theta: float, sigma_x: float, period: float, nominal: Physical,
+                    residual_theta: float, residual_x: float) -> Handover:
+    """The observer and the gate levels with the smallest margin (docs/notes/handover.md).
+
+    For each pair of tracking indices (``lam = sigma_a T^2 / sigma``, 31 values from 1e-7 to 1 per
+    channel) the gains are the steady-state Kalman gains; the noise covariance ``S`` (4 x 4, state
+    order ``theta, x_c, theta_dot, x_c_dot``) gives ``noise_margin = sqrt(CHI2_4 lambda_max(S^1/2 P
+    S^1/2))``, the lag ``b = residual * bias_per_acceleration`` per channel ``lag_margin =
+    ||b_theta||_P + ||b_x||_P``; the pair with the smallest sum is taken.
+    """
+    Pm = np.array(P, dtype=float)
+    lams = np.logspace(-7.0, 0.0, 31)
+    th_opts = [_channel(sigma_theta, lam, period) for lam in (lams if sigma_theta else [1.0])]
+    x_opts = [_channel(sigma_x, lam, period) for lam in (lams if sigma_x else [1.0])]
+    best: tuple[float, float, float, Any, Any] | None = None
+    for th in th_opts:
+        b_th = np.zeros(4)
+        b_th[[0, 2]] = residual_theta * th[3]
+        lag_th = math.sqrt(float(b_th @ Pm @ b_th))
+        for xo in x_opts:
+            S = np.zeros((4, 4))
+            S[np.ix_([0, 2], [0, 2])] = th[2]
+            S[np.ix_([1, 3], [1, 3])] = xo[2]
+            w, U = np.linalg.eigh(S)
+            root = U @ np.diag(np.sqrt(np.clip(w, 0.0, None))) @ U.T
+            lam_max = float(np.linalg.eigvalsh(root @ Pm @ root)[-1])
+            noise = math.sqrt(CHI2_4 * max(lam_max, 0.0))
+            b_x = np.zeros(4)
+            b_x[[1, 3]] = residual_x * xo[3]
+            lag = lag_th + math.sqrt(float(b_x @ Pm @ b_x))
+            if best is None or noise + lag < best[0] + best[1]:
+                best = (noise, lag, 0.0, th, xo)
+    assert best is not None
+    noise, lag, _, th, xo = best
+    delta = noise + lag
+    r_in = math.sqrt(level) - delta
+    floor = 0.1 * certified
+    clamped = r_in <= 0.0 or r_in * r_in < floor
+    c_enter = floor if clamped else min(certified, r_in * r_in)
+    c_exit = (math.sqrt(max(exit_level, certified * 1.0000001)) + delta) ** 2
+    theta_exit = min(theta_max, math.sqrt(c_exit / Pm[0, 0]))
+    obs = StateObserver(float(period), float(nominal.l), float(nominal.g), float(nominal.r1), float(th[0]),
+                        float(th[1]), float(xo[0]), float(xo[1]))  # floats: the single-run fast path
+    return Handover(obs, float(noise), float(lag), float(c_enter), float(c_exit), float(theta_exit), clamped)
 
 
 @functools.lru_cache(maxsize=32)
@@ -156,7 +273,7 @@ def build_swingup_scheme(swingup_law: str, scheme: str, stabilizer: str | None, 
                          limits: CommandLimits, mode: str = "full", robust: bool = False,
                          x0: ExplicitState | None = None, plant: PlantParams | None = None, *,
                          basin_handover: bool = False, suite_task: str | None = None,
-                         preset: RobustPreset = RobustPreset()) -> ControlScheme:
+                         preset: RobustPreset = RobustPreset(), sensors: Any = None) -> ControlScheme:
     """The one assembly of a control scheme from a run's description (every entry point calls it:
     ``simulate`` and so ``run``, sweeps, experiments, the rig, and the dm_control adapter).
 
@@ -172,7 +289,10 @@ def build_swingup_scheme(swingup_law: str, scheme: str, stabilizer: str | None, 
       nothing (the adaptive wrapper adapts the thesis law's ``Ebar*`` and applies to it alone).
 
     The stabiliser is :func:`resolve_stabilizer`'s; the basin selector is :func:`basin_selector_for`
-    it, designed on ``spec`` within ``limits``.
+    it, designed on ``spec`` within ``limits``. ``sensors`` (a
+    :class:`~cartpole_mj.plant.sensing.SensorSpec`, the sensors the run measures through): the robust
+    preset then gates the handover on a state estimate with the margin of :func:`handover_design`
+    (``preset.estimator``), when the sensors do not give the rates exactly.
     """
     from dataclasses import replace
 
@@ -190,8 +310,19 @@ def build_swingup_scheme(swingup_law: str, scheme: str, stabilizer: str | None, 
         law = make_swingup_law(swingup_law, ctx)
     track = min(plant.track_half_length, PRESET_TRACK) if plant is not None else PRESET_TRACK
     selector = basin_selector_for(stab_name, spec, limits, preset, track)
+    sig = measurement_sigmas(sensors) if robust and preset.estimator else None
+    if sig is None:
+        return ControlScheme(law, make_stabilizer(stab_name, spec), selector, control_period, limits,
+                             spec.physical.l, mode)
+    est = preset_basin(stab_name, spec.physical, tuple(spec.Q), float(spec.R), limits.velocity,
+                       limits.acceleration, preset, float(track))
+    hand = handover_design(est.P, est.level, est.certified, max(est.exit_level, est.level), est.theta_max,
+                           sig[0],
+                           sig[1], float(control_period), spec.physical, preset.residual_theta,
+                           preset.residual_x)
+    selector = BasinSelector(est.P, hand.c_enter, hand.c_exit, est.theta_max, hand.theta_exit)
     return ControlScheme(law, make_stabilizer(stab_name, spec), selector, control_period, limits,
-                         spec.physical.l, mode)
+                         spec.physical.l, mode, estimator=hand.observer, estimate_laws=preset.estimate_laws)
 
 
 def build_robust_scheme(scheme: str, stabilizer: str | None, swingup_gains: SwingUpGains,

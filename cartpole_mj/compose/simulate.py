@@ -187,15 +187,19 @@ def make_plant(config: RunConfig) -> Plant:
 
 
 def make_scheme(config: RunConfig, plant: Plant | None = None) -> ControlScheme:
-    """The scheme of ``config`` with the plant's command limits (default: those of ``config``'s plant)."""
+    """The scheme of ``config`` with the plant's command limits (default: those of ``config``'s plant);
+    the robust preset also designs its state estimate for the plant's sensors (``plant.sensors``,
+    a :class:`~cartpole_mj.plant.sensing.SensedPlant`'s)."""
     from cartpole_mj.blocks.integrator import CommandLimits
     from cartpole_mj.compose.robust import build_swingup_scheme
 
     p = config.plant_params
     limits = plant.limits if plant is not None else CommandLimits(p.velocity_limit, p.acceleration_limit)
+    sensors = getattr(plant, "sensors", None) if plant is not None else None
     return build_swingup_scheme(config.swingup_law, config.scheme, config.stabilizer, config.swingup,
                                 config.selector, config.design, config.control_period, limits,
-                                config.mode, config.robust, config.x0, design_plant(config))
+                                config.mode, config.robust, config.x0, design_plant(config),
+                                sensors=sensors if not isinstance(sensors, list | tuple) else None)
 
 
 def design_plant(config: RunConfig) -> PlantParams:

@@ -157,8 +157,15 @@ class MuJoCoBatchPlant:
             self._windup = np.array([p.force_limit / p.ki for p in params])
         if self._delayed:
             self._sensed = b.bind("sensordata")
+        # the loop records the true state where the measurement is not it (simulation/loop.py)
+        self.true_state = self._true_state if self._delayed else None
         if self._history:
             self._hist = b.bind("history")
+
+    def _true_state(self) -> ExplicitState:
+        """The simulated state of every run now (the delayed sensors report an older one)."""
+        q, w = self._qpos, self._qvel
+        return ExplicitState(q[:, _TH].copy(), q[:, _X].copy(), w[:, _TH].copy(), w[:, _X].copy())
 
     def _measure(self) -> Measurement:
         if self._delayed:  # the sensors' (delayed) reading

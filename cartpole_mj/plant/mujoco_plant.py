@@ -81,6 +81,14 @@ class MuJoCoPlant:
         self._plain = not (self._pi or self._n_act or self.params.measurement_delay)
         if self.params.measurement_delay:
             self._sensed = d.sensordata
+        # the loop records the true state where the measurement is not it (simulation/loop.py)
+        self.true_state = self._true_state if self.params.measurement_delay else None
+
+    def _true_state(self) -> ExplicitState:
+        """The simulated state now (the delayed sensors report an older one)."""
+        x_c, theta = self._qpos.tolist()
+        x_c_dot, theta_dot = self._qvel.tolist()
+        return ExplicitState(theta, x_c, theta_dot, x_c_dot)
 
     def _measure(self) -> Measurement:
         d = self.data

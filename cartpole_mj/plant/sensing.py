@@ -185,9 +185,22 @@ class SensedPlant(_Forwarding):
         self._noise: NoiseStream | None = None
         self._prev: tuple[Any, Any] = (0.0, 0.0)
         self._vel: tuple[Any, Any] = (0.0, 0.0)
+        self._true: ExplicitState | None = None
+
+    def true_state(self) -> ExplicitState:
+        """The state the sensors measured (not what they report): the inner plant's own true state
+        where it has one (a MuJoCo measurement delay), else its last measurement. The loop records it
+        (:data:`~cartpole_mj.simulation.trajectory.TRUE_STATE`) so that a run is judged on the plant."""
+        inner = getattr(self.inner, "true_state", None)
+        if inner is not None:
+            return inner()
+        if self._true is None:
+            raise RuntimeError("true_state() before reset()")
+        return self._true
 
     def _sense(self, meas: Measurement, first: bool) -> Measurement:
         x = meas.x
+        self._true = x
         theta, x_c = x[0], x[1]
         if self._noisy:
             n = self._noise.next()  # type: ignore[union-attr]

@@ -87,6 +87,10 @@ def run_loop(plant: Plant, scheme: ControlScheme, x0: ExplicitState, duration: f
     n = round(duration / ts)
     rec = recorder if recorder is not None else Recorder()
     append = rec.append
+    truth = getattr(plant, "true_state", None)  # the state itself, where the measurement is not it
+    if truth is not None:
+        rec.with_true_state()
+        append = _TruthAppend(rec.append, truth)
     constant_ref = len(reference.times) == 1
     x_ref = reference.values[0]
     with interruptible():  # nothing was sent yet: a stop signal aborts the handshake at once
@@ -129,6 +133,8 @@ def run_loop(plant: Plant, scheme: ControlScheme, x0: ExplicitState, duration: f
                     reason = check(t, x, v, cmd, status)
                     if reason is not None:
                         break
+                if truth is not None:
+                    append.mark()  # the true state at t_k, before the plant moves on
                 try:
                     meas = pstep(cmd, v)
                 except PlantFault as exc:  # the command went out; the answer did not come back
@@ -173,6 +179,26 @@ def run_loop(plant: Plant, scheme: ControlScheme, x0: ExplicitState, duration: f
     return rec
 
 
+class _TruthAppend:
+    """``append`` that adds the plant's true state (:data:`~cartpole_mj.simulation.trajectory.TRUE_STATE`)
+    to each row: the one taken by :meth:`mark` just before the plant stepped, else the current one
+    (the final row)."""
+
+    __slots__ = ("_append", "_held", "_truth")
+
+    def __init__(self, append: Callable, truth: Callable[[], Any]) -> None:
+        self._append, self._truth, self._held = append, truth, None
+
+    def mark(self) -> None:
+        """Take the true state of the row about to be recorded (call before the plant steps)."""
+        self._held = self._truth()
+
+    def __call__(self, row: tuple[Any, ...]) -> None:
+        held = self._held
+        self._held = None
+        self._append(row + tuple(held if held is not None else self._truth()))
+
+
 def _final_row(append: Callable, meas: Measurement, mode: Any, reference: Schedule, constant_ref: bool,
                x_ref: Any) -> None:
     """The final measurement: its command columns NaN (arrays of NaN for a batch)."""
@@ -197,10 +223,13 @@ def _controlled_stop(plant: Plant, scheme: ControlScheme, safety: SafetyEnvelope
     zeros = 0
     disable = getattr(plant, "disable", None)
     recording = True
+    mark = getattr(append, "mark", None)
     try:
         while zeros < hold:
             if (again := take_pending()) is not None:  # a further stop signal (stopsignals.deferred)
                 raise KeyboardInterrupt(again)
+            if mark is not None:
+                mark()
             nxt = safety.ramp(cmd)
             v = (nxt - cmd) / ts
             t, x, _ = meas

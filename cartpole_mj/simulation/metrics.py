@@ -2,15 +2,32 @@
 
 Definitions
 -----------
+True and measured state
+    In simulation the loop records the plant's true state beside what the sensors reported whenever
+    the two differ (sensor noise, quantisation, differenced rates, a measurement delay: the columns
+    :data:`~cartpole_mj.simulation.trajectory.TRUE_STATE`). The verdict, the peak ``|x_c|`` and the
+    end-stop contacts are then decided on the **true** state (what happened to the cart-pole); the
+    same quantities on the measured state (what the controller saw) carry the suffix ``_measured``.
+    Without those columns (ideal sensors, the rig) the two are the same numbers.
+
 switch_time
     Time of the first swing-up -> stabiliser transition [s], or ``None``.
+stabilizer_entries
+    Number of swing-up -> stabiliser transitions (a run starting in the stabiliser counts one):
+    1 for a clean handover; a selector that chatters gives many (``n_switches_to_stabilizer``, the
+    older name, is the same number).
 time_to_stabilize
-    First time from which the stabiliser stays active to the end of the run [s], or ``None`` if
-    the run ends in swing-up (equal to ``switch_time`` when the first catch holds).
+    ``max(t_e, t_h)`` [s]: ``t_e`` the first time from which the stabiliser stays active to the end
+    (the last entry), ``t_h`` the first time from which the true state stays in the *hold set*
+    ``|theta| < THETA_HOLD`` (30 deg, the thesis's exit angle, Fig. 4.12) off the end stops; ``None``
+    when the run ends in swing-up or outside the hold set. For a clean catch it equals
+    ``switch_time``; with a chattering selector it is the last of its entries. (Sweep summaries take
+    it over the successful runs.)
 stabilized
     The stabiliser is active over the whole final ``settle_window`` (1 s) and, at the last sample,
-    ``|theta| < 2 deg`` (wrapped) and ``|x_c - x_c*| < 0.05 m``; and the cart never touched an end
-    stop (``end_stop_contacts == 0``; a run that reached the stop is not a success, whatever its end).
+    ``|theta| < 2 deg`` (wrapped) and ``|x_c - x_c*| < 0.05 m`` on the true state; and the cart never
+    touched an end stop (``end_stop_contacts == 0``; a run that reached the stop is not a success,
+    whatever its end). ``stabilized_measured``: the same on the measured state.
 end_stop_contacts
     Number of contacts with an end stop: a row (one per control period) is *at the stop* when its
     recorded ``|x_c| >= track_half_length``, the slider's joint range (``plant/model.py``: the MuJoCo
@@ -39,12 +56,15 @@ import numpy as np
 
 from cartpole_mj.blocks.selector import MODE_STABILIZE
 
-__all__ = ["SETTLE_WINDOW", "STABILIZED_THETA", "STABILIZED_X", "MetricsAccumulator", "MetricsSink",
-           "at_end_stop", "run_metrics"]
+__all__ = ["SETTLE_WINDOW", "STABILIZED_THETA", "STABILIZED_X", "THETA_HOLD", "MetricsAccumulator",
+           "MetricsSink", "at_end_stop", "run_metrics"]
 
 STABILIZED_THETA = math.radians(2.0)
 STABILIZED_X = 0.05
 SETTLE_WINDOW = 1.0
+THETA_HOLD = math.radians(30.0)
+"""Hold set of ``time_to_stabilize``: ``|theta| < 30 deg`` (the thesis selector's exit angle)."""
+_TWO_PI = 2.0 * math.pi
 
 
 _PEAKS = {"max_abs_x_c": "x_c", "max_abs_velocity_command": "v_bar",
@@ -85,6 +105,13 @@ class MetricsAccumulator:
         self._stop_rows = 0
         self._contacts = 0
         self._prev_at_stop = False
+        self._contacts_m = 0  # on the measured x_c
+        self._prev_at_stop_m = False
+        self._peak_x_true: float | None = None
+        self._truth = False
+        self._last_out_t: float | None = None  # last row outside the hold set (true state)
+        self._hold_t: float | None = None  # the row after it
+        self._await_hold = False
         self.n = 0
         self._first_stab = False
         self._prev_stab: bool | None = None
@@ -126,14 +153,38 @@ class MetricsAccumulator:
         status = np.asarray(block["status"]).astype(np.int64)
         for key, bit in _EVENTS.items():
             self._events[key] += int(np.count_nonzero(status & bit))
+        truth = "x_c_true" in block
+        self._truth = self._truth or truth
+        x_true = np.asarray(block["x_c_true"] if truth else block["x_c"], dtype=float)
+        th_true = np.asarray(block["theta_true"] if truth else block["theta"], dtype=float)
+        peak = _finite_max_abs(x_true)
+        if peak is not None:
+            self._peak_x_true = peak if self._peak_x_true is None else max(self._peak_x_true, peak)
+        out = ~(np.abs(np.remainder(th_true + math.pi, _TWO_PI) - math.pi) < THETA_HOLD)
         if self.track_half_length is not None:
-            stop = at_end_stop(block["x_c"], self.track_half_length)
+            stop = at_end_stop(x_true, self.track_half_length)
             prev_stop = np.concatenate([[self._prev_at_stop], stop[:-1]])
             self._contacts += int(np.count_nonzero(stop & ~prev_stop))
             self._stop_rows += int(np.count_nonzero(stop))
             self._prev_at_stop = bool(stop[-1])
+            out |= stop
+            stop_m = at_end_stop(block["x_c"], self.track_half_length)
+            prev_m = np.concatenate([[self._prev_at_stop_m], stop_m[:-1]])
+            self._contacts_m += int(np.count_nonzero(stop_m & ~prev_m))
+            self._prev_at_stop_m = bool(stop_m[-1])
+        if self._await_hold:
+            self._hold_t, self._await_hold = float(t[0]), False
+        outs = np.flatnonzero(out)
+        if outs.size:
+            j = int(outs[-1])
+            self._last_out_t = float(t[j])
+            if j + 1 < t.size:
+                self._hold_t = float(t[j + 1])
+            else:
+                self._hold_t, self._await_hold = None, True
         self._last = {k: float(block[k][-1]) for k in ("t", "theta", "x_c", "theta_dot", "x_c_dot",
                                                         "theta_wrapped", "x_c_ref")}
+        self._last_true = (float(th_true[-1]), float(x_true[-1]))
         self._prev_stab = bool(stab[-1])
         self.n += int(t.size)
 
@@ -148,22 +199,37 @@ class MetricsAccumulator:
         in_window = self._last_unstab_t >= last["t"] - SETTLE_WINDOW
         known = self.track_half_length is not None
         contacts = self._contacts if known else None
+        contacts_m = self._contacts_m if known else None
         stop_time = (self._stop_rows * self.control_period
                      if known and self.control_period is not None else None)
-        stabilized = bool(not in_window and abs(th_end) < STABILIZED_THETA
-                          and abs(x_err_end) < STABILIZED_X and not contacts)
+        stabilized_m = bool(not in_window and abs(th_end) < STABILIZED_THETA
+                            and abs(x_err_end) < STABILIZED_X and not contacts_m)
+        th_true, x_true = self._last_true
+        stabilized = bool(not in_window and abs(math.remainder(th_true, _TWO_PI)) < STABILIZED_THETA
+                          and abs(x_true - last["x_c_ref"]) < STABILIZED_X and not contacts)
+        tts = None  # ends in the stabiliser and in the hold set (the last row is not outside it)
+        in_hold = self._last_out_t is None or self._hold_t is not None
+        if self._prev_stab and self._last_entry_t is not None and in_hold:
+            t_hold = -math.inf if self._last_out_t is None else self._hold_t
+            tts = max(self._last_entry_t, t_hold)  # type: ignore[type-var]
         return {
             "switch_time": self._switch_time,
-            # the first time from which the stabiliser stays active to the end
-            "time_to_stabilize": self._last_entry_t if self._prev_stab else None,
+            # the first time from which the stabiliser stays active and the state in the hold set
+            "time_to_stabilize": tts,
             "stabilized": stabilized,
+            "stabilized_measured": stabilized_m,
+            "stabilizer_entries": self._entries,
             "n_switches_to_stabilizer": self._entries,
             "n_switches_to_swingup": self._exits,
             "final_state": {k: last[k] for k in ("theta", "x_c", "theta_dot", "x_c_dot")},
             "final_theta_wrapped": th_end,
             "final_x_c_error": x_err_end,
             **self._peaks,
+            "max_abs_x_c": self._peak_x_true,
+            "max_abs_x_c_measured": self._peaks["max_abs_x_c"],
             "end_stop_contacts": contacts,
+            "end_stop_contacts_measured": contacts_m,
+            "true_state_recorded": self._truth,
             "end_stop_time": stop_time,
             "events": dict(self._events),
         }

@@ -27,7 +27,7 @@ import numpy as np
 
 from cartpole_mj.schema.files import atomic_write
 
-__all__ = ["DERIVED", "RECORDED", "ROW_BYTES_BLOCK", "ROW_BYTES_PENDING", "ROW_BYTES_WORK",
+__all__ = ["DERIVED", "RECORDED", "ROW_BYTES_BLOCK", "ROW_BYTES_PENDING", "ROW_BYTES_WORK", "TRUE_STATE",
            "ParquetTrajectoryWriter", "Recorder", "Trajectory", "streamed_memory_bound"]
 
 META_KEY = "cartpole_mj"
@@ -38,6 +38,10 @@ RECORDED = ("t", "theta", "x_c", "theta_dot", "x_c_dot", "v", "v_bar", "force", 
 """Columns the loop records each period (``v_bar`` is the command held at the plant)."""
 DERIVED = ("theta_wrapped", "E", "Ebar", "U", "Hd")
 """Columns computed after the run."""
+TRUE_STATE = ("theta_true", "x_c_true", "theta_dot_true", "x_c_dot_true")
+"""The plant's true state at ``t_k``, recorded after :data:`RECORDED` when the measurement is not the
+state (a plant with ``true_state``: sensor noise, differenced rates, a measurement delay;
+:func:`~cartpole_mj.simulation.loop.run_loop`). Absent otherwise: the measured columns are the state."""
 
 
 ROW_BYTES_PENDING = len(RECORDED) * 32 + 136
@@ -75,7 +79,7 @@ class Recorder:
     ``sink`` (optional) receives each packed block (``dict`` of column arrays), e.g. a streaming logger.
     """
 
-    __slots__ = ("_blocks", "_rows", "chunk", "keep", "sink")
+    __slots__ = ("_blocks", "_rows", "chunk", "keep", "names", "sink")
 
     def __init__(self, chunk: int = 8192, sink: Any = None, keep: bool = True) -> None:
         self._rows: list[tuple[float, ...]] = []
@@ -83,9 +87,16 @@ class Recorder:
         self.chunk = chunk
         self.sink = sink
         self.keep = keep
+        self.names: tuple[str, ...] = RECORDED
+
+    def with_true_state(self) -> None:
+        """Rows carry :data:`TRUE_STATE` after :data:`RECORDED` (set before the first row)."""
+        if self._rows or self._blocks:
+            raise ValueError("the true-state columns must be declared before the first row")
+        self.names = RECORDED + TRUE_STATE
 
     def append(self, row: tuple[float, ...]) -> None:
-        """Add one row in :data:`RECORDED` order."""
+        """Add one row in :attr:`names` order (:data:`RECORDED`, then :data:`TRUE_STATE` if declared)."""
         self._rows.append(row)
         if len(self._rows) >= self.chunk:
             self.flush()
@@ -97,15 +108,15 @@ class Recorder:
         block = np.array(self._rows, dtype=float)
         self._rows.clear()
         if self.sink is not None:
-            self.sink({name: block[:, i] for i, name in enumerate(RECORDED)})
+            self.sink({name: block[:, i] for i, name in enumerate(self.names)})
         if self.keep:
             self._blocks.append(block)
 
     def columns(self) -> dict[str, np.ndarray]:
         """All kept rows as columns."""
         self.flush()
-        data = np.concatenate(self._blocks) if self._blocks else np.empty((0, len(RECORDED)))
-        return {name: np.ascontiguousarray(data[:, i]) for i, name in enumerate(RECORDED)}
+        data = np.concatenate(self._blocks) if self._blocks else np.empty((0, len(self.names)))
+        return {name: np.ascontiguousarray(data[:, i]) for i, name in enumerate(self.names)}
 
 
 @dataclass

@@ -1,5 +1,11 @@
 """Summary table and robustness maps (PNG heatmaps) of a finished sweep.
 
+The summary reports what a user of a swing-up needs (issue 23): the success rate (decided on the
+plant's true state; beside it the verdict on the measured state), the time to stabilise (median,
+95th percentile and max over the successful runs), the stabiliser entries per run (median, 95th
+percentile, max: 1 is a clean handover), the peak ``|x_c|`` and the runs that touched an end stop.
+Sweeps written before these columns existed fall back to the older ones (``n_switches_to_stabilizer``).
+
 A robustness map shows, over two swept parameters, the success rate and the median switch time of
 the runs in each cell (every other swept parameter and every repeat pooled into the cell). Grid
 keys give one cell per value; sampled keys are binned into equal-width bins.
@@ -19,7 +25,7 @@ import pyarrow as pa
 from cartpole_mj.simulation.outdir import atomic_write
 
 __all__ = ["columns_of", "map_cells", "plot_map", "plot_metric", "summary_csv", "summary_lines",
-           "write_maps"]
+           "user_stats", "write_maps"]
 
 SAMPLE_BINS = 8
 _UNITS = {"theta0": "theta0 [rad]", "theta_dot0": "theta_dot0 [rad/s]", "delay_ms": "delay [ms]",
@@ -55,26 +61,76 @@ def _finite_max(a: np.ndarray) -> float:
     return float(a.max()) if a.size else math.nan
 
 
+def _quantiles(a: np.ndarray) -> tuple[float, float, float]:
+    """``(median, 95th percentile, max)`` of the finite values (NaN without any)."""
+    a = np.asarray(a, dtype=float)
+    a = a[np.isfinite(a)]
+    if not a.size:
+        return math.nan, math.nan, math.nan
+    return float(np.median(a)), float(np.percentile(a, 95.0)), float(a.max())
+
+
+def user_stats(cols: dict[str, np.ndarray], mask: np.ndarray) -> dict[str, float]:
+    """What a user needs of the runs in ``mask`` (module docstring): success rates (true and measured
+    state), time to stabilise and stabiliser entries (median, p95, max; entries of finished runs only,
+    failed rows carry -1), peak ``|x_c|`` (median, max) and the number of runs with an end-stop contact."""
+    n = int(mask.sum())
+    out: dict[str, float] = {"runs": n}
+    if not n:
+        return out
+    succ = cols["success"][mask].astype(bool)
+    out["success"] = float(succ.mean())
+    sm = cols.get("success_measured")
+    out["success_measured"] = float(sm[mask].astype(bool).mean()) if sm is not None else math.nan
+    tts = cols.get("time_to_stabilize")
+    tts = tts[mask].astype(float) if tts is not None else np.full(n, math.nan)
+    out["tts_median"], out["tts_p95"], out["tts_max"] = _quantiles(np.where(succ, tts, math.nan))
+    ent = cols.get("stabilizer_entries", cols.get("n_switches_to_stabilizer"))
+    ent = ent[mask].astype(float) if ent is not None else np.full(n, math.nan)
+    ent = np.where(ent >= 0, ent, math.nan)
+    out["entries_median"], out["entries_p95"], out["entries_max"] = _quantiles(ent)
+    xm = cols["max_abs_x_c"][mask].astype(float) if "max_abs_x_c" in cols else np.full(n, math.nan)
+    out["x_c_median"], _, out["x_c_max"] = _quantiles(xm)
+    contacts = cols.get("end_stop_contacts")
+    out["end_stop_runs"] = (float(np.count_nonzero(contacts[mask].astype(float) > 0))
+                            if contacts is not None else math.nan)
+    return out
+
+
+def _count(v: float) -> str:
+    return "-" if v is None or not math.isfinite(v) else f"{v:.0f}"
+
+
 def summary_lines(cols: dict[str, np.ndarray], swept: tuple[str, ...], name: str) -> list[str]:
-    """A plain-text summary: totals, then success per value of each grid key."""
+    """A plain-text summary: totals, then per value of each grid key the runs, success, time to
+    stabilise, stabiliser entries and end-stop contacts (:func:`user_stats`)."""
     n = len(cols.get("run_id", []))
     if not n:
         return [f"sweep {name}: no finished runs"]
     all_mask = np.ones(n, dtype=bool)
-    _, rate, med, meds = _stats(cols, all_mask)
-    lines = [f"sweep {name}: {n} runs, success {rate * 100:.1f} %, median switch time "
-             f"{_fmt(med, ' s')}, median settle time {_fmt(meds, ' s')}, "
-             f"max |x_c| {_fmt(_finite_max(cols['max_abs_x_c']), ' m')}, "
-             f"max |F| {_fmt(_finite_max(cols['max_abs_force']), ' N')}"]
+    _, rate, med, _ = _stats(cols, all_mask)
+    u = user_stats(cols, all_mask)
+    measured = ("" if not math.isfinite(u["success_measured"])
+                else f" (on the measured state {u['success_measured'] * 100:.1f} %)")
+    lines = [f"sweep {name}: {n} runs, success {rate * 100:.1f} %{measured}, time to stabilise median "
+             f"{_fmt(u['tts_median'], ' s')} / p95 {_fmt(u['tts_p95'], ' s')} / max "
+             f"{_fmt(u['tts_max'], ' s')}, stabiliser entries per run median {_count(u['entries_median'])} / "
+             f"p95 {_fmt(u['entries_p95'])} / max {_count(u['entries_max'])}, peak |x_c| median "
+             f"{_fmt(u['x_c_median'], ' m')} / max {_fmt(u['x_c_max'], ' m')}, end-stop contact in "
+             f"{_count(u['end_stop_runs'])} runs, max |F| {_fmt(_finite_max(cols['max_abs_force']), ' N')}, "
+             f"median first switch {_fmt(med, ' s')}"]
     for key in swept:
         values = np.unique(cols[key])
         if len(values) > 12:
             continue
-        lines.append(f"  {key:>20} | {'runs':>5} | {'success':>8} | {'switch [s]':>10} | {'settle [s]':>10}")
+        lines.append(f"  {key:>20} | {'runs':>5} | {'success':>8} | {'t_stab [s]':>10} | "
+                     f"{'entries p95':>11} | {'max':>5} | {'end stop':>8}")
         for v in values:
-            k, rate, med, meds = _stats(cols, cols[key] == v)
+            u = user_stats(cols, cols[key] == v)
             label = v if isinstance(v, str) else f"{float(v):.4g}"
-            lines.append(f"  {label:>20} | {k:5d} | {rate * 100:7.1f}% | {_fmt(med):>10} | {_fmt(meds):>10}")
+            lines.append(f"  {label:>20} | {u['runs']:5d} | {u['success'] * 100:7.1f}% | "
+                         f"{_fmt(u['tts_median']):>10} | {_fmt(u['entries_p95']):>11} | "
+                         f"{_count(u['entries_max']):>5} | {_count(u['end_stop_runs']):>8}")
     return lines
 
 
@@ -219,7 +275,10 @@ def summary_csv(cols: dict[str, np.ndarray], keys: tuple[str, ...], path: Path) 
         combos.setdefault(tuple(cols[k][i] for k in keys), []).append(i)  # type: ignore[arg-type]
     lines = [",".join([*keys, "runs", "success_rate", "median_switch_time_s", "median_settle_time_s",
                        "median_max_abs_x_c_m", "median_max_abs_force_N", "reached_orbit_rate",
-                       "mean_swingup_cert_violation", "mean_stabilizer_cert_violation"])]
+                       "mean_swingup_cert_violation", "mean_stabilizer_cert_violation",
+                       "median_time_to_stabilize_s", "p95_time_to_stabilize_s", "median_stabilizer_entries",
+                       "p95_stabilizer_entries", "max_stabilizer_entries", "max_abs_x_c_m", "end_stop_runs",
+                       "success_rate_measured"])]
     for combo in sorted(combos, key=lambda c: tuple(str(v) if isinstance(v, str) else float(v)
                                                      for v in c)):
         mask = np.zeros(n, dtype=bool)
@@ -232,8 +291,13 @@ def summary_csv(cols: dict[str, np.ndarray], keys: tuple[str, ...], path: Path) 
                                                       "stabilizer_cert_violation")]
         cert_s = [_fmt(float(np.mean(c[np.isfinite(c)]))) if np.isfinite(c).any() else "-" for c in cert]
         vals = [v if isinstance(v, str) else f"{float(v):.6g}" for v in combo]
+        u = user_stats(cols, mask)
+        sm = u["success_measured"]
         lines.append(",".join([*vals, str(k), f"{rate:.4f}", _fmt(med), _fmt(meds), f"{xmax:.4g}",
-                               f"{fmax:.4g}", f"{orbit:.4f}", *cert_s]))
+                               f"{fmax:.4g}", f"{orbit:.4f}", *cert_s, _fmt(u["tts_median"]),
+                               _fmt(u["tts_p95"]), _fmt(u["entries_median"]), _fmt(u["entries_p95"]),
+                               _count(u["entries_max"]), _fmt(u["x_c_max"]), _count(u["end_stop_runs"]),
+                               "-" if not math.isfinite(sm) else f"{sm:.4f}"]))
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_write(path) as tmp:

@@ -11,15 +11,21 @@ workers, so a result never depends on where or in which order it was computed.
 
 Row metrics (:data:`METRIC_COLUMNS`), on top of :func:`cartpole_mj.simulation.metrics.run_metrics`:
 
-``success``
-    :func:`~cartpole_mj.simulation.metrics.run_metrics`'s ``stabilized`` (False for a run whose cart
-    touched an
-    end stop, ``end_stop_contacts > 0``).
+``success`` / ``success_measured``
+    :func:`~cartpole_mj.simulation.metrics.run_metrics`'s ``stabilized``, decided on the plant's
+    **true** state (False for a run whose cart touched an end stop, ``end_stop_contacts > 0``), and
+    ``stabilized_measured``, the same verdict on the measured state (what the controller saw: sensor
+    noise, differenced rates, a measurement delay). Equal without sensing effects.
+``stabilizer_entries``
+    Swing-up -> stabiliser transitions of the run (1: a clean handover; many: a chattering selector).
+``max_abs_x_c`` / ``max_abs_x_c_measured`` / ``end_stop_contacts_measured``
+    Peak ``|x_c|`` of the true (measured) cart position; contacts seen in the measured ``x_c``.
 ``end_stop_contacts`` / ``end_stop_time``
     Contacts with an end stop (rows with ``|x_c| >= track_half_length`` entered from inside) and the
     time spent there [s] (:mod:`cartpole_mj.simulation.metrics`); the peak ``|x_c|`` is ``max_abs_x_c``.
 ``time_to_stabilize``
-    First time from which the stabiliser stays active to the end (NaN: the run ends in swing-up).
+    First time from which the stabiliser stays active and the true state stays in the hold set
+    ``|theta| < 30 deg`` (:mod:`cartpole_mj.simulation.metrics`; NaN: the run is not a success).
 ``settle_time``
     Start of the final stretch over which the stabiliser is active and ``|theta| < 2 deg``,
     ``|x_c - x_c*| < 0.05 m`` (NaN when the run does not end stabilised).
@@ -74,8 +80,9 @@ ORBIT_TOL = 0.05
 CERT_TOL = 1e-9
 """Relative tolerance on a storage-function increase counted as a certificate violation."""
 
-METRIC_COLUMNS = ("success", "switch_time", "time_to_stabilize", "settle_time", "max_abs_x_c",
-                  "max_abs_v_bar", "end_stop_contacts", "end_stop_time",
+METRIC_COLUMNS = ("success", "success_measured", "switch_time", "time_to_stabilize", "settle_time",
+                  "stabilizer_entries", "max_abs_x_c", "max_abs_x_c_measured",
+                  "max_abs_v_bar", "end_stop_contacts", "end_stop_contacts_measured", "end_stop_time",
                   "max_abs_force", "final_energy_error", "max_Ebar", "reached_orbit",
                   "swingup_cert_violation", "stabilizer_cert_violation", "final_theta_wrapped",
                   "final_x_c_error",
@@ -97,8 +104,12 @@ def row_metrics(traj: Trajectory, setup: RunSetup) -> dict[str, Any]:
     c = setup.config
     m = run_metrics(traj, c.plant_params.track_half_length, c.control_period)
     mode = traj["mode"].astype(np.int64)
-    ok = ((mode == MODE_STABILIZE) & (np.abs(traj["theta_wrapped"]) < STABILIZED_THETA)
-          & (np.abs(traj["x_c"] - traj["x_c_ref"]) < STABILIZED_X))
+    true = "x_c_true" in traj.columns  # judged on the plant's true state where it was recorded
+    th = (np.remainder(traj["theta_true"] + math.pi, 2.0 * math.pi) - math.pi if true
+          else traj["theta_wrapped"])
+    x_c = traj["x_c_true"] if true else traj["x_c"]
+    ok = ((mode == MODE_STABILIZE) & (np.abs(th) < STABILIZED_THETA)
+          & (np.abs(x_c - traj["x_c_ref"]) < STABILIZED_X))
     settle = math.nan
     if m["stabilized"] and ok[-1]:
         bad = np.flatnonzero(~ok)
@@ -109,13 +120,17 @@ def row_metrics(traj: Trajectory, setup: RunSetup) -> dict[str, Any]:
     ev = m["events"]
     return {
         "success": bool(m["stabilized"]),
+        "success_measured": bool(m["stabilized_measured"]),
         "switch_time": math.nan if m["switch_time"] is None else float(m["switch_time"]),
         "time_to_stabilize": (math.nan if m["time_to_stabilize"] is None
                               else float(m["time_to_stabilize"])),
         "settle_time": settle,
+        "stabilizer_entries": m["stabilizer_entries"],
         "max_abs_x_c": m["max_abs_x_c"],
+        "max_abs_x_c_measured": m["max_abs_x_c_measured"],
         "max_abs_v_bar": m["max_abs_velocity_command"],
         "end_stop_contacts": m["end_stop_contacts"],
+        "end_stop_contacts_measured": m["end_stop_contacts_measured"],
         "end_stop_time": m["end_stop_time"],
         "max_abs_force": math.nan if m["max_abs_force"] is None else m["max_abs_force"],
         "final_energy_error": energy_err,
@@ -248,8 +263,10 @@ def failed_rows(scenarios: list[Scenario], error: str, engine: str = "loop") -> 
 def _failed_metrics() -> dict[str, Any]:
     out: dict[str, Any] = {k: math.nan for k in METRIC_COLUMNS if k not in ("engine", "error")}
     out["success"] = False
+    out["success_measured"] = False
     out["reached_orbit"] = False
     for k in ("n_switches_to_stabilizer", "n_switches_to_swingup", "denominator_guard",
-              "acceleration_limit", "velocity_limit", "end_stop_contacts"):
+              "acceleration_limit", "velocity_limit", "end_stop_contacts", "stabilizer_entries",
+              "end_stop_contacts_measured"):
         out[k] = -1
     return out
