@@ -100,11 +100,12 @@ class RobustPreset:
     """With sensors that do not give the rates (noise, quantisation, differenced velocities), gate the
     handover on the observer's estimate with the margin of :func:`handover_design` (issue 23); False:
     the selector gates on the measurement as before."""
-    residual_theta: float = 20.0
-    """Largest angular acceleration [rad/s^2] the observer's model (4.2) misses near the upright
-    (cart acceleration lost in the inner loop, delays, friction; measured: docs/notes/handover.md)."""
-    residual_x: float = 5.0
-    """Largest cart acceleration [m/s^2] the model ``x_c'' = v`` misses near the upright."""
+    residual_theta: float = 5.0
+    """Residual angular acceleration [rad/s^2] the observer's model (4.2) misses near the upright
+    (cart acceleration lost in the inner loop, delays, friction), as a constant the lag bound is
+    computed for; chosen so that the bound matches the measured estimate error (docs/notes/handover.md)."""
+    residual_x: float = 1.0
+    """Residual cart acceleration [m/s^2] the model ``x_c'' = v`` misses, likewise."""
     estimate_laws: bool = False
     """Give the laws the estimate too (default: only the selector; the laws keep the measurement)."""
 
@@ -232,6 +233,13 @@ def preset_basin(stabilizer: str, nominal: Physical, Q: tuple[float, ...], R: fl
     return est
 
 
+def _basin_settings(preset: RobustPreset) -> RobustPreset:
+    """``preset`` with only what the basin estimate uses (so that presets differing in the handover's
+    estimate share one basin estimate, in the process and on disk)."""
+    return RobustPreset(margin=preset.margin, samples=preset.samples, seed=preset.seed,
+                        duration=preset.duration, delay_ms=preset.delay_ms)
+
+
 def robust_selector(estimate: BasinEstimate) -> BasinSelector:
     """The basin selector of an estimate: enter at ``certified``; leave above ``exit_level`` once the
     angle term alone says so (``P_11 theta^2 >= exit_level``: a noise-proof confirmation, the rates
@@ -251,7 +259,7 @@ def basin_selector_for(stabilizer: str, spec: DesignSpec, limits: CommandLimits,
     """The preset's basin selector of ``stabilizer`` designed on ``spec`` within ``limits`` and the
     track."""
     est = preset_basin(stabilizer, spec.physical, tuple(spec.Q), float(spec.R), limits.velocity,
-                       limits.acceleration, preset, float(track_half_length))
+                       limits.acceleration, _basin_settings(preset), float(track_half_length))
     return robust_selector(est)
 
 
@@ -315,7 +323,7 @@ def build_swingup_scheme(swingup_law: str, scheme: str, stabilizer: str | None, 
         return ControlScheme(law, make_stabilizer(stab_name, spec), selector, control_period, limits,
                              spec.physical.l, mode)
     est = preset_basin(stab_name, spec.physical, tuple(spec.Q), float(spec.R), limits.velocity,
-                       limits.acceleration, preset, float(track))
+                       limits.acceleration, _basin_settings(preset), float(track))
     hand = handover_design(est.P, est.level, est.certified, max(est.exit_level, est.level), est.theta_max,
                            sig[0],
                            sig[1], float(control_period), spec.physical, preset.residual_theta,

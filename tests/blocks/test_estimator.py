@@ -19,7 +19,8 @@ from cartpole_mj.core.params import ParameterError
 T = 0.001
 
 
-def _observer(a_th: float = 0.12, b_th: float = 0.0075, a_x: float = 0.19, b_x: float = 0.019) -> StateObserver:
+def _observer(a_th: float = 0.12, b_th: float = 0.0075, a_x: float = 0.19,
+              b_x: float = 0.019) -> StateObserver:
     return StateObserver(T, 0.3, 9.81, 0.03, a_th, b_th, a_x, b_x)
 
 

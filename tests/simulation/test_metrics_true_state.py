@@ -12,7 +12,8 @@ TS = 0.01
 
 
 def _block(mode: list[int], theta: list[float], x_c: list[float] | None = None,
-           theta_true: list[float] | None = None, x_c_true: list[float] | None = None) -> dict[str, np.ndarray]:
+           theta_true: list[float] | None = None,
+           x_c_true: list[float] | None = None) -> dict[str, np.ndarray]:
     n = len(mode)
     z = np.zeros(n)
     th = np.array(theta, dtype=float)

@@ -1,0 +1,129 @@
+"""Issue 23: the robust preset on the realistic and harsh envelopes, before / after the estimate.
+
+``before``: the preset as it was (``RobustPreset(estimator=False)``: the basin selector on the
+measurement, differenced rates). ``after``: the default preset (the observer of
+:mod:`cartpole_mj.blocks.estimator`, the derived margins of
+:func:`cartpole_mj.compose.robust.handover_design`).
+Every scenario of ``experiments/sweeps/envelope_{realistic,harsh}_{pi,p}.toml`` runs through the ordinary
+per-run path (the sweep's sensors, delay and plant wrappers, :func:`cartpole_mj.sweep.runner.row_metrics`);
+only the preset differs.
+
+Run::
+
+    nice -n 10 python experiments/handover_study.py after  --out /tmp/after.json
+    nice -n 10 python experiments/handover_study.py before --out /tmp/before.json
+    python experiments/handover_study.py --table /tmp/before.json /tmp/after.json
+
+(``--quick``: 2 scenarios per spec, for the CI test.)
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cartpole_mj.compose.robust import RobustPreset, build_swingup_scheme
+from cartpole_mj.compose.simulate import make_plant, simulate
+from cartpole_mj.sweep.report import user_stats
+from cartpole_mj.sweep.runner import RUN_ERRORS, _wrap, row_metrics
+from cartpole_mj.sweep.spec import load_spec, scenario_config
+
+ROOT = Path(__file__).resolve().parents[1]
+ENVELOPES = {"realistic": ("envelope_realistic_pi", "envelope_realistic_p"),
+             "harsh": ("envelope_harsh_pi", "envelope_harsh_p")}
+PRESETS = {"before": RobustPreset(estimator=False), "after": RobustPreset()}
+
+
+def run_one(params: Any, seed: int, preset: RobustPreset) -> dict[str, Any]:
+    """One scenario with ``preset``: its metric row (``error`` set if it failed)."""
+    st = scenario_config(params, seed)
+    c = st.config
+    plant = _wrap([st], make_plant(c))
+    try:
+        p = c.plant_params
+        from cartpole_mj.blocks.integrator import CommandLimits
+
+        scheme = build_swingup_scheme(c.swingup_law, c.scheme, c.stabilizer, c.swingup, c.selector, c.design,
+                                      c.control_period, CommandLimits(p.velocity_limit, p.acceleration_limit),
+                                      c.mode, c.robust, c.x0, None, preset=preset, sensors=st.sensors)
+        row = row_metrics(simulate(c, plant=plant, scheme=scheme).trajectory, st)
+        row["error"] = ""
+    except RUN_ERRORS as exc:
+        row = {"success": False, "success_measured": False, "error": f"{type(exc).__name__}: {exc}"}
+    finally:
+        plant.close()
+    row.update({k: params[k] for k in ("force_limit", "noise_theta", "inner_loop", "theta_dot0")})
+    return row
+
+
+def run(which: str, quick: bool) -> dict[str, list[dict[str, Any]]]:
+    out: dict[str, list[dict[str, Any]]] = {}
+    for env, specs in ENVELOPES.items():
+        rows = []
+        for name in specs:
+            scen = load_spec(ROOT / "experiments" / "sweeps" / f"{name}.toml").scenarios()
+            for s in scen[:2] if quick else scen:
+                r = run_one(s.params, s.seed, PRESETS[which])
+                r.update(spec=name, run_id=s.run_id)
+                rows.append(r)
+        out[env] = rows
+    return out
+
+
+def _cols(rows: list[dict[str, Any]]) -> dict[str, np.ndarray]:
+    keys = ("success", "success_measured", "time_to_stabilize", "stabilizer_entries", "max_abs_x_c",
+            "end_stop_contacts", "max_abs_force")
+    return {k: np.array([r.get(k, math.nan) for r in rows], dtype=float if k != "success" else bool)
+            for k in keys} | {"run_id": np.arange(len(rows))}
+
+
+def table(files: list[Path]) -> list[str]:
+    head = ("| preset | envelope | runs | success (true state) | success (measured) | time to stabilise "
+            "median / p95 / max [s] | entries median / p95 / max | runs with > 3 entries | peak abs(x_c) "
+            "median / max [m] | end-stop runs |")
+    lines = [head, "|" + "---|" * 10]
+    for f in files:
+        data = json.loads(Path(f).read_text())
+        for env, rows in data["rows"].items():
+            cols = _cols(rows)
+            u = user_stats(cols, np.ones(len(rows), dtype=bool))
+            many = int(np.count_nonzero(cols["stabilizer_entries"] > 3))
+            lines.append(f"| {data['preset']} | {env} | {u['runs']} | {round(u['success'] * u['runs'])} "
+                         f"({u['success'] * 100:.1f} %) | {u['success_measured'] * 100:.1f} % | "
+                         f"{u['tts_median']:.2f} / {u['tts_p95']:.2f} / {u['tts_max']:.2f} | "
+                         f"{u['entries_median']:.0f} / {u['entries_p95']:.1f} / {u['entries_max']:.0f} | "
+                         f"{many} | "
+                         f"{u['x_c_median']:.3f} / {u['x_c_max']:.3f} | {u['end_stop_runs']:.0f} |")
+    return lines
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("which", nargs="?", choices=sorted(PRESETS))
+    ap.add_argument("--out", type=Path)
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--table", nargs="+", type=Path)
+    a = ap.parse_args(argv)
+    if a.table:
+        print("\n".join(table(a.table)))
+        return 0
+    if a.which is None or a.out is None:
+        ap.error("give before/after and --out, or --table FILES")
+    t = time.time()
+    rows = run(a.which, a.quick)
+    wall = time.time() - t
+    a.out.write_text(json.dumps({"preset": a.which, "wall_s": wall, "rows": rows}, default=float))
+    print(f"{a.which}: {sum(len(r) for r in rows.values())} runs in {wall:.0f} s -> {a.out}")
+    print("\n".join(table([a.out])))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
