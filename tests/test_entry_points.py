@@ -177,7 +177,8 @@ def test_a_lockstep_emulator_run_gives_the_same_answer(name: str, design: str) -
     n = len(direct.trajectory)
     for k in ("theta", "x_c", "theta_dot", "x_c_dot", "mode"):
         assert np.array_equal(rig.trajectory[k][:n], direct.trajectory[k]), k
-    assert rig.metrics["time_to_stabilize"] == direct.metrics["time_to_stabilize"]
+    # the rig knows only its measurement (here 1 ms late): its time is the simulation's measured one
+    assert rig.metrics["time_to_stabilize"] == direct.metrics["time_to_stabilize_measured"]
 
 
 @pytest.mark.parametrize("design", ["plant", "nominal"])
@@ -214,7 +215,7 @@ def test_emulate_plus_rig_on_the_command_line_gives_the_same_answer(tmp_path: Pa
     assert code == 0 and m["design"] == design
     direct = simulate(RunConfig(plant_params=plant, duration=DURATION, swingup_law=SWINGUP,
                                 design_source=design))
-    assert m["time_to_stabilize"] == direct.metrics["time_to_stabilize"]
+    assert m["time_to_stabilize"] == direct.metrics["time_to_stabilize_measured"]  # the rig: measured
     assert m["switch_time"] == direct.metrics["switch_time"]
 
 

@@ -106,8 +106,10 @@ class RobustPreset:
     computed for; chosen so that the bound matches the measured estimate error (docs/notes/handover.md)."""
     residual_x: float = 1.0
     """Residual cart acceleration [m/s^2] the model ``x_c'' = v`` misses, likewise."""
-    estimate_laws: bool = False
-    """Give the laws the estimate too (default: only the selector; the laws keep the measurement)."""
+    estimate_laws: bool = True
+    """Give the laws the estimate too, not only the selector (measured on the harsh envelope: 44/60
+    against 42/60 with the estimate in the gate alone, median time to stabilise 3.86 s against
+    4.10 s; docs/notes/handover.md)."""
 
 
 CHI2_4 = 18.4668

@@ -20,7 +20,8 @@ time_to_stabilize
     ``max(t_e, t_h)`` [s]: ``t_e`` the first time from which the stabiliser stays active to the end
     (the last entry), ``t_h`` the first time from which the true state stays in the *hold set*
     ``|theta| < THETA_HOLD`` (30 deg, the thesis's exit angle, Fig. 4.12) off the end stops; ``None``
-    when the run ends in swing-up or outside the hold set. For a clean catch it equals
+    when the run ends in swing-up or outside the hold set (``time_to_stabilize_measured``: the same
+    on the measured state, what the rig, knowing only its measurement, reports). For a clean catch it equals
     ``switch_time``; with a chattering selector it is the last of its entries. (Sweep summaries take
     it over the successful runs.)
 stabilized
@@ -77,6 +78,42 @@ def at_end_stop(x_c: np.ndarray, track_half_length: float) -> np.ndarray:
     return np.abs(np.asarray(x_c, dtype=float)) >= track_half_length
 
 
+def _outside_hold(theta: np.ndarray) -> np.ndarray:
+    """Rows outside the hold set ``|wrap(theta)| < THETA_HOLD`` (NaN is outside)."""
+    return ~(np.abs(np.remainder(theta + math.pi, _TWO_PI) - math.pi) < THETA_HOLD)
+
+
+class _HoldTracker:
+    """The first time from which every row is inside a set, block by block (rows in time order)."""
+
+    __slots__ = ("_await", "_from", "_out")
+
+    def __init__(self) -> None:
+        self._out = False  # a row outside was seen
+        self._from: float | None = None  # the row after the last one outside
+        self._await = False  # the last row outside ended a block: the next block's first row
+
+    def add(self, t: np.ndarray, outside: np.ndarray) -> None:
+        if self._await:
+            self._from, self._await = float(t[0]), False
+        idx = np.flatnonzero(outside)
+        if idx.size:
+            j = int(idx[-1])
+            self._out = True
+            if j + 1 < t.size:
+                self._from = float(t[j + 1])
+            else:
+                self._from, self._await = None, True
+
+    def since(self, entry: float | None) -> float | None:
+        """``max(entry, first time inside for good)``; None without an entry or ending outside."""
+        if entry is None:
+            return None
+        if not self._out:
+            return entry
+        return None if self._from is None else max(entry, self._from)
+
+
 def _finite_max_abs(a: np.ndarray) -> float | None:
     """Largest finite ``|a|``; None if there is no finite value (e.g. the force of the ideal SNF)."""
     a = a[np.isfinite(a)]
@@ -109,9 +146,8 @@ class MetricsAccumulator:
         self._prev_at_stop_m = False
         self._peak_x_true: float | None = None
         self._truth = False
-        self._last_out_t: float | None = None  # last row outside the hold set (true state)
-        self._hold_t: float | None = None  # the row after it
-        self._await_hold = False
+        self._hold = _HoldTracker()  # the hold set of time_to_stabilize, true state
+        self._hold_m = _HoldTracker()  # and measured state
         self.n = 0
         self._first_stab = False
         self._prev_stab: bool | None = None
@@ -160,7 +196,8 @@ class MetricsAccumulator:
         peak = _finite_max_abs(x_true)
         if peak is not None:
             self._peak_x_true = peak if self._peak_x_true is None else max(self._peak_x_true, peak)
-        out = ~(np.abs(np.remainder(th_true + math.pi, _TWO_PI) - math.pi) < THETA_HOLD)
+        out = _outside_hold(th_true)
+        out_m = _outside_hold(np.asarray(block["theta"], dtype=float))
         if self.track_half_length is not None:
             stop = at_end_stop(x_true, self.track_half_length)
             prev_stop = np.concatenate([[self._prev_at_stop], stop[:-1]])
@@ -172,16 +209,9 @@ class MetricsAccumulator:
             prev_m = np.concatenate([[self._prev_at_stop_m], stop_m[:-1]])
             self._contacts_m += int(np.count_nonzero(stop_m & ~prev_m))
             self._prev_at_stop_m = bool(stop_m[-1])
-        if self._await_hold:
-            self._hold_t, self._await_hold = float(t[0]), False
-        outs = np.flatnonzero(out)
-        if outs.size:
-            j = int(outs[-1])
-            self._last_out_t = float(t[j])
-            if j + 1 < t.size:
-                self._hold_t = float(t[j + 1])
-            else:
-                self._hold_t, self._await_hold = None, True
+            out_m |= stop_m
+        self._hold.add(t, out)
+        self._hold_m.add(t, out_m)
         self._last = {k: float(block[k][-1]) for k in ("t", "theta", "x_c", "theta_dot", "x_c_dot",
                                                         "theta_wrapped", "x_c_ref")}
         self._last_true = (float(th_true[-1]), float(x_true[-1]))
@@ -207,15 +237,12 @@ class MetricsAccumulator:
         th_true, x_true = self._last_true
         stabilized = bool(not in_window and abs(math.remainder(th_true, _TWO_PI)) < STABILIZED_THETA
                           and abs(x_true - last["x_c_ref"]) < STABILIZED_X and not contacts)
-        tts = None  # ends in the stabiliser and in the hold set (the last row is not outside it)
-        in_hold = self._last_out_t is None or self._hold_t is not None
-        if self._prev_stab and self._last_entry_t is not None and in_hold:
-            t_hold = -math.inf if self._last_out_t is None else self._hold_t
-            tts = max(self._last_entry_t, t_hold)  # type: ignore[type-var]
+        entry = self._last_entry_t if self._prev_stab else None  # ends in the stabiliser
         return {
             "switch_time": self._switch_time,
             # the first time from which the stabiliser stays active and the state in the hold set
-            "time_to_stabilize": tts,
+            "time_to_stabilize": self._hold.since(entry),
+            "time_to_stabilize_measured": self._hold_m.since(entry),
             "stabilized": stabilized,
             "stabilized_measured": stabilized_m,
             "stabilizer_entries": self._entries,
