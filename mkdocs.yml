@@ -59,6 +59,7 @@ nav:
       - One code path (engines): notes/engine.md
       - Validation schema and plant files: notes/schema.md
       - Robust handover (basin selector, adaptive target): notes/robust.md
+      - Handover under noise (state estimate, derived margins): notes/handover.md
       - Plant realism (dry friction, rod, PI loop, delays, replay): notes/realism.md
       - Rig findings (dry friction vs the thesis rig, limit cycles): notes/rig_findings.md
       - System identification (identify, excite): notes/sysid.md
@@ -70,6 +71,7 @@ nav:
       - Implicit scheme (chapters 5-6): results/implicit.md
       - Thesis experiments: results/experiments.md
       - Sweeps: results/sweeps.md
+      - Realistic and harsh envelopes: results/envelopes.md
       - Real rig: results/rig.md
       - dm_control: results/dmc.md
   - API:

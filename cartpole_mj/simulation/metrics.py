@@ -19,7 +19,7 @@ stabilizer_entries
 time_to_stabilize
     ``max(t_e, t_h)`` [s]: ``t_e`` the first time from which the stabiliser stays active to the end
     (the last entry), ``t_h`` the first time from which the true state stays in the *hold set*
-    ``|theta| < THETA_HOLD`` (30 deg, the thesis's exit angle, Fig. 4.12) off the end stops; ``None``
+    ``|theta| < THETA_HOLD`` (90 deg: above the horizontal) off the end stops; ``None``
     when the run ends in swing-up or outside the hold set (``time_to_stabilize_measured``: the same
     on the measured state, what the rig, knowing only its measurement, reports). For a clean catch it equals
     ``switch_time``; with a chattering selector it is the last of its entries. (Sweep summaries take
@@ -63,8 +63,10 @@ __all__ = ["SETTLE_WINDOW", "STABILIZED_THETA", "STABILIZED_X", "THETA_HOLD", "M
 STABILIZED_THETA = math.radians(2.0)
 STABILIZED_X = 0.05
 SETTLE_WINDOW = 1.0
-THETA_HOLD = math.radians(30.0)
-"""Hold set of ``time_to_stabilize``: ``|theta| < 30 deg`` (the thesis selector's exit angle)."""
+THETA_HOLD = math.radians(90.0)
+"""Hold set of ``time_to_stabilize``: ``|theta| < 90 deg``, the pendulum above the horizontal (the
+LQR's ``theta_max``: the robust preset's basin admits entries well beyond the thesis's 30-deg exit
+angle, so a 30-deg set would count a clean catch as late)."""
 _TWO_PI = 2.0 * math.pi
 
 

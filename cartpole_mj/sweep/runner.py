@@ -25,7 +25,7 @@ Row metrics (:data:`METRIC_COLUMNS`), on top of :func:`cartpole_mj.simulation.me
     time spent there [s] (:mod:`cartpole_mj.simulation.metrics`); the peak ``|x_c|`` is ``max_abs_x_c``.
 ``time_to_stabilize``
     First time from which the stabiliser stays active and the true state stays in the hold set
-    ``|theta| < 30 deg`` (:mod:`cartpole_mj.simulation.metrics`; NaN: the run is not a success).
+    ``|theta| < 90 deg`` (:mod:`cartpole_mj.simulation.metrics`; NaN: the run is not a success).
 ``settle_time``
     Start of the final stretch over which the stabiliser is active and ``|theta| < 2 deg``,
     ``|x_c - x_c*| < 0.05 m`` (NaN when the run does not end stabilised).

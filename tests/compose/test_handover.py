@@ -89,9 +89,7 @@ def _run(noise: float, seed: int, plant: PlantParams, preset: RobustPreset, dura
 def test_no_chatter_under_noise(plant: PlantParams, seed: int) -> None:
     m = _run(0.002, seed, plant, RobustPreset())
     assert m["stabilized"] and m["stabilizer_entries"] == 1 and m["n_switches_to_swingup"] == 0
-    # one entry; the LQR level admits entries beyond the 30-deg hold set, so the time to stabilise
-    # may come a little after the switch
-    assert m["true_state_recorded"] and m["switch_time"] <= m["time_to_stabilize"] < m["switch_time"] + 1.0
+    assert m["true_state_recorded"] and m["time_to_stabilize"] == m["switch_time"]  # one clean catch
 
 
 def test_without_the_estimate_the_same_run_chatters() -> None:
@@ -103,6 +101,7 @@ def test_exact_sensors_keep_the_preset_as_it_was() -> None:
     # no sensing wrapper: no estimator in the scheme, the documented --robust number
     m = simulate(RunConfig(robust=True, duration=5.0)).metrics
     assert m["switch_time"] == pytest.approx(3.579, abs=5e-4) and m["stabilizer_entries"] == 1
+    assert m["time_to_stabilize"] == m["switch_time"]
     assert not m["true_state_recorded"]
 
 

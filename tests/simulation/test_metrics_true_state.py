@@ -45,9 +45,9 @@ def test_chatter_counts_every_entry_and_the_time_to_stabilize_is_the_last_one() 
 
 
 def test_time_to_stabilize_waits_for_the_hold_set() -> None:
-    # the stabiliser is active from row 5, but the pendulum is beyond 30 deg until row 20
+    # the stabiliser is active from row 5, but the pendulum is below the horizontal until row 20
     n = 300
-    theta = [math.radians(40.0) if k < 20 else 0.0 for k in range(n)]
+    theta = [math.radians(100.0) if k < 20 else 0.0 for k in range(n)]
     m = _metrics(_block([0] * 5 + [1] * (n - 5), theta))
     assert math.isclose(m["time_to_stabilize"], 20 * TS)
     # split into blocks at the last row outside the hold set: the same answer (streamed metrics)
@@ -59,7 +59,7 @@ def test_time_to_stabilize_waits_for_the_hold_set() -> None:
 
 def test_no_time_to_stabilize_when_the_run_ends_in_swingup_or_outside_the_hold_set() -> None:
     assert _metrics(_block([0] * 50 + [1] * 50 + [0] * 10, [0.0] * 110))["time_to_stabilize"] is None
-    assert _metrics(_block([1] * 100, [0.0] * 99 + [1.0]))["time_to_stabilize"] is None
+    assert _metrics(_block([1] * 100, [0.0] * 99 + [2.0]))["time_to_stabilize"] is None
 
 
 def test_success_is_decided_on_the_true_state_and_kept_on_the_measured_one() -> None:
