@@ -89,7 +89,9 @@ def _run(noise: float, seed: int, plant: PlantParams, preset: RobustPreset, dura
 def test_no_chatter_under_noise(plant: PlantParams, seed: int) -> None:
     m = _run(0.002, seed, plant, RobustPreset())
     assert m["stabilized"] and m["stabilizer_entries"] == 1 and m["n_switches_to_swingup"] == 0
-    assert m["true_state_recorded"] and m["time_to_stabilize"] == m["switch_time"]  # one clean catch
+    # one catch: the time to stabilise is the switch, or a few periods later if the estimate let it
+    # in while the true pendulum was still just below the horizontal (the hold set)
+    assert m["true_state_recorded"] and m["switch_time"] <= m["time_to_stabilize"] <= m["switch_time"] + 0.05
 
 
 def test_without_the_estimate_the_same_run_chatters() -> None:

@@ -28,7 +28,8 @@ def test_batch_and_loop_rows_agree_on_the_true_state_columns() -> None:
     scen = _spec()
     assert len(scen) == 16  # one batch (BATCH_MIN)
     batch = run_chunk(scen, "batch")
-    loop = run_chunk(scen, "loop")
+    trajs: dict = {}
+    loop = run_chunk(scen, "loop", trajectories=trajs)
     assert {r["engine"] for r in batch} == {"batch"} and {r["engine"] for r in loop} == {"loop"}
     assert set(NEW) <= set(METRIC_COLUMNS)
     for b, s in zip(batch, loop, strict=True):
@@ -39,6 +40,8 @@ def test_batch_and_loop_rows_agree_on_the_true_state_columns() -> None:
                 assert math.isnan(vs), k
             else:
                 assert np.isclose(vb, vs, rtol=0.0, atol=1e-9), (k, vb, vs)
-    # the measurement delay: the sensors report an older cart position, so the two peaks differ
-    assert all(r["max_abs_x_c"] != r["max_abs_x_c_measured"] for r in loop)
+    # the measurement delay: the recorded true cart position leads the measured one by 2 periods
+    for tr in trajs.values():
+        x, xt = tr["x_c"], tr["x_c_true"]
+        assert not np.array_equal(x, xt) and np.allclose(x[10:], xt[8:-2], atol=1e-12)
     assert all(r["stabilizer_entries"] == 1 for r in loop)  # stabiliser only: it starts in it
