@@ -2,15 +2,33 @@
 
 Definitions
 -----------
+True and measured state
+    In simulation the loop records the plant's true state beside what the sensors reported whenever
+    the two differ (sensor noise, quantisation, differenced rates, a measurement delay: the columns
+    :data:`~cartpole_mj.simulation.trajectory.TRUE_STATE`). The verdict, the peak ``|x_c|`` and the
+    end-stop contacts are then decided on the **true** state (what happened to the cart-pole); the
+    same quantities on the measured state (what the controller saw) carry the suffix ``_measured``.
+    Without those columns (ideal sensors, the rig) the two are the same numbers.
+
 switch_time
     Time of the first swing-up -> stabiliser transition [s], or ``None``.
+stabilizer_entries
+    Number of swing-up -> stabiliser transitions (a run starting in the stabiliser counts one):
+    1 for a clean handover; a selector that chatters gives many (``n_switches_to_stabilizer``, the
+    older name, is the same number).
 time_to_stabilize
-    First time from which the stabiliser stays active to the end of the run [s], or ``None`` if
-    the run ends in swing-up (equal to ``switch_time`` when the first catch holds).
+    ``max(t_e, t_h)`` [s]: ``t_e`` the first time from which the stabiliser stays active to the end
+    (the last entry), ``t_h`` the first time from which the true state stays in the *hold set*
+    ``|theta| < THETA_HOLD`` (90 deg: above the horizontal) off the end stops; ``None``
+    when the run ends in swing-up or outside the hold set (``time_to_stabilize_measured``: the same
+    on the measured state, what the rig, knowing only its measurement, reports). For a clean catch it equals
+    ``switch_time``; with a chattering selector it is the last of its entries. (Sweep summaries take
+    it over the successful runs.)
 stabilized
     The stabiliser is active over the whole final ``settle_window`` (1 s) and, at the last sample,
-    ``|theta| < 2 deg`` (wrapped) and ``|x_c - x_c*| < 0.05 m``; and the cart never touched an end
-    stop (``end_stop_contacts == 0``; a run that reached the stop is not a success, whatever its end).
+    ``|theta| < 2 deg`` (wrapped) and ``|x_c - x_c*| < 0.05 m`` on the true state; and the cart never
+    touched an end stop (``end_stop_contacts == 0``; a run that reached the stop is not a success,
+    whatever its end). ``stabilized_measured``: the same on the measured state.
 end_stop_contacts
     Number of contacts with an end stop: a row (one per control period) is *at the stop* when its
     recorded ``|x_c| >= track_half_length``, the slider's joint range (``plant/model.py``: the MuJoCo
@@ -39,12 +57,17 @@ import numpy as np
 
 from cartpole_mj.blocks.selector import MODE_STABILIZE
 
-__all__ = ["SETTLE_WINDOW", "STABILIZED_THETA", "STABILIZED_X", "MetricsAccumulator", "MetricsSink",
-           "at_end_stop", "run_metrics"]
+__all__ = ["SETTLE_WINDOW", "STABILIZED_THETA", "STABILIZED_X", "THETA_HOLD", "MetricsAccumulator",
+           "MetricsSink", "at_end_stop", "run_metrics"]
 
 STABILIZED_THETA = math.radians(2.0)
 STABILIZED_X = 0.05
 SETTLE_WINDOW = 1.0
+THETA_HOLD = math.radians(90.0)
+"""Hold set of ``time_to_stabilize``: ``|theta| < 90 deg``, the pendulum above the horizontal (the
+LQR's ``theta_max``: the robust preset's basin admits entries well beyond the thesis's 30-deg exit
+angle, so a 30-deg set would count a clean catch as late)."""
+_TWO_PI = 2.0 * math.pi
 
 
 _PEAKS = {"max_abs_x_c": "x_c", "max_abs_velocity_command": "v_bar",
@@ -55,6 +78,42 @@ _EVENTS = {"denominator_guard": 1, "nonfinite_command": 2, "acceleration_limit":
 def at_end_stop(x_c: np.ndarray, track_half_length: float) -> np.ndarray:
     """Rows at an end stop: ``|x_c| >= track_half_length`` (module docstring; NaN is not at the stop)."""
     return np.abs(np.asarray(x_c, dtype=float)) >= track_half_length
+
+
+def _outside_hold(theta: np.ndarray) -> np.ndarray:
+    """Rows outside the hold set ``|wrap(theta)| < THETA_HOLD`` (NaN is outside)."""
+    return ~(np.abs(np.remainder(theta + math.pi, _TWO_PI) - math.pi) < THETA_HOLD)
+
+
+class _HoldTracker:
+    """The first time from which every row is inside a set, block by block (rows in time order)."""
+
+    __slots__ = ("_await", "_from", "_out")
+
+    def __init__(self) -> None:
+        self._out = False  # a row outside was seen
+        self._from: float | None = None  # the row after the last one outside
+        self._await = False  # the last row outside ended a block: the next block's first row
+
+    def add(self, t: np.ndarray, outside: np.ndarray) -> None:
+        if self._await:
+            self._from, self._await = float(t[0]), False
+        idx = np.flatnonzero(outside)
+        if idx.size:
+            j = int(idx[-1])
+            self._out = True
+            if j + 1 < t.size:
+                self._from = float(t[j + 1])
+            else:
+                self._from, self._await = None, True
+
+    def since(self, entry: float | None) -> float | None:
+        """``max(entry, first time inside for good)``; None without an entry or ending outside."""
+        if entry is None:
+            return None
+        if not self._out:
+            return entry
+        return None if self._from is None else max(entry, self._from)
 
 
 def _finite_max_abs(a: np.ndarray) -> float | None:
@@ -85,6 +144,12 @@ class MetricsAccumulator:
         self._stop_rows = 0
         self._contacts = 0
         self._prev_at_stop = False
+        self._contacts_m = 0  # on the measured x_c
+        self._prev_at_stop_m = False
+        self._peak_x_true: float | None = None
+        self._truth = False
+        self._hold = _HoldTracker()  # the hold set of time_to_stabilize, true state
+        self._hold_m = _HoldTracker()  # and measured state
         self.n = 0
         self._first_stab = False
         self._prev_stab: bool | None = None
@@ -126,14 +191,32 @@ class MetricsAccumulator:
         status = np.asarray(block["status"]).astype(np.int64)
         for key, bit in _EVENTS.items():
             self._events[key] += int(np.count_nonzero(status & bit))
+        truth = "x_c_true" in block
+        self._truth = self._truth or truth
+        x_true = np.asarray(block["x_c_true"] if truth else block["x_c"], dtype=float)
+        th_true = np.asarray(block["theta_true"] if truth else block["theta"], dtype=float)
+        peak = _finite_max_abs(x_true)
+        if peak is not None:
+            self._peak_x_true = peak if self._peak_x_true is None else max(self._peak_x_true, peak)
+        out = _outside_hold(th_true)
+        out_m = _outside_hold(np.asarray(block["theta"], dtype=float))
         if self.track_half_length is not None:
-            stop = at_end_stop(block["x_c"], self.track_half_length)
+            stop = at_end_stop(x_true, self.track_half_length)
             prev_stop = np.concatenate([[self._prev_at_stop], stop[:-1]])
             self._contacts += int(np.count_nonzero(stop & ~prev_stop))
             self._stop_rows += int(np.count_nonzero(stop))
             self._prev_at_stop = bool(stop[-1])
+            out |= stop
+            stop_m = at_end_stop(block["x_c"], self.track_half_length)
+            prev_m = np.concatenate([[self._prev_at_stop_m], stop_m[:-1]])
+            self._contacts_m += int(np.count_nonzero(stop_m & ~prev_m))
+            self._prev_at_stop_m = bool(stop_m[-1])
+            out_m |= stop_m
+        self._hold.add(t, out)
+        self._hold_m.add(t, out_m)
         self._last = {k: float(block[k][-1]) for k in ("t", "theta", "x_c", "theta_dot", "x_c_dot",
                                                         "theta_wrapped", "x_c_ref")}
+        self._last_true = (float(th_true[-1]), float(x_true[-1]))
         self._prev_stab = bool(stab[-1])
         self.n += int(t.size)
 
@@ -148,22 +231,34 @@ class MetricsAccumulator:
         in_window = self._last_unstab_t >= last["t"] - SETTLE_WINDOW
         known = self.track_half_length is not None
         contacts = self._contacts if known else None
+        contacts_m = self._contacts_m if known else None
         stop_time = (self._stop_rows * self.control_period
                      if known and self.control_period is not None else None)
-        stabilized = bool(not in_window and abs(th_end) < STABILIZED_THETA
-                          and abs(x_err_end) < STABILIZED_X and not contacts)
+        stabilized_m = bool(not in_window and abs(th_end) < STABILIZED_THETA
+                            and abs(x_err_end) < STABILIZED_X and not contacts_m)
+        th_true, x_true = self._last_true
+        stabilized = bool(not in_window and abs(math.remainder(th_true, _TWO_PI)) < STABILIZED_THETA
+                          and abs(x_true - last["x_c_ref"]) < STABILIZED_X and not contacts)
+        entry = self._last_entry_t if self._prev_stab else None  # ends in the stabiliser
         return {
             "switch_time": self._switch_time,
-            # the first time from which the stabiliser stays active to the end
-            "time_to_stabilize": self._last_entry_t if self._prev_stab else None,
+            # the first time from which the stabiliser stays active and the state in the hold set
+            "time_to_stabilize": self._hold.since(entry),
+            "time_to_stabilize_measured": self._hold_m.since(entry),
             "stabilized": stabilized,
+            "stabilized_measured": stabilized_m,
+            "stabilizer_entries": self._entries,
             "n_switches_to_stabilizer": self._entries,
             "n_switches_to_swingup": self._exits,
             "final_state": {k: last[k] for k in ("theta", "x_c", "theta_dot", "x_c_dot")},
             "final_theta_wrapped": th_end,
             "final_x_c_error": x_err_end,
             **self._peaks,
+            "max_abs_x_c": self._peak_x_true,
+            "max_abs_x_c_measured": self._peaks["max_abs_x_c"],
             "end_stop_contacts": contacts,
+            "end_stop_contacts_measured": contacts_m,
+            "true_state_recorded": self._truth,
             "end_stop_time": stop_time,
             "events": dict(self._events),
         }
