@@ -19,6 +19,7 @@ model of the plant.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Any
 
@@ -28,7 +29,7 @@ import numpy as np
 from cartpole_mj.core.params import PlantParams
 from cartpole_mj.design.errors import DesignError
 
-__all__ = ["NZ", "KnotModel", "project_model", "suite_model"]
+__all__ = ["NZ", "KnotModel", "PlantKnotModel", "knot_model_for", "project_model", "suite_model"]
 
 NZ = 5
 """State size: ``theta, x_c, theta_dot, x_c_dot, v_bar``."""
@@ -90,6 +91,23 @@ class KnotModel:
         self.k_vel = float(k_vel)
         self._A = np.zeros((4, 4))
         self._B = np.zeros((4, model.nu))
+
+    nz = NZ
+    """State size of the knot model (:data:`NZ`; larger for :class:`PlantKnotModel`)."""
+    measurement_periods = 0
+    """Control periods the measurement lags the state (:class:`PlantKnotModel`; 0 here)."""
+
+    def initial(self, x0: Any) -> np.ndarray:
+        """The knot state of the loop's start ``x0 = (theta, x_c, theta_dot, x_c_dot)``: the
+        integrator reset to ``x_c_dot(0)`` (as the loop resets it)."""
+        th, x, thd, xd = (float(c) for c in x0)
+        return np.array([th, x, thd, xd, xd], dtype=float)
+
+    def upright(self, x_ref: float = 0.0) -> np.ndarray:
+        """The upright equilibrium at ``x_c = x_ref`` (everything else 0)."""
+        z = np.zeros(self.nz)
+        z[_X] = x_ref
+        return z
 
     # --- the command map ------------------------------------------------------------------------
     def _ctrl(self, z: np.ndarray, v: float, i: int) -> float:
@@ -287,13 +305,198 @@ _PERM5 = np.array([1, 0, 3, 2, 4])
 
 
 def project_model(params: PlantParams | None = None) -> mujoco.MjModel:
-    """The project plant's model as the loop runs it (:func:`~cartpole_mj.plant.model.build_model`)."""
+    """The project plant's model as the loop runs it (:func:`~cartpole_mj.plant.model.build_model`), for
+    the plain :class:`KnotModel` (a P loop without delays; any other plant:
+    :func:`knot_model_for`, which builds a :class:`PlantKnotModel`)."""
     from cartpole_mj.plant.model import build_model
 
     p = params or PlantParams()
-    if p.inner_loop != "p" or p.actuation_delay or p.measurement_delay:
-        raise DesignError("plant", "the trajectory design supports the P velocity loop without delays")
+    if extended(p):
+        raise DesignError("plant", "the plain knot model has the P velocity loop without delays; a PI "
+                          "loop or a delay needs knot_model_for(params, ...) (PlantKnotModel)")
     return build_model(p)
+
+
+def extended(params: PlantParams) -> bool:
+    """Whether the plant needs :class:`PlantKnotModel` (a PI loop or a delay)."""
+    return params.inner_loop != "p" or bool(params.actuation_delay) or bool(params.measurement_delay)
+
+
+def knot_model_for(params: PlantParams, control_period: float, n_periods: int = 1) -> KnotModel:
+    """The knot model of a project plant: the plain :class:`KnotModel` for a P loop without delays
+    (unchanged, bit for bit), else :class:`PlantKnotModel` (PI integral state, delay line)."""
+    if extended(params):
+        return PlantKnotModel(params, control_period, n_periods)
+    return KnotModel(project_model(params), control_period, n_periods, "velocity")
+
+
+class PlantKnotModel(KnotModel):
+    """The knot model of a project plant with a PI velocity loop and / or delays.
+
+    The state is ``z = (theta, x_c, theta_dot, x_c_dot, v_bar, [s], [b_0 .. b_{n-1}])``:
+
+    * ``s = act - x_c = int (u - x_c_dot) dt`` [m], the PI loop's integral state (``inner_loop =
+      "pi"``; its force is ``ki s``), clamped to ``+-force_limit / ki`` at the end of every control
+      period exactly as :class:`~cartpole_mj.plant.mujoco_plant.MuJoCoPlant` clamps it (anti-windup);
+      the sum ``kv (u - x_c_dot) + ki s`` is clipped to the force limit inside MuJoCo
+      (``actfrcrange``);
+    * ``b_j`` [m/s], the actuation delay line (``n = actuation_delay / timestep`` entries): the
+      velocity commands already sent and not yet applied, ``b_0`` the one the actuators apply in the
+      next physics step. Each physics step applies ``u = b_0``, shifts the line and appends the
+      command of the current period ``c = v_bar_k + Ts v / 2`` (the integrator's held command).
+      MuJoCo's own delay (a ring buffer of ``ctrl``, :func:`cartpole_mj.plant.model.build_spec`)
+      is this delay line; the line is part of the state, so the optimiser plans with the delay
+      (an augmented state, not a predictor) and the plan starts from the plant's reset (the line full
+      of ``x_c_dot(0)``, ``s = 0``).
+
+    The physics is the plant's compiled MuJoCo model *without* the delays (the same
+    :func:`~cartpole_mj.plant.model.build_model`, delays set to 0: MuJoCo's finite-difference
+    derivatives ``mjd_transitionFD`` do not see the ring buffer), stepped with the delayed command;
+    its Jacobians are ``mjd_transitionFD`` per physics step in the coordinates ``(q, q_dot, act)``,
+    changed to ``s = act - x_c`` and chained with the delay line's shift. Dry friction, the rod and
+    the force limit are in the model as the run has them.
+
+    The measurement delay does not change the dynamics (the sensors report the state
+    ``measurement_delay`` old); it is :attr:`measurement_periods` here and the tracking law forwards
+    the measured state by it (:class:`~cartpole_mj.controllers.trajectory_tracking.PredictiveTracker`).
+    """
+
+    def __init__(self, params: PlantParams, control_period: float, n_periods: int = 1) -> None:
+        from cartpole_mj.plant.model import build_model, delay_samples
+
+        model = build_model(dataclasses.replace(params, actuation_delay=0.0, measurement_delay=0.0))
+        self.params = params
+        self.pi = params.inner_loop == "pi"
+        self.n_act = delay_samples(params.actuation_delay, params.timestep)
+        self.windup = params.force_limit / params.ki if self.pi else math.inf
+        self.model = model
+        self.data = mujoco.MjData(model)
+        self.ts = float(control_period)
+        self.substeps = max(1, round(control_period / model.opt.timestep))
+        if abs(self.substeps * model.opt.timestep - control_period) > 1e-9:
+            raise DesignError("control_period", f"{control_period} s is not a multiple of the timestep "
+                              f"{model.opt.timestep} s")
+        self.n_periods = int(n_periods)
+        self.dt = self.n_periods * self.ts
+        self.command = "velocity"
+        self.suite = None
+        self.k_vel = 0.0
+        self.i_s = NZ if self.pi else -1
+        self.i_b = NZ + (1 if self.pi else 0)
+        self.nz = self.i_b + self.n_act
+        self.measurement_periods = round(params.measurement_delay / self.ts)
+        ns = 2 * model.nv + model.na
+        self._A = np.zeros((ns, ns))
+        self._B = np.zeros((ns, model.nu))
+        # (theta, x_c, theta_dot, x_c_dot, [s]) -> MuJoCo's (x_c, theta, x_c_dot, theta_dot, [act])
+        np_ = 5 if self.pi else 4
+        M = np.zeros((ns, np_))
+        M[0, 1] = M[1, 0] = M[2, 3] = M[3, 2] = 1.0
+        if self.pi:
+            M[4, 1] = M[4, 4] = 1.0  # act = x_c + s
+        self._M, self._Minv = M, np.linalg.inv(M)
+        self._np = np_
+
+    def initial(self, x0: Any) -> np.ndarray:
+        """The plant's reset (:meth:`MuJoCoPlant.reset`): ``s = 0``, the delay line full of
+        ``x_c_dot(0)``, the integrator at ``x_c_dot(0)``."""
+        th, x, thd, xd = (float(c) for c in x0)
+        z = np.zeros(self.nz)
+        z[:NZ] = th, x, thd, xd, xd
+        z[self.i_b:] = xd
+        return z
+
+    def _ctrl(self, z: np.ndarray, v: float, i: int) -> float:
+        return z[_VB] + 0.5 * self.ts * v
+
+    def _ctrl_jac(self, z: np.ndarray, v: float, i: int) -> tuple[np.ndarray, float]:
+        dz = np.zeros(self.nz)
+        dz[_VB] = 1.0
+        return dz, 0.5 * self.ts
+
+    def input_for_ctrl(self, z: np.ndarray, ctrl: float) -> float:
+        return 2.0 * (ctrl - float(z[_VB])) / self.ts
+
+    def period(self, z: np.ndarray, v: float, i: int = 0, jac: bool = False
+               ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+        """One control period from ``z`` with input ``v``: ``(z_next, dz_next/dz, dz_next/dv)``."""
+        m, d = self.model, self.data
+        nz, ib, na, pi = self.nz, self.i_b, self.n_act, self.pi
+        d.qpos[0], d.qpos[1] = z[_X], z[_TH]
+        d.qvel[0], d.qvel[1] = z[_XD], z[_THD]
+        if pi:
+            d.act[0] = z[_X] + z[self.i_s]
+        d.time = 0.0
+        c = float(z[_VB]) + 0.5 * self.ts * v
+        line = [float(b) for b in z[ib:]]
+        ctrl = d.ctrl
+        if jac:
+            F = np.eye(nz)
+            Fv = np.zeros(nz)
+            G = np.zeros((nz, nz))
+            gv = np.zeros(nz)
+            phys = [_TH, _X, _THD, _XD] + ([self.i_s] if pi else [])
+            ix = np.ix_(phys, phys)
+        for _ in range(self.substeps):
+            if na:
+                u = line[0]
+                line = line[1:] + [c]
+            else:
+                u = c
+            ctrl[:] = u
+            if jac:
+                mujoco.mjd_transitionFD(m, d, 1e-6, False, self._A, self._B, None, None)
+                Ap = self._Minv @ self._A @ self._M
+                Bp = self._Minv @ self._B.sum(axis=1)
+                G[:] = 0.0
+                G[ix] = Ap
+                gv[:] = 0.0
+                if na:  # u = b_0; the line shifts and takes c = v_bar + Ts v / 2
+                    G[phys, ib] = Bp
+                    for j in range(na - 1):
+                        G[ib + j, ib + j + 1] = 1.0
+                    G[ib + na - 1, _VB] = 1.0
+                    gv[ib + na - 1] = 0.5 * self.ts
+                else:
+                    G[phys, _VB] = Bp
+                    gv[phys] = Bp * (0.5 * self.ts)
+                G[_VB, _VB] = 1.0
+                F = G @ F
+                Fv = G @ Fv + gv
+            mujoco.mj_step(m, d)
+        z1 = np.empty(nz)
+        z1[_TH], z1[_X] = d.qpos[1], d.qpos[0]
+        z1[_THD], z1[_XD] = d.qvel[1], d.qvel[0]
+        z1[_VB] = z[_VB] + self.ts * v
+        clamped = False
+        if pi:
+            s = float(d.act[0] - d.qpos[0])
+            w = self.windup
+            clamped = not -w <= s <= w
+            z1[self.i_s] = min(max(s, -w), w)
+        z1[ib:] = line
+        if not jac:
+            return z1, None, None
+        Fv[_VB] += self.ts
+        if clamped:  # anti-windup: s held at the bound, independent of the past
+            F[self.i_s] = 0.0
+            Fv[self.i_s] = 0.0
+        return z1, F, Fv
+
+    def knot(self, z: np.ndarray, v: float, jac: bool = False, record: list | None = None
+             ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+        """One knot (``n_periods`` periods, ``v`` held); appends per-period ``(z, Fz, Fv)`` to ``record``."""
+        Fz = np.eye(self.nz) if jac else None
+        Fv = np.zeros(self.nz) if jac else None
+        for i in range(self.n_periods):
+            z1, fz, fv = self.period(z, v, i, jac)
+            if record is not None:
+                record.append((z, fz, fv))
+            if jac:
+                Fz = fz @ Fz
+                Fv = fz @ Fv + fv
+            z = z1
+        return z, Fz, Fv
 
 
 def suite_model(task: str = "swingup") -> tuple[mujoco.MjModel, Any]:
