@@ -31,7 +31,7 @@ from cartpole_mj.design.trajopt import (
 
 if TYPE_CHECKING:
     from cartpole_mj.compose.registry import SwingUpContext
-    from cartpole_mj.controllers.trajectory_tracking import TrajectoryTracker
+    from cartpole_mj.controllers.trajectory_tracking import PredictiveTracker, TrajectoryTracker
 
 __all__ = ["KNOT_PERIOD", "OPTIMAL_HORIZON", "SUITE_ACCELERATION", "SUITE_HORIZON", "SUITE_POLISH",
            "SUITE_POLISH_HORIZON", "SUITE_WEIGHTS",
@@ -66,9 +66,15 @@ def _x0(ctx: Any) -> tuple[float, float, float, float]:
     return tuple(float(c) for c in x)  # type: ignore[return-value]
 
 
-def _law(plan: SwingUpPlan, name: str) -> TrajectoryTracker:
-    from cartpole_mj.controllers.trajectory_tracking import TrajectoryTracker
+def _law(plan: SwingUpPlan, name: str) -> TrajectoryTracker | PredictiveTracker:
+    """The tracking law of a plan: :class:`TrajectoryTracker` for a plain plan (P loop, no delay),
+    :class:`PredictiveTracker` for a plan on a PI loop or a delayed plant (its extended state)."""
+    from cartpole_mj.controllers.trajectory_tracking import PredictiveTracker, TrajectoryTracker
 
+    if plan.predictor:
+        pr = plan.predictor
+        return PredictiveTracker(plan.z, plan.v, pr["G"], pr["H"], pr["G_hold"], pr["H_hold"], pr["layout"],
+                                 plan.control_period, name)
     return TrajectoryTracker(plan.z, plan.v, plan.K, plan.K_hold, name)
 
 

@@ -54,8 +54,20 @@ import scipy.linalg
 from cartpole_mj.core.coords import ExplicitState
 from cartpole_mj.design.design_cache import disk_cached
 from cartpole_mj.design.errors import DesignError
-from cartpole_mj.design.knot_model import _TH, _THD, _VB, _X, _XD, NZ, KnotModel, project_model, suite_model
-from cartpole_mj.design.trajopt_cost import CostWeights, RewardCost, RewardWeights, _Cost
+from cartpole_mj.design.knot_model import (
+    _TH,
+    _THD,
+    _VB,
+    _X,
+    _XD,
+    NZ,
+    KnotModel,
+    PlantKnotModel,
+    knot_model_for,
+    project_model,
+    suite_model,
+)
+from cartpole_mj.design.trajopt_cost import CostWeights, RewardCost, RewardWeights, _Cost, extended_final_rows
 
 __all__ = ["CostWeights", "KnotModel", "MinimumTime", "Plan", "RewardCost", "RewardWeights", "SwingUpPlan",
            "bang_bang_guesses", "design_swingup", "ilqr", "minimum_time", "project_model", "suite_model",
@@ -83,7 +95,7 @@ def _box(z: np.ndarray, a: float, v_max: float, dt: float) -> tuple[float, float
 
 
 def _rollout(km: KnotModel, z0: np.ndarray, vs: np.ndarray, cost: _Cost) -> np.ndarray:
-    zs = np.empty((len(vs) + 1, NZ))
+    zs = np.empty((len(vs) + 1, km.nz))
     zs[0] = z = z0
     for k, v in enumerate(vs):
         lo, hi = _box(z, cost.a, cost.vmax, km.dt)
@@ -106,15 +118,16 @@ def ilqr(km: KnotModel, cost: _Cost, z0: np.ndarray, v_init: np.ndarray, max_ite
     converged = False
     it = 0
     for it in range(1, max_iter + 1):
-        Fz = np.empty((n, NZ, NZ))
-        Fv = np.empty((n, NZ))
+        nz = km.nz
+        Fz = np.empty((n, nz, nz))
+        Fv = np.empty((n, nz))
         for k in range(n):
             _, Fz[k], Fv[k] = km.knot(zs[k], float(vs[k]), jac=True)
         stages = cost.stages(zs, vs, Fz, Fv)
         while True:  # backward pass (retried with more regularisation if Quu is not positive)
             _, Vz, Vzz = cost.final(zs[-1])
             kff = np.zeros(n)
-            Kfb = np.zeros((n, NZ))
+            Kfb = np.zeros((n, nz))
             dJ = 0.0
             ok = True
             for k in range(n - 1, -1, -1):
@@ -237,12 +250,12 @@ def bang_bang_guesses(km: KnotModel, z0: np.ndarray, n: int, a_max: float, v_max
                 if math.isfinite(best):
                     screened.append((best, ends, k_best))
     screened.sort(key=lambda c: c[0])
-    up = np.array([0.0, x_ref, 0.0, 0.0, 0.0])
+    up = km.upright(x_ref)
     K_up = _upright_gain(km, up)
     done = []
     for d, ends, k_best in screened[:screen]:
         z = z0.copy()
-        zs = np.empty((n + 1, NZ))
+        zs = np.empty((n + 1, km.nz))
         vs = np.empty(n)
         zs[0] = z
         for k in range(n):
@@ -294,6 +307,12 @@ class SwingUpPlan:
     peak: dict = field(default_factory=dict)
     cost: float = math.nan
     x_ref: float = 0.0
+    predictor: dict = field(default_factory=dict)
+    """Empty for a plain plan (P loop, no delay: the five-state TVLQR above). For a plan on a
+    :class:`~cartpole_mj.design.knot_model.PlantKnotModel` (a PI loop or delays): the arrays ``G``
+    ``(n, nz)``, ``H`` ``(n, m)``, ``G_hold`` ``(nz,)``, ``H_hold`` ``(m,)`` of the predictive law
+    (:func:`predictor_gains`) and ``layout``, the numbers its state estimate needs (``nz``, ``i_s``,
+    ``i_b``, ``n_act``, ``substeps``, ``m``, ``windup``, ``timestep``, ``v_max``, ``a_max``)."""
 
     @property
     def duration(self) -> float:
@@ -316,7 +335,7 @@ def tvlqr(Fz: np.ndarray, Fv: np.ndarray, A_up: np.ndarray, B_up: np.ndarray, Q:
     Qd, Rd = Q * ts, R * ts
     K_hold, P = _dare_gain(A_up, B_up, Q, R, ts)
     n = len(Fv)
-    K = np.empty((n, NZ))
+    K = np.empty((n, len(B_up)))
     for k in range(n - 1, -1, -1):
         A, B = Fz[k], Fv[k]
         PB = P @ B
@@ -357,7 +376,8 @@ class _Problem:
     def cost(self) -> _Cost | RewardCost:
         if isinstance(self.weights, RewardWeights):
             return RewardCost(self.weights, self.km, self.P, self.a, self.vmax, self.xmax, self.xref)
-        return _Cost(self.weights, self.P, self.km.dt, self.a, self.vmax, self.xmax, self.xref)
+        return _Cost(self.weights, self.P, self.km.dt, self.a, self.vmax, self.xmax, self.xref,
+                     extended_final_rows(self.km))
 
     def feasible(self, plan: Plan, tol: float = 1e-3) -> tuple[bool, float]:
         zs = plan.z
@@ -425,7 +445,7 @@ def _refine(problem: _Problem, plan: Plan, z0: np.ndarray, Q: np.ndarray, R: flo
     Fz = np.array([r[1] for r in record])
     Fv = np.array([r[2] for r in record])
     v_fine = np.repeat(plan.v, km.n_periods)
-    up = np.array([0.0, problem.xref, 0.0, 0.0, 0.0])
+    up = km.upright(problem.xref)
     _, A_up, B_up = km.period(up, 0.0, jac=True)
     K, K_hold = tvlqr(Fz, Fv, A_up, B_up, Q, R, km.ts)
     Vs = np.array([_basin_value(zz, problem.P, problem.xref) for zz in zs])
@@ -434,13 +454,71 @@ def _refine(problem: _Problem, plan: Plan, z0: np.ndarray, Q: np.ndarray, R: flo
     ok, _ = problem.feasible(plan)
     peak = {"x_c": float(np.max(np.abs(zs[:, _X]))), "v_bar": float(np.max(np.abs(zs[:, _VB]))),
             "v": float(np.max(np.abs(v_fine)))}
-    return SwingUpPlan(km.ts, zs, v_fine, K, K_hold, t_basin, ok, peak, plan.cost, problem.xref)
+    predictor: dict = {}
+    if isinstance(km, PlantKnotModel):
+        m = km.measurement_periods
+        G, H, G_hold, H_hold = predictor_gains(Fz, Fv, K, A_up, B_up, K_hold, m)
+        predictor = {"G": G, "H": H, "G_hold": G_hold, "H_hold": H_hold, "layout": {
+            "nz": km.nz, "i_s": km.i_s, "i_b": km.i_b, "n_act": km.n_act, "substeps": km.substeps,
+            "m": m, "windup": km.windup if km.pi else 0.0, "timestep": float(km.model.opt.timestep),
+            "v_max": float(problem.vmax), "a_max": float(problem.a)}}
+    return SwingUpPlan(km.ts, zs, v_fine, K, K_hold, t_basin, ok, peak, plan.cost, problem.xref, predictor)
+
+
+def predictor_gains(Fz: np.ndarray, Fv: np.ndarray, K: np.ndarray, A_up: np.ndarray, B_up: np.ndarray,
+                    K_hold: np.ndarray, m: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The TVLQR law on a state measured ``m`` control periods late, with the prediction folded into
+    the gains: ``(G (n, nz), H (n, m), G_hold (nz,), H_hold (m,))``.
+
+    At sample ``k`` the law knows the state error of sample ``j = max(k - m, 0)``, ``dz_j`` (measured
+    parts from the delayed sensors, the rest from its own command history), and its own input
+    deviations ``dv_j .. dv_{k-1}``. Along the plan the error evolves as ``dz_{i+1} = F_z,i dz_i +
+    F_v,i dv_i`` (the knot model's per-period Jacobians), so the predicted error is
+    ``dz_k = Phi(k, j) dz_j + sum_i Phi(k, i + 1) F_v,i dv_i`` and ``v_k = v_nom,k - K_k dz_k`` is
+    ``v_nom,k - G_k dz_j - sum_i H_k[i - k + m] dv_i`` with ``G_k = K_k Phi(k, j)``, ``H_k[i - k + m] =
+    K_k Phi(k, i + 1) F_v,i`` (zero for ``i < 0``: before the start the sensors hold ``x0``). After
+    the plan the same with the upright's ``A_up, B_up, K_hold``. ``m = 0``: ``G = K``, ``H`` empty.
+    """
+    n, nz = K.shape
+    G = np.empty((n, nz))
+    H = np.zeros((n, m))
+    for k in range(n):
+        r = K[k]
+        for i in range(k - 1, max(k - m, 0) - 1, -1):
+            H[k, i - k + m] = r @ Fv[i]
+            r = r @ Fz[i]
+        G[k] = r
+    H_hold = np.zeros(m)
+    r = np.asarray(K_hold, dtype=float)
+    for i in range(m - 1, -1, -1):
+        H_hold[i] = r @ B_up
+        r = r @ A_up
+    return G, H, r, H_hold
 
 
 TRACK_Q = np.diag([50.0, 20.0, 1.0, 2.0, 1.0])
 """TVLQR state weight on ``theta, x_c, theta_dot, x_c_dot, v_bar`` (per second)."""
 TRACK_R = 0.02
 """TVLQR input weight (per second)."""
+TRACK_Q_INTEGRAL = 1.0
+"""TVLQR weight on the PI loop's integral state ``s`` [1/(m^2 s)], as on ``v_bar`` (the delay line has none:
+its entries are past commands, not errors)."""
+
+
+def track_q(km: KnotModel) -> np.ndarray:
+    """The TVLQR state weight of a knot model's state: :data:`TRACK_Q` on the plain five, then
+    :data:`TRACK_Q_INTEGRAL` on the PI integral and 0 on the delay line."""
+    if km.nz == NZ:
+        return TRACK_Q
+    Q = np.zeros((km.nz, km.nz))
+    Q[:NZ, :NZ] = TRACK_Q
+    i_s = getattr(km, "i_s", -1)
+    if i_s >= 0:
+        Q[i_s, i_s] = TRACK_Q_INTEGRAL
+    return Q
+
+
+_PREDICTOR_ARRAYS = ("G", "H", "G_hold", "H_hold")
 
 
 def _plan_arrays(plan: SwingUpPlan) -> tuple[dict[str, np.ndarray], dict]:
@@ -449,13 +527,20 @@ def _plan_arrays(plan: SwingUpPlan) -> tuple[dict[str, np.ndarray], dict]:
               "feasible": bool(plan.feasible),
               "peak": {k: float(v) for k, v in plan.peak.items()}, "cost": float(plan.cost),
               "x_ref": float(plan.x_ref)}
+    if plan.predictor:  # a plain plan's entry is as before
+        arrays.update({f"predictor_{k}": plan.predictor[k] for k in _PREDICTOR_ARRAYS})
+        header["layout"] = dict(plan.predictor["layout"])
     return arrays, header
 
 
 def _plan_from_arrays(arrays: dict[str, np.ndarray], header: dict) -> SwingUpPlan:
+    predictor: dict = {}
+    if "layout" in header:
+        predictor = {k: arrays[f"predictor_{k}"] for k in _PREDICTOR_ARRAYS}
+        predictor["layout"] = dict(header["layout"])
     return SwingUpPlan(float(header["control_period"]), arrays["z"], arrays["v"], arrays["K"],
                        arrays["K_hold"], float(header["t_basin"]), bool(header["feasible"]),
-                       dict(header["peak"]), float(header["cost"]), float(header["x_ref"]))
+                       dict(header["peak"]), float(header["cost"]), float(header["x_ref"]), predictor)
 
 
 @functools.lru_cache(maxsize=64)
@@ -528,7 +613,7 @@ def design_swingup(target: tuple, x0: tuple[float, float, float, float], horizon
             warnings.warn("the reward-exact stage ended outside the basin or the limits; the first-stage "
                           "plan is kept", RuntimeWarning, stacklevel=2)
             problem.weights = weights0
-    return _refine(problem, plan, z0, TRACK_Q, TRACK_R)
+    return _refine(problem, plan, z0, track_q(problem.km), TRACK_R)
 
 
 def _upright_gain(km: KnotModel, up: np.ndarray) -> np.ndarray:
@@ -540,7 +625,8 @@ def _upright_gain(km: KnotModel, up: np.ndarray) -> np.ndarray:
         K = np.zeros(NZ)
         K[:4] = _dare_gain(A_up[:4, :4], B_up[:4], TRACK_Q[:4, :4], TRACK_R, km.ts)[0]
         return K
-    return tvlqr(np.empty((0, NZ, NZ)), np.empty((0, NZ)), A_up, B_up, TRACK_Q, TRACK_R, km.ts)[1]
+    nz = km.nz
+    return tvlqr(np.empty((0, nz, nz)), np.empty((0, nz)), A_up, B_up, track_q(km), TRACK_R, km.ts)[1]
 
 
 def _dare_gain(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: float, ts: float
@@ -555,7 +641,7 @@ def _hold_after(problem: _Problem, plan: Plan, n: int) -> np.ndarray:
     """``plan.v`` continued to ``n`` knots by the upright's LQR gain (the tracker's weights), clipped
     to the box: a warm start of a longer horizon that does not fall from the top."""
     km = problem.km
-    up = np.array([0.0, problem.xref, 0.0, 0.0, 0.0])
+    up = km.upright(problem.xref)
     K_up = _upright_gain(km, up)
     vs = list(plan.v)
     z = plan.z[-1].copy()
@@ -575,8 +661,7 @@ def _problem(target: tuple, x0: tuple, knot_period: float, a_max: float, v_max: 
     kind = target[0]
     if kind == "project":
         params, ts = target[1], float(target[2])
-        model = project_model(params)
-        km = KnotModel(model, ts, max(1, round(knot_period / ts)), "velocity")
+        km = knot_model_for(params, ts, max(1, round(knot_period / ts)))
         w0 = math.sqrt(params.g / params.nominal().l)
     elif kind in ("suite", "suite-action"):
         if kind == "suite-action" and (math.isfinite(v_max) or getattr(weights, "w_vb", 0.0)):
@@ -590,8 +675,7 @@ def _problem(target: tuple, x0: tuple, knot_period: float, a_max: float, v_max: 
     else:
         raise DesignError("target", f"must be ('project', ...), ('suite', ...) or ('suite-action', task), "
                           f"got {kind!r}")
-    x = ExplicitState(*x0)
-    z0 = np.array([x.theta, x.x_c, x.theta_dot, x.x_c_dot, x.x_c_dot], dtype=float)
+    z0 = km.initial(ExplicitState(*x0))
     return _Problem(km, np.asarray(P), c_enter, a_max, v_max, x_max, x_ref, weights, omega or w0), z0
 
 

@@ -16,7 +16,7 @@ import numpy as np
 from cartpole_mj.design.errors import DesignError
 from cartpole_mj.design.knot_model import _TH, _THD, _VB, _X, _XD, NZ, KnotModel
 
-__all__ = ["CostWeights", "RewardCost", "RewardWeights"]
+__all__ = ["CostWeights", "RewardCost", "RewardWeights", "extended_final_rows"]
 
 
 @dataclass(frozen=True)
@@ -41,13 +41,38 @@ class CostWeights:
 
 
 
+def extended_final_rows(km: KnotModel) -> tuple[np.ndarray, ...]:
+    """Final-cost rows of a :class:`~cartpole_mj.design.knot_model.PlantKnotModel` state beyond the
+    plain five: every delay-line entry equal to the cart velocity (``b_j - x_c_dot``: no command
+    still in the pipe that would push the cart off the upright) and the PI integral's force as a
+    velocity error (``ki s / kv``), each weighted like ``v_bar - x_c_dot`` (``w_vb``). Empty for the
+    plain knot model (its cost unchanged)."""
+    rows = []
+    nz = km.nz
+    if nz == NZ:
+        return ()
+    i_s = getattr(km, "i_s", -1)
+    if i_s >= 0:
+        a = np.zeros(nz)
+        a[i_s] = km.params.ki / km.params.kv
+        rows.append(a)
+    for j in range(getattr(km, "i_b", nz), nz):
+        a = np.zeros(nz)
+        a[j], a[_XD] = 1.0, -1.0
+        rows.append(a)
+    return tuple(rows)
+
+
 class _Cost:
     """Cost terms with gradients and Gauss-Newton Hessians (see :class:`CostWeights`)."""
 
     def __init__(self, w: CostWeights, P: np.ndarray, dt: float, a_max: float, v_max: float,
-                 x_max: float, x_ref: float) -> None:
+                 x_max: float, x_ref: float, final_rows: tuple[np.ndarray, ...] = ()) -> None:
         self.w, self.dt, self.a, self.vmax, self.xmax, self.xref = w, dt, a_max, v_max, x_max, x_ref
         self.P = np.asarray(P, dtype=float)
+        self.final_rows = tuple(np.asarray(a, dtype=float) for a in final_rows)
+        """Extra final terms ``w_vb (a . z_N)^2 / 2`` of an extended knot state
+        (:func:`extended_final_rows`: the delay line and the PI loop's integral at rest with the cart)."""
 
     def _pen(self, val: float, bound: float) -> tuple[float, float, float]:
         over = abs(val) - bound
@@ -59,8 +84,9 @@ class _Cost:
     def running(self, z: np.ndarray, v: float) -> tuple[float, np.ndarray, np.ndarray, float, float]:
         """``(l, l_z, l_zz, l_v, l_vv)`` of one knot."""
         w, dt = self.w, self.dt
-        lz = np.zeros(NZ)
-        lzz = np.zeros((NZ, NZ))
+        nz = len(z)
+        lz = np.zeros(nz)
+        lzz = np.zeros((nz, nz))
         c = 0.5 * w.r * v * v
         if w.w_up:
             th = z[_TH]
@@ -88,16 +114,22 @@ class _Cost:
         w = self.w
         e = self.error(z)
         c = 0.5 * w.w_final * e @ self.P @ e
-        lz = np.zeros(NZ)
-        lzz = np.zeros((NZ, NZ))
+        nz = len(z)
+        lz = np.zeros(nz)
+        lzz = np.zeros((nz, nz))
         lz[:4] = w.w_final * self.P @ e
         lzz[:4, :4] = w.w_final * self.P
         dv = z[_VB] - z[_XD]
         c += 0.5 * w.w_vb * dv * dv
-        g = np.zeros(NZ)
+        g = np.zeros(nz)
         g[_VB], g[_XD] = 1.0, -1.0
         lz += w.w_vb * dv * g
         lzz += w.w_vb * np.outer(g, g)
+        for a in self.final_rows:
+            r = float(a @ z)
+            c += 0.5 * w.w_vb * r * r
+            lz += w.w_vb * r * a
+            lzz += w.w_vb * np.outer(a, a)
         for j, bound in ((_X, self.xmax),):
             p, gg, h = self._pen(z[j], bound)
             c += w.w_pen * p
