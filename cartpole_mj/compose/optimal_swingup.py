@@ -19,6 +19,7 @@ import numpy as np
 
 from cartpole_mj.compose.registry import OPTIMAL_SUITE_ACCELERATION
 from cartpole_mj.core.coords import THESIS_X0
+from cartpole_mj.core.params import PlantParams
 from cartpole_mj.design.trajopt import (
     THETA_MAX,
     CostWeights,
@@ -26,6 +27,7 @@ from cartpole_mj.design.trajopt import (
     SwingUpPlan,
     _basin_value,
     design_swingup,
+    knot_inputs,
     suite_model,
 )
 
@@ -35,7 +37,7 @@ if TYPE_CHECKING:
 
 __all__ = ["KNOT_PERIOD", "OPTIMAL_HORIZON", "SUITE_ACCELERATION", "SUITE_HORIZON", "SUITE_POLISH",
            "SUITE_POLISH_HORIZON", "SUITE_WEIGHTS",
-           "TRACK_MARGIN", "optimal_law", "optimal_swingup", "optimal_swingup_suite"]
+           "TRACK_MARGIN", "anchor_plant", "optimal_law", "optimal_swingup", "optimal_swingup_suite"]
 
 
 OPTIMAL_HORIZON = 1.3
@@ -87,10 +89,42 @@ def optimal_swingup(ctx: SwingUpContext, horizon: float = OPTIMAL_HORIZON) -> Tr
     """
     plant = ctx.nominal_plant()
     est = _basin(ctx)
-    plan = design_swingup(("project", plant, float(ctx.control_period)), _x0(ctx), horizon, KNOT_PERIOD,
+    x0 = _x0(ctx)
+    ts = float(ctx.control_period)
+    extra = {}
+    anchor = anchor_plant(plant)
+    if plant != anchor:  # warm start from the anchor's plan (a fixed design: reproducible)
+        extra["guess"] = knot_inputs(_anchor_plan(ctx, anchor, x0, horizon), KNOT_PERIOD)
+    plan = design_swingup(("project", plant, ts), x0, horizon, KNOT_PERIOD,
                           float(ctx.limits.acceleration), float(ctx.limits.velocity),
-                          plant.track_half_length - TRACK_MARGIN, est.P, est.certified)
+                          plant.track_half_length - TRACK_MARGIN, est.P, est.certified, **extra)
     return _law(plan, "optimal")
+
+
+def anchor_plant(plant: PlantParams) -> PlantParams:
+    """The plant whose plan warm-starts the design on ``plant``: the default plant
+    (:class:`PlantParams`) on ``plant``'s physics timestep. Every other plant's design starts from
+    this one plan (then the usual warm starts), so a design depends on its own arguments only,
+    never on what happens to be in the cache (a "nearest cached plan" would make a sweep row's
+    plan, and its result, depend on the rows designed before it)."""
+    return PlantParams(timestep=plant.timestep)
+
+
+def _anchor_plan(ctx: SwingUpContext, anchor: PlantParams, x0: tuple, horizon: float) -> SwingUpPlan:
+    """The anchor's plan from ``x0``: the default plant's design with its own basin and the default
+    limits (for the thesis start, the documented default plan; cached like any design)."""
+    from dataclasses import replace
+
+    from cartpole_mj.blocks.integrator import CommandLimits
+    from cartpole_mj.compose.registry import DesignSpec
+
+    spec = DesignSpec(anchor.nominal(), tuple(ctx.spec.Q), float(ctx.spec.R))
+    limits = CommandLimits(anchor.velocity_limit, anchor.acceleration_limit)
+    actx = replace(ctx, spec=spec, limits=limits, plant=anchor)
+    est = _basin(actx)
+    return design_swingup(("project", anchor, float(ctx.control_period)), x0, horizon, KNOT_PERIOD,
+                          float(limits.acceleration), float(limits.velocity),
+                          anchor.track_half_length - TRACK_MARGIN, est.P, est.certified)
 
 
 SUITE_WEIGHTS = CostWeights(r=0.0044, w_up=1.5, w_x=0.05, w_w=0.01, w_final=100.0, w_vb=10.0)

@@ -417,16 +417,19 @@ class PlantKnotModel(KnotModel):
     def input_for_ctrl(self, z: np.ndarray, ctrl: float) -> float:
         return 2.0 * (ctrl - float(z[_VB])) / self.ts
 
-    def period(self, z: np.ndarray, v: float, i: int = 0, jac: bool = False
+    def period(self, z: np.ndarray, v: float, i: int = 0, jac: bool = False, load: bool = True
                ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
-        """One control period from ``z`` with input ``v``: ``(z_next, dz_next/dz, dz_next/dv)``."""
+        """One control period from ``z`` with input ``v``: ``(z_next, dz_next/dz, dz_next/dv)``.
+        ``load = False``: the physics continues from the model's data (the previous period of a knot,
+        as :meth:`knot` steps without Jacobians: ``act`` itself, not ``x_c + s`` rounded)."""
         m, d = self.model, self.data
         nz, ib, na, pi = self.nz, self.i_b, self.n_act, self.pi
-        d.qpos[0], d.qpos[1] = z[_X], z[_TH]
-        d.qvel[0], d.qvel[1] = z[_XD], z[_THD]
-        if pi:
-            d.act[0] = z[_X] + z[self.i_s]
-        d.time = 0.0
+        if load:
+            d.qpos[0], d.qpos[1] = z[_X], z[_TH]
+            d.qvel[0], d.qvel[1] = z[_XD], z[_THD]
+            if pi:
+                d.act[0] = z[_X] + z[self.i_s]
+            d.time = 0.0
         c = float(z[_VB]) + 0.5 * self.ts * v
         line = [float(b) for b in z[ib:]]
         ctrl = d.ctrl
@@ -469,11 +472,15 @@ class PlantKnotModel(KnotModel):
         z1[_THD], z1[_XD] = d.qvel[1], d.qvel[0]
         z1[_VB] = z[_VB] + self.ts * v
         clamped = False
-        if pi:
-            s = float(d.act[0] - d.qpos[0])
-            w = self.windup
-            clamped = not -w <= s <= w
-            z1[self.i_s] = min(max(s, -w), w)
+        if pi:  # the plant's anti-windup clamp (as _knot_fast)
+            x_c, w = d.qpos[0], self.windup
+            a = d.act[0]
+            clamped = not x_c - w <= a <= x_c + w
+            if a > x_c + w:
+                d.act[0] = x_c + w
+            elif a < x_c - w:
+                d.act[0] = x_c - w
+            z1[self.i_s] = d.act[0] - x_c
         z1[ib:] = line
         if not jac:
             return z1, None, None
@@ -486,10 +493,12 @@ class PlantKnotModel(KnotModel):
     def knot(self, z: np.ndarray, v: float, jac: bool = False, record: list | None = None
              ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
         """One knot (``n_periods`` periods, ``v`` held); appends per-period ``(z, Fz, Fv)`` to ``record``."""
+        if not jac and record is None:
+            return self._knot_fast(z, v), None, None
         Fz = np.eye(self.nz) if jac else None
         Fv = np.zeros(self.nz) if jac else None
         for i in range(self.n_periods):
-            z1, fz, fv = self.period(z, v, i, jac)
+            z1, fz, fv = self.period(z, v, i, jac, load=i == 0)
             if record is not None:
                 record.append((z, fz, fv))
             if jac:
@@ -498,6 +507,46 @@ class PlantKnotModel(KnotModel):
             z = z1
         return z, Fz, Fv
 
+    def _knot_fast(self, z: np.ndarray, v: float) -> np.ndarray:
+        """:meth:`knot` without Jacobians: the same arithmetic as :meth:`period`, one loop, floats."""
+        m, d = self.model, self.data
+        qpos, qvel, ctrl = d.qpos, d.qvel, d.ctrl
+        qpos[0], qpos[1] = z[_X], z[_TH]
+        qvel[0], qvel[1] = z[_XD], z[_THD]
+        pi = self.pi
+        if pi:
+            d.act[0] = z[_X] + z[self.i_s]
+        d.time = 0.0
+        ib, na, sub, ts, w = self.i_b, self.n_act, self.substeps, self.ts, self.windup
+        vb = float(z[_VB])
+        line = z[ib:].tolist()
+        step = mujoco.mj_step
+        for _ in range(self.n_periods):
+            c = vb + 0.5 * ts * v
+            for _ in range(sub):
+                if na:
+                    ctrl[:] = line[0]
+                    del line[0]
+                    line.append(c)
+                else:
+                    ctrl[:] = c
+                step(m, d)
+            vb = vb + ts * v
+            if pi:  # the plant's anti-windup clamp, once per period
+                x_c = qpos[0]
+                a = d.act[0]
+                if a > x_c + w:
+                    d.act[0] = x_c + w
+                elif a < x_c - w:
+                    d.act[0] = x_c - w
+        z1 = np.empty(self.nz)
+        z1[_TH], z1[_X] = qpos[1], qpos[0]
+        z1[_THD], z1[_XD] = qvel[1], qvel[0]
+        z1[_VB] = vb
+        if pi:
+            z1[self.i_s] = d.act[0] - qpos[0]
+        z1[ib:] = line
+        return z1
 
 def suite_model(task: str = "swingup") -> tuple[mujoco.MjModel, Any]:
     """The dm_control cart-pole's compiled model and its constants (``SuitePendulum``)."""

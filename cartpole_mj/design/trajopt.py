@@ -70,7 +70,8 @@ from cartpole_mj.design.knot_model import (
 from cartpole_mj.design.trajopt_cost import CostWeights, RewardCost, RewardWeights, _Cost, extended_final_rows
 
 __all__ = ["CostWeights", "KnotModel", "MinimumTime", "Plan", "RewardCost", "RewardWeights", "SwingUpPlan",
-           "bang_bang_guesses", "design_swingup", "ilqr", "minimum_time", "project_model", "suite_model",
+           "bang_bang_guesses", "design_swingup", "ilqr", "knot_inputs", "minimum_time", "predictor_gains",
+           "project_model", "suite_model", "track_q",
            "tvlqr"]
 
 @dataclass(frozen=True)
@@ -551,7 +552,8 @@ def design_swingup(target: tuple, x0: tuple[float, float, float, float], horizon
                    weights: CostWeights | RewardWeights = CostWeights(), max_iter: int = 100,
                    omega: float | None = None, amplitudes: tuple[float, ...] = (0.5, -0.5),
                    best_of: bool = False, warm_start: str = "sine",
-                   polish: RewardWeights | None = None, polish_horizon: float | None = None) -> SwingUpPlan:
+                   polish: RewardWeights | None = None, polish_horizon: float | None = None,
+                   guess: tuple[float, ...] | None = None) -> SwingUpPlan:
     """Optimise a swing-up of ``horizon`` seconds from ``x0`` and compute its TVLQR gains (cached per
     process and on disk, :mod:`cartpole_mj.design.design_cache`).
 
@@ -589,6 +591,10 @@ def design_swingup(target: tuple, x0: tuple[float, float, float, float], horizon
         task's reward itself (:class:`RewardCost`); the plan returned is that one's optimum.
     polish_horizon : float, optional
         Length of the polished plan [s] (default ``horizon``).
+    guess : tuple of float, optional
+        A warm start: inputs per knot (e.g. another plant's optimum, :func:`knot_inputs`), tried
+        before the ``warm_start`` guesses; the first feasible optimum is kept (with ``best_of`` the
+        lowest-cost one). Part of the cache key like every argument.
     """
     if warm_start not in ("sine", "bang-bang"):
         raise DesignError("warm_start", f"must be 'sine' or 'bang-bang', got {warm_start!r}")
@@ -600,7 +606,16 @@ def design_swingup(target: tuple, x0: tuple[float, float, float, float], horizon
     problem, z0 = _problem(target, x0, knot_period, a_max, v_max, x_max, P, c_enter, x_ref, weights, omega)
     problem.amplitudes, problem.best_of, problem.warm_start = amplitudes, best_of, warm_start
     n = max(1, round(horizon / problem.km.dt))
-    plan = problem.solve(z0, n, max_iter)
+    guesses = None
+    if guess is not None:
+        g = np.asarray(guess, dtype=float)
+        if g.ndim != 1 or not g.size or not np.isfinite(g).all():
+            raise DesignError("guess", "must be a non-empty sequence of finite inputs per knot")
+        base = (bang_bang_guesses(problem.km, z0, n, a_max, v_max, x_max, problem.cost().total, x_ref=x_ref)
+                if warm_start == "bang-bang" else
+                _initial_guesses(n, problem.km.dt, problem.a, problem.omega, amplitudes))
+        guesses = [g, *base]
+    plan = problem.solve(z0, n, max_iter, guesses)
     if polish is not None:
         first_ok = problem.feasible(plan)[0]
         weights0 = problem.weights
@@ -614,6 +629,13 @@ def design_swingup(target: tuple, x0: tuple[float, float, float, float], horizon
                           "plan is kept", RuntimeWarning, stacklevel=2)
             problem.weights = weights0
     return _refine(problem, plan, z0, track_q(problem.km), TRACK_R)
+
+
+def knot_inputs(plan: SwingUpPlan, knot_period: float) -> tuple[float, ...]:
+    """A plan's input per knot of ``knot_period`` (its control-period input, one value per knot): the
+    ``guess`` of another design."""
+    step = max(1, round(knot_period / plan.control_period))
+    return tuple(float(v) for v in plan.v[::step])
 
 
 def _upright_gain(km: KnotModel, up: np.ndarray) -> np.ndarray:
