@@ -246,7 +246,7 @@ class PredictiveTracker:
             if self._act is None or j == 0:
                 self._act, self._j = x_c, 0
             while self._j < j:
-                vb_p, line_p, c_p = self._hist[self._j]
+                _, line_p, c_p = self._hist[self._j]
                 self._act += self._h * sum(self._applied(line_p, c_p))
                 self._j += 1
             if self._j == j:
@@ -256,11 +256,17 @@ class PredictiveTracker:
         z.extend(line)
         return z
 
-    def command(self, x: Any, x_c_ref: float) -> float:
-        """``v`` of the current sample for measurement ``x`` (advances nothing)."""
+    def estimated_state(self, x: Any) -> tuple[int, list[float]]:
+        """``(j, z_j)``: the period the measurement ``x`` of the current sample reports
+        (``max(k - m, 0)``) and the estimated extended state of that period (class docstring)."""
         k, m = self.k, self._m
         j = k - m if k >= m else 0
-        zj = self._state_at(j, x)
+        return j, self._state_at(j, x)
+
+    def command(self, x: Any, x_c_ref: float) -> float:
+        """``v`` of the current sample for measurement ``x`` (advances no clock)."""
+        k, m = self.k, self._m
+        j, zj = self.estimated_state(x)
         if k < self._n:
             zn = self._z[j]
             g = self._G[k]

@@ -443,7 +443,7 @@ class PlantKnotModel(KnotModel):
         for _ in range(self.substeps):
             if na:
                 u = line[0]
-                line = line[1:] + [c]
+                line = [*line[1:], c]
             else:
                 u = c
             ctrl[:] = u
