@@ -395,7 +395,7 @@ class PlantKnotModel(KnotModel):
         if self.pi:
             M[4, 1] = M[4, 4] = 1.0  # act = x_c + s
         self._M, self._Minv = M, np.linalg.inv(M)
-        self._np = np_
+        self._phys = np.array([_TH, _X, _THD, _XD] + ([self.i_s] if self.pi else []))
 
     def initial(self, x0: Any) -> np.ndarray:
         """The plant's reset (:meth:`MuJoCoPlant.reset`): ``s = 0``, the delay line full of
@@ -436,10 +436,9 @@ class PlantKnotModel(KnotModel):
         if jac:
             F = np.eye(nz)
             Fv = np.zeros(nz)
-            G = np.zeros((nz, nz))
-            gv = np.zeros(nz)
-            phys = [_TH, _X, _THD, _XD] + ([self.i_s] if pi else [])
-            ix = np.ix_(phys, phys)
+            phys = self._phys
+            urow = ib if na else _VB  # the state entry the applied command is
+            half = 0.5 * self.ts
         for _ in range(self.substeps):
             if na:
                 u = line[0]
@@ -448,24 +447,23 @@ class PlantKnotModel(KnotModel):
                 u = c
             ctrl[:] = u
             if jac:
+                # one physics step: p' = Ap p + Bp u (p: theta, x_c, theta_dot, x_c_dot, [s]); the
+                # line shifts and takes c = v_bar + Ts v / 2; v_bar is constant within the period
                 mujoco.mjd_transitionFD(m, d, 1e-6, False, self._A, self._B, None, None)
                 Ap = self._Minv @ self._A @ self._M
                 Bp = self._Minv @ self._B.sum(axis=1)
-                G[:] = 0.0
-                G[ix] = Ap
-                gv[:] = 0.0
-                if na:  # u = b_0; the line shifts and takes c = v_bar + Ts v / 2
-                    G[phys, ib] = Bp
-                    for j in range(na - 1):
-                        G[ib + j, ib + j + 1] = 1.0
-                    G[ib + na - 1, _VB] = 1.0
-                    gv[ib + na - 1] = 0.5 * self.ts
-                else:
-                    G[phys, _VB] = Bp
-                    gv[phys] = Bp * (0.5 * self.ts)
-                G[_VB, _VB] = 1.0
-                F = G @ F
-                Fv = G @ Fv + gv
+                fu, fvu = F[urow].copy(), Fv[urow]
+                if not na:
+                    fvu = fvu + half
+                newp = Ap @ F[phys] + np.outer(Bp, fu)
+                newpv = Ap @ Fv[phys] + Bp * fvu
+                if na:
+                    F[ib:ib + na - 1] = F[ib + 1:ib + na]
+                    F[ib + na - 1] = F[_VB]
+                    Fv[ib:ib + na - 1] = Fv[ib + 1:ib + na]
+                    Fv[ib + na - 1] = Fv[_VB] + half
+                F[phys] = newp
+                Fv[phys] = newpv
             mujoco.mj_step(m, d)
         z1 = np.empty(nz)
         z1[_TH], z1[_X] = d.qpos[1], d.qpos[0]
