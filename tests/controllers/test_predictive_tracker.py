@@ -18,8 +18,7 @@ import math
 import numpy as np
 import pytest
 
-from cartpole_mj.blocks.integrator import Integrator
-from cartpole_mj.blocks.integrator import CommandLimits
+from cartpole_mj.blocks.integrator import CommandLimits, Integrator
 from cartpole_mj.controllers.trajectory_tracking import PredictiveTracker
 from cartpole_mj.core.coords import ExplicitState
 from cartpole_mj.core.params import PlantParams
