@@ -64,6 +64,10 @@ class ControlScheme:
         self.integrator = Integrator(control_period, limits)
         self._maps = (coordinate_map_for(swingup, l), coordinate_map_for(stabilizer, l))
         self._laws = (swingup, stabilizer)
+        # a swing-up law with a clock (the optimal law's PredictiveTracker) may follow the run while
+        # the stabiliser is active: idle(x, v, v_bar_command) with the measurement and what the
+        # integrator integrated
+        self._idle = getattr(swingup, "idle", None)
         self.mode = MODE_SWINGUP
         self._initial: np.ndarray | None = None  # per-run initial modes of a stacked scheme
         self.reset()
@@ -119,6 +123,7 @@ class ControlScheme:
         out.integrator = Integrator(first.control_period, stack([sc.integrator.limits for sc in schemes]))
         out._maps = (None, None)
         out._laws = (out.swingup, out.stabilizer)
+        out._idle = None  # laws with a clock run on the per-run loop only
         out.mode = out._initial.copy()
         out.reset()
         return out
@@ -149,6 +154,8 @@ class ControlScheme:
             v = np.where(stab, v_st, v_sw)
             status = np.where(stab, st_st, st_sw)
         v, cmd, sat = self.integrator.step(v)
+        if self._idle is not None and mode != MODE_SWINGUP:
+            self._idle(x, v, cmd)
         return v, cmd, mode, status | sat  # bool | int -> int
 
     def storages(self, x: ExplicitState, x_c_ref: Any) -> tuple[Any, Any]:

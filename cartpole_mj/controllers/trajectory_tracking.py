@@ -298,14 +298,26 @@ class PredictiveTracker:
                             "engine runs it through the per-run loop")
         v = self.command(x, float(x_c_ref))
         used, cmd, nxt = self._integrate(v)
+        self._advance(used, cmd, nxt)
+        return v, 0
+
+    def idle(self, x: Any, v_used: float, v_bar_command: float) -> None:
+        """A period in which another law was active (the scheme calls this with the measurement ``x``
+        and what its integrator integrated, ``v_used``, and held, ``v_bar_command``): the clock, the
+        estimate (the PI integral's clamp needs every period's position) and the command history follow
+        the run, so that the plan resumes at the right sample with an exact estimate if the selector
+        hands back to the swing-up."""
+        self.estimated_state(x)
+        self._advance(float(v_used), float(v_bar_command))
+
+    def _advance(self, used: float, cmd: float, nxt: float | None = None) -> None:
         k = self.k
         self._hist.append((self._vb, self._line, cmd))
         self._dv.append(used - (self._v[k] if k < self._n else 0.0))
         if self._n_act:
             self._line = (self._line + [cmd] * self._sub)[self._sub:]
-        self._vb = nxt
+        self._vb = self._vb + self._ts * used if nxt is None else nxt
         self.k = k + 1
-        return v, 0
 
     def storage(self, x: Any, x_c_ref: Any) -> Any:
         """``1/2 |e|^2`` of the hold error (logging), as :meth:`TrajectoryTracker.storage`."""

@@ -133,3 +133,27 @@ def test_bad_plans_are_refused() -> None:
     law = PredictiveTracker(zs, vs, G, H, Gh, Hh, lay, TS)
     with pytest.raises(TypeError, match="floats"):
         law((np.zeros(2), np.zeros(2), np.zeros(2), np.zeros(2)), 0.0)
+
+
+def test_idle_periods_keep_the_clock_and_the_estimate() -> None:
+    """While the stabiliser is active the scheme reports the integrated input (``idle``): when the
+    selector hands back, the law is at the right sample with the same estimate as a law that was
+    active throughout (with the same inputs integrated)."""
+    km = knot_model_for(PLANT, TS)
+    x0 = (math.pi, 0.0, 0.0, 0.0)
+    zs, vs, G, H, Gh, Hh = _plan(km, x0, 60, np.random.default_rng(6))
+    active = PredictiveTracker(zs, vs, G, H, Gh, Hh, _layout(km, km.measurement_periods), TS)
+    idle = PredictiveTracker(zs, vs, G, H, Gh, Hh, _layout(km, km.measurement_periods), TS)
+    integ = Integrator(TS, CommandLimits(PLANT.velocity_limit, PLANT.acceleration_limit), 0.0)
+    rng = np.random.default_rng(7)
+    for k in range(80):
+        x = tuple(float(c) for c in rng.normal(0.0, 0.3, 4))
+        v_a, _ = active(x, 0.0)
+        if 20 <= k < 50:  # another law commands; the scheme integrates the active law's v here
+            used, cmd, _ = integ.step(v_a)
+            idle.idle(x, used, cmd)
+        else:
+            v_i, _ = idle(x, 0.0)
+            assert v_i == pytest.approx(v_a, rel=1e-12, abs=1e-12) and idle.k == active.k
+            integ.step(v_i)
+    assert idle.k == active.k == 80
