@@ -157,3 +157,31 @@ def test_idle_periods_keep_the_clock_and_the_estimate() -> None:
             assert v_i == pytest.approx(v_a, rel=1e-12, abs=1e-12) and idle.k == active.k
             integ.step(v_i)
     assert idle.k == active.k == 80
+
+
+def test_the_scheme_reports_idle_periods_to_the_tracker() -> None:
+    from cartpole_mj.blocks.scheme import ControlScheme
+    from cartpole_mj.blocks.selector import MODE_STABILIZE, MODE_SWINGUP
+
+    km = knot_model_for(PLANT, TS)
+    zs, vs, G, H, Gh, Hh = _plan(km, (math.pi, 0.0, 0.0, 0.0), 40, np.random.default_rng(8))
+    law = PredictiveTracker(zs, vs, G, H, Gh, Hh, _layout(km, km.measurement_periods), TS)
+    calls = []
+
+    def stabiliser(x, x_c_ref):
+        calls.append(x)
+        return 1.5, 0
+
+    ticks = iter(range(100))
+
+    def selector(mode, x, x_c_ref):
+        return MODE_STABILIZE if 10 <= next(ticks) < 25 else MODE_SWINGUP
+
+    limits = CommandLimits(PLANT.velocity_limit, PLANT.acceleration_limit)
+    sch = ControlScheme(law, stabiliser, selector, TS, limits, 0.484)
+    sch.reset(0.0)
+    x = ExplicitState(math.pi, 0.0, 0.0, 0.0)
+    for _ in range(30):
+        sch.step(x, 0.0)
+    assert len(calls) == 15 and law.k == 30  # the clock ran through the stabiliser's periods
+    assert law._vb == pytest.approx(sch.integrator.v_bar, abs=1e-12)  # and the integrator copy

@@ -44,9 +44,9 @@ C_ENTER = 15.0
 X0 = (0.4, 0.0, 0.0, 0.0)
 
 
-def _short(plant: PlantParams, **kw) -> trajopt.SwingUpPlan:
+def _short(plant: PlantParams, max_iter: int = 40, **kw) -> trajopt.SwingUpPlan:
     return trajopt.design_swingup(("project", plant, 0.001), X0, 0.5, 0.01, plant.acceleration_limit,
-                                  plant.velocity_limit, 0.9, P, C_ENTER, max_iter=40, **kw)
+                                  plant.velocity_limit, 0.9, P, C_ENTER, max_iter=max_iter, **kw)
 
 
 @pytest.fixture(scope="module")
@@ -83,8 +83,8 @@ def test_the_predictive_tracker_hands_over_to_lqr(short_plan: trajopt.SwingUpPla
 def test_a_guess_is_a_warm_start_and_part_of_the_key(short_plan: trajopt.SwingUpPlan) -> None:
     guess = trajopt.knot_inputs(short_plan, 0.01)
     assert len(guess) == 50 and guess[0] == short_plan.v[0]
-    warm = _short(REALISTIC, guess=guess)
-    assert warm.feasible
+    warm = _short(REALISTIC, max_iter=2, guess=guess)  # from the optimum: tried first, kept
+    assert warm.feasible and warm.cost <= short_plan.cost
     key = design_cache._key_material("swingup-plan", (REALISTIC,), {"guess": guess})
     assert key != design_cache._key_material("swingup-plan", (REALISTIC,), {})
     for bad in ((), (1.0, math.nan)):
