@@ -72,6 +72,7 @@ nav:
       - Sweeps: results/sweeps.md
       - Real rig: results/rig.md
       - dm_control: results/dmc.md
+      - Optimal swing-up per plant (realistic envelope): results/optimal_realistic.md
   - API:
       - Validation (layer 0): api/schema.md
       - Core records (layer 1): api/core.md
