@@ -8,6 +8,11 @@ suite adapter); :func:`optimal_law` is the registered factory and picks one of t
 cached per input (:func:`cartpole_mj.design.trajopt.design_swingup`): one takes 1-2 min on the project
 plant and about 1 min on the suite the first time, then it is read from the on-disk design cache
 (:mod:`cartpole_mj.design.design_cache`; ``CARTPOLE_MJ_CACHE=off`` disables it).
+
+Every plant :class:`~cartpole_mj.core.params.PlantParams` describes can be planned on: a PI loop
+and delays go into the knot model's state (:class:`~cartpole_mj.design.knot_model.PlantKnotModel`)
+and the law is then :class:`~cartpole_mj.controllers.trajectory_tracking.PredictiveTracker`; a plant
+other than the default is warm-started from the default plant's plan (:func:`anchor_plant`).
 """
 
 from __future__ import annotations

@@ -18,6 +18,10 @@ adaptive swing-up keeps its own detector state): :class:`~cartpole_mj.blocks.sch
 control period from ``t = 0`` -- the swing-up is the active law from the start (Section 4.5). It runs
 on the per-run loop (floats) only. The plan and the gains are its data; it does no design, no
 MuJoCo, no I/O and holds no limits.
+
+A plan on a plant with a PI loop or delays (:class:`~cartpole_mj.design.knot_model.PlantKnotModel`)
+is tracked by :class:`PredictiveTracker` instead: the extended state estimated from the law's own
+commands, the measured state forwarded by the measurement delay.
 """
 
 from __future__ import annotations

@@ -15,6 +15,11 @@ integrator (Fig. 4.11). The input ``v`` becomes the actuator's ``ctrl`` through 
 Jacobians: ``mujoco.mjd_transitionFD`` per physics step (central differences of ``mj_step`` for the
 RK4 integrator, which it does not support), chained through the command map -- no hand-written
 model of the plant.
+
+A project plant with a PI velocity loop or delays (issue 23) has the extended state of
+:class:`PlantKnotModel`: the PI loop's integral state (with the plant's anti-windup clamp) and the
+actuation delay line after the five above; :func:`knot_model_for` picks the model of a plant (the
+plain :class:`KnotModel` for a P loop without delays, unchanged).
 """
 
 from __future__ import annotations
@@ -53,7 +58,8 @@ class KnotModel:
     Parameters
     ----------
     model : mujoco.MjModel
-        The plant's compiled model (``nv = 2``, one actuator, no delays).
+        The plant's compiled model (``nv = 2``, one actuator, no delays; a PI loop or delays:
+        :class:`PlantKnotModel`).
     control_period : float
         ``Ts`` [s] of the loop and the integrator.
     n_periods : int
