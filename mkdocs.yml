@@ -75,6 +75,7 @@ nav:
       - Real rig: results/rig.md
       - dm_control: results/dmc.md
       - Energy pumping within limits: results/energy_pumping.md
+      - Optimal swing-up per plant (realistic envelope): results/optimal_realistic.md
   - API:
       - Validation (layer 0): api/schema.md
       - Core records (layer 1): api/core.md

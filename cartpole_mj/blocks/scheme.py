@@ -71,6 +71,10 @@ class ControlScheme:
         self.integrator = Integrator(control_period, limits)
         self._maps = (coordinate_map_for(swingup, l), coordinate_map_for(stabilizer, l))
         self._laws = (swingup, stabilizer)
+        # a swing-up law with a clock (the optimal law's PredictiveTracker) may follow the run while
+        # the stabiliser is active: idle(x, v, v_bar_command) with the measurement and what the
+        # integrator integrated
+        self._idle = getattr(swingup, "idle", None)
         self.mode = MODE_SWINGUP
         self.estimator = estimator
         self.estimate_laws = bool(estimate_laws) and estimator is not None
@@ -139,6 +143,7 @@ class ControlScheme:
             raise ValueError("stacked schemes need an estimator in every run or in none, used alike")
         else:
             out.estimator, out.estimate_laws = stack(ests), first.estimate_laws
+        out._idle = None  # laws with a clock run on the per-run loop only
         out.mode = out._initial.copy()
         out.reset()
         return out
@@ -178,6 +183,8 @@ class ControlScheme:
         v, cmd, sat = self.integrator.step(v)
         if est is not None:
             self._v_prev = v
+        if self._idle is not None and mode != MODE_SWINGUP:
+            self._idle(x, v, cmd)
         return v, cmd, mode, status | sat  # bool | int -> int
 
     def storages(self, x: ExplicitState, x_c_ref: Any) -> tuple[Any, Any]:
