@@ -1,36 +1,69 @@
-"""Default rerun blueprint: time series, phase portraits, selector mode lane, animated cart-pole.
+"""Default rerun blueprint: one unit per time-series panel, phase portraits with axes, mode lane,
+switch log and a large animated cart-pole.
 
-Layout (left: signals over time; right: geometry), checked in rerun's web viewer at 1440x900 and
-1920x1080 (``tests/viz/test_viewer_browser.py`` renders it in headless Chromium)::
+Layout (left: signals over time; right: geometry), checked in rerun's web viewer at 1280x720,
+1440x900 and 1920x1080 (``tests/viz/test_viewer_browser.py`` renders it in headless Chromium;
+``experiments/viewer_screenshots.py`` makes the screenshots of ``docs/guide/viewer.md``)::
 
-    +------------------------------+--------------------------------+
-    | states + x_c*                | cart-pole on the track (3D)    |
-    | E, Ebar, Ebar - Ebar*        +--------------------------------+
-    | U, Hd                        | (theta, theta_dot)             |
-    | v, v_bar, force              +----------------+---------------+
-    |                              | (x_p, x_p_dot) | (y_p, y_p_dot)|
-    | selector mode lane           +----------------+---------------+
-    |                              | switch events (text log)       |
-    +------------------------------+--------------------------------+
+    +------------------------------------------+----------------------------------+
+    | theta [rad]   | x_c, x_c* [m]  | force [N] | cart-pole on the track (3D)      |
+    |---------------+----------------+-----------+----------------------------------+
+    | theta_dot     | x_c_dot, v_bar | U [a.u.]  | (theta [rad], theta_dot [rad/s]) |
+    | [rad/s]       | [m/s]          |           |   with axes, ticks, scale        |
+    |---------------+----------------+-----------+----------------+-----------------+
+    | energies      | v [m/s^2]      | Hd [a.u.] | (x_p, x_p_dot) | (y_p, y_p_dot)  |
+    | [J/kg]        |                |           |   [m], [m/s]   |   [m], [m/s]    |
+    +------------------------------------------+----------------+-----------------+
+    | selector mode lane (whole width)                                            |
+    +-----------------------------------------------------------------------------+
+    | switch log (time, message)                                                  |
+    +-----------------------------------------------------------------------------+
 
-Swing-up is orange and the stabiliser blue everywhere: the mode lane, the phase trails and their
-state markers, the pole's tip. Phase portraits show every trail strip up to the time cursor (a
-growing portrait) and the homoclinic orbit (4.6)/(6.9) (grey) as a static reference; their
-velocity axes are drawn scaled (:func:`cartpole_mj.viz.rerun_log.phase_velocity_scale`) so that
-each portrait has about the shape of its tile (:data:`cartpole_mj.viz.rerun_log.PHASE_ASPECT`).
+Every panel holds one unit, named in its title and in every series name
+(:data:`cartpole_mj.viz.rerun_log.PLOTS`). Swing-up is orange and the stabiliser blue everywhere:
+the mode lane, the phase trails and their state markers, the pole's tip, the switch messages.
+Phase portraits show every trail strip up to the time cursor (a growing portrait), the homoclinic
+orbit (4.6)/(6.9) (grey) and drawn axes with tick labels in physical units; their velocity axis is
+drawn at the scale written in the portrait (:func:`cartpole_mj.viz.rerun_log.phase_velocity_scale`).
 """
 
 from __future__ import annotations
 
+import math
+from collections.abc import Mapping
+
 import rerun.blueprint as rrb
 
 from cartpole_mj.viz.meta import EVENTS_ENTITY, MODE_ENTITY, TIMELINE
+from cartpole_mj.viz.rerun_log import PHASE_UNITS, PLOTS, phase_view_bounds
 
-__all__ = ["SERIES_ROW_SHARES", "default_blueprint"]
+__all__ = [
+    "COLUMN_SHARES",
+    "RIGHT_ROW_SHARES",
+    "ROW_SHARES",
+    "SERIES_COLUMNS",
+    "axis_range",
+    "default_blueprint",
+    "panel_contents",
+]
 
-SERIES_ROW_SHARES = [3.0, 3.0, 2.2, 3.0, 1.5]
-"""Heights of states, energies, storage, inputs and the mode lane (the lane needs ~1/8 of the
-height to show its bar and labels at 1440x900)."""
+COLUMN_SHARES = [1.45, 1.0]
+"""Widths of the signals (left) and the geometry (right)."""
+ROW_SHARES = [7.0, 1.55, 1.95]
+"""Heights of the signals and geometry, the mode lane and the switch log, which span the whole
+width (at 1280x720 the lane shows its bar and labels, the log its header and two full rows)."""
+RIGHT_ROW_SHARES = [1.25, 1.0, 1.0]
+"""Heights of the 3-D cart-pole, the ``theta`` portrait and the ``x_p``/``y_p`` portraits."""
+SERIES_COLUMNS = (("plot/angle", "plot/rate", "plot/energy"),
+                  ("plot/position", "plot/speed", "plot/accel"),
+                  ("plot/force", "plot/U", "plot/Hd"))
+"""The three columns of time-series panels (pendulum; cart and its commands; force and storages):
+three rows leave each plot tall enough for several labelled ticks at 1280x720."""
+PHASE_TITLES = {
+    "phase/theta": "homoclinic orbit (4.6), trail to the cursor",
+    "phase/x_p": "orbit (6.9)",
+    "phase/y_p": "orbit (6.9)",
+}
 
 
 def _up_to_cursor() -> rrb.VisibleTimeRange:
@@ -38,39 +71,100 @@ def _up_to_cursor() -> rrb.VisibleTimeRange:
                                 end=rrb.TimeRangeBoundary.cursor_relative())
 
 
-def _series(name: str, **where) -> rrb.TimeSeriesView:
-    # legends top right: the interesting part of a run (swing-up, switch) is on the left
-    return rrb.TimeSeriesView(name=name, plot_legend=rrb.PlotLegend("RightTop"), **where)
+def panel_contents(entity: str) -> list[str]:
+    """Entity paths a time-series panel shows: its series and its references (same unit)."""
+    return [f"/{entity}/**", *(f"/{ref}" for ref in PLOTS[entity].references)]
 
 
-def _phase(name: str, origin: str) -> rrb.Spatial2DView:
-    return rrb.Spatial2DView(name=name, origin=origin, time_ranges=_up_to_cursor())
+LABEL_PX = 22.0
+"""Smallest spacing [px] of two labelled ticks on a value axis (rerun's plots, egui_plot, label only
+the power-of-ten grid lines that are at least about this far apart)."""
+PLOT_PX = 105.0
+"""Height [px] of a time-series plot (inside its view) at the smallest checked size, 1280x720."""
 
 
-def default_blueprint() -> rrb.Blueprint:
-    """The layout sketched in the module docstring."""
-    series = rrb.Vertical(
-        _series("states theta, theta_dot, x_c, x_c_dot and x_c*", contents=["/state", "/reference/x_c_ref"]),
-        _series("energies E (4.4), Ebar (4.5), Ebar - Ebar*, Ebar*",
-                contents=["/energy", "/reference/Ebar_star"]),
-        _series("storage U (4.7) and Hd (stabiliser)", origin="/storage"),
-        _series("inputs v, v_bar, force", origin="/input"),
-        rrb.StateTimelineView(name="selector mode (orange swing-up, blue stabiliser)",
-                              origin=f"/{MODE_ENTITY}"),
-        row_shares=SERIES_ROW_SHARES,
-    )
+def axis_range(lo: float, hi: float, plot_px: float = PLOT_PX) -> tuple[float, float] | None:
+    """A value-axis range for data in ``[lo, hi]`` on which the plot labels at least two ticks.
+
+    ``None`` when rerun's automatic range already does (some power-of-ten step ``s`` has two
+    multiples inside the range and ``plot_px * s / span >= LABEL_PX``); otherwise the data range
+    widened to the nearest multiples of the finest step that then gets labelled (e.g. ``theta`` in
+    ``[0.9, 6.3]`` rad is drawn on ``[0, 10]``, labelled 0 and 10; ``x_c`` in ``[-0.23, 0.51]`` m on
+    ``[-1, 1]``), plus 6 % on each side so that the end labels are drawn. The data are never
+    rescaled.
+    """
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        return None
+    if hi - lo < 1e-12 * max(1.0, abs(lo), abs(hi)):
+        pad = 0.5 * max(abs(lo), 1.0)
+        lo, hi = lo - pad, hi + pad
+    span = (hi - lo) * 1.1  # rerun adds a margin
+    k = math.floor(math.log10(hi - lo)) - 1
+    while True:
+        step = 10.0 ** k
+        if plot_px * step / span >= LABEL_PX:
+            if math.floor(hi / step) - math.ceil(lo / step) >= 1:
+                return None  # two labelled multiples already inside
+            a, b = math.floor(lo / step) * step, math.ceil(hi / step) * step
+            if b - a < 1.5 * step:  # one multiple at most: widen to two
+                b = a + step if (hi - a) <= step else b
+                a = min(a, b - step)
+            margin = 0.06 * (b - a)  # a label exactly on the plot's edge is not drawn
+            if plot_px * step / (b - a + 2 * margin) >= LABEL_PX:
+                return (a - margin, b + margin)
+        k += 1
+
+
+def _series(entity: str, data_range: tuple[float, float] | None = None) -> rrb.TimeSeriesView:
+    # a legend only where a panel has several series (the title names a single one and its unit);
+    # top right: the interesting part of a run (swing-up, switch) is on the left
+    plot = PLOTS[entity]
+    several = len(plot.columns) + len(plot.references) > 1
+    fitted = axis_range(*data_range) if data_range is not None else None
+    return rrb.TimeSeriesView(name=plot.title, origin=f"/{entity}", contents=panel_contents(entity),
+                              plot_legend=rrb.PlotLegend("RightTop", visible=several),
+                              axis_y=rrb.ScalarAxis(range=fitted) if fitted is not None else None)
+
+
+def _phase(entity: str) -> rrb.Spatial2DView:
+    h, v = PHASE_UNITS[entity]
+    x_range, y_range = phase_view_bounds(entity)
+    return rrb.Spatial2DView(name=f"({h}, {v}): {PHASE_TITLES[entity]}", origin=f"/{entity}",
+                             time_ranges=_up_to_cursor(),
+                             visual_bounds=rrb.VisualBounds2D(x_range=x_range, y_range=y_range))
+
+
+def default_blueprint(ranges: Mapping[str, tuple[float, float]] | None = None) -> rrb.Blueprint:
+    """The layout sketched in the module docstring.
+
+    Parameters
+    ----------
+    ranges : mapping, optional
+        Data range ``(min, max)`` of each :data:`~cartpole_mj.viz.rerun_log.PLOTS` panel
+        (:func:`~cartpole_mj.viz.rerun_log.plot_ranges`); a panel whose automatic value axis would
+        show fewer than two labelled ticks gets the range of :func:`axis_range`. Without it (a
+        live run) rerun fits the axes.
+    """
+    ranges = ranges or {}
+    series = rrb.Horizontal(*(rrb.Vertical(*(_series(e, ranges.get(e)) for e in column))
+                              for column in SERIES_COLUMNS))
     cartpole = rrb.Spatial3DView(
-        name="cart-pole", origin="/cartpole",
+        name="cart-pole on the track", origin="/cartpole",
         eye_controls=rrb.EyeControls3D(kind="Orbital", position=[0.0, -1.7, 0.45],
-                                       look_target=[0.0, 0.0, 0.2], eye_up=[0.0, 0.0, 1.0]))
+                                       look_target=[0.0, 0.0, 0.2], eye_up=[0.0, 0.0, 1.0]),
+        line_grid=rrb.LineGrid3D(visible=False))
     geometry = rrb.Vertical(
         cartpole,
-        _phase("(theta, theta_dot): trail up to the cursor, homoclinic orbit (4.6)", "/phase/theta"),
-        rrb.Horizontal(_phase("(x_p, x_p_dot), orbit (6.9)", "/phase/x_p"),
-                       _phase("(y_p, y_p_dot), orbit (6.9)", "/phase/y_p")),
+        _phase("phase/theta"),
+        rrb.Horizontal(_phase("phase/x_p"), _phase("phase/y_p")),
+        row_shares=RIGHT_ROW_SHARES,
+    )
+    return rrb.Blueprint(rrb.Vertical(
+        rrb.Horizontal(series, geometry, column_shares=COLUMN_SHARES),
+        rrb.StateTimelineView(name="selector mode (orange swing-up, blue stabiliser)",
+                              origin=f"/{MODE_ENTITY}"),
         # time and message only: with the entity path and level columns the message is cut off
         rrb.TextLogView(name="selector switches", origin=f"/{EVENTS_ENTITY}",
                         columns=rrb.TextLogColumns(text_log_columns=["Body"])),
-        row_shares=[2.2, 3.0, 3.0, 1.4],
-    )
-    return rrb.Blueprint(rrb.Horizontal(series, geometry, column_shares=[1.1, 1.0]), collapse_panels=True)
+        row_shares=ROW_SHARES,
+    ), collapse_panels=True)

@@ -9,13 +9,21 @@ Entity layout (the default blueprint of :mod:`.blueprint` arranges it):
 ``storage/U``         swing-up storage (4.7), every row
 ``storage/Hd``        ``Hd`` of the stabiliser, rows where it is active
 ``input``             ``v`` (virtual input), ``v_bar`` (held velocity command), actuator force
+``plot/<panel>/<s>``  the same series for display, one unit per panel (:data:`PLOTS`), decimated to
+                      the rows holding each series' min and max in every :data:`DISPLAY_PERIOD`
 ``mode``              selector mode lane (StateChange + StateConfiguration)
 ``events``            one TextLog per switch, with the state at that instant
-``phase/theta/axes``  ``(theta, theta_dot)``: homoclinic_orbit (4.6), trail, state (marker)
+``phase/theta/axes``  ``(theta, theta_dot)``: homoclinic_orbit (4.6), trail, state (marker), and the
+                      drawn axes (``frame``: axis lines, ticks, tick labels in physical units)
 ``phase/x_p/axes``    ``(x_p, x_p_dot)``; ``phase/y_p/axes``: ``(y_p, y_p_dot)``; orbit (6.9)
 ``cartpole``          animated cart (translation) and pole (rotation) on the track with its limits
 ====================  ===========================================================================
 
+The full-rate entities (``state``, ``energy``, ``input``, ``storage``) keep every row of the run
+(for :func:`cartpole_mj.viz.rrd_read.read_recording`, rerun's dataframe API, the native viewer);
+the default blueprint draws the ``plot`` entities, and ``cartpole-mj view --web`` sends the browser
+only those (:data:`FULL_RATE_ENTITIES` are left out of what it serves), so the web viewer ingests
+about a tenth of the rows.
 All series share the ``time`` timeline (seconds). Phase trails are short line strips logged at the
 time they end; the blueprint shows every strip up to the time cursor, so the portrait grows with
 time in the viewer. :class:`RerunLogger` holds only the state needed to join consecutive blocks
@@ -25,9 +33,10 @@ time in the viewer. :class:`RerunLogger` holds only the state needed to join con
 from __future__ import annotations
 
 import math
+import weakref
 from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import pyarrow as pa
@@ -50,20 +59,34 @@ from cartpole_mj.viz.web import NoDisplayError, has_display, viewer_executable
 
 __all__ = [
     "APPLICATION_ID",
+    "DISPLAY_PERIOD",
     "EBAR_STAR_ENTITY",
     "EVENTS_ENTITY",
+    "FULL_RATE_ENTITIES",
     "HD_ENTITY",
     "MODE_ENTITY",
     "PHASE_ASPECT",
+    "PHASE_MARGIN",
     "PHASE_PLANES",
+    "PHASE_UNITS",
+    "PLOTS",
     "SERIES",
+    "SERIES_NAMES",
     "TIMELINE",
+    "UNITS",
     "X_REF_ENTITY",
     "NoDisplayError",
+    "Plot",
     "RerunLogger",
+    "envelope",
     "log_trajectory",
     "open_recording",
+    "phase_extent",
+    "phase_ticks",
+    "phase_transform",
     "phase_velocity_scale",
+    "phase_view_bounds",
+    "series_name",
 ]
 
 APPLICATION_ID = "cartpole-mj"
@@ -74,14 +97,69 @@ SERIES: dict[str, tuple[str, ...]] = {
     "input": ("v", "v_bar", "force"),
     "storage/U": ("U",),
 }
-"""Entity -> trajectory columns logged at every row as one multi-instance ``Scalars`` (one series per
-instance, named by ``SeriesLines``): one time column per group keeps the file and the cost small.
-Rows with a non-finite entry (the final row's commands) are left out."""
+"""Full-rate entity -> trajectory columns logged at every row as one multi-instance ``Scalars`` (one
+series per instance, named with its unit by ``SeriesLines``, :data:`SERIES_NAMES`): one time column
+per group keeps the file and the cost small. Rows with a non-finite entry (the final row's commands)
+are left out."""
 HD_ENTITY = "storage/Hd"
 """``Hd`` of the stabiliser, logged only on rows where it is active."""
+FULL_RATE_ENTITIES = (*SERIES, HD_ENTITY)
+"""Entities holding every row of the run; not drawn by the default blueprint (the ``plot`` entities
+show the same series) and not sent to the web viewer by ``cartpole-mj view --web``."""
 X_REF_ENTITY = "reference/x_c_ref"
 """``x_c*``: logged where it changes (and at block ends), drawn as a step line."""
 EBAR_STAR_ENTITY = "reference/Ebar_star"
+
+UNITS: dict[str, str] = {
+    "theta": "rad", "theta_dot": "rad/s", "x_c": "m", "x_c_dot": "m/s", "x_c_ref": "m",
+    "E": "J/kg", "Ebar": "J/kg", "Ebar_error": "J/kg", "Ebar_star": "J/kg",
+    "U": "a.u.", "Hd": "a.u.", "v": "m/s^2", "v_bar": "m/s", "force": "N",
+}
+"""Unit of each series. Energies are per unit pendulum mass (EQUATIONS.md section 1: J/kg = m^2/s^2);
+the storages ``U`` (4.7) and ``Hd`` are gain-weighted sums of squares whose unit depends on the
+gains, shown as arbitrary units (a.u.)."""
+_LABELS = {"x_c_ref": "x_c*", "Ebar_error": "Ebar - Ebar*", "Ebar_star": "Ebar*"}
+
+
+def series_name(column: str) -> str:
+    """Legend name of a series: its symbol and unit, e.g. ``theta_dot [rad/s]``."""
+    return f"{_LABELS.get(column, column)} [{UNITS[column]}]"
+
+
+SERIES_NAMES: dict[str, list[str]] = {e: [series_name(c) for c in cols] for e, cols in SERIES.items()}
+"""Series names of the full-rate entities (with units)."""
+
+
+class Plot(NamedTuple):
+    """One time-series panel of the default blueprint: one unit, its series (trajectory columns)."""
+
+    title: str
+    unit: str
+    columns: tuple[str, ...]
+    references: tuple[str, ...] = ()
+    """Reference entities drawn in the same panel (same unit)."""
+
+
+PLOTS: dict[str, Plot] = {
+    "plot/angle": Plot("angle theta [rad]", "rad", ("theta",)),
+    "plot/rate": Plot("rate theta_dot [rad/s]", "rad/s", ("theta_dot",)),
+    "plot/position": Plot("cart x_c, x_c* [m]", "m", ("x_c",), (X_REF_ENTITY,)),
+    "plot/speed": Plot("x_c_dot, v_bar [m/s]", "m/s", ("x_c_dot", "v_bar")),
+    "plot/energy": Plot("energies [J/kg]", "J/kg", ("E", "Ebar", "Ebar_error"),
+                        (EBAR_STAR_ENTITY,)),
+    "plot/U": Plot("storage U [a.u.]", "a.u.", ("U",)),
+    "plot/Hd": Plot("storage Hd [a.u.]", "a.u.", ("Hd",)),
+    "plot/accel": Plot("input v [m/s^2]", "m/s^2", ("v",)),
+    "plot/force": Plot("force [N]", "N", ("force",)),
+}
+"""Display entity -> panel (titles short enough for a 1280x720 viewport: E (4.4), Ebar (4.5),
+Ebar - Ebar* and Ebar* are the energies; U is the swing-up storage (4.7), Hd the stabiliser's,
+logged while it is active; v the virtual input, the commanded cart acceleration; v_bar the held
+velocity command; force the actuator's). Each series is its own entity ``plot/<panel>/<column>`` holding the
+rows of its min and max in every :data:`DISPLAY_PERIOD` (an envelope: peaks and steps survive, a
+30-s run at 1 kHz keeps about 1/10 of its rows); the full-rate data stay in :data:`SERIES`."""
+DISPLAY_PERIOD = 0.02
+"""Bucket length [s] of the display envelope (at most 2 rows per bucket and series)."""
 
 PHASE_PLANES: dict[str, tuple[str, str]] = {
     "phase/theta": ("theta_phase", "theta_dot"),
@@ -89,11 +167,17 @@ PHASE_PLANES: dict[str, tuple[str, str]] = {
     "phase/y_p": ("y_p", "y_p_dot"),
 }
 """Phase-portrait entity -> (horizontal, vertical) column."""
+PHASE_UNITS: dict[str, tuple[str, str]] = {
+    "phase/theta": ("theta [rad]", "theta_dot [rad/s]"),
+    "phase/x_p": ("x_p [m]", "x_p_dot [m/s]"),
+    "phase/y_p": ("y_p [m]", "y_p_dot [m/s]"),
+}
+"""Axis titles (with units) drawn in each phase portrait."""
 PHASE_ASPECT: dict[str, float] = {"phase/theta": 2.2, "phase/x_p": 1.4, "phase/y_p": 1.4}
 """Width / height of the homoclinic orbit as drawn in each phase portrait. The velocity axis is
-drawn scaled (:func:`phase_velocity_scale`) because the raw planes are 3 to 9 times taller than
-wide (e.g. ``x_p`` spans 1 m, ``x_p_dot`` 9 m/s); the default blueprint's tiles have about these
-shapes at 1440x900 and 1920x1080."""
+drawn at a scale (:func:`phase_velocity_scale`, stated in the view's title and by its tick labels,
+which are in physical units) because the raw planes are 3 to 9 times taller than wide (e.g. ``x_p``
+spans 1 m, ``x_p_dot`` 9 m/s)."""
 
 _MODE_COLORS = {0: 0xE8A33DFF, 1: 0x3D8BE8FF}
 """swing-up orange, stabilise blue: the mode lane, the phase trails and markers, the event log."""
@@ -101,9 +185,11 @@ _SERIES_COLORS = {
     "theta": 0x1F77B4FF, "theta_dot": 0xFF7F0EFF, "x_c": 0x2CA02CFF, "x_c_dot": 0xD62728FF,
     "x_c_ref": 0x7F7F7FFF, "E": 0x9467BDFF, "Ebar": 0x8C564BFF, "Ebar_error": 0xE377C2FF,
     "U": 0x17BECFFF, "v": 0xBCBD22FF, "v_bar": 0x1F77B4FF, "force": 0xD62728FF,
+    "Hd": 0x2CA02CFF, "Ebar_star": 0x7F7F7FFF,
 }
 _STRIPS_TYPE = rr.components.LineStrip2DBatch._ARROW_DATATYPE
 _ORBIT_COLOR = 0x505050FF
+_AXIS_COLOR = 0x8A8A8AFF
 
 
 def _time(t: np.ndarray) -> rr.TimeColumn:
@@ -112,19 +198,115 @@ def _time(t: np.ndarray) -> rr.TimeColumn:
     return rr.TimeColumn(TIMELINE, duration=ns.astype("timedelta64[ns]"))
 
 
-def phase_velocity_scale(meta: LogMeta) -> dict[str, float]:
-    """Factor [s] applied to the velocity axis of each phase portrait (by the ``axes`` transform).
+PHASE_MARGIN = 0.12
+"""Margin of the drawn axes around the homoclinic orbit's box, as a fraction of its width and height
+(none on the ``theta`` axis, which spans its window)."""
 
-    Chosen so that the homoclinic orbit (4.6)/(6.9) spans :data:`PHASE_ASPECT` (width / height);
-    the logged points keep their physical units, only the drawing is scaled.
+
+def phase_transform(meta: LogMeta) -> dict[str, tuple[tuple[float, float], tuple[float, float]]]:
+    """``(scale, translation)`` (x, y) of the ``axes`` transform of each phase portrait.
+
+    The drawing maps the homoclinic orbit's box (4.6)/(6.9) onto ``[-1/2, 1/2] x [-h/2, h/2]`` with
+    ``h = 1 / PHASE_ASPECT`` and the velocity pointing up (2D views point ``+y`` down), whatever the
+    pendulum: the views' bounds (:func:`phase_view_bounds`) need no run data. The logged points and
+    the tick labels keep their physical units.
     """
     orbit = homoclinic_orbit(meta)
     out = {}
     for entity, (hx, vy) in PHASE_PLANES.items():
-        width = float(np.ptp(orbit["theta" if hx == "theta_phase" else hx]))
-        height = float(np.ptp(orbit[vy]))
-        out[entity] = width / (PHASE_ASPECT[entity] * height) if height > 0 else 1.0
+        h, v = orbit["theta" if hx == "theta_phase" else hx], orbit[vy]
+        width, height = float(np.ptp(h)) or 1.0, float(np.ptp(v)) or 1.0
+        sx = 1.0 / width
+        sy = -1.0 / (PHASE_ASPECT[entity] * height)
+        out[entity] = ((sx, sy), (-sx * 0.5 * float(h.min() + h.max()), -sy * 0.5 * float(v.min() + v.max())))
     return out
+
+
+def phase_velocity_scale(meta: LogMeta) -> dict[str, float]:
+    """The drawing scale of each phase portrait's velocity axis [s]: one velocity unit is drawn as
+    long as this many position units (e.g. 1 rad/s as 0.16 rad), so that the homoclinic orbit
+    (4.6)/(6.9) spans :data:`PHASE_ASPECT` (width / height). Written in the portrait."""
+    return {e: abs(sy) / sx for e, ((sx, sy), _) in phase_transform(meta).items()}
+
+
+def phase_view_bounds(entity: str) -> tuple[tuple[float, float], tuple[float, float]]:
+    """``(x_range, y_range)`` of a phase portrait's view (in the drawing's units, see
+    :func:`phase_transform`): the axes' frame with room for the tick labels (left, below) and the
+    scale line (above)."""
+    half_w = 0.5 * (1.0 + (0.0 if entity == "phase/theta" else 2.0 * PHASE_MARGIN))
+    half_h = 0.5 / PHASE_ASPECT[entity] * (1.0 + 2.0 * PHASE_MARGIN)
+    box_h = 2.0 * half_h
+    return (-half_w - 0.16, half_w + 0.06), (-half_h - 0.26 * box_h, half_h + 0.36 * box_h)
+
+
+def _nice_step(span: float, max_ticks: int) -> float:
+    raw = span / max(max_ticks - 1, 1)
+    mag = 10.0 ** math.floor(math.log10(raw))
+    return next(m * mag for m in (1.0, 2.0, 2.5, 5.0, 10.0) if m * mag >= raw)
+
+
+def phase_ticks(lo: float, hi: float, max_ticks: int = 5, angle: bool = False) -> list[tuple[float, str]]:
+    """Tick positions and labels inside ``[lo, hi]``: a 1-2-2.5-5 step, or multiples of ``pi/2``
+    labelled in ``pi`` when ``angle`` (e.g. ``0, pi/2, pi, 3pi/2, 2pi`` on the window ``(0, 2 pi]``)."""
+    if angle:
+        step = math.pi / 2 if (hi - lo) / (math.pi / 2) <= max_ticks else math.pi
+        k0, k1 = math.ceil(lo / step - 1e-9), math.floor(hi / step + 1e-9)
+        halves = round(step / (math.pi / 2))
+        out = []
+        for k in range(k0, k1 + 1):
+            n = k * halves  # multiples of pi/2
+            label = ("0" if n == 0 else ("-" if n < 0 else "") + (
+                "pi" if abs(n) == 2 else f"{abs(n) // 2}pi" if n % 2 == 0 else
+                "pi/2" if abs(n) == 1 else f"{abs(n)}pi/2"))
+            out.append((k * step, label))
+        return out
+    step = _nice_step(hi - lo, max_ticks)
+    k0, k1 = math.ceil(lo / step - 1e-9), math.floor(hi / step + 1e-9)
+    digits = 0
+    while digits < 6 and abs(round(step * 10 ** digits) - step * 10 ** digits) > 1e-6:
+        digits += 1
+    return [(k * step, f"{k * step:.{digits}f}" if k else "0") for k in range(k0, k1 + 1)]
+
+
+def phase_extent(meta: LogMeta) -> dict[str, tuple[float, float, float, float]]:
+    """``(x_lo, x_hi, v_lo, v_hi)`` of the drawn axes of each phase portrait: the homoclinic orbit's
+    box (4.6)/(6.9) with a :data:`PHASE_MARGIN` (the ``theta`` window exactly)."""
+    orbit = homoclinic_orbit(meta)
+    out = {}
+    for entity, (hx, vy) in PHASE_PLANES.items():
+        h = orbit["theta" if hx == "theta_phase" else hx]
+        v = orbit[vy]
+        pad_v = PHASE_MARGIN * float(np.ptp(v)) or 1.0
+        if hx == "theta_phase":
+            x_lo, x_hi = meta.phase_center - math.pi, meta.phase_center + math.pi
+        else:
+            pad = PHASE_MARGIN * float(np.ptp(h)) or 0.1
+            x_lo, x_hi = float(h.min()) - pad, float(h.max()) + pad
+        out[entity] = (x_lo, x_hi, float(v.min()) - pad_v, float(v.max()) + pad_v)
+    return out
+
+
+def envelope(t: np.ndarray, y: np.ndarray, period: float) -> np.ndarray:
+    """Rows that keep the shape of ``y(t)`` at a resolution of ``period`` [s]: in every bucket
+    ``floor(t / period)`` the rows of the minimum and of the maximum, plus the first and last row
+    (indices in time order; rows with a non-finite ``y`` are never chosen)."""
+    t = np.asarray(t, dtype=float)
+    y = np.asarray(y, dtype=float)
+    ok = np.flatnonzero(np.isfinite(y))
+    if ok.size <= 2:
+        return ok
+    k = np.floor(t[ok] / period + 1e-9).astype(np.int64)
+    order = np.lexsort((y[ok], k))  # by bucket, then by value
+    ks = k[order]
+    first = np.flatnonzero(np.concatenate([[True], ks[1:] != ks[:-1]]))
+    last = np.concatenate([first[1:] - 1, [ks.size - 1]])
+    keep = np.concatenate([order[first], order[last], [0, ok.size - 1]])
+    return ok[np.unique(keep)]
+
+
+_DEFAULT_LAYOUT: weakref.WeakSet = weakref.WeakSet()
+"""Streams opened with the default blueprint: :func:`log_trajectory` replaces it with the same
+layout fitted to the trajectory's values."""
 
 
 def open_recording(path: str | Path | None = None, *, spawn: bool = False, title: str = APPLICATION_ID,
@@ -167,6 +349,8 @@ def open_recording(path: str | Path | None = None, *, spawn: bool = False, title
                              "FILE.rrd and open it elsewhere")
     rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id or str(uuid.uuid4()))
     bp = blueprint if blueprint is not None else default_blueprint()
+    if blueprint is None:
+        _DEFAULT_LAYOUT.add(rec)
     sinks: list[Any] = []
     if path is not None:
         sinks.append(rr.FileSink(str(path), write_footer=footer))
@@ -179,6 +363,46 @@ def open_recording(path: str | Path | None = None, *, spawn: bool = False, title
         rec.set_sinks(*sinks, default_blueprint=bp)
     rec.send_recording_name(title)
     return rec
+
+
+def complete_columns(block: Mapping[str, np.ndarray], meta: LogMeta,
+                     storages: Callable[[ExplicitState, Any], tuple[Any, Any]] | None = None
+                     ) -> dict[str, np.ndarray]:
+    """The block's columns (as float arrays) with what the logger draws and the block may lack:
+    ``E`` (4.4), ``Ebar`` (4.5), ``U``/``Hd`` (from ``storages``), ``Ebar_error``, ``theta_phase``
+    and the implicit coordinates."""
+    cols = {k: np.asarray(v, dtype=float) for k, v in block.items()}
+    x = ExplicitState(cols["theta"], cols["x_c"], cols["theta_dot"], cols["x_c_dot"])
+    if "E" not in cols:
+        cols["E"] = mechanical_energy(x.theta, x.theta_dot, x.x_c_dot, meta.l, meta.g)
+    if "Ebar" not in cols:
+        cols["Ebar"] = new_energy(x.theta, x.theta_dot, x.x_c_dot, meta.l, meta.g, meta.kc)
+    if ("U" not in cols or "Hd" not in cols) and storages is not None:
+        u, hd = storages(x, cols["x_c_ref"])
+        cols.setdefault("U", np.broadcast_to(np.asarray(u, dtype=float), x.theta.shape))
+        cols.setdefault("Hd", np.broadcast_to(np.asarray(hd, dtype=float), x.theta.shape))
+    cols["Ebar_error"] = cols["Ebar"] - meta.Ebar_star
+    cols["theta_phase"] = phase_theta(x.theta, meta.phase_center)
+    cols.update(implicit_columns(cols, meta.l))
+    return cols
+
+
+def plot_ranges(cols: Mapping[str, np.ndarray], meta: LogMeta) -> dict[str, tuple[float, float]]:
+    """Data range ``(min, max)`` of every :data:`PLOTS` panel (its series and references; ``Hd``
+    where the stabiliser is active) over ``cols`` (:func:`complete_columns`); panels without finite
+    data are left out."""
+    active = np.asarray(cols["mode"]) == MODE_STABILIZE
+    extra = {X_REF_ENTITY: cols.get("x_c_ref"), EBAR_STAR_ENTITY: np.array([meta.Ebar_star])}
+    out = {}
+    for entity, plot in PLOTS.items():
+        parts = [np.asarray(cols[c])[active] if c == "Hd" else np.asarray(cols[c])
+                 for c in plot.columns if c in cols]
+        parts += [np.asarray(extra[r]) for r in plot.references if extra.get(r) is not None]
+        values = np.concatenate([np.ravel(p) for p in parts]) if parts else np.empty(0)
+        values = values[np.isfinite(values)]
+        if values.size:
+            out[entity] = (float(values.min()), float(values.max()))
+    return out
 
 
 class RerunLogger:
@@ -203,16 +427,20 @@ class RerunLogger:
         Rate [Hz] of the cart-pole animation and the phase markers (decimated from the rows).
     trail_period : float
         Duration [s] of one phase-trail strip.
+    display_period : float
+        Bucket [s] of the display envelope of the ``plot`` entities (:func:`envelope`).
     """
 
     def __init__(self, rec: rr.RecordingStream, meta: LogMeta,
                  storages: Callable[[ExplicitState, Any], tuple[Any, Any]] | None = None,
-                 animation_rate: float = 60.0, trail_period: float = 0.1) -> None:
+                 animation_rate: float = 60.0, trail_period: float = 0.1,
+                 display_period: float = DISPLAY_PERIOD) -> None:
         self.rec = rec
         self.meta = meta
         self.storages = storages
         self.animation_rate = animation_rate
         self.trail_period = trail_period
+        self.display_period = display_period
         self._last_mode: int | None = None
         self._last_phase_mode: int | None = None
         self._last_ref: float | None = None
@@ -226,28 +454,37 @@ class RerunLogger:
     def _log_static(self) -> None:
         rec, meta = self.rec, self.meta
         for entity, names in SERIES.items():
-            rec.log(entity, rr.SeriesLines(names=list(names), colors=np.array(
+            rec.log(entity, rr.SeriesLines(names=SERIES_NAMES[entity], colors=np.array(
                 [_SERIES_COLORS[n] for n in names], dtype=np.uint32)), static=True)
-        rec.log(X_REF_ENTITY, rr.SeriesLines(names="x_c*", colors=0x7F7F7FFF,
+        rec.log(X_REF_ENTITY, rr.SeriesLines(names=series_name("x_c_ref"), colors=_SERIES_COLORS["x_c_ref"],
                                              interpolation_mode="StepAfter"), static=True)
-        rec.log(HD_ENTITY, rr.SeriesLines(names="Hd (stabiliser active)", colors=0x2CA02CFF), static=True)
-        rec.log(EBAR_STAR_ENTITY, rr.SeriesLines(names="Ebar*", colors=0x7F7F7FFF), static=True)
+        rec.log(HD_ENTITY, rr.SeriesLines(names=series_name("Hd"), colors=_SERIES_COLORS["Hd"]), static=True)
+        rec.log(EBAR_STAR_ENTITY, rr.SeriesLines(names=series_name("Ebar_star"),
+                                                 colors=_SERIES_COLORS["Ebar_star"]), static=True)
+        for entity, plot in PLOTS.items():
+            for column in plot.columns:
+                self._log_series_lines(f"{entity}/{column}", column)
         rec.log(MODE_ENTITY, rr.StateConfiguration(
             values=[MODE_NAMES[m] for m in sorted(MODE_NAMES)],
             colors=[_MODE_COLORS[m] for m in sorted(MODE_NAMES)]), static=True)
         orbit = homoclinic_orbit(meta)
         scales = phase_velocity_scale(meta)
+        transforms = phase_transform(meta)
+        extents = phase_extent(meta)
         for entity, (hx, vy) in PHASE_PLANES.items():
             hx_orbit = "theta" if hx == "theta_phase" else hx
             # 2D views point +y down: the plane's data sit under ``axes``, mirrored relative to the
             # view origin ``entity`` so that the vertical axis (the velocity) points up, and scaled
-            # so that the portrait is wider than tall (PHASE_ASPECT).
-            rec.log(f"{entity}/axes", rr.Transform3D(scale=[1.0, -scales[entity], 1.0]), static=True)
+            # so that the portrait is wider than tall (PHASE_ASPECT), in a box of fixed size.
+            (sx, sy), (tx, ty) = transforms[entity]
+            rec.log(f"{entity}/axes", rr.Transform3D(translation=[tx, ty, 0.0], scale=[sx, sy, 1.0]),
+                    static=True)
             # trail colours are per strip (the mode): a static colour would shadow them
             rec.log(f"{entity}/axes/trail", rr.LineStrips2D.from_fields(radii=rr.Radius.ui_points(1.5)),
                     static=True)
             rec.log(f"{entity}/axes/state", rr.Points2D.from_fields(radii=rr.Radius.ui_points(1.5)),
                     static=True)
+            self._log_frame(entity, extents[entity], scales[entity])
             rec.log(f"{entity}/axes/homoclinic_orbit",
                     rr.LineStrips2D([np.column_stack([orbit[hx_orbit], orbit[vy]])],
                                     colors=_ORBIT_COLOR, radii=rr.Radius.ui_points(0.75)), static=True)
@@ -265,6 +502,50 @@ class RerunLogger:
         # the pole's tip takes the mode's colour (logged with the animation)
         rec.log("cartpole/cart/pole/tip", rr.Points3D([[0.0, 0.0, meta.l]], radii=0.03), static=True)
 
+    def _log_series_lines(self, entity: str, column: str) -> None:
+        """Style and legend name (with the unit) of a display series."""
+        # MinMax: where several rows fall on one pixel the line spans their range
+        self.rec.log(entity, rr.SeriesLines(names=series_name(column), colors=_SERIES_COLORS[column],
+                                            aggregation_policy="MinMax"), static=True)
+
+    def _log_frame(self, entity: str, extent: tuple[float, float, float, float], scale: float) -> None:
+        """Axes of a phase portrait in its physical units (under ``axes``, so the drawing's velocity
+        scale applies to them too): a frame, zero lines, ticks and tick labels on the left and bottom
+        edges, the axis titles and the drawing scale (top right)."""
+        x_lo, x_hi, v_lo, v_hi = extent
+        x_ticks = phase_ticks(x_lo, x_hi, 5, angle=entity == "phase/theta")
+        v_ticks = phase_ticks(v_lo, v_hi, 5)
+        tx = 0.02 * (x_hi - x_lo)  # tick length, horizontal
+        tv = 0.03 * (v_hi - v_lo)
+        strips = [[[x_lo, v_lo], [x_hi, v_lo], [x_hi, v_hi], [x_lo, v_hi], [x_lo, v_lo]]]
+        strips += [[[x, v_lo], [x, v_lo + tv]] for x, _ in x_ticks]
+        strips += [[[x_lo, v], [x_lo + tx, v]] for v, _ in v_ticks]
+        self.rec.log(f"{entity}/axes/frame", rr.LineStrips2D(strips, colors=_AXIS_COLOR,
+                                                             radii=rr.Radius.ui_points(0.5)), static=True)
+        zero = []
+        if v_lo < 0.0 < v_hi:
+            zero.append([[x_lo, 0.0], [x_hi, 0.0]])
+        if x_lo < 0.0 < x_hi:
+            zero.append([[0.0, v_lo], [0.0, v_hi]])
+        if zero:
+            self.rec.log(f"{entity}/axes/frame/zero", rr.LineStrips2D(zero, colors=0x8A8A8A60,
+                                                                      radii=rr.Radius.ui_points(0.4)),
+                         static=True)
+        h_title, v_title = PHASE_UNITS[entity]
+        h_unit, v_unit = (title.split("[")[1].rstrip("]") for title in (h_title, v_title))
+        box_w, box_h = x_hi - x_lo, v_hi - v_lo
+        # a label is drawn centred on its point, just below it
+        pos = [[x, v_lo] for x, _ in x_ticks] + [[x_lo - 0.07 * box_w, v] for v, _ in v_ticks]
+        labels = [lab for _, lab in x_ticks] + [lab for _, lab in v_ticks]
+        self.rec.log(f"{entity}/axes/frame/ticks", rr.Points2D(
+            pos, labels=labels, colors=_AXIS_COLOR, radii=rr.Radius.ui_points(0.5), show_labels=True),
+            static=True)
+        mid = 0.5 * (x_lo + x_hi)
+        self.rec.log(f"{entity}/axes/frame/titles", rr.Points2D(
+            [[mid, v_lo - 0.13 * box_h], [mid, v_hi + 0.2 * box_h]],
+            labels=[h_title, f"{v_title}, drawn 1 {v_unit} : {scale:.2g} {h_unit}"],
+            colors=_AXIS_COLOR, radii=rr.Radius.ui_points(0.5), show_labels=True), static=True)
+
     # -- per block ------------------------------------------------------------------------------
     def __call__(self, block: Mapping[str, np.ndarray]) -> None:
         """Log one block of rows (a ``Recorder`` sink)."""
@@ -280,21 +561,7 @@ class RerunLogger:
         self.rows += int(t.size)
 
     def _complete(self, block: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
-        meta = self.meta
-        cols = {k: np.asarray(v, dtype=float) for k, v in block.items()}
-        x = ExplicitState(cols["theta"], cols["x_c"], cols["theta_dot"], cols["x_c_dot"])
-        if "E" not in cols:
-            cols["E"] = mechanical_energy(x.theta, x.theta_dot, x.x_c_dot, meta.l, meta.g)
-        if "Ebar" not in cols:
-            cols["Ebar"] = new_energy(x.theta, x.theta_dot, x.x_c_dot, meta.l, meta.g, meta.kc)
-        if ("U" not in cols or "Hd" not in cols) and self.storages is not None:
-            u, hd = self.storages(x, cols["x_c_ref"])
-            cols.setdefault("U", np.broadcast_to(np.asarray(u, dtype=float), x.theta.shape))
-            cols.setdefault("Hd", np.broadcast_to(np.asarray(hd, dtype=float), x.theta.shape))
-        cols["Ebar_error"] = cols["Ebar"] - meta.Ebar_star
-        cols["theta_phase"] = phase_theta(x.theta, meta.phase_center)
-        cols.update(implicit_columns(cols, meta.l))
-        return cols
+        return complete_columns(block, self.meta, self.storages)
 
     def _send_scalar(self, entity: str, t: np.ndarray, values: np.ndarray,
                      index: rr.TimeColumn | None = None) -> None:
@@ -314,9 +581,18 @@ class RerunLogger:
             if all(n in cols for n in names):
                 values = cols[names[0]] if len(names) == 1 else np.column_stack([cols[n] for n in names])
                 self._send_scalar(entity, t, values, index)
+        active = cols["mode"] == MODE_STABILIZE
         if "Hd" in cols:
-            active = cols["mode"] == MODE_STABILIZE
             self._send_scalar(HD_ENTITY, t[active], cols["Hd"][active])
+        for entity, plot in PLOTS.items():
+            for column in plot.columns:
+                if column not in cols:
+                    continue
+                tc, yc = (t[active], cols[column][active]) if column == "Hd" else (t, cols[column])
+                rows = envelope(tc, yc, self.display_period)
+                if rows.size == 0:
+                    continue
+                self._send_scalar(f"{entity}/{column}", tc[rows], yc[rows])
         ref = cols["x_c_ref"]
         prev = np.concatenate([[np.nan if self._last_ref is None else self._last_ref], ref[:-1]])
         change = ref != prev
@@ -347,9 +623,9 @@ class RerunLogger:
                 continue
             texts.append(
                 f"switch to {MODE_NAMES.get(int(mode[i]), mode[i])} at t = {t[i]:.3f} s: "
-                f"theta = {phase_theta(cols['theta'][i], 0.0):+.4f} rad, "
-                f"theta_dot = {cols['theta_dot'][i]:+.4f} rad/s, x_c = {cols['x_c'][i]:+.4f} m, "
-                f"x_c_dot = {cols['x_c_dot'][i]:+.4f} m/s, Ebar = {cols['Ebar'][i]:+.4f}")
+                f"theta {phase_theta(cols['theta'][i], 0.0):+.4f} rad, "
+                f"theta_dot {cols['theta_dot'][i]:+.3f} rad/s, x_c {cols['x_c'][i]:+.3f} m, "
+                f"x_c_dot {cols['x_c_dot'][i]:+.3f} m/s, Ebar {cols['Ebar'][i]:+.3f} J/kg")
         self.rec.send_columns(EVENTS_ENTITY, indexes=[_time(t[idx])],
                               columns=rr.TextLog.columns(
                                   text=texts, level=["INFO"] * len(texts),
@@ -462,10 +738,16 @@ def log_trajectory(traj: Trajectory, path: str | Path | None = None, *,
     spawn : bool
         Also stream to a new viewer.
     """
+    from cartpole_mj.viz.blueprint import default_blueprint
+
     meta = meta or LogMeta.from_trajectory(traj.meta, title)
     own = rec is None
+    # the default blueprint with value axes fitted to the data (labelled ticks at every size)
+    fitted = default_blueprint(plot_ranges(complete_columns(traj.columns, meta), meta))
     if rec is None:
-        rec = open_recording(path, spawn=spawn, title=meta.title)
+        rec = open_recording(path, spawn=spawn, title=meta.title, blueprint=fitted)
+    elif rec in _DEFAULT_LAYOUT:
+        rec.send_blueprint(fitted, make_active=True, make_default=True)
     logger = RerunLogger(rec, meta)
     logger(traj.columns)
     if own:

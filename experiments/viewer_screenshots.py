@@ -1,0 +1,114 @@
+"""Screenshots of the default blueprint in rerun's web viewer, and its time to first draw.
+
+Usage (from the repository root; needs Chromium, ``apt-get install -y chromium``)::
+
+    PYTHONPATH=$PWD .venv/bin/python experiments/viewer_screenshots.py \
+        [--run "run --robust"] [--sizes 1280x720,1440x900,1920x1080] [--out docs/figures] [--no-save]
+
+1. records ``cartpole-mj <RUN> --rerun FILE.rrd`` (or takes ``--rrd FILE``),
+2. serves it with ``cartpole-mj view --web`` (:func:`cartpole_mj.viz.web.serve_web`),
+3. opens the page in headless Chromium (software GL) at the first size and polls a screenshot every
+   ``--poll`` s until every view of the default blueprint shows data
+   (:func:`tests.viz.chromium.empty_views`, the browser test's check) on two shots in a row: the
+   **time to first draw** printed is the time of the first of them, from the page's navigation,
+4. resizes the same page to each size, waits until every view is drawn again and writes
+   ``<out>/viewer_<W>x<H>.png``.
+
+Prints one line per size and, with ``--json``, a JSON object at the end.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+
+def _size(text: str) -> tuple[int, int]:
+    w, h = text.lower().split("x")
+    return int(w), int(h)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--run", default="run --robust", help="cartpole-mj arguments that make the recording")
+    ap.add_argument("--rrd", type=Path, help="use this recording instead of making one")
+    ap.add_argument("--sizes", default="1280x720,1440x900,1920x1080")
+    ap.add_argument("--out", type=Path, default=ROOT / "docs" / "figures")
+    ap.add_argument("--prefix", default="viewer")
+    ap.add_argument("--no-save", action="store_true", help="only measure the time to first draw")
+    ap.add_argument("--poll", type=float, default=2.0, help="seconds between screenshots")
+    ap.add_argument("--timeout", type=float, default=600.0)
+    ap.add_argument("--json", action="store_true")
+    a = ap.parse_args(argv)
+
+    from cartpole_mj.viz.blueprint import default_blueprint
+    from cartpole_mj.viz.web import serve_web
+    from tests.viz.chromium import Chromium, decode_png, empty_views
+
+    sizes = [_size(s) for s in a.sizes.split(",")]
+    tmp = tempfile.TemporaryDirectory(prefix="cartpole_mj_shots_")
+    rrd = a.rrd
+    if rrd is None:
+        rrd = Path(tmp.name) / "run.rrd"
+        cmd = [sys.executable, "-m", "cartpole_mj.cli", *shlex.split(a.run), "--rerun", str(rrd)]
+        subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+    blueprint = default_blueprint()
+    report: dict[str, object] = {"rrd_bytes": rrd.stat().st_size, "run": a.run if a.rrd is None else str(rrd)}
+    with serve_web([rrd], web_port=0, grpc_port=0) as viewer, Chromium() as chromium:
+        page = chromium.page(sizes[0])
+        try:
+            import base64
+
+            start = time.monotonic()
+            page.open(viewer.local_url())
+            first = None
+            while True:
+                time.sleep(a.poll)
+                elapsed = time.monotonic() - start
+                image = page.screenshot()
+                if not empty_views(image, blueprint):
+                    if first is not None:
+                        break
+                    first = elapsed
+                else:
+                    first = None
+                if elapsed > a.timeout:
+                    print(f"not drawn after {elapsed:.0f} s: {empty_views(image, blueprint)}", file=sys.stderr)
+                    return 1
+            report["first_draw_s"] = round(first, 1)
+            print(f"{sizes[0][0]}x{sizes[0][1]}: every view drawn {first:.1f} s after opening the page "
+                  f"(recording {report['rrd_bytes'] / 1e6:.1f} MB)", flush=True)
+            for w, h in sizes:
+                page.resize((w, h))
+                shot = page.shoot_until(lambda im: not empty_views(im, blueprint), timeout=180.0,
+                                        poll=a.poll)
+                if not shot.done:
+                    print(f"{w}x{h}: views without data: {empty_views(shot.image, blueprint)}",
+                          file=sys.stderr)
+                    return 1
+                if not a.no_save:
+                    a.out.mkdir(parents=True, exist_ok=True)
+                    path = a.out / f"{a.prefix}_{w}x{h}.png"
+                    data = page.call("Page.captureScreenshot", format="png")["data"]
+                    decode_png(base64.b64decode(data))  # a complete PNG
+                    path.write_bytes(base64.b64decode(data))
+                    print(f"{w}x{h}: {path}", flush=True)
+        finally:
+            page.close()
+    if a.json:
+        print(json.dumps(report))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
