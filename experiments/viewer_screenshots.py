@@ -6,7 +6,8 @@ Usage (from the repository root; needs Chromium, ``apt-get install -y chromium``
         [--run "run --robust"] [--sizes 1280x720,1440x900,1920x1080] [--out docs/figures] [--no-save]
 
 1. records ``cartpole-mj <RUN> --rerun FILE.rrd`` (or takes ``--rrd FILE``),
-2. serves it with ``cartpole-mj view --web`` (:func:`cartpole_mj.viz.web.serve_web`),
+2. serves it as ``cartpole-mj view --web`` does (:func:`cartpole_mj.viz.web.serve_web`, without the
+   full-rate entities; ``--web-full``: everything),
 3. opens the page in headless Chromium (software GL) at the first size and polls a screenshot every
    ``--poll`` s until every view of the default blueprint shows data
    (:func:`tests.viz.chromium.empty_views`, the browser test's check) on two shots in a row: the
@@ -48,6 +49,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-save", action="store_true", help="only measure the time to first draw")
     ap.add_argument("--poll", type=float, default=2.0, help="seconds between screenshots")
     ap.add_argument("--timeout", type=float, default=600.0)
+    ap.add_argument("--web-full", action="store_true",
+                    help="send every entity, as `view --web --web-full` (default: as `view --web`)")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
 
@@ -64,7 +67,13 @@ def main(argv: list[str] | None = None) -> int:
         subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
     blueprint = default_blueprint()
     report: dict[str, object] = {"rrd_bytes": rrd.stat().st_size, "run": a.run if a.rrd is None else str(rrd)}
-    with serve_web([rrd], web_port=0, grpc_port=0) as viewer, Chromium() as chromium:
+    try:  # what `cartpole-mj view --web` leaves out (older versions of the package send everything)
+        from cartpole_mj.viz.rerun_log import FULL_RATE_ENTITIES
+        drop = {} if a.web_full else {"drop_entities": [f"/{e}" for e in FULL_RATE_ENTITIES]}
+    except ImportError:
+        drop = {}
+    report["sent"] = "everything" if not drop else "without the full-rate entities"
+    with serve_web([rrd], web_port=0, grpc_port=0, **drop) as viewer, Chromium() as chromium:
         page = chromium.page(sizes[0])
         try:
             import base64
@@ -83,7 +92,8 @@ def main(argv: list[str] | None = None) -> int:
                 else:
                     first = None
                 if elapsed > a.timeout:
-                    print(f"not drawn after {elapsed:.0f} s: {empty_views(image, blueprint)}", file=sys.stderr)
+                    print(f"not drawn after {elapsed:.0f} s: {empty_views(image, blueprint)}",
+                          file=sys.stderr)
                     return 1
             report["first_draw_s"] = round(first, 1)
             print(f"{sizes[0][0]}x{sizes[0][1]}: every view drawn {first:.1f} s after opening the page "

@@ -1,7 +1,8 @@
 """``cartpole-mj view FILE.rrd``: open a recording in the rerun viewer (the ``rerun`` binary of rerun-sdk).
 
 ``--web`` serves rerun's web viewer instead (for a headless machine looked at from a laptop): it prints
-the URL and serves until Ctrl-C, on loopback unless ``--bind`` names another address (reach a loopback
+the URL and serves until Ctrl-C (without the recordings' full-rate entities unless ``--web-full``),
+on loopback unless ``--bind`` names another address (reach a loopback
 server through an SSH tunnel: ``ssh -L 9090:localhost:9090 -L 9876:localhost:9876 HOST``).
 """
 
@@ -43,15 +44,19 @@ def add_web_options(p: argparse.ArgumentParser, what: str) -> None:
 
 def serve_from_args(args: argparse.Namespace, files: list[Path], out: TextIO | None = None) -> WebViewer:
     """Start the web viewer of ``add_web_options`` and print its URL on ``out`` (stdout); a bad
-    option is a :class:`UsageError`."""
+    option is a :class:`UsageError`. Recordings are sent without their full-rate entities (the
+    default blueprint draws their display envelope) unless ``args.web_full``."""
     from cartpole_mj.cli import UsageError
+    from cartpole_mj.viz.rerun_log import FULL_RATE_ENTITIES
     from cartpole_mj.viz.web import WebViewerError, serve_web
 
     for option, port in (("--web-port", args.web_port), ("--grpc-port", args.grpc_port)):
         if not 0 <= port <= 65535:
             raise UsageError(f"{option}: {port} is not a TCP port (0..65535)")
     try:
-        viewer = serve_web(files, bind=args.bind, web_port=args.web_port, grpc_port=args.grpc_port)
+        drop = () if getattr(args, "web_full", False) else [f"/{e}" for e in FULL_RATE_ENTITIES]
+        viewer = serve_web(files, bind=args.bind, web_port=args.web_port, grpc_port=args.grpc_port,
+                           drop_entities=drop)
     except WebViewerError as exc:
         raise UsageError(str(exc)) from None
     out = out or sys.stdout
@@ -92,6 +97,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--print-command", action="store_true",
                    help="print the viewer command instead of starting it")
     add_web_options(p, "the recordings")
+    p.add_argument("--web-full", action="store_true",
+                   help="send the browser every entity of the recordings, also the full-rate series "
+                   "(state, energy, input, storage) that the default layout draws from their display "
+                   "envelope; by default they are left out (the file is not changed), which makes the "
+                   "first draw faster")
     p.set_defaults(func=_view)
 
 

@@ -623,9 +623,9 @@ class RerunLogger:
                 continue
             texts.append(
                 f"switch to {MODE_NAMES.get(int(mode[i]), mode[i])} at t = {t[i]:.3f} s: "
-                f"theta {phase_theta(cols['theta'][i], 0.0):+.4f} rad, "
-                f"theta_dot {cols['theta_dot'][i]:+.3f} rad/s, x_c {cols['x_c'][i]:+.3f} m, "
-                f"x_c_dot {cols['x_c_dot'][i]:+.3f} m/s, Ebar {cols['Ebar'][i]:+.3f} J/kg")
+                f"theta = {phase_theta(cols['theta'][i], 0.0):+.4f} rad, "
+                f"theta_dot = {cols['theta_dot'][i]:+.4f} rad/s, x_c = {cols['x_c'][i]:+.4f} m, "
+                f"x_c_dot = {cols['x_c_dot'][i]:+.4f} m/s, Ebar = {cols['Ebar'][i]:+.4f} J/kg")
         self.rec.send_columns(EVENTS_ENTITY, indexes=[_time(t[idx])],
                               columns=rr.TextLog.columns(
                                   text=texts, level=["INFO"] * len(texts),

@@ -21,8 +21,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-__all__ = ["LOOPBACK", "NoDisplayError", "WebViewer", "WebViewerError", "free_port", "serve_web",
-"viewer_executable"]
+__all__ = ["LOOPBACK", "NoDisplayError", "WebViewer", "WebViewerError", "display_copies", "free_port",
+           "serve_web", "viewer_executable"]
 
 LOOPBACK = "127.0.0.1"
 DEFAULT_WEB_PORT = 9090
@@ -79,6 +79,9 @@ class WebViewer:
     host: str
     process: subprocess.Popen = field(repr=False)
     log_path: Path = field(repr=False)
+    served: list[Path] = field(default_factory=list, repr=False)
+    """The files the server sends (display copies when entities were dropped)."""
+    _tmp: tempfile.TemporaryDirectory | None = field(default=None, repr=False)
 
     @property
     def grpc_url(self) -> str:
@@ -100,7 +103,14 @@ class WebViewer:
         return self.process.poll() is None
 
     def close(self) -> None:
-        """End the server (its whole process group: the ``rerun`` launcher starts a child)."""
+        """End the server (its whole process group: the ``rerun`` launcher starts a child) and
+        remove the display copies."""
+        self._end()
+        if self._tmp is not None:
+            self._tmp.cleanup()
+            self._tmp = None
+
+    def _end(self) -> None:
         if self.process.poll() is None:
             try:
                 os.killpg(self.process.pid, signal.SIGTERM)
@@ -137,9 +147,31 @@ def _wait_ready(viewer: WebViewer, timeout: float) -> None:
                          f"(log: {viewer.log_path})")
 
 
+def display_copies(files: Sequence[str | Path], drop_entities: Sequence[str],
+                   directory: str | Path) -> list[Path]:
+    """Copies of ``files`` in ``directory`` without the entities ``drop_entities`` (and their
+    children), made by ``rerun rrd filter --drop-entity``; the blueprint and every other entity are
+    kept as they are. ``.rbl`` files are not copied."""
+    out = []
+    for i, f in enumerate(map(Path, files)):
+        if f.suffix != ".rrd" or not drop_entities:
+            out.append(f)
+            continue
+        target = Path(directory) / f"{i:03d}-{f.name}"
+        drops = [a for e in drop_entities for a in ("--drop-entity", e)]
+        cmd = [viewer_executable(), "rrd", "filter", *drops, str(f), "-o", str(target)]
+        done = subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                              stdin=subprocess.DEVNULL)
+        if done.returncode != 0 or not target.is_file():
+            last = (done.stderr.strip().splitlines() or ["no output"])[-1]
+            raise WebViewerError(f"FILE.rrd: cannot prepare {f} for the web viewer ({last})")
+        out.append(target)
+    return out
+
+
 def serve_web(files: Sequence[str | Path] = (), *, bind: str = LOOPBACK, web_port: int | None = None,
               grpc_port: int | None = None, timeout: float = 30.0,
-              memory_limit: str = "25%") -> WebViewer:
+              memory_limit: str = "25%", drop_entities: Sequence[str] = ()) -> WebViewer:
     """Start ``rerun --serve-web`` and wait until both ports answer.
 
     Parameters
@@ -154,6 +186,10 @@ def serve_web(files: Sequence[str | Path] = (), *, bind: str = LOOPBACK, web_por
         Seconds to wait for the server.
     memory_limit : str
         ``--server-memory-limit``: the server buffers everything for late-joining browsers.
+    drop_entities : sequence of str
+        Entity paths not to send (the server serves copies of ``files`` without them,
+        :func:`display_copies`; e.g. the full-rate entities that the default blueprint does not
+        draw, :data:`cartpole_mj.viz.rerun_log.FULL_RATE_ENTITIES`). The files are not changed.
 
     Raises
     ------
@@ -172,15 +208,23 @@ def serve_web(files: Sequence[str | Path] = (), *, bind: str = LOOPBACK, web_por
         ports[option] = chosen
     if ports["--web-port"] == ports["--grpc-port"]:
         raise WebViewerError("--grpc-port: must differ from --web-port")
+    tmp = tempfile.TemporaryDirectory(prefix="cartpole_mj_web_") if drop_entities and files else None
+    try:
+        served = display_copies(files, drop_entities, tmp.name) if tmp is not None else list(map(Path, files))
+    except BaseException:
+        if tmp is not None:
+            tmp.cleanup()
+        raise
     log = tempfile.NamedTemporaryFile(prefix="cartpole_mj_web_", suffix=".log", delete=False)  # noqa: SIM115
     cmd = [viewer_executable(), "--serve-web", "--bind", bind, "--web-viewer-port", str(ports["--web-port"]),
            "--port", str(ports["--grpc-port"]), "--server-memory-limit", memory_limit,
-           *map(str, files)]
+           *map(str, served)]
     proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                             start_new_session=True)
     log.close()
     viewer = WebViewer(bind=bind, web_port=ports["--web-port"], grpc_port=ports["--grpc-port"],
-                       host=_public_host(bind), process=proc, log_path=Path(log.name))
+                       host=_public_host(bind), process=proc, log_path=Path(log.name), served=served,
+                       _tmp=tmp)
     try:
         _wait_ready(viewer, timeout)
     except BaseException:  # a stop signal while it starts: no server left behind

@@ -19,6 +19,7 @@ from cartpole_mj.viz.rerun_log import (
     PHASE_ASPECT,
     PHASE_PLANES,
     SERIES,
+    SERIES_NAMES,
     X_REF_ENTITY,
     RerunLogger,
     log_trajectory,
@@ -60,7 +61,8 @@ def test_scalar_row_counts_and_values(logged):
     assert values.shape == (n, 4)
     for i, name in enumerate(SERIES["state"]):
         np.testing.assert_array_equal(values[:, i], traj[name])
-    assert ent["/state"]["static"]["SeriesLines:names"] == [list(SERIES["state"])]
+    assert ent["/state"]["static"]["SeriesLines:names"] == [SERIES_NAMES["state"]]
+    assert SERIES_NAMES["state"] == ["theta [rad]", "theta_dot [rad/s]", "x_c [m]", "x_c_dot [m/s]"]
     np.testing.assert_array_equal(state["time"], np.round(traj["t"] * 1e9).astype(np.int64))
     # the last row carries no command (NaN) and is not logged
     inputs = np.asarray(ent["/input"]["Scalars:scalars"])
@@ -107,11 +109,15 @@ def test_phase_portraits_and_animation(logged):
         # velocity axis up (the plane is mirrored in y under the view origin) and scaled so that the
         # drawn homoclinic orbit is PHASE_ASPECT times wider than tall
         (sx, sy, sz), = ent[f"/{plane}/axes"]["static"]["Transform3D:scale"][0]
-        assert (sx, sz) == (1.0, 1.0) and sy == pytest.approx(-scales[plane])
-        drawn = np.asarray(ent[f"/{plane}/axes/homoclinic_orbit"]["static"]["LineStrips2D:strips"][0][0])
-        aspect = np.ptp(drawn[:, 0]) / (np.ptp(drawn[:, 1]) * scales[plane])
-        assert aspect == pytest.approx(PHASE_ASPECT[plane], rel=1e-5)
-        assert 1.0 <= aspect <= 3.0  # the raw planes are 3 to 9 times taller than wide
+        (tx, ty, _), = ent[f"/{plane}/axes"]["static"]["Transform3D:translation"][0]
+        assert sz == 1.0 and sy < 0 < sx and -sy / sx == pytest.approx(scales[plane], rel=1e-6)
+        orbit_pts = np.asarray(ent[f"/{plane}/axes/homoclinic_orbit"]["static"]["LineStrips2D:strips"][0][0])
+        drawn = orbit_pts * [sx, sy] + [tx, ty]
+        # the drawing maps the orbit's box onto [-1/2, 1/2] x [-h/2, h/2], h = 1 / PHASE_ASPECT
+        assert np.ptp(drawn[:, 0]) == pytest.approx(1.0, rel=1e-5)
+        assert np.ptp(drawn[:, 0]) / np.ptp(drawn[:, 1]) == pytest.approx(PHASE_ASPECT[plane], rel=1e-5)
+        assert np.abs(drawn.min(axis=0) + drawn.max(axis=0)).max() < 1e-5  # centred
+        assert 1.0 <= PHASE_ASPECT[plane] <= 3.0  # the raw planes are 3 to 9 times taller than wide
     strip = np.asarray(ent["/phase/theta/axes/homoclinic_orbit"]["static"]["LineStrips2D:strips"][0][0])
     np.testing.assert_allclose(strip[:, 1], orbit["theta_dot"], rtol=1e-6)  # stored as float32
     # the last trail strip ends at the final state
@@ -208,7 +214,7 @@ def test_default_blueprint_is_in_the_file(logged, tmp_path):
         if "ViewBlueprint:class_identifier" in batch.schema.names:
             kinds.update(v[0] for v in batch.column("ViewBlueprint:class_identifier").to_pylist())
             origins.update(v[0] for v in batch.column("ViewBlueprint:space_origin").to_pylist())
-    assert kinds == Counter({"TimeSeries": 4, "2D": 3, "3D": 1, "StateTimeline": 1, "TextLog": 1}), kinds
+    assert kinds == Counter({"TimeSeries": 9, "2D": 3, "3D": 1, "StateTimeline": 1, "TextLog": 1}), kinds
     assert {"/phase/theta", "/phase/x_p", "/phase/y_p", "/cartpole", "/mode", "/events"} <= origins
 
 
