@@ -92,8 +92,14 @@ def main(argv: list[str] | None = None) -> int:
                 else:
                     first = None
                 if elapsed > a.timeout:
-                    print(f"not drawn after {elapsed:.0f} s: {empty_views(image, blueprint)}",
-                          file=sys.stderr)
+                    from tests.viz.chromium import annotate, view_pixels, view_rects
+
+                    a.out.mkdir(parents=True, exist_ok=True)
+                    counts = {k: n for k, (n, _) in view_pixels(image, blueprint).items()}
+                    failed = a.out / f"{a.prefix}_timeout.png"
+                    annotate(image, view_rects(blueprint, sizes[0]), failed, counts)
+                    print(f"not drawn after {elapsed:.0f} s: {empty_views(image, blueprint)} "
+                          f"(screenshot {failed})", file=sys.stderr)
                     return 1
             report["first_draw_s"] = round(first, 1)
             print(f"{sizes[0][0]}x{sizes[0][1]}: every view drawn {first:.1f} s after opening the page "

@@ -52,7 +52,7 @@ COLUMN_SHARES = [1.45, 1.0]
 ROW_SHARES = [7.0, 1.55, 1.95]
 """Heights of the signals and geometry, the mode lane and the switch log, which span the whole
 width (at 1280x720 the lane shows its bar and labels, the log its header and two full rows)."""
-RIGHT_ROW_SHARES = [1.25, 1.0, 1.0]
+RIGHT_ROW_SHARES = [1.3, 1.1, 1.0]
 """Heights of the 3-D cart-pole, the ``theta`` portrait and the ``x_p``/``y_p`` portraits."""
 SERIES_COLUMNS = (("plot/angle", "plot/rate", "plot/energy"),
                   ("plot/position", "plot/speed", "plot/accel"),

@@ -491,27 +491,27 @@ class RerunLogger:
         half = meta.track_half_length
         rec.log("cartpole", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         rec.log("cartpole/track", rr.LineStrips3D([[[-half, 0.0, 0.0], [half, 0.0, 0.0]]],
-                                                  colors=0x808080FF, radii=0.005), static=True)
+                                                  colors=0x808080FF, radii=0.008), static=True)
         rec.log("cartpole/track/limits", rr.Boxes3D(
             centers=[[-half, 0.0, 0.0], [half, 0.0, 0.0]], half_sizes=[[0.01, 0.06, 0.08]] * 2,
             colors=0xD62728FF, labels=["-limit", "+limit"]), static=True)
         rec.log("cartpole/cart/body", rr.Boxes3D(half_sizes=[[0.08, 0.05, 0.04]], colors=0x404040FF,
                                                  fill_mode="solid"), static=True)
         rec.log("cartpole/cart/pole/rod", rr.LineStrips3D([[[0.0, 0.0, 0.0], [0.0, 0.0, meta.l]]],
-                                                          colors=0x202020FF, radii=0.008), static=True)
+                                                          colors=0x202020FF, radii=0.014), static=True)
         # the pole's tip takes the mode's colour (logged with the animation)
-        rec.log("cartpole/cart/pole/tip", rr.Points3D([[0.0, 0.0, meta.l]], radii=0.03), static=True)
+        rec.log("cartpole/cart/pole/tip", rr.Points3D([[0.0, 0.0, meta.l]], radii=0.045), static=True)
 
     def _log_series_lines(self, entity: str, column: str) -> None:
         """Style and legend name (with the unit) of a display series."""
         # MinMax: where several rows fall on one pixel the line spans their range
         self.rec.log(entity, rr.SeriesLines(names=series_name(column), colors=_SERIES_COLORS[column],
-                                            aggregation_policy="MinMax"), static=True)
+                                            widths=1.75, aggregation_policy="MinMax"), static=True)
 
     def _log_frame(self, entity: str, extent: tuple[float, float, float, float], scale: float) -> None:
         """Axes of a phase portrait in its physical units (under ``axes``, so the drawing's velocity
         scale applies to them too): a frame, zero lines, ticks and tick labels on the left and bottom
-        edges, the axis titles and the drawing scale (top right)."""
+        edges, and above it the vertical axis' name and the drawing scale."""
         x_lo, x_hi, v_lo, v_hi = extent
         x_ticks = phase_ticks(x_lo, x_hi, 5, angle=entity == "phase/theta")
         v_ticks = phase_ticks(v_lo, v_hi, 5)
@@ -541,9 +541,10 @@ class RerunLogger:
             pos, labels=labels, colors=_AXIS_COLOR, radii=rr.Radius.ui_points(0.5), show_labels=True),
             static=True)
         mid = 0.5 * (x_lo + x_hi)
+        # the horizontal axis is named by the view's title and its tick labels; above the frame:
+        # the vertical axis and the drawing scale
         self.rec.log(f"{entity}/axes/frame/titles", rr.Points2D(
-            [[mid, v_lo - 0.13 * box_h], [mid, v_hi + 0.2 * box_h]],
-            labels=[h_title, f"{v_title}, drawn 1 {v_unit} : {scale:.2g} {h_unit}"],
+            [[mid, v_hi + 0.2 * box_h]], labels=[f"{v_title}, drawn 1 {v_unit} : {scale:.2g} {h_unit}"],
             colors=_AXIS_COLOR, radii=rr.Radius.ui_points(0.5), show_labels=True), static=True)
 
     # -- per block ------------------------------------------------------------------------------

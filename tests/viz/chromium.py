@@ -258,6 +258,27 @@ def empty_views(image: np.ndarray, blueprint) -> list[str]:
     return [name for name, (n, need) in view_pixels(image, blueprint).items() if n < need]
 
 
+SWITCH_ROW_PIXELS = 400
+"""Blue text pixels the switch log must show for its switch row to count as visible (the row
+``switch to stabilize at t = ... s: theta = ...`` has about 1000 at 1280x720; half a row, cut by
+the view's bottom edge, has fewer)."""
+
+
+def switch_row_pixels(image: np.ndarray, blueprint) -> int:
+    """Pixels of the stabiliser's blue (the switch message's colour) inside the switch log's view,
+    below its title bar and column header (a row cut by the view's bottom edge has fewer)."""
+    h, w = image.shape[:2]
+    rects = view_rects(blueprint, (w, h))
+    kinds = view_kinds(blueprint)
+    (name,) = [n for n, k in kinds.items() if k == "TextLog"]
+    x0, y0, x1, y1 = rects[name]
+    region = image[y0 + SKIP_TOP["TextLog"]:y1, x0 + 4:x1 - 4].astype(int)
+    if region.size == 0:
+        return 0
+    r, g, b = region[..., 0], region[..., 1], region[..., 2]
+    return int(np.count_nonzero((b > 150) & (b - r > 60) & (b - g > 25)))
+
+
 def drawn_pixels(image: np.ndarray, rect: tuple[int, int, int, int], skip_top: int = TITLE_BAR) -> int:
     """Coloured pixels (saturation > 0.35, value > 0.25) inside ``rect`` below its title bar."""
     x0, y0, x1, y1 = rect

@@ -101,8 +101,8 @@ def test_phase_axes_ticks_labels_and_scale_are_logged(logged):
         numbers = [float(x) for x in labels if x.lstrip("-").replace(".", "").isdigit()]
         assert min(numbers) < 0 < max(numbers)  # the velocity axis is labelled on both sides
         titles = ent[f"/{plane}/axes/frame/titles"]["static"]["Points2D:labels"][0]
-        assert titles[0] == h and titles[1].startswith(v)
-        assert f"{scales[plane]:.2g}" in titles[1]  # the drawing scale is stated
+        assert titles[0].startswith(v)
+        assert f"{scales[plane]:.2g} {h.split('[')[1].rstrip(']')}" in titles[0]  # the drawing scale
         assert "/" + plane + "/axes/frame" in ent
     theta_labels = ent["/phase/theta/axes/frame/ticks"]["static"]["Points2D:labels"][0]
     assert theta_labels[:5] == ["0", "pi/2", "pi", "3pi/2", "2pi"]  # the window (0, 2 pi] of a swing-up

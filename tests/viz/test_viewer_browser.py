@@ -33,21 +33,25 @@ from cartpole_mj.cli import main
 from cartpole_mj.viz.blueprint import default_blueprint
 from tests.doubles import sigint_default
 from tests.viz.chromium import (
+    SWITCH_ROW_PIXELS,
     Chromium,
     annotate,
     chromium_executable,
     empty_views,
+    switch_row_pixels,
     view_pixels,
     view_rects,
 )
 
 pytestmark = pytest.mark.browser
 
-SIZES = [(1440, 900), (1920, 1080)]
+SIZES = [(1280, 720), (1440, 900), (1920, 1080)]
+"""The smallest size first: the page opens at 1280x720, where every view must be drawn and the
+switch row of the log visible; then 1440x900 and 1920x1080 (a resize, no reload)."""
 
 LOAD_TIMEOUT = 600.0
 """Seconds allowed for the viewer to ingest and draw the recording (a loaded CI machine)."""
-BROKEN_VIEW = "(x_p, x_p_dot), orbit (6.9)"
+BROKEN_VIEW = "(x_p [m], x_p_dot [m/s]): orbit (6.9)"
 
 
 def _need_chromium() -> None:
@@ -84,7 +88,7 @@ def _broken_blueprint():
     import rerun.blueprint as rrb
 
     bp = default_blueprint()
-    geometry = bp.root_container.contents[1]
+    geometry = bp.root_container.contents[0].contents[1]
     phases = geometry.contents[2]
     assert phases.contents[0].name == BROKEN_VIEW
     empty = rrb.Spatial2DView(name=BROKEN_VIEW, origin="/no_such_entity")
@@ -153,6 +157,11 @@ def test_view_web_renders_every_view_and_an_emptied_view_is_caught(default_recor
                                       poll=5.0)
             missing = empty_views(loaded.image, blueprint)
             assert loaded.done, f"not drawn after {loaded.seconds:.0f} s: {missing}"
+            # at the smallest size the log shows the switch row (the stabiliser's blue text) in full
+            shot = page.shoot_until(lambda im: switch_row_pixels(im, blueprint) >= SWITCH_ROW_PIXELS,
+                                    timeout=60.0)
+            _save(shot.image, blueprint, tmp_path / "switch_row_1280x720.png")
+            assert switch_row_pixels(shot.image, blueprint) >= SWITCH_ROW_PIXELS
             for size in SIZES:
                 page.resize(size)
                 shot = page.shoot_until(lambda im: not empty_views(im, blueprint), timeout=180.0)
