@@ -31,7 +31,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
+    sys.path.append(str(ROOT))  # after PYTHONPATH: measure the package it names
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -53,6 +53,12 @@ def main(argv: list[str] | None = None) -> int:
                     help="send every entity, as `view --web --web-full` (default: as `view --web`)")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
+    import signal
+
+    # SIGTERM (and SIGINT, ignored in background jobs) end the run through the finally blocks:
+    # no web viewer or Chromium left behind
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
     from cartpole_mj.viz.blueprint import default_blueprint
     from cartpole_mj.viz.web import serve_web

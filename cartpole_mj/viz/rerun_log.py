@@ -429,18 +429,23 @@ class RerunLogger:
         Duration [s] of one phase-trail strip.
     display_period : float
         Bucket [s] of the display envelope of the ``plot`` entities (:func:`envelope`).
+    trail_point_period : float
+        Spacing [s] of the points of the phase trails (every k-th row, k fixed by the first block's
+        row period; each strip keeps its end rows): 200 points/s draw the same curves as 1000.
     """
 
     def __init__(self, rec: rr.RecordingStream, meta: LogMeta,
                  storages: Callable[[ExplicitState, Any], tuple[Any, Any]] | None = None,
                  animation_rate: float = 60.0, trail_period: float = 0.1,
-                 display_period: float = DISPLAY_PERIOD) -> None:
+                 display_period: float = DISPLAY_PERIOD, trail_point_period: float = 0.005) -> None:
         self.rec = rec
         self.meta = meta
         self.storages = storages
         self.animation_rate = animation_rate
         self.trail_period = trail_period
         self.display_period = display_period
+        self.trail_point_period = trail_point_period
+        self._stride: int | None = None
         self._last_mode: int | None = None
         self._last_phase_mode: int | None = None
         self._last_ref: float | None = None
@@ -644,6 +649,13 @@ class RerunLogger:
         setattr(self, attr, k_last + 1)
         return idx[idx < t.size]
 
+    def _trail_stride(self, t: np.ndarray) -> int:
+        """Rows per drawn trail point: the rows' period rounded up to :attr:`trail_point_period`."""
+        if self._stride is None and t.size > 1:
+            dt = float(np.median(np.diff(t)))
+            self._stride = max(1, round(self.trail_point_period / dt)) if dt > 0 else 1
+        return self._stride or 1
+
     def _log_phase(self, cols: dict[str, np.ndarray], marks: np.ndarray) -> None:
         t = cols["t"]
         ends = self._select(t, self.trail_period, "_next_trail_t")
@@ -683,9 +695,13 @@ class RerunLogger:
             self._last_point[entity] = (float(pts[-1, 0]), float(pts[-1, 1]))
             if a.size:
                 lengths = np.bincount(seg, minlength=e.size)
-                n_pts = b - a + 1
+                # every k-th row of a strip and its last row (its ends join the neighbours)
+                k = self._trail_stride(t)
+                n_pts = (b - a + k - 1) // k + 1
                 offsets = np.concatenate([[0], np.cumsum(n_pts)])
-                index = np.repeat(a - offsets[:-1], n_pts) + np.arange(offsets[-1])
+                within = np.arange(offsets[-1]) - np.repeat(offsets[:-1], n_pts)
+                index = np.repeat(a, n_pts) + k * within
+                index[offsets[1:] - 1] = b
                 xy = pa.array(joined[index].astype(np.float32).ravel())
                 flat = pa.FixedSizeListArray.from_arrays(xy, 2)
                 strips = pa.ListArray.from_arrays(pa.array(offsets, pa.int32()), flat).cast(_STRIPS_TYPE)

@@ -3,10 +3,11 @@
 One page load of ``cartpole-mj view --web`` (the slow part: the Wasm viewer ingests 5.6 MB and draws
 with SwiftShader) serves every check:
 
-1. at 1440x900 and then 1920x1080 (the page re-lays out, no reload), every view of the default
-   blueprint must show coloured data pixels inside its rectangle (computed from the blueprint's
-   shares, :func:`chromium.view_rects`) below its title bar: the frame, grid and text of an empty
-   view are grey;
+1. at 1280x720 (the smallest size), then 1440x900 and 1920x1080 (the page re-lays out, no
+   reload), every view of the default blueprint must show coloured data pixels inside its
+   rectangle (computed from the blueprint's shares, :func:`chromium.view_rects`) below its title
+   bar: the frame, grid and text of an empty view are grey; at 1280x720 the switch log must also
+   show its switch row (:func:`chromium.switch_row_pixels`);
 2. the deliberate failure: a blueprint whose ``(x_p, x_p_dot)`` view points at an entity path with
    no data is sent to the same viewer, and the check must report exactly that view as empty
    while the others stay drawn.

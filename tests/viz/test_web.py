@@ -58,10 +58,14 @@ def test_taken_port_is_an_input_error(tmp_path, capsys):
 def test_spawn_without_display_fails_fast(tmp_path, monkeypatch, capsys):
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    import rerun as rr
+
+    def no_spawn(*a, **k):  # the check comes first: no viewer is started (which waited 25 s)
+        raise AssertionError("a viewer was spawned")
+
+    monkeypatch.setattr(rr, "spawn", no_spawn)
     rrd = tmp_path / "live.rrd"
-    t0 = time.monotonic()
     assert main(["run", "--duration", "0.2", "--plant", "snf", "--spawn", "--rerun", str(rrd)]) == 2
-    assert time.monotonic() - t0 < 10  # no 25-s wait for a viewer that cannot open
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--spawn: no display" in err[0] and "--web" in err[0]
     assert not rrd.exists()  # nothing written
@@ -153,3 +157,41 @@ def test_the_port_check_ignores_time_wait_and_refuses_a_live_listener() -> None:
     client.close()
     server.close()
     _check_port("127.0.0.1", port, "--web-port")  # free for a new server
+
+
+def test_view_web_sends_the_display_entities_only_and_keeps_the_file(tmp_path):
+    """``view --web`` serves a copy without the full-rate entities (the default blueprint draws their
+    display envelope); the file keeps every row; ``--web-full`` serves the file itself."""
+    import argparse
+    import io
+
+    from cartpole_mj.cli.view import serve_from_args
+    from cartpole_mj.viz.rerun_log import FULL_RATE_ENTITIES, PLOTS
+    from cartpole_mj.viz.rrd_read import read_recording
+
+    rrd = tmp_path / "a.rrd"
+    assert main(["run", "--duration", "0.3", "--plant", "snf", "--rerun", str(rrd), "--json"]) == 0
+    before = rrd.read_bytes()
+    args = argparse.Namespace(bind="127.0.0.1", web_port=0, grpc_port=0, web_full=False)
+    with serve_from_args(args, [rrd], out=io.StringIO()) as viewer:
+        (served,) = viewer.served
+        assert served != rrd and served.is_file()
+        sent = read_recording(served)
+        assert not {f"/{e}" for e in FULL_RATE_ENTITIES} & set(sent)
+        assert {f"/{e}/{c}" for e, p in PLOTS.items() for c in p.columns if c != "Hd"} <= set(sent)
+        assert served.stat().st_size < len(before)
+    assert not served.exists()  # the copy goes with the server
+    assert rrd.read_bytes() == before
+    assert len(read_recording(rrd)["/state"]["time"]) == 301
+    args.web_full = True
+    with serve_from_args(args, [rrd], out=io.StringIO()) as viewer:
+        assert viewer.served == [rrd]
+
+
+def test_display_copy_failure_is_one_error(tmp_path):
+    from cartpole_mj.viz.web import WebViewerError, display_copies
+
+    bad = tmp_path / "bad.rrd"
+    bad.write_bytes(b"not a recording")
+    with pytest.raises(WebViewerError, match=r"FILE\.rrd: cannot prepare"):
+        display_copies([bad], ["/state"], tmp_path)
