@@ -87,10 +87,16 @@ def main(argv: list[str] | None = None) -> int:
             start = time.monotonic()
             page.open(viewer.local_url())
             first = None
+            from tests.viz.chromium import view_kinds
+
+            views = list(view_kinds(blueprint))
+            drawn_at: dict[str, float] = {}
             while True:
                 time.sleep(a.poll)
                 elapsed = time.monotonic() - start
                 image = page.screenshot()
+                for name in set(views) - set(empty_views(image, blueprint)):
+                    drawn_at.setdefault(name, round(elapsed, 1))
                 if not empty_views(image, blueprint):
                     if first is not None:
                         break
@@ -108,6 +114,7 @@ def main(argv: list[str] | None = None) -> int:
                           f"(screenshot {failed})", file=sys.stderr)
                     return 1
             report["first_draw_s"] = round(first, 1)
+            report["view_first_drawn_s"] = dict(sorted(drawn_at.items(), key=lambda kv: kv[1]))
             print(f"{sizes[0][0]}x{sizes[0][1]}: every view drawn {first:.1f} s after opening the page "
                   f"(recording {report['rrd_bytes'] / 1e6:.1f} MB)", flush=True)
             for w, h in sizes:
