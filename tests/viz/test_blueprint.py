@@ -196,3 +196,34 @@ def plot_ranges_of(run) -> dict[str, tuple[float, float]]:
 
     meta = LogMeta.from_trajectory(run.trajectory.meta)
     return plot_ranges(complete_columns(run.trajectory.columns, meta), meta)
+
+
+def _axis_ranges(path) -> list:
+    from rerun.chunk import RrdReader
+
+    reader = RrdReader(path)
+    out = []
+    for bp in reader.blueprints():
+        for chunk in reader.stream(store=bp).collect().stream():
+            batch = chunk.to_record_batch()
+            if "ScalarAxis:range" in batch.schema.names:
+                out += [r for r in batch.column("ScalarAxis:range").to_pylist() if r]
+    return out
+
+
+def test_a_stream_opened_with_the_default_layout_gets_the_fitted_one(switching_run, tmp_path):
+    """The rig opens its recording itself and then logs the trajectory into it: the default layout
+    is replaced by the fitted one; a stream opened with another blueprint keeps it."""
+    from cartpole_mj.viz.rerun_log import open_recording
+
+    rec = open_recording(tmp_path / "rig.rrd", title="rig")
+    log_trajectory(switching_run.trajectory, rec=rec)
+    rec.flush()
+    rec.disconnect()
+    assert len(_axis_ranges(tmp_path / "rig.rrd")) >= 1
+    own = rrb.Blueprint(rrb.TimeSeriesView(origin="/state"))
+    rec = open_recording(tmp_path / "own.rrd", title="own", blueprint=own)
+    log_trajectory(switching_run.trajectory, rec=rec)
+    rec.flush()
+    rec.disconnect()
+    assert _axis_ranges(tmp_path / "own.rrd") == []

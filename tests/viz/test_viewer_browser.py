@@ -14,8 +14,8 @@ with SwiftShader) serves every check:
 
 Annotated screenshots (view rectangles, pixel counts) are written to ``tmp_path`` (printed with
 ``-s``). Marked ``browser`` (deselected by default; CI runs ``pytest -m browser``). Measured on
-2 cores shared with other jobs (load average about 10): every view drawn 250 s after the page
-opened; both tests 900 s. Without Chromium the tests skip, unless
+2 cores shared with other jobs (load average about 22): every view drawn at the three sizes 129 s
+after the page opened; the first test 183 s. Without Chromium the tests skip, unless
 ``CARTPOLE_MJ_REQUIRE_BROWSER=1`` (CI), which turns the skip into a failure.
 """
 
