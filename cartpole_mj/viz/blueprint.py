@@ -117,12 +117,14 @@ def axis_range(lo: float, hi: float, plot_px: float = PLOT_PX) -> tuple[float, f
 
 def _series(entity: str, data_range: tuple[float, float] | None = None) -> rrb.TimeSeriesView:
     # a legend only where a panel has several series (the title names a single one and its unit);
-    # top right: the interesting part of a run (swing-up, switch) is on the left
+    # on the right: the interesting part of a run (swing-up, switch) is on the left; the energies
+    # rise from -2 g l to about Ebar*, so their legend sits at the bottom
     plot = PLOTS[entity]
     several = len(plot.columns) + len(plot.references) > 1
+    corner = "RightBottom" if entity == "plot/energy" else "RightTop"
     fitted = axis_range(*data_range) if data_range is not None else None
     return rrb.TimeSeriesView(name=plot.title, origin=f"/{entity}", contents=panel_contents(entity),
-                              plot_legend=rrb.PlotLegend("RightTop", visible=several),
+                              plot_legend=rrb.PlotLegend(corner, visible=several),
                               axis_y=rrb.ScalarAxis(range=fitted) if fitted is not None else None)
 
 
