@@ -295,13 +295,16 @@ def envelope(t: np.ndarray, y: np.ndarray, period: float) -> np.ndarray:
     ok = np.flatnonzero(np.isfinite(y))
     if ok.size <= 2:
         return ok
-    k = np.floor(t[ok] / period + 1e-9).astype(np.int64)
-    order = np.lexsort((y[ok], k))  # by bucket, then by value
-    ks = k[order]
-    first = np.flatnonzero(np.concatenate([[True], ks[1:] != ks[:-1]]))
-    last = np.concatenate([first[1:] - 1, [ks.size - 1]])
-    keep = np.concatenate([order[first], order[last], [0, ok.size - 1]])
-    return ok[np.unique(keep)]
+    yk = y[ok]
+    k = np.floor(t[ok] / period + 1e-9).astype(np.int64)  # non-decreasing: t is sorted
+    starts = np.flatnonzero(np.concatenate([[True], k[1:] != k[:-1]]))
+    counts = np.diff(np.append(starts, yk.size))
+    keep = [np.array([0, yk.size - 1])]
+    for reduce in (np.minimum, np.maximum):
+        hit = np.flatnonzero(yk == np.repeat(reduce.reduceat(yk, starts), counts))
+        _, first = np.unique(k[hit], return_index=True)  # the first row of each bucket's extreme
+        keep.append(hit[first])
+    return ok[np.unique(np.concatenate(keep))]
 
 
 _DEFAULT_LAYOUT: weakref.WeakSet = weakref.WeakSet()
@@ -760,13 +763,14 @@ def log_trajectory(traj: Trajectory, path: str | Path | None = None, *,
     meta = meta or LogMeta.from_trajectory(traj.meta, title)
     own = rec is None
     # the default blueprint with value axes fitted to the data (labelled ticks at every size)
-    fitted = default_blueprint(plot_ranges(complete_columns(traj.columns, meta), meta))
+    cols = complete_columns(traj.columns, meta)
+    fitted = default_blueprint(plot_ranges(cols, meta))
     if rec is None:
         rec = open_recording(path, spawn=spawn, title=meta.title, blueprint=fitted)
     elif rec in _DEFAULT_LAYOUT:
         rec.send_blueprint(fitted, make_active=True, make_default=True)
     logger = RerunLogger(rec, meta)
-    logger(traj.columns)
+    logger(cols)
     if own:
         rec.flush()
         if path is not None and not spawn:
