@@ -3,18 +3,19 @@
 One page load of ``cartpole-mj view --web`` (the slow part: the Wasm viewer ingests 5.6 MB and draws
 with SwiftShader) serves every check:
 
-1. at 1440x900 and then 1920x1080 (the page re-lays out, no reload), every view of the default
-   blueprint must show coloured data pixels inside its rectangle (computed from the blueprint's
-   shares, :func:`chromium.view_rects`) below its title bar: the frame, grid and text of an empty
-   view are grey;
+1. at 1280x720 (the smallest size), then 1440x900 and 1920x1080 (the page re-lays out, no
+   reload), every view of the default blueprint must show coloured data pixels inside its
+   rectangle (computed from the blueprint's shares, :func:`chromium.view_rects`) below its title
+   bar: the frame, grid and text of an empty view are grey; at 1280x720 the switch log must also
+   show its switch row (:func:`chromium.switch_row_pixels`);
 2. the deliberate failure: a blueprint whose ``(x_p, x_p_dot)`` view points at an entity path with
    no data is sent to the same viewer, and the check must report exactly that view as empty
    while the others stay drawn.
 
 Annotated screenshots (view rectangles, pixel counts) are written to ``tmp_path`` (printed with
 ``-s``). Marked ``browser`` (deselected by default; CI runs ``pytest -m browser``). Measured on
-2 cores shared with other jobs (load average about 10): every view drawn 250 s after the page
-opened; both tests 900 s. Without Chromium the tests skip, unless
+2 cores shared with other jobs (load average about 22): every view drawn at the three sizes 129 s
+after the page opened; the first test 183 s. Without Chromium the tests skip, unless
 ``CARTPOLE_MJ_REQUIRE_BROWSER=1`` (CI), which turns the skip into a failure.
 """
 
@@ -33,21 +34,25 @@ from cartpole_mj.cli import main
 from cartpole_mj.viz.blueprint import default_blueprint
 from tests.doubles import sigint_default
 from tests.viz.chromium import (
+    SWITCH_ROW_PIXELS,
     Chromium,
     annotate,
     chromium_executable,
     empty_views,
+    switch_row_pixels,
     view_pixels,
     view_rects,
 )
 
 pytestmark = pytest.mark.browser
 
-SIZES = [(1440, 900), (1920, 1080)]
+SIZES = [(1280, 720), (1440, 900), (1920, 1080)]
+"""The smallest size first: the page opens at 1280x720, where every view must be drawn and the
+switch row of the log visible; then 1440x900 and 1920x1080 (a resize, no reload)."""
 
 LOAD_TIMEOUT = 600.0
 """Seconds allowed for the viewer to ingest and draw the recording (a loaded CI machine)."""
-BROKEN_VIEW = "(x_p, x_p_dot), orbit (6.9)"
+BROKEN_VIEW = "(x_p [m], x_p_dot [m/s]): orbit (6.9)"
 
 
 def _need_chromium() -> None:
@@ -84,7 +89,7 @@ def _broken_blueprint():
     import rerun.blueprint as rrb
 
     bp = default_blueprint()
-    geometry = bp.root_container.contents[1]
+    geometry = bp.root_container.contents[0].contents[1]
     phases = geometry.contents[2]
     assert phases.contents[0].name == BROKEN_VIEW
     empty = rrb.Spatial2DView(name=BROKEN_VIEW, origin="/no_such_entity")
@@ -153,6 +158,11 @@ def test_view_web_renders_every_view_and_an_emptied_view_is_caught(default_recor
                                       poll=5.0)
             missing = empty_views(loaded.image, blueprint)
             assert loaded.done, f"not drawn after {loaded.seconds:.0f} s: {missing}"
+            # at the smallest size the log shows the switch row (the stabiliser's blue text) in full
+            shot = page.shoot_until(lambda im: switch_row_pixels(im, blueprint) >= SWITCH_ROW_PIXELS,
+                                    timeout=60.0)
+            _save(shot.image, blueprint, tmp_path / "switch_row_1280x720.png")
+            assert switch_row_pixels(shot.image, blueprint) >= SWITCH_ROW_PIXELS
             for size in SIZES:
                 page.resize(size)
                 shot = page.shoot_until(lambda im: not empty_views(im, blueprint), timeout=180.0)
