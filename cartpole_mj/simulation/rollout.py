@@ -13,7 +13,8 @@ import numpy as np
 from cartpole_mj.core.coords import ExplicitState
 from cartpole_mj.core.params import PlantParams
 
-__all__ = ["START_SPEED_FRACTION", "open_loop_rollout"]
+__all__ = ["START_SPEED_FRACTION", "fast_open_loop_rollout", "fast_rollout_supported", "open_loop_rollout",
+           "rollout_threads"]
 
 START_SPEED_FRACTION = 0.999
 """A start cart speed is clipped to this fraction of the velocity limit (the velocity actuator's
@@ -60,3 +61,85 @@ def open_loop_rollout(params: list[PlantParams], control_period: float, start: E
     finally:
         plant.close()
     return th, xc
+
+
+def rollout_threads() -> int:
+    """Threads of :func:`fast_open_loop_rollout` (the cores this process may use, at most 8)."""
+    import os
+
+    try:
+        n = len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        n = os.cpu_count() or 1
+    return max(1, min(8, n))
+
+
+def fast_rollout_supported(params: PlantParams) -> bool:
+    """Whether :func:`fast_open_loop_rollout` runs ``params`` (a P loop without measurement delay: the
+    PI loop's anti-windup clamp acts between control periods, outside MuJoCo)."""
+    return params.inner_loop == "p" and not params.measurement_delay
+
+
+def fast_open_loop_rollout(params: list[PlantParams], control_period: float, start: ExplicitState,
+                           commands: np.ndarray, earlier: np.ndarray | None = None, *,
+                           nthread: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`open_loop_rollout` of P-loop plants in one :func:`mujoco.rollout.rollout` call.
+
+    The same dynamics as :func:`open_loop_rollout` (each run on the compiled model of its own
+    :class:`PlantParams`, the command held for one control period), run in MuJoCo's C thread pool
+    instead of a Python loop over the periods. The actuation delay is applied as a shift of the
+    held commands by ``d = actuation_delay / timestep`` physics steps (MuJoCo's actuator delay is a
+    pure shift of the control; the models are compiled without it), so ``earlier`` must hold at least
+    ``ceil(d / substeps)`` commands before the start: ``(B, L)``, the last column the period just
+    before the start (the commands in flight).
+
+    Parameters
+    ----------
+    params, control_period, start, commands : as :func:`open_loop_rollout` (P loop, no measurement delay).
+    earlier : ndarray, shape (B, L), optional
+        Commands of the ``L`` periods before the start (needed with an actuation delay).
+    nthread : int, optional
+        Threads (default :func:`rollout_threads`).
+    """
+    import dataclasses
+
+    import mujoco
+    from mujoco import rollout as mj_rollout
+
+    from cartpole_mj.plant.model import delay_samples
+    from cartpole_mj.plant.mujoco_batch import cached_model
+    from cartpole_mj.plant.mujoco_plant import substeps_for
+
+    if not all(fast_rollout_supported(p) for p in params):
+        raise ValueError("fast_open_loop_rollout runs P-loop plants without measurement delay only")
+    steps = {substeps_for(control_period, p.timestep) for p in params}
+    delays = {delay_samples(p.actuation_delay, p.timestep) for p in params}
+    if len(steps) != 1 or len(delays) != 1:
+        raise ValueError("runs of one rollout need the same substeps and actuation delay")
+    (s,), (d,) = steps, delays
+    commands = np.asarray(commands, dtype=float)
+    b, n = commands.shape
+    lead = 0 if earlier is None else np.asarray(earlier).shape[1]
+    if d > lead * s:
+        raise ValueError(f"an actuation delay of {d} timesteps needs {-(-d // s)} earlier commands, got {lead}")
+    cmds = commands if earlier is None else np.concatenate([np.asarray(earlier, dtype=float), commands], axis=1)
+    idx = lead + (np.arange(n * s) - d) // s
+    control = cmds[:, idx][:, :, None]
+    models = [cached_model(dataclasses.replace(p, actuation_delay=0.0) if p.actuation_delay else p)
+              for p in params]
+    m0 = models[0]
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    nstate = mujoco.mj_stateSize(m0, spec)
+    init = np.zeros((b, nstate))
+    lim = params[0].velocity_limit * START_SPEED_FRACTION
+    # FULLPHYSICS layout: time, qpos (slider, hinge), qvel (slider, hinge), act
+    init[:, 1] = start.x_c
+    init[:, 2] = start.theta
+    init[:, 3] = np.clip(start.x_c_dot, -lim, lim)
+    init[:, 4] = start.theta_dot
+    threads = nthread or rollout_threads()
+    data = [mujoco.MjData(m0) for _ in range(min(threads, b))]
+    state, _ = mj_rollout.rollout(models, data, init, control)
+    th = state[:, s - 1::s, 2]
+    xc = state[:, s - 1::s, 1]
+    return np.ascontiguousarray(th), np.ascontiguousarray(xc)
