@@ -1,0 +1,173 @@
+"""The start of the identification: least squares of the cart-pole's equations on filtered positions.
+
+The nonlinear fit (:mod:`cartpole_mj.sysid.identify`) needs a start close enough to the answer that
+its local solver does not stop in a wrong valley (a slow loop with no delay looks like a fast one
+with delay). The equations of motion are *linear in the identifiable combinations*
+(:mod:`cartpole_mj.sysid.combinations`), EQUATIONS.md section 2 with the rod (``m = m_p + m_rod``,
+``h`` the centre of mass, ``I`` the pivot inertia, ``M = m_c + m``), the P velocity loop and both
+frictions:
+
+    pendulum:  theta_dd = (g / l_eq) sin(theta) - (1 / l_eq) cos(theta) x_dd
+                          - (b / I) theta_d - (tau_c / I) sgn(theta_d)
+    cart:      x_d = kv/(kv + r2) u(t - delay) - M/(kv + r2) x_dd - F_c/(kv + r2) sgn(x_d)
+                     - m h/(kv + r2) (cos(theta) theta_dd - sin(theta) theta_d^2)
+
+(the cart's equation solved for its speed: its regressors are smoother than the speed error
+``u - x_d`` of a stiff loop, a few mm/s, would be as the target).
+so with the velocities and accelerations from a Savitzky-Golay filter of the recorded positions,
+each equation is one linear least-squares problem (the sign as ``tanh(v / eps)``, the command
+smoothed by the same filter as the accelerations, so both sides see the same low-pass). Delay and
+loop lag are confounded to first order (``u(t - d) - tau u'(t - d) ~ u(t - d - tau)`` with
+``tau = M / (kv + r2)``): the fit sees their sum well, the split poorly. So one start is made per
+candidate delay (a whole number of physics timesteps), each consistent with that delay (its
+``tau`` is the rest of the latency), and the nonlinear fit decides between them. The
+combinations map back onto :class:`PlantParams` with ``m_c`` (the scale) and ``l`` (pivot to the
+tip mass) from the base plant: ``l_eq / l`` fixes the rod's share of the pendulum mass (tip mass at
+``l`` plus a uniform rod), ``m h / M`` then the pendulum mass.
+
+The estimates are biased (the filter's lag, the noise in a second derivative, the sign function
+near rest), which is why they are only the nonlinear fit's start.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from cartpole_mj.core.params import ParameterError, PlantParams
+
+__all__ = ["LinearFit", "linear_fit"]
+
+FILTER_SECONDS = 0.041
+"""Savitzky-Golay window [s] of the derivatives (at least 7 samples)."""
+MAX_ROWS = 400_000
+"""Rows of each recording the linear fit uses (its first ones): enough for a start."""
+_EPS_X, _EPS_TH = 0.01, 0.02
+"""Speeds [m/s], [rad/s] below which ``tanh(v / eps)`` stands for a sign that is not yet settled."""
+
+
+@dataclass(frozen=True)
+class LinearFit:
+    """Result of :func:`linear_fit`.
+
+    Attributes
+    ----------
+    params : the start plant of the best candidate delay (the base with the estimated fields).
+    delay_steps : that candidate [physics timesteps].
+    delay_cost : cart-equation residual sum of squares per candidate delay [timesteps].
+    coefficients : the raw regression coefficients of the best candidate (``pendulum``: g/l_eq,
+        -1/l_eq, -b/I, -tau_c/I; ``cart``: kv/(kv+r2), -M/(kv+r2), -F_c/(kv+r2), -m h/(kv+r2)).
+    starts : the start plant of every candidate delay whose fit is physical (a positive lag).
+    """
+
+    params: PlantParams
+    delay_steps: int
+    delay_cost: dict[int, float]
+    coefficients: dict[str, tuple[float, ...]]
+    starts: dict[int, PlantParams]
+
+
+def _filter(x: np.ndarray, k: int, deriv: int, ts: float) -> np.ndarray:
+    from scipy.signal import savgol_filter
+
+    return savgol_filter(x, k, 3, deriv=deriv, delta=ts)
+
+
+def _command(v_bar: np.ndarray, ts: float, delay: float, fine: int = 10) -> np.ndarray:
+    """The held command acting around each sample time, averaged over one period: ``v_bar[k]`` acts on
+    ``[t_k + delay, t_(k+1) + delay)``."""
+    n = len(v_bar)
+    offsets = ((np.arange(fine) + 0.5) / fine - 0.5) * ts
+    t = np.arange(n)[:, None] * ts + offsets[None, :]
+    idx = np.floor((t - delay) / ts + 1e-9).astype(int)
+    return v_bar[np.clip(idx, 0, n - 1)].mean(axis=1)
+
+
+def linear_fit(recordings: list[dict[str, np.ndarray]], base: PlantParams, control_period: float,
+               delay_steps: tuple[int, ...] = (0,)) -> LinearFit:
+    """The start plant from the linearised-in-parameters equations (module docstring).
+
+    Parameters
+    ----------
+    recordings : column dicts (``t``, ``theta``, ``x_c``, ``v_bar``), rows already checked.
+    base : supplies ``m_c`` (the scale), ``l``, ``g`` and every field not estimated.
+    control_period : ``Ts`` [s] of the recordings.
+    delay_steps : candidate actuation delays [physics timesteps of ``base``].
+    """
+    ts = control_period
+    k = max(7, int(round(FILTER_SECONDS / ts)) | 1)
+    rows_p, y_p, rows_c, y_c, extra = [], [], [], [], []
+    for cols in recordings:
+        n = min(len(cols["t"]), MAX_ROWS)
+        if n < 3 * k:
+            continue
+        th, x = np.asarray(cols["theta"][:n], float), np.asarray(cols["x_c"][:n], float)
+        u = np.nan_to_num(np.asarray(cols["v_bar"][:n], float))
+        thf, xf = _filter(th, k, 0, ts), _filter(x, k, 0, ts)
+        w, v = _filter(th, k, 1, ts), _filter(x, k, 1, ts)
+        wd, vd = _filter(th, k, 2, ts), _filter(x, k, 2, ts)
+        keep = slice(k, n - k)  # the filter's edges and the last row (its command is unused)
+        s, c = np.sin(thf), np.cos(thf)
+        rows_p.append(np.column_stack([s, c * vd, w, np.tanh(w / _EPS_TH)])[keep])
+        y_p.append(wd[keep])
+        rows_c.append(np.column_stack([np.zeros_like(v), vd, np.tanh(v / _EPS_X), c * wd - s * w * w])[keep])
+        y_c.append(v[keep])
+        extra.append((u, k, keep))
+    if not rows_p:
+        raise ParameterError("RECORDING", f"too short for the linear start fit ({3 * k} rows needed)")
+    A_p, b_p = np.concatenate(rows_p), np.concatenate(y_p)
+    a = np.linalg.lstsq(A_p, b_p, rcond=None)[0]
+    A_c, b_c = np.concatenate(rows_c), np.concatenate(y_c)
+    costs: dict[int, float] = {}
+    best: tuple[float, int, np.ndarray] | None = None
+    starts: dict[int, PlantParams] = {}
+    for d in delay_steps:
+        ucol = np.concatenate([_filter(_command(u, ts, d * base.timestep), kk, 0, ts)[keep]
+                               for u, kk, keep in extra])
+        A = A_c.copy()
+        A[:, 0] = ucol
+        coef, *_ = np.linalg.lstsq(A, b_c, rcond=None)
+        r = b_c - A @ coef
+        costs[d] = float(r @ r)
+        if coef[1] < 0:  # a positive lag: a physical start
+            starts[d] = _to_params(base, a, coef, d)
+        if best is None or costs[d] < best[0]:
+            best = (costs[d], d, coef)
+    assert best is not None
+    _, d, cc = best
+    return LinearFit(starts.get(d, dataclasses.replace(base, actuation_delay=d * base.timestep)), d, costs,
+                     {"pendulum": tuple(float(v) for v in a), "cart": tuple(float(v) for v in cc)}, starts)
+
+
+def _to_params(base: PlantParams, a: np.ndarray, c: np.ndarray, d: int) -> PlantParams:
+    """Map the regression coefficients onto PlantParams (module docstring); a value that comes out
+    non-finite or out of range keeps the base's."""
+    l, m_c, g = base.l, base.m_c, base.g
+    out: dict[str, float] = {"actuation_delay": d * base.timestep}
+    l_eq = g / a[0] if a[0] > 0 else base.equivalent_length
+    lam = min(max(l_eq / l, 2.0 / 3.0 + 0.01), 0.995)
+    rho = (1.0 - lam) / (2.0 / 3.0 - lam / 2.0)  # the rod's share of the pendulum mass
+    rho = min(max(rho, 0.02), 0.95)
+    h = l * (1.0 - rho / 2.0)
+    gamma = abs(c[3] / c[1])  # m h / M
+    m = gamma * m_c / (h - gamma) if 0 < gamma < 0.95 * h else base.pendulum_mass
+    m = min(max(m, 2e-3), 1e2 * m_c)
+    m_p, m_rod = (1.0 - rho) * m, rho * m
+    inertia = (m_p + m_rod / 3.0) * l * l
+    total = m_c + m
+    loop = total / -c[1]  # kv + r2
+    out.update(m_p=m_p, m_rod=m_rod)
+    cand = {"kv": c[0] * loop, "r2": (1.0 - c[0]) * loop, "rail_friction": -c[2] * loop,
+            "r1": -a[2] * inertia / m_p, "hinge_friction": -a[3] * inertia}
+    for name, value in cand.items():
+        if math.isfinite(value) and value > 0:
+            out[name] = float(value)
+        elif name != "kv":
+            out[name] = 0.0
+    try:
+        return dataclasses.replace(base, **out)
+    except ParameterError:
+        return dataclasses.replace(base, actuation_delay=d * base.timestep)
