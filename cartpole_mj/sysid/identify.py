@@ -29,7 +29,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from dataclasses import dataclass
+import sys
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -43,8 +44,26 @@ from cartpole_mj.sysid.recording import check_recording, count_windows, noise_fl
 __all__ = ["DEFAULT_FIT", "FITTABLE", "POOR_RATIO", "Identification", "check_identify", "identify",
            "split_recording"]
 
-DEFAULT_FIT = ("m_p", "r1", "r2", "hinge_friction", "rail_friction", "kv")
-"""Fields fitted by default (``m_c`` is the scale, see the module docstring)."""
+DEFAULT_FIT = ("m_p", "m_rod", "r1", "r2", "hinge_friction", "rail_friction", "kv")
+"""Fields fitted by default, with ``ki`` for a PI loop and the actuation delay scanned (``m_c`` is
+the scale and ``l`` the measured pivot-to-tip length, see the module docstring)."""
+MAX_DELAY = 0.02
+"""Longest actuation delay [s] the default fit scans (in physics timesteps)."""
+MAX_FIT_STEPS = 24_000
+"""Physics steps of windows per residual evaluation: a longer recording is fitted on this many evenly
+spread windows (24 s of 1-ms steps), so the time of a fit is bounded whatever the recording's length."""
+PI_TRY_RATIO = 1.5
+"""A P-loop fit leaving more than this many times the noise floor gets a PI fit as well (default fit,
+``inner_loop="auto"``); the one with the smaller BIC is kept."""
+FTOL = 1e-6
+"""Relative change of the cost (and of the unknowns) at which the solver stops: the cost of a right
+model is the noise's, ``N / 2``; 1e-6 of it is far below what the intervals resolve."""
+SCAN_WINDOWS = 5
+"""Windows (evenly spread) of the delay scan's short fits; the best delay and its neighbours are then
+fitted on every window."""
+SCAN_KEEP = 3
+"""Candidate delays whose linear starts predict best (one open-loop rollout each) get a short fit;
+the scan then walks on from the best while a neighbour is untried."""
 FITTABLE = ("m_p", "m_rod", "r1", "r2", "hinge_friction", "rail_friction", "kv", "ki", "force_limit")
 """Fields ``--fit`` accepts (plus ``actuation_delay``, scanned)."""
 _START = {"m_rod": 0.02, "hinge_friction": 1e-3, "rail_friction": 0.05, "r2": 0.1, "r1": 1e-3, "ki": 100.0}
@@ -96,6 +115,17 @@ class Identification:
     noise_x_c: float = float("nan")
     unidentifiable: tuple[str, ...] = ()
     """Fitted fields the recordings cannot tell (their interval is unbounded: null in JSON)."""
+    combinations: dict[str, list[float]] = field(default_factory=dict)
+    """``name -> [value, low, high]`` (95 %) of the identifiable combinations
+    (:mod:`cartpole_mj.sysid.combinations`)."""
+    scale: str = "relative"
+    """``"m_c"`` (the base's cart mass is a measured value) or ``"relative"`` (masses relative to ``m_c``)."""
+    structure: dict[str, Any] = field(default_factory=dict)
+    """The chosen model structure, the criterion and every candidate's RSS, k and BIC."""
+    timing: dict[str, float] = field(default_factory=dict)
+    """CPU seconds per stage (this process, all threads)."""
+    windows_available: int = 0
+    """Windows the recordings hold (``windows`` of them were fitted: :data:`MAX_FIT_STEPS`)."""
 
     @property
     def noise_ratio(self) -> float:
@@ -122,7 +152,27 @@ class Identification:
                 "window_rms_theta": list(self.window_rms_theta), "window_rms_x_c": list(self.window_rms_x_c),
                 "noise_floor": {"theta": self.noise_theta, "x_c": self.noise_x_c},
                 "noise_ratio": self.noise_ratio, "poor_ratio": POOR_RATIO, "verdict": self.verdict,
-                "unidentifiable": list(self.unidentifiable)}
+                "unidentifiable": list(self.unidentifiable),
+                "scale": {"reference": self.scale, "m_c": self.params.m_c,
+                          "note": SCALE_NOTE if self.scale == "relative" else "m_c given (measured)"},
+                "combinations": {k: {"value": v[0], "ci95": [v[1], v[2]], "unit": _UNITS.get(k, "")}
+                                 for k, v in self.combinations.items()},
+                "structure": self.structure, "timing": self.timing,
+                "windows_available": self.windows_available}
+
+
+SCALE_NOTE = ("relative: positions under a velocity command cannot tell one overall mass scale; m_c = "
+              "1 assumed, every mass, kv, ki, damping and friction is relative to it (give the measured "
+              "m_c: --mc or --base-plant-file); the combinations are absolute")
+
+
+def _units() -> dict[str, str]:
+    from cartpole_mj.sysid.combinations import COMBINATIONS
+
+    return dict(COMBINATIONS)
+
+
+_UNITS = _units()
 
 
 def split_recording(cols: dict[str, np.ndarray], fraction: float = 0.75) -> tuple[dict, dict]:
@@ -209,77 +259,8 @@ def _rollout(params: list[PlantParams], win: _Windows, theta0: np.ndarray, x0: n
     return open_loop_rollout(params, win.ts, ExplicitState(theta0, x0, w0, v0), win.cmd(d), integral0)
 
 
-def _start_values(win: _Windows, base: PlantParams, fit: tuple[str, ...]) -> dict[str, float]:
-    """Start values of the fitted fields: the base's, a small positive value where it is 0, and for
-    ``force_limit`` the largest force the recording implies (mass x the peak cart acceleration of a
-    Savitzky-Golay second derivative, plus the base's rail friction): a limit far above every force
-    in the data has no gradient, so starting there would never move."""
-    from scipy.signal import savgol_filter
-
-    start = {f: getattr(base, f) or _START.get(f, 1.0) for f in fit}
-    if "force_limit" in fit:
-        k = min(31, win.n - (1 - win.n % 2))
-        acc = savgol_filter(win.x, k, 3, deriv=2, delta=win.ts, axis=1)[:, k // 2:-(k // 2) or None]
-        vel = savgol_filter(win.x, k, 3, deriv=1, delta=win.ts, axis=1)[:, k // 2:-(k // 2) or None]
-        need = (base.m_c + base.m_p + base.m_rod) * np.abs(acc) + base.rail_friction + base.r2 * np.abs(vel)
-        start["force_limit"] = float(np.clip(need.max(), 1e-2, base.force_limit))
-    return start
-
-
-def _multi_starts(start: dict[str, float], fit: tuple[str, ...]) -> list[dict[str, float]]:
-    """Start points of the inner loop's fields: ``ki`` at integral corners :data:`_KI_STARTS` x the
-    kv start (unknown within decades), ``force_limit`` at :data:`_FORCE_STARTS` x the force the
-    recording implies (that peak is inflated by the noise of a second derivative; a limit below
-    it binds, so it has a gradient)."""
-    ki = [{"ki": f * start.get("kv", 1.0)} for f in _KI_STARTS] if "ki" in fit else [{}]
-    fl = [{"force_limit": f * start["force_limit"]} for f in _FORCE_STARTS] if "force_limit" in fit else [{}]
-    return [{**a, **b} for a in ki for b in fl]
-
-
-def _fit(win: _Windows, base: PlantParams, fit: tuple[str, ...], max_nfev: int = 100,
-         z0: np.ndarray | None = None,
-         start: dict[str, float] | None = None) -> tuple[Any, PlantParams, np.ndarray]:
-    from scipy.optimize import least_squares
-    from scipy.sparse import lil_matrix
-
-    nw, n, p = len(win.theta0), win.n, len(fit)
-    pi = base.inner_loop == "pi" or "ki" in fit
-    ns = 5 if pi else 4  # per-window start unknowns: theta, x_c, theta_dot, x_c_dot (+ PI integral)
-    if z0 is None:
-        start = {**_start_values(win, base, fit), **(start or {})}
-        z0 = np.concatenate([np.log([start[f] for f in fit]), win.theta0, win.x0, win.w0, win.v0]
-                            + ([win.e0] if pi else []))
-
-    def unpack(z: np.ndarray) -> PlantParams:
-        try:
-            values = {f: float(math.exp(zi)) for f, zi in zip(fit, z[:p], strict=True)}
-            if "ki" in values and base.inner_loop == "p":
-                values["inner_loop"] = "pi"
-            return dataclasses.replace(base, **values)
-        except (ParameterError, OverflowError):  # outside a range: a large residual steers the solver back
-            return None  # type: ignore[return-value]
-
-    def residual(z: np.ndarray) -> np.ndarray:
-        params = unpack(z)
-        if params is None:
-            return np.full(2 * nw * n, 1e3)
-        th, xc = _rollout([params] * nw, win, *(z[p + i * nw:p + (i + 1) * nw] for i in range(ns)))
-        r = np.concatenate([(th - win.theta).ravel(), _X_WEIGHT * (xc - win.x).ravel()])
-        return np.where(np.isfinite(r), r, 1e3)
-
-    sp = lil_matrix((2 * nw * n, p + ns * nw), dtype=int)
-    sp[:, :p] = 1
-    for j in range(nw):
-        for block in (0, nw * n):
-            for i in range(ns):
-                sp[block + j * n: block + (j + 1) * n, p + i * nw + j] = 1
-    sol = least_squares(residual, z0, jac_sparsity=sp, method="trf", x_scale="jac",
-                        diff_step=1e-4, max_nfev=max_nfev)
-    return sol, unpack(sol.x), residual(sol.x)
-
-
 def _check(recordings: list[dict[str, np.ndarray]], base: PlantParams, fit: tuple[str, ...], window: float,
-           delay_periods: tuple[int, ...]) -> tuple[_Windows, list]:
+           lead: int) -> tuple[_Windows, list]:
     for f in fit:
         if f not in FITTABLE:
             raise ParameterError("fit", f"{f!r} is not a fittable field ({', '.join(FITTABLE)})")
@@ -290,9 +271,6 @@ def _check(recordings: list[dict[str, np.ndarray]], base: PlantParams, fit: tupl
     infos = [check_recording(c, base) for c in recordings]
     for i, (cols, info) in enumerate(zip(recordings, infos, strict=True)):
         _check_excited(cols, info.rows, i)
-    ts = infos[0].control_period
-    own = _delay_periods(base, ts)
-    lead = max(delay_periods or (own or 0,))
     win = _windows(recordings, window, lead, base)
     if whole_multiple(win.ts, base.timestep) is None:
         raise ParameterError("timestep", f"the recordings' control period {win.ts:g} s is not a whole "
@@ -341,82 +319,449 @@ def _check_excited(cols: dict[str, np.ndarray], rows: int, index: int) -> None:
 
 
 def check_identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None = None,
-                   fit: tuple[str, ...] = DEFAULT_FIT, window: float = 0.5,
-                   delay_periods: tuple[int, ...] = ()) -> None:
+                   fit: tuple[str, ...] | None = None, window: float = 0.5,
+                   delay_periods: tuple[int, ...] | None = None, *, max_delay: float = MAX_DELAY) -> None:
     """Raise the input error :func:`identify` would raise on these arguments, without any fit
     (the recordings' physical sense, :func:`cartpole_mj.sysid.recording.check_recording`, and their
     length against ``window`` and the delay lead)."""
-    _check(recordings, base or PlantParams(), fit, window, delay_periods)
+    _plan(recordings, base or PlantParams(), fit, window, delay_periods, max_delay)
+
+
+def _plan(recordings: list[dict[str, np.ndarray]], base: PlantParams, fit: tuple[str, ...] | None,
+          window: float, delay_periods: tuple[int, ...] | None, max_delay: float
+          ) -> tuple[tuple[int, ...], int, _Windows, list]:
+    """Every input check of :func:`identify`: ``(delay candidates [timesteps], substeps, windows, infos)``."""
+    if not recordings:
+        raise ParameterError("RECORDING", "no recording")
+    if not (math.isfinite(max_delay) and 0.0 <= max_delay <= 0.5):
+        raise ParameterError("max_delay", f"must be in [0, 0.5] s, got {max_delay!r}")
+    ts = check_recording(recordings[0], base).control_period
+    if whole_multiple(ts, base.timestep) is None:
+        raise ParameterError("timestep", f"the recordings' control period {ts:g} s is not a whole "
+                             f"multiple of the plant's physics timestep {base.timestep!r} s")
+    candidates = _delay_candidates(base, ts, fit is None and delay_periods is None, delay_periods, max_delay)
+    substeps = round(ts / base.timestep)
+    lead = -(-max(candidates) // substeps)
+    win, infos = _check(recordings, base, fit if fit is not None else DEFAULT_FIT, window, lead)
+    return candidates, substeps, win, infos
+
+
+
+
+# --- the fit -----------------------------------------------------------------------------------------
+
+_DEBUG = False
+_TYPICAL = {"m_p": 0.2, "m_rod": 0.05, "r1": 0.03, "r2": 1.0, "hinge_friction": 0.005, "rail_friction": 0.3,
+            "kv": 300.0, "ki": 1000.0, "force_limit": 10.0}
+"""Magnitudes of the fields (the unit of the solver's scaled parameters where a start value is 0)."""
+_LOWER = {"m_p": 1e-3, "kv": 1e-3, "force_limit": 1e-3}
+"""Lower bounds of the fields (PlantParams' ranges); the others are >= 0."""
+_STATE_STEPS = (1e-6, 1e-6, 1e-5, 1e-5, 1e-8)
+"""Finite-difference steps of the window start states: theta [rad], x_c [m], their rates, the PI integral [m]."""
+_PARAM_STEP = 1e-4
+"""Finite-difference step of the scaled plant parameters (relative, at least 1e-4 of the field's scale)."""
+
+
+class _Problem:
+    """The least-squares problem of one model structure (inner loop, actuation delay in timesteps).
+
+    Unknowns ``z``: the fitted fields divided by their scale, then per window its start state
+    (theta, x_c, theta_dot, x_c_dot, and with a PI loop the integral). Residual: the whitened
+    errors ``(prediction - recording) / noise floor`` of theta and x_c, every window.
+    """
+
+    def __init__(self, win: _Windows, base: PlantParams, fit: tuple[str, ...], delay_steps: int, pi: bool,
+                 floors: dict[str, float], start: PlantParams, nthread: int | None, bar: Any) -> None:
+        self.win, self.fit, self.d, self.pi = win, fit, delay_steps, pi
+        self.base = dataclasses.replace(base, actuation_delay=delay_steps * base.timestep,
+                                        **({"inner_loop": "pi"} if pi else {}))
+        self.scale = np.array([max(abs(getattr(start, f)), 1e-3 * _TYPICAL[f]) for f in fit])
+        self.lower = np.concatenate([[_LOWER.get(f, 0.0) / s for f, s in zip(fit, self.scale, strict=True)],
+                                     np.full(self.ns * len(win.theta0), -np.inf)])
+        self.w = np.array([1.0 / floors["theta"], 1.0 / floors["x_c"]])
+        self.nthread, self.bar = nthread, bar
+        self.substeps = round(win.ts / base.timestep)
+        self._cache: tuple[np.ndarray, np.ndarray] | None = None
+
+    @property
+    def ns(self) -> int:
+        return 5 if self.pi else 4
+
+    @property
+    def p(self) -> int:
+        return len(self.fit)
+
+    def z0(self, start: PlantParams, states: tuple[np.ndarray, ...] | None = None) -> np.ndarray:
+        win = self.win
+        st = states or (win.theta0, win.x0, win.w0, win.v0, win.e0)
+        plant = np.array([getattr(start, f) for f in self.fit]) / self.scale
+        return np.concatenate([np.maximum(plant, self.lower[:self.p]), *st[:self.ns]])
+
+    def plant(self, z: np.ndarray) -> PlantParams | None:
+        try:
+            return dataclasses.replace(self.base, **{f: float(v * s) for f, v, s in
+                                                     zip(self.fit, z[:self.p], self.scale, strict=True)})
+        except ParameterError:  # outside a range: a large residual steers the solver back
+            return None
+
+    def states(self, z: np.ndarray) -> list[np.ndarray]:
+        nw, p = len(self.win.theta0), self.p
+        return [z[p + i * nw:p + (i + 1) * nw] for i in range(self.ns)]
+
+    def simulate(self, plants: list[PlantParams], states: list[np.ndarray], rows: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray]:
+        """Open-loop predictions of windows ``rows`` (one per plant) from ``states``."""
+        from cartpole_mj.simulation.rollout import fast_open_loop_rollout, fast_rollout_supported
+
+        win = self.win
+        hist = win.hist[rows]
+        start = ExplicitState(states[0], states[1], states[2], states[3])
+        if self.bar is not None:
+            self.bar.update(len(rows) * win.n * self.substeps)
+        if fast_rollout_supported(plants[0]):
+            return fast_open_loop_rollout(plants, win.ts, start, hist[:, win.lead:], hist[:, :win.lead],
+                                          nthread=self.nthread)
+        dp, whole = divmod(self.d, self.substeps)
+        if whole == 0 and dp <= win.lead:  # whole periods: the delay as a shift of the commands in flight
+            plants = [dataclasses.replace(p, actuation_delay=0.0) for p in plants]
+            cmd = hist[:, win.lead - dp:win.lead - dp + win.n]
+        else:
+            cmd = hist[:, win.lead:]
+        return open_loop_rollout(plants, win.ts, start, cmd, states[4] if self.pi else None)
+
+    def _errors(self, th: np.ndarray, xc: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        r = np.stack([(th - self.win.theta[rows]) * self.w[0], (xc - self.win.x[rows]) * self.w[1]])
+        return np.where(np.isfinite(r), r, 1e3)  # (2, B, n)
+
+    def residual(self, z: np.ndarray) -> np.ndarray:
+        plant = self.plant(z)
+        nw = len(self.win.theta0)
+        if plant is None:
+            return np.full(2 * nw * self.win.n, 1e3)
+        rows = np.arange(nw)
+        r = self._errors(*self.simulate([plant] * nw, self.states(z), rows), rows).ravel()
+        self._cache = (z.copy(), r)
+        return r
+
+    def jac(self, z: np.ndarray) -> np.ndarray:
+        """Forward differences, every perturbed run in one rollout call: ``p`` perturbed plants x all
+        windows, plus each window's start state perturbed in its own run."""
+        nw, n, p, ns = len(self.win.theta0), self.win.n, self.p, self.ns
+        if self._cache is None or not np.array_equal(self._cache[0], z):
+            self.residual(z)
+        r0 = self._cache[1].reshape(2, nw, n)  # type: ignore[index]
+        h = _PARAM_STEP * np.maximum(np.abs(z[:p]), 1.0)
+        plants, states, rows = [], [np.tile(s, p + ns) for s in self.states(z)], np.tile(np.arange(nw), p + ns)
+        base_plant = self.plant(z)
+        for i in range(p):
+            zi = z.copy()
+            zi[i] += h[i]
+            plants += [self.plant(zi) or base_plant] * nw
+        plants += [base_plant] * (ns * nw)
+        for k in range(ns):
+            states[k][(p + k) * nw:(p + k + 1) * nw] += _STATE_STEPS[k]
+        th, xc = self.simulate(plants, states, rows)  # type: ignore[arg-type]
+        d = (self._errors(th, xc, rows) - np.tile(r0, (1, p + ns, 1))).reshape(2, p + ns, nw, n)
+        J = np.zeros((2, nw, n, p + ns * nw))
+        for i in range(p):
+            J[:, :, :, i] = d[:, i] / h[i]
+        for k in range(ns):
+            J[:, np.arange(nw), :, p + k * nw + np.arange(nw)] = np.moveaxis(d[:, p + k], 1, 0) / _STATE_STEPS[k]
+        return J.reshape(2 * nw * n, -1)
+
+    def solve(self, z0: np.ndarray, max_nfev: int) -> Any:
+        from scipy.optimize import least_squares
+
+        upper = np.full(z0.shape, np.inf)
+        return least_squares(self.residual, z0, jac=self.jac, bounds=(self.lower, upper), method="trf",
+                             x_scale="jac", max_nfev=max_nfev, ftol=FTOL, xtol=FTOL)
+
+
+@dataclass
+class _Fit:
+    problem: _Problem
+    sol: Any
+    residual: np.ndarray
+    rss: float
+    k: int
+
+    @property
+    def params(self) -> PlantParams:
+        return self.problem.plant(self.sol.x)  # type: ignore[return-value]
+
+    def bic(self) -> float:
+        """Schwarz's criterion ``N ln(RSS / N) + k ln N`` of the whitened residual."""
+        n = len(self.residual)
+        return n * math.log(max(self.rss, 1e-300) / n) + self.k * math.log(n)
+
+
+def _fit_once(problem: _Problem, start: PlantParams, max_nfev: int, z0: np.ndarray | None = None,
+              extra_k: int = 0) -> _Fit:
+    sol = problem.solve(problem.z0(start) if z0 is None else z0, max_nfev)
+    r = problem.residual(sol.x)
+    if _DEBUG:
+        print(f"fit d={problem.d} nfev={sol.nfev} njev={sol.njev} cost={sol.cost:.6g} status={sol.status}",
+              file=sys.stderr)
+    return _Fit(problem, sol, r, float(r @ r), len(sol.x) + extra_k)
+
+
+def _select_windows(win: _Windows, max_steps: int, substeps: int) -> _Windows:
+    """At most ``max_steps`` physics steps of windows, spread evenly over the recording(s)."""
+    nw = len(win.theta0)
+    keep = max(1, max_steps // (win.n * substeps))
+    if nw <= keep:
+        return win
+    idx = np.unique(np.linspace(0, nw - 1, keep).round().astype(int))
+    return _Windows(win.ts, win.n, win.lead, win.theta0[idx], win.x0[idx], win.w0[idx], win.v0[idx],
+                    win.hist[idx], win.theta[idx], win.x[idx], win.e0[idx])
+
+
+def _delay_candidates(base: PlantParams, ts: float, scan: bool, delay_periods: tuple[int, ...] | None,
+                      max_delay: float) -> tuple[int, ...]:
+    """Candidate actuation delays [physics timesteps] (one: the base's, when not scanned)."""
+    s = round(ts / base.timestep)
+    if delay_periods:
+        return tuple(sorted({int(d) * s for d in delay_periods}))
+    if scan:
+        return tuple(range(int(round(max_delay / base.timestep)) + 1))
+    return (round(base.actuation_delay / base.timestep),)
+
+
+def _combination_intervals(params: PlantParams, fit: tuple[str, ...], cov: np.ndarray,
+                           delay_ci: tuple[float, float] | None,
+                           unidentifiable: tuple[str, ...] = ()) -> dict[str, list[float]]:
+    """``[value, low, high]`` (95 %) of every identifiable combination: the delta method on the fitted
+    fields' covariance (a forward-difference gradient of :func:`combinations`); the delay's interval
+    from its scan (``delay_ci``)."""
+    from cartpole_mj.sysid.combinations import combinations
+
+    c0 = combinations(params)
+    names = list(c0)
+    G = np.zeros((len(names), len(fit)))
+    for i, f in enumerate(fit):
+        v = getattr(params, f)
+        h = 1e-6 * max(abs(v), 1e-3 * _TYPICAL[f])
+        try:
+            ci = combinations(dataclasses.replace(params, **{f: v + h}))
+        except ParameterError:
+            ci = c0
+        G[:, i] = [(ci[k] - c0[k]) / h for k in names]
+    var = np.einsum("ij,jk,ik->i", G, cov, G) if len(fit) else np.zeros(len(names))
+    blind = [i for i, f in enumerate(fit) if f in unidentifiable]
+    if blind:  # a combination that depends on a field the data cannot tell is unbounded
+        var = np.where(np.any(G[:, blind] != 0.0, axis=1), np.inf, var)
+    out = {}
+    for j, k in enumerate(names):
+        s = math.sqrt(var[j]) if math.isfinite(var[j]) and var[j] >= 0 else math.inf
+        out[k] = [c0[k], c0[k] - 1.96 * s, c0[k] + 1.96 * s]
+    if delay_ci is not None:
+        out["actuation_delay"] = [c0["actuation_delay"], *delay_ci]
+    return out
 
 
 def identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None = None,
-             fit: tuple[str, ...] = DEFAULT_FIT, window: float = 0.5,
-             delay_periods: tuple[int, ...] = (), max_nfev: int = 100) -> Identification:
-    """Fit the fields ``fit`` of ``base`` to the recordings (positions and ``v_bar`` only).
+             fit: tuple[str, ...] | None = None, window: float = 0.5,
+             delay_periods: tuple[int, ...] | None = None, max_nfev: int = 100, *,
+             m_c_known: bool = False, max_delay: float = MAX_DELAY, inner_loop: str = "auto",
+             max_fit_steps: int = MAX_FIT_STEPS, progress: bool = False,
+             nthread: int | None = None) -> Identification:
+    """Fit the plant to the recordings (positions and ``v_bar`` only); module docstring.
 
     Parameters
     ----------
     recordings : column dicts (:func:`cartpole_mj.sysid.replay.load_recording`), same control period.
-    base : the plant whose other fields stay (default :class:`PlantParams` ``()``).
-    fit : fields to fit (:data:`FITTABLE`).
+    base : the plant whose other fields stay (default :class:`PlantParams` ``()``); its ``m_c`` is the
+        scale (``m_c_known``) and its ``l`` the pivot-to-tip length.
+    fit : fields to fit (:data:`FITTABLE`); default (None): :data:`DEFAULT_FIT`, ``ki`` with a PI
+        loop, and the actuation delay scanned over ``0 .. max_delay``.
     window : fitting window [s] (short: open-loop predictions of a swinging pendulum diverge).
-    delay_periods : candidate actuation delays in control periods (empty: keep the base's).
-    max_nfev : bound on residual evaluations per fit.
+    delay_periods : candidate actuation delays in control periods; ``()``: keep the base's; None:
+        scan ``0 .. max_delay`` in physics timesteps when ``fit`` is the default, else keep the base's.
+    max_nfev : bound on residual evaluations of the final fit (the delay scan's short fits get
+        ``max(6, max_nfev // 8)`` each).
+    m_c_known : the base's ``m_c`` is a measured value (else the masses are relative to ``m_c = 1``;
+        the output says ``scale: relative``).
+    max_delay : the longest actuation delay scanned [s].
+    inner_loop : ``"auto"`` (the base's loop; a P base gets a PI fit too when the P fit leaves more
+        than :data:`PI_TRY_RATIO` x the noise and ``fit`` is the default, chosen by BIC), ``"p"`` or ``"pi"``.
+    max_fit_steps : physics steps of windows per residual evaluation (longer recordings: evenly
+        spread windows), the bound on the time of any recording.
+    progress : a progress bar on stderr (tqdm).
+    nthread : threads of the rollouts (default: the cores this process may use).
     """
+    import time
+
+    from tqdm import tqdm
+
+    from cartpole_mj.sysid.linear import linear_fit
+
+    timing: dict[str, float] = {}
+    clock = time.process_time()
+
+    def lap(stage: str) -> None:
+        nonlocal clock
+        now = time.process_time()
+        timing[stage] = timing.get(stage, 0.0) + now - clock
+        clock = now
+
     base = base or PlantParams()
-    win, infos = _check(recordings, base, fit, window, delay_periods)
-    scan: dict[int, float] = {}
-    best = None
-    first = None
-    starts = _multi_starts(_start_values(win, base, fit), fit)
-    for s0 in starts if len(starts) > 1 else ():  # a quarter of the evaluations each, the best goes on
-        sol = _fit(win, base, fit, max(10, max_nfev // 4), start=s0)[0]
-        if first is None or sol.cost < first.cost:
-            first = sol
-    full = set()
-    scanning = len(delay_periods) > 1
-    for d in delay_periods or (None,):
-        b = base if d is None else dataclasses.replace(base, actuation_delay=d * win.ts)
-        # scanning: every candidate starts from the same start values with a quarter of the
-        # evaluations and the winner is refined below. (Warm starts from the best candidate so far
-        # were trapped: a slow inner loop without delay mimics a fast one with delay, measured on
-        # the independent model: every mass and kv -77 %, delay 2 periods short.)
-        sol, params, r = _fit(win, b, fit, max(10, max_nfev // 4) if scanning else max_nfev,
-                              None if first is None else first.x)
-        if not scanning:
-            full.add(d)
-        if d is not None:
-            scan[d] = float(sol.cost)
-        if best is None or sol.cost < best[0].cost:
-            best = (sol, params, r, d)
-    if best[3] not in full:  # type: ignore[index]
-        d = best[3]  # type: ignore[index]
-        sol, params, r = _fit(win, dataclasses.replace(base, actuation_delay=d * win.ts), fit, max_nfev,
-                              best[0].x)  # type: ignore[index]
-        scan[d] = min(scan[d], float(sol.cost))
-        if sol.cost <= best[0].cost:  # type: ignore[index]
-            best = (sol, params, r, d)
-    sol, params, r, _ = best  # type: ignore[misc]
-    p = len(fit)
-    J = sol.jac.toarray() if hasattr(sol.jac, "toarray") else np.asarray(sol.jac)
-    dof = max(1, len(r) - J.shape[1])
+    auto = fit is None
+    if inner_loop not in ("auto", "p", "pi"):
+        raise ParameterError("inner_loop", f"must be auto, p or pi, got {inner_loop!r}")
+    pi = inner_loop == "pi" or (inner_loop == "auto" and base.inner_loop == "pi")
+    if auto:
+        fit = DEFAULT_FIT + (("ki",) if pi else ())
+    assert fit is not None
+    pi = pi or "ki" in fit
+    if pi and base.ki == 0.0:
+        base = dataclasses.replace(base, inner_loop="pi", ki=10.0 * base.kv)
+    candidates, substeps, win, infos = _plan(recordings, base, None if auto else fit, window, delay_periods,
+                                             max_delay)
+    ts = win.ts
+    nw_all = len(win.theta0)
+    win = _select_windows(win, max_fit_steps, substeps)
     floors = {c: float(np.sqrt(np.mean([noise_floor(rec[c][:i.rows], c)["floor"] ** 2
                                          for rec, i in zip(recordings, infos, strict=True)])))
               for c in ("theta", "x_c")}
-    # the residual variance is never taken below the measurement noise's (a noise-free recording
-    # would otherwise certify any fit as exact)
-    noise_var = 0.5 * (floors["theta"] ** 2 + (_X_WEIGHT * floors["x_c"]) ** 2)
-    s2 = max(float(r @ r) / dof, noise_var)
-    sig, unidentifiable = _sigmas(J, s2, p, fit)
-    est = {f: getattr(params, f) for f in fit}
-    lo = {f: est[f] * math.exp(-1.96 * s) for f, s in zip(fit, sig, strict=True)}
-    hi = {f: est[f] * math.exp(1.96 * s) for f, s in zip(fit, sig, strict=True)}
-    half = len(r) // 2
-    per_th = np.sqrt(np.mean(r[:half].reshape(-1, win.n) ** 2, axis=1))
-    per_x = np.sqrt(np.mean((r[half:] / _X_WEIGHT).reshape(-1, win.n) ** 2, axis=1))
-    return Identification(params, est, lo, hi, {f: float(s) for f, s in zip(fit, sig, strict=True)},
-                          float(np.sqrt(np.mean(r[:half] ** 2))),
-                          float(np.sqrt(np.mean((r[half:] / _X_WEIGHT) ** 2))),
+    lap("checks")
+    lin = linear_fit(recordings, base, ts, candidates)
+    lap("linear start")
+
+    def start_for(d: int) -> PlantParams:
+        s = lin.starts.get(d, base)
+        return dataclasses.replace(base, **{f: getattr(s, f) for f in fit if f not in ("ki", "force_limit")})
+
+    nw, n = len(win.theta0), win.n
+    per_iter = nw * n * substeps * (1 + len(fit) + 5)
+    short = max(4, max_nfev // 12)
+    total = per_iter * (short * min(len(candidates), SCAN_KEEP + 2) + max_nfev // 3)
+    bar = tqdm(total=total, desc="identify", unit="step", unit_scale=True, file=sys.stderr,
+               disable=not progress, leave=False)
+    scanned = len(candidates) > 1
+    try:
+        problems: dict[int, _Problem] = {}
+
+        def problem(d: int, is_pi: bool, w: _Windows = win) -> _Problem:
+            return _Problem(w, base, fit if is_pi else tuple(f for f in fit if f != "ki"), d, is_pi, floors,
+                            start_for(d), nthread, bar)
+
+        tried: dict[int, _Fit] = {}
+        scan_win = _select_windows(win, SCAN_WINDOWS * n * substeps, substeps)
+        if scanned:
+            bar.set_description("identify: delay scan")
+            # rank the candidates' starts by one open-loop rollout each (all in one call)
+            ranked = []
+            for d in candidates:
+                if d in lin.starts:
+                    pr = problems.setdefault(d, problem(d, pi, scan_win))
+                    ranked.append((float(np.sum(pr.residual(pr.z0(start_for(d))) ** 2)), d))
+            ranked.sort()
+            todo = [d for _, d in ranked[:SCAN_KEEP]] or [lin.delay_steps]
+            while todo:
+                d = todo.pop(0)
+                if d in tried:
+                    continue
+                pr = problems.setdefault(d, problem(d, pi, scan_win))
+                tried[d] = _fit_once(pr, start_for(d), short, extra_k=1)
+                best_d = min(tried, key=lambda k: tried[k].rss)
+                if not todo:  # walk on from the best while a neighbour is untried
+                    todo = [e for e in (best_d - 1, best_d + 1) if e in candidates and e not in tried]
+            lap("delay scan")
+            d_best = min(tried, key=lambda k: tried[k].rss)
+            bar.set_description("identify: fit")
+            pr = problem(d_best, pi)
+            final = _fit_once(pr, tried[d_best].params, max_nfev, extra_k=1)
+            scan_fits = dict(tried)
+            tried = {d_best: final}
+        else:
+            d_best = candidates[0]
+            bar.set_description("identify: fit")
+            tried[d_best] = _fit_once(problem(d_best, pi), start_for(d_best), max_nfev)
+        best = tried[d_best]
+        lap("fit")
+        structures = [{"inner_loop": "pi" if pi else "p", "actuation_delay": d * base.timestep,
+                       "rss": f.rss, "k": f.k, "bic": f.bic()} for d, f in sorted(tried.items())]
+        ratio = _noise_ratio(best, floors)
+        if auto and inner_loop == "auto" and not pi and ratio > PI_TRY_RATIO:
+            bar.set_description("identify: PI loop")
+            pr = problem(d_best, True)
+            pr.fit = best.problem.fit + ("ki",)
+            pr.scale = np.append(best.problem.scale, 10.0 * best.params.kv)
+            pr.lower = np.concatenate([best.problem.lower[:pr.p - 1], [0.0],
+                                       np.full(pr.ns * nw, -np.inf)])
+            start = dataclasses.replace(best.params, inner_loop="pi", ki=10.0 * best.params.kv)
+            st = tuple(best.problem.states(best.sol.x)) + (win.e0,)
+            z0 = np.concatenate([[getattr(start, f) / s for f, s in zip(pr.fit, pr.scale, strict=True)],
+                                 *st])
+            alt = _fit_once(pr, start, max_nfev, z0, extra_k=int(scanned))
+            structures.append({"inner_loop": "pi", "actuation_delay": d_best * base.timestep, "rss": alt.rss,
+                               "k": alt.k, "bic": alt.bic()})
+            if alt.bic() < best.bic():
+                best = alt
+            lap("PI loop")
+    finally:
+        bar.close()
+    return _result(best, win, floors, scan_fits if scanned else tried, scanned, structures, timing, nw_all,
+                   m_c_known, base, clock, lap)
+
+
+def _noise_ratio(f: _Fit, floors: dict[str, float]) -> float:
+    r = f.residual.reshape(2, -1)
+    return float(max(np.sqrt(np.mean(r[0] ** 2)), np.sqrt(np.mean(r[1] ** 2))))
+
+
+def _result(best: _Fit, win: _Windows, floors: dict[str, float], tried: dict[int, _Fit], scanned: bool,
+            structures: list[dict], timing: dict[str, float], nw_all: int, m_c_known: bool,
+            base: PlantParams, clock: float, lap: Any) -> Identification:
+    pr, sol, r = best.problem, best.sol, best.residual
+    p = pr.p
+    J = sol.jac if sol.jac is not None and sol.jac.shape[0] == len(r) else pr.jac(sol.x)
+    dof = max(1, len(r) - J.shape[1])
+    s2 = max(best.rss / dof, 1.0)  # whitened: never below the measurement noise's variance
+    cov_full, unidentifiable = _covariance(J, s2, p, pr.fit)
+    cov = cov_full * np.outer(pr.scale, pr.scale)
+    params = best.params
+    sig = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    sig = np.where([f in unidentifiable for f in pr.fit], np.inf, sig)
+    est = {f: getattr(params, f) for f in pr.fit}
+    lo = {f: max(est[f] - 1.96 * s, 0.0) for f, s in zip(pr.fit, sig, strict=True)}
+    hi = {f: est[f] + 1.96 * s for f, s in zip(pr.fit, sig, strict=True)}
+    rel = {f: float(s / est[f]) if est[f] > 0 else math.inf for f, s in zip(pr.fit, sig, strict=True)}
+    delay_ci = None
+    scan = {}
+    if scanned:
+        # profile interval on the scan's windows: the candidates whose cost is within
+        # chi2(1, 95 %) = 3.84 s^2 of the scan's best
+        low = min(f.rss for f in tried.values())
+        s2_scan = max(low / max(1, len(next(iter(tried.values())).residual)), 1.0)
+        ok = [d for d, f in tried.items() if f.rss <= low + 3.84 * s2_scan]
+        ts_phys = base.timestep
+        delay_ci = (min(ok) * ts_phys, max(ok) * ts_phys) if ok else None
+        scan = {d: 0.5 * f.rss for d, f in sorted(tried.items())}
+    combos = _combination_intervals(params, pr.fit, cov, delay_ci, unidentifiable)
+    R = r.reshape(2, len(win.theta0), win.n)
+    per_th = np.sqrt(np.mean((R[0] / pr.w[0]) ** 2, axis=1))
+    per_x = np.sqrt(np.mean((R[1] / pr.w[1]) ** 2, axis=1))
+    lap("intervals")
+    return Identification(params, est, lo, hi, rel,
+                          float(np.sqrt(np.mean((R[0] / pr.w[0]) ** 2))),
+                          float(np.sqrt(np.mean((R[1] / pr.w[1]) ** 2))),
                           len(win.theta0), win.n * win.ts, win.ts, scan,
                           tuple(per_th.tolist()), tuple(per_x.tolist()), floors["theta"], floors["x_c"],
-                          unidentifiable)
+                          unidentifiable, combinations=combos, scale="m_c" if m_c_known else "relative",
+                          structure={"inner_loop": params.inner_loop, "actuation_delay": params.actuation_delay,
+                                     "criterion": "BIC = N ln(RSS/N) + k ln N of the noise-whitened residual "
+                                     "(N residuals, k unknowns incl. the window start states); the delay "
+                                     "scan keeps the smallest RSS (same k)", "candidates": structures},
+                          timing=dict(timing), windows_available=nw_all)
+
+
+def _covariance(J: np.ndarray, s2: float, p: int, fit: tuple[str, ...]) -> tuple[np.ndarray, tuple[str, ...]]:
+    """Covariance of the first ``p`` unknowns (the others marginalised) and the unidentifiable fitted
+    fields (directions of the Jacobian below :data:`IDENTIFIABLE_RCOND`)."""
+    _, sv, vt = np.linalg.svd(J, full_matrices=False)
+    small = sv < IDENTIFIABLE_RCOND * (sv[0] if sv.size and sv[0] > 0 else 1.0)
+    cov = (vt[~small, :p].T / sv[~small] ** 2) @ vt[~small, :p] * s2
+    blind = np.sum(vt[small, :p] ** 2, axis=0) if small.any() else np.zeros(p)
+    bad = tuple(f for f, w in zip(fit, blind, strict=True) if w > 1e-3)
+    return cov, bad

@@ -106,7 +106,7 @@ def linear_fit(recordings: list[dict[str, np.ndarray]], base: PlantParams, contr
             continue
         th, x = np.asarray(cols["theta"][:n], float), np.asarray(cols["x_c"][:n], float)
         u = np.nan_to_num(np.asarray(cols["v_bar"][:n], float))
-        thf, xf = _filter(th, k, 0, ts), _filter(x, k, 0, ts)
+        thf = _filter(th, k, 0, ts)
         w, v = _filter(th, k, 1, ts), _filter(x, k, 1, ts)
         wd, vd = _filter(th, k, 2, ts), _filter(x, k, 2, ts)
         keep = slice(k, n - k)  # the filter's edges and the last row (its command is unused)
