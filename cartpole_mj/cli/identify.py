@@ -21,22 +21,33 @@ EXIT_POOR_MODEL = 3
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from cartpole_mj.sysid.identify import DEFAULT_FIT, FITTABLE
+    from cartpole_mj.sysid.identify import DEFAULT_FIT, FITTABLE, MAX_DELAY, POOR_RATIO
 
     p = sub.add_parser("identify", help="fit plant parameters to recordings (positions + v_bar); write a "
                        "plant file", description="Least squares over windowed MuJoCo rollouts "
-                       "(cartpole_mj.sysid.identify): fits --fit fields of the base plant to the first "
-                       "75 % of each recording, reports 95 % intervals and the residual RMS, and the "
-                       "prediction "
+                       "(cartpole_mj.sysid.identify) on the first 75 % of each recording. With no "
+                       f"options it fits {', '.join(DEFAULT_FIT)} (plus ki for a PI base plant), scans "
+                       f"the actuation delay over 0-{MAX_DELAY * 1e3:g} ms, and picks the model structure "
+                       "(delay, P or PI loop) by BIC, printed. SCALE: positions under a velocity command "
+                       "cannot tell one overall mass scale (every mass, gain, damping and friction times "
+                       "one constant moves the same), so m_c is the reference: --mc or --base-plant-file "
+                       "give the measured cart mass, else m_c = 1 and the masses are RELATIVE (the "
+                       "output says so); the identifiable combinations (mass ratio, kv and friction per "
+                       "mass, per pendulum inertia, l_eq, delay) are absolute either way. l (pivot to "
+                       "tip) is taken from the base plant. Output: estimates and combinations with 95 % "
+                       f"intervals, the residual against the noise floor (verdict poor above "
+                       f"{POOR_RATIO:g} x: no plant file, exit {EXIT_POOR_MODEL}) and the prediction "
                        "error on the held-out last 25 %.")
     p.add_argument("recordings", type=Path, nargs="+", metavar="RECORDING",
                    help="trajectory files (.parquet / .npz) with t, theta, x_c, v_bar")
     p.add_argument("--out", type=Path, required=True, help="plant file to write (TOML)")
-    p.add_argument("--fit", default=",".join(DEFAULT_FIT),
+    p.add_argument("--fit", default=None,
                    help=f"comma-separated fields to fit, of {', '.join(FITTABLE)}, and actuation_delay "
-                   f"(scanned over whole control periods); default {','.join(DEFAULT_FIT)}")
+                   "(scanned over whole control periods up to --max-delay-periods); default: "
+                   f"{','.join(DEFAULT_FIT)} (+ ki for a PI loop) and the delay over 0-{MAX_DELAY * 1e3:g} ms "
+                   "in physics timesteps, the structure chosen by BIC")
     p.add_argument("--max-delay-periods", type=bounded_int(0, 200), default=5,
-                   help="largest actuation delay scanned [control periods] (with --fit actuation_delay)")
+                   help="largest actuation delay scanned [control periods] (with --fit ...,actuation_delay)")
     p.add_argument("--window", type=positive_float, default=1.0, help="fitting window [s] (default 1)")
     p.add_argument("--figure", type=Path, default=None, help="PNG of prediction vs recording (held-out part)")
     p.add_argument("--base-plant-file", type=Path, default=None, metavar="F",
@@ -46,6 +57,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="write the plant file and exit 0 even if the verdict is poor (residual above "
                    "POOR_RATIO x the recordings' noise floor; without it a poor fit writes no plant file "
                    f"and exits {EXIT_POOR_MODEL})")
+    p.add_argument("--progress", choices=("auto", "on", "off"), default="auto",
+                   help="progress bar on stderr (auto: when stderr is a terminal)")
     p.add_argument("--json", action="store_true", help="print exactly one JSON object (strict JSON: a "
                    "non-finite number is null, listed under null_reasons)")
     p.set_defaults(func=_identify)
@@ -65,13 +78,21 @@ def _identify(args: argparse.Namespace) -> int:
             raise ParameterError("--base-plant-file", "give --base-plant-file or --plant-file, not both")
         args.plant_file = args.base_plant_file
     base = plant_params_from(args)
-    fields = tuple(f.strip() for f in args.fit.split(",") if f.strip())
-    delay = "actuation_delay" in fields
-    fields = tuple(f for f in fields if f != "actuation_delay")
+    m_c_known = args.plant_file is not None or args.mc is not None
+    if args.fit is None:
+        fields, delay = None, False
+    else:
+        fields = tuple(f.strip() for f in args.fit.split(",") if f.strip())
+        delay = "actuation_delay" in fields
+        fields = tuple(f for f in fields if f != "actuation_delay")
+        if not fields:
+            raise ParameterError("--fit", "no field to fit")
     recs = [load_recording(r) for r in args.recordings]
     parts = _check_before_fit(args, recs, base, fields, delay)
+    progress = sys.stderr.isatty() if args.progress == "auto" else args.progress == "on"
     res = identify([a for a, _ in parts], base, fields, args.window,
-                   tuple(range(args.max_delay_periods + 1)) if delay else ())
+                   (tuple(range(args.max_delay_periods + 1)) if delay else ()) if fields is not None else None,
+                   m_c_known=m_c_known, progress=progress)
     held = [replay(b, res.params, args.window) for _, b in parts]
     held_default = [replay(b, base, args.window) for _, b in parts]
     poor = res.verdict == "poor"
@@ -100,13 +121,30 @@ def _identify(args: argparse.Namespace) -> int:
         print(dumps(out))
         return code
     print(f"identified from {len(recs)} recording(s): {res.windows} windows of {res.window:g} s "
-          f"(Ts = {res.control_period:g} s)")
+          f"(Ts = {res.control_period:g} s" + (f"; {res.windows} of {res.windows_available} windows, evenly "
+                                               "spread" if res.windows < res.windows_available else "") + ")")
+    st = res.structure
+    print(f"  structure: {st['inner_loop'].upper()} loop, actuation delay {st['actuation_delay'] * 1e3:.4g} ms "
+          f"(criterion: {st['criterion']})")
+    for c in st["candidates"]:
+        print(f"    {c['inner_loop']:<2} delay {c['actuation_delay'] * 1e3:6.4g} ms   {c['windows']:>3} windows   "
+              f"RSS {c['rss']:.6g}   k {c['k']}   BIC {c['bic']:.6g}")
+    if res.scale == "relative":
+        print(f"  scale: RELATIVE (m_c = {res.params.m_c:g} assumed, not measured): masses, kv, ki, dampings "
+              "and frictions below are relative to it; give --mc or --base-plant-file for absolute values")
+    else:
+        print(f"  scale: m_c = {res.params.m_c:g} kg (given)")
     for k, v in res.estimates.items():
         weak = "   (weak: rel_sigma > 0.05, not well excited)" if res.rel_sigma[k] > 0.05 else ""
         print(f"  {k:<16} = {v:.6g}   95 % [{res.ci_low[k]:.6g}, {res.ci_high[k]:.6g}]{weak}")
     if res.delay_scan:
         print(f"  actuation_delay  = {res.params.actuation_delay:.6g} s   (scan cost: "
               + ", ".join(f"{k}: {v:.4g}" for k, v in res.delay_scan.items()) + ")")
+    print("  identifiable combinations (absolute, 95 % interval):")
+    from cartpole_mj.sysid.combinations import COMBINATIONS
+
+    for k, (v, lo, hi) in res.combinations.items():
+        print(f"    {k:<27} = {v:.6g} {COMBINATIONS.get(k, '')}   95 % [{lo:.6g}, {hi:.6g}]")
     print(f"  residual rms_theta = {res.rms_theta:.3g} rad   rms_x_c = {res.rms_x_c:.3g} m   (worst window "
           f"{max(res.window_rms_theta):.3g} rad)")
     h = out["held_out"]
@@ -119,7 +157,7 @@ def _identify(args: argparse.Namespace) -> int:
     return code
 
 
-def _check_before_fit(args: argparse.Namespace, recs: list[dict], base, fields: tuple[str, ...],
+def _check_before_fit(args: argparse.Namespace, recs: list[dict], base, fields: tuple[str, ...] | None,
                       delay: bool) -> list[tuple[dict, dict]]:
     """Every input check before any fit: each recording's physical sense (for the base plant's track
     and limits), its fitting part against the window and the delay lead, its held-out part against
@@ -127,7 +165,7 @@ def _check_before_fit(args: argparse.Namespace, recs: list[dict], base, fields: 
     import dataclasses
 
     from cartpole_mj.core.params import ParameterError
-    from cartpole_mj.sysid.identify import _delay_periods, check_identify, split_recording
+    from cartpole_mj.sysid.identify import MAX_DELAY, _delay_periods, check_identify, split_recording
     from cartpole_mj.sysid.recording import check_recording, count_windows
     from cartpole_mj.sysid.replay import check_replay
 
@@ -139,10 +177,12 @@ def _check_before_fit(args: argparse.Namespace, recs: list[dict], base, fields: 
         check_recording(tail, base, source=f"{path} (held-out part, last 25 %)")
         parts.append((head, tail))
     check_identify([a for a, _ in parts], base, fields, args.window,
-                   tuple(range(args.max_delay_periods + 1)) if delay else ())
+                   (tuple(range(args.max_delay_periods + 1)) if delay else ()) if fields is not None else None)
     for path, (_, tail) in zip(args.recordings, parts, strict=True):
         ts = check_recording(tail, base).control_period
         own = _delay_periods(base, ts) or 0
+        if fields is None:  # the default scan, in physics timesteps: the longest one in whole periods
+            delay, args.max_delay_periods = True, -(-round(MAX_DELAY / base.timestep) // round(ts / base.timestep))
         candidates = sorted(set(range(args.max_delay_periods + 1) if delay else ()) | {own})
         for d in candidates:
             try:

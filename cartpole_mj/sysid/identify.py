@@ -646,6 +646,7 @@ def identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None =
                             start_for(d), nthread, bar)
 
         tried: dict[int, _Fit] = {}
+        scan_fits: dict[int, _Fit] = {}
         scan_win = _select_windows(win, SCAN_WINDOWS * n * substeps, substeps)
         if scanned:
             bar.set_description("identify: delay scan")
@@ -680,7 +681,11 @@ def identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None =
         best = tried[d_best]
         lap("fit")
         structures = [{"inner_loop": "pi" if pi else "p", "actuation_delay": d * base.timestep,
-                       "rss": f.rss, "k": f.k, "bic": f.bic()} for d, f in sorted(tried.items())]
+                       "windows": len(f.problem.win.theta0), "rss": f.rss, "k": f.k, "bic": f.bic()}
+                      for d, f in sorted((scan_fits if scanned else tried).items())]
+        if scanned:
+            structures.append({"inner_loop": "pi" if pi else "p", "actuation_delay": d_best * base.timestep,
+                               "windows": nw, "rss": best.rss, "k": best.k, "bic": best.bic()})
         ratio = _noise_ratio(best, floors)
         if auto and inner_loop == "auto" and not pi and ratio > PI_TRY_RATIO:
             bar.set_description("identify: PI loop")
@@ -694,8 +699,8 @@ def identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None =
             z0 = np.concatenate([[getattr(start, f) / s for f, s in zip(pr.fit, pr.scale, strict=True)],
                                  *st])
             alt = _fit_once(pr, start, max_nfev, z0, extra_k=int(scanned))
-            structures.append({"inner_loop": "pi", "actuation_delay": d_best * base.timestep, "rss": alt.rss,
-                               "k": alt.k, "bic": alt.bic()})
+            structures.append({"inner_loop": "pi", "actuation_delay": d_best * base.timestep, "windows": nw,
+                               "rss": alt.rss, "k": alt.k, "bic": alt.bic()})
             if alt.bic() < best.bic():
                 best = alt
             lap("PI loop")
@@ -751,8 +756,9 @@ def _result(best: _Fit, win: _Windows, floors: dict[str, float], tried: dict[int
                           unidentifiable, combinations=combos, scale="m_c" if m_c_known else "relative",
                           structure={"inner_loop": params.inner_loop, "actuation_delay": params.actuation_delay,
                                      "criterion": "BIC = N ln(RSS/N) + k ln N of the noise-whitened residual "
-                                     "(N residuals, k unknowns incl. the window start states); the delay "
-                                     "scan keeps the smallest RSS (same k)", "candidates": structures},
+                                     "(N residuals, k unknowns incl. the window start states); delay: the "
+                                     "smallest RSS of short fits on the scan's windows (same k), then "
+                                     "refined on all", "candidates": structures},
                           timing=dict(timing), windows_available=nw_all)
 
 

@@ -39,3 +39,29 @@ def _check(params: list[PlantParams]) -> None:
             got.append((m.x.theta, m.x.x_c))
         plant.close()
         np.testing.assert_allclose(np.array(got).T, np.vstack([th[i], xc[i]]), rtol=0, atol=1e-12)
+
+
+def test_fast_rollout_equals_the_batch_plant_and_applies_the_delay_as_a_shift() -> None:
+    """:func:`fast_open_loop_rollout` (one mujoco.rollout call) = the batch plant's rows bit for bit
+    (friction, rod, start speed clipped), and a delay of ``d`` physics steps (here 2 ms and 10 ms at
+    a 5-ms period: not a whole number of periods, and two periods) = MuJoCo's own actuator delay
+    from a start at rest with zero commands before it."""
+    from cartpole_mj.simulation.rollout import fast_open_loop_rollout
+
+    rng = np.random.default_rng(5)
+    params = [PlantParams(rail_friction=0.3, hinge_friction=0.005, m_rod=0.05 * i, r2=1.0) for i in range(3)]
+    start = ExplicitState(rng.normal(3.0, 0.2, 3), rng.normal(0, 0.1, 3), rng.normal(0, 1, 3),
+                          np.array([0.1, 5.0, -0.2]))
+    cmd = rng.normal(0.0, 0.5, (3, 150))
+    for ts in (0.001, 0.005):
+        a, b = open_loop_rollout(params, ts, start, cmd), fast_open_loop_rollout(params, ts, start, cmd)
+        assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
+    for delay in (0.002, 0.01):
+        p = PlantParams(rail_friction=0.3, hinge_friction=0.005, m_rod=0.05, actuation_delay=delay)
+        plant = MuJoCoPlant(p, 0.005)
+        plant.reset(ExplicitState(3.0, 0.0, 0.0, 0.0))
+        ref = [plant.step(float(c), float(c)).x.theta for c in cmd[0]]
+        zero = np.zeros(1)
+        th, _ = fast_open_loop_rollout([p], 0.005, ExplicitState(zero + 3.0, zero, zero, zero), cmd[:1],
+                                       np.zeros((1, 2)))
+        np.testing.assert_allclose(th[0], ref, rtol=0, atol=1e-12)
