@@ -44,7 +44,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--fit", default=None,
                    help=f"comma-separated fields to fit, of {', '.join(FITTABLE)}, and actuation_delay "
                    "(scanned over whole control periods up to --max-delay-periods); default: "
-                   f"{','.join(DEFAULT_FIT)} (+ ki for a PI loop) and the delay over 0-{MAX_DELAY * 1e3:g} ms "
+                   f"{','.join(DEFAULT_FIT)} (+ ki for a PI loop) and the delay over "
+                   f"0-{MAX_DELAY * 1e3:g} ms "
                    "in physics timesteps, the structure chosen by BIC")
     p.add_argument("--max-delay-periods", type=bounded_int(0, 200), default=5,
                    help="largest actuation delay scanned [control periods] (with --fit ...,actuation_delay)")
@@ -90,9 +91,9 @@ def _identify(args: argparse.Namespace) -> int:
     recs = [load_recording(r) for r in args.recordings]
     parts = _check_before_fit(args, recs, base, fields, delay)
     progress = sys.stderr.isatty() if args.progress == "auto" else args.progress == "on"
-    res = identify([a for a, _ in parts], base, fields, args.window,
-                   (tuple(range(args.max_delay_periods + 1)) if delay else ()) if fields is not None else None,
-                   m_c_known=m_c_known, progress=progress)
+    periods = (tuple(range(args.max_delay_periods + 1)) if delay else ()) if fields is not None else None
+    res = identify([a for a, _ in parts], base, fields, args.window, periods, m_c_known=m_c_known,
+                   progress=progress)
     held = [replay(b, res.params, args.window) for _, b in parts]
     held_default = [replay(b, base, args.window) for _, b in parts]
     poor = res.verdict == "poor"
@@ -124,10 +125,12 @@ def _identify(args: argparse.Namespace) -> int:
           f"(Ts = {res.control_period:g} s" + (f"; {res.windows} of {res.windows_available} windows, evenly "
                                                "spread" if res.windows < res.windows_available else "") + ")")
     st = res.structure
-    print(f"  structure: {st['inner_loop'].upper()} loop, actuation delay {st['actuation_delay'] * 1e3:.4g} ms "
+    print(f"  structure: {st['inner_loop'].upper()} loop, actuation delay "
+          f"{st['actuation_delay'] * 1e3:.4g} ms "
           f"(criterion: {st['criterion']})")
     for c in st["candidates"]:
-        print(f"    {c['inner_loop']:<2} delay {c['actuation_delay'] * 1e3:6.4g} ms   {c['windows']:>3} windows   "
+        print(f"    {c['inner_loop']:<2} delay {c['actuation_delay'] * 1e3:6.4g} ms   "
+              f"{c['windows']:>3} windows   "
               f"RSS {c['rss']:.6g}   k {c['k']}   BIC {c['bic']:.6g}")
     if res.scale == "relative":
         print(f"  scale: RELATIVE (m_c = {res.params.m_c:g} assumed, not measured): masses, kv, ki, dampings "
@@ -176,13 +179,14 @@ def _check_before_fit(args: argparse.Namespace, recs: list[dict], base, fields: 
         check_recording(head, base, source=f"{path} (fitting part, first 75 %)")
         check_recording(tail, base, source=f"{path} (held-out part, last 25 %)")
         parts.append((head, tail))
-    check_identify([a for a, _ in parts], base, fields, args.window,
-                   (tuple(range(args.max_delay_periods + 1)) if delay else ()) if fields is not None else None)
+    periods = (tuple(range(args.max_delay_periods + 1)) if delay else ()) if fields is not None else None
+    check_identify([a for a, _ in parts], base, fields, args.window, periods)
     for path, (_, tail) in zip(args.recordings, parts, strict=True):
         ts = check_recording(tail, base).control_period
         own = _delay_periods(base, ts) or 0
         if fields is None:  # the default scan, in physics timesteps: the longest one in whole periods
-            delay, args.max_delay_periods = True, -(-round(MAX_DELAY / base.timestep) // round(ts / base.timestep))
+            steps = round(MAX_DELAY / base.timestep)
+            delay, args.max_delay_periods = True, -(-steps // round(ts / base.timestep))
         candidates = sorted(set(range(args.max_delay_periods + 1) if delay else ()) | {own})
         for d in candidates:
             try:

@@ -121,8 +121,11 @@ def fast_open_loop_rollout(params: list[PlantParams], control_period: float, sta
     b, n = commands.shape
     lead = 0 if earlier is None else np.asarray(earlier).shape[1]
     if d > lead * s:
-        raise ValueError(f"an actuation delay of {d} timesteps needs {-(-d // s)} earlier commands, got {lead}")
-    cmds = commands if earlier is None else np.concatenate([np.asarray(earlier, dtype=float), commands], axis=1)
+        raise ValueError(f"an actuation delay of {d} timesteps needs {-(-d // s)} earlier commands, "
+                         f"got {lead}")
+    if earlier is not None:
+        commands = np.concatenate([np.asarray(earlier, dtype=float), commands], axis=1)
+    cmds = commands
     idx = lead + (np.arange(n * s) - d) // s
     control = cmds[:, idx][:, :, None]
     models = [cached_model(dataclasses.replace(p, actuation_delay=0.0) if p.actuation_delay else p)

@@ -259,6 +259,34 @@ def _rollout(params: list[PlantParams], win: _Windows, theta0: np.ndarray, x0: n
     return open_loop_rollout(params, win.ts, ExplicitState(theta0, x0, w0, v0), win.cmd(d), integral0)
 
 
+def _start_values(win: _Windows, base: PlantParams, fit: tuple[str, ...]) -> dict[str, float]:
+    """Start values of the fitted fields: the base's, a small positive value where it is 0, and for
+    ``force_limit`` the largest force the recording implies (mass x the peak cart acceleration of a
+    Savitzky-Golay second derivative, plus the base's rail friction): a limit far above every force
+    in the data has no gradient, so starting there would never move."""
+    from scipy.signal import savgol_filter
+
+    start = {f: getattr(base, f) or _START.get(f, 1.0) for f in fit}
+    if "force_limit" in fit:
+        k = min(31, win.n - (1 - win.n % 2))
+        acc = savgol_filter(win.x, k, 3, deriv=2, delta=win.ts, axis=1)[:, k // 2:-(k // 2) or None]
+        vel = savgol_filter(win.x, k, 3, deriv=1, delta=win.ts, axis=1)[:, k // 2:-(k // 2) or None]
+        need = (base.m_c + base.m_p + base.m_rod) * np.abs(acc) + base.rail_friction + base.r2 * np.abs(vel)
+        start["force_limit"] = float(np.clip(need.max(), 1e-2, base.force_limit))
+    return start
+
+
+def _multi_starts(start: dict[str, float], fit: tuple[str, ...]) -> list[dict[str, float]]:
+    """Start points of the inner loop's fields: ``ki`` at integral corners :data:`_KI_STARTS` x the
+    kv start (unknown within decades), ``force_limit`` at :data:`_FORCE_STARTS` x the force the
+    recording implies (that peak is inflated by the noise of a second derivative; a limit below
+    it binds, so it has a gradient)."""
+    ki = [{"ki": f * start.get("kv", 1.0)} for f in _KI_STARTS] if "ki" in fit else [{}]
+    fl = [{"force_limit": f * start["force_limit"]} for f in _FORCE_STARTS] if "force_limit" in fit else [{}]
+    return [{**a, **b} for a in ki for b in fl]
+
+
+
 def _check(recordings: list[dict[str, np.ndarray]], base: PlantParams, fit: tuple[str, ...], window: float,
            lead: int) -> tuple[_Windows, list]:
     for f in fit:
@@ -357,7 +385,8 @@ _TYPICAL = {"m_p": 0.2, "m_rod": 0.05, "r1": 0.03, "r2": 1.0, "hinge_friction": 
 _LOWER = {"m_p": 1e-3, "kv": 1e-3, "force_limit": 1e-3}
 """Lower bounds of the fields (PlantParams' ranges); the others are >= 0."""
 _STATE_STEPS = (1e-6, 1e-6, 1e-5, 1e-5, 1e-8)
-"""Finite-difference steps of the window start states: theta [rad], x_c [m], their rates, the PI integral [m]."""
+"""Finite-difference steps of the window start states: theta [rad], x_c [m], their rates, the PI
+integral [m]."""
 _PARAM_STEP = 1e-4
 """Finite-difference step of the scaled plant parameters (relative, at least 1e-4 of the field's scale)."""
 
@@ -373,8 +402,8 @@ class _Problem:
     def __init__(self, win: _Windows, base: PlantParams, fit: tuple[str, ...], delay_steps: int, pi: bool,
                  floors: dict[str, float], start: PlantParams, nthread: int | None, bar: Any) -> None:
         self.win, self.fit, self.d, self.pi = win, fit, delay_steps, pi
-        self.base = dataclasses.replace(base, actuation_delay=delay_steps * base.timestep,
-                                        **({"inner_loop": "pi"} if pi else {}))
+        loop = {"inner_loop": "pi", "ki": base.ki or 10.0 * base.kv} if pi else {}
+        self.base = dataclasses.replace(base, actuation_delay=delay_steps * base.timestep, **loop)
         self.scale = np.array([max(abs(getattr(start, f)), 1e-3 * _TYPICAL[f]) for f in fit])
         self.lower = np.concatenate([[_LOWER.get(f, 0.0) / s for f, s in zip(fit, self.scale, strict=True)],
                                      np.full(self.ns * len(win.theta0), -np.inf)])
@@ -451,7 +480,8 @@ class _Problem:
             self.residual(z)
         r0 = self._cache[1].reshape(2, nw, n)  # type: ignore[index]
         h = _PARAM_STEP * np.maximum(np.abs(z[:p]), 1.0)
-        plants, states, rows = [], [np.tile(s, p + ns) for s in self.states(z)], np.tile(np.arange(nw), p + ns)
+        plants, rows = [], np.tile(np.arange(nw), p + ns)
+        states = [np.tile(s, p + ns) for s in self.states(z)]
         base_plant = self.plant(z)
         for i in range(p):
             zi = z.copy()
@@ -466,7 +496,8 @@ class _Problem:
         for i in range(p):
             J[:, :, :, i] = d[:, i] / h[i]
         for k in range(ns):
-            J[:, np.arange(nw), :, p + k * nw + np.arange(nw)] = np.moveaxis(d[:, p + k], 1, 0) / _STATE_STEPS[k]
+            cols = p + k * nw + np.arange(nw)
+            J[:, np.arange(nw), :, cols] = np.moveaxis(d[:, p + k], 1, 0) / _STATE_STEPS[k]
         return J.reshape(2 * nw * n, -1)
 
     def solve(self, z0: np.ndarray, max_nfev: int) -> Any:
@@ -523,7 +554,7 @@ def _delay_candidates(base: PlantParams, ts: float, scan: bool, delay_periods: t
     if delay_periods:
         return tuple(sorted({int(d) * s for d in delay_periods}))
     if scan:
-        return tuple(range(int(round(max_delay / base.timestep)) + 1))
+        return tuple(range(round(max_delay / base.timestep) + 1))
     return (round(base.actuation_delay / base.timestep),)
 
 
@@ -627,11 +658,21 @@ def identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None =
     lin = linear_fit(recordings, base, ts, candidates)
     lap("linear start")
 
+    chosen: dict[int, PlantParams] = {}
+
     def start_for(d: int) -> PlantParams:
-        s = lin.starts.get(d, base)
-        return dataclasses.replace(base, **{f: getattr(s, f) for f in fit if f not in ("ki", "force_limit")})
+        """The linear start of delay ``d``, or the base where that predicts better (one rollout each)."""
+        if d not in chosen:
+            s = lin.starts.get(d, base)
+            lin_start = dataclasses.replace(base, **{f: getattr(s, f) for f in fit
+                                                     if f not in ("ki", "force_limit")})
+            pr = _Problem(scan_win, base, fit, d, pi, floors, lin_start, nthread, None)
+            costs = [float(np.sum(pr.residual(pr.z0(c)) ** 2)) for c in (lin_start, base)]
+            chosen[d] = lin_start if costs[0] <= costs[1] else base
+        return chosen[d]
 
     nw, n = len(win.theta0), win.n
+    scan_win = _select_windows(win, SCAN_WINDOWS * n * substeps, substeps)
     per_iter = nw * n * substeps * (1 + len(fit) + 5)
     short = max(4, max_nfev // 12)
     total = per_iter * (short * min(len(candidates), SCAN_KEEP + 2) + max_nfev // 3)
@@ -647,7 +688,6 @@ def identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None =
 
         tried: dict[int, _Fit] = {}
         scan_fits: dict[int, _Fit] = {}
-        scan_win = _select_windows(win, SCAN_WINDOWS * n * substeps, substeps)
         if scanned:
             bar.set_description("identify: delay scan")
             # rank the candidates' starts by one open-loop rollout each (all in one call)
@@ -677,7 +717,20 @@ def identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None =
         else:
             d_best = candidates[0]
             bar.set_description("identify: fit")
-            tried[d_best] = _fit_once(problem(d_best, pi), start_for(d_best), max_nfev)
+            pr = problem(d_best, pi)
+            first = start_for(d_best)
+            # a force limit starts at the force the recording implies; ki and force_limit get a
+            # multi-start (a quarter of the evaluations each, the best goes on)
+            sv = _start_values(win, base, fit)
+            extra = {f: sv[f] for f in ("force_limit",) if f in fit}
+            multi = _multi_starts(sv, fit)
+            if len(multi) > 1:
+                runs = [_fit_once(problem(d_best, pi), dataclasses.replace(first, **{**extra, **m}),
+                                  max(6, max_nfev // 4)) for m in multi]
+                run0 = min(runs, key=lambda f: f.rss)
+                tried[d_best] = _fit_once(run0.problem, run0.params, max_nfev, run0.sol.x)
+            else:
+                tried[d_best] = _fit_once(pr, dataclasses.replace(first, **extra), max_nfev)
         best = tried[d_best]
         lap("fit")
         structures = [{"inner_loop": "pi" if pi else "p", "actuation_delay": d * base.timestep,
@@ -690,12 +743,12 @@ def identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None =
         if auto and inner_loop == "auto" and not pi and ratio > PI_TRY_RATIO:
             bar.set_description("identify: PI loop")
             pr = problem(d_best, True)
-            pr.fit = best.problem.fit + ("ki",)
+            pr.fit = (*best.problem.fit, "ki")
             pr.scale = np.append(best.problem.scale, 10.0 * best.params.kv)
             pr.lower = np.concatenate([best.problem.lower[:pr.p - 1], [0.0],
                                        np.full(pr.ns * nw, -np.inf)])
             start = dataclasses.replace(best.params, inner_loop="pi", ki=10.0 * best.params.kv)
-            st = tuple(best.problem.states(best.sol.x)) + (win.e0,)
+            st = (*best.problem.states(best.sol.x), win.e0)
             z0 = np.concatenate([[getattr(start, f) / s for f, s in zip(pr.fit, pr.scale, strict=True)],
                                  *st])
             alt = _fit_once(pr, start, max_nfev, z0, extra_k=int(scanned))
@@ -754,7 +807,8 @@ def _result(best: _Fit, win: _Windows, floors: dict[str, float], tried: dict[int
                           len(win.theta0), win.n * win.ts, win.ts, scan,
                           tuple(per_th.tolist()), tuple(per_x.tolist()), floors["theta"], floors["x_c"],
                           unidentifiable, combinations=combos, scale="m_c" if m_c_known else "relative",
-                          structure={"inner_loop": params.inner_loop, "actuation_delay": params.actuation_delay,
+                          structure={"inner_loop": params.inner_loop,
+                                     "actuation_delay": params.actuation_delay,
                                      "criterion": "BIC = N ln(RSS/N) + k ln N of the noise-whitened residual "
                                      "(N residuals, k unknowns incl. the window start states); delay: the "
                                      "smallest RSS of short fits on the scan's windows (same k), then "

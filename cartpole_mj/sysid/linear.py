@@ -98,7 +98,7 @@ def linear_fit(recordings: list[dict[str, np.ndarray]], base: PlantParams, contr
     delay_steps : candidate actuation delays [physics timesteps of ``base``].
     """
     ts = control_period
-    k = max(7, int(round(FILTER_SECONDS / ts)) | 1)
+    k = max(7, round(FILTER_SECONDS / ts) | 1)
     rows_p, y_p, rows_c, y_c, extra = [], [], [], [], []
     for cols in recordings:
         n = min(len(cols["t"]), MAX_ROWS)

@@ -23,7 +23,8 @@ def recording(params: PlantParams, seed: int, duration: float = 12.0) -> dict:
 @pytest.fixture(scope="module")
 def fitted():
     fit, held = split_recording(recording(TRUE, seed=1))
-    return identify([fit], PlantParams(), window=1.0), held
+    return identify([fit], PlantParams(), ("m_p", "r1", "r2", "hinge_friction", "rail_friction", "kv"),
+                    window=1.0), held
 
 
 def test_identify_recovers_a_hidden_plant_from_noisy_positions(fitted) -> None:
