@@ -674,7 +674,7 @@ def identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None =
     nw, n = len(win.theta0), win.n
     scan_win = _select_windows(win, SCAN_WINDOWS * n * substeps, substeps)
     per_iter = nw * n * substeps * (1 + len(fit) + 5)
-    short = max(4, max_nfev // 12)
+    short = max(6, max_nfev // 10)
     total = per_iter * (short * min(len(candidates), SCAN_KEEP + 2) + max_nfev // 3)
     bar = tqdm(total=total, desc="identify", unit="step", unit_scale=True, file=sys.stderr,
                disable=not progress, leave=False)
@@ -714,6 +714,20 @@ def identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None =
             final = _fit_once(pr, tried[d_best].params, max_nfev, extra_k=1)
             scan_fits = dict(tried)
             tried = {d_best: final}
+            # the neighbours on every window, warm-started from the winner (a delay one step off
+            # with compensating masses and kv fits almost as well: decide on all the data)
+            bar.set_description("identify: neighbours")
+            for e in (d_best - 1, d_best + 1):
+                if e in candidates:
+                    pe = problem(e, pi)
+                    st = (*final.problem.states(final.sol.x), win.e0)
+                    tried[e] = _fit_once(pe, final.params, short, pe.z0(final.params, st), extra_k=1)
+            d_new = min(tried, key=lambda k: tried[k].rss)
+            if d_new != d_best:
+                d_best = d_new
+                tried[d_best] = _fit_once(tried[d_best].problem, tried[d_best].params, max_nfev,
+                                          tried[d_best].sol.x, extra_k=1)
+            lap("neighbours")
         else:
             d_best = candidates[0]
             bar.set_description("identify: fit")
@@ -735,10 +749,8 @@ def identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None =
         lap("fit")
         structures = [{"inner_loop": "pi" if pi else "p", "actuation_delay": d * base.timestep,
                        "windows": len(f.problem.win.theta0), "rss": f.rss, "k": f.k, "bic": f.bic()}
-                      for d, f in sorted((scan_fits if scanned else tried).items())]
-        if scanned:
-            structures.append({"inner_loop": "pi" if pi else "p", "actuation_delay": d_best * base.timestep,
-                               "windows": nw, "rss": best.rss, "k": best.k, "bic": best.bic()})
+                      for fits in ((scan_fits, tried) if scanned else (tried,))
+                      for d, f in sorted(fits.items())]
         ratio = _noise_ratio(best, floors)
         if auto and inner_loop == "auto" and not pi and ratio > PI_TRY_RATIO:
             bar.set_description("identify: PI loop")
@@ -759,8 +771,7 @@ def identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None =
             lap("PI loop")
     finally:
         bar.close()
-    return _result(best, win, floors, scan_fits if scanned else tried, scanned, structures, timing, nw_all,
-                   m_c_known, base, clock, lap)
+    return _result(best, win, floors, tried, scanned, structures, timing, nw_all, m_c_known, base, clock, lap)
 
 
 def _noise_ratio(f: _Fit, floors: dict[str, float]) -> float:
@@ -788,11 +799,9 @@ def _result(best: _Fit, win: _Windows, floors: dict[str, float], tried: dict[int
     delay_ci = None
     scan = {}
     if scanned:
-        # profile interval on the scan's windows: the candidates whose cost is within
-        # chi2(1, 95 %) = 3.84 s^2 of the scan's best
-        low = min(f.rss for f in tried.values())
-        s2_scan = max(low / max(1, len(next(iter(tried.values())).residual)), 1.0)
-        ok = [d for d, f in tried.items() if f.rss <= low + 3.84 * s2_scan]
+        # profile interval over the delays fitted on every window (the best and its neighbours):
+        # those whose cost is within chi2(1, 95 %) = 3.84 s^2 of the best
+        ok = [d for d, f in tried.items() if f.rss <= best.rss + 3.84 * s2]
         ts_phys = base.timestep
         delay_ci = (min(ok) * ts_phys, max(ok) * ts_phys) if ok else None
         scan = {d: 0.5 * f.rss for d, f in sorted(tried.items())}
