@@ -1,28 +1,44 @@
 """System identification: fit plant parameters to recordings by least squares over MuJoCo rollouts.
 
-Issue 11 item 3. The residual is the replay yardstick (:mod:`cartpole_mj.sysid.replay`) made smooth: each
-recording is cut into short windows; each window starts the batch MuJoCo plant from the recording's
-(free, fitted) start state, applies the recorded ``v_bar`` open loop and compares
-predicted with recorded ``theta`` and ``x_c`` (positions only: a rig's encoders). The plant
-parameters are fitted in log space (all are positive) with :func:`scipy.optimize.least_squares`
-(``trf``); the per-window start states (positions and velocities, started from the recording
-and a Savitzky-Golay derivative) are nuisance parameters, each touching only its own window's rows, so a
-Jacobian sparsity pattern makes them cost four rollouts in all; they absorb the noise and
-quantisation of the start sample (fixed noisy start positions bias the dry friction by 10-30 %).
-An actuation delay is a 1-D scan over whole
-control periods (one fit per candidate, the smallest cost wins).
+Issue 11 item 3, made right with its defaults and fast by issue 22. The residual is the replay
+yardstick (:mod:`cartpole_mj.sysid.replay`) made smooth: each recording is cut into short windows;
+each window starts the MuJoCo plant from the recording's (free, fitted) start state, applies the
+recorded ``v_bar`` open loop and compares predicted with recorded ``theta`` and ``x_c`` (positions
+only: a rig's encoders), each divided by its noise floor (:func:`~cartpole_mj.sysid.recording.noise_floor`),
+so that a right model leaves a whitened residual of unit variance.
+
+Unknowns: the fitted :class:`PlantParams` fields (linear, scaled by their start values, bounded
+below by 0 or PlantParams' range: a friction that is truly 0 has a finite interval) and per window
+its start state (theta, x_c, their rates, and the PI integral: nuisance parameters that absorb the
+noise and quantisation of the start sample). Solver: :func:`scipy.optimize.least_squares` (``trf``)
+with a Jacobian of forward differences in which every perturbed run (each fitted field on every
+window, each window's start state in its own run) is one batch of one
+:func:`~cartpole_mj.simulation.rollout.fast_open_loop_rollout` call (``mujoco.rollout``, multi-threaded;
+the PI loop keeps the batch plant, whose anti-windup acts between periods).
+
+Defaults (``fit=None``): :data:`DEFAULT_FIT` (+ ``ki`` with a PI loop) and the actuation delay
+scanned over ``0 .. max_delay`` in physics timesteps. Start: :mod:`cartpole_mj.sysid.linear` (least
+squares of the equations of motion on filtered positions, one start per candidate delay). Delay: the
+candidates' starts ranked by one rollout each, short fits of the best :data:`SCAN_KEEP` on
+:data:`SCAN_WINDOWS` windows (walking on while a neighbour of the best is untried), the winner
+refined on every window and its two neighbours refitted there too. Structure: a P base whose fit
+leaves more than :data:`PI_TRY_RATIO` x the noise gets a PI fit as well, kept if its BIC is smaller.
+A long recording is fitted on at most :data:`MAX_FIT_STEPS` physics steps of evenly spread windows.
 
 Scale: motion is unchanged when every mass, force and damping is multiplied by one constant, so the
-cart mass ``m_c`` stays at its base value (weigh the cart) and the rest is identified relative to it.
+cart mass ``m_c`` stays at its base value (weigh the cart: ``m_c_known``; else the result is
+*relative* to ``m_c = 1``) and ``l`` (pivot to tip) is the base's; the identifiable combinations
+(:mod:`cartpole_mj.sysid.combinations`) are reported with 95 % intervals (delta method).
 
 Confidence intervals come from the Jacobian at the optimum: ``cov = (J^T J)^-1 s^2`` with ``s^2`` the
-residual variance, taken for the plant block (the start states marginalised); 95 % intervals
-``exp(log p +- 1.96 sigma)``. They assume white residuals and so are optimistic under model error.
+whitened residual variance (never below 1, the noise's), taken for the plant block (the start
+states marginalised); 95 % intervals ``p +- 1.96 sigma``. They assume white residuals and so are
+optimistic under model error.
 
 Why not :mod:`mujoco.sysid`: it fits one MuJoCo model's fields from sensor data, but our parameters
 are :class:`~cartpole_mj.core.params.PlantParams` fields that are built into the model through ``MjSpec``
 (e.g. ``r1`` scales with ``m_p``, the PI loop and the delays are structural), so scipy over the
-project's own batch rollouts reuses the one plant definition with the least code.
+project's own rollouts reuses the one plant definition with the least code.
 """
 
 from __future__ import annotations
@@ -603,8 +619,8 @@ def identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None =
     recordings : column dicts (:func:`cartpole_mj.sysid.replay.load_recording`), same control period.
     base : the plant whose other fields stay (default :class:`PlantParams` ``()``); its ``m_c`` is the
         scale (``m_c_known``) and its ``l`` the pivot-to-tip length.
-    fit : fields to fit (:data:`FITTABLE`); default (None): :data:`DEFAULT_FIT`, ``ki`` with a PI
-        loop, and the actuation delay scanned over ``0 .. max_delay``.
+    fit : fields to fit (:data:`FITTABLE`); default (None, or :data:`DEFAULT_FIT` given): DEFAULT_FIT,
+        ``ki`` with a PI loop, and the actuation delay scanned over ``0 .. max_delay``.
     window : fitting window [s] (short: open-loop predictions of a swinging pendulum diverge).
     delay_periods : candidate actuation delays in control periods; ``()``: keep the base's; None:
         scan ``0 .. max_delay`` in physics timesteps when ``fit`` is the default, else keep the base's.
@@ -636,7 +652,8 @@ def identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None =
         clock = now
 
     base = base or PlantParams()
-    auto = fit is None
+    auto = fit is None or tuple(fit) in (DEFAULT_FIT, (*DEFAULT_FIT, "ki"))  # the default, given or not
+    fit = None if auto else fit
     if inner_loop not in ("auto", "p", "pi"):
         raise ParameterError("inner_loop", f"must be auto, p or pi, got {inner_loop!r}")
     pi = inner_loop == "pi" or (inner_loop == "auto" and base.inner_loop == "pi")
