@@ -542,7 +542,7 @@ class _Fit:
         return n * math.log(max(self.rss, 1e-300) / n) + self.k * math.log(n)
 
 
-def _fit_once(problem: _Problem, start: PlantParams, max_nfev: int, z0: np.ndarray | None = None,
+def _fit(problem: _Problem, start: PlantParams, max_nfev: int, z0: np.ndarray | None = None,
               extra_k: int = 0) -> _Fit:
     sol = problem.solve(problem.z0(start) if z0 is None else z0, max_nfev)
     r = problem.residual(sol.x)
@@ -720,7 +720,7 @@ def identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None =
                 if d in tried:
                     continue
                 pr = problems.setdefault(d, problem(d, pi, scan_win))
-                tried[d] = _fit_once(pr, start_for(d), short, extra_k=1)
+                tried[d] = _fit(pr, start_for(d), short, extra_k=1)
                 best_d = min(tried, key=lambda k: tried[k].rss)
                 if not todo:  # walk on from the best while a neighbour is untried
                     todo = [e for e in (best_d - 1, best_d + 1) if e in candidates and e not in tried]
@@ -728,7 +728,7 @@ def identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None =
             d_best = min(tried, key=lambda k: tried[k].rss)
             bar.set_description("identify: fit")
             pr = problem(d_best, pi)
-            final = _fit_once(pr, tried[d_best].params, max_nfev, extra_k=1)
+            final = _fit(pr, tried[d_best].params, max_nfev, extra_k=1)
             scan_fits = dict(tried)
             tried = {d_best: final}
             # the neighbours on every window, warm-started from the winner (a delay one step off
@@ -738,11 +738,11 @@ def identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None =
                 if e in candidates:
                     pe = problem(e, pi)
                     st = (*final.problem.states(final.sol.x), win.e0)
-                    tried[e] = _fit_once(pe, final.params, short, pe.z0(final.params, st), extra_k=1)
+                    tried[e] = _fit(pe, final.params, short, pe.z0(final.params, st), extra_k=1)
             d_new = min(tried, key=lambda k: tried[k].rss)
             if d_new != d_best:
                 d_best = d_new
-                tried[d_best] = _fit_once(tried[d_best].problem, tried[d_best].params, max_nfev,
+                tried[d_best] = _fit(tried[d_best].problem, tried[d_best].params, max_nfev,
                                           tried[d_best].sol.x, extra_k=1)
             lap("neighbours")
         else:
@@ -756,12 +756,12 @@ def identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None =
             extra = {f: sv[f] for f in ("force_limit",) if f in fit}
             multi = _multi_starts(sv, fit)
             if len(multi) > 1:
-                runs = [_fit_once(problem(d_best, pi), dataclasses.replace(first, **{**extra, **m}),
+                runs = [_fit(problem(d_best, pi), dataclasses.replace(first, **{**extra, **m}),
                                   max(6, max_nfev // 4)) for m in multi]
                 run0 = min(runs, key=lambda f: f.rss)
-                tried[d_best] = _fit_once(run0.problem, run0.params, max_nfev, run0.sol.x)
+                tried[d_best] = _fit(run0.problem, run0.params, max_nfev, run0.sol.x)
             else:
-                tried[d_best] = _fit_once(pr, dataclasses.replace(first, **extra), max_nfev)
+                tried[d_best] = _fit(pr, dataclasses.replace(first, **extra), max_nfev)
         best = tried[d_best]
         lap("fit")
         structures = [{"inner_loop": "pi" if pi else "p", "actuation_delay": d * base.timestep,
@@ -780,7 +780,7 @@ def identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None =
             st = (*best.problem.states(best.sol.x), win.e0)
             z0 = np.concatenate([[getattr(start, f) / s for f, s in zip(pr.fit, pr.scale, strict=True)],
                                  *st])
-            alt = _fit_once(pr, start, max_nfev, z0, extra_k=int(scanned))
+            alt = _fit(pr, start, max_nfev, z0, extra_k=int(scanned))
             structures.append({"inner_loop": "pi", "actuation_delay": d_best * base.timestep, "windows": nw,
                                "rss": alt.rss, "k": alt.k, "bic": alt.bic()})
             if alt.bic() < best.bic():
