@@ -71,9 +71,12 @@ spread windows (24 s of 1-ms steps), so the time of a fit is bounded whatever th
 PI_TRY_RATIO = 1.5
 """A P-loop fit leaving more than this many times the noise floor gets a PI fit as well (default fit,
 ``inner_loop="auto"``); the one with the smaller BIC is kept."""
-FTOL = 1e-6
+FTOL = 1e-5
 """Relative change of the cost (and of the unknowns) at which the solver stops: the cost of a right
-model is the noise's, ``N / 2``; 1e-6 of it is far below what the intervals resolve."""
+model is the noise's, ``N / 2`` (about 1.5e4 for 20 s at 1 kHz); 1e-5 of it is far below the 1.92
+that a 95 % profile interval resolves."""
+NEIGHBOUR_NFEV = 5
+"""Evaluations of each neighbour's refit on every window (warm-started from the winner)."""
 SCAN_WINDOWS = 5
 """Windows (evenly spread) of the delay scan's short fits; the best delay and its neighbours are then
 fitted on every window."""
@@ -729,6 +732,7 @@ def identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None =
             bar.set_description("identify: fit")
             pr = problem(d_best, pi)
             final = _fit(pr, tried[d_best].params, max_nfev, extra_k=1)
+            lap("fit")
             scan_fits = dict(tried)
             tried = {d_best: final}
             # the neighbours on every window, warm-started from the winner (a delay one step off
@@ -738,7 +742,7 @@ def identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None =
                 if e in candidates:
                     pe = problem(e, pi)
                     st = (*final.problem.states(final.sol.x), win.e0)
-                    tried[e] = _fit(pe, final.params, short, pe.z0(final.params, st), extra_k=1)
+                    tried[e] = _fit(pe, final.params, NEIGHBOUR_NFEV, pe.z0(final.params, st), extra_k=1)
             d_new = min(tried, key=lambda k: tried[k].rss)
             if d_new != d_best:
                 d_best = d_new
