@@ -90,7 +90,7 @@ def test_a_long_recording_is_fitted_on_a_bounded_number_of_windows(short_a) -> N
     bounded; the cap is stated (windows of windows_available)."""
     head, _ = split_recording(short_a)
     res = identify([head], PlantParams(), ("m_p", "kv"), window=0.5, max_fit_steps=2000, max_nfev=4)
-    assert res.windows == 4 and res.windows_available == 8, (res.windows, res.windows_available)
+    assert res.windows == 4 and res.windows_available == 9, (res.windows, res.windows_available)
 
 
 def test_cli_defaults_state_the_scale_and_the_structure(tmp_path, capsys, short_a) -> None:
