@@ -17,6 +17,12 @@ markdown_extensions:
       permalink: true
   - pymdownx.superfences
   - pymdownx.highlight
+  # docs/index.md includes the README's introduction and Quickstart (section `intro`): one text, no drift
+  - pymdownx.snippets:
+      base_path: ["."]
+      check_paths: true
+extra_css:
+  - stylesheets/extra.css
 plugins:
   - search
   - mkdocstrings:
