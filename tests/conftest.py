@@ -28,6 +28,42 @@ os.environ["CARTPOLE_MJ_CACHE"] = _CACHE
 atexit.register(shutil.rmtree, _CACHE, ignore_errors=True)
 
 
+TESTS = Path(__file__).resolve().parent
+QUICK = ("schema", "core", "controllers", "blocks", "design", "test_docs.py")
+"""The quick subset (``pytest -m quick``, named in the README): the tests of the pure layers and of the
+documentation text, seconds in all. A test there that is ``slow`` or ``browser`` stays out of it."""
+
+
+def pytest_ignore_collect(collection_path: Path, config: pytest.Config) -> bool | None:
+    """With ``-m quick`` alone, do not even import the other test modules (collecting the whole suite
+    imports MuJoCo, dm_control, rerun and Dask: most of the quick subset's time)."""
+    if (config.getoption("markexpr", "") or "").strip() != "quick":
+        return None
+    try:
+        parts = collection_path.resolve().relative_to(TESTS).parts
+    except ValueError:
+        return None
+    if not parts or parts[0] in QUICK or parts[0] in {"conftest.py", "__init__.py"}:
+        return None
+    return True
+
+
+@pytest.hookimpl(tryfirst=True)  # before ``-m`` deselects
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Mark the quick subset (:data:`QUICK`): every test under those directories or files, except
+    ``slow`` and ``browser`` ones and the documented-number checks that run commands."""
+    for item in items:
+        try:
+            first = Path(item.path).resolve().relative_to(TESTS).parts[0]
+        except ValueError:
+            continue
+        if first not in QUICK or item.get_closest_marker("slow") or item.get_closest_marker("browser"):
+            continue
+        if item.get_closest_marker("runs_commands"):
+            continue
+        item.add_marker(pytest.mark.quick)
+
+
 @pytest.fixture(autouse=True)
 def _run_in_tmp(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """Run the test with its ``tmp_path`` as the current directory."""

@@ -114,6 +114,7 @@ def test_every_mark_names_an_entry_and_every_entry_is_used():
 # --- the repository's numbers -------------------------------------------------------------------------------
 
 
+@pytest.mark.runs_commands
 @pytest.mark.parametrize("name", FAST)
 def test_documented_numbers_match_their_command(name):
     """Every number marked with a fast entry in README.md, DEVELOPERS.md and docs/ reads what the

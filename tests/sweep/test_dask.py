@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import socket
 import subprocess
 import sys
@@ -23,15 +24,25 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-@pytest.fixture()
-def cluster(tmp_path: Path) -> Iterator[str]:
-    port = _free_port()
-    address = f"tcp://127.0.0.1:{port}"
+@pytest.fixture(scope="module")
+def cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
+    """One scheduler + 2 workers for the module's tests (each test sends its own sweep to it)."""
+    tmp_path = tmp_path_factory.mktemp("dask")
+    # port 0: the scheduler picks a free port and writes its address to the scheduler file (no port
+    # chosen here that a parallel test could take first)
+    scheduler_file = tmp_path / "scheduler.json"
     log = (tmp_path / "dask.log").open("w")
     procs = [subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler",
-                               "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
+                               "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+                               "--scheduler-file", str(scheduler_file)],
                               stdout=log, stderr=log)]
     try:
+        deadline = time.monotonic() + 60
+        while not scheduler_file.exists() or not scheduler_file.read_text().strip().endswith("}"):
+            assert procs[0].poll() is None, (tmp_path / "dask.log").read_text()
+            assert time.monotonic() < deadline, "the Dask scheduler did not start in 60 s"
+            time.sleep(0.1)
+        address = json.loads(scheduler_file.read_text())["address"]
         for i in range(2):
             procs.append(subprocess.Popen(
                 [sys.executable, "-m", "distributed.cli.dask_worker", address, "--nthreads", "1",
@@ -52,11 +63,13 @@ def cluster(tmp_path: Path) -> Iterator[str]:
                 time.sleep(0.2)
         yield address
     finally:
+        # SIGTERM to every process at once, one shared 1-s grace period (not 3 s each), then SIGKILL
         for p in reversed(procs):
             p.terminate()
+        deadline = time.monotonic() + 1
         for p in procs:
             try:
-                p.wait(timeout=3)
+                p.wait(timeout=max(0.0, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:
                 p.kill()
                 p.wait()
