@@ -5,8 +5,8 @@ call writes to the current directory lands in the checkout: MuJoCo appends its w
 unstable simulation) to ``MUJOCO_LOG.TXT`` in the current directory, and default output paths such
 as ``sweeps/<name>`` are relative. Subprocesses started by tests import this checkout's package
 through ``PYTHONPATH`` (set below), whatever their working directory. The design cache
-(:mod:`cartpole_mj.design.design_cache`) points at a fresh directory per session: tests compute
-their designs and never read or write the user's cache.
+(:mod:`cartpole_mj.design.design_cache`) points at a fresh directory per session, shared by the
+session's pytest-xdist workers: tests compute their designs and never read or write the user's cache.
 """
 
 from __future__ import annotations
@@ -23,9 +23,14 @@ from cartpole_mj.core.params import Physical
 
 REPO = Path(__file__).resolve().parents[1]
 os.environ["PYTHONPATH"] = os.pathsep.join([str(REPO), *filter(None, [os.environ.get("PYTHONPATH")])])
-_CACHE = tempfile.mkdtemp(prefix="cartpole-mj-test-cache-")
-os.environ["CARTPOLE_MJ_CACHE"] = _CACHE
-atexit.register(shutil.rmtree, _CACHE, ignore_errors=True)
+if os.environ.get("PYTEST_XDIST_WORKER") and os.environ.get("CARTPOLE_MJ_TEST_SESSION_CACHE"):
+    # a pytest-xdist worker: the session's cache, made by the controlling process (which removes it),
+    # so a design computed by one worker is read by the other (entries are written atomically)
+    os.environ["CARTPOLE_MJ_CACHE"] = os.environ["CARTPOLE_MJ_TEST_SESSION_CACHE"]
+else:
+    _CACHE = tempfile.mkdtemp(prefix="cartpole-mj-test-cache-")
+    os.environ["CARTPOLE_MJ_CACHE"] = os.environ["CARTPOLE_MJ_TEST_SESSION_CACHE"] = _CACHE
+    atexit.register(shutil.rmtree, _CACHE, ignore_errors=True)
 
 
 TESTS = Path(__file__).resolve().parent
