@@ -13,8 +13,8 @@ object). Keys are comma-separated paths into that object (``a.b``, ``rows.0.x`` 
 ``*F`` to scale, e.g. ``*100`` for a percentage). The keys' values, flattened in order (a list counts
 as its elements), are compared with the last numbers written before the mark on its line (after the
 previous mark of the line, if any), to the digits the text prints: ``11.808`` checks the value
-rounded to 3 decimals, ``3.8e-1`` to 2 significant digits. Marks inside fenced code blocks are
-examples and are skipped. (The mark holds no ``|``, which would split a table cell, no ``--``, which
+rounded to 3 decimals, ``3.8e-1`` to 2 significant digits. Marks inside fenced code blocks or inline
+code are examples and are skipped. (The mark holds no ``|``, which would split a table cell, no ``--``, which
 ends an HTML comment for CommonMark, and no ``[...]``, which Markdown reads as a link even there:
 hence the names and the dotted paths.)
 
@@ -111,7 +111,7 @@ def _argv(command: str) -> tuple[str, ...]:
 def parse_marks(text: str, file: str = "<text>") -> list[Mark]:
     """Every mark of a Markdown text, with the numbers before it.
 
-    Lines inside fenced code blocks are skipped (a mark there is shown, not checked).
+    Lines inside fenced code blocks and marks inside inline code are skipped (shown, not checked).
 
     Raises
     ------
@@ -128,7 +128,9 @@ def parse_marks(text: str, file: str = "<text>") -> list[Mark]:
         if fence:  # a mark shown inside a code block is an example, not a mark
             continue
         start = 0
-        for m in MARK.finditer(line):
+        # a mark written inside `inline code` is shown, not checked (the numbers there still count)
+        masked = re.sub(r"`[^`]*`", lambda c: " " * len(c.group(0)), line)
+        for m in MARK.finditer(masked):
             before = MARK.sub(" ", line[start:m.start()])
             start = m.end()
             name, _, keys = m.group("body").partition(" ")

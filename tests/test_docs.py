@@ -42,7 +42,8 @@ def test_parse_takes_the_numbers_before_each_mark():
             "8.563<!-- measured: run-snf switch_time -->\n"
             "`K = [-50.7416, -7.7460]`<!-- measured: design lqr.K -->; r1 = 0.0276 and fig4_13\n"
             "```\nan example: 1.0<!-- measured: nothing x -->\n```\n"
-            "| cell | -2.67 ± 1.08j<!-- measured: design p.0, p.1 --> |\n")
+            "| cell | -2.67 ± 1.08j<!-- measured: design p.0, p.1 --> |\n"
+            "write `<!-- measured: NAME KEYS -->` after the number\n")
     marks = dn.parse_marks(text, "x.md")
     assert [(m.line, m.name, m.keys) for m in marks] == [
         (1, "run", ("switch_time",)), (1, "run-snf", ("switch_time",)), (2, "design", ("lqr.K",)),
