@@ -37,6 +37,12 @@ TESTS = Path(__file__).resolve().parent
 QUICK = ("schema", "core", "controllers", "blocks", "design", "test_docs.py")
 """The quick subset (``pytest -m quick``, named in the README): the tests of the pure layers and of the
 documentation text, seconds in all. A test there that is ``slow`` or ``browser`` stays out of it."""
+QUICK_EXCLUDE = ("design/test_trajopt.py", "design/test_reward_cost.py")
+"""Files under :data:`QUICK` left out of it: the optimal-control designs (iLQR), seconds per test."""
+
+
+def _quick(parts: tuple[str, ...]) -> bool:
+    return bool(parts) and parts[0] in QUICK and "/".join(parts) not in QUICK_EXCLUDE
 
 
 def pytest_ignore_collect(collection_path: Path, config: pytest.Config) -> bool | None:
@@ -48,7 +54,8 @@ def pytest_ignore_collect(collection_path: Path, config: pytest.Config) -> bool 
         parts = collection_path.resolve().relative_to(TESTS).parts
     except ValueError:
         return None
-    if not parts or parts[0] in QUICK or parts[0] in {"conftest.py", "__init__.py"}:
+    if not parts or parts[-1] in {"conftest.py", "__init__.py"} or _quick(parts) \
+            or (len(parts) == 1 and parts[0] in QUICK):
         return None
     return True
 
@@ -56,13 +63,14 @@ def pytest_ignore_collect(collection_path: Path, config: pytest.Config) -> bool 
 @pytest.hookimpl(tryfirst=True)  # before ``-m`` deselects
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     """Mark the quick subset (:data:`QUICK`): every test under those directories or files, except
-    ``slow`` and ``browser`` ones and the documented-number checks that run commands."""
+    :data:`QUICK_EXCLUDE`, ``slow`` and ``browser`` tests and the documented-number checks that run
+    commands (``runs_commands``)."""
     for item in items:
         try:
-            first = Path(item.path).resolve().relative_to(TESTS).parts[0]
+            parts = Path(item.path).resolve().relative_to(TESTS).parts
         except ValueError:
             continue
-        if first not in QUICK or item.get_closest_marker("slow") or item.get_closest_marker("browser"):
+        if not _quick(parts) or item.get_closest_marker("slow") or item.get_closest_marker("browser"):
             continue
         if item.get_closest_marker("runs_commands"):
             continue
