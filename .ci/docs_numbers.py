@@ -133,6 +133,9 @@ def parse_marks(text: str, file: str = "<text>") -> list[Mark]:
         for m in MARK.finditer(masked):
             before = MARK.sub(" ", line[start:m.start()])
             start = m.end()
+            if any(bad in m.group("body") for bad in ("--", "|", "[", "]")):
+                raise MarkError(f"{file}:{lineno}: mark {m.group(0)!r}: no '--' (ends a comment for "
+                                "CommonMark), '|' (splits a table cell) or '[ ]' (a link) in a mark")
             name, _, keys = m.group("body").partition(" ")
             key_list = tuple(k.strip() for k in keys.split(",") if k.strip())
             bad_key = any(KEY.match(k) is None for k in key_list)

@@ -93,7 +93,8 @@ def test_a_drifted_number_is_reported_with_its_place():
 
 @pytest.mark.parametrize("text", ["1.0<!-- measured: run -->", "1.0<!-- measured: run , -->",
                                   "no number<!-- measured: run k -->", "1<!-- measured:  k -->",
-                                  "1<!-- measured: run a b -->", "1<!-- measured: run|x k -->"])
+                                  "1<!-- measured: run a b -->", "1<!-- measured: run|x k -->",
+                                  "1<!-- measured: run--x k -->", "1<!-- measured: run k[0] -->"])
 def test_malformed_marks_are_errors(text):
     with pytest.raises(dn.MarkError):
         dn.parse_marks(text)
