@@ -27,6 +27,7 @@ Usage::
     python .ci/docs_numbers.py            # the fast entries (what the default suite checks)
     python .ci/docs_numbers.py --all      # every entry, ci = true too (what CI checks)
     python .ci/docs_numbers.py --list     # the marks and their commands, nothing run
+    python .ci/docs_numbers.py --strays   # unmarked copies of marked numbers (a report)
 
 Exit 0 if every number matches, 1 if one differs (each mismatch printed as ``FILE:LINE``), 2 if a
 mark is malformed, names no entry, or its key is missing from the output.
@@ -256,10 +257,30 @@ def check(marks: list[Mark], registry: dict[str, Entry],
     return problems
 
 
+def strays(marks: list[Mark], root: Path = REPO, patterns: Iterable[str] = FILES) -> list[str]:
+    """Lines that quote a marked number of 4 or more digits (``11.808``) without a mark of their own:
+    copies that would not be caught if the number changed (a report; nothing fails on it)."""
+    numbers = {t for m in marks for t in m.texts if sum(c.isdigit() for c in t) >= 4}
+    marked = {(m.file, m.line) for m in marks}
+    found: list[str] = []
+    for pattern in patterns:
+        for path in sorted(root.glob(pattern)):
+            rel = str(path.relative_to(root))
+            for lineno, line in enumerate(path.read_text(encoding="utf-8").splitlines(), start=1):
+                if (rel, lineno) in marked:
+                    continue
+                hits = sorted(numbers & set(NUMBER.findall(line)))
+                if hits:
+                    found.append(f"{rel}:{lineno}: {', '.join(hits)}: {line.strip()[:90]}")
+    return found
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--all", action="store_true", help="check the ci = true entries too")
     parser.add_argument("--list", action="store_true", help="list the marks, run nothing")
+    parser.add_argument("--strays", action="store_true",
+                        help="list unmarked copies of marked numbers (4+ digits) on other lines, run nothing")
     args = parser.parse_args(argv)
     try:
         registry = load_registry()
@@ -273,6 +294,10 @@ def main(argv: list[str] | None = None) -> int:
     except MarkError as exc:
         print(f"docs_numbers: error: {exc}", file=sys.stderr)
         return 2
+    if args.strays:
+        for line in strays(marks):
+            print(line)
+        return 0
     marks = [m for m in marks if args.all or not registry[m.name].ci]
     if args.list:
         for m in marks:
