@@ -170,4 +170,5 @@ def test_strays_lists_unmarked_copies_of_marked_numbers(tmp_path):
     (tmp_path / "a.md").write_text("switch 11.808<!-- measured: run switch_time -->\n"
                                    "again 11.808 s, and 3.5 (too short to tell)\n", encoding="utf-8")
     marks = dn.collect(tmp_path, ["*.md"])
-    assert dn.strays(marks, tmp_path, ["*.md"]) == ["a.md:2: 11.808: again 11.808 s, and 3.5 (too short to tell)"]
+    assert dn.strays(marks, tmp_path, ["*.md"]) == [
+        "a.md:2: 11.808: again 11.808 s, and 3.5 (too short to tell)"]
