@@ -23,6 +23,8 @@ markdown_extensions:
       check_paths: true
 extra_css:
   - stylesheets/extra.css
+extra_javascript:
+  - javascripts/table-code.js
 plugins:
   - search
   - mkdocstrings:
