@@ -5,8 +5,8 @@ call writes to the current directory lands in the checkout: MuJoCo appends its w
 unstable simulation) to ``MUJOCO_LOG.TXT`` in the current directory, and default output paths such
 as ``sweeps/<name>`` are relative. Subprocesses started by tests import this checkout's package
 through ``PYTHONPATH`` (set below), whatever their working directory. The design cache
-(:mod:`cartpole_mj.design.design_cache`) points at a fresh directory per session: tests compute
-their designs and never read or write the user's cache.
+(:mod:`cartpole_mj.design.design_cache`) points at a fresh directory per session, shared by the
+session's pytest-xdist workers: tests compute their designs and never read or write the user's cache.
 """
 
 from __future__ import annotations
@@ -23,9 +23,58 @@ from cartpole_mj.core.params import Physical
 
 REPO = Path(__file__).resolve().parents[1]
 os.environ["PYTHONPATH"] = os.pathsep.join([str(REPO), *filter(None, [os.environ.get("PYTHONPATH")])])
-_CACHE = tempfile.mkdtemp(prefix="cartpole-mj-test-cache-")
-os.environ["CARTPOLE_MJ_CACHE"] = _CACHE
-atexit.register(shutil.rmtree, _CACHE, ignore_errors=True)
+if os.environ.get("PYTEST_XDIST_WORKER") and os.environ.get("CARTPOLE_MJ_TEST_SESSION_CACHE"):
+    # a pytest-xdist worker: the session's cache, made by the controlling process (which removes it),
+    # so a design computed by one worker is read by the other (entries are written atomically)
+    os.environ["CARTPOLE_MJ_CACHE"] = os.environ["CARTPOLE_MJ_TEST_SESSION_CACHE"]
+else:
+    _CACHE = tempfile.mkdtemp(prefix="cartpole-mj-test-cache-")
+    os.environ["CARTPOLE_MJ_CACHE"] = os.environ["CARTPOLE_MJ_TEST_SESSION_CACHE"] = _CACHE
+    atexit.register(shutil.rmtree, _CACHE, ignore_errors=True)
+
+
+TESTS = Path(__file__).resolve().parent
+QUICK = ("schema", "core", "controllers", "blocks", "design", "test_docs.py")
+"""The quick subset (``pytest -m quick``, named in the README): the tests of the pure layers and of the
+documentation text, seconds in all. A test there that is ``slow`` or ``browser`` stays out of it."""
+QUICK_EXCLUDE = ("design/test_trajopt.py", "design/test_reward_cost.py")
+"""Files under :data:`QUICK` left out of it: the optimal-control designs (iLQR), seconds per test."""
+
+
+def _quick(parts: tuple[str, ...]) -> bool:
+    return bool(parts) and parts[0] in QUICK and "/".join(parts) not in QUICK_EXCLUDE
+
+
+def pytest_ignore_collect(collection_path: Path, config: pytest.Config) -> bool | None:
+    """With ``-m quick`` alone, do not even import the other test modules (collecting the whole suite
+    imports MuJoCo, dm_control, rerun and Dask: most of the quick subset's time)."""
+    if (config.getoption("markexpr", "") or "").strip() != "quick":
+        return None
+    try:
+        parts = collection_path.resolve().relative_to(TESTS).parts
+    except ValueError:
+        return None
+    if not parts or parts[-1] in {"conftest.py", "__init__.py"} or _quick(parts) \
+            or (len(parts) == 1 and parts[0] in QUICK):
+        return None
+    return True
+
+
+@pytest.hookimpl(tryfirst=True)  # before ``-m`` deselects
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Mark the quick subset (:data:`QUICK`): every test under those directories or files, except
+    :data:`QUICK_EXCLUDE`, ``slow`` and ``browser`` tests and the documented-number checks that run
+    commands (``runs_commands``)."""
+    for item in items:
+        try:
+            parts = Path(item.path).resolve().relative_to(TESTS).parts
+        except ValueError:
+            continue
+        if not _quick(parts) or item.get_closest_marker("slow") or item.get_closest_marker("browser"):
+            continue
+        if item.get_closest_marker("runs_commands"):
+            continue
+        item.add_marker(pytest.mark.quick)
 
 
 @pytest.fixture(autouse=True)
