@@ -37,12 +37,15 @@ TESTS = Path(__file__).resolve().parent
 QUICK = ("schema", "core", "controllers", "blocks", "design", "test_docs.py")
 """The quick subset (``pytest -m quick``, named in the README): the tests of the pure layers and of the
 documentation text, seconds in all. A test there that is ``slow`` or ``browser`` stays out of it."""
-QUICK_EXCLUDE = ("design/test_trajopt.py", "design/test_reward_cost.py")
-"""Files under :data:`QUICK` left out of it: the optimal-control designs (iLQR), seconds per test."""
+QUICK_EXCLUDE = ("design/test_trajopt", "design/test_reward_cost", "design/test_knot_model",
+                 "design/test_feasibility", "core/test_headless")
+"""Test files under :data:`QUICK` left out of it (prefixes): the optimal-control designs (iLQR), the
+design tests that simulate the MuJoCo plant and the headless-GL tests (fresh interpreters loading
+dm_control), seconds per test."""
 
 
 def _quick(parts: tuple[str, ...]) -> bool:
-    return bool(parts) and parts[0] in QUICK and "/".join(parts) not in QUICK_EXCLUDE
+    return bool(parts) and parts[0] in QUICK and not "/".join(parts).startswith(QUICK_EXCLUDE)
 
 
 def pytest_ignore_collect(collection_path: Path, config: pytest.Config) -> bool | None:

@@ -23,8 +23,11 @@ def test_the_quick_subset_is_the_pure_layers_and_the_docs_text_without_slow_test
     ids = [line for line in proc.stdout.splitlines() if "::" in line]
     dirs = {i.split("::")[0].split("/")[1] for i in ids}
     assert dirs == {"schema", "core", "controllers", "blocks", "design", "test_docs.py"}, dirs
-    ilqr = ("tests/design/test_trajopt", "tests/design/test_reward_cost")
-    assert not [i for i in ids if i.startswith(ilqr)]
+    # every iLQR test file (test_trajopt*.py, present and future) and the MuJoCo-simulating design tests
+    slow_design = ("tests/design/test_trajopt", "tests/design/test_reward_cost",
+                   "tests/design/test_knot_model", "tests/design/test_feasibility",
+                   "tests/core/test_headless")
+    assert not [i for i in ids if i.startswith(slow_design)]
     # the documented-number checks run commands: not quick; nor is anything slow or browser
     assert not [i for i in ids if "test_documented_numbers_match_their_command" in i]
     slow = subprocess.run([sys.executable, "-m", "pytest", "--co", "-q", "-m", "slow", "tests/design",

@@ -28,7 +28,9 @@ def _files(d: Path) -> list[str]:
 
 
 def _one_line(capsys: pytest.CaptureFixture[str]) -> str:
-    err = capsys.readouterr().err.strip().splitlines()
+    # the error is one line; a short run's design-check warning (said before the run) is not the error
+    err = [e for e in capsys.readouterr().err.strip().splitlines()
+           if not e.startswith("cartpole-mj: design check")]
     assert len(err) == 1, err
     return err[0]
 

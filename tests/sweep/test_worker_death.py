@@ -64,4 +64,5 @@ def test_the_cli_finishes_with_a_warning(tmp_path: Path, monkeypatch: pytest.Mon
     assert main(["sweep", str(spec), "--out", str(tmp_path / "out"), "--workers", "2", "--no-progress",
                  "--no-maps"]) == 0
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "2 of 4 runs failed" in err[0]
+    assert err[0].startswith("cartpole-mj: design check of sweep deaths: ")  # 0.05-s runs: shorter than a swing-up
+    assert len(err) == 2 and "2 of 4 runs failed" in err[1]
