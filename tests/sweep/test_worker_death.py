@@ -64,5 +64,6 @@ def test_the_cli_finishes_with_a_warning(tmp_path: Path, monkeypatch: pytest.Mon
     assert main(["sweep", str(spec), "--out", str(tmp_path / "out"), "--workers", "2", "--no-progress",
                  "--no-maps"]) == 0
     err = capsys.readouterr().err.strip().splitlines()
-    assert err[0].startswith("cartpole-mj: design check of sweep deaths: ")  # 0.05-s runs: shorter than a swing-up
+    # 0.05-s runs are shorter than a swing-up: the design check says so before the runs
+    assert err[0].startswith("cartpole-mj: design check of sweep deaths: ")
     assert len(err) == 2 and "2 of 4 runs failed" in err[1]
