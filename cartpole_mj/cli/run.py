@@ -218,7 +218,7 @@ def _simulate_live(config: RunConfig, rrd: Path | None,
     meta = LogMeta.from_trajectory({"config": config.to_dict()})
     try:
         rec = open_recording(rrd, spawn=web is None, title=meta.title, footer=False,
-                             grpc_url=None if web is None else web.grpc_url)
+                             grpc_url=None if web is None else web.grpc_url, meta=meta)
     except NoDisplayError as exc:
         raise UsageError(str(exc)) from None
     logger = RerunLogger(rec, meta, storages=make_scheme(config, plant).storages)

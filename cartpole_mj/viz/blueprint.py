@@ -6,7 +6,8 @@ Layout (left: signals over time; right: geometry), checked in rerun's web viewer
 ``experiments/viewer_screenshots.py`` makes the screenshots of ``docs/guide/viewer.md``)::
 
     +------------------------------------------+----------------------------------+
-    | theta [rad]   | x_c, x_c* [m]  | force [N] | cart-pole on the track (3D)      |
+    | theta [rad]   | x_c, x_c* [m]  | force [N] | cart-pole on the track (2-D side |
+    |               |                |           | view, bounds fitted to track, l) |
     |---------------+----------------+-----------+----------------------------------+
     | theta_dot     | x_c_dot, v_bar | U [a.u.]  | (theta [rad], theta_dot [rad/s]) |
     | [rad/s]       | [m/s]          |           |   with axes, ticks, scale        |
@@ -22,6 +23,10 @@ Layout (left: signals over time; right: geometry), checked in rerun's web viewer
 Every panel holds one unit, named in its title and in every series name
 (:data:`cartpole_mj.viz.rerun_log.PLOTS`). Swing-up is orange and the stabiliser blue everywhere:
 the mode lane, the phase trails and their state markers, the pole's tip, the switch messages.
+The cart-pole is drawn as a 2-D side view (``side``) whose bounds are the track and the pole's reach
+(:func:`cartpole_mj.viz.rerun_log.side_view_bounds`): the web viewer honours a 2-D view's bounds
+(it ignored a 3-D view's camera, which drew the pendulum ~55 px tall at 1440x900), and the motion
+is planar. The 3-D entities (``cartpole``) stay in the file for a 3-D view a user opens.
 Phase portraits show every trail strip up to the time cursor (a growing portrait), the homoclinic
 orbit (4.6)/(6.9) (grey) and drawn axes with tick labels in physical units; their velocity axis is
 drawn at the scale written in the portrait (:func:`cartpole_mj.viz.rerun_log.phase_velocity_scale`).
@@ -34,10 +39,11 @@ from collections.abc import Mapping
 
 import rerun.blueprint as rrb
 
-from cartpole_mj.viz.meta import EVENTS_ENTITY, MODE_ENTITY, TIMELINE
-from cartpole_mj.viz.rerun_log import PHASE_UNITS, PLOTS, phase_view_bounds
+from cartpole_mj.viz.meta import EVENTS_ENTITY, MODE_ENTITY, TIMELINE, LogMeta
+from cartpole_mj.viz.rerun_log import PHASE_UNITS, PLOTS, SIDE_ENTITY, phase_view_bounds, side_view_bounds
 
 __all__ = [
+    "CARTPOLE_VIEW",
     "COLUMN_SHARES",
     "RIGHT_ROW_SHARES",
     "ROW_SHARES",
@@ -53,12 +59,14 @@ ROW_SHARES = [7.0, 1.55, 1.95]
 """Heights of the signals and geometry, the mode lane and the switch log, which span the whole
 width (at 1280x720 the lane shows its bar and labels, the log its header and two full rows)."""
 RIGHT_ROW_SHARES = [1.3, 1.1, 1.0]
-"""Heights of the 3-D cart-pole, the ``theta`` portrait and the ``x_p``/``y_p`` portraits."""
+"""Heights of the cart-pole side view, the ``theta`` portrait and the ``x_p``/``y_p`` portraits."""
 SERIES_COLUMNS = (("plot/angle", "plot/rate", "plot/energy"),
                   ("plot/position", "plot/speed", "plot/accel"),
                   ("plot/force", "plot/U", "plot/Hd"))
 """The three columns of time-series panels (pendulum; cart and its commands; force and storages):
 three rows leave each plot tall enough for several labelled ticks at 1280x720."""
+CARTPOLE_VIEW = "cart-pole on the track (side view, x_c [m])"
+"""Name of the cart-pole view."""
 PHASE_TITLES = {
     "phase/theta": "homoclinic orbit (4.6), trail to the cursor",
     "phase/x_p": "orbit (6.9)",
@@ -136,7 +144,8 @@ def _phase(entity: str) -> rrb.Spatial2DView:
                              visual_bounds=rrb.VisualBounds2D(x_range=x_range, y_range=y_range))
 
 
-def default_blueprint(ranges: Mapping[str, tuple[float, float]] | None = None) -> rrb.Blueprint:
+def default_blueprint(ranges: Mapping[str, tuple[float, float]] | None = None,
+                      meta: LogMeta | None = None) -> rrb.Blueprint:
     """The layout sketched in the module docstring.
 
     Parameters
@@ -146,15 +155,16 @@ def default_blueprint(ranges: Mapping[str, tuple[float, float]] | None = None) -
         (:func:`~cartpole_mj.viz.rerun_log.plot_ranges`); a panel whose automatic value axis would
         show fewer than two labelled ticks gets the range of :func:`axis_range`. Without it (a
         live run) rerun fits the axes.
+    meta : LogMeta, optional
+        The run's pendulum and track, to which the cart-pole view is fitted
+        (:func:`~cartpole_mj.viz.rerun_log.side_view_bounds`); the thesis defaults when ``None``.
     """
     ranges = ranges or {}
     series = rrb.Horizontal(*(rrb.Vertical(*(_series(e, ranges.get(e)) for e in column))
                               for column in SERIES_COLUMNS))
-    cartpole = rrb.Spatial3DView(
-        name="cart-pole on the track", origin="/cartpole",
-        eye_controls=rrb.EyeControls3D(kind="Orbital", position=[0.0, -1.7, 0.45],
-                                       look_target=[0.0, 0.0, 0.2], eye_up=[0.0, 0.0, 1.0]),
-        line_grid=rrb.LineGrid3D(visible=False))
+    x_range, y_range = side_view_bounds(meta if meta is not None else LogMeta())
+    cartpole = rrb.Spatial2DView(name=CARTPOLE_VIEW, origin=f"/{SIDE_ENTITY}",
+                                 visual_bounds=rrb.VisualBounds2D(x_range=x_range, y_range=y_range))
     geometry = rrb.Vertical(
         cartpole,
         _phase("phase/theta"),

@@ -16,7 +16,10 @@ Entity layout (the default blueprint of :mod:`.blueprint` arranges it):
 ``phase/theta/axes``  ``(theta, theta_dot)``: homoclinic_orbit (4.6), trail, state (marker), and the
                       drawn axes (``frame``: axis lines, ticks, tick labels in physical units)
 ``phase/x_p/axes``    ``(x_p, x_p_dot)``; ``phase/y_p/axes``: ``(y_p, y_p_dot)``; orbit (6.9)
-``cartpole``          animated cart (translation) and pole (rotation) on the track with its limits
+``side/world``        side view of the cart-pole in 2-D (drawn by the default blueprint): track with
+                      its limits and ticks in m, cart (translation) and pole (rotation) per row;
+                      ``world`` mirrors ``y`` so that up is up (:func:`side_view_bounds`)
+``cartpole``          the same in 3-D (for a 3-D view the user opens; not in the default layout)
 ====================  ===========================================================================
 
 The full-rate entities (``state``, ``energy``, ``input``, ``storage``) keep every row of the run
@@ -72,6 +75,7 @@ __all__ = [
     "PLOTS",
     "SERIES",
     "SERIES_NAMES",
+    "SIDE_ENTITY",
     "TIMELINE",
     "UNITS",
     "X_REF_ENTITY",
@@ -87,6 +91,7 @@ __all__ = [
     "phase_velocity_scale",
     "phase_view_bounds",
     "series_name",
+    "side_view_bounds",
 ]
 
 APPLICATION_ID = "cartpole-mj"
@@ -239,6 +244,29 @@ def phase_view_bounds(entity: str) -> tuple[tuple[float, float], tuple[float, fl
     return (-half_w - 0.16, half_w + 0.06), (-half_h - 0.26 * box_h, half_h + 0.36 * box_h)
 
 
+SIDE_ENTITY = "side"
+"""Origin of the 2-D side view of the cart-pole; its drawing is under ``side/world`` (``y`` up)."""
+SIDE_CART_HALF = (0.08, 0.04)
+"""Half width and half height [m] of the cart as drawn (as the 3-D ``cartpole/cart/body``)."""
+
+
+def side_view_bounds(meta: LogMeta) -> tuple[tuple[float, float], tuple[float, float]]:
+    """``(x_range, y_range)`` [m] of the side view (view coordinates: ``y`` points down, the drawing
+    under ``side/world`` is mirrored): the track ``[-track_half_length, +track_half_length]`` with
+    its limit labels, and the pole's reach ``[-l, +l]`` (hanging to upright) with the tip's disc.
+
+    The margins are small, so the viewer's fit (the whole range shown, aspect kept) scales the
+    cart-pole to the tile's height (or width, for a long track and a short pole): the pendulum is
+    drawn as large as the tile allows at every viewport size.
+    """
+    half, l = meta.track_half_length, meta.l
+    x_half = 1.06 * half + SIDE_CART_HALF[0]
+    # below the track: the tick labels (about 0.07 half-lengths at the smallest size)
+    down = max(l + 0.06 * l, SIDE_CART_HALF[1] + 0.1 * half)
+    up = max(l + 0.08 * l, SIDE_CART_HALF[1] + 0.02)
+    return (-x_half, x_half), (-up, down)
+
+
 def _nice_step(span: float, max_ticks: int) -> float:
     raw = span / max(max_ticks - 1, 1)
     mag = 10.0 ** math.floor(math.log10(raw))
@@ -314,7 +342,8 @@ layout fitted to the trajectory's values."""
 
 def open_recording(path: str | Path | None = None, *, spawn: bool = False, title: str = APPLICATION_ID,
                    blueprint: Any = None, recording_id: str | None = None,
-                   footer: bool = True, grpc_url: str | None = None) -> rr.RecordingStream:
+                   footer: bool = True, grpc_url: str | None = None,
+                   meta: LogMeta | None = None) -> rr.RecordingStream:
     """A new recording stream writing to ``path`` (.rrd) and/or a spawned viewer.
 
     Parameters
@@ -335,6 +364,9 @@ def open_recording(path: str | Path | None = None, *, spawn: bool = False, title
     grpc_url : str, optional
         Also stream to this rerun server (``rerun+http://host:port/proxy``, e.g. the web viewer of
         :func:`cartpole_mj.viz.web.serve_web`).
+    meta : LogMeta, optional
+        The run's pendulum and track, for the default layout's cart-pole view (thesis defaults
+        when ``None``).
 
     Raises
     ------
@@ -351,7 +383,7 @@ def open_recording(path: str | Path | None = None, *, spawn: bool = False, title
                              "native viewer cannot open; use --web to serve the web viewer, or --rerun "
                              "FILE.rrd and open it elsewhere")
     rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id or str(uuid.uuid4()))
-    bp = blueprint if blueprint is not None else default_blueprint()
+    bp = blueprint if blueprint is not None else default_blueprint(meta=meta)
     if blueprint is None:
         _DEFAULT_LAYOUT.add(rec)
     sinks: list[Any] = []
@@ -509,6 +541,40 @@ class RerunLogger:
                                                           colors=0x202020FF, radii=0.014), static=True)
         # the pole's tip takes the mode's colour (logged with the animation)
         rec.log("cartpole/cart/pole/tip", rr.Points3D([[0.0, 0.0, meta.l]], radii=0.045), static=True)
+        self._log_side_static()
+
+    def _log_side_static(self) -> None:
+        """The 2-D side view: ``side/world`` is mirrored (2D views point ``+y`` down), so the
+        drawing below it is in physical coordinates, ``x`` along the track, ``y`` up [m]."""
+        rec, meta = self.rec, self.meta
+        half, l = meta.track_half_length, meta.l
+        world = f"{SIDE_ENTITY}/world"
+        rec.log(world, rr.Transform3D(scale=[1.0, -1.0, 1.0]), static=True)
+        rec.log(f"{world}/track", rr.LineStrips2D([[[-half, 0.0], [half, 0.0]]], colors=0x808080FF,
+                                                  radii=rr.Radius.ui_points(1.5)), static=True)
+        ticks = [(x, lab) for x, lab in phase_ticks(-half, half, 7) if abs(abs(x) - half) > 1e-9 * half]
+        tick_h = 0.04 * half
+        rec.log(f"{world}/track/ticks", rr.LineStrips2D(
+            [[[x, 0.0], [x, -tick_h]] for x, _ in ticks], colors=_AXIS_COLOR,
+            radii=rr.Radius.ui_points(0.75)), static=True)
+        # a label is drawn centred just below its point
+        rec.log(f"{world}/track/ticks/labels", rr.Points2D(
+            [[x, -tick_h] for x, _ in ticks], labels=[lab for _, lab in ticks], colors=_AXIS_COLOR,
+            radii=rr.Radius.ui_points(0.5), show_labels=True), static=True)
+        limit_h = 0.06 * half
+        rec.log(f"{world}/track/limits", rr.LineStrips2D(
+            [[[-half, -limit_h], [-half, limit_h]], [[half, -limit_h], [half, limit_h]]],
+            colors=0xD62728FF, radii=rr.Radius.ui_points(2.0)), static=True)
+        rec.log(f"{world}/track/limits/labels", rr.Points2D(
+            [[-half, -limit_h], [half, -limit_h]], labels=[f"-{half:g} m", f"+{half:g} m"],
+            colors=0xD62728FF, radii=rr.Radius.ui_points(0.5), show_labels=True), static=True)
+        rec.log(f"{world}/cart/body", rr.Boxes2D(half_sizes=[SIDE_CART_HALF], colors=0x404040FF,
+                                                 radii=rr.Radius.ui_points(2.0)), static=True)
+        rec.log(f"{world}/cart/pole/rod", rr.LineStrips2D([[[0.0, 0.0], [0.0, l]]], colors=0x202020FF,
+                                                          radii=rr.Radius.ui_points(2.5)), static=True)
+        # the tip takes the mode's colour (logged with the animation)
+        rec.log(f"{world}/cart/pole/tip", rr.Points2D([[0.0, l]], radii=rr.Radius.ui_points(6.0)),
+                static=True)
 
     def _log_series_lines(self, entity: str, column: str) -> None:
         """Style and legend name (with the unit) of a display series."""
@@ -736,6 +802,16 @@ class RerunLogger:
         tip = np.array([_MODE_COLORS.get(int(m), 0x808080FF) for m in mode], dtype=np.uint32)
         self.rec.send_columns("cartpole/cart/pole/tip", indexes=time,
                               columns=rr.Points3D.columns(colors=tip))
+        # the side view (y up under side/world): rotation about +z by -theta takes the tip (0, l)
+        # to l (sin theta, cos theta), as in 3-D (EQUATIONS 1)
+        world = f"{SIDE_ENTITY}/world"
+        quat_z = np.column_stack([np.zeros_like(half), np.zeros_like(half), -np.sin(half), np.cos(half)])
+        self.rec.send_columns(f"{world}/cart", indexes=time,
+                              columns=rr.Transform3D.columns(translation=trans))
+        self.rec.send_columns(f"{world}/cart/pole", indexes=time,
+                              columns=rr.Transform3D.columns(quaternion=quat_z))
+        self.rec.send_columns(f"{world}/cart/pole/tip", indexes=time,
+                              columns=rr.Points2D.columns(colors=tip))
 
 
 def log_trajectory(traj: Trajectory, path: str | Path | None = None, *,
@@ -764,7 +840,7 @@ def log_trajectory(traj: Trajectory, path: str | Path | None = None, *,
     own = rec is None
     # the default blueprint with value axes fitted to the data (labelled ticks at every size)
     cols = complete_columns(traj.columns, meta)
-    fitted = default_blueprint(plot_ranges(cols, meta))
+    fitted = default_blueprint(plot_ranges(cols, meta), meta)
     if rec is None:
         rec = open_recording(path, spawn=spawn, title=meta.title, blueprint=fitted)
     elif rec in _DEFAULT_LAYOUT:
