@@ -28,6 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
+from cartpole_mj.viz.blueprint import CARTPOLE_VIEW
+
 TOP_BAR = 36
 """Height [px] of the viewer's top bar (measured on 0.41 screenshots)."""
 TIME_PANEL = 30
@@ -221,9 +223,11 @@ SKIP_TOP = {"TextLog": TITLE_BAR + 42}
 """Rows [px] skipped at the top of a view: its title bar, and a text log's column header (the
 viewer highlights the active timeline's column name in blue)."""
 MIN_PIXELS = {"3D": 100}
-"""Coloured pixels a view must show to count as drawn (default :data:`DEFAULT_MIN_PIXELS`): the 3D
-cart-pole is small (the red track limits, the pole's tip); a legend alone (series without data)
-has ~150."""
+"""Coloured pixels a view must show to count as drawn (default :data:`DEFAULT_MIN_PIXELS`), by view
+kind: a 3D view (one a user adds) is small; a legend alone (series without data) has ~150."""
+MIN_PIXELS_BY_NAME = {CARTPOLE_VIEW: 150}
+"""The same by view name, before the kind: the cart-pole side view is mostly grey and black (its
+coloured pixels are the red track limits and their labels, the pole's tip: ~330 at 1280x720)."""
 DEFAULT_MIN_PIXELS = 300
 
 
@@ -250,7 +254,8 @@ def view_pixels(image: np.ndarray, blueprint) -> dict[str, tuple[int, int]]:
     rects = view_rects(blueprint, (w, h))
     kinds = view_kinds(blueprint)
     return {name: (drawn_pixels(image, rect, SKIP_TOP.get(kinds[name], TITLE_BAR)),
-                   MIN_PIXELS.get(kinds[name], DEFAULT_MIN_PIXELS)) for name, rect in rects.items()}
+                   MIN_PIXELS_BY_NAME.get(name, MIN_PIXELS.get(kinds[name], DEFAULT_MIN_PIXELS)))
+            for name, rect in rects.items()}
 
 
 def empty_views(image: np.ndarray, blueprint) -> list[str]:

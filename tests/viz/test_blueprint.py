@@ -10,7 +10,14 @@ import pytest
 import rerun.blueprint as rrb
 
 from cartpole_mj.blocks.selector import MODE_STABILIZE
-from cartpole_mj.viz.blueprint import LABEL_PX, PLOT_PX, axis_range, default_blueprint, panel_contents
+from cartpole_mj.viz.blueprint import (
+    CARTPOLE_VIEW,
+    LABEL_PX,
+    PLOT_PX,
+    axis_range,
+    default_blueprint,
+    panel_contents,
+)
 from cartpole_mj.viz.meta import LogMeta
 from cartpole_mj.viz.rerun_log import (
     DISPLAY_PERIOD,
@@ -18,12 +25,15 @@ from cartpole_mj.viz.rerun_log import (
     PHASE_PLANES,
     PHASE_UNITS,
     PLOTS,
+    SIDE_CART_HALF,
+    SIDE_ENTITY,
     UNITS,
     envelope,
     log_trajectory,
     phase_ticks,
     phase_velocity_scale,
     plot_ranges,
+    side_view_bounds,
 )
 from cartpole_mj.viz.rrd_read import read_recording
 
@@ -86,9 +96,55 @@ def test_one_unit_per_panel_units_in_every_title_and_series_name(logged):
 def test_phase_views_name_both_axes_with_units_and_have_fixed_bounds():
     all_views = _views(default_blueprint().root_container)
     views = {str(v.origin): v for v in all_views if v.class_identifier == "2D"}
-    assert set(views) == {f"/{p}" for p in PHASE_PLANES}
+    assert set(views) == {f"/{p}" for p in PHASE_PLANES} | {f"/{SIDE_ENTITY}"}
     for plane, (h, v) in PHASE_UNITS.items():
         assert h in str(views[f"/{plane}"].name) and v in str(views[f"/{plane}"].name)
+
+
+def _bounds(view) -> tuple[tuple[float, float], tuple[float, float]]:
+    """``(x_range, y_range)`` of a Spatial2DView's VisualBounds2D."""
+    (vb,) = [p for p in view.properties.values() if isinstance(p, rrb.VisualBounds2D)]
+    (r,) = vb.range.as_arrow_array().to_pylist()
+    return tuple(r["x_range"]), tuple(r["y_range"])
+
+
+@pytest.mark.parametrize("half, l", [(1.5, 0.484), (1.0, 0.484), (0.4, 1.2), (3.0, 0.15), (10.0, 0.5)])
+def test_cartpole_view_is_2d_and_fitted_to_the_track_and_the_pendulum(half, l):
+    """The cart-pole view is a 2-D side view (the web viewer honours its bounds; it ignored a 3-D
+    camera): its bounds hold the track and the pole's reach [-l, l] (hanging to upright, y up ->
+    view y down), and are not much larger, so the pendulum fills the tile's height."""
+    meta = LogMeta(l=l, track_half_length=half)
+    views = [v for v in _views(default_blueprint(meta=meta).root_container) if str(v.name) == CARTPOLE_VIEW]
+    assert [(v.class_identifier, str(v.origin)) for v in views] == [("2D", f"/{SIDE_ENTITY}")]
+    assert not [v for v in _views(default_blueprint().root_container) if v.class_identifier == "3D"]
+    (x0, x1), (y0, y1) = _bounds(views[0])
+    np.testing.assert_allclose([x0, x1, y0, y1], np.ravel(side_view_bounds(meta)), rtol=1e-6)
+    assert x0 < -half - SIDE_CART_HALF[0] and half + SIDE_CART_HALF[0] < x1  # the cart at either stop
+    assert y0 < -l and l < y1  # upright tip (view y = -l) and hanging tip (+l)
+    assert x1 - x0 <= 1.2 * 2 * half + 0.2
+    # not much taller than the pole's reach: except for the tick labels under a long track
+    assert y1 - y0 <= max(1.2 * 2 * l, l + 0.25 * half)
+    # a pendulum that is long against the track is drawn with its full height
+    if l > half:
+        assert y1 - y0 <= 1.2 * 2 * l
+
+
+def test_cartpole_view_in_the_file_is_fitted_to_the_run(logged):
+    """``log_trajectory`` writes the blueprint fitted to the run's track (not the defaults')."""
+    from rerun.chunk import RrdReader
+
+    run, _, path = logged
+    meta = LogMeta.from_trajectory(run.trajectory.meta)
+    (bp,) = RrdReader(path).blueprints()
+    found = []
+    for chunk in RrdReader(path).stream(store=bp).collect().stream():
+        batch = chunk.to_record_batch()
+        if "VisualBounds2D:range" in batch.schema.names:
+            found += [(tuple(r["x_range"]), tuple(r["y_range"]))
+                      for rows in batch.column("VisualBounds2D:range").to_pylist() for r in rows]
+    assert meta.track_half_length != LogMeta().track_half_length  # the test run's track is not the default
+    assert found.count(side_view_bounds(meta)) == 1, found
+    assert side_view_bounds(LogMeta()) not in found
 
 
 def test_phase_axes_ticks_labels_and_scale_are_logged(logged):

@@ -44,7 +44,10 @@ def test_expected_entities_present(logged):
     _, ent = logged
     expected = {f"/{e}" for e in SERIES} | {f"/{X_REF_ENTITY}"} | {
         "/storage/Hd", "/reference/Ebar_star", f"/{MODE_ENTITY}", f"/{EVENTS_ENTITY}",
-        "/cartpole/cart", "/cartpole/cart/pole", "/cartpole/track", "/cartpole/track/limits"}
+        "/cartpole/cart", "/cartpole/cart/pole", "/cartpole/track", "/cartpole/track/limits",
+        "/side/world", "/side/world/track", "/side/world/track/limits", "/side/world/track/ticks/labels",
+        "/side/world/cart", "/side/world/cart/body", "/side/world/cart/pole", "/side/world/cart/pole/rod",
+        "/side/world/cart/pole/tip"}
     for plane in PHASE_PLANES:
         expected |= {f"/{plane}/axes", f"/{plane}/axes/homoclinic_orbit", f"/{plane}/axes/trail",
                      f"/{plane}/axes/state"}
@@ -214,8 +217,47 @@ def test_default_blueprint_is_in_the_file(logged, tmp_path):
         if "ViewBlueprint:class_identifier" in batch.schema.names:
             kinds.update(v[0] for v in batch.column("ViewBlueprint:class_identifier").to_pylist())
             origins.update(v[0] for v in batch.column("ViewBlueprint:space_origin").to_pylist())
-    assert kinds == Counter({"TimeSeries": 9, "2D": 3, "3D": 1, "StateTimeline": 1, "TextLog": 1}), kinds
-    assert {"/phase/theta", "/phase/x_p", "/phase/y_p", "/cartpole", "/mode", "/events"} <= origins
+    # the cart-pole is a 2-D side view (``/side``); the 3-D entities stay in the file, not in the layout
+    assert kinds == Counter({"TimeSeries": 9, "2D": 4, "StateTimeline": 1, "TextLog": 1}), kinds
+    assert {"/phase/theta", "/phase/x_p", "/phase/y_p", "/side", "/mode", "/events"} <= origins
+
+
+def test_side_view_follows_the_cart_and_the_pole(logged):
+    """The 2-D side view: ``side/world`` mirrors y (2D views point y down); below it the cart is at
+    ``x_c`` and the pole's tip at ``x_c + l sin theta``, height ``l cos theta`` (EQUATIONS 1), in the
+    mode's colour; the track's limits and tick labels are at the run's track."""
+    from cartpole_mj.viz.rerun_log import _MODE_COLORS
+
+    run, ent = logged
+    traj = run.trajectory
+    meta = LogMeta.from_trajectory(traj.meta)
+    world = ent["/side/world"]["static"]
+    np.testing.assert_allclose(world["Transform3D:scale"][0][0], [1.0, -1.0, 1.0])
+    cart = ent["/side/world/cart"]
+    t_anim = cart["time"] / 1e9
+    assert 0.9 * 60 * traj["t"][-1] <= len(t_anim)
+    idx = np.searchsorted(traj["t"], t_anim - 1e-9)
+    x_c = np.asarray([row[0] for row in cart["Transform3D:translation"]])[:, 0]
+    np.testing.assert_allclose(x_c, traj["x_c"][idx], atol=1e-6)
+    pole = ent["/side/world/cart/pole"]
+    np.testing.assert_array_equal(pole["time"], cart["time"])
+    (rod,) = ent["/side/world/cart/pole/rod"]["static"]["LineStrips2D:strips"][0]
+    np.testing.assert_allclose(rod, [[0.0, 0.0], [0.0, meta.l]], rtol=1e-6)
+    # rotate the rod's end (0, l) by each quaternion (about +z): x = -2 qz qw l, y = (qw^2 - qz^2) l
+    quat = np.asarray([row[0] for row in pole["Transform3D:quaternion"]])
+    assert np.allclose(quat[:, :2], 0.0)
+    qz, qw = quat[:, 2], quat[:, 3]
+    theta = traj["theta"][idx]
+    np.testing.assert_allclose(-2 * qz * qw * meta.l, meta.l * np.sin(theta), atol=1e-5)
+    np.testing.assert_allclose((qw**2 - qz**2) * meta.l, meta.l * np.cos(theta), atol=1e-5)
+    colors = np.ravel(ent["/side/world/cart/pole/tip"]["Points2D:colors"]).astype(np.uint32)
+    want = [_MODE_COLORS[int(m)] for m in traj["mode"][idx]]
+    np.testing.assert_array_equal(colors, want)
+    half = meta.track_half_length
+    limits = ent["/side/world/track/limits/labels"]["static"]
+    assert limits["Points2D:labels"][0] == [f"-{half:g} m", f"+{half:g} m"]
+    ticks = [float(x) for x in ent["/side/world/track/ticks/labels"]["static"]["Points2D:labels"][0]]
+    assert 0.0 in ticks and all(-half < x < half for x in ticks) and len(ticks) >= 3
 
 
 def test_trails_and_markers_take_the_mode_colour(logged):
