@@ -15,7 +15,9 @@ Usage (from the repository root; needs Chromium, ``apt-get install -y chromium``
 4. resizes the same page to each size, waits until every view is drawn again and writes
    ``<out>/viewer_<W>x<H>.png``.
 
-Prints one line per size and, with ``--json``, a JSON object at the end.
+Prints one line per size (with the height [px] the upright pole is drawn at in the cart-pole view,
+:func:`pole_pixels`) and, with ``--json``, a JSON object at the end. ``--measure PNG...`` prints
+that height for saved screenshots (any version's: the view is found by its name).
 """
 
 from __future__ import annotations
@@ -39,6 +41,42 @@ def _size(text: str) -> tuple[int, int]:
     return int(w), int(h)
 
 
+def pole_pixels(image, blueprint) -> int | None:
+    """Height [px] of the pole's tip above the track in the cart-pole view of a screenshot (the run's
+    last frame: the pole upright): the row of the tip's disc (the mode's colour, blue or orange)
+    minus the track's row (the row with the most mid-grey pixels: the track line, drawn ``0x808080``
+    and anti-aliased lighter when thin). ``None`` without both."""
+    import numpy as np
+
+    from tests.viz.chromium import TITLE_BAR, view_rects
+
+    rects = {k: r for k, r in view_rects(blueprint, (image.shape[1], image.shape[0])).items()
+             if k.startswith("cart-pole on the track")}
+    if not rects:
+        return None
+    (x0, y0, x1, y1), = rects.values()
+    region = image[y0 + TITLE_BAR + 2:y1 - 3, x0 + 4:x1 - 4, :3].astype(int)
+    tip = np.zeros(region.shape[:2], bool)
+    for color in ((0x3D, 0x8B, 0xE8), (0xE8, 0xA3, 0x3D)):
+        tip |= np.abs(region - np.array(color)).sum(axis=2) < 60
+    grey = ((np.ptp(region, axis=2) < 10) & (region.max(axis=2) > 90)
+            & (region.max(axis=2) < 200)).sum(axis=1)
+    if not tip.any() or grey.max() < 20:
+        return None
+    track = float(np.nonzero(grey == grey.max())[0].mean())  # the middle of a thick line
+    return round(track - float(np.nonzero(tip)[0].mean()))
+
+
+def _measure(paths: list[str]) -> int:
+    from cartpole_mj.viz.blueprint import default_blueprint
+    from tests.viz.chromium import decode_png
+
+    for p in paths:
+        image = decode_png(Path(p).read_bytes())
+        print(f"{p}: pole drawn {pole_pixels(image, default_blueprint())} px tall")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--run", default="run --robust", help="cartpole-mj arguments that make the recording")
@@ -52,7 +90,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--web-full", action="store_true",
                     help="send every entity, as `view --web --web-full` (default: as `view --web`)")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--measure", nargs="+", metavar="PNG",
+                    help="only print the pole's drawn height in these screenshots")
     a = ap.parse_args(argv)
+    if a.measure:
+        return _measure(a.measure)
     import signal
 
     # SIGTERM (and SIGINT, ignored in background jobs) end the run through the finally blocks:
@@ -79,6 +121,8 @@ def main(argv: list[str] | None = None) -> int:
     except ImportError:
         drop = {}
     report["sent"] = "everything" if not drop else "without the full-rate entities"
+    pole_px: dict[str, int | None] = {}
+    report["pole_px"] = pole_px
     with serve_web([rrd], web_port=0, grpc_port=0, **drop) as viewer, Chromium() as chromium:
         page = chromium.page(sizes[0])
         try:
@@ -132,6 +176,9 @@ def main(argv: list[str] | None = None) -> int:
                     decode_png(base64.b64decode(data))  # a complete PNG
                     path.write_bytes(base64.b64decode(data))
                     print(f"{w}x{h}: {path}", flush=True)
+                pole = pole_pixels(shot.image, blueprint)
+                pole_px[f"{w}x{h}"] = pole
+                print(f"{w}x{h}: pole drawn {pole} px tall in the cart-pole view", flush=True)
         finally:
             page.close()
     if a.json:

@@ -283,3 +283,22 @@ def test_a_stream_opened_with_the_default_layout_gets_the_fitted_one(switching_r
     rec.flush()
     rec.disconnect()
     assert _axis_ranges(tmp_path / "own.rrd") == []
+
+
+def test_pole_pixels_measures_the_tip_above_the_track():
+    """``experiments/viewer_screenshots.py``'s measurement of the drawn pole (docs/guide/viewer.md):
+    on a synthetic screenshot, the tip's blue disc 70 px above a grey track line in the cart-pole
+    view reads 70 px; no tip (or no view) reads None."""
+    from experiments.viewer_screenshots import pole_pixels
+    from tests.viz.chromium import view_rects
+
+    bp = default_blueprint()
+    image = np.full((900, 1440, 3), 255, np.uint8)
+    (x0, y0, x1, y1), = [r for k, r in view_rects(bp, (1440, 900)).items() if k == CARTPOLE_VIEW]
+    track = (y0 + y1) // 2 + 20
+    image[track - 1:track + 2, x0 + 60:x1 - 60] = 0x80
+    image[track - 70 - 5:track - 70 + 6, (x0 + x1) // 2 - 5:(x0 + x1) // 2 + 6] = (0x3D, 0x8B, 0xE8)
+    assert pole_pixels(image, bp) == 70
+    image[:] = 255
+    image[track - 1:track + 2, x0 + 60:x1 - 60] = 0x80
+    assert pole_pixels(image, bp) is None
