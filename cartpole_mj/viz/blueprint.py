@@ -25,7 +25,7 @@ Every panel holds one unit, named in its title and in every series name
 the mode lane, the phase trails and their state markers, the pole's tip, the switch messages.
 The cart-pole is drawn as a 2-D side view (``side``) whose bounds are the track and the pole's reach
 (:func:`cartpole_mj.viz.rerun_log.side_view_bounds`): the web viewer honours a 2-D view's bounds
-(it ignored a 3-D view's camera, which drew the pendulum ~55 px tall at 1440x900), and the motion
+(it ignored a 3-D view's camera, which drew the pendulum 50 px tall at 1440x900), and the motion
 is planar. The 3-D entities (``cartpole``) stay in the file for a 3-D view a user opens.
 Phase portraits show every trail strip up to the time cursor (a growing portrait), the homoclinic
 orbit (4.6)/(6.9) (grey) and drawn axes with tick labels in physical units; their velocity axis is
