@@ -39,8 +39,8 @@ from collections.abc import Mapping
 
 import rerun.blueprint as rrb
 
+from cartpole_mj.viz.layout import PHASE_UNITS, PLOTS, SIDE_ENTITY, phase_view_bounds, side_view_bounds
 from cartpole_mj.viz.meta import EVENTS_ENTITY, MODE_ENTITY, TIMELINE, LogMeta
-from cartpole_mj.viz.rerun_log import PHASE_UNITS, PLOTS, SIDE_ENTITY, phase_view_bounds, side_view_bounds
 
 __all__ = [
     "CARTPOLE_VIEW",

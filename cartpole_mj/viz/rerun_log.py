@@ -39,7 +39,7 @@ import math
 import weakref
 from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 import pyarrow as pa
@@ -49,6 +49,19 @@ from cartpole_mj.blocks.selector import MODE_NAMES, MODE_STABILIZE
 from cartpole_mj.core.coords import ExplicitState
 from cartpole_mj.core.energy import mechanical_energy, new_energy
 from cartpole_mj.simulation.trajectory import Trajectory
+from cartpole_mj.viz.layout import (
+    EBAR_STAR_ENTITY,
+    PHASE_ASPECT,
+    PHASE_MARGIN,
+    PHASE_UNITS,
+    PLOTS,
+    SIDE_CART_HALF,
+    SIDE_ENTITY,
+    X_REF_ENTITY,
+    Plot,
+    phase_view_bounds,
+    side_view_bounds,
+)
 from cartpole_mj.viz.meta import (
     EVENTS_ENTITY,
     MODE_ENTITY,
@@ -111,10 +124,6 @@ HD_ENTITY = "storage/Hd"
 FULL_RATE_ENTITIES = (*SERIES, HD_ENTITY)
 """Entities holding every row of the run; not drawn by the default blueprint (the ``plot`` entities
 show the same series) and not sent to the web viewer by ``cartpole-mj view --web``."""
-X_REF_ENTITY = "reference/x_c_ref"
-"""``x_c*``: logged where it changes (and at block ends), drawn as a step line."""
-EBAR_STAR_ENTITY = "reference/Ebar_star"
-
 UNITS: dict[str, str] = {
     "theta": "rad", "theta_dot": "rad/s", "x_c": "m", "x_c_dot": "m/s", "x_c_ref": "m",
     "E": "J/kg", "Ebar": "J/kg", "Ebar_error": "J/kg", "Ebar_star": "J/kg",
@@ -135,34 +144,6 @@ SERIES_NAMES: dict[str, list[str]] = {e: [series_name(c) for c in cols] for e, c
 """Series names of the full-rate entities (with units)."""
 
 
-class Plot(NamedTuple):
-    """One time-series panel of the default blueprint: one unit, its series (trajectory columns)."""
-
-    title: str
-    unit: str
-    columns: tuple[str, ...]
-    references: tuple[str, ...] = ()
-    """Reference entities drawn in the same panel (same unit)."""
-
-
-PLOTS: dict[str, Plot] = {
-    "plot/angle": Plot("angle theta [rad]", "rad", ("theta",)),
-    "plot/rate": Plot("rate theta_dot [rad/s]", "rad/s", ("theta_dot",)),
-    "plot/position": Plot("cart x_c, x_c* [m]", "m", ("x_c",), (X_REF_ENTITY,)),
-    "plot/speed": Plot("x_c_dot, v_bar [m/s]", "m/s", ("x_c_dot", "v_bar")),
-    "plot/energy": Plot("energies [J/kg]", "J/kg", ("E", "Ebar", "Ebar_error"),
-                        (EBAR_STAR_ENTITY,)),
-    "plot/U": Plot("storage U [a.u.]", "a.u.", ("U",)),
-    "plot/Hd": Plot("storage Hd [a.u.]", "a.u.", ("Hd",)),
-    "plot/accel": Plot("input v [m/s^2]", "m/s^2", ("v",)),
-    "plot/force": Plot("force [N]", "N", ("force",)),
-}
-"""Display entity -> panel (titles short enough for a 1280x720 viewport: E (4.4), Ebar (4.5),
-Ebar - Ebar* and Ebar* are the energies; U is the swing-up storage (4.7), Hd the stabiliser's,
-logged while it is active; v the virtual input, the commanded cart acceleration; v_bar the held
-velocity command; force the actuator's). Each series is its own entity ``plot/<panel>/<column>`` holding the
-rows of its min and max in every :data:`DISPLAY_PERIOD` (an envelope: peaks and steps survive, a
-30-s run at 1 kHz keeps about 1/10 of its rows); the full-rate data stay in :data:`SERIES`."""
 DISPLAY_PERIOD = 0.02
 """Bucket length [s] of the display envelope (at most 2 rows per bucket and series)."""
 
@@ -172,18 +153,6 @@ PHASE_PLANES: dict[str, tuple[str, str]] = {
     "phase/y_p": ("y_p", "y_p_dot"),
 }
 """Phase-portrait entity -> (horizontal, vertical) column."""
-PHASE_UNITS: dict[str, tuple[str, str]] = {
-    "phase/theta": ("theta [rad]", "theta_dot [rad/s]"),
-    "phase/x_p": ("x_p [m]", "x_p_dot [m/s]"),
-    "phase/y_p": ("y_p [m]", "y_p_dot [m/s]"),
-}
-"""Axis titles (with units) drawn in each phase portrait."""
-PHASE_ASPECT: dict[str, float] = {"phase/theta": 2.2, "phase/x_p": 1.4, "phase/y_p": 1.4}
-"""Width / height of the homoclinic orbit as drawn in each phase portrait. The velocity axis is
-drawn at a scale (:func:`phase_velocity_scale`, stated in the view's title and by its tick labels,
-which are in physical units) because the raw planes are 3 to 9 times taller than wide (e.g. ``x_p``
-spans 1 m, ``x_p_dot`` 9 m/s)."""
-
 _MODE_COLORS = {0: 0xE8A33DFF, 1: 0x3D8BE8FF}
 """swing-up orange, stabilise blue: the mode lane, the phase trails and markers, the event log."""
 _SERIES_COLORS = {
@@ -201,11 +170,6 @@ def _time(t: np.ndarray) -> rr.TimeColumn:
     """The ``time`` index of rows at ``t`` [s], rounded (not truncated) to nanoseconds."""
     ns = np.round(np.asarray(t, dtype=float) * 1e9).astype(np.int64)
     return rr.TimeColumn(TIMELINE, duration=ns.astype("timedelta64[ns]"))
-
-
-PHASE_MARGIN = 0.12
-"""Margin of the drawn axes around the homoclinic orbit's box, as a fraction of its width and height
-(none on the ``theta`` axis, which spans its window)."""
 
 
 def phase_transform(meta: LogMeta) -> dict[str, tuple[tuple[float, float], tuple[float, float]]]:
@@ -232,39 +196,6 @@ def phase_velocity_scale(meta: LogMeta) -> dict[str, float]:
     long as this many position units (e.g. 1 rad/s as 0.16 rad), so that the homoclinic orbit
     (4.6)/(6.9) spans :data:`PHASE_ASPECT` (width / height). Written in the portrait."""
     return {e: abs(sy) / sx for e, ((sx, sy), _) in phase_transform(meta).items()}
-
-
-def phase_view_bounds(entity: str) -> tuple[tuple[float, float], tuple[float, float]]:
-    """``(x_range, y_range)`` of a phase portrait's view (in the drawing's units, see
-    :func:`phase_transform`): the axes' frame with room for the tick labels (left, below) and the
-    scale line (above)."""
-    half_w = 0.5 * (1.0 + (0.0 if entity == "phase/theta" else 2.0 * PHASE_MARGIN))
-    half_h = 0.5 / PHASE_ASPECT[entity] * (1.0 + 2.0 * PHASE_MARGIN)
-    box_h = 2.0 * half_h
-    return (-half_w - 0.16, half_w + 0.06), (-half_h - 0.26 * box_h, half_h + 0.36 * box_h)
-
-
-SIDE_ENTITY = "side"
-"""Origin of the 2-D side view of the cart-pole; its drawing is under ``side/world`` (``y`` up)."""
-SIDE_CART_HALF = (0.08, 0.04)
-"""Half width and half height [m] of the cart as drawn (as the 3-D ``cartpole/cart/body``)."""
-
-
-def side_view_bounds(meta: LogMeta) -> tuple[tuple[float, float], tuple[float, float]]:
-    """``(x_range, y_range)`` [m] of the side view (view coordinates: ``y`` points down, the drawing
-    under ``side/world`` is mirrored): the track ``[-track_half_length, +track_half_length]`` with
-    its limit labels, and the pole's reach ``[-l, +l]`` (hanging to upright) with the tip's disc.
-
-    The margins are small, so the viewer's fit (the whole range shown, aspect kept) scales the
-    cart-pole to the tile's height (or width, for a long track and a short pole): the pendulum is
-    drawn as large as the tile allows at every viewport size.
-    """
-    half, l = meta.track_half_length, meta.l
-    x_half = 1.06 * half + SIDE_CART_HALF[0]
-    # below the track: the tick labels (about 0.07 half-lengths at the smallest size)
-    down = max(l + 0.06 * l, SIDE_CART_HALF[1] + 0.1 * half)
-    up = max(l + 0.08 * l, SIDE_CART_HALF[1] + 0.02)
-    return (-x_half, x_half), (-up, down)
 
 
 def _nice_step(span: float, max_ticks: int) -> float:
