@@ -83,15 +83,7 @@ class KnotModel:
         if command not in ("velocity", "suite", "action") or (command != "velocity" and suite is None):
             raise DesignError("command", f"must be 'velocity', 'suite' or 'action' (the last two with the "
                               f"suite's constants), got {command!r}")
-        self.model = model
-        self.data = mujoco.MjData(model)
-        self.ts = float(control_period)
-        self.substeps = max(1, round(control_period / model.opt.timestep))
-        if abs(self.substeps * model.opt.timestep - control_period) > 1e-9:
-            raise DesignError("control_period", f"{control_period} s is not a multiple of the timestep "
-                              f"{model.opt.timestep} s")
-        self.n_periods = int(n_periods)
-        self.dt = self.n_periods * self.ts
+        self._set_timing(model, control_period, n_periods)
         self.command = command
         self.suite = suite
         self.k_vel = float(k_vel)
@@ -102,6 +94,19 @@ class KnotModel:
     """State size of the knot model (:data:`NZ`; larger for :class:`PlantKnotModel`)."""
     measurement_periods = 0
     """Control periods the measurement lags the state (:class:`PlantKnotModel`; 0 here)."""
+
+    def _set_timing(self, model: mujoco.MjModel, control_period: float, n_periods: int) -> None:
+        """The model, its data and the knot timing: ``substeps`` physics steps per control period,
+        ``n_periods`` periods per knot (``dt``)."""
+        self.model = model
+        self.data = mujoco.MjData(model)
+        self.ts = float(control_period)
+        self.substeps = max(1, round(control_period / model.opt.timestep))
+        if abs(self.substeps * model.opt.timestep - control_period) > 1e-9:
+            raise DesignError("control_period", f"{control_period} s is not a multiple of the timestep "
+                              f"{model.opt.timestep} s")
+        self.n_periods = int(n_periods)
+        self.dt = self.n_periods * self.ts
 
     def initial(self, x0: Any) -> np.ndarray:
         """The knot state of the loop's start ``x0 = (theta, x_c, theta_dot, x_c_dot)``: the
@@ -375,15 +380,7 @@ class PlantKnotModel(KnotModel):
         self.pi = params.inner_loop == "pi"
         self.n_act = delay_samples(params.actuation_delay, params.timestep)
         self.windup = params.force_limit / params.ki if self.pi else math.inf
-        self.model = model
-        self.data = mujoco.MjData(model)
-        self.ts = float(control_period)
-        self.substeps = max(1, round(control_period / model.opt.timestep))
-        if abs(self.substeps * model.opt.timestep - control_period) > 1e-9:
-            raise DesignError("control_period", f"{control_period} s is not a multiple of the timestep "
-                              f"{model.opt.timestep} s")
-        self.n_periods = int(n_periods)
-        self.dt = self.n_periods * self.ts
+        self._set_timing(model, control_period, n_periods)
         self.command = "velocity"
         self.suite = None
         self.k_vel = 0.0
