@@ -16,10 +16,28 @@ dm_control, load only when one is made), and chooses MuJoCo's OpenGL platform fo
 a display right before mujoco is first imported (:mod:`cartpole_mj.core.headless`).
 """
 
-from cartpole_mj.compose.simulate import RunConfig, RunResult, simulate
+from typing import TYPE_CHECKING, Any
+
 from cartpole_mj.core.coords import ExplicitState, ImplicitState
 from cartpole_mj.core.params import ParameterError, Physical, PlantParams, SelectorThresholds, SwingUpGains
 from cartpole_mj.core.reference import Schedule, parse_schedule
+
+if TYPE_CHECKING:
+    from cartpole_mj.compose.simulate import RunConfig, RunResult, simulate
+
+_LAZY = ("RunConfig", "RunResult", "simulate")
+"""Loaded on first use (:func:`__getattr__`): the library entry point needs the design code
+(python-control, scipy.signal), which a command such as ``cartpole-mj view`` does not."""
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        from cartpole_mj.compose import simulate as module
+
+        value = getattr(module, name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 __all__ = [
     "ExplicitState",

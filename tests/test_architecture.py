@@ -3,7 +3,8 @@
 * the import-linter contracts of ``pyproject.toml`` hold (``lint-imports``, also run by ``.ci/run``),
   and they fail on an upward import planted inside a function in a copy of the package;
 * no import cycle inside ``cartpole_mj``, counting imports written inside functions (grimp's graph);
-* ``import cartpole_mj`` loads neither the trajectory optimiser nor dm_control nor rerun;
+* ``import cartpole_mj`` loads neither the trajectory optimiser nor dm_control, rerun, MuJoCo,
+  python-control or scipy's signal and optimisation packages (the entry point loads on first use);
 * the package root holds only its public face.
 """
 
@@ -106,12 +107,17 @@ def test_no_import_cycle_counting_imports_inside_functions() -> None:
 
 def test_importing_the_package_is_light() -> None:
     code = ("import sys, cartpole_mj\n"
-            "heavy = [m for m in sys.modules if m.split('.')[0] in ('dm_control', 'rerun') "
+            "heavy = [m for m in sys.modules if m.split('.')[0] in ('dm_control', 'rerun', 'control', "
+            "'mujoco', 'matplotlib') or m in ('scipy.signal', 'scipy.optimize') "
             "or m.startswith(('cartpole_mj.design.trajopt', 'cartpole_mj.design.knot_model'))]\n"
-            "print(heavy)")
+            "print(heavy)\n"
+            "from cartpole_mj import RunConfig, simulate\n"  # the library entry point, loaded on first use
+            "from cartpole_mj.design import lqr_design\n"
+            "print(simulate.__module__, RunConfig.__name__, lqr_design.__module__)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
                          env={**os.environ, "PYTHONPATH": str(ROOT)}, timeout=120)
-    assert out.stdout.strip() == "[]"
+    loaded = "cartpole_mj.compose.simulate RunConfig cartpole_mj.design.lqr"
+    assert out.stdout.split("\n")[:2] == ["[]", loaded]
 
 
 def test_the_root_holds_only_the_public_face() -> None:
