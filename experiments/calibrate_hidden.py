@@ -43,6 +43,8 @@ HIDDEN = {
                                   kv=400.0),
     "long_pendulum": PlantParams(l=0.7, m_p=0.3, r1=0.05, r2=1.1, hinge_friction=0.005, rail_friction=0.35,
                                  kv=430.0),
+    "rod_delay_4ms": PlantParams(m_p=0.2, m_rod=0.05, r1=0.03, r2=1.0, hinge_friction=0.003,
+                                 rail_friction=0.3, kv=400.0, actuation_delay=0.004),
 }
 """The hidden plants (the same as the slow tests of tests/calibrate/test_workflow.py), plus
 ``independent`` (tests/data/independent_cartpole.xml, 2-period command delay)."""
@@ -54,8 +56,11 @@ def known(p: PlantParams) -> PlantParams:
                        acceleration_limit=p.acceleration_limit, track_half_length=p.track_half_length)
 
 
-def calibrate_one(name: str, period: float, excite_duration: float, duration: float, work: Path) -> dict:
-    """One calibration of the plant ``name``; returns the judged numbers."""
+def calibrate_one(name: str, period: float, excite_duration: float, duration: float, work: Path,
+                  judged: bool = False, accept_poor: bool = True) -> dict:
+    """One calibration of the plant ``name``; returns the judged numbers. ``judged``: the command of
+    issue 22 exactly (``calibrate --rig 127.0.0.1:P --arm --yes --out DIR --json``, no base plant file,
+    the default control period and durations), plus ``--accept-poor`` if ``accept_poor``."""
     plant = None
     if name == "independent":
         sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -75,19 +80,23 @@ def calibrate_one(name: str, period: float, excite_duration: float, duration: fl
     thread = threading.Thread(target=emu.serve, daemon=True)
     thread.start()
     out = work / name
-    wall = time.perf_counter()
+    wall, cpu = time.perf_counter(), time.process_time()
     stdout, stderr = io.StringIO(), io.StringIO()
+    argv = ["calibrate", "--rig", f"127.0.0.1:{emu.address[1]}", "--arm", "--yes", "--out", str(out),
+            "--json"]
+    if not judged:
+        argv += ["--base-plant-file", str(base), "--control-period", str(period), "--excite-duration",
+                 str(excite_duration), "--duration", str(duration), "--connect-timeout", "30"]
+    if accept_poor:
+        argv.append("--accept-poor")
     try:
         with contextlib.redirect_stdout(stdout), contextlib.redirect_stderr(stderr):
-            code = main(["calibrate", "--rig", f"127.0.0.1:{emu.address[1]}", "--arm", "--yes", "--json",
-                         "--accept-poor", "--out", str(out), "--base-plant-file", str(base),
-                         "--control-period", str(period), "--excite-duration", str(excite_duration),
-                         "--duration", str(duration), "--connect-timeout", "30"])
+            code = main(argv)
     finally:
         emu.stop()
         thread.join(5)
         emu.close()
-    wall = time.perf_counter() - wall
+    wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
     if not stdout.getvalue().strip():
         return {"plant": name, "code": code, "error": stderr.getvalue().strip().splitlines()[-1:]}
     s = json.loads(stdout.getvalue())
@@ -103,7 +112,8 @@ def calibrate_one(name: str, period: float, excite_duration: float, duration: fl
             "rig_success": (s["rig"] or {}).get("success"),
             "t_predicted": c["time_to_stabilize"].get("predicted"),
             "t_measured": c["time_to_stabilize"].get("measured"),
-            "dt": c["time_to_stabilize"].get("difference"), "wall_s": wall}
+            "dt": c["time_to_stabilize"].get("difference"), "wall_s": wall, "cpu_s": cpu,
+            "structure": {k: (s.get("structure") or {}).get(k) for k in ("inner_loop", "actuation_delay")}}
 
 
 def main_(argv: list[str] | None = None) -> None:
@@ -112,10 +122,15 @@ def main_(argv: list[str] | None = None) -> None:
     ap.add_argument("--control-period", type=float, default=0.005)
     ap.add_argument("--excite-duration", type=float, default=20.0)
     ap.add_argument("--duration", type=float, default=15.0)
+    ap.add_argument("--judged", action="store_true", help="the judged command exactly: no base plant file, "
+                    "default control period (1 ms) and durations")
+    ap.add_argument("--no-accept-poor", action="store_true", help="a poor verdict stops before the rig run")
     args = ap.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
         for name in args.plants.split(","):
-            r = calibrate_one(name, args.control_period, args.excite_duration, args.duration, Path(tmp))
+            period = 0.001 if args.judged else args.control_period
+            r = calibrate_one(name, period, args.excite_duration, args.duration, Path(tmp), args.judged,
+                              not args.no_accept_poor)
             if "error" in r:
                 print(f"{name:<15} exit {r['code']}: {r['error']}", flush=True)
                 continue
@@ -123,7 +138,7 @@ def main_(argv: list[str] | None = None) -> None:
             print(f"{name:<15} verdict {r['verdict']:<4} ({r['noise_ratio']:.3g} x noise)  worst combination "
                   f"{r['worst_combination']} {100 * r['worst_error']:.2f} %  rig success {r['rig_success']}  "
                   f"t_stab predicted {r['t_predicted']} measured {r['t_measured']} (diff {dt} s)  "
-                  f"wall {r['wall_s']:.0f} s", flush=True)
+                  f"structure {r['structure']}  wall {r['wall_s']:.0f} s CPU {r['cpu_s']:.0f} s", flush=True)
             print("  " + json.dumps({k: round(v, 5) for k, v in r["errors"].items()}), flush=True)
 
 

@@ -107,6 +107,11 @@ class CalibrationSettings:
     seed : phases of the multisine.
     duration : length of the closed-loop run [s] (prediction and rig).
     accept_poor : run on the rig even after a poor identification verdict.
+    base_known : ``base`` comes from a plant file of the rig (``--base-plant-file``): its ``m_c`` is a
+        measured cart mass (absolute masses) and its ``l`` the measured pivot-to-tip length. Else
+        both are the project's defaults, assumed: the masses, ``kv``, ``ki`` and frictions are relative
+        to ``m_c = 1`` and the pendulum is fitted at ``l = 0.484 m`` (``l`` is not identified; a
+        pendulum whose ``l_eq`` is above ``l`` or below ``2/3 l`` cannot be matched).
     """
 
     link: RigLink
@@ -117,6 +122,7 @@ class CalibrationSettings:
     seed: int = 0
     duration: float = 15.0
     accept_poor: bool = False
+    base_known: bool = False
 
     def check(self) -> None:
         """Every input check of the stages, before anything is sent (raises ``ParameterError``)."""
@@ -258,26 +264,21 @@ def stage_identify(settings: CalibrationSettings, out: Path) -> dict[str, Any]:
     """Stage 2: ``identify`` with its defaults on the excitation (``base`` = the known plant); writes
     ``plant.toml`` and ``identification.json`` (also for a poor verdict: the gate is before the run)."""
     from cartpole_mj.schema import save_plant_file
-    from cartpole_mj.sysid.combinations import COMBINATIONS, combinations
     from cartpole_mj.sysid.identify import identify
     from cartpole_mj.sysid.replay import load_recording
 
     rec = load_recording(out / "excite" / "trajectory.parquet")
     cols = {c: rec[c] for c in ("t", "theta", "x_c", "v_bar")}  # positions and the command: a rig's view
     try:
-        res = identify([cols], settings.base)
+        res = identify([cols], settings.base, m_c_known=settings.base_known)
     except ParameterError:  # an input error (the recording, the base plant): exit 2 as identify's own
         raise
     except Exception as exc:  # a numerical failure of the fit: a stated stop, not a traceback
         raise CalibrationStopped("identify", f"the identification failed ({type(exc).__name__}: "
                                  f"{' '.join(str(exc).split())}); nothing was written for this stage, "
                                  "the rig is disabled", 1) from exc
-    info = res.as_dict()
-    info["combinations"] = combinations(res.params)
-    info["combination_units"] = dict(COMBINATIONS)
-    info["scale"] = {"m_c": res.params.m_c, "note": "masses, kv, ki and the frictions are relative to "
-                     "this cart mass (from the base plant): positions under a velocity command cannot tell "
-                     "one overall mass scale"}
+    info = res.as_dict()  # combinations with 95 % intervals, scale, structure, verdict (identify's JSON)
+    info["length"] = length_note(settings)
     with deferred():
         rec_path = out / "excite" / "trajectory.parquet"
         save_plant_file(res.params, out / "plant.toml",
@@ -285,6 +286,18 @@ def stage_identify(settings: CalibrationSettings, out: Path) -> dict[str, Any]:
                         f"(verdict: {res.verdict})")
         _write_json(out / "identification.json", info)
     return info
+
+
+def length_note(settings: CalibrationSettings) -> dict[str, Any]:
+    """Where the pendulum length ``l`` (pivot to tip, not identified) comes from, for the output."""
+    l_ = settings.base.l
+    if settings.base_known:
+        return {"l": l_, "source": "base plant file (measured)",
+                "note": "l is not identified: the fit adjusts m_p and m_rod to the recorded l_eq"}
+    return {"l": l_, "source": "assumed (the project's default plant; no --base-plant-file)",
+            "note": f"l is not identified and was assumed {l_:g} m: the fit can only reach an equivalent "
+            f"length l_eq between {2 * l_ / 3:.3g} and {l_:.3g} m (rod to point mass); give the measured l "
+            "(and m_c) in --base-plant-file"}
 
 
 def _scheme_summary(config: Any) -> dict[str, Any]:
@@ -431,6 +444,9 @@ def summary(settings: CalibrationSettings, out: Path, stopped: CalibrationStoppe
         s["combinations"] = info.get("combinations")
         s["verdict"] = {k: info.get(k) for k in ("verdict", "noise_ratio", "poor_ratio", "unidentifiable")}
         s["scale"] = info.get("scale")
+        s["length"] = info.get("length")
+        s["structure"] = {k: (info.get("structure") or {}).get(k) for k in ("inner_loop", "actuation_delay",
+                                                                             "criterion")}
         s["plant_file"] = str(out / "plant.toml")
     if (out / "design.json").is_file():
         d = _read_json(out / "design.json")
@@ -495,6 +511,34 @@ def _fmt(v: Any, spec: str = ".3f", unit: str = "") -> str:
     return str(v)
 
 
+def interval_text(c: dict[str, Any]) -> str:
+    """``[low, high]`` of one combination, or ``unbounded`` (a bound that is null or infinite: the
+    recording cannot tell it)."""
+    ci = c.get("ci95") or [None, None]
+    if any(not isinstance(b, int | float) or not math.isfinite(b) for b in ci):
+        return "unbounded (not determined by the recording)"
+    return f"[{ci[0]:.6g}, {ci[1]:.6g}]"
+
+
+def _scale_text(s: dict[str, Any]) -> str:
+    sc = s.get("scale") or {}
+    if sc.get("reference") == "m_c":
+        return f"m_c = {_fmt(sc.get('m_c'), 'g')} kg from the base plant file (absolute masses)"
+    return f"**relative** to m_c = {_fmt(sc.get('m_c'), 'g')} kg (assumed; {sc.get('note', '')})"
+
+
+def _length_text(s: dict[str, Any]) -> str:
+    ln = s.get("length") or {}
+    return f"l = {_fmt(ln.get('l'), 'g')} m, {ln.get('source', '-')} ({ln.get('note', '')})"
+
+
+def _structure_text(s: dict[str, Any]) -> str:
+    st = s.get("structure") or {}
+    d = st.get("actuation_delay")
+    return (f"{st.get('inner_loop', '-')} loop, actuation delay "
+            f"{'-' if d is None else f'{1000 * d:.3g} ms'} (chosen by {st.get('criterion', '-')})")
+
+
 def _markdown(s: dict[str, Any], figure: bool) -> str:
     lines = ["# cartpole-mj calibrate report", "", f"Rig: `{s['rig_address']}`; directory `{s['out']}`.", ""]
     if s.get("stopped"):
@@ -503,12 +547,13 @@ def _markdown(s: dict[str, Any], figure: bool) -> str:
         v = s["verdict"]
         lines += ["## Identified plant", "",
                   f"Verdict: **{v['verdict']}** (residual {_fmt(v['noise_ratio'], '.3g')} x the noise floor; "
-                  f"poor above {v['poor_ratio']} x). Scale: m_c = {_fmt(s['scale']['m_c'], 'g')} kg from the "
-                  "base plant (the rest is relative to it). Plant file: `plant.toml`.", "",
+                  f"poor above {v['poor_ratio']} x). Scale: {_scale_text(s)}. Length: {_length_text(s)}. "
+                  f"Structure: {_structure_text(s)}. Plant file: `plant.toml`.", "",
                   "| field | estimate |", "|---|---|"]
         lines += [f"| `{k}` | {_fmt(val, '.6g')} |" for k, val in s["plant"].items()]
-        lines += ["", "| combination | value |", "|---|---|"]
-        lines += [f"| `{k}` | {_fmt(val, '.6g')} |" for k, val in (s["combinations"] or {}).items()]
+        lines += ["", "| combination | value | 95 % interval | unit |", "|---|---|---|---|"]
+        lines += [f"| `{k}` | {_fmt(c.get('value'), '.6g')} | {interval_text(c)} | {c.get('unit', '')} |"
+                  for k, c in (s["combinations"] or {}).items()]
         lines.append("")
     if s["design"] is not None:
         d = s["design"]

@@ -89,7 +89,8 @@ def _calibrate(args: argparse.Namespace) -> int:
     base = load_plant_file(args.base_plant_file) if args.base_plant_file is not None else PlantParams()
     settings = CalibrationSettings(link, base, control_period=args.control_period,
                                    excite_duration=args.excite_duration, plateaus=not args.no_plateaus,
-                                   seed=args.seed, duration=args.duration, accept_poor=args.accept_poor)
+                                   seed=args.seed, duration=args.duration, accept_poor=args.accept_poor,
+                                   base_known=args.base_plant_file is not None)
     settings.check()  # every input error before anything is sent
     check_output_dir(args.out, "--out")
     check_stage_inputs(args.out, args.start)
@@ -125,12 +126,17 @@ def _calibrate(args: argparse.Namespace) -> int:
 
 
 def _print_text(s: dict) -> None:
+    from cartpole_mj.calibrate.workflow import interval_text
+
     if s["combinations"] is not None:
-        v = s["verdict"]
-        print(f"identified ({v['verdict']}, residual {v['noise_ratio']:.3g} x the noise floor;"
-              f" masses relative to m_c = {s['scale']['m_c']:g} kg): {s['plant_file']}")
-        for k, v in s["combinations"].items():
-            print(f"  {k:<28} = {v:.6g}")
+        v, sc, ln = s["verdict"], s["scale"], s["length"]
+        scale = (f"m_c = {sc['m_c']:g} kg measured" if sc["reference"] == "m_c" else
+                 f"masses relative to m_c = {sc['m_c']:g} kg, assumed")
+        print(f"identified ({v['verdict']}, residual {v['noise_ratio']:.3g} x the noise floor; {scale}): "
+              f"{s['plant_file']}")
+        print(f"  l = {ln['l']:g} m: {ln['source']}; {ln['note']}")
+        for k, c in s["combinations"].items():
+            print(f"  {k:<28} = {c['value']:.6g} {c['unit']:<6} 95 % {interval_text(c)}")
     for key, label in (("predicted", "predicted"), ("rig", "measured ")):
         m = s[key]
         if m is not None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
@@ -147,7 +148,9 @@ def _identify(args: argparse.Namespace) -> int:
     from cartpole_mj.sysid.combinations import COMBINATIONS
 
     for k, (v, lo, hi) in res.combinations.items():
-        print(f"    {k:<27} = {v:.6g} {COMBINATIONS.get(k, '')}   95 % [{lo:.6g}, {hi:.6g}]")
+        ci = (f"[{lo:.6g}, {hi:.6g}]" if math.isfinite(lo) and math.isfinite(hi) else
+              "unbounded (the recording does not determine it)")
+        print(f"    {k:<27} = {v:.6g} {COMBINATIONS.get(k, '')}   95 % {ci}")
     print(f"  residual rms_theta = {res.rms_theta:.3g} rad   rms_x_c = {res.rms_x_c:.3g} m   (worst window "
           f"{max(res.window_rms_theta):.3g} rad)")
     h = out["held_out"]

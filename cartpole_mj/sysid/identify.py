@@ -158,6 +158,12 @@ class Identification:
         r = self.noise_ratio
         return "good" if math.isfinite(r) and r <= POOR_RATIO and not self.unidentifiable else "poor"
 
+    def unbounded_combinations(self) -> tuple[str, ...]:
+        """Combinations whose 95 % interval is unbounded (a bound not finite: the recordings do not
+        determine them; null in JSON, with :data:`UNBOUNDED_REASON`)."""
+        return tuple(k for k, (v, lo, hi) in self.combinations.items()
+                     if not (math.isfinite(lo) and math.isfinite(hi)))
+
     def as_dict(self) -> dict[str, Any]:
         """JSON-ready summary; ``estimates`` are under the plant file's field names."""
         est = dict(self.estimates)
@@ -174,10 +180,24 @@ class Identification:
                 "unidentifiable": list(self.unidentifiable),
                 "scale": {"reference": self.scale, "m_c": self.params.m_c,
                           "note": SCALE_NOTE if self.scale == "relative" else "m_c given (measured)"},
-                "combinations": {k: {"value": v[0], "ci95": [v[1], v[2]], "unit": _UNITS.get(k, "")}
+                "combinations": {k: _combination_entry(k, v, k in self.unbounded_combinations())
                                  for k, v in self.combinations.items()},
                 "structure": self.structure, "timing": self.timing,
                 "windows_available": self.windows_available}
+
+
+UNBOUNDED_REASON = ("unbounded: the recording does not determine it (it depends on a fitted field "
+                    "the recording cannot tell, or its variance is not finite)")
+"""The ``note`` of a combination whose interval is unbounded (its ``ci95`` bounds are null in JSON)."""
+
+
+def _combination_entry(name: str, v: list[float], unbounded: bool) -> dict[str, Any]:
+    """One combination in JSON: value, 95 % interval (non-finite bounds become null), unit, and a
+    ``note`` saying why when the interval is unbounded."""
+    entry: dict[str, Any] = {"value": v[0], "ci95": [v[1], v[2]], "unit": _UNITS.get(name, "")}
+    if unbounded:
+        entry["note"] = UNBOUNDED_REASON
+    return entry
 
 
 SCALE_NOTE = ("relative: positions under a velocity command cannot tell one overall mass scale; m_c = "
@@ -848,7 +868,10 @@ def _result(best: _Fit, win: _Windows, floors: dict[str, float], tried: dict[int
 
 def _covariance(J: np.ndarray, s2: float, p: int, fit: tuple[str, ...]) -> tuple[np.ndarray, tuple[str, ...]]:
     """Covariance of the first ``p`` unknowns (the others marginalised) and the unidentifiable fitted
-    fields (directions of the Jacobian below :data:`IDENTIFIABLE_RCOND`)."""
+    fields (directions of the Jacobian below :data:`IDENTIFIABLE_RCOND`). A Jacobian that is not
+    finite (a rollout that diverged near the optimum) determines nothing: every interval unbounded."""
+    if not np.all(np.isfinite(J)) or not math.isfinite(s2):
+        return np.full((p, p), np.inf), tuple(fit)
     _, sv, vt = np.linalg.svd(J, full_matrices=False)
     small = sv < IDENTIFIABLE_RCOND * (sv[0] if sv.size and sv[0] > 0 else 1.0)
     cov = (vt[~small, :p].T / sv[~small] ** 2) @ vt[~small, :p] * s2

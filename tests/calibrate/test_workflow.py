@@ -47,7 +47,17 @@ class Emulator:
         self.emu = RigEmulator(params, period, idle_timeout=0.5, **kw)
         self.thread = threading.Thread(target=self.emu.serve, daemon=True)
         self.thread.start()
-        self.rig = f"127.0.0.1:{self.emu.address[1]}"
+        self._address = f"127.0.0.1:{self.emu.address[1]}"
+
+    @property
+    def rig(self) -> str:
+        """The address, once the previous session (if any) has ended: the emulator ends a session
+        ``idle_timeout`` after its last command and refuses another client before that ("busy"), so
+        a rerun waits for that state instead of racing it."""
+        deadline = time.monotonic() + 30.0
+        while self.emu._session is not None and time.monotonic() < deadline:
+            time.sleep(0.02)
+        return self._address
 
     def close(self) -> None:
         self.emu.stop()
@@ -92,6 +102,14 @@ def test_calibrate_end_to_end_on_a_plant_with_dry_friction(dry):
         assert s[key] is not None, key
     for run in ("predicted", "rig"):
         assert "time_to_stabilize" in s[run] and "success" in s[run]
+    # identify's output as is: combinations with 95 % intervals, the scale and the length stated
+    for name, c in s["combinations"].items():
+        assert set(c) >= {"value", "ci95", "unit"}, name
+    kv = s["combinations"]["kv_per_mass"]
+    assert kv["ci95"][0] <= kv["value"] <= kv["ci95"][1]
+    assert s["scale"]["reference"] == "relative" and "relative" in s["scale"]["note"]  # no base plant file
+    assert s["length"]["source"].startswith("assumed") and "--base-plant-file" in s["length"]["note"]
+    assert s["structure"]["inner_loop"] == "p" and s["structure"]["actuation_delay"] == 0.0
     j = _judge(s, DRY, dry["out"])
     assert j["rig_success"] is True
     assert j["worst"] <= 0.05, j["errors"]
@@ -102,7 +120,9 @@ def test_calibrate_end_to_end_on_a_plant_with_dry_friction(dry):
                  "rig/trajectory.parquet", "rig/metrics.json", "summary.json", "report.md", "report.png"):
         assert (out / name).is_file(), name
     assert (out / "report.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    assert "predicted vs measured" in (out / "report.md").read_text()
+    report = (out / "report.md").read_text()
+    assert "predicted vs measured" in report and "**relative**" in report and "l = 0.484 m, assumed" in report
+    assert "| `kv_per_mass` |" in report and "95 % interval" in report
     design = json.loads((out / "design.json").read_text())
     assert design["stabilizer"] == "lqr" and design["scheme"]["robust"] is True
     assert design["basin"]["certified"] > 0 and len(design["gains"]["lqr"]["K"]) == 4
