@@ -50,17 +50,23 @@ HIDDEN = {
 ``independent`` (tests/data/independent_cartpole.xml, 2-period command delay)."""
 
 
-def known(p: PlantParams) -> PlantParams:
-    """What a lab knows of a rig: the cart mass (the scale), the length, the limits and the track."""
+def known(p: PlantParams, drive: bool = False) -> PlantParams:
+    """What a lab knows of a rig: the cart mass (the scale), the length, the limits and the track;
+    with ``drive`` also the drive's loop type and current (force) limit, from its datasheet (``ki``
+    is left to ``identify``)."""
+    extra = {"inner_loop": p.inner_loop, "force_limit": p.force_limit} if drive else {}
     return PlantParams(m_c=p.m_c, l=p.l, velocity_limit=p.velocity_limit,
-                       acceleration_limit=p.acceleration_limit, track_half_length=p.track_half_length)
+                       acceleration_limit=p.acceleration_limit, track_half_length=p.track_half_length,
+                       **extra)
 
 
 def calibrate_one(name: str, period: float, excite_duration: float, duration: float, work: Path,
-                  judged: bool = False, accept_poor: bool = True) -> dict:
+                  judged: bool = False, accept_poor: bool = True, with_base: bool = False,
+                  drive: bool = False) -> dict:
     """One calibration of the plant ``name``; returns the judged numbers. ``judged``: the command of
     issue 22 exactly (``calibrate --rig 127.0.0.1:P --arm --yes --out DIR --json``, no base plant file,
-    the default control period and durations), plus ``--accept-poor`` if ``accept_poor``."""
+    the default control period and durations), plus ``--accept-poor`` if ``accept_poor`` and
+    ``--base-plant-file`` (m_c, l, limits) if ``with_base``."""
     plant = None
     if name == "independent":
         sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -75,7 +81,7 @@ def calibrate_one(name: str, period: float, excite_duration: float, duration: fl
     else:
         hidden = HIDDEN[name]
     base = work / f"{name}_known.toml"
-    save_plant_file(known(hidden), base)
+    save_plant_file(known(hidden, drive), base)
     emu = RigEmulator(hidden, period, idle_timeout=0.5, plant=plant)
     thread = threading.Thread(target=emu.serve, daemon=True)
     thread.start()
@@ -87,6 +93,8 @@ def calibrate_one(name: str, period: float, excite_duration: float, duration: fl
     if not judged:
         argv += ["--base-plant-file", str(base), "--control-period", str(period), "--excite-duration",
                  str(excite_duration), "--duration", str(duration), "--connect-timeout", "30"]
+    elif with_base:
+        argv += ["--base-plant-file", str(base)]
     if accept_poor:
         argv.append("--accept-poor")
     try:
@@ -124,13 +132,17 @@ def main_(argv: list[str] | None = None) -> None:
     ap.add_argument("--duration", type=float, default=15.0)
     ap.add_argument("--judged", action="store_true", help="the judged command exactly: no base plant file, "
                     "default control period (1 ms) and durations")
+    ap.add_argument("--with-base", action="store_true", help="with --judged: add --base-plant-file (what a "
+                    "lab measures: m_c, l, the limits)")
+    ap.add_argument("--drive-known", action="store_true", help="the base plant file also gives the drive's "
+                    "loop type and force limit")
     ap.add_argument("--no-accept-poor", action="store_true", help="a poor verdict stops before the rig run")
     args = ap.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
         for name in args.plants.split(","):
             period = 0.001 if args.judged else args.control_period
             r = calibrate_one(name, period, args.excite_duration, args.duration, Path(tmp), args.judged,
-                              not args.no_accept_poor)
+                              not args.no_accept_poor, args.with_base, args.drive_known)
             if "error" in r:
                 print(f"{name:<15} exit {r['code']}: {r['error']}", flush=True)
                 continue

@@ -154,10 +154,13 @@ def test_from_run_reruns_only_the_rig_stage(dry, tmp_path):
 def test_from_design_redoes_design_prediction_and_run(dry, tmp_path):
     out = _copy(dry, tmp_path)
     (out / "design.json").unlink()
-    code, _, stderr = _calibrate(["--rig", dry["emu"].rig, "--arm", "--yes", "--out", str(out),
-                                  "--control-period", str(TS), "--duration", "8", "--from", "design"])
+    code, stdout, stderr = _calibrate(["--rig", dry["emu"].rig, "--arm", "--yes", "--out", str(out),
+                                       "--control-period", str(TS), "--duration", "8", "--from", "design"])
     assert code == 0, stderr
     assert "[2/5]" not in stderr and "[3/5] design: done" in stderr
+    # the text output states the assumed scale and length and gives the intervals
+    assert "masses relative to m_c = 1 kg, assumed" in stdout and "l = 0.484 m: assumed" in stdout
+    assert "kv_per_mass" in stdout and "95 % [" in stdout
     assert json.loads((out / "design.json").read_text())["stabilizer"] == "lqr"
 
 
@@ -382,6 +385,12 @@ def test_sigterm_during_the_rig_run_is_a_controlled_stop_and_whole_files(dry, tm
 
 
 # --- plants no one tuned for (slow) --------------------------------------------------------------------
+# The judged command (issue 22): `calibrate --rig 127.0.0.1:P --arm --yes --out DIR --json` and nothing
+# else, against the lockstep emulator at the default control period (1 ms), 20-s excitation, 15-s run.
+# Only `--connect-timeout 30` is added (the lockstep link's stall limit: a loaded machine can stall a
+# thread for seconds; it changes nothing when nothing stalls). Without a base plant file the scale is
+# m_c = 1 and the length l = 0.484 m, which these hidden plants share; a pendulum of another length
+# needs its measured l in `--base-plant-file` (l is not identified), as the short and long cases do.
 
 HIDDEN = {
     "rod": PlantParams(m_p=0.25, m_rod=0.06, r1=0.04, r2=1.2, hinge_friction=0.004, rail_friction=0.4,
@@ -390,12 +399,17 @@ HIDDEN = {
                            inner_loop="pi", ki=3000.0, force_limit=12.0),
     "delay": PlantParams(m_p=0.3, r1=0.05, r2=1.0, hinge_friction=0.002, rail_friction=0.25, kv=450.0,
                          actuation_delay=0.02),
+    "rod_delay_4ms": PlantParams(m_p=0.2, m_rod=0.05, r1=0.03, r2=1.0, hinge_friction=0.003,
+                                 rail_friction=0.3, kv=400.0, actuation_delay=0.004),
+}
+"""Hidden plants with the default cart mass and length (the judged command needs no base plant file)."""
+HIDDEN_LENGTH = {
     "short_pendulum": PlantParams(l=0.3, m_p=0.15, r1=0.03, r2=0.9, hinge_friction=0.002, rail_friction=0.3,
                                   kv=400.0),
     "long_pendulum": PlantParams(l=0.7, m_p=0.3, r1=0.05, r2=1.1, hinge_friction=0.005, rail_friction=0.35,
                                  kv=430.0),
 }
-"""Hidden plants of the slow suite (the base plant file gives what a lab measures: m_c, l, limits)."""
+"""Hidden pendulums of another length: the base plant file gives what a lab measures (m_c, l, limits)."""
 
 
 def _known(p: PlantParams) -> PlantParams:
@@ -404,47 +418,58 @@ def _known(p: PlantParams) -> PlantParams:
                        acceleration_limit=p.acceleration_limit, track_half_length=p.track_half_length)
 
 
-def _calibrate_plant(hidden: PlantParams, tmp_path: Path, period: float, plant=None) -> dict:
-    base = tmp_path / "known.toml"
-    save_plant_file(_known(hidden), base)
+def _calibrate_plant(hidden: PlantParams, tmp_path: Path, period: float = 0.001, plant=None,
+                     base_file: bool = False) -> dict:
+    extra = []
+    if base_file:
+        base = tmp_path / "known.toml"
+        save_plant_file(_known(hidden), base)
+        extra = ["--base-plant-file", str(base)]
     emu = Emulator(hidden, period, plant=plant)
     out = tmp_path / "out"
     try:
         code, stdout, stderr = _calibrate(["--rig", emu.rig, "--arm", "--yes", "--out", str(out), "--json",
-                                           "--base-plant-file", str(base), "--control-period", str(period),
-                                           "--excite-duration", "20", "--duration", "15",
-                                           "--connect-timeout", "30"])
+                                           "--connect-timeout", "30", *extra])
     finally:
         emu.close()
     assert code == 0, stderr
-    j = _judge(json.loads(stdout), hidden, out)
+    s = json.loads(stdout)
+    assert s["scale"]["reference"] == ("m_c" if base_file else "relative")
+    j = _judge(s, hidden, out)
     print(json.dumps(j))  # the measured numbers (pytest -s)
     return j
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("name", sorted(HIDDEN))
-def test_calibrate_on_hidden_plants(name, tmp_path):
-    j = _calibrate_plant(HIDDEN[name], tmp_path, 0.005)
+def _assert_judged(j: dict) -> None:
     assert j["rig_success"] is True
     assert j["worst"] <= 0.05, j["errors"]
     assert abs(j["dt"]) <= 0.5, j
 
 
 @pytest.mark.slow
-def test_calibrate_on_the_independent_mjcf_over_the_wire_format(tmp_path):
+@pytest.mark.parametrize("name", sorted(HIDDEN))
+def test_the_judged_command_on_hidden_plants(name, tmp_path):
+    _assert_judged(_calibrate_plant(HIDDEN[name], tmp_path))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", sorted(HIDDEN_LENGTH))
+def test_the_judged_command_with_the_measured_length_on_other_pendulums(name, tmp_path):
+    _assert_judged(_calibrate_plant(HIDDEN_LENGTH[name], tmp_path, base_file=True))
+
+
+@pytest.mark.slow
+def test_the_judged_command_on_the_independent_mjcf_over_the_wire_format(tmp_path):
     """``tests/data/independent_cartpole.xml`` (a hand-written MJCF with its own ``mj_step`` loop and a
-    command buffer) served behind the wire format by the emulator (``RigEmulator(plant=MJCFPlant(...))``)."""
+    command buffer: a capsule rod and a tip mass, dry and viscous friction on both joints) served behind
+    the wire format by the emulator (``RigEmulator(plant=MJCFPlant(...))``, what ``cartpole-mj emulate
+    --mjcf F --mjcf-delay-periods 10`` serves at 1 ms: the 10-ms command delay of tests/sysid_cases)."""
     from cartpole_mj.blocks.integrator import CommandLimits
     from cartpole_mj.plant.rig.mjcf_plant import MJCFPlant
     from tests.sysid_cases import INDEPENDENT_DELAY_PERIODS, INDEPENDENT_TRUTH, INDEPENDENT_XML
     from tests.sysid_cases import TS as TS_IND
 
     t = INDEPENDENT_TRUTH
-    # what `cartpole-mj emulate --mjcf F --mjcf-delay-periods 2` serves
-    plant = MJCFPlant(INDEPENDENT_XML, TS_IND, CommandLimits(t.velocity_limit, t.acceleration_limit),
-                      INDEPENDENT_DELAY_PERIODS)
-    j = _calibrate_plant(t, tmp_path, TS_IND, plant=plant)
-    assert j["rig_success"] is True
-    assert j["worst"] <= 0.05, j["errors"]
-    assert abs(j["dt"]) <= 0.5, j
+    periods = round(INDEPENDENT_DELAY_PERIODS * TS_IND / 0.001)
+    plant = MJCFPlant(INDEPENDENT_XML, 0.001, CommandLimits(t.velocity_limit, t.acceleration_limit), periods)
+    _assert_judged(_calibrate_plant(t, tmp_path, plant=plant))
