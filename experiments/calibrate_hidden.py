@@ -53,8 +53,10 @@ HIDDEN = {
 def known(p: PlantParams, drive: bool = False) -> PlantParams:
     """What a lab knows of a rig: the cart mass (the scale), the length, the limits and the track;
     with ``drive`` also the drive's loop type and current (force) limit, from its datasheet (``ki``
-    is left to ``identify``)."""
+    is left to ``identify``, from 1000 N/m)."""
     extra = {"inner_loop": p.inner_loop, "force_limit": p.force_limit} if drive else {}
+    if extra.get("inner_loop") == "pi":
+        extra["ki"] = 1000.0  # a plant file needs some ki > 0: only the start of the fit (not the truth)
     return PlantParams(m_c=p.m_c, l=p.l, velocity_limit=p.velocity_limit,
                        acceleration_limit=p.acceleration_limit, track_half_length=p.track_half_length,
                        **extra)
