@@ -752,16 +752,6 @@ def identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None =
             bar.set_description("identify: fit")
             pr = problem(d_best, pi)
             final = _fit(pr, tried[d_best].params, max_nfev, extra_k=1)
-            if "ki" in pr.fit and _noise_ratio(final, floors) > POOR_RATIO:
-                # a PI loop's ki is unknown within decades: the multi-start of the unscanned path, from
-                # the scan's winner (short fits), the best refined; kept only if it fits better
-                sv = _start_values(win, base, pr.fit)
-                runs = [_fit(problem(d_best, pi), dataclasses.replace(tried[d_best].params, **m),
-                             max(6, max_nfev // 4), extra_k=1) for m in _multi_starts(sv, ("ki",))]
-                run0 = min(runs, key=lambda f: f.rss)
-                if run0.rss < final.rss:
-                    alt = _fit(run0.problem, run0.params, max_nfev, run0.sol.x, extra_k=1)
-                    final = alt if alt.rss < final.rss else final
             lap("fit")
             scan_fits = dict(tried)
             tried = {d_best: final}
