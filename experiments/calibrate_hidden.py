@@ -11,6 +11,10 @@ their difference, and the wall time of the calibration.
 
 Run: ``nice -n 10 python experiments/calibrate_hidden.py [--plants dry,rod,...] [--control-period 0.005]
 [--excite-duration 20]`` (minutes per plant on a loaded 2-core machine: ``identify`` dominates).
+``--judged``: the judged command exactly (``calibrate --rig 127.0.0.1:P --arm --yes --out DIR --json``,
+no base plant file, 1 ms, the default durations; plus ``--accept-poor`` unless ``--no-accept-poor``);
+``--with-base`` adds the base plant file, ``--drive-known`` puts the drive's loop and force limit in it.
+The table of docs/guide/rig.md was measured with ``--judged`` (and ``--judged --with-base``).
 """
 
 from __future__ import annotations
