@@ -261,10 +261,20 @@ class KnotModel:
         """One knot (``n_periods`` periods, ``v`` held); appends per-period ``(z, Fz, Fv)`` to ``record``."""
         if self.command == "velocity" and record is None and self.substeps == 1:
             return self._knot_velocity(z, v, jac)
-        Fz = np.eye(NZ) if jac else None
-        Fv = np.zeros(NZ) if jac else None
+        return self._chain(z, v, jac, record)
+
+    def _knot_period(self, z: np.ndarray, v: float, i: int, jac: bool
+                     ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+        """Period ``i`` of a knot (:meth:`period`; :class:`PlantKnotModel` continues its physics)."""
+        return self.period(z, v, i, jac)
+
+    def _chain(self, z: np.ndarray, v: float, jac: bool, record: list | None
+               ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+        """The ``n_periods`` periods of a knot, their Jacobians chained, each recorded if asked."""
+        Fz = np.eye(self.nz) if jac else None
+        Fv = np.zeros(self.nz) if jac else None
         for i in range(self.n_periods):
-            z1, fz, fv = self.period(z, v, i, jac)
+            z1, fz, fv = self._knot_period(z, v, i, jac)
             if record is not None:
                 record.append((z, fz, fv))
             if jac:
@@ -496,17 +506,11 @@ class PlantKnotModel(KnotModel):
         """One knot (``n_periods`` periods, ``v`` held); appends per-period ``(z, Fz, Fv)`` to ``record``."""
         if not jac and record is None:
             return self._knot_fast(z, v), None, None
-        Fz = np.eye(self.nz) if jac else None
-        Fv = np.zeros(self.nz) if jac else None
-        for i in range(self.n_periods):
-            z1, fz, fv = self.period(z, v, i, jac, load=i == 0)
-            if record is not None:
-                record.append((z, fz, fv))
-            if jac:
-                Fz = fz @ Fz
-                Fv = fz @ Fv + fv
-            z = z1
-        return z, Fz, Fv
+        return self._chain(z, v, jac, record)
+
+    def _knot_period(self, z: np.ndarray, v: float, i: int, jac: bool
+                     ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+        return self.period(z, v, i, jac, load=i == 0)  # later periods continue the physics
 
     def _knot_fast(self, z: np.ndarray, v: float) -> np.ndarray:
         """:meth:`knot` without Jacobians: the same arithmetic as :meth:`period`, one loop, floats."""
