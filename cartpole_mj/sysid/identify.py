@@ -53,6 +53,7 @@ import numpy as np
 
 from cartpole_mj.core.coords import ExplicitState
 from cartpole_mj.core.params import ParameterError, PlantParams
+from cartpole_mj.plant.mujoco_plant import substeps_for
 from cartpole_mj.schema.core import whole_multiple
 from cartpole_mj.simulation.rollout import open_loop_rollout
 from cartpole_mj.sysid.recording import check_recording, count_windows, noise_floor
@@ -448,7 +449,7 @@ class _Problem:
                                      np.full(self.ns * len(win.theta0), -np.inf)])
         self.w = np.array([1.0 / floors["theta"], 1.0 / floors["x_c"]])
         self.nthread, self.bar = nthread, bar
-        self.substeps = round(win.ts / base.timestep)
+        self.substeps = substeps_for(win.ts, base.timestep)
         self._cache: tuple[np.ndarray, np.ndarray] | None = None
 
     @property
@@ -698,18 +699,19 @@ def identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None =
     lin = linear_fit(recordings, base, ts, candidates)
     lap("linear start")
 
-    chosen: dict[int, PlantParams] = {}
+    chosen: dict[int, tuple[PlantParams, float]] = {}
 
     def start_for(d: int) -> PlantParams:
-        """The linear start of delay ``d``, or the base where that predicts better (one rollout each)."""
+        """The linear start of delay ``d``, or the base where that predicts better (one rollout each);
+        its cost on the scan windows is kept in ``chosen`` (the delay scan ranks by it)."""
         if d not in chosen:
             s = lin.starts.get(d, base)
             lin_start = dataclasses.replace(base, **{f: getattr(s, f) for f in fit
                                                      if f not in ("ki", "force_limit")})
             pr = _Problem(scan_win, base, fit, d, pi, floors, lin_start, nthread, None)
             costs = [float(np.sum(pr.residual(pr.z0(c)) ** 2)) for c in (lin_start, base)]
-            chosen[d] = lin_start if costs[0] <= costs[1] else base
-        return chosen[d]
+            chosen[d] = (lin_start, costs[0]) if costs[0] <= costs[1] else (base, costs[1])
+        return chosen[d][0]
 
     nw, n = len(win.theta0), win.n
     scan_win = _select_windows(win, SCAN_WINDOWS * n * substeps, substeps)
@@ -730,12 +732,12 @@ def identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None =
         scan_fits: dict[int, _Fit] = {}
         if scanned:
             bar.set_description("identify: delay scan")
-            # rank the candidates' starts by one open-loop rollout each (all in one call)
+            # rank the candidates by their start's cost on the scan windows (computed by start_for)
             ranked = []
             for d in candidates:
                 if d in lin.starts:
-                    pr = problems.setdefault(d, problem(d, pi, scan_win))
-                    ranked.append((float(np.sum(pr.residual(pr.z0(start_for(d))) ** 2)), d))
+                    start_for(d)
+                    ranked.append((chosen[d][1], d))
             ranked.sort()
             todo = [d for _, d in ranked[:SCAN_KEEP]] or [lin.delay_steps]
             while todo:
