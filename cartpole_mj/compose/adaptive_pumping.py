@@ -43,12 +43,11 @@ from typing import Any
 
 import numpy as np
 
+from cartpole_mj.compose.adaptive import SIDE_BAND  # the same half-swing detector's hysteresis [rad]
 from cartpole_mj.core.params import ParameterError, Physical
 
 __all__ = ["SIDE_BAND", "AdaptivePumping", "PumpAdaptation"]
 
-SIDE_BAND = 0.02
-"""Hysteresis of the half-swing detector [rad] (as :data:`cartpole_mj.compose.adaptive.SIDE_BAND`)."""
 
 
 @dataclass(frozen=True, slots=True)
