@@ -9,7 +9,7 @@ Layout (left: signals over time; right: geometry), checked in rerun's web viewer
     | theta [rad]   | x_c, x_c* [m]  | force [N] | cart-pole on the track (2-D side |
     |               |                |           | view, bounds fitted to track, l) |
     |---------------+----------------+-----------+----------------------------------+
-    | theta_dot     | x_c_dot, v_bar | U [a.u.]  | (theta [rad], theta_dot [rad/s]) |
+    | theta_dot     | x_c_dot, v_bar | U [a.u.]  | (theta, theta_dot) [rad],[rad/s] |
     | [rad/s]       | [m/s]          |           |   with axes, ticks, scale        |
     |---------------+----------------+-----------+----------------+-----------------+
     | energies      | v [m/s^2]      | Hd [a.u.] | (x_p, x_p_dot) | (y_p, y_p_dot)  |
@@ -137,9 +137,9 @@ def _series(entity: str, data_range: tuple[float, float] | None = None) -> rrb.T
 
 
 def _phase(entity: str) -> rrb.Spatial2DView:
-    h, v = PHASE_UNITS[entity]
+    h = PHASE_UNITS[entity][0]  # the vertical axis is named inside the view (above its frame)
     x_range, y_range = phase_view_bounds(entity)
-    return rrb.Spatial2DView(name=f"({h}, {v}): {PHASE_TITLES[entity]}", origin=f"/{entity}",
+    return rrb.Spatial2DView(name=f"{h}: {PHASE_TITLES[entity]}", origin=f"/{entity}",
                              time_ranges=_up_to_cursor(),
                              visual_bounds=rrb.VisualBounds2D(x_range=x_range, y_range=y_range))
 

@@ -82,6 +82,7 @@ __all__ = [
     "HD_ENTITY",
     "MODE_ENTITY",
     "PHASE_ASPECT",
+    "PHASE_LABEL_CLEAR",
     "PHASE_MARGIN",
     "PHASE_PLANES",
     "PHASE_UNITS",
@@ -164,6 +165,9 @@ _SERIES_COLORS = {
 _STRIPS_TYPE = rr.components.LineStrip2DBatch._ARROW_DATATYPE
 _ORBIT_COLOR = 0x505050FF
 _AXIS_COLOR = 0x8A8A8AFF
+PHASE_LABEL_CLEAR = 0.12
+"""Fraction of a phase portrait's frame height above its bottom edge where no velocity tick is
+labelled: the horizontal axis' labels are drawn there (at 1440x900 they overlapped)."""
 
 
 def _time(t: np.ndarray) -> rr.TimeColumn:
@@ -519,7 +523,7 @@ class RerunLogger:
         edges, and above it the vertical axis' name and the drawing scale."""
         x_lo, x_hi, v_lo, v_hi = extent
         x_ticks = phase_ticks(x_lo, x_hi, 5, angle=entity == "phase/theta")
-        v_ticks = phase_ticks(v_lo, v_hi, 5)
+        v_ticks = phase_ticks(v_lo, v_hi, 6)
         tx = 0.02 * (x_hi - x_lo)  # tick length, horizontal
         tv = 0.03 * (v_hi - v_lo)
         strips = [[[x_lo, v_lo], [x_hi, v_lo], [x_hi, v_hi], [x_lo, v_hi], [x_lo, v_lo]]]
@@ -539,9 +543,11 @@ class RerunLogger:
         h_title, v_title = PHASE_UNITS[entity]
         h_unit, v_unit = (title.split("[")[1].rstrip("]") for title in (h_title, v_title))
         box_w, box_h = x_hi - x_lo, v_hi - v_lo
-        # a label is drawn centred on its point, just below it
-        pos = [[x, v_lo] for x, _ in x_ticks] + [[x_lo - 0.07 * box_w, v] for v, _ in v_ticks]
-        labels = [lab for _, lab in x_ticks] + [lab for _, lab in v_ticks]
+        # a label is drawn centred on its point, just below it: a velocity label in the frame's
+        # bottom PHASE_LABEL_CLEAR would sit on the row of the horizontal labels (its tick stays)
+        v_labelled = [(v, lab) for v, lab in v_ticks if v - v_lo > PHASE_LABEL_CLEAR * box_h]
+        pos = [[x, v_lo] for x, _ in x_ticks] + [[x_lo - 0.07 * box_w, v] for v, _ in v_labelled]
+        labels = [lab for _, lab in x_ticks] + [lab for _, lab in v_labelled]
         self.rec.log(f"{entity}/axes/frame/ticks", rr.Points2D(
             pos, labels=labels, colors=_AXIS_COLOR, radii=rr.Radius.ui_points(0.5), show_labels=True),
             static=True)

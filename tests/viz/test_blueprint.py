@@ -22,6 +22,7 @@ from cartpole_mj.viz.meta import LogMeta
 from cartpole_mj.viz.rerun_log import (
     DISPLAY_PERIOD,
     FULL_RATE_ENTITIES,
+    PHASE_LABEL_CLEAR,
     PHASE_PLANES,
     PHASE_UNITS,
     PLOTS,
@@ -30,6 +31,7 @@ from cartpole_mj.viz.rerun_log import (
     UNITS,
     envelope,
     log_trajectory,
+    phase_extent,
     phase_ticks,
     phase_velocity_scale,
     plot_ranges,
@@ -93,12 +95,15 @@ def test_one_unit_per_panel_units_in_every_title_and_series_name(logged):
         assert all("[" in n for n in ent[f"/{e}"]["static"]["SeriesLines:names"][0])
 
 
-def test_phase_views_name_both_axes_with_units_and_have_fixed_bounds():
+def test_phase_views_name_their_horizontal_axis_with_units_and_have_fixed_bounds():
+    # the vertical axis is named inside the view, above its frame (the titles entity, checked in
+    # test_phase_axes_ticks_labels_and_scale_are_logged): a half-width tile's name must stay short
     all_views = _views(default_blueprint().root_container)
     views = {str(v.origin): v for v in all_views if v.class_identifier == "2D"}
     assert set(views) == {f"/{p}" for p in PHASE_PLANES} | {f"/{SIDE_ENTITY}"}
-    for plane, (h, v) in PHASE_UNITS.items():
-        assert h in str(views[f"/{plane}"].name) and v in str(views[f"/{plane}"].name)
+    for plane, (h, _) in PHASE_UNITS.items():
+        assert str(views[f"/{plane}"].name).startswith(f"{h}: ")
+        assert len(str(views[f"/{plane}"].name)) <= 24 or plane == "phase/theta"
 
 
 def _bounds(view) -> tuple[tuple[float, float], tuple[float, float]]:
@@ -160,6 +165,11 @@ def test_phase_axes_ticks_labels_and_scale_are_logged(logged):
         assert titles[0].startswith(v)
         assert f"{scales[plane]:.2g} {h.split('[')[1].rstrip(']')}" in titles[0]  # the drawing scale
         assert "/" + plane + "/axes/frame" in ent
+        # no velocity label on the row of the horizontal labels (the frame's bottom edge)
+        x_lo, _, v_lo, v_hi = phase_extent(meta)[plane]
+        pos = ent[f"/{plane}/axes/frame/ticks"]["static"]["Points2D:positions"][0]
+        v_rows = [p[1] for p in pos if p[0] < x_lo - 1e-9]
+        assert len(v_rows) >= 3 and min(v_rows) - v_lo > PHASE_LABEL_CLEAR * (v_hi - v_lo)
     theta_labels = ent["/phase/theta/axes/frame/ticks"]["static"]["Points2D:labels"][0]
     assert theta_labels[:5] == ["0", "pi/2", "pi", "3pi/2", "2pi"]  # the window (0, 2 pi] of a swing-up
 

@@ -52,7 +52,7 @@ switch row of the log visible; then 1440x900 and 1920x1080 (a resize, no reload)
 
 LOAD_TIMEOUT = 600.0
 """Seconds allowed for the viewer to ingest and draw the recording (a loaded CI machine)."""
-BROKEN_VIEW = "(x_p [m], x_p_dot [m/s]): orbit (6.9)"
+BROKEN_VIEW = "x_p [m]: orbit (6.9)"
 
 
 def _need_chromium() -> None:
