@@ -165,13 +165,13 @@ class SchemePolicy:
         self._k += 1
         if self.kind != "suite":
             return np.array([float(v_bar)])
+        from cartpole_mj.plant.suite_plant import clip_action, held_acceleration  # dm_control: lazy
+
         p = self._pendulum
-        # as SuitePlant.step: the held command is the mean of the integrator's ramp
-        a = float(v) + self.k_vel * (float(v_bar) - 0.5 * self.control_period * float(v) - x.x_c_dot)
+        # as SuitePlant.step, with the closed-form force of the suite's rigid cart-pole
+        a = held_acceleration(float(v), float(v_bar), x.x_c_dot, self.k_vel, self.control_period)
         u = float(p.pfl_force(x.theta, x.theta_dot, x.x_c_dot, a)) / p.gear if math.isfinite(a) else 0.0
-        if not math.isfinite(u):
-            u = 0.0
-        return np.array([max(-p.ctrl_max, min(p.ctrl_max, u))])
+        return np.array([clip_action(u, p.ctrl_max)])
 
 
 def _reference(x_ref: Any) -> Schedule:

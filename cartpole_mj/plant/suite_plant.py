@@ -42,7 +42,8 @@ from cartpole_mj.core.coords import ExplicitState
 from cartpole_mj.core.params import ParameterError, Physical
 from cartpole_mj.plant.base import Measurement
 
-__all__ = ["SUITE_TASKS", "SuitePendulum", "SuitePlant", "load_suite", "suite_pendulum"]
+__all__ = ["SUITE_TASKS", "SuitePendulum", "SuitePlant", "clip_action", "held_acceleration", "load_suite",
+           "suite_pendulum"]
 
 SUITE_TASKS = ("swingup", "balance")
 """The suite's benchmark cart-pole tasks this adapter serves."""
@@ -113,6 +114,23 @@ class SuitePendulum:
         h2 = -ml * self.g * s + self.hinge_damping * theta_dot
         theta_ddot = -(h2 + m12 * a) / self.inertia
         return (self.m_c + self.m_p) * a + m12 * theta_ddot + h1
+
+
+def held_acceleration(v: float, v_bar: float, x_c_dot: float, k_vel: float, period: float) -> float:
+    """Cart acceleration [m/s^2] the suite's force actuation tracks for the command ``(v_bar, v)``.
+
+    The held command is the mean of the integrator's ramp; its value at the period start,
+    ``v_bar - Ts v / 2``, is what the cart velocity should be now, so ``a = v + k_vel (v_bar - Ts v / 2
+    - x_c_dot)``: the virtual input plus a velocity loop of gain ``k_vel`` [1/s].
+    """
+    return v + k_vel * (v_bar - 0.5 * period * v - x_c_dot)
+
+
+def clip_action(ctrl: float, ctrl_max: float) -> float:
+    """The control ``F / gear`` within ``[-ctrl_max, ctrl_max]``; a non-finite one is 0 (never NaN)."""
+    if not math.isfinite(ctrl):
+        return 0.0
+    return max(-ctrl_max, min(ctrl_max, float(ctrl)))
 
 
 def suite_pendulum(physics: Any) -> SuitePendulum:
@@ -236,21 +254,14 @@ class SuitePlant:
         mass = self._mass
         theta_ddot = -(h[1] + mass[1, 0] * a) / mass[1, 1]
         force = mass[0, 0] * a + mass[0, 1] * theta_ddot + h[0]
-        ctrl = force / self.pendulum.gear
-        if not math.isfinite(ctrl):
-            return 0.0
-        c = self.pendulum.ctrl_max
-        return max(-c, min(c, float(ctrl)))
+        return clip_action(force / self.pendulum.gear, self.pendulum.ctrl_max)
 
     def step(self, v_bar: float, v: float) -> Measurement:
         """Hold the force that tracks ``v`` (plus the velocity loop on ``v_bar``) for 10 ms."""
         if self.done:
             raise RuntimeError("the suite episode is over: reset the plant before stepping it")
         self._fresh = False
-        # the held command is the mean of the integrator's ramp; its value at the period start is
-        # v_bar - Ts v / 2, which is what the cart velocity should be now
-        x_c_dot = float(self._d.qvel[_X])
-        a = v + self.k_vel * (v_bar - 0.5 * self.control_period * v - x_c_dot)
+        a = held_acceleration(v, v_bar, float(self._d.qvel[_X]), self.k_vel, self.control_period)
         u = self.action_for(a)
         ts = self.env.step(np.array([u]))
         self.last_action = u
