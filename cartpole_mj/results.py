@@ -189,15 +189,17 @@ EXPERIMENT_CONFIG_COLUMNS = ("scheme", "mode", "plant", "stabilizer", "swingup_l
 """Configuration fields of a variant that :func:`load` puts in columns (all of it: ``attrs["configs"]``)."""
 
 
-def _is_experiment(path: Path) -> bool:
-    """``path`` is an experiment's ``metrics.json`` (``cartpole-mj experiment``: name and runs)."""
+def _experiment_doc(path: Path) -> dict[str, Any] | None:
+    """The record of ``path`` if it is an experiment's ``metrics.json`` (``cartpole-mj experiment``:
+    name and runs), else None (read once: the caller builds the table from it)."""
     if not path.is_file():
-        return False
+        return None
     try:
         doc = json.loads(path.read_text())
     except (OSError, ValueError):
-        return False
-    return isinstance(doc, dict) and isinstance(doc.get("runs"), dict) and "name" in doc
+        return None
+    ok = isinstance(doc, dict) and isinstance(doc.get("runs"), dict) and "name" in doc
+    return doc if ok else None
 
 
 def _flat(prefix: str, value: Any, out: dict[str, Any]) -> None:
@@ -209,15 +211,14 @@ def _flat(prefix: str, value: Any, out: dict[str, Any]) -> None:
         out[prefix] = value
 
 
-def _experiments(paths: list[Path], directory: Path) -> tuple[pa.Table, dict[str, Any]]:
+def _experiments(records: list[tuple[Path, dict[str, Any]]], directory: Path
+                 ) -> tuple[pa.Table, dict[str, Any]]:
+    """The table of experiment records ``(metrics.json path, its record from _experiment_doc)``."""
     rows: list[dict[str, Any]] = []
     summaries: dict[str, Any] = {}
     configs: dict[str, dict[str, Any]] = {}
-    for mpath in paths:
-        doc = _json(mpath)
-        runs = doc.get("runs")
-        if not isinstance(runs, dict):
-            raise ResultsError(f"{mpath}: not an experiment record (no runs)")
+    for mpath, doc in records:
+        runs = doc["runs"]
         name = str(doc.get("name", mpath.parent.name))
         files = doc.get("files") or {}
         summaries[name] = {k: doc.get(k) for k in ("title", "thesis", "thesis_result", "figure")}
@@ -251,7 +252,7 @@ def _table(path: str | Path) -> tuple[pa.Table | None, dict[str, Any]]:
     """The table and the metadata of whatever ``path`` is (module docstring)."""
     p = Path(path)
     if p.is_file() and (p.name in ("results.parquet", "trajectory.parquet")
-                        or (p.name == "metrics.json" and _is_experiment(p))):
+                        or (p.name == "metrics.json" and _experiment_doc(p) is not None)):
         p = p.parent
     if not p.is_dir():
         raise ResultsError(f"{p}: no such directory")
@@ -259,11 +260,12 @@ def _table(path: str | Path) -> tuple[pa.Table | None, dict[str, Any]]:
         return _sweep(p)
     if (p / "trajectory.parquet").is_file():
         return _run(p)
-    if _is_experiment(p / "metrics.json"):
-        return _experiments([p / "metrics.json"], p)
+    doc = _experiment_doc(p / "metrics.json")
+    if doc is not None:
+        return _experiments([(p / "metrics.json", doc)], p)
     inner = sorted((d / "metrics.json" for d in p.iterdir() if d.is_dir() and not d.name.startswith(".")),
                    key=lambda m: m.parent.name)
-    found = [m for m in inner if _is_experiment(m)]
+    found = [(m, d) for m in inner if (d := _experiment_doc(m)) is not None]
     if found:
         return _experiments(found, p)
     raise ResultsError(f"{p}: neither a sweep directory (sweep.json, results.parquet), a run directory "
