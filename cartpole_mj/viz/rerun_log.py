@@ -523,7 +523,7 @@ class RerunLogger:
         edges, and above it the vertical axis' name and the drawing scale."""
         x_lo, x_hi, v_lo, v_hi = extent
         x_ticks = phase_ticks(x_lo, x_hi, 5, angle=entity == "phase/theta")
-        v_ticks = phase_ticks(v_lo, v_hi, 6)
+        v_ticks = phase_ticks(v_lo, v_hi, 5)
         tx = 0.02 * (x_hi - x_lo)  # tick length, horizontal
         tv = 0.03 * (v_hi - v_lo)
         strips = [[[x_lo, v_lo], [x_hi, v_lo], [x_hi, v_hi], [x_lo, v_hi], [x_lo, v_lo]]]
