@@ -39,7 +39,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -47,7 +47,9 @@ from cartpole_mj.core import jsonsafe
 from cartpole_mj.core.coords import ExplicitState
 from cartpole_mj.core.params import ParameterError, PlantParams
 from cartpole_mj.core.stopsignals import StopSignal, deferred, stop_reason
-from cartpole_mj.rig.session import RigLink
+
+if TYPE_CHECKING:  # the rig session loads the composition layer (the design code): not for `--help`
+    from cartpole_mj.rig.session import RigLink
 
 __all__ = ["EXIT_POOR_MODEL", "REST", "STAGES", "STAGE_FILES", "CalibrationSettings", "CalibrationStopped",
            "calibrate", "check_stage_inputs", "run_config"]

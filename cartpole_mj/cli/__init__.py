@@ -78,9 +78,16 @@ def _message(exc: Exception) -> str:
     return text
 
 
+def _is_simulation_error(exc: BaseException) -> bool:
+    """Whether ``exc`` is a :class:`~cartpole_mj.compose.simulate.SimulationError` (a plant that became
+    invalid), without importing the composition layer (and the design code) to find out: a command
+    that raised one has loaded it."""
+    module = sys.modules.get("cartpole_mj.compose.simulate")
+    return module is not None and isinstance(exc, module.SimulationError)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``cartpole-mj`` console script."""
-    from cartpole_mj.compose.simulate import SimulationError
     from cartpole_mj.schema.files import OutputError
 
     parser = build_parser()
@@ -106,7 +113,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except INPUT_ERRORS as exc:
         print(f"cartpole-mj: error: {_message(exc)}", file=sys.stderr)
         return 2
-    except SimulationError as exc:
+    except RuntimeError as exc:
+        if not _is_simulation_error(exc):
+            raise
         print(f"cartpole-mj: error: {_message(exc)}", file=sys.stderr)
         return 1
     except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM / SIGHUP (stopsignals.StopSignal)

@@ -239,13 +239,16 @@ def add_robust_option(p: argparse.ArgumentParser) -> None:
 def add_swingup_option(p: argparse.ArgumentParser, default: str | None = "thesis", extra: str = "") -> None:
     """``--swingup NAME``: a registered swing-up law (:data:`cartpole_mj.compose.registry.SWINGUP_LAWS`).
 
-    The choices are the registry's names when the parser is built (``--help`` lists them).
+    The choices are the built-in laws and, once the registry is loaded, every registered one when the
+    parser is built (``--help`` lists them; :func:`cartpole_mj.compose.law_names.swingup_law_help`:
+    building the parser does not import the design code).
     """
-    from cartpole_mj.compose.registry import DEFAULT_SWINGUP_LAW, SWINGUP_LAW_HELP, SWINGUP_LAWS
+    from cartpole_mj.compose.law_names import DEFAULT_SWINGUP_LAW, swingup_law_help
 
-    names = "; ".join(f"{n}: {h}" for n, h in SWINGUP_LAW_HELP.items()).replace("%", "%%")
-    p.add_argument("--swingup", choices=tuple(SWINGUP_LAWS), default=default, metavar="NAME",
-                   help=f"swing-up law, one of {{{', '.join(SWINGUP_LAWS)}}} "
+    laws = swingup_law_help()
+    names = "; ".join(f"{n}: {h}" for n, h in laws.items()).replace("%", "%%")
+    p.add_argument("--swingup", choices=tuple(laws), default=default, metavar="NAME",
+                   help=f"swing-up law, one of {{{', '.join(laws)}}} "
                    f"(default {default or DEFAULT_SWINGUP_LAW}). "
                    f"{names}. Every law but thesis hands over to the stabiliser (LQR unless --stabilizer "
                    "names one) through the basin selector; --target-energy and the gates apply to "

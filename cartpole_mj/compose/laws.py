@@ -15,6 +15,7 @@ only the layers below composition) or here (one that needs composition).
 
 from __future__ import annotations
 
+from cartpole_mj.compose.law_names import BUILTIN_SWINGUP_LAWS
 from cartpole_mj.compose.registry import (
     OPTIMAL_SUITE_ACCELERATION,
     SwingUpContext,
@@ -31,8 +32,5 @@ def _optimal_law(ctx: SwingUpContext) -> Controller:
     return optimal_law(ctx)
 
 
-register_swingup_law("optimal", _optimal_law,
-                     "iLQR plan on the plant's own MuJoCo model (mjd_transitionFD), tracked by TVLQR; "
-                     "the reference for how fast is possible; 1-2 min to design, then cached on disk "
-                     "($CARTPOLE_MJ_CACHE, default ~/.cache/cartpole-mj); "
-                     "basin selector", per_run=True, suite_acceleration=OPTIMAL_SUITE_ACCELERATION)
+register_swingup_law("optimal", _optimal_law, BUILTIN_SWINGUP_LAWS["optimal"], per_run=True,
+                     suite_acceleration=OPTIMAL_SUITE_ACCELERATION)

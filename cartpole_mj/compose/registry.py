@@ -28,6 +28,7 @@ import numpy as np
 from cartpole_mj.blocks.integrator import CommandLimits
 from cartpole_mj.blocks.scheme import ControlScheme
 from cartpole_mj.blocks.selector import Selector
+from cartpole_mj.compose.law_names import BUILTIN_SWINGUP_LAWS, DEFAULT_SWINGUP_LAW
 from cartpole_mj.controllers.base import Controller
 from cartpole_mj.controllers.lqr import LQR
 from cartpole_mj.controllers.pid_pbc import PIDPBC
@@ -236,8 +237,6 @@ class SwingUpContext:
 
 SwingUpLawFactory = Callable[[SwingUpContext], Controller]
 
-DEFAULT_SWINGUP_LAW = "thesis"
-"""The thesis law of the scheme, with the thesis selector (unchanged numbers)."""
 SWINGUP_LAWS: dict[str, SwingUpLawFactory] = {}
 """Swing-up law factories by name (``thesis``, ``energy-pumping``, ...)."""
 SWINGUP_LAW_HELP: dict[str, str] = {}
@@ -305,14 +304,8 @@ def _energy_pumping_law(ctx: SwingUpContext) -> Controller:
     return AdaptivePumping(law(gains, ctx.spec.physical), ctx.spec.physical)  # type: ignore[return-value]
 
 
-register_swingup_law("thesis", _thesis_law,
-                     "the scheme's thesis law, (4.12)+(4.15) explicit / (6.15)+(6.18) implicit, thesis "
-                     "selector (default)")
-register_swingup_law("energy-pumping", _energy_pumping_law,
-                     "saturated energy pumping (Astrom & Furuta 2000) with a bounded cart term, a "
-                     "track guard and an adaptive target energy, gains from the limits and track (on "
-                     "the plant: its motor and delays), explicit or implicit coordinates (--scheme); "
-                     "basin selector")
+register_swingup_law("thesis", _thesis_law, BUILTIN_SWINGUP_LAWS["thesis"])
+register_swingup_law("energy-pumping", _energy_pumping_law, BUILTIN_SWINGUP_LAWS["energy-pumping"])
 
 
 OPTIMAL_SUITE_ACCELERATION = 15.0

@@ -38,6 +38,7 @@ from cartpole_mj.schema.params import (
 
 __all__ = [
     "ENGINES",
+    "MAX_RUNS",
     "ExperimentDoc",
     "PlantFileDoc",
     "SpecDoc",
@@ -46,6 +47,10 @@ __all__ = [
 ]
 
 ENGINES = ("batch", "loop")
+MAX_RUNS = 1_000_000
+"""Largest sweep spec accepted by default (:func:`cartpole_mj.sweep.spec.load_spec`; ``cartpole-mj
+sweep --max-runs`` raises it). Here, not in :mod:`cartpole_mj.sweep.spec`, so that the command line
+builds its parser without importing the sweep engine."""
 _PLAIN_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
 
 

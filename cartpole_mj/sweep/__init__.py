@@ -12,18 +12,39 @@ finished sweep's rows as numpy columns; ``cartpole_mj.results.load`` as a DataFr
 
 from __future__ import annotations
 
+import importlib
 import os
 import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from cartpole_mj.sweep.rows import load_columns, measure_rows
-from cartpole_mj.sweep.spec import Scenario, SpecError, SweepSpec, load_spec, parse_spec
+if TYPE_CHECKING:
+    from cartpole_mj.sweep.rows import load_columns, measure_rows
+    from cartpole_mj.sweep.spec import Scenario, SpecError, SweepSpec, load_spec, parse_spec
 
 __all__ = ["Scenario", "SpecError", "SweepResult", "SweepSpec", "load_columns", "load_spec", "measure_rows",
            "parse_spec", "run_sweep"]
+
+_LAZY = {"load_columns": "rows", "measure_rows": "rows", "Scenario": "spec", "SpecError": "spec",
+         "SweepSpec": "spec", "load_spec": "spec", "parse_spec": "spec"}
+"""Names loaded from their module on first use (PEP 562, :func:`__getattr__`): the spec needs the
+composition layer (the design code) and the rows the runner (MuJoCo), which a submodule that only
+holds a constant or a command line that only builds its parser do not."""
+
+
+def __getattr__(name: str) -> Any:
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_LAZY})
 
 
 @dataclass
@@ -91,6 +112,7 @@ def run_sweep(spec: SweepSpec | str | Path, out: str | Path, workers: int | None
         runs: :mod:`cartpole_mj.sweep.checks`).
     """
     from cartpole_mj.sweep.execute import connect_scheduler
+    from cartpole_mj.sweep.spec import SweepSpec, load_spec
     from cartpole_mj.sweep.store import ResultStore
 
     if not isinstance(spec, SweepSpec):

@@ -67,7 +67,7 @@ from cartpole_mj.core.params import ParameterError, Physical, PlantParams, Selec
 from cartpole_mj.core.reference import parse_schedule
 from cartpole_mj.plant.sensing import Impulse, SensorSpec
 from cartpole_mj.schema import delay_periods, in_file, load_plant_file, located, read_toml
-from cartpole_mj.schema.documents import ENGINES, SpecDoc
+from cartpole_mj.schema.documents import ENGINES, MAX_RUNS, SpecDoc
 
 __all__ = [
     "ENGINES",
@@ -80,9 +80,6 @@ __all__ = [
     "parse_spec",
     "scenario_config",
 ]
-
-MAX_RUNS = 1_000_000
-"""Largest sweep :func:`load_spec` / :func:`parse_spec` accept by default (``--max-runs`` raises it)."""
 
 _PLANT_KEYS = tuple(f.name for f in fields(PlantParams))
 _SWINGUP_KEYS = tuple(f.name for f in fields(SwingUpGains))

@@ -53,7 +53,6 @@ import numpy as np
 
 from cartpole_mj.core.coords import ExplicitState
 from cartpole_mj.core.params import ParameterError, PlantParams
-from cartpole_mj.plant.mujoco_plant import substeps_for
 from cartpole_mj.schema.core import whole_multiple
 from cartpole_mj.simulation.rollout import open_loop_rollout
 from cartpole_mj.sysid.recording import check_recording, count_windows, noise_floor
@@ -449,6 +448,8 @@ class _Problem:
                                      np.full(self.ns * len(win.theta0), -np.inf)])
         self.w = np.array([1.0 / floors["theta"], 1.0 / floors["x_c"]])
         self.nthread, self.bar = nthread, bar
+        from cartpole_mj.plant.mujoco_plant import substeps_for  # MuJoCo: not for `identify --help`
+
         self.substeps = substeps_for(win.ts, base.timestep)
         self._cache: tuple[np.ndarray, np.ndarray] | None = None
 

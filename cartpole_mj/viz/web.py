@@ -16,7 +16,6 @@ import subprocess
 import tempfile
 import time
 import urllib.parse
-import urllib.request
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -129,6 +128,8 @@ class WebViewer:
 
 
 def _wait_ready(viewer: WebViewer, timeout: float) -> None:
+    import urllib.request  # here: the command line builds its parser from this module's constants
+
     local = LOOPBACK if viewer.bind in ("0.0.0.0", "") else ("::1" if viewer.bind == "::" else viewer.bind)
     host = f"[{local}]" if ":" in local else local
     end = time.monotonic() + timeout
