@@ -20,6 +20,7 @@ import queue
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from itertools import chain
 from pathlib import Path
 from typing import Any
 
@@ -27,8 +28,9 @@ import numpy as np
 
 from cartpole_mj.schema.files import atomic_write
 
-__all__ = ["DERIVED", "RECORDED", "ROW_BYTES_BLOCK", "ROW_BYTES_PENDING", "ROW_BYTES_WORK", "TRUE_STATE",
-           "ParquetTrajectoryWriter", "Recorder", "Trajectory", "streamed_memory_bound"]
+__all__ = ["DERIVED", "PARQUET_OPTIONS", "RECORDED", "ROW_BYTES_BLOCK", "ROW_BYTES_PENDING", "ROW_BYTES_WORK",
+           "TRUE_STATE", "ParquetTrajectoryWriter", "Recorder", "Trajectory", "arrow_table",
+           "streamed_memory_bound"]
 
 META_KEY = "cartpole_mj"
 """Parquet schema-metadata key of a trajectory file's metadata (JSON)."""
@@ -43,6 +45,14 @@ TRUE_STATE = ("theta_true", "x_c_true", "theta_dot_true", "x_c_dot_true")
 state (a plant with ``true_state``: sensor noise, differenced rates, a measurement delay;
 :func:`~cartpole_mj.simulation.loop.run_loop`). Absent otherwise: the measured columns are the state."""
 
+
+PARQUET_OPTIONS: dict[str, Any] = {"use_dictionary": False}
+"""Options of every trajectory file's Parquet writer (:meth:`Trajectory.save` and the streaming
+:class:`ParquetTrajectoryWriter`: the same file either way). Plain encoding, not pyarrow's default
+dictionary encoding: a trajectory's float columns have almost no repeated values, so the dictionary
+is built and then dropped for every column; without it writing costs a quarter of the CPU (10 against
+40-50 ms for the 30,000 rows of the default run) and the file is 16 % smaller (snappy still packs the
+few-valued columns ``mode``, ``status``). The schema and the values are the same."""
 
 ROW_BYTES_PENDING = len(RECORDED) * 32 + 136
 """Upper bound [bytes] of one row pending in a :class:`Recorder` as a Python tuple: its 11 values
@@ -70,6 +80,28 @@ def streamed_memory_bound(chunk: int, max_pending: int | None = None) -> int:
     """
     blocks = 2 if max_pending is None else max(1, max_pending) + 2
     return chunk * (ROW_BYTES_PENDING + blocks * ROW_BYTES_BLOCK + ROW_BYTES_WORK)
+
+
+def arrow_table(columns: dict[str, np.ndarray]) -> Any:
+    """The ``pyarrow.Table`` of numpy ``columns`` (in their order), each numeric column wrapping its
+    array's buffer (one copy only if it is strided, none otherwise).
+
+    The same table (and the same Parquet bytes) as ``pyarrow.table(columns)``, without its cost: on
+    numpy arrays ``pyarrow.table`` and ``pyarrow.array`` import pandas on first use (0.3-0.9 s of CPU
+    measured), which the streaming writer paid inside the run, holding the interpreter the control
+    loop needs. Columns of other dtypes (bool, object) go through ``pyarrow.array``.
+    """
+    import pyarrow as pa
+
+    arrays = []
+    for value in columns.values():
+        a = np.ascontiguousarray(value)
+        if a.ndim == 1 and a.dtype.kind in "fiu" and a.dtype.isnative:
+            buffers = [None, pa.py_buffer(a)]  # no validity bitmap: NaN stays a value, as pa.array keeps it
+            arrays.append(pa.Array.from_buffers(pa.from_numpy_dtype(a.dtype), len(a), buffers))
+        else:
+            arrays.append(pa.array(a))
+    return pa.Table.from_arrays(arrays, names=list(columns))
 
 
 class Recorder:
@@ -105,8 +137,17 @@ class Recorder:
         """Pack the pending rows."""
         if not self._rows:
             return
-        block = np.array(self._rows, dtype=float)
-        self._rows.clear()
+        rows = self._rows
+        block = None
+        if isinstance(rows[0][0], float):  # one run: a flat copy of the floats, a third cheaper than np.array
+            try:
+                block = np.fromiter(chain.from_iterable(rows), dtype=float,
+                                    count=len(rows) * len(rows[0])).reshape(len(rows), -1)
+            except (TypeError, ValueError):  # a value that is not a number (an array of a batch)
+                block = None
+        if block is None:  # a batch: each value is a (B,) array
+            block = np.array(rows, dtype=float)
+        rows.clear()
         if self.sink is not None:
             self.sink({name: block[:, i] for i, name in enumerate(self.names)})
         if self.keep:
@@ -140,12 +181,11 @@ class Trajectory:
             raise ValueError(f"trajectory file must end in .parquet or .npz, got {path.name!r}")
         with atomic_write(path, option, keep_suffix=True) as tmp:  # whole or not at all
             if path.suffix == ".parquet":
-                import pyarrow as pa
                 import pyarrow.parquet as pq
 
-                table = pa.table(self.columns)
+                table = arrow_table(self.columns)
                 table = table.replace_schema_metadata({META_KEY: json.dumps(self.meta)})
-                pq.write_table(table, tmp)
+                pq.write_table(table, tmp, **PARQUET_OPTIONS)
             else:
                 np.savez_compressed(tmp, **self.columns, __meta__=np.array(json.dumps(self.meta)))
         return path
@@ -237,12 +277,12 @@ class ParquetTrajectoryWriter:
 
     def _write(self, block: dict[str, np.ndarray]) -> None:
         cols = self._derive(block) if self._derive is not None else block
-        table = self._pa.table({k: np.ascontiguousarray(v) for k, v in cols.items()})
+        table = arrow_table(cols)
         if self._writer is None:
             missing = [d for d in (self.path.parent, *self.path.parent.parents) if not d.exists()]
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self._created = missing  # removed again by abort() if still empty
-            self._writer = self._pq.ParquetWriter(self._tmp, table.schema)
+            self._writer = self._pq.ParquetWriter(self._tmp, table.schema, **PARQUET_OPTIONS)
         self._writer.write_table(table)
         self.accumulator.add(cols)
         self.rows += table.num_rows
