@@ -10,7 +10,10 @@ included except for the floor)::
     parallel efficiency  : the same sweep on 1 and 2 local worker processes, T1 / (2 T2)
     dask vs local pool   : the same sweep on a local Dask cluster (scheduler + 2 worker processes)
 
-Goals of the issue: (b) within 1.5x of (c) per core; efficiency >= 85 %; Dask >= 80 % of the pool.
+Every ratio is printed with its goal (issue 25, :data:`GOALS`): the per-run loop within 1.5x of (c),
+the batch engine within 1.3x of (c) per core; parallel efficiency >= 90 %, the workers' CPU seconds
+on 2 workers within 5 % of 1 worker's, >= 90 % of the 2 cores busy, the local pool at least as fast
+as Dask; with the machine's load before and after.
 
     python experiments/bench_sweep.py [--batch 256] [--duration 5] [--json]
 """
@@ -34,6 +37,10 @@ from cartpole_mj.plant.mujoco_batch import make_batch
 from cartpole_mj.sweep import SweepSpec, parse_spec, run_sweep
 from cartpole_mj.sweep.runner import BATCH_MIN, run_setups, run_single
 from cartpole_mj.sweep.spec import scenario_config
+
+GOALS = {"floor_over_loop": 1.5, "floor_over_batch": 1.3, "parallel_efficiency": 0.90,
+         "cpu_ratio_2_vs_1": 1.05, "core_share_2": 0.90, "dask_over_pool": 1.0}
+"""Goals of issue 25: the ratios at most (floors, CPU, Dask) or at least (efficiency, core share) these."""
 
 
 def _spec(n: int, duration: float, batch_size: int, name: str = "bench"):
@@ -84,7 +91,10 @@ def bench_engines(batch: int, duration: float, n_loop: int) -> dict[str, float]:
         mujoco.mj_step(m, d, nstep=steps // 4)
         best = min(best, time.perf_counter() - t0)
     out["floor_steps_per_s"] = (steps // 4) / best
-    out["batch_over_floor"] = out["floor_steps_per_s"] / out["batch_steps_per_s"]
+    out["batch_over_floor"] = out["floor_steps_per_s"] / out["batch_steps_per_s"]  # floor / batch
+    out["floor_over_batch"] = out["batch_over_floor"]
+    out["floor_over_loop"] = out["floor_steps_per_s"] / out["loop_steps_per_s"]
+    out["floor_over_batch_physics"] = out["floor_steps_per_s"] / out["batch_physics_steps_per_s"]
     out["batch_over_loop"] = out["batch_steps_per_s"] / out["loop_steps_per_s"]
     return out
 
@@ -199,28 +209,41 @@ def main(argv: list[str] | None = None) -> int:
     par = bench_parallel(args.chunks, max(16, args.batch // 8), args.duration, args.repeat)
     load1 = os.getloadavg()[0]
     if args.json:
-        print(json.dumps({**eng, **par, "load_before": load0, "load_after": load1}))
+        print(json.dumps({**eng, **par, "load_before": load0, "load_after": load1, "goals": GOALS}))
         return 0
+    g = GOALS
+
+    def met(key: str, value: float, at_least: bool = False) -> str:
+        ok = value >= g[key] if at_least else value <= g[key]
+        return "met" if ok else "**not met**"
+
     print(f"machine: {os.cpu_count()} cores, 1-min load average {load0:.1f} before, {load1:.1f} after")
-    print(f"(a) per-run loop  : {eng['loop_steps_per_s']:12,.0f} env-steps/s")
+    print(f"(a) per-run loop  : {eng['loop_steps_per_s']:12,.0f} env-steps/s  (floor / loop "
+          f"{eng['floor_over_loop']:.2f}x; goal <= {g['floor_over_loop']:g}x: "
+          f"{met('floor_over_loop', eng['floor_over_loop'])}; includes each run's design and metrics)")
     print(f"(b) batch engine  : {eng['batch_steps_per_s']:12,.0f} env-steps/s  (B = {args.batch}, "
           f"1 thread; {eng['batch_over_loop']:.2f}x the loop)")
     print(f"    batch physics : {eng['batch_physics_steps_per_s']:12,.0f} env-steps/s  (Batch.step alone, "
-          "no controller)")
+          f"no controller; floor / Batch.step {eng['floor_over_batch_physics']:.2f}x)")
     print(f"(c) mj_step floor : {eng['floor_steps_per_s']:12,.0f} env-steps/s")
-    print(f"    floor / batch : {eng['batch_over_floor']:.2f}x   (goal <= 1.5x)")
+    print(f"    floor / batch : {eng['floor_over_batch']:.2f}x   (goal <= {g['floor_over_batch']:g}x per "
+          f"core: {met('floor_over_batch', eng['floor_over_batch'])})")
     print(f"parallel          : {par['runs']} runs, 1 worker {par['t_workers_1']:.2f} s, 2 workers "
           f"{par['t_workers_2']:.2f} s -> efficiency {par['parallel_efficiency'] * 100:.0f} % "
-          "(goal >= 85 %)")
+          f"(goal >= {g['parallel_efficiency'] * 100:.0f} %: "
+          f"{met('parallel_efficiency', par['parallel_efficiency'], at_least=True)})")
     print(f"                    pool start-up {par['t_pool_startup']:.2f} s; without it "
           f"{par['parallel_efficiency_warm'] * 100:.0f} %")
     print(f"                    worker CPU: {par['cpu_workers_1']:.2f} s on 1 worker, "
-          f"{par['cpu_workers_2']:.2f} s on 2 ({par['cpu_ratio_2_vs_1']:.2f}x); the 2 workers got "
-          f"{par['core_share_2'] * 100:.0f} % of 2 cores")
+          f"{par['cpu_workers_2']:.2f} s on 2 ({par['cpu_ratio_2_vs_1']:.2f}x; goal <= "
+          f"{g['cpu_ratio_2_vs_1']:g}x: {met('cpu_ratio_2_vs_1', par['cpu_ratio_2_vs_1'])})")
+    print(f"                    the 2 workers got {par['core_share_2'] * 100:.0f} % of 2 cores (goal >= "
+          f"{g['core_share_2'] * 100:.0f} %: {met('core_share_2', par['core_share_2'], at_least=True)})")
     print(f"                    (best of {par['repeat']:g} alternated repetitions of each measurement)")
     print(f"dask (2 workers)  : {par['t_dask_2']:.2f} s -> {par['dask_over_pool'] * 100:.0f} % of the "
-          f"local pool's speed (goal: <= 100 %, the pool at least as fast); worker CPU "
-          f"{par['cpu_dask_2']:.2f} s, {par['core_share_dask'] * 100:.0f} % of 2 cores")
+          f"local pool's speed (goal <= {g['dask_over_pool'] * 100:.0f} %, the pool at least as fast: "
+          f"{met('dask_over_pool', par['dask_over_pool'])}); worker CPU {par['cpu_dask_2']:.2f} s, "
+          f"{par['core_share_dask'] * 100:.0f} % of 2 cores")
     return 0
 
 
