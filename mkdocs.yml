@@ -79,6 +79,7 @@ nav:
       - Implicit scheme (chapters 5-6): results/implicit.md
       - Thesis experiments: results/experiments.md
       - Sweeps: results/sweeps.md
+      - Performance (start-up, writing, benchmarks): results/performance.md
       - Realistic and harsh envelopes: results/envelopes.md
       - Real rig: results/rig.md
       - dm_control: results/dmc.md
