@@ -42,7 +42,8 @@ __all__ = ["run_loop"]
 def run_loop(plant: Plant, scheme: ControlScheme, x0: ExplicitState, duration: float,
              reference: Schedule, recorder: Recorder | None = None,
              progress: Callable[[int, int], None] | None = None,
-             progress_every: int = 1000, safety: SafetyEnvelope | None = None) -> Recorder:
+             progress_every: int = 1000, safety: SafetyEnvelope | None = None,
+             compiled: bool | None = None) -> Recorder:
     """Run ``scheme`` on ``plant`` from ``x0`` for ``duration`` seconds.
 
     The same loop runs one plant on floats and a batch plant
@@ -73,6 +74,11 @@ def run_loop(plant: Plant, scheme: ControlScheme, x0: ExplicitState, duration: f
         it must have been armed (:meth:`SafetyEnvelope.arm`). After the run, ``safety.fault`` says
         why the run stopped early (None if it ran to the end). Without it an exception of the scheme
         or the plant propagates.
+    compiled : bool, optional
+        Run the periods in compiled code where the plant and every block of the scheme have a
+        compiled form (:mod:`cartpole_mj.plant.mujoco_compiled`: a plain MuJoCo plant, no safety
+        envelope, no true-state recording; the rows are bit for bit those of the reference path).
+        None (default): on unless ``CARTPOLE_MJ_COMPILED=0``; False: the pure-Python reference.
 
     Returns
     -------
@@ -108,12 +114,15 @@ def run_loop(plant: Plant, scheme: ControlScheme, x0: ExplicitState, duration: f
     reason = None
     k = 0
     sig_pending = pending_signals()
+    driver = _compiled_driver(plant, scheme, compiled) if safety is None and truth is None else None
     try:
         # a stop signal (SIGINT, SIGTERM, SIGHUP) is taken here, once per period, where nothing is
         # half-recorded (or by a plant that waits interruptibly): a controlled stop
         with deferred():
             if enable is not None:
                 enable()
+            if driver is not None and n > 0:  # the periods in compiled code, then (rarely) the rest here
+                k, meas = driver.run(k, n, reference, rec, progress, progress_every, sig_pending)
             while k < n:
                 if sig_pending:
                     raise take_stop()
@@ -178,6 +187,22 @@ def run_loop(plant: Plant, scheme: ControlScheme, x0: ExplicitState, duration: f
     if progress is not None and not (k == n and n > 0 and n % progress_every == 0):
         progress(n, n)  # once per run: a run that reached n on a multiple of progress_every has had it
     return rec
+
+
+def _compiled_driver(plant: Plant, scheme: ControlScheme, compiled: bool | None) -> Any:
+    """The compiled loop for ``plant`` and ``scheme`` (:mod:`cartpole_mj.plant.mujoco_compiled`), or None:
+    not asked for, a plant other than a plain MuJoCo plant, or a block without a compiled form."""
+    if compiled is False or not getattr(plant, "_plain", False):
+        return None
+    from cartpole_mj.blocks.compiled import compiled_enabled
+
+    if compiled is None and not compiled_enabled():
+        return None
+    try:
+        from cartpole_mj.plant.mujoco_compiled import driver_for
+    except ImportError:  # numba missing: the reference path
+        return None
+    return driver_for(plant, scheme)
 
 
 class _TruthAppend:

@@ -101,6 +101,24 @@ class Recorder:
         if len(self._rows) >= self.chunk:
             self.flush()
 
+    def extend(self, block: np.ndarray) -> None:
+        """Add rows already packed, ``(m, len(names))`` float64: the same blocks (and sink calls) as
+        :meth:`append` of each row (the compiled loop, :mod:`cartpole_mj.plant.mujoco_compiled`)."""
+        if self._rows:
+            for row in block.tolist():
+                self.append(tuple(row))
+            return
+        i, m = 0, len(block)
+        while m - i >= self.chunk:
+            part = block[i:i + self.chunk]
+            if self.sink is not None:
+                self.sink({name: part[:, j] for j, name in enumerate(self.names)})
+            if self.keep:
+                self._blocks.append(part)
+            i += self.chunk
+        if i < m:
+            self._rows.extend(map(tuple, block[i:].tolist()))
+
     def flush(self) -> None:
         """Pack the pending rows."""
         if not self._rows:
