@@ -29,11 +29,17 @@ def bench_loop(duration: float = 30.0, repeat: int = 3, config: RunConfig | None
     scheme = make_scheme(config, plant)
     n = round(duration / config.control_period)
     substeps = plant.substeps  # type: ignore[attr-defined]
-    loop_best = floor_best = float("inf")
+    loop_best = floor_best = ref_best = float("inf")
+    t0 = time.perf_counter()
+    run_loop(plant, scheme, config.x0, 0.01, config.x_ref)  # numba loads the compiled period
+    warm = time.perf_counter() - t0
     for _ in range(repeat):
         t0 = time.perf_counter()
         run_loop(plant, scheme, config.x0, duration, config.x_ref)
         loop_best = min(loop_best, time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        run_loop(plant, scheme, config.x0, duration, config.x_ref, compiled=False)
+        ref_best = min(ref_best, time.perf_counter() - t0)
         d = mujoco.MjData(plant.model)  # type: ignore[attr-defined]
         d.qpos[1] = config.x0.theta
         d.qvel[1] = config.x0.theta_dot
@@ -43,15 +49,21 @@ def bench_loop(duration: float = 30.0, repeat: int = 3, config: RunConfig | None
     per_loop = loop_best / n
     per_floor = floor_best / n
     ratio = per_loop / per_floor
+    ratio_ref = ref_best / n / per_floor
     lines = [
         f"control steps: {n} ({duration:g} s at Ts = {config.control_period*1e3:g} ms, "
         f"{substeps} physics step(s) each), best of {repeat}",
         f"full scheme loop     : {per_loop*1e6:8.3f} us / control step",
         f"mj_step(nstep=N) floor: {per_floor*1e6:8.3f} us / control step",
-        f"ratio loop / floor   : {ratio:8.2f}x   (goal <= 2.5x)",
+        f"ratio loop / floor   : {ratio:8.2f}x   (goal <= 1.5x; compiled period, first call "
+        f"{warm:.2f} s)",
+        f"pure-Python reference: {ratio_ref:8.2f}x   ({ref_best / n * 1e6:.3f} us / control step, "
+        "CARTPOLE_MJ_COMPILED=0)",
     ]
     return {"control_steps": n, "loop_us_per_step": per_loop * 1e6,
-            "mj_step_us_per_step": per_floor * 1e6, "ratio": ratio, "goal": 2.5, "lines": lines}
+            "mj_step_us_per_step": per_floor * 1e6, "ratio": ratio, "goal": 1.5,
+            "reference_us_per_step": ref_best / n * 1e6, "ratio_reference": ratio_ref,
+            "compiled_first_call_s": warm, "lines": lines}
 
 
 if __name__ == "__main__":

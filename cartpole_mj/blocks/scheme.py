@@ -81,6 +81,7 @@ class ControlScheme:
         self.estimate: ExplicitState | None = None  # the estimator's state (None until the first step)
         self._v_prev: Any = 0.0
         self._initial: np.ndarray | None = None  # per-run initial modes of a stacked scheme
+        self._compiled: Any = None  # a stacked scheme's compiled period (blocks/compiled.py)
         self.reset()
 
     @property
@@ -108,15 +109,23 @@ class ControlScheme:
             reset = getattr(law, "reset", None)
             if reset is not None:
                 reset()
+        if self._compiled is not None:
+            self._compiled.load(self)
 
     @classmethod
-    def stacked(cls, schemes: Sequence[ControlScheme], l_nominal: Sequence[float]) -> ControlScheme:
+    def stacked(cls, schemes: Sequence[ControlScheme], l_nominal: Sequence[float],
+                compiled: bool | None = None) -> ControlScheme:
         """One scheme over ``(B,)`` arrays that behaves, run by run, as each of ``schemes``.
 
         Laws, selectors and limits are merged with :func:`~cartpole_mj.blocks.stacking.stack` (per-run gains
         become arrays; laws of different classes are evaluated group by group by
         :class:`~cartpole_mj.blocks.stacking.VectorLaw`); ``l_nominal`` is each run's nominal length for the
         coordinate maps. All schemes must share the control period.
+
+        Where every run's blocks have a compiled form (:mod:`cartpole_mj.blocks.compiled`) and
+        ``compiled`` is not False (default: on unless ``CARTPOLE_MJ_COMPILED=0``), :meth:`step`
+        evaluates the period of all ``B`` runs in one compiled call, each run bit for bit its
+        one-run float path; else on numpy arrays.
         """
         from cartpole_mj.blocks.stacking import VectorLaw, stack
 
@@ -145,6 +154,9 @@ class ControlScheme:
             out.estimator, out.estimate_laws = stack(ests), first.estimate_laws
         out._idle = None  # laws with a clock run on the per-run loop only
         out.mode = out._initial.copy()
+        out._v_prev = 0.0
+        out.estimate = None
+        out._compiled = _compiled_batch(schemes, l_nominal, compiled)
         out.reset()
         return out
 
@@ -157,6 +169,10 @@ class ControlScheme:
         :mod:`cartpole_mj.blocks.integrator`).
         On a stacked scheme every quantity is a ``(B,)`` array.
         """
+        if self._compiled is not None:  # a stacked scheme, all B runs in one compiled call
+            v, cmd, mode, status = self._compiled.step_batch(x, x_c_ref)
+            self._compiled.store(self)
+            return v, cmd, mode, status
         select = self._select
         xs = x
         est = self.estimator
@@ -193,3 +209,22 @@ class ControlScheme:
         for law, cmap in zip(self._laws, self._maps, strict=True):
             out.append(law.storage(x if cmap is None else cmap(x), x_c_ref))
         return out[0], out[1]
+
+
+def _compiled_batch(schemes: Sequence[ControlScheme], l_nominal: Sequence[float],
+                    compiled: bool | None) -> Any:
+    """The compiled period of the runs of a stacked scheme, or None (not asked for, numba missing,
+    or a block without a compiled form)."""
+    if compiled is False:
+        return None
+    try:
+        from cartpole_mj.blocks.compiled import CompiledScheme, compiled_enabled
+    except ImportError:  # pragma: no cover - numpy present, numba missing
+        return None
+    if compiled is None and not compiled_enabled():
+        return None
+    try:
+        import numba  # noqa: F401
+    except ImportError:  # pragma: no cover
+        return None
+    return CompiledScheme.batch(list(schemes), list(l_nominal))

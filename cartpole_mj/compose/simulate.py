@@ -313,7 +313,8 @@ _STATE_COLUMNS = ("theta", "x_c", "theta_dot", "x_c_dot")
 def simulate(config: RunConfig | None = None, plant: Plant | None = None,
              progress: Callable[[int, int], None] | None = None,
              recorder: Recorder | None = None, safety: SafetyEnvelope | bool | None = None,
-             scheme: ControlScheme | None = None, keep_trajectory: bool = True) -> RunResult:
+             scheme: ControlScheme | None = None, keep_trajectory: bool = True,
+             compiled: bool | None = None) -> RunResult:
     """Run ``config`` (default: the thesis's full explicit scheme on MuJoCo) and return the result.
 
     Parameters
@@ -342,6 +343,9 @@ def simulate(config: RunConfig | None = None, plant: Plant | None = None,
         of the kept trajectory) and no row is kept: memory does not grow with ``config.duration``; the
         returned trajectory has no columns (its ``meta`` holds the config and the metrics). Not with
         ``recorder`` (a recorder decides itself what it keeps).
+    compiled : bool, optional
+        The control period in compiled code where it has one (:func:`~cartpole_mj.simulation.loop.run_loop`;
+        the same rows bit for bit); None: on unless ``CARTPOLE_MJ_COMPILED=0``; False: the reference.
 
     Raises
     ------
@@ -379,7 +383,7 @@ def simulate(config: RunConfig | None = None, plant: Plant | None = None,
         safety = None
     wall = time.perf_counter()
     rec = run_loop(plant, scheme, config.x0, config.duration, config.x_ref, recorder, progress,
-                   safety=safety)
+                   safety=safety, compiled=compiled)
     wall = time.perf_counter() - wall
     unstable = getattr(plant, "instability", None)
     extra = {**checked, **({"safety": safety.summary()} if safety is not None else {})}
@@ -410,7 +414,7 @@ def per_run_only(config: RunConfig) -> bool:
 
 def simulate_batch(configs: Sequence[RunConfig],
                    wrap: Callable[[Plant, list[int]], Plant] | None = None,
-                   nthread: int = 1) -> list[RunResult | Exception]:
+                   nthread: int = 1, compiled: bool | None = None) -> list[RunResult | Exception]:
     """Run many MuJoCo configurations at once: :func:`simulate` on ``(B,)`` arrays.
 
     The same loop, scheme, wrappers and checks as :func:`simulate`, evaluated on a
@@ -429,6 +433,10 @@ def simulate_batch(configs: Sequence[RunConfig],
         :func:`~cartpole_mj.plant.sensing.wrap_plant` and per-run sensors, delays and impulses.
     nthread : int
         Threads of the MuJoCo batch.
+    compiled : bool, optional
+        The period of all runs in one compiled call where every run's blocks have a compiled form
+        (:meth:`ControlScheme.stacked`; each run then bit for bit its one-run path); None: on unless
+        ``CARTPOLE_MJ_COMPILED=0``; False: numpy arrays.
 
     Returns
     -------
@@ -465,7 +473,8 @@ def simulate_batch(configs: Sequence[RunConfig],
         plant: Plant = MuJoCoBatchPlant([c.plant_params for c in run], run[0].control_period, nthread)
         if wrap is not None:
             plant = wrap(plant, idx)
-        stacked = ControlScheme.stacked([schemes[i] for i in idx], [c.design.physical.l for c in run])
+        stacked = ControlScheme.stacked([schemes[i] for i in idx], [c.design.physical.l for c in run],
+                                        compiled=compiled)
         x0 = ExplicitState(*(np.array([c.x0[j] for c in run]) for j in range(4)))
         wall = time.perf_counter()
         # rows of (B,) arrays packed every 256 periods: few Python tuples alive at once

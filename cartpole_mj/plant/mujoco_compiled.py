@@ -20,7 +20,9 @@ but it does not see its own callback during a chunk either (no code of this pack
 
 Where the reference would raise (an infinite angle) the callback stops acting; the driver restores
 the state saved at the start of the chunk (``mj_getState``, ``mjSTATE_INTEGRATION``), replays the
-chunk up to that period and hands it to the Python loop, which then raises as it always did.
+chunk up to that period and hands it to the Python loop, which then raises as it always did (the
+rows, the progress reports and the state are those of the reference; MuJoCo's warning counters may
+also count the discarded steps, which matters to no one: the run ends in that exception).
 
 The cfunc finds its context through one external symbol (a cell holding the address of the current
 context array, registered with ``llvmlite.binding.add_symbol``), so nothing run-specific is compiled
@@ -197,7 +199,6 @@ class CallbackDriver:
         sub = plant.substeps
         used = 0  # rows of the buffer filled
         saved_state = np.empty_like(cs.state)
-        saved_warn = np.empty(len(d.warning), dtype=np.int64)
         stopped = False
         try:
             while k < n and not stopped:
@@ -208,14 +209,11 @@ class CallbackDriver:
                 # take over in its middle
                 mujoco.mj_getState(m, d, self._saved, mujoco.mjtState.mjSTATE_INTEGRATION)
                 saved_state[:] = cs.state
-                saved_warn[:] = [w.number for w in d.warning]
                 ext0 = fp[0]
                 done = self._chunk(k, step, rows, used)
                 if ip[_BAIL] == 1:
                     taken = done
                     mujoco.mj_setState(m, d, self._saved, mujoco.mjtState.mjSTATE_INTEGRATION)
-                    for w, num in zip(d.warning, saved_warn.tolist(), strict=True):
-                        w.number = num
                     cs.state[:] = saved_state
                     fp[0] = ext0
                     done = self._chunk(k, taken, rows, used) if taken else 0
