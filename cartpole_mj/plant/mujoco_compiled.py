@@ -18,11 +18,13 @@ after each chunk, and the callback acts only on the ``mjData`` of the run (its a
 a batch (:mod:`mujoco.batch`) or another model stepped meanwhile in another thread is not touched,
 but it does not see its own callback during a chunk either (no code of this package sets one).
 
-Where the reference would raise (an infinite angle) the callback stops acting; the driver restores
+MuJoCo checks the state at the start of each ``mj_step`` and resets a bad one (NaN, huge values),
+after the Python loop has already measured it: the callback watches MuJoCo's warning counters
+(``mjData.warning``, located once per process) and hands such a period to the Python loop in the
+same way. Where the reference would raise (an infinite angle) the callback stops acting; the driver restores
 the state saved at the start of the chunk (``mj_getState``, ``mjSTATE_INTEGRATION``), replays the
 chunk up to that period and hands it to the Python loop, which then raises as it always did (the
-rows, the progress reports and the state are those of the reference; MuJoCo's warning counters may
-also count the discarded steps, which matters to no one: the run ends in that exception).
+rows, the progress reports, the warning counters and the state are those of the reference).
 
 The cfunc finds its context through one external symbol (a cell holding the address of the current
 context array, registered with ``llvmlite.binding.add_symbol``), so nothing run-specific is compiled
@@ -31,6 +33,7 @@ in and ``cache=True`` keeps the machine code on disk between processes.
 
 from __future__ import annotations
 
+import ctypes
 import math
 import threading
 from collections.abc import Callable
@@ -60,7 +63,8 @@ _NCOLS = 11  # simulation.trajectory.RECORDED
 # context layout (int64)
 _D, _QPOS, _QVEL, _CTRL, _FORCE, _CODES, _GAINS, _LIMITS, _STATE, _ROWS = range(10)
 _CAP, _I, _SUB, _SUBSTEPS, _K, _BAIL, _TIMES, _VALUES, _NREF, _FP = range(10, 20)
-_NCTX = 20
+_WARN, _WSNAP, _NWARN, _TAKEN = range(20, 24)
+_NCTX = 24
 
 
 @intrinsic
@@ -104,6 +108,16 @@ def _control(m, d):  # type: ignore[no-untyped-def]  # pragma: no cover - runs i
     if _addr(d) != ip[_D] or ip[_BAIL] != 0:
         return
     sub = ip[_SUB]
+    # MuJoCo raised a warning (a bad state it reset, checked before this forward): the reference
+    # takes this period over, from the state the plant's step would have returned
+    nw = ip[_NWARN]
+    warn = numba.carray(_i64(ip[_WARN]), (nw,))
+    snap = numba.carray(_i64(ip[_WSNAP]), (nw,))
+    for w in range(nw):
+        if warn[w] != snap[w]:
+            ip[_BAIL] = 1
+            ip[_TAKEN] = ip[_I] if sub == 0 else ip[_I] - 1
+            return
     if sub == 0:
         i = ip[_I]
         cap = ip[_CAP]
@@ -137,6 +151,7 @@ def _control(m, d):  # type: ignore[no-untyped-def]  # pragma: no cover - runs i
         out = fp[4:8]
         if _period(codes, gains, lim, state, theta, x_c, theta_dot, x_c_dot, ref, out, True):
             ip[_BAIL] = 1
+            ip[_TAKEN] = i
             return
         numba.carray(_f64(ip[_CTRL]), (1,))[0] = out[1]
         r = rows[i]
@@ -150,9 +165,44 @@ def _control(m, d):  # type: ignore[no-untyped-def]  # pragma: no cover - runs i
     ip[_SUB] = sub
 
 
+_WARN_OFFSET: list[int | None] = []
+
+
+def _warning_offset(d: mujoco.MjData) -> int | None:
+    """Byte offset of ``mjData.warning`` (the counters MuJoCo bumps when it resets a bad state) in
+    the ``mjData`` struct, found once per process by writing a pattern through the bindings and
+    looking for it (no header parsing); None if not found."""
+    if _WARN_OFFSET:
+        return _WARN_OFFSET[0]
+    n = len(d.warning)
+    saved = [(w.lastinfo, w.number) for w in d.warning]
+    found = None
+    try:
+        for i, w in enumerate(d.warning):
+            w.lastinfo, w.number = 0x3C3C0000 + i, 0x5A5A0000 + i
+        pattern = np.array([v for i in range(n) for v in (0x3C3C0000 + i, 0x5A5A0000 + i)], dtype=np.int32)
+        page = 4096
+        for start in range(0, 1 << 21, page):  # the array lies inside the struct: pages before it are too
+            window = np.frombuffer((ctypes.c_int32 * (page // 4 + 2 * n)).from_address(d._address + start),
+                                   dtype=np.int32)
+            for j in np.flatnonzero(window[:page // 4] == pattern[0]).tolist():
+                if np.array_equal(window[j:j + 2 * n], pattern):
+                    found = start + 4 * j
+                    break
+            if found is not None:
+                break
+    finally:
+        for w, (info, num) in zip(d.warning, saved, strict=True):
+            w.lastinfo, w.number = info, num
+    _WARN_OFFSET.append(found)
+    return found
+
+
 def driver_for(plant: Any, scheme: Any) -> CallbackDriver | None:
     """A driver if ``plant`` is a plain :class:`MuJoCoPlant` and ``scheme`` has a compiled form."""
     if type(plant) is not MuJoCoPlant or not plant._plain or plant.model.nu != 1:
+        return None
+    if _warning_offset(plant.data) is None:  # pragma: no cover - an mjData layout we cannot read
         return None
     from cartpole_mj.blocks.compiled import compile_scheme
 
@@ -169,6 +219,11 @@ class CallbackDriver:
         self.ctx = np.zeros(_NCTX, dtype=np.int64)
         self._rows = np.empty((0, _NCOLS))
         self._saved = np.empty(mujoco.mj_stateSize(plant.model, mujoco.mjtState.mjSTATE_INTEGRATION))
+        nw = len(plant.data.warning)  # (lastinfo, number) int32 pairs, read as one int64 each
+        addr = plant.data._address + _warning_offset(plant.data)  # type: ignore[operator]
+        self._warn = np.frombuffer((ctypes.c_int64 * nw).from_address(addr), dtype=np.int64)
+        self._warn_saved = np.empty(nw, dtype=np.int64)
+        self._keep = plant.data  # the warning view points into it
 
     def run(self, k: int, n: int, reference: Any, recorder: Any, progress: Callable[[int, int], None] | None,
             progress_every: int, pending: Any) -> tuple[int, Measurement]:
@@ -195,6 +250,8 @@ class CallbackDriver:
         ip[_LIMITS], ip[_STATE] = cs.limits.ctypes.data, cs.state.ctypes.data
         ip[_TIMES], ip[_VALUES], ip[_NREF] = times.ctypes.data, values.ctypes.data, len(values)
         ip[_FP] = fp.ctypes.data
+        ip[_WARN], ip[_WSNAP], ip[_NWARN] = (self._warn.__array_interface__["data"][0],
+                                             self._warn_saved.ctypes.data, len(self._warn))
         ip[_SUBSTEPS] = plant.substeps
         sub = plant.substeps
         used = 0  # rows of the buffer filled
@@ -209,11 +266,13 @@ class CallbackDriver:
                 # take over in its middle
                 mujoco.mj_getState(m, d, self._saved, mujoco.mjtState.mjSTATE_INTEGRATION)
                 saved_state[:] = cs.state
+                self._warn_saved[:] = self._warn
                 ext0 = fp[0]
                 done = self._chunk(k, step, rows, used)
                 if ip[_BAIL] == 1:
-                    taken = done
+                    taken = int(ip[_TAKEN])
                     mujoco.mj_setState(m, d, self._saved, mujoco.mjtState.mjSTATE_INTEGRATION)
+                    self._warn[:] = self._warn_saved
                     cs.state[:] = saved_state
                     fp[0] = ext0
                     done = self._chunk(k, taken, rows, used) if taken else 0
