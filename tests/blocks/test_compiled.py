@@ -13,22 +13,22 @@ from hypothesis import strategies as st
 
 pytest.importorskip("numba")
 
-from cartpole_mj.blocks import compiled as cp  # noqa: E402
-from cartpole_mj.blocks.estimator import StateObserver  # noqa: E402
-from cartpole_mj.blocks.integrator import CommandLimits, Integrator  # noqa: E402
-from cartpole_mj.blocks.scheme import ControlScheme  # noqa: E402
-from cartpole_mj.blocks.selector import BasinSelector, Selector  # noqa: E402
-from cartpole_mj.controllers.energy_pumping import (  # noqa: E402
+from cartpole_mj.blocks import compiled as cp
+from cartpole_mj.blocks.estimator import StateObserver
+from cartpole_mj.blocks.integrator import CommandLimits, Integrator
+from cartpole_mj.blocks.scheme import ControlScheme
+from cartpole_mj.blocks.selector import BasinSelector, Selector
+from cartpole_mj.controllers.energy_pumping import (
     EnergyPumpingSwingUp,
     ImplicitEnergyPumpingSwingUp,
 )
-from cartpole_mj.controllers.ida_pbc import IDAPBC, IDAPBCGains  # noqa: E402
-from cartpole_mj.controllers.implicit_swingup import ImplicitSwingUp  # noqa: E402
-from cartpole_mj.controllers.lqr import LQR  # noqa: E402
-from cartpole_mj.controllers.pid_pbc import PIDPBC  # noqa: E402
-from cartpole_mj.controllers.swingup import ExplicitSwingUp  # noqa: E402
-from cartpole_mj.core.coords import ExplicitState, coordinate_map_for  # noqa: E402
-from cartpole_mj.core.params import (  # noqa: E402
+from cartpole_mj.controllers.ida_pbc import IDAPBC, IDAPBCGains
+from cartpole_mj.controllers.implicit_swingup import ImplicitSwingUp
+from cartpole_mj.controllers.lqr import LQR
+from cartpole_mj.controllers.pid_pbc import PIDPBC
+from cartpole_mj.controllers.swingup import ExplicitSwingUp
+from cartpole_mj.core.coords import ExplicitState, coordinate_map_for
+from cartpole_mj.core.params import (
     EnergyPumpingGains,
     Physical,
     PIDPBCGains,
@@ -157,7 +157,8 @@ def test_integrator_equals_reference(vb: float, v: float, vmax: float, amax: flo
 
 @SETTINGS
 @given(xh=state, y=state, v=st.floats(-50.0, 50.0), ph=physical(),
-       gains=st.tuples(st.floats(0.01, 1.0), st.floats(0.01, 2.0), st.floats(0.01, 1.0), st.floats(0.01, 2.0)),
+       gains=st.tuples(st.floats(0.01, 1.0), st.floats(0.01, 2.0), st.floats(0.01, 1.0),
+                       st.floats(0.01, 2.0)),
        ts=st.sampled_from([1e-3, 2e-3, 5e-3]))
 def test_estimator_equals_reference(xh, y, v: float, ph: Physical, gains, ts: float) -> None:
     est = StateObserver(ts, ph.l, ph.g, ph.r1, *gains)
@@ -190,8 +191,8 @@ def test_remainder_matches_math(x: float, y: float) -> None:
 
 @st.composite
 def schemes(draw):  # type: ignore[no-untyped-def]
-    sw = draw(laws().filter(lambda law: isinstance(law, ExplicitSwingUp | ImplicitSwingUp | EnergyPumpingSwingUp
-                                                   | ImplicitEnergyPumpingSwingUp)))
+    swingups = ExplicitSwingUp | ImplicitSwingUp | EnergyPumpingSwingUp | ImplicitEnergyPumpingSwingUp
+    sw = draw(laws().filter(lambda law: isinstance(law, swingups)))
     stab = draw(laws().filter(lambda law: isinstance(law, PIDPBC | LQR | IDAPBC)))
     if draw(st.booleans()):
         sel = Selector()
@@ -203,8 +204,9 @@ def schemes(draw):  # type: ignore[no-untyped-def]
     est = None
     if draw(st.booleans()):
         est = StateObserver(ts, 0.3, 9.81, 0.01, 0.3, 0.05, 0.4, 0.1)
-    return ControlScheme(sw, stab, sel, ts, CommandLimits(draw(st.floats(0.3, 3.0)), draw(st.floats(1.0, 50.0))),
-                         draw(length), fixed_mode=draw(st.sampled_from(["full", "full", "swingup", "stabilizer"])),
+    limits = CommandLimits(draw(st.floats(0.3, 3.0)), draw(st.floats(1.0, 50.0)))
+    mode = draw(st.sampled_from(["full", "full", "swingup", "stabilizer"]))
+    return ControlScheme(sw, stab, sel, ts, limits, draw(length), fixed_mode=mode,
                          estimator=est, estimate_laws=draw(st.booleans()))
 
 
@@ -219,7 +221,7 @@ def test_compiled_period_equals_scheme_step_over_many_periods(scheme: ControlSch
     cs.load(scheme)
     out = np.empty(4)
     # a random walk through the state space that also crosses the selector's gates
-    x = np.array([rng.uniform(-0.3, 0.3), rng.uniform(-0.1, 0.1), rng.uniform(-0.5, 0.5), rng.uniform(-0.2, 0.2)])
+    x = rng.uniform([-0.3, -0.1, -0.5, -0.2], [0.3, 0.1, 0.5, 0.2])
     for k in range(400):
         x = x + rng.normal(0.0, [0.02, 0.005, 0.05, 0.02]) if k % 50 else rng.uniform(-4, 4, 4)
         ref = 0.1 * (k // 100)
@@ -243,7 +245,8 @@ def test_infinite_angle_is_refused_where_the_reference_raises() -> None:
     with pytest.raises(ValueError):
         scheme.step(ExplicitState(math.inf, 0.0, 0.0, 0.0), 0.0)
     out = np.zeros(4)
-    assert K.period(cs.codes[0], cs.gains[0], cs.limits[0], cs.state[0], math.inf, 0.0, 0.0, 0.0, 0.0, out, True)
+    assert K.period(cs.codes[0], cs.gains[0], cs.limits[0], cs.state[0], math.inf, 0.0, 0.0, 0.0, 0.0, out,
+                    True)
     assert np.array_equal(cs.state, before)
 
 
@@ -251,13 +254,15 @@ def test_blocks_without_a_compiled_form_are_named() -> None:
     class Custom(ExplicitSwingUp):
         pass
 
-    scheme = ControlScheme(Custom(), LQR((1.0, 1.0, 1.0, 1.0)), Selector(), 1e-3, CommandLimits(1.0, 20.0), 0.3)
+    scheme = ControlScheme(Custom(), LQR((1.0, 1.0, 1.0, 1.0)), Selector(), 1e-3, CommandLimits(1.0, 20.0),
+                           0.3)
     assert cp.compile_scheme(scheme) is None
     assert "Custom" in cp.why_not_compiled(scheme)
 
 
 def test_stacked_scheme_is_compiled_and_equals_each_run() -> None:
-    runs = [ControlScheme(ExplicitSwingUp(SwingUpGains(Ebar_star=e)), PIDPBC(PIDPBCGains(KP=-2.0, KI=-1.0, KD=5.0)),
+    pid = PIDPBC(PIDPBCGains(KP=-2.0, KI=-1.0, KD=5.0))
+    runs = [ControlScheme(ExplicitSwingUp(SwingUpGains(Ebar_star=e)), pid,
                           Selector(), 1e-3, CommandLimits(1.0, 20.0), 0.3) for e in (0.5, 1.44, 2.0)]
     stacked = ControlScheme.stacked(runs, [0.3, 0.3, 0.3])
     reference = ControlScheme.stacked(runs, [0.3, 0.3, 0.3], compiled=False)
@@ -268,7 +273,7 @@ def test_stacked_scheme_is_compiled_and_equals_each_run() -> None:
     for _ in range(200):
         x = rng.uniform(-0.4, 0.4, (4, 3))
         v, cmd, mode, status = stacked.step(ExplicitState(*x), np.zeros(3))
-        vr, cmdr, moder, statusr = reference.step(ExplicitState(*x), np.zeros(3))
+        vr, _, moder, _ = reference.step(ExplicitState(*x), np.zeros(3))
         assert np.allclose(v, vr, rtol=0, atol=1e-12) and np.array_equal(mode, moder)
         for j, sc in enumerate(runs):  # bit for bit the one-run float path
             one = sc.step(ExplicitState(*map(float, x[:, j])), 0.0)

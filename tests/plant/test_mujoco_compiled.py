@@ -14,14 +14,14 @@ import pytest
 
 pytest.importorskip("numba")
 
-from cartpole_mj.compose.simulate import RunConfig, make_plant, make_scheme, simulate  # noqa: E402
-from cartpole_mj.core.coords import ExplicitState  # noqa: E402
-from cartpole_mj.core.params import PlantParams  # noqa: E402
-from cartpole_mj.core.reference import parse_schedule  # noqa: E402
-from cartpole_mj.core.stopsignals import pending_signals  # noqa: E402
-from cartpole_mj.plant.mujoco_compiled import driver_for  # noqa: E402
-from cartpole_mj.simulation.loop import run_loop  # noqa: E402
-from cartpole_mj.simulation.trajectory import Recorder  # noqa: E402
+from cartpole_mj.compose.simulate import RunConfig, make_plant, make_scheme, simulate
+from cartpole_mj.core.coords import ExplicitState
+from cartpole_mj.core.params import PlantParams
+from cartpole_mj.core.reference import parse_schedule
+from cartpole_mj.core.stopsignals import pending_signals
+from cartpole_mj.plant.mujoco_compiled import driver_for
+from cartpole_mj.simulation.loop import run_loop
+from cartpole_mj.simulation.trajectory import Recorder
 
 
 def _equal(a: dict, b: dict) -> None:
@@ -92,9 +92,10 @@ def test_progress_and_recorder_blocks_are_those_of_the_reference() -> None:
     for compiled in (True, False):
         blocks, calls = [], []
         plant = make_plant(cfg)
-        rec = Recorder(chunk=97, sink=lambda b, blocks=blocks: blocks.append({k: v.copy() for k, v in b.items()}))
+        rec = Recorder(chunk=97, sink=lambda b, out=blocks: out.append({k: v.copy() for k, v in b.items()}))
         run_loop(plant, make_scheme(cfg, plant), cfg.x0, cfg.duration, cfg.x_ref, rec,
-                 progress=lambda k, n, calls=calls: calls.append((k, n)), progress_every=250, compiled=compiled)
+                 progress=lambda k, n, out=calls: out.append((k, n)), progress_every=250,
+                 compiled=compiled)
         rec.flush()
         seen.append((blocks, calls))
     (b1, c1), (b2, c2) = seen
