@@ -31,11 +31,11 @@ def bench_loop(duration: float = 30.0, repeat: int = 3, config: RunConfig | None
     substeps = plant.substeps  # type: ignore[attr-defined]
     loop_best = floor_best = ref_best = float("inf")
     t0 = time.perf_counter()
-    run_loop(plant, scheme, config.x0, 0.01, config.x_ref)  # numba loads the compiled period
+    run_loop(plant, scheme, config.x0, 0.01, config.x_ref, compiled=True)  # numba loads the compiled period
     warm = time.perf_counter() - t0
     for _ in range(repeat):
         t0 = time.perf_counter()
-        run_loop(plant, scheme, config.x0, duration, config.x_ref)
+        run_loop(plant, scheme, config.x0, duration, config.x_ref, compiled=True)
         loop_best = min(loop_best, time.perf_counter() - t0)
         t0 = time.perf_counter()
         run_loop(plant, scheme, config.x0, duration, config.x_ref, compiled=False)

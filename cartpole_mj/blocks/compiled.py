@@ -29,7 +29,10 @@ selectors :class:`~cartpole_mj.blocks.selector.Selector`,
 their own (``idle`` / ``reset``: the adaptive swing-up of the robust preset, the optimal law's
 tracker), whose schemes run on the reference path.
 
-``CARTPOLE_MJ_COMPILED=0`` (or ``run_loop(..., compiled=False)``) selects the reference path.
+Loading numba and the cached code costs a fresh process about 0.7 s of CPU, so by default the
+compiled period is used for work long enough to pay for it or once it is loaded
+(:func:`compiled_enabled`); ``compiled=True`` / ``CARTPOLE_MJ_COMPILED=1`` always, ``compiled=False``
+/ ``CARTPOLE_MJ_COMPILED=0`` never (the reference path).
 """
 
 from __future__ import annotations
@@ -67,9 +70,31 @@ CODES = 8
 LIMITS = 4
 
 
-def compiled_enabled() -> bool:
-    """Whether the compiled period is used by default (``CARTPOLE_MJ_COMPILED``, default on)."""
-    return os.environ.get("CARTPOLE_MJ_COMPILED", "1").strip().lower() not in ("0", "false", "no", "off")
+PAYBACK_PERIODS = 200_000
+"""Control periods (of all runs together) from which the compiled period pays for loading numba and
+its cached machine code in a fresh process (about 0.7 s of CPU, against about 3 us saved per
+period; docs/notes/compiled.md). Shorter work in a process that has not loaded it yet stays on the
+reference path unless asked for."""
+
+
+def compiled_enabled(periods: int | None = None, compiled: bool | None = None,
+                     module: str = "cartpole_mj.blocks._kernels") -> bool:
+    """Whether to use the compiled period for work of ``periods`` control periods (all runs together).
+
+    ``compiled`` True / False decides; else ``CARTPOLE_MJ_COMPILED`` (``1`` on, ``0`` off); else
+    (automatic) on when ``module`` (the compiled code) is already loaded in this process or when
+    ``periods`` (None: unknown, counts as long) reaches :data:`PAYBACK_PERIODS`.
+    """
+    if compiled is not None:
+        return bool(compiled)
+    env = os.environ.get("CARTPOLE_MJ_COMPILED", "").strip().lower()
+    if env in ("0", "false", "no", "off"):
+        return False
+    if env in ("1", "true", "yes", "on"):
+        return True
+    import sys
+
+    return module in sys.modules or periods is None or periods >= PAYBACK_PERIODS
 
 
 def _row(values: Any) -> np.ndarray:

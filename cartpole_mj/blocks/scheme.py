@@ -221,7 +221,8 @@ def _compiled_batch(schemes: Sequence[ControlScheme], l_nominal: Sequence[float]
         from cartpole_mj.blocks.compiled import CompiledScheme, compiled_enabled
     except ImportError:  # pragma: no cover - numpy present, numba missing
         return None
-    if compiled is None and not compiled_enabled():
+    periods = None  # the batch's length is the loop's: counted as long (B runs at once)
+    if not compiled_enabled(periods, compiled):
         return None
     try:
         import numba  # noqa: F401

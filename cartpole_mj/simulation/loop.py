@@ -78,7 +78,9 @@ def run_loop(plant: Plant, scheme: ControlScheme, x0: ExplicitState, duration: f
         Run the periods in compiled code where the plant and every block of the scheme have a
         compiled form (:mod:`cartpole_mj.plant.mujoco_compiled`: a plain MuJoCo plant, no safety
         envelope, no true-state recording; the rows are bit for bit those of the reference path).
-        None (default): on unless ``CARTPOLE_MJ_COMPILED=0``; False: the pure-Python reference.
+        None (default): automatic (:func:`~cartpole_mj.blocks.compiled.compiled_enabled`: once
+        loaded in the process, or for a run long enough to pay for loading it; ``CARTPOLE_MJ_COMPILED``
+        1 / 0 forces it); False: the pure-Python reference.
 
     Returns
     -------
@@ -114,7 +116,7 @@ def run_loop(plant: Plant, scheme: ControlScheme, x0: ExplicitState, duration: f
     reason = None
     k = 0
     sig_pending = pending_signals()
-    driver = _compiled_driver(plant, scheme, compiled) if safety is None and truth is None else None
+    driver = _compiled_driver(plant, scheme, compiled, n) if safety is None and truth is None else None
     try:
         # a stop signal (SIGINT, SIGTERM, SIGHUP) is taken here, once per period, where nothing is
         # half-recorded (or by a plant that waits interruptibly): a controlled stop
@@ -189,14 +191,16 @@ def run_loop(plant: Plant, scheme: ControlScheme, x0: ExplicitState, duration: f
     return rec
 
 
-def _compiled_driver(plant: Plant, scheme: ControlScheme, compiled: bool | None) -> Any:
+def _compiled_driver(plant: Plant, scheme: ControlScheme, compiled: bool | None, n: int) -> Any:
     """The compiled loop for ``plant`` and ``scheme`` (:mod:`cartpole_mj.plant.mujoco_compiled`), or None:
-    not asked for, a plant other than a plain MuJoCo plant, or a block without a compiled form."""
+    not asked for (:func:`~cartpole_mj.blocks.compiled.compiled_enabled`: by default a run of ``n``
+    periods too short to pay for loading it), a plant other than a plain MuJoCo plant, or a block
+    without a compiled form."""
     if compiled is False or not getattr(plant, "_plain", False):
         return None
     from cartpole_mj.blocks.compiled import compiled_enabled
 
-    if compiled is None and not compiled_enabled():
+    if not compiled_enabled(n, compiled, "cartpole_mj.plant.mujoco_compiled"):
         return None
     try:
         from cartpole_mj.plant.mujoco_compiled import driver_for

@@ -45,7 +45,7 @@ def _both(config: RunConfig, x0: ExplicitState | None = None, duration: float | 
 
 def test_thesis_run_is_bit_for_bit_and_switches_at_11_808() -> None:
     cfg = RunConfig(duration=13.0)
-    fast, ref = simulate(cfg), simulate(cfg, compiled=False)
+    fast, ref = simulate(cfg, compiled=True), simulate(cfg, compiled=False)
     _equal(fast.trajectory.columns, ref.trajectory.columns)
     assert fast.metrics["switch_time"] == ref.metrics["switch_time"] == 11.808
 
@@ -159,7 +159,8 @@ def test_two_compiled_runs_in_threads_equal_the_sequential_run() -> None:
 
     def run(i: int) -> None:
         plant = make_plant(cfg)
-        results[i] = run_loop(plant, make_scheme(cfg, plant), cfg.x0, cfg.duration, cfg.x_ref).columns()
+        results[i] = run_loop(plant, make_scheme(cfg, plant), cfg.x0, cfg.duration, cfg.x_ref,
+                              compiled=True).columns()
 
     threads = [threading.Thread(target=run, args=(i,)) for i in range(2)]
     for t in threads:
@@ -188,3 +189,17 @@ def test_a_stop_signal_is_taken_between_chunks_as_the_reference_takes_it() -> No
         out.append(rec.columns())
     _equal(out[0], out[1])
     assert len(out[0]["t"]) == 500
+
+
+def test_automatic_choice_pays_for_loading_and_the_environment_decides(monkeypatch) -> None:
+    from cartpole_mj.blocks.compiled import PAYBACK_PERIODS, compiled_enabled
+
+    monkeypatch.delenv("CARTPOLE_MJ_COMPILED", raising=False)
+    absent = "cartpole_mj.not_loaded_module"
+    assert not compiled_enabled(1000, None, absent) and compiled_enabled(PAYBACK_PERIODS, None, absent)
+    assert compiled_enabled(10, None, "cartpole_mj.plant.mujoco_compiled")  # loaded (imported above)
+    assert compiled_enabled(10, True, absent) and not compiled_enabled(10**9, False)
+    monkeypatch.setenv("CARTPOLE_MJ_COMPILED", "0")
+    assert not compiled_enabled(10**9, None)
+    monkeypatch.setenv("CARTPOLE_MJ_COMPILED", "1")
+    assert compiled_enabled(1, None, absent)
