@@ -265,18 +265,24 @@ class CompiledScheme:
         scheme.integrator.v_bar = st[:, 1].copy()
         if scheme.estimator is not None:
             scheme._v_prev = st[:, 2].copy()
-        scheme.estimate = (ExplicitState(*(st[:, 4 + j].copy() for j in range(4))) if st[0, 3]
-                           else None)
+            scheme.estimate = (ExplicitState(*(st[:, 4 + j].copy() for j in range(4))) if st[0, 3]
+                               else None)
 
     def step_batch(self, x: Any, x_c_ref: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """One period of every run: ``(v, v_bar_command, mode, status)`` as new ``(B,)`` arrays."""
         b = self.batch_size
-        cols = [np.ascontiguousarray(np.broadcast_to(np.asarray(c, dtype=float), (b,))) for c in x]
-        ref = np.ascontiguousarray(np.broadcast_to(np.asarray(x_c_ref, dtype=float), (b,)))
+        cols = [_column(c, b) for c in x]
         out = np.empty((4, b))
         kernels().batch_period(self.codes, self.gains, self.limits, self.state, cols[0], cols[1],
-                               cols[2], cols[3], ref, out)
+                               cols[2], cols[3], _column(x_c_ref, b), out)
         return out[0], out[1], out[2].astype(np.int64), out[3].astype(np.int64)
+
+
+def _column(c: Any, b: int) -> np.ndarray:
+    """``c`` as a contiguous float64 ``(b,)`` array (the plant's columns already are: no copy)."""
+    if type(c) is np.ndarray and c.dtype == np.float64 and c.shape == (b,) and c.flags.c_contiguous:
+        return c
+    return np.ascontiguousarray(np.broadcast_to(np.asarray(c, dtype=float), (b,)))
 
 
 def compile_scheme(scheme: Any, l_map: float | None = None) -> CompiledScheme | None:
