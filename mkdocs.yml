@@ -65,6 +65,7 @@ nav:
       - Documentation site: guide/docs.md
   - Design notes:
       - One code path (engines): notes/engine.md
+      - One compiled control period: notes/compiled.md
       - Validation schema and plant files: notes/schema.md
       - Robust handover (basin selector, adaptive target): notes/robust.md
       - Handover under noise (state estimate, derived margins): notes/handover.md
