@@ -29,10 +29,10 @@ selectors :class:`~cartpole_mj.blocks.selector.Selector`,
 their own (``idle`` / ``reset``: the adaptive swing-up of the robust preset, the optimal law's
 tracker), whose schemes run on the reference path.
 
-Loading numba and the cached code costs a fresh process about 0.7 s of CPU, so by default the
-compiled period is used for work long enough to pay for it or once it is loaded
-(:func:`compiled_enabled`); ``compiled=True`` / ``CARTPOLE_MJ_COMPILED=1`` always, ``compiled=False``
-/ ``CARTPOLE_MJ_COMPILED=0`` never (the reference path).
+Loading numba and the cached code costs a fresh process about 0.7 s of CPU, so by default a single
+run uses the compiled period when it is long enough to pay for it or once it is loaded
+(:func:`compiled_enabled`), and a batch always; ``compiled=True`` / ``CARTPOLE_MJ_COMPILED=1``
+always, ``compiled=False`` / ``CARTPOLE_MJ_COMPILED=0`` never (the reference path).
 """
 
 from __future__ import annotations
@@ -71,7 +71,7 @@ LIMITS = 4
 
 
 PAYBACK_PERIODS = 200_000
-"""Control periods (of all runs together) from which the compiled period pays for loading numba and
+"""Control periods of a single run from which the compiled period pays for loading numba and
 its cached machine code in a fresh process (about 0.7 s of CPU, against about 3 us saved per
 period; docs/notes/compiled.md). Shorter work in a process that has not loaded it yet stays on the
 reference path unless asked for."""

@@ -221,8 +221,9 @@ def _compiled_batch(schemes: Sequence[ControlScheme], l_nominal: Sequence[float]
         from cartpole_mj.blocks.compiled import CompiledScheme, compiled_enabled
     except ImportError:  # pragma: no cover - numpy present, numba missing
         return None
-    periods = None  # the batch's length is the loop's: counted as long (B runs at once)
-    if not compiled_enabled(periods, compiled):
+    # a batch is always long enough to pay for loading numba, and its rows must not depend on what
+    # the process loaded before (compiled and numpy rows differ in the last bit): on unless disabled
+    if not compiled_enabled(None, compiled):
         return None
     try:
         import numba  # noqa: F401

@@ -436,9 +436,9 @@ def simulate_batch(configs: Sequence[RunConfig],
         Threads of the MuJoCo batch.
     compiled : bool, optional
         The period of all runs in one compiled call where every run's blocks have a compiled form
-        (:meth:`ControlScheme.stacked`; each run then bit for bit its one-run path); None: automatic
-        (:func:`~cartpole_mj.blocks.compiled.compiled_enabled` on the periods of all runs); False:
-        numpy arrays.
+        (:meth:`ControlScheme.stacked`; each run then bit for bit its one-run path); None: on unless
+        ``CARTPOLE_MJ_COMPILED=0`` (whatever the batch's size or what the process loaded before, so
+        that every executor of a sweep computes the same rows); False: numpy arrays.
 
     Returns
     -------
@@ -475,11 +475,8 @@ def simulate_batch(configs: Sequence[RunConfig],
         plant: Plant = MuJoCoBatchPlant([c.plant_params for c in run], run[0].control_period, nthread)
         if wrap is not None:
             plant = wrap(plant, idx)
-        from cartpole_mj.blocks.compiled import compiled_enabled
-
-        periods = len(run) * round(run[0].duration / run[0].control_period)
         stacked = ControlScheme.stacked([schemes[i] for i in idx], [c.design.physical.l for c in run],
-                                        compiled=compiled_enabled(periods, compiled))
+                                        compiled=compiled)
         x0 = ExplicitState(*(np.array([c.x0[j] for c in run]) for j in range(4)))
         wall = time.perf_counter()
         # rows of (B,) arrays packed every 256 periods: few Python tuples alive at once
