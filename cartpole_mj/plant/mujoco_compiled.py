@@ -133,7 +133,7 @@ def _control(m, d):  # type: ignore[no-untyped-def]  # pragma: no cover - runs i
         fp = numba.carray(_f64(ip[_FP]), (8,))
         lim = numba.carray(_f64(ip[_LIMITS]), (4,))
         k = ip[_K]
-        t = k * lim[0]
+        t = k * fp[1]  # k * the plant's period, as MuJoCoPlant.step stamps the measurement
         nref = ip[_NREF]
         values = numba.carray(_f64(ip[_VALUES]), (nref,))
         j = 0
@@ -241,6 +241,7 @@ class CallbackDriver:
         values = np.ascontiguousarray(reference.values, dtype=float)
         fp = self.fp
         fp[0] = plant._extreme
+        fp[1] = plant.control_period
         ip = self.ctx
         ip[:] = 0
         ip[_D] = d._address
@@ -253,7 +254,7 @@ class CallbackDriver:
         ip[_WARN], ip[_WSNAP], ip[_NWARN] = (self._warn.__array_interface__["data"][0],
                                              self._warn_saved.ctypes.data, len(self._warn))
         ip[_SUBSTEPS] = plant.substeps
-        sub = plant.substeps
+        every = progress_every if progress is not None and progress_every > 0 else cap
         used = 0  # rows of the buffer filled
         saved_state = np.empty_like(cs.state)
         stopped = False
@@ -261,7 +262,7 @@ class CallbackDriver:
             while k < n and not stopped:
                 if pending:
                     break
-                step = min(n - k, cap - used, progress_every - k % progress_every)
+                step = min(n - k, cap - used, every - k % every)
                 # state at the chunk's start: the chunk is replayed from here if the reference must
                 # take over in its middle
                 mujoco.mj_getState(m, d, self._saved, mujoco.mjtState.mjSTATE_INTEGRATION)
@@ -285,14 +286,13 @@ class CallbackDriver:
                 if used == cap:
                     recorder.extend(rows.copy())
                     used = 0
-                if progress is not None and done and k % progress_every == 0:
+                if progress is not None and done and k % every == 0:
                     progress(k, n)
         finally:
             if used:
                 recorder.extend(rows[:used].copy())
             cs.store(self.scheme)
             plant._extreme = float(fp[0])
-        del sub
         x_c, theta = d.qpos.tolist()
         x_c_dot, theta_dot = d.qvel.tolist()
         if not abs(x_c) <= plant._extreme:
