@@ -92,25 +92,99 @@ def _pump_command(k: np.ndarray, g: float, l: float, e: float, s: float, x_c: fl
 
 
 @_jit
-def law(code: int, k: np.ndarray, theta: float, x_c: float, theta_dot: float, x_c_dot: float,
-        x_c_ref: float) -> tuple[float, int]:
+def _explicit_swingup(k: np.ndarray, e_star: float, theta: float, x_c: float, theta_dot: float,
+                      x_c_dot: float, x_c_ref: float) -> tuple[float, int]:
+    """ExplicitSwingUp: _k = (l, g, kc, kE, kx, KV, K_Delta, ky, e_star, d_min, l2, gl) at k[1:13]."""
+    l, g, kc, kE, kx, KV = k[1], k[2], k[3], k[4], k[5], k[6]
+    K_Delta, ky, d_min, l2, gl = k[7], k[8], k[10], k[11], k[12]
+    s = math.sin(theta)
+    c = math.cos(theta)
+    w2 = theta_dot * theta_dot
+    e_err = (0.5 * (l2 * w2 + 2.0 * l * c * theta_dot * x_c_dot + kc * x_c_dot * x_c_dot)
+             + gl * (c - 1.0)) - e_star
+    alpha = s * (g * c - l * w2)
+    den = kE * e_err * (kc - c * c) + KV
+    hit = 0
+    if not (den >= d_min or den <= -d_min):
+        den, hit = _guard(den, d_min)
+    num = K_Delta * x_c_dot + kE * e_err * alpha + kx * (x_c - x_c_ref)
+    return -num / den - ky * x_c_dot, hit
+
+
+@_jit
+def _implicit_swingup(k: np.ndarray, e_star: float, x_p: float, y_p: float, x_c: float, xpd: float,
+                      ypd: float, xcd: float, x_c_ref: float) -> tuple[float, int]:
+    """ImplicitSwingUp: (l, g, kc, kE, kx, KV, K_Delta, ky, Ebar_star, d_min) at k[1:11]."""
+    l, g, kc, kE, kx, KV = k[1], k[2], k[3], k[4], k[5], k[6]
+    K_Delta, ky, d_min = k[7], k[8], k[10]
+    inv_l2 = 1.0 / (l * l)
+    vp2 = xpd * xpd + ypd * ypd
+    e_err = 0.5 * (vp2 + 2.0 * xpd * xcd + kc * xcd * xcd) + g * (y_p - l) - e_star
+    alpha = x_p * (g * y_p - vp2) * inv_l2
+    beta = kc - y_p * y_p * inv_l2
+    den, hit = _guard(kE * e_err * beta + KV, d_min)
+    num = K_Delta * xcd + kE * e_err * alpha + kx * (x_c - x_c_ref)
+    return -num / den - ky * xcd, hit
+
+
+HISTORY = 128
+"""Updates of the adaptive target one compiled stretch can record (then the reference takes over)."""
+# adaptive target state in the scheme state: [8] Ebar*, [9] side, [10] pass_cos, [11] pass_energy,
+# [12] last_pass, [13] n_updates, [14] history count, [16 + 2 i], [17 + 2 i]: (E_pass, Ebar*_new)
+_SIDE_BAND = 0.02  # compose.adaptive.SIDE_BAND (tests/blocks/test_compiled.py checks it)
+_HALF_PI = 0.5 * math.pi
+
+
+@_jit
+def _observe(k: np.ndarray, state: np.ndarray, c: float, phi: float, e_p: float) -> None:
+    """``AdaptiveSwingUp.observe`` after ``_state``; settings at k[13:22]."""
+    gamma, e_target, e_min, e_max, cos_pass = k[13], k[14], k[15], k[16], k[17]
+    stall, max_raise = k[20], k[21]
+    if c > state[10]:
+        state[10], state[11] = c, e_p
+    side = 1.0 if phi > _SIDE_BAND else (-1.0 if phi < -_SIDE_BAND else 0.0)
+    if side == 0.0 or side == state[9]:
+        return
+    crossed_bottom = state[9] != 0.0 and abs(phi) < _HALF_PI
+    state[9] = side
+    if not crossed_bottom:
+        return
+    e_pass = state[11]
+    new = state[8]
+    if state[10] > cos_pass:
+        new = state[8] - gamma * (e_pass - e_target)
+    elif e_pass < state[12] + stall:
+        new = state[8] + _pymin(gamma * (e_target - e_pass), max_raise)
+    new = _pymin(e_max, _pymax(e_min, new))
+    i = int(state[14])
+    if i < HISTORY:  # a full history makes period() hand over first (never reached on a batch)
+        state[16 + 2 * i] = e_pass
+        state[17 + 2 * i] = new
+        state[14] = i + 1
+    state[13] += 1.0
+    state[12] = e_pass
+    if new != state[8]:
+        state[8] = new
+    state[10] = -2.0
+
+
+@_jit
+def law(code: int, k: np.ndarray, state: np.ndarray, theta: float, x_c: float, theta_dot: float,
+        x_c_dot: float, x_c_ref: float) -> tuple[float, int]:
     """``law(x, x_c*) -> (v, status)`` of the law ``code`` with constants ``k`` (explicit ``x``;
-    implicit laws map it with ``l = k[0]`` as :func:`cartpole_mj.core.coords.to_implicit`)."""
-    if code == 1:  # ExplicitSwingUp: _k = (l, g, kc, kE, kx, KV, K_Delta, ky, e_star, d_min, l2, gl)
-        l, g, kc, kE, kx, KV = k[1], k[2], k[3], k[4], k[5], k[6]
-        K_Delta, ky, e_star, d_min, l2, gl = k[7], k[8], k[9], k[10], k[11], k[12]
-        s = math.sin(theta)
+    implicit laws map it with ``l = k[0]`` as :func:`cartpole_mj.core.coords.to_implicit`); a law
+    with state of its own (the adaptive target, codes 8 and 9) keeps it in ``state``."""
+    if code == 1:
+        return _explicit_swingup(k, k[9], theta, x_c, theta_dot, x_c_dot, x_c_ref)
+    if code == 8:  # AdaptiveSwingUp of an ExplicitSwingUp: settings k[13:24]
+        lad, glad = k[22], k[23]
         c = math.cos(theta)
-        w2 = theta_dot * theta_dot
-        e_err = (0.5 * (l2 * w2 + 2.0 * l * c * theta_dot * x_c_dot + kc * x_c_dot * x_c_dot)
-                 + gl * (c - 1.0)) - e_star
-        alpha = s * (g * c - l * w2)
-        den = kE * e_err * (kc - c * c) + KV
-        hit = 0
-        if not (den >= d_min or den <= -d_min):
-            den, hit = _guard(den, d_min)
-        num = K_Delta * x_c_dot + kE * e_err * alpha + kx * (x_c - x_c_ref)
-        return -num / den - ky * x_c_dot, hit
+        phi = remainder(theta - _PI, _TWO_PI)
+        e_p = 0.5 * lad * lad * theta_dot * theta_dot + glad * (c - 1.0)
+        _observe(k, state, c, phi, e_p)
+        if e_p < k[19]:
+            return k[18], 0
+        return _explicit_swingup(k, state[8], theta, x_c, theta_dot, x_c_dot, x_c_ref)
     if code == 2:  # PIDPBC: _k = (KP, KI, ka, ku_l, k0, ku_KD, l, g, k_min)
         KP, KI, ka, ku_l, k0, ku_KD, l, g, k_min = k[1], k[2], k[3], k[4], k[5], k[6], k[7], k[8], k[9]
         s = math.sin(theta)
@@ -156,17 +230,17 @@ def law(code: int, k: np.ndarray, theta: float, x_c: float, theta_dot: float, x_
         if not det_s >= s_min:
             det_s, hit2 = _guard(det_s, s_min)
         return (bb * gr + x_p * (x_p * r1 + y_p * r2)) / det_s, hit1 | hit2
-    if code == 5:  # ImplicitSwingUp: (l, g, kc, kE, kx, KV, K_Delta, ky, Ebar_star, d_min)
-        l, g, kc, kE, kx, KV = k[1], k[2], k[3], k[4], k[5], k[6]
-        K_Delta, ky, e_star, d_min = k[7], k[8], k[9], k[10]
-        inv_l2 = 1.0 / (l * l)
-        vp2 = xpd * xpd + ypd * ypd
-        e_err = 0.5 * (vp2 + 2.0 * xpd * xcd + kc * xcd * xcd) + g * (y_p - l) - e_star
-        alpha = x_p * (g * y_p - vp2) * inv_l2
-        beta = kc - y_p * y_p * inv_l2
-        den, hit = _guard(kE * e_err * beta + KV, d_min)
-        num = K_Delta * xcd + kE * e_err * alpha + kx * (x_c - x_c_ref)
-        return -num / den - ky * xcd, hit
+    if code == 5:
+        return _implicit_swingup(k, k[9], x_p, y_p, x_c, xpd, ypd, xcd, x_c_ref)
+    if code == 9:  # AdaptiveSwingUp of an ImplicitSwingUp
+        lad, glad = k[22], k[23]
+        c = y_p / lad
+        phi = math.atan2(-x_p, -y_p)
+        e_p = 0.5 * (xpd * xpd + ypd * ypd) + glad * (c - 1.0)
+        _observe(k, state, c, phi, e_p)
+        if e_p < k[19]:
+            return k[18], 0
+        return _implicit_swingup(k, state[8], x_p, y_p, x_c, xpd, ypd, xcd, x_c_ref)
     if code == 6:  # EnergyPumpingSwingUp (explicit: the map above is unused)
         l, g = k[1], k[2]
         e = 0.5 * l * l * theta_dot * theta_dot + g * l * (c - 1.0)
@@ -269,7 +343,7 @@ def period(codes: np.ndarray, gains: np.ndarray, lim: np.ndarray, state: np.ndar
     ``math.remainder`` refuse it) and ``strict``, else 0 (without ``strict`` an infinite angle gives
     NaN, as numpy's functions do on the batch path).
     """
-    if strict and math.isinf(theta):
+    if strict and (math.isinf(theta) or state[14] >= HISTORY):
         return 1
     est = codes[4]
     if est != 0:
@@ -284,7 +358,7 @@ def period(codes: np.ndarray, gains: np.ndarray, lim: np.ndarray, state: np.ndar
     mode = int(state[0])
     if codes[3] != 0:
         mode = select(codes[2], gains[2], mode, sth, sxc, sthd, sxcd, x_c_ref)
-    v, hit = law(codes[mode], gains[mode], theta, x_c, theta_dot, x_c_dot, x_c_ref)
+    v, hit = law(codes[mode], gains[mode], state, theta, x_c, theta_dot, x_c_dot, x_c_ref)
     v, cmd, sat = integrate(state, v, lim)
     state[0] = mode
     if est != 0:

@@ -60,9 +60,13 @@ EST_OBSERVER = 1
 
 GAINS = 24
 """Width of a packed constants row (the largest block, IDA-PBC, needs 19)."""
-STATE = 10
+HISTORY = 128
+STATE = 16 + 2 * HISTORY
 """Scheme state: ``[mode, v_bar, v_prev, has_estimate, est_theta, est_x_c, est_theta_dot,
-est_x_c_dot, -, -]``."""
+est_x_c_dot]``, then the state of a law that has one (``[8:16]``, the adaptive target of
+:class:`~cartpole_mj.compose.adaptive.AdaptiveSwingUp`) and its history (``HISTORY`` pairs)."""
+LAW_ADAPTIVE_EXPLICIT = 8
+LAW_ADAPTIVE_IMPLICIT = 9
 # codes row: [swingup law, stabiliser law, selector, select (0/1), estimator, estimate_laws,
 #             fixed mode used when select is 0 (-1: keep)]
 CODES = 8
@@ -116,6 +120,9 @@ def pack_law(law: Any, l_map: float) -> tuple[int, np.ndarray] | None:
     from cartpole_mj.controllers.pid_pbc import PIDPBC
     from cartpole_mj.controllers.swingup import ExplicitSwingUp
 
+    hook = getattr(law, "compiled_form", None)
+    if hook is not None:  # a block of a higher layer that declares its compiled form
+        return hook(l_map)
     if getattr(law, "idle", None) is not None or getattr(law, "reset", None) is not None:
         return None
     t = type(law)
@@ -248,6 +255,11 @@ class CompiledScheme:
             st[:, 3] = 1.0
             for j in range(4):
                 st[:, 4 + j] = np.broadcast_to(np.asarray(est[j], dtype=float), (b,))
+        if b == 1:
+            for law in (scheme.swingup, scheme.stabilizer):
+                hook = getattr(law, "compiled_load", None)
+                if hook is not None:
+                    hook(st[0])
 
     def store(self, scheme: Any) -> None:
         """Copy :attr:`state` back into the scheme (floats for one run, arrays for a batch)."""
@@ -255,6 +267,10 @@ class CompiledScheme:
 
         st = self.state
         if self.batch_size == 1 and getattr(scheme, "_initial", None) is None:
+            for law in (scheme.swingup, scheme.stabilizer):
+                hook = getattr(law, "compiled_store", None)
+                if hook is not None:
+                    hook(st[0])
             scheme.mode = int(st[0, 0])
             scheme.integrator.v_bar = float(st[0, 1])
             if scheme.estimator is not None:

@@ -217,6 +217,40 @@ class AdaptiveSwingUp:
             return self.settings.excitation, False
         return self.law(x, x_c_ref)
 
+    # the compiled period (cartpole_mj.blocks.compiled): the packing of this block and its state
+
+    def compiled_form(self, l_map: float) -> tuple[int, Any] | None:
+        """``(code, constants)`` of the compiled block (the wrapped law's, then the settings), or None."""
+        from cartpole_mj.blocks.compiled import LAW_ADAPTIVE_EXPLICIT, LAW_ADAPTIVE_IMPLICIT, pack_law
+
+        inner = pack_law(self._law0, l_map)
+        codes = {1: LAW_ADAPTIVE_EXPLICIT, 5: LAW_ADAPTIVE_IMPLICIT}
+        if inner is None or inner[0] not in codes:
+            return None
+        code, row = inner
+        s = self.settings
+        row[13:24] = (s.gamma, s.E_target, s.Ebar_min, self.Ebar_max, self._cos_pass, s.excitation,
+                      self._rest, s.stall, s.max_raise, self._l, self._gl)
+        return codes[code], row
+
+    def compiled_load(self, st: Any) -> None:
+        """Write this block's state into the compiled scheme's state row."""
+        st[8:15] = (self.Ebar_star, self.side, self.pass_cos, self.pass_energy, self.last_pass,
+                    self.n_updates, 0.0)
+
+    def compiled_store(self, st: Any) -> None:
+        """Take this block's state back from the compiled scheme's state row (and its updates)."""
+        n = int(st[14])
+        self.history.extend((float(st[16 + 2 * i]), float(st[17 + 2 * i])) for i in range(n))
+        st[14] = 0.0
+        self.side = int(st[9])
+        self.pass_cos, self.pass_energy, self.last_pass = float(st[10]), float(st[11]), float(st[12])
+        self.n_updates = int(st[13])
+        new = float(st[8])
+        if new != self.Ebar_star:
+            self.Ebar_star = new
+            self.law = replace(self._law0, gains=replace(self._law0.gains, Ebar_star=new))
+
     def storage(self, x: Any, x_c_ref: Any) -> Any:
         """``U`` (4.7) of the law with the current ``Ebar*`` (for logging)."""
         return self.law.storage(x, x_c_ref)

@@ -48,6 +48,7 @@ from numba import types
 from numba.extending import intrinsic
 
 from cartpole_mj.blocks._kernels import period as _period
+from cartpole_mj.blocks.compiled import STATE as _STATE_SIZE
 from cartpole_mj.core.coords import ExplicitState
 from cartpole_mj.plant.base import Measurement
 from cartpole_mj.plant.mujoco_plant import MuJoCoPlant
@@ -147,7 +148,7 @@ def _control(m, d):  # type: ignore[no-untyped-def]  # pragma: no cover - runs i
             fp[0] = abs(x_c) if (x_c == x_c and ext == ext) else math.nan
         codes = numba.carray(_i64(ip[_CODES]), (8,))
         gains = numba.carray(_f64(ip[_GAINS]), (4, 24))
-        state = numba.carray(_f64(ip[_STATE]), (10,))
+        state = numba.carray(_f64(ip[_STATE]), (_STATE_SIZE,))
         out = fp[4:8]
         if _period(codes, gains, lim, state, theta, x_c, theta_dot, x_c_dot, ref, out, True):
             ip[_BAIL] = 1

@@ -105,7 +105,7 @@ def test_every_compiled_law_equals_its_reference(law, x, ref: float, l_map: floa
     cmap = coordinate_map_for(law, l_map)
     xs = ExplicitState(*x)
     v_ref, st_ref = law(xs if cmap is None else cmap(xs), ref)
-    v, status = K.law(code, row, *x, ref)
+    v, status = K.law(code, row, np.zeros(cp.STATE), *x, ref)
     assert same(v, v_ref), (v, v_ref)
     assert status == int(st_ref)
 
