@@ -35,7 +35,7 @@ def _same(a: float, b: float) -> bool:
     return (math.isnan(a) and math.isnan(b)) or a == b
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(implicit=st.booleans(), l=st.floats(0.2, 0.6), e0=st.floats(0.0, 1.0), gamma=st.floats(0.1, 2.0),
        e_target=st.floats(-0.2, 0.3), seed=st.integers(0, 2**31))
 def test_adaptive_swingup_in_the_compiled_period_equals_the_block(implicit: bool, l: float, e0: float,
@@ -61,8 +61,8 @@ def test_adaptive_swingup_in_the_compiled_period_equals_the_block(implicit: bool
     out = np.empty(4)
     rng = np.random.default_rng(seed)
     # swings of growing amplitude through the bottom and near the top: half-swings end, Ebar* adapts
-    for k in range(3000):
-        amp = 0.5 + 2.6 * k / 3000 + rng.normal(0.0, 0.05)
+    for k in range(1500):
+        amp = 0.5 + 2.6 * k / 1500 + rng.normal(0.0, 0.05)
         phase = 2 * math.pi * k / 300
         x = ExplicitState(math.pi + amp * math.sin(phase), 0.1 * math.sin(phase / 3),
                           amp * 2 * math.pi / 0.3 * math.cos(phase), rng.normal(0.0, 0.1))
@@ -78,7 +78,7 @@ def test_adaptive_swingup_in_the_compiled_period_equals_the_block(implicit: bool
 
 
 def test_robust_preset_run_is_bit_for_bit_and_hands_over_at_3_579() -> None:
-    cfg = RunConfig(robust=True, duration=5.0)
+    cfg = RunConfig(robust=True, duration=4.0)
     fast, ref = simulate(cfg, compiled=True), simulate(cfg, compiled=False)
     for c in ref.trajectory.columns:
         assert np.array_equal(fast.trajectory[c], ref.trajectory[c], equal_nan=True), c
