@@ -40,7 +40,8 @@ def bench_loop(duration: float = 30.0, repeat: int = 3, config: RunConfig | None
     """Per-control-step cost of the full default scheme vs ``mj_step(m, d, nstep=N)`` on the same model.
 
     ``N`` is the number of control steps (one physics step each by default). Three things are timed
-    ``repeat`` times in alternation and the best of each is kept: the loop, the run as ``cartpole-mj
+    ``repeat`` times in alternation and the best of each is kept: the loop (the compiled period, its
+    first call -- numba's load -- timed apart), the pure-Python reference loop, the run as ``cartpole-mj
     run --out`` makes it (the rows streamed to ``trajectory.parquet`` by the writer thread, the
     metrics, the file closed) and the floor; in wall and in CPU seconds (on a loaded machine the CPU
     ratio is the steadier one), with the machine's 1-min load average.
@@ -50,7 +51,7 @@ def bench_loop(duration: float = 30.0, repeat: int = 3, config: RunConfig | None
     scheme = make_scheme(config, plant)
     n = round(duration / config.control_period)
     substeps = plant.substeps  # type: ignore[attr-defined]
-    best = {"loop": [math.inf, math.inf], "out": [math.inf, math.inf], "floor": [math.inf, math.inf]}
+    best = {k: [math.inf, math.inf] for k in ("loop", "reference", "out", "floor")}
 
     def keep(name: str, timed: tuple[float, float]) -> None:
         best[name] = [min(a, b) for a, b in zip(best[name], timed, strict=True)]
@@ -58,14 +59,20 @@ def bench_loop(duration: float = 30.0, repeat: int = 3, config: RunConfig | None
     def streamed() -> None:  # `run --out`: streamed to Parquet, the file closed and renamed
         with tempfile.TemporaryDirectory() as tmp:
             writer = ParquetTrajectoryWriter(Path(tmp) / "trajectory.parquet")
-            simulate(config, plant=plant, scheme=scheme, recorder=Recorder(sink=writer, keep=False))
+            simulate(config, plant=plant, scheme=scheme, recorder=Recorder(sink=writer, keep=False),
+                     compiled=True)
 
     def floor() -> None:
         mujoco.mj_step(plant.model, d, nstep=n * substeps)  # type: ignore[attr-defined]
 
+    t0 = time.perf_counter()
+    run_loop(plant, scheme, config.x0, 0.01, config.x_ref, compiled=True)  # numba loads the compiled period
+    warm = time.perf_counter() - t0
     load0 = os.getloadavg()[0]
     for _ in range(repeat):
-        keep("loop", _timed(lambda: run_loop(plant, scheme, config.x0, duration, config.x_ref)))
+        for name, compiled in (("loop", True), ("reference", False)):
+            keep(name, _timed(lambda c=compiled: run_loop(plant, scheme, config.x0, duration, config.x_ref,
+                                                          compiled=c)))
         keep("out", _timed(streamed))
         d = mujoco.MjData(plant.model)  # type: ignore[attr-defined]
         d.qpos[1] = config.x0.theta
@@ -75,7 +82,8 @@ def bench_loop(duration: float = 30.0, repeat: int = 3, config: RunConfig | None
     us = {k: (w / n * 1e6, c / n * 1e6) for k, (w, c) in best.items()}
     ratio = us["loop"][0] / us["floor"][0]
     out_ratio = us["out"][0] / us["floor"][0]
-    cpu = {k: us[k][1] / us["floor"][1] for k in ("loop", "out")}
+    ratio_ref = us["reference"][0] / us["floor"][0]
+    cpu = {k: us[k][1] / us["floor"][1] for k in ("loop", "reference", "out")}
     lines = [
         f"machine: {os.cpu_count()} cores, 1-min load average {load0:.1f} before, {load1:.1f} after",
         f"control steps: {n} ({duration:g} s at Ts = {config.control_period*1e3:g} ms, "
@@ -84,12 +92,17 @@ def bench_loop(duration: float = 30.0, repeat: int = 3, config: RunConfig | None
         f"run with --out       : {us['out'][0]:8.3f} us ({us['out'][1]:.3f})   rows streamed to Parquet, "
         "metrics, file closed",
         f"mj_step(nstep=N) floor: {us['floor'][0]:8.3f} us ({us['floor'][1]:.3f})",
-        f"ratio loop / floor   : {ratio:8.2f}x ({cpu['loop']:.2f}x CPU)   (goal <= {GOAL:g}x)",
+        f"ratio loop / floor   : {ratio:8.2f}x ({cpu['loop']:.2f}x CPU)   (goal <= {GOAL:g}x; compiled "
+        f"period, first call {warm:.2f} s)",
+        f"pure-Python reference: {ratio_ref:8.2f}x ({cpu['reference']:.2f}x CPU)   "
+        f"({us['reference'][0]:.3f} us / control step, CARTPOLE_MJ_COMPILED=0)",
         f"ratio --out / floor  : {out_ratio:8.2f}x ({cpu['out']:.2f}x CPU)   (goal <= {GOAL_OUT:g}x)",
     ]
     return {"control_steps": n, "loop_us_per_step": us["loop"][0], "out_us_per_step": us["out"][0],
             "mj_step_us_per_step": us["floor"][0], "ratio": ratio, "goal": GOAL, "out_ratio": out_ratio,
             "out_goal": GOAL_OUT, "cpu_ratio": cpu["loop"], "out_cpu_ratio": cpu["out"],
+            "reference_us_per_step": us["reference"][0], "ratio_reference": ratio_ref,
+            "reference_cpu_ratio": cpu["reference"], "compiled_first_call_s": warm,
             "load_before": load0, "load_after": load1, "lines": lines}
 
 

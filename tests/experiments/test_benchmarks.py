@@ -24,7 +24,8 @@ def test_bench_prints_the_loop_and_the_out_ratio_with_goals_and_load(
     assert res["load_before"] >= 0 and res["load_after"] >= 0
     text = "\n".join(res["lines"])
     assert re.search(r"load average \d+\.\d before, \d+\.\d after", text)
-    assert re.search(r"ratio loop / floor +: +\d+\.\d\dx \(\d+\.\d\dx CPU\) +\(goal <= 1\.5x\)", text)
+    assert re.search(r"ratio loop / floor +: +\d+\.\d\dx \(\d+\.\d\dx CPU\) +"
+                     r"\(goal <= 1\.5x; compiled period", text)
     assert re.search(r"ratio --out / floor +: +\d+\.\d\dx \(\d+\.\d\dx CPU\) +\(goal <= 2x\)", text)
     assert main(["bench", "--duration", "0.1", "--repeat", "1"]) == 0
     printed = capsys.readouterr().out.splitlines()
