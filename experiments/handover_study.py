@@ -1,9 +1,12 @@
 """Issue 23: the robust preset on the realistic and harsh envelopes, before / after the estimate.
 
-``before``: the preset as it was (``RobustPreset(estimator=False)``: the basin selector on the
-measurement, differenced rates). ``after``: the default preset (the observer of
-:mod:`cartpole_mj.blocks.estimator`, the derived margins of
-:func:`cartpole_mj.compose.robust.handover_design`).
+``before``: the preset as it was (``RobustPreset(estimator=False, drive_limits=False)``: the basin
+selector on the measurement, differenced rates). ``after``: the observer of
+:mod:`cartpole_mj.blocks.estimator` and the derived margins of
+:func:`cartpole_mj.compose.robust.handover_design`, without the drive design
+(``drive_limits=False``). ``drive``: the default preset (also the drive design of
+:func:`cartpole_mj.compose.robust.drive_design`: the basin with the achievable acceleration and the
+loop delay, energy pumping on a weak motor; docs/notes/handover.md section 5).
 Every scenario of ``experiments/sweeps/envelope_{realistic,harsh}_{pi,p}.toml`` runs through the ordinary
 per-run path (the sweep's sensors, delay and plant wrappers, :func:`cartpole_mj.sweep.runner.row_metrics`);
 only the preset differs.
@@ -12,6 +15,7 @@ Run::
 
     nice -n 10 python experiments/handover_study.py after  --out /tmp/after.json
     nice -n 10 python experiments/handover_study.py before --out /tmp/before.json
+    nice -n 10 python experiments/handover_study.py drive  --out /tmp/drive.json
     python experiments/handover_study.py --table /tmp/before.json /tmp/after.json
 
 (``--quick``: 2 scenarios per spec, for the CI test.)
@@ -37,8 +41,12 @@ from cartpole_mj.sweep.spec import load_spec, scenario_config
 
 ROOT = Path(__file__).resolve().parents[1]
 ENVELOPES = {"realistic": ("envelope_realistic_pi", "envelope_realistic_p"),
-             "harsh": ("envelope_harsh_pi", "envelope_harsh_p")}
-PRESETS = {"before": RobustPreset(estimator=False), "after": RobustPreset()}
+             "harsh": ("envelope_harsh_pi", "envelope_harsh_p"),
+             "harsh-heldout": ("envelope_harsh_heldout_pi", "envelope_harsh_heldout_p")}
+DEFAULT_ENVELOPES = ("realistic", "harsh")
+PRESETS = {"before": RobustPreset(estimator=False, drive_limits=False),
+           "after": RobustPreset(drive_limits=False),
+           "drive": RobustPreset()}
 
 
 def run_one(params: Any, seed: int, preset: RobustPreset) -> dict[str, Any]:
@@ -52,7 +60,8 @@ def run_one(params: Any, seed: int, preset: RobustPreset) -> dict[str, Any]:
 
         scheme = build_swingup_scheme(c.swingup_law, c.scheme, c.stabilizer, c.swingup, c.selector, c.design,
                                       c.control_period, CommandLimits(p.velocity_limit, p.acceleration_limit),
-                                      c.mode, c.robust, c.x0, None, preset=preset, sensors=st.sensors)
+                                      c.mode, c.robust, c.x0, None, preset=preset, sensors=st.sensors,
+                                      drive=p)
         row = row_metrics(simulate(c, plant=plant, scheme=scheme).trajectory, st)
         row["error"] = ""
     except RUN_ERRORS as exc:
@@ -63,9 +72,11 @@ def run_one(params: Any, seed: int, preset: RobustPreset) -> dict[str, Any]:
     return row
 
 
-def run(which: str, quick: bool) -> dict[str, list[dict[str, Any]]]:
+def run(which: str, quick: bool, envelopes: tuple[str, ...] = DEFAULT_ENVELOPES
+        ) -> dict[str, list[dict[str, Any]]]:
     out: dict[str, list[dict[str, Any]]] = {}
-    for env, specs in ENVELOPES.items():
+    for env in envelopes:
+        specs = ENVELOPES[env]
         rows = []
         for name in specs:
             scen = load_spec(ROOT / "experiments" / "sweeps" / f"{name}.toml").scenarios()
@@ -110,6 +121,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path)
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--table", nargs="+", type=Path)
+    ap.add_argument("--envelopes", nargs="+", choices=sorted(ENVELOPES), default=list(DEFAULT_ENVELOPES),
+                    help="which envelopes to run (default: realistic harsh; harsh-heldout: other seeds)")
     a = ap.parse_args(argv)
     if a.table:
         print("\n".join(table(a.table)))
@@ -117,7 +130,7 @@ def main(argv: list[str] | None = None) -> int:
     if a.which is None or a.out is None:
         ap.error("give before/after and --out, or --table FILES")
     t = time.time()
-    rows = run(a.which, a.quick)
+    rows = run(a.which, a.quick, tuple(a.envelopes))
     wall = time.time() - t
     a.out.write_text(json.dumps({"preset": a.which, "wall_s": wall, "rows": rows}, default=float))
     print(f"{a.which}: {sum(len(r) for r in rows.values())} runs in {wall:.0f} s -> {a.out}")

@@ -195,9 +195,35 @@ def _draw(P: np.ndarray, n: int, c_max: float, ref_range: float, rng: np.random.
     return e, ref
 
 
+def motor_limited_snf(physical: Physical, control_period: float, substeps: int, limits: CommandLimits,
+                      batch_size: int, a_motor: float, tau: float) -> Any:
+    """The nominal SNF whose cart follows the velocity command through a saturated first-order loop.
+
+    The plant's P velocity loop pushes with ``F = kv (v_bar - x_c_dot)``, at most ``F_max``: the cart
+    accelerates at ``(v_bar - x_c_dot) / tau`` (``tau = m / kv``), at most ``a_motor`` ((L1) of
+    :mod:`cartpole_mj.design.limits`). Over one period of a held ``v_bar`` the unsaturated loop
+    closes the fraction ``1 - exp(-Ts / tau)`` of the velocity error, so the cart input of (4.2) is
+    the constant ``clip((v_bar - x_c_dot)(1 - exp(-Ts/tau)) / Ts, +-a_motor)`` (exact for the
+    unsaturated loop at any ``tau``, stable for ``tau`` below the period; ``tau = 0``: the cart reaches
+    ``v_bar`` within the period if the motor can). The command ``v`` reaches the cart only through
+    ``v_bar``, as on the real plant; the integrator still saturates ``v`` at the loop's bound.
+    """
+    from cartpole_mj.plant.snf import SNFPlant
+
+    frac = 1.0 - math.exp(-control_period / tau) if tau > 0.0 else 1.0
+
+    class _MotorSNF(SNFPlant):
+        def step(self, v_bar: Any, v: Any) -> Any:
+            u = self._x[3]
+            a = np.clip((np.asarray(v_bar, dtype=float) - u) * (frac / control_period), -a_motor, a_motor)
+            return super().step(v_bar, a)
+
+    return _MotorSNF(physical, control_period, substeps, limits, batch_size=batch_size)
+
+
 def _simulate_snf(law: Any, physical: Physical, x0: np.ndarray, ref: np.ndarray, duration: float,
                   control_period: float, limits: tuple[float, float], delay_steps: int,
-                  theta_max: float, track: float, P: np.ndarray
+                  theta_max: float, track: float, P: np.ndarray, motor: tuple[float, float] | None = None
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Stabiliser-only runs on the SNF, all samples at once: ``(final states (4, B), stayed_inside,
     peaks)`` with ``peaks`` = (largest ``e^T P e``, largest ``|theta|``) of each run, shape ``(2, B)``.
@@ -216,7 +242,8 @@ def _simulate_snf(law: Any, physical: Physical, x0: np.ndarray, ref: np.ndarray,
 
     n = x0.shape[0]
     cmd_limits = CommandLimits(limits[0], limits[1])
-    plant = SNFPlant(physical, control_period, SNF_SUBSTEPS, cmd_limits, batch_size=n)
+    plant = (SNFPlant(physical, control_period, SNF_SUBSTEPS, cmd_limits, batch_size=n) if motor is None
+             else motor_limited_snf(physical, control_period, SNF_SUBSTEPS, cmd_limits, n, *motor))
     plant = wrap_plant(plant, delay_s=[delay_steps * control_period] * n)
     one = ControlScheme(law, law, Selector(), control_period, cmd_limits, physical.l, "stabilizer")
     scheme = ControlScheme.stacked([one] * n, [physical.l] * n)
@@ -240,10 +267,12 @@ MuJoCo runner is built by the composition layer (:func:`cartpole_mj.compose.basi
 
 def run_samples(law: Any, runner: SampleRunner | None, params: PlantParams, nominal: Physical,
                 x0: np.ndarray, ref: np.ndarray, duration: float, control_period: float,
-                delay_ms: float, theta_max: float, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                delay_ms: float, theta_max: float, P: np.ndarray,
+                motor: tuple[float, float] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Stabiliser-only runs from the rows of ``x0`` (``(B, 4)``) with references ``ref``.
 
-    ``runner`` None: the nominal SNF of ``nominal`` with the command limits of ``params``.
+    ``runner`` None: the nominal SNF of ``nominal`` with the command limits of ``params`` (``motor =
+    (a_motor, tau)``: its cart behind the saturated velocity loop of :func:`motor_limited_snf`).
     Returns ``(converged, peaks)``: the convergence verdict of the module docstring (step 3) and,
     shape ``(2, B)``, the largest ``e^T P e`` and the largest ``|theta|`` along each run.
     """
@@ -251,7 +280,7 @@ def run_samples(law: Any, runner: SampleRunner | None, params: PlantParams, nomi
         steps = round(delay_ms * 1e-3 / control_period)
         finals, inside, peak = _simulate_snf(law, nominal, x0, ref, duration, control_period,
                                              (params.velocity_limit, params.acceleration_limit),
-                                             steps, theta_max, params.track_half_length, P)
+                                             steps, theta_max, params.track_half_length, P, motor)
     else:
         finals, inside, peak = runner(x0, ref)
     with np.errstate(all="ignore"):
@@ -265,7 +294,7 @@ def estimate_basin(law: Any, P: Any, *, name: str, plant: str = "snf",
                    nominal: Physical | None = None, lyapunov: str = "quadratic", samples: int = 256,
                    seed: int = 0, c_max: float | None = None, ref_range: float = 0.3,
                    duration: float = 8.0, control_period: float = 0.001, delay_ms: float = 0.0,
-                   margin: float = 0.8) -> BasinEstimate:
+                   margin: float = 0.8, motor: tuple[float, float] | None = None) -> BasinEstimate:
     """Estimate the region of attraction of ``law`` (module docstring).
 
     An analysis of a system: it takes the law object and its quadratic form ``P``, not names
@@ -304,6 +333,10 @@ def estimate_basin(law: Any, P: Any, *, name: str, plant: str = "snf",
         Actuation delay (a whole number of periods).
     margin : float
         Safety factor in ``(0, 1]``: ``certified = margin * level``.
+    motor : (float, float), optional
+        ``(a_motor, tau)``: on the SNF, the cart follows ``v_bar`` through a velocity loop of time
+        constant ``tau`` [s] whose acceleration saturates at ``a_motor`` [m/s^2]
+        (:func:`motor_limited_snf`; a weak drive, issue 23). None: the cart follows ``v``.
     """
     if plant not in BASIN_PLANTS:
         raise ParameterError("plant", f"must be one of {', '.join(BASIN_PLANTS)}, got {plant!r}")
@@ -344,7 +377,7 @@ def estimate_basin(law: Any, P: Any, *, name: str, plant: str = "snf",
         vmax = params.velocity_limit
         x0[:, 3] = np.clip(x0[:, 3], -0.999 * vmax, 0.999 * vmax)
         ok, peaks = run_samples(law, None if plant == "snf" else runner, params, nominal, x0, ref,
-                                duration, control_period, delay_ms, theta_max, P)
+                                duration, control_period, delay_ms, theta_max, P, motor)
         peak, peak_theta = peaks
         x0s = ExplicitState(x0[:, 0], x0[:, 1], x0[:, 2], x0[:, 3])
         V = np.asarray(lyapunov_values(lyapunov, P, law, x0s, ref, nominal.l), dtype=float)

@@ -17,6 +17,7 @@ run shows what happens).
 from __future__ import annotations
 
 import functools
+from dataclasses import replace
 from typing import Any
 
 from cartpole_mj.compose.registry import DEFAULT_SWINGUP_LAW, DesignSpec
@@ -33,15 +34,32 @@ def stabilizer_delay_margin(physical: Physical, Q: tuple[float, ...], R: float) 
     return delay_margin(DesignSpec(physical, Q, R).lqr().K, physical)  # type: ignore[arg-type]
 
 
-def _pump_bound(config: Any, plant: PlantParams) -> float | None:
-    """The energy-pumping law's designed ``a_pump`` for ``config`` on the design plant ``plant``
-    (None for the other laws)."""
-    if config.swingup_law != "energy-pumping":
+def _drive(config: Any) -> Any:
+    """The robust preset's design for ``config``'s drive
+    (:func:`cartpole_mj.compose.robust.drive_design`), None when the preset does not run on it."""
+    from cartpole_mj.blocks.integrator import CommandLimits
+    from cartpole_mj.compose.robust import drive_design
+
+    if not (config.robust and config.swingup_law == DEFAULT_SWINGUP_LAW and config.plant == "mujoco"):
         return None
+    p = config.plant_params
+    return drive_design(p, CommandLimits(p.velocity_limit, p.acceleration_limit), config.control_period)
+
+
+def _pump_bound(config: Any, plant: PlantParams, drive: Any = None) -> float | None:
+    """The energy-pumping law's designed ``a_pump`` for ``config`` on the design plant ``plant``
+    (the robust preset on a weak motor: on the drive, within its achievable acceleration; None for the
+    other laws)."""
     from cartpole_mj.blocks.integrator import CommandLimits
     from cartpole_mj.design.energy_pumping import energy_pumping_gains
 
     p = config.plant_params
+    if drive is not None and drive.weak:
+        limits = CommandLimits(p.velocity_limit, min(p.acceleration_limit, drive.limits.a_achievable))
+        return energy_pumping_gains(config.design.physical, limits, p.track_half_length, plant=p,
+                                    control_period=config.control_period).a_pump
+    if config.swingup_law != "energy-pumping":
+        return None
     own = plant if config.design_source == "plant" else None
     limits = CommandLimits(p.velocity_limit, p.acceleration_limit)
     gains = energy_pumping_gains(config.design.physical, limits, plant.track_half_length, plant=own,
@@ -49,19 +67,85 @@ def _pump_bound(config: Any, plant: PlantParams) -> float | None:
     return gains.a_pump
 
 
-def design_check(config: Any, design_plant: PlantParams, extra_delay: float = 0.0) -> DesignVerdict:
+def design_check(config: Any, design_plant: PlantParams, extra_delay: float = 0.0,
+                 sensors: Any = None) -> DesignVerdict:
     """The verdict of ``config``'s plant (module docstring).
 
     ``design_plant``: the plant the swing-up law is designed on
     (:func:`cartpole_mj.compose.simulate.design_plant`); ``extra_delay``: a delay outside the plant
-    model [s] (a run's or a sweep row's ``delay_ms``).
+    model [s] (a run's or a sweep row's ``delay_ms``); ``sensors``: the run's
+    :class:`~cartpole_mj.plant.sensing.SensorSpec` (the robust preset's gate then accounts for the
+    state estimate's error bound, condition 4).
     """
     from cartpole_mj.compose.robust import PRESET_DELAY_MS
 
     basin_gate = config.swingup_law != DEFAULT_SWINGUP_LAW or config.robust
     spec = config.design
-    return check_plant(config.plant_params, control_period=config.control_period, extra_delay=extra_delay,
-                       a_pump_net=_pump_bound(config, design_plant), duration=config.duration,
-                       stabilizer_margin=stabilizer_delay_margin(spec.physical, tuple(spec.Q), float(spec.R)),
-                       gate_delay=PRESET_DELAY_MS * 1e-3 if basin_gate else None, law=config.swingup_law,
-                       swingup=config.mode != "stabilizer")
+    drive = _drive(config)
+    gate_ms = drive.basin_delay_ms if drive is not None else PRESET_DELAY_MS
+    law = config.swingup_law if drive is None or not drive.weak else "energy pumping (weak motor)"
+    verdict = check_plant(config.plant_params, control_period=config.control_period, extra_delay=extra_delay,
+                          a_pump_net=_pump_bound(config, design_plant, drive), duration=config.duration,
+                          stabilizer_margin=stabilizer_delay_margin(spec.physical, tuple(spec.Q),
+                                                                    float(spec.R)),
+                          gate_delay=gate_ms * 1e-3 if basin_gate else None, law=law,
+                          swingup=config.mode != "stabilizer")
+    if drive is None or not verdict.ok or drive.limits is None or config.mode == "stabilizer":
+        return verdict
+    return _catch(config, drive, verdict, sensors)
+
+
+def _catch(config: Any, drive: Any, verdict: DesignVerdict, sensors: Any = None) -> DesignVerdict:
+    """Condition 4 of the robust preset on a known drive: the gate's basin, estimated with the
+    achievable acceleration and the loop delay (:func:`cartpole_mj.compose.robust.gate_limits`), must
+    certify a level; else nothing the swing-up brings up can be handed over (infeasible, with the
+    reason). The certified level is recorded (``gate_level``). With noisy sensors the handover's
+    entry level (:func:`cartpole_mj.compose.robust.handover_design`) is recorded too (``gate_enter``);
+    when the estimate's error bound fills the basin's radius (``Handover.clamped``) the verdict is a
+    warning with that reason: the entry is not certified and catches are left to chance.)"""
+    from cartpole_mj.compose.robust import (
+        PRESET_TRACK,
+        RobustPreset,
+        _basin_settings,
+        handover_design,
+        measurement_sigmas,
+        preset_basin,
+        resolve_stabilizer,
+    )
+    from cartpole_mj.design.errors import DesignError
+
+    p = config.plant_params
+    spec = config.design
+    stab = resolve_stabilizer(config.swingup_law, config.scheme, config.stabilizer, True)
+    settings = replace(_basin_settings(RobustPreset()), delay_ms=drive.basin_delay_ms)
+    a_gate = drive.motor[0] if drive.motor is not None else p.acceleration_limit
+    nums = dict(verdict.numbers, gate_acceleration=a_gate, gate_delay_ms=drive.basin_delay_ms)
+    try:
+        est = preset_basin(stab, spec.physical, tuple(spec.Q), float(spec.R), p.velocity_limit,
+                           p.acceleration_limit, settings, float(min(p.track_half_length, PRESET_TRACK)),
+                           **({"motor": drive.motor} if drive.motor is not None else {}))
+    except DesignError:
+        return DesignVerdict("infeasible", (
+            f"the {stab} stabiliser cannot catch the pendulum within the drive's limits: with the "
+            f"motor's acceleration {a_gate:.3g} m/s^2 (a_motor "
+            f"{drive.limits.a_motor:.3g}) and a delay of {drive.basin_delay_ms:g} ms (the loop delay "
+            f"{drive.limits.loop_delay * 1e3:.3g} ms, at least the preset's {RobustPreset().delay_ms:g}) no "
+            "sampled start inside a certifiable level of its basin converged, so no handover gate exists"),
+            nums)
+    nums["gate_level"] = est.certified
+    preset = RobustPreset()
+    sig = measurement_sigmas(sensors) if preset.estimator else None
+    if sig is None:
+        return DesignVerdict(verdict.level, verdict.reason, nums)
+    hand = handover_design(est.P, est.level, est.certified, max(est.exit_level, est.level), est.theta_max,
+                           sig[0], sig[1], float(config.control_period), spec.physical,
+                           preset.residual_theta, preset.residual_x)
+    nums.update(gate_enter=hand.c_enter, gate_margin=hand.margin)
+    if not hand.clamped:
+        return DesignVerdict(verdict.level, verdict.reason, nums)
+    why = (f"the state estimate's error bound {hand.margin:.3g} (angle noise {sig[0] * 1e3:.3g} mrad) fills "
+           f"the radius {est.level ** 0.5:.3g} of the gate's basin with the drive's limits (motor "
+           f"acceleration {a_gate:.3g} m/s^2, delay {drive.basin_delay_ms:g} ms): the "
+           "entry is not certified, a catch is left to chance")
+    reason = why if verdict.level == "ok" else f"{verdict.reason}; {why}"
+    return DesignVerdict("warning", reason, nums)

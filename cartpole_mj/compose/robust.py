@@ -20,9 +20,10 @@ design (cached in the process and on disk, :mod:`cartpole_mj.design.design_cache
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -60,13 +61,15 @@ from cartpole_mj.core.params import (
 )
 from cartpole_mj.design.design_cache import disk_cached
 from cartpole_mj.design.errors import DesignError
+from cartpole_mj.design.limits import PlantLimits, plant_limits
 from cartpole_mj.design.swingup import max_target_energy
 
-__all__ = ["CHI2_4", "PRESET_DELAY_MS", "ROBUST_STABILIZER", "Handover", "RobustPreset", "basin_selector_for",
-           "build_law_scheme", "build_robust_scheme", "build_swingup_scheme", "handover_design",
-           "measurement_sigmas", "preset_basin",
-           "resolve_stabilizer",
-           "robust_selector"]
+__all__ = ["CHI2_4", "PRESET_DELAY_MS", "ROBUST_STABILIZER", "WEAK_MOTOR", "DriveDesign", "Handover",
+           "RobustPreset", "basin_selector_for", "build_law_scheme", "build_robust_scheme",
+           "build_swingup_scheme",
+           "drive_design", "gate_basin", "gate_limits", "handover_design", "measurement_sigmas",
+           "preset_basin",
+           "resolve_stabilizer", "robust_selector"]
 
 ROBUST_STABILIZER = "lqr"
 """Stabiliser of the preset unless one is named: the largest certified basin of the three
@@ -75,6 +78,17 @@ and IDA-PBC 1.59, the latter two bounded by their 29.34-deg singularity; docs/no
 
 PRESET_DELAY_MS = 20.0
 """Actuation delay the preset's basin is estimated with [ms]."""
+
+
+WEAK_MOTOR = 0.0
+"""Default of :attr:`RobustPreset.weak_motor` [m/s^2] (docs/notes/handover.md section 5)."""
+
+ACCEL_GRID = 8
+"""The basin's acceleration is rounded down to the grid ``2^(k / ACCEL_GRID)`` (steps of 9 %), so
+plants with nearly the same motor share one estimate (in the process and on disk)."""
+
+DELAY_GRID_MS = 2.0
+"""The basin's delay is rounded up to a multiple of this [ms] (and of the control period)."""
 
 
 PRESET_TRACK = 1.0
@@ -110,6 +124,21 @@ class RobustPreset:
     """Give the laws the estimate too, not only the selector (measured on the harsh envelope: 44/60
     against 42/60 with the estimate in the gate alone, median time to stabilise 3.86 s against
     4.10 s; docs/notes/handover.md)."""
+    drive_limits: bool = True
+    """Design for the drive (issue 23 item 2, docs/notes/handover.md section 5): when the run's plant
+    is known (``drive`` of :func:`build_swingup_scheme`) and its motor binds or its loop delay exceeds
+    ``delay_ms``, the basin is estimated with the achievable acceleration and the loop delay
+    (:func:`gate_limits`), and a motor weaker than ``weak_motor`` swings up by energy pumping within
+    what it gives (:func:`drive_design`). False: the preset as before (nominal basin, thesis law)."""
+    weak_motor: float = WEAK_MOTOR
+    """Achievable acceleration [m/s^2] below which the preset pumps energy instead of the thesis law
+    (and at least ``pump_floor``; 0: never)."""
+    pump_floor: float = 0.0
+    """Achievable acceleration [m/s^2] from which energy pumping is used (below it the thesis law)."""
+    limited_gate: bool = False
+    """Gate the thesis law's handover on the basin estimated with the motor model and the delay
+    (:func:`gate_limits`) instead of the nominal one (measured: fewer catches on the harsh envelope,
+    docs/notes/handover.md section 5; the design check always uses it)."""
 
 
 CHI2_4 = 18.4668
@@ -213,15 +242,18 @@ def handover_design(P: tuple[tuple[float, ...], ...], level: float, certified: f
 @disk_cached("basin", lambda est: ({}, est.to_dict()), lambda _, d: BasinEstimate.from_dict(d))
 def preset_basin(stabilizer: str, nominal: Physical, Q: tuple[float, ...], R: float,
                  velocity_limit: float, acceleration_limit: float,
-                 preset: RobustPreset = RobustPreset(), track_half_length: float = 1.0) -> BasinEstimate:
+                 preset: RobustPreset = RobustPreset(), track_half_length: float = 1.0, *,
+                 motor: tuple[float, float] | None = None) -> BasinEstimate:
     """The preset's basin estimate of ``stabilizer`` on the nominal SNF (cached per design, in the process
     and on disk: :mod:`cartpole_mj.design.design_cache`); a sample converges only if the cart stays
-    inside ``track_half_length`` (the design plant's track)."""
+    inside ``track_half_length`` (the design plant's track). ``motor = (a_motor, tau)``: the SNF's cart
+    follows the velocity command through a saturated loop (a weak drive,
+    :func:`cartpole_mj.analysis.basin.motor_limited_snf`; given only then, so the other keys stay)."""
     params = nominal_design_plant(nominal, velocity_limit, acceleration_limit, track_half_length)
     law, P = stabilizer_system(stabilizer, DesignSpec(nominal, tuple(Q), R))  # type: ignore[arg-type]
     est = estimate_basin(law, P, name=stabilizer, plant="snf", plant_params=params, nominal=nominal,
                          samples=preset.samples, seed=preset.seed, duration=preset.duration,
-                         delay_ms=preset.delay_ms, margin=preset.margin)
+                         delay_ms=preset.delay_ms, margin=preset.margin, motor=motor)
     if not math.isfinite(est.exit_level):
         # no sampled start inside the certified level converged: the estimate certifies nothing a
         # selector could enter at (its exit level is undefined). Raised here, so nothing is cached.
@@ -265,6 +297,78 @@ def basin_selector_for(stabilizer: str, spec: DesignSpec, limits: CommandLimits,
     return robust_selector(est)
 
 
+def gate_limits(drive: PlantLimits | None, acceleration: float, control_period: float,
+                delay_ms: float = PRESET_DELAY_MS) -> tuple[tuple[float, float] | None, float]:
+    """``(motor, delay [ms])`` the preset's basin is estimated with (docs/notes/handover.md section 5).
+
+    Without a drive, or when its motor gives the loop's ``acceleration``: no motor model (the SNF's
+    cart follows ``v``) and the preset's stand-in delay, as before. When the motor binds
+    (``a_motor < acceleration``): ``motor = (a, tau)``, the SNF's cart behind the saturated velocity
+    loop (:func:`cartpole_mj.analysis.basin.motor_limited_snf`) with ``a = a_motor`` ((L1) of
+    :mod:`cartpole_mj.design.limits`) rounded down to the grid ``2^(k/8)`` and the loop's ``tau``
+    rounded up to 1 ms. The delay: ``T_a + T_m + Ts`` ((L2) without the lag, which the loop model
+    holds) rounded up to :data:`DELAY_GRID_MS`, when it exceeds ``delay_ms``. Rounding the motor
+    down and the lags up keeps the estimate on the safe side of the plant's own, and lets plants
+    with nearly the same drive share one estimate.
+    """
+    d = float(delay_ms)
+    if drive is None:
+        return None, d
+    motor = None
+    if drive.a_motor < acceleration:
+        a = 2.0 ** (math.floor(ACCEL_GRID * math.log2(max(drive.a_motor, 1e-3)) + 1e-9) / ACCEL_GRID)
+        motor = (a, 1e-3 * math.ceil(drive.tau * 1e3 - 1e-9))
+    t_ms = drive.delay * 1e3
+    if t_ms > d:
+        d = DELAY_GRID_MS * math.ceil(t_ms / DELAY_GRID_MS - 1e-9)
+        d = math.ceil(d * 1e-3 / control_period - 1e-9) * control_period * 1e3
+    return motor, d
+
+
+@dataclass(frozen=True)
+class DriveDesign:
+    """What the preset designs for on a known drive (:func:`drive_design`)."""
+
+    limits: PlantLimits | None
+    """The drive's limits ((L1)-(L2)), None without a drive or with ``drive_limits`` off."""
+    motor: tuple[float, float] | None
+    """``(a_motor, tau)`` of the basin's motor model (:func:`gate_limits`), None: the cart follows ``v``."""
+    basin_delay_ms: float
+    """Delay the basin is estimated with [ms]."""
+    weak: bool
+    """The motor gives less than ``weak_motor``: energy pumping within ``a_ach``, the integrator
+    saturating ``v`` at ``a_ach`` (what the basin's SNF does)."""
+
+
+def drive_design(drive: PlantParams | None, limits: CommandLimits, control_period: float,
+                 preset: RobustPreset = RobustPreset()) -> DriveDesign:
+    """The preset's design for the drive of ``drive`` (docs/notes/handover.md section 5)."""
+    lim = plant_limits(drive, control_period) if drive is not None and preset.drive_limits else None
+    motor, d = gate_limits(lim, limits.acceleration, control_period, preset.delay_ms)
+    weak = lim is not None and preset.pump_floor <= lim.a_achievable < min(preset.weak_motor,
+                                                                          limits.acceleration)
+    return DriveDesign(lim, motor, d, weak)
+
+
+def gate_basin(stabilizer: str, spec: DesignSpec, limits: CommandLimits, preset: RobustPreset,
+               track: float, dd: DriveDesign | None = None) -> BasinEstimate:
+    """The basin estimate behind the preset's gate: :func:`preset_basin` on ``spec`` within ``limits``,
+    or, with a drive design ``dd`` that binds, with its motor model and delay (:func:`gate_limits`).
+    A drive whose limits leave no certifiable level (``DesignError`` of :func:`preset_basin`; the design
+    check says so before the run) falls back to the estimate without them."""
+    base = _basin_settings(preset)
+    if dd is not None and dd.limits is not None and (dd.motor is not None
+                                                     or dd.basin_delay_ms != float(preset.delay_ms)):
+        try:
+            return preset_basin(stabilizer, spec.physical, tuple(spec.Q), float(spec.R), limits.velocity,
+                                limits.acceleration, replace(base, delay_ms=dd.basin_delay_ms),
+                                float(track), **({"motor": dd.motor} if dd.motor is not None else {}))
+        except DesignError:
+            pass
+    return preset_basin(stabilizer, spec.physical, tuple(spec.Q), float(spec.R), limits.velocity,
+                        limits.acceleration, base, float(track))
+
+
 def resolve_stabilizer(swingup_law: str, scheme: str, stabilizer: str | None, robust: bool = False) -> str:
     """The stabiliser a scheme uses: the one named, else the scheme's thesis stabiliser for the thesis
     law without ``robust``, else the preset's (:data:`ROBUST_STABILIZER`)."""
@@ -284,7 +388,7 @@ def build_swingup_scheme(swingup_law: str, scheme: str, stabilizer: str | None, 
                          x0: ExplicitState | None = None, plant: PlantParams | None = None, *,
                          basin_handover: bool = False, suite_task: str | None = None,
                          preset: RobustPreset = RobustPreset(), sensors: Any = None,
-                         design_source: str = "nominal") -> ControlScheme:
+                         design_source: str = "nominal", drive: PlantParams | None = None) -> ControlScheme:
     """The one assembly of a control scheme from a run's description (every entry point calls it:
     ``simulate`` and so ``run``, sweeps, experiments, the rig, and the dm_control adapter).
 
@@ -304,14 +408,24 @@ def build_swingup_scheme(swingup_law: str, scheme: str, stabilizer: str | None, 
     it, designed on ``spec`` within ``limits``. ``sensors`` (a
     :class:`~cartpole_mj.plant.sensing.SensorSpec`, the sensors the run measures through): the robust
     preset then gates the handover on a state estimate with the margin of :func:`handover_design`
-    (``preset.estimator``), when the sensors do not give the rates exactly.
+    (``preset.estimator``), when the sensors do not give the rates exactly. ``drive`` (the run's own
+    plant, whose force limit, moved mass, rail friction, loop and delays the design check reads): the
+    robust preset of the thesis law then designs for its limits (:func:`drive_design`): the basin with
+    the achievable acceleration and the loop delay, and on a weak motor energy pumping within it.
     """
-    from dataclasses import replace
-
     stab_name = resolve_stabilizer(swingup_law, scheme, stabilizer, robust)
     if swingup_law == DEFAULT_SWINGUP_LAW and not robust and not basin_handover:
         return build_scheme(scheme, stab_name, swingup_gains, thresholds, spec, control_period, limits, mode)
-    if swingup_law == DEFAULT_SWINGUP_LAW and robust:
+    dd = drive_design(drive if robust and swingup_law == DEFAULT_SWINGUP_LAW else None, limits,
+                      control_period, preset)
+    if dd.weak and dd.limits is not None and drive is not None:
+        # a weak motor: pump energy within what it gives (the integrator saturates v there too, as the
+        # basin's SNF does), the law's gains and track guard designed on the drive
+        limits = CommandLimits(limits.velocity, min(limits.acceleration, max(dd.limits.a_achievable, 1e-3)))
+        ctx = SwingUpContext(scheme, swingup_gains, spec, limits, control_period, x0, drive, suite_task,
+                             "plant")
+        law = make_swingup_law("energy-pumping", ctx)
+    elif swingup_law == DEFAULT_SWINGUP_LAW and robust:
         e0 = min(preset.Ebar_star0, max_target_energy(swingup_gains, spec.physical))
         law: Any = AdaptiveSwingUp(make_swingup(scheme, replace(swingup_gains, Ebar_star=e0), spec),
                                    spec.physical, preset.adaptation)
@@ -322,13 +436,23 @@ def build_swingup_scheme(swingup_law: str, scheme: str, stabilizer: str | None, 
                              design_source)
         law = make_swingup_law(swingup_law, ctx)
     track = min(plant.track_half_length, PRESET_TRACK) if plant is not None else PRESET_TRACK
-    selector = basin_selector_for(stab_name, spec, limits, preset, track)
+    if drive is not None and dd.limits is not None:
+        track = min(drive.track_half_length, track)
+    est = gate_basin(stab_name, spec, limits, preset, track, dd if preset.limited_gate else None)
+    if dd.weak and dd.limits is not None:
+        # the integrator clips v at a_ach: the SNF cart that follows v within that bound is the model of
+        # this loop; the velocity loop's lag counted as a delay ((L2))
+        _, d_lag = gate_limits(replace(dd.limits, delay=dd.limits.loop_delay), limits.acceleration,
+                               control_period, preset.delay_ms)
+        a_q = 2.0 ** (math.floor(ACCEL_GRID * math.log2(max(limits.acceleration, 1e-3)) + 1e-9) / ACCEL_GRID)
+        with contextlib.suppress(DesignError):  # no certifiable level: the nominal gate, as before
+            est = preset_basin(stab_name, spec.physical, tuple(spec.Q), float(spec.R), limits.velocity, a_q,
+                               replace(_basin_settings(preset), delay_ms=d_lag), float(track))
+    selector = robust_selector(est)
     sig = measurement_sigmas(sensors) if robust and preset.estimator else None
     if sig is None:
         return ControlScheme(law, make_stabilizer(stab_name, spec), selector, control_period, limits,
                              spec.physical.l, mode)
-    est = preset_basin(stab_name, spec.physical, tuple(spec.Q), float(spec.R), limits.velocity,
-                       limits.acceleration, _basin_settings(preset), float(track))
     hand = handover_design(est.P, est.level, est.certified, max(est.exit_level, est.level), est.theta_max,
                            sig[0],
                            sig[1], float(control_period), spec.physical, preset.residual_theta,

@@ -189,7 +189,9 @@ def make_plant(config: RunConfig) -> Plant:
 def make_scheme(config: RunConfig, plant: Plant | None = None) -> ControlScheme:
     """The scheme of ``config`` with the plant's command limits (default: those of ``config``'s plant);
     the robust preset also designs its state estimate for the plant's sensors (``plant.sensors``,
-    a :class:`~cartpole_mj.plant.sensing.SensedPlant`'s)."""
+    a :class:`~cartpole_mj.plant.sensing.SensedPlant`'s) and its gate and swing-up for the MuJoCo
+    plant's drive (force limit, moved mass, rail friction, loop, delays: the limits the design check
+    reads; :func:`cartpole_mj.compose.robust.drive_design`)."""
     from cartpole_mj.blocks.integrator import CommandLimits
     from cartpole_mj.compose.robust import build_swingup_scheme
 
@@ -200,7 +202,8 @@ def make_scheme(config: RunConfig, plant: Plant | None = None) -> ControlScheme:
                                 config.selector, config.design, config.control_period, limits,
                                 config.mode, config.robust, config.x0, design_plant(config),
                                 design_source=config.design_source,
-                                sensors=sensors if not isinstance(sensors, list | tuple) else None)
+                                sensors=sensors if not isinstance(sensors, list | tuple) else None,
+                                drive=config.plant_params if config.plant == "mujoco" else None)
 
 
 def design_plant(config: RunConfig) -> PlantParams:
@@ -245,12 +248,15 @@ def check_design(config: RunConfig) -> None:
             new_energy(x0.theta, x0.theta_dot, x0.x_c_dot, ph.l, ph.g, config.swingup.kc)))
 
 
-def _design_check_metrics(config: RunConfig) -> dict[str, Any]:
+def _design_check_metrics(config: RunConfig, sensors: Any = None) -> dict[str, Any]:
     """``design_check`` (``ok`` / ``warning`` / ``infeasible``) and ``design_check_reason`` of the run's
-    plant (:func:`cartpole_mj.compose.design_check.design_check`), for its metrics."""
+    plant (:func:`cartpole_mj.compose.design_check.design_check`; ``sensors``: the plant's), for its
+    metrics."""
     from cartpole_mj.compose.design_check import design_check
 
-    verdict = design_check(config, design_plant(config))
+    if isinstance(sensors, list | tuple):
+        sensors = None
+    verdict = design_check(config, design_plant(config), sensors=sensors)
     return {"design_check": verdict.level, "design_check_reason": verdict.reason}
 
 
@@ -366,8 +372,9 @@ def simulate(config: RunConfig | None = None, plant: Plant | None = None,
     checked: dict[str, Any] = {}
     if scheme is None:
         check_design(config)
-        checked = _design_check_metrics(config)
     plant = plant or make_plant(config)
+    if scheme is None:
+        checked = _design_check_metrics(config, getattr(plant, "sensors", None))
     scheme = scheme or make_scheme(config, plant)
     if stream is not None:
         bind_stream(config, scheme, stream)

@@ -24,7 +24,7 @@ def check_columns(setup: RunSetup | None) -> dict[str, Any]:
     """``design_check`` and ``design_check_reason`` of one scenario's setup (empty strings without one)."""
     if setup is None:
         return {"design_check": "", "design_check_reason": ""}
-    verdict = design_check(setup.config, design_plant(setup.config), setup.delay_s)
+    verdict = design_check(setup.config, design_plant(setup.config), setup.delay_s, setup.sensors)
     return {"design_check": verdict.level, "design_check_reason": verdict.reason}
 
 
@@ -37,7 +37,7 @@ def design_checks(scenarios: Iterable[Scenario]) -> list[tuple[int, DesignVerdic
             st = scenario_config(s.params, s.seed)
         except Exception:  # the run's row reports it
             continue
-        out.append((s.run_id, design_check(st.config, design_plant(st.config), st.delay_s)))
+        out.append((s.run_id, design_check(st.config, design_plant(st.config), st.delay_s, st.sensors)))
     return out
 
 
