@@ -121,6 +121,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path)
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--table", nargs="+", type=Path)
+    ap.add_argument("--set", nargs="+", default=[], metavar="FIELD=VALUE",
+                    help="RobustPreset fields for the chosen preset, e.g. weak_motor=30 pump_floor=8.5")
     ap.add_argument("--envelopes", nargs="+", choices=sorted(ENVELOPES), default=list(DEFAULT_ENVELOPES),
                     help="which envelopes to run (default: realistic harsh; harsh-heldout: other seeds)")
     a = ap.parse_args(argv)
@@ -129,10 +131,21 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if a.which is None or a.out is None:
         ap.error("give before/after and --out, or --table FILES")
+    if a.set:
+        from dataclasses import replace
+
+        changes: dict[str, Any] = {}
+        for item in a.set:
+            key, _, value = item.partition("=")
+            if not hasattr(PRESETS[a.which], key) or not value:
+                ap.error(f"--set: {item!r} is not FIELD=VALUE of a RobustPreset field")
+            changes[key] = json.loads(value.lower()) if value.lower() in ("true", "false") else float(value)
+        PRESETS[a.which] = replace(PRESETS[a.which], **changes)
     t = time.time()
     rows = run(a.which, a.quick, tuple(a.envelopes))
     wall = time.time() - t
-    a.out.write_text(json.dumps({"preset": a.which, "wall_s": wall, "rows": rows}, default=float))
+    label = a.which + "".join(f" {item}" for item in a.set)
+    a.out.write_text(json.dumps({"preset": label, "wall_s": wall, "rows": rows}, default=float))
     print(f"{a.which}: {sum(len(r) for r in rows.values())} runs in {wall:.0f} s -> {a.out}")
     print("\n".join(table([a.out])))
     return 0

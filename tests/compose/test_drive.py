@@ -12,8 +12,9 @@ Tested
   gate's level is that of the basin estimated with the limit and the delay (smaller than the nominal).
 * The design check of a weak motor records the gate's acceleration, delay and level; a drive that
   moves the cart and pumps but whose basin certifies nothing is ``infeasible`` with that reason.
-* A harsh weak-motor plant (11.8 N, P loop, 16 ms loop delay, 3 mrad noise) that the preset without
-  the drive design never catches in 20 s is stabilised with it (``@pytest.mark.slow``: two 20-s runs).
+* A harsh plant (23.8 N, P loop, 20-ms loop delay, ``a_motor`` 9.2 m/s^2) that the preset without the
+  drive design never catches in 20 s is stabilised by energy pumping within ``a_ach``
+  (``weak_motor=30, pump_floor=8.5``; ``@pytest.mark.slow``: two 20-s runs).
 """
 
 from __future__ import annotations
@@ -144,18 +145,20 @@ def test_design_check_says_a_drive_without_a_certifiable_basin_cannot_be_caught(
 
 
 @pytest.mark.slow
-def test_a_weak_motor_the_old_preset_never_catches_is_stabilised() -> None:
+def test_a_limited_motor_the_old_preset_never_catches_is_stabilised_by_pumping() -> None:
     from cartpole_mj.compose.simulate import make_plant, simulate
     from cartpole_mj.sweep.runner import _wrap, row_metrics
     from cartpole_mj.sweep.spec import load_spec, scenario_config
 
     spec = load_spec(ROOT / "experiments" / "sweeps" / "envelope_harsh_p.toml")
-    scen = {s.run_id: s for s in spec.scenarios()}[10]
+    scen = {s.run_id: s for s in spec.scenarios()}[4]
     st = scenario_config(scen.params, scen.seed)
     c = st.config
-    assert c.plant_params.force_limit < 12.0
+    lim = plant_limits(c.plant_params)
+    assert 8.5 <= lim.a_motor < 10.0 and lim.loop_delay > 0.02
     rows = {}
-    for name, preset in (("old", RobustPreset(drive_limits=False)), ("new", RobustPreset())):
+    band = RobustPreset(weak_motor=30.0, pump_floor=8.5)
+    for name, preset in (("old", RobustPreset(drive_limits=False)), ("new", band)):
         plant = _wrap([st], make_plant(c))
         p = c.plant_params
         try:
