@@ -4,12 +4,16 @@ Tested
 ------
 * :func:`~cartpole_mj.compose.robust.gate_limits`: without a drive, or on the default plant (its motor
   gives more than the loop's 30 m/s^2, its loop delay is 4.7 ms), the preset's basin is the one it
-  always was (30 m/s^2, 20 ms); on a weak, slow drive the acceleration is rounded *down* onto the
-  grid ``2^(k/8)`` below ``a_ach`` and the delay *up* to 2 ms above the loop delay.
-* :func:`~cartpole_mj.compose.robust.build_swingup_scheme` with the default plant as the drive builds
-  the same scheme as without one (the thesis law wrapped, the same selector); with a weak motor the
-  swing-up is energy pumping within ``a_ach``, the integrator saturates ``v`` at ``a_ach``, and the
-  gate's level is that of the basin estimated with the limit and the delay (smaller than the nominal).
+  always was (no motor model, 20 ms); on a weak, slow drive the motor model's ``a_motor`` is rounded
+  *down* onto the grid ``2^(k/8)``, its ``tau`` up to 1 ms and the delay *up* to 2 ms.
+* :func:`~cartpole_mj.analysis.basin.motor_limited_snf`: the cart follows ``v_bar`` through the
+  exact first-order step, saturated at ``a_motor``; the basin with a 2-m/s^2 motor is less than half
+  the unlimited one.
+* :func:`~cartpole_mj.compose.robust.build_swingup_scheme` with the default plant as the drive, or by
+  default with any drive (``weak_motor = 0``, ``limited_gate = False``), builds the same scheme as
+  without one (the thesis law wrapped, the same selector); with ``weak_motor`` above the drive's
+  ``a_ach`` the swing-up is energy pumping within ``a_ach``, the integrator saturates ``v`` at ``a_ach``, and the
+  gate's level is that of the basin with ``v`` clipped at ``a_ach`` (smaller than the nominal).
 * The design check of a weak motor records the gate's acceleration, delay and level; a drive that
   moves the cart and pumps but whose basin certifies nothing is ``infeasible`` with that reason.
 * A harsh plant (23.8 N, P loop, 20-ms loop delay, ``a_motor`` 9.2 m/s^2) that the preset without the
@@ -172,3 +176,10 @@ def test_a_limited_motor_the_old_preset_never_catches_is_stabilised_by_pumping()
             plant.close()
     assert not rows["old"]["success"] and rows["old"]["stabilizer_entries"] == 0
     assert rows["new"]["success"] and rows["new"]["end_stop_contacts"] == 0
+
+
+def test_by_default_a_weak_drive_builds_the_scheme_it_built_before() -> None:
+    # weak_motor = 0 and limited_gate = False: the drive changes only the design check
+    new, old = _scheme(WEAK), _scheme(WEAK, RobustPreset(drive_limits=False))
+    assert new.selector == old.selector and new.integrator.limits == old.integrator.limits
+    assert type(new.swingup) is type(old.swingup) and new.swingup.gains == old.swingup.gains
