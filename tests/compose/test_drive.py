@@ -12,8 +12,9 @@ Tested
 * :func:`~cartpole_mj.compose.robust.build_swingup_scheme` with the default plant as the drive, or by
   default with any drive (``weak_motor = 0``, ``limited_gate = False``), builds the same scheme as
   without one (the thesis law wrapped, the same selector); with ``weak_motor`` above the drive's
-  ``a_ach`` the swing-up is energy pumping within ``a_ach``, the integrator saturates ``v`` at ``a_ach``, and the
-  gate's level is that of the basin with ``v`` clipped at ``a_ach`` (smaller than the nominal).
+  ``a_ach`` the swing-up is energy pumping within ``a_ach``, the integrator saturates ``v`` at
+  ``a_ach``, and the gate's level is that of the basin with ``v`` clipped at ``a_ach`` (smaller
+  than the nominal).
 * The design check of a weak motor records the gate's acceleration, delay and level; a drive that
   moves the cart and pumps but whose basin certifies nothing is ``infeasible`` with that reason.
 * A harsh plant (23.8 N, P loop, 20-ms loop delay, ``a_motor`` 9.2 m/s^2) that the preset without the
