@@ -8,6 +8,14 @@ stabiliser's delay margin on the design's linearisation (every stabiliser's gain
 ``K_LQR``, so they share it) and, for laws handed over through the basin selector, the delay the
 gate's basin was estimated with (:data:`cartpole_mj.compose.robust.PRESET_DELAY_MS`).
 
+For the robust preset on a MuJoCo plant a fourth condition (:func:`_catch`, issue 23 item 2): the
+gate's basin estimated with the drive's saturated velocity loop and delay
+(:func:`cartpole_mj.compose.robust.gate_limits`) must certify a level (else ``infeasible``: nothing
+the swing-up brings up can be handed over), and with noisy sensors the state estimate's error bound
+must not fill its radius (else a ``warning``: the entry is not certified; docs/notes/handover.md
+section 5). A weak-motor energy-pumping preset (``RobustPreset.weak_motor``) is checked with its
+pumping bound within the achievable acceleration.
+
 ``cartpole-mj run`` prints the verdict before the run; sweeps print the count of infeasible
 scenarios and record ``design_check`` / ``design_check_reason`` in every row; the metrics of a run
 hold them too. A run is never refused by the check (the verdict is a statement about the plant, the
