@@ -13,8 +13,9 @@ gate's basin estimated with the drive's saturated velocity loop and delay
 (:func:`cartpole_mj.compose.robust.gate_limits`) must certify a level (else ``infeasible``: nothing
 the swing-up brings up can be handed over), and with noisy sensors the state estimate's error bound
 must not fill its radius (else a ``warning``: the entry is not certified; docs/notes/handover.md
-section 5). A weak-motor energy-pumping preset (``RobustPreset.weak_motor``) is checked with its
-pumping bound within the achievable acceleration.
+section 5). The check reads the default :class:`~cartpole_mj.compose.robust.RobustPreset` (a run
+does not carry another); were its ``weak_motor`` above the drive's ``a_ach`` (it is 0), the pumping
+bound would be energy pumping's within ``a_ach``.
 
 ``cartpole-mj run`` prints the verdict before the run; sweeps print the count of infeasible
 scenarios and record ``design_check`` / ``design_check_reason`` in every row; the metrics of a run
