@@ -70,8 +70,8 @@ from cartpole_mj.design.knot_model import (
 from cartpole_mj.design.trajopt_cost import CostWeights, RewardCost, RewardWeights, _Cost, extended_final_rows
 
 __all__ = ["CostWeights", "KnotModel", "MinimumTime", "Plan", "RewardCost", "RewardWeights", "SwingUpPlan",
-           "bang_bang_guesses", "design_swingup", "ilqr", "knot_inputs", "minimum_time", "predictor_gains",
-           "project_model", "suite_model", "track_q",
+           "bang_bang_guesses", "design_swingup", "ilqr", "knot_gains", "knot_inputs", "minimum_time",
+           "predictor_gains", "project_model", "suite_model", "track_q", "tracked_guess",
            "tvlqr"]
 
 @dataclass(frozen=True)
@@ -553,7 +553,8 @@ def design_swingup(target: tuple, x0: tuple[float, float, float, float], horizon
                    omega: float | None = None, amplitudes: tuple[float, ...] = (0.5, -0.5),
                    best_of: bool = False, warm_start: str = "sine",
                    polish: RewardWeights | None = None, polish_horizon: float | None = None,
-                   guess: tuple[float, ...] | None = None) -> SwingUpPlan:
+                   guess: tuple[float, ...] | None = None,
+                   reference: tuple[Any, tuple[float, ...]] | None = None) -> SwingUpPlan:
     """Optimise a swing-up of ``horizon`` seconds from ``x0`` and compute its TVLQR gains (cached per
     process and on disk, :mod:`cartpole_mj.design.design_cache`).
 
@@ -595,6 +596,15 @@ def design_swingup(target: tuple, x0: tuple[float, float, float, float], horizon
         A warm start: inputs per knot (e.g. another plant's optimum, :func:`knot_inputs`), tried
         before the ``warm_start`` guesses; the first feasible optimum is kept (with ``best_of`` the
         lowest-cost one). Part of the cache key like every argument.
+    reference : (PlantParams, knot inputs), optional
+        A reference plan: another plant's optimum from the same ``x0`` (its knot inputs, e.g. a member of
+        the stored family, :mod:`cartpole_mj.design.plan_family`). Its knot states and knot-level
+        TVLQR gains are computed on its own plant (:func:`knot_gains`), and the first warm start is
+        that plan *tracked* on this plant (:func:`tracked_guess`), tried before ``guess`` and the
+        others. On a plant near the reference's the tracked rollout stays near its trajectory, where
+        the open-loop replay of its inputs (``guess``) drifts off (the swing-up is unstable), so the
+        optimiser
+        starts next to an optimum and needs few iterations.
     """
     if warm_start not in ("sine", "bang-bang"):
         raise DesignError("warm_start", f"must be 'sine' or 'bang-bang', got {warm_start!r}")
@@ -615,6 +625,22 @@ def design_swingup(target: tuple, x0: tuple[float, float, float, float], horizon
                 if warm_start == "bang-bang" else
                 _initial_guesses(n, problem.km.dt, problem.a, problem.omega, amplitudes))
         guesses = [g, *base]
+    if reference is not None:
+        if target[0] != "project" or len(reference) != 2:
+            raise DesignError("reference", "must be (PlantParams, knot inputs) on a ('project', ...) target")
+        rv = np.asarray(reference[1], dtype=float)
+        if rv.ndim != 1 or not rv.size or not np.isfinite(rv).all():
+            raise DesignError("reference", "the knot inputs must be a non-empty sequence of finite values")
+        rz, rK = knot_gains(("project", reference[0], target[2]), np.asarray(x0, dtype=float), rv, knot_period,
+                            x_ref)
+        rz, rv, rK = rz[:n + 1, :NZ], rv[:n], rK[:n, :NZ]
+        tracked = tracked_guess(problem.km, z0, rz, rv, rK, a_max, v_max)
+        if guesses is None:
+            guesses = (bang_bang_guesses(problem.km, z0, n, a_max, v_max, x_max, problem.cost().total,
+                                         x_ref=x_ref)
+                       if warm_start == "bang-bang" else
+                       _initial_guesses(n, problem.km.dt, problem.a, problem.omega, amplitudes))
+        guesses = [tracked, *guesses]
     plan = problem.solve(z0, n, max_iter, guesses)
     if polish is not None:
         first_ok = problem.feasible(plan)[0]
@@ -629,6 +655,48 @@ def design_swingup(target: tuple, x0: tuple[float, float, float, float], horizon
                           "plan is kept", RuntimeWarning, stacklevel=2)
             problem.weights = weights0
     return _refine(problem, plan, z0, track_q(problem.km), TRACK_R)
+
+
+def knot_gains(target: tuple, z0: np.ndarray, vs: np.ndarray, knot_period: float,
+               x_ref: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """The knot-level TVLQR of a plan's knot inputs ``vs`` from ``z0`` on ``target``'s knot model:
+    ``(z (N + 1, nz), K (N, nz))``, the knot states and gains (``v = v_k - K_k (z - z_k)``, held over
+    the knot). The Riccati recursion of :func:`tvlqr` on the knot Jacobians with the tracker's weights
+    (:data:`TRACK_Q`, :data:`TRACK_R`) over the knot period, ending in the upright's knot-level LQR;
+    what :func:`tracked_guess` follows."""
+    if target[0] != "project":
+        raise DesignError("target", "knot gains are for the project plant's ('project', params, ts) target")
+    params, ts = target[1], float(target[2])
+    km = knot_model_for(params, ts, max(1, round(knot_period / ts)))
+    z = km.initial(ExplicitState(*z0[:4])) if len(z0) == 4 else np.asarray(z0, dtype=float)
+    n = len(vs)
+    zs = np.empty((n + 1, km.nz))
+    Fz = np.empty((n, km.nz, km.nz))
+    Fv = np.empty((n, km.nz))
+    zs[0] = z
+    for k, v in enumerate(vs):
+        z, Fz[k], Fv[k] = km.knot(z, float(v), jac=True)
+        zs[k + 1] = z
+    _, A_up, B_up = km.knot(km.upright(x_ref), 0.0, jac=True)
+    K, _ = tvlqr(Fz, Fv, A_up, B_up, track_q(km), TRACK_R, km.dt)
+    return zs, K
+
+
+def tracked_guess(km: KnotModel, z0: np.ndarray, z_ref: np.ndarray, v_ref: np.ndarray, K_ref: np.ndarray,
+                  a_max: float, v_max: float) -> np.ndarray:
+    """Knot inputs of a reference plan tracked on ``km`` from ``z0``: ``v_k = v_ref,k - K_ref,k (z_k -
+    z_ref,k)`` on the plain five states (angle error wrapped), clipped to the box of :func:`ilqr`.
+    On the reference's own plant from its own start this returns ``v_ref`` (the error is zero)."""
+    z = np.asarray(z0, dtype=float).copy()
+    out = np.empty(len(v_ref))
+    for k in range(len(v_ref)):
+        e = z[:NZ] - z_ref[k]
+        e[_TH] = math.remainder(e[_TH], 2 * math.pi)
+        lo, hi = _box(z, a_max, v_max, km.dt)
+        v = min(hi, max(lo, float(v_ref[k] - K_ref[k] @ e)))
+        out[k] = v
+        z = km.knot(z, v)[0]
+    return out
 
 
 def knot_inputs(plan: SwingUpPlan, knot_period: float) -> tuple[float, ...]:
