@@ -76,8 +76,8 @@ def _cli_empty_cache() -> tuple[dict, float, float]:
         env = dict(os.environ, CARTPOLE_MJ_CACHE=cache)
         before = resource.getrusage(resource.RUSAGE_CHILDREN)
         w = time.perf_counter()
-        out = subprocess.run([sys.executable, "-m", "cartpole_mj.cli", "run", "--swingup", "optimal", "--json"],
-                             env=env, capture_output=True, text=True, check=True).stdout
+        cmd = [sys.executable, "-m", "cartpole_mj.cli", "run", "--swingup", "optimal", "--json"]
+        out = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True).stdout
         wall = time.perf_counter() - w
         after = resource.getrusage(resource.RUSAGE_CHILDREN)
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
@@ -92,8 +92,8 @@ def main() -> None:
     if args.mode == "default":
         for mode in ("family", "cold"):
             plan, cpu, wall = _design(PlantParams(), mode)
-            print(f"default plan ({mode}): CPU {cpu:.2f} s, wall {wall:.2f} s, basin at {plan.t_basin:.3f} s, "
-                  f"cost {plan.cost:.6f} ({_load()})", flush=True)
+            print(f"default plan ({mode}): CPU {cpu:.2f} s, wall {wall:.2f} s, basin at "
+                  f"{plan.t_basin:.3f} s, cost {plan.cost:.6f} ({_load()})", flush=True)
         res, cpu, wall = _cli_empty_cache()
         print(f"cartpole-mj run --swingup optimal --json, empty cache: CPU {cpu:.2f} s, wall {wall:.2f} s, "
               f"time_to_stabilize {res['time_to_stabilize']} s ({_load()})", flush=True)

@@ -1,8 +1,8 @@
 """Regenerate (or check) the stored family of optimal swing-up plans,
 :mod:`cartpole_mj.design.plan_family` (issue 25, item 3).
 
-    python -m cartpole_mj.compose.optimal_family           # rewrite cartpole_mj/design/data/optimal_family.json
-    python -m cartpole_mj.compose.optimal_family --check   # exit 1 if the file is not today's design
+    python -m cartpole_mj.compose.optimal_family          # rewrites design/data/optimal_family.json
+    python -m cartpole_mj.compose.optimal_family --check  # exit 1 if the file is not today's design
 
 The family is :data:`MEMBERS`: the default plant from the thesis start and from the hanging rest,
 designed *cold* (the sine warm starts of :func:`cartpole_mj.design.trajopt.design_swingup`, exactly

@@ -631,8 +631,8 @@ def design_swingup(target: tuple, x0: tuple[float, float, float, float], horizon
         rv = np.asarray(reference[1], dtype=float)
         if rv.ndim != 1 or not rv.size or not np.isfinite(rv).all():
             raise DesignError("reference", "the knot inputs must be a non-empty sequence of finite values")
-        rz, rK = knot_gains(("project", reference[0], target[2]), np.asarray(x0, dtype=float), rv, knot_period,
-                            x_ref)
+        rz, rK = knot_gains(("project", reference[0], target[2]), np.asarray(x0, dtype=float), rv,
+                            knot_period, x_ref)
         rz, rv, rK = rz[:n + 1, :NZ], rv[:n], rK[:n, :NZ]
         tracked = tracked_guess(problem.km, z0, rz, rv, rK, a_max, v_max)
         if guesses is None:
