@@ -33,6 +33,7 @@ def _optimal_law(ctx: SwingUpContext) -> Controller:
 
 register_swingup_law("optimal", _optimal_law,
                      "iLQR plan on the plant's own MuJoCo model (mjd_transitionFD), tracked by TVLQR; "
-                     "the reference for how fast is possible; 1-2 min to design, then cached on disk "
+                     "the reference for how fast is possible; seconds to design (from the shipped "
+                     "plan family), then cached on disk "
                      "($CARTPOLE_MJ_CACHE, default ~/.cache/cartpole-mj); "
                      "basin selector", per_run=True, suite_acceleration=OPTIMAL_SUITE_ACCELERATION)
