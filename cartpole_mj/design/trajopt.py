@@ -722,9 +722,32 @@ def _upright_gain(km: KnotModel, up: np.ndarray) -> np.ndarray:
 def _dare_gain(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: float, ts: float
                ) -> tuple[np.ndarray, np.ndarray]:
     """Discrete LQR ``(K, P)``: ``P`` the DARE solution for ``Q ts, R ts``, ``K = (R ts + B^T P B)^{-1}
-    B^T P A``."""
-    P = scipy.linalg.solve_discrete_are(A, B[:, None], Q * ts, np.array([[R * ts]]))
+    B^T P A``.
+
+    Where the DARE has no stabilising solution the solver refuses (a mode on the unit circle that
+    the input does not reach: on the MuJoCo plant linearised at rest, dry friction in the ``frictionloss``
+    constraint can hold a joint, and the linearisation loses its input there). Then ``P`` is the
+    Riccati difference equation ``P <- Q ts + A^T P (A - B K)`` iterated from ``Q ts`` over
+    :data:`_RICCATI_HORIZON` seconds (to convergence, or the finite-horizon gain of that length:
+    the gain a long TVLQR tail ends in), which exists for any ``(A, B)``."""
+    try:
+        P = scipy.linalg.solve_discrete_are(A, B[:, None], Q * ts, np.array([[R * ts]]))
+    except (np.linalg.LinAlgError, ValueError):
+        Qd, Rd = Q * ts, R * ts
+        P = Qd.copy()
+        for _ in range(max(1, round(_RICCATI_HORIZON / ts))):
+            K = (B @ P @ A) / (Rd + B @ P @ B)
+            P_new = Qd + A.T @ P @ (A - np.outer(B, K))
+            P_new = 0.5 * (P_new + P_new.T)
+            if np.allclose(P_new, P, rtol=1e-12, atol=0.0):
+                P = P_new
+                break
+            P = P_new
     return (B @ P @ A) / (R * ts + B @ P @ B), P
+
+
+_RICCATI_HORIZON = 10.0
+"""Horizon [s] of the Riccati iteration of :func:`_dare_gain` where the DARE has no solution."""
 
 
 def _hold_after(problem: _Problem, plan: Plan, n: int) -> np.ndarray:
