@@ -24,7 +24,8 @@ BUILTIN_SWINGUP_LAWS: dict[str, str] = {
                       "the plant: its motor and delays), explicit or implicit coordinates (--scheme); "
                       "basin selector",
     "optimal": "iLQR plan on the plant's own MuJoCo model (mjd_transitionFD), tracked by TVLQR; "
-               "the reference for how fast is possible; 1-2 min to design, then cached on disk "
+               "the reference for how fast is possible; seconds to design (from the shipped "
+               "plan family), then cached on disk "
                "($CARTPOLE_MJ_CACHE, default ~/.cache/cartpole-mj); basin selector",
 }
 """Help line of each built-in swing-up law, in registration order (``thesis`` first); the registry

@@ -1,4 +1,4 @@
-"""On-disk cache of expensive designs (the optimal swing-up's iLQR plan: 1-2 min of CPU each).
+"""On-disk cache of expensive designs (the optimal swing-up's iLQR plan: seconds to a minute of CPU each).
 
 A design is a deterministic function of its arguments, the package's code and the numerical
 libraries. :func:`disk_cached` stores its result under a key that is the SHA-256 of the arguments'
