@@ -47,6 +47,10 @@ HIDDEN = {
                                   kv=400.0),
     "long_pendulum": PlantParams(l=0.7, m_p=0.3, r1=0.05, r2=1.1, hinge_friction=0.005, rail_friction=0.35,
                                  kv=430.0),
+    "short_rod": PlantParams(l=0.25, m_p=0.1, m_rod=0.04, r1=0.02, r2=1.0, hinge_friction=0.003,
+                             rail_friction=0.3, kv=380.0, actuation_delay=0.003),
+    "long_rod": PlantParams(l=0.9, m_p=0.2, m_rod=0.1, r1=0.05, r2=1.0, hinge_friction=0.004,
+                            rail_friction=0.3, kv=450.0, actuation_delay=0.002),
     "rod_delay_4ms": PlantParams(m_p=0.2, m_rod=0.05, r1=0.03, r2=1.0, hinge_friction=0.003,
                                  rail_friction=0.3, kv=400.0, actuation_delay=0.004),
 }

@@ -30,8 +30,8 @@ from tests.sysid_cases import INDEPENDENT_XML, positions_only
 
 @dataclass(frozen=True)
 class Hidden:
-    """One hidden plant: the MJCF's numbers (``l`` stays the original's 0.484 m: pivot to tip is what
-    a user measures and gives in the base plant)."""
+    """One hidden plant: the MJCF's numbers (``l``, pivot to the bob's centre, is the original's
+    0.484 m unless changed: the rod then spans pivot to bob)."""
 
     m_c: float = 1.0
     m_p: float = 0.22
@@ -43,6 +43,8 @@ class Hidden:
     kv: float = 380.0
     delay: float = 0.002
     """Command delay [s], a whole number of control periods."""
+    l: float = 0.484
+    """Pivot to the bob's centre [m] (the rod's length)."""
     backlash: float = 0.0
     """Dead band [m] between the drive and the cart (outside the fitted model): the velocity loop
     drives a belt pulley, the cart follows it only when the belt's slack of ``backlash`` is taken up."""
@@ -55,13 +57,23 @@ HIDDEN_PLANTS = {
 }
 """The judged hidden plants (2- and 4-ms command delay)."""
 
+HIDDEN_LENGTHS = {
+    "S": Hidden(m_p=0.12, m_rod=0.05, l=0.27, pivot_damping=0.003, rail_damping=1.1, hinge_friction=0.002,
+                rail_friction=0.3, kv=400.0, delay=0.003),
+    "L": Hidden(m_c=0.9, m_p=0.28, m_rod=0.09, l=0.8, pivot_damping=0.012, rail_damping=1.0,
+                hinge_friction=0.007, rail_friction=0.4, kv=450.0, delay=0.002),
+}
+"""Hidden pendulums of other lengths (rod + tip mass, no base plant file gives ``l``): short, long."""
+
 
 def hidden_spec(h: Hidden) -> mujoco.MjSpec:
     spec = mujoco.MjSpec.from_file(str(INDEPENDENT_XML))
     rod = spec.geom("rod")
     rod.type = mujoco.mjtGeom.mjGEOM_CAPSULE
     rod.mass = h.m_rod
-    spec.geom("bob").mass = h.m_p
+    rod.fromto = [0.0, 0.0, 0.0, 0.0, 0.0, h.l]
+    bob = spec.geom("bob")
+    bob.mass, bob.pos = h.m_p, [0.0, 0.0, h.l]
     spec.geom("carriage").mass = h.m_c
     rail, pivot = spec.joint("rail"), spec.joint("pivot")
     rail.damping, rail.frictionloss = [h.rail_damping, 0.0, 0.0], h.rail_friction
@@ -72,7 +84,7 @@ def hidden_spec(h: Hidden) -> mujoco.MjSpec:
 
 def hidden_truth(h: Hidden) -> PlantParams:
     """The PlantParams equivalent (``tests/sysid_cases.py``'s map)."""
-    return PlantParams(m_c=h.m_c, m_p=h.m_p, m_rod=h.m_rod, l=0.484, r1=h.pivot_damping / h.m_p,
+    return PlantParams(m_c=h.m_c, m_p=h.m_p, m_rod=h.m_rod, l=h.l, r1=h.pivot_damping / h.m_p,
                        r2=h.rail_damping, hinge_friction=h.hinge_friction, rail_friction=h.rail_friction,
                        kv=h.kv, force_limit=60.0, velocity_limit=3.0, actuation_delay=h.delay)
 

@@ -110,8 +110,9 @@ class CalibrationSettings:
     base_known : ``base`` comes from a plant file of the rig (``--base-plant-file``): its ``m_c`` is a
         measured cart mass (absolute masses) and its ``l`` the measured pivot-to-tip length. Else
         both are the project's defaults, assumed: the masses, ``kv``, ``ki`` and frictions are relative
-        to ``m_c = 1`` and the pendulum is fitted at ``l = 0.484 m`` (``l`` is not identified; a
-        pendulum whose ``l_eq`` is above ``l`` or below ``2/3 l`` cannot be matched).
+        to ``m_c = 1``, and ``l`` follows :func:`cartpole_mj.sysid.identify.length_rule` (kept at
+        ``0.484 m`` while the recorded ``l_eq`` is within its reach, else fitted as an equivalent
+        point mass; the output's ``length`` says which).
     """
 
     link: RigLink
@@ -270,7 +271,7 @@ def stage_identify(settings: CalibrationSettings, out: Path) -> dict[str, Any]:
     rec = load_recording(out / "excite" / "trajectory.parquet")
     cols = {c: rec[c] for c in ("t", "theta", "x_c", "v_bar")}  # positions and the command: a rig's view
     try:
-        res = identify([cols], settings.base, m_c_known=settings.base_known)
+        res = identify([cols], settings.base, m_c_known=settings.base_known, length_known=settings.base_known)
     except ParameterError:  # an input error (the recording, the base plant): exit 2 as identify's own
         raise
     except Exception as exc:  # a numerical failure of the fit: a stated stop, not a traceback
@@ -278,7 +279,6 @@ def stage_identify(settings: CalibrationSettings, out: Path) -> dict[str, Any]:
                                  f"{' '.join(str(exc).split())}); nothing was written for this stage, "
                                  "the rig is disabled", 1) from exc
     info = res.as_dict()  # combinations with 95 % intervals, scale, structure, verdict (identify's JSON)
-    info["length"] = length_note(settings)
     with deferred():
         rec_path = out / "excite" / "trajectory.parquet"
         save_plant_file(res.params, out / "plant.toml",
@@ -286,18 +286,6 @@ def stage_identify(settings: CalibrationSettings, out: Path) -> dict[str, Any]:
                         f"(verdict: {res.verdict})")
         _write_json(out / "identification.json", info)
     return info
-
-
-def length_note(settings: CalibrationSettings) -> dict[str, Any]:
-    """Where the pendulum length ``l`` (pivot to tip, not identified) comes from, for the output."""
-    l_ = settings.base.l
-    if settings.base_known:
-        return {"l": l_, "source": "base plant file (measured)",
-                "note": "l is not identified: the fit adjusts m_p and m_rod to the recorded l_eq"}
-    return {"l": l_, "source": "assumed (the project's default plant; no --base-plant-file)",
-            "note": f"l is not identified and was assumed {l_:g} m: the fit can only reach an equivalent "
-            f"length l_eq between {2 * l_ / 3:.3g} and {l_:.3g} m (rod to point mass); give the measured l "
-            "(and m_c) in --base-plant-file"}
 
 
 def _scheme_summary(config: Any) -> dict[str, Any]:

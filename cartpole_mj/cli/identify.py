@@ -34,8 +34,12 @@ def register(sub: argparse._SubParsersAction) -> None:
                        "one constant moves the same), so m_c is the reference: --mc or --base-plant-file "
                        "give the measured cart mass, else m_c = 1 and the masses are RELATIVE (the "
                        "output says so); the identifiable combinations (mass ratio, kv and friction per "
-                       "mass, per pendulum inertia, l_eq, delay) are absolute either way. l (pivot to "
-                       "tip) is taken from the base plant. Output: estimates and combinations with 95 % "
+                       "mass, per pendulum inertia, l_eq, delay) are absolute either way. LENGTH: l (pivot "
+                       "to tip) is taken from --base-plant-file; without it the default l = 0.484 m is "
+                       "kept while the recorded l_eq is within its reach (2/3 l to l), else l is fitted "
+                       "as an equivalent point mass (the motion tells l_eq and m h / M, not the rod's "
+                       "share: the output's length says what was fixed by convention). Output: "
+                       "estimates and combinations with 95 % "
                        f"intervals, the residual against the noise floor (verdict poor above "
                        f"{POOR_RATIO:g} x: no plant file, exit {EXIT_POOR_MODEL}) and the prediction "
                        "error on the held-out last 25 %.")
@@ -94,7 +98,7 @@ def _identify(args: argparse.Namespace) -> int:
     progress = sys.stderr.isatty() if args.progress == "auto" else args.progress == "on"
     periods = (tuple(range(args.max_delay_periods + 1)) if delay else ()) if fields is not None else None
     res = identify([a for a, _ in parts], base, fields, args.window, periods, m_c_known=m_c_known,
-                   progress=progress)
+                   progress=progress, length_known=args.plant_file is not None)
     held = [replay(b, res.params, args.window) for _, b in parts]
     held_default = [replay(b, base, args.window) for _, b in parts]
     poor = res.verdict == "poor"
@@ -138,6 +142,10 @@ def _identify(args: argparse.Namespace) -> int:
               "and frictions below are relative to it; give --mc or --base-plant-file for absolute values")
     else:
         print(f"  scale: m_c = {res.params.m_c:g} kg (given)")
+    ln = res.length
+    if ln:
+        conv = ", ".join(ln["fixed_by_convention"]) or "nothing"
+        print(f"  length: l = {ln['l']:.6g} m, {ln['source']}; fixed by convention: {conv} ({ln['note']})")
     for k, v in res.estimates.items():
         weak = "   (weak: rel_sigma > 0.05, not well excited)" if res.rel_sigma[k] > 0.05 else ""
         print(f"  {k:<16} = {v:.6g}   95 % [{res.ci_low[k]:.6g}, {res.ci_high[k]:.6g}]{weak}")

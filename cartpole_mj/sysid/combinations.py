@@ -4,13 +4,17 @@ Positions recorded under a velocity command cannot tell one overall mass scale: 
 mass, ``kv``, ``ki``, ``r2``, both dry frictions and the hinge damping by the same factor leaves the
 motion unchanged. What a recording determines are the ratios below (the cart's equation divided by
 the total mass ``M = m_c + m_p + m_rod``, the pendulum's by its pivot inertia ``I``; PlantParams
-docstring and EQUATIONS.md section 2):
+docstring and EQUATIONS.md section 2). The pendulum shows only through ``l_eq`` and ``m h / M``; the
+tip mass plus uniform rod has three numbers (``m_p, m_rod, l``) for these two, so ``mass_ratio`` is
+determined only with ``l`` measured (else it holds for the convention of
+:func:`cartpole_mj.sysid.identify.length_rule`); ``static_moment_per_mass`` needs no ``l``:
 
 ========================== ======================================= =========
 name                       definition                              unit
 ========================== ======================================= =========
 ``l_eq``                   ``I / (m h)``, the equivalent length     m
-``mass_ratio``             ``(m_p + m_rod) / m_c``                  1
+``mass_ratio``             ``(m_p + m_rod) / m_c`` (needs ``l``)    1
+``static_moment_per_mass`` ``m h / M``                              m
 ``kv_per_mass``            ``kv / M``                               1/s
 ``ki_per_mass``            ``ki / M`` (PI loop)                     1/s^2
 ``r2_per_mass``            ``r2 / M``                               1/s
@@ -26,11 +30,12 @@ from __future__ import annotations
 
 from cartpole_mj.schema.params import PlantParams
 
-__all__ = ["COMBINATIONS", "combinations", "relative_errors"]
+__all__ = ["COMBINATIONS", "combinations", "equivalent_point_mass", "relative_errors"]
 
 COMBINATIONS: dict[str, str] = {
     "l_eq": "m",
     "mass_ratio": "1",
+    "static_moment_per_mass": "m",
     "kv_per_mass": "1/s",
     "ki_per_mass": "1/s^2",
     "r2_per_mass": "1/s",
@@ -50,6 +55,7 @@ def combinations(params: PlantParams) -> dict[str, float]:
     return {
         "l_eq": params.equivalent_length,
         "mass_ratio": params.pendulum_mass / params.m_c,
+        "static_moment_per_mass": params.pendulum_mass * params.com_distance / total,
         "kv_per_mass": params.kv / total,
         "ki_per_mass": params.ki / total,
         "r2_per_mass": params.r2 / total,
@@ -72,3 +78,23 @@ def relative_errors(estimate: PlantParams, truth: PlantParams, *, floor: float =
         else:
             out[name] = abs(est[name])
     return out
+
+
+def equivalent_point_mass(params: PlantParams) -> PlantParams:
+    """The point-mass pendulum (``m_rod = 0``, ``l = l_eq``) with the same motion as ``params``: the
+    same ``l_eq`` and ``m h / M`` (its mass ``m' = (m h / M) m_c / (l_eq - m h / M)``), every force
+    scaled by ``M' / M`` (``kv``, ``ki``, ``r2``, the rail friction, the force limit) and the hinge
+    terms by ``I' / I``. Every combination but ``mass_ratio`` is unchanged: the convention of
+    :func:`cartpole_mj.sysid.identify.length_rule` where ``l`` is fitted."""
+    import dataclasses
+
+    c = combinations(params)
+    l_eq, gamma = c["l_eq"], c["static_moment_per_mass"]
+    m = gamma * params.m_c / (l_eq - gamma)
+    k = (params.m_c + m) / (params.m_c + params.pendulum_mass)
+    inertia = m * l_eq * l_eq
+    return dataclasses.replace(
+        params, l=l_eq, m_p=m, m_rod=0.0, kv=params.kv * k, ki=params.ki * k, r2=params.r2 * k,
+        rail_friction=params.rail_friction * k, force_limit=params.force_limit * k,
+        r1=c["hinge_damping_per_inertia"] * inertia / m,
+        hinge_friction=c["hinge_friction_per_inertia"] * inertia)

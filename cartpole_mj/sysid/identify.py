@@ -59,7 +59,7 @@ from cartpole_mj.simulation.rollout import open_loop_rollout
 from cartpole_mj.sysid.recording import check_recording, count_windows, noise_floor
 
 __all__ = ["DEFAULT_FIT", "FITTABLE", "POOR_RATIO", "Identification", "check_identify", "identify",
-           "split_recording"]
+           "length_rule", "split_recording"]
 
 DEFAULT_FIT = ("m_p", "m_rod", "r1", "r2", "hinge_friction", "rail_friction", "kv")
 """Fields fitted by default, with ``ki`` for a PI loop and the actuation delay scanned (``m_c`` is
@@ -84,7 +84,7 @@ fitted on every window."""
 SCAN_KEEP = 3
 """Candidate delays whose linear starts predict best (one open-loop rollout each) get a short fit;
 the scan then walks on from the best while a neighbour is untried."""
-FITTABLE = ("m_p", "m_rod", "r1", "r2", "hinge_friction", "rail_friction", "kv", "ki", "force_limit")
+FITTABLE = ("m_p", "m_rod", "l", "r1", "r2", "hinge_friction", "rail_friction", "kv", "ki", "force_limit")
 """Fields ``--fit`` accepts (plus ``actuation_delay``, scanned)."""
 _START = {"m_rod": 0.02, "hinge_friction": 1e-3, "rail_friction": 0.05, "r2": 0.1, "r1": 1e-3, "ki": 100.0}
 """Start values for fields whose base value is 0 (log space cannot start at 0)."""
@@ -146,6 +146,8 @@ class Identification:
     """CPU seconds per stage (this process, all threads)."""
     windows_available: int = 0
     """Windows the recordings hold (``windows`` of them were fitted: :data:`MAX_FIT_STEPS`)."""
+    length: dict[str, Any] = field(default_factory=dict)
+    """Where ``l`` comes from and what was fixed by convention (:func:`length_rule`)."""
 
     @property
     def noise_ratio(self) -> float:
@@ -183,7 +185,7 @@ class Identification:
                           "note": SCALE_NOTE if self.scale == "relative" else "m_c given (measured)"},
                 "combinations": {k: _combination_entry(k, v, k in self.unbounded_combinations())
                                  for k, v in self.combinations.items()},
-                "structure": self.structure, "timing": self.timing,
+                "structure": self.structure, "timing": self.timing, "length": self.length,
                 "windows_available": self.windows_available}
 
 
@@ -419,10 +421,10 @@ def _plan(recordings: list[dict[str, np.ndarray]], base: PlantParams, fit: tuple
 # --- the fit -----------------------------------------------------------------------------------------
 
 _DEBUG = False
-_TYPICAL = {"m_p": 0.2, "m_rod": 0.05, "r1": 0.03, "r2": 1.0, "hinge_friction": 0.005, "rail_friction": 0.3,
-            "kv": 300.0, "ki": 1000.0, "force_limit": 10.0}
+_TYPICAL = {"m_p": 0.2, "m_rod": 0.05, "l": 0.5, "r1": 0.03, "r2": 1.0, "hinge_friction": 0.005,
+            "rail_friction": 0.3, "kv": 300.0, "ki": 1000.0, "force_limit": 10.0}
 """Magnitudes of the fields (the unit of the solver's scaled parameters where a start value is 0)."""
-_LOWER = {"m_p": 1e-3, "kv": 1e-3, "force_limit": 1e-3}
+_LOWER = {"m_p": 1e-3, "kv": 1e-3, "force_limit": 1e-3, "l": 1e-2}
 """Lower bounds of the fields (PlantParams' ranges); the others are >= 0."""
 _STATE_STEPS = (1e-6, 1e-6, 1e-5, 1e-5, 1e-8)
 """Finite-difference steps of the window start states: theta [rad], x_c [m], their rates, the PI
@@ -635,7 +637,7 @@ def identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None =
              delay_periods: tuple[int, ...] | None = None, max_nfev: int = 100, *,
              m_c_known: bool = False, max_delay: float = MAX_DELAY, inner_loop: str = "auto",
              max_fit_steps: int = MAX_FIT_STEPS, progress: bool = False,
-             nthread: int | None = None) -> Identification:
+             nthread: int | None = None, length_known: bool | None = None) -> Identification:
     """Fit the plant to the recordings (positions and ``v_bar`` only); module docstring.
 
     Parameters
@@ -659,6 +661,11 @@ def identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None =
         spread windows), the bound on the time of any recording.
     progress : a progress bar on stderr (tqdm).
     nthread : threads of the rollouts (default: the cores this process may use).
+    length_known : the base's ``l`` is the measured pivot-to-tip length (default: when ``base`` is
+        given). Else, with the default ``fit``, :func:`length_rule` decides: ``l`` stays the base's
+        while the recorded ``l_eq`` is within its reach (a tip mass plus a rod of that length),
+        otherwise ``l`` is fitted in place of ``m_rod`` (held at the base's: the default plant's 0,
+        an equivalent point mass). The output's ``length`` says which, and what was fixed by convention.
     """
     import time
 
@@ -675,6 +682,8 @@ def identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None =
         timing[stage] = timing.get(stage, 0.0) + now - clock
         clock = now
 
+    if length_known is None:
+        length_known = base is not None
     base = base or PlantParams()
     auto = fit is None or tuple(fit) in (DEFAULT_FIT, (*DEFAULT_FIT, "ki"))  # the default, given or not
     fit = None if auto else fit
@@ -696,7 +705,10 @@ def identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None =
                                          for rec, i in zip(recordings, infos, strict=True)])))
               for c in ("theta", "x_c")}
     lap("checks")
-    lin = linear_fit(recordings, base, ts, candidates)
+    lin = linear_fit(recordings, base, ts, candidates, length="auto" if auto and not length_known else "base")
+    if lin.length_fitted:  # l_eq outside the assumed l's reach: fit l, hold m_rod (length_rule)
+        fit = tuple("l" if f == "m_rod" else f for f in fit)
+    length = length_rule(base, bool(length_known), lin.length_fitted, lin.l_eq)
     lap("linear start")
 
     chosen: dict[int, tuple[PlantParams, float]] = {}
@@ -814,7 +826,42 @@ def identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None =
             lap("PI loop")
     finally:
         bar.close()
-    return _result(best, win, floors, tried, scanned, structures, timing, nw_all, m_c_known, base, clock, lap)
+    res = _result(best, win, floors, tried, scanned, structures, timing, nw_all, m_c_known, base, clock, lap)
+    return dataclasses.replace(res, length={**length, "l": res.params.l})
+
+
+def length_rule(base: PlantParams, known: bool, fitted: bool, l_eq: float) -> dict[str, Any]:
+    """Where the pendulum length ``l`` comes from, for the output (``length``: ``l``, ``source``,
+    ``fixed_by_convention``, ``note``).
+
+    A positions-only recording sees the pendulum through ``l_eq = I / (m h)`` and ``m h / M`` only
+    (EQUATIONS.md section 2: both equations of motion divided by ``I`` and ``M``); the tip mass plus
+    uniform rod of :class:`PlantParams` has three numbers (``m_p, m_rod, l``) for these two, so one is a
+    convention unless measured. The rule: a measured ``l`` (``known``) is kept and the rod's share
+    follows from ``l_eq / l``; an assumed ``l`` is kept while ``l_eq`` is within its reach
+    (:func:`cartpole_mj.sysid.linear.length_in_reach`); otherwise (``fitted``) ``l`` is fitted with the
+    base's ``m_rod`` held (0 for the default plant: the equivalent point mass, ``l = l_eq``). The motion,
+    and every identifiable combination but ``mass_ratio``, are the same for each choice; ``mass_ratio``
+    holds under the convention (a bare rod of the same motion has up to 1/3 more mass than the
+    equivalent point mass): ``static_moment_per_mass`` is its identifiable counterpart."""
+    eq = f"{l_eq:.4g} m" if math.isfinite(l_eq) else "not estimated"
+    if known:
+        return {"l": base.l, "source": "base plant (measured)", "fixed_by_convention": [],
+                "note": "l is not identified: the fit adjusts m_p and m_rod to the recorded l_eq"}
+    if not fitted:
+        return {"l": base.l, "source": "assumed (the default plant's l; no base plant file)",
+                "fixed_by_convention": ["l"],
+                "note": f"the recording tells l_eq and m h / M only; its l_eq ({eq}, linear start) is within "
+                f"the reach of the assumed l ({base.l:g} m: l_eq from {2 * base.l / 3:.3g} to {base.l:g} m, "
+                "rod to point mass), so l is kept and the rod's share follows from l_eq / l; mass_ratio "
+                "holds for this l (give the measured l and m_c in --base-plant-file)"}
+    rod = ("m_rod held at 0: the equivalent point mass, l = l_eq" if base.m_rod == 0.0 else
+           f"m_rod held at the base's {base.m_rod:g} kg")
+    return {"l": base.l, "source": f"fitted ({rod})", "fixed_by_convention": ["m_rod"],
+            "note": f"the recorded l_eq ({eq}, linear start) is outside the reach of the default l "
+            f"({2 * base.l / 3:.3g} to {base.l:g} m), so l is fitted in place of m_rod ({rod}); the "
+            "recording tells l_eq and m h / M only, so mass_ratio holds for this convention (a rod of "
+            "the same motion has up to 1/3 more mass); give the measured l and m_c in --base-plant-file"}
 
 
 def _noise_ratio(f: _Fit, floors: dict[str, float]) -> float:

@@ -23,7 +23,12 @@ candidate delay (a whole number of physics timesteps), each consistent with that
 ``tau`` is the rest of the latency), and the nonlinear fit decides between them. The
 combinations map back onto :class:`PlantParams` with ``m_c`` (the scale) and ``l`` (pivot to the
 tip mass) from the base plant: ``l_eq / l`` fixes the rod's share of the pendulum mass (tip mass at
-``l`` plus a uniform rod), ``m h / M`` then the pendulum mass.
+``l`` plus a uniform rod), ``m h / M`` then the pendulum mass. That needs ``2/3 l <= l_eq <= l``
+(a bare rod to a point mass). Where ``l`` is not measured (``length="auto"``) and the recorded
+``l_eq`` is outside the base's reach (:func:`length_in_reach`), ``l`` itself is estimated instead,
+with the base's rod mass held (the default plant's 0: the *equivalent point mass*, ``l = l_eq``);
+the motion cannot tell the rod's share from a shorter point mass (it sees ``l_eq = I / (m h)`` and
+``m h / M`` only), so that share is a stated convention, not an estimate.
 
 The estimates are biased (the filter's lag, the noise in a second derivative, the sign function
 near rest), which is why they are only the nonlinear fit's start.
@@ -39,12 +44,16 @@ import numpy as np
 
 from cartpole_mj.core.params import ParameterError, PlantParams
 
-__all__ = ["LinearFit", "linear_fit"]
+__all__ = ["REACH", "LinearFit", "length_in_reach", "linear_fit"]
 
 FILTER_SECONDS = 0.041
 """Savitzky-Golay window [s] of the derivatives (at least 7 samples)."""
 MAX_ROWS = 400_000
 """Rows of each recording the linear fit uses (its first ones): enough for a start."""
+REACH = (2.0 / 3.0 + 0.01, 0.99)
+"""``l_eq / l`` for which a base's ``l`` can be kept (tip mass plus uniform rod): a bare rod gives 2/3,
+a point mass 1; the margins keep the rod's share away from the ends, where the fit would sit on a
+bound (a point mass within 1 % of ``l`` is fitted as one, with ``l = l_eq``)."""
 _EPS_X, _EPS_TH = 0.01, 0.02
 """Speeds [m/s], [rad/s] below which ``tanh(v / eps)`` stands for a sign that is not yet settled."""
 
@@ -61,6 +70,10 @@ class LinearFit:
     coefficients : the raw regression coefficients of the best candidate (``pendulum``: g/l_eq,
         -1/l_eq, -b/I, -tau_c/I; ``cart``: kv/(kv+r2), -M/(kv+r2), -F_c/(kv+r2), -m h/(kv+r2)).
     starts : the start plant of every candidate delay whose fit is physical (a positive lag).
+    l_eq : the equivalent length of the pendulum regression, ``g`` over its first coefficient [m]
+        (nan if not physical).
+    length_fitted : ``l`` is estimated (``length="auto"`` and ``l_eq`` outside the base's reach, or
+        ``length="fit"``): the starts carry it, with the base's ``m_rod`` held.
     """
 
     params: PlantParams
@@ -68,6 +81,14 @@ class LinearFit:
     delay_cost: dict[int, float]
     coefficients: dict[str, tuple[float, ...]]
     starts: dict[int, PlantParams]
+    l_eq: float = float("nan")
+    length_fitted: bool = False
+
+
+def length_in_reach(l_eq: float, l: float) -> bool:
+    """Whether a pendulum of equivalent length ``l_eq`` can be a tip mass plus a uniform rod of the
+    length ``l`` (``l_eq / l`` within :data:`REACH`)."""
+    return math.isfinite(l_eq) and REACH[0] <= l_eq / l <= REACH[1]
 
 
 def _filter(x: np.ndarray, k: int, deriv: int, ts: float) -> np.ndarray:
@@ -87,7 +108,7 @@ def _command(v_bar: np.ndarray, ts: float, delay: float, fine: int = 10) -> np.n
 
 
 def linear_fit(recordings: list[dict[str, np.ndarray]], base: PlantParams, control_period: float,
-               delay_steps: tuple[int, ...] = (0,)) -> LinearFit:
+               delay_steps: tuple[int, ...] = (0,), length: str = "base") -> LinearFit:
     """The start plant from the linearised-in-parameters equations (module docstring).
 
     Parameters
@@ -96,7 +117,12 @@ def linear_fit(recordings: list[dict[str, np.ndarray]], base: PlantParams, contr
     base : supplies ``m_c`` (the scale), ``l``, ``g`` and every field not estimated.
     control_period : ``Ts`` [s] of the recordings.
     delay_steps : candidate actuation delays [physics timesteps of ``base``].
+    length : ``"base"`` (``l`` is the base's: measured), ``"fit"`` (``l`` estimated, the base's
+        ``m_rod`` held) or ``"auto"`` (``"fit"`` when the recorded ``l_eq`` is outside the base's reach,
+        :func:`length_in_reach`; else ``"base"``).
     """
+    if length not in ("base", "fit", "auto"):
+        raise ParameterError("length", f"must be base, fit or auto, got {length!r}")
     ts = control_period
     k = max(7, round(FILTER_SECONDS / ts) | 1)
     rows_p, y_p, rows_c, y_c, extra = [], [], [], [], []
@@ -120,6 +146,9 @@ def linear_fit(recordings: list[dict[str, np.ndarray]], base: PlantParams, contr
         raise ParameterError("RECORDING", f"too short for the linear start fit ({3 * k} rows needed)")
     A_p, b_p = np.concatenate(rows_p), np.concatenate(y_p)
     a = np.linalg.lstsq(A_p, b_p, rcond=None)[0]
+    l_eq = float(base.g / a[0]) if a[0] > 0 else math.nan
+    fit_l = length == "fit" or (length == "auto" and math.isfinite(l_eq)
+                                and not length_in_reach(l_eq, base.l))
     A_c, b_c = np.concatenate(rows_c), np.concatenate(y_c)
     costs: dict[int, float] = {}
     best: tuple[float, int, np.ndarray] | None = None
@@ -133,29 +162,39 @@ def linear_fit(recordings: list[dict[str, np.ndarray]], base: PlantParams, contr
         r = b_c - A @ coef
         costs[d] = float(r @ r)
         if coef[1] < 0:  # a positive lag: a physical start
-            starts[d] = _to_params(base, a, coef, d)
+            starts[d] = _to_params(base, a, coef, d, fit_l)
         if best is None or costs[d] < best[0]:
             best = (costs[d], d, coef)
     assert best is not None
     _, d, cc = best
     return LinearFit(starts.get(d, dataclasses.replace(base, actuation_delay=d * base.timestep)), d, costs,
-                     {"pendulum": tuple(float(v) for v in a), "cart": tuple(float(v) for v in cc)}, starts)
+                     {"pendulum": tuple(float(v) for v in a), "cart": tuple(float(v) for v in cc)}, starts,
+                     l_eq, fit_l)
 
 
-def _to_params(base: PlantParams, a: np.ndarray, c: np.ndarray, d: int) -> PlantParams:
+def _to_params(base: PlantParams, a: np.ndarray, c: np.ndarray, d: int, fit_l: bool = False) -> PlantParams:
     """Map the regression coefficients onto PlantParams (module docstring); a value that comes out
-    non-finite or out of range keeps the base's."""
+    non-finite or out of range keeps the base's. ``fit_l``: ``l`` from ``l_eq`` with the base's
+    ``m_rod`` held (exact for a point mass: ``l = l_eq``; with a rod, a start the fit corrects)."""
     l, m_c, g = base.l, base.m_c, base.g
     out: dict[str, float] = {"actuation_delay": d * base.timestep}
     l_eq = g / a[0] if a[0] > 0 else base.equivalent_length
-    lam = min(max(l_eq / l, 2.0 / 3.0 + 0.01), 0.995)
-    rho = (1.0 - lam) / (2.0 / 3.0 - lam / 2.0)  # the rod's share of the pendulum mass
-    rho = min(max(rho, 0.02), 0.95)
-    h = l * (1.0 - rho / 2.0)
     gamma = abs(c[3] / c[1])  # m h / M
-    m = gamma * m_c / (h - gamma) if 0 < gamma < 0.95 * h else base.pendulum_mass
-    m = min(max(m, 2e-3), 1e2 * m_c)
-    m_p, m_rod = (1.0 - rho) * m, rho * m
+    if fit_l:
+        l = h = min(max(l_eq, 0.02), 50.0)
+        m = gamma * m_c / (h - gamma) if 0 < gamma < 0.95 * h else base.pendulum_mass
+        m = min(max(m, 2e-3 + base.m_rod), 1e2 * m_c)
+        m_rod = base.m_rod
+        m_p = m - m_rod
+        out["l"] = float(l)
+    else:
+        lam = min(max(l_eq / l, 2.0 / 3.0 + 0.01), 0.995)
+        rho = (1.0 - lam) / (2.0 / 3.0 - lam / 2.0)  # the rod's share of the pendulum mass
+        rho = min(max(rho, 0.02), 0.95)
+        h = l * (1.0 - rho / 2.0)
+        m = gamma * m_c / (h - gamma) if 0 < gamma < 0.95 * h else base.pendulum_mass
+        m = min(max(m, 2e-3), 1e2 * m_c)
+        m_p, m_rod = (1.0 - rho) * m, rho * m
     inertia = (m_p + m_rod / 3.0) * l * l
     total = m_c + m
     loop = total / -c[1]  # kv + r2
