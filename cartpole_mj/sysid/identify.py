@@ -429,6 +429,13 @@ _LOWER = {"m_p": 1e-3, "kv": 1e-3, "force_limit": 1e-3, "l": 1e-2}
 _STATE_STEPS = (1e-6, 1e-6, 1e-5, 1e-5, 1e-8)
 """Finite-difference steps of the window start states: theta [rad], x_c [m], their rates, the PI
 integral [m]."""
+LSMR_COLUMNS = 64
+"""Unknowns above which the trust-region steps use LSMR on the sparse Jacobian instead of an SVD of
+the dense one (``least_squares(tr_solver="lsmr")``, tolerances 1e-10). The SVD costs ``m N^2`` for ``m``
+residuals and ``N`` unknowns, both growing with the windows, so its time grows as their cube: on 24
+windows of 1 s (a 2-million-row recording) it was 3.4 s per step, more than the rollouts. LSMR on the
+``2 n (p + ns)`` entries per window gives the same steps (measured on that problem: cost and fields
+equal to 9 digits after 5 evaluations, 8.6 against 15.0 s of CPU)."""
 _PARAM_STEP = 1e-4
 """Finite-difference step of the scaled plant parameters (relative, at least 1e-4 of the field's scale)."""
 
@@ -461,6 +468,11 @@ class _Problem:
     @property
     def p(self) -> int:
         return len(self.fit)
+
+    @property
+    def sparse(self) -> bool:
+        """Sparse Jacobian and LSMR steps (:data:`LSMR_COLUMNS`)."""
+        return self.p + self.ns * len(self.win.theta0) > LSMR_COLUMNS
 
     def z0(self, start: PlantParams, states: tuple[np.ndarray, ...] | None = None) -> np.ndarray:
         win = self.win
@@ -534,6 +546,8 @@ class _Problem:
             states[k][(p + k) * nw:(p + k + 1) * nw] += _STATE_STEPS[k]
         th, xc = self.simulate(plants, states, rows)  # type: ignore[arg-type]
         d = (self._errors(th, xc, rows) - np.tile(r0, (1, p + ns, 1))).reshape(2, p + ns, nw, n)
+        if self.sparse:
+            return self._sparse_jac(d, h)
         J = np.zeros((2, nw, n, p + ns * nw))
         for i in range(p):
             J[:, :, :, i] = d[:, i] / h[i]
@@ -542,12 +556,29 @@ class _Problem:
             J[:, np.arange(nw), :, cols] = np.moveaxis(d[:, p + k], 1, 0) / _STATE_STEPS[k]
         return J.reshape(2 * nw * n, -1)
 
+    def _sparse_jac(self, d: np.ndarray, h: np.ndarray) -> Any:
+        """The Jacobian as a sparse matrix: the plant columns dense, each window's start-state columns
+        only on that window's rows (``2 n (p + ns)`` entries per window instead of ``2 n (p + ns nw)``)."""
+        from scipy.sparse import csr_matrix
+
+        nw, n, p, ns = len(self.win.theta0), self.win.n, self.p, self.ns
+        m = 2 * nw * n
+        plant = np.moveaxis(d[:, :p], 1, -1).reshape(m, p) / h  # rows (channel, window, step)
+        state = np.moveaxis(d[:, p:], 1, -1).reshape(m, ns) / np.asarray(_STATE_STEPS[:ns])
+        window = np.tile(np.repeat(np.arange(nw), n), 2)
+        cols = np.concatenate([np.broadcast_to(np.arange(p), (m, p)),
+                               p + np.arange(ns)[None, :] * nw + window[:, None]], axis=1)
+        data = np.concatenate([plant, state], axis=1)
+        indptr = np.arange(m + 1) * (p + ns)
+        return csr_matrix((data.ravel(), cols.ravel(), indptr), shape=(m, p + ns * nw))
+
     def solve(self, z0: np.ndarray, max_nfev: int) -> Any:
         from scipy.optimize import least_squares
 
         upper = np.full(z0.shape, np.inf)
+        lsmr = {"tr_solver": "lsmr", "tr_options": {"atol": 1e-10, "btol": 1e-10}} if self.sparse else {}
         return least_squares(self.residual, z0, jac=self.jac, bounds=(self.lower, upper), method="trf",
-                             x_scale="jac", max_nfev=max_nfev, ftol=FTOL, xtol=FTOL)
+                             x_scale="jac", max_nfev=max_nfev, ftol=FTOL, xtol=FTOL, **lsmr)
 
 
 @dataclass
@@ -708,7 +739,7 @@ def identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None =
     lin = linear_fit(recordings, base, ts, candidates, length="auto" if auto and not length_known else "base")
     if lin.length_fitted:  # l_eq outside the assumed l's reach: fit l, hold m_rod (length_rule)
         fit = tuple("l" if f == "m_rod" else f for f in fit)
-    length = length_rule(base, bool(length_known), lin.length_fitted, lin.l_eq)
+    length = length_rule(base, bool(length_known), lin.length_fitted, lin.l_eq if auto else math.nan)
     lap("linear start")
 
     chosen: dict[int, tuple[PlantParams, float]] = {}
@@ -848,6 +879,11 @@ def length_rule(base: PlantParams, known: bool, fitted: bool, l_eq: float) -> di
     if known:
         return {"l": base.l, "source": "base plant (measured)", "fixed_by_convention": [],
                 "note": "l is not identified: the fit adjusts m_p and m_rod to the recorded l_eq"}
+    if not fitted and not math.isfinite(l_eq):
+        return {"l": base.l, "source": "assumed (the base's l; no base plant file)",
+                "fixed_by_convention": ["l"],
+                "note": "an explicit fit set keeps the base's l (the default fit applies the length rule); "
+                "give the measured l and m_c in --base-plant-file"}
     if not fitted:
         return {"l": base.l, "source": "assumed (the default plant's l; no base plant file)",
                 "fixed_by_convention": ["l"],
@@ -875,6 +911,7 @@ def _result(best: _Fit, win: _Windows, floors: dict[str, float], tried: dict[int
     pr, sol, r = best.problem, best.sol, best.residual
     p = pr.p
     J = sol.jac if sol.jac is not None and sol.jac.shape[0] == len(r) else pr.jac(sol.x)
+    J = J.toarray() if hasattr(J, "toarray") else J
     dof = max(1, len(r) - J.shape[1])
     s2 = max(best.rss / dof, 1.0)  # whitened: never below the measurement noise's variance
     cov_full, unidentifiable = _covariance(J, s2, p, pr.fit)

@@ -116,22 +116,24 @@ def test_length_rule_states_the_three_cases() -> None:
 
 
 def test_cli_without_a_base_file_says_what_the_convention_fixed(tmp_path, capsys) -> None:
-    """`identify REC --out F` (CI: the delay given in the fit set) states the length's source and the
-    convention, in text and JSON; with --base-plant-file l is the file's (measured)."""
+    """`identify REC --out F --fit ...` (CI: a cheap explicit fit set, which keeps the base's l): the
+    text names the length's source and what was fixed by convention; with --base-plant-file the JSON's
+    l is the file's (measured) and nothing is a convention."""
     from cartpole_mj.cli import main
     from cartpole_mj.schema import save_plant_file
 
-    rec = save(_recording(SHORT, 5.0), tmp_path / "rec.npz")
+    rec = save(_recording(SHORT, 4.0), tmp_path / "rec.npz")
     out = tmp_path / "plant.toml"
-    fit = ["--fit", "m_p,m_rod,r1,r2,hinge_friction,rail_friction,kv"]
-    assert main(["identify", str(rec), "--out", str(out), "--json", *fit]) in (0, 3)
-    d = json.loads(capsys.readouterr().out)
-    assert d["length"]["source"].startswith("assumed")  # an explicit fit set keeps the base's l
+    fit = ["--fit", "m_p,kv", "--accept-poor"]
+    assert main(["identify", str(rec), "--out", str(out), *fit]) == 0
+    text = capsys.readouterr().out
+    assert "length: l = 0.484 m, assumed" in text and "fixed by convention: l" in text
     known = save_plant_file(PlantParams(l=SHORT.l), tmp_path / "known.toml")
-    assert main(["identify", str(rec), "--out", str(out), "--json", "--base-plant-file", str(known),
-                 *fit]) in (0, 3)
+    argv = ["identify", str(rec), "--out", str(out), "--json", "--base-plant-file", str(known), *fit]
+    assert main(argv) == 0
     d = json.loads(capsys.readouterr().out)
     assert d["length"]["source"].startswith("base plant") and d["length"]["l"] == SHORT.l
+    assert d["length"]["fixed_by_convention"] == []
 
 
 @pytest.mark.slow
