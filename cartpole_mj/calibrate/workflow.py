@@ -517,7 +517,9 @@ def _scale_text(s: dict[str, Any]) -> str:
 
 def _length_text(s: dict[str, Any]) -> str:
     ln = s.get("length") or {}
-    return f"l = {_fmt(ln.get('l'), 'g')} m, {ln.get('source', '-')} ({ln.get('note', '')})"
+    conv = ", ".join(ln.get("fixed_by_convention") or []) or "nothing"
+    return (f"l = {_fmt(ln.get('l'), 'g')} m, {ln.get('source', '-')}; fixed by convention: {conv} "
+            f"({ln.get('note', '')})")
 
 
 def _structure_text(s: dict[str, Any]) -> str:

@@ -134,7 +134,8 @@ def _print_text(s: dict) -> None:
                  f"masses relative to m_c = {sc['m_c']:g} kg, assumed")
         print(f"identified ({v['verdict']}, residual {v['noise_ratio']:.3g} x the noise floor; {scale}): "
               f"{s['plant_file']}")
-        print(f"  l = {ln['l']:g} m: {ln['source']}; {ln['note']}")
+        conv = ", ".join(ln.get("fixed_by_convention") or []) or "nothing"
+        print(f"  l = {ln['l']:g} m: {ln['source']}; fixed by convention: {conv}; {ln['note']}")
         for k, c in s["combinations"].items():
             print(f"  {k:<28} = {c['value']:.6g} {c['unit']:<6} 95 % {interval_text(c)}")
     for key, label in (("predicted", "predicted"), ("rig", "measured ")):

@@ -108,7 +108,10 @@ def test_calibrate_end_to_end_on_a_plant_with_dry_friction(dry):
     kv = s["combinations"]["kv_per_mass"]
     assert kv["ci95"][0] <= kv["value"] <= kv["ci95"][1]
     assert s["scale"]["reference"] == "relative" and "relative" in s["scale"]["note"]  # no base plant file
-    assert s["length"]["source"].startswith("assumed") and "--base-plant-file" in s["length"]["note"]
+    # a point mass at the default l: kept (assumed) or fitted (l = l_eq), the same plant either way
+    ln = s["length"]
+    assert ln["source"].startswith(("assumed", "fitted")) and "--base-plant-file" in ln["note"], ln
+    assert ln["fixed_by_convention"] in (["l"], ["m_rod"]) and abs(ln["l"] - 0.484) < 0.01, ln
     assert s["structure"]["inner_loop"] == "p" and s["structure"]["actuation_delay"] == 0.0
     j = _judge(s, DRY, dry["out"])
     assert j["rig_success"] is True
@@ -121,7 +124,8 @@ def test_calibrate_end_to_end_on_a_plant_with_dry_friction(dry):
         assert (out / name).is_file(), name
     assert (out / "report.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     report = (out / "report.md").read_text()
-    assert "predicted vs measured" in report and "**relative**" in report and "l = 0.484 m, assumed" in report
+    assert "predicted vs measured" in report and "**relative**" in report
+    assert f"l = {ln['l']:g} m, {ln['source']}; fixed by convention: {ln['fixed_by_convention'][0]}" in report
     assert "| `kv_per_mass` |" in report and "95 % interval" in report
     design = json.loads((out / "design.json").read_text())
     assert design["stabilizer"] == "lqr" and design["scheme"]["robust"] is True
@@ -159,7 +163,9 @@ def test_from_design_redoes_design_prediction_and_run(dry, tmp_path):
     assert code == 0, stderr
     assert "[2/5]" not in stderr and "[3/5] design: done" in stderr
     # the text output states the assumed scale and length and gives the intervals
-    assert "masses relative to m_c = 1 kg, assumed" in stdout and "l = 0.484 m: assumed" in stdout
+    ln = json.loads((out / "summary.json").read_text())["length"]
+    assert "masses relative to m_c = 1 kg, assumed" in stdout
+    assert f"l = {ln['l']:g} m: {ln['source']}" in stdout
     assert "kv_per_mass" in stdout and "95 % [" in stdout
     assert json.loads((out / "design.json").read_text())["stabilizer"] == "lqr"
 
@@ -389,8 +395,9 @@ def test_sigterm_during_the_rig_run_is_a_controlled_stop_and_whole_files(dry, tm
 # else, against the lockstep emulator at the default control period (1 ms), 20-s excitation, 15-s run.
 # Only `--connect-timeout 30` is added (the lockstep link's stall limit: a loaded machine can stall a
 # thread for seconds; it changes nothing when nothing stalls). Without a base plant file the scale is
-# m_c = 1 and the length l = 0.484 m, which these hidden plants share; a pendulum of another length
-# needs its measured l in `--base-plant-file` (l is not identified), as the short and long cases do.
+# m_c = 1; the length l = 0.484 m is kept while the recorded l_eq is within its reach (these hidden
+# plants), else l is fitted as an equivalent point mass (identify.length_rule): the short and long
+# pendulums run both without and with their measured l in `--base-plant-file`.
 
 HIDDEN = {
     "rod": PlantParams(m_p=0.25, m_rod=0.06, r1=0.04, r2=1.2, hinge_friction=0.004, rail_friction=0.4,
@@ -461,6 +468,17 @@ def test_the_judged_command_on_hidden_plants(name, tmp_path):
 @pytest.mark.parametrize("name", sorted(HIDDEN_LENGTH))
 def test_the_judged_command_with_the_measured_length_on_other_pendulums(name, tmp_path):
     _assert_judged(_calibrate_plant(HIDDEN_LENGTH[name], tmp_path, base_file=True))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", sorted(HIDDEN_LENGTH))
+def test_the_judged_command_without_a_base_file_on_other_pendulums(name, tmp_path):
+    """No base plant file: l is fitted (the recorded l_eq is outside the default l's reach), the output
+    says so and what was fixed by convention; the rig run stabilises as predicted."""
+    j = _calibrate_plant(HIDDEN_LENGTH[name], tmp_path)
+    _assert_judged(j)
+    s = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert s["length"]["fixed_by_convention"] == ["m_rod"] and s["length"]["source"].startswith("fitted")
 
 
 @pytest.mark.slow
