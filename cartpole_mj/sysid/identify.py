@@ -84,8 +84,9 @@ fitted on every window."""
 SCAN_KEEP = 3
 """Candidate delays whose linear starts predict best (one open-loop rollout each) get a short fit;
 the scan then walks on from the best while a neighbour is untried."""
-FITTABLE = ("m_p", "m_rod", "l", "r1", "r2", "hinge_friction", "rail_friction", "kv", "ki", "force_limit")
-"""Fields ``--fit`` accepts (plus ``actuation_delay``, scanned)."""
+FITTABLE = ("m_p", "m_rod", "r1", "r2", "hinge_friction", "rail_friction", "kv", "ki", "force_limit")
+"""Fields ``--fit`` accepts (plus ``actuation_delay``, scanned). ``l`` is fitted only by the default fit's
+length rule (:func:`length_rule`), in place of ``m_rod``: with both free the fit would be singular."""
 _START = {"m_rod": 0.02, "hinge_friction": 1e-3, "rail_friction": 0.05, "r2": 0.1, "r1": 1e-3, "ki": 100.0}
 """Start values for fields whose base value is 0 (log space cannot start at 0)."""
 _KI_STARTS = (1.0, 10.0, 100.0)

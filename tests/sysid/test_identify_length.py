@@ -156,6 +156,8 @@ def test_cli_no_options_on_a_short_and_a_long_rod_pendulum(tmp_path, capsys, nam
     assert held["rms_theta"] <= 0.05 and held["rms_theta"] <= 0.5 * held["base_rms_theta"], held
     truth, est = hidden_truth(h), load_plant_file(out)
     err = relative_errors(est, truth)
+    print(json.dumps({"errors": err, "held_out": held, "noise_ratio": d["noise_ratio"], "l": est.l,
+                      "cpu": d["timing"]}))  # the measured numbers (pytest -s)
     assert all(v < 0.05 for k, v in err.items() if k != "mass_ratio"), err
     m, m_true = est.pendulum_mass / est.m_c, truth.pendulum_mass / truth.m_c
     assert 0.75 * m_true <= m <= 1.02 * m_true, (m, m_true)
