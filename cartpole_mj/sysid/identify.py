@@ -58,7 +58,7 @@ from cartpole_mj.simulation.rollout import open_loop_rollout
 from cartpole_mj.sysid.recording import check_recording, count_windows, noise_floor
 
 __all__ = ["DEFAULT_FIT", "FITTABLE", "POOR_RATIO", "Identification", "check_identify", "identify",
-           "split_recording"]
+           "length_rule", "split_recording"]
 
 DEFAULT_FIT = ("m_p", "m_rod", "r1", "r2", "hinge_friction", "rail_friction", "kv")
 """Fields fitted by default, with ``ki`` for a PI loop and the actuation delay scanned (``m_c`` is
@@ -84,7 +84,8 @@ SCAN_KEEP = 3
 """Candidate delays whose linear starts predict best (one open-loop rollout each) get a short fit;
 the scan then walks on from the best while a neighbour is untried."""
 FITTABLE = ("m_p", "m_rod", "r1", "r2", "hinge_friction", "rail_friction", "kv", "ki", "force_limit")
-"""Fields ``--fit`` accepts (plus ``actuation_delay``, scanned)."""
+"""Fields ``--fit`` accepts (plus ``actuation_delay``, scanned). ``l`` is fitted only by the default fit's
+length rule (:func:`length_rule`), in place of ``m_rod``: with both free the fit would be singular."""
 _START = {"m_rod": 0.02, "hinge_friction": 1e-3, "rail_friction": 0.05, "r2": 0.1, "r1": 1e-3, "ki": 100.0}
 """Start values for fields whose base value is 0 (log space cannot start at 0)."""
 _KI_STARTS = (1.0, 10.0, 100.0)
@@ -145,6 +146,8 @@ class Identification:
     """CPU seconds per stage (this process, all threads)."""
     windows_available: int = 0
     """Windows the recordings hold (``windows`` of them were fitted: :data:`MAX_FIT_STEPS`)."""
+    length: dict[str, Any] = field(default_factory=dict)
+    """Where ``l`` comes from and what was fixed by convention (:func:`length_rule`)."""
 
     @property
     def noise_ratio(self) -> float:
@@ -182,7 +185,7 @@ class Identification:
                           "note": SCALE_NOTE if self.scale == "relative" else "m_c given (measured)"},
                 "combinations": {k: _combination_entry(k, v, k in self.unbounded_combinations())
                                  for k, v in self.combinations.items()},
-                "structure": self.structure, "timing": self.timing,
+                "structure": self.structure, "timing": self.timing, "length": self.length,
                 "windows_available": self.windows_available}
 
 
@@ -418,14 +421,21 @@ def _plan(recordings: list[dict[str, np.ndarray]], base: PlantParams, fit: tuple
 # --- the fit -----------------------------------------------------------------------------------------
 
 _DEBUG = False
-_TYPICAL = {"m_p": 0.2, "m_rod": 0.05, "r1": 0.03, "r2": 1.0, "hinge_friction": 0.005, "rail_friction": 0.3,
-            "kv": 300.0, "ki": 1000.0, "force_limit": 10.0}
+_TYPICAL = {"m_p": 0.2, "m_rod": 0.05, "l": 0.5, "r1": 0.03, "r2": 1.0, "hinge_friction": 0.005,
+            "rail_friction": 0.3, "kv": 300.0, "ki": 1000.0, "force_limit": 10.0}
 """Magnitudes of the fields (the unit of the solver's scaled parameters where a start value is 0)."""
-_LOWER = {"m_p": 1e-3, "kv": 1e-3, "force_limit": 1e-3}
+_LOWER = {"m_p": 1e-3, "kv": 1e-3, "force_limit": 1e-3, "l": 1e-2}
 """Lower bounds of the fields (PlantParams' ranges); the others are >= 0."""
 _STATE_STEPS = (1e-6, 1e-6, 1e-5, 1e-5, 1e-8)
 """Finite-difference steps of the window start states: theta [rad], x_c [m], their rates, the PI
 integral [m]."""
+LSMR_COLUMNS = 64
+"""Unknowns above which the trust-region steps use LSMR on the sparse Jacobian instead of an SVD of
+the dense one (``least_squares(tr_solver="lsmr")``, tolerances 1e-10). The SVD costs ``m N^2`` for ``m``
+residuals and ``N`` unknowns, both growing with the windows, so its time grows as their cube: on 24
+windows of 1 s (a 2-million-row recording) it was 3.4 s per step, more than the rollouts. LSMR on the
+``2 n (p + ns)`` entries per window gives the same steps (measured on that problem: cost and fields
+equal to 9 digits after 5 evaluations, 8.6 against 15.0 s of CPU)."""
 _PARAM_STEP = 1e-4
 """Finite-difference step of the scaled plant parameters (relative, at least 1e-4 of the field's scale)."""
 
@@ -460,6 +470,11 @@ class _Problem:
     @property
     def p(self) -> int:
         return len(self.fit)
+
+    @property
+    def sparse(self) -> bool:
+        """Sparse Jacobian and LSMR steps (:data:`LSMR_COLUMNS`)."""
+        return self.p + self.ns * len(self.win.theta0) > LSMR_COLUMNS
 
     def z0(self, start: PlantParams, states: tuple[np.ndarray, ...] | None = None) -> np.ndarray:
         win = self.win
@@ -533,6 +548,8 @@ class _Problem:
             states[k][(p + k) * nw:(p + k + 1) * nw] += _STATE_STEPS[k]
         th, xc = self.simulate(plants, states, rows)  # type: ignore[arg-type]
         d = (self._errors(th, xc, rows) - np.tile(r0, (1, p + ns, 1))).reshape(2, p + ns, nw, n)
+        if self.sparse:
+            return self._sparse_jac(d, h)
         J = np.zeros((2, nw, n, p + ns * nw))
         for i in range(p):
             J[:, :, :, i] = d[:, i] / h[i]
@@ -541,12 +558,29 @@ class _Problem:
             J[:, np.arange(nw), :, cols] = np.moveaxis(d[:, p + k], 1, 0) / _STATE_STEPS[k]
         return J.reshape(2 * nw * n, -1)
 
+    def _sparse_jac(self, d: np.ndarray, h: np.ndarray) -> Any:
+        """The Jacobian as a sparse matrix: the plant columns dense, each window's start-state columns
+        only on that window's rows (``2 n (p + ns)`` entries per window instead of ``2 n (p + ns nw)``)."""
+        from scipy.sparse import csr_matrix
+
+        nw, n, p, ns = len(self.win.theta0), self.win.n, self.p, self.ns
+        m = 2 * nw * n
+        plant = np.moveaxis(d[:, :p], 1, -1).reshape(m, p) / h  # rows (channel, window, step)
+        state = np.moveaxis(d[:, p:], 1, -1).reshape(m, ns) / np.asarray(_STATE_STEPS[:ns])
+        window = np.tile(np.repeat(np.arange(nw), n), 2)
+        cols = np.concatenate([np.broadcast_to(np.arange(p), (m, p)),
+                               p + np.arange(ns)[None, :] * nw + window[:, None]], axis=1)
+        data = np.concatenate([plant, state], axis=1)
+        indptr = np.arange(m + 1) * (p + ns)
+        return csr_matrix((data.ravel(), cols.ravel(), indptr), shape=(m, p + ns * nw))
+
     def solve(self, z0: np.ndarray, max_nfev: int) -> Any:
         from scipy.optimize import least_squares
 
         upper = np.full(z0.shape, np.inf)
+        lsmr = {"tr_solver": "lsmr", "tr_options": {"atol": 1e-10, "btol": 1e-10}} if self.sparse else {}
         return least_squares(self.residual, z0, jac=self.jac, bounds=(self.lower, upper), method="trf",
-                             x_scale="jac", max_nfev=max_nfev, ftol=FTOL, xtol=FTOL)
+                             x_scale="jac", max_nfev=max_nfev, ftol=FTOL, xtol=FTOL, **lsmr)
 
 
 @dataclass
@@ -636,7 +670,7 @@ def identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None =
              delay_periods: tuple[int, ...] | None = None, max_nfev: int = 100, *,
              m_c_known: bool = False, max_delay: float = MAX_DELAY, inner_loop: str = "auto",
              max_fit_steps: int = MAX_FIT_STEPS, progress: bool = False,
-             nthread: int | None = None) -> Identification:
+             nthread: int | None = None, length_known: bool | None = None) -> Identification:
     """Fit the plant to the recordings (positions and ``v_bar`` only); module docstring.
 
     Parameters
@@ -660,6 +694,11 @@ def identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None =
         spread windows), the bound on the time of any recording.
     progress : a progress bar on stderr (tqdm).
     nthread : threads of the rollouts (default: the cores this process may use).
+    length_known : the base's ``l`` is the measured pivot-to-tip length (default: when ``base`` is
+        given). Else, with the default ``fit``, :func:`length_rule` decides: ``l`` stays the base's
+        while the recorded ``l_eq`` is within its reach (a tip mass plus a rod of that length),
+        otherwise ``l`` is fitted in place of ``m_rod`` (held at the base's: the default plant's 0,
+        an equivalent point mass). The output's ``length`` says which, and what was fixed by convention.
     """
     import time
 
@@ -676,6 +715,8 @@ def identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None =
         timing[stage] = timing.get(stage, 0.0) + now - clock
         clock = now
 
+    if length_known is None:
+        length_known = base is not None
     base = base or PlantParams()
     auto = fit is None or tuple(fit) in (DEFAULT_FIT, (*DEFAULT_FIT, "ki"))  # the default, given or not
     fit = None if auto else fit
@@ -697,7 +738,10 @@ def identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None =
                                          for rec, i in zip(recordings, infos, strict=True)])))
               for c in ("theta", "x_c")}
     lap("checks")
-    lin = linear_fit(recordings, base, ts, candidates)
+    lin = linear_fit(recordings, base, ts, candidates, length="auto" if auto and not length_known else "base")
+    if lin.length_fitted:  # l_eq outside the assumed l's reach: fit l, hold m_rod (length_rule)
+        fit = tuple("l" if f == "m_rod" else f for f in fit)
+    length = length_rule(base, bool(length_known), lin.length_fitted, lin.l_eq if auto else math.nan)
     lap("linear start")
 
     chosen: dict[int, tuple[PlantParams, float]] = {}
@@ -815,7 +859,47 @@ def identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None =
             lap("PI loop")
     finally:
         bar.close()
-    return _result(best, win, floors, tried, scanned, structures, timing, nw_all, m_c_known, base, clock, lap)
+    res = _result(best, win, floors, tried, scanned, structures, timing, nw_all, m_c_known, base, clock, lap)
+    return dataclasses.replace(res, length={**length, "l": res.params.l})
+
+
+def length_rule(base: PlantParams, known: bool, fitted: bool, l_eq: float) -> dict[str, Any]:
+    """Where the pendulum length ``l`` comes from, for the output (``length``: ``l``, ``source``,
+    ``fixed_by_convention``, ``note``).
+
+    A positions-only recording sees the pendulum through ``l_eq = I / (m h)`` and ``m h / M`` only
+    (EQUATIONS.md section 2: both equations of motion divided by ``I`` and ``M``); the tip mass plus
+    uniform rod of :class:`PlantParams` has three numbers (``m_p, m_rod, l``) for these two, so one is a
+    convention unless measured. The rule: a measured ``l`` (``known``) is kept and the rod's share
+    follows from ``l_eq / l``; an assumed ``l`` is kept while ``l_eq`` is within its reach
+    (:func:`cartpole_mj.sysid.linear.length_in_reach`); otherwise (``fitted``) ``l`` is fitted with the
+    base's ``m_rod`` held (0 for the default plant: the equivalent point mass, ``l = l_eq``). The motion,
+    and every identifiable combination but ``mass_ratio``, are the same for each choice; ``mass_ratio``
+    holds under the convention (a bare rod of the same motion has up to 1/3 more mass than the
+    equivalent point mass): ``static_moment_per_mass`` is its identifiable counterpart."""
+    eq = f"{l_eq:.4g} m" if math.isfinite(l_eq) else "not estimated"
+    if known:
+        return {"l": base.l, "source": "base plant (measured)", "fixed_by_convention": [],
+                "note": "l is not identified: the fit adjusts m_p and m_rod to the recorded l_eq"}
+    if not fitted and not math.isfinite(l_eq):
+        return {"l": base.l, "source": "assumed (the base's l; no base plant file)",
+                "fixed_by_convention": ["l"],
+                "note": "an explicit fit set keeps the base's l (the default fit applies the length rule); "
+                "give the measured l and m_c in --base-plant-file"}
+    if not fitted:
+        return {"l": base.l, "source": "assumed (the default plant's l; no base plant file)",
+                "fixed_by_convention": ["l"],
+                "note": f"the recording tells l_eq and m h / M only; its l_eq ({eq}, linear start) is within "
+                f"the reach of the assumed l ({base.l:g} m: l_eq from {2 * base.l / 3:.3g} to {base.l:g} m, "
+                "rod to point mass), so l is kept and the rod's share follows from l_eq / l; mass_ratio "
+                "holds for this l (give the measured l and m_c in --base-plant-file)"}
+    rod = ("m_rod held at 0: the equivalent point mass, l = l_eq" if base.m_rod == 0.0 else
+           f"m_rod held at the base's {base.m_rod:g} kg")
+    return {"l": base.l, "source": f"fitted ({rod})", "fixed_by_convention": ["m_rod"],
+            "note": f"the recorded l_eq ({eq}, linear start) is outside the reach of the default l "
+            f"({2 * base.l / 3:.3g} to {base.l:g} m), so l is fitted in place of m_rod ({rod}); the "
+            "recording tells l_eq and m h / M only, so mass_ratio holds for this convention (a rod of "
+            "the same motion has up to 1/3 more mass); give the measured l and m_c in --base-plant-file"}
 
 
 def _noise_ratio(f: _Fit, floors: dict[str, float]) -> float:
@@ -829,6 +913,7 @@ def _result(best: _Fit, win: _Windows, floors: dict[str, float], tried: dict[int
     pr, sol, r = best.problem, best.sol, best.residual
     p = pr.p
     J = sol.jac if sol.jac is not None and sol.jac.shape[0] == len(r) else pr.jac(sol.x)
+    J = J.toarray() if hasattr(J, "toarray") else J
     dof = max(1, len(r) - J.shape[1])
     s2 = max(best.rss / dof, 1.0)  # whitened: never below the measurement noise's variance
     cov_full, unidentifiable = _covariance(J, s2, p, pr.fit)
