@@ -15,7 +15,7 @@ from __future__ import annotations
 import os
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -40,6 +40,10 @@ class SweepResult:
     wall_time_s: float
     cpu_time_s: float = 0.0
     """CPU seconds the workers spent computing chunks (all workers together)."""
+    accounting: dict[str, Any] = field(default_factory=dict)
+    """Where the CPU and wall time of the chunks went:
+    :meth:`cartpole_mj.sweep.execute.PoolAccounting.as_dict` (worker and driver CPU seconds, bytes
+    returned, the share of the cores the workers kept busy); empty if no chunk was computed."""
     n_failed: int = 0
     """Rows of ``results.parquet`` whose ``error`` is set (the run failed; metrics NaN)."""
     first_error: str = ""
@@ -90,9 +94,11 @@ def run_sweep(spec: SweepSpec | str | Path, out: str | Path, workers: int | None
         Do not print the summary table (nor the design check's line, printed on stderr before the
         runs: :mod:`cartpole_mj.sweep.checks`).
     """
-    from cartpole_mj.sweep.execute import connect_scheduler
+    from cartpole_mj.sweep.execute import connect_scheduler, prestart
     from cartpole_mj.sweep.store import ResultStore
 
+    if scheduler is None and (workers or os.cpu_count() or 1) > 1:
+        prestart()  # the pool's forkserver warms up while the spec loads and the store is set up
     if not isinstance(spec, SweepSpec):
         spec = load_spec(spec)
     scenarios = spec.scenarios()
@@ -134,14 +140,14 @@ def _run_store(spec: SweepSpec, scenarios: list[Scenario], store: Any, out: Path
         bar = tqdm(total=len(scenarios), initial=n_done, unit="run", file=sys.stderr,
                    desc=spec.name, dynamic_ncols=True)
 
-    def on_chunk(chunk: int, rows: list[dict[str, Any]]) -> None:
-        store.write_chunk(chunk, rows)
+    def on_part(part: Any) -> None:
+        store.write_part(part)
         if bar is not None:
-            bar.update(len(rows))
+            bar.update(len(part.run_ids))
 
-    cpu_s = 0.0
+    acc = None
     try:
-        n_computed, cpu_s = run_chunks(todo, spec.engine, workers, scheduler, on_chunk, client)
+        acc = run_chunks(todo, spec.engine, store.fingerprint, workers, scheduler, on_part, client)
     finally:
         if bar is not None:
             bar.close()
@@ -167,6 +173,6 @@ def _run_store(spec: SweepSpec, scenarios: list[Scenario], store: Any, out: Path
             print(line)
         for p in paths:
             print(f"map: {p}")
-    return SweepResult(out, out / "results.parquet", len(scenarios), n_computed, len(done), paths,
-                       summary, time.perf_counter() - wall, cpu_s, len(errors),
-                       errors[0] if errors else "")
+    return SweepResult(out, out / "results.parquet", len(scenarios), acc.chunks, len(done), paths,
+                       summary, time.perf_counter() - wall, acc.cpu_s,
+                       acc.as_dict() if acc.chunks else {}, len(errors), errors[0] if errors else "")

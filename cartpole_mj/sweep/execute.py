@@ -27,6 +27,14 @@ On a Dask cluster the scheduler retries a chunk on another worker; one that stil
 In every case the main process writes each finished chunk to the
 :class:`~cartpole_mj.sweep.store.ResultStore` as soon as it arrives, so a kill loses at most the
 chunks in flight. Work units and seeds are fixed by the spec, so every executor gives the same rows.
+
+The driver does little while the workers run: a worker returns its chunk as the finished Parquet
+part (:func:`~cartpole_mj.sweep.store.encode_part`: rows, checksum and record encoded where the
+chunk ran), which the driver only writes to disk. Every chunk also reports what it cost
+(:class:`TaskStats`: the worker's pid, CPU seconds of the runs and of the encoding, and the worker
+process's CPU clock), which :func:`run_chunks` sums into a :class:`PoolAccounting`: worker CPU
+(including start-up), driver CPU, bytes returned, the share of the cores the workers kept busy.
+:func:`prestart` starts the warm forkserver early, so its imports overlap the driver's own set-up.
 """
 
 from __future__ import annotations
@@ -41,14 +49,17 @@ import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass
 from typing import Any
 
 from cartpole_mj.simulation.outdir import pid_alive
 from cartpole_mj.sweep.runner import failed_rows, run_chunk
 from cartpole_mj.sweep.spec import Scenario
+from cartpole_mj.sweep.store import EncodedPart, encode_part
 
-__all__ = ["SINGLE_THREAD_ENV", "WORKER_EXIT_HOOK", "check_scheduler", "connect_scheduler", "iter_chunks",
-           "local_pool", "pending_chunks", "run_chunks", "watch_driver"]
+__all__ = ["SINGLE_THREAD_ENV", "WORKER_EXIT_HOOK", "PoolAccounting", "TaskStats", "check_scheduler",
+           "connect_scheduler", "iter_chunks", "local_pool", "pending_chunks", "prestart", "run_chunks",
+           "watch_driver"]
 
 WORKER_EXIT_HOOK = "CARTPOLE_MJ_TEST_WORKER_EXIT"
 """Test hook (read by the driver, acted on in the pool worker): ``"RUN_ID"`` makes the local-pool worker
@@ -99,6 +110,9 @@ def _worker_init(driver: int) -> None:
     watch_driver(driver)
     for var, value in SINGLE_THREAD_ENV.items():  # for anything a worker spawns itself
         os.environ[var] = value
+    # inherited from the forkserver (its preload): then a no-op. A forkserver started without the
+    # preload (by other code of this process, before the first pool) warms each worker up here once.
+    import cartpole_mj.sweep._worker  # noqa: F401
 
 
 @contextlib.contextmanager
@@ -115,29 +129,73 @@ def _environ(values: dict[str, str]) -> Iterator[None]:
                 os.environ[k] = v
 
 
-def local_pool(workers: int) -> ProcessPoolExecutor:
-    """A pool of ``workers`` processes forked from a warm, single-threaded forkserver (see module doc)."""
+def prestart() -> int | None:
+    """Start the local pool's warm forkserver now, without waiting for it (its pid, None if none).
+
+    The forkserver imports and warms up everything a chunk needs (:mod:`._worker`) once per driver
+    process; started early (``run_sweep`` and ``cartpole-mj sweep`` call this first), that work runs
+    on another core while the driver loads the spec and sets up the output directory, instead of
+    delaying the first chunk. Calling it again is a no-op.
+    """
     from multiprocessing import forkserver
 
     ctx = multiprocessing.get_context("forkserver")
     ctx.set_forkserver_preload(["cartpole_mj.sweep._worker"])
     with _environ(SINGLE_THREAD_ENV):  # the forkserver inherits this environment when it starts
         forkserver.ensure_running()
-    return ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init,
-                               initargs=(os.getpid(),))
+    return getattr(forkserver._forkserver, "_forkserver_pid", None)
 
 
-ChunkResult = tuple[int, list[dict[str, Any]], float]
-"""``(chunk, rows, cpu_seconds)``: the CPU time the worker spent on the chunk (not stored in rows)."""
+def local_pool(workers: int) -> ProcessPoolExecutor:
+    """A pool of ``workers`` processes forked from a warm, single-threaded forkserver (see module doc)."""
+    prestart()
+    return ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("forkserver"),
+                               initializer=_worker_init, initargs=(os.getpid(),))
 
 
-def _chunk_task(chunk: int, scenarios: list[Scenario], engine: str) -> ChunkResult:
-    cpu = time.process_time()
+@dataclass(frozen=True)
+class TaskStats:
+    """What one chunk cost, measured where it ran (a pool worker, a Dask worker, the driver)."""
+
+    pid: int
+    """The process that ran it."""
+    run_cpu_s: float
+    """CPU seconds of the runs (:func:`~cartpole_mj.sweep.runner.run_chunk`)."""
+    encode_cpu_s: float
+    """CPU seconds of encoding the part (:func:`~cartpole_mj.sweep.store.encode_part`)."""
+    process_cpu_s: float
+    """The process's CPU clock when the chunk was done (``time.process_time``: every CPU second
+    of that process so far, its start-up and the transfers of earlier chunks included)."""
+    nbytes: int
+    """Bytes of the part returned to the driver."""
+
+    @property
+    def cpu_s(self) -> float:
+        """CPU seconds of the chunk: runs and encoding."""
+        return self.run_cpu_s + self.encode_cpu_s
+
+
+ChunkResult = tuple[int, EncodedPart, TaskStats]
+"""``(chunk, part, stats)``: the encoded rows and what computing them cost (not stored in rows)."""
+
+
+def _chunk_task(chunk: int, scenarios: list[Scenario], engine: str, fingerprint: str) -> ChunkResult:
+    cpu0 = time.process_time()
     rows = run_chunk(scenarios, engine)
-    return chunk, rows, time.process_time() - cpu
+    cpu1 = time.process_time()
+    part = encode_part(rows, fingerprint, chunk)
+    cpu2 = time.process_time()
+    return chunk, part, TaskStats(os.getpid(), cpu1 - cpu0, cpu2 - cpu1, cpu2, len(part.data))
 
 
-def _pool_task(chunk: int, scenarios: list[Scenario], engine: str, hook: str | None) -> ChunkResult:
+def _failed(chunk: int, scenarios: list[Scenario], why: str, fingerprint: str) -> ChunkResult:
+    """The chunk's failed rows (its worker died), encoded in the driver."""
+    part = encode_part(failed_rows(scenarios, why), fingerprint, chunk)
+    return chunk, part, TaskStats(os.getpid(), 0.0, 0.0, 0.0, len(part.data))
+
+
+def _pool_task(chunk: int, scenarios: list[Scenario], engine: str, fingerprint: str,
+               hook: str | None) -> ChunkResult:
     if hook:  # tests only (WORKER_EXIT_HOOK)
         run, _, once = hook.partition(":")
         if int(run) in {s.run_id for s in scenarios}:
@@ -147,7 +205,7 @@ def _pool_task(chunk: int, scenarios: list[Scenario], engine: str, hook: str | N
                 os._exit(70)
             except FileExistsError:
                 pass
-    return _chunk_task(chunk, scenarios, engine)
+    return _chunk_task(chunk, scenarios, engine, fingerprint)
 
 
 def _terminate(pool: ProcessPoolExecutor) -> None:
@@ -174,7 +232,8 @@ IN_FLIGHT_PER_WORKER = 2
 """Chunks submitted per local worker at a time: the running one and the next (module docstring)."""
 
 
-def _local(chunks: dict[int, list[Scenario]], engine: str, workers: int) -> Iterator[ChunkResult]:
+def _local(chunks: dict[int, list[Scenario]], engine: str, fingerprint: str, workers: int
+           ) -> Iterator[ChunkResult]:
     """The local pool, ``IN_FLIGHT_PER_WORKER * workers`` chunks in flight; a dead worker costs one chunk
     (module doc)."""
     hook = os.environ.get(WORKER_EXIT_HOOK) or None
@@ -188,7 +247,7 @@ def _local(chunks: dict[int, list[Scenario]], engine: str, workers: int) -> Iter
                 while (todo or flying) and not broken:
                     while todo and len(flying) < IN_FLIGHT_PER_WORKER * workers:
                         try:
-                            fut = pool.submit(_pool_task, *todo[0], engine, hook)
+                            fut = pool.submit(_pool_task, *todo[0], engine, fingerprint, hook)
                         except BrokenProcessPool:  # a worker died before we noticed
                             broken = True
                             break
@@ -220,17 +279,17 @@ def _local(chunks: dict[int, list[Scenario]], engine: str, workers: int) -> Iter
                 for fut in flying:
                     fut.cancel()
         if suspects:
-            yield from _isolated(sorted(suspects, key=lambda cs: cs[0]), engine, workers, hook)
+            yield from _isolated(sorted(suspects, key=lambda cs: cs[0]), engine, fingerprint, workers, hook)
 
 
-def _isolated(suspects: list[tuple[int, list[Scenario]]], engine: str, workers: int,
+def _isolated(suspects: list[tuple[int, list[Scenario]]], engine: str, fingerprint: str, workers: int,
               hook: str | None) -> Iterator[ChunkResult]:
     """Each chunk alone on a fresh one-worker pool (``workers`` at a time); a dead one gives failed rows."""
     for start in range(0, len(suspects), workers):
         batch = suspects[start:start + workers]
         pools = [local_pool(1) for _ in batch]
         try:
-            futures = [(pool, pool.submit(_pool_task, c, scen, engine, hook), c, scen)
+            futures = [(pool, pool.submit(_pool_task, c, scen, engine, fingerprint, hook), c, scen)
                        for pool, (c, scen) in zip(pools, batch, strict=True)]
             for pool, fut, c, scen in futures:
                 try:
@@ -238,7 +297,7 @@ def _isolated(suspects: list[tuple[int, list[Scenario]]], engine: str, workers: 
                 except BrokenProcessPool:
                     why = (f"WorkerDied: the worker process running chunk {c} died twice "
                            f"({_exit_reason(pool)}); its runs were not computed")
-                    yield c, failed_rows(scen, why), 0.0
+                    yield _failed(c, scen, why, fingerprint)
         except BaseException:
             for pool in pools:
                 _terminate(pool)
@@ -248,22 +307,29 @@ def _isolated(suspects: list[tuple[int, list[Scenario]]], engine: str, workers: 
                 pool.shutdown(wait=True, cancel_futures=True)
 
 
-def iter_chunks(chunks: dict[int, list[Scenario]], engine: str, workers: int = 1,
-                scheduler: str | None = None, client: Any = None) -> Iterator[ChunkResult]:
-    """Yield ``(chunk, rows, cpu_seconds)`` as chunks finish (completion order).
+def _by_size(chunks: dict[int, list[Scenario]]) -> dict[int, list[Scenario]]:
+    """``chunks`` largest first (ties by index): a short last chunk then fills a gap at the end
+    instead of starting last alone (the longest-processing-time-first rule)."""
+    return dict(sorted(chunks.items(), key=lambda cs: (-len(cs[1]), cs[0])))
 
-    ``client``: a connected :class:`distributed.Client` of ``scheduler`` (:func:`connect_scheduler`;
-    the caller closes it), else one is connected here.
+
+def iter_chunks(chunks: dict[int, list[Scenario]], engine: str, fingerprint: str, workers: int = 1,
+                scheduler: str | None = None, client: Any = None) -> Iterator[ChunkResult]:
+    """Yield ``(chunk, part, stats)`` as chunks finish (completion order).
+
+    ``fingerprint``: the sweep's (:func:`~cartpole_mj.sweep.store.spec_fingerprint`), recorded in
+    each part. ``client``: a connected :class:`distributed.Client` of ``scheduler``
+    (:func:`connect_scheduler`; the caller closes it), else one is connected here.
     """
     if not chunks:
         return
     if scheduler:
-        yield from _dask(chunks, engine, scheduler, client)
+        yield from _dask(_by_size(chunks), engine, fingerprint, scheduler, client)
     elif workers <= 1:
         for chunk, scen in chunks.items():
-            yield _chunk_task(chunk, scen, engine)
+            yield _chunk_task(chunk, scen, engine, fingerprint)
     else:
-        yield from _local(chunks, engine, workers)
+        yield from _local(_by_size(chunks), engine, fingerprint, workers)
 
 
 def check_scheduler(scheduler: str, timeout: float = 10.0) -> None:
@@ -330,8 +396,8 @@ def connect_scheduler(scheduler: str, timeout: float = 10.0) -> Any:
     return box["client"]
 
 
-def _dask(chunks: dict[int, list[Scenario]], engine: str, scheduler: str, client: Any = None
-          ) -> Iterator[ChunkResult]:
+def _dask(chunks: dict[int, list[Scenario]], engine: str, fingerprint: str, scheduler: str,
+          client: Any = None) -> Iterator[ChunkResult]:
     from distributed import as_completed as dask_completed
 
     try:
@@ -343,30 +409,115 @@ def _dask(chunks: dict[int, list[Scenario]], engine: str, scheduler: str, client
     if own:
         client = connect_scheduler(scheduler)
     try:
-        futures = {client.submit(_chunk_task, c, s, engine, pure=False): (c, s) for c, s in chunks.items()}
+        futures = {client.submit(_chunk_task, c, s, engine, fingerprint, pure=False): (c, s)
+                   for c, s in chunks.items()}
         for fut in dask_completed(list(futures)):
             try:
                 yield fut.result()
             except KilledWorker as exc:  # the scheduler retried it on other workers: they died too
                 c, scen = futures[fut]
-                yield c, failed_rows(scen, f"WorkerDied: chunk {c} killed every Dask worker that ran it "
-                                           f"({' '.join(str(exc).split())})"), 0.0
+                yield _failed(c, scen, f"WorkerDied: chunk {c} killed every Dask worker that ran it "
+                                       f"({' '.join(str(exc).split())})", fingerprint)
     finally:
         if own:
             client.close()
 
 
-def run_chunks(chunks: dict[int, list[Scenario]], engine: str, workers: int,
-               scheduler: str | None, on_chunk: Callable[[int, list[dict[str, Any]]], None],
-               client: Any = None) -> tuple[int, float]:
-    """Run ``chunks``, call ``on_chunk(chunk, rows)`` as each finishes.
+@dataclass
+class PoolAccounting:
+    """Where the CPU and wall time of :func:`run_chunks` went (all sums over the chunks it ran).
 
-    Returns the number of chunks run and the CPU seconds the workers spent on them.
+    ``worker_cpu_s`` is every CPU second of the processes that ran chunks, as their own clocks
+    count it: for a local pool (fresh processes) from their fork, so start-up, unpickling the
+    chunks and pickling the parts are included; on a Dask cluster (long-lived workers) from the
+    start of each worker's first chunk of this sweep; in-process, the chunks' own CPU.
+    ``cores_busy`` is ``worker_cpu_s / (workers * wall_s)``.
     """
-    n = 0
-    cpu = 0.0
-    for chunk, rows, cpu_s in iter_chunks(chunks, engine, workers, scheduler, client):
-        on_chunk(chunk, rows)
-        n += 1
-        cpu += cpu_s
-    return n, cpu
+
+    executor: str = "in-process"
+    """``"in-process"``, ``"local pool"`` or ``"dask"``."""
+    workers: int = 1
+    chunks: int = 0
+    runs: int = 0
+    wall_s: float = 0.0
+    """From the first submission to the last part written."""
+    first_part_s: float = float("nan")
+    """From the first submission to the first part written (start-up plus one chunk)."""
+    run_cpu_s: float = 0.0
+    """Worker CPU in the runs themselves."""
+    encode_cpu_s: float = 0.0
+    """Worker CPU encoding the parts."""
+    worker_cpu_s: float = 0.0
+    """Every CPU second of the worker processes (see class doc)."""
+    driver_cpu_s: float = 0.0
+    """CPU of this (the driver's) process, minus chunks it ran itself."""
+    store_cpu_s: float = 0.0
+    """Of ``driver_cpu_s``: handling the parts (writing them, refreshing ``results.parquet``)."""
+    nbytes: int = 0
+    """Bytes of the parts the workers returned."""
+    pids: dict[int, float] | None = None
+    """Worker CPU seconds by worker pid."""
+
+    @property
+    def cpu_s(self) -> float:
+        """CPU of the chunks (runs and encoding): the old ``cpu_time_s``."""
+        return self.run_cpu_s + self.encode_cpu_s
+
+    @property
+    def overhead_cpu_s(self) -> float:
+        """Worker CPU outside the chunks: start-up and transfers (0 in-process)."""
+        return max(0.0, self.worker_cpu_s - self.cpu_s)
+
+    @property
+    def cores_busy(self) -> float:
+        """Share of ``workers`` cores the worker processes used while the chunks ran."""
+        return self.worker_cpu_s / (self.workers * self.wall_s) if self.wall_s > 0 else float("nan")
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain numbers (JSON-ready), the derived ones included."""
+        return {"executor": self.executor, "workers": self.workers, "chunks": self.chunks,
+                "runs": self.runs, "wall_s": self.wall_s, "first_part_s": self.first_part_s,
+                "run_cpu_s": self.run_cpu_s, "encode_cpu_s": self.encode_cpu_s,
+                "worker_cpu_s": self.worker_cpu_s, "overhead_cpu_s": self.overhead_cpu_s,
+                "driver_cpu_s": self.driver_cpu_s, "store_cpu_s": self.store_cpu_s,
+                "nbytes": self.nbytes, "cores_busy": self.cores_busy}
+
+
+def run_chunks(chunks: dict[int, list[Scenario]], engine: str, fingerprint: str, workers: int,
+               scheduler: str | None, on_part: Callable[[EncodedPart], None],
+               client: Any = None) -> PoolAccounting:
+    """Run ``chunks``, call ``on_part(part)`` as each finishes (the driver writes it).
+
+    Returns what it cost (:class:`PoolAccounting`).
+    """
+    executor = "dask" if scheduler else ("local pool" if workers > 1 else "in-process")
+    acc = PoolAccounting(executor, 1 if executor == "in-process" else workers)
+    first: dict[int, float] = {}  # dask: a worker's CPU clock when its first chunk of this sweep began
+    last: dict[int, float] = {}
+    wall0, cpu0 = time.perf_counter(), time.process_time()
+    for _chunk, part, st in iter_chunks(chunks, engine, fingerprint, workers, scheduler, client):
+        s0 = time.process_time()
+        on_part(part)
+        acc.store_cpu_s += time.process_time() - s0
+        if acc.chunks == 0:
+            acc.first_part_s = time.perf_counter() - wall0
+        acc.chunks += 1
+        acc.runs += len(part.run_ids)
+        acc.run_cpu_s += st.run_cpu_s
+        acc.encode_cpu_s += st.encode_cpu_s
+        acc.nbytes += st.nbytes
+        if st.process_cpu_s > 0:  # 0: failed rows made by the driver
+            first.setdefault(st.pid, st.process_cpu_s - st.cpu_s)
+            last[st.pid] = max(last.get(st.pid, 0.0), st.process_cpu_s)
+    acc.wall_s = time.perf_counter() - wall0
+    driver = time.process_time() - cpu0
+    if executor == "in-process":
+        acc.worker_cpu_s = acc.cpu_s
+        acc.driver_cpu_s = max(0.0, driver - acc.cpu_s)
+        acc.pids = {os.getpid(): acc.cpu_s}
+    else:
+        base = {p: (first[p] if executor == "dask" else 0.0) for p in last}
+        acc.pids = {p: last[p] - base[p] for p in last}
+        acc.worker_cpu_s = sum(acc.pids.values())
+        acc.driver_cpu_s = driver
+    return acc

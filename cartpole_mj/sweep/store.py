@@ -8,6 +8,9 @@ Layout of the output directory::
     DIR/results.parquet     all finished rows sorted by run_id (rewritten as chunks finish)
 
 A part is written to a temporary name and renamed, so a killed sweep leaves only complete parts.
+Its bytes are made where the chunk ran (:func:`encode_part`, in the worker), so the driver only
+writes them (:meth:`ResultStore.write_part`): the same file as :meth:`ResultStore.write_chunk` of
+the rows, without the driver's CPU competing with the workers for the cores.
 Each part carries, in its Parquet schema metadata, the spec fingerprint, its chunk index, its run
 ids and a SHA-256 of its rows (:func:`rows_digest`). ``--resume`` trusts a part only if it can be
 read and all four match (:meth:`ResultStore.verify_part`); a part that fails (truncated, empty,
@@ -26,6 +29,7 @@ import os
 import re
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -36,7 +40,8 @@ import pyarrow.parquet as pq
 from cartpole_mj.simulation.outdir import ClaimError, OutputError, atomic_write, claim
 from cartpole_mj.sweep.spec import Scenario, SweepSpec
 
-__all__ = ["ResultStore", "StoreError", "check_part", "rows_digest", "spec_fingerprint"]
+__all__ = ["EncodedPart", "ResultStore", "StoreError", "check_part", "encode_part", "rows_digest",
+           "spec_fingerprint"]
 
 META_KEY = b"cartpole_mj.part"
 """Schema-metadata key of a part's record: ``{"fingerprint", "chunk", "run_ids", "sha256"}``."""
@@ -81,6 +86,33 @@ def _atomic_write_table(table: pa.Table, path: Path) -> None:
         pq.write_table(table, tmp)
 
 
+@dataclass(frozen=True)
+class EncodedPart:
+    """The Parquet file of one chunk's part, ready to be written (:func:`encode_part`)."""
+
+    chunk: int
+    run_ids: list[int]
+    data: bytes
+    """The file's bytes: rows, schema and the part record (:data:`META_KEY`)."""
+
+
+def encode_part(rows: list[dict[str, Any]], fingerprint: str, chunk: int) -> EncodedPart:
+    """The part file of ``rows`` (chunk ``chunk`` of the sweep ``fingerprint``) as bytes.
+
+    Byte for byte what :meth:`ResultStore.write_chunk` writes for the same rows; a worker calls it so
+    that the driver only writes the bytes (module docstring).
+    """
+    table = pa.Table.from_pylist(rows)
+    ids = [r["run_id"] for r in rows]
+    rec = {"fingerprint": fingerprint, "chunk": chunk, "run_ids": ids,
+           "sha256": rows_digest(table.to_pylist())}
+    table = table.replace_schema_metadata({**(table.schema.metadata or {}),
+                                           META_KEY: json.dumps(rec).encode()})
+    sink = pa.BufferOutputStream()
+    pq.write_table(table, sink)
+    return EncodedPart(chunk, ids, sink.getvalue().to_pybytes())
+
+
 def check_part(path: Path, fingerprint: str, chunk: int, expected: list[int] | None) -> str | None:
     """Why the part ``path`` cannot be trusted as chunk ``chunk`` of the sweep ``fingerprint`` (None: it can).
 
@@ -115,6 +147,11 @@ def check_part(path: Path, fingerprint: str, chunk: int, expected: list[int] | N
     return None
 
 
+CONSOLIDATE_SHARE = 20.0
+"""The interval between rewrites of ``results.parquet`` is at least this many times the last
+rewrite's duration (the driver spends at most ~1/20 of its time rewriting it)."""
+
+
 class ResultStore:
     """The output directory of one sweep (see module docstring).
 
@@ -129,7 +166,9 @@ class ResultStore:
     resume : bool
         Continue a sweep already in ``out``; without it a non-empty sweep directory is an error.
     consolidate_every : float
-        Minimum seconds between rewrites of ``results.parquet`` while the sweep runs.
+        Minimum seconds between rewrites of ``results.parquet`` while the sweep runs; the interval
+        also grows to :data:`CONSOLIDATE_SHARE` times the last rewrite's duration, so that rewriting
+        a large sweep's results never takes more than ~5 % of the driver's time.
     """
 
     def __init__(self, out: Path, spec: SweepSpec, scenarios: list[Scenario], resume: bool = False,
@@ -139,6 +178,8 @@ class ResultStore:
         self.fingerprint = spec_fingerprint(spec)
         self.consolidate_every = consolidate_every
         self._last = 0.0
+        self._interval = consolidate_every
+        self._tables: dict[int, pa.Table] = {}  # parts read back (immutable once written), by chunk
         self._done: set[int] | None = None  # verified or written chunks (None: not looked yet)
         meta_path = self.out / "sweep.json"
         if self.out.exists() and not self.out.is_dir():
@@ -210,6 +251,7 @@ class ResultStore:
         killed sweep are removed.
         """
         done: set[int] = set()
+        self._tables.clear()
         for path in sorted(self.parts.iterdir()):
             if path.name.startswith(".") and path.name.endswith(".tmp"):
                 path.unlink(missing_ok=True)  # an unfinished write of a killed sweep
@@ -233,20 +275,22 @@ class ResultStore:
 
     def write_chunk(self, chunk: int, rows: list[dict[str, Any]]) -> None:
         """Persist the rows of a finished chunk (atomically), then maybe refresh ``results.parquet``."""
+        self.write_part(encode_part(rows, self.fingerprint, chunk))
+
+    def write_part(self, part: EncodedPart) -> None:
+        """Persist a part encoded by :func:`encode_part` (atomically), then maybe refresh
+        ``results.parquet``."""
         if self._done is None:
             self.done_chunks()
-        ids = [r["run_id"] for r in rows]
+        chunk, ids = part.chunk, part.run_ids
         if ids != self.run_ids.get(chunk):
             raise StoreError(f"chunk {chunk} returned run ids {_span(ids)}, expected "
                              f"{_span(self.run_ids.get(chunk, []))}")
-        table = pa.Table.from_pylist(rows)
-        rec = {"fingerprint": self.fingerprint, "chunk": chunk, "run_ids": ids,
-               "sha256": rows_digest(table.to_pylist())}
-        table = table.replace_schema_metadata({**(table.schema.metadata or {}),
-                                               META_KEY: json.dumps(rec).encode()})
-        _atomic_write_table(table, self.part_path(chunk))
+        with atomic_write(self.part_path(chunk)) as tmp:
+            tmp.write_bytes(part.data)
+        self._tables.pop(chunk, None)
         self._done.add(chunk)  # type: ignore[union-attr]
-        if time.monotonic() - self._last >= self.consolidate_every:
+        if time.monotonic() - self._last >= self._interval:
             self.consolidate()
 
     def table(self) -> pa.Table:
@@ -259,7 +303,9 @@ class ResultStore:
         tables = []
         self._digests: dict[int, str] = {}
         for chunk, p in zip(sorted(self._done), paths, strict=True):  # type: ignore[arg-type]
-            t = pq.read_table(p)
+            t = self._tables.get(chunk)
+            if t is None:  # each part is read once: it does not change while this store owns out
+                t = self._tables[chunk] = pq.read_table(p)
             with contextlib.suppress(ValueError, TypeError, KeyError):
                 self._digests[chunk] = json.loads((t.schema.metadata or {})[META_KEY])["sha256"]
             tables.append(t.replace_schema_metadata(None))
@@ -268,13 +314,15 @@ class ResultStore:
 
     def consolidate(self) -> Path:
         """Rewrite ``results.parquet`` from the parts (atomically)."""
-        self._last = time.monotonic()
+        start = time.monotonic()
         path = self.out / "results.parquet"
         table = self.table()
         if table.num_columns:
             rec = {"fingerprint": self.fingerprint, "n_rows": table.num_rows,
                    "chunks": {str(c): d for c, d in sorted(self._digests.items())}}
             _atomic_write_table(table.replace_schema_metadata({RESULTS_KEY: json.dumps(rec).encode()}), path)
+        self._last = time.monotonic()
+        self._interval = max(self.consolidate_every, CONSOLIDATE_SHARE * (self._last - start))
         return path
 
 
