@@ -90,6 +90,8 @@ def bench_engines(batch: int, duration: float, n_loop: int) -> dict[str, float]:
 
 
 _CPU: dict[str, float] = {}
+_ACC: dict[str, dict] = {}
+"""Each timed sweep's ``SweepResult.accounting`` (where its CPU went), by tag (:func:`cpu_accounting`)."""
 
 
 def _timed_sweep(spec: SweepSpec, workers: int | None = None, scheduler: str | None = None,
@@ -101,6 +103,7 @@ def _timed_sweep(spec: SweepSpec, workers: int | None = None, scheduler: str | N
         wall = time.perf_counter() - t0
     if tag:
         _CPU[tag] = res.cpu_time_s
+        _ACC[tag] = res.accounting
     return wall
 
 
@@ -149,12 +152,14 @@ def bench_parallel(n_chunks: int, batch_size: int, duration: float, repeat: int 
     def keep(tag: str, wall: float) -> None:
         if tag not in best or wall < best[tag][0]:
             best[tag] = (wall, _CPU.get(tag, 0.0))
+            out[f"accounting_{tag}"] = _ACC.get(tag, {})  # type: ignore[assignment]
 
     with tempfile.TemporaryDirectory() as tmp:
         address, procs = _start_cluster(Path(tmp))
         try:
             warm = _spec(2, 0.5, 1, "warm")
             _timed_sweep(warm, scheduler=address)  # workers import cartpole_mj once
+            out.update(_warm_local_pool(warm))  # the local pool's forkserver too (cold start measured)
             for _ in range(repeat):
                 keep("1", _timed_sweep(spec, workers=1, tag="1"))
                 keep("2", _timed_sweep(spec, workers=2, tag="2"))
@@ -180,6 +185,64 @@ def bench_parallel(n_chunks: int, batch_size: int, duration: float, repeat: int 
                                        / (2 * max(out["t_workers_2"] - out["t_pool_startup"], 1e-9)))
     out["dask_over_pool"] = out["t_workers_2"] / out["t_dask_2"]
     return out
+
+
+def _proc_cpu(pid: int | None) -> float:
+    """CPU seconds of process ``pid`` so far (Linux ``/proc``; NaN elsewhere)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return float("nan")
+
+
+def _warm_local_pool(warm: SweepSpec) -> dict[str, float]:
+    """Warm the local pool's forkserver as Dask's workers are warmed, and measure that cold start:
+    the wall time until the first pool of this process returns its first part, the forkserver's CPU."""
+    from cartpole_mj.sweep.execute import prestart
+
+    t0 = time.perf_counter()
+    _timed_sweep(warm, workers=2, tag="cold")
+    acc = _ACC.pop("cold", {})
+    return {"t_cold_first_part": acc.get("first_part_s", float("nan")),
+            "t_cold_sweep": time.perf_counter() - t0, "cpu_forkserver": _proc_cpu(prestart())}
+
+
+def cpu_accounting(par: dict) -> list[str]:
+    """Where the parallel sweep's CPU went, from each timed sweep's ``SweepResult.accounting``
+    (worker CPU measured by the workers' own clocks, so it holds under any machine load), and the
+    issue's four goals: worker CPU within 5 % of one worker's, >= 90 % of the cores busy, parallel
+    efficiency >= 90 %, the local pool at least as fast as Dask."""
+    one, two, dask = (par.get(f"accounting_{t}") or {} for t in ("1", "2", "dask"))
+    if not (one and two):
+        return ["cpu accounting    : not available (no accounting in SweepResult)"]
+    lines = ["cpu accounting    : executor     wall s  worker CPU s (runs + encode + start-up/transfer)"
+             "  driver CPU s (parts)  returned KB  cores busy"]
+    for name, a in (("1 in-process", one), ("2 local pool", two), ("2 dask", dask)):
+        if a:
+            lines.append(f"                    {name:<12} {a['wall_s']:6.2f}  {a['worker_cpu_s']:6.2f} "
+                         f"({a['run_cpu_s']:.2f} + {a['encode_cpu_s']:.2f} + {a['overhead_cpu_s']:.2f})"
+                         f"{'':22}{a['driver_cpu_s']:5.2f} ({a['store_cpu_s']:.2f}){'':8}"
+                         f"{a['nbytes'] / 1e3:7.0f}  {a['cores_busy'] * 100:6.0f} %")
+    cpu_ratio = two["worker_cpu_s"] / one["worker_cpu_s"]
+    # on free cores the 2-worker wall time is the busier worker's CPU: efficiency the load cannot hide
+    busiest = max((two.get("pids") or {}).values(), default=two["worker_cpu_s"] / 2)
+    cpu_eff = one["worker_cpu_s"] / (2 * max(busiest, 1e-9))
+    total_eff = one["worker_cpu_s"] / max(two["worker_cpu_s"] + two["driver_cpu_s"], 1e-9)
+    lines += [f"  goals           : worker CPU 2 vs 1 worker {cpu_ratio:.3f}x (goal <= 1.05x); cores busy "
+              f"{two['cores_busy'] * 100:.0f} % (goal >= 90 %)",
+              f"                    parallel efficiency {par['parallel_efficiency'] * 100:.0f} % wall clock "
+              f"at this load; {cpu_eff * 100:.0f} % from CPU (one worker's CPU / 2x the busier worker's), "
+              f"{total_eff * 100:.0f} % counting the driver (goal >= 90 %)",
+              f"                    local pool speed {100 / par['dask_over_pool']:.0f} % of Dask's wall clock"
+              + " (goal >= 100 %)" + (f"; worker CPU: pool {two['worker_cpu_s']:.2f} s, Dask "
+                                        f"{dask['worker_cpu_s']:.2f} s" if dask else "")]
+    if "t_cold_first_part" in par:
+        lines.append("  cold start      : the first pool of a process waited "
+                     f"{par['t_cold_first_part']:.2f} s"
+                     f" for its first part (forkserver imports and warm-up: {par['cpu_forkserver']:.2f} s"
+                     " CPU; untimed above, as Dask's warm-up)")
+    return lines
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -221,6 +284,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"dask (2 workers)  : {par['t_dask_2']:.2f} s -> {par['dask_over_pool'] * 100:.0f} % of the "
           f"local pool's speed (goal: <= 100 %, the pool at least as fast); worker CPU "
           f"{par['cpu_dask_2']:.2f} s, {par['core_share_dask'] * 100:.0f} % of 2 cores")
+    for line in cpu_accounting(par):
+        print(line)
     return 0
 
 

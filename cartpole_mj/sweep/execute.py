@@ -480,7 +480,7 @@ class PoolAccounting:
                 "run_cpu_s": self.run_cpu_s, "encode_cpu_s": self.encode_cpu_s,
                 "worker_cpu_s": self.worker_cpu_s, "overhead_cpu_s": self.overhead_cpu_s,
                 "driver_cpu_s": self.driver_cpu_s, "store_cpu_s": self.store_cpu_s,
-                "nbytes": self.nbytes, "cores_busy": self.cores_busy}
+                "nbytes": self.nbytes, "cores_busy": self.cores_busy, "pids": dict(self.pids or {})}
 
 
 def run_chunks(chunks: dict[int, list[Scenario]], engine: str, fingerprint: str, workers: int,
