@@ -59,7 +59,7 @@ from cartpole_mj.sweep.store import EncodedPart, encode_part
 
 __all__ = ["SINGLE_THREAD_ENV", "WORKER_EXIT_HOOK", "PoolAccounting", "TaskStats", "check_scheduler",
            "connect_scheduler", "iter_chunks", "local_pool", "pending_chunks", "prestart", "run_chunks",
-           "watch_driver"]
+           "watch_driver", "worker_state"]
 
 WORKER_EXIT_HOOK = "CARTPOLE_MJ_TEST_WORKER_EXIT"
 """Test hook (read by the driver, acted on in the pool worker): ``"RUN_ID"`` makes the local-pool worker
@@ -144,6 +144,22 @@ def prestart() -> int | None:
     with _environ(SINGLE_THREAD_ENV):  # the forkserver inherits this environment when it starts
         forkserver.ensure_running()
     return getattr(forkserver._forkserver, "_forkserver_pid", None)
+
+
+def worker_state() -> dict[str, Any]:
+    """What a process inherited for running chunks (submit it to a pool to look at a worker).
+
+    ``pid``; ``warmed`` and ``warmed_in``: whether the warm-up ran and in which process (a pool
+    worker shows the forkserver's pid: inherited, not redone); ``pandas``: pyarrow's lazy import is
+    done; ``gc_frozen``: objects kept out of the collector (shared pages stay shared).
+    """
+    import gc
+    import sys
+
+    warm = sys.modules.get("cartpole_mj.sweep._worker")
+    return {"pid": os.getpid(), "warmed": bool(getattr(warm, "WARMED", False)),
+            "warmed_in": getattr(warm, "WARMED_IN", None), "pandas": "pandas" in sys.modules,
+            "gc_frozen": gc.get_freeze_count()}
 
 
 def local_pool(workers: int) -> ProcessPoolExecutor:
