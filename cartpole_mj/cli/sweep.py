@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import re
 import shlex
 import sys
@@ -61,6 +62,10 @@ def _sweep(args: argparse.Namespace) -> int:
     from cartpole_mj.sweep import load_spec, run_sweep
     from cartpole_mj.sweep.store import StoreError
 
+    if args.scheduler is None and (args.workers or os.cpu_count() or 1) > 1:
+        from cartpole_mj.sweep.execute import prestart
+
+        prestart()  # the local pool's forkserver imports and warms up while the spec is checked
     # every scenario, before anything is written
     spec = load_spec(args.spec, max_runs=args.max_runs, plant_file=args.plant_file)
     out = args.out if args.out is not None else Path("sweeps") / spec.name

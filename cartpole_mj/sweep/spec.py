@@ -56,7 +56,7 @@ import itertools
 import math
 from collections import ChainMap
 from collections.abc import Iterator, Mapping
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -123,6 +123,18 @@ class SpecError(ParameterError):
         self.source = source
 
 
+def _flat(params: Mapping[str, Any]) -> Mapping[str, Any]:
+    """``params`` as one dict, keys in the order and with the values a :class:`ChainMap` iterates
+    them (base keys first, a point's own keys override), without its per-key lookups through every
+    map (a row of a sweep was 1 ms of lookups, in the driver and in the workers)."""
+    if not isinstance(params, ChainMap):
+        return params
+    out: dict[str, Any] = {}
+    for m in reversed(params.maps):
+        out.update(m)
+    return out
+
+
 @dataclass(frozen=True)
 class Scenario:
     """One run of a sweep: its index, noise seed, work unit and the full parameter set.
@@ -138,7 +150,7 @@ class Scenario:
     def row(self) -> dict[str, Any]:
         """Flat record (``run_id, seed, chunk`` + every parameter) for the scenario table."""
         out: dict[str, Any] = {"run_id": self.run_id, "seed": self.seed, "chunk": self.chunk}
-        for k, v in self.params.items():
+        for k, v in _flat(self.params).items():
             out[k] = math.nan if v is None else v
         out["design"] = design_source(self.params)
         return out
@@ -166,6 +178,9 @@ class SweepSpec:
     """The ``[base] plant_file`` as written; its values are in ``base`` (explicit keys win)."""
     plant_file_keys: tuple[str, ...] = ()
     """The plant keys whose base value came from the plant file."""
+    validated: bool = field(default=False, compare=False, repr=False)
+    """Every scenario was checked already (:func:`load_spec`): :meth:`scenarios` does not check
+    them a second time (for 512 runs that was ~0.5 s before the first chunk could start)."""
 
     @property
     def swept(self) -> tuple[str, ...]:
@@ -223,8 +238,8 @@ class SweepSpec:
                 yield Scenario(run_id, _run_seed(self.seed, run_id), run_id // self.batch_size, params)
 
     def scenarios(self) -> list[Scenario]:
-        """The expanded, validated scenario list (see :meth:`iter_scenarios`)."""
-        return list(self.iter_scenarios())
+        """The expanded, validated scenario list (see :meth:`iter_scenarios`; checked once)."""
+        return list(self.iter_scenarios(validate=not self.validated))
 
     def validate_all(self) -> int:
         """Check every distinct parameter point (streaming: nothing is kept); returns the run count."""
@@ -290,7 +305,7 @@ def load_spec(path: str | Path, max_runs: int = MAX_RUNS, plant_file: str | Path
     path = Path(path)
     spec = parse_spec(read_toml(path, SpecError, path.name), path.name, path.parent, max_runs, plant_file)
     spec.validate_all()  # validate every scenario before anything runs
-    return spec
+    return replace(spec, validated=True)
 
 
 def _draw(spec: SweepSpec) -> Iterator[dict[str, Any]]:

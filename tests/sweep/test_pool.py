@@ -167,3 +167,38 @@ def test_each_part_is_read_once_and_rewrites_follow_their_cost(tmp_path: Path,
     assert pq.read_table(tmp_path / "out" / "results.parquet").num_rows == 10
     parts = sorted(r for r in reads if r.startswith("chunk-"))
     assert parts == [f"chunk-{c:06d}.parquet" for c in range(4)]  # each part read once
+
+
+def test_a_scenario_row_is_the_chain_map_iteration() -> None:
+    import math
+
+    from cartpole_mj.sweep.spec import design_source
+
+    spec = parse_spec({"sweep": {"name": "rows", "seed": 2}, "base": {"duration": 0.1, "kc": 2.5},
+                       "grid": {"m_p": [0.1, 0.2], "kv": [250.0, 350.0]},
+                       "sample": {"n": 2, "r1": {"uniform": [0.0, 0.05]}}}, "rows.toml")
+    for s in spec.scenarios():
+        old = {"run_id": s.run_id, "seed": s.seed, "chunk": s.chunk,
+               **{k: math.nan if v is None else v for k, v in s.params.items()},
+               "design": design_source(s.params)}
+        row = s.row()
+        assert list(row) == list(old)  # the same columns in the same order
+        assert all(row[k] == old[k] or (row[k] != row[k] and old[k] != old[k]) for k in old)
+
+
+def test_a_loaded_spec_is_checked_once(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from cartpole_mj.sweep import load_spec
+    from cartpole_mj.sweep import spec as spec_mod
+
+    path = tmp_path / "once.toml"
+    path.write_text('[sweep]\nname = "once"\n[base]\nduration = 0.1\n[grid]\nm_p = [0.1, 0.2, 0.3]\n')
+    calls: list[int] = []
+    real = spec_mod._validate
+    monkeypatch.setattr(spec_mod, "_validate",
+                        lambda sp, run_id, p: calls.append(run_id) or real(sp, run_id, p))
+    loaded = load_spec(path)
+    assert calls == [0, 1, 2] and loaded.validated
+    assert [s.run_id for s in loaded.scenarios()] == [0, 1, 2] and calls == [0, 1, 2]  # not again
+    parsed = parse_spec({"sweep": {"name": "once"}, "grid": {"m_p": [0.1, 0.2]}}, "p.toml")
+    assert not parsed.validated and len(parsed.scenarios()) == 2 and calls[3:] == [0, 1]
+    assert parsed == parse_spec({"sweep": {"name": "once"}, "grid": {"m_p": [0.1, 0.2]}}, "p.toml")
