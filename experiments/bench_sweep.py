@@ -94,8 +94,31 @@ _ACC: dict[str, dict] = {}
 """Each timed sweep's ``SweepResult.accounting`` (where its CPU went), by tag (:func:`cpu_accounting`)."""
 
 
+def _cold_caches() -> int:
+    """Empty this process's in-memory caches of cartpole_mj (compiled models, designs): the in-process
+    sweep must not reuse what (b) or an earlier repetition built for the same runs, since a fresh
+    pool worker starts without them. Returns how many caches were emptied."""
+    import functools
+    import gc
+
+    n = 0
+    for obj in gc.get_objects():
+        if (isinstance(obj, functools._lru_cache_wrapper)
+                and getattr(obj, "__module__", "").startswith("cartpole_mj")):
+            obj.cache_clear()
+            n += 1
+    return n
+
+
 def _timed_sweep(spec: SweepSpec, workers: int | None = None, scheduler: str | None = None,
                  tag: str = "") -> float:
+    if tag:
+        _cold_caches()  # every timed sweep starts cold (Dask's workers: on the cluster, too)
+        if scheduler:
+            from distributed import Client
+
+            with Client(scheduler, timeout="10s") as c:
+                c.run(_cold_caches)
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         res = run_sweep(spec, Path(tmp) / "out", workers=workers, scheduler=scheduler, progress=False,

@@ -16,7 +16,8 @@ everything a chunk needs once, so no worker pays imports or model compilation in
 
 Each worker has :data:`IN_FLIGHT_PER_WORKER` chunks submitted to it at a time (one running, one
 queued), so a worker that finishes starts its next chunk at once while the driver stores the
-finished one. A dead worker costs one chunk, not the sweep: when a
+finished one; the chunks are handed out largest first, so a short last chunk of the spec fills a
+gap at the end instead of running alone after the others. A dead worker costs one chunk, not the sweep: when a
 worker process dies (killed, out of memory, a crash in native code) the pool breaks and its
 in-flight chunks are retried once, each alone on a fresh one-worker pool (so an innocent chunk that
 was only running next to the culprit gives its normal rows); a chunk whose worker dies again is
