@@ -142,9 +142,30 @@ def prestart() -> int | None:
 
     ctx = multiprocessing.get_context("forkserver")
     ctx.set_forkserver_preload(["cartpole_mj.sweep._worker"])
-    with _environ(SINGLE_THREAD_ENV):  # the forkserver inherits this environment when it starts
+    # the forkserver runs ``python -c``, so its sys.path starts with its working directory (Python
+    # 3.11 ignores the driver's sys.path there): started from the root this package was imported
+    # from, it preloads this package, not another copy the driver's directory holds (its workers
+    # then chdir back to the driver's directory, as multiprocessing does for every child)
+    with _environ(SINGLE_THREAD_ENV), _cwd(_package_root()):  # inherited when the forkserver starts
         forkserver.ensure_running()
     return getattr(forkserver._forkserver, "_forkserver_pid", None)
+
+
+def _package_root() -> str:
+    """The directory holding the ``cartpole_mj`` package this process imported."""
+    import cartpole_mj
+
+    return os.path.dirname(os.path.dirname(os.path.abspath(cartpole_mj.__file__)))
+
+
+@contextlib.contextmanager
+def _cwd(path: str) -> Iterator[None]:
+    old = os.getcwd()
+    os.chdir(path)
+    try:
+        yield
+    finally:
+        os.chdir(old)
 
 
 def worker_state() -> dict[str, Any]:

@@ -202,3 +202,26 @@ def test_a_loaded_spec_is_checked_once(tmp_path: Path, monkeypatch: pytest.Monke
     parsed = parse_spec({"sweep": {"name": "once"}, "grid": {"m_p": [0.1, 0.2]}}, "p.toml")
     assert not parsed.validated and len(parsed.scenarios()) == 2 and calls[3:] == [0, 1]
     assert parsed == parse_spec({"sweep": {"name": "once"}, "grid": {"m_p": [0.1, 0.2]}}, "p.toml")
+
+
+def test_the_workers_run_the_drivers_copy_of_the_package(tmp_path: Path) -> None:
+    """A driver started in a directory holding another ``cartpole_mj`` (a second checkout): the
+    forkserver's ``python -c`` puts its working directory first on sys.path, so it once preloaded
+    that copy and the workers ran other code than the driver."""
+    other = tmp_path / "cartpole_mj"
+    other.mkdir()
+    (other / "__init__.py").write_text("raise ImportError('the other copy')\n")
+    code = ("import os\n"
+            "from cartpole_mj.sweep.execute import local_pool, worker_state\n"
+            "if __name__ == '__main__':\n"
+            "    with local_pool(1) as pool:\n"
+            "        st = pool.submit(worker_state).result()\n"
+            "        here = pool.submit(os.getcwd).result()\n"
+            "    print(st['warmed'], st['warmed_in'] != st['pid'], here == os.getcwd())\n")
+    script = tmp_path / "driver" / "drive.py"  # a script: sys.path[0] is its folder, not the cwd
+    script.parent.mkdir()
+    script.write_text(code)
+    out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=300,
+                         cwd=tmp_path, env={**os.environ, "PYTHONPATH": str(REPO)})
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.split() == ["True", "True", "True"]  # warm, from the forkserver, driver's cwd
