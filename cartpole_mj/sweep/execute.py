@@ -160,12 +160,18 @@ def _package_root() -> str:
 
 @contextlib.contextmanager
 def _cwd(path: str) -> Iterator[None]:
-    old = os.getcwd()
-    os.chdir(path)
+    """In ``path`` for the block (stays put if either directory cannot be entered)."""
+    try:
+        old = os.getcwd()
+        os.chdir(path)
+    except OSError:
+        yield
+        return
     try:
         yield
     finally:
-        os.chdir(old)
+        with contextlib.suppress(OSError):
+            os.chdir(old)
 
 
 def worker_state() -> dict[str, Any]:
