@@ -152,10 +152,8 @@ def prestart() -> int | None:
 
 
 def _package_root() -> str:
-    """The directory holding the ``cartpole_mj`` package this process imported."""
-    import cartpole_mj
-
-    return os.path.dirname(os.path.dirname(os.path.abspath(cartpole_mj.__file__)))
+    """The directory holding the ``cartpole_mj`` package this module belongs to."""
+    return os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
 @contextlib.contextmanager
