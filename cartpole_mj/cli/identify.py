@@ -29,7 +29,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                        "(cartpole_mj.sysid.identify) on the first 75 % of each recording. With no "
                        f"options it fits {', '.join(DEFAULT_FIT)} (plus ki for a PI base plant), scans "
                        f"the actuation delay over 0-{MAX_DELAY * 1e3:g} ms, and picks the model structure "
-                       "(delay, P or PI loop) by BIC, printed. SCALE: positions under a velocity command "
+                       "(delay, P or PI loop, each with its own delay scan) by BIC, printed. SCALE: "
+                       "positions under a velocity command "
                        "cannot tell one overall mass scale (every mass, gain, damping and friction times "
                        "one constant moves the same), so m_c is the reference: --mc or --base-plant-file "
                        "give the measured cart mass, else m_c = 1 and the masses are RELATIVE (the "
@@ -133,6 +134,8 @@ def _identify(args: argparse.Namespace) -> int:
         print(f"    {c['inner_loop']:<2} delay {c['actuation_delay'] * 1e3:6.4g} ms   "
               f"{c['windows']:>3} windows   "
               f"RSS {c['rss']:.6g}   k {c['k']}   BIC {c['bic']:.6g}")
+    if st.get("force_limit") and st["inner_loop"] == "pi":
+        print(f"  force_limit: {st['force_limit']['note']}")
     if res.scale == "relative":
         print(f"  scale: RELATIVE (m_c = {res.params.m_c:g} assumed, not measured): masses, kv, ki, dampings "
               "and frictions below are relative to it; give --mc or --base-plant-file for absolute values")

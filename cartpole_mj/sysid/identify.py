@@ -57,6 +57,7 @@ from cartpole_mj.plant.mujoco_plant import substeps_for
 from cartpole_mj.schema.core import whole_multiple
 from cartpole_mj.simulation.rollout import open_loop_rollout
 from cartpole_mj.sysid.recording import check_recording, count_windows, noise_floor
+from cartpole_mj.sysid.replay import pi_integral
 
 __all__ = ["DEFAULT_FIT", "FITTABLE", "POOR_RATIO", "Identification", "check_identify", "identify",
            "split_recording"]
@@ -72,6 +73,14 @@ spread windows (24 s of 1-ms steps), so the time of a fit is bounded whatever th
 PI_TRY_RATIO = 1.5
 """A P-loop fit leaving more than this many times the noise floor gets a PI fit as well (default fit,
 ``inner_loop="auto"``); the one with the smaller BIC is kept."""
+PI_LINEAR_RATIO = 0.7
+"""The linear start (:mod:`cartpole_mj.sysid.linear`) fits the cart's equation with a P and with a PI
+loop; when the PI one leaves less than this fraction of the P one's residual sum of squares, the PI
+structure is searched first (measured on 20-s recordings: 0.01-0.46 on PI drives, 1.09-1.19 on P
+drives; docs/notes/sysid.md)."""
+SATURATION_MIN = 0.002
+"""The force limit is fitted when the linear start finds the drive saturated in at least this
+fraction of the rows (a limit the recording never reaches cannot be identified)."""
 FTOL = 1e-5
 """Relative change of the cost (and of the unknowns) at which the solver stops: the cost of a right
 model is the noise's, ``N / 2`` (about 1.5e4 for 20 s at 1 kHz); 1e-5 of it is far below the 1.92
@@ -238,6 +247,7 @@ class _Windows:
     theta: np.ndarray  # (W, n) recorded one period after each command
     x: np.ndarray
     e0: np.ndarray  # PI integral state at each start, rebuilt with the base plant (a start value)
+    rows: np.ndarray | None = None  # (W, 2): recording index and row of each window's start
 
     def cmd(self, delay: int) -> np.ndarray:
         """``(W, n)`` commands acting in each period for an actuation delay of ``delay`` periods."""
@@ -267,10 +277,11 @@ def _windows(recordings: list[dict[str, np.ndarray]], window: float, lead: int =
         else:
             e0 = np.zeros(count)
         parts.append((cols["theta"][starts], cols["x_c"][starts], w[starts], v[starts], hist,
-                      cols["theta"][idx + 1], cols["x_c"][idx + 1], e0, n))
+                      cols["theta"][idx + 1], cols["x_c"][idx + 1], e0,
+                      np.column_stack([np.full(count, len(parts)), starts]), n))
     if len(ts_all) != 1 or len({p[-1] for p in parts}) != 1:
         raise ParameterError("RECORDING", f"recordings have different control periods {sorted(ts_all)}")
-    cat = [np.concatenate([p[i] for p in parts]) for i in range(8)]
+    cat = [np.concatenate([p[i] for p in parts]) for i in range(9)]
     return _Windows(ts_all.pop(), parts[0][-1], lead, *cat)
 
 
@@ -584,7 +595,8 @@ def _select_windows(win: _Windows, max_steps: int, substeps: int) -> _Windows:
         return win
     idx = np.unique(np.linspace(0, nw - 1, keep).round().astype(int))
     return _Windows(win.ts, win.n, win.lead, win.theta0[idx], win.x0[idx], win.w0[idx], win.v0[idx],
-                    win.hist[idx], win.theta[idx], win.x[idx], win.e0[idx])
+                    win.hist[idx], win.theta[idx], win.x[idx], win.e0[idx],
+                    None if win.rows is None else win.rows[idx])
 
 
 def _delay_candidates(base: PlantParams, ts: float, scan: bool, delay_periods: tuple[int, ...] | None,
@@ -696,22 +708,57 @@ def identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None =
                                          for rec, i in zip(recordings, infos, strict=True)])))
               for c in ("theta", "x_c")}
     lap("checks")
-    lin = linear_fit(recordings, base, ts, candidates)
+    try_pi = inner_loop != "p" and (auto or pi)
+    lin = linear_fit(recordings, base, ts, candidates, pi=try_pi)
     lap("linear start")
+    fit_force = try_pi and lin.saturation >= SATURATION_MIN and (auto or "force_limit" in fit)
+    core = tuple(f for f in fit if f not in ("ki", "force_limit"))
+    pi_fields = (*core, "ki", *(("force_limit",) if fit_force else ())) if auto else fit
+    p_fields = core if auto else tuple(f for f in fit if f != "ki")
+    pi_base = base if base.inner_loop == "pi" else dataclasses.replace(base, inner_loop="pi",
+                                                                        ki=10.0 * base.kv)
 
-    chosen: dict[int, tuple[PlantParams, float]] = {}
+    def fields_of(is_pi: bool) -> tuple[str, ...]:
+        return pi_fields if is_pi else p_fields
 
-    def start_for(d: int) -> PlantParams:
+    def windows_for(start: PlantParams, is_pi: bool, w: _Windows) -> _Windows:
+        """``w`` with the PI integral at each window start rebuilt with ``start`` (its ki, force
+        limit and delay), or ``w`` itself for a P loop."""
+        if not is_pi or w.rows is None:
+            return w
+        dp = round(start.actuation_delay / ts)
+        e = [pi_integral(rec, start, ts, dp) for rec in recordings]
+        return dataclasses.replace(w, e0=np.array([e[int(r)][int(k)] for r, k in w.rows]))
+
+    chosen: dict[tuple[int, bool], tuple[PlantParams, float]] = {}
+
+    def lin_start(d: int, is_pi: bool) -> PlantParams | None:
+        """The linear start of delay ``d`` for the loop (None: no physical one)."""
+        if not is_pi:
+            s = lin.starts.get(d)
+            return None if s is None else dataclasses.replace(base, **{f: getattr(s, f) for f in p_fields})
+        s = lin.pi_starts.get(d)
+        if s is None:
+            return None
+        keep = pi_fields if auto else tuple(f for f in pi_fields if f not in ("ki", "force_limit"))
+        return dataclasses.replace(pi_base, actuation_delay=d * base.timestep,
+                                   **{f: getattr(s, f) for f in keep})
+
+    def start_for(d: int, is_pi: bool = pi) -> PlantParams:
         """The linear start of delay ``d``, or the base where that predicts better (one rollout each);
         its cost on the scan windows is kept in ``chosen`` (the delay scan ranks by it)."""
-        if d not in chosen:
-            s = lin.starts.get(d, base)
-            lin_start = dataclasses.replace(base, **{f: getattr(s, f) for f in fit
-                                                     if f not in ("ki", "force_limit")})
-            pr = _Problem(scan_win, base, fit, d, pi, floors, lin_start, nthread, None)
-            costs = [float(np.sum(pr.residual(pr.z0(c)) ** 2)) for c in (lin_start, base)]
-            chosen[d] = (lin_start, costs[0]) if costs[0] <= costs[1] else (base, costs[1])
-        return chosen[d][0]
+        if (d, is_pi) not in chosen:
+            own = lin_start(d, is_pi)
+            fallback = pi_base if is_pi else base
+            options = [s for s in (own, fallback) if s is not None]
+            costs = []
+            for s in options:
+                pr = _Problem(windows_for(s, is_pi, scan_win), fallback, fields_of(is_pi), d, is_pi,
+                              floors, s, nthread, None)
+                costs.append(float(np.sum(pr.residual(pr.z0(s)) ** 2)))
+            i = int(np.argmin(costs))
+            chosen[(d, is_pi)] = (options[i], costs[i])
+        return chosen[(d, is_pi)][0]
 
     nw, n = len(win.theta0), win.n
     scan_win = _select_windows(win, SCAN_WINDOWS * n * substeps, substeps)
@@ -721,100 +768,130 @@ def identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None =
     bar = tqdm(total=total, desc="identify", unit="step", unit_scale=True, file=sys.stderr,
                disable=not progress, leave=False)
     scanned = len(candidates) > 1
-    try:
-        problems: dict[int, _Problem] = {}
+    structures: list[dict[str, Any]] = []
 
-        def problem(d: int, is_pi: bool, w: _Windows = win) -> _Problem:
-            return _Problem(w, base, fit if is_pi else tuple(f for f in fit if f != "ki"), d, is_pi, floors,
-                            start_for(d), nthread, bar)
+    def problem(d: int, is_pi: bool, start: PlantParams, w: _Windows = win) -> _Problem:
+        return _Problem(windows_for(start, is_pi, w), pi_base if is_pi else base, fields_of(is_pi), d, is_pi,
+                        floors, start, nthread, bar)
 
+    def search(is_pi: bool) -> tuple[_Fit, dict[int, _Fit], dict[int, _Fit]]:
+        """One loop structure: the delay scan on its own linear starts (short fits on the scan
+        windows, walking on while a neighbour of the best is untried), the best refined on every
+        window, its neighbours refitted there (a neighbour that ends lower wins and is refined).
+        Returns the best fit, the fits on every window by delay and the scan's short fits."""
+        label = "PI" if is_pi else "P"
         tried: dict[int, _Fit] = {}
-        scan_fits: dict[int, _Fit] = {}
         if scanned:
-            bar.set_description("identify: delay scan")
-            # rank the candidates by their start's cost on the scan windows (computed by start_for)
-            ranked = []
-            for d in candidates:
-                if d in lin.starts:
-                    start_for(d)
-                    ranked.append((chosen[d][1], d))
-            ranked.sort()
+            bar.set_description(f"identify: delay scan ({label})")
+            ranked = sorted((chosen[(d, is_pi)][1], d) for d in candidates
+                            if lin_start(d, is_pi) is not None and start_for(d, is_pi) is not None)
             todo = [d for _, d in ranked[:SCAN_KEEP]] or [lin.delay_steps]
             while todo:
                 d = todo.pop(0)
                 if d in tried:
                     continue
-                pr = problems.setdefault(d, problem(d, pi, scan_win))
-                tried[d] = _fit(pr, start_for(d), short, extra_k=1)
+                s = start_for(d, is_pi)
+                tried[d] = _fit(problem(d, is_pi, s, scan_win), s, short, extra_k=1)
                 best_d = min(tried, key=lambda k: tried[k].rss)
                 if not todo:  # walk on from the best while a neighbour is untried
                     todo = [e for e in (best_d - 1, best_d + 1) if e in candidates and e not in tried]
             lap("delay scan")
             d_best = min(tried, key=lambda k: tried[k].rss)
-            bar.set_description("identify: fit")
-            pr = problem(d_best, pi)
-            final = _fit(pr, tried[d_best].params, max_nfev, extra_k=1)
-            lap("fit")
-            scan_fits = dict(tried)
-            tried = {d_best: final}
+            first = tried[d_best].params
+        else:
+            d_best = candidates[0]
+            first = start_for(d_best, is_pi)
+        bar.set_description(f"identify: fit ({label})")
+        final = _fit(problem(d_best, is_pi, first), first, max_nfev, extra_k=int(scanned))
+        lap("fit")
+        scan_fits = dict(tried)
+        tried = {d_best: final}
+        if scanned:
             # the neighbours on every window, warm-started from the winner (a delay one step off
             # with compensating masses and kv fits almost as well: decide on all the data)
-            bar.set_description("identify: neighbours")
+            bar.set_description(f"identify: neighbours ({label})")
             for e in (d_best - 1, d_best + 1):
                 if e in candidates:
-                    pe = problem(e, pi)
-                    st = (*final.problem.states(final.sol.x), win.e0)
-                    tried[e] = _fit(pe, final.params, NEIGHBOUR_NFEV, pe.z0(final.params, st), extra_k=1)
+                    s = dataclasses.replace(final.params, actuation_delay=e * base.timestep)
+                    pe = problem(e, is_pi, s)
+                    st = (*final.problem.states(final.sol.x), pe.win.e0)
+                    tried[e] = _fit(pe, final.params, NEIGHBOUR_NFEV, pe.z0(final.params, tuple(st)),
+                                    extra_k=1)
             d_new = min(tried, key=lambda k: tried[k].rss)
             if d_new != d_best:
                 d_best = d_new
                 tried[d_best] = _fit(tried[d_best].problem, tried[d_best].params, max_nfev,
-                                          tried[d_best].sol.x, extra_k=1)
+                                     tried[d_best].sol.x, extra_k=1)
             lap("neighbours")
+        for fits in (scan_fits, tried):
+            structures.extend({"inner_loop": "pi" if is_pi else "p", "actuation_delay": d * base.timestep,
+                               "windows": len(f.problem.win.theta0), "rss": f.rss, "k": f.k, "bic": f.bic()}
+                              for d, f in sorted(fits.items()))
+        return tried[d_best], tried, scan_fits
+
+    try:
+        lin_p = min(lin.delay_cost.values()) if lin.delay_cost else math.inf
+        lin_pi = min(lin.pi_cost.values()) if lin.pi_cost else math.inf
+        evident = try_pi and lin_pi < PI_LINEAR_RATIO * lin_p
+        if auto or scanned:
+            if pi or inner_loop == "pi":
+                order = [True]
+            elif inner_loop == "p" or not try_pi:
+                order = [False]
+            else:  # a P base: the structure the linear start prefers first, the other if that is poor
+                order = [True, False] if evident else [False, True]
+            best, tried, _ = search(order[0])
+            if len(order) > 1 and _noise_ratio(best, floors) > PI_TRY_RATIO:
+                alt, alt_tried, _ = search(order[1])
+                if alt.bic() < best.bic():
+                    best, tried = alt, alt_tried
+                lap("other loop")
+            pi = best.problem.pi
         else:
             d_best = candidates[0]
             bar.set_description("identify: fit")
-            pr = problem(d_best, pi)
             first = start_for(d_best)
+            pr = problem(d_best, pi, first)
             # a force limit starts at the force the recording implies; ki and force_limit get a
             # multi-start (a quarter of the evaluations each, the best goes on)
             sv = _start_values(win, base, fit)
             extra = {f: sv[f] for f in ("force_limit",) if f in fit}
             multi = _multi_starts(sv, fit)
+            tried = {}
             if len(multi) > 1:
-                runs = [_fit(problem(d_best, pi), dataclasses.replace(first, **{**extra, **m}),
-                                  max(6, max_nfev // 4)) for m in multi]
+                runs = [_fit(problem(d_best, pi, first), dataclasses.replace(first, **{**extra, **m}),
+                             max(6, max_nfev // 4)) for m in multi]
                 run0 = min(runs, key=lambda f: f.rss)
                 tried[d_best] = _fit(run0.problem, run0.params, max_nfev, run0.sol.x)
             else:
                 tried[d_best] = _fit(pr, dataclasses.replace(first, **extra), max_nfev)
-        best = tried[d_best]
-        lap("fit")
-        structures = [{"inner_loop": "pi" if pi else "p", "actuation_delay": d * base.timestep,
-                       "windows": len(f.problem.win.theta0), "rss": f.rss, "k": f.k, "bic": f.bic()}
-                      for fits in ((scan_fits, tried) if scanned else (tried,))
-                      for d, f in sorted(fits.items())]
-        ratio = _noise_ratio(best, floors)
-        if auto and inner_loop == "auto" and not pi and ratio > PI_TRY_RATIO:
-            bar.set_description("identify: PI loop")
-            pr = problem(d_best, True)
-            pr.fit = (*best.problem.fit, "ki")
-            pr.scale = np.append(best.problem.scale, 10.0 * best.params.kv)
-            pr.lower = np.concatenate([best.problem.lower[:pr.p - 1], [0.0],
-                                       np.full(pr.ns * nw, -np.inf)])
-            start = dataclasses.replace(best.params, inner_loop="pi", ki=10.0 * best.params.kv)
-            st = (*best.problem.states(best.sol.x), win.e0)
-            z0 = np.concatenate([[getattr(start, f) / s for f, s in zip(pr.fit, pr.scale, strict=True)],
-                                 *st])
-            alt = _fit(pr, start, max_nfev, z0, extra_k=int(scanned))
-            structures.append({"inner_loop": "pi", "actuation_delay": d_best * base.timestep, "windows": nw,
-                               "rss": alt.rss, "k": alt.k, "bic": alt.bic()})
-            if alt.bic() < best.bic():
-                best = alt
-            lap("PI loop")
+            best = tried[d_best]
+            lap("fit")
+            structures.append({"inner_loop": "pi" if pi else "p", "actuation_delay": d_best * base.timestep,
+                               "windows": nw, "rss": best.rss, "k": best.k, "bic": best.bic()})
     finally:
         bar.close()
-    return _result(best, win, floors, tried, scanned, structures, timing, nw_all, m_c_known, base, clock, lap)
+    loop_note = {"linear_rss": {"p": lin_p, "pi": lin_pi if try_pi else None},
+                 "pi_linear_ratio": PI_LINEAR_RATIO, "pi_try_ratio": PI_TRY_RATIO,
+                 "force_limit": _force_note(best, fit_force, lin.saturation, try_pi)}
+    return _result(best, win, floors, tried, scanned, structures, timing, nw_all, m_c_known, base, clock, lap,
+                   loop_note)
+
+
+def _force_note(best: _Fit, fitted: bool, saturation: float, looked: bool) -> dict[str, Any]:
+    """Whether the force limit was identified, and why (JSON ``structure.force_limit``)."""
+    value = best.params.force_limit
+    if "force_limit" in best.problem.fit:
+        return {"identified": True, "value": value, "saturation": saturation,
+                "note": f"the drive saturates in {100 * saturation:.2g} % of the rows: fitted"}
+    if not best.problem.pi:
+        return {"identified": False, "value": value, "saturation": saturation,
+                "note": "P loop: the force limit is the base plant's (not identified)"}
+    why = (f"the drive saturates in {100 * saturation:.2g} % of the rows (below {100 * SATURATION_MIN:g} %)"
+           if looked else "not looked for")
+    return {"identified": False, "value": value, "saturation": saturation,
+            "note": f"not identified: {why}; the base plant's {value:g} N kept (a limit the recording "
+            "never reaches has no effect on it; excite harder, or give the drive's limit in the base plant)"}
 
 
 def _noise_ratio(f: _Fit, floors: dict[str, float]) -> float:
@@ -824,7 +901,8 @@ def _noise_ratio(f: _Fit, floors: dict[str, float]) -> float:
 
 def _result(best: _Fit, win: _Windows, floors: dict[str, float], tried: dict[int, _Fit], scanned: bool,
             structures: list[dict], timing: dict[str, float], nw_all: int, m_c_known: bool,
-            base: PlantParams, clock: float, lap: Any) -> Identification:
+            base: PlantParams, clock: float, lap: Any, loop_note: dict[str, Any] | None = None
+            ) -> Identification:
     pr, sol, r = best.problem, best.sol, best.residual
     p = pr.p
     J = sol.jac if sol.jac is not None and sol.jac.shape[0] == len(r) else pr.jac(sol.x)
@@ -864,7 +942,12 @@ def _result(best: _Fit, win: _Windows, floors: dict[str, float], tried: dict[int
                                      "criterion": "BIC = N ln(RSS/N) + k ln N of the noise-whitened residual "
                                      "(N residuals, k unknowns incl. the window start states); delay: the "
                                      "smallest RSS of short fits on the scan's windows (same k), then "
-                                     "refined on all", "candidates": structures},
+                                     "refined on all; loop: the linear start's PI cart equation "
+                                     f"first when it leaves < {PI_LINEAR_RATIO:g} x the P one's RSS, the "
+                                     f"other loop too when the first leaves > {PI_TRY_RATIO:g} x the "
+                                     "noise (each with its own delay scan), the smaller BIC kept",
+                                     "candidates": structures,
+                                     **(loop_note or {})},
                           timing=dict(timing), windows_available=nw_all)
 
 

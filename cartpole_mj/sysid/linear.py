@@ -61,6 +61,11 @@ class LinearFit:
     coefficients : the raw regression coefficients of the best candidate (``pendulum``: g/l_eq,
         -1/l_eq, -b/I, -tau_c/I; ``cart``: kv/(kv+r2), -M/(kv+r2), -F_c/(kv+r2), -m h/(kv+r2)).
     starts : the start plant of every candidate delay whose fit is physical (a positive lag).
+    pi_starts : with ``pi=True``: the PI-loop start plant of every candidate delay (``ki`` from the
+        integral regressor, ``force_limit`` where the drive saturates, see :attr:`saturation`).
+    pi_cost : with ``pi=True``: the PI cart-equation residual sum of squares per candidate delay.
+    saturation : with ``pi=True``: the fraction of rows at which the PI start of the best PI
+        candidate demands clearly more force than the cart's motion implies (the drive at its limit).
     """
 
     params: PlantParams
@@ -68,6 +73,9 @@ class LinearFit:
     delay_cost: dict[int, float]
     coefficients: dict[str, tuple[float, ...]]
     starts: dict[int, PlantParams]
+    pi_starts: dict[int, PlantParams] = dataclasses.field(default_factory=dict)
+    pi_cost: dict[int, float] = dataclasses.field(default_factory=dict)
+    saturation: float = 0.0
 
 
 def _filter(x: np.ndarray, k: int, deriv: int, ts: float) -> np.ndarray:
@@ -87,7 +95,7 @@ def _command(v_bar: np.ndarray, ts: float, delay: float, fine: int = 10) -> np.n
 
 
 def linear_fit(recordings: list[dict[str, np.ndarray]], base: PlantParams, control_period: float,
-               delay_steps: tuple[int, ...] = (0,)) -> LinearFit:
+               delay_steps: tuple[int, ...] = (0,), pi: bool = False) -> LinearFit:
     """The start plant from the linearised-in-parameters equations (module docstring).
 
     Parameters
@@ -96,6 +104,8 @@ def linear_fit(recordings: list[dict[str, np.ndarray]], base: PlantParams, contr
     base : supplies ``m_c`` (the scale), ``l``, ``g`` and every field not estimated.
     control_period : ``Ts`` [s] of the recordings.
     delay_steps : candidate actuation delays [physics timesteps of ``base``].
+    pi : also fit the PI loop's cart equation (:func:`_pi_start`): ``pi_starts``, ``pi_cost``,
+        ``saturation``.
     """
     ts = control_period
     k = max(7, round(FILTER_SECONDS / ts) | 1)
@@ -115,7 +125,7 @@ def linear_fit(recordings: list[dict[str, np.ndarray]], base: PlantParams, contr
         y_p.append(wd[keep])
         rows_c.append(np.column_stack([np.zeros_like(v), vd, np.tanh(v / _EPS_X), c * wd - s * w * w])[keep])
         y_c.append(v[keep])
-        extra.append((u, k, keep))
+        extra.append((u, k, keep, x))
     if not rows_p:
         raise ParameterError("RECORDING", f"too short for the linear start fit ({3 * k} rows needed)")
     A_p, b_p = np.concatenate(rows_p), np.concatenate(y_p)
@@ -126,7 +136,7 @@ def linear_fit(recordings: list[dict[str, np.ndarray]], base: PlantParams, contr
     starts: dict[int, PlantParams] = {}
     for d in delay_steps:
         ucol = np.concatenate([_filter(_command(u, ts, d * base.timestep), kk, 0, ts)[keep]
-                               for u, kk, keep in extra])
+                               for u, kk, keep, _ in extra])
         A = A_c.copy()
         A[:, 0] = ucol
         coef, *_ = np.linalg.lstsq(A, b_c, rcond=None)
@@ -138,8 +148,130 @@ def linear_fit(recordings: list[dict[str, np.ndarray]], base: PlantParams, contr
             best = (costs[d], d, coef)
     assert best is not None
     _, d, cc = best
+    pi_starts: dict[int, PlantParams] = {}
+    pi_cost: dict[int, float] = {}
+    saturation = 0.0
+    if pi:
+        best_pi = math.inf
+        for dd in delay_steps:
+            got = _pi_start(base, a, A_c, b_c, extra, ts, dd)
+            if got is None:
+                continue
+            pi_cost[dd], start, sat = got
+            pi_starts[dd] = start
+            if pi_cost[dd] < best_pi:
+                best_pi, saturation = pi_cost[dd], sat
     return LinearFit(starts.get(d, dataclasses.replace(base, actuation_delay=d * base.timestep)), d, costs,
-                     {"pendulum": tuple(float(v) for v in a), "cart": tuple(float(v) for v in cc)}, starts)
+                     {"pendulum": tuple(float(v) for v in a), "cart": tuple(float(v) for v in cc)}, starts,
+                     pi_starts, pi_cost, saturation)
+
+
+SEGMENT_SECONDS = 1.0
+"""Length [s] of the segments that get their own integral offset in the PI start (the integral's
+unknown start and every anti-windup clamp shift it by a constant)."""
+OUTLIER_SIGMAS = 5.0
+"""Rows whose cart-equation residual exceeds this many robust sigmas are left out of the PI start
+(with the filter's length around them): a drive at its limit breaks the equation there."""
+SATURATION_MARGIN = 0.25
+"""A row counts as saturated when the PI start demands more than ``1 + SATURATION_MARGIN`` x the
+force the cart's motion implies, near the largest implied force (:func:`_pi_start`)."""
+
+
+def _runs(flags: np.ndarray, length: int) -> np.ndarray:
+    """``flags`` kept only in runs of at least ``length`` consecutive rows (a drive at its limit stays
+    there for a while; the noise of a second derivative flags scattered rows)."""
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], flags.astype(np.int8), [0]])))
+    out = np.zeros_like(flags)
+    for a, b in zip(edges[::2], edges[1::2], strict=True):
+        if b - a >= length:
+            out[a:b] = True
+    return out
+
+
+def _lsq(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Least squares through the (column-scaled) normal equations: a few columns and many rows, so
+    this is far cheaper than a QR of the whole matrix, and accurate enough for a start."""
+    s = np.sqrt(np.einsum("ij,ij->j", A, A))
+    s[s == 0] = 1.0
+    As = A / s
+    return np.linalg.lstsq(As.T @ As, As.T @ b, rcond=None)[0] / s
+
+
+def _pi_start(base: PlantParams, a: np.ndarray, A_c: np.ndarray, b_c: np.ndarray, extra: list,
+              ts: float, d: int) -> tuple[float, PlantParams, float] | None:
+    """The PI loop's start at delay ``d`` [timesteps]: ``(residual sum of squares, plant, saturation)``.
+
+    The cart's equation with the PI loop (``e`` the integral of the speed error, EQUATIONS.md
+    section 2 with ``F = kv (u - x_d) + ki e``), solved for the speed as in :func:`linear_fit`:
+
+        x_d = kv/(kv + r2) u + ki/(kv + r2) e - M/(kv + r2) x_dd - F_c/(kv + r2) sgn(x_d) - ...
+
+    with ``e = int u(t - delay) dt - (x_c - x_c(0))`` exact from the positions (no velocity summed)
+    and a constant offset per :data:`SEGMENT_SECONDS` segment (the integral's start and the
+    anti-windup clamps). Rows where the drive saturates break the equation: the fit is repeated
+    without the rows whose demanded force ``kv (u - x_d) + ki e`` exceeds the implied one
+    ``M x_dd + r2 x_d + F_c sgn + m h (...)`` by :data:`SATURATION_MARGIN` (and by 4 robust sigmas
+    of their difference) near its peak, for at least a filter length in a row; their
+    share is ``saturation`` and the median implied force over them the start of ``force_limit``
+    (else the base's limit stays).
+    """
+    seg = max(1, round(SEGMENT_SECONDS / ts))
+    ucols, ecols, segs, k = [], [], [], 7
+    for i, (u, kk, keep, x) in enumerate(extra):
+        cmd = _command(u, ts, d * base.timestep)
+        e = np.concatenate([[0.0], np.cumsum(cmd[:-1]) * ts]) - (x - x[0])
+        ucols.append(_filter(cmd, kk, 0, ts)[keep])
+        ecols.append(_filter(e, kk, 0, ts)[keep])
+        segs.append(i * 10**9 + np.arange(len(x))[keep] // seg)
+        k = kk
+    ucol, ecol, seg_id = np.concatenate(ucols), np.concatenate(ecols), np.concatenate(segs)
+    out = np.zeros(len(b_c), dtype=bool)  # rows left out: the saturated ones and their neighbours
+    good = None
+    for _ in range(4):
+        # a new offset after every run left out (the anti-windup clamp shifts the integral there)
+        wide = np.convolve(out, np.ones(2 * k + 1), mode="same") > 0
+        run_starts = np.cumsum(np.diff(wide.astype(int), prepend=0) == -1)
+        _, off = np.unique(np.stack([seg_id, run_starts]), axis=1, return_inverse=True)
+        off = off.ravel()
+        O = np.zeros((len(off), int(off.max()) + 1))
+        O[np.arange(len(off)), off] = 1.0
+        A = np.column_stack([ucol, A_c[:, 1:], ecol, O])
+        use = ~wide
+        coef = _lsq(A[use], b_c[use])
+        if not (coef[1] < 0 and coef[4] > 0):
+            break  # not physical: keep the last pass that was
+        res = A @ coef - b_c
+        r = res[use]
+        good = (coef, res, use, A, O, float(r @ r) * len(b_c) / max(1, int(use.sum())))
+        sigma = 1.4826 * float(np.median(np.abs(r)))
+        new = np.abs(res) > OUTLIER_SIGMAS * sigma
+        if np.array_equal(new, out):
+            break
+        out = new
+    if good is None:
+        return None
+    coef, res, use, A, O, cost = good
+    loop = (base.m_c + base.pendulum_mass) / -coef[1]  # kv + r2 (rescaled by the pendulum below)
+    demand = coef[0] * loop * (ucol - b_c) + coef[4] * loop * (ecol + (O @ coef[5:]) / coef[4])
+    implied = demand - loop * res  # the force the motion implies
+    noise = 1.4826 * float(np.median(np.abs(loop * res[use])))
+    top = np.quantile(np.abs(implied[use]), 0.999)
+    sat = _runs((np.abs(demand) - np.abs(implied) > np.maximum(SATURATION_MARGIN * np.abs(implied),
+                                                               3.0 * noise))
+                & (np.abs(implied) > 0.5 * top), max(2, k // 2))
+    start = _to_params(base, a, coef[:4], d)
+    total = start.m_c + start.pendulum_mass
+    loop = total / -coef[1]
+    extra_fields = {"inner_loop": "pi", "ki": float(coef[4] * loop)}
+    share = float(np.mean(sat))
+    if share > 0:
+        extra_fields["force_limit"] = float(np.median(np.abs(implied[sat])) * total
+                                            / (base.m_c + base.pendulum_mass))
+    try:
+        start = dataclasses.replace(start, **extra_fields)
+    except ParameterError:
+        return None
+    return cost, start, share
 
 
 def _to_params(base: PlantParams, a: np.ndarray, c: np.ndarray, d: int) -> PlantParams:
