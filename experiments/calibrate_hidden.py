@@ -41,6 +41,9 @@ HIDDEN = {
                        kv=420.0),
     "pi_loop": PlantParams(m_p=0.22, r1=0.03, r2=0.8, hinge_friction=0.003, rail_friction=0.3, kv=380.0,
                            inner_loop="pi", ki=3000.0, force_limit=12.0),
+    "pi_rod_delay": PlantParams(m_p=0.25, m_rod=0.05, r1=0.04, r2=1.1, hinge_friction=0.004,
+                                rail_friction=0.35, kv=250.0, inner_loop="pi", ki=8000.0, force_limit=20.0,
+                                actuation_delay=0.003),
     "delay": PlantParams(m_p=0.3, r1=0.05, r2=1.0, hinge_friction=0.002, rail_friction=0.25, kv=450.0,
                          actuation_delay=0.02),
     "short_pendulum": PlantParams(l=0.3, m_p=0.15, r1=0.03, r2=0.9, hinge_friction=0.002, rail_friction=0.3,
@@ -50,7 +53,8 @@ HIDDEN = {
     "rod_delay_4ms": PlantParams(m_p=0.2, m_rod=0.05, r1=0.03, r2=1.0, hinge_friction=0.003,
                                  rail_friction=0.3, kv=400.0, actuation_delay=0.004),
 }
-"""The hidden plants (the same as the slow tests of tests/calibrate/test_workflow.py), plus
+"""The hidden plants (the same as the slow tests of tests/calibrate/test_workflow.py; ``pi_rod_delay``: a
+PI drive with other gains, a rod and a 3-ms delay, whose 20-N limit the excitation never reaches), plus
 ``independent`` (tests/data/independent_cartpole.xml, 2-period command delay)."""
 
 

@@ -21,8 +21,12 @@ scanned over ``0 .. max_delay`` in physics timesteps. Start: :mod:`cartpole_mj.s
 squares of the equations of motion on filtered positions, one start per candidate delay). Delay: the
 candidates' starts ranked by one rollout each, short fits of the best :data:`SCAN_KEEP` on
 :data:`SCAN_WINDOWS` windows (walking on while a neighbour of the best is untried), the winner
-refined on every window and its two neighbours refitted there too. Structure: a P base whose fit
-leaves more than :data:`PI_TRY_RATIO` x the noise gets a PI fit as well, kept if its BIC is smaller.
+refined on every window and its two neighbours refitted there too. Structure (P or PI loop): the
+linear start fits the cart's equation with both; the one it prefers (:data:`PI_LINEAR_RATIO`) is
+searched first, each with its own delay scan and starts (``ki`` from the integral regressor), the
+other too when the first leaves more than :data:`PI_TRY_RATIO` x the noise, the smaller BIC kept.
+``force_limit`` is fitted when the linear start finds the drive saturated (:data:`SATURATION_MIN`),
+else stated as not identified.
 A long recording is fitted on at most :data:`MAX_FIT_STEPS` physics steps of evenly spread windows.
 
 Scale: motion is unchanged when every mass, force and damping is multiplied by one constant, so the
