@@ -212,7 +212,8 @@ def _pi_start(base: PlantParams, a: np.ndarray, A_c: np.ndarray, b_c: np.ndarray
     without the rows whose demanded force ``kv (u - x_d) + ki e`` exceeds the implied one
     ``M x_dd + r2 x_d + F_c sgn + m h (...)`` by :data:`SATURATION_MARGIN` (and by 4 robust sigmas
     of their difference) near its peak, for at least a filter length in a row; their
-    share is ``saturation`` and the median implied force over them the start of ``force_limit``
+    share is ``saturation`` and the 90th percentile of the implied force over them the start of
+    ``force_limit``
     (else the base's limit stays).
     """
     seg = max(1, round(SEGMENT_SECONDS / ts))
@@ -265,7 +266,8 @@ def _pi_start(base: PlantParams, a: np.ndarray, A_c: np.ndarray, b_c: np.ndarray
     extra_fields = {"inner_loop": "pi", "ki": float(coef[4] * loop)}
     share = float(np.mean(sat))
     if share > 0:
-        extra_fields["force_limit"] = float(np.median(np.abs(implied[sat])) * total
+        # the filter's lag and the edges of each run pull the implied force below the limit there
+        extra_fields["force_limit"] = float(np.quantile(np.abs(implied[sat]), 0.9) * total
                                             / (base.m_c + base.pendulum_mass))
     try:
         start = dataclasses.replace(start, **extra_fields)
