@@ -85,6 +85,11 @@ drives; docs/notes/sysid.md)."""
 SATURATION_MIN = 0.002
 """The force limit is fitted when the linear start finds the drive saturated in at least this
 fraction of the rows (a limit the recording never reaches cannot be identified)."""
+FORCE_UP = 1.25
+"""The second start of a fitted force limit, as a multiple of the delay scan's (the linear start's
+estimate runs low: the filter's lag and the edges of each saturated run)."""
+FORCE_NFEV = 8
+"""Evaluations of each force-limit start's short fit on every window."""
 FTOL = 1e-5
 """Relative change of the cost (and of the unknowns) at which the solver stops: the cost of a right
 model is the noise's, ``N / 2`` (about 1.5e4 for 20 s at 1 kHz); 1e-5 of it is far below the 1.92
@@ -806,7 +811,15 @@ def identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None =
             d_best = candidates[0]
             first = start_for(d_best, is_pi)
         bar.set_description(f"identify: fit ({label})")
-        final = _fit(problem(d_best, is_pi, first), first, max_nfev, extra_k=int(scanned))
+        if "force_limit" in fields_of(is_pi):
+            # a limit below the truth binds where the drive did not and stalls at a kink: short fits
+            # on every window from the scan's limit and FORCE_UP x it, the better one goes on
+            runs = [_fit(problem(d_best, is_pi, s), s, FORCE_NFEV, extra_k=int(scanned))
+                    for s in (first, dataclasses.replace(first, force_limit=FORCE_UP * first.force_limit))]
+            run = min(runs, key=lambda f: f.rss)
+            final = _fit(run.problem, run.params, max_nfev, run.sol.x, extra_k=int(scanned))
+        else:
+            final = _fit(problem(d_best, is_pi, first), first, max_nfev, extra_k=int(scanned))
         lap("fit")
         scan_fits = dict(tried)
         tried = {d_best: final}

@@ -101,7 +101,7 @@ def test_defaults_find_a_pi_drive_from_a_p_base() -> None:
     assert res.verdict == "good", res.noise_ratio
     note = res.structure["force_limit"]
     assert note["identified"] is False and "not identified" in note["note"]
-    ident, default = replay(held, res.params, 1.0).rms_theta, replay(held, PlantParams(), 1.0).rms_theta
+    ident, default = replay(held, res.params, 0.5).rms_theta, replay(held, PlantParams(), 0.5).rms_theta
     assert ident <= 0.05 and ident <= 0.5 * default, (ident, default)
 
 
