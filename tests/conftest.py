@@ -44,6 +44,19 @@ design tests that simulate the MuJoCo plant and the headless-GL tests (fresh int
 dm_control), seconds per test."""
 
 
+LONGEST_FIRST: tuple[str, ...] = (
+    "test_entry_points.py", "sysid/test_identify_defaults.py", "rig/test_stop_signals.py",
+    "envs/test_gym_env.py", "calibrate/test_workflow.py", "compose/test_robust.py", "core/test_headless.py",
+    "sysid/test_recording.py", "sysid/test_identify_judged.py", "viz/test_web.py", "sweep/test_dask.py",
+    "sysid/test_identify.py", "sweep/test_sweep.py", "sweep/test_signals.py", "cli/test_numeric_bounds.py",
+    "rig/test_rig_header.py", "analysis/test_basin.py", "sweep/test_execute.py", "cli/test_cli.py",
+    "envs/test_policy.py", "test_suite_config.py", "rig/test_rig_robust.py", "sweep/test_batch.py",
+    "sweep/test_engines.py",
+)
+"""Test files (paths under ``tests/``) that take the longest in the default suite, longest first
+(``--durations``; a file's setup and tests together): :func:`_longest_first` starts them first."""
+
+
 def _quick(parts: tuple[str, ...]) -> bool:
     return bool(parts) and parts[0] in QUICK and not "/".join(parts).startswith(QUICK_EXCLUDE)
 
@@ -78,6 +91,42 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
         if item.get_closest_marker("runs_commands"):
             continue
         item.add_marker(pytest.mark.quick)
+    _longest_first(items)
+
+
+def _longest_first(items: list[pytest.Item]) -> None:
+    """Put the files of :data:`LONGEST_FIRST` first, in its order (a stable sort: the tests of a
+    file and the other files keep their order). With ``--dist loadfile`` a worker takes the next file
+    when it is nearly done, so the long files start at once and the short ones fill the end."""
+    rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
+    order = {}
+    for item in items:
+        try:
+            rel = Path(item.path).resolve().relative_to(TESTS).as_posix()
+        except ValueError:
+            rel = ""
+        order[item.nodeid] = rank.get(rel, len(rank))
+    items.sort(key=lambda item: order[item.nodeid])
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """Two settings for the suite's speed (the wall time of ``pytest -n auto --dist loadfile``).
+
+    - pytest rewrites the asserts of every module of a package that ships a pytest plugin, so
+      importing hypothesis (a plugin's package) cost ~1 s of CPU per process when the rewritten files
+      are not cached (a fresh clone, ``PYTHONDONTWRITEBYTECODE``); its own asserts need no
+      introspection, so it is imported as it is. The suite's test modules are still rewritten.
+    - pytest-xdist hands files to the workers in the order of :func:`pytest_collection_modifyitems`
+      (:data:`LONGEST_FIRST`), not re-sorted by their number of tests (``--loadscope-reorder``, which
+      ran a long file with few tests last, alone on one worker)."""
+    must_rewrite = getattr(getattr(config.pluginmanager, "rewrite_hook", None), "_must_rewrite", None)
+    if isinstance(must_rewrite, set):
+        must_rewrite.difference_update(_LIBRARIES_NOT_REWRITTEN)
+    if getattr(config.option, "loadscopereorder", None):
+        config.option.loadscopereorder = False
+
+
+_LIBRARIES_NOT_REWRITTEN = ("hypothesis", "platformdirs")
 
 
 @pytest.fixture(autouse=True)

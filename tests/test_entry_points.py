@@ -4,7 +4,7 @@ For plant files no default was tuned for (a PI loop with delays, a distributed r
 with ``r1`` off the design), the library call ``simulate`` (what ``run --plant-file F`` calls), a
 one-row sweep with ``plant_file = F``, one with F's values in ``[base]``, in ``[grid]`` and drawn in
 ``[sample]`` (a one-value ``choice``), a lockstep emulator run over the rig's wire format, and the
-same run inside a batch of 16 give identical
+same run inside a batch of other plants (5; 16 in the slow version) give identical
 ``time_to_stabilize``, switch time and final state (the batch to the last bit of its numpy
 arithmetic: 1e-12), under either design source; each result says which design it used.
 """
@@ -138,14 +138,16 @@ def test_every_entry_point_gives_the_same_answer_every_law(tmp_path: Path, law: 
     _every_entry_point(tmp_path, law, name, design)
 
 
-@pytest.mark.parametrize("design", ["plant", "nominal"])
-def test_the_same_run_inside_a_batch_of_16(design: str) -> None:
+def _same_run_inside_a_batch(design: str, size: int) -> None:
+    """The run at an inner position of a batch of ``size`` runs of other plants (each its own gains: the
+    batch evaluates one law per plant on its rows) equals the run alone."""
     plant = PLANTS["friction-r1"]
     cfg = RunConfig(plant_params=plant, duration=DURATION, swingup_law=SWINGUP, design_source=design)
     alone = simulate(cfg)
-    others = [replace(cfg, plant_params=replace(plant, m_p=0.1 + 0.02 * i)) for i in range(15)]
-    batch = simulate_batch([*others[:7], cfg, *others[7:]])
-    res = batch[7]
+    others = [replace(cfg, plant_params=replace(plant, m_p=0.1 + 0.02 * i)) for i in range(size - 1)]
+    at = (size - 1) // 2  # 16: the 8th, as before
+    batch = simulate_batch([*others[:at], cfg, *others[at:]])
+    res = batch[at]
     assert not isinstance(res, Exception)
     got = _outcome(res.metrics, res.trajectory.columns)
     want = _outcome(alone.metrics, alone.trajectory.columns)
@@ -155,6 +157,18 @@ def test_the_same_run_inside_a_batch_of_16(design: str) -> None:
         k: want[k] for k in ("time_to_stabilize", "switch_time")}
     assert got == pytest.approx(want, rel=1e-12, abs=1e-12)
     assert res.metrics["design"] == design
+
+
+@pytest.mark.parametrize("design", ["plant", "nominal"])
+def test_the_same_run_inside_a_batch_of_5(design: str) -> None:
+    """The default suite's batch: two plants on each side (the cost grows with the number of plants)."""
+    _same_run_inside_a_batch(design, 5)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("design", ["plant", "nominal"])
+def test_the_same_run_inside_a_batch_of_16(design: str) -> None:
+    _same_run_inside_a_batch(design, 16)
 
 
 @pytest.mark.parametrize("design", ["plant", "nominal"])
