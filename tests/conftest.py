@@ -38,10 +38,12 @@ QUICK = ("schema", "core", "controllers", "blocks", "design", "test_docs.py")
 """The quick subset (``pytest -m quick``, named in the README): the tests of the pure layers and of the
 documentation text, seconds in all. A test there that is ``slow`` or ``browser`` stays out of it."""
 QUICK_EXCLUDE = ("design/test_trajopt", "design/test_reward_cost", "design/test_knot_model",
-                 "design/test_feasibility", "core/test_headless")
-"""Test files under :data:`QUICK` left out of it (prefixes): the optimal-control designs (iLQR), the
-design tests that simulate the MuJoCo plant and the headless-GL tests (fresh interpreters loading
-dm_control), seconds per test."""
+                 "design/test_feasibility", "core/test_headless",
+                 "controllers/test_energy_pumping.py::test_the_implicit_scheme_runs_the_implicit_law")
+"""Test files under :data:`QUICK` left out of it (prefixes of paths or of node ids): the optimal-control
+designs (iLQR), the design tests that simulate the MuJoCo plant, the headless-GL tests (fresh
+interpreters loading dm_control) and a scheme built whole (its basin selector estimates the preset
+basin: thousands of simulated periods), seconds per test. They stay in the default suite."""
 
 
 LONGEST_FIRST: tuple[str, ...] = (
@@ -88,10 +90,18 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
             continue
         if not _quick(parts) or item.get_closest_marker("slow") or item.get_closest_marker("browser"):
             continue
+        if _nodeid_under_tests(item).startswith(QUICK_EXCLUDE):  # a test of a quick file
+            continue
         if item.get_closest_marker("runs_commands"):
             continue
         item.add_marker(pytest.mark.quick)
     _longest_first(items)
+
+
+def _nodeid_under_tests(item: pytest.Item) -> str:
+    """The item's node id relative to ``tests/`` (``controllers/test_x.py::test_y[p]``)."""
+    head, sep, tail = item.nodeid.partition("::")
+    return Path(head).as_posix().removeprefix("tests/") + sep + tail
 
 
 def _longest_first(items: list[pytest.Item]) -> None:

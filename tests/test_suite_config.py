@@ -28,6 +28,9 @@ def test_the_quick_subset_is_the_pure_layers_and_the_docs_text_without_slow_test
                    "tests/design/test_knot_model", "tests/design/test_feasibility",
                    "tests/core/test_headless")
     assert not [i for i in ids if i.startswith(slow_design)]
+    # a test of a quick file left out by its node id (it builds a whole scheme: the preset basin)
+    assert not [i for i in ids if "test_the_implicit_scheme_runs_the_implicit_law" in i]
+    assert [i for i in ids if i.startswith("tests/controllers/test_energy_pumping.py::")]
     # the documented-number checks run commands: not quick; nor is anything slow or browser
     assert not [i for i in ids if "test_documented_numbers_match_their_command" in i]
     slow = subprocess.run([sys.executable, "-m", "pytest", "--co", "-q", "-m", "slow", "tests/design",
@@ -36,6 +39,24 @@ def test_the_quick_subset_is_the_pure_layers_and_the_docs_text_without_slow_test
     slow_ids = {line for line in slow.stdout.splitlines() if "::" in line}
     assert not slow_ids & set(ids)
     assert len(ids) > 200
+
+
+def test_the_longest_files_are_collected_first_in_their_order(pytestconfig: pytest.Config,
+                                                              request: pytest.FixtureRequest) -> None:
+    """tests/conftest.py orders the collection by LONGEST_FIRST (pytest-xdist then starts the long files
+    first); every name there is a test file (a renamed file would silently lose its place)."""
+    # the loaded conftest (importing it again would run its module code a second time)
+    conftest = next(p for p in pytestconfig.pluginmanager.get_plugins() if hasattr(p, "LONGEST_FIRST"))
+    LONGEST_FIRST = conftest.LONGEST_FIRST
+    missing = [name for name in LONGEST_FIRST if not (REPO / "tests" / name).is_file()]
+    assert not missing, missing
+    assert len(set(LONGEST_FIRST)) == len(LONGEST_FIRST)
+    # this session's collection: the listed files first, in the list's order, then the others
+    files = list(dict.fromkeys(item.nodeid.split("::")[0].removeprefix("tests/")
+                               for item in request.session.items))
+    ranked = [f for f in files if f in LONGEST_FIRST]
+    assert files[:len(ranked)] == ranked == [f for f in LONGEST_FIRST if f in ranked]
+    assert not pytestconfig.getoption("loadscopereorder", False)  # xdist keeps that order
 
 
 def test_xdist_workers_share_the_session_design_cache() -> None:
