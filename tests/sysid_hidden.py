@@ -162,3 +162,20 @@ def hidden_recording(h: Hidden, seed: int, duration: float, control_period: floa
 def save(cols: dict, path: Path) -> Path:
     np.savez(path, **{k: np.asarray(v) for k, v in cols.items()})
     return path
+
+
+def identify_cli_defaults(h: Hidden, tmp_path: Path, capsys) -> tuple[dict, Path]:
+    """``cartpole-mj identify REC --out plant.toml --json`` with no other option on a 20-s, 1-kHz
+    recording of ``h`` (seed 1): the JSON output and the plant file, after checking the judged
+    held-out replay (rms_theta <= 0.05 rad and <= half the default plant's)."""
+    import json
+
+    from cartpole_mj.cli import main
+
+    rec = save(hidden_recording(h, 1, 20.0, 0.001), tmp_path / "rec.npz")
+    out = tmp_path / "plant.toml"
+    assert main(["identify", str(rec), "--out", str(out), "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    held = d["held_out"]
+    assert held["rms_theta"] <= 0.05 and held["rms_theta"] <= 0.5 * held["base_rms_theta"], held
+    return d, out

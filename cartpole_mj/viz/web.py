@@ -9,6 +9,7 @@ to :attr:`WebViewer.grpc_url`.
 
 from __future__ import annotations
 
+import errno
 import os
 import signal
 import socket
@@ -16,7 +17,7 @@ import subprocess
 import tempfile
 import time
 import urllib.parse
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -33,12 +34,17 @@ class WebViewerError(RuntimeError):
     """The web viewer could not be started (port taken, bad address, server exited)."""
 
 
-def free_port(bind: str = LOOPBACK) -> int:
-    """A TCP port that is free on ``bind`` right now."""
+def free_port(bind: str = LOOPBACK, exclude: Collection[int] = ()) -> int:
+    """A TCP port that is free on ``bind`` right now and not in ``exclude`` (ports already chosen for
+    another server of the same call: the OS may hand out a port that was just released)."""
     family = socket.AF_INET6 if ":" in bind else socket.AF_INET
-    with socket.socket(family) as s:
-        s.bind((bind, 0))
-        return int(s.getsockname()[1])
+    for _ in range(64):
+        with socket.socket(family) as s:
+            s.bind((bind, 0))
+            port = int(s.getsockname()[1])
+        if port not in exclude:
+            return port
+    raise OSError(errno.EADDRINUSE, "no free port outside the ones already chosen")
 
 
 def _check_port(bind: str, port: int, option: str) -> None:
@@ -198,11 +204,13 @@ def serve_web(files: Sequence[str | Path] = (), *, bind: str = LOOPBACK, web_por
         A port is taken, the address is not local, or the server did not start.
     """
 
-    ports = {}
-    for option, port, default in (("--web-port", web_port, DEFAULT_WEB_PORT),
-                                  ("--grpc-port", grpc_port, DEFAULT_GRPC_PORT)):
-        try:
-            chosen = default if port is None else (free_port(bind) if port == 0 else port)
+    ports: dict[str, int] = {}
+    asked = (("--web-port", web_port, DEFAULT_WEB_PORT), ("--grpc-port", grpc_port, DEFAULT_GRPC_PORT))
+    fixed = {default if port is None else port for _, port, default in asked} - {0}
+    for option, port, default in asked:
+        try:  # port 0: a free port that is not the other server's
+            chosen = default if port is None else (free_port(bind, fixed | set(ports.values())) if port == 0
+                                                   else port)
         except OSError as exc:
             raise WebViewerError(f"--bind: cannot listen on {bind} ({exc.strerror})") from None
         _check_port(bind, chosen, option)

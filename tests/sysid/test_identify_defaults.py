@@ -22,7 +22,7 @@ from cartpole_mj.sysid.combinations import relative_errors
 from cartpole_mj.sysid.identify import identify, split_recording
 from cartpole_mj.sysid.linear import linear_fit
 from cartpole_mj.sysid.replay import replay
-from tests.sysid_hidden import HIDDEN_PLANTS, hidden_recording, hidden_truth, save
+from tests.sysid_hidden import HIDDEN_PLANTS, hidden_recording, hidden_truth, identify_cli_defaults, save
 
 CORE = ("l_eq", "mass_ratio", "kv_per_mass", "hinge_damping_per_inertia", "actuation_delay")
 """Combinations a 6-s multisine pins within 5 % (the rail's viscous and dry terms need the plateaus)."""
@@ -119,16 +119,10 @@ def test_cli_no_options_on_20_s_at_1_khz(tmp_path, capsys, name) -> None:
     """Slow, the issue's judgement: 20-s plateau excitations at 1 kHz, `identify REC --out F --json`
     with no other option: held-out rms_theta <= 0.05 rad and <= half the default plant's, every
     identifiable combination within 5 %, the delay exact, verdict good."""
-    from cartpole_mj.cli import main
     from cartpole_mj.schema import load_plant_file
 
     h = HIDDEN_PLANTS[name]
-    rec = save(hidden_recording(h, 1, 20.0, 0.001), tmp_path / "rec.npz")
-    out = tmp_path / "plant.toml"
-    assert main(["identify", str(rec), "--out", str(out), "--json"]) == 0
-    d = json.loads(capsys.readouterr().out)
-    held = d["held_out"]
-    assert held["rms_theta"] <= 0.05 and held["rms_theta"] <= 0.5 * held["base_rms_theta"], held
+    d, out = identify_cli_defaults(h, tmp_path, capsys)
     err = relative_errors(load_plant_file(out), hidden_truth(h))
     assert all(v < 0.05 for v in err.values()), err
     assert d["verdict"] == "good"

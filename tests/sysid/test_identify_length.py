@@ -22,7 +22,14 @@ from cartpole_mj.sysid.identify import identify, length_rule, split_recording
 from cartpole_mj.sysid.linear import length_in_reach, linear_fit
 from cartpole_mj.sysid.replay import replay
 from tests.sysid_cases import positions_only
-from tests.sysid_hidden import HIDDEN_LENGTHS, HIDDEN_PLANTS, hidden_recording, hidden_truth, save
+from tests.sysid_hidden import (
+    HIDDEN_LENGTHS,
+    HIDDEN_PLANTS,
+    hidden_recording,
+    hidden_truth,
+    identify_cli_defaults,
+    save,
+)
 
 TS = 0.005
 SHORT = PlantParams(l=0.22, m_p=0.12, r1=0.02, r2=0.9, hinge_friction=0.002, rail_friction=0.3, kv=380.0)
@@ -144,16 +151,11 @@ def test_cli_no_options_on_a_short_and_a_long_rod_pendulum(tmp_path, capsys, nam
     <= 0.05 rad and <= half the default plant's, every identifiable combination within 5 % (the mass
     ratio within the convention's bound: a point mass of the same motion has 0-25 % less pendulum
     mass), verdict good."""
-    from cartpole_mj.cli import main
     from cartpole_mj.schema import load_plant_file
 
     h = HIDDEN_LENGTHS[name]
-    rec = save(hidden_recording(h, 1, 20.0, 0.001), tmp_path / "rec.npz")
-    out = tmp_path / "plant.toml"
-    assert main(["identify", str(rec), "--out", str(out), "--json"]) == 0
-    d = json.loads(capsys.readouterr().out)
+    d, out = identify_cli_defaults(h, tmp_path, capsys)
     held = d["held_out"]
-    assert held["rms_theta"] <= 0.05 and held["rms_theta"] <= 0.5 * held["base_rms_theta"], held
     truth, est = hidden_truth(h), load_plant_file(out)
     err = relative_errors(est, truth)
     print(json.dumps({"errors": err, "held_out": held, "noise_ratio": d["noise_ratio"], "l": est.l,

@@ -195,3 +195,30 @@ def test_display_copy_failure_is_one_error(tmp_path):
     bad.write_bytes(b"not a recording")
     with pytest.raises(WebViewerError, match=r"FILE\.rrd: cannot prepare"):
         display_copies([bad], ["/state"], tmp_path)
+
+
+def test_a_port_0_is_never_the_other_servers_port(monkeypatch) -> None:
+    """``--grpc-port 0`` next to an explicit ``--web-port N``: the OS may hand out ``N`` again (a port
+    just released); the free port chosen skips the ports already taken by the same call."""
+    import cartpole_mj.viz.web as web
+
+    handed = iter([5000, 5000, 5001])
+
+    class FakeSocket:
+        def __init__(self, *_: object) -> None:
+            self.port = next(handed)
+
+        def __enter__(self) -> FakeSocket:
+            return self
+
+        def __exit__(self, *_: object) -> None:
+            pass
+
+        def bind(self, _: object) -> None:
+            pass
+
+        def getsockname(self) -> tuple[str, int]:
+            return ("127.0.0.1", self.port)
+
+    monkeypatch.setattr(web.socket, "socket", FakeSocket)
+    assert web.free_port("127.0.0.1", exclude={5000}) == 5001
