@@ -46,6 +46,7 @@ import numpy as np
 from cartpole_mj.blocks.integrator import CommandLimits
 from cartpole_mj.blocks.scheme import ControlScheme, coordinate_map_for
 from cartpole_mj.blocks.selector import BasinSelector
+from cartpole_mj.compose import laws  # noqa: F401 - registers the laws that need composition (optimal)
 from cartpole_mj.compose.registry import (
     DEFAULT_STABILIZER,
     DEFAULT_SWINGUP_LAW,

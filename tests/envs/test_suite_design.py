@@ -81,3 +81,20 @@ def test_bad_design_arguments_name_the_field(pendulum) -> None:
         design_for_suite(pendulum, candidates=0, acceleration_limit=float("nan"))
     with pytest.raises(ParameterError, match=r"^task"):
         suite_initial_states("walk", 1, 0)
+
+
+def test_the_suite_design_knows_every_built_in_law_without_compose_simulate() -> None:
+    """``cartpole-mj dmc --swingup optimal`` loads the suite design, not ``compose.simulate`` (which
+    registers the laws that need composition): the suite design must register them itself, with the
+    optimal law's suite acceleration (a fresh interpreter: nothing else imported first)."""
+    import subprocess
+    import sys
+
+    code = ("import sys; import cartpole_mj.envs.suite_design\n"
+            "from cartpole_mj.compose.law_names import BUILTIN_SWINGUP_LAWS\n"
+            "from cartpole_mj.compose.registry import SWINGUP_LAW_SUITE_ACCELERATION, check_swingup_law\n"
+            "for name in BUILTIN_SWINGUP_LAWS: check_swingup_law(name)\n"
+            "assert 'optimal' in SWINGUP_LAW_SUITE_ACCELERATION\n"
+            "assert 'cartpole_mj.compose.simulate' not in sys.modules\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
