@@ -19,7 +19,6 @@ Tested
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
@@ -34,6 +33,7 @@ from cartpole_mj.core.coords import THESIS_X0
 from cartpole_mj.core.params import PlantParams, SwingUpGains
 from cartpole_mj.design import plan_family, trajopt
 from cartpole_mj.design.errors import DesignError
+from tests.optimal_cli import run_optimal_on_plant
 
 X0 = tuple(float(c) for c in THESIS_X0)
 HELD_OUT = dict(inner_loop="pi", kv=350.0, ki=12000.0, m_p=0.22, m_rod=0.03, actuation_delay=0.002,
@@ -161,13 +161,5 @@ def test_bad_references_are_refused() -> None:
 
 @pytest.mark.slow
 def test_cli_run_on_the_held_out_plant_stabilises(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
-    from cartpole_mj.cli import main
-
-    lines = ["[plant]"] + [f"{k} = {json.dumps(v)}" for k, v in HELD_OUT.items()]
-    (tmp_path / "plant.toml").write_text("\n".join(lines) + "\n")
-    rc = main(["run", "--swingup", "optimal", "--plant-file", str(tmp_path / "plant.toml"),
-               "--duration", "4", "--json"])
-    assert rc in (0, None)
-    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    metrics = out.get("metrics", out)
+    metrics = run_optimal_on_plant(HELD_OUT, tmp_path, capsys)
     assert metrics["stabilized"] and metrics["time_to_stabilize"] <= 1.5

@@ -35,6 +35,7 @@ from cartpole_mj.design import design_cache, trajopt
 from cartpole_mj.design.errors import DesignError
 from cartpole_mj.plant.mujoco_plant import MuJoCoPlant
 from cartpole_mj.simulation.loop import run_loop
+from tests.optimal_cli import run_optimal_on_plant
 
 REALISTIC = PlantParams(inner_loop="pi", ki=20000.0, actuation_delay=0.003, measurement_delay=0.002,
                         rail_friction=1.0, hinge_friction=0.001, m_rod=0.05, force_limit=30.0)
@@ -123,13 +124,5 @@ def test_a_cached_plan_carries_its_predictor(short_plan: trajopt.SwingUpPlan) ->
 ], ids=["pi", "delays"])
 def test_cli_run_swingup_optimal_designs_and_stabilises(plant: dict, tmp_path: Path,
                                                         capsys: pytest.CaptureFixture) -> None:
-    from cartpole_mj.cli import main
-
-    lines = ["[plant]"] + [f"{k} = {json.dumps(v)}" for k, v in plant.items()]
-    (tmp_path / "plant.toml").write_text("\n".join(lines) + "\n")
-    rc = main(["run", "--swingup", "optimal", "--plant-file", str(tmp_path / "plant.toml"),
-               "--duration", "4", "--json"])
-    assert rc in (0, None)
-    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    metrics = out.get("metrics", out)
+    metrics = run_optimal_on_plant(plant, tmp_path, capsys)
     assert metrics["stabilized"] and metrics["time_to_stabilize"] <= 2.0
