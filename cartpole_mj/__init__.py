@@ -18,26 +18,32 @@ a display right before mujoco is first imported (:mod:`cartpole_mj.core.headless
 
 from typing import TYPE_CHECKING, Any
 
-from cartpole_mj.core.coords import ExplicitState, ImplicitState
-from cartpole_mj.core.params import ParameterError, Physical, PlantParams, SelectorThresholds, SwingUpGains
-from cartpole_mj.core.reference import Schedule, parse_schedule
-
 if TYPE_CHECKING:
     from cartpole_mj.compose.simulate import RunConfig, RunResult, simulate
+    from cartpole_mj.core.coords import ExplicitState, ImplicitState
+    from cartpole_mj.core.params import Physical, PlantParams, SelectorThresholds, SwingUpGains
+    from cartpole_mj.core.reference import Schedule, parse_schedule
+    from cartpole_mj.schema.errors import ParameterError
 
-_LAZY = ("RunConfig", "RunResult", "simulate")
-"""Loaded on first use (:func:`__getattr__`): the library entry point needs the design code
-(python-control, scipy.signal), which a command such as ``cartpole-mj view`` does not."""
+_LAZY = {"RunConfig": "compose.simulate", "RunResult": "compose.simulate", "simulate": "compose.simulate",
+         "ExplicitState": "core.coords", "ImplicitState": "core.coords", "ParameterError": "schema.errors",
+         "Physical": "core.params", "PlantParams": "core.params", "SelectorThresholds": "core.params",
+         "SwingUpGains": "core.params", "Schedule": "core.reference", "parse_schedule": "core.reference"}
+"""Each public name's module, loaded on first use (:func:`__getattr__`): the library entry point needs
+the design code (python-control, scipy.signal), the records need pydantic and the states numpy, none
+of which a command such as ``cartpole-mj --help`` or ``cartpole-mj view`` needs (issue 25: a light
+command starts in < 0.5 s; ``import cartpole_mj`` imports only the standard library)."""
 
 
 def __getattr__(name: str) -> Any:
     if name in _LAZY:
-        from cartpole_mj.compose import simulate as module
+        import importlib
 
-        value = getattr(module, name)
+        value = getattr(importlib.import_module(f"cartpole_mj.{_LAZY[name]}"), name)
         globals()[name] = value
         return value
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = [
     "ExplicitState",

@@ -20,16 +20,32 @@ Every stage reads only files the earlier stages wrote into the output directory
 (:data:`STAGE_FILES`), so each can be rerun alone (``--from``).
 """
 
-from cartpole_mj.calibrate.workflow import (
-    REST,
-    STAGE_FILES,
-    STAGES,
-    CalibrationSettings,
-    CalibrationStopped,
-    calibrate,
-    check_stage_inputs,
-    run_config,
-)
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from cartpole_mj.calibrate.stages import STAGE_FILES, STAGES
+    from cartpole_mj.calibrate.workflow import (
+        REST,
+        CalibrationSettings,
+        CalibrationStopped,
+        calibrate,
+        check_stage_inputs,
+        run_config,
+    )
 
 __all__ = ["REST", "STAGES", "STAGE_FILES", "CalibrationSettings", "CalibrationStopped", "calibrate",
            "check_stage_inputs", "run_config"]
+
+
+def __getattr__(name: str) -> Any:
+    """A name's module on first use (PEP 562): the stages (:mod:`.stages`) without the workflow, which
+    imports numpy and the records (``cartpole-mj calibrate --help`` needs only the stages' names)."""
+    if name in ("STAGES", "STAGE_FILES"):
+        from cartpole_mj.calibrate import stages as module
+    elif name in __all__:
+        from cartpole_mj.calibrate import workflow as module  # type: ignore[no-redef]
+    else:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(module, name)
+    globals()[name] = value
+    return value

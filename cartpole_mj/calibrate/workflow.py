@@ -43,6 +43,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from cartpole_mj.calibrate.stages import STAGE_FILES, STAGES
 from cartpole_mj.core import jsonsafe
 from cartpole_mj.core.coords import ExplicitState
 from cartpole_mj.core.params import ParameterError, PlantParams
@@ -54,16 +55,6 @@ if TYPE_CHECKING:  # the rig session loads the composition layer (the design cod
 __all__ = ["EXIT_POOR_MODEL", "REST", "STAGES", "STAGE_FILES", "CalibrationSettings", "CalibrationStopped",
            "calibrate", "check_stage_inputs", "run_config"]
 
-STAGES = ("excite", "identify", "design", "predict", "run")
-"""The stages in order (``--from`` takes any but the first)."""
-STAGE_FILES: dict[str, tuple[str, ...]] = {
-    "excite": ("excite/trajectory.parquet", "excite/metrics.json"),
-    "identify": ("plant.toml", "identification.json"),
-    "design": ("design.json",),
-    "predict": ("predicted/trajectory.parquet", "predicted/metrics.json"),
-    "run": ("rig/trajectory.parquet", "rig/metrics.json"),
-}
-"""Files each stage writes (relative to the output directory)."""
 REPORT_FILES = ("summary.json", "report.md", "report.png")
 """Files of the report (rewritten after every stage from what is on disk)."""
 REST = ExplicitState(math.pi, 0.0, 0.0, 0.0)

@@ -16,9 +16,9 @@ import os
 import sys
 from collections.abc import Sequence
 
-from cartpole_mj.core.params import ParameterError
 from cartpole_mj.core.stopsignals import exit_code, stop_reason, stop_signals
 from cartpole_mj.design.errors import DesignError
+from cartpole_mj.schema.errors import ParameterError
 
 __all__ = ["SUBCOMMANDS", "UsageError", "build_parser", "main"]
 

@@ -263,16 +263,16 @@ LIMIT_OPTIONS = {"velocity_limit": "--velocity-limit", "acceleration_limit": "--
 def add_limit_options(p: argparse.ArgumentParser) -> None:
     """``--velocity-limit``, ``--acceleration-limit``, ``--track-half-length`` (the rig's limits: the
     safety envelope and the emulator take them from ``PlantParams``)."""
-    from cartpole_mj.core.params import PlantParams
+    from cartpole_mj.schema.limits import ACCELERATION_LIMIT, TRACK_HALF_LENGTH, VELOCITY_LIMIT
 
-    d = PlantParams()
+    # PlantParams' defaults, from the schema's light module (no pydantic to build the parser)
     g = p.add_argument_group("rig limits (safety envelope; emulator actuator)")
     g.add_argument("--velocity-limit", type=float, default=None,
-                   help=f"|v_bar| limit [m/s] (default {d.velocity_limit})")
+                   help=f"|v_bar| limit [m/s] (default {VELOCITY_LIMIT})")
     g.add_argument("--acceleration-limit", type=float, default=None,
-                   help=f"|v| and braking limit [m/s^2] (default {d.acceleration_limit})")
+                   help=f"|v| and braking limit [m/s^2] (default {ACCELERATION_LIMIT})")
     g.add_argument("--track-half-length", type=float, default=None,
-                   help=f"hard end of the track [m] (default {d.track_half_length})")
+                   help=f"hard end of the track [m] (default {TRACK_HALF_LENGTH})")
 
 
 def with_limits(params: Any, args: argparse.Namespace) -> Any:

@@ -15,7 +15,7 @@ from cartpole_mj.cli._args import (
     plant_params_from,
 )
 from cartpole_mj.core import jsonsafe
-from cartpole_mj.schema import MAX_DURATION
+from cartpole_mj.schema.limits import MAX_DURATION
 
 __all__ = ["register"]
 

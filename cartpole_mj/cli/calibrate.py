@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from cartpole_mj.cli._args import MAX_SEED, bounded_float, bounded_int, check_output_dir, positive_float
-from cartpole_mj.schema import MAX_DURATION
+from cartpole_mj.schema.limits import MAX_DURATION
 
 __all__ = ["register"]
 

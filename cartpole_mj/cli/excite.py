@@ -14,7 +14,7 @@ from cartpole_mj.cli._args import (
     check_output_dir,
     plant_params_from,
 )
-from cartpole_mj.schema import MAX_DURATION
+from cartpole_mj.schema.limits import MAX_DURATION
 
 __all__ = ["register"]
 

@@ -22,7 +22,7 @@ EXIT_POOR_MODEL = 3
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from cartpole_mj.sysid.identify import DEFAULT_FIT, FITTABLE, MAX_DELAY, POOR_RATIO
+    from cartpole_mj.sysid.fit_names import DEFAULT_FIT, FITTABLE, MAX_DELAY, POOR_RATIO
 
     p = sub.add_parser("identify", help="fit plant parameters to recordings (positions + v_bar); write a "
                        "plant file", description="Least squares over windowed MuJoCo rollouts "

@@ -12,7 +12,7 @@ from pathlib import Path
 from cartpole_mj.cli._args import MAX_WORKERS, bounded_int, check_output_dir, positive_float
 from cartpole_mj.cli._paths import output_path
 from cartpole_mj.core.stopsignals import exit_code, signal_name, stop_once
-from cartpole_mj.schema.documents import MAX_RUNS
+from cartpole_mj.schema.limits import MAX_RUNS
 
 __all__ = ["MAX_CONNECT_TIMEOUT", "register"]
 

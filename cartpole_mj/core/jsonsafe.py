@@ -10,9 +10,8 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 from typing import Any
-
-import numpy as np
 
 __all__ = ["NULL_REASONS", "dumps", "sanitise"]
 
@@ -26,9 +25,12 @@ def sanitise(obj: Any, reasons: dict[str, str] | None = None, path: str = "") ->
         reasons = {}
     if isinstance(obj, dict):
         return {k: sanitise(v, reasons, f"{path}.{k}" if path else str(k)) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple, np.ndarray)):
+    # numpy only if it is loaded: without it no numpy value can exist, and importing this module
+    # (every command-line module does) must not cost numpy's import (issue 25: start < 0.5 s)
+    np = sys.modules.get("numpy")
+    if isinstance(obj, (list, tuple)) or (np is not None and isinstance(obj, np.ndarray)):
         return [sanitise(v, reasons, f"{path}[{i}]") for i, v in enumerate(obj)]
-    if isinstance(obj, np.generic):
+    if np is not None and isinstance(obj, np.generic):
         obj = obj.item()
     if isinstance(obj, float) and not math.isfinite(obj):
         reasons[path or "."] = f"not finite: {obj!r}"

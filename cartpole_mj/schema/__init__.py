@@ -23,45 +23,74 @@ fit TOML (ints accepted as floats, booleans and strings never taken for numbers,
 on dataclasses that stay ordinary frozen dataclasses for the rest of the code.
 """
 
-from cartpole_mj.schema.core import (
-    Doc,
-    Num,
-    ParameterError,
-    Range,
-    Size,
-    Str,
-    in_file,
-    located,
-    parameter_error,
-    record,
-    whole_multiple,
-)
-from cartpole_mj.schema.params import (
-    MAX_DURATION,
-    PLANT_KINDS,
-    RUN_MODES,
-    THESIS_G,
-    THESIS_L,
-    THESIS_R1,
-    VELOCITY_MODES,
-    Count,
-    EnergyPumpingGains,
-    Finite,
-    Impulse,
-    NonNeg,
-    Physical,
-    PIDPBCGains,
-    PlantParams,
-    Positive,
-    SelectorThresholds,
-    SensorSpec,
-    SwingUpGains,
-    check_run,
-    delay_periods,
-    field_names,
-    field_unit,
-)
-from cartpole_mj.schema.plant_file import PlantFileError, load_plant_file, read_toml, save_plant_file
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from cartpole_mj.schema.core import (
+        Doc,
+        Num,
+        Range,
+        Size,
+        Str,
+        in_file,
+        parameter_error,
+        record,
+        whole_multiple,
+    )
+    from cartpole_mj.schema.errors import ParameterError, located
+    from cartpole_mj.schema.limits import MAX_DURATION
+    from cartpole_mj.schema.params import (
+        PLANT_KINDS,
+        RUN_MODES,
+        THESIS_G,
+        THESIS_L,
+        THESIS_R1,
+        VELOCITY_MODES,
+        Count,
+        EnergyPumpingGains,
+        Finite,
+        Impulse,
+        NonNeg,
+        Physical,
+        PIDPBCGains,
+        PlantParams,
+        Positive,
+        SelectorThresholds,
+        SensorSpec,
+        SwingUpGains,
+        check_run,
+        delay_periods,
+        field_names,
+        field_unit,
+    )
+    from cartpole_mj.schema.plant_file import PlantFileError, load_plant_file, read_toml, save_plant_file
+
+_LIGHT = {"ParameterError": "errors", "located": "errors", "MAX_DURATION": "limits"}
+"""Names served without pydantic (:mod:`.errors`, :mod:`.limits`)."""
+_CORE = ("Doc", "Num", "Range", "Size", "Str", "in_file", "parameter_error", "record", "whole_multiple")
+_PLANT_FILE = ("PlantFileError", "load_plant_file", "read_toml", "save_plant_file")
+
+
+def __getattr__(name: str) -> Any:
+    """Load a name's submodule on first use (PEP 562): ``from cartpole_mj.schema import
+    ParameterError`` or ``MAX_DURATION`` imports neither pydantic nor the records (issue 25: the
+    command line starts in < 0.5 s); every other name loads :mod:`.params` (and pydantic) as before."""
+    import importlib
+
+    if name in _LIGHT:
+        module = _LIGHT[name]
+    elif name in _CORE:
+        module = "core"
+    elif name in _PLANT_FILE:
+        module = "plant_file"
+    elif name in __all__:
+        module = "params"
+    else:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
+    globals()[name] = value
+    return value
+
 
 __all__ = [
     "MAX_DURATION",

@@ -27,6 +27,8 @@ import pydantic.dataclasses
 from pydantic import ConfigDict, Field, GetCoreSchemaHandler, ValidationError, model_validator
 from pydantic_core import PydanticCustomError, core_schema
 
+from cartpole_mj.schema.errors import ParameterError, located
+
 __all__ = [
     "Doc",
     "Num",
@@ -40,20 +42,6 @@ __all__ = [
     "record",
     "whole_multiple",
 ]
-
-
-class ParameterError(ValueError):
-    """A parameter is out of range or of the wrong type; ``field`` names it, ``message`` says why."""
-
-    def __init__(self, field: str, message: str) -> None:
-        super().__init__(f"{field}: {message}" if field else message)
-        self.field = field
-        self.message = message
-
-
-def located(exc: ParameterError, prefix: str, field: str | None = None) -> ParameterError:
-    """``exc`` re-addressed as ``prefix + (field or exc.field)`` (same message)."""
-    return ParameterError(f"{prefix}{exc.field if field is None else field}", exc.message)
 
 
 @dataclass(frozen=True, slots=True)

@@ -26,6 +26,7 @@ from pydantic import (
 )
 
 from cartpole_mj.schema.core import Doc, Num, ParameterError, Range, Size, Str
+from cartpole_mj.schema.limits import MAX_RUNS
 from cartpole_mj.schema.params import (
     Impulse,
     Physical,
@@ -47,10 +48,6 @@ __all__ = [
 ]
 
 ENGINES = ("batch", "loop")
-MAX_RUNS = 1_000_000
-"""Largest sweep spec accepted by default (:func:`cartpole_mj.sweep.spec.load_spec`; ``cartpole-mj
-sweep --max-runs`` raises it). Here, not in :mod:`cartpole_mj.sweep.spec`, so that the command line
-builds its parser without importing the sweep engine."""
 _PLAIN_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
 
 

@@ -22,6 +22,7 @@ from typing import Annotated, Any, Literal
 from pydantic import Field, Strict, model_validator
 
 from cartpole_mj.schema.core import Num, ParameterError, Range, Size, record, whole_multiple
+from cartpole_mj.schema.limits import ACCELERATION_LIMIT, MAX_DURATION, TRACK_HALF_LENGTH, VELOCITY_LIMIT
 
 __all__ = [
     "INNER_LOOPS",
@@ -60,8 +61,6 @@ THESIS_R1 = 0.0276
 PLANT_KINDS = ("mujoco", "snf")
 RUN_MODES = ("full", "swingup", "stabilizer")
 VELOCITY_MODES = ("auto", "true", "difference")
-MAX_DURATION = 3600.0
-"""Longest run [s] (a 1-kHz hour is 3.6 M rows, about 0.5 GB of trajectory)."""
 MAX_DELAY_MS = 10_000.0
 """Longest actuation delay of a run [ms]."""
 MAX_PLANT_DELAY = 1.0
@@ -147,10 +146,12 @@ class PlantParams:
     r1: JointFriction = THESIS_R1
     r2: Num(Range(0.0, 1e4), unit="N s/m", doc="rail viscous damping (4.1)") = 0.0
     kv: Num(Range(1e-3, 1e7), unit="N s/m", doc="velocity-loop gain") = 325.0
-    velocity_limit: Num(Range(1e-3, 20.0), unit="m/s", doc="velocity command range") = 3.0
-    acceleration_limit: Num(Range(1e-3, 500.0), unit="m/s^2", doc="bound on the virtual input v") = 30.0
+    velocity_limit: Num(Range(1e-3, 20.0), unit="m/s", doc="velocity command range") = VELOCITY_LIMIT
+    acceleration_limit: Num(Range(1e-3, 500.0), unit="m/s^2",
+                            doc="bound on the virtual input v") = ACCELERATION_LIMIT
     force_limit: Num(Range(1e-3, 1e5), unit="N", doc="motor force limit") = 60.0
-    track_half_length: Num(Range(1e-2, 20.0), unit="m", doc="end stops at +-track_half_length") = 1.0
+    track_half_length: Num(Range(1e-2, 20.0), unit="m",
+                           doc="end stops at +-track_half_length") = TRACK_HALF_LENGTH
     timestep: Num(Range(1e-5, 0.05), unit="s", doc="physics timestep") = 0.001
     rail_friction: Num(Range(0.0, 1e4), unit="N",
                        doc="rail dry (Coulomb) friction, slider frictionloss") = 0.0

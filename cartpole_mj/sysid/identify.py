@@ -59,17 +59,13 @@ from cartpole_mj.core.coords import ExplicitState
 from cartpole_mj.core.params import ParameterError, PlantParams
 from cartpole_mj.schema.core import whole_multiple
 from cartpole_mj.simulation.rollout import open_loop_rollout
+from cartpole_mj.sysid.fit_names import DEFAULT_FIT, FITTABLE, MAX_DELAY, POOR_RATIO
 from cartpole_mj.sysid.recording import check_recording, count_windows, noise_floor
 from cartpole_mj.sysid.replay import pi_integral
 
 __all__ = ["DEFAULT_FIT", "FITTABLE", "POOR_RATIO", "Identification", "check_identify", "identify",
            "length_rule", "split_recording"]
 
-DEFAULT_FIT = ("m_p", "m_rod", "r1", "r2", "hinge_friction", "rail_friction", "kv")
-"""Fields fitted by default, with ``ki`` for a PI loop and the actuation delay scanned (``m_c`` is
-the scale and ``l`` the measured pivot-to-tip length, see the module docstring)."""
-MAX_DELAY = 0.02
-"""Longest actuation delay [s] the default fit scans (in physics timesteps)."""
 MAX_FIT_STEPS = 24_000
 """Physics steps of windows per residual evaluation: a longer recording is fitted on this many evenly
 spread windows (24 s of 1-ms steps), so the time of a fit is bounded whatever the recording's length."""
@@ -101,22 +97,12 @@ fitted on every window."""
 SCAN_KEEP = 3
 """Candidate delays whose linear starts predict best (one open-loop rollout each) get a short fit;
 the scan then walks on from the best while a neighbour is untried."""
-FITTABLE = ("m_p", "m_rod", "r1", "r2", "hinge_friction", "rail_friction", "kv", "ki", "force_limit")
-"""Fields ``--fit`` accepts (plus ``actuation_delay``, scanned). ``l`` is fitted only by the default fit's
-length rule (:func:`length_rule`), in place of ``m_rod``: with both free the fit would be singular."""
 _START = {"m_rod": 0.02, "hinge_friction": 1e-3, "rail_friction": 0.05, "r2": 0.1, "r1": 1e-3, "ki": 100.0}
 """Start values for fields whose base value is 0 (log space cannot start at 0)."""
 _KI_STARTS = (1.0, 10.0, 100.0)
 """Multi-start of ``ki`` [1/s x the kv start]: integral corners of 1, 10 and 100 rad/s."""
 _FORCE_STARTS = (0.5, 1.0)
 """Multi-start of ``force_limit`` [x the force the recording implies]."""
-POOR_RATIO = 3.0
-"""A fit is ``"poor"`` when its residual RMS exceeds this many times the recording's noise floor
-(:func:`cartpole_mj.sysid.recording.noise_floor`) in ``theta`` or ``x_c``. A right model leaves only the
-measurement noise, a ratio near 1 (1.02-1.09 measured: the hidden plant of ``tests/sysid/test_identify.py``,
-the independent MJCF fitted with its delay); 3 means a model error whose variance is 8 times the
-noise's. Measured structural mismatches: a P loop fitted to a PI drive 3.9, 4 unmodelled delay
-periods 6.5, the independent MJCF fitted without its delay 8.8."""
 _X_WEIGHT = 10.0
 """x_c residuals [m] are multiplied by this to weigh them against theta [rad]."""
 
