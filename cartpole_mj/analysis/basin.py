@@ -221,17 +221,59 @@ def motor_limited_snf(physical: Physical, control_period: float, substeps: int, 
     return _MotorSNF(physical, control_period, substeps, limits, batch_size=batch_size)
 
 
+class _RunReducer:
+    """A recorder for :func:`~cartpole_mj.simulation.loop.run_loop` that keeps, instead of the rows,
+    what the basin estimate reads from them: whether each run stayed inside (``|theta| < theta_max``
+    and ``|x_c| < track`` at every row), the largest ``e^T P e`` and ``|theta|`` of each run, and the
+    last row's state.
+
+    Each row is reduced as it arrives, with the same element-wise arithmetic that the recorded
+    columns got (:func:`~cartpole_mj.core._math.wrap_angle`, :func:`quadratic_form`, ``abs``; a max and
+    an all are exact), so the results are bit for bit those of recording the ``(n + 1, B)`` columns
+    and reducing them (tested), without the ``(n + 1) x 11 x B`` floats (148 MB for the robust
+    preset's 256 runs of 6 s) and the cost of packing them (issue 25: about half the estimate's CPU).
+    """
+
+    __slots__ = ("P", "final", "inside", "peak", "peak_theta", "theta_max", "track")
+
+    def __init__(self, P: np.ndarray, theta_max: float, track: float) -> None:
+        self.P, self.theta_max, self.track = P, theta_max, track
+        self.inside: Any = True
+        self.peak: Any = None
+        self.peak_theta: Any = None
+        self.final: tuple[Any, Any, Any, Any] | None = None
+
+    def with_true_state(self) -> None:
+        """Rows may carry the true state after the measured columns: only the measured are read."""
+
+    def append(self, row: tuple[Any, ...]) -> None:
+        """Reduce one row (:data:`~cartpole_mj.simulation.trajectory.RECORDED` order)."""
+        theta, x_c, theta_dot, x_c_dot, x_c_ref = row[1], row[2], row[3], row[4], row[10]
+        x_c = np.asarray(x_c, dtype=float)
+        wrapped = wrap_angle(theta)
+        abs_theta = np.abs(wrapped)
+        self.inside = self.inside & (abs_theta < self.theta_max) & (np.abs(x_c) < self.track)
+        q = quadratic_form(self.P, (wrapped, x_c - np.asarray(x_c_ref, dtype=float),
+                                    np.asarray(theta_dot, dtype=float), np.asarray(x_c_dot, dtype=float)))
+        # np.maximum propagates NaN as np.max over the column does
+        self.peak = q if self.peak is None else np.maximum(self.peak, q)
+        self.peak_theta = abs_theta if self.peak_theta is None else np.maximum(self.peak_theta, abs_theta)
+        self.final = (theta, x_c, theta_dot, x_c_dot)
+
+
 def _simulate_snf(law: Any, physical: Physical, x0: np.ndarray, ref: np.ndarray, duration: float,
                   control_period: float, limits: tuple[float, float], delay_steps: int,
-                  theta_max: float, track: float, P: np.ndarray, motor: tuple[float, float] | None = None
-                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                  theta_max: float, track: float, P: np.ndarray, motor: tuple[float, float] | None = None,
+                  record: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Stabiliser-only runs on the SNF, all samples at once: ``(final states (4, B), stayed_inside,
     peaks)`` with ``peaks`` = (largest ``e^T P e``, largest ``|theta|``) of each run, shape ``(2, B)``.
 
     The one loop (:func:`~cartpole_mj.simulation.loop.run_loop`) on an
     :class:`~cartpole_mj.plant.snf.SNFPlant`
     of ``B`` runs (RK4, :data:`SNF_SUBSTEPS` per period), the command delayed by ``delay_steps``
-    periods (:class:`~cartpole_mj.plant.sensing.DelayedPlant`), the law behind the integrator.
+    periods (:class:`~cartpole_mj.plant.sensing.DelayedPlant`), the law behind the integrator. The rows
+    are reduced as they come (:class:`_RunReducer`); ``record=True``: recorded, then reduced (the
+    reference the reducer is tested against: the same numbers, bit for bit).
     """
     from cartpole_mj.blocks.scheme import ControlScheme
     from cartpole_mj.blocks.selector import Selector
@@ -248,8 +290,16 @@ def _simulate_snf(law: Any, physical: Physical, x0: np.ndarray, ref: np.ndarray,
     one = ControlScheme(law, law, Selector(), control_period, cmd_limits, physical.l, "stabilizer")
     scheme = ControlScheme.stacked([one] * n, [physical.l] * n)
     refs = StackedSchedule([Schedule((0.0,), (float(r),)) for r in ref])
+    x0s = ExplicitState(*(x0[:, i] for i in range(4)))
     with np.errstate(all="ignore"):
-        c = run_loop(plant, scheme, ExplicitState(*(x0[:, i] for i in range(4))), duration, refs).columns()
+        if not record:
+            red = _RunReducer(P, theta_max, track)
+            run_loop(plant, scheme, x0s, duration, refs, recorder=red)  # type: ignore[arg-type]
+            assert red.final is not None
+            finals = np.vstack([np.asarray(c, dtype=float) for c in red.final])
+            inside = np.broadcast_to(np.asarray(red.inside, dtype=bool), (n,)).copy()
+            return finals, inside, np.vstack([red.peak, red.peak_theta])
+        c = run_loop(plant, scheme, x0s, duration, refs).columns()
         wrapped = wrap_angle(c["theta"])
         inside = np.all((np.abs(wrapped) < theta_max) & (np.abs(c["x_c"]) < track), axis=0)
         peak = np.max(quadratic_form(P, (wrapped, c["x_c"] - c["x_c_ref"], c["theta_dot"], c["x_c_dot"])),
