@@ -124,6 +124,8 @@ class SNFPlant:
         th, x, w, u = self._x
         h = self.control_period / self.substeps
         scalar = type(th) is float
+        if not scalar and self._compiled():
+            return self._step_compiled(v, a, b, c, h)
         sin, cos = (math.sin, math.cos) if scalar else (np.sin, np.cos)
         stop = self.track_half_length
         v_cmd = v
@@ -164,6 +166,30 @@ class SNFPlant:
         self._x = ExplicitState(th, x, w, u)
         if type(th) is float:
             return Measurement(self._t, self._x, math.nan)
+        return Measurement(self._now(), self._x, np.full(th.shape, math.nan))
+
+    def _compiled(self) -> bool:
+        """Whether a batch steps in compiled code (:mod:`cartpole_mj.plant.snf_kernel`, the same states bit
+        for bit): unless ``CARTPOLE_MJ_COMPILED=0`` (:func:`~cartpole_mj.blocks.compiled.compiled_enabled`);
+        decided at the first batch step."""
+        use = getattr(self, "_use_kernel", None)
+        if use is None:
+            from cartpole_mj.blocks.compiled import compiled_enabled
+
+            use = self._use_kernel = compiled_enabled()
+        return use
+
+    def _step_compiled(self, v: Any, a: float, b: float, c: float, h: float) -> Measurement:
+        from cartpole_mj.plant.snf_kernel import snf_batch_period
+
+        th, x, w, u = (np.ascontiguousarray(s, dtype=float) for s in self._x)
+        v_cmd = np.ascontiguousarray(np.broadcast_to(np.asarray(v, dtype=float), th.shape))
+        stop = self.track_half_length
+        th, x, w, u = snf_batch_period(th, x, w, u, v_cmd, a, b, c, h, self.substeps,
+                                       0.0 if stop is None else float(stop), stop is not None)
+        self._k += 1
+        self._t = self._k * self.control_period
+        self._x = ExplicitState(th, x, w, u)
         return Measurement(self._now(), self._x, np.full(th.shape, math.nan))
 
     def close(self) -> None:
