@@ -68,10 +68,20 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     print(f"machine: {os.cpu_count()} cores, 1-min load average {load0:.1f} before, {load1:.1f} after; "
           f"best of {args.repeat} starts")
-    print(f"{'command':30s} {'wall [s]':>9s} {'CPU [s]':>8s}   (goal: wall < {GOAL_S:g} s)")
+    print(f"{'command':30s} {'wall [s]':>9s} {'CPU [s]':>8s}   goal: wall < {GOAL_S:g} s (CPU)")
     for label, (wall, cpu) in rows.items():
-        print(f"{label:30s} {wall:9.3f} {cpu:8.3f}")
+        verdict = "" if label == "python -c pass" else f"   {_verdict(wall)} ({_verdict(cpu)})"
+        print(f"{label:30s} {wall:9.3f} {cpu:8.3f}{verdict}")
+    timed = [v for k, v in rows.items() if k != "python -c pass"]
+    worst_wall, worst_cpu = max(w for w, _ in timed), max(c for _, c in timed)
+    print(f"goal (every light command and the import < {GOAL_S:g} s): slowest wall {worst_wall:.3f} s "
+          f"{_verdict(worst_wall)}, slowest CPU {worst_cpu:.3f} s {_verdict(worst_cpu)} (wall is the goal's "
+          "measure, on a quiet machine)")
     return 0
+
+
+def _verdict(seconds: float) -> str:
+    return "met" if seconds < GOAL_S else "**not met**"
 
 
 if __name__ == "__main__":

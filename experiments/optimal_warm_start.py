@@ -11,7 +11,9 @@ stored family, the anchor plan or cold (issues 23 and 25).
 the plan alone (its basin computed first, outside the timing) from the family (what the law does)
 and cold (the sine warm starts, what it did before the family), then ``cartpole-mj run --swingup
 optimal --json`` in a fresh process with an empty design cache (CPU of the child process: imports,
-basin estimate, plan and the 20-s run).
+basin estimate, plan and the 20-s run), then the basin estimate alone (the robust preset's on the
+default plant, past its caches, with its certified level) and issue 25's goal for the command
+(<= 5 s from an empty cache), met or not met, in wall time (the goal's, on a quiet machine) and CPU.
 
 The per-plant modes give each of three realistic plants (PI loop, delays, dry friction, rod, force
 limit; none of them is a family member) a 1.3-s plan from the thesis start, designed without the
@@ -84,6 +86,32 @@ def _cli_empty_cache() -> tuple[dict, float, float]:
     return json.loads(out), cpu, wall
 
 
+GOAL_S = 5.0
+"""Issue 25 item 3: the optimal plan on the default plant from an empty cache in at most this many seconds."""
+
+
+def _basin_alone() -> tuple[object, float, float]:
+    """The robust preset's basin estimate that the default plan ends in, past the process and disk
+    caches: ``(estimate, CPU s, wall s)``."""
+    from cartpole_mj.compose.robust import PRESET_TRACK, RobustPreset, preset_basin
+
+    p = PlantParams()
+    ctx = SwingUpContext("explicit", SwingUpGains(), DesignSpec(p.nominal()),
+                         CommandLimits(p.velocity_limit, p.acceleration_limit), 0.001, THESIS_X0, p)
+    raw = preset_basin
+    while hasattr(raw, "__wrapped__"):
+        raw = raw.__wrapped__
+    spec, limits = ctx.spec, ctx.limits
+    c, w = time.process_time(), time.perf_counter()
+    est = raw("lqr", spec.physical, tuple(spec.Q), float(spec.R), limits.velocity, limits.acceleration,
+              RobustPreset(), float(min(p.track_half_length, PRESET_TRACK)))
+    return est, time.process_time() - c, time.perf_counter() - w
+
+
+def _verdict(ok: bool) -> str:
+    return "met" if ok else "**not met**"
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("mode", choices=["default", "family", "warm", "cold"])
@@ -97,6 +125,13 @@ def main() -> None:
         res, cpu, wall = _cli_empty_cache()
         print(f"cartpole-mj run --swingup optimal --json, empty cache: CPU {cpu:.2f} s, wall {wall:.2f} s, "
               f"time_to_stabilize {res['time_to_stabilize']} s ({_load()})", flush=True)
+        est, bcpu, bwall = _basin_alone()
+        print(f"basin estimate alone (robust preset, lqr, default plant): CPU {bcpu:.2f} s, wall "
+              f"{bwall:.2f} s, level {est.level!r}, certified {est.certified!r} ({_load()})",  # type: ignore[attr-defined]
+              flush=True)
+        print(f"goal (whole command <= {GOAL_S:g} s from an empty cache): wall {wall:.2f} s "
+              f"{_verdict(wall <= GOAL_S)}, CPU {cpu:.2f} s {_verdict(cpu <= GOAL_S)} (wall is the goal's "
+              "measure, on a quiet machine)", flush=True)
         return
     for kw in PLANTS[:args.plants]:
         plan, cpu, wall = _design(PlantParams(**kw), args.mode)
