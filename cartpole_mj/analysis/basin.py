@@ -230,7 +230,7 @@ class _RunReducer:
     Each row is reduced as it arrives, with the same element-wise arithmetic that the recorded
     columns got (:func:`~cartpole_mj.core._math.wrap_angle`, :func:`quadratic_form`, ``abs``; a max and
     an all are exact), so the results are bit for bit those of recording the ``(n + 1, B)`` columns
-    and reducing them (tested), without the ``(n + 1) x 11 x B`` floats (148 MB for the robust
+    and reducing them (tested), without the ``(n + 1) x 11 x B`` floats (135 MB for the robust
     preset's 256 runs of 6 s) and the cost of packing them (issue 25: about half the estimate's CPU).
     """
 
