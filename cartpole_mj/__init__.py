@@ -30,7 +30,7 @@ _LAZY = {"RunConfig": "compose.simulate", "RunResult": "compose.simulate", "simu
          "Physical": "core.params", "PlantParams": "core.params", "SelectorThresholds": "core.params",
          "SwingUpGains": "core.params", "Schedule": "core.reference", "parse_schedule": "core.reference"}
 """Each public name's module, loaded on first use (:func:`__getattr__`): the library entry point needs
-the design code (python-control, scipy.signal), the records need pydantic and the states numpy, none
+the design code (scipy, MuJoCo, numba), the records need pydantic and the states numpy, none
 of which a command such as ``cartpole-mj --help`` or ``cartpole-mj view`` needs (issue 25: a light
 command starts in < 0.5 s; ``import cartpole_mj`` imports only the standard library)."""
 
