@@ -28,7 +28,6 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-from scipy.optimize import root
 
 from cartpole_mj.controllers.ida_pbc import IDAPBC, IDAPBCGains
 from cartpole_mj.core.coords import ExplicitState, to_implicit
@@ -159,6 +158,8 @@ def ida_pbc_gains(K_lqr: Sequence[float] | np.ndarray, physical: Physical | None
         if not (np.isfinite(dx) and dx != 0.0):
             return np.full(4, 1e6)
         return (_k_lin(a1, a2, dx, Kpsi, k, physical) - target) / scale
+
+    from scipy.optimize import root  # here: importing scipy.optimize costs ~0.2 s of CPU
 
     sol = root(residual, p0, method="hybr", options={"xtol": 1e-15, "maxfev": 20000})
     worst = float(np.max(np.abs(residual(sol.x))))

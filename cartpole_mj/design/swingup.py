@@ -17,7 +17,6 @@ import functools
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import minimize_scalar
 
 from cartpole_mj.core.params import Physical, SwingUpGains
 from cartpole_mj.design.errors import DesignError
@@ -50,6 +49,8 @@ def swingup_d_lower_bound(gains: SwingUpGains, physical: Physical) -> float:
     values = np.array([d_of_c(c) for c in grid])
     i = int(np.argmin(values))
     lo, hi = grid[max(i - 1, 0)], grid[min(i + 1, grid.size - 1)]
+    from scipy.optimize import minimize_scalar  # here: importing scipy.optimize costs ~0.2 s of CPU
+
     res = minimize_scalar(d_of_c, bounds=(lo, hi), method="bounded", options={"xatol": 1e-12})
     return float(min(values[i], res.fun))
 

@@ -46,9 +46,10 @@ def test_no_stabilising_solution_is_one_design_error(Q: np.ndarray, R: np.ndarra
 
 
 def test_the_design_does_not_import_python_control() -> None:
+    """Nor scipy.optimize (the swing-up check and the IDA-PBC matching import it when they run)."""
     code = ("import sys; from cartpole_mj.design.lqr import lqr_design; lqr_design(); "
             "from cartpole_mj.compose import simulate; print(sorted(m for m in sys.modules "
-            "if m == 'control' or m.startswith(('control.', 'scipy.signal'))))")
+            "if m == 'control' or m.startswith(('control.', 'scipy.signal', 'scipy.optimize'))))")
     root = Path(__file__).resolve().parents[2]
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
                          check=True,
