@@ -135,6 +135,10 @@ class RobustPreset:
     (and at least ``pump_floor``; 0: never)."""
     pump_floor: float = 0.0
     """Achievable acceleration [m/s^2] from which energy pumping is used (below it the thesis law)."""
+    bounded_pumping: float = 0.0
+    """Achievable acceleration [m/s^2] below which the preset swings up by energy pumping for a bounded
+    drive (:mod:`cartpole_mj.compose.bounded_swingup`: the equivalent pendulum, the delay led, the
+    target and band from the gate; 0: never). Takes precedence over ``weak_motor``."""
     limited_gate: bool = False
     """Gate the thesis law's handover on the basin estimated with the motor model and the delay
     (:func:`gate_limits`) instead of the nominal one (measured: fewer catches on the harsh envelope,
@@ -338,6 +342,10 @@ class DriveDesign:
     weak: bool
     """The motor gives less than ``weak_motor``: energy pumping within ``a_ach``, the integrator
     saturating ``v`` at ``a_ach`` (what the basin's SNF does)."""
+    bounded: bool = False
+    """The drive gives less than ``bounded_pumping``: the bounded-drive pumping law
+    (:func:`cartpole_mj.compose.bounded_swingup.bounded_swingup_law`), the integrator saturating ``v``
+    at ``a_ach`` as with ``weak``."""
 
 
 def drive_design(drive: PlantParams | None, limits: CommandLimits, control_period: float,
@@ -345,9 +353,10 @@ def drive_design(drive: PlantParams | None, limits: CommandLimits, control_perio
     """The preset's design for the drive of ``drive`` (docs/notes/handover.md section 5)."""
     lim = plant_limits(drive, control_period) if drive is not None and preset.drive_limits else None
     motor, d = gate_limits(lim, limits.acceleration, control_period, preset.delay_ms)
-    weak = lim is not None and preset.pump_floor <= lim.a_achievable < min(preset.weak_motor,
-                                                                          limits.acceleration)
-    return DriveDesign(lim, motor, d, weak)
+    bounded = lim is not None and lim.a_achievable < min(preset.bounded_pumping, limits.acceleration)
+    weak = not bounded and lim is not None and preset.pump_floor <= lim.a_achievable < min(
+        preset.weak_motor, limits.acceleration)
+    return DriveDesign(lim, motor, d, weak or bounded, bounded)
 
 
 def gate_basin(stabilizer: str, spec: DesignSpec, limits: CommandLimits, preset: RobustPreset,
@@ -418,7 +427,11 @@ def build_swingup_scheme(swingup_law: str, scheme: str, stabilizer: str | None, 
         return build_scheme(scheme, stab_name, swingup_gains, thresholds, spec, control_period, limits, mode)
     dd = drive_design(drive if robust and swingup_law == DEFAULT_SWINGUP_LAW else None, limits,
                       control_period, preset)
-    if dd.weak and dd.limits is not None and drive is not None:
+    if dd.bounded and dd.limits is not None and drive is not None:
+        # the bounded-drive law needs the gate: built below, once the handover's entry level is known
+        limits = CommandLimits(limits.velocity, min(limits.acceleration, max(dd.limits.a_achievable, 1e-3)))
+        law = None
+    elif dd.weak and dd.limits is not None and drive is not None:
         # a weak motor: pump energy within what it gives (the integrator saturates v there too, as the
         # basin's SNF does), the law's gains and track guard designed on the drive
         limits = CommandLimits(limits.velocity, min(limits.acceleration, max(dd.limits.a_achievable, 1e-3)))
@@ -450,6 +463,14 @@ def build_swingup_scheme(swingup_law: str, scheme: str, stabilizer: str | None, 
                                replace(_basin_settings(preset), delay_ms=d_lag), float(track))
     selector = robust_selector(est)
     sig = measurement_sigmas(sensors) if robust and preset.estimator else None
+    if law is None:  # the bounded-drive law, on the gate the selector enters at
+        assert drive is not None
+        from cartpole_mj.compose.bounded_swingup import bounded_swingup_law
+
+        c_gate = est.certified if sig is None else handover_design(
+            est.P, est.level, est.certified, max(est.exit_level, est.level), est.theta_max, sig[0], sig[1],
+            float(control_period), spec.physical, preset.residual_theta, preset.residual_x).c_enter
+        law = bounded_swingup_law(drive, limits, control_period, est.P, c_gate, spec.physical, track)
     if sig is None:
         return ControlScheme(law, make_stabilizer(stab_name, spec), selector, control_period, limits,
                              spec.physical.l, mode)
