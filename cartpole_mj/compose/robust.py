@@ -427,6 +427,7 @@ def build_swingup_scheme(swingup_law: str, scheme: str, stabilizer: str | None, 
         return build_scheme(scheme, stab_name, swingup_gains, thresholds, spec, control_period, limits, mode)
     dd = drive_design(drive if robust and swingup_law == DEFAULT_SWINGUP_LAW else None, limits,
                       control_period, preset)
+    gate_limits_ = limits  # the bounded-drive law is handed over on the preset's gate of the loop's limits
     if dd.bounded and dd.limits is not None and drive is not None:
         # the bounded-drive law needs the gate: built below, once the handover's entry level is known
         limits = CommandLimits(limits.velocity, min(limits.acceleration, max(dd.limits.a_achievable, 1e-3)))
@@ -451,8 +452,9 @@ def build_swingup_scheme(swingup_law: str, scheme: str, stabilizer: str | None, 
     track = min(plant.track_half_length, PRESET_TRACK) if plant is not None else PRESET_TRACK
     if drive is not None and dd.limits is not None:
         track = min(drive.track_half_length, track)
-    est = gate_basin(stab_name, spec, limits, preset, track, dd if preset.limited_gate else None)
-    if dd.weak and dd.limits is not None:
+    est = gate_basin(stab_name, spec, gate_limits_ if dd.bounded else limits, preset, track,
+                     dd if preset.limited_gate else None)
+    if dd.weak and not dd.bounded and dd.limits is not None:
         # the integrator clips v at a_ach: the SNF cart that follows v within that bound is the model of
         # this loop; the velocity loop's lag counted as a delay ((L2))
         _, d_lag = gate_limits(replace(dd.limits, delay=dd.limits.loop_delay), limits.acceleration,

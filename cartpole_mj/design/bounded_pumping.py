@@ -14,7 +14,7 @@ Everything follows from the plant's data and the handover gate; nothing is read 
    the handover's entry level). With the cart at rest at its reference, the pendulum's orbit of
    energy ``E`` (``1/2 l_eq^2 theta_dot^2 = E + g l_eq (1 - cos theta)``, approaching the top)
    enters the gate iff ``min_theta x(theta)' P x(theta) <= c`` along it; the energies for which it
-   does form an interval ``[E_lo, E_hi]`` around 0 (found by bisection on the orbit, :func:`gate_energy_band`).
+   does form an interval ``[E_lo, E_hi]`` around 0 (bisection on the orbit, :func:`gate_energy_band`).
    The target is its middle, ``E_target = (E_lo + E_hi) / 2``, and the pump's proportional band is a
    quarter of its width, ``e_band = (E_hi - E_lo) / 4``, ``k_pump = a_pump / e_band``: the
    pump is bang-bang (the minimum-time pumping) until the energy is inside the half of the gate's
