@@ -139,6 +139,9 @@ class RobustPreset:
     """Achievable acceleration [m/s^2] below which the preset swings up by energy pumping for a bounded
     drive (:mod:`cartpole_mj.compose.bounded_swingup`: the equivalent pendulum, the delay led, the
     target and band from the gate; 0: never). Takes precedence over ``weak_motor``."""
+    hold_cap: bool = False
+    """With ``bounded_pumping``: the stabiliser is entered and held only within ``atan(a_ach / g)``, the
+    largest angle at which the drive can hold the pendulum at rest."""
     limited_gate: bool = False
     """Gate the thesis law's handover on the basin estimated with the motor model and the delay
     (:func:`gate_limits`) instead of the nominal one (measured: fewer catches on the harsh envelope,
@@ -480,7 +483,13 @@ def build_swingup_scheme(swingup_law: str, scheme: str, stabilizer: str | None, 
                            sig[0],
                            sig[1], float(control_period), spec.physical, preset.residual_theta,
                            preset.residual_x)
-    selector = BasinSelector(est.P, hand.c_enter, hand.c_exit, est.theta_max, hand.theta_exit)
+    theta_max, theta_exit = est.theta_max, hand.theta_exit
+    if dd.bounded and dd.limits is not None and preset.hold_cap:
+        # the stabiliser holds the pendulum only where the drive can: at rest at theta the cart must
+        # accelerate at g tan(theta) (4.1) to keep theta_ddot <= 0
+        theta_max = min(theta_max, math.atan(max(dd.limits.a_achievable, 1e-3) / spec.physical.g))
+        theta_exit = min(theta_exit, theta_max)
+    selector = BasinSelector(est.P, hand.c_enter, hand.c_exit, theta_max, theta_exit)
     return ControlScheme(law, make_stabilizer(stab_name, spec), selector, control_period, limits,
                          spec.physical.l, mode, estimator=hand.observer, estimate_laws=preset.estimate_laws)
 
