@@ -381,6 +381,17 @@ def gate_basin(stabilizer: str, spec: DesignSpec, limits: CommandLimits, preset:
                         limits.acceleration, base, float(track))
 
 
+def _hold_cap(selector: BasinSelector, dd: DriveDesign, preset: RobustPreset, g: float) -> BasinSelector:
+    """``selector`` with ``theta_max <= atan(a_ach / g)`` on a bounded drive with ``preset.hold_cap``:
+    at rest at ``theta`` the cart must accelerate at ``g tan(theta)`` to keep ``theta_ddot <= 0``
+    ((4.1) on the equivalent pendulum), so beyond that angle the drive cannot hold the pendulum and a
+    stabiliser entered there drives the cart into its end stop (measured, docs/results/envelopes.md)."""
+    if not (dd.bounded and dd.limits is not None and preset.hold_cap):
+        return selector
+    cap = min(selector.theta_max, math.atan(max(dd.limits.a_achievable, 1e-3) / g))
+    return replace(selector, theta_max=cap, theta_exit=min(selector.theta_exit, cap))
+
+
 def resolve_stabilizer(swingup_law: str, scheme: str, stabilizer: str | None, robust: bool = False) -> str:
     """The stabiliser a scheme uses: the one named, else the scheme's thesis stabiliser for the thesis
     law without ``robust``, else the preset's (:data:`ROBUST_STABILIZER`)."""
@@ -477,19 +488,15 @@ def build_swingup_scheme(swingup_law: str, scheme: str, stabilizer: str | None, 
             float(control_period), spec.physical, preset.residual_theta, preset.residual_x).c_enter
         law = bounded_swingup_law(drive, limits, control_period, est.P, c_gate, spec.physical, track)
     if sig is None:
+        selector = _hold_cap(selector, dd, preset, spec.physical.g)
         return ControlScheme(law, make_stabilizer(stab_name, spec), selector, control_period, limits,
                              spec.physical.l, mode)
     hand = handover_design(est.P, est.level, est.certified, max(est.exit_level, est.level), est.theta_max,
                            sig[0],
                            sig[1], float(control_period), spec.physical, preset.residual_theta,
                            preset.residual_x)
-    theta_max, theta_exit = est.theta_max, hand.theta_exit
-    if dd.bounded and dd.limits is not None and preset.hold_cap:
-        # the stabiliser holds the pendulum only where the drive can: at rest at theta the cart must
-        # accelerate at g tan(theta) (4.1) to keep theta_ddot <= 0
-        theta_max = min(theta_max, math.atan(max(dd.limits.a_achievable, 1e-3) / spec.physical.g))
-        theta_exit = min(theta_exit, theta_max)
-    selector = BasinSelector(est.P, hand.c_enter, hand.c_exit, theta_max, theta_exit)
+    selector = _hold_cap(BasinSelector(est.P, hand.c_enter, hand.c_exit, est.theta_max, hand.theta_exit),
+                         dd, preset, spec.physical.g)
     return ControlScheme(law, make_stabilizer(stab_name, spec), selector, control_period, limits,
                          spec.physical.l, mode, estimator=hand.observer, estimate_laws=preset.estimate_laws)
 

@@ -108,6 +108,14 @@ def test_preset_option_builds_the_law_only_below_its_threshold_and_not_by_defaul
     plain = build_swingup_scheme("thesis", "explicit", None, SwingUpGains(), SelectorThresholds(),
                                  DesignSpec(Physical()), 0.001, LIMITS, robust=True, drive=WEAK)
     assert not isinstance(plain.swingup, BoundedPumpingSwingUp)
+    assert sch.selector == plain.selector  # without the hold cap: the preset's gate of the loop's limits
+    # the hold cap: the stabiliser only where the drive can hold the pendulum at rest
+    capped = build_swingup_scheme("thesis", "explicit", None, SwingUpGains(), SelectorThresholds(),
+                                  DesignSpec(Physical()), 0.001, LIMITS, robust=True,
+                                  preset=RobustPreset(bounded_pumping=30.0, hold_cap=True), drive=WEAK)
+    a_ach = plant_limits(WEAK, 0.001).a_achievable
+    assert capped.selector.theta_max == pytest.approx(math.atan(a_ach / 9.81))
+    assert capped.selector.theta_exit <= capped.selector.theta_max < plain.selector.theta_max
 
 
 @pytest.mark.parametrize("plant", [
