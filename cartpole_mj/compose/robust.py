@@ -140,6 +140,9 @@ class RobustPreset:
     drive (:mod:`cartpole_mj.compose.bounded_swingup`: the equivalent pendulum, the delay led, the
     target and band from the gate; 0: never). Takes precedence over ``weak_motor``."""
     hold_cap: bool = False
+    stabilizer_guard: bool = False
+    """With ``bounded_pumping``: the stabiliser's command within the swing-up's track guard too
+    (:class:`~cartpole_mj.compose.bounded_swingup.GuardedStabilizer`)."""
     """With ``bounded_pumping``: the stabiliser is entered and held only within ``atan(a_ach / g)``, the
     largest angle at which the drive can hold the pendulum at rest."""
     limited_gate: bool = False
@@ -381,6 +384,17 @@ def gate_basin(stabilizer: str, spec: DesignSpec, limits: CommandLimits, preset:
                         limits.acceleration, base, float(track))
 
 
+def _stabilizer(name: str, spec: DesignSpec, law: Any, dd: DriveDesign, preset: RobustPreset) -> Any:
+    """The stabiliser; on a bounded drive with ``preset.stabilizer_guard`` within the swing-up's track
+    guard (:class:`~cartpole_mj.compose.bounded_swingup.GuardedStabilizer`)."""
+    stab = make_stabilizer(name, spec)
+    if dd.bounded and preset.stabilizer_guard:
+        from cartpole_mj.compose.bounded_swingup import GuardedStabilizer
+
+        return GuardedStabilizer(stab, law.gains)
+    return stab
+
+
 def _hold_cap(selector: BasinSelector, dd: DriveDesign, preset: RobustPreset, g: float) -> BasinSelector:
     """``selector`` with ``theta_max <= atan(a_ach / g)`` on a bounded drive with ``preset.hold_cap``:
     at rest at ``theta`` the cart must accelerate at ``g tan(theta)`` to keep ``theta_ddot <= 0``
@@ -489,15 +503,15 @@ def build_swingup_scheme(swingup_law: str, scheme: str, stabilizer: str | None, 
         law = bounded_swingup_law(drive, limits, control_period, est.P, c_gate, spec.physical, track)
     if sig is None:
         selector = _hold_cap(selector, dd, preset, spec.physical.g)
-        return ControlScheme(law, make_stabilizer(stab_name, spec), selector, control_period, limits,
-                             spec.physical.l, mode)
+        return ControlScheme(law, _stabilizer(stab_name, spec, law, dd, preset), selector, control_period,
+                             limits, spec.physical.l, mode)
     hand = handover_design(est.P, est.level, est.certified, max(est.exit_level, est.level), est.theta_max,
                            sig[0],
                            sig[1], float(control_period), spec.physical, preset.residual_theta,
                            preset.residual_x)
     selector = _hold_cap(BasinSelector(est.P, hand.c_enter, hand.c_exit, est.theta_max, hand.theta_exit),
                          dd, preset, spec.physical.g)
-    return ControlScheme(law, make_stabilizer(stab_name, spec), selector, control_period, limits,
+    return ControlScheme(law, _stabilizer(stab_name, spec, law, dd, preset), selector, control_period, limits,
                          spec.physical.l, mode, estimator=hand.observer, estimate_laws=preset.estimate_laws)
 
 
