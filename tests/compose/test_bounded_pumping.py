@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from cartpole_mj.blocks.integrator import CommandLimits
+from cartpole_mj.compose.bounded_swingup import GuardedStabilizer
 from cartpole_mj.compose.registry import DesignSpec, stabilizer_system
 from cartpole_mj.compose.robust import RobustPreset, build_swingup_scheme, drive_design
 from cartpole_mj.compose.simulate import RunConfig, simulate
@@ -138,3 +139,37 @@ def test_track_guard_holds_on_a_limited_drive_with_delay(plant: PlantParams) -> 
     # the command stayed within the achievable acceleration
     a_ach = plant_limits(plant, 0.001).a_achievable
     assert np.nanmax(np.abs(res.trajectory["v"])) <= a_ach
+
+
+def _scheme(plant: PlantParams, mode: str, guard: bool):
+    return build_swingup_scheme("thesis", "explicit", None, SwingUpGains(), SelectorThresholds(),
+                                DesignSpec(Physical()), 0.001, CommandLimits(plant.velocity_limit,
+                                                                             plant.acceleration_limit),
+                                mode=mode, robust=True, drive=plant,
+                                preset=RobustPreset(bounded_pumping=30.0, stabilizer_guard=guard))
+
+
+def test_guarded_stabilizer_is_the_stabilizer_inside_the_guard_and_bounded_outside() -> None:
+    sch = _scheme(WEAK, "full", True)
+    plain = _scheme(WEAK, "full", False)
+    assert isinstance(sch.stabilizer, GuardedStabilizer) and sch.stabilizer.name == plain.stabilizer.name
+    near = ExplicitState(0.05, 0.1, -0.2, 0.3)
+    assert sch.stabilizer(near, 0.0) == plain.stabilizer(near, 0.0)
+    # at the guard, moving out fast: the command brakes within a_guard whatever the stabiliser asks
+    g = sch.swingup.gains
+    out = ExplicitState(0.3, g.x_guard, 0.0, 1.5)
+    v, _ = sch.stabilizer(out, 0.0)
+    assert plain.stabilizer(out, 0.0)[0] > 0.0 and v == pytest.approx(-g.a_guard)
+
+
+def test_guarded_stabilizer_keeps_a_weak_drive_off_the_end_stop() -> None:
+    # a lean the 3.0 m/s^2 drive cannot hold (atan(a/g) = 17 deg): the saturated LQR drives the cart
+    # into the end stop; within the guard it stops inside the track
+    plant = PlantParams(force_limit=8.0, m_c=1.2, m_p=0.3, kv=800.0, actuation_delay=0.008,
+                        measurement_delay=0.001, rail_friction=2.0)
+    cfg = RunConfig(plant_params=plant, mode="stabilizer", duration=3.0, robust=True,
+                    x0=ExplicitState(0.35, 0.0, 0.0, 0.0))
+    free = simulate(cfg, scheme=_scheme(plant, "stabilizer", False), keep_trajectory=False).metrics
+    assert free["end_stop_contacts"] >= 1
+    held = simulate(cfg, scheme=_scheme(plant, "stabilizer", True), keep_trajectory=False).metrics
+    assert held["end_stop_contacts"] == 0 and held["max_abs_x_c"] < plant.track_half_length
