@@ -66,7 +66,7 @@ from cartpole_mj.design.swingup import max_target_energy
 
 __all__ = ["CHI2_4", "PRESET_DELAY_MS", "ROBUST_STABILIZER", "WEAK_MOTOR", "DriveDesign", "Handover",
            "RobustPreset", "basin_selector_for", "build_law_scheme", "build_robust_scheme",
-           "build_swingup_scheme",
+           "build_swingup_scheme", "catch_acceleration",
            "drive_design", "gate_basin", "gate_limits", "handover_design", "measurement_sigmas",
            "preset_basin",
            "resolve_stabilizer", "robust_selector"]
@@ -140,6 +140,10 @@ class RobustPreset:
     drive (:mod:`cartpole_mj.compose.bounded_swingup`: the equivalent pendulum, the delay led, the
     target and band from the gate; 0: never). Takes precedence over ``weak_motor``."""
     hold_cap: bool = False
+    bounded_catch: bool = False
+    """With ``bounded_pumping``: the threshold is at most what the catch needs,
+    :func:`catch_acceleration` (a drive that gives the stabiliser's largest command over the entry set
+    keeps the thesis law)."""
     stabilizer_guard: bool = False
     """With ``bounded_pumping``: the stabiliser's command within the swing-up's track guard too
     (:class:`~cartpole_mj.compose.bounded_swingup.GuardedStabilizer`)."""
@@ -384,6 +388,27 @@ def gate_basin(stabilizer: str, spec: DesignSpec, limits: CommandLimits, preset:
                         limits.acceleration, base, float(track))
 
 
+def catch_acceleration(stabilizer: str, spec: DesignSpec, limits: CommandLimits, preset: RobustPreset,
+                       track: float, sensors: Any = None, control_period: float = 0.001) -> float:
+    """What the catch needs [m/s^2]: the largest command ``|K x|`` of the stabiliser over the preset's
+    entry set ``x' P x <= c_enter``, ``sqrt(c_enter K P^-1 K')`` (``c_enter`` of :func:`handover_design`
+    with the run's sensors, else the certified level). A drive that gives less saturates during the
+    catch (``RobustPreset.bounded_catch``); inf for a stabiliser without a gain vector ``K``."""
+    law = make_stabilizer(stabilizer, spec)
+    K = getattr(law, "K", None)
+    if K is None:
+        return math.inf
+    est = gate_basin(stabilizer, spec, limits, preset, track)
+    c = est.certified
+    sig = measurement_sigmas(sensors) if preset.estimator else None
+    if sig is not None:
+        c = handover_design(est.P, est.level, est.certified, max(est.exit_level, est.level), est.theta_max,
+                            sig[0], sig[1], float(control_period), spec.physical, preset.residual_theta,
+                            preset.residual_x).c_enter
+    k = np.asarray(K, dtype=float)
+    return math.sqrt(c * float(k @ np.linalg.solve(np.asarray(est.P, dtype=float), k)))
+
+
 def _stabilizer(name: str, spec: DesignSpec, law: Any, dd: DriveDesign, preset: RobustPreset) -> Any:
     """The stabiliser; on a bounded drive with ``preset.stabilizer_guard`` within the swing-up's track
     guard (:class:`~cartpole_mj.compose.bounded_swingup.GuardedStabilizer`)."""
@@ -453,6 +478,12 @@ def build_swingup_scheme(swingup_law: str, scheme: str, stabilizer: str | None, 
     stab_name = resolve_stabilizer(swingup_law, scheme, stabilizer, robust)
     if swingup_law == DEFAULT_SWINGUP_LAW and not robust and not basin_handover:
         return build_scheme(scheme, stab_name, swingup_gains, thresholds, spec, control_period, limits, mode)
+    if preset.bounded_catch and preset.bounded_pumping > 0.0 and robust and drive is not None \
+            and swingup_law == DEFAULT_SWINGUP_LAW:
+        track0 = min(plant.track_half_length, PRESET_TRACK) if plant is not None else PRESET_TRACK
+        a_catch = catch_acceleration(stab_name, spec, limits, preset, min(drive.track_half_length, track0),
+                                     sensors, control_period)
+        preset = replace(preset, bounded_pumping=min(preset.bounded_pumping, a_catch))
     dd = drive_design(drive if robust and swingup_law == DEFAULT_SWINGUP_LAW else None, limits,
                       control_period, preset)
     gate_limits_ = limits  # the bounded-drive law is handed over on the preset's gate of the loop's limits
