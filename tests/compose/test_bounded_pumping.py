@@ -10,8 +10,14 @@ import pytest
 
 from cartpole_mj.blocks.integrator import CommandLimits
 from cartpole_mj.compose.bounded_swingup import GuardedStabilizer
-from cartpole_mj.compose.registry import DesignSpec, stabilizer_system
-from cartpole_mj.compose.robust import RobustPreset, build_swingup_scheme, drive_design
+from cartpole_mj.compose.registry import DesignSpec, make_stabilizer, stabilizer_system
+from cartpole_mj.compose.robust import (
+    RobustPreset,
+    build_swingup_scheme,
+    catch_acceleration,
+    drive_design,
+    gate_basin,
+)
 from cartpole_mj.compose.simulate import RunConfig, simulate
 from cartpole_mj.controllers.bounded_pumping import BoundedPumpingSwingUp
 from cartpole_mj.controllers.energy_pumping import EnergyPumpingSwingUp
@@ -173,3 +179,26 @@ def test_guarded_stabilizer_keeps_a_weak_drive_off_the_end_stop() -> None:
     assert free["end_stop_contacts"] >= 1
     held = simulate(cfg, scheme=_scheme(plant, "stabilizer", True), keep_trajectory=False).metrics
     assert held["end_stop_contacts"] == 0 and held["max_abs_x_c"] < plant.track_half_length
+
+
+def test_catch_rule_keeps_the_thesis_law_on_a_drive_that_gives_what_the_catch_needs() -> None:
+    spec = DesignSpec(Physical())
+    a_catch = catch_acceleration("lqr", spec, LIMITS, RobustPreset(), 1.0)
+    est = gate_basin("lqr", spec, LIMITS, RobustPreset(), 1.0)
+    k = np.asarray(make_stabilizer("lqr", spec).K)
+    Pm = np.asarray(est.P)
+    # the largest |K x| over x' P x <= certified (no sensors: the certified level is the entry level)
+    u = np.random.default_rng(1).normal(size=(20000, 4))
+    x = u * np.sqrt(est.certified / np.einsum("ij,jk,ik->i", u, Pm, u))[:, None]
+    peak = np.max(np.abs(x @ k))
+    assert peak <= a_catch * (1 + 1e-9) and peak >= 0.9 * a_catch
+    strong = PlantParams(force_limit=40.0, m_c=1.0, m_p=0.3, kv=800.0, actuation_delay=0.004)
+    assert a_catch < plant_limits(strong, 0.001).a_achievable < 30.0  # the motor binds
+    rule = RobustPreset(bounded_pumping=30.0, bounded_catch=True)
+
+    def law_of(plant: PlantParams) -> object:
+        return build_swingup_scheme("thesis", "explicit", None, SwingUpGains(), SelectorThresholds(), spec,
+                                    0.001, LIMITS, robust=True, preset=rule, drive=plant).swingup
+
+    assert not isinstance(law_of(strong), BoundedPumpingSwingUp)
+    assert isinstance(law_of(WEAK), BoundedPumpingSwingUp)  # a_ach 6.0 < a_catch
