@@ -66,7 +66,7 @@ from cartpole_mj.design.swingup import max_target_energy
 
 __all__ = ["CHI2_4", "PRESET_DELAY_MS", "ROBUST_STABILIZER", "WEAK_MOTOR", "DriveDesign", "Handover",
            "RobustPreset", "basin_selector_for", "build_law_scheme", "build_robust_scheme",
-           "build_swingup_scheme",
+           "build_swingup_scheme", "catch_acceleration",
            "drive_design", "gate_basin", "gate_limits", "handover_design", "measurement_sigmas",
            "preset_basin",
            "resolve_stabilizer", "robust_selector"]
@@ -135,6 +135,20 @@ class RobustPreset:
     (and at least ``pump_floor``; 0: never)."""
     pump_floor: float = 0.0
     """Achievable acceleration [m/s^2] from which energy pumping is used (below it the thesis law)."""
+    bounded_pumping: float = 0.0
+    """Achievable acceleration [m/s^2] below which the preset swings up by energy pumping for a bounded
+    drive (:mod:`cartpole_mj.compose.bounded_swingup`: the equivalent pendulum, the delay led, the
+    target and band from the gate; 0: never). Takes precedence over ``weak_motor``."""
+    hold_cap: bool = False
+    bounded_catch: bool = False
+    """With ``bounded_pumping``: the threshold is at most what the catch needs,
+    :func:`catch_acceleration` (a drive that gives the stabiliser's largest command over the entry set
+    keeps the thesis law)."""
+    stabilizer_guard: bool = False
+    """With ``bounded_pumping``: the stabiliser's command within the swing-up's track guard too
+    (:class:`~cartpole_mj.compose.bounded_swingup.GuardedStabilizer`)."""
+    """With ``bounded_pumping``: the stabiliser is entered and held only within ``atan(a_ach / g)``, the
+    largest angle at which the drive can hold the pendulum at rest."""
     limited_gate: bool = False
     """Gate the thesis law's handover on the basin estimated with the motor model and the delay
     (:func:`gate_limits`) instead of the nominal one (measured: fewer catches on the harsh envelope,
@@ -338,6 +352,10 @@ class DriveDesign:
     weak: bool
     """The motor gives less than ``weak_motor``: energy pumping within ``a_ach``, the integrator
     saturating ``v`` at ``a_ach`` (what the basin's SNF does)."""
+    bounded: bool = False
+    """The drive gives less than ``bounded_pumping``: the bounded-drive pumping law
+    (:func:`cartpole_mj.compose.bounded_swingup.bounded_swingup_law`), the integrator saturating ``v``
+    at ``a_ach`` as with ``weak``."""
 
 
 def drive_design(drive: PlantParams | None, limits: CommandLimits, control_period: float,
@@ -345,9 +363,10 @@ def drive_design(drive: PlantParams | None, limits: CommandLimits, control_perio
     """The preset's design for the drive of ``drive`` (docs/notes/handover.md section 5)."""
     lim = plant_limits(drive, control_period) if drive is not None and preset.drive_limits else None
     motor, d = gate_limits(lim, limits.acceleration, control_period, preset.delay_ms)
-    weak = lim is not None and preset.pump_floor <= lim.a_achievable < min(preset.weak_motor,
-                                                                          limits.acceleration)
-    return DriveDesign(lim, motor, d, weak)
+    bounded = lim is not None and lim.a_achievable < min(preset.bounded_pumping, limits.acceleration)
+    weak = not bounded and lim is not None and preset.pump_floor <= lim.a_achievable < min(
+        preset.weak_motor, limits.acceleration)
+    return DriveDesign(lim, motor, d, weak or bounded, bounded)
 
 
 def gate_basin(stabilizer: str, spec: DesignSpec, limits: CommandLimits, preset: RobustPreset,
@@ -367,6 +386,49 @@ def gate_basin(stabilizer: str, spec: DesignSpec, limits: CommandLimits, preset:
             pass
     return preset_basin(stabilizer, spec.physical, tuple(spec.Q), float(spec.R), limits.velocity,
                         limits.acceleration, base, float(track))
+
+
+def catch_acceleration(stabilizer: str, spec: DesignSpec, limits: CommandLimits, preset: RobustPreset,
+                       track: float, sensors: Any = None, control_period: float = 0.001) -> float:
+    """What the catch needs [m/s^2]: the largest command ``|K x|`` of the stabiliser over the preset's
+    entry set ``x' P x <= c_enter``, ``sqrt(c_enter K P^-1 K')`` (``c_enter`` of :func:`handover_design`
+    with the run's sensors, else the certified level). A drive that gives less saturates during the
+    catch (``RobustPreset.bounded_catch``); inf for a stabiliser without a gain vector ``K``."""
+    law = make_stabilizer(stabilizer, spec)
+    K = getattr(law, "K", None)
+    if K is None:
+        return math.inf
+    est = gate_basin(stabilizer, spec, limits, preset, track)
+    c = est.certified
+    sig = measurement_sigmas(sensors) if preset.estimator else None
+    if sig is not None:
+        c = handover_design(est.P, est.level, est.certified, max(est.exit_level, est.level), est.theta_max,
+                            sig[0], sig[1], float(control_period), spec.physical, preset.residual_theta,
+                            preset.residual_x).c_enter
+    k = np.asarray(K, dtype=float)
+    return math.sqrt(c * float(k @ np.linalg.solve(np.asarray(est.P, dtype=float), k)))
+
+
+def _stabilizer(name: str, spec: DesignSpec, law: Any, dd: DriveDesign, preset: RobustPreset) -> Any:
+    """The stabiliser; on a bounded drive with ``preset.stabilizer_guard`` within the swing-up's track
+    guard (:class:`~cartpole_mj.compose.bounded_swingup.GuardedStabilizer`)."""
+    stab = make_stabilizer(name, spec)
+    if dd.bounded and preset.stabilizer_guard:
+        from cartpole_mj.compose.bounded_swingup import GuardedStabilizer
+
+        return GuardedStabilizer(stab, law.gains)
+    return stab
+
+
+def _hold_cap(selector: BasinSelector, dd: DriveDesign, preset: RobustPreset, g: float) -> BasinSelector:
+    """``selector`` with ``theta_max <= atan(a_ach / g)`` on a bounded drive with ``preset.hold_cap``:
+    at rest at ``theta`` the cart must accelerate at ``g tan(theta)`` to keep ``theta_ddot <= 0``
+    ((4.1) on the equivalent pendulum), so beyond that angle the drive cannot hold the pendulum and a
+    stabiliser entered there drives the cart into its end stop (measured, docs/results/envelopes.md)."""
+    if not (dd.bounded and dd.limits is not None and preset.hold_cap):
+        return selector
+    cap = min(selector.theta_max, math.atan(max(dd.limits.a_achievable, 1e-3) / g))
+    return replace(selector, theta_max=cap, theta_exit=min(selector.theta_exit, cap))
 
 
 def resolve_stabilizer(swingup_law: str, scheme: str, stabilizer: str | None, robust: bool = False) -> str:
@@ -416,9 +478,20 @@ def build_swingup_scheme(swingup_law: str, scheme: str, stabilizer: str | None, 
     stab_name = resolve_stabilizer(swingup_law, scheme, stabilizer, robust)
     if swingup_law == DEFAULT_SWINGUP_LAW and not robust and not basin_handover:
         return build_scheme(scheme, stab_name, swingup_gains, thresholds, spec, control_period, limits, mode)
+    if preset.bounded_catch and preset.bounded_pumping > 0.0 and robust and drive is not None \
+            and swingup_law == DEFAULT_SWINGUP_LAW:
+        track0 = min(plant.track_half_length, PRESET_TRACK) if plant is not None else PRESET_TRACK
+        a_catch = catch_acceleration(stab_name, spec, limits, preset, min(drive.track_half_length, track0),
+                                     sensors, control_period)
+        preset = replace(preset, bounded_pumping=min(preset.bounded_pumping, a_catch))
     dd = drive_design(drive if robust and swingup_law == DEFAULT_SWINGUP_LAW else None, limits,
                       control_period, preset)
-    if dd.weak and dd.limits is not None and drive is not None:
+    gate_limits_ = limits  # the bounded-drive law is handed over on the preset's gate of the loop's limits
+    if dd.bounded and dd.limits is not None and drive is not None:
+        # the bounded-drive law needs the gate: built below, once the handover's entry level is known
+        limits = CommandLimits(limits.velocity, min(limits.acceleration, max(dd.limits.a_achievable, 1e-3)))
+        law = None
+    elif dd.weak and dd.limits is not None and drive is not None:
         # a weak motor: pump energy within what it gives (the integrator saturates v there too, as the
         # basin's SNF does), the law's gains and track guard designed on the drive
         limits = CommandLimits(limits.velocity, min(limits.acceleration, max(dd.limits.a_achievable, 1e-3)))
@@ -438,8 +511,9 @@ def build_swingup_scheme(swingup_law: str, scheme: str, stabilizer: str | None, 
     track = min(plant.track_half_length, PRESET_TRACK) if plant is not None else PRESET_TRACK
     if drive is not None and dd.limits is not None:
         track = min(drive.track_half_length, track)
-    est = gate_basin(stab_name, spec, limits, preset, track, dd if preset.limited_gate else None)
-    if dd.weak and dd.limits is not None:
+    est = gate_basin(stab_name, spec, gate_limits_ if dd.bounded else limits, preset, track,
+                     dd if preset.limited_gate else None)
+    if dd.weak and not dd.bounded and dd.limits is not None:
         # the integrator clips v at a_ach: the SNF cart that follows v within that bound is the model of
         # this loop; the velocity loop's lag counted as a delay ((L2))
         _, d_lag = gate_limits(replace(dd.limits, delay=dd.limits.loop_delay), limits.acceleration,
@@ -450,15 +524,25 @@ def build_swingup_scheme(swingup_law: str, scheme: str, stabilizer: str | None, 
                                replace(_basin_settings(preset), delay_ms=d_lag), float(track))
     selector = robust_selector(est)
     sig = measurement_sigmas(sensors) if robust and preset.estimator else None
+    if law is None:  # the bounded-drive law, on the gate the selector enters at
+        assert drive is not None
+        from cartpole_mj.compose.bounded_swingup import bounded_swingup_law
+
+        c_gate = est.certified if sig is None else handover_design(
+            est.P, est.level, est.certified, max(est.exit_level, est.level), est.theta_max, sig[0], sig[1],
+            float(control_period), spec.physical, preset.residual_theta, preset.residual_x).c_enter
+        law = bounded_swingup_law(drive, limits, control_period, est.P, c_gate, spec.physical, track)
     if sig is None:
-        return ControlScheme(law, make_stabilizer(stab_name, spec), selector, control_period, limits,
-                             spec.physical.l, mode)
+        selector = _hold_cap(selector, dd, preset, spec.physical.g)
+        return ControlScheme(law, _stabilizer(stab_name, spec, law, dd, preset), selector, control_period,
+                             limits, spec.physical.l, mode)
     hand = handover_design(est.P, est.level, est.certified, max(est.exit_level, est.level), est.theta_max,
                            sig[0],
                            sig[1], float(control_period), spec.physical, preset.residual_theta,
                            preset.residual_x)
-    selector = BasinSelector(est.P, hand.c_enter, hand.c_exit, est.theta_max, hand.theta_exit)
-    return ControlScheme(law, make_stabilizer(stab_name, spec), selector, control_period, limits,
+    selector = _hold_cap(BasinSelector(est.P, hand.c_enter, hand.c_exit, est.theta_max, hand.theta_exit),
+                         dd, preset, spec.physical.g)
+    return ControlScheme(law, _stabilizer(stab_name, spec, law, dd, preset), selector, control_period, limits,
                          spec.physical.l, mode, estimator=hand.observer, estimate_laws=preset.estimate_laws)
 
 
