@@ -38,7 +38,7 @@ from cartpole_mj.plant.base import Plant
 from cartpole_mj.schema import MAX_DURATION, PLANT_KINDS, check_run  # noqa: F401 - MAX_DURATION re-exported
 from cartpole_mj.simulation.loop import run_loop
 from cartpole_mj.simulation.metrics import MetricsAccumulator, MetricsSink, run_metrics
-from cartpole_mj.simulation.trajectory import Recorder, Trajectory
+from cartpole_mj.simulation.trajectory import RECORDED, Recorder, Trajectory
 
 __all__ = [
     "DESIGN_SOURCES",
@@ -454,9 +454,6 @@ def simulate_batch(configs: Sequence[RunConfig],
         :class:`~cartpole_mj.design.errors.DesignError` before the run, a :class:`SimulationError`
         after it): one failed run never stops the others.
     """
-    from cartpole_mj.core.reference import StackedSchedule
-    from cartpole_mj.plant.mujoco_batch import MuJoCoBatchPlant
-
     configs = list(configs)
     if not configs:
         return []
@@ -478,31 +475,71 @@ def simulate_batch(configs: Sequence[RunConfig],
             out[i] = exc
     idx = list(schemes)
     if idx:
-        run = [configs[i] for i in idx]
-        plant: Plant = MuJoCoBatchPlant([c.plant_params for c in run], run[0].control_period, nthread)
-        if wrap is not None:
-            plant = wrap(plant, idx)
-        stacked = ControlScheme.stacked([schemes[i] for i in idx], [c.design.physical.l for c in run],
-                                        compiled=compiled)
-        x0 = ExplicitState(*(np.array([c.x0[j] for c in run]) for j in range(4)))
-        wall = time.perf_counter()
-        # rows of (B,) arrays packed every 256 periods: few Python tuples alive at once
-        rec = run_loop(plant, stacked, x0, run[0].duration, StackedSchedule([c.x_ref for c in run]),
-                       Recorder(chunk=256))
-        wall = (time.perf_counter() - wall) / len(run)
-        columns = rec.columns()
-        invalid = plant.instability()
-        final_mode = np.asarray(stacked.mode)
-        for j, i in enumerate(idx):
-            sc = schemes[i]
-            sc.mode = int(final_mode[j])
-            cols = {name: np.ascontiguousarray(col[:, j]) for name, col in columns.items()}
-            try:
-                out[i] = _result(configs[i], cols, sc, wall, invalid[j],
-                                 {"wall_time_s": wall, "design": configs[i].design_source,
-                                  **_design_check_metrics(configs[i])})
-            except SimulationError as exc:
-                out[i] = exc
+        _run_batch(configs, idx, schemes, out, wrap, nthread, compiled)
     return out  # type: ignore[return-value]
 
 
+def _run_batch(configs: list[RunConfig], idx: list[int], schemes: dict[int, ControlScheme],
+               out: list[Any], wrap: Callable[[Plant, list[int]], Plant] | None, nthread: int,
+               compiled: bool | None, callback: bool = True) -> None:
+    """Run ``configs[idx]`` (their ``schemes``) as one batch and put each result into ``out[i]``.
+
+    Where the batch is plain (no sensing wrappers, a plain MuJoCo plant, every block compiled, one
+    thread) its periods run inside MuJoCo's stepping (:mod:`cartpole_mj.plant.mujoco_batch_compiled`),
+    rows bit for bit those of the Python loop; the runs MuJoCo reset or failed in are run again here
+    on the Python loop (``callback=False``).
+    """
+    from cartpole_mj.core.reference import StackedSchedule
+    from cartpole_mj.plant.mujoco_batch import MuJoCoBatchPlant
+
+    run = [configs[i] for i in idx]
+    plant: Plant = MuJoCoBatchPlant([c.plant_params for c in run], run[0].control_period, nthread)
+    if wrap is not None:
+        plant = wrap(plant, idx)
+    stacked = ControlScheme.stacked([schemes[i] for i in idx], [c.design.physical.l for c in run],
+                                    compiled=compiled)
+    x0 = ExplicitState(*(np.array([c.x0[j] for c in run]) for j in range(4)))
+    reference = StackedSchedule([c.x_ref for c in run])
+    fast = _batch_callback(plant, stacked, nthread) if callback else None
+    wall = time.perf_counter()
+    data = fast(plant, stacked, x0, run[0].duration, reference) if fast is not None else None
+    redo: list[int] = []
+    if data is not None:
+        data, redo = data
+        columns = {name: data[j] for j, name in enumerate(RECORDED)}  # (B, n + 1) each
+    else:
+        # rows of (B,) arrays packed every 256 periods: few Python tuples alive at once
+        rec = run_loop(plant, stacked, x0, run[0].duration, reference, Recorder(chunk=256))
+        columns = {name: col.T for name, col in rec.columns().items()}
+    wall = (time.perf_counter() - wall) / len(run)
+    invalid = plant.instability()
+    final_mode = np.asarray(stacked.mode)
+    again = set(redo)
+    for j, i in enumerate(idx):
+        if j in again:
+            continue
+        sc = schemes[i]
+        sc.mode = int(final_mode[j])
+        cols = {name: np.ascontiguousarray(col[j]) for name, col in columns.items()}
+        try:
+            out[i] = _result(configs[i], cols, sc, wall, invalid[j],
+                             {"wall_time_s": wall, "design": configs[i].design_source,
+                              **_design_check_metrics(configs[i])})
+        except SimulationError as exc:
+            out[i] = exc
+    if redo:  # MuJoCo reset these runs' state or raised in them: the Python loop, as alone
+        sub = [idx[j] for j in redo]
+        fresh = {i: make_scheme(configs[i]) for i in sub}
+        _run_batch(configs, sub, fresh, out, wrap, nthread, compiled, callback=False)
+
+
+def _batch_callback(plant: Plant, stacked: ControlScheme, nthread: int) -> Any:
+    """:func:`~cartpole_mj.plant.mujoco_batch_compiled.run_compiled_batch` if the batch can run inside
+    MuJoCo's stepping, else None (numba missing, a wrapped plant, a block without a compiled form)."""
+    if getattr(stacked, "_compiled", None) is None:
+        return None
+    try:
+        from cartpole_mj.plant.mujoco_batch_compiled import batch_compiled_reason, run_compiled_batch
+    except ImportError:  # pragma: no cover - numba missing
+        return None
+    return run_compiled_batch if batch_compiled_reason(plant, stacked, nthread) is None else None

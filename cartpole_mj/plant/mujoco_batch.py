@@ -28,7 +28,7 @@ from cartpole_mj.core.coords import ExplicitState
 from cartpole_mj.core.params import PlantParams
 from cartpole_mj.plant.base import Measurement
 from cartpole_mj.plant.health import instability_message
-from cartpole_mj.plant.model import build_model, structure
+from cartpole_mj.plant.model import build_model, build_spec, structure
 from cartpole_mj.plant.mujoco_plant import BAD_STATE_WARNINGS, MuJoCoPlant, substeps_for
 
 __all__ = ["MuJoCoBatchPlant", "cached_model", "make_batch"]
@@ -41,6 +41,15 @@ _NUMBER = 1  # Batch.warning[sim, warning] holds (lastinfo, number) as MjData.wa
 def cached_model(params: PlantParams) -> mujoco.MjModel:
     """Compiled model of ``params`` (cached: repeats and controller grids share plants; read only)."""
     return build_model(params)
+
+
+@functools.lru_cache(maxsize=16)
+def indexed_model(params: PlantParams) -> mujoco.MjModel:
+    """:func:`cached_model` of ``params`` with one ``userdata`` slot (the run's index for the compiled
+    batch, :mod:`cartpole_mj.plant.mujoco_batch_compiled`): the same physics, field for field."""
+    spec = build_spec(params)
+    spec.nuserdata = 1
+    return spec.compile()
 
 
 def _field(m: mujoco.MjModel, name: str) -> np.ndarray:
@@ -90,14 +99,16 @@ def _parameter_fields(key: tuple[str, int, int] = ("p", 0, 0)) -> tuple[str, ...
 
 
 def make_batch(models: list[mujoco.MjModel], nthread: int = 1,
-               key: tuple[str, int, int] = ("p", 0, 0)) -> Batch:
+               key: tuple[str, int, int] = ("p", 0, 0), base: mujoco.MjModel | None = None) -> Batch:
     """A :class:`mujoco.batch.Batch` running simulation ``i`` on ``models[i]``.
 
     The models come from one MJCF with different parameters: the fields that differ are given
     per-simulation values copied from the compiled models (``Batch.expand``), which keeps one shared
-    model in cache and is bit-identical to stepping each compiled model on its own.
+    model in cache and is bit-identical to stepping each compiled model on its own. ``base`` (default
+    ``models[0]``): the batch's shared model, ``models[0]`` with other sizes that the physics does not
+    read (:func:`indexed_model`).
     """
-    batch = Batch(models[0], nsim=len(models), nthread=nthread)
+    batch = Batch(models[0] if base is None else base, nsim=len(models), nthread=nthread)
     for name in _parameter_fields(key):
         ref = np.asarray(_field(models[0], name))
         values = [np.asarray(_field(m, name)) for m in models]
@@ -137,7 +148,9 @@ class MuJoCoBatchPlant:
         self.control_period = control_period
         (self.substeps,) = steps
         (self._key,) = keys
-        self.batch = make_batch([cached_model(p) for p in params], nthread, self._key)
+        # a plain batch gets the run-index slot of the compiled batch (mujoco_batch_compiled)
+        base = indexed_model(params[0]) if self._key == ("p", 0, 0) else None
+        self.batch = make_batch([cached_model(p) for p in params], nthread, self._key, base)
         self.limits = stack([CommandLimits(p.velocity_limit, p.acceleration_limit) for p in params])
         b = self.batch
         self._qpos, self._qvel = b.bind("qpos"), b.bind("qvel")
