@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import copy
+import functools
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field, fields, is_dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -154,12 +156,46 @@ class RunConfig:
         return replace(self, **changes)
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-serialisable form (stored in trajectory metadata)."""
-        out = asdict(self)
+        """JSON-serialisable form (stored in trajectory metadata).
+
+        Equal to ``dataclasses.asdict(self)`` with ``x_ref`` as text, ``x0`` as a list and ``nominal``
+        the design's pendulum, built without asdict's deep copies of the fields it replaces (a batch
+        builds one per run)."""
+        out = {f.name: None if f.name in _REPLACED else _as_plain(getattr(self, f.name))
+               for f in _config_fields()}
         out["x_ref"] = str(self.x_ref)
         out["x0"] = list(self.x0)
-        out["nominal"] = asdict(self.design.physical)
+        out["nominal"] = _as_plain(self.design.physical)
         return out
+
+
+_REPLACED = frozenset({"x_ref", "x0", "nominal"})
+_ATOMIC = (float, int, str, bool, type(None))
+
+
+@functools.cache
+def _class_fields(cls: type) -> tuple[Any, ...]:
+    return fields(cls)
+
+
+def _config_fields() -> tuple[Any, ...]:
+    return _class_fields(RunConfig)
+
+
+def _as_plain(value: Any) -> Any:
+    """``dataclasses.asdict``'s conversion of one value (dataclasses to dicts, containers rebuilt,
+    other values deep-copied; atomic values are their own copies)."""
+    if type(value) in _ATOMIC:
+        return value
+    if is_dataclass(value) and not isinstance(value, type):
+        return {f.name: _as_plain(getattr(value, f.name)) for f in _class_fields(type(value))}
+    if isinstance(value, tuple) and hasattr(value, "_fields"):
+        return type(value)(*[_as_plain(v) for v in value])
+    if isinstance(value, list | tuple):
+        return type(value)(_as_plain(v) for v in value)
+    if isinstance(value, dict):
+        return type(value)((_as_plain(k), _as_plain(v)) for k, v in value.items())
+    return copy.deepcopy(value)
 
 
 @dataclass

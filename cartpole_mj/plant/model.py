@@ -38,6 +38,7 @@ The realism features of issue 11 (each off by default, leaving the model above u
 
 from __future__ import annotations
 
+import functools
 from importlib import resources
 from pathlib import Path
 
@@ -61,6 +62,7 @@ POINT_MASS_INERTIA = 1e-9
 """Principal inertia [kg m^2] of the tip about its own centre: ~4e-8 of ``m_p l^2`` for the defaults."""
 
 
+@functools.lru_cache(maxsize=1)
 def model_path() -> Path:
     """Path of the MJCF file shipped with the package (a copy of the repository's ``models/``)."""
     packaged = resources.files("cartpole_mj") / "models" / "cartpole.xml"
@@ -140,9 +142,15 @@ def _add_pi_loop(spec: mujoco.MjSpec, params: PlantParams) -> None:
     force.objname = "slider"
 
 
+@functools.lru_cache(maxsize=1)
+def _template() -> mujoco.MjSpec:
+    """The shipped MJCF, parsed (never modified: :func:`build_spec` edits copies)."""
+    return mujoco.MjSpec.from_file(str(model_path()))
+
+
 def build_spec(params: PlantParams) -> mujoco.MjSpec:
     """Return an :class:`mujoco.MjSpec` of the cart-pole with ``params`` applied (not compiled)."""
-    spec = mujoco.MjSpec.from_file(str(model_path()))
+    spec = _template().copy()  # parsed once per process: a copy is a third of parsing the file
     spec.option.timestep = params.timestep
     spec.option.gravity = [0.0, 0.0, -params.g]
 

@@ -99,10 +99,30 @@ def _violation(storage: np.ndarray, mode: np.ndarray, which: int) -> float:
     return float(np.count_nonzero(grew) / grew.size)
 
 
+def _run_metrics(traj: Trajectory, setup: RunSetup) -> dict[str, Any]:
+    """:func:`run_metrics` of the run: the engines' own (``traj.meta["metrics"]``, computed by
+    :func:`~cartpole_mj.compose.simulate.simulate` / ``simulate_batch`` from these rows with this
+    track and period) when the trajectory carries them, else computed here."""
+    c = setup.config
+    meta = traj.meta.get("metrics")
+    cfg = traj.meta.get("config")
+    if (isinstance(meta, dict) and isinstance(cfg, dict) and meta.keys() >= _RUN_METRIC_KEYS
+            and cfg.get("control_period") == c.control_period
+            and (cfg.get("plant_params") or {}).get("track_half_length") == c.plant_params.track_half_length):
+        return meta
+    return run_metrics(traj, c.plant_params.track_half_length, c.control_period)
+
+
+_RUN_METRIC_KEYS = frozenset({
+    "stabilized", "stabilized_measured", "switch_time", "time_to_stabilize", "stabilizer_entries",
+    "max_abs_x_c", "max_abs_x_c_measured", "max_abs_velocity_command", "end_stop_contacts",
+    "end_stop_contacts_measured", "end_stop_time", "max_abs_force", "final_theta_wrapped",
+    "final_x_c_error", "n_switches_to_stabilizer", "n_switches_to_swingup", "events"})
+
+
 def row_metrics(traj: Trajectory, setup: RunSetup) -> dict[str, Any]:
     """The metric columns of one run (see module docstring)."""
-    c = setup.config
-    m = run_metrics(traj, c.plant_params.track_half_length, c.control_period)
+    m = _run_metrics(traj, setup)
     mode = traj["mode"].astype(np.int64)
     true = "x_c_true" in traj.columns  # judged on the plant's true state where it was recorded
     th = (np.remainder(traj["theta_true"] + math.pi, 2.0 * math.pi) - math.pi if true
