@@ -55,48 +55,112 @@ def _setups(n: int, duration: float) -> list:
 
 
 def bench_engines(batch: int, duration: float, n_loop: int) -> dict[str, float]:
-    """Env-steps per second of (a), (b), (c)."""
+    """Env-steps per second of (a), (b), (c), by the wall clock and by this process's CPU time
+    (``*_cpu_steps_per_s``: what a loaded machine cannot inflate as much), and the batch engine's CPU
+    time per stage (:func:`batch_stages`)."""
     out: dict[str, float] = {}
+    clock, cpu = time.perf_counter, time.process_time
+
+    def timed(fn) -> tuple[float, float]:  # type: ignore[no-untyped-def]
+        w, c = clock(), cpu()
+        fn()
+        return clock() - w, cpu() - c
+
     setups = _setups(n_loop, duration)
     steps = sum(round(s.config.duration / s.config.control_period) for s in setups)
-    t0 = time.perf_counter()
-    for s in setups:
-        run_single(s)
-    out["loop_steps_per_s"] = steps / (time.perf_counter() - t0)
+    w, c = timed(lambda: [run_single(s) for s in setups])
+    out["loop_steps_per_s"], out["loop_cpu_steps_per_s"] = steps / w, steps / c
 
     setups = _setups(batch, duration)
     steps = sum(round(s.config.duration / s.config.control_period) for s in setups)
-    t0 = time.perf_counter()
     assert len(setups) >= BATCH_MIN
-    run_setups(setups, "batch", nthread=1)
-    out["batch_steps_per_s"] = steps / (time.perf_counter() - t0)
+    _cold_caches()  # the batch builds its models, as a fresh worker does
+    stages: dict[str, float] = {}
+    w, c = timed(lambda: stages.update(batch_stages(setups)))
+    out["batch_steps_per_s"], out["batch_cpu_steps_per_s"] = steps / w, steps / c
+    out.update({f"batch_cpu_{k}_s": v for k, v in stages.items()})
 
     models = [build_model(s.config.plant_params) for s in setups]
     b = make_batch(models, nthread=1)
     b.bind("qpos")[:, 1] = 3.0
     ctrl = b.bind("ctrl")
     n_ctrl = round(setups[0].config.duration / setups[0].config.control_period)
-    t0 = time.perf_counter()
-    for _ in range(n_ctrl):
-        ctrl[:, 0] = 0.1
-        b.step(nstep=1)
-    out["batch_physics_steps_per_s"] = n_ctrl * len(models) / (time.perf_counter() - t0)
+
+    def physics() -> None:
+        for _ in range(n_ctrl):
+            ctrl[:, 0] = 0.1
+            b.step(nstep=1)
+    w, c = timed(physics)
+    out["batch_physics_steps_per_s"] = n_ctrl * len(models) / w
+    out["batch_physics_cpu_steps_per_s"] = n_ctrl * len(models) / c
 
     m = models[0]
     d = mujoco.MjData(m)
     d.qpos[1] = 3.0
-    best = float("inf")
+    best, best_cpu = float("inf"), float("inf")
     for _ in range(3):
-        t0 = time.perf_counter()
-        mujoco.mj_step(m, d, nstep=steps // 4)
-        best = min(best, time.perf_counter() - t0)
+        w, c = timed(lambda: mujoco.mj_step(m, d, nstep=steps // 4))
+        best, best_cpu = min(best, w), min(best_cpu, c)
     out["floor_steps_per_s"] = (steps // 4) / best
+    out["floor_cpu_steps_per_s"] = (steps // 4) / best_cpu
     out["batch_over_floor"] = out["floor_steps_per_s"] / out["batch_steps_per_s"]  # floor / batch
     out["floor_over_batch"] = out["batch_over_floor"]
+    out["floor_over_batch_cpu"] = out["floor_cpu_steps_per_s"] / out["batch_cpu_steps_per_s"]
     out["floor_over_loop"] = out["floor_steps_per_s"] / out["loop_steps_per_s"]
+    out["floor_over_loop_cpu"] = out["floor_cpu_steps_per_s"] / out["loop_cpu_steps_per_s"]
     out["floor_over_batch_physics"] = out["floor_steps_per_s"] / out["batch_physics_steps_per_s"]
+    out["floor_over_batch_physics_cpu"] = out["floor_cpu_steps_per_s"] / out["batch_physics_cpu_steps_per_s"]
     out["batch_over_loop"] = out["batch_steps_per_s"] / out["loop_steps_per_s"]
+    out["floor_cpu_s_per_step"] = 1.0 / out["floor_cpu_steps_per_s"]
+    out["batch_steps"] = steps
     return out
+
+
+BATCH_STAGES = ("setup", "models", "periods", "results")
+"""The batch engine's stages (:func:`batch_stages`)."""
+
+
+def batch_stages(setups: list) -> dict[str, float]:
+    """Run ``setups`` through :func:`run_setups` (``"batch"``) and return this process's CPU seconds
+    per stage: ``models`` (the compiled MjModels, ``plant.mujoco_batch.cached_model``), ``periods``
+    (every control period of every run: the compiled batch, or the Python loop), ``results``
+    (trajectories with energies, run metrics, design check, per run), ``setup`` (the rest: designs,
+    schemes, the batch, stacking)."""
+    from cartpole_mj.compose import simulate as sim
+    from cartpole_mj.plant import mujoco_batch as mb
+    from cartpole_mj.plant import mujoco_batch_compiled as mbc
+    from cartpole_mj.simulation import loop
+
+    spent = dict.fromkeys(BATCH_STAGES, 0.0)
+    patched: list[tuple[object, str, object]] = []
+
+    def count(owner: object, name: str, stage: str) -> None:
+        fn = getattr(owner, name)
+
+        def wrapper(*a, **k):  # type: ignore[no-untyped-def]
+            c = time.process_time()
+            try:
+                return fn(*a, **k)
+            finally:
+                spent[stage] += time.process_time() - c
+        patched.append((owner, name, fn))
+        setattr(owner, name, wrapper)
+
+    count(mb, "build_model", "models")
+    count(mbc, "run_compiled_batch", "periods")
+    count(sim, "run_loop", "periods")
+    count(sim, "_result", "results")
+    count(sim, "_design_check_metrics", "results")
+    c0 = time.process_time()
+    try:
+        run_setups(setups, "batch", nthread=1)
+    finally:
+        for owner, name, fn in reversed(patched):
+            setattr(owner, name, fn)
+    total = time.process_time() - c0
+    spent["setup"] = total - sum(v for k, v in spent.items() if k != "setup")
+    del loop
+    return spent
 
 
 _CPU: dict[str, float] = {}
@@ -289,10 +353,13 @@ def main(argv: list[str] | None = None) -> int:
                    help="parallel measurement: time 1 worker, 2 workers and Dask in alternation this "
                    "many times, keep the best of each (default 1)")
     p.add_argument("--json", action="store_true")
+    p.add_argument("--engines-only", action="store_true",
+                   help="only (a), (b), (c): skip the parallel and Dask measurements")
     args = p.parse_args(argv)
     load0 = os.getloadavg()[0]
     eng = bench_engines(args.batch, args.duration, args.loop_runs)
-    par = bench_parallel(args.chunks, max(16, args.batch // 8), args.duration, args.repeat)
+    par = ({} if args.engines_only
+           else bench_parallel(args.chunks, max(16, args.batch // 8), args.duration, args.repeat))
     load1 = os.getloadavg()[0]
     if args.json:
         print(json.dumps({**eng, **par, "load_before": load0, "load_after": load1, "goals": GOALS}))
@@ -305,15 +372,25 @@ def main(argv: list[str] | None = None) -> int:
 
     print(f"machine: {os.cpu_count()} cores, 1-min load average {load0:.1f} before, {load1:.1f} after")
     print(f"(a) per-run loop  : {eng['loop_steps_per_s']:12,.0f} env-steps/s  (floor / loop "
-          f"{eng['floor_over_loop']:.2f}x; goal <= {g['floor_over_loop']:g}x: "
-          f"{met('floor_over_loop', eng['floor_over_loop'])}; includes each run's design and metrics)")
+          f"{eng['floor_over_loop']:.2f}x, CPU {eng['floor_over_loop_cpu']:.2f}x; goal <= "
+          f"{g['floor_over_loop']:g}x: {met('floor_over_loop', eng['floor_over_loop'])}; includes each "
+          "run's design and metrics)")
     print(f"(b) batch engine  : {eng['batch_steps_per_s']:12,.0f} env-steps/s  (B = {args.batch}, "
           f"1 thread; {eng['batch_over_loop']:.2f}x the loop)")
-    print(f"    batch physics : {eng['batch_physics_steps_per_s']:12,.0f} env-steps/s  (Batch.step alone, "
-          f"no controller; floor / Batch.step {eng['floor_over_batch_physics']:.2f}x)")
+    per = eng["floor_cpu_s_per_step"] * eng["batch_steps"]
+    print("    batch stages  : CPU s (x the floor's CPU for the same env-steps) "
+          + ", ".join(f"{k} {eng[f'batch_cpu_{k}_s']:.2f} ({eng[f'batch_cpu_{k}_s'] / per:.2f}x)"
+                      for k in BATCH_STAGES))
+    print(f"    batch physics : {eng['batch_physics_steps_per_s']:12,.0f} env-steps/s  (Batch.step(nstep=1) "
+          f"per period, no controller; floor / Batch.step {eng['floor_over_batch_physics']:.2f}x, CPU "
+          f"{eng['floor_over_batch_physics_cpu']:.2f}x)")
     print(f"(c) mj_step floor : {eng['floor_steps_per_s']:12,.0f} env-steps/s")
-    print(f"    floor / batch : {eng['floor_over_batch']:.2f}x   (goal <= {g['floor_over_batch']:g}x per "
-          f"core: {met('floor_over_batch', eng['floor_over_batch'])})")
+    print(f"    floor / batch : {eng['floor_over_batch']:.2f}x wall, {eng['floor_over_batch_cpu']:.2f}x CPU "
+          f"(goal <= {g['floor_over_batch']:g}x per core: wall "
+          f"{met('floor_over_batch', eng['floor_over_batch'])}, CPU "
+          f"{met('floor_over_batch', eng['floor_over_batch_cpu'])})")
+    if args.engines_only:
+        return 0
     print(f"parallel          : {par['runs']} runs, 1 worker {par['t_workers_1']:.2f} s, 2 workers "
           f"{par['t_workers_2']:.2f} s -> efficiency {par['parallel_efficiency'] * 100:.0f} % "
           f"(goal >= {g['parallel_efficiency'] * 100:.0f} %: "
