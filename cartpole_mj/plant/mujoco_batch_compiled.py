@@ -48,10 +48,17 @@ from cartpole_mj.plant.base import Measurement
 from cartpole_mj.plant.mujoco_compiled import _LOCK, _addr, _f64, _i64
 from cartpole_mj.plant.mujoco_plant import BAD_STATE_WARNINGS
 
-__all__ = ["CHUNK", "batch_compiled_reason", "run_compiled_batch"]
+__all__ = ["CHUNK", "batch_compiled_reason", "chunk_periods", "run_compiled_batch"]
 
-CHUNK = 512
-"""Periods per ``Batch.step`` call (between two calls: stop signals are taken)."""
+CHUNK = 1 << 18
+"""Env-steps (periods x runs) per ``Batch.step`` call, about half a second: between two calls stop
+signals are taken (:func:`chunk_periods`)."""
+
+
+def chunk_periods(batch_size: int) -> int:
+    """Periods per ``Batch.step`` call for ``batch_size`` runs (32-1024: a call loads and saves each
+    run's state row once, so a few dozen periods per call already make that cost negligible)."""
+    return max(32, min(1024, CHUNK // max(1, batch_size)))
 
 _SYMBOL = "cartpole_mj_batch_control_context"
 _CELL = np.zeros(1, dtype=np.int64)  # address of the current context array (0: none)
@@ -153,12 +160,13 @@ def _probe(m, d):  # type: ignore[no-untyped-def]  # pragma: no cover - runs ins
 _OFFSETS: dict[str, int] = {}
 
 
-def _pointer_offsets(d: mujoco.MjData) -> dict[str, int] | None:
+def _pointer_offsets(model: mujoco.MjModel) -> dict[str, int] | None:
     """Byte offsets of the ``qpos``, ``qvel``, ``ctrl``, ``actuator_force``, ``userdata`` pointers in
-    the ``mjData`` struct, found once per process by looking for their values (no header parsing);
-    None if one is not found."""
+    the ``mjData`` struct, found once per process by looking for their values in an ``mjData`` of
+    ``model`` (no header parsing); None if one is not found."""
     if _OFFSETS:
         return _OFFSETS
+    d = mujoco.MjData(model)
     want = {name: getattr(d, name).ctypes.data for name in ("qpos", "qvel", "ctrl", "actuator_force",
                                                              "userdata")}
     if len(set(want.values())) != len(want):  # an empty array shares its address: not identifiable
@@ -216,7 +224,7 @@ def run_compiled_batch(plant: Any, scheme: Any, x0: ExplicitState, duration: flo
     nb = plant.batch_size
     ts = plant.control_period
     n = round(duration / ts)
-    offsets = _pointer_offsets(mujoco.MjData(b.model))
+    offsets = _pointer_offsets(b.model)
     if offsets is None:  # pragma: no cover
         return None
     plant.reset(x0)
@@ -270,7 +278,7 @@ def run_compiled_batch(plant: Any, scheme: Any, x0: ExplicitState, duration: flo
         while k < n:
             if sig_pending:
                 raise take_stop()
-            step = min(CHUNK, n - k)
+            step = min(chunk_periods(nb), n - k)
             ip[_K0] = k
             with _LOCK:
                 prev = mujoco.get_mjcb_control()

@@ -193,3 +193,34 @@ def test_schedule_lookup_matches_schedule_call() -> None:
     assert redo == []
     expect = [sched(float(t)) for t in data[0, 0]]
     assert np.array_equal(data[10, 0], expect) and np.array_equal(data[10, 1], expect)
+
+
+def test_a_pending_stop_signal_ends_the_batch_between_calls(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A stop signal recorded during a ``Batch.step`` call is raised before the next call."""
+    import signal
+
+    from cartpole_mj.blocks.scheme import ControlScheme
+    from cartpole_mj.core.stopsignals import pending_signals
+
+    cfg = RunConfig(duration=0.2)
+    plant = MuJoCoBatchPlant([PlantParams()] * 2, cfg.control_period)
+    st = ControlScheme.stacked([make_scheme(cfg)] * 2, [0.3, 0.3])
+    x0 = ExplicitState(*(np.full(2, v) for v in cfg.x0))
+    monkeypatch.setattr(mbc, "chunk_periods", lambda b: 50)
+    batch = plant.batch
+    real = type(batch).step
+    calls = []
+
+    def step(self, *a, **k):  # type: ignore[no-untyped-def]
+        calls.append(k.get("nstep"))
+        real(self, *a, **k)
+        pending_signals().append(signal.SIGTERM)
+
+    monkeypatch.setattr(type(batch), "step", step)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            mbc.run_compiled_batch(plant, st, x0, cfg.duration, StackedSchedule([cfg.x_ref] * 2))
+    finally:
+        pending_signals().clear()
+    assert calls == [50]
+    assert 2 <= mbc.chunk_periods(10**9) <= mbc.chunk_periods(1) <= 1024
