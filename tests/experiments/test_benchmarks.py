@@ -44,6 +44,15 @@ def _fake_engines(batch: int, duration: float, n_loop: int) -> dict[str, float]:
     out["floor_over_loop"] = out["floor_steps_per_s"] / out["loop_steps_per_s"]
     out["floor_over_batch_physics"] = out["floor_steps_per_s"] / out["batch_physics_steps_per_s"]
     out["batch_over_loop"] = out["batch_steps_per_s"] / out["loop_steps_per_s"]
+    for key in ("loop", "batch", "batch_physics"):  # CPU time as the wall clock: a quiet machine
+        out[f"{key}_cpu_steps_per_s"] = out[f"{key}_steps_per_s"]
+        out[f"floor_over_{key}_cpu"] = out[f"floor_over_{key}"]
+    out["floor_cpu_steps_per_s"] = out["floor_steps_per_s"]
+    out["floor_cpu_s_per_step"] = 1.0 / out["floor_steps_per_s"]
+    out["batch_steps"] = batch * round(duration / 0.001)
+    per = out["floor_cpu_s_per_step"] * out["batch_steps"]  # the batch's CPU split 0.1 : 0.1 : 2 : 0.13
+    out.update({f"batch_cpu_{k}_s": f * per for k, f in zip(bench_sweep.BATCH_STAGES, (0.1, 0.1, 2.0, 0.13),
+                                                             strict=True)})
     return out
 
 
@@ -67,9 +76,13 @@ def test_bench_sweep_prints_every_ratio_with_its_goal(monkeypatch: pytest.Monkey
     assert bench_sweep.main([]) == 0
     out = capsys.readouterr().out
     assert re.search(r"^machine: \d+ cores, 1-min load average \d+\.\d before, \d+\.\d after$", out, re.M)
-    expected = [r"floor / loop 4\.67x; goal <= 1\.5x: \*\*not met\*\*",
-                r"floor / Batch\.step 1\.25x",
-                r"floor / batch : 2\.33x +\(goal <= 1\.3x per core: \*\*not met\*\*\)",
+    expected = [r"floor / loop 4\.67x, CPU 4\.67x; goal <= 1\.5x: \*\*not met\*\*",
+                r"floor / Batch\.step 1\.25x, CPU 1\.25x",
+                r"floor / batch : 2\.33x wall, 2\.33x CPU \(goal <= 1\.3x per core: wall \*\*not met\*\*, "
+                r"CPU \*\*not met\*\*\)",
+                r"batch stages  : CPU s \(x the floor's CPU for the same env-steps\) "
+                r"setup [\d.]+ \(0\.10x\), models [\d.]+ \(0\.10x\), "
+                r"periods [\d.]+ \(2\.00x\), results [\d.]+ \(0\.13x\)",
                 r"efficiency 72 % \(goal >= 90 %: \*\*not met\*\*\)",
                 r"on 2 \(1\.05x; goal <= 1\.05x: met\)",
                 r"got 75 % of 2 cores \(goal >= 90 %: \*\*not met\*\*\)",
@@ -93,3 +106,31 @@ def test_bench_startup_prints_each_command_with_the_goal(monkeypatch: pytest.Mon
     assert bench_startup.main(["--json"]) == 0
     res = json.loads(capsys.readouterr().out)
     assert set(res["commands"]) == {label for label, _ in bench_startup.COMMANDS} and res["goal_s"] == 0.5
+
+
+def test_bench_sweep_engines_only_skips_the_parallel_part(monkeypatch: pytest.MonkeyPatch,
+                                                         capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.setattr(bench_sweep, "bench_engines", _fake_engines)
+    monkeypatch.setattr(bench_sweep, "bench_parallel", lambda *a, **k: pytest.fail("parallel part ran"))
+    assert bench_sweep.main(["--engines-only"]) == 0
+    out = capsys.readouterr().out
+    assert "floor / batch" in out and "parallel" not in out
+
+
+def test_batch_stages_split_the_batch_engine_cpu_into_its_stages() -> None:
+    """A tiny batch (16 runs): the four stages, each CPU seconds >= 0, the patched functions restored."""
+    from cartpole_mj.compose import simulate as sim
+
+    before = sim._result
+    stages = bench_sweep.batch_stages(bench_sweep._setups(16, 0.05))
+    assert tuple(stages) == bench_sweep.BATCH_STAGES
+    assert all(v >= 0.0 for v in stages.values()) and stages["periods"] > 0.0
+    assert sim._result is before
+
+
+def test_bench_batch_cpu_prints_the_ratio() -> None:
+    from experiments import bench_batch_cpu
+
+    res = bench_batch_cpu.main(16, 0.05)
+    assert {"load", "batch_cpu_s", "batch_cpu_us_per_step", "floor_cpu_us_per_step",
+            "floor_over_batch_cpu"} <= set(res) and res["floor_over_batch_cpu"] > 0
