@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import socket
 import subprocess
@@ -74,7 +75,10 @@ def bench_engines(batch: int, duration: float, n_loop: int) -> dict[str, float]:
     setups = _setups(batch, duration)
     steps = sum(round(s.config.duration / s.config.control_period) for s in setups)
     assert len(setups) >= BATCH_MIN
-    _cold_caches()  # the batch builds its models, as a fresh worker does
+    # the compiled batch's machine code loaded once per process (as (a) loaded the single run's), then
+    # the batch builds its models, as a fresh worker does
+    out["batch_warmup_cpu_s"] = timed(lambda: run_setups(_setups(BATCH_MIN, 0.01), "batch", nthread=1))[1]
+    _cold_caches()
     stages: dict[str, float] = {}
     w, c = timed(lambda: stages.update(batch_stages(setups)))
     out["batch_steps_per_s"], out["batch_cpu_steps_per_s"] = steps / w, steps / c
@@ -376,7 +380,8 @@ def main(argv: list[str] | None = None) -> int:
           f"{g['floor_over_loop']:g}x: {met('floor_over_loop', eng['floor_over_loop'])}; includes each "
           "run's design and metrics)")
     print(f"(b) batch engine  : {eng['batch_steps_per_s']:12,.0f} env-steps/s  (B = {args.batch}, "
-          f"1 thread; {eng['batch_over_loop']:.2f}x the loop)")
+          f"1 thread; {eng['batch_over_loop']:.2f}x the loop; loading it first: "
+          f"{eng.get('batch_warmup_cpu_s', math.nan):.2f} s CPU, untimed)")
     per = eng["floor_cpu_s_per_step"] * eng["batch_steps"]
     print("    batch stages  : CPU s (x the floor's CPU for the same env-steps) "
           + ", ".join(f"{k} {eng[f'batch_cpu_{k}_s']:.2f} ({eng[f'batch_cpu_{k}_s'] / per:.2f}x)"
