@@ -44,7 +44,6 @@ from numba.extending import intrinsic
 
 from cartpole_mj.blocks._kernels import period as _period
 from cartpole_mj.core.coords import ExplicitState
-from cartpole_mj.plant.base import Measurement
 from cartpole_mj.plant.mujoco_compiled import _LOCK, _addr, _f64, _i64
 from cartpole_mj.plant.mujoco_plant import BAD_STATE_WARNINGS
 
@@ -318,8 +317,3 @@ def run_compiled_batch(plant: Any, scheme: Any, x0: ExplicitState, duration: flo
     np.maximum(plant._extreme, np.max(np.abs(data[2]), axis=1), out=plant._extreme)
     return data, sorted(failed)
 
-
-def final_measurement(data: np.ndarray) -> Measurement:
-    """The measurement of the final row of ``data`` (``(11, B, n + 1)``)."""
-    return Measurement(data[0, :, -1].copy(), ExplicitState(*(data[j, :, -1].copy() for j in (1, 2, 3, 4))),
-                       data[7, :, -1].copy())
