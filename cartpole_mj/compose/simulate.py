@@ -481,7 +481,10 @@ def simulate_batch(configs: Sequence[RunConfig],
         The period of all runs in one compiled call where every run's blocks have a compiled form
         (:meth:`ControlScheme.stacked`; each run then bit for bit its one-run path); None: on unless
         ``CARTPOLE_MJ_COMPILED=0`` (whatever the batch's size or what the process loaded before, so
-        that every executor of a sweep computes the same rows); False: numpy arrays.
+        that every executor of a sweep computes the same rows); False: numpy arrays. A compiled
+        batch on a plain plant (no sensing wrappers, no PI loop or delays, ``nthread=1``) runs its
+        periods inside MuJoCo's stepping (:mod:`cartpole_mj.plant.mujoco_batch_compiled`: the same
+        rows bit for bit; runs MuJoCo reset or failed in are run again on the Python loop).
 
     Returns
     -------
