@@ -224,3 +224,34 @@ def test_a_pending_stop_signal_ends_the_batch_between_calls(monkeypatch: pytest.
         pending_signals().clear()
     assert calls == [50]
     assert 2 <= mbc.chunk_periods(10**9) <= mbc.chunk_periods(1) <= 1024
+
+
+def test_the_run_index_slot_leaves_the_physics_bit_for_bit() -> None:
+    """The batch's shared model carries one userdata slot (the run index): every run's physics is still
+    ``mj_step`` on its own compiled model, bit for bit (held-out masses, kv, damping; random commands)."""
+    import mujoco
+
+    from cartpole_mj.plant.mujoco_batch import cached_model
+
+    ps = [PlantParams(m_p=0.1 + 0.05 * i, kv=200.0 + 50.0 * i, r1=0.01 * i) for i in range(5)]
+    b = MuJoCoBatchPlant(ps, 0.001).batch
+    assert b.model.nuserdata == 1 and cached_model(ps[0]).nuserdata == 0
+    q, v, c = b.bind("qpos"), b.bind("qvel"), b.bind("ctrl")
+    b.reset()
+    q[:, 1], v[:, 1] = 3.0, 1.0
+    runs = []
+    for p in ps:
+        m = cached_model(p)
+        d = mujoco.MjData(m)
+        d.qpos[1], d.qvel[1] = 3.0, 1.0
+        runs.append((m, d))
+    rng = np.random.default_rng(0)
+    for _ in range(1500):
+        u = rng.uniform(-2.0, 2.0, len(ps))
+        c[:, 0] = u
+        b.step(nstep=1)
+        for i, (m, d) in enumerate(runs):
+            d.ctrl[0] = u[i]
+            mujoco.mj_step(m, d)
+    for i, (_, d) in enumerate(runs):
+        assert np.array_equal(q[i], d.qpos) and np.array_equal(v[i], d.qvel)
