@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import copy
+import functools
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field, fields, is_dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -38,7 +40,7 @@ from cartpole_mj.plant.base import Plant
 from cartpole_mj.schema import MAX_DURATION, PLANT_KINDS, check_run  # noqa: F401 - MAX_DURATION re-exported
 from cartpole_mj.simulation.loop import run_loop
 from cartpole_mj.simulation.metrics import MetricsAccumulator, MetricsSink, run_metrics
-from cartpole_mj.simulation.trajectory import Recorder, Trajectory
+from cartpole_mj.simulation.trajectory import RECORDED, Recorder, Trajectory
 
 __all__ = [
     "DESIGN_SOURCES",
@@ -154,12 +156,46 @@ class RunConfig:
         return replace(self, **changes)
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-serialisable form (stored in trajectory metadata)."""
-        out = asdict(self)
+        """JSON-serialisable form (stored in trajectory metadata).
+
+        Equal to ``dataclasses.asdict(self)`` with ``x_ref`` as text, ``x0`` as a list and ``nominal``
+        the design's pendulum, built without asdict's deep copies of the fields it replaces (a batch
+        builds one per run)."""
+        out = {f.name: None if f.name in _REPLACED else _as_plain(getattr(self, f.name))
+               for f in _config_fields()}
         out["x_ref"] = str(self.x_ref)
         out["x0"] = list(self.x0)
-        out["nominal"] = asdict(self.design.physical)
+        out["nominal"] = _as_plain(self.design.physical)
         return out
+
+
+_REPLACED = frozenset({"x_ref", "x0", "nominal"})
+_ATOMIC = (float, int, str, bool, type(None))
+
+
+@functools.cache
+def _class_fields(cls: type) -> tuple[Any, ...]:
+    return fields(cls)
+
+
+def _config_fields() -> tuple[Any, ...]:
+    return _class_fields(RunConfig)
+
+
+def _as_plain(value: Any) -> Any:
+    """``dataclasses.asdict``'s conversion of one value (dataclasses to dicts, containers rebuilt,
+    other values deep-copied; atomic values are their own copies)."""
+    if type(value) in _ATOMIC:
+        return value
+    if is_dataclass(value) and not isinstance(value, type):
+        return {f.name: _as_plain(getattr(value, f.name)) for f in _class_fields(type(value))}
+    if isinstance(value, tuple) and hasattr(value, "_fields"):
+        return type(value)(*[_as_plain(v) for v in value])
+    if isinstance(value, list | tuple):
+        return type(value)(_as_plain(v) for v in value)
+    if isinstance(value, dict):
+        return type(value)((_as_plain(k), _as_plain(v)) for k, v in value.items())
+    return copy.deepcopy(value)
 
 
 @dataclass
@@ -445,7 +481,10 @@ def simulate_batch(configs: Sequence[RunConfig],
         The period of all runs in one compiled call where every run's blocks have a compiled form
         (:meth:`ControlScheme.stacked`; each run then bit for bit its one-run path); None: on unless
         ``CARTPOLE_MJ_COMPILED=0`` (whatever the batch's size or what the process loaded before, so
-        that every executor of a sweep computes the same rows); False: numpy arrays.
+        that every executor of a sweep computes the same rows); False: numpy arrays. A compiled
+        batch on a plain plant (no sensing wrappers, no PI loop or delays, ``nthread=1``) runs its
+        periods inside MuJoCo's stepping (:mod:`cartpole_mj.plant.mujoco_batch_compiled`: the same
+        rows bit for bit; runs MuJoCo reset or failed in are run again on the Python loop).
 
     Returns
     -------
@@ -454,9 +493,6 @@ def simulate_batch(configs: Sequence[RunConfig],
         :class:`~cartpole_mj.design.errors.DesignError` before the run, a :class:`SimulationError`
         after it): one failed run never stops the others.
     """
-    from cartpole_mj.core.reference import StackedSchedule
-    from cartpole_mj.plant.mujoco_batch import MuJoCoBatchPlant
-
     configs = list(configs)
     if not configs:
         return []
@@ -478,31 +514,71 @@ def simulate_batch(configs: Sequence[RunConfig],
             out[i] = exc
     idx = list(schemes)
     if idx:
-        run = [configs[i] for i in idx]
-        plant: Plant = MuJoCoBatchPlant([c.plant_params for c in run], run[0].control_period, nthread)
-        if wrap is not None:
-            plant = wrap(plant, idx)
-        stacked = ControlScheme.stacked([schemes[i] for i in idx], [c.design.physical.l for c in run],
-                                        compiled=compiled)
-        x0 = ExplicitState(*(np.array([c.x0[j] for c in run]) for j in range(4)))
-        wall = time.perf_counter()
-        # rows of (B,) arrays packed every 256 periods: few Python tuples alive at once
-        rec = run_loop(plant, stacked, x0, run[0].duration, StackedSchedule([c.x_ref for c in run]),
-                       Recorder(chunk=256))
-        wall = (time.perf_counter() - wall) / len(run)
-        columns = rec.columns()
-        invalid = plant.instability()
-        final_mode = np.asarray(stacked.mode)
-        for j, i in enumerate(idx):
-            sc = schemes[i]
-            sc.mode = int(final_mode[j])
-            cols = {name: np.ascontiguousarray(col[:, j]) for name, col in columns.items()}
-            try:
-                out[i] = _result(configs[i], cols, sc, wall, invalid[j],
-                                 {"wall_time_s": wall, "design": configs[i].design_source,
-                                  **_design_check_metrics(configs[i])})
-            except SimulationError as exc:
-                out[i] = exc
+        _run_batch(configs, idx, schemes, out, wrap, nthread, compiled)
     return out  # type: ignore[return-value]
 
 
+def _run_batch(configs: list[RunConfig], idx: list[int], schemes: dict[int, ControlScheme],
+               out: list[Any], wrap: Callable[[Plant, list[int]], Plant] | None, nthread: int,
+               compiled: bool | None, callback: bool = True) -> None:
+    """Run ``configs[idx]`` (their ``schemes``) as one batch and put each result into ``out[i]``.
+
+    Where the batch is plain (no sensing wrappers, a plain MuJoCo plant, every block compiled, one
+    thread) its periods run inside MuJoCo's stepping (:mod:`cartpole_mj.plant.mujoco_batch_compiled`),
+    rows bit for bit those of the Python loop; the runs MuJoCo reset or failed in are run again here
+    on the Python loop (``callback=False``).
+    """
+    from cartpole_mj.core.reference import StackedSchedule
+    from cartpole_mj.plant.mujoco_batch import MuJoCoBatchPlant
+
+    run = [configs[i] for i in idx]
+    plant: Plant = MuJoCoBatchPlant([c.plant_params for c in run], run[0].control_period, nthread)
+    if wrap is not None:
+        plant = wrap(plant, idx)
+    stacked = ControlScheme.stacked([schemes[i] for i in idx], [c.design.physical.l for c in run],
+                                    compiled=compiled)
+    x0 = ExplicitState(*(np.array([c.x0[j] for c in run]) for j in range(4)))
+    reference = StackedSchedule([c.x_ref for c in run])
+    fast = _batch_callback(plant, stacked, nthread) if callback else None
+    wall = time.perf_counter()
+    data = fast(plant, stacked, x0, run[0].duration, reference) if fast is not None else None
+    redo: list[int] = []
+    if data is not None:
+        data, redo = data
+        columns = {name: data[j] for j, name in enumerate(RECORDED)}  # (B, n + 1) each
+    else:
+        # rows of (B,) arrays packed every 256 periods: few Python tuples alive at once
+        rec = run_loop(plant, stacked, x0, run[0].duration, reference, Recorder(chunk=256))
+        columns = {name: col.T for name, col in rec.columns().items()}
+    wall = (time.perf_counter() - wall) / len(run)
+    invalid = plant.instability()
+    final_mode = np.asarray(stacked.mode)
+    again = set(redo)
+    for j, i in enumerate(idx):
+        if j in again:
+            continue
+        sc = schemes[i]
+        sc.mode = int(final_mode[j])
+        cols = {name: np.ascontiguousarray(col[j]) for name, col in columns.items()}
+        try:
+            out[i] = _result(configs[i], cols, sc, wall, invalid[j],
+                             {"wall_time_s": wall, "design": configs[i].design_source,
+                              **_design_check_metrics(configs[i])})
+        except SimulationError as exc:
+            out[i] = exc
+    if redo:  # MuJoCo reset these runs' state or raised in them: the Python loop, as alone
+        sub = [idx[j] for j in redo]
+        fresh = {i: make_scheme(configs[i]) for i in sub}
+        _run_batch(configs, sub, fresh, out, wrap, nthread, compiled, callback=False)
+
+
+def _batch_callback(plant: Plant, stacked: ControlScheme, nthread: int) -> Any:
+    """:func:`~cartpole_mj.plant.mujoco_batch_compiled.run_compiled_batch` if the batch can run inside
+    MuJoCo's stepping, else None (numba missing, a wrapped plant, a block without a compiled form)."""
+    if getattr(stacked, "_compiled", None) is None:
+        return None
+    try:
+        from cartpole_mj.plant.mujoco_batch_compiled import batch_compiled_reason, run_compiled_batch
+    except ImportError:  # pragma: no cover - numba missing
+        return None
+    return run_compiled_batch if batch_compiled_reason(plant, stacked, nthread) is None else None
