@@ -25,6 +25,7 @@ from cartpole_mj.sysid.identify import POOR_RATIO, identify, split_recording
 from cartpole_mj.sysid.recording import check_recording, noise_floor
 from cartpole_mj.sysid.replay import ReplayResult, replay
 from tests.sysid_cases import THETA_Q, X_Q, positions_only
+from tests.sysid_memo import IdentifyMemo
 
 TRUE = dataclasses.replace(PlantParams(), m_p=0.3, r2=1.5, hinge_friction=0.005, rail_friction=0.3, kv=500.0)
 
@@ -265,8 +266,15 @@ def _fit(cols: dict):
     return identify([split_recording(cols)[0]], BASE, ("m_p", "kv"), window=1.0)
 
 
-def test_the_right_model_is_good() -> None:
-    res = _fit(_recording(TRUE))
+@pytest.fixture(scope="module")
+def right_fit():
+    """The fit of the right model (the recording of TRUE, m_p and kv fitted), shared by the tests that
+    look at it."""
+    return _fit(_recording(TRUE))
+
+
+def test_the_right_model_is_good(right_fit) -> None:
+    res = right_fit
     assert res.verdict == "good" and res.noise_ratio < 1.5, res.noise_ratio
     d = res.as_dict()
     assert d["verdict"] == "good" and d["noise_ratio"] == res.noise_ratio and d["poor_ratio"] == POOR_RATIO
@@ -290,12 +298,14 @@ def test_cli_poor_fit_exits_non_zero_unless_accepted(mismatch: Path, tmp_path: P
     base = save_plant_file(BASE, tmp_path / "base.toml")
     plant = tmp_path / "plant.toml"
     args = ["identify", str(mismatch), "--out", str(plant), "--base-plant-file", str(base), "--fit", "m_p,kv"]
-    assert main([*args, "--json"]) == 3
-    cap = capsys.readouterr()
-    out = _strict(cap.out)
-    assert out["verdict"] == "poor" and out["noise_ratio"] > POOR_RATIO and out["plant_file"] is None
-    assert not plant.exists() and len(cap.err.strip().splitlines()) == 1 and "poor model" in cap.err
-    assert main([*args, "--accept-poor"]) == 0
+    with IdentifyMemo().installed() as memo:  # the same fit twice: the second command takes it
+        assert main([*args, "--json"]) == 3
+        cap = capsys.readouterr()
+        out = _strict(cap.out)
+        assert out["verdict"] == "poor" and out["noise_ratio"] > POOR_RATIO and out["plant_file"] is None
+        assert not plant.exists() and len(cap.err.strip().splitlines()) == 1 and "poor model" in cap.err
+        assert main([*args, "--accept-poor"]) == 0
+    assert (memo.fits, memo.hits) == (1, 1)
     text = capsys.readouterr().out
     assert "verdict: poor" in text and "POOR MODEL" in text and plant.is_file()
 
@@ -346,7 +356,7 @@ def test_a_recording_without_excitation_is_refused_before_any_fit(clean: dict, t
     assert not (tmp_path / "p.toml").exists() and no_fit == []
 
 
-def test_a_field_the_recording_cannot_tell_is_unidentifiable_and_the_fit_poor() -> None:
+def test_a_field_the_recording_cannot_tell_is_unidentifiable_and_the_fit_poor(right_fit) -> None:
     """A fitted field the residuals do not depend on (a zero Jacobian column), or only in a fixed
     combination with another (collinear columns), gets an unbounded interval, is listed as
     unidentifiable, and makes the verdict poor; the others keep finite sigmas."""
@@ -359,7 +369,7 @@ def test_a_field_the_recording_cannot_tell_is_unidentifiable_and_the_fit_poor() 
     sig, bad = _sigmas(J, 1.0, 4, ("a", "b", "c", "d"))
     assert bad == ("b", "c", "d")
     assert math.isfinite(sig[0]) and all(math.isinf(v) for v in sig[1:4])
-    res = identify([split_recording(_recording(TRUE))[0]], BASE, ("m_p", "kv"), window=1.0)
+    res = right_fit
     assert res.verdict == "good" and res.unidentifiable == ()
     blind = Identification(**{**res.__dict__, "unidentifiable": ("kv",)})
     assert blind.verdict == "poor"
