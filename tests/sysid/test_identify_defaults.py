@@ -35,9 +35,36 @@ def short_a():
 
 
 @pytest.fixture(scope="module")
-def fitted_a(short_a):
+def fitted_a(short_a, tmp_path_factory):
+    """The defaults' fit of plant A: ``identify REC --out F`` with no option (the CLI on the saved
+    recording; it splits off the same held-out part and calls :func:`identify` with the defaults: base
+    ``PlantParams()``, no measured length or ``m_c``, window 1 s). One fit for the library's result
+    (captured from the CLI's call), the CLI's text and its plant file."""
+    import contextlib
+    import io
+
+    import cartpole_mj.sysid.identify as ident
+    from cartpole_mj.cli import main
+
+    calls = []
+
+    def spy(*args, **kwargs):
+        calls.append((args, kwargs, ident_identify(*args, **kwargs)))
+        return calls[-1][2]
+
+    ident_identify = ident.identify
+    tmp = tmp_path_factory.mktemp("fitted_a")
+    rec, out, text = save(short_a, tmp / "rec.npz"), tmp / "plant.toml", io.StringIO()
+    with pytest.MonkeyPatch.context() as mp, contextlib.redirect_stdout(text):
+        mp.setattr(ident, "identify", spy)
+        code = main(["identify", str(rec), "--out", str(out)])
+    (args, kwargs, res), = calls
     head, held = split_recording(short_a)
-    return identify([head], None, window=1.0), held
+    # the defaults, as the library's identify([head], None, window=1.0) takes them
+    assert args[1:4] == (PlantParams(), None, 1.0) and args[4] is None, args[1:]
+    assert kwargs["m_c_known"] is False and kwargs["length_known"] is False, kwargs
+    assert all(np.array_equal(args[0][0][k], head[k], equal_nan=True) for k in head)
+    return res, held, code, text.getvalue(), out.is_file()
 
 
 def test_linear_start_at_the_true_delay_is_close() -> None:
@@ -55,7 +82,7 @@ def test_linear_start_at_the_true_delay_is_close() -> None:
 def test_defaults_find_delay_rod_and_loop_of_a_hidden_plant(fitted_a) -> None:
     """No options: the delay (2 ms, scanned in physics timesteps), the rod, the loop; verdict good;
     relative scale stated; every combination with an interval around it."""
-    res, held = fitted_a
+    res, held = fitted_a[:2]
     truth = hidden_truth(HIDDEN_PLANTS["A"])
     err = relative_errors(res.params, truth)
     for k in CORE:
@@ -93,17 +120,16 @@ def test_a_long_recording_is_fitted_on_a_bounded_number_of_windows(short_a) -> N
     assert res.windows == 4 and res.windows_available == 9, (res.windows, res.windows_available)
 
 
-def test_cli_defaults_state_the_scale_and_the_structure(tmp_path, capsys, short_a) -> None:
-    """`identify REC --out F` with no options: text says RELATIVE and the criterion; --json has
-    scale, combinations and structure; --mc makes the scale m_c."""
+def test_cli_defaults_state_the_scale_and_the_structure(tmp_path, capsys, short_a, fitted_a) -> None:
+    """`identify REC --out F` with no options (the fixture's run): text says RELATIVE and the
+    criterion; --json has scale, combinations and structure; --mc makes the scale m_c."""
     from cartpole_mj.cli import main
 
+    _, _, code, text, written = fitted_a
+    assert code == 0
+    assert "RELATIVE" in text and "BIC" in text and "mass_ratio" in text and written
     rec = save(short_a, tmp_path / "rec.npz")
     out = tmp_path / "plant.toml"
-    assert main(["identify", str(rec), "--out", str(out)]) == 0
-    text = capsys.readouterr().out
-    assert "RELATIVE" in text and "BIC" in text and "mass_ratio" in text and out.exists()
-    out.unlink()
     # CI: a cheap fit without the delay and the frictions: poor, and said so (exit 3, nothing written)
     assert main(["identify", str(rec), "--out", str(out), "--mc", "1.0", "--json", "--fit",
                  "m_p,m_rod,kv"]) == 3
