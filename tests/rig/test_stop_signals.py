@@ -1,17 +1,21 @@
 """SIGTERM, SIGHUP (and SIGINT) stop ``cartpole-mj rig`` and ``cartpole-mj emulate`` the same way.
 
 The rig: a controlled stop whose last command disables, the recording in ``--out`` with the stop
-reason, exit 1 and one line. Each test waits on a condition (commands in the emulator's log, a HELLO
-on a socket), never on a sleep that races.
+reason, exit 1 and one line. Each test waits on a condition (a command the emulator receives, a HELLO
+on a socket), never on a sleep that races; the mid-run signal is sent by the (lockstep, in-process)
+emulator itself on a given command, so the rig is stopped at the same period on a quiet or a loaded
+machine.
 """
 
 from __future__ import annotations
 
 import json
+import os
 import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -20,7 +24,7 @@ import pytest
 
 from cartpole_mj.blocks.safety import STATUS_SAFETY_STOP
 from cartpole_mj.core.params import PlantParams
-from cartpole_mj.plant.rig.emulator import read_command_log
+from cartpole_mj.plant.rig.emulator import RigEmulator, read_command_log
 from cartpole_mj.plant.rig.wire import CMD_ENABLE
 from tests.doubles import sigint_default
 from tests.rig.helpers import assert_commands_safe
@@ -55,25 +59,57 @@ def _finish(proc: subprocess.Popen, timeout: float = 30.0) -> tuple[str, str]:
             proc.communicate()
 
 
+class _SignallingEmulator(RigEmulator):
+    """A lockstep emulator (a thread of the test) that sends ``sig`` to the rig process itself, once,
+    on the first command after ``MID_RUN`` commands once the swing-up is under way (a command
+    |v_bar| > 0.2 m/s received): the signal arrives while the rig waits for the answer to that
+    command, at the same period however loaded the machine (no poll of the command log, no run
+    going on at full speed until a poll sees it)."""
+
+    def __init__(self, sig: signal.Signals, log: Path) -> None:
+        super().__init__(PlantParams(), TS, idle_timeout=0.5, command_log=log)
+        self.sig, self.pid, self.sent_at = sig, None, None
+        self._moving = False
+        self._pid_known = threading.Event()
+
+    def _take_command(self, pkt) -> None:
+        super()._take_command(pkt)
+        self._moving = self._moving or abs(pkt.v_bar) > 0.2
+        if self.sent_at is None and self._moving and self.counters["commands"] > MID_RUN:
+            self._pid_known.wait(30.0)
+            self.sent_at = self.counters["commands"]
+            os.kill(self.pid, self.sig)
+
+    def target(self, pid: int) -> None:
+        self.pid = pid
+        self._pid_known.set()
+
+
+MID_RUN = 1000
+"""Commands before the mid-run signal (1 s of the run at 1 ms)."""
+
+
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP, signal.SIGINT], ids=lambda s: s.name)
 def test_a_stop_signal_mid_run_is_a_controlled_stop_with_the_recording(sig, tmp_path):
     log = tmp_path / "cmds.bin"
     out = tmp_path / "out"
-    emu, port = _start_emulator(log)
-    rig = subprocess.Popen([*CLI, "rig", "--host", "127.0.0.1", "--port", str(port), "--arm", "--duration",
-                            "600", "--theta0", "0.3", "--theta-dot0", "-1", "--out", str(out)],
+    emu = _SignallingEmulator(sig, log)
+    serving = threading.Thread(target=emu.serve, kwargs={"sessions": 1}, daemon=True)
+    serving.start()
+    rig = subprocess.Popen([*CLI, "rig", "--host", "127.0.0.1", "--port", str(emu.address[1]), "--arm",
+                            "--duration", "600", "--theta0", "0.3", "--theta-dot0", "-1", "--out", str(out)],
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                            preexec_fn=sigint_default)
+    emu.target(rig.pid)
     try:
-        # the swing-up is under way: the emulator has received a command |v_bar| > 0.2 m/s
-        _wait_for(lambda: log.exists() and np.abs(read_command_log(log)["v_bar"]).max(initial=0) > 0.2,
-                  "the rig's commands")
-        rig.send_signal(sig)
-        _, err = _finish(rig)
+        _, err = _finish(rig, timeout=120.0)
     finally:
         if rig.poll() is None:
             rig.kill()
-        _finish(emu)
+        serving.join(10.0)
+        emu.stop()
+        emu.close()
+    assert emu.sent_at is not None, err
     assert rig.returncode == 1, err
     lines = err.strip().splitlines()
     reason = "interrupted (Ctrl-C)" if sig == signal.SIGINT else f"interrupted ({sig.name})"
