@@ -113,11 +113,17 @@ def test_ctrl_c_on_the_rig_command_is_a_controlled_stop(tmp_path):
                              "--theta-dot0", "-1"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             preexec_fn=sigint_default)
+    def moving() -> bool:  # the swing-up is under way: 500 commands (1 s), one of them > 0.1 m/s
+        cmds = read_command_log(log) if log.exists() else np.zeros(0, dtype=[("v_bar", float)])
+        return cmds.size > 500 and np.abs(cmds["v_bar"]).max() > 0.1
+
     try:
-        deadline = time.monotonic() + 30.0
-        while time.monotonic() < deadline:  # wait until the swing-up is under way
-            if log.exists() and read_command_log(log).size > 500:
-                break
+        # a condition, not a deadline that sends the signal anyway: a loaded machine takes longer to
+        # start the rig (the signal then came before the run and the test failed), never less long
+        deadline = time.monotonic() + 120.0
+        while not moving():
+            assert proc.poll() is None, proc.communicate()[1]
+            assert time.monotonic() < deadline, "timed out waiting for the swing-up's commands"
             time.sleep(0.05)
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=20)
