@@ -45,6 +45,20 @@ FULL = [(law, name, design) for law in LAWS for name in PLANTS for design in ("p
 """(The optimal law has no design for a PI loop with delays: it refuses one from every entry point.)"""
 
 
+_RUNS: list[tuple[RunConfig, object]] = []
+
+
+def _simulate(cfg: RunConfig):
+    """``simulate(cfg)``, run once per distinct configuration in this module: the library's run is the
+    reference the entry points are compared with, and several tests compare against the same one (a
+    run is a deterministic function of its configuration)."""
+    for done, result in _RUNS:
+        if done == cfg:
+            return result
+    _RUNS.append((cfg, simulate(cfg)))
+    return _RUNS[-1][1]
+
+
 def _changed(p: PlantParams) -> dict[str, object]:
     return {f.name: getattr(p, f.name) for f in fields(PlantParams)
             if getattr(p, f.name) != getattr(DEFAULT, f.name)}
@@ -61,7 +75,7 @@ def _library(plant: PlantParams, design: str, law: str = "energy-pumping") -> di
     swingup, robust = LAWS[law]
     cfg = RunConfig(plant_params=plant, duration=DURATION, swingup_law=swingup, robust=robust,
                     design_source=design)
-    r = simulate(cfg)
+    r = _simulate(cfg)
     assert r.metrics["design"] == design
     return _outcome(r.metrics, r.trajectory.columns)
 
@@ -181,7 +195,7 @@ def test_a_lockstep_emulator_run_gives_the_same_answer(name: str, design: str) -
 
     plant = PLANTS[name]
     cfg = RunConfig(plant_params=plant, duration=DURATION, swingup_law=SWINGUP, design_source=design)
-    direct = simulate(cfg)
+    direct = _simulate(cfg)
     emu = ThreadEmulator(plant, cfg.control_period)
     safety = default_safety(cfg)
     safety.arm()
@@ -227,8 +241,8 @@ def test_emulate_plus_rig_on_the_command_line_gives_the_same_answer(tmp_path: Pa
             emu.kill()
     m = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert code == 0 and m["design"] == design
-    direct = simulate(RunConfig(plant_params=plant, duration=DURATION, swingup_law=SWINGUP,
-                                design_source=design))
+    direct = _simulate(RunConfig(plant_params=plant, duration=DURATION, swingup_law=SWINGUP,
+                                 design_source=design))
     assert m["time_to_stabilize"] == direct.metrics["time_to_stabilize_measured"]  # the rig: measured
     assert m["switch_time"] == direct.metrics["switch_time"]
 
