@@ -46,3 +46,13 @@ def sigint_default() -> None:
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+def stop_signals_default() -> None:
+    """``preexec_fn`` for a subprocess a test stops with SIGINT, SIGTERM or SIGHUP: restore their
+    default actions (:func:`sigint_default`; and a suite run under ``nohup`` starts every child with
+    SIGHUP ignored, which the commands respect as they should: the test's SIGHUP would be lost)."""
+    import signal
+
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, signal.SIG_DFL)

@@ -26,7 +26,7 @@ from cartpole_mj.blocks.safety import STATUS_SAFETY_STOP
 from cartpole_mj.core.params import PlantParams
 from cartpole_mj.plant.rig.emulator import RigEmulator, read_command_log
 from cartpole_mj.plant.rig.wire import CMD_ENABLE
-from tests.doubles import sigint_default
+from tests.doubles import stop_signals_default
 from tests.rig.helpers import assert_commands_safe
 
 TS = 0.001
@@ -36,7 +36,7 @@ CLI = [sys.executable, "-m", "cartpole_mj.cli"]
 def _start_emulator(log: Path, *extra: str) -> tuple[subprocess.Popen, int]:
     proc = subprocess.Popen([*CLI, "emulate", "--port", "0", "--lockstep", "--once", "--idle-timeout", "0.5",
                              "--log-commands", str(log), *extra], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, preexec_fn=sigint_default)
+                            stderr=subprocess.PIPE, text=True, preexec_fn=stop_signals_default)
     line = proc.stdout.readline()
     assert line.startswith("listening on 127.0.0.1:"), line + proc.stderr.read()
     return proc, int(line.split(":")[1].split()[0])
@@ -99,7 +99,7 @@ def test_a_stop_signal_mid_run_is_a_controlled_stop_with_the_recording(sig, tmp_
     rig = subprocess.Popen([*CLI, "rig", "--host", "127.0.0.1", "--port", str(emu.address[1]), "--arm",
                             "--duration", "600", "--theta0", "0.3", "--theta-dot0", "-1", "--out", str(out)],
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                           preexec_fn=sigint_default)
+                           preexec_fn=stop_signals_default)
     emu.target(rig.pid)
     try:
         _, err = _finish(rig, timeout=120.0)
@@ -137,7 +137,8 @@ def test_a_stop_signal_during_the_handshake_sends_nothing_and_writes_nothing(sig
     out = tmp_path / "out"
     rig = subprocess.Popen([*CLI, "rig", "--host", "127.0.0.1", "--port", str(silent.getsockname()[1]),
                             "--arm", "--duration", "5", "--connect-timeout", "60", "--out", str(out)],
-                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                           preexec_fn=stop_signals_default)
     try:
         silent.recvfrom(2048)  # the first HELLO: the rig is in the handshake
         rig.send_signal(sig)
