@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 
 from cartpole_mj.cli import main
+from tests.doubles import stop_signals_default
 
 REPO = Path(__file__).resolve().parents[2]
 CONFIG = """
@@ -46,7 +47,7 @@ def test_sigterm_between_experiments(tmp_path: Path) -> None:
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     proc = subprocess.Popen([sys.executable, "-m", "cartpole_mj.cli", "experiment", str(first), str(second),
                              "--out", str(out), "--no-png"], env=env, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, text=True)
+                            stderr=subprocess.PIPE, text=True, preexec_fn=stop_signals_default)
     try:
         deadline = time.monotonic() + 60
         while not (out / "exp0" / "metrics.json").exists() and time.monotonic() < deadline:
@@ -72,6 +73,16 @@ def test_a_signal_while_writing_leaves_the_previous_results(tmp_path: Path, sig:
                                                             capsys: pytest.CaptureFixture[str]) -> None:
     import cartpole_mj.viz.rerun_log as rerun_log
 
+    # a suite run under nohup inherits SIGHUP ignored, which the command respects: restore the default
+    previous = signal.signal(sig, signal.SIG_DFL)
+    try:
+        _signal_while_writing(tmp_path, sig, monkeypatch, capsys, rerun_log)
+    finally:
+        signal.signal(sig, previous)
+
+
+def _signal_while_writing(tmp_path: Path, sig: int, monkeypatch: pytest.MonkeyPatch,
+                          capsys: pytest.CaptureFixture[str], rerun_log: object) -> None:
     (cfg,) = _configs(tmp_path, (0.2,))
     out = tmp_path / "out"
     dead = subprocess.Popen(["true"])

@@ -13,6 +13,7 @@ import pytest
 from cartpole_mj.simulation.outdir import LOCK_NAME
 from cartpole_mj.sweep import load_spec, run_sweep
 from cartpole_mj.sweep.store import rows_digest
+from tests.doubles import stop_signals_default
 
 from .conftest import CLI, REPO, read_rows
 
@@ -41,7 +42,8 @@ def test_a_signalled_sweep_says_how_to_resume_and_resume_completes(spec_file: Pa
     out = tmp_path / "out"
     cmd = [*CLI, "sweep", str(spec_file), "--out", str(out), "--workers", "2", "--no-progress", "--no-maps"]
     env = {**os.environ, "PYTHONPATH": str(REPO)}
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=stop_signals_default)
     try:
         deadline = time.monotonic() + 60
         while not list((out / "parts").glob("chunk-*.parquet")) and time.monotonic() < deadline:

@@ -91,10 +91,10 @@ def _serve_and_signal(args: list[str], sig: int) -> tuple[int, list[str], str]:
     the exit status, the stderr lines and the stdout."""
     import sys
 
-    from tests.doubles import sigint_default
+    from tests.doubles import stop_signals_default
 
     proc = subprocess.Popen([sys.executable, "-m", "cartpole_mj.cli", *args], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, preexec_fn=sigint_default)
+                            stderr=subprocess.PIPE, text=True, preexec_fn=stop_signals_default)
     try:
         seen = []
         for line in proc.stdout:  # bounded by the viewer's own start timeout (30 s)
