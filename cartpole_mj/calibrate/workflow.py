@@ -64,6 +64,8 @@ STAGE_FILES: dict[str, tuple[str, ...]] = {
     "run": ("rig/trajectory.parquet", "rig/metrics.json"),
 }
 """Files each stage writes (relative to the output directory)."""
+OPTIONAL_FILES: dict[str, tuple[str, ...]] = {"excite": ("excite/saturated.parquet",)}
+"""Files a stage writes only in some runs (the excitation that saturated the drive)."""
 REPORT_FILES = ("summary.json", "report.md", "report.png")
 """Files of the report (rewritten after every stage from what is on disk)."""
 REST = ExplicitState(math.pi, 0.0, 0.0, 0.0)
@@ -207,7 +209,7 @@ def _read_json(path: Path) -> Any:
 def _clear_from(out: Path, stage: str) -> None:
     """Remove the files of ``stage`` and every later stage, and the report."""
     for s in STAGES[STAGES.index(stage):]:
-        for name in STAGE_FILES[s]:
+        for name in (*STAGE_FILES[s], *OPTIONAL_FILES.get(s, ())):
             with contextlib.suppress(FileNotFoundError):
                 (out / name).unlink()
     for name in REPORT_FILES:
@@ -236,9 +238,19 @@ def _identified(out: Path) -> PlantParams:
 
 # --- the stages --------------------------------------------------------------------------------------
 
-def stage_excite(settings: CalibrationSettings, out: Path) -> dict[str, Any]:
-    """Stage 1: the excitation on the rig inside the rig's envelope (armed here: the caller checked the
-    arm step); writes the recording and its metrics."""
+GENTLE_TRIES = 3
+"""Gentler excitations tried after one that drove the drive into its force limit (each aims below the
+limit, :func:`cartpole_mj.sysid.saturation.gentler_speed`; the last is kept whatever it shows)."""
+ACCEPT_PEAK = 0.85
+"""A gentler excitation is kept when the drive did not saturate and its peak implied force is at most
+this fraction of the estimated limit (the estimate runs low: a real margin of about 20 %)."""
+SATURATED_RECORDING = "excite/saturated.parquet"
+"""The first excitation when it saturated the drive: the force limit is fitted on it (stage 2)."""
+
+
+def _excite_once(settings: CalibrationSettings, speed: float, accel: float, duration: float) -> Any:
+    """One excitation on the rig (its own session, armed here); raises :class:`CalibrationStopped` on
+    a rig that did not answer or a safety stop, and re-raises a stop signal."""
     from cartpole_mj.blocks.safety import PlantFault
     from cartpole_mj.rig.session import open_rig
     from cartpole_mj.sysid.excite import excite
@@ -246,21 +258,122 @@ def stage_excite(settings: CalibrationSettings, out: Path) -> dict[str, Any]:
     plant, safety = open_rig(settings.link, settings.base, settings.control_period)
     safety.arm()
     try:
-        r = excite(settings.base, settings.excite_duration, settings.control_period, nudge=1.0,
-                   seed=settings.seed, plant=plant, plateaus=settings.plateaus, safety=safety)
+        r = excite(settings.base, duration, settings.control_period, nudge=1.0, speed=speed,
+                   seed=settings.seed, plant=plant, plateaus=settings.plateaus, safety=safety,
+                   plateau_acceleration=accel)
     except PlantFault as exc:  # the handshake: nothing moved
         raise CalibrationStopped("excite", f"the rig did not answer: {exc}; nothing moved", 1) from exc
-    m = r.metrics
     if safety.stop_signal is not None:  # the loop's controlled stop is done; a partial excitation is dropped
         raise _signal(safety.stop_signal)
     if safety.fault is not None:
         raise CalibrationStopped("excite", f"safety stop at t = {safety.t_fault:.3f} s: {safety.fault}; the "
                                  "excitation is incomplete and was not kept", 1)
+    return r
+
+
+def _gentle_duration(settings: CalibrationSettings, speed: float, accel: float) -> float:
+    """The excitation's length at a lower speed: the constant-speed moves take longer, so the
+    excitation is lengthened (whole control periods) to keep its free swing at least 30 % of
+    ``excite_duration`` (the multisine takes 40 % of the length, :func:`multisine_reference`)."""
+    from cartpole_mj.sysid.excite import plateau_moves
+
+    b, ts, d = settings.base, settings.control_period, settings.excite_duration
+    if not settings.plateaus:
+        return d
+    moves = len(plateau_moves(ts, 0.6 * b.track_half_length, speed, accel=accel)) * ts
+    need = (moves + 0.3 * d) / 0.6
+    return d if need <= d else math.ceil(need / ts) * ts
+
+
+def stage_excite(settings: CalibrationSettings, out: Path) -> dict[str, Any]:
+    """Stage 1: the excitation on the rig inside the rig's envelope (armed here: the caller checked the
+    arm step); writes the recording and its metrics.
+
+    A drive that saturates (its force limit reached, :func:`cartpole_mj.sysid.saturation.drive_saturation`
+    on the positions and commands) is excited again, more gently (speed and ramps scaled down so that
+    the peak force aims at :data:`~cartpole_mj.sysid.saturation.GENTLE_MARGIN` of the estimated limit,
+    up to :data:`GENTLE_TRIES` times): the identification is then made below the limit, where the
+    PI loop's equation holds in every row, and the saturated first excitation is kept
+    (:data:`SATURATED_RECORDING`) for the force limit alone. Measured on the ``pi_loop`` drive of
+    ``experiments/calibrate_hidden.py``: docs/guide/rig.md."""
+    from cartpole_mj.sysid.excite import PLATEAU_ACCELERATION
+    from cartpole_mj.sysid.identify import SATURATION_MIN
+    from cartpole_mj.sysid.saturation import drive_saturation, gentler_speed, implied_peak
+
+    speed0 = 0.65 * settings.base.velocity_limit
+    speed, accel, duration = speed0, PLATEAU_ACCELERATION, settings.excite_duration
+    r = _excite_once(settings, speed, accel, duration)
+    checks: list[dict[str, Any]] = []
+    saturated: dict[str, np.ndarray] | None = None
+    limit = None
+    first = None
+    for attempt in range(GENTLE_TRIES + 1):
+        cols = {c: np.asarray(r.trajectory.columns[c]) for c in ("t", "theta", "x_c", "v_bar")}
+        check = drive_saturation(cols, settings.base)
+        if attempt == 0:
+            first = r
+            saturated = cols
+            limit = check.force_limit
+        elif not check.saturated(SATURATION_MIN) and check.plant is not None:
+            # the motion of the saturated run is the limit's where it saturated: its implied force with
+            # this run's (unsaturated, so reliable) start plant estimates the limit
+            limit = implied_peak(saturated, check.plant)
+        checks.append({"speed": speed, "plateau_acceleration": accel, "duration": duration,
+                       **check.as_dict(), "force_limit_estimate": limit})
+        if attempt == 0 and not check.saturated(SATURATION_MIN):
+            saturated = None
+            break
+        if attempt > 0 and not check.saturated(SATURATION_MIN) and check.peak_force <= ACCEPT_PEAK * limit:
+            break
+        if attempt == GENTLE_TRIES:
+            break
+        new = gentler_speed(speed, check, None if check.saturated(SATURATION_MIN) else limit)
+        accel *= new / speed
+        speed = new
+        duration = _gentle_duration(settings, speed, accel)
+        r = _excite_once(settings, speed, accel, duration)
+    m = {**r.metrics, "saturation": {"checks": checks, "kept": len(checks) - 1,
+                                      "saturated_recording": SATURATED_RECORDING if saturated else None}}
     with deferred():
         (out / "excite").mkdir(parents=True, exist_ok=True)
         r.trajectory.save(out / "excite" / "trajectory.parquet")
+        if saturated is not None:
+            first.trajectory.save(out / SATURATED_RECORDING)
         _write_json(out / "excite" / "metrics.json", m)
     return {**m, "rows": len(r.trajectory.columns["t"])}
+
+
+FORCE_NFEV = 30
+"""Evaluations of the force limit's fit on the saturated excitation (one field, the rest held)."""
+
+
+def _force_limit_fit(path: Path, params: PlantParams,
+                     base: PlantParams) -> tuple[PlantParams, dict[str, Any]]:
+    """The drive's force limit fitted alone on the excitation that saturated it (every other field
+    and the delay held at ``params``, identified below the limit); returns the plant and the JSON
+    note of ``structure.force_limit``."""
+    from cartpole_mj.sysid.identify import identify
+    from cartpole_mj.sysid.replay import load_recording
+    from cartpole_mj.sysid.saturation import drive_saturation, implied_peak
+
+    rec = load_recording(path)
+    cols = {c: rec[c] for c in ("t", "theta", "x_c", "v_bar")}
+    check = drive_saturation(cols, base)
+    start = implied_peak(cols, params)  # the motion where the drive saturated, with the identified plant
+    start_plant = dataclasses.replace(params, force_limit=float(min(start, params.force_limit)))
+    try:
+        res = identify([cols], start_plant, fit=("force_limit",), delay_periods=(), max_nfev=FORCE_NFEV,
+                       m_c_known=True, length_known=True)
+    except Exception as exc:  # keep the linear start's estimate; say so
+        value = start_plant.force_limit
+        why = f"the fit failed ({type(exc).__name__}): the linear start's estimate kept"
+    else:
+        value = res.params.force_limit
+        why = f"fitted alone on it (residual {res.noise_ratio:.3g} x the noise floor)"
+    note = {"identified": True, "value": value, "saturation": check.share, "source": SATURATED_RECORDING,
+            "note": f"the first excitation saturated the drive in {100 * check.share:.2g} % of the rows: the "
+                    f"plant was identified on a gentler one below the limit and the force limit {why}"}
+    return dataclasses.replace(params, force_limit=value), note
 
 
 def stage_identify(settings: CalibrationSettings, out: Path) -> dict[str, Any]:
@@ -280,10 +393,15 @@ def stage_identify(settings: CalibrationSettings, out: Path) -> dict[str, Any]:
         raise CalibrationStopped("identify", f"the identification failed ({type(exc).__name__}: "
                                  f"{' '.join(str(exc).split())}); nothing was written for this stage, "
                                  "the rig is disabled", 1) from exc
+    params = res.params
     info = res.as_dict()  # combinations with 95 % intervals, scale, structure, verdict (identify's JSON)
+    if (out / SATURATED_RECORDING).is_file():
+        params, note = _force_limit_fit(out / SATURATED_RECORDING, params, settings.base)
+        info["estimates"] = {**info["estimates"], "force_limit": params.force_limit}
+        info["structure"] = {**(info.get("structure") or {}), "force_limit": note}
     with deferred():
         rec_path = out / "excite" / "trajectory.parquet"
-        save_plant_file(res.params, out / "plant.toml",
+        save_plant_file(params, out / "plant.toml",
                         comment=f"identified by cartpole-mj calibrate from {rec_path} "
                         f"(verdict: {res.verdict})")
         _write_json(out / "identification.json", info)

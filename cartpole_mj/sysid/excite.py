@@ -101,14 +101,16 @@ def plateau_moves(control_period: float, amplitude: float, speed: float,
 
 
 def multisine_reference(duration: float, control_period: float, amplitude: float, speed: float,
-                        excite_fraction: float = 0.5, seed: int = 0, plateaus: bool = False) -> Schedule:
+                        excite_fraction: float = 0.5, seed: int = 0, plateaus: bool = False,
+                        plateau_acceleration: float = PLATEAU_ACCELERATION) -> Schedule:
     """``x_c*(t)``: a faded multisine for ``excite_fraction * duration`` s, then 0.
 
     Each of :data:`FREQUENCIES` gets the same velocity amplitude, scaled so that the sum of the
     position amplitudes is ``amplitude`` [m] and the sum of the velocity amplitudes at most
     ``speed`` [m/s] (bounds that hold for any phases, drawn from ``seed``). With ``plateaus``, the
     multisine runs for ``0.4 duration`` s and the constant-speed moves of :func:`plateau_moves`
-    follow it (4.05 s at the default bounds, 0.6 m and 1.95 m/s); the rest is the free swing at ``x_c* = 0``.
+    follow it (4.05 s at the default bounds, 0.6 m and 1.95 m/s), with ramps of ``plateau_acceleration``
+    [m/s^2]; the rest is the free swing at ``x_c* = 0``.
     """
     if plateaus:
         excite_fraction = 0.4
@@ -124,7 +126,9 @@ def multisine_reference(duration: float, control_period: float, amplitude: float
     x[t >= t_exc] = 0.0
     if plateaus:
         k0 = int(np.searchsorted(t, t_exc - 1e-12))
-        p = plateau_moves(control_period, amplitude, speed)
+        if not (math.isfinite(plateau_acceleration) and plateau_acceleration > 0):
+            raise ParameterError("plateau_acceleration", f"must be > 0 m/s^2, got {plateau_acceleration!r}")
+        p = plateau_moves(control_period, amplitude, speed, accel=plateau_acceleration)
         if k0 + len(p) > n:
             raise ParameterError("duration", f"too short for the plateaus: the multisine and the "
                                  f"constant-speed moves need {t_exc + len(p) * control_period:.3g} s")
@@ -136,7 +140,7 @@ def multisine_reference(duration: float, control_period: float, amplitude: float
 def excite(params: PlantParams | None = None, duration: float = 20.0, control_period: float = 0.005,
            amplitude: float | None = None, speed: float | None = None, nudge: float = 1.0,
            seed: int = 0, out: str | Path | None = None, plant: Any = None, plateaus: bool = False,
-           safety: Any = True) -> Any:
+           safety: Any = True, plateau_acceleration: float = PLATEAU_ACCELERATION) -> Any:
     """Run the excitation on the MuJoCo plant ``params`` (or on ``plant``) inside the safety envelope.
 
     Parameters
@@ -155,6 +159,8 @@ def excite(params: PlantParams | None = None, duration: float = 20.0, control_pe
     safety : ``True`` (default): an envelope armed with the plant's limits; or an armed
         :class:`~cartpole_mj.blocks.safety.SafetyEnvelope` of the caller (the rig's, with its soft
         margin and stale check: :func:`cartpole_mj.rig.session.open_rig`).
+    plateau_acceleration : the ramps of the constant-speed moves [m/s^2] (scaled down with ``speed`` by
+        ``calibrate`` for a drive that saturates: :mod:`cartpole_mj.sysid.saturation`).
 
     Returns the :class:`~cartpole_mj.compose.simulate.RunResult`.
     """
@@ -172,7 +178,8 @@ def excite(params: PlantParams | None = None, duration: float = 20.0, control_pe
         if not 0 < speed < params.velocity_limit:
             raise ParameterError("speed", f"must be in (0, velocity_limit = {params.velocity_limit}) m/s, "
                                  f"got {speed!r}")
-        ref = multisine_reference(duration, control_period, amplitude, speed, seed=seed, plateaus=plateaus)
+        ref = multisine_reference(duration, control_period, amplitude, speed, seed=seed, plateaus=plateaus,
+                                  plateau_acceleration=plateau_acceleration)
     except ParameterError:
         if plant is not None:  # a rig adapter opened by the caller: release it before reporting
             plant.close()
