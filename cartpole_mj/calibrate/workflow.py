@@ -302,32 +302,31 @@ def stage_excite(settings: CalibrationSettings, out: Path) -> dict[str, Any]:
 
     speed0 = 0.65 * settings.base.velocity_limit
     speed, accel, duration = speed0, PLATEAU_ACCELERATION, settings.excite_duration
-    r = _excite_once(settings, speed, accel, duration)
+    r = first = _excite_once(settings, speed, accel, duration)
     checks: list[dict[str, Any]] = []
-    saturated: dict[str, np.ndarray] | None = None
+    saturated: dict[str, np.ndarray] | None = None  # the first excitation's columns, if it saturated
     limit = None
-    first = None
     for attempt in range(GENTLE_TRIES + 1):
         cols = {c: np.asarray(r.trajectory.columns[c]) for c in ("t", "theta", "x_c", "v_bar")}
         check = drive_saturation(cols, settings.base)
+        at_limit = check.saturated(SATURATION_MIN)
         if attempt == 0:
-            first = r
-            saturated = cols
             limit = check.force_limit
-        elif not check.saturated(SATURATION_MIN) and check.plant is not None:
-            # the motion of the saturated run is the limit's where it saturated: its implied force with
-            # this run's (unsaturated, so reliable) start plant estimates the limit
+        elif not at_limit and check.plant is not None:
+            # where the first run saturated its motion is the limit's: its implied force with this
+            # run's start plant (below the limit: the loop's equation holds) estimates the limit
             limit = implied_peak(saturated, check.plant)
         checks.append({"speed": speed, "plateau_acceleration": accel, "duration": duration,
                        **check.as_dict(), "force_limit_estimate": limit})
-        if attempt == 0 and not check.saturated(SATURATION_MIN):
-            saturated = None
-            break
-        if attempt > 0 and not check.saturated(SATURATION_MIN) and check.peak_force <= ACCEPT_PEAK * limit:
+        if attempt == 0:
+            if not at_limit:
+                break
+            saturated = cols
+        elif not at_limit and check.peak_force <= ACCEPT_PEAK * (limit or math.inf):
             break
         if attempt == GENTLE_TRIES:
             break
-        new = gentler_speed(speed, check, None if check.saturated(SATURATION_MIN) else limit)
+        new = gentler_speed(speed, check, None if at_limit else limit)
         accel *= new / speed
         speed = new
         duration = _gentle_duration(settings, speed, accel)

@@ -30,12 +30,20 @@ import numpy as np
 from cartpole_mj.core.params import PlantParams
 from cartpole_mj.sysid.recording import check_recording
 
-__all__ = ["GENTLE_MARGIN", "Saturation", "drive_saturation", "gentler_speed", "implied_peak"]
+__all__ = ["GENTLE_MARGIN", "LINEAR_MISFIT", "Saturation", "drive_saturation", "gentler_speed",
+           "implied_peak"]
 
 GENTLE_MARGIN = 0.7
 """A gentler excitation aims at a peak implied force of this fraction of the estimated force limit
 (the estimate runs low, :data:`cartpole_mj.sysid.identify.FORCE_UP`: the margin is larger than it
 looks)."""
+LINEAR_MISFIT = 1e-3
+"""A recording whose cart equation (the linear start's, P or PI loop, the better) leaves more than this
+fraction of the cart's speed variance unexplained is treated as saturated even where no saturated
+runs are found: a drive at its limit for much of the time breaks the PI start itself (measured on
+20-s, 1-kHz excitations: at most 1.5e-6 on P drives, PI drives below their limit, a 20-ms delay,
+short and long pendulums; 0.098 on a PI drive with a 10-N limit, at it in 55 % of the rows, whose
+saturated runs the start does not find)."""
 PEAK_QUANTILE = 0.999
 """Quantile of ``|implied force|`` taken as its peak (the noise of a second derivative: not the max)."""
 
@@ -51,20 +59,24 @@ class Saturation:
         ``share > 0``, else None.
     peak_force : the peak force the motion implies [N, same scale].
     plant : the start plant the peak was computed with (the linear start's, PI where one is physical).
+    misfit : the cart equation's residual sum of squares over the sum of the squared cart speeds
+        (the smaller of the P and PI starts' at their best delays).
     """
 
     share: float
     force_limit: float | None
     peak_force: float
     plant: PlantParams | None = None
+    misfit: float = 0.0
 
     def saturated(self, minimum: float) -> bool:
         """At the limit in at least ``minimum`` of the rows
         (:data:`~cartpole_mj.sysid.identify.SATURATION_MIN`)."""
-        return self.share >= minimum
+        return self.share >= minimum or self.misfit > LINEAR_MISFIT
 
     def as_dict(self) -> dict[str, float | None]:
-        return {"share": self.share, "force_limit": self.force_limit, "peak_force": self.peak_force}
+        return {"share": self.share, "force_limit": self.force_limit, "peak_force": self.peak_force,
+                "misfit": self.misfit}
 
 
 def implied_peak(cols: dict[str, np.ndarray], p: PlantParams) -> float:
@@ -108,13 +120,16 @@ def drive_saturation(cols: dict[str, np.ndarray], base: PlantParams | None = Non
     candidates = tuple(range(round(max_delay / base.timestep) + 1))
     lin = linear_fit([cols], base, ts, candidates, length="auto", pi=True)
     k = max(7, round(FILTER_SECONDS / ts) | 1)
+    x = np.asarray(cols["x_c"], float)
+    speed2 = max(float(np.sum(np.diff(x) ** 2)) / ts**2, 1e-300)
+    misfit = min([*lin.delay_cost.values(), *lin.pi_cost.values()], default=0.0) / speed2
     if not lin.pi_cost:  # no physical PI start: the P one's plant for the peak
-        return Saturation(0.0, None, _implied_peak(cols, lin.params, ts, k), lin.params)
+        return Saturation(0.0, None, _implied_peak(cols, lin.params, ts, k), lin.params, misfit)
     d = min(lin.pi_cost, key=lin.pi_cost.__getitem__)
     start = lin.pi_starts[d]
     share = float(lin.saturation)
     limit = float(start.force_limit) if share > 0 else None
-    return Saturation(share, limit, _implied_peak(cols, start, ts, k), start)
+    return Saturation(share, limit, _implied_peak(cols, start, ts, k), start, misfit)
 
 
 def gentler_speed(speed: float, check: Saturation, limit: float | None, margin: float = GENTLE_MARGIN,
@@ -134,6 +149,6 @@ def gentler_speed(speed: float, check: Saturation, limit: float | None, margin: 
     factor = fallback
     if limit is not None and math.isfinite(limit):
         factor = margin * limit / max(check.peak_force, 1e-9)
-    if check.share > 0:
+    if check.share > 0 or check.misfit > LINEAR_MISFIT:
         factor = min(factor, fallback)
     return speed * min(factor, 1.0)
