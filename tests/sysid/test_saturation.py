@@ -16,7 +16,13 @@ from cartpole_mj.core.params import ParameterError, PlantParams
 from cartpole_mj.plant.mujoco_plant import MuJoCoPlant
 from cartpole_mj.sysid.excite import excite, multisine_reference
 from cartpole_mj.sysid.identify import SATURATION_MIN
-from cartpole_mj.sysid.saturation import LINEAR_MISFIT, Saturation, drive_saturation, gentler_speed, implied_peak
+from cartpole_mj.sysid.saturation import (
+    LINEAR_MISFIT,
+    Saturation,
+    drive_saturation,
+    gentler_speed,
+    implied_peak,
+)
 
 TS = 0.002
 PI_DRIVE = PlantParams(m_p=0.22, r1=0.03, r2=0.8, hinge_friction=0.003, rail_friction=0.3, kv=380.0,
@@ -37,7 +43,8 @@ def _recording(plant: PlantParams, speed: float = 1.95, accel: float = 8.0) -> t
 def test_plateau_acceleration_sets_the_ramps_of_the_constant_speed_moves():
     ts = 0.001
     for accel in (8.0, 3.0):
-        x = np.asarray(multisine_reference(20.0, ts, 0.6, 1.0, plateaus=True, plateau_acceleration=accel).values)
+        ref = multisine_reference(20.0, ts, 0.6, 1.0, plateaus=True, plateau_acceleration=accel)
+        x = np.asarray(ref.values)
         part = x[round(8.0 / ts):]  # the moves follow the multisine (0.4 x 20 s)
         a = np.abs(np.diff(part, 2)) / ts**2
         assert a.max() == pytest.approx(accel, rel=1e-6)
