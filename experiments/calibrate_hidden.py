@@ -44,6 +44,10 @@ HIDDEN = {
     "pi_rod_delay": PlantParams(m_p=0.25, m_rod=0.05, r1=0.04, r2=1.1, hinge_friction=0.004,
                                 rail_friction=0.35, kv=250.0, inner_loop="pi", ki=8000.0, force_limit=20.0,
                                 actuation_delay=0.003),
+    "pi_sat10": PlantParams(m_p=0.3, m_rod=0.04, r1=0.04, r2=1.0, hinge_friction=0.004, rail_friction=0.4,
+                            kv=300.0, inner_loop="pi", ki=1500.0, force_limit=10.0, actuation_delay=0.002),
+    "pi_sat11": PlantParams(m_p=0.3, m_rod=0.05, r1=0.04, r2=1.0, hinge_friction=0.004, rail_friction=0.35,
+                            kv=300.0, inner_loop="pi", ki=2000.0, force_limit=11.0, actuation_delay=0.003),
     "delay": PlantParams(m_p=0.3, r1=0.05, r2=1.0, hinge_friction=0.002, rail_friction=0.25, kv=450.0,
                          actuation_delay=0.02),
     "short_pendulum": PlantParams(l=0.3, m_p=0.15, r1=0.03, r2=0.9, hinge_friction=0.002, rail_friction=0.3,
@@ -58,7 +62,9 @@ HIDDEN = {
                                  rail_friction=0.3, kv=400.0, actuation_delay=0.004),
 }
 """The hidden plants (the same as the slow tests of tests/calibrate/test_workflow.py; ``pi_rod_delay``: a
-PI drive with other gains, a rod and a 3-ms delay, whose 20-N limit the excitation never reaches), plus
+PI drive with other gains, a rod and a 3-ms delay, whose 20-N limit the excitation never reaches;
+``pi_sat10``, ``pi_sat11``: held-out PI drives with a rod, a delay and other gains that the default
+excitation drives into their 10- and 11-N limits, made for the saturation fix and tuned on by no one), plus
 ``independent`` (tests/data/independent_cartpole.xml, 2-period command delay)."""
 
 
