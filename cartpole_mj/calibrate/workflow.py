@@ -311,11 +311,12 @@ def stage_excite(settings: CalibrationSettings, out: Path) -> dict[str, Any]:
         check = drive_saturation(cols, settings.base)
         at_limit = check.saturated(SATURATION_MIN)
         if attempt == 0:
-            limit = check.force_limit
+            limit = first_limit = check.force_limit
         elif not at_limit and check.plant is not None:
             # where the first run saturated its motion is the limit's: its implied force with this
-            # run's start plant (below the limit: the loop's equation holds) estimates the limit
-            limit = implied_peak(saturated, check.plant)
+            # run's start plant (below the limit: the loop's equation holds) estimates the limit; the
+            # smaller of it and the first run's own estimate (which runs low) is kept
+            limit = min(implied_peak(saturated, check.plant), first_limit or math.inf)
         checks.append({"speed": speed, "plateau_acceleration": accel, "duration": duration,
                        **check.as_dict(), "force_limit_estimate": limit})
         if attempt == 0:
