@@ -19,7 +19,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("calibrate", help="from an unknown rig to a stabilised pendulum: excite, identify, "
                        "design, predict, run and compare",
                        description="Five stages, each writing its files to --out (docs/guide/rig.md): (1) a "
-                       "safe excitation on the rig, (2) identify with its defaults (the base plant file "
+                       "safe excitation on the rig (again more gently if the drive reached its force limit), "
+                       "(2) identify with its defaults (the base plant file "
                        "gives the cart mass, the length and the limits), (3) the robust preset designed on "
                        "the identified plant, (4) the closed-loop run predicted in simulation, (5) after a "
                        "confirmation (--yes skips it), the run on the rig with the safety envelope and arm "
