@@ -370,9 +370,12 @@ def _force_limit_fit(path: Path, params: PlantParams,
     else:
         value = res.params.force_limit
         why = f"fitted alone on it (residual {res.noise_ratio:.3g} x the noise floor)"
-    note = {"identified": True, "value": value, "saturation": check.share, "source": SATURATED_RECORDING,
-            "note": f"the first excitation saturated the drive in {100 * check.share:.2g} % of the rows: the "
-                    f"plant was identified on a gentler one below the limit and the force limit {why}"}
+    how = (f"in {100 * check.share:.2g} % of the rows" if check.share > 0 else
+           f"for so long that the loop's equation fails (misfit {check.misfit:.2g})")
+    note = {"identified": True, "value": value, "saturation": check.share, "misfit": check.misfit,
+            "source": SATURATED_RECORDING,
+            "note": f"the first excitation saturated the drive {how}: the plant was identified on a "
+                    f"gentler one below the limit and the force limit {why}"}
     return dataclasses.replace(params, force_limit=value), note
 
 

@@ -406,6 +406,11 @@ HIDDEN = {
                            inner_loop="pi", ki=3000.0, force_limit=12.0),
     "delay": PlantParams(m_p=0.3, r1=0.05, r2=1.0, hinge_friction=0.002, rail_friction=0.25, kv=450.0,
                          actuation_delay=0.02),
+    # held-out PI drives that the default excitation drives into their 10- and 11-N limits
+    "pi_sat10": PlantParams(m_p=0.3, m_rod=0.04, r1=0.04, r2=1.0, hinge_friction=0.004, rail_friction=0.4,
+                            kv=300.0, inner_loop="pi", ki=1500.0, force_limit=10.0, actuation_delay=0.002),
+    "pi_sat11": PlantParams(m_p=0.3, m_rod=0.05, r1=0.04, r2=1.0, hinge_friction=0.004, rail_friction=0.35,
+                            kv=300.0, inner_loop="pi", ki=2000.0, force_limit=11.0, actuation_delay=0.003),
     "rod_delay_4ms": PlantParams(m_p=0.2, m_rod=0.05, r1=0.03, r2=1.0, hinge_friction=0.003,
                                  rail_friction=0.3, kv=400.0, actuation_delay=0.004),
 }
@@ -453,13 +458,8 @@ def _assert_judged(j: dict) -> None:
     assert abs(j["dt"]) <= 0.5, j
 
 
-PI_NOT_MET = ("not met yet (docs/guide/rig.md): identify's default P fit picks a wrong delay for a PI "
-              "drive and the PI fit that follows keeps it and the base's force limit: poor verdict, exit 3")
-
-
 @pytest.mark.slow
-@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.xfail(reason=PI_NOT_MET, strict=True))
-                                  if n == "pi_loop" else n for n in sorted(HIDDEN)])
+@pytest.mark.parametrize("name", sorted(HIDDEN))
 def test_the_judged_command_on_hidden_plants(name, tmp_path):
     _assert_judged(_calibrate_plant(HIDDEN[name], tmp_path))
 
