@@ -4,7 +4,7 @@ lists the stages: building the parser must not import the workflow, issue 25). R
 
 from __future__ import annotations
 
-__all__ = ["STAGES", "STAGE_FILES"]
+__all__ = ["OPTIONAL_FILES", "STAGES", "STAGE_FILES"]
 
 STAGES = ("excite", "identify", "design", "predict", "run")
 """The stages in order (``--from`` takes any but the first)."""
@@ -16,3 +16,5 @@ STAGE_FILES: dict[str, tuple[str, ...]] = {
     "run": ("rig/trajectory.parquet", "rig/metrics.json"),
 }
 """Files each stage writes (relative to the output directory)."""
+OPTIONAL_FILES: dict[str, tuple[str, ...]] = {"excite": ("excite/saturated.parquet",)}
+"""Files a stage writes only in some runs (the excitation that saturated the drive)."""
