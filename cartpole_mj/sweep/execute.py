@@ -59,8 +59,8 @@ from cartpole_mj.sweep.spec import Scenario
 from cartpole_mj.sweep.store import EncodedPart, encode_part
 
 __all__ = ["SINGLE_THREAD_ENV", "WORKER_EXIT_HOOK", "PoolAccounting", "TaskStats", "check_scheduler",
-           "connect_scheduler", "iter_chunks", "local_pool", "pending_chunks", "prestart", "run_chunks",
-           "watch_driver", "worker_state"]
+           "close_pool", "connect_scheduler", "iter_chunks", "local_pool", "pending_chunks", "prestart",
+           "run_chunks", "shared_pool", "watch_driver", "worker_state"]
 
 WORKER_EXIT_HOOK = "CARTPOLE_MJ_TEST_WORKER_EXIT"
 """Test hook (read by the driver, acted on in the pool worker): ``"RUN_ID"`` makes the local-pool worker
@@ -195,6 +195,58 @@ def local_pool(workers: int) -> ProcessPoolExecutor:
                                initializer=_worker_init, initargs=(os.getpid(),))
 
 
+_KEPT: dict[str, Any] = {"pool": None, "workers": 0, "cpu": {}}
+"""The local pool kept between sweeps of this driver process (:func:`shared_pool`): the pool, its size,
+and each of its workers' CPU clock at the end of its last chunk (the accounting's base)."""
+
+
+def _usable(pool: ProcessPoolExecutor) -> bool:
+    """Neither broken (a worker died) nor shut down."""
+    return not getattr(pool, "_broken", False) and not getattr(pool, "_shutdown_thread", False)
+
+
+def shared_pool(workers: int) -> tuple[ProcessPoolExecutor, bool]:
+    """The driver's kept local pool of ``workers`` processes, and whether it was reused.
+
+    Like Dask's long-lived workers, the pool's workers stay up between the sweeps of one driver
+    process (they still exit with it): a later sweep finds them with their memory already private
+    and faulted in (a freshly forked worker copies every page of the forkserver it writes, a
+    reference count is enough, and grows its heap: 8-19 % more CPU on its first chunks, measured
+    in docs/results/performance.md) and pays no fork or initializer. A pool of another size, or
+    one that broke or was shut down, is replaced by a fresh :func:`local_pool`.
+    """
+    pool = _KEPT["pool"]
+    if pool is not None and _KEPT["workers"] == workers and _usable(pool):
+        return pool, True
+    close_pool()
+    pool = local_pool(workers)
+    _KEPT.update(pool=pool, workers=workers, cpu={})
+    return pool, False
+
+
+def close_pool(terminate: bool = False) -> None:
+    """Shut the kept local pool down (``terminate``: stop its workers now); a no-op without one."""
+    pool = _KEPT["pool"]
+    _KEPT.update(pool=None, workers=0, cpu={})
+    if pool is None:
+        return
+    if terminate:
+        _terminate(pool)
+    pool.shutdown(wait=not terminate, cancel_futures=True)
+
+
+def _kept_cpu() -> dict[int, float]:
+    """Each kept worker's CPU clock at the end of its last chunk (the base of this sweep's accounting)."""
+    return dict(_KEPT["cpu"])
+
+
+def _keep_cpu(last: dict[int, float]) -> None:
+    """Record the clocks of ``last`` whose pid is a worker of the kept pool (not of a retry's pool)."""
+    pool = _KEPT["pool"]
+    alive = set(getattr(pool, "_processes", None) or {}) if pool is not None else set()
+    _KEPT["cpu"].update({p: c for p, c in last.items() if p in alive})
+
+
 @dataclass(frozen=True)
 class TaskStats:
     """What one chunk cost, measured where it ran (a pool worker, a Dask worker, the driver)."""
@@ -282,44 +334,46 @@ def _local(chunks: dict[int, list[Scenario]], engine: str, fingerprint: str, wor
     todo = list(chunks.items())
     while todo:
         suspects: list[tuple[int, list[Scenario]]] = []
-        with local_pool(min(workers, len(todo))) as pool:
-            flying: dict[Future, tuple[int, list[Scenario]]] = {}
-            try:
-                broken = False
-                while (todo or flying) and not broken:
-                    while todo and len(flying) < IN_FLIGHT_PER_WORKER * workers:
-                        try:
-                            fut = pool.submit(_pool_task, *todo[0], engine, fingerprint, hook)
-                        except BrokenProcessPool:  # a worker died before we noticed
-                            broken = True
-                            break
-                        flying[fut] = todo.pop(0)
-                    if not flying:
+        pool, _ = shared_pool(workers)  # kept between sweeps (shared_pool); replaced when it breaks
+        flying: dict[Future, tuple[int, list[Scenario]]] = {}
+        try:
+            broken = False
+            while (todo or flying) and not broken:
+                while todo and len(flying) < IN_FLIGHT_PER_WORKER * workers:
+                    try:
+                        fut = pool.submit(_pool_task, *todo[0], engine, fingerprint, hook)
+                    except BrokenProcessPool:  # a worker died before we noticed
+                        broken = True
                         break
-                    wait(flying, timeout=None if not broken else 60, return_when=FIRST_COMPLETED)
-                    for fut in [f for f in flying if f.done()]:
-                        item = flying.pop(fut)
-                        try:
-                            result = fut.result()
-                        except BrokenProcessPool:
-                            suspects.append(item)
-                            broken = True
-                            continue
-                        yield result
-                if broken:  # every chunk still in the broken pool is a suspect
-                    wait(flying, timeout=60)  # a broken pool settles all its futures at once
-                    for fut in list(flying):
-                        item = flying.pop(fut)
-                        if fut.done() and not fut.cancelled() and fut.exception() is None:
-                            yield fut.result()  # finished just before the break
-                        else:
-                            suspects.append(item)
-            except BaseException:  # stopped (a signal, the consumer gave up): do not wait for the chunks
-                _terminate(pool)
-                raise
-            finally:
-                for fut in flying:
-                    fut.cancel()
+                    flying[fut] = todo.pop(0)
+                if not flying:
+                    break
+                wait(flying, timeout=None if not broken else 60, return_when=FIRST_COMPLETED)
+                for fut in [f for f in flying if f.done()]:
+                    item = flying.pop(fut)
+                    try:
+                        result = fut.result()
+                    except BrokenProcessPool:
+                        suspects.append(item)
+                        broken = True
+                        continue
+                    yield result
+            if broken:  # every chunk still in the broken pool is a suspect
+                wait(flying, timeout=60)  # a broken pool settles all its futures at once
+                for fut in list(flying):
+                    item = flying.pop(fut)
+                    if fut.done() and not fut.cancelled() and fut.exception() is None:
+                        yield fut.result()  # finished just before the break
+                    else:
+                        suspects.append(item)
+        except BaseException:  # stopped (a signal, the consumer gave up): do not wait for the chunks
+            close_pool(terminate=True)
+            raise
+        finally:
+            for fut in flying:
+                fut.cancel()
+        if broken:
+            close_pool()  # its workers are gone or going: the next round (or sweep) forks fresh ones
         if suspects:
             yield from _isolated(sorted(suspects, key=lambda cs: cs[0]), engine, fingerprint, workers, hook)
 
@@ -499,6 +553,13 @@ class PoolAccounting:
     """Bytes of the parts the workers returned."""
     pids: dict[int, float] | None = None
     """Worker CPU seconds by worker pid."""
+    pid_chunks: dict[int, int] | None = None
+    """Chunks each worker pid ran (the tail analysis: how the chunks spread over the workers)."""
+    pid_runs: dict[int, int] | None = None
+    """Runs each worker pid ran."""
+    warm_workers: int = 0
+    """Workers that had run chunks of an earlier sweep of this driver (a kept local pool, or Dask's):
+    their CPU is counted from the end of their last chunk, so their start-up is not in this sweep."""
 
     @property
     def cpu_s(self) -> float:
@@ -509,6 +570,15 @@ class PoolAccounting:
     def overhead_cpu_s(self) -> float:
         """Worker CPU outside the chunks: start-up and transfers (0 in-process)."""
         return max(0.0, self.worker_cpu_s - self.cpu_s)
+
+    @property
+    def imbalance_s(self) -> float:
+        """The tail: the busiest worker's CPU minus the least busy one's (0 with one worker). On free
+        cores the others idle about this long while the busiest finishes its last chunk."""
+        cpu = list((self.pids or {}).values())
+        if len(cpu) < self.workers:
+            cpu += [0.0] * (self.workers - len(cpu))
+        return max(cpu) - min(cpu) if len(cpu) > 1 else 0.0
 
     @property
     def cores_busy(self) -> float:
@@ -522,7 +592,9 @@ class PoolAccounting:
                 "run_cpu_s": self.run_cpu_s, "encode_cpu_s": self.encode_cpu_s,
                 "worker_cpu_s": self.worker_cpu_s, "overhead_cpu_s": self.overhead_cpu_s,
                 "driver_cpu_s": self.driver_cpu_s, "store_cpu_s": self.store_cpu_s,
-                "nbytes": self.nbytes, "cores_busy": self.cores_busy, "pids": dict(self.pids or {})}
+                "nbytes": self.nbytes, "cores_busy": self.cores_busy, "pids": dict(self.pids or {}),
+                "pid_chunks": dict(self.pid_chunks or {}), "pid_runs": dict(self.pid_runs or {}),
+                "warm_workers": self.warm_workers, "imbalance_s": self.imbalance_s}
 
 
 def run_chunks(chunks: dict[int, list[Scenario]], engine: str, fingerprint: str, workers: int,
@@ -536,6 +608,8 @@ def run_chunks(chunks: dict[int, list[Scenario]], engine: str, fingerprint: str,
     acc = PoolAccounting(executor, 1 if executor == "in-process" else workers)
     first: dict[int, float] = {}  # dask: a worker's CPU clock when its first chunk of this sweep began
     last: dict[int, float] = {}
+    acc.pid_chunks, acc.pid_runs = {}, {}
+    kept = dict(_kept_cpu()) if executor == "local pool" else {}  # the kept workers' clocks before
     wall0, cpu0 = time.perf_counter(), time.process_time()
     for _chunk, part, st in iter_chunks(chunks, engine, fingerprint, workers, scheduler, client):
         s0 = time.process_time()
@@ -551,6 +625,8 @@ def run_chunks(chunks: dict[int, list[Scenario]], engine: str, fingerprint: str,
         if st.process_cpu_s > 0:  # 0: failed rows made by the driver
             first.setdefault(st.pid, st.process_cpu_s - st.cpu_s)
             last[st.pid] = max(last.get(st.pid, 0.0), st.process_cpu_s)
+            acc.pid_chunks[st.pid] = acc.pid_chunks.get(st.pid, 0) + 1
+            acc.pid_runs[st.pid] = acc.pid_runs.get(st.pid, 0) + len(part.run_ids)
     acc.wall_s = time.perf_counter() - wall0
     driver = time.process_time() - cpu0
     if executor == "in-process":
@@ -558,8 +634,13 @@ def run_chunks(chunks: dict[int, list[Scenario]], engine: str, fingerprint: str,
         acc.driver_cpu_s = max(0.0, driver - acc.cpu_s)
         acc.pids = {os.getpid(): acc.cpu_s}
     else:
-        base = {p: (first[p] if executor == "dask" else 0.0) for p in last}
+        # a fresh local worker: from its fork; a kept one: from the end of its last chunk before
+        # (recorded below); a Dask worker: from the start of its first chunk of this sweep
+        base = {p: (first[p] if executor == "dask" else kept.get(p, 0.0)) for p in last}
+        acc.warm_workers = len(last) if executor == "dask" else sum(p in kept for p in last)
         acc.pids = {p: last[p] - base[p] for p in last}
+        if executor == "local pool":
+            _keep_cpu(last)
         acc.worker_cpu_s = sum(acc.pids.values())
         acc.driver_cpu_s = driver
     return acc
