@@ -105,25 +105,21 @@ _ACC: dict[str, dict] = {}
 
 
 def _cold_caches() -> int:
-    """Empty this process's in-memory caches of cartpole_mj (compiled models, designs): the in-process
-    sweep must not reuse what (b) or an earlier repetition built for the same runs, since a fresh
-    pool worker starts without them. Returns how many caches were emptied."""
-    import functools
-    import gc
+    """Empty this process's in-memory caches of cartpole_mj (compiled models, designs): no timed sweep
+    may reuse what (b) or an earlier repetition built for the same runs (the kept local pool's
+    workers and Dask's are emptied too). Returns how many caches were emptied."""
+    from cartpole_mj.sweep.execute import clear_caches
 
-    n = 0
-    for obj in gc.get_objects():
-        if (isinstance(obj, functools._lru_cache_wrapper)
-                and getattr(obj, "__module__", "").startswith("cartpole_mj")):
-            obj.cache_clear()
-            n += 1
-    return n
+    return clear_caches()
 
 
 def _timed_sweep(spec: SweepSpec, workers: int | None = None, scheduler: str | None = None,
                  tag: str = "") -> float:
     if tag:
-        _cold_caches()  # every timed sweep starts cold (Dask's workers: on the cluster, too)
+        from cartpole_mj.sweep.execute import clear_worker_caches
+
+        _cold_caches()  # every timed sweep starts cold (the kept pool's and Dask's workers, too)
+        clear_worker_caches()
         if scheduler:
             from distributed import Client
 
@@ -212,6 +208,9 @@ def bench_parallel(n_chunks: int, batch_size: int, duration: float, repeat: int 
     out["core_share_2"] = out["cpu_workers_2"] / (2 * out["t_workers_2"])
     out["core_share_dask"] = out["cpu_dask_2"] / (2 * out["t_dask_2"])
     out["cpu_ratio_2_vs_1"] = out["cpu_workers_2"] / out["cpu_workers_1"]
+    from cartpole_mj.sweep.execute import close_pool
+
+    close_pool()  # the start-up of a fresh pool (the timed sweeps reuse the one the warm-up started)
     out["t_pool_startup"] = _timed_sweep(_spec(2, 0.01, 1, "startup"), workers=2)
     out["parallel_efficiency"] = out["t_workers_1"] / (2 * out["t_workers_2"])
     out["parallel_efficiency_warm"] = (out["t_workers_1"]
@@ -270,6 +269,14 @@ def cpu_accounting(par: dict) -> list[str]:
               f"                    local pool speed {100 / par['dask_over_pool']:.0f} % of Dask's wall clock"
               + " (goal >= 100 %)" + (f"; worker CPU: pool {two['worker_cpu_s']:.2f} s, Dask "
                                         f"{dask['worker_cpu_s']:.2f} s" if dask else "")]
+    for name, a in (("2 local pool", two), ("2 dask", dask)):
+        if a and a.get("pid_chunks"):
+            cpu = sorted(round(v, 2) for v in a["pids"].values())
+            lines.append(f"  tail            : {name:<12} chunks per worker "
+                         f"{sorted(a['pid_chunks'].values())}, "
+                         f"runs {sorted(a['pid_runs'].values())}, CPU {cpu} s: imbalance "
+                         f"{a['imbalance_s']:.2f} s; {a.get('warm_workers', 0)} warm workers; "
+                         f"{a.get('minor_faults', 0):,} page faults in the chunks")
     if "t_cold_first_part" in par:
         lines.append("  cold start      : the first pool of a process waited "
                      f"{par['t_cold_first_part']:.2f} s"

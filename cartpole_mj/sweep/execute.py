@@ -59,8 +59,9 @@ from cartpole_mj.sweep.spec import Scenario
 from cartpole_mj.sweep.store import EncodedPart, encode_part
 
 __all__ = ["SINGLE_THREAD_ENV", "WORKER_EXIT_HOOK", "PoolAccounting", "TaskStats", "check_scheduler",
-           "close_pool", "connect_scheduler", "iter_chunks", "local_pool", "pending_chunks", "prestart",
-           "run_chunks", "shared_pool", "watch_driver", "worker_state"]
+           "clear_caches", "clear_worker_caches", "close_pool", "connect_scheduler", "iter_chunks",
+           "local_pool", "pending_chunks", "prestart", "run_chunks", "shared_pool", "watch_driver",
+           "worker_state"]
 
 WORKER_EXIT_HOOK = "CARTPOLE_MJ_TEST_WORKER_EXIT"
 """Test hook (read by the driver, acted on in the pool worker): ``"RUN_ID"`` makes the local-pool worker
@@ -235,6 +236,47 @@ def close_pool(terminate: bool = False) -> None:
     pool.shutdown(wait=not terminate, cancel_futures=True)
 
 
+def clear_caches() -> int:
+    """Empty this process's in-memory caches of cartpole_mj (``functools`` caches: compiled models,
+    designs); how many. A benchmark calls it so a sweep starts cold."""
+    import functools
+    import gc
+
+    n = 0
+    for obj in gc.get_objects():
+        if (isinstance(obj, functools._lru_cache_wrapper)
+                and getattr(obj, "__module__", "").startswith("cartpole_mj")):
+            obj.cache_clear()
+            n += 1
+    return n
+
+
+def _clear_and_meet(folder: str, workers: int, timeout: float) -> tuple[int, int]:
+    """Clear this worker's caches, then wait until ``workers`` workers have (so each runs this once)."""
+    n = clear_caches()
+    with open(os.path.join(folder, str(os.getpid())), "w"):
+        pass
+    deadline = time.monotonic() + timeout
+    while len(os.listdir(folder)) < workers and time.monotonic() < deadline:
+        time.sleep(0.01)
+    return os.getpid(), n
+
+
+def clear_worker_caches(timeout: float = 60.0) -> dict[int, int]:
+    """:func:`clear_caches` in every worker of the kept local pool (none: ``{}``), by pid.
+
+    One task per worker, each waiting until all have cleared, so no worker runs two of them.
+    """
+    import tempfile
+
+    pool, workers = _KEPT["pool"], _KEPT["workers"]
+    if pool is None or not _usable(pool):
+        return {}
+    with tempfile.TemporaryDirectory() as folder:
+        futures = [pool.submit(_clear_and_meet, folder, workers, timeout) for _ in range(workers)]
+        return dict(f.result() for f in futures)
+
+
 def _kept_cpu() -> dict[int, float]:
     """Each kept worker's CPU clock at the end of its last chunk (the base of this sweep's accounting)."""
     return dict(_KEPT["cpu"])
@@ -262,6 +304,9 @@ class TaskStats:
     of that process so far, its start-up and the transfers of earlier chunks included)."""
     nbytes: int
     """Bytes of the part returned to the driver."""
+    faults: int = 0
+    """Minor page faults of the process during the chunk (``getrusage``): pages it touched for the
+    first time (copied from the forkserver, or new heap), a cost a warm worker no longer pays."""
 
     @property
     def cpu_s(self) -> float:
@@ -274,12 +319,23 @@ ChunkResult = tuple[int, EncodedPart, TaskStats]
 
 
 def _chunk_task(chunk: int, scenarios: list[Scenario], engine: str, fingerprint: str) -> ChunkResult:
+    flt0 = _minor_faults()
     cpu0 = time.process_time()
     rows = run_chunk(scenarios, engine)
     cpu1 = time.process_time()
     part = encode_part(rows, fingerprint, chunk)
     cpu2 = time.process_time()
-    return chunk, part, TaskStats(os.getpid(), cpu1 - cpu0, cpu2 - cpu1, cpu2, len(part.data))
+    return chunk, part, TaskStats(os.getpid(), cpu1 - cpu0, cpu2 - cpu1, cpu2, len(part.data),
+                                  _minor_faults() - flt0)
+
+
+def _minor_faults() -> int:
+    """This process's minor page faults so far (0 where ``resource`` is missing)."""
+    try:
+        import resource
+    except ImportError:  # pragma: no cover - not POSIX
+        return 0
+    return resource.getrusage(resource.RUSAGE_SELF).ru_minflt
 
 
 def _failed(chunk: int, scenarios: list[Scenario], why: str, fingerprint: str) -> ChunkResult:
@@ -551,6 +607,8 @@ class PoolAccounting:
     """Of ``driver_cpu_s``: handling the parts (writing them, refreshing ``results.parquet``)."""
     nbytes: int = 0
     """Bytes of the parts the workers returned."""
+    minor_faults: int = 0
+    """Minor page faults of the workers during the chunks (:attr:`TaskStats.faults`)."""
     pids: dict[int, float] | None = None
     """Worker CPU seconds by worker pid."""
     pid_chunks: dict[int, int] | None = None
@@ -592,7 +650,8 @@ class PoolAccounting:
                 "run_cpu_s": self.run_cpu_s, "encode_cpu_s": self.encode_cpu_s,
                 "worker_cpu_s": self.worker_cpu_s, "overhead_cpu_s": self.overhead_cpu_s,
                 "driver_cpu_s": self.driver_cpu_s, "store_cpu_s": self.store_cpu_s,
-                "nbytes": self.nbytes, "cores_busy": self.cores_busy, "pids": dict(self.pids or {}),
+                "nbytes": self.nbytes, "minor_faults": self.minor_faults, "cores_busy": self.cores_busy,
+                "pids": dict(self.pids or {}),
                 "pid_chunks": dict(self.pid_chunks or {}), "pid_runs": dict(self.pid_runs or {}),
                 "warm_workers": self.warm_workers, "imbalance_s": self.imbalance_s}
 
@@ -622,6 +681,7 @@ def run_chunks(chunks: dict[int, list[Scenario]], engine: str, fingerprint: str,
         acc.run_cpu_s += st.run_cpu_s
         acc.encode_cpu_s += st.encode_cpu_s
         acc.nbytes += st.nbytes
+        acc.minor_faults += st.faults
         if st.process_cpu_s > 0:  # 0: failed rows made by the driver
             first.setdefault(st.pid, st.process_cpu_s - st.cpu_s)
             last[st.pid] = max(last.get(st.pid, 0.0), st.process_cpu_s)
