@@ -241,11 +241,24 @@ def clear_caches() -> int:
     designs); how many. A benchmark calls it so a sweep starts cold."""
     import functools
     import gc
+    import sys
 
-    n = 0
+    # the module namespaces (and their classes) first: a pool worker's are frozen (gc.freeze in
+    # ._worker), so gc.get_objects() does not list them; the collector's list for any other
+    found: dict[int, Any] = {}
+    for name, mod in list(sys.modules.items()):
+        if name.split(".")[0] == "cartpole_mj" and mod is not None:
+            for value in list(vars(mod).values()):
+                for obj in [value, *(vars(value).values() if isinstance(value, type) else ())]:
+                    obj = getattr(obj, "__func__", obj)  # staticmethod / classmethod
+                    if isinstance(obj, functools._lru_cache_wrapper):
+                        found[id(obj)] = obj
     for obj in gc.get_objects():
-        if (isinstance(obj, functools._lru_cache_wrapper)
-                and getattr(obj, "__module__", "").startswith("cartpole_mj")):
+        if isinstance(obj, functools._lru_cache_wrapper):
+            found[id(obj)] = obj
+    n = 0
+    for obj in found.values():
+        if getattr(obj, "__module__", "").startswith("cartpole_mj"):
             obj.cache_clear()
             n += 1
     return n
