@@ -54,8 +54,8 @@ from dataclasses import dataclass
 from typing import Any
 
 from cartpole_mj.simulation.outdir import pid_alive
-from cartpole_mj.sweep.runner import failed_rows, run_chunk
-from cartpole_mj.sweep.spec import Scenario
+from cartpole_mj.sweep.runner import BATCH_MIN, RUN_ERRORS, batch_group, failed_rows, run_chunk
+from cartpole_mj.sweep.spec import Scenario, scenario_config
 from cartpole_mj.sweep.store import EncodedPart, encode_part
 
 __all__ = ["SINGLE_THREAD_ENV", "WORKER_EXIT_HOOK", "PoolAccounting", "TaskStats", "check_scheduler",
@@ -317,6 +317,8 @@ class TaskStats:
     of that process so far, its start-up and the transfers of earlier chunks included)."""
     nbytes: int
     """Bytes of the part returned to the driver."""
+    runs: int = 0
+    """Runs the task ran (a piece of a chunk: fewer than the chunk's)."""
     faults: int = 0
     """Minor page faults of the process during the chunk (``getrusage``): pages it touched for the
     first time (copied from the forkserver, or new heap), a cost a warm worker no longer pays."""
@@ -339,7 +341,7 @@ def _chunk_task(chunk: int, scenarios: list[Scenario], engine: str, fingerprint:
     part = encode_part(rows, fingerprint, chunk)
     cpu2 = time.process_time()
     return chunk, part, TaskStats(os.getpid(), cpu1 - cpu0, cpu2 - cpu1, cpu2, len(part.data),
-                                  _minor_faults() - flt0)
+                                  len(scenarios), _minor_faults() - flt0)
 
 
 def _minor_faults() -> int:
@@ -354,11 +356,22 @@ def _minor_faults() -> int:
 def _failed(chunk: int, scenarios: list[Scenario], why: str, fingerprint: str) -> ChunkResult:
     """The chunk's failed rows (its worker died), encoded in the driver."""
     part = encode_part(failed_rows(scenarios, why), fingerprint, chunk)
-    return chunk, part, TaskStats(os.getpid(), 0.0, 0.0, 0.0, len(part.data))
+    return chunk, part, TaskStats(os.getpid(), 0.0, 0.0, 0.0, len(part.data), len(scenarios))
+
+
+def _piece_task(chunk: int, scenarios: list[Scenario], engine: str
+                ) -> tuple[int, list[dict[str, Any]], TaskStats]:
+    """A piece of a chunk (:func:`split_chunk`): its rows, encoded by the driver once all pieces are in."""
+    flt0 = _minor_faults()
+    cpu0 = time.process_time()
+    rows = run_chunk(scenarios, engine)
+    cpu1 = time.process_time()
+    return chunk, rows, TaskStats(os.getpid(), cpu1 - cpu0, 0.0, cpu1, 0, len(scenarios),
+                                  _minor_faults() - flt0)
 
 
 def _pool_task(chunk: int, scenarios: list[Scenario], engine: str, fingerprint: str,
-               hook: str | None) -> ChunkResult:
+               hook: str | None, whole: bool = True) -> Any:
     if hook:  # tests only (WORKER_EXIT_HOOK)
         run, _, once = hook.partition(":")
         if int(run) in {s.run_id for s in scenarios}:
@@ -368,6 +381,8 @@ def _pool_task(chunk: int, scenarios: list[Scenario], engine: str, fingerprint: 
                 os._exit(70)
             except FileExistsError:
                 pass
+    if not whole:
+        return _piece_task(chunk, scenarios, engine)
     return _chunk_task(chunk, scenarios, engine, fingerprint)
 
 
@@ -393,24 +408,98 @@ def _exit_reason(pool: ProcessPoolExecutor) -> str:
 
 IN_FLIGHT_PER_WORKER = 2
 """Chunks submitted per local worker at a time: the running one and the next (module docstring)."""
+TAIL_PIECES_PER_WORKER = 2
+"""The last ``workers`` chunks of a local sweep run as up to ``TAIL_PIECES_PER_WORKER * workers``
+pieces each (:func:`split_chunk`), so the tail, one worker finishing while the others idle, is a
+piece of a chunk, not a whole one."""
+
+
+def split_chunk(scenarios: list[Scenario], engine: str, pieces: int) -> list[list[int]]:
+    """Positions of ``scenarios`` in each of up to ``pieces`` pieces (each ascending, none empty).
+
+    Every run gives the same row in a piece as in its whole chunk: a run of the batch engine stays in
+    a batch (each batch group, :func:`~cartpole_mj.sweep.runner.batch_group`, of at least
+    :data:`~cartpole_mj.sweep.runner.BATCH_MIN` runs is cut into parts of at least that many), the
+    per-run results of a batch do not depend on the other runs in it (``tests/sweep/test_kept_pool.py``),
+    and a run of the per-run loop (a group below the minimum, SNF, ``engine="loop"``, a setup that
+    fails) runs alone either way.
+    """
+    if pieces <= 1 or len(scenarios) < 2:
+        return [list(range(len(scenarios)))]
+    groups: dict[Any, list[int]] = {}
+    for i, scen in enumerate(scenarios):
+        key = None
+        if engine == "batch":
+            try:
+                key = batch_group(scenario_config(scen.params, scen.seed))
+            except RUN_ERRORS:
+                key = None
+        groups.setdefault(key, []).append(i)
+    out: list[list[int]] = [[] for _ in range(pieces)]
+    for key, idx in groups.items():
+        k = pieces if key is None or len(idx) < BATCH_MIN else max(1, min(pieces, len(idx) // BATCH_MIN))
+        for j in range(k):
+            out[j].extend(idx[j * len(idx) // k:(j + 1) * len(idx) // k])
+    return [sorted(p) for p in out if p]
+
+
+@dataclass
+class _Task:
+    """One submission to the pool: a whole chunk, or a piece of one (``positions`` in the chunk)."""
+
+    chunk: int
+    scenarios: list[Scenario]
+    positions: list[int] | None = None
+    pieces: int = 1
+
+
+def _tasks(chunks: dict[int, list[Scenario]], engine: str, workers: int) -> list[_Task]:
+    """The chunks in order, the last ``workers`` of them cut into pieces (:data:`TAIL_PIECES_PER_WORKER`)."""
+    items = list(chunks.items())
+    out: list[_Task] = []
+    for n, (c, scen) in enumerate(items):
+        parts = (split_chunk(scen, engine, TAIL_PIECES_PER_WORKER * workers)
+                 if n >= len(items) - workers else [list(range(len(scen)))])
+        if len(parts) == 1:
+            out.append(_Task(c, scen))
+        else:
+            out.extend(_Task(c, [scen[i] for i in pos], pos, len(parts)) for pos in parts)
+    return out
 
 
 def _local(chunks: dict[int, list[Scenario]], engine: str, fingerprint: str, workers: int
            ) -> Iterator[ChunkResult]:
-    """The local pool, ``IN_FLIGHT_PER_WORKER * workers`` chunks in flight; a dead worker costs one chunk
-    (module doc)."""
+    """The local pool, ``IN_FLIGHT_PER_WORKER * workers`` tasks in flight, the tail in pieces; a dead
+    worker costs one chunk (module doc): a chunk any of whose pieces was lost is retried whole."""
     hook = os.environ.get(WORKER_EXIT_HOOK) or None
-    todo = list(chunks.items())
+    todo = _tasks(chunks, engine, workers)
+    done: dict[int, list[tuple[list[int], list[dict[str, Any]], TaskStats]]] = {}  # pieces arrived
     while todo:
-        suspects: list[tuple[int, list[Scenario]]] = []
+        suspects: set[int] = set()
         pool, _ = shared_pool(workers)  # kept between sweeps (shared_pool); replaced when it breaks
-        flying: dict[Future, tuple[int, list[Scenario]]] = {}
+        flying: dict[Future, _Task] = {}
+
+        def finished(task: _Task, result: Any) -> ChunkResult | None:
+            if task.positions is None:
+                return result
+            _, rows, stats = result
+            got = done.setdefault(task.chunk, [])
+            got.append((task.positions, rows, stats))
+            if len(got) < task.pieces:
+                return None
+            ordered = sorted((p, r) for pos, rows_, _ in got for p, r in zip(pos, rows_, strict=True))
+            del done[task.chunk]
+            part = encode_part([r for _, r in ordered], fingerprint, task.chunk)
+            return task.chunk, part, tuple(st for _, _, st in got)  # type: ignore[return-value]
+
         try:
             broken = False
             while (todo or flying) and not broken:
                 while todo and len(flying) < IN_FLIGHT_PER_WORKER * workers:
+                    t = todo[0]
                     try:
-                        fut = pool.submit(_pool_task, *todo[0], engine, fingerprint, hook)
+                        fut = pool.submit(_pool_task, t.chunk, t.scenarios, engine, fingerprint, hook,
+                                          t.positions is None)
                     except BrokenProcessPool:  # a worker died before we noticed
                         broken = True
                         break
@@ -419,22 +508,26 @@ def _local(chunks: dict[int, list[Scenario]], engine: str, fingerprint: str, wor
                     break
                 wait(flying, timeout=None if not broken else 60, return_when=FIRST_COMPLETED)
                 for fut in [f for f in flying if f.done()]:
-                    item = flying.pop(fut)
+                    task = flying.pop(fut)
                     try:
                         result = fut.result()
                     except BrokenProcessPool:
-                        suspects.append(item)
+                        suspects.add(task.chunk)
                         broken = True
                         continue
-                    yield result
+                    out = finished(task, result)
+                    if out is not None:
+                        yield out
             if broken:  # every chunk still in the broken pool is a suspect
                 wait(flying, timeout=60)  # a broken pool settles all its futures at once
                 for fut in list(flying):
-                    item = flying.pop(fut)
+                    task = flying.pop(fut)
                     if fut.done() and not fut.cancelled() and fut.exception() is None:
-                        yield fut.result()  # finished just before the break
+                        out = finished(task, fut.result())  # finished just before the break
+                        if out is not None:
+                            yield out
                     else:
-                        suspects.append(item)
+                        suspects.add(task.chunk)
         except BaseException:  # stopped (a signal, the consumer gave up): do not wait for the chunks
             close_pool(terminate=True)
             raise
@@ -443,8 +536,12 @@ def _local(chunks: dict[int, list[Scenario]], engine: str, fingerprint: str, wor
                 fut.cancel()
         if broken:
             close_pool()  # its workers are gone or going: the next round (or sweep) forks fresh ones
-        if suspects:
-            yield from _isolated(sorted(suspects, key=lambda cs: cs[0]), engine, fingerprint, workers, hook)
+        if suspects:  # retried whole, alone: their pieces still to run or already in are dropped
+            todo = [t for t in todo if t.chunk not in suspects]
+            for c in suspects:
+                done.pop(c, None)
+            yield from _isolated([(c, chunks[c]) for c in sorted(suspects)], engine, fingerprint, workers,
+                                 hook)
 
 
 def _isolated(suspects: list[tuple[int, list[Scenario]]], engine: str, fingerprint: str, workers: int,
@@ -622,6 +719,9 @@ class PoolAccounting:
     """Bytes of the parts the workers returned."""
     minor_faults: int = 0
     """Minor page faults of the workers during the chunks (:attr:`TaskStats.faults`)."""
+    pieces: int = 0
+    """Tasks that ran a piece of a chunk (the tail of a local sweep, :func:`split_chunk`); each counts
+    as one of :attr:`pid_chunks`."""
     pids: dict[int, float] | None = None
     """Worker CPU seconds by worker pid."""
     pid_chunks: dict[int, int] | None = None
@@ -663,7 +763,8 @@ class PoolAccounting:
                 "run_cpu_s": self.run_cpu_s, "encode_cpu_s": self.encode_cpu_s,
                 "worker_cpu_s": self.worker_cpu_s, "overhead_cpu_s": self.overhead_cpu_s,
                 "driver_cpu_s": self.driver_cpu_s, "store_cpu_s": self.store_cpu_s,
-                "nbytes": self.nbytes, "minor_faults": self.minor_faults, "cores_busy": self.cores_busy,
+                "nbytes": self.nbytes, "minor_faults": self.minor_faults, "pieces": self.pieces,
+                "cores_busy": self.cores_busy,
                 "pids": dict(self.pids or {}),
                 "pid_chunks": dict(self.pid_chunks or {}), "pid_runs": dict(self.pid_runs or {}),
                 "warm_workers": self.warm_workers, "imbalance_s": self.imbalance_s}
@@ -691,15 +792,19 @@ def run_chunks(chunks: dict[int, list[Scenario]], engine: str, fingerprint: str,
             acc.first_part_s = time.perf_counter() - wall0
         acc.chunks += 1
         acc.runs += len(part.run_ids)
-        acc.run_cpu_s += st.run_cpu_s
-        acc.encode_cpu_s += st.encode_cpu_s
-        acc.nbytes += st.nbytes
-        acc.minor_faults += st.faults
-        if st.process_cpu_s > 0:  # 0: failed rows made by the driver
-            first.setdefault(st.pid, st.process_cpu_s - st.cpu_s)
-            last[st.pid] = max(last.get(st.pid, 0.0), st.process_cpu_s)
-            acc.pid_chunks[st.pid] = acc.pid_chunks.get(st.pid, 0) + 1
-            acc.pid_runs[st.pid] = acc.pid_runs.get(st.pid, 0) + len(part.run_ids)
+        acc.nbytes += len(part.data)
+        pieces = st if isinstance(st, tuple) else (st,)  # a chunk run in pieces (split_chunk)
+        acc.pieces += len(pieces) if len(pieces) > 1 else 0
+        for one in pieces:
+            acc.run_cpu_s += one.run_cpu_s
+            acc.encode_cpu_s += one.encode_cpu_s
+            acc.minor_faults += one.faults
+            if one.process_cpu_s > 0:  # 0: failed rows made by the driver
+                first.setdefault(one.pid, one.process_cpu_s - one.cpu_s)
+                last[one.pid] = max(last.get(one.pid, 0.0), one.process_cpu_s)
+                acc.pid_chunks[one.pid] = acc.pid_chunks.get(one.pid, 0) + 1
+                acc.pid_runs[one.pid] = acc.pid_runs.get(one.pid, 0) + (len(part.run_ids) if len(pieces) == 1
+                                                                       else one.runs)
     acc.wall_s = time.perf_counter() - wall0
     driver = time.process_time() - cpu0
     if executor == "in-process":

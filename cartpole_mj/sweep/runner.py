@@ -70,8 +70,8 @@ from cartpole_mj.simulation.metrics import STABILIZED_THETA, STABILIZED_X, run_m
 from cartpole_mj.simulation.trajectory import Trajectory
 from cartpole_mj.sweep.spec import RunSetup, Scenario, scenario_config
 
-__all__ = ["BATCH_MIN", "CERT_TOL", "METRIC_COLUMNS", "RUN_ERRORS", "failed_rows", "row_metrics", "run_chunk",
-           "run_setups", "run_single"]
+__all__ = ["BATCH_MIN", "CERT_TOL", "METRIC_COLUMNS", "RUN_ERRORS", "batch_group", "failed_rows",
+           "row_metrics", "run_chunk", "run_setups", "run_single"]
 
 BATCH_MIN = 16
 """Smallest group of runs the batch engine takes; smaller groups run one loop each."""
@@ -172,6 +172,18 @@ RUN_ERRORS = (SimulationError, DesignError, ParameterError, FloatingPointError, 
 """Errors that fail one run (recorded in its row) instead of the sweep."""
 
 
+def batch_group(setup: RunSetup) -> Any:
+    """The batch a setup joins under ``engine="batch"`` (None: it runs in the per-run loop).
+
+    Laws with per-run float state go to the per-run loop (simulate.per_run_only); one batch per
+    swing-up law (thesis gates and basin selectors do not stack together). A group of fewer than
+    :data:`BATCH_MIN` setups of a chunk runs in the loop too (:func:`run_setups`).
+    """
+    if setup.config.plant == "mujoco" and not per_run_only(setup.config):
+        return (batch_key(setup.config), setup.config.swingup_law)
+    return None
+
+
 def run_setups(setups: list[RunSetup], engine: str = "batch", nthread: int = 1
                ) -> list[tuple[Trajectory | Exception, str]]:
     """Run ``setups``; per setup, in order, ``(trajectory or the exception that failed it, engine)``.
@@ -183,10 +195,9 @@ def run_setups(setups: list[RunSetup], engine: str = "batch", nthread: int = 1
     if engine == "batch":
         groups: dict[Any, list[int]] = defaultdict(list)
         for i, st in enumerate(setups):
-            # laws with per-run float state go to the per-run loop (simulate.per_run_only);
-            # one batch per swing-up law (thesis gates and basin selectors do not stack together)
-            if st.config.plant == "mujoco" and not per_run_only(st.config):
-                groups[(batch_key(st.config), st.config.swingup_law)].append(i)
+            key = batch_group(st)
+            if key is not None:
+                groups[key].append(i)
         for idx in groups.values():
             if len(idx) < BATCH_MIN:
                 continue  # below this size one loop per run is faster (docs/results/sweeps.md)

@@ -83,7 +83,9 @@ def test_the_accounting_says_where_the_chunks_went() -> None:
     acc = _chunks(2)
     assert acc.chunks == 5 and acc.runs == 10
     assert set(acc.pid_chunks) == set(acc.pids) == set(acc.pid_runs)  # type: ignore[arg-type]
-    assert sum(acc.pid_chunks.values()) == 5 and sum(acc.pid_runs.values()) == 10  # type: ignore[union-attr]
+    # the last 2 chunks (one per worker) ran as pieces of one run each (split_chunk): 3 + 2 * 2 tasks
+    assert acc.pieces == 4
+    assert sum(acc.pid_chunks.values()) == 3 + 4 and sum(acc.pid_runs.values()) == 10  # type: ignore[union-attr]
     assert acc.minor_faults >= 0 and acc.imbalance_s >= 0
     cpu = list(acc.pids.values()) + [0.0] * (2 - len(acc.pids))  # type: ignore[union-attr]
     assert acc.imbalance_s == pytest.approx(max(cpu) - min(cpu))
