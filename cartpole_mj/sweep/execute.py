@@ -14,12 +14,19 @@ started with one BLAS / OpenMP thread (the variables must be set before numpy is
 are set in its environment, not in the workers) and preloads :mod:`._worker`, which imports and warms
 everything a chunk needs once, so no worker pays imports or model compilation inside a chunk.
 
-Each worker has :data:`IN_FLIGHT_PER_WORKER` chunks submitted to it at a time (one running, one
-queued), so a worker that finishes starts its next chunk at once while the driver stores the
-finished one; the chunks are handed out largest first, so a short last chunk of the spec fills a
-gap at the end instead of running alone after the others. A dead worker costs one chunk, not the sweep: when a
-worker process dies (killed, out of memory, a crash in native code) the pool breaks and its
-in-flight chunks are retried once, each alone on a fresh one-worker pool (so an innocent chunk that
+Each worker has :data:`IN_FLIGHT_PER_WORKER` tasks submitted to it at a time (one running, one
+queued), so a worker that finishes starts its next task at once while the driver stores the
+finished one; the chunks are handed out largest first, and the last chunk per worker is cut into
+pieces (:func:`split_chunk`: up to :data:`TAIL_PIECES_PER_WORKER` per worker, every batch of the batch
+engine kept at ``BATCH_MIN`` runs or more, so each run gives the same row), whose rows the driver
+puts back together and encodes: the tail, one worker finishing while the others idle, is then a
+piece, not a whole chunk. The pool is kept between the sweeps of one driver process
+(:func:`shared_pool`; :func:`close_pool` ends it), as Dask's workers are long-lived: a later sweep
+pays no fork and finds its workers' memory private and faulted in already.
+
+A dead worker costs one chunk, not the sweep: when a worker process dies (killed, out of memory, a
+crash in native code) the pool breaks and its in-flight chunks (a chunk with a piece in flight: the
+whole chunk) are retried once, each alone on a fresh one-worker pool (so an innocent chunk that
 was only running next to the culprit gives its normal rows); a chunk whose worker dies again is
 recorded as failed rows (``error = "WorkerDied: ..."``) and the other chunks go on on a fresh pool.
 On a Dask cluster the scheduler retries a chunk on another worker; one that still kills its workers
