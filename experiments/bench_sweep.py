@@ -272,8 +272,8 @@ def cpu_accounting(par: dict) -> list[str]:
     for name, a in (("2 local pool", two), ("2 dask", dask)):
         if a and a.get("pid_chunks"):
             cpu = sorted(round(v, 2) for v in a["pids"].values())
-            lines.append(f"  tail            : {name:<12} chunks per worker "
-                         f"{sorted(a['pid_chunks'].values())}, "
+            lines.append(f"  tail            : {name:<12} tasks per worker "
+                         f"{sorted(a['pid_chunks'].values())} ({a.get('pieces', 0)} of them pieces), "
                          f"runs {sorted(a['pid_runs'].values())}, CPU {cpu} s: imbalance "
                          f"{a['imbalance_s']:.2f} s; {a.get('warm_workers', 0)} warm workers; "
                          f"{a.get('minor_faults', 0):,} page faults in the chunks")

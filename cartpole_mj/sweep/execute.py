@@ -271,21 +271,23 @@ def clear_caches() -> int:
     return n
 
 
-def _clear_and_meet(folder: str, workers: int, timeout: float) -> tuple[int, int]:
-    """Clear this worker's caches, then wait until ``workers`` workers have (so each runs this once)."""
+def _clear_and_meet(folder: str, workers: int, timeout: float) -> tuple[int, int, float]:
+    """Clear this worker's caches, then wait until ``workers`` workers have (so each runs this once);
+    ``(pid, caches emptied, CPU clock)``."""
     n = clear_caches()
     with open(os.path.join(folder, str(os.getpid())), "w"):
         pass
     deadline = time.monotonic() + timeout
     while len(os.listdir(folder)) < workers and time.monotonic() < deadline:
         time.sleep(0.01)
-    return os.getpid(), n
+    return os.getpid(), n, time.process_time()
 
 
 def clear_worker_caches(timeout: float = 60.0) -> dict[int, int]:
     """:func:`clear_caches` in every worker of the kept local pool (none: ``{}``), by pid.
 
-    One task per worker, each waiting until all have cleared, so no worker runs two of them.
+    One task per worker, each waiting until all have cleared, so no worker runs two of them; the
+    next sweep's accounting counts each worker's CPU from the end of this (not a sweep's cost).
     """
     import tempfile
 
@@ -294,7 +296,9 @@ def clear_worker_caches(timeout: float = 60.0) -> dict[int, int]:
         return {}
     with tempfile.TemporaryDirectory() as folder:
         futures = [pool.submit(_clear_and_meet, folder, workers, timeout) for _ in range(workers)]
-        return dict(f.result() for f in futures)
+        done = [f.result() for f in futures]
+    _keep_cpu({pid: cpu for pid, _, cpu in done})
+    return {pid: n for pid, n, _ in done}
 
 
 def _kept_cpu() -> dict[int, float]:
