@@ -79,3 +79,26 @@ def test_a_sweep_with_its_tail_in_pieces_writes_the_in_process_files(tmp_path: P
     acc = res.accounting
     assert acc["pieces"] == 4 and acc["chunks"] == 3 and acc["runs"] == 96
     assert sum(acc["pid_chunks"].values()) == 1 + 4 and sum(acc["pid_runs"].values()) == 96
+
+
+@pytest.mark.parametrize(("stabilizers", "n_mp"),
+                         [(["pid-pbc", "lqr", "ida-pbc"], 12), (["lqr", "pid-pbc"], 20),
+                          (["lqr", "ida-pbc"], 33)])
+def test_held_out_batch_groups_are_cut_at_the_minimum_and_give_the_same_rows(stabilizers: list[str],
+                                                                             n_mp: int) -> None:
+    spec = parse_spec({"sweep": {"name": "mix", "seed": 5, "batch_size": 1000}, "base": {"duration": 0.02},
+                       "grid": {"stabilizer": stabilizers,
+                                "m_p": [round(0.1 + 0.01 * i, 3) for i in range(n_mp)]}}, "mix.toml")
+    scen = spec.scenarios()
+    keys = [batch_group(scenario_config(s.params, s.seed)) for s in scen]
+    parts = split_chunk(scen, "batch", 4)
+    assert sorted(i for p in parts for i in p) == list(range(len(scen)))
+    for key in set(keys):
+        if keys.count(key) >= BATCH_MIN:
+            assert all(sum(keys[i] == key for i in p) in {0} | set(range(BATCH_MIN, len(scen) + 1))
+                       for p in parts)
+    whole = run_chunk(scen, "batch")
+    rows: dict[int, dict] = {}
+    for pos in parts:
+        rows.update(zip(pos, run_chunk([scen[i] for i in pos], "batch"), strict=True))
+    assert [rows[i] for i in range(len(scen))] == whole
