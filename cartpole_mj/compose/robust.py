@@ -99,6 +99,11 @@ longer rail (the dm_control cart-pole's 1.8 m) keeps the 1-m certificate, whose 
 1 m of the centre."""
 
 
+BOUNDED_PUMPING = 30.0
+"""Default ``RobustPreset.bounded_pumping`` [m/s^2]: every drive whose motor binds (the realistic and
+harsh envelopes give at most ~25 m/s^2), capped by what the catch needs (``bounded_catch``)."""
+
+
 @dataclass(frozen=True)
 class RobustPreset:
     """Settings of the robust preset (the defaults are what ``--robust`` uses)."""
@@ -135,20 +140,22 @@ class RobustPreset:
     (and at least ``pump_floor``; 0: never)."""
     pump_floor: float = 0.0
     """Achievable acceleration [m/s^2] from which energy pumping is used (below it the thesis law)."""
-    bounded_pumping: float = 0.0
+    bounded_pumping: float = BOUNDED_PUMPING
     """Achievable acceleration [m/s^2] below which the preset swings up by energy pumping for a bounded
     drive (:mod:`cartpole_mj.compose.bounded_swingup`: the equivalent pendulum, the delay led, the
-    target and band from the gate; 0: never). Takes precedence over ``weak_motor``."""
-    hold_cap: bool = False
-    bounded_catch: bool = False
+    target and band from the gate; 0: never). Takes precedence over ``weak_motor``. The default (30,
+    every drive whose motor binds, capped by ``bounded_catch``) was measured better than the thesis
+    law on both harsh samples and equal on the realistic one (docs/results/envelopes.md)."""
+    hold_cap: bool = True
+    """With ``bounded_pumping``: the stabiliser is entered and held only within ``atan(a_ach / g)``, the
+    largest angle at which the drive can hold the pendulum at rest."""
+    bounded_catch: bool = True
     """With ``bounded_pumping``: the threshold is at most what the catch needs,
     :func:`catch_acceleration` (a drive that gives the stabiliser's largest command over the entry set
     keeps the thesis law)."""
-    stabilizer_guard: bool = False
+    stabilizer_guard: bool = True
     """With ``bounded_pumping``: the stabiliser's command within the swing-up's track guard too
     (:class:`~cartpole_mj.compose.bounded_swingup.GuardedStabilizer`)."""
-    """With ``bounded_pumping``: the stabiliser is entered and held only within ``atan(a_ach / g)``, the
-    largest angle at which the drive can hold the pendulum at rest."""
     limited_gate: bool = False
     """Gate the thesis law's handover on the basin estimated with the motor model and the delay
     (:func:`gate_limits`) instead of the nominal one (measured: fewer catches on the harsh envelope,
