@@ -102,18 +102,22 @@ def test_the_lead_switches_the_pump_at_the_predicted_turn() -> None:
     assert led * plain < 0.0
 
 
-def test_preset_option_builds_the_law_only_below_its_threshold_and_not_by_default() -> None:
+def test_preset_option_builds_the_law_only_below_its_threshold_and_by_default() -> None:
     default = drive_design(WEAK, LIMITS, 0.001)
-    assert not default.bounded and not default.weak
+    assert default.bounded and default.weak  # the default preset: every drive whose motor binds
+    off = drive_design(WEAK, LIMITS, 0.001, RobustPreset(bounded_pumping=0.0))
+    assert not off.bounded and not off.weak
     dd = drive_design(WEAK, LIMITS, 0.001, RobustPreset(bounded_pumping=30.0))
     assert dd.bounded and dd.weak
     assert not drive_design(WEAK, LIMITS, 0.001, RobustPreset(bounded_pumping=5.0)).bounded  # a_ach 6.0
     sch = build_swingup_scheme("thesis", "explicit", None, SwingUpGains(), SelectorThresholds(),
                                DesignSpec(Physical()), 0.001, LIMITS, robust=True,
-                               preset=RobustPreset(bounded_pumping=30.0), drive=WEAK)
+                               preset=RobustPreset(bounded_pumping=30.0, hold_cap=False, bounded_catch=False,
+                                                   stabilizer_guard=False), drive=WEAK)
     assert isinstance(sch.swingup, BoundedPumpingSwingUp)
     plain = build_swingup_scheme("thesis", "explicit", None, SwingUpGains(), SelectorThresholds(),
-                                 DesignSpec(Physical()), 0.001, LIMITS, robust=True, drive=WEAK)
+                                 DesignSpec(Physical()), 0.001, LIMITS, robust=True, drive=WEAK,
+                                 preset=RobustPreset(bounded_pumping=0.0))
     assert not isinstance(plain.swingup, BoundedPumpingSwingUp)
     assert sch.selector == plain.selector  # without the hold cap: the preset's gate of the loop's limits
     # the hold cap: the stabiliser only where the drive can hold the pendulum at rest

@@ -92,8 +92,9 @@ def test_the_motor_limited_basin_is_smaller() -> None:
     assert weak.level < 0.5 * free.level
 
 
-PUMP = RobustPreset(weak_motor=7.0)
-"""Energy pumping below 7 m/s^2 of achievable acceleration."""
+PUMP = RobustPreset(weak_motor=7.0, bounded_pumping=0.0)
+"""Energy pumping below 7 m/s^2 of achievable acceleration (the bounded-drive law off: it takes
+precedence)."""
 DEFAULT = RobustPreset()
 
 
@@ -120,7 +121,8 @@ def test_a_weak_motor_pumps_energy_within_its_limit_behind_the_limited_basin() -
     assert g.a_pump + g.a_cart <= lim.a_achievable + 1e-12 and g.a_guard <= lim.a_achievable + 1e-12
     assert math.isclose(sc.integrator.limits.acceleration, lim.a_achievable)
     dd = drive_design(WEAK, LIMITS, 0.001, PUMP)
-    assert dd.weak and not drive_design(WEAK, LIMITS, 0.001, RobustPreset(weak_motor=5.0)).weak
+    assert dd.weak
+    assert not drive_design(WEAK, LIMITS, 0.001, RobustPreset(weak_motor=5.0, bounded_pumping=0.0)).weak
     nominal = preset_basin("lqr", RunConfig().design.physical, (1.0, 60.0, 1.0, 12.0), 1.0, 3.0, 30.0)
     assert sc.selector.c_enter < nominal.certified
     # without the drive design: the preset as before
@@ -162,7 +164,7 @@ def test_a_limited_motor_the_old_preset_never_catches_is_stabilised_by_pumping()
     lim = plant_limits(c.plant_params)
     assert 8.5 <= lim.a_motor < 10.0 and lim.loop_delay > 0.02
     rows = {}
-    band = RobustPreset(weak_motor=30.0, pump_floor=8.5)
+    band = RobustPreset(weak_motor=30.0, pump_floor=8.5, bounded_pumping=0.0)
     for name, preset in (("old", RobustPreset(drive_limits=False)), ("new", band)):
         plant = _wrap([st], make_plant(c))
         p = c.plant_params
@@ -179,8 +181,10 @@ def test_a_limited_motor_the_old_preset_never_catches_is_stabilised_by_pumping()
     assert rows["new"]["success"] and rows["new"]["end_stop_contacts"] == 0
 
 
-def test_by_default_a_weak_drive_builds_the_scheme_it_built_before() -> None:
-    # weak_motor = 0 and limited_gate = False: the drive changes only the design check
-    new, old = _scheme(WEAK), _scheme(WEAK, RobustPreset(drive_limits=False))
+def test_without_the_bounded_law_a_weak_drive_builds_the_scheme_it_built_before() -> None:
+    # weak_motor = 0, limited_gate = False and bounded_pumping = 0: the drive changes only the design check
+    assert _scheme(WEAK).swingup.name == "bounded-pumping"  # the default preset pumps within the drive
+    new = _scheme(WEAK, RobustPreset(bounded_pumping=0.0))
+    old = _scheme(WEAK, RobustPreset(drive_limits=False))
     assert new.selector == old.selector and new.integrator.limits == old.integrator.limits
     assert type(new.swingup) is type(old.swingup) and new.swingup.gains == old.swingup.gains
