@@ -72,8 +72,8 @@ def run_one(params: Any, seed: int, preset: RobustPreset) -> dict[str, Any]:
     return row
 
 
-def run(which: str, quick: bool, envelopes: tuple[str, ...] = DEFAULT_ENVELOPES
-        ) -> dict[str, list[dict[str, Any]]]:
+def run(which: str, quick: bool, envelopes: tuple[str, ...] = DEFAULT_ENVELOPES,
+        only: tuple[str, ...] = ()) -> dict[str, list[dict[str, Any]]]:
     out: dict[str, list[dict[str, Any]]] = {}
     for env in envelopes:
         specs = ENVELOPES[env]
@@ -81,6 +81,8 @@ def run(which: str, quick: bool, envelopes: tuple[str, ...] = DEFAULT_ENVELOPES
         for name in specs:
             scen = load_spec(ROOT / "experiments" / "sweeps" / f"{name}.toml").scenarios()
             for s in scen[:2] if quick else scen:
+                if only and f"{name}:{s.run_id}" not in only:
+                    continue
                 r = run_one(s.params, s.seed, PRESETS[which])
                 r.update(spec=name, run_id=s.run_id)
                 rows.append(r)
@@ -125,6 +127,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="RobustPreset fields for the chosen preset, e.g. weak_motor=30 pump_floor=8.5")
     ap.add_argument("--envelopes", nargs="+", choices=sorted(ENVELOPES), default=list(DEFAULT_ENVELOPES),
                     help="which envelopes to run (default: realistic harsh; harsh-heldout: other seeds)")
+    ap.add_argument("--only", nargs="+", default=[], metavar="SPEC:RUN_ID",
+                    help="only these runs, e.g. envelope_harsh_p:10 (a subset: say so next to its numbers)")
     a = ap.parse_args(argv)
     if a.table:
         print("\n".join(table(a.table)))
@@ -139,10 +143,15 @@ def main(argv: list[str] | None = None) -> int:
             key, _, value = item.partition("=")
             if not hasattr(PRESETS[a.which], key) or not value:
                 ap.error(f"--set: {item!r} is not FIELD=VALUE of a RobustPreset field")
-            changes[key] = json.loads(value.lower()) if value.lower() in ("true", "false") else float(value)
+            if value.lower() in ("true", "false"):
+                changes[key] = json.loads(value.lower())
+            elif isinstance(getattr(PRESETS[a.which], key), str):
+                changes[key] = value  # e.g. weak_swingup=optimal
+            else:
+                changes[key] = float(value)
         PRESETS[a.which] = replace(PRESETS[a.which], **changes)
     t = time.time()
-    rows = run(a.which, a.quick, tuple(a.envelopes))
+    rows = run(a.which, a.quick, tuple(a.envelopes), tuple(a.only))
     wall = time.time() - t
     label = a.which + "".join(f" {item}" for item in a.set)
     a.out.write_text(json.dumps({"preset": label, "wall_s": wall, "rows": rows}, default=float))

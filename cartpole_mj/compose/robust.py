@@ -135,6 +135,10 @@ class RobustPreset:
     (and at least ``pump_floor``; 0: never)."""
     pump_floor: float = 0.0
     """Achievable acceleration [m/s^2] from which energy pumping is used (below it the thesis law)."""
+    weak_swingup: str = ""
+    """The swing-up on a drive whose motor binds (docs/notes/handover.md section 6): ``""`` the
+    preset's (as before), ``"optimal"`` the optimal plan designed within the drive's limits
+    (:mod:`cartpole_mj.compose.limited_optimal`; where it is infeasible, the preset's)."""
     limited_gate: bool = False
     """Gate the thesis law's handover on the basin estimated with the motor model and the delay
     (:func:`gate_limits`) instead of the nominal one (measured: fewer catches on the harsh envelope,
@@ -416,6 +420,14 @@ def build_swingup_scheme(swingup_law: str, scheme: str, stabilizer: str | None, 
     stab_name = resolve_stabilizer(swingup_law, scheme, stabilizer, robust)
     if swingup_law == DEFAULT_SWINGUP_LAW and not robust and not basin_handover:
         return build_scheme(scheme, stab_name, swingup_gains, thresholds, spec, control_period, limits, mode)
+    if preset.weak_swingup and robust and swingup_law == DEFAULT_SWINGUP_LAW:
+        from cartpole_mj.compose.limited_optimal import uses_limited_plan, weak_optimal_scheme
+
+        if drive is not None and uses_limited_plan(preset, drive, limits, control_period):
+            built = weak_optimal_scheme(drive, scheme, stab_name, spec, control_period, limits, mode, x0,
+                                        preset, sensors)
+            if built is not None:
+                return built
     dd = drive_design(drive if robust and swingup_law == DEFAULT_SWINGUP_LAW else None, limits,
                       control_period, preset)
     if dd.weak and dd.limits is not None and drive is not None:

@@ -348,7 +348,9 @@ def knot_model_for(params: PlantParams, control_period: float, n_periods: int = 
     (unchanged, bit for bit), else :class:`PlantKnotModel` (PI integral state, delay line)."""
     if extended(params):
         return PlantKnotModel(params, control_period, n_periods)
-    return KnotModel(project_model(params), control_period, n_periods, "velocity")
+    km = KnotModel(project_model(params), control_period, n_periods, "velocity")
+    km.params = params  # type: ignore[attr-defined]  # the loop's gains (force_row of the force penalty)
+    return km
 
 
 class PlantKnotModel(KnotModel):

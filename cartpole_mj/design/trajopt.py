@@ -67,7 +67,15 @@ from cartpole_mj.design.knot_model import (
     project_model,
     suite_model,
 )
-from cartpole_mj.design.trajopt_cost import CostWeights, RewardCost, RewardWeights, _Cost, extended_final_rows
+from cartpole_mj.design.trajopt_cost import (
+    CostWeights,
+    ForceLimitedCost,
+    ForceWeights,
+    RewardCost,
+    RewardWeights,
+    _Cost,
+    extended_final_rows,
+)
 
 __all__ = ["CostWeights", "KnotModel", "MinimumTime", "Plan", "RewardCost", "RewardWeights", "SwingUpPlan",
            "bang_bang_guesses", "design_swingup", "ilqr", "knot_gains", "knot_inputs", "minimum_time",
@@ -377,6 +385,9 @@ class _Problem:
     def cost(self) -> _Cost | RewardCost:
         if isinstance(self.weights, RewardWeights):
             return RewardCost(self.weights, self.km, self.P, self.a, self.vmax, self.xmax, self.xref)
+        if isinstance(self.weights, ForceWeights):
+            return ForceLimitedCost(self.weights, self.km, self.P, self.a, self.vmax, self.xmax, self.xref,
+                                    extended_final_rows(self.km))
         return _Cost(self.weights, self.P, self.km.dt, self.a, self.vmax, self.xmax, self.xref,
                      extended_final_rows(self.km))
 

@@ -16,7 +16,8 @@ import numpy as np
 from cartpole_mj.design.errors import DesignError
 from cartpole_mj.design.knot_model import _TH, _THD, _VB, _X, _XD, NZ, KnotModel
 
-__all__ = ["CostWeights", "RewardCost", "RewardWeights", "extended_final_rows"]
+__all__ = ["CostWeights", "ForceLimitedCost", "ForceWeights", "RewardCost", "RewardWeights",
+           "extended_final_rows", "force_row"]
 
 
 @dataclass(frozen=True)
@@ -259,4 +260,74 @@ class RewardCost:
                 lz, lv = lz + e * dz, lv + e * dv
                 lzz, lvv, lvz = lzz + w_sat * np.outer(dz, dz), lvv + w_sat * dv * dv, lvz + w_sat * dv * dz
             out.append((lz, lzz, lv, lvv, lvz))
+        return out
+
+
+@dataclass(frozen=True)
+class ForceWeights(CostWeights):
+    """:class:`CostWeights` plus an exterior penalty on the force the velocity loop demands
+    (:class:`ForceLimitedCost`; issue 23 item 2): ``w_force sum_k dt max(|F_k| - force_bound, 0)^2 / 2``
+    with ``F_k = kv (u_k - x_c_dot_k) + ki s_k`` at each knot's start (``u_k`` the command the actuator
+    applies: the delay line's head, or ``v_bar + Ts v / 2`` without a delay). The motor clips
+    ``F`` at its force limit inside MuJoCo; a plan that relies on the clip has no input authority
+    there (``dF/du = 0``), which the tracker cannot follow. ``force_bound`` [N] below the force limit
+    leaves the rest to the tracker."""
+
+    force_bound: float = math.inf
+    w_force: float = 1e4
+
+
+def force_row(km: KnotModel) -> tuple[np.ndarray, float]:
+    """``(a, b)`` with the demanded force ``F = a . z + b v`` at a knot's start on a project plant's
+    knot model (:class:`ForceWeights`)."""
+    params = getattr(km, "params", None)
+    if params is None or km.command != "velocity":
+        raise DesignError("weights", "the force penalty is for the project plant's knot model "
+                          "(knot_model_for(params, ...))")
+    a = np.zeros(km.nz)
+    b = 0.0
+    n_act, i_b, i_s = getattr(km, "n_act", 0), getattr(km, "i_b", NZ), getattr(km, "i_s", -1)
+    if n_act:
+        a[i_b] = params.kv
+    else:
+        a[_VB] = params.kv
+        b = 0.5 * km.ts * params.kv
+    a[_XD] -= params.kv
+    if i_s >= 0:
+        a[i_s] = params.ki
+    return a, b
+
+
+class ForceLimitedCost(_Cost):
+    """:class:`_Cost` with the force penalty of :class:`ForceWeights`."""
+
+    def __init__(self, w: ForceWeights, km: KnotModel, P: np.ndarray, a_max: float, v_max: float,
+                 x_max: float, x_ref: float, final_rows: tuple[np.ndarray, ...] = ()) -> None:
+        super().__init__(w, P, km.dt, a_max, v_max, x_max, x_ref, final_rows)
+        self.row, self.b = force_row(km)
+
+    def _force(self, z: np.ndarray, v: float) -> tuple[float, float, float]:
+        f = float(self.row @ z) + self.b * v
+        return self._pen(f, self.w.force_bound)  # type: ignore[attr-defined]
+
+    def running(self, z: np.ndarray, v: float) -> tuple[float, np.ndarray, np.ndarray, float, float]:
+        c, lz, lzz, lv, lvv = super().running(z, v)
+        p, g, h = self._force(z, v)
+        if h:
+            k = self.dt * self.w.w_force  # type: ignore[attr-defined]
+            c += k * p
+            lz = lz + k * g * self.row
+            lzz = lzz + k * h * np.outer(self.row, self.row)
+            lv += k * g * self.b
+            lvv += k * h * self.b * self.b
+        return c, lz, lzz, lv, lvv
+
+    def stages(self, zs: np.ndarray, vs: np.ndarray, Fz: np.ndarray, Fv: np.ndarray) -> list[tuple]:
+        """As :meth:`_Cost.stages`, with the penalty's cross term ``l_vz`` where it is active."""
+        out = []
+        k = self.dt * self.w.w_force  # type: ignore[attr-defined]
+        for z, v in zip(zs[:-1], vs, strict=True):
+            _, lz, lzz, lv, lvv = self.running(z, float(v))
+            h = self._force(z, float(v))[2]
+            out.append((lz, lzz, lv, lvv, k * h * self.b * self.row if h and self.b else None))
         return out
