@@ -13,7 +13,7 @@ Tested
   energy pumping within the limit does not bring the pendulum near the gate.
 * ``RobustPreset(weak_swingup=...)``: a bad value is a ``ParameterError`` naming the field; the
   default preset (``""``) and an infeasible drive build the scheme the preset built before.
-* ``@pytest.mark.slow`` (one design, 14 min of wall time at load 40 the first time, then cached): the
+* ``@pytest.mark.slow`` (one design: 122 s of CPU, 9-14 min of wall time at load 25-40): the
   limited plan of a weak, slow drive (12 N, ``a_motor`` 5.7 m/s^2, 16-ms loop delay) from rest ends
   inside the limited gate within the box, the force MuJoCo applies stays within the limit and the
   demanded force within 1.25 ``F_max`` (measured 1.19 at the catch); the verdict is feasible exactly
