@@ -156,6 +156,10 @@ class RobustPreset:
     stabilizer_guard: bool = True
     """With ``bounded_pumping``: the stabiliser's command within the swing-up's track guard too
     (:class:`~cartpole_mj.compose.bounded_swingup.GuardedStabilizer`)."""
+    weak_swingup: str = ""
+    """The swing-up on a drive whose motor binds (docs/notes/handover.md section 6): ``""`` the
+    preset's (as before), ``"optimal"`` the optimal plan designed within the drive's limits
+    (:mod:`cartpole_mj.compose.limited_optimal`; where it is infeasible, the preset's)."""
     limited_gate: bool = False
     """Gate the thesis law's handover on the basin estimated with the motor model and the delay
     (:func:`gate_limits`) instead of the nominal one (measured: fewer catches on the harsh envelope,
@@ -485,6 +489,14 @@ def build_swingup_scheme(swingup_law: str, scheme: str, stabilizer: str | None, 
     stab_name = resolve_stabilizer(swingup_law, scheme, stabilizer, robust)
     if swingup_law == DEFAULT_SWINGUP_LAW and not robust and not basin_handover:
         return build_scheme(scheme, stab_name, swingup_gains, thresholds, spec, control_period, limits, mode)
+    if preset.weak_swingup and robust and swingup_law == DEFAULT_SWINGUP_LAW:
+        from cartpole_mj.compose.limited_optimal import uses_limited_plan, weak_optimal_scheme
+
+        if drive is not None and uses_limited_plan(preset, drive, limits, control_period):
+            built = weak_optimal_scheme(drive, scheme, stab_name, spec, control_period, limits, mode, x0,
+                                        preset, sensors)
+            if built is not None:
+                return built
     if preset.bounded_catch and preset.bounded_pumping > 0.0 and robust and drive is not None \
             and swingup_law == DEFAULT_SWINGUP_LAW:
         track0 = min(plant.track_half_length, PRESET_TRACK) if plant is not None else PRESET_TRACK
