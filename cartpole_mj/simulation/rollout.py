@@ -13,8 +13,8 @@ import numpy as np
 from cartpole_mj.core.coords import ExplicitState
 from cartpole_mj.core.params import PlantParams
 
-__all__ = ["START_SPEED_FRACTION", "fast_open_loop_rollout", "fast_rollout_supported", "open_loop_rollout",
-           "rollout_threads"]
+__all__ = ["START_SPEED_FRACTION", "fast_open_loop_rollout", "fast_pi_open_loop_rollout",
+           "fast_rollout_supported", "open_loop_rollout", "rollout_threads"]
 
 START_SPEED_FRACTION = 0.999
 """A start cart speed is clipped to this fraction of the velocity limit (the velocity actuator's
@@ -146,3 +146,77 @@ def fast_open_loop_rollout(params: list[PlantParams], control_period: float, sta
     th = state[:, s - 1::s, 2]
     xc = state[:, s - 1::s, 1]
     return np.ascontiguousarray(th), np.ascontiguousarray(xc)
+
+
+def fast_pi_open_loop_rollout(params: list[PlantParams], control_period: float, start: ExplicitState,
+                              commands: np.ndarray, integral0: np.ndarray | None = None, *,
+                              nthread: int | None = None) -> tuple[np.ndarray, np.ndarray, int]:
+    """:func:`open_loop_rollout` of PI-loop plants, in one :func:`mujoco.rollout.rollout` call where
+    the anti-windup clamp does not act.
+
+    The PI loop's clamp of the integral ``|act - x_c| <= force_limit / ki``
+    (:mod:`cartpole_mj.plant.model`) acts between control periods, outside MuJoCo, so
+    :func:`open_loop_rollout` steps a batch period by period from Python. Away from saturation the
+    clamp never binds (a no-op: ``np.clip`` of a value inside its bounds returns it unchanged), and the
+    run is MuJoCo's alone: every run goes through one ``mujoco.rollout`` call, and only the runs whose
+    integral leaves the bound at the end of some period (or that do not stay finite) are run again
+    through :func:`open_loop_rollout`. The result is that of :func:`open_loop_rollout` (the same
+    models, the same steps; the tests compare them).
+
+    Parameters
+    ----------
+    params, control_period, start, commands, integral0 : as :func:`open_loop_rollout` (PI loop, no
+        actuation or measurement delay: a delay of whole periods is the caller's shift of the commands).
+    nthread : int, optional
+        Threads of the rollout call (default :func:`rollout_threads`).
+
+    Returns
+    -------
+    theta, x_c : ndarray, shape (B, n)
+    clamped : int
+        Runs that needed the clamp (run again period by period).
+    """
+    import mujoco
+    from mujoco import rollout as mj_rollout
+
+    from cartpole_mj.plant.mujoco_batch import cached_model
+    from cartpole_mj.plant.mujoco_plant import substeps_for
+
+    if not all(p.inner_loop == "pi" and not p.actuation_delay and not p.measurement_delay for p in params):
+        raise ValueError("fast_pi_open_loop_rollout runs PI-loop plants without delays only")
+    steps = {substeps_for(control_period, p.timestep) for p in params}
+    if len(steps) != 1:
+        raise ValueError("runs of one rollout need the same substeps")
+    (s,) = steps
+    commands = np.asarray(commands, dtype=float)
+    b = commands.shape[0]
+    models = [cached_model(p) for p in params]
+    m0 = models[0]
+    control = np.repeat(commands, s, axis=1)[:, :, None] * np.ones(m0.nu)  # every actuator reads v_bar
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    init = np.zeros((b, mujoco.mj_stateSize(m0, spec)))
+    lim = params[0].velocity_limit * START_SPEED_FRACTION
+    x0 = np.broadcast_to(np.asarray(start.x_c, dtype=float), (b,))
+    # FULLPHYSICS layout: time, qpos (slider, hinge), qvel (slider, hinge), act (the integral)
+    init[:, 1] = x0
+    init[:, 2] = start.theta
+    init[:, 3] = np.clip(start.x_c_dot, -lim, lim)
+    init[:, 4] = start.theta_dot
+    init[:, 5] = x0 + (0.0 if integral0 is None else np.asarray(integral0, dtype=float))
+    threads = nthread or rollout_threads()
+    data = [mujoco.MjData(m0) for _ in range(min(threads, b))]
+    state, _ = mj_rollout.rollout(models, data, init, control)
+    th = np.ascontiguousarray(state[:, s - 1::s, 2])
+    xc = np.ascontiguousarray(state[:, s - 1::s, 1])
+    windup = np.array([p.force_limit / p.ki for p in params])
+    # open_loop_rollout clips act into x_c +- windup after every period: a run whose integral never
+    # leaves that band (or sits on its edge) is the same run without the clip
+    e = state[:, s - 1::s, 5] - xc
+    redo = np.flatnonzero(~np.all(np.abs(e) <= windup[:, None], axis=1)
+                          | ~np.all(np.isfinite(th) & np.isfinite(xc), axis=1))
+    if redo.size:
+        pick = [params[i] for i in redo.tolist()]
+        sub = ExplicitState(*(np.broadcast_to(np.asarray(c, dtype=float), (b,))[redo] for c in start))
+        th[redo], xc[redo] = open_loop_rollout(pick, control_period, sub, commands[redo],
+                                               None if integral0 is None else np.asarray(integral0)[redo])
+    return th, xc, int(redo.size)

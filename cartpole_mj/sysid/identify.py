@@ -516,7 +516,11 @@ class _Problem:
     def simulate(self, plants: list[PlantParams], states: list[np.ndarray], rows: np.ndarray
                  ) -> tuple[np.ndarray, np.ndarray]:
         """Open-loop predictions of windows ``rows`` (one per plant) from ``states``."""
-        from cartpole_mj.simulation.rollout import fast_open_loop_rollout, fast_rollout_supported
+        from cartpole_mj.simulation.rollout import (
+            fast_open_loop_rollout,
+            fast_pi_open_loop_rollout,
+            fast_rollout_supported,
+        )
 
         win = self.win
         hist = win.hist[rows]
@@ -530,6 +534,10 @@ class _Problem:
         if whole == 0 and dp <= win.lead:  # whole periods: the delay as a shift of the commands in flight
             plants = [dataclasses.replace(p, actuation_delay=0.0) for p in plants]
             cmd = hist[:, win.lead - dp:win.lead - dp + win.n]
+            if self.pi and not plants[0].measurement_delay:  # mujoco.rollout where the clamp does not act
+                th, xc, _ = fast_pi_open_loop_rollout(plants, win.ts, start, cmd, states[4],
+                                                      nthread=self.nthread)
+                return th, xc
         else:
             cmd = hist[:, win.lead:]
         return open_loop_rollout(plants, win.ts, start, cmd, states[4] if self.pi else None)

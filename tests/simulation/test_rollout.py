@@ -65,3 +65,26 @@ def test_fast_rollout_equals_the_batch_plant_and_applies_the_delay_as_a_shift() 
         th, _ = fast_open_loop_rollout([p], 0.005, ExplicitState(zero + 3.0, zero, zero, zero), cmd[:1],
                                        np.zeros((1, 2)))
         np.testing.assert_allclose(th[0], ref, rtol=0, atol=1e-12)
+
+
+def test_fast_pi_rollout_equals_the_batch_plant_with_and_without_the_clamp() -> None:
+    """:func:`fast_pi_open_loop_rollout` (one mujoco.rollout call, runs whose integral leaves the
+    anti-windup band run again period by period) = :func:`open_loop_rollout` bit for bit, at 1 and 5
+    physics steps per period, with runs that saturate (the clamp acts: run again) and runs that do
+    not, different plants per run, a start integral and a start speed above the limit."""
+    from cartpole_mj.simulation.rollout import fast_pi_open_loop_rollout
+
+    rng = np.random.default_rng(6)
+    b, n = 8, 300
+    params = [PlantParams(inner_loop="pi", ki=3000.0 * (1 + 0.1 * i), force_limit=12.0, kv=380.0,
+                          rail_friction=0.3, hinge_friction=0.003, m_rod=0.01 * i, r2=0.8) for i in range(b)]
+    start = ExplicitState(rng.normal(3.0, 0.2, b), rng.normal(0, 0.1, b), rng.normal(0, 1, b),
+                          np.array([0.1, 5.0, -0.2, 0.0, 0.3, -0.1, 0.0, 0.2]))
+    cmd = np.clip(np.cumsum(rng.normal(0.0, 0.02, (b, n)), axis=1), -1.0, 1.0)
+    cmd[:3] = np.clip(cmd[:3] * 40.0, -3.0, 3.0)  # fast reversals: the 12-N limit binds, so does the clamp
+    integral0 = rng.normal(0.0, 1e-3, b)
+    for ts in (0.001, 0.005):
+        a = open_loop_rollout(params, ts, start, cmd, integral0)
+        th, xc, clamped = fast_pi_open_loop_rollout(params, ts, start, cmd, integral0, nthread=1)
+        assert np.array_equal(a[0], th) and np.array_equal(a[1], xc)
+        assert 1 <= clamped < b  # both paths taken
