@@ -93,6 +93,15 @@ FTOL = 1e-5
 """Relative change of the cost (and of the unknowns) at which the solver stops: the cost of a right
 model is the noise's, ``N / 2`` (about 1.5e4 for 20 s at 1 kHz); 1e-5 of it is far below the 1.92
 that a 95 % profile interval resolves."""
+STOP_EARLY = True
+"""Stop a fit that only competes (a delay scan's short fit, the force limit's second start, a
+neighbour of the best delay) once it is decided to end above the best (:func:`_decided_behind`)."""
+STRUCTURE_SCAN_RATIO = 2.0
+"""The other loop structure (see :data:`PI_TRY_RATIO`) is fitted on every window only when the best
+of its delay scan's short fits leaves less than this many times the RSS of the first structure's
+best on the same scan windows (same evaluations each); else the first is kept without that fit (a
+structure twice as far from the data on the same windows cannot win the BIC: the criterion is
+decided; the output's ``structure.other_loop`` says which)."""
 NEIGHBOUR_NFEV = 5
 """Evaluations of each neighbour's refit on every window (warm-started from the winner)."""
 SCAN_WINDOWS = 5
@@ -602,13 +611,44 @@ class _Problem:
         indptr = np.arange(m + 1) * (p + ns)
         return csr_matrix((data.ravel(), cols.ravel(), indptr), shape=(m, p + ns * nw))
 
-    def solve(self, z0: np.ndarray, max_nfev: int) -> Any:
+    def solve(self, z0: np.ndarray, max_nfev: int, behind: tuple[float, float] | None = None) -> Any:
+        """``least_squares`` from ``z0``; ``behind = (reference cost, margin)``: stop early once this
+        fit is decided to end above the reference (:func:`_decided_behind`)."""
         from scipy.optimize import least_squares
 
         upper = np.full(z0.shape, np.inf)
         lsmr = {"tr_solver": "lsmr", "tr_options": {"atol": 1e-10, "btol": 1e-10}} if self.sparse else {}
-        return least_squares(self.residual, z0, jac=self.jac, bounds=(self.lower, upper), method="trf",
-                             x_scale="jac", max_nfev=max_nfev, ftol=FTOL, xtol=FTOL, **lsmr)
+        fun, callback = self.residual, None
+        if behind is not None:
+            costs: list[float] = []
+
+            def fun(z: np.ndarray) -> np.ndarray:
+                r = self.residual(z)
+                if not costs:  # the start's cost: the first iteration's drop
+                    costs.append(0.5 * float(r @ r))
+                return r
+
+            def callback(intermediate_result: Any) -> None:  # the name scipy passes the result by
+                res = intermediate_result
+                costs.append(float(res.cost))
+                if _decided_behind(costs, max_nfev - int(res.nfev), *behind):
+                    raise StopIteration
+
+        return least_squares(fun, z0, jac=self.jac, bounds=(self.lower, upper), method="trf",
+                             x_scale="jac", max_nfev=max_nfev, ftol=FTOL, xtol=FTOL, callback=callback,
+                             **lsmr)
+
+
+def _decided_behind(costs: list[float], left: int, reference: float, margin: float) -> bool:
+    """Whether a fit whose cost went ``costs`` (the start's, then after each iteration) is decided to
+    end above ``reference + margin`` within its ``left`` evaluations: its excess is more than
+    ``left`` times its last drop (a converging fit's drops shrink), so spending them would not change
+    which fit is better (the delay scan, the force limit's starts, the neighbours of the best delay;
+    :data:`STOP_EARLY`)."""
+    if not STOP_EARLY or len(costs) < 2:
+        return False
+    drop = max(costs[-2] - costs[-1], 0.0)
+    return costs[-1] - reference > margin + max(left, 0) * drop
 
 
 @dataclass
@@ -630,12 +670,12 @@ class _Fit:
 
 
 def _fit(problem: _Problem, start: PlantParams, max_nfev: int, z0: np.ndarray | None = None,
-              extra_k: int = 0) -> _Fit:
-    sol = problem.solve(problem.z0(start) if z0 is None else z0, max_nfev)
-    r = problem.residual(sol.x)
+              extra_k: int = 0, behind: tuple[float, float] | None = None) -> _Fit:
+    sol = problem.solve(problem.z0(start) if z0 is None else z0, max_nfev, behind)
+    r = np.asarray(sol.fun)  # the residual at sol.x (no rollout again)
     if _DEBUG:
-        print(f"fit d={problem.d} nfev={sol.nfev} njev={sol.njev} cost={sol.cost:.6g} status={sol.status}",
-              file=sys.stderr)
+        print(f"fit {'PI' if problem.pi else 'P'} d={problem.d} w={len(problem.win.theta0)} nfev={sol.nfev} "
+              f"njev={sol.njev} cost={sol.cost:.6g} status={sol.status}", file=sys.stderr)
     return _Fit(problem, sol, r, float(r @ r), len(sol.x) + extra_k)
 
 
@@ -837,73 +877,87 @@ def identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None =
         return _Problem(windows_for(start, is_pi, w), pi_base if is_pi else base, fields_of(is_pi), d, is_pi,
                         floors, start, nthread, bar)
 
-    def search(is_pi: bool) -> tuple[_Fit, dict[int, _Fit], dict[int, _Fit]]:
-        """One loop structure: the delay scan on its own linear starts (short fits on the scan
-        windows, walking on while a neighbour of the best is untried), the best refined on every
-        window, its neighbours refitted there (a neighbour that ends lower wins and is refined).
-        Returns the best fit, the fits on every window by delay and the scan's short fits."""
+    def scan(is_pi: bool) -> tuple[int, PlantParams, dict[int, _Fit]]:
+        """One loop structure's delay scan on its own linear starts: short fits on the scan windows
+        (walking on while a neighbour of the best is untried; a fit decided to end above the best so
+        far stops early). Returns the best delay, its start for the fit on every window and the
+        scan's short fits (empty without a scan)."""
         label = "PI" if is_pi else "P"
         tried: dict[int, _Fit] = {}
-        if scanned:
-            bar.set_description(f"identify: delay scan ({label})")
-            ranked = sorted((chosen[(d, is_pi)][1], d) for d in candidates
-                            if lin_start(d, is_pi) is not None and start_for(d, is_pi) is not None)
-            todo = [d for _, d in ranked[:SCAN_KEEP]] or [lin.delay_steps]
-            while todo:
-                d = todo.pop(0)
-                if d in tried:
-                    continue
-                s = start_for(d, is_pi)
-                tried[d] = _fit(problem(d, is_pi, s, scan_win), s, short, extra_k=1)
-                best_d = min(tried, key=lambda k: tried[k].rss)
-                if not todo:  # walk on from the best while a neighbour is untried
-                    todo = [e for e in (best_d - 1, best_d + 1) if e in candidates and e not in tried]
-            lap("delay scan")
-            d_best = min(tried, key=lambda k: tried[k].rss)
-            first = tried[d_best].params
-        else:
-            d_best = candidates[0]
-            first = start_for(d_best, is_pi)
+        if not scanned:
+            return candidates[0], start_for(candidates[0], is_pi), tried
+        bar.set_description(f"identify: delay scan ({label})")
+        ranked = sorted((chosen[(d, is_pi)][1], d) for d in candidates
+                        if lin_start(d, is_pi) is not None and start_for(d, is_pi) is not None)
+        todo = [d for _, d in ranked[:SCAN_KEEP]] or [lin.delay_steps]
+        while todo:
+            d = todo.pop(0)
+            if d in tried:
+                continue
+            s = start_for(d, is_pi)
+            ref = min((f.sol.cost for f in tried.values()), default=None)
+            tried[d] = _fit(problem(d, is_pi, s, scan_win), s, short, extra_k=1,
+                            behind=None if ref is None else (ref, 0.0))
+            best_d = min(tried, key=lambda k: tried[k].rss)
+            if not todo:  # walk on from the best while a neighbour is untried
+                todo = [e for e in (best_d - 1, best_d + 1) if e in candidates and e not in tried]
+        lap(f"delay scan ({label})")
+        d_best = min(tried, key=lambda k: tried[k].rss)
+        return d_best, tried[d_best].params, tried
+
+    def refine(is_pi: bool, d_best: int, first: PlantParams, scan_fits: dict[int, _Fit]
+               ) -> tuple[_Fit, dict[int, _Fit]]:
+        """The scan's best delay fitted on every window, its neighbours refitted there (a neighbour
+        that ends lower wins and is refined; one decided to end above the best and outside the
+        delay's interval stops early). Returns the best fit and the fits on every window by delay."""
+        label = "PI" if is_pi else "P"
         bar.set_description(f"identify: fit ({label})")
         if "force_limit" in fields_of(is_pi):
             # a limit below the truth binds where the drive did not and stalls at a kink: short fits
             # on every window from the scan's limit and FORCE_UP x it, the better one goes on
-            runs = [_fit(problem(d_best, is_pi, s), s, FORCE_NFEV, extra_k=int(scanned))
-                    for s in (first, dataclasses.replace(first, force_limit=FORCE_UP * first.force_limit))]
-            run = min(runs, key=lambda f: f.rss)
+            one = _fit(problem(d_best, is_pi, first), first, FORCE_NFEV, extra_k=int(scanned))
+            up = dataclasses.replace(first, force_limit=FORCE_UP * first.force_limit)
+            two = _fit(problem(d_best, is_pi, up), up, FORCE_NFEV, extra_k=int(scanned),
+                       behind=(one.sol.cost, 0.0))
+            run = min((one, two), key=lambda f: f.rss)
             final = _fit(run.problem, run.params, max_nfev, run.sol.x, extra_k=int(scanned))
         else:
             final = _fit(problem(d_best, is_pi, first), first, max_nfev, extra_k=int(scanned))
-        lap("fit")
-        scan_fits = dict(tried)
+        lap(f"fit ({label})")
         tried = {d_best: final}
         if scanned:
             # the neighbours on every window, warm-started from the winner (a delay one step off
             # with compensating masses and kv fits almost as well: decide on all the data)
             bar.set_description(f"identify: neighbours ({label})")
+            s2 = max(final.rss / max(1, len(final.residual) - len(final.sol.x)), 1.0)
             for e in (d_best - 1, d_best + 1):
                 if e in candidates:
                     s = dataclasses.replace(final.params, actuation_delay=e * base.timestep)
                     pe = problem(e, is_pi, s)
                     st = (*final.problem.states(final.sol.x), pe.win.e0)
+                    # outside the delay's profile interval (3.84 s^2 in RSS) and behind: decided
                     tried[e] = _fit(pe, final.params, NEIGHBOUR_NFEV, pe.z0(final.params, tuple(st)),
-                                    extra_k=1)
+                                    extra_k=1, behind=(final.sol.cost, 0.5 * 3.84 * s2))
             d_new = min(tried, key=lambda k: tried[k].rss)
             if d_new != d_best:
                 d_best = d_new
                 tried[d_best] = _fit(tried[d_best].problem, tried[d_best].params, max_nfev,
                                      tried[d_best].sol.x, extra_k=1)
-            lap("neighbours")
-        for fits in (scan_fits, tried):
+            lap(f"neighbours ({label})")
+        return tried[d_best], tried
+
+    def record(is_pi: bool, *fits: dict[int, _Fit]) -> None:
+        for fs in fits:
             structures.extend({"inner_loop": "pi" if is_pi else "p", "actuation_delay": d * base.timestep,
-                               "windows": len(f.problem.win.theta0), "rss": f.rss, "k": f.k, "bic": f.bic()}
-                              for d, f in sorted(fits.items()))
-        return tried[d_best], tried, scan_fits
+                               "windows": len(f.problem.win.theta0), "rss": f.rss, "k": f.k, "bic": f.bic(),
+                               **({"stopped_early": True} if f.sol.status == -2 else {})}
+                              for d, f in sorted(fs.items()))
 
     try:
         lin_p = min(lin.delay_cost.values()) if lin.delay_cost else math.inf
         lin_pi = min(lin.pi_cost.values()) if lin.pi_cost else math.inf
         evident = try_pi and lin_pi < PI_LINEAR_RATIO * lin_p
+        other_loop: dict[str, Any] | None = None
         if auto or scanned:
             if pi or inner_loop == "pi":
                 order = [True]
@@ -911,12 +965,25 @@ def identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None =
                 order = [False]
             else:  # a P base: the structure the linear start prefers first, the other if that is poor
                 order = [True, False] if evident else [False, True]
-            best, tried, _ = search(order[0])
+            d0, first0, scan0 = scan(order[0])
+            best, tried = refine(order[0], d0, first0, scan0)
+            record(order[0], scan0, tried)
             if len(order) > 1 and _noise_ratio(best, floors) > PI_TRY_RATIO:
-                alt, alt_tried, _ = search(order[1])
-                if alt.bic() < best.bic():
-                    best, tried = alt, alt_tried
-                lap("other loop")
+                # the other structure: its own delay scan on the same scan windows; fitted on every
+                # window only when the scan leaves it within STRUCTURE_SCAN_RATIO of the first's
+                d1, first1, scan1 = scan(order[1])
+                rss0 = min((f.rss for f in scan0.values()), default=math.nan)
+                rss1 = min((f.rss for f in scan1.values()), default=math.nan)
+                decided = rss1 > STRUCTURE_SCAN_RATIO * rss0  # False without a scan (nan)
+                other_loop = {"loop": "pi" if order[1] else "p", "scan_rss": rss1, "first_scan_rss": rss0,
+                              "ratio": STRUCTURE_SCAN_RATIO, "fitted_on_every_window": not decided}
+                if decided:
+                    record(order[1], scan1)
+                else:
+                    alt, alt_tried = refine(order[1], d1, first1, scan1)
+                    record(order[1], scan1, alt_tried)
+                    if alt.bic() < best.bic():
+                        best, tried = alt, alt_tried
             pi = best.problem.pi
         else:
             d_best = candidates[0]
@@ -944,7 +1011,8 @@ def identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None =
         bar.close()
     loop_note = {"linear_rss": {"p": lin_p, "pi": lin_pi if try_pi else None},
                  "pi_linear_ratio": PI_LINEAR_RATIO, "pi_try_ratio": PI_TRY_RATIO,
-                 "force_limit": _force_note(best, fit_force, lin.saturation, try_pi)}
+                 "force_limit": _force_note(best, fit_force, lin.saturation, try_pi),
+                 "other_loop": other_loop, "structure_scan_ratio": STRUCTURE_SCAN_RATIO}
     res = _result(best, win, floors, tried, scanned, structures, timing, nw_all, m_c_known, base, clock, lap,
                   loop_note)
     return dataclasses.replace(res, length={**length, "l": res.params.l})
