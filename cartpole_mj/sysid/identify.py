@@ -93,6 +93,10 @@ FTOL = 1e-5
 """Relative change of the cost (and of the unknowns) at which the solver stops: the cost of a right
 model is the noise's, ``N / 2`` (about 1.5e4 for 20 s at 1 kHz); 1e-5 of it is far below the 1.92
 that a 95 % profile interval resolves."""
+FAST_PI_ROLLOUT = True
+"""PI-loop windows of whole-period delays run through
+:func:`~cartpole_mj.simulation.rollout.fast_pi_open_loop_rollout` (the same numbers as the batch plant's
+period-by-period loop, 1.5-3 x less CPU); False: the batch plant (the benchmark's earlier search)."""
 STOP_EARLY = True
 """Stop a fit that only competes (a delay scan's short fit, the force limit's second start, a
 neighbour of the best delay) once it is decided to end above the best (:func:`_decided_behind`)."""
@@ -543,7 +547,7 @@ class _Problem:
         if whole == 0 and dp <= win.lead:  # whole periods: the delay as a shift of the commands in flight
             plants = [dataclasses.replace(p, actuation_delay=0.0) for p in plants]
             cmd = hist[:, win.lead - dp:win.lead - dp + win.n]
-            if self.pi and not plants[0].measurement_delay:  # mujoco.rollout where the clamp does not act
+            if self.pi and FAST_PI_ROLLOUT and not plants[0].measurement_delay:  # mujoco.rollout
                 th, xc, _ = fast_pi_open_loop_rollout(plants, win.ts, start, cmd, states[4],
                                                       nthread=self.nthread)
                 return th, xc
