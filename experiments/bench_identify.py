@@ -11,14 +11,25 @@ that of one core. Prints CPU seconds per stage (``Identification.timing``), the 
 combination and the held-out replay error (last 25 %, 1-s windows) of the identified and the default
 plant.
 
+``--pi NAMES`` adds the hidden PI drives of ``experiments/calibrate_hidden.py`` recorded as
+``experiments/identify_pi.py`` does (``excite`` with the default plant's limits, 20 s at 1 kHz, noisy
+positions; ``NAME_exact``: exact positions, where the PI fit leaves more than ``PI_TRY_RATIO`` x the
+floor and the P structure is tried too), fitted as that script does (0.5-s windows, the default plant as
+base). ``--earlier`` also runs each recording with the search before issue 22's speed-up (every
+structure tried fitted on every window, no fit stopped early, PI windows stepped period by period:
+``STRUCTURE_SCAN_RATIO = inf``, ``STOP_EARLY = FAST_PI_ROLLOUT = False``) and prints both, side by side.
+Each line ends with the goal (<= 60 s of CPU) met or not.
+
     nice -n 10 python experiments/bench_identify.py                # plants A and B
     nice -n 10 python experiments/bench_identify.py --long 2000000 --plants ''
+    nice -n 10 python experiments/bench_identify.py --plants '' --pi pi_loop,pi_loop_exact --earlier
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 import sys
 import time
 from pathlib import Path
@@ -59,15 +70,61 @@ def long_recording(rows: int, seed: int = 0) -> tuple[dict, PlantParams]:
     return positions_only(full, seed), truth
 
 
-def run(name: str, rec: dict, truth: PlantParams) -> None:
+GOAL_CPU = 60.0
+"""Issue 22 item 2: a 20-s recording at 1 kHz identified in at most this many seconds of CPU."""
+
+
+def pi_recording(name: str) -> tuple[dict, PlantParams]:
+    """``experiments/identify_pi.py``'s recording of the hidden PI drive ``name`` (``NAME_exact``:
+    exact positions)."""
+    from cartpole_mj.plant.mujoco_plant import MuJoCoPlant
+    from cartpole_mj.sysid.excite import excite
+    from experiments.calibrate_hidden import HIDDEN
+    from tests.sysid_cases import positions_only
+
+    h = HIDDEN[name.removesuffix("_exact")]
+    r = excite(PlantParams(), 20.0, 0.001, nudge=1.0, seed=0, plant=MuJoCoPlant(h, 0.001), plateaus=True)
+    cols = r.trajectory.columns if name.endswith("_exact") else positions_only(r.trajectory.columns, 3)
+    return {k: np.asarray(cols[k]) for k in ("t", "theta", "x_c", "v_bar")}, h
+
+
+def earlier_search(on: bool) -> None:
+    """Switch ``identify`` to the search before issue 22's speed-up (``on``) or back."""
+    from cartpole_mj.sysid import identify as ident
+
+    ident.STRUCTURE_SCAN_RATIO = math.inf if on else 2.0
+    ident.STOP_EARLY = ident.FAST_PI_ROLLOUT = not on
+
+
+def run(name: str, rec: dict, truth: PlantParams, pi_protocol: bool = False, earlier: bool = False) -> None:
+    for label, old in ((("earlier search", True),) if earlier else ()) + (("now", False),):
+        earlier_search(old)
+        try:
+            run_one(f"{name} [{label}]", rec, truth, pi_protocol)
+        finally:
+            earlier_search(False)
+
+
+def run_one(name: str, rec: dict, truth: PlantParams, pi_protocol: bool) -> None:
     head, held = split_recording(rec)
     t0 = time.process_time()
-    res = identify([head], None, window=1.0, nthread=1)
+    if pi_protocol:  # experiments/identify_pi.py's call
+        res = identify([head], PlantParams(), nthread=1)
+    else:
+        res = identify([head], None, window=1.0, nthread=1)
     total = time.process_time() - t0
     errors = relative_errors(res.params, truth)
     stages = ", ".join(f"{k} {v:.1f}" for k, v in res.timing.items())
-    print(f"{name}: {len(rec['t'])} rows, {res.windows} of {res.windows_available} windows fitted")
-    print(f"  CPU {total:.1f} s   ({stages})")
+    other = res.structure.get("other_loop")
+    tried = ""
+    if other:
+        how = "fitted on every window" if other["fitted_on_every_window"] else "rejected on the scan windows"
+        tried = (f" (the {other['loop'].upper()} loop tried: scan RSS {other['scan_rss']:.4g} vs "
+                 f"{other['first_scan_rss']:.4g}, {how})")
+    print(f"{name}: {len(rec['t'])} rows, {res.windows} of {res.windows_available} windows of "
+          f"{res.window:g} s fitted; structure {res.params.inner_loop.upper()}{tried}")
+    print(f"  CPU {total:.1f} s   ({stages})   goal <= {GOAL_CPU:g} s: "
+          f"{'met' if total <= GOAL_CPU else 'NOT met'}")
     print("  combinations, relative error: " + ", ".join(f"{k} {100 * v:.2f} %" for k, v in errors.items()
                                                          if k not in ("ki_per_mass", "measurement_delay")))
     print(f"  delay {res.params.actuation_delay * 1e3:g} ms (truth {truth.actuation_delay * 1e3:g} ms)   "
@@ -87,6 +144,9 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--duration", type=float, default=20.0)
     ap.add_argument("--long", type=int, default=0, metavar="ROWS", help="also a recording of ROWS rows")
+    ap.add_argument("--pi", default="", metavar="NAMES",
+                    help="hidden PI drives of experiments/calibrate_hidden.py (NAME_exact: exact positions)")
+    ap.add_argument("--earlier", action="store_true", help="also the search before issue 22's speed-up")
     args = ap.parse_args()
     from tests.sysid_hidden import HIDDEN_PLANTS, hidden_recording, hidden_truth
 
@@ -94,10 +154,14 @@ def main() -> None:
         h = HIDDEN_PLANTS[name]
         rec = hidden_recording(h, args.seed, args.duration, 0.001)
         run(f"hidden plant {name} (delay {h.delay * 1e3:g} ms), {args.duration:g} s at 1 kHz", rec,
-            hidden_truth(h))
+            hidden_truth(h), earlier=args.earlier)
+    for name in filter(None, args.pi.split(",")):
+        rec, truth = pi_recording(name)
+        run(f"hidden PI drive {name}, 20 s at 1 kHz", rec, truth, pi_protocol=True, earlier=args.earlier)
     if args.long:
         rec, truth = long_recording(args.long)
-        run(f"long recording ({args.long} rows at 1 kHz)", rec, dataclasses.replace(truth))
+        run(f"long recording ({args.long} rows at 1 kHz)", rec, dataclasses.replace(truth),
+            earlier=args.earlier)
 
 
 if __name__ == "__main__":
