@@ -137,7 +137,14 @@ def _identify(args: argparse.Namespace) -> int:
     for c in st["candidates"]:
         print(f"    {c['inner_loop']:<2} delay {c['actuation_delay'] * 1e3:6.4g} ms   "
               f"{c['windows']:>3} windows   "
-              f"RSS {c['rss']:.6g}   k {c['k']}   BIC {c['bic']:.6g}")
+              f"RSS {c['rss']:.6g}   k {c['k']}   BIC {c['bic']:.6g}"
+              + ("   (stopped early: decided behind)" if c.get("stopped_early") else ""))
+    other = st.get("other_loop")
+    if other:
+        how = ("fitted on every window" if other["fitted_on_every_window"] else
+               f"not fitted further: above {other['ratio']:g} x the first's")
+        print(f"  other loop {other['loop'].upper()}: its delay scan left RSS {other['scan_rss']:.6g} on "
+              f"the scan windows against {other['first_scan_rss']:.6g} ({how})")
     if st.get("force_limit") and st["inner_loop"] == "pi":
         print(f"  force_limit: {st['force_limit']['note']}")
     if res.scale == "relative":

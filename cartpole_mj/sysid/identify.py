@@ -24,7 +24,12 @@ candidates' starts ranked by one rollout each, short fits of the best :data:`SCA
 refined on every window and its two neighbours refitted there too. Structure (P or PI loop): the
 linear start fits the cart's equation with both; the one it prefers (:data:`PI_LINEAR_RATIO`) is
 searched first, each with its own delay scan and starts (``ki`` from the integral regressor), the
-other too when the first leaves more than :data:`PI_TRY_RATIO` x the noise, the smaller BIC kept.
+other too when the first leaves more than :data:`PI_TRY_RATIO` x the noise: its delay scan on the
+same scan windows, then, unless it leaves more than :data:`STRUCTURE_SCAN_RATIO` x the first's RSS
+there (decided: not fitted further), its fit on every window, the smaller BIC kept. Fits that only
+compete (the scan's, the force limit's second start, the neighbours) stop once decided behind
+(:data:`STOP_EARLY`). PI windows run through ``mujoco.rollout`` where the anti-windup clamp does not
+act (:data:`FAST_PI_ROLLOUT`).
 ``force_limit`` is fitted when the linear start finds the drive saturated (:data:`SATURATION_MIN`),
 else stated as not identified.
 A long recording is fitted on at most :data:`MAX_FIT_STEPS` physics steps of evenly spread windows.
@@ -1129,7 +1134,9 @@ def _result(best: _Fit, win: _Windows, floors: dict[str, float], tried: dict[int
                                      "refined on all; loop: the linear start's PI cart equation "
                                      f"first when it leaves < {PI_LINEAR_RATIO:g} x the P one's RSS, the "
                                      f"other loop too when the first leaves > {PI_TRY_RATIO:g} x the "
-                                     "noise (each with its own delay scan), the smaller BIC kept",
+                                     "noise (each with its own delay scan; fitted on every window unless "
+                                     f"its scan leaves > {STRUCTURE_SCAN_RATIO:g} x the first's RSS on the "
+                                     "same windows), the smaller BIC kept",
                                      "candidates": structures,
                                      **(loop_note or {})},
                           timing=dict(timing), windows_available=nw_all)
