@@ -63,9 +63,11 @@ def test_a_structure_rejected_on_the_scan_windows_is_not_fitted_on_every_window(
     assert "delay scan (P)" in res.timing and "fit (P)" not in res.timing
 
 
+@pytest.mark.slow
 def test_a_structure_close_on_the_scan_windows_is_fitted_on_every_window(monkeypatch, pi_drive) -> None:
     """The same with a ratio no scan exceeds: the P structure is fitted on every window too and the
-    BIC decides (PI kept: the drive is PI)."""
+    BIC decides (PI kept: the drive is PI). Slow (both structures fitted on every window: about 15 s
+    of CPU; the CI version is the test above, the path that skips)."""
     monkeypatch.setattr(ident, "PI_TRY_RATIO", 0.0)
     monkeypatch.setattr(ident, "PI_LINEAR_RATIO", 1e9)
     monkeypatch.setattr(ident, "STRUCTURE_SCAN_RATIO", 1e9)
