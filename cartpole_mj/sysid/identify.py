@@ -923,12 +923,13 @@ def identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None =
         bar.set_description(f"identify: fit ({label})")
         if "force_limit" in fields_of(is_pi):
             # a limit below the truth binds where the drive did not and stalls at a kink: short fits
-            # on every window from the scan's limit and FORCE_UP x it, the better one goes on
-            one = _fit(problem(d_best, is_pi, first), first, FORCE_NFEV, extra_k=int(scanned))
+            # on every window from FORCE_UP x the scan's limit and from that limit (the start that
+            # runs low second: it stops once decided behind), the better one goes on
             up = dataclasses.replace(first, force_limit=FORCE_UP * first.force_limit)
-            two = _fit(problem(d_best, is_pi, up), up, FORCE_NFEV, extra_k=int(scanned),
+            one = _fit(problem(d_best, is_pi, up), up, FORCE_NFEV, extra_k=int(scanned))
+            two = _fit(problem(d_best, is_pi, first), first, FORCE_NFEV, extra_k=int(scanned),
                        behind=(one.sol.cost, 0.0))
-            run = min((one, two), key=lambda f: f.rss)
+            run = min((two, one), key=lambda f: f.rss)
             final = _fit(run.problem, run.params, max_nfev, run.sol.x, extra_k=int(scanned))
         else:
             final = _fit(problem(d_best, is_pi, first), first, max_nfev, extra_k=int(scanned))
