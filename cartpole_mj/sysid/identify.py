@@ -56,6 +56,7 @@ import dataclasses
 import math
 import sys
 from dataclasses import dataclass, field
+from itertools import pairwise
 from typing import Any
 
 import numpy as np
@@ -651,12 +652,14 @@ class _Problem:
 def _decided_behind(costs: list[float], left: int, reference: float, margin: float) -> bool:
     """Whether a fit whose cost went ``costs`` (the start's, then after each iteration) is decided to
     end above ``reference + margin`` within its ``left`` evaluations: its excess is more than
-    ``left`` times its last drop (a converging fit's drops shrink), so spending them would not change
-    which fit is better (the delay scan, the force limit's starts, the neighbours of the best delay;
-    :data:`STOP_EARLY`)."""
+    ``left`` times its largest drop so far (its fastest rate: not the last drop, which is 0 after a
+    rejected step and can be followed by a large one), so spending them would not change which fit
+    is better (the delay scan, the force limit's starts, the neighbours of the best delay;
+    :data:`STOP_EARLY`). A rule of thumb, not a bound: a fit can speed up (the stopped fit's cost,
+    reported, is then above the one it would have reached)."""
     if not STOP_EARLY or len(costs) < 2:
         return False
-    drop = max(costs[-2] - costs[-1], 0.0)
+    drop = max(max(a - b for a, b in pairwise(costs)), 0.0)
     return costs[-1] - reference > margin + max(left, 0) * drop
 
 

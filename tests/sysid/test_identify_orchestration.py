@@ -13,7 +13,7 @@ from cartpole_mj.sysid import identify as ident
 from cartpole_mj.sysid.identify import _decided_behind, identify, split_recording
 
 
-def test_decided_behind_needs_an_excess_larger_than_the_evaluations_left_times_the_last_drop() -> None:
+def test_decided_behind_needs_an_excess_larger_than_the_evaluations_left_times_the_largest_drop() -> None:
     # 100 above the reference, last drop 10, 10 evaluations left: 100 could still go, so not decided
     assert not _decided_behind([200.0, 110.0, 100.0], 10, 0.0, 0.0)
     # 5 left: at most 50 more; 100 is behind
@@ -24,8 +24,11 @@ def test_decided_behind_needs_an_excess_larger_than_the_evaluations_left_times_t
     assert not _decided_behind([200.0, 110.0, 100.0], 0, 150.0, 0.0)
     # one cost (the start's only): no drop known yet
     assert not _decided_behind([1e9], 0, 0.0, 0.0)
-    # a rise (a rejected step) counts as no drop
+    # a rise counts as no drop
     assert _decided_behind([100.0, 120.0], 1, 0.0, 0.0)
+    # the largest drop so far counts, not the last (0 after a rejected step): 1 left x 90 >= 80
+    assert not _decided_behind([200.0, 110.0, 110.0, 80.0], 1, 0.0, 0.0)
+    assert _decided_behind([200.0, 110.0, 110.0, 80.0], 0, 0.0, 0.0)
 
 
 def test_decided_behind_is_off_with_stop_early_false(monkeypatch) -> None:
