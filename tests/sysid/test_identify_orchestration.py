@@ -14,12 +14,13 @@ from cartpole_mj.sysid.identify import _decided_behind, identify, split_recordin
 
 
 def test_decided_behind_needs_an_excess_larger_than_the_evaluations_left_times_the_largest_drop() -> None:
-    # 100 above the reference, last drop 10, 10 evaluations left: 100 could still go, so not decided
-    assert not _decided_behind([200.0, 110.0, 100.0], 10, 0.0, 0.0)
-    # 5 left: at most 50 more; 100 is behind
-    assert _decided_behind([200.0, 110.0, 100.0], 5, 0.0, 0.0)
-    # the margin counts: 100 <= 60 + 5 x 10, not decided
-    assert not _decided_behind([200.0, 110.0, 100.0], 5, 0.0, 60.0)
+    # 100 above the reference, drops 90 and 10: 2 evaluations left at the fastest rate could still
+    # take 180, so not decided
+    assert not _decided_behind([200.0, 110.0, 100.0], 2, 0.0, 0.0)
+    # 1 left: at most 90 more; 100 is behind
+    assert _decided_behind([200.0, 110.0, 100.0], 1, 0.0, 0.0)
+    # the margin counts: 100 <= 20 + 1 x 90, not decided
+    assert not _decided_behind([200.0, 110.0, 100.0], 1, 0.0, 20.0)
     # ahead of the reference: never decided behind
     assert not _decided_behind([200.0, 110.0, 100.0], 0, 150.0, 0.0)
     # one cost (the start's only): no drop known yet
