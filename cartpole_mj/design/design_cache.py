@@ -10,6 +10,12 @@ build, the CPU's vector units) may change the last bits of a recomputation, so d
 directory between different machines. Warnings the design raised are stored (once each) and raised
 again on a hit.
 
+Concurrent processes (pytest-xdist workers, a sweep's workers) compute each design once: a process
+that finds no entry takes an exclusive lock on ``.locks/<entry>.lock`` in the cache directory
+(``flock``, released when it is done or dies), looks again and computes only if the entry is still
+missing; the others wait for it, then read its entry. Where no lock can be taken (no ``fcntl``, an
+unwritable directory) the design is computed without waiting.
+
 Where: ``$CARTPOLE_MJ_CACHE`` (a directory; ``off``, ``0`` or empty disables the cache), default
 ``$XDG_CACHE_HOME/cartpole-mj`` (``~/.cache/cartpole-mj``). Files are ``.npz`` (no pickle) plus a JSON
 header, written atomically (a temporary file renamed into place), so concurrent workers do not see a
@@ -193,49 +199,102 @@ def disk_cached(name: str, to_arrays: Callable[[Any], tuple[dict[str, np.ndarray
                 return fn(*args, **kwargs)
             material = _key_material(name, args, kwargs)
             path = root / f"{name}-{hashlib.sha256(material.encode()).hexdigest()[:32]}.npz"
-            store = True
+            found, store, absent = _lookup(path, material, from_arrays)
+            lock = _lock(root, path.stem) if absent else None
             try:
-                entry = _read_entry(path, material)
-                if entry is not None:
-                    arrays, header = entry
-                    result = from_arrays(arrays, header["result"])
-                    replay = [(_category(str(c)), str(m)) for c, m in header.get("warnings", [])]
-            except Exception as exc:  # not this design: recompute and replace it (one warning)
-                why = (str(exc) if isinstance(exc, _BadEntryError)
-                       else f"unreadable ({type(exc).__name__}: {exc})")
-                store = getattr(exc, "replaceable", True)
-                tail = "" if store else " (the result is not stored: the path cannot be replaced)"
-                warnings.warn(f"design cache entry {path} {why}; recomputing{tail}", RuntimeWarning,
-                              stacklevel=2)
-            else:
-                if entry is not None:
-                    for cat, message in replay:
-                        warnings.warn(message, cat, stacklevel=2)
-                    return result
-                print(f"cartpole-mj: computing the {name} design (cached in {root})", file=sys.stderr,
-                      flush=True)
-            caught: list[warnings.WarningMessage] = []
-            try:
-                with warnings.catch_warnings(record=True) as caught:
-                    warnings.simplefilter("always")
-                    result = fn(*args, **kwargs)
-            finally:  # pass the design's warnings on (also when it raised), each once
-                seen = []
-                for w in caught:
-                    if (w.category, str(w.message)) not in seen:
-                        seen.append((w.category, str(w.message)))
-                        warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
-            arrays, header = to_arrays(result)
-            raised = [[c.__name__, m] for c, m in seen]
-            if store:
-                _write(root, path, name, arrays, {"result": header, "warnings": raised,
-                                                  "key_material": material,
-                                                  "digest": _digest(arrays, header, raised)})
-            return result
+                if lock is not None:  # another process may have computed it while this one waited
+                    found, store, absent = _lookup(path, material, from_arrays)
+                if found is not _MISS:
+                    return found
+                if absent:
+                    print(f"cartpole-mj: computing the {name} design (cached in {root})",
+                          file=sys.stderr, flush=True)
+                return _compute(fn, args, kwargs, root, path, name, material, to_arrays, store)
+            finally:
+                if lock is not None:
+                    os.close(lock)  # releases the lock
 
         return wrapper
 
     return decorate
+
+
+_MISS = object()
+"""The result of :func:`_lookup` when there is no usable entry."""
+
+
+def _lookup(path: Path, material: str, from_arrays: Callable) -> tuple[Any, bool, bool]:
+    """``(result, store, absent)``: the stored design at ``path`` (its warnings raised again) or
+    ``_MISS``; whether a computed result can be stored there (a bad entry warns once; module
+    docstring); whether there is no entry at all."""
+    try:
+        entry = _read_entry(path, material)
+        if entry is None:
+            return _MISS, True, True
+        arrays, header = entry
+        result = from_arrays(arrays, header["result"])
+        replay = [(_category(str(c)), str(m)) for c, m in header.get("warnings", [])]
+    except Exception as exc:  # not this design: recompute and replace it (one warning)
+        why = (str(exc) if isinstance(exc, _BadEntryError)
+               else f"unreadable ({type(exc).__name__}: {exc})")
+        store = getattr(exc, "replaceable", True)
+        tail = "" if store else " (the result is not stored: the path cannot be replaced)"
+        warnings.warn(f"design cache entry {path} {why}; recomputing{tail}", RuntimeWarning,
+                      stacklevel=3)
+        return _MISS, store, False
+    for cat, message in replay:
+        warnings.warn(message, cat, stacklevel=3)
+    return result, True, False
+
+
+def _lock(root: Path, stem: str) -> int | None:
+    """An exclusive lock (``flock``) on ``<root>/.locks/<stem>.lock``, held until the returned
+    descriptor is closed, so that concurrent processes (pytest-xdist workers, a sweep's workers)
+    compute each design once: the others wait, then read the entry. ``None`` (no lock: the design is
+    computed without waiting) where locks are unavailable: no ``fcntl``, an unwritable directory, or
+    anything but a regular file at the lock's path (never followed: ``O_NOFOLLOW``)."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not POSIX
+        return None
+    flags = os.O_RDWR | os.O_CREAT | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_NOFOLLOW", 0)
+    try:
+        locks = root / ".locks"
+        locks.mkdir(parents=True, exist_ok=True)
+        fd = os.open(locks / f"{stem}.lock", flags, 0o600)
+    except OSError:
+        return None
+    try:
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            raise OSError("not a regular file")
+        fcntl.flock(fd, fcntl.LOCK_EX)
+    except OSError:
+        os.close(fd)
+        return None
+    return fd
+
+
+def _compute(fn: Callable, args: tuple, kwargs: dict, root: Path, path: Path, name: str, material: str,
+             to_arrays: Callable, store: bool) -> Any:
+    """Compute the design, pass its warnings on (each once, also when it raised) and store it."""
+    caught: list[warnings.WarningMessage] = []
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            result = fn(*args, **kwargs)
+    finally:  # pass the design's warnings on (also when it raised), each once
+        seen = []
+        for w in caught:
+            if (w.category, str(w.message)) not in seen:
+                seen.append((w.category, str(w.message)))
+                warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    arrays, header = to_arrays(result)
+    raised = [[c.__name__, m] for c, m in seen]
+    if store:
+        _write(root, path, name, arrays, {"result": header, "warnings": raised,
+                                          "key_material": material,
+                                          "digest": _digest(arrays, header, raised)})
+    return result
 
 
 def _category(name: str) -> type[Warning]:
@@ -255,7 +314,7 @@ def _write(root: Path, path: Path, name: str, arrays: dict[str, np.ndarray], hea
         os.replace(tmp, path)
         tmp = None
     except OSError as exc:  # a read-only or full disk must not fail the design
-        warnings.warn(f"design cache not written to {root}: {exc}", RuntimeWarning, stacklevel=3)
+        warnings.warn(f"design cache not written to {root}: {exc}", RuntimeWarning, stacklevel=4)
     finally:
         if tmp is not None:
             Path(tmp).unlink(missing_ok=True)

@@ -352,3 +352,45 @@ def test_an_entry_whose_stored_warnings_were_edited_is_recomputed(cache: Path):
         design(-2.0)
     assert "digest" in _one_warning(got, entry)
     assert any(str(w.message) == "negative start" for w in got) and calls == [-2.0, -2.0]
+
+
+def test_concurrent_lookups_compute_a_design_once_under_a_lock(cache: Path):
+    """A lookup that finds no entry computes under an exclusive lock on the entry's lock file; another
+    lookup of the same design (a thread here; another process takes the same ``flock``) waits for it
+    and reads the entry."""
+    import fcntl
+    import os
+    import threading
+
+    calls: list[float] = []
+    held: list[bool] = []
+    other_started = threading.Event()
+
+    @design_cache.disk_cached("toy", lambda r: ({"a": r}, {}), lambda arrays, _: arrays["a"])
+    def design(x: float):
+        calls.append(x)
+        (lock,) = (cache / ".locks").glob("toy-*.lock")
+        fd = os.open(lock, os.O_RDWR)
+        try:  # held while the design is computed: a second lock cannot be taken
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            held.append(True)
+        else:
+            held.append(False)
+        finally:
+            os.close(fd)
+        if len(calls) == 1:
+            other = threading.Thread(target=lambda: (other_started.set(), out.append(design(7.0))))
+            threads.append(other)
+            other.start()
+            other_started.wait(timeout=10.0)
+        return np.array([x, 2 * x])
+
+    out: list = []
+    threads: list[threading.Thread] = []
+    first = design(7.0)
+    for t in threads:
+        t.join(timeout=30.0)
+    assert calls == [7.0] and held == [True]  # the other lookup waited and read the entry
+    assert len(out) == 1 and np.array_equal(out[0], first)
+    assert list(cache.glob("toy-*.npz")) and not list(cache.glob(".toy-*"))
