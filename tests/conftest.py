@@ -47,16 +47,17 @@ basin: thousands of simulated periods), seconds per test. They stay in the defau
 
 
 LONGEST_FIRST: tuple[str, ...] = (
-    "test_entry_points.py", "sysid/test_identify_defaults.py", "rig/test_stop_signals.py",
-    "envs/test_gym_env.py", "calibrate/test_workflow.py", "compose/test_robust.py", "core/test_headless.py",
-    "sysid/test_recording.py", "sysid/test_identify_judged.py", "viz/test_web.py", "sweep/test_dask.py",
-    "sysid/test_identify.py", "sweep/test_sweep.py", "sweep/test_signals.py", "cli/test_numeric_bounds.py",
-    "rig/test_rig_header.py", "analysis/test_basin.py", "sweep/test_execute.py", "cli/test_cli.py",
-    "envs/test_policy.py", "test_suite_config.py", "rig/test_rig_robust.py", "sweep/test_batch.py",
-    "sweep/test_engines.py",
+    "sysid/test_identify_defaults.py", "sysid/test_identify_pi.py", "test_entry_points.py",
+    "rig/test_stop_signals.py", "sysid/test_identify_judged.py", "calibrate/test_workflow.py",
+    "sweep/test_dask.py", "compose/test_drive.py", "sysid/test_recording.py", "compose/test_robust.py",
+    "envs/test_policy.py", "sweep/test_claim.py", "sysid/test_identify_length.py", "test_suite_config.py",
+    "viz/test_web.py", "cli/test_numeric_bounds.py", "rig/test_faults.py", "core/test_headless.py",
+    "design/test_plan_family.py", "envs/test_gym_env.py", "sweep/test_pool.py", "sweep/test_sweep.py",
+    "sweep/test_studies.py", "analysis/test_basin.py",
 )
-"""Test files (paths under ``tests/``) that take the longest in the default suite, longest first
-(``--durations``; a file's setup and tests together): :func:`_longest_first` starts them first."""
+"""Test files (paths under ``tests/``) that take the longest in the default suite, longest first (a
+file's setup, tests and teardown together, in CPU time, printed by ``experiments/bench_suite.py``):
+:func:`_longest_first` starts them first."""
 
 
 def _quick(parts: tuple[str, ...]) -> bool:
