@@ -24,8 +24,11 @@ _T0_WALL = time.time()
 
 
 def _cpu() -> float:
+    """This process's CPU time and its reaped children's, plus that of the warm interpreter of
+    ``tests/warm.py`` and of the commands it ran (reaped by it, not by this process)."""
     ch = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return time.process_time() + ch.ru_utime + ch.ru_stime
+    warm = sys.modules.get("tests.warm")
+    return time.process_time() + ch.ru_utime + ch.ru_stime + (warm.cpu_seconds() if warm else 0.0)
 
 
 _REC: dict = {"tests": {}, "fixtures": defaultdict(float), "fixture_count": defaultdict(int)}
@@ -118,14 +121,17 @@ def report(directory: str, top: int = 40) -> None:
         for nodeid, e in rec["tests"].items():
             tests[nodeid] = e
             m = by_module[nodeid.split("::")[0]]
-            m[0] += e["setup"]; m[1] += e["call"]; m[2] += e["teardown"]; m[3] += 1
+            m[0] += e["setup"]
+            m[1] += e["call"]
+            m[2] += e["teardown"]
+            m[3] += 1
         for k, v in rec["fixtures"].items():
             fixtures[k] += v
             counts[k] += rec["fixture_count"][k]
     designs = [d for rec in recs.values() for d in rec.get("designs", [])]
     if designs:
         keys: dict = defaultdict(list)
-        for name, key, cpu in designs:
+        for _name, key, cpu in designs:
             keys[key].append(cpu)
         dup = sum(sum(v) - v[0] for v in keys.values() if len(v) > 1)
         print(f"design computations: {len(designs)} ({len(keys)} keys), "
@@ -135,9 +141,9 @@ def report(directory: str, top: int = 40) -> None:
             print(f"  {name}: {len(sel)} computations, {len({d[1] for d in sel})} keys, "
                   f"{sum(d[2] for d in sel):.1f} s CPU")
     tot = [sum(m[i] for m in by_module.values()) for i in range(3)]
-    coll = sum(r.get("collection_cpu", 0) for n, r in recs.items() if n != "main")
-    other = sum(r.get("total_cpu", 0) - r.get("collection_cpu", 0) for n, r in recs.items()
-                if n != "main") - sum(tot)
+    workers = [n for n in recs if n != "main"] or ["main"]
+    coll = sum(recs[n].get("collection_cpu", 0) for n in workers)
+    other = sum(recs[n].get("total_cpu", 0) - recs[n].get("collection_cpu", 0) for n in workers) - sum(tot)
     print(f"\ntests: {len(tests)}; setup {tot[0]:.1f} + call {tot[1]:.1f} + teardown {tot[2]:.1f}"
           f" = {sum(tot):.1f} s CPU; worker collection/start-up {coll:.1f} s; other {other:.1f} s")
     grand = sum(tot) + coll
@@ -163,7 +169,8 @@ def simulate(directory: str, order: list[str] | None = None, workers: int = 2,
     pending), the files in ``order`` (default: :data:`tests.conftest.LONGEST_FIRST` first, then the
     others in path order), each worker starting after its collection CPU time. Returns the makespan
     and each worker's busy time."""
-    recs = [json.loads(p.read_text()) for p in sorted(Path(directory).glob("gw*.json"))]
+    recs = [json.loads(p.read_text()) for p in sorted(Path(directory).glob("gw*.json"))] \
+        or [json.loads(p.read_text()) for p in Path(directory).glob("main.json")]
     files: dict[str, list[float]] = {}
     for rec in recs:
         for nodeid, e in rec["tests"].items():
@@ -197,7 +204,7 @@ def simulate(directory: str, order: list[str] | None = None, workers: int = 2,
 
 def lpt_order(directory: str) -> list[str]:
     """The test files by measured CPU time, longest first (their ``tests/`` paths)."""
-    recs = [json.loads(p.read_text()) for p in sorted(Path(directory).glob("gw*.json"))]
+    recs = [json.loads(p.read_text()) for p in sorted(Path(directory).glob("*.json"))]
     cost: dict[str, float] = defaultdict(float)
     for rec in recs:
         for nodeid, e in rec["tests"].items():

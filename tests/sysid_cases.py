@@ -37,6 +37,7 @@ from cartpole_mj.blocks.integrator import CommandLimits
 from cartpole_mj.core.coords import ExplicitState
 from cartpole_mj.core.params import PlantParams
 from cartpole_mj.plant.base import Measurement
+from tests import warm
 
 DATA = Path(__file__).resolve().parent / "data"
 INDEPENDENT_XML = DATA / "independent_cartpole.xml"
@@ -173,7 +174,7 @@ def emulator_recording(plant_file: Path, out: Path, seed: int, duration: float,
             emu.close()
         return positions_only(load_recording(out / "trajectory.parquet"), seed)
 
-    emu = subprocess.Popen([sys.executable, "-m", "cartpole_mj.cli", "emulate", "--port", "0", "--lockstep",
+    emu = warm.Popen([sys.executable, "-m", "cartpole_mj.cli", "emulate", "--port", "0", "--lockstep",
                             "--once", "--idle-timeout", "0.5", "--control-period", str(TS),
                             "--plant-file", str(plant_file)], stdout=subprocess.PIPE,
                            stderr=subprocess.PIPE, text=True)
@@ -182,7 +183,7 @@ def emulator_recording(plant_file: Path, out: Path, seed: int, duration: float,
         if not line.startswith("listening on 127.0.0.1:"):
             raise RuntimeError(line + emu.stderr.read())
         port = line.split(":")[1].split()[0]
-        subprocess.run([sys.executable, "-m", "cartpole_mj.cli", "excite", "--rig", f"127.0.0.1:{port}",
+        warm.run([sys.executable, "-m", "cartpole_mj.cli", "excite", "--rig", f"127.0.0.1:{port}",
                         "--arm", "--out", str(out), "--duration", str(duration), "--seed", str(seed),
                         "--control-period", str(TS), "--json", *(["--plateaus"] if plateaus else [])],
                        check=True, capture_output=True, text=True)

@@ -348,6 +348,7 @@ def test_sigterm_during_the_rig_run_is_a_controlled_stop_and_whole_files(dry, tm
     """``calibrate --from run`` as a process against ``emulate`` as a process; SIGTERM once the
     emulator has received commands: the last command disables at v_bar = 0, the run's files are
     whole with the stop reason, the report is written, exit 128 + SIGTERM."""
+    from tests import warm
     from tests.doubles import sigint_default
     from tests.rig.helpers import assert_commands_safe
 
@@ -356,7 +357,7 @@ def test_sigterm_during_the_rig_run_is_a_controlled_stop_and_whole_files(dry, tm
     save_plant_file(DRY, hidden)
     log = tmp_path / "cmds.bin"
     cli = [sys.executable, "-m", "cartpole_mj.cli"]
-    emu = subprocess.Popen([*cli, "emulate", "--port", "0", "--lockstep", "--once", "--idle-timeout", "0.5",
+    emu = warm.Popen([*cli, "emulate", "--port", "0", "--lockstep", "--once", "--idle-timeout", "0.5",
                             "--control-period", str(TS), "--plant-file", str(hidden),
                             "--log-commands", str(log)],
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
@@ -365,7 +366,7 @@ def test_sigterm_during_the_rig_run_is_a_controlled_stop_and_whole_files(dry, tm
         line = emu.stdout.readline()
         assert line.startswith("listening on 127.0.0.1:"), line + emu.stderr.read()
         port = line.split(":")[1].split()[0]
-        proc = subprocess.Popen([*cli, "calibrate", "--rig", f"127.0.0.1:{port}", "--arm", "--yes", "--out",
+        proc = warm.Popen([*cli, "calibrate", "--rig", f"127.0.0.1:{port}", "--arm", "--yes", "--out",
                                  str(out), "--control-period", str(TS), "--duration", "300", "--from", "run"],
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                 preexec_fn=sigint_default)

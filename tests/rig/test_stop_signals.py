@@ -22,6 +22,7 @@ from cartpole_mj.blocks.safety import STATUS_SAFETY_STOP
 from cartpole_mj.core.params import PlantParams
 from cartpole_mj.plant.rig.emulator import read_command_log
 from cartpole_mj.plant.rig.wire import CMD_ENABLE
+from tests import warm
 from tests.doubles import sigint_default
 from tests.rig.helpers import assert_commands_safe
 
@@ -30,7 +31,7 @@ CLI = [sys.executable, "-m", "cartpole_mj.cli"]
 
 
 def _start_emulator(log: Path, *extra: str) -> tuple[subprocess.Popen, int]:
-    proc = subprocess.Popen([*CLI, "emulate", "--port", "0", "--lockstep", "--once", "--idle-timeout", "0.5",
+    proc = warm.Popen([*CLI, "emulate", "--port", "0", "--lockstep", "--once", "--idle-timeout", "0.5",
                              "--log-commands", str(log), *extra], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, preexec_fn=sigint_default)
     line = proc.stdout.readline()
@@ -60,7 +61,7 @@ def test_a_stop_signal_mid_run_is_a_controlled_stop_with_the_recording(sig, tmp_
     log = tmp_path / "cmds.bin"
     out = tmp_path / "out"
     emu, port = _start_emulator(log)
-    rig = subprocess.Popen([*CLI, "rig", "--host", "127.0.0.1", "--port", str(port), "--arm", "--duration",
+    rig = warm.Popen([*CLI, "rig", "--host", "127.0.0.1", "--port", str(port), "--arm", "--duration",
                             "600", "--theta0", "0.3", "--theta-dot0", "-1", "--out", str(out)],
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                            preexec_fn=sigint_default)
@@ -99,7 +100,7 @@ def test_a_stop_signal_during_the_handshake_sends_nothing_and_writes_nothing(sig
     silent.bind(("127.0.0.1", 0))
     silent.settimeout(60.0)
     out = tmp_path / "out"
-    rig = subprocess.Popen([*CLI, "rig", "--host", "127.0.0.1", "--port", str(silent.getsockname()[1]),
+    rig = warm.Popen([*CLI, "rig", "--host", "127.0.0.1", "--port", str(silent.getsockname()[1]),
                             "--arm", "--duration", "5", "--connect-timeout", "60", "--out", str(out)],
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
