@@ -38,12 +38,14 @@ QUICK = ("schema", "core", "controllers", "blocks", "design", "test_docs.py")
 """The quick subset (``pytest -m quick``, named in the README): the tests of the pure layers and of the
 documentation text, seconds in all. A test there that is ``slow`` or ``browser`` stays out of it."""
 QUICK_EXCLUDE = ("design/test_trajopt", "design/test_reward_cost", "design/test_knot_model",
-                 "design/test_feasibility", "design/test_plan_family", "core/test_headless",
+                 "design/test_feasibility", "design/test_plan_family", "blocks/test_compiled",
+                 "core/test_headless",
                  "controllers/test_energy_pumping.py::test_the_implicit_scheme_runs_the_implicit_law")
 """Test files under :data:`QUICK` left out of it (prefixes of paths or of node ids): the optimal-control
 designs (iLQR; the plan family was a third of the quick subset's CPU time), the design tests that
-simulate the MuJoCo plant, the headless-GL tests (fresh interpreters loading dm_control) and a scheme
-built whole (its basin selector estimates the preset basin: thousands of simulated periods), seconds
+simulate the MuJoCo plant, the numba-compiled kernels (compiled on a fresh clone: 11 s of CPU for
+that file alone), the headless-GL tests (fresh interpreters loading dm_control) and a scheme built
+whole (its basin selector estimates the preset basin: thousands of simulated periods), seconds
 per test. They stay in the default suite."""
 
 

@@ -26,7 +26,7 @@ def test_the_quick_subset_is_the_pure_layers_and_the_docs_text_without_slow_test
     # every iLQR test file (test_trajopt*.py, present and future) and the MuJoCo-simulating design tests
     slow_design = ("tests/design/test_trajopt", "tests/design/test_reward_cost",
                    "tests/design/test_knot_model", "tests/design/test_feasibility",
-                   "tests/design/test_plan_family", "tests/core/test_headless")
+                   "tests/design/test_plan_family", "tests/blocks/test_compiled", "tests/core/test_headless")
     assert not [i for i in ids if i.startswith(slow_design)]
     # a test of a quick file left out by its node id (it builds a whole scheme: the preset basin)
     assert not [i for i in ids if "test_the_implicit_scheme_runs_the_implicit_law" in i]
