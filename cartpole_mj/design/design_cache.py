@@ -12,9 +12,10 @@ again on a hit.
 
 Concurrent processes (pytest-xdist workers, a sweep's workers) compute each design once: a process
 that finds no entry takes an exclusive lock on ``.locks/<entry>.lock`` in the cache directory
-(``flock``, released when it is done or dies), looks again and computes only if the entry is still
-missing; the others wait for it, then read its entry. Where no lock can be taken (no ``fcntl``, an
-unwritable directory) the design is computed without waiting.
+(``flock``; the file is removed when the design is done, and the lock is released, also when the
+process dies), looks again and computes only if the entry is still missing; the others wait for it,
+then read its entry. Where no lock can be taken (no ``fcntl``, an unwritable directory) the design
+is computed without waiting.
 
 Where: ``$CARTPOLE_MJ_CACHE`` (a directory; ``off``, ``0`` or empty disables the cache), default
 ``$XDG_CACHE_HOME/cartpole-mj`` (``~/.cache/cartpole-mj``). Files are ``.npz`` (no pickle) plus a JSON
@@ -38,6 +39,7 @@ design is then not stored).
 from __future__ import annotations
 
 import builtins
+import contextlib
 import functools
 import hashlib
 import json
@@ -212,7 +214,7 @@ def disk_cached(name: str, to_arrays: Callable[[Any], tuple[dict[str, np.ndarray
                 return _compute(fn, args, kwargs, root, path, name, material, to_arrays, store)
             finally:
                 if lock is not None:
-                    os.close(lock)  # releases the lock
+                    _unlock(root, path.stem, lock)
 
         return wrapper
 
@@ -272,6 +274,20 @@ def _lock(root: Path, stem: str) -> int | None:
         os.close(fd)
         return None
     return fd
+
+
+def _unlock(root: Path, stem: str, fd: int) -> None:
+    """Remove the lock file (and ``.locks`` once empty), then release the lock. Safe for the waiters:
+    the entry is written before, so a process that looked before the write and locks the new file
+    finds it; one waiting on the removed file looks again once it holds it."""
+    locks = root / ".locks"
+    try:
+        with contextlib.suppress(OSError):
+            os.unlink(locks / f"{stem}.lock")
+        with contextlib.suppress(OSError):
+            os.rmdir(locks)  # fails while another lock file is there
+    finally:
+        os.close(fd)
 
 
 def _compute(fn: Callable, args: tuple, kwargs: dict, root: Path, path: Path, name: str, material: str,

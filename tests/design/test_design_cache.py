@@ -394,3 +394,4 @@ def test_concurrent_lookups_compute_a_design_once_under_a_lock(cache: Path):
     assert calls == [7.0] and held == [True]  # the other lookup waited and read the entry
     assert len(out) == 1 and np.array_equal(out[0], first)
     assert list(cache.glob("toy-*.npz")) and not list(cache.glob(".toy-*"))
+    assert not (cache / ".locks").exists()  # the lock file is removed once the design is done
