@@ -38,25 +38,29 @@ QUICK = ("schema", "core", "controllers", "blocks", "design", "test_docs.py")
 """The quick subset (``pytest -m quick``, named in the README): the tests of the pure layers and of the
 documentation text, seconds in all. A test there that is ``slow`` or ``browser`` stays out of it."""
 QUICK_EXCLUDE = ("design/test_trajopt", "design/test_reward_cost", "design/test_knot_model",
-                 "design/test_feasibility", "core/test_headless",
+                 "design/test_feasibility", "design/test_plan_family", "blocks/test_compiled",
+                 "core/test_headless",
                  "controllers/test_energy_pumping.py::test_the_implicit_scheme_runs_the_implicit_law")
 """Test files under :data:`QUICK` left out of it (prefixes of paths or of node ids): the optimal-control
-designs (iLQR), the design tests that simulate the MuJoCo plant, the headless-GL tests (fresh
-interpreters loading dm_control) and a scheme built whole (its basin selector estimates the preset
-basin: thousands of simulated periods), seconds per test. They stay in the default suite."""
+designs (iLQR; the plan family was a third of the quick subset's CPU time), the design tests that
+simulate the MuJoCo plant, the numba-compiled kernels (compiled on a fresh clone: 11 s of CPU for
+that file alone), the headless-GL tests (fresh interpreters loading dm_control) and a scheme built
+whole (its basin selector estimates the preset basin: thousands of simulated periods), seconds
+per test. They stay in the default suite."""
 
 
 LONGEST_FIRST: tuple[str, ...] = (
-    "test_entry_points.py", "sysid/test_identify_defaults.py", "rig/test_stop_signals.py",
-    "envs/test_gym_env.py", "calibrate/test_workflow.py", "compose/test_robust.py", "core/test_headless.py",
-    "sysid/test_recording.py", "sysid/test_identify_judged.py", "viz/test_web.py", "sweep/test_dask.py",
-    "sysid/test_identify.py", "sweep/test_sweep.py", "sweep/test_signals.py", "cli/test_numeric_bounds.py",
-    "rig/test_rig_header.py", "analysis/test_basin.py", "sweep/test_execute.py", "cli/test_cli.py",
-    "envs/test_policy.py", "test_suite_config.py", "rig/test_rig_robust.py", "sweep/test_batch.py",
-    "sweep/test_engines.py",
+    "sysid/test_identify_defaults.py", "sysid/test_identify_pi.py", "test_entry_points.py",
+    "rig/test_stop_signals.py", "sysid/test_identify_judged.py", "calibrate/test_workflow.py",
+    "sweep/test_dask.py", "compose/test_drive.py", "sysid/test_recording.py", "compose/test_robust.py",
+    "envs/test_policy.py", "sweep/test_claim.py", "sysid/test_identify_length.py", "test_suite_config.py",
+    "viz/test_web.py", "cli/test_numeric_bounds.py", "rig/test_faults.py", "core/test_headless.py",
+    "design/test_plan_family.py", "envs/test_gym_env.py", "sweep/test_pool.py", "sweep/test_sweep.py",
+    "sweep/test_studies.py", "analysis/test_basin.py",
 )
-"""Test files (paths under ``tests/``) that take the longest in the default suite, longest first
-(``--durations``; a file's setup and tests together): :func:`_longest_first` starts them first."""
+"""Test files (paths under ``tests/``) that take the longest in the default suite, longest first (a
+file's setup, tests and teardown together, in CPU time, printed by ``experiments/bench_suite.py``):
+:func:`_longest_first` starts them first."""
 
 
 def _quick(parts: tuple[str, ...]) -> bool:
