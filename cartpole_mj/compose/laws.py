@@ -15,6 +15,7 @@ only the layers below composition) or here (one that needs composition).
 
 from __future__ import annotations
 
+from cartpole_mj.compose import limited_optimal  # noqa: F401 - registers RobustPreset.weak_swingup 'optimal'
 from cartpole_mj.compose.law_names import BUILTIN_SWINGUP_LAWS
 from cartpole_mj.compose.registry import (
     OPTIMAL_SUITE_ACCELERATION,

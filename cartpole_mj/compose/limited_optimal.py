@@ -36,13 +36,15 @@ from typing import Any
 import numpy as np
 
 from cartpole_mj.blocks.integrator import CommandLimits
+from cartpole_mj.compose.weak_swingups import register_weak_swingup
 from cartpole_mj.core.coords import THESIS_X0
 from cartpole_mj.core.params import ParameterError, PlantParams
 from cartpole_mj.design.errors import DesignError
 from cartpole_mj.design.limits import PlantLimits, plant_limits
 
 __all__ = ["HEADROOM", "HORIZONS", "WEAK_SWINGUPS", "LimitedPlan", "limited_basin", "limited_plan",
-           "plan_force_demand", "pumping_guess", "uses_limited_plan", "weak_optimal_scheme"]
+           "plan_force_demand", "pumping_guess", "uses_limited_plan", "weak_optimal_builder",
+           "weak_optimal_scheme"]
 
 HEADROOM = 0.85
 """Fraction of the achievable acceleration the plan may use (the rest is the tracker's)."""
@@ -362,3 +364,16 @@ def weak_optimal_scheme(drive: PlantParams, scheme: str, stabilizer: str, spec: 
     selector = BasinSelector(est.P, hand.c_enter, hand.c_exit, est.theta_max, hand.theta_exit)
     return ControlScheme(law, make_stabilizer(stabilizer, spec), selector, control_period, limits,
                          spec.physical.l, mode, estimator=hand.observer, estimate_laws=preset.estimate_laws)
+
+
+def weak_optimal_builder(drive: PlantParams, scheme: str, stabilizer: str, spec: Any, control_period: float,
+                         limits: CommandLimits, mode: str, x0: Any, preset: Any, sensors: Any) -> Any:
+    """The builder of ``RobustPreset(weak_swingup="optimal")`` (:mod:`cartpole_mj.compose.weak_swingups`):
+    :func:`weak_optimal_scheme` where :func:`uses_limited_plan` says so, else ``None``."""
+    if not uses_limited_plan(preset, drive, limits, control_period):
+        return None
+    return weak_optimal_scheme(drive, scheme, stabilizer, spec, control_period, limits, mode, x0, preset,
+                               sensors)
+
+
+register_weak_swingup("optimal", weak_optimal_builder)

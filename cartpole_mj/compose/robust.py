@@ -50,6 +50,7 @@ from cartpole_mj.compose.registry import (
     make_swingup_law,
     stabilizer_system,
 )
+from cartpole_mj.compose.weak_swingups import weak_swingup_builder
 from cartpole_mj.core.coords import ExplicitState
 from cartpole_mj.core.params import (
     ParameterError,
@@ -490,11 +491,9 @@ def build_swingup_scheme(swingup_law: str, scheme: str, stabilizer: str | None, 
     if swingup_law == DEFAULT_SWINGUP_LAW and not robust and not basin_handover:
         return build_scheme(scheme, stab_name, swingup_gains, thresholds, spec, control_period, limits, mode)
     if preset.weak_swingup and robust and swingup_law == DEFAULT_SWINGUP_LAW:
-        from cartpole_mj.compose.limited_optimal import uses_limited_plan, weak_optimal_scheme
-
-        if drive is not None and uses_limited_plan(preset, drive, limits, control_period):
-            built = weak_optimal_scheme(drive, scheme, stab_name, spec, control_period, limits, mode, x0,
-                                        preset, sensors)
+        build = weak_swingup_builder(preset.weak_swingup)  # registered above (compose.laws)
+        if drive is not None:
+            built = build(drive, scheme, stab_name, spec, control_period, limits, mode, x0, preset, sensors)
             if built is not None:
                 return built
     if preset.bounded_catch and preset.bounded_pumping > 0.0 and robust and drive is not None \
