@@ -3,8 +3,9 @@
 A registry, so the preset (:mod:`cartpole_mj.compose.robust`) does not import the modules that build
 these schemes (they import the preset: :mod:`cartpole_mj.compose.limited_optimal`). The built-in
 ``"optimal"`` registers when :mod:`cartpole_mj.compose.limited_optimal` is imported, which
-:mod:`cartpole_mj.compose.laws` does (every entry point that runs a scheme imports it). A builder returns the scheme, or ``None`` where it does not apply or its design is
-infeasible (the preset then builds its own scheme).
+:mod:`cartpole_mj.compose.laws` does (every entry point that runs a scheme imports it). A builder
+returns the scheme, or ``None`` where it does not apply or its design is infeasible (the preset then
+builds its own scheme).
 """
 
 from __future__ import annotations
