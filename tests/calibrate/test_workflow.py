@@ -459,13 +459,8 @@ def _assert_judged(j: dict) -> None:
     assert abs(j["dt"]) <= 0.5, j
 
 
-WEAK_DRIVE = ("not met (docs/guide/rig.md): identified within 0.6 % and predicted as measured, but the "
-              "robust preset's swing-up does not stabilise a 10-11 N drive within the 15-s run")
-
-
 @pytest.mark.slow
-@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.xfail(reason=WEAK_DRIVE, strict=True))
-                                  if n in ("pi_sat10", "pi_sat11") else n for n in sorted(HIDDEN)])
+@pytest.mark.parametrize("name", sorted(HIDDEN))
 def test_the_judged_command_on_hidden_plants(name, tmp_path):
     _assert_judged(_calibrate_plant(HIDDEN[name], tmp_path))
 
