@@ -34,6 +34,7 @@ from cartpole_mj.core.params import (
     nominal_design_plant,
 )
 from cartpole_mj.core.reference import Schedule
+from cartpole_mj.core.stopsignals import deferred
 from cartpole_mj.design.errors import DesignError
 from cartpole_mj.design.swingup import check_swingup
 from cartpole_mj.plant.base import Plant
@@ -413,7 +414,11 @@ def simulate(config: RunConfig | None = None, plant: Plant | None = None,
     checked: dict[str, Any] = {}
     if scheme is None:
         check_design(config)
-    plant = plant or make_plant(config)
+    if plant is None:
+        # a stop signal inside MuJoCo's argument conversion would come out as a TypeError (pybind11
+        # swallows the KeyboardInterrupt and tries the next overload): recorded here, raised after
+        with deferred():
+            plant = make_plant(config)
     if scheme is None:
         checked = _design_check_metrics(config, getattr(plant, "sensors", None))
     scheme = scheme or make_scheme(config, plant)

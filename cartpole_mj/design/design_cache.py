@@ -204,7 +204,7 @@ def disk_cached(name: str, to_arrays: Callable[[Any], tuple[dict[str, np.ndarray
             found, store, absent = _lookup(path, material, from_arrays)
             lock = _lock(root, path.stem) if absent else None
             try:
-                if lock is not None:  # another process may have computed it while this one waited
+                if absent:  # another process may have computed it while this one waited (or locked)
                     found, store, absent = _lookup(path, material, from_arrays)
                 if found is not _MISS:
                     return found
@@ -260,12 +260,17 @@ def _lock(root: Path, stem: str) -> int | None:
     except ImportError:  # pragma: no cover - not POSIX
         return None
     flags = os.O_RDWR | os.O_CREAT | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_NOFOLLOW", 0)
-    try:
-        locks = root / ".locks"
-        locks.mkdir(parents=True, exist_ok=True)
-        fd = os.open(locks / f"{stem}.lock", flags, 0o600)
-    except OSError:
-        return None
+    locks = root / ".locks"
+    for attempt in range(3):  # a finishing holder may remove .locks between the mkdir and the open
+        try:
+            locks.mkdir(parents=True, exist_ok=True)
+            fd = os.open(locks / f"{stem}.lock", flags, 0o600)
+            break
+        except FileNotFoundError:
+            if attempt == 2:
+                return None
+        except OSError:
+            return None
     try:
         if not stat.S_ISREG(os.fstat(fd).st_mode):
             raise OSError("not a regular file")

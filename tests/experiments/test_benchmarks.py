@@ -102,7 +102,11 @@ def test_bench_startup_prints_each_command_with_the_goal(monkeypatch: pytest.Mon
     lines = capsys.readouterr().out.splitlines()
     assert re.match(r"machine: \d+ cores, 1-min load average .* best of 2 starts$", lines[0])
     assert "goal: wall < 0.5 s" in lines[1]
-    assert [line.split()[-2:] for line in lines[2:]] == [["0.250", "0.200"]] * len(bench_startup.COMMANDS)
+    rows = lines[2:2 + len(bench_startup.COMMANDS)]
+    assert rows[0].startswith("python -c pass")
+    assert all(re.search(r"\s0\.250\s+0\.200(\s+met \(met\))?$", line) for line in rows), rows
+    assert all(line.endswith("met (met)") for line in rows[1:]), rows  # the goal is judged per command
+    assert re.match(r"goal .*: slowest wall 0\.250 s met, slowest CPU 0\.200 s met", lines[-1]), lines[-1]
     assert bench_startup.main(["--json"]) == 0
     res = json.loads(capsys.readouterr().out)
     assert set(res["commands"]) == {label for label, _ in bench_startup.COMMANDS} and res["goal_s"] == 0.5
