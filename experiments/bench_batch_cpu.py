@@ -32,8 +32,12 @@ def main(batch: int = 512, duration: float = 5.0) -> dict:
         run_single(s)
     run_setups(_setups(16, 0.1), "batch")
     for obj in gc.get_objects():  # a cold batch: its models built, as in a fresh worker
-        if (isinstance(obj, functools._lru_cache_wrapper)
-                and getattr(obj, "__module__", "").startswith("cartpole_mj")):
+        try:
+            cached = (isinstance(obj, functools._lru_cache_wrapper)
+                      and getattr(obj, "__module__", "").startswith("cartpole_mj"))
+        except ReferenceError:  # a weak proxy whose object is gone
+            continue
+        if cached:
             obj.cache_clear()
     setups = _setups(batch, duration)
     steps = sum(round(s.config.duration / s.config.control_period) for s in setups)

@@ -26,6 +26,18 @@ from cartpole_mj.simulation.trajectory import Recorder
 from tests.blocks.test_safety import FaultyPlant, armed, assert_controlled_stop, scheme_with
 
 SIGNALS = [signal.SIGINT, signal.SIGTERM, signal.SIGHUP]
+
+
+@pytest.fixture(autouse=True)
+def _stop_signals_at_their_defaults():
+    """Each test starts with the three signals' default actions (a suite run under ``nohup`` starts
+    with SIGHUP ignored, which ``stop_signals`` rightly keeps ignored); the previous ones come back."""
+    previous = {sig: signal.signal(sig, signal.SIG_DFL) for sig in (signal.SIGTERM, signal.SIGHUP)}
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 MOVING = ExplicitState(0.05, 0.0, 0.0, 0.4)
 
 

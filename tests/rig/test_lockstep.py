@@ -147,3 +147,43 @@ def test_a_second_pc_is_rejected_while_a_session_runs():
     first.close()
     emu.join()
     assert isinstance(ack, Ack) and not ack.accepted and ack.reason == "busy"
+
+
+def test_a_busy_rig_is_asked_again_until_its_previous_session_ends():
+    """A rig still serving the previous session (a calibration's next excitation, a quick re-run)
+    answers "busy": the PC asks again until its connect timeout, then says so."""
+    import threading
+
+    from cartpole_mj.plant.rig.emulator import RigEmulator
+
+    config = RunConfig(mode="stabilizer", x0=ExplicitState(0.05, 0.0, 0.0, 0.0), duration=0.05)
+    emu = RigEmulator(config.plant_params, config.control_period, idle_timeout=30.0)
+    serving = threading.Thread(target=emu.serve, kwargs={"sessions": 2}, daemon=True)
+    serving.start()
+    first = udp_plant(emu.address, config.plant_params, config.control_period)
+    first.reset(config.x0)  # the previous session, idle: the rig keeps it for 30 s
+    ended = threading.Event()
+    try:
+        late = udp_plant(emu.address, config.plant_params, config.control_period, connect_timeout=0.3)
+        with pytest.raises(PlantFault, match=r"rejected the session: busy .* for 0.3 s"):
+            late.reset(config.x0)
+        late.close()
+        waiting = udp_plant(emu.address, config.plant_params, config.control_period, connect_timeout=30.0)
+        before = emu.counters["rejected"]
+
+        def end_first_once_asked() -> None:  # the previous session ends while the next one asks
+            while emu.counters["rejected"] < before + 2 and not ended.is_set():
+                ended.wait(0.01)
+            emu.idle_timeout = 0.0  # the rig ends the idle session now
+
+        closer = threading.Thread(target=end_first_once_asked, daemon=True)
+        closer.start()
+        m = waiting.reset(config.x0)  # busy first, then accepted
+        assert math.isfinite(m.t) and emu.counters["rejected"] >= before + 2
+        waiting.close()
+    finally:
+        ended.set()
+        first.close()
+        emu.stop()
+        serving.join(5.0)
+        emu.close()

@@ -135,11 +135,16 @@ class UDPPlant:
         hello = encode_hello(nonce, self.control_period, x0)
         end = time.monotonic() + self.connect_timeout
         ack = None
+        busy = None
         first = None
         next_hello = 0.0
         while first is None:
             now = time.monotonic()
             if now >= end:
+                if ack is None and busy is not None:  # still driven by another session at the end
+                    raise PlantFault(f"rig {self._where()} rejected the session: {busy.reason} "
+                                     f"(rig period {busy.period!r} s, ours {self.control_period!r} s) "
+                                     f"for {self.connect_timeout} s")
                 what = "no answer to HELLO" if ack is None else "no measurement after the ACK"
                 raise PlantFault(f"rig {self._where()}: {what} within {self.connect_timeout} s")
             if ack is None and now >= next_hello:
@@ -148,6 +153,9 @@ class UDPPlant:
             for pkt in self._receive_all(min(end, next_hello if ack is None else end) - now):
                 if ack is None:
                     if isinstance(pkt, Ack) and pkt.seq == nonce:
+                        if not pkt.accepted and pkt.reason == "busy":
+                            busy = pkt  # the rig ends its previous session first: ask again until the timeout
+                            continue
                         ack = pkt
                         if not ack.accepted:
                             raise PlantFault(
