@@ -30,9 +30,11 @@ SIGNALS = [signal.SIGINT, signal.SIGTERM, signal.SIGHUP]
 
 @pytest.fixture(autouse=True)
 def _stop_signals_at_their_defaults():
-    """Each test starts with the three signals' default actions (a suite run under ``nohup`` starts
-    with SIGHUP ignored, which ``stop_signals`` rightly keeps ignored); the previous ones come back."""
+    """Each test starts with the three signals' default actions, SIGINT with Python's own handler (a
+    suite run under ``nohup`` starts with SIGHUP ignored, one in a background job with SIGINT
+    ignored, which ``stop_signals`` rightly keeps ignored); the previous ones come back."""
     previous = {sig: signal.signal(sig, signal.SIG_DFL) for sig in (signal.SIGTERM, signal.SIGHUP)}
+    previous[signal.SIGINT] = signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         yield
     finally:
