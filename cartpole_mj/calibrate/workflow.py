@@ -249,7 +249,7 @@ def _excite_once(settings: CalibrationSettings, speed: float, accel: float, dura
     try:
         r = excite(settings.base, duration, settings.control_period, nudge=1.0, speed=speed,
                    seed=settings.seed, plant=plant, plateaus=settings.plateaus, safety=safety,
-                   plateau_acceleration=accel)
+                   ramp_accel=accel)
     except PlantFault as exc:  # the handshake: nothing moved
         raise CalibrationStopped("excite", f"the rig did not answer: {exc}; nothing moved", 1) from exc
     if safety.stop_signal is not None:  # the loop's controlled stop is done; a partial excitation is dropped

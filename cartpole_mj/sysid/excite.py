@@ -102,14 +102,14 @@ def plateau_moves(control_period: float, amplitude: float, speed: float,
 
 def multisine_reference(duration: float, control_period: float, amplitude: float, speed: float,
                         excite_fraction: float = 0.5, seed: int = 0, plateaus: bool = False,
-                        plateau_acceleration: float = PLATEAU_ACCELERATION) -> Schedule:
+                        ramp_accel: float | None = None) -> Schedule:
     """``x_c*(t)``: a faded multisine for ``excite_fraction * duration`` s, then 0.
 
     Each of :data:`FREQUENCIES` gets the same velocity amplitude, scaled so that the sum of the
     position amplitudes is ``amplitude`` [m] and the sum of the velocity amplitudes at most
     ``speed`` [m/s] (bounds that hold for any phases, drawn from ``seed``). With ``plateaus``, the
     multisine runs for ``0.4 duration`` s and the constant-speed moves of :func:`plateau_moves`
-    follow it (4.05 s at the default bounds, 0.6 m and 1.95 m/s), with ramps of ``plateau_acceleration``
+    follow it (4.05 s at the default bounds, 0.6 m and 1.95 m/s), with ramps of ``ramp_accel``
     [m/s^2]; the rest is the free swing at ``x_c* = 0``.
     """
     if plateaus:
@@ -126,9 +126,11 @@ def multisine_reference(duration: float, control_period: float, amplitude: float
     x[t >= t_exc] = 0.0
     if plateaus:
         k0 = int(np.searchsorted(t, t_exc - 1e-12))
-        if not (math.isfinite(plateau_acceleration) and plateau_acceleration > 0):
-            raise ParameterError("plateau_acceleration", f"must be > 0 m/s^2, got {plateau_acceleration!r}")
-        p = plateau_moves(control_period, amplitude, speed, accel=plateau_acceleration)
+        if ramp_accel is None:
+            ramp_accel = PLATEAU_ACCELERATION
+        if not (math.isfinite(ramp_accel) and ramp_accel > 0):
+            raise ParameterError("ramp_accel", f"must be > 0 m/s^2, got {ramp_accel!r}")
+        p = plateau_moves(control_period, amplitude, speed, accel=ramp_accel)
         if k0 + len(p) > n:
             raise ParameterError("duration", f"too short for the plateaus: the multisine and the "
                                  f"constant-speed moves need {t_exc + len(p) * control_period:.3g} s")
@@ -140,7 +142,7 @@ def multisine_reference(duration: float, control_period: float, amplitude: float
 def excite(params: PlantParams | None = None, duration: float = 20.0, control_period: float = 0.005,
            amplitude: float | None = None, speed: float | None = None, nudge: float = 1.0,
            seed: int = 0, out: str | Path | None = None, plant: Any = None, plateaus: bool = False,
-           safety: Any = True, plateau_acceleration: float = PLATEAU_ACCELERATION) -> Any:
+           safety: Any = True, ramp_accel: float | None = None) -> Any:
     """Run the excitation on the MuJoCo plant ``params`` (or on ``plant``) inside the safety envelope.
 
     Parameters
@@ -148,19 +150,21 @@ def excite(params: PlantParams | None = None, duration: float = 20.0, control_pe
     amplitude : cart excursion bound [m] (default 60 % of the track half length).
     speed : cart speed bound [m/s] (default 65 % of the velocity limit).
     nudge : ``theta_dot(0)`` [rad/s] from the hanging rest.
-    out : directory for ``trajectory.parquet`` (the format :func:`cartpole_mj.sysid.identify.identify` reads).
+    out : directory for ``trajectory.parquet`` (the format
+        :func:`~cartpole_mj.sysid.identify.identify` reads).
     plant : a plant to run on instead of the MuJoCo plant ``params``, e.g. the rig adapter
         :class:`~cartpole_mj.plant.rig.udp_plant.UDPPlant` (``cartpole-mj excite --rig``); ``params`` then
         gives the limits (excursion, speed, safety envelope). It is closed after the run.
     plateaus : add constant-speed moves across the track at 3 speeds (0.4, 0.7 and 1 x ``speed``)
         after a shorter multisine (:func:`multisine_reference`): they separate the rail's viscous
-        and Coulomb friction. They need ``0.4 duration + 4.05 s <= duration`` at the default bounds
+        and Coulomb friction. They need 0.4 x duration + 4.05 s <= duration at the default bounds
         (else a :class:`ParameterError` naming ``duration``); 14-20 s leave a free swing after them.
     safety : ``True`` (default): an envelope armed with the plant's limits; or an armed
         :class:`~cartpole_mj.blocks.safety.SafetyEnvelope` of the caller (the rig's, with its soft
-        margin and stale check: :func:`cartpole_mj.rig.session.open_rig`).
-    plateau_acceleration : the ramps of the constant-speed moves [m/s^2] (scaled down with ``speed`` by
-        ``calibrate`` for a drive that saturates: :mod:`cartpole_mj.sysid.saturation`).
+        margin and stale check: :func:`~cartpole_mj.rig.session.open_rig`).
+    ramp_accel : the ramps of the constant-speed moves [m/s^2] (None: the default, 8; scaled
+        down with ``speed`` by ``calibrate`` for a drive that saturates:
+        :mod:`~cartpole_mj.sysid.saturation`).
 
     Returns the :class:`~cartpole_mj.compose.simulate.RunResult`.
     """
@@ -179,7 +183,7 @@ def excite(params: PlantParams | None = None, duration: float = 20.0, control_pe
             raise ParameterError("speed", f"must be in (0, velocity_limit = {params.velocity_limit}) m/s, "
                                  f"got {speed!r}")
         ref = multisine_reference(duration, control_period, amplitude, speed, seed=seed, plateaus=plateaus,
-                                  plateau_acceleration=plateau_acceleration)
+                                  ramp_accel=ramp_accel)
     except ParameterError:
         if plant is not None:  # a rig adapter opened by the caller: release it before reporting
             plant.close()

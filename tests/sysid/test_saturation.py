@@ -1,5 +1,5 @@
 """The check for a drive at its force limit (:mod:`cartpole_mj.sysid.saturation`) and the gentler
-excitation it asks for (``excite``'s ``plateau_acceleration``, :func:`gentler_speed`).
+excitation it asks for (``excite``'s ``ramp_accel``, :func:`gentler_speed`).
 
 Recordings: ``excite`` on the MuJoCo plant of a PI drive (the ``pi_loop`` drive of
 experiments/calibrate_hidden.py: ``ki = 3000``, 12-N limit) at 2 ms, 12 s, exact positions."""
@@ -34,7 +34,7 @@ P_DRIVE = PlantParams(m_p=0.25, r1=0.04, r2=1.2, hinge_friction=0.004, rail_fric
 def _recording(plant: PlantParams, speed: float = 1.95, accel: float = 8.0) -> tuple[dict, float]:
     """Positions and commands of a 12-s excitation, and the fraction of rows at the force limit."""
     r = excite(PlantParams(), 12.0, TS, nudge=1.0, seed=0, plant=MuJoCoPlant(plant, TS), plateaus=True,
-               speed=speed, plateau_acceleration=accel)
+               speed=speed, ramp_accel=accel)
     c = r.trajectory.columns
     at_limit = float(np.mean(np.abs(np.asarray(c["force"])) >= plant.force_limit - 1e-6))
     return {k: np.asarray(c[k]) for k in ("t", "theta", "x_c", "v_bar")}, at_limit
@@ -43,15 +43,15 @@ def _recording(plant: PlantParams, speed: float = 1.95, accel: float = 8.0) -> t
 def test_plateau_acceleration_sets_the_ramps_of_the_constant_speed_moves():
     ts = 0.001
     for accel in (8.0, 3.0):
-        ref = multisine_reference(20.0, ts, 0.6, 1.0, plateaus=True, plateau_acceleration=accel)
+        ref = multisine_reference(20.0, ts, 0.6, 1.0, plateaus=True, ramp_accel=accel)
         x = np.asarray(ref.values)
         part = x[round(8.0 / ts):]  # the moves follow the multisine (0.4 x 20 s)
         a = np.abs(np.diff(part, 2)) / ts**2
         assert a.max() == pytest.approx(accel, rel=1e-6)
-    slow = multisine_reference(20.0, ts, 0.6, 1.0, plateaus=True, plateau_acceleration=3.0).values
+    slow = multisine_reference(20.0, ts, 0.6, 1.0, plateaus=True, ramp_accel=3.0).values
     assert slow != multisine_reference(20.0, ts, 0.6, 1.0, plateaus=True).values
-    with pytest.raises(ParameterError, match="plateau_acceleration"):
-        multisine_reference(20.0, ts, 0.6, 1.0, plateaus=True, plateau_acceleration=0.0)
+    with pytest.raises(ParameterError, match="ramp_accel"):
+        multisine_reference(20.0, ts, 0.6, 1.0, plateaus=True, ramp_accel=0.0)
 
 
 def test_a_pi_drive_at_its_limit_is_flagged_and_a_gentler_excitation_is_not():
