@@ -37,14 +37,12 @@ import llvmlite.binding as _llb
 import mujoco
 import numba
 import numpy as np
-from llvmlite import ir
 from mujoco.batch import SimulationError
 from numba import types
-from numba.extending import intrinsic
 
 from cartpole_mj.blocks._kernels import period as _period
 from cartpole_mj.core.coords import ExplicitState
-from cartpole_mj.plant.mujoco_compiled import _LOCK, _addr, _f64, _i64
+from cartpole_mj.plant.mujoco_compiled import _LOCK, _addr, _f64, _i64, context_reader
 from cartpole_mj.plant.mujoco_plant import BAD_STATE_WARNINGS
 
 __all__ = ["CHUNK", "batch_compiled_reason", "chunk_periods", "run_compiled_batch"]
@@ -72,15 +70,7 @@ _NREF, _R, _SCRATCH, _TS = range(20, 24)
 _NCTX = 24
 
 
-@intrinsic
-def _context(typingctx):  # type: ignore[no-untyped-def]
-    def codegen(context, builder, sig, args):  # type: ignore[no-untyped-def]
-        gv = builder.module.globals.get(_SYMBOL)
-        if gv is None:
-            gv = ir.GlobalVariable(builder.module, ir.IntType(64), _SYMBOL)
-            gv.linkage = "external"
-        return builder.load(gv)
-    return types.int64(), codegen
+_context = context_reader(_SYMBOL)
 
 
 @numba.cfunc(types.void(types.voidptr, types.voidptr), cache=True, error_model="numpy")

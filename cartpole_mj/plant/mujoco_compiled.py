@@ -68,15 +68,25 @@ _WARN, _WSNAP, _NWARN, _TAKEN = range(20, 24)
 _NCTX = 24
 
 
-@intrinsic
-def _context(typingctx):  # type: ignore[no-untyped-def]
-    def codegen(context, builder, sig, args):  # type: ignore[no-untyped-def]
-        gv = builder.module.globals.get(_SYMBOL)
-        if gv is None:
-            gv = ir.GlobalVariable(builder.module, ir.IntType(64), _SYMBOL)
-            gv.linkage = "external"
-        return builder.load(gv)
-    return types.int64(), codegen
+def context_reader(symbol: str) -> Any:
+    """A numba intrinsic that loads the int64 at the process symbol ``symbol`` (registered with
+    ``llvmlite.binding.add_symbol``): the address of the current context array, read by a ``cfunc``
+    that MuJoCo calls and that therefore takes no argument of ours."""
+
+    @intrinsic
+    def read(typingctx):  # type: ignore[no-untyped-def]
+        def codegen(context, builder, sig, args):  # type: ignore[no-untyped-def]
+            gv = builder.module.globals.get(symbol)
+            if gv is None:
+                gv = ir.GlobalVariable(builder.module, ir.IntType(64), symbol)
+                gv.linkage = "external"
+            return builder.load(gv)
+        return types.int64(), codegen
+
+    return read
+
+
+_context = context_reader(_SYMBOL)
 
 
 @intrinsic
