@@ -42,7 +42,8 @@ from cartpole_mj.sweep.spec import load_spec, scenario_config
 ROOT = Path(__file__).resolve().parents[1]
 ENVELOPES = {"realistic": ("envelope_realistic_pi", "envelope_realistic_p"),
              "harsh": ("envelope_harsh_pi", "envelope_harsh_p"),
-             "harsh-heldout": ("envelope_harsh_heldout_pi", "envelope_harsh_heldout_p")}
+             "harsh-heldout": ("envelope_harsh_heldout_pi", "envelope_harsh_heldout_p"),
+             "harsh-heldout2": ("envelope_harsh_heldout2_pi", "envelope_harsh_heldout2_p")}
 DEFAULT_ENVELOPES = ("realistic", "harsh")
 PRESETS = {"before": RobustPreset(estimator=False, drive_limits=False),
            "after": RobustPreset(drive_limits=False),

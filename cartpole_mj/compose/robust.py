@@ -161,6 +161,15 @@ class RobustPreset:
     """The swing-up on a drive whose motor binds (docs/notes/handover.md section 6): ``""`` the
     preset's (as before), ``"optimal"`` the optimal plan designed within the drive's limits
     (:mod:`cartpole_mj.compose.limited_optimal`; where it is infeasible, the preset's)."""
+    force_pumping: float = 0.0
+    """With ``bounded_pumping``: the pump's level is this fraction (the headroom, in (0, 1]) of what
+    the motor's force limit gives in each state, (D2) of
+    :mod:`cartpole_mj.controllers.force_limited_pumping` (the pendulum's reaction and the rail's
+    friction included), instead of ``0.95 a_ach`` of the worst case (L1); 0: off
+    (:mod:`cartpole_mj.compose.force_limited_swingup`)."""
+    force_pumping_friction: float = 1.0
+    """With ``force_pumping``: the fraction of the hinge's loss to the top the pump adds to its target
+    (:meth:`~cartpole_mj.controllers.force_limited_pumping.ForceLimitedPumpingSwingUp.friction_to_go`)."""
     limited_gate: bool = False
     """Gate the thesis law's handover on the basin estimated with the motor model and the delay
     (:func:`gate_limits`) instead of the nominal one (measured: fewer catches on the harsh envelope,
@@ -428,7 +437,11 @@ def _stabilizer(name: str, spec: DesignSpec, law: Any, dd: DriveDesign, preset: 
     if dd.bounded and preset.stabilizer_guard:
         from cartpole_mj.compose.bounded_swingup import GuardedStabilizer
 
-        return GuardedStabilizer(stab, law.gains)
+        stab = GuardedStabilizer(stab, law.gains)
+    if dd.bounded and preset.force_pumping > 0.0 and dd.limits is not None:
+        from cartpole_mj.compose.force_limited_swingup import ClippedStabilizer
+
+        stab = ClippedStabilizer(stab, max(dd.limits.a_achievable, 1e-3))
     return stab
 
 
@@ -549,7 +562,14 @@ def build_swingup_scheme(swingup_law: str, scheme: str, stabilizer: str | None, 
         c_gate = est.certified if sig is None else handover_design(
             est.P, est.level, est.certified, max(est.exit_level, est.level), est.theta_max, sig[0], sig[1],
             float(control_period), spec.physical, preset.residual_theta, preset.residual_x).c_enter
-        law = bounded_swingup_law(drive, limits, control_period, est.P, c_gate, spec.physical, track)
+        if preset.force_pumping > 0.0:  # the level passes the integrator up to the loop's limit
+            from cartpole_mj.compose.force_limited_swingup import force_limited_swingup_law
+
+            law = force_limited_swingup_law(drive, gate_limits_, control_period, est.P, c_gate, spec.physical,
+                                            track, preset.force_pumping, preset.force_pumping_friction)
+            limits = gate_limits_
+        else:
+            law = bounded_swingup_law(drive, limits, control_period, est.P, c_gate, spec.physical, track)
     if sig is None:
         selector = _hold_cap(selector, dd, preset, spec.physical.g)
         return ControlScheme(law, _stabilizer(stab_name, spec, law, dd, preset), selector, control_period,
