@@ -101,7 +101,33 @@ def design_check(config: Any, design_plant: PlantParams, extra_delay: float = 0.
                           swingup=config.mode != "stabilizer")
     if drive is None or not verdict.ok or drive.limits is None or config.mode == "stabilizer":
         return verdict
+    verdict = _force_balance(config, verdict)
+    if not verdict.ok:
+        return verdict
     return _catch(config, drive, verdict, sensors)
+
+
+def _force_balance(config: Any, verdict: DesignVerdict) -> DesignVerdict:
+    """Condition 2 with the force limit (:func:`cartpole_mj.design.force_limited_pumping.pumping_balance`):
+    at every swing amplitude the swing-up crosses, the best energy input of the motor's force limit
+    (bang-bang at the acceleration it gives in each state, the pendulum's reaction and the rail's
+    friction included) must exceed the hinge's loss, else the energy stalls there whatever the law
+    (infeasible, with the amplitude and both numbers). The smallest ratio is recorded
+    (``force_pump_ratio``)."""
+    import math
+
+    from cartpole_mj.design.force_limited_pumping import pumping_balance
+
+    b = pumping_balance(config.plant_params)
+    nums = dict(verdict.numbers, force_pump_ratio=b.ratio if math.isfinite(b.ratio) else 1e9)
+    if b.ratio > 1.0:
+        return DesignVerdict(verdict.level, verdict.reason, nums)
+    return DesignVerdict("infeasible", (
+        f"the drive cannot pump the energy against the hinge's friction: at a swing amplitude of "
+        f"{math.degrees(b.amplitude):.0f} deg from the bottom the force limit "
+        f"{config.plant_params.force_limit:.3g} N gains at most {b.gain:.3g} J/kg per half swing (bang-bang "
+        f"at the acceleration it gives in each state, the pendulum's reaction and the rail's friction "
+        f"{config.plant_params.rail_friction:.3g} N included), the hinge takes {b.loss:.3g} J/kg"), nums)
 
 
 def _catch(config: Any, drive: Any, verdict: DesignVerdict, sensors: Any = None) -> DesignVerdict:

@@ -167,7 +167,7 @@ class RobustPreset:
     :mod:`cartpole_mj.controllers.force_limited_pumping` (the pendulum's reaction and the rail's
     friction included), instead of ``0.95 a_ach`` of the worst case (L1); 0: off
     (:mod:`cartpole_mj.compose.force_limited_swingup`)."""
-    force_pumping_friction: float = 1.0
+    force_pumping_friction: float = 2.0
     """With ``force_pumping``: the fraction of the hinge's loss to the top the pump adds to its target
     (:meth:`~cartpole_mj.controllers.force_limited_pumping.ForceLimitedPumpingSwingUp.friction_to_go`)."""
     limited_gate: bool = False

@@ -90,6 +90,7 @@ class DriveModel:
     headroom: float = 0.9
     a_floor: float = 0.0
     a_cap: float = math.inf
+    a_nominal: float = 0.0
     hinge_viscous: float = 0.0
     """``4 l_eq b sqrt(g / l_eq) / (m h)`` [J/kg] (``b = m_p r1``): the viscous hinge's loss from the
     bottom to the top on the homoclinic orbit (:meth:`loss_to_top`)."""
@@ -181,24 +182,24 @@ class ForceLimitedPumpingSwingUp:
         l, g = self.physical.l, self.physical.g
         e = self.energy(x) - self.friction_to_go(theta, theta_dot)
         thp, thdp = self.predicted(x)
-        k = gn.k_pump / gn.a_pump if gn.a_pump > 0.0 else 0.0
         if type(theta) is float:
             s = thdp * math.cos(thp)
             at_rest = abs(s) < gn.w_rest and e < -1.9 * g * l
             sgn = 1.0 if s > 0.0 else (-1.0 if s < 0.0 else 0.0)
-            p = 1.0 if at_rest else min(max(k * (e - gn.E_target) * sgn, -1.0), 1.0)
-            sigma = 1.0 if p >= 0.0 else -1.0
-            v = p * max(self.level(thp, thdp, x_c_dot, sigma) - gn.a_cart, 0.0) \
-                - _sat(gn.kx * (x_c - x_c_ref) + gn.kd * x_c_dot, gn.a_cart)
+            want = math.inf if at_rest else gn.k_pump * (e - gn.E_target) * sgn
+            sigma = 1.0 if want >= 0.0 else -1.0
+            bound = self.level(thp, thdp, x_c_dot, sigma) - gn.a_cart
+            v = sigma * min(abs(want), bound) - _sat(gn.kx * (x_c - x_c_ref) + gn.kd * x_c_dot, gn.a_cart)
             if gn.a_guard > 0.0:
                 v = _guard(v, x_c, x_c_dot, gn.a_guard, gn.x_guard, gn.k_guard)
             return v, 0
         s = thdp * np.cos(thp)
         at_rest = (np.abs(s) < gn.w_rest) & (e < -1.9 * g * l)
-        p = np.where(at_rest, 1.0, np.clip(k * (e - gn.E_target) * np.sign(s), -1.0, 1.0))
-        sigma = np.where(p >= 0.0, 1.0, -1.0)
-        v = p * np.maximum(self.level(thp, thdp, x_c_dot, sigma) - gn.a_cart, 0.0) \
-            - _sat(gn.kx * (x_c - x_c_ref) + gn.kd * x_c_dot, gn.a_cart)
+        want = np.where(at_rest, np.inf, gn.k_pump * (e - gn.E_target) * np.sign(s))
+        sigma = np.where(want >= 0.0, 1.0, -1.0)
+        bound = self.level(thp, thdp, x_c_dot, sigma) - gn.a_cart
+        cart = _sat(gn.kx * (x_c - x_c_ref) + gn.kd * x_c_dot, gn.a_cart)
+        v = sigma * np.minimum(np.abs(want), bound) - cart
         if gn.a_guard > 0.0:
             v = _guard(v, x_c, x_c_dot, gn.a_guard, gn.x_guard, gn.k_guard)
         return v, np.zeros(np.shape(s), dtype=np.int64)

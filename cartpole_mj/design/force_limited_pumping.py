@@ -11,7 +11,8 @@
    the bottom; the free pendulum ``1/2 l_eq^2 theta_dot^2 = g l_eq (cos phi - cos phi_0)``), the best
    a force-limited drive feeds is the bang-bang ``a_c = -a sgn(theta_dot cos theta)`` at the
    acceleration (D2) gives in each state (friction counted against the push: the worst case of the
-   rail's sign), per unit mass of the equivalent pendulum::
+   rail's sign; negative where the pendulum's reaction beats the motor), per unit mass of the
+   equivalent pendulum::
 
        gain(phi_0) = int l_eq |cos phi| a(phi) dphi   over -phi_0 .. phi_0
 
@@ -47,7 +48,7 @@ FLOOR = 0.2
 
 
 def drive_model(plant: PlantParams, headroom: float = HEADROOM, a_floor: float = 0.0,
-                a_cap: float = math.inf, friction: float = 1.0) -> DriveModel:
+                a_cap: float = math.inf, friction: float = 1.0, a_nominal: float = 0.0) -> DriveModel:
     """The coefficients of (D2) of ``plant`` and its hinge's loss to the top (module docstring, 1),
     the latter scaled by ``friction`` (0: the law pumps to the target as if the hinge had none)."""
     if not (math.isfinite(headroom) and 0.0 < headroom <= 1.0):
@@ -57,14 +58,16 @@ def drive_model(plant: PlantParams, headroom: float = HEADROOM, a_floor: float =
     return DriveModel(force=float(plant.force_limit), rail=float(plant.rail_friction),
                       mass=float(plant.m_c + m), mh=float(m * h), mu=float(m * h / l), r2=float(plant.r2),
                       g=g, headroom=float(headroom), a_floor=float(a_floor), a_cap=float(a_cap),
-                      hinge_viscous=float(friction * 4.0 * per_mass * plant.m_p * plant.r1 * math.sqrt(g / l)),
-                      hinge_dry=float(friction * per_mass * plant.hinge_friction))
+                      hinge_viscous=float(friction * 4.0 * per_mass * plant.m_p * plant.r1
+                                          * math.sqrt(g / l)),
+                      hinge_dry=float(friction * per_mass * plant.hinge_friction), a_nominal=float(a_nominal))
 
 
 def force_limited_pumping_design(plant: PlantParams, limits: CommandLimits, control_period: float,
                                  P: np.ndarray, c_enter: float, nominal: Physical,
                                  track_half_length: float | None = None,
-                                 headroom: float = HEADROOM, friction: float = 1.0) -> ForceLimitedPumpingSwingUp:
+                                 headroom: float = HEADROOM,
+                                 friction: float = 1.0) -> ForceLimitedPumpingSwingUp:
     """The law on ``plant`` for the gate ``x' P x <= c_enter`` (module docstring, 1).
 
     ``limits``: the loop's limits (its ``acceleration`` caps the level: the integrator's limit for
@@ -73,7 +76,7 @@ def force_limited_pumping_design(plant: PlantParams, limits: CommandLimits, cont
     d = bounded_pumping_design(plant, limits, control_period, P, c_enter, nominal, track_half_length)
     gn = d.gains
     model = drive_model(plant, headroom, a_floor=gn.a_cart + FLOOR * gn.a_pump,
-                        a_cap=float(limits.acceleration), friction=friction)
+                        a_cap=float(limits.acceleration), friction=friction, a_nominal=d.a_achievable)
     return ForceLimitedPumpingSwingUp(gn, d.physical, d.lead, model)
 
 
@@ -119,7 +122,7 @@ def pumping_balance(plant: PlantParams, amplitudes: np.ndarray | None = None, n:
         thd = np.sqrt(np.maximum(2.0 * g * (np.cos(phi) - math.cos(phi0)) / l, 0.0))
         theta = math.pi - phi  # from the upright
         sigma = -np.sign(np.cos(theta))  # the push that feeds, with theta_dot > 0
-        a = np.maximum(dm.available(theta, thd, 1e-9 * sigma, sigma), 0.0)  # rail against the push
+        a = dm.available(theta, thd, 1e-9 * sigma, sigma)  # rail against the push; < 0: the reaction wins
         gain = float(np.sum(l * np.abs(np.cos(phi)) * a * dphi))
         loss = float(l / (m * h) * np.sum((b * thd + tau) * dphi))
         ratio = gain / loss if loss > 0.0 else math.inf
