@@ -144,3 +144,16 @@ def test_force_limited_pump_lifts_a_friction_bound_pendulum_the_bounded_pump_sta
         assert res.metrics["end_stop_contacts"] == 0
     assert peak[0.0] > 80.0
     assert peak[0.9] < 45.0
+
+
+def test_design_check_records_the_force_balance_and_says_why_when_it_fails() -> None:
+    from cartpole_mj.compose.design_check import _force_balance, design_check
+    from cartpole_mj.compose.simulate import design_plant
+    from cartpole_mj.design.feasibility import DesignVerdict
+
+    cfg = RunConfig(robust=True, plant_params=FRICTION_BOUND, duration=20.0)
+    v = design_check(cfg, design_plant(cfg))
+    assert v.ok and v.numbers["force_pump_ratio"] == pytest.approx(pumping_balance(FRICTION_BOUND).ratio)
+    weak = PlantParams(m_c=1.0, m_p=0.4, force_limit=3.5, rail_friction=3.0, r1=0.08, hinge_friction=0.01)
+    out = _force_balance(RunConfig(robust=True, plant_params=weak), DesignVerdict("ok", "fine", {}))
+    assert out.level == "infeasible" and "hinge's friction" in out.reason and "amplitude" in out.reason
