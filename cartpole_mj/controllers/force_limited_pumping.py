@@ -18,22 +18,36 @@ gives depends on the state. With ``F = sigma F_max`` (``sigma = +-1``), the cart
 It is larger than ``a_ach`` near the bottom of the swing, where the pumping feeds most (the
 pendulum's inertia relieves the motor: ``M - mu``, not ``M``), and while the cart still moves
 against the push (the rail's dry friction helps to brake it: ``F_max + F_rail``); it is smaller where
-the pendulum's centrifugal reaction opposes the push. A pump that commands more than (D2) saturates
+the pendulum's reaction opposes the push, and negative where it beats the motor (then the level's
+floor ``a_floor`` keeps the command in the direction that feeds). A pump that commands more than (D2) saturates
 the motor: the velocity command runs ahead of the cart and, when the pump reverses, the motor keeps
 pushing the old way until the command has come back (the integrator's lag), which is where the
 bounded pump lost 38 % of its energy input on the friction-bound harsh drives
-(docs/results/envelopes.md). This law commands ``headroom * a_sigma`` of the state the command acts
-on (the free pendulum ``lead`` ahead, as the switching function; the cart's velocity ``x_c_dot +
-sigma a T`` then, for the sign of the rail's friction), so the motor is at (nearly) its force limit
-in the pumping direction and the loop follows without lag::
+(docs/results/envelopes.md). This law saturates the bounded pump's command at ``headroom * a_sigma``
+of the state the command acts on (the free pendulum ``lead`` ahead, as the switching function; the
+cart's velocity ``x_c_dot + sigma a_floor T`` then, for the sign of the rail's friction), so the
+motor is at (nearly) its force limit in the pumping direction wherever the pump is bang-bang::
 
-    p     = 1 at the hanging rest, else sat_1( k (E - E_target) sgn(s) )     (k = k_pump / a_pump)
-    level = clip( headroom a_sgn(p)(x_p), a_floor, a_cap )
-    v     = guard( p (level - a_cart) - sat_{a_cart}( kx (x_c - x_c*) + kd x_c_dot ) )
+    w     = k_pump (E - E_f - E_target) sgn(s)         (+inf at the hanging rest; sigma = sgn(w))
+    level = clip( headroom sigma a_sigma(x_p), a_floor, a_cap )
+    v     = guard( sigma min(|w|, level - a_cart) - sat_{a_cart}( kx (x_c - x_c*) + kd x_c_dot ) )
 
-(``E``, ``s``, the band, the cart's PD and the track guard as in the bounded pump). The guard keeps
-its worst-case ``a_guard <= a_ach`` (its invariance needs the acceleration the drive gives in every
-state).
+Inside the band (``|w| < level - a_cart``) the command is the bounded pump's, bit for bit (the same
+``k_pump``, target and switching function); outside it, the bang-bang level is the state's. ``E_f``
+(:meth:`ForceLimitedPumpingSwingUp.friction_to_go`) is the hinge's loss before the pendulum next
+reaches the top, on the homoclinic orbit (``theta_dot = 2 sqrt(g / l_eq) sin(phi / 2)``, ``phi`` the
+angle from the upright)::
+
+    L(phi) = c_v (1 - cos(phi / 2)) + c_d phi
+    c_v = 4 (l_eq / (m h)) b sqrt(g / l_eq),   c_d = (l_eq / (m h)) tau
+    E_f    = L(phi) approaching the top,   2 L(pi) - L(phi) leaving it
+
+(``b = m_p r1``, ``tau`` the hinge's viscous and dry friction), scaled by a factor (the preset's
+``force_pumping_friction``): on a hinge that takes more than a third of what the drive feeds, the
+bounded pump's energy arrives at the bottom at the target and is lost on the way up (measured: 45 deg
+short of the top on harsh_pi:3). The guard keeps its worst-case ``a_guard <= a_ach`` (its invariance
+needs the acceleration the drive gives in every state); it binds often with the larger level (the
+cart's excursion, not the motor, then bounds the pump).
 
 Pure: no MuJoCo, no state; the drive's coefficients are gains designed from the plant
 (:func:`cartpole_mj.design.force_limited_pumping.force_limited_pumping_design`).

@@ -24,6 +24,14 @@
    The swing-up has to cross every amplitude from its start to the top (``phi_0 -> 180 deg``); where
    ``gain <= loss`` the energy stalls. The check reports the smallest ratio ``gain / loss`` over
    ``phi_0`` in 10..175 deg and the amplitude where it is reached.
+
+   It is a *necessary* condition, optimistic: it ignores the track (the guard, which bounds the
+   cart's excursion and so the pump on weak drives), the loop's lag and the delay. Measured: a plant
+   with ratio 1.81 (``force_limit`` 7 N, rail 3 N, ``m_c`` 1 kg, ``m_p`` 0.4 kg, ``r1`` 0.08, hinge
+   0.01 N m) stalls 93 deg from the top under this law (the check of (L1) near the orbit,
+   :func:`cartpole_mj.design.feasibility.pump_balance`, calls it infeasible); on every plant of the
+   realistic and harsh samples the ratio is above 2. Where it is at most 1 no law can swing the plant
+   up within its force limit (the design check's verdict, :mod:`cartpole_mj.compose.design_check`).
 """
 
 from __future__ import annotations
