@@ -21,9 +21,9 @@ against the push (the rail's dry friction helps to brake it: ``F_max + F_rail``)
 the pendulum's reaction opposes the push, and negative where it beats the motor (then the level's
 floor ``a_floor`` keeps the command in the direction that feeds). A pump that commands more than
 (D2) saturates the motor: the velocity command runs ahead of the cart and, when the pump
-reverses, the motor keeps pushing the old way until the command has come back (the integrator's lag), which is where the
-bounded pump lost 38 % of its energy input on the friction-bound harsh drives
-(docs/results/envelopes.md). This law saturates the bounded pump's command at ``headroom * a_sigma``
+reverses, the motor keeps pushing the old way until the command has come back (the integrator's
+lag), which is where the bounded pump lost 38 % of its energy input on the friction-bound harsh
+drives (docs/results/envelopes.md). This law saturates the bounded pump's command at ``headroom * a_sigma``
 of the state the command acts on (the free pendulum ``lead`` ahead, as the switching function; the
 cart's velocity ``x_c_dot + sigma a_floor T`` then, for the sign of the rail's friction), so the
 motor is at (nearly) its force limit in the pumping direction wherever the pump is bang-bang::
