@@ -14,9 +14,27 @@ import numpy as np
 from cartpole_mj.blocks.integrator import CommandLimits
 from cartpole_mj.controllers.force_limited_pumping import ForceLimitedPumpingSwingUp
 from cartpole_mj.core.params import Physical, PlantParams
-from cartpole_mj.design.force_limited_pumping import force_limited_pumping_design
+from cartpole_mj.design.force_limited_pumping import force_limited_pumping_design, pumping_balance
 
-__all__ = ["ClippedStabilizer", "force_limited_swingup_law"]
+__all__ = ["ClippedStabilizer", "bounded_pump_ratio", "force_limited_swingup_law", "uses_force_pumping"]
+
+
+def bounded_pump_ratio(drive: PlantParams, control_period: float) -> float:
+    """The bounded pump's energy balance on ``drive``: the smallest ratio over the swing amplitudes of
+    what bang-bang at its level ``0.95 a_ach`` feeds per half swing to what the hinge takes
+    (:func:`cartpole_mj.design.force_limited_pumping.pumping_balance` with that constant level)."""
+    from cartpole_mj.design.bounded_pumping import HEADROOM
+    from cartpole_mj.design.limits import plant_limits
+
+    a = HEADROOM * plant_limits(drive, control_period).a_achievable
+    return pumping_balance(drive, acceleration=a).ratio
+
+
+def uses_force_pumping(drive: PlantParams, control_period: float, below: float) -> bool:
+    """Whether the preset's bounded drive swings up with the force-limited pump: where the bounded
+    pump's balance (:func:`bounded_pump_ratio`) is below ``below`` (the friction-bound drives; the
+    others keep the bounded pump, whose catches the larger level spoils: docs/results/envelopes.md)."""
+    return bounded_pump_ratio(drive, control_period) < below
 
 
 def force_limited_swingup_law(drive: PlantParams, loop_limits: CommandLimits, control_period: float, P: Any,

@@ -167,6 +167,11 @@ class RobustPreset:
     :mod:`cartpole_mj.controllers.force_limited_pumping` (the pendulum's reaction and the rail's
     friction included), instead of ``0.95 a_ach`` of the worst case (L1); 0: off
     (:mod:`cartpole_mj.compose.force_limited_swingup`)."""
+    force_pumping_below: float = 2.5
+    """With ``force_pumping``: only on drives where the bounded pump's energy balance (what bang-bang at
+    ``0.95 a_ach`` feeds per half swing over what the hinge takes, the smallest over the amplitudes,
+    :func:`cartpole_mj.compose.force_limited_swingup.bounded_pump_ratio`) is below this (measured:
+    1.3-2.0 on the six friction-bound harsh runs, at least 2.35 elsewhere; docs/results/envelopes.md)."""
     force_pumping_friction: float = 2.0
     """With ``force_pumping``: the fraction of the hinge's loss to the top the pump adds to its target
     (:meth:`~cartpole_mj.controllers.force_limited_pumping.ForceLimitedPumpingSwingUp.friction_to_go`)."""
@@ -438,7 +443,7 @@ def _stabilizer(name: str, spec: DesignSpec, law: Any, dd: DriveDesign, preset: 
         from cartpole_mj.compose.bounded_swingup import GuardedStabilizer
 
         stab = GuardedStabilizer(stab, law.gains)
-    if dd.bounded and preset.force_pumping > 0.0 and dd.limits is not None:
+    if dd.bounded and dd.limits is not None and getattr(law, "name", "") == "force-limited-pumping":
         from cartpole_mj.compose.force_limited_swingup import ClippedStabilizer
 
         stab = ClippedStabilizer(stab, max(dd.limits.a_achievable, 1e-3))
@@ -562,9 +567,15 @@ def build_swingup_scheme(swingup_law: str, scheme: str, stabilizer: str | None, 
         c_gate = est.certified if sig is None else handover_design(
             est.P, est.level, est.certified, max(est.exit_level, est.level), est.theta_max, sig[0], sig[1],
             float(control_period), spec.physical, preset.residual_theta, preset.residual_x).c_enter
-        if preset.force_pumping > 0.0:  # the level passes the integrator up to the loop's limit
-            from cartpole_mj.compose.force_limited_swingup import force_limited_swingup_law
+        force = False
+        if preset.force_pumping > 0.0:  # a friction-bound drive: the force-limited pump
+            from cartpole_mj.compose.force_limited_swingup import (
+                force_limited_swingup_law,
+                uses_force_pumping,
+            )
 
+            force = uses_force_pumping(drive, control_period, preset.force_pumping_below)
+        if force:  # its level passes the integrator up to the loop's limit
             law = force_limited_swingup_law(drive, gate_limits_, control_period, est.P, c_gate, spec.physical,
                                             track, preset.force_pumping, preset.force_pumping_friction)
             limits = gate_limits_

@@ -102,8 +102,12 @@ class PumpBalance:
     """``loss(amplitude)`` [J/kg per half swing]."""
 
 
-def pumping_balance(plant: PlantParams, amplitudes: np.ndarray | None = None, n: int = 400) -> PumpBalance:
+def pumping_balance(plant: PlantParams, amplitudes: np.ndarray | None = None, n: int = 400,
+                    acceleration: float | None = None) -> PumpBalance:
     """The best force-limited energy input per half swing against the hinge's loss (module docstring, 2).
+
+    With ``acceleration`` the pump bangs at that constant level instead (the bounded pump's ``0.95
+    a_ach``: :func:`cartpole_mj.compose.force_limited_swingup.uses_force_pumping`).
 
     Parameters
     ----------
@@ -130,7 +134,10 @@ def pumping_balance(plant: PlantParams, amplitudes: np.ndarray | None = None, n:
         thd = np.sqrt(np.maximum(2.0 * g * (np.cos(phi) - math.cos(phi0)) / l, 0.0))
         theta = math.pi - phi  # from the upright
         sigma = -np.sign(np.cos(theta))  # the push that feeds, with theta_dot > 0
-        a = dm.available(theta, thd, 1e-9 * sigma, sigma)  # rail against the push; < 0: the reaction wins
+        if acceleration is None:  # rail against the push; < 0: the reaction wins
+            a = dm.available(theta, thd, 1e-9 * sigma, sigma)
+        else:
+            a = np.full_like(phi, float(acceleration))
         gain = float(np.sum(l * np.abs(np.cos(phi)) * a * dphi))
         loss = float(l / (m * h) * np.sum((b * thd + tau) * dphi))
         ratio = gain / loss if loss > 0.0 else math.inf

@@ -131,6 +131,20 @@ def test_preset_option_off_by_default_and_the_stabiliser_keeps_its_limit() -> No
         assert new.stabilizer(x, 0.0)[0] == pytest.approx(np.clip(old.stabilizer(x, 0.0)[0], -a_ach, a_ach))
 
 
+def test_only_friction_bound_drives_get_the_force_limited_pump() -> None:
+    from cartpole_mj.compose.force_limited_swingup import bounded_pump_ratio
+
+    assert bounded_pump_ratio(FRICTION_BOUND, 0.001) < RobustPreset().force_pumping_below
+    # a bounded drive whose pump beats the hinge with margin (a_ach 6 m/s^2) keeps the bounded pump
+    strong = PlantParams(force_limit=13.1, m_c=0.745, m_p=0.164, m_rod=0.178, kv=600.0, inner_loop="pi",
+                         ki=10000.0, rail_friction=5.2, r1=0.062, hinge_friction=0.0057,
+                         actuation_delay=0.012, measurement_delay=0.003)
+    assert bounded_pump_ratio(strong, 0.001) > RobustPreset().force_pumping_below
+    sch = _scheme(strong, "full", 0.9)
+    assert isinstance(sch.swingup, BoundedPumpingSwingUp)
+    assert not isinstance(sch.stabilizer, ClippedStabilizer)
+
+
 def test_force_limited_pump_lifts_a_friction_bound_pendulum_the_bounded_pump_stalls() -> None:
     # pumping only, exact states, 9 s from the thesis start: the bounded pump stalls ~90 deg below the
     # top (the motor saturated, the integrator's lag at every reversal); the force-limited one gets
