@@ -161,12 +161,14 @@ class RobustPreset:
     """The swing-up on a drive whose motor binds (docs/notes/handover.md section 6): ``""`` the
     preset's (as before), ``"optimal"`` the optimal plan designed within the drive's limits
     (:mod:`cartpole_mj.compose.limited_optimal`; where it is infeasible, the preset's)."""
-    force_pumping: float = 0.0
-    """With ``bounded_pumping``: the pump's level is this fraction (the headroom, in (0, 1]) of what
-    the motor's force limit gives in each state, (D2) of
-    :mod:`cartpole_mj.controllers.force_limited_pumping` (the pendulum's reaction and the rail's
-    friction included), instead of ``0.95 a_ach`` of the worst case (L1); 0: off
-    (:mod:`cartpole_mj.compose.force_limited_swingup`)."""
+    force_pumping: float = 0.9
+    """With ``bounded_pumping``, on a friction-bound drive (``force_pumping_below``): the pump's level
+    is this fraction (the headroom, in (0, 1]) of what the motor's force limit gives in each state,
+    (D2) of :mod:`cartpole_mj.controllers.force_limited_pumping` (the pendulum's reaction and the
+    rail's friction included), instead of ``0.95 a_ach`` of the worst case (L1); 0: off
+    (:mod:`cartpole_mj.compose.force_limited_swingup`). The default (0.9) was measured better on both
+    harsh samples (59/60 against 56/60, 38/40 against 36/40) and equal on the realistic one and on a
+    new held-out harsh sample (docs/results/envelopes.md)."""
     force_pumping_below: float = 2.5
     """With ``force_pumping``: only on drives where the bounded pump's energy balance (what bang-bang at
     ``0.95 a_ach`` feeds per half swing over what the hinge takes, the smallest over the amplitudes,

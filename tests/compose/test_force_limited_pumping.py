@@ -117,8 +117,8 @@ def _scheme(plant: PlantParams, mode: str, force_pumping: float):
                                 preset=RobustPreset(force_pumping=force_pumping))
 
 
-def test_preset_option_off_by_default_and_the_stabiliser_keeps_its_limit() -> None:
-    assert RobustPreset().force_pumping == 0.0
+def test_preset_option_on_by_default_and_the_stabiliser_keeps_its_limit() -> None:
+    assert RobustPreset().force_pumping == 0.9
     old = _scheme(FRICTION_BOUND, "full", 0.0)
     new = _scheme(FRICTION_BOUND, "full", 0.9)
     assert isinstance(old.swingup, BoundedPumpingSwingUp)
