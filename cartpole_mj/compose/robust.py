@@ -161,6 +161,11 @@ class RobustPreset:
     """The swing-up on a drive whose motor binds (docs/notes/handover.md section 6): ``""`` the
     preset's (as before), ``"optimal"`` the optimal plan designed within the drive's limits
     (:mod:`cartpole_mj.compose.limited_optimal`; where it is infeasible, the preset's)."""
+    catch_budget: float = 0.0
+    """With ``bounded_pumping``: aim the pump at the energies the drive can be caught at
+    (:mod:`cartpole_mj.design.catch_band`): those whose approaching orbit enters the gate, within the
+    selector's largest entry angle, where the stabiliser asks for at most ``catch_budget * a_ach``
+    (0: the target and band of the whole gate, as before)."""
     limited_gate: bool = False
     """Gate the thesis law's handover on the basin estimated with the motor model and the delay
     (:func:`gate_limits`) instead of the nominal one (measured: fewer catches on the harsh envelope,
@@ -550,6 +555,14 @@ def build_swingup_scheme(swingup_law: str, scheme: str, stabilizer: str | None, 
             est.P, est.level, est.certified, max(est.exit_level, est.level), est.theta_max, sig[0], sig[1],
             float(control_period), spec.physical, preset.residual_theta, preset.residual_x).c_enter
         law = bounded_swingup_law(drive, limits, control_period, est.P, c_gate, spec.physical, track)
+        k_stab = getattr(make_stabilizer(stab_name, spec), "K", None)
+        if preset.catch_budget > 0.0 and k_stab is not None:  # compose/catch.py
+            from cartpole_mj.compose.catch import catch_targeted, catch_theta_max
+
+            a_ach = max(dd.limits.a_achievable, 1e-3)
+            law = catch_targeted(law, k_stab, est.P, c_gate,
+                                 catch_theta_max(est.theta_max, a_ach, spec.physical.g, preset.hold_cap),
+                                 preset.catch_budget * a_ach)
     if sig is None:
         selector = _hold_cap(selector, dd, preset, spec.physical.g)
         return ControlScheme(law, _stabilizer(stab_name, spec, law, dd, preset), selector, control_period,
