@@ -164,8 +164,9 @@ class RobustPreset:
     catch_budget: float = 0.0
     """With ``bounded_pumping``: aim the pump at the energies the drive can be caught at
     (:mod:`cartpole_mj.design.catch_band`): those whose approaching orbit enters the gate, within the
-    selector's largest entry angle, where the stabiliser asks for at most ``catch_budget * a_ach``
-    (0: the target and band of the whole gate, as before)."""
+    selector's largest entry angle, where the stabiliser asks for at most ``catch_budget * a_ach``;
+    only where the whole gate's target exceeds the energy the drive can absorb within that angle
+    (:func:`cartpole_mj.compose.catch.hold_energy`). 0: the target and band of the whole gate, as before."""
     limited_gate: bool = False
     """Gate the thesis law's handover on the basin estimated with the motor model and the delay
     (:func:`gate_limits`) instead of the nominal one (measured: fewer catches on the harsh envelope,
@@ -562,7 +563,7 @@ def build_swingup_scheme(swingup_law: str, scheme: str, stabilizer: str | None, 
             a_ach = max(dd.limits.a_achievable, 1e-3)
             law = catch_targeted(law, k_stab, est.P, c_gate,
                                  catch_theta_max(est.theta_max, a_ach, spec.physical.g, preset.hold_cap),
-                                 preset.catch_budget * a_ach)
+                                 preset.catch_budget * a_ach, a_ach)
     if sig is None:
         selector = _hold_cap(selector, dd, preset, spec.physical.g)
         return ControlScheme(law, _stabilizer(stab_name, spec, law, dd, preset), selector, control_period,
