@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from cartpole_mj.blocks.integrator import CommandLimits
-from cartpole_mj.compose.catch import catch_targeted, catch_theta_max
+from cartpole_mj.compose.catch import catch_targeted, catch_theta_max, hold_energy
 from cartpole_mj.compose.registry import DesignSpec
 from cartpole_mj.compose.robust import RobustPreset, build_swingup_scheme
 from cartpole_mj.controllers.bounded_pumping import BoundedPumpingSwingUp
@@ -70,8 +70,31 @@ def test_catch_targeted_applies_rule_4_to_the_catchable_band() -> None:
     assert out.gains.E_target == pytest.approx(0.5 * (lo + hi))
     assert out.gains.k_pump == pytest.approx(2.3 / (0.25 * (hi - lo)))
     assert replace(out.gains, E_target=0.85, k_pump=3.3) == law.gains and out.physical == EQ
+    # with a_hold: the whole gate's target is kept where the drive absorbs it within the cap
+    e_hold = hold_energy(2.91, CAP, EQ.l, EQ.g)
+    assert 0.1 < e_hold < 0.85
+    assert catch_targeted(law, K, P, C_GATE, CAP, 1.45, a_hold=2.91) == out
+    low = replace(law, gains=replace(law.gains, E_target=0.9 * e_hold))
+    assert catch_targeted(low, K, P, C_GATE, CAP, 1.45, a_hold=2.91) is low
     assert catch_theta_max(0.5, 2.91, 9.81, True) == pytest.approx(CAP)
     assert catch_theta_max(0.5, 2.91, 9.81, False) == 0.5
+
+
+@pytest.mark.parametrize("a", [2.0, 6.0])
+def test_hold_energy_is_where_a_braking_drive_stops_the_pendulum_at_the_cap(a: float) -> None:
+    # integrate l theta_ddot = g sin(theta) - a cos(theta) from the top with 1/2 l^2 theta_dot^2 = E
+    l, g = 0.47, 9.81
+    tmax = math.atan(a / g)
+    e_hold = hold_energy(a, tmax, l, g)
+
+    def peak(E: float) -> float:
+        th, om, dt = 0.0, math.sqrt(2.0 * E) / l, 1e-5
+        while om > 0.0 and th < 1.5:
+            om += dt * (g * math.sin(th) - a * math.cos(th)) / l
+            th += dt * om
+        return th
+
+    assert peak(0.98 * e_hold) < tmax < peak(1.02 * e_hold)
 
 
 def _heldout(run_id: int):
@@ -108,7 +131,7 @@ def _compare(duration: float) -> tuple[dict, dict]:
     p: PlantParams = st.config.plant_params
     assert 2.8 < plant_limits(p, 0.001).a_achievable < 3.0
     base = RobustPreset()
-    return _run(st, replace(base, catch_budget=0.0)), _run(st, replace(base, catch_budget=0.5))
+    return _run(st, replace(base, catch_budget=0.0)), _run(st, replace(base, catch_budget=2.0))
 
 
 def test_a_weak_drive_the_whole_gates_target_does_not_catch_is_caught_at_the_catchable_energy() -> None:
