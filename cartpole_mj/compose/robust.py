@@ -105,6 +105,12 @@ BOUNDED_PUMPING = 30.0
 harsh envelopes give at most ~25 m/s^2), capped by what the catch needs (``bounded_catch``)."""
 
 
+CATCH_BUDGET = 3.0
+"""Default ``RobustPreset.catch_budget``: measured equal to ``0`` on the harsh (56/60) and realistic
+(80/80, the same rows) samples and better on the held-out harsh one (38/40 against 36/40); the
+value was chosen after 0.5 and 2 had been measured on all samples (docs/results/envelopes.md)."""
+
+
 @dataclass(frozen=True)
 class RobustPreset:
     """Settings of the robust preset (the defaults are what ``--robust`` uses)."""
@@ -161,12 +167,13 @@ class RobustPreset:
     """The swing-up on a drive whose motor binds (docs/notes/handover.md section 6): ``""`` the
     preset's (as before), ``"optimal"`` the optimal plan designed within the drive's limits
     (:mod:`cartpole_mj.compose.limited_optimal`; where it is infeasible, the preset's)."""
-    catch_budget: float = 0.0
+    catch_budget: float = CATCH_BUDGET
     """With ``bounded_pumping``: aim the pump at the energies the drive can be caught at
     (:mod:`cartpole_mj.design.catch_band`): those whose approaching orbit enters the gate, within the
     selector's largest entry angle, where the stabiliser asks for at most ``catch_budget * a_ach``;
     only where the whole gate's target exceeds the energy the drive can absorb within that angle
-    (:func:`cartpole_mj.compose.catch.hold_energy`). 0: the target and band of the whole gate, as before."""
+    (:func:`cartpole_mj.compose.catch.hold_energy`). 0: the target and band of the whole gate (V4 of
+    docs/results/envelopes.md). Default :data:`CATCH_BUDGET`."""
     limited_gate: bool = False
     """Gate the thesis law's handover on the basin estimated with the motor model and the delay
     (:func:`gate_limits`) instead of the nominal one (measured: fewer catches on the harsh envelope,

@@ -146,6 +146,24 @@ def test_a_weak_drive_the_whole_gates_target_does_not_catch_is_caught_at_the_cat
     assert new["time_to_stabilize"] < 8.0
 
 
+def test_the_default_preset_aims_at_the_catchable_band_where_the_gates_target_is_too_much() -> None:
+    # the 11.1-N held-out drive: E_target 0.85 > E_hold 0.20, so the default pump aims near E = 0;
+    # catch_budget = 0 is V4 (the whole gate's target)
+    st = _heldout(0)
+    c = st.config
+    p = c.plant_params
+
+    def law(preset: RobustPreset):
+        return build_swingup_scheme(c.swingup_law, c.scheme, c.stabilizer, c.swingup, c.selector, c.design,
+                                    c.control_period, CommandLimits(p.velocity_limit, p.acceleration_limit),
+                                    c.mode, c.robust, c.x0, None, preset=preset, sensors=st.sensors,
+                                    drive=p).swingup
+
+    assert RobustPreset().catch_budget == 3.0
+    assert law(replace(RobustPreset(), catch_budget=0.0)).gains.E_target > 0.8
+    assert abs(law(RobustPreset()).gains.E_target) < 0.1
+
+
 @pytest.mark.slow
 def test_the_whole_heldout_run_is_caught_once_and_held() -> None:
     old, new = _compare(20.0)
