@@ -44,6 +44,7 @@ ENVELOPES = {"realistic": ("envelope_realistic_pi", "envelope_realistic_p"),
              "harsh": ("envelope_harsh_pi", "envelope_harsh_p"),
              "harsh-heldout": ("envelope_harsh_heldout_pi", "envelope_harsh_heldout_p"),
              "harsh-heldout2": ("envelope_harsh_heldout2_pi", "envelope_harsh_heldout2_p"),
+             "harsh-heldout3": ("envelope_harsh_heldout3_pi", "envelope_harsh_heldout3_p"),
              "harsh-friction": ("envelope_harsh_friction_pi", "envelope_harsh_friction_p")}
 DEFAULT_ENVELOPES = ("realistic", "harsh")
 PRESETS = {"before": RobustPreset(estimator=False, drive_limits=False),
