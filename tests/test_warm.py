@@ -66,3 +66,31 @@ def test_other_programs_and_import_time_variables_get_a_fresh_interpreter() -> N
     proc = warm.Popen([*CLI, "--help"], env=other_gl, stdout=subprocess.DEVNULL)
     assert isinstance(proc, subprocess.Popen)
     proc.wait(60)
+
+
+def test_a_python_program_gives_the_output_and_exit_code_of_a_fresh_interpreter(tmp_path: Path) -> None:
+    code = ("import os, sys\n"
+            "print(__name__, sys.argv, os.getcwd(), os.environ['WARM_PROBE'], sys.path[0] == '')\n"
+            "print('to stderr', file=sys.stderr)\nsys.exit(int(sys.argv[1]))\n")
+    env = {**os.environ, "WARM_PROBE": "x"}
+    fresh = subprocess.run([sys.executable, "-c", code, "3", "b"], capture_output=True, text=True,
+                           timeout=120, cwd=tmp_path, env=env)
+    proc = warm.python(code, "3", "b", stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                       cwd=tmp_path, env=env)
+    assert isinstance(proc, warm._WarmPopen)
+    out, err = proc.communicate(timeout=120)
+    assert (proc.returncode, out, err) == (fresh.returncode, fresh.stdout, fresh.stderr) == (3, fresh.stdout,
+                                                                                          "to stderr\n")
+    assert warm.run_python(code, "0", capture_output=True, text=True, env=env).returncode == 0
+
+
+def test_a_repeated_pythonpath_entry_is_the_same_import_path() -> None:
+    path = os.environ.get("PYTHONPATH", "")
+    first = path.split(os.pathsep)[0]
+    assert first  # tests/conftest.py puts the checkout first
+    repeated = {**os.environ, "PYTHONPATH": os.pathsep.join([first, path])}
+    proc = warm.Popen([*CLI, "--help"], env=repeated, stdout=subprocess.DEVNULL)
+    assert isinstance(proc, warm._WarmPopen)
+    assert proc.wait(60) == 0
+    other = {**os.environ, "PYTHONPATH": os.pathsep.join([path, "/nonexistent"])}
+    assert isinstance(warm.Popen([*CLI, "--help"], env=other, stdout=subprocess.DEVNULL), subprocess.Popen)

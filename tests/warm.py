@@ -7,7 +7,10 @@ tests are a fifth of the suite's CPU). :func:`Popen` and :func:`run` take the ar
 forked from a *zygote*: one interpreter per pytest process that imported those modules once (single
 threaded, nothing else done). The child is a real process of its own (its own pid: signals, ``kill``,
 exit codes and pipes work as for ``subprocess.Popen``), with the requested working directory,
-environment, standard streams and argv, and runs the CLI as ``python -m`` does.
+environment, standard streams and argv, and runs the CLI as ``python -m`` does. :func:`python` and
+:func:`run_python` do the same for a ``python -c CODE ARGS...`` program (opt-in: :func:`Popen` gives
+any program but the CLI a fresh interpreter). A ``PYTHONPATH`` that differs from this process's only by
+a repeated entry imports the same modules: it is no reason for a fresh interpreter.
 
 What differs from a fresh interpreter, so use it only where that does not matter: the modules are
 already imported (a test of what a command imports, of start-up time or of import-time environment
@@ -33,7 +36,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-__all__ = ["Popen", "run"]
+__all__ = ["Popen", "python", "run", "run_python"]
 
 CLI = (sys.executable, "-m", "cartpole_mj.cli")
 PRELOAD = ("cartpole_mj.cli", "cartpole_mj.compose.simulate", "cartpole_mj.rig", "cartpole_mj.design.lqr",
@@ -88,12 +91,19 @@ while True:
             os.chdir(req["cwd"])
             os.environ.clear()
             os.environ.update(req["env"])
-            sys.argv = ["-m", *req["argv"]]
+            sys.argv = ["-m" if req.get("code") is None else "-c", *req["argv"]]
             atexit._clear()  # the zygote's exit handlers are not the command's
             code = 0
             interrupted = False
             try:
-                runpy.run_module("cartpole_mj.cli", run_name="__main__", alter_sys=True)
+                if req.get("code") is None:
+                    runpy.run_module("cartpole_mj.cli", run_name="__main__", alter_sys=True)
+                else:  # ``python -c CODE``: a fresh ``__main__``, sys.path[0] "" (the working directory)
+                    import types
+                    main = types.ModuleType("__main__")
+                    main.__builtins__ = __builtins__
+                    sys.modules["__main__"] = main
+                    exec(compile(req["code"], "<string>", "exec"), main.__dict__)
             except SystemExit as exc:
                 code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
                 if not isinstance(exc.code, (int, type(None))):
@@ -223,21 +233,37 @@ def _get_zygote() -> _Zygote | None:
         return _zygote if _zygote.ok else None
 
 
-def _warm_args(args: Any, kwargs: dict) -> list[str] | None:
-    """The CLI's arguments if this call can run in the warm interpreter, else ``None``."""
+def _warm_args(args: Any, kwargs: dict, code: bool = False) -> list[str] | None:
+    """The CLI's arguments if this call can run in the warm interpreter, else ``None`` (``code``: a
+    ``python -c CODE ARGS...`` call, whose ``[CODE, *ARGS]`` are returned)."""
     if isinstance(args, (str, bytes)) or not isinstance(args, Sequence):
         return None
     args = [os.fspath(a) for a in args]
-    if tuple(args[:3]) != CLI or set(kwargs) - _SUPPORTED or kwargs.get("bufsize", -1) not in (-1, 0, 1):
+    prefix = (sys.executable, "-c") if code else CLI
+    if (tuple(args[:len(prefix)]) != prefix or len(args) < len(prefix) + code or set(kwargs) - _SUPPORTED
+            or kwargs.get("bufsize", -1) not in (-1, 0, 1)):
         return None
     from tests.doubles import sigint_default, stop_signals_default
 
     if kwargs.get("preexec_fn") not in (None, sigint_default, stop_signals_default):
         return None
     env = kwargs.get("env")
-    if env is not None and any(env.get(k) != os.environ.get(k) for k in _IMPORT_TIME_ENV):
+    if env is not None and not all(_same_at_import(k, env.get(k), os.environ.get(k))
+                                   for k in _IMPORT_TIME_ENV):
         return None
-    return [str(a) for a in args[3:]]
+    return [str(a) for a in args[len(prefix):]]
+
+
+def _same_at_import(name: str, a: str | None, b: str | None) -> bool:
+    """Whether two values of an import-time variable import the same modules (``PYTHONPATH``: the same
+    entries in the same order, a repeated entry counting once)."""
+    if name != "PYTHONPATH":
+        return a == b
+
+    def entries(v: str | None) -> list[str]:
+        return list(dict.fromkeys(e for e in (v or "").split(os.pathsep) if e))
+
+    return entries(a) == entries(b)
 
 
 class _WarmPopen:
@@ -275,7 +301,8 @@ class _WarmPopen:
                 child.append(i)
             else:
                 child.append(spec if isinstance(spec, int) else spec.fileno())
-        request = {"argv": cli_args, "cwd": os.fspath(kwargs.get("cwd") or os.getcwd()),
+        code = kwargs.pop("_code", None)
+        request = {"argv": cli_args, "code": code, "cwd": os.fspath(kwargs.get("cwd") or os.getcwd()),
                    "env": dict(kwargs["env"] if kwargs.get("env") is not None else os.environ),
                    "sigint_default": kwargs.get("preexec_fn") is not None}
         try:
@@ -356,14 +383,34 @@ def Popen(args: Any, **kwargs: Any) -> Any:
     return _WarmPopen(zygote, list(args), cli_args, **kwargs)
 
 
+def python(code: str, *argv: Any, **kwargs: Any) -> Any:
+    """``subprocess.Popen([sys.executable, "-c", code, *argv], **kwargs)``, from the warm interpreter.
+
+    For a test whose point is what a Python program does in a process of its own (its exit, its
+    children), not what it imports or how long it starts: the package's modules are imported already
+    (module docstring); anything :func:`Popen` does not take falls back to :mod:`subprocess`.
+    """
+    args = [sys.executable, "-c", code, *map(os.fspath, argv)]
+    rest = _warm_args(args, kwargs, code=True)
+    zygote = _get_zygote() if rest is not None else None
+    if zygote is None or rest is None:
+        return subprocess.Popen(args, **kwargs)
+    return _WarmPopen(zygote, args, rest[1:], _code=rest[0], **kwargs)
+
+
+def run_python(code: str, *argv: Any, **kwargs: Any) -> subprocess.CompletedProcess:
+    """``subprocess.run([sys.executable, "-c", code, *argv], **kwargs)`` with :func:`python`."""
+    return run([sys.executable, "-c", code, *argv], _popen=lambda a, **k: python(code, *argv, **k), **kwargs)
+
+
 def run(args: Any, *, input: Any = None, capture_output: bool = False, timeout: float | None = None,
-        check: bool = False, **kwargs: Any) -> subprocess.CompletedProcess:
+        check: bool = False, _popen: Any = None, **kwargs: Any) -> subprocess.CompletedProcess:
     """``subprocess.run`` with :func:`Popen`."""
     if capture_output:
         kwargs["stdout"] = kwargs["stderr"] = subprocess.PIPE
     if input is not None:
         kwargs["stdin"] = subprocess.PIPE
-    with Popen(args, **kwargs) as proc:
+    with (_popen or Popen)(args, **kwargs) as proc:
         try:
             out, err = proc.communicate(input, timeout=timeout)
         except subprocess.TimeoutExpired:

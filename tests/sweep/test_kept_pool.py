@@ -9,8 +9,6 @@ The accounting says how the chunks spread over the workers (the tail). No timing
 from __future__ import annotations
 
 import os
-import subprocess
-import sys
 import textwrap
 import time
 from pathlib import Path
@@ -31,6 +29,7 @@ from cartpole_mj.sweep.execute import (
     shared_pool,
 )
 from cartpole_mj.sweep.store import spec_fingerprint
+from tests import warm
 
 from .conftest import REPO
 
@@ -145,8 +144,8 @@ def test_the_kept_workers_exit_with_the_driver(tmp_path: Path) -> None:
         print(*shared_pool(2)[0]._processes, flush=True)
     """)
     env = {**os.environ, "PYTHONPATH": str(REPO)}
-    out = subprocess.run([sys.executable, "-c", code, str(tmp_path / "out")], capture_output=True,
-                         text=True, timeout=240, env=env, cwd=str(REPO))
+    out = warm.run_python(code, str(tmp_path / "out"), capture_output=True, text=True, timeout=240, env=env,
+                          cwd=str(REPO))
     assert out.returncode == 0, out.stderr
     pids = [int(p) for p in out.stdout.split()]
     assert len(pids) == 2

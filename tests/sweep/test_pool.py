@@ -30,6 +30,7 @@ from cartpole_mj.sweep.execute import (
 )
 from cartpole_mj.sweep.runner import run_chunk
 from cartpole_mj.sweep.store import META_KEY, ResultStore, encode_part, rows_digest, spec_fingerprint
+from tests import warm
 
 from .conftest import REPO
 
@@ -106,8 +107,8 @@ def test_without_the_preload_each_worker_warms_up_once_itself() -> None:
             "with local_pool(1) as pool:\n"
             "    a, b = pool.submit(worker_state).result(), pool.submit(worker_state).result()\n"
             "print(a['warmed'], a['warmed_in'] == a['pid'] == b['warmed_in'] == b['pid'])\n")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300,
-                         cwd=REPO, env={**os.environ, "PYTHONPATH": str(REPO)})
+    out = warm.run_python(code, capture_output=True, text=True, timeout=300, cwd=REPO,
+                          env={**os.environ, "PYTHONPATH": str(REPO)})
     assert out.returncode == 0, out.stderr
     assert out.stdout.split() == ["True", "True"]
 

@@ -13,6 +13,7 @@ import pytest
 from cartpole_mj.simulation.outdir import LOCK_NAME
 from cartpole_mj.sweep import load_spec, run_sweep
 from cartpole_mj.sweep.store import rows_digest
+from tests import warm
 from tests.doubles import stop_signals_default
 
 from .conftest import CLI, REPO, read_rows
@@ -42,7 +43,7 @@ def test_a_signalled_sweep_says_how_to_resume_and_resume_completes(spec_file: Pa
     out = tmp_path / "out"
     cmd = [*CLI, "sweep", str(spec_file), "--out", str(out), "--workers", "2", "--no-progress", "--no-maps"]
     env = {**os.environ, "PYTHONPATH": str(REPO)}
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+    proc = warm.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
                             preexec_fn=stop_signals_default)
     try:
         deadline = time.monotonic() + 60
@@ -64,6 +65,6 @@ def test_a_signalled_sweep_says_how_to_resume_and_resume_completes(spec_file: Pa
     parts = list((out / "parts").glob("chunk-*.parquet"))
     assert 1 <= len(parts) < 8  # stopped before the end
     resume = [*cmd[:-4], "--workers", "1", "--no-progress", "--no-maps", "--resume"]  # one worker: quicker
-    done = subprocess.run(resume, env=env, capture_output=True, text=True, timeout=120)
+    done = warm.run(resume, env=env, capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     assert rows_digest(read_rows(out / "results.parquet")) == rows_digest(reference)
