@@ -22,6 +22,7 @@ from cartpole_mj import results
 from cartpole_mj.compose.simulate import RunConfig, simulate, simulate_batch
 from cartpole_mj.core.params import PlantParams
 from cartpole_mj.sweep import parse_spec, run_sweep
+from tests import warm
 
 DEFAULT = PlantParams()
 PLANTS = {
@@ -225,10 +226,10 @@ def test_emulate_plus_rig_on_the_command_line_gives_the_same_answer(tmp_path: Pa
     f = tmp_path / "plant.toml"
     f.write_text("[plant]\n" + _toml(_changed(plant)))
     root = Path(__file__).resolve().parents[1]
-    emu = subprocess.Popen([sys.executable, "-m", "cartpole_mj.cli", "emulate", "--port", "0", "--lockstep",
-                            "--once", "--idle-timeout", "0.3", "--plant-file", str(f)],
-                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                           env={**os.environ, "PYTHONPATH": str(root)})
+    emu = warm.Popen([sys.executable, "-m", "cartpole_mj.cli", "emulate", "--port", "0", "--lockstep",
+                      "--once", "--idle-timeout", "0.3", "--plant-file", str(f)],
+                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                     env={**os.environ, "PYTHONPATH": str(root)})
     try:
         line = emu.stdout.readline()
         assert line.startswith("listening on 127.0.0.1:"), line + emu.stderr.read()

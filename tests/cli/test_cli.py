@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import json
-import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
 from cartpole_mj.cli import main
+from tests import warm
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -79,8 +79,8 @@ def test_bad_input_is_one_line_exit_2_nothing_written(tmp_path, capsys, args: li
 
 def test_console_script_error_path(tmp_path) -> None:
     """The real process: exit status 2 and one line on stderr."""
-    proc = subprocess.run([sys.executable, "-m", "cartpole_mj.cli", "run", "--mc", "-1"],
-                          capture_output=True, text=True, timeout=120)
+    proc = warm.run([sys.executable, "-m", "cartpole_mj.cli", "run", "--mc", "-1"],
+                   capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2
     assert proc.stderr.strip() == "cartpole-mj: error: --mc (m_c): must be in [0.001, 1000], got -1.0"
     assert proc.stdout == ""

@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 
 from cartpole_mj.cli import main
+from tests import warm
 from tests.doubles import stop_signals_default
 
 REPO = Path(__file__).resolve().parents[2]
@@ -45,9 +46,9 @@ def test_sigterm_between_experiments(tmp_path: Path) -> None:
     first, second = _configs(tmp_path, (0.5, 300.0))
     out = tmp_path / "out"
     env = {**os.environ, "PYTHONPATH": str(REPO)}
-    proc = subprocess.Popen([sys.executable, "-m", "cartpole_mj.cli", "experiment", str(first), str(second),
-                             "--out", str(out), "--no-png"], env=env, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, text=True, preexec_fn=stop_signals_default)
+    proc = warm.Popen([sys.executable, "-m", "cartpole_mj.cli", "experiment", str(first), str(second),
+                       "--out", str(out), "--no-png"], env=env, stdout=subprocess.DEVNULL,
+                      stderr=subprocess.PIPE, text=True, preexec_fn=stop_signals_default)
     try:
         deadline = time.monotonic() + 60
         while not (out / "exp0" / "metrics.json").exists() and time.monotonic() < deadline:

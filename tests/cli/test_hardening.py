@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 from cartpole_mj.cli import EXIT_BROKEN_PIPE, main
+from tests import warm
 
 REPO = Path(__file__).resolve().parents[2]
 FIG = REPO / "experiments" / "fig4_6_swingup_no_damping.toml"
@@ -121,8 +122,8 @@ def test_experiment_check_bounds_the_total_work(tmp_path: Path, capsys: pytest.C
 
 
 def test_a_closed_stdout_pipe_is_quiet() -> None:
-    proc = subprocess.Popen([sys.executable, "-m", "cartpole_mj.cli", "design"], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE)
+    proc = warm.Popen([sys.executable, "-m", "cartpole_mj.cli", "design"], stdout=subprocess.PIPE,
+                      stderr=subprocess.PIPE)
     proc.stdout.close()  # the reader is gone before the first line is printed
     err = proc.stderr.read().decode()
     proc.stderr.close()

@@ -12,6 +12,7 @@ from cartpole_mj.compose.simulate import RunConfig
 from cartpole_mj.core.coords import ExplicitState
 from cartpole_mj.plant.rig.wire import RIG_WATCHDOG, MeasurementPacket, decode
 from cartpole_mj.rig.session import run_session
+from tests import warm
 from tests.doubles import sigint_default
 
 from .helpers import ProcessEmulator, assert_commands_safe, udp_plant
@@ -107,12 +108,12 @@ def test_ctrl_c_on_the_rig_command_is_a_controlled_stop(tmp_path):
     p = config.plant_params
     log = tmp_path / "cmds.bin"
     emu = ProcessEmulator(p, TS, log=log, watchdog=0.5)
-    proc = subprocess.Popen([sys.executable, "-m", "cartpole_mj.cli", "rig", "--host", emu.address[0],
-                             "--port", str(emu.address[1]), "--arm", "--control-period", str(TS),
-                             "--duration", "30", "--stale-periods", "100", "--theta0", "0.3",
-                             "--theta-dot0", "-1"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            preexec_fn=sigint_default)
+    proc = warm.Popen([sys.executable, "-m", "cartpole_mj.cli", "rig", "--host", emu.address[0],
+                       "--port", str(emu.address[1]), "--arm", "--control-period", str(TS),
+                       "--duration", "30", "--stale-periods", "100", "--theta0", "0.3",
+                       "--theta-dot0", "-1"],
+                      stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                      preexec_fn=sigint_default)
     def moving() -> bool:  # the swing-up is under way: 500 commands (1 s), one of them > 0.1 m/s
         cmds = read_command_log(log) if log.exists() else np.zeros(0, dtype=[("v_bar", float)])
         return cmds.size > 500 and np.abs(cmds["v_bar"]).max() > 0.1

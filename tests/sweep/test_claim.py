@@ -7,7 +7,6 @@ import os
 import shutil
 import socket
 import subprocess
-import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -21,6 +20,7 @@ from cartpole_mj.cli import main
 from cartpole_mj.simulation.outdir import LOCK_NAME, ClaimError, claim
 from cartpole_mj.sweep import parse_spec, run_sweep
 from cartpole_mj.sweep.store import StoreError, rows_digest
+from tests import warm
 
 from .conftest import REPO, read_rows
 
@@ -61,8 +61,8 @@ def test_two_sweeps_racing_into_one_new_directory_one_wins(tmp_path: Path) -> No
     sync = tmp_path / "sync"
     sync.mkdir()
     env = {**os.environ, "PYTHONPATH": str(REPO)}
-    procs = [subprocess.Popen([sys.executable, "-c", RACER, json.dumps(spec), json.dumps(outs), str(sync)],
-                              env=env, stdout=subprocess.PIPE, text=True) for spec in (SPEC_A, SPEC_B)]
+    procs = [warm.python(RACER, json.dumps(spec), json.dumps(outs), str(sync), env=env,
+                         stdout=subprocess.PIPE, text=True) for spec in (SPEC_A, SPEC_B)]
     try:
         for i in range(len(outs)):
             deadline = time.monotonic() + 60

@@ -11,6 +11,8 @@ from pathlib import Path
 
 import psutil
 
+from tests import warm
+
 from .conftest import CLI, REPO
 
 
@@ -51,9 +53,9 @@ def test_kill_9_of_the_driver_leaves_no_process_behind(tmp_path: Path) -> None:
     spec.write_text('[sweep]\nname = "long"\nbatch_size = 1\n[base]\nduration = 60.0\n'
                     '[grid]\nm_p = [0.1, 0.2, 0.3, 0.4]\n')
     env = {**os.environ, "PYTHONPATH": str(REPO)}
-    proc = subprocess.Popen([*CLI, "sweep", str(spec), "--out", str(tmp_path / "out"), "--workers", "2",
-                             "--no-progress", "--no-maps"], env=env, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)
+    proc = warm.Popen([*CLI, "sweep", str(spec), "--out", str(tmp_path / "out"), "--workers", "2",
+                       "--no-progress", "--no-maps"], env=env, stdout=subprocess.DEVNULL,
+                      stderr=subprocess.DEVNULL)
     children: list[psutil.Process] = []
     try:
         deadline = time.monotonic() + 90

@@ -16,6 +16,7 @@ import pytest
 from cartpole_mj.cli import main
 from cartpole_mj.sweep import run_sweep
 from cartpole_mj.sweep.runner import METRIC_COLUMNS
+from tests import warm
 
 from .conftest import CLI, REPO, SMOKE, read_rows
 
@@ -86,9 +87,9 @@ def test_killed_sweep_resumes_without_recomputing(tmp_path: Path) -> None:
                     '[sample]\nn = 30\nm_p = { uniform = [0.1, 0.4] }\n')
     out = tmp_path / "out"
     env = {**os.environ, "PYTHONPATH": str(REPO)}
-    proc = subprocess.Popen([*CLI, "sweep", str(spec), "--out", str(out), "--workers", "1",
-                             "--no-progress", "--no-maps"], env=env, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)
+    proc = warm.Popen([*CLI, "sweep", str(spec), "--out", str(out), "--workers", "1",
+                       "--no-progress", "--no-maps"], env=env, stdout=subprocess.DEVNULL,
+                      stderr=subprocess.DEVNULL)
     parts = out / "parts"
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:

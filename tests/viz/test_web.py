@@ -12,6 +12,7 @@ import pytest
 
 from cartpole_mj.cli import main
 from cartpole_mj.viz import web
+from tests import warm
 
 
 def _listening() -> str:
@@ -93,8 +94,8 @@ def _serve_and_signal(args: list[str], sig: int) -> tuple[int, list[str], str]:
 
     from tests.doubles import stop_signals_default
 
-    proc = subprocess.Popen([sys.executable, "-m", "cartpole_mj.cli", *args], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, preexec_fn=stop_signals_default)
+    proc = warm.Popen([sys.executable, "-m", "cartpole_mj.cli", *args], stdout=subprocess.PIPE,
+                      stderr=subprocess.PIPE, text=True, preexec_fn=stop_signals_default)
     try:
         seen = []
         for line in proc.stdout:  # bounded by the viewer's own start timeout (30 s)
