@@ -8,7 +8,8 @@ forked from a *zygote*: one interpreter per pytest process that imported those m
 threaded, nothing else done). The child is a real process of its own (its own pid: signals, ``kill``,
 exit codes and pipes work as for ``subprocess.Popen``), with the requested working directory,
 environment, standard streams and argv, and runs the CLI as ``python -m`` does. :func:`python` and
-:func:`run_python` do the same for a ``python -c CODE ARGS...`` program (opt-in: :func:`Popen` gives
+:func:`run_python` do the same for a ``python -c CODE ARGS...`` program, :func:`python_module` for
+``python -m MODULE ARGS...`` (opt-in: :func:`Popen` gives
 any program but the CLI a fresh interpreter). A ``PYTHONPATH`` that differs from this process's only by
 a repeated entry imports the same modules: it is no reason for a fresh interpreter.
 
@@ -36,7 +37,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-__all__ = ["Popen", "python", "run", "run_python"]
+__all__ = ["Popen", "python", "python_module", "run", "run_python"]
 
 CLI = (sys.executable, "-m", "cartpole_mj.cli")
 PRELOAD = ("cartpole_mj.cli", "cartpole_mj.compose.simulate", "cartpole_mj.rig", "cartpole_mj.design.lqr",
@@ -91,13 +92,14 @@ while True:
             os.chdir(req["cwd"])
             os.environ.clear()
             os.environ.update(req["env"])
-            sys.argv = ["-m" if req.get("code") is None else "-c", *req["argv"]]
+            sys.argv = ["-c" if req.get("code") is not None else "-m", *req["argv"]]
             atexit._clear()  # the zygote's exit handlers are not the command's
             code = 0
             interrupted = False
             try:
                 if req.get("code") is None:
-                    runpy.run_module("cartpole_mj.cli", run_name="__main__", alter_sys=True)
+                    runpy.run_module(req.get("module") or "cartpole_mj.cli", run_name="__main__",
+                                     alter_sys=True)
                 else:  # ``python -c CODE``: a fresh ``__main__``, sys.path[0] "" (the working directory)
                     import types
                     main = types.ModuleType("__main__")
@@ -301,8 +303,9 @@ class _WarmPopen:
                 child.append(i)
             else:
                 child.append(spec if isinstance(spec, int) else spec.fileno())
-        code = kwargs.pop("_code", None)
-        request = {"argv": cli_args, "code": code, "cwd": os.fspath(kwargs.get("cwd") or os.getcwd()),
+        code, module = kwargs.pop("_code", None), kwargs.pop("_module", None)
+        request = {"argv": cli_args, "code": code, "module": module,
+                   "cwd": os.fspath(kwargs.get("cwd") or os.getcwd()),
                    "env": dict(kwargs["env"] if kwargs.get("env") is not None else os.environ),
                    "sigint_default": kwargs.get("preexec_fn") is not None}
         try:
@@ -396,6 +399,17 @@ def python(code: str, *argv: Any, **kwargs: Any) -> Any:
     if zygote is None or rest is None:
         return subprocess.Popen(args, **kwargs)
     return _WarmPopen(zygote, args, rest[1:], _code=rest[0], **kwargs)
+
+
+def python_module(module: str, *argv: Any, **kwargs: Any) -> Any:
+    """``subprocess.Popen([sys.executable, "-m", module, *argv], **kwargs)``, from the warm interpreter
+    (as :func:`python`: for a program whose imports and start-up are not what the test is about)."""
+    args = [sys.executable, "-m", module, *map(os.fspath, argv)]
+    rest = _warm_args([sys.executable, "-c", *args[2:]], kwargs, code=True)
+    zygote = _get_zygote() if rest is not None else None
+    if zygote is None or rest is None:
+        return subprocess.Popen(args, **kwargs)
+    return _WarmPopen(zygote, args, rest[1:], _module=module, **kwargs)
 
 
 def run_python(code: str, *argv: Any, **kwargs: Any) -> subprocess.CompletedProcess:

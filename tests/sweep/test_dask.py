@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import socket
 import subprocess
-import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -13,6 +12,7 @@ from pathlib import Path
 import pytest
 
 from cartpole_mj.cli import main
+from tests import warm
 
 from .conftest import SMOKE, read_rows
 from .test_sweep import _same
@@ -32,10 +32,10 @@ def cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
     # chosen here that a parallel test could take first)
     scheduler_file = tmp_path / "scheduler.json"
     log = (tmp_path / "dask.log").open("w")
-    procs = [subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler",
-                               "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
-                               "--scheduler-file", str(scheduler_file)],
-                              stdout=log, stderr=log)]
+    # from the warm interpreter of tests/warm.py (processes of their own, the package imported already)
+    procs = [warm.python_module("distributed.cli.dask_scheduler", "--host", "127.0.0.1", "--port", "0",
+                                "--no-dashboard", "--scheduler-file", str(scheduler_file),
+                                stdout=log, stderr=log)]
     try:
         deadline = time.monotonic() + 60
         while not scheduler_file.exists() or not scheduler_file.read_text().strip().endswith("}"):
@@ -44,10 +44,9 @@ def cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
             time.sleep(0.1)
         address = json.loads(scheduler_file.read_text())["address"]
         for i in range(2):
-            procs.append(subprocess.Popen(
-                [sys.executable, "-m", "distributed.cli.dask_worker", address, "--nthreads", "1",
-                 "--no-nanny", "--no-dashboard", "--local-directory", str(tmp_path / f"w{i}"),
-                 "--name", f"w{i}"], stdout=log, stderr=log))
+            procs.append(warm.python_module(
+                "distributed.cli.dask_worker", address, "--nthreads", "1", "--no-nanny", "--no-dashboard",
+                "--local-directory", str(tmp_path / f"w{i}"), "--name", f"w{i}", stdout=log, stderr=log))
         from distributed import Client
 
         deadline = time.monotonic() + 60
