@@ -17,7 +17,6 @@ import sys
 from pathlib import Path
 
 import grimp
-import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "cartpole_mj"
@@ -37,21 +36,29 @@ def test_the_contracts_hold() -> None:
     assert "0 broken" in out.stdout
 
 
-@pytest.mark.parametrize(("module", "planted"), [
+PLANTED = [
     ("core/energy.py", "from cartpole_mj.compose.simulate import simulate"),
     ("controllers/lqr.py", "import mujoco"),
     ("plant/snf.py", "from cartpole_mj.design.lqr import lqr_design"),
-])
-def test_a_planted_upward_import_inside_a_function_breaks_the_contract(tmp_path: Path, module: str,
-                                                                        planted: str) -> None:
+]
+"""Upward imports planted inside a function, each in another module (and layer)."""
+
+
+def test_a_planted_upward_import_inside_a_function_breaks_the_contract(tmp_path: Path) -> None:
+    """All three planted in one copy of the package, one ``lint-imports`` run: each is reported (the
+    linter lists every illegal import of a broken contract, not only the first)."""
     shutil.copytree(PACKAGE, tmp_path / "cartpole_mj", ignore=shutil.ignore_patterns("__pycache__"))
     shutil.copy(ROOT / "pyproject.toml", tmp_path / "pyproject.toml")
-    target = tmp_path / "cartpole_mj" / module
-    target.write_text(target.read_text() + f"\n\ndef _planted() -> None:\n    {planted}  # noqa\n")
+    for module, planted in PLANTED:
+        target = tmp_path / "cartpole_mj" / module
+        target.write_text(target.read_text() + f"\n\ndef _planted() -> None:\n    {planted}  # noqa\n")
     out = _lint(tmp_path, tmp_path)
     assert out.returncode != 0
     assert "BROKEN" in out.stdout
-    assert module.replace("/", ".").removesuffix(".py") in out.stdout
+    for module, planted in PLANTED:
+        name = "cartpole_mj." + module.replace("/", ".").removesuffix(".py")
+        imported = planted.split()[1]
+        assert any(name in line and imported in line for line in out.stdout.splitlines()), out.stdout
 
 
 def _cycles(graph: grimp.ImportGraph, modules: set[str]) -> list[list[str]]:
