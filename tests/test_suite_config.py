@@ -3,6 +3,7 @@ session design cache shared by pytest-xdist workers (tests/conftest.py)."""
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -14,11 +15,13 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 @pytest.mark.runs_commands
-def test_the_quick_subset_is_the_pure_layers_and_the_docs_text_without_slow_tests() -> None:
+def test_the_quick_subset_is_the_pure_layers_and_the_docs_text_without_slow_tests(tmp_path: Path) -> None:
+    markers = tmp_path / "markers.json"
     env = {k: v for k, v in os.environ.items() if not k.startswith("PYTEST_")}
+    env["CARTPOLE_MJ_TEST_MARKERS"] = str(markers)
     proc = subprocess.run([sys.executable, "-m", "pytest", "--co", "-q", "-m", "quick",
-                           "-p", "no:cacheprovider", "-p", "no:xdist"], cwd=REPO, capture_output=True,
-                          text=True, timeout=600, env=env)
+                           "-p", "no:cacheprovider", "-p", "no:xdist", "-p", "tests.collect_markers"],
+                          cwd=REPO, capture_output=True, text=True, timeout=600, env=env)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
     ids = [line for line in proc.stdout.splitlines() if "::" in line]
     dirs = {i.split("::")[0].split("/")[1] for i in ids}
@@ -33,10 +36,11 @@ def test_the_quick_subset_is_the_pure_layers_and_the_docs_text_without_slow_test
     assert [i for i in ids if i.startswith("tests/controllers/test_energy_pumping.py::")]
     # the documented-number checks run commands: not quick; nor is anything slow or browser
     assert not [i for i in ids if "test_documented_numbers_match_their_command" in i]
-    slow = subprocess.run([sys.executable, "-m", "pytest", "--co", "-q", "-m", "slow", "tests/design",
-                           "-p", "no:cacheprovider", "-p", "no:xdist"], cwd=REPO, capture_output=True,
-                          text=True, timeout=600)
-    slow_ids = {line for line in slow.stdout.splitlines() if "::" in line}
+    # the same collection before ``-m`` deselected: what it printed is what it marked quick, and no
+    # collected test marked slow is among them (the slow files of tests/design are not even collected)
+    marked = json.loads(markers.read_text())
+    assert sorted(i for i, names in marked.items() if "quick" in names) == sorted(ids)
+    slow_ids = {i for i, names in marked.items() if "slow" in names}
     assert not slow_ids & set(ids)
     assert len(ids) > 200
 
