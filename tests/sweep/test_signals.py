@@ -46,12 +46,16 @@ def test_a_signalled_sweep_says_how_to_resume_and_resume_completes(spec_file: Pa
     proc = warm.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
                             preexec_fn=stop_signals_default)
     try:
-        deadline = time.monotonic() + 60
-        while not list((out / "parts").glob("chunk-*.parquet")) and time.monotonic() < deadline:
+        # a condition, not a deadline that sends the signal anyway: on a loaded machine the driver's
+        # forkserver warm-up took over 60 s, the signal then came before the first chunk (the stop
+        # then interrupted the pool's start-up: a traceback, "0 finished chunks"); the bound is liveness
+        deadline = time.monotonic() + 300
+        while not list((out / "parts").glob("chunk-*.parquet")):
             assert proc.poll() is None, proc.stderr.read() if proc.stderr else ""
+            assert time.monotonic() < deadline, "no finished chunk within 300 s"
             time.sleep(0.01)
         proc.send_signal(sig)
-        _, err = proc.communicate(timeout=30)
+        _, err = proc.communicate(timeout=120)
     finally:
         if proc.poll() is None:
             proc.kill()
