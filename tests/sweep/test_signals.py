@@ -13,6 +13,7 @@ import pytest
 from cartpole_mj.simulation.outdir import LOCK_NAME
 from cartpole_mj.sweep import load_spec, run_sweep
 from cartpole_mj.sweep.store import rows_digest
+from tests import warm
 from tests.doubles import stop_signals_default
 
 from .conftest import CLI, REPO, read_rows
@@ -42,15 +43,19 @@ def test_a_signalled_sweep_says_how_to_resume_and_resume_completes(spec_file: Pa
     out = tmp_path / "out"
     cmd = [*CLI, "sweep", str(spec_file), "--out", str(out), "--workers", "2", "--no-progress", "--no-maps"]
     env = {**os.environ, "PYTHONPATH": str(REPO)}
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+    proc = warm.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
                             preexec_fn=stop_signals_default)
     try:
-        deadline = time.monotonic() + 60
-        while not list((out / "parts").glob("chunk-*.parquet")) and time.monotonic() < deadline:
+        # a condition, not a deadline that sends the signal anyway: on a loaded machine the driver's
+        # forkserver warm-up took over 60 s, the signal then came before the first chunk (the stop
+        # then interrupted the pool's start-up: a traceback, "0 finished chunks"); the bound is liveness
+        deadline = time.monotonic() + 300
+        while not list((out / "parts").glob("chunk-*.parquet")):
             assert proc.poll() is None, proc.stderr.read() if proc.stderr else ""
+            assert time.monotonic() < deadline, "no finished chunk within 300 s"
             time.sleep(0.01)
         proc.send_signal(sig)
-        _, err = proc.communicate(timeout=30)
+        _, err = proc.communicate(timeout=120)
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -64,6 +69,6 @@ def test_a_signalled_sweep_says_how_to_resume_and_resume_completes(spec_file: Pa
     parts = list((out / "parts").glob("chunk-*.parquet"))
     assert 1 <= len(parts) < 8  # stopped before the end
     resume = [*cmd[:-4], "--workers", "1", "--no-progress", "--no-maps", "--resume"]  # one worker: quicker
-    done = subprocess.run(resume, env=env, capture_output=True, text=True, timeout=120)
+    done = warm.run(resume, env=env, capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     assert rows_digest(read_rows(out / "results.parquet")) == rows_digest(reference)
