@@ -37,11 +37,17 @@ def test_decided_behind_is_off_with_stop_early_false(monkeypatch) -> None:
     assert not _decided_behind([200.0, 110.0, 100.0], 0, 0.0, 0.0)
 
 
+WINDOW = 0.15
+"""The fitting window [s]: the fit's head (the first 75 %, :func:`split_recording`) of the 1.3-s
+recording holds 6 windows, one more than the delay scan's :data:`~cartpole_mj.sysid.identify.SCAN_WINDOWS`
+(the property needs more windows than the scan's; 2.5 s and 0.25-s windows cost 1.5 x the CPU)."""
+
+
 @pytest.fixture(scope="module")
 def pi_drive() -> dict:
     from tests.sysid.test_identify_pi import HIDDEN_PI_PLANTS, pi_recording
 
-    return pi_recording(HIDDEN_PI_PLANTS["fast_integral"], 2.5, 0.001, plateaus=False)
+    return pi_recording(HIDDEN_PI_PLANTS["fast_integral"], 1.3, 0.001, plateaus=False)
 
 
 def test_a_structure_rejected_on_the_scan_windows_is_not_fitted_on_every_window(monkeypatch,
@@ -55,7 +61,7 @@ def test_a_structure_rejected_on_the_scan_windows_is_not_fitted_on_every_window(
     monkeypatch.setattr(ident, "PI_LINEAR_RATIO", 1e9)
     monkeypatch.setattr(ident, "STRUCTURE_SCAN_RATIO", 0.0)
     head, _ = split_recording(pi_drive)
-    res = identify([head], None, window=0.25, max_delay=0.001, max_nfev=6, nthread=1)
+    res = identify([head], None, window=WINDOW, max_delay=0.001, max_nfev=6, nthread=1)
     other = res.structure["other_loop"]
     assert res.params.inner_loop == "pi" and other["loop"] == "p"
     assert other["fitted_on_every_window"] is False and other["scan_rss"] > 0.0
@@ -76,7 +82,7 @@ def test_a_structure_close_on_the_scan_windows_is_fitted_on_every_window(monkeyp
     monkeypatch.setattr(ident, "PI_LINEAR_RATIO", 1e9)
     monkeypatch.setattr(ident, "STRUCTURE_SCAN_RATIO", 1e9)
     head, _ = split_recording(pi_drive)
-    res = identify([head], None, window=0.25, max_delay=0.001, max_nfev=6, nthread=1)
+    res = identify([head], None, window=WINDOW, max_delay=0.001, max_nfev=6, nthread=1)
     assert res.structure["other_loop"]["fitted_on_every_window"] is True
     assert any(c["inner_loop"] == "p" and c["windows"] == res.windows for c in res.structure["candidates"])
     assert "fit (P)" in res.timing and res.params.inner_loop == "pi"
