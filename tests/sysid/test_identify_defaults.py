@@ -103,10 +103,12 @@ def test_defaults_find_delay_rod_and_loop_of_a_hidden_plant(fitted_a) -> None:
 
 
 def test_a_drive_with_backlash_gets_a_poor_verdict(fitted_a) -> None:
-    """Outside the fitted model: 4 mm of slack between the velocity loop and the cart. The same
-    recording without it is good (the fixture); with it the residual is far above the noise."""
+    """Outside the fitted model: 4 mm of slack between the velocity loop and the cart. Plant A without
+    it is good (the fixture, 6 s); with it the residual is far above the noise, already on a 3-s
+    recording (noise ratio 10.3 measured; 12.1 on 6 s, at 2.8 x the CPU: a shorter recording is the
+    easier one to fit, so poor on 3 s is the stronger statement)."""
     h = dataclasses.replace(HIDDEN_PLANTS["A"], backlash=0.004)
-    head, _ = split_recording(hidden_recording(h, 1, 6.0, 0.001, plateaus=False))
+    head, _ = split_recording(hidden_recording(h, 1, 3.0, 0.001, plateaus=False))
     res = identify([head], None, window=1.0, inner_loop="p", max_nfev=30)  # CI: no PI attempt
     assert res.verdict == "poor" and res.noise_ratio > 3.0, res.noise_ratio
     assert fitted_a[0].verdict == "good"
