@@ -41,6 +41,11 @@ WEAK = PlantParams(m_c=1.2, m_p=0.3, force_limit=12.0, rail_friction=2.0, kv=300
                    actuation_delay=0.008, measurement_delay=0.002)
 """A weak, slow drive: a_motor ~ 5.7 m/s^2, loop delay 16 ms (as tests/compose/test_drive.py)."""
 REST = (math.pi, 0.0, 0.0, 0.0)
+QUICK = RobustPreset(samples=64, duration=4.0)
+"""The basin estimate of the infeasibility tests: 64 samples over 4 s instead of the preset's 256 over
+6 s (0.4 s of CPU instead of 6.7 s for the noisy drive, the first in one process). The verdicts and their reasons are the same
+(measured: the noise's error bound 1.26 against the gate's radius 1.05, 1.01 with the preset's
+estimate; the pumping's closest level 1.6e3 against the gate's 2.2, 2.16 with the preset's)."""
 
 
 @pytest.mark.parametrize("params", [WEAK, PlantParams(force_limit=100.0, kv=400.0),
@@ -86,7 +91,7 @@ def test_noise_that_fills_the_limited_gate_is_infeasible_before_a_plan() -> None
 
     p = PlantParams(m_c=1.5, m_p=0.3, force_limit=7.0, rail_friction=2.0, kv=300.0, actuation_delay=0.008)
     sensors = SensorSpec(noise_theta=0.005, noise_x=0.0005, velocity="difference")
-    lp = limited_plan(p, DesignSpec(p.nominal()), LIMITS, 0.001, REST, sensors=sensors)
+    lp = limited_plan(p, DesignSpec(p.nominal()), LIMITS, 0.001, REST, sensors=sensors, preset=QUICK)
     assert not lp.feasible and lp.plan is None
     assert "fills" in lp.reason or "certifiable" in lp.reason
 
@@ -94,7 +99,7 @@ def test_noise_that_fills_the_limited_gate_is_infeasible_before_a_plan() -> None
 def test_pumping_that_does_not_reach_the_gate_is_infeasible_with_the_reason() -> None:
     p = PlantParams(m_c=1.0, m_p=0.2, force_limit=5.0, rail_friction=0.5, r1=0.08, kv=300.0,
                     actuation_delay=0.004)
-    lp = limited_plan(p, DesignSpec(p.nominal()), LIMITS, 0.001, REST, horizons=(1.0,))
+    lp = limited_plan(p, DesignSpec(p.nominal()), LIMITS, 0.001, REST, horizons=(1.0,), preset=QUICK)
     assert not lp.feasible
     assert "does not bring the pendulum near the gate" in lp.reason or "ends inside" in lp.reason
 
