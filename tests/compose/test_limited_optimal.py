@@ -43,9 +43,10 @@ WEAK = PlantParams(m_c=1.2, m_p=0.3, force_limit=12.0, rail_friction=2.0, kv=300
 REST = (math.pi, 0.0, 0.0, 0.0)
 QUICK = RobustPreset(samples=64, duration=4.0)
 """The basin estimate of the infeasibility tests: 64 samples over 4 s instead of the preset's 256 over
-6 s (0.4 s of CPU instead of 6.7 s for the noisy drive, the first in one process). The verdicts and their reasons are the same
-(measured: the noise's error bound 1.26 against the gate's radius 1.05, 1.01 with the preset's
-estimate; the pumping's closest level 1.6e3 against the gate's 2.2, 2.16 with the preset's)."""
+6 s (0.4 s of CPU instead of 6.7 s for the noisy drive, the first in one process). The verdicts and
+their reasons are the same (measured: the noise's error bound 1.26 against the gate's radius 1.05,
+1.01 with the preset's estimate; the pumping's closest level 1.6e3 against the gate's 2.2, 2.16 with
+the preset's)."""
 
 
 @pytest.mark.parametrize("params", [WEAK, PlantParams(force_limit=100.0, kv=400.0),
