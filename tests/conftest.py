@@ -19,7 +19,44 @@ from pathlib import Path
 
 import pytest
 
-from cartpole_mj.core.params import Physical
+BLAS_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "BLIS_NUM_THREADS",
+                    "VECLIB_MAXIMUM_THREADS", "NUMEXPR_NUM_THREADS")
+"""The thread variables of :data:`cartpole_mj.sweep.execute.SINGLE_THREAD_ENV` (the sweep's workers)."""
+
+
+def _one_blas_thread() -> dict[str, str | None] | None:
+    """Load numpy's and scipy's OpenBLAS with one thread in this process, then restore the environment.
+
+    ``pytest -n auto`` runs one worker per core, so a BLAS thread pool per library per worker only
+    oversubscribes the cores; its threads spin while they wait, and that spinning is CPU time (the
+    backlash fit of tests/sysid/test_identify_defaults.py: 6.8 s of CPU with the default 2 + 2
+    threads, 3.8 s with 1, identical estimates). The libraries read the variables when they are loaded,
+    so they are set only while numpy and scipy.linalg are imported here (a user's own setting is
+    kept); subprocesses and the sweep's pools see the environment as it was (tests/sweep/test_execute.py
+    checks that the pools set these variables themselves). Returns the variables as they were, or None
+    when numpy was already imported (nothing changed)."""
+    import sys
+
+    if "numpy" in sys.modules:
+        return None
+    saved = {k: os.environ.get(k) for k in BLAS_THREAD_VARS}
+    for k in BLAS_THREAD_VARS:
+        os.environ.setdefault(k, "1")
+    try:
+        import numpy  # noqa: F401
+        import scipy.linalg  # noqa: F401
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+    return saved
+
+
+BLAS_ENV_BEFORE = _one_blas_thread()
+
+from cartpole_mj.core.params import Physical  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 os.environ["PYTHONPATH"] = os.pathsep.join([str(REPO), *filter(None, [os.environ.get("PYTHONPATH")])])
@@ -147,6 +184,13 @@ _LIBRARIES_NOT_REWRITTEN = ("hypothesis", "platformdirs")
 def _run_in_tmp(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """Run the test with its ``tmp_path`` as the current directory."""
     monkeypatch.chdir(tmp_path)
+
+
+@pytest.fixture
+def blas_env_before() -> dict[str, str | None] | None:
+    """The BLAS thread variables as the suite was started with them (:func:`_one_blas_thread`), None
+    when numpy was imported before the conftest (the libraries kept their default)."""
+    return BLAS_ENV_BEFORE
 
 
 @pytest.fixture(params=[0.0, 0.0276], ids=["r1=0", "r1=0.0276"])
