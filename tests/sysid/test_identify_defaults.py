@@ -105,7 +105,7 @@ def test_defaults_find_delay_rod_and_loop_of_a_hidden_plant(fitted_a) -> None:
 def test_a_drive_with_backlash_gets_a_poor_verdict(fitted_a) -> None:
     """Outside the fitted model: 4 mm of slack between the velocity loop and the cart. Plant A without
     it is good (the fixture, 6 s); with it the residual is far above the noise, already on a 3-s
-    recording (noise ratio 10.3 measured; 12.1 on 6 s, at 2.8 x the CPU: a shorter recording is the
+    recording (noise ratio 10.3 measured; 12.1 on 6 s, at 2.5 x the CPU: a shorter recording is the
     easier one to fit, so poor on 3 s is the stronger statement)."""
     h = dataclasses.replace(HIDDEN_PLANTS["A"], backlash=0.004)
     head, _ = split_recording(hidden_recording(h, 1, 3.0, 0.001, plateaus=False))
