@@ -14,8 +14,11 @@ other runs go on.
 
 from __future__ import annotations
 
+import ctypes
 import functools
+import threading
 from dataclasses import fields
+from pathlib import Path
 from typing import Any
 
 import mujoco
@@ -31,7 +34,8 @@ from cartpole_mj.plant.health import instability_message
 from cartpole_mj.plant.model import build_model, build_spec, structure
 from cartpole_mj.plant.mujoco_plant import BAD_STATE_WARNINGS, MuJoCoPlant, substeps_for
 
-__all__ = ["MuJoCoBatchPlant", "cached_model", "make_batch"]
+__all__ = ["MuJoCoBatchPlant", "batch_from_params", "cached_model", "make_batch", "parameter_field",
+           "parameter_values"]
 
 _X, _TH = 0, 1  # qpos / qvel layout of models/cartpole.xml, as in mujoco_plant
 _NUMBER = 1  # Batch.warning[sim, warning] holds (lastinfo, number) as MjData.warning does
@@ -98,6 +102,139 @@ def _parameter_fields(key: tuple[str, int, int] = ("p", 0, 0)) -> tuple[str, ...
     return tuple(out)
 
 
+class _Layout:
+    """Where the parameter fields of one model structure lie: the fields in the model's buffer as one
+    byte span ``[lo, hi)`` (offsets, dtypes and shapes inside it) and the ``opt.*`` fields apart."""
+
+    def __init__(self, model: mujoco.MjModel, names: tuple[str, ...]) -> None:
+        self.names = names
+        arrays = {n: np.asarray(_field(model, n)) for n in names}
+        self.opt = tuple(n for n in names if n.startswith("opt."))
+        buf = [n for n in names if not n.startswith("opt.")]
+        self.lo = min(arrays[n].ctypes.data for n in buf) if buf else 0
+        self.hi = max(arrays[n].ctypes.data + arrays[n].nbytes for n in buf) if buf else 0
+        self.at = {n: (arrays[n].ctypes.data - self.lo, arrays[n].nbytes, arrays[n].dtype, arrays[n].shape)
+                   for n in buf}
+
+    def read(self, model: mujoco.MjModel) -> tuple[np.ndarray, tuple[np.ndarray, ...]]:
+        """The span's bytes (one copy) and copies of the ``opt.*`` fields of ``model``."""
+        span = np.frombuffer((ctypes.c_char * (self.hi - self.lo)).from_address(self.lo), dtype=np.uint8)
+        return span.copy(), tuple(np.array(_field(model, n)) for n in self.opt)
+
+
+class _RawCompiler:
+    """``mj_compile`` of an :class:`mujoco.MjSpec` straight into one scratch :class:`mujoco.MjModel`
+    per model structure, through MuJoCo's C API (``ctypes``; ``mj_copyModel`` into the scratch, which
+    needs every size equal, checked): the same compilation as ``spec.compile()``, without building a
+    Python ``MjModel`` (its wrapper and the numpy views of every field cost about three times the
+    compilation itself: 0.9 ms against 0.25 ms a model on the default cart-pole). Thread-safe."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._scratch: dict[tuple[str, int, int], tuple[mujoco.MjModel, _Layout]] = {}
+        self._lib: ctypes.CDLL | None = None
+        self._failed = False
+
+    def _load(self) -> ctypes.CDLL | None:
+        if self._lib is None and not self._failed:
+            try:  # the library the bindings loaded (dlopen of the same file returns that handle)
+                path = next(iter(sorted(Path(mujoco.__file__).parent.glob("libmujoco.so*"))))
+                lib = ctypes.CDLL(str(path))
+                lib.mj_compile.restype = ctypes.c_void_p
+                lib.mj_compile.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
+                lib.mj_copyModel.restype = ctypes.c_void_p
+                lib.mj_copyModel.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
+                lib.mj_deleteModel.argtypes = [ctypes.c_void_p]
+                self._lib = lib
+            except (StopIteration, OSError, AttributeError):  # pragma: no cover - another build
+                self._failed = True
+        return self._lib
+
+    def values(self, params: PlantParams, key: tuple[str, int, int], names: tuple[str, ...]
+               ) -> tuple[_Layout, np.ndarray, tuple[np.ndarray, ...]]:
+        """The parameter fields ``names`` of ``build_model(params)`` (``params`` of structure ``key``):
+        their layout, the bytes of their span and the ``opt.*`` values (copies)."""
+        lib = self._load()
+        spec = build_spec(params)
+        with self._lock:
+            held = self._scratch.get(key)
+            raw = lib.mj_compile(spec._address, None) if lib is not None and held is not None else None
+            if raw:
+                scratch, layout = held  # type: ignore[misc]
+                try:
+                    if _same_sizes(raw, scratch):
+                        lib.mj_copyModel(scratch._address, raw)  # type: ignore[union-attr]
+                        return (layout, *layout.read(scratch))
+                finally:
+                    lib.mj_deleteModel(raw)  # type: ignore[union-attr]
+            # the first model of a structure, another size, or a compile error (raised here, as always)
+            model = spec.compile()
+            layout = _Layout(model, names)
+            if lib is not None and key not in self._scratch:
+                self._scratch[key] = (model, layout)
+            return (layout, *layout.read(model))
+
+
+_RAW = _RawCompiler()
+
+
+def _same_sizes(raw: int, model: mujoco.MjModel) -> bool:
+    """Whether the ``mjModel*`` at ``raw`` has every size of ``model`` (the struct opens with its
+    ``int64`` sizes, ``nbuffer`` last: ``MjModel._sizes``)."""
+    sizes = np.asarray(model._sizes)
+    if sizes.dtype != np.int64 or sizes[-1] != model.nbuffer:  # pragma: no cover - another layout
+        return False
+    head = np.frombuffer((ctypes.c_int64 * sizes.size).from_address(raw), dtype=np.int64)
+    return bool(np.array_equal(head, sizes))
+
+
+@functools.lru_cache(maxsize=4096)
+def parameter_values(params: PlantParams) -> tuple[Any, np.ndarray, tuple[np.ndarray, ...]]:
+    """The :func:`_parameter_fields` of ``build_model(params)`` (its structure's), bit for bit, as
+    ``(layout, span bytes, opt values)`` (:func:`parameter_field`): ``params`` go into the model
+    through :func:`~cartpole_mj.plant.model.build_spec` and MuJoCo's compiler, as for every model, but
+    no Python ``MjModel`` is built per plant (:class:`_RawCompiler`; cached: repeats and controller
+    grids share plants; read only)."""
+    key = structure(params)
+    return _RAW.values(params, key, _parameter_fields(key))
+
+
+def parameter_field(params: PlantParams, name: str) -> np.ndarray:
+    """One field of :func:`parameter_values` as an array (a view of the cached bytes: read only)."""
+    layout, span, opt = parameter_values(params)
+    if name in layout.opt:
+        return opt[layout.opt.index(name)]
+    off, nbytes, dtype, shape = layout.at[name]
+    return span[off:off + nbytes].view(dtype).reshape(shape)
+
+
+def batch_from_params(params: list[PlantParams], nthread: int = 1, base: mujoco.MjModel | None = None
+                      ) -> Batch:
+    """:func:`make_batch` of ``[cached_model(p) for p in params]``, the same batch field for field
+    (a field whose bytes differ between runs gets per-run values), from :func:`parameter_values`:
+    no ``MjModel`` per run, every field of every run copied at once."""
+    batch = Batch(cached_model(params[0]) if base is None else base, nsim=len(params), nthread=nthread)
+    per_run = [parameter_values(p) for p in params]
+    layout = per_run[0][0]
+    if any(v[0] is not layout for v in per_run):  # pragma: no cover - the scratch was replaced
+        return make_batch([cached_model(p) for p in params], nthread, structure(params[0]), base)
+    spans = np.stack([v[1] for v in per_run])  # (B, bytes)
+    for name in layout.names:
+        if name in layout.opt:
+            j = layout.opt.index(name)
+            values = np.stack([v[2][j] for v in per_run])
+        else:
+            off, nbytes, dtype, shape = layout.at[name]
+            raw = spans[:, off:off + nbytes]
+            if (raw == raw[:1]).all():
+                continue
+            values = np.ascontiguousarray(raw).view(dtype).reshape(len(params), *shape)
+        if (values == values[:1]).all() and not np.isnan(values).any():
+            continue
+        batch.expand(name)[...] = values
+    return batch
+
+
 def make_batch(models: list[mujoco.MjModel], nthread: int = 1,
                key: tuple[str, int, int] = ("p", 0, 0), base: mujoco.MjModel | None = None) -> Batch:
     """A :class:`mujoco.batch.Batch` running simulation ``i`` on ``models[i]``.
@@ -150,7 +287,7 @@ class MuJoCoBatchPlant:
         (self._key,) = keys
         # a plain batch gets the run-index slot of the compiled batch (mujoco_batch_compiled)
         base = indexed_model(params[0]) if self._key == ("p", 0, 0) else None
-        self.batch = make_batch([cached_model(p) for p in params], nthread, self._key, base)
+        self.batch = batch_from_params(self.params, nthread, base)
         self.limits = stack([CommandLimits(p.velocity_limit, p.acceleration_limit) for p in params])
         b = self.batch
         self._qpos, self._qvel = b.bind("qpos"), b.bind("qvel")
