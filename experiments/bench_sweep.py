@@ -126,7 +126,8 @@ BATCH_STAGES = ("setup", "models", "periods", "results")
 
 def batch_stages(setups: list) -> dict[str, float]:
     """Run ``setups`` through :func:`run_setups` (``"batch"``) and return this process's CPU seconds
-    per stage: ``models`` (the compiled MjModels, ``plant.mujoco_batch.cached_model``), ``periods``
+    per stage: ``models`` (the compiled MjModels, ``plant.mujoco_batch.cached_model``, and the
+    per-run model fields, ``plant.mujoco_batch.parameter_values``), ``periods``
     (every control period of every run: the compiled batch, or the Python loop), ``results``
     (trajectories with energies, run metrics, design check, per run), ``setup`` (the rest: designs,
     schemes, the batch, stacking)."""
@@ -151,6 +152,8 @@ def batch_stages(setups: list) -> dict[str, float]:
         setattr(owner, name, wrapper)
 
     count(mb, "build_model", "models")
+    if hasattr(mb, "parameter_values"):  # the batch's per-run fields, compiled without an MjModel
+        count(mb, "parameter_values", "models")
     count(mbc, "run_compiled_batch", "periods")
     count(sim, "run_loop", "periods")
     count(sim, "_result", "results")

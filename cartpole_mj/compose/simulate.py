@@ -40,7 +40,7 @@ from cartpole_mj.design.swingup import check_swingup
 from cartpole_mj.plant.base import Plant
 from cartpole_mj.schema import MAX_DURATION, PLANT_KINDS, check_run  # noqa: F401 - MAX_DURATION re-exported
 from cartpole_mj.simulation.loop import run_loop
-from cartpole_mj.simulation.metrics import MetricsAccumulator, MetricsSink, run_metrics
+from cartpole_mj.simulation.metrics import MetricsAccumulator, MetricsSink, batch_run_metrics, run_metrics
 from cartpole_mj.simulation.trajectory import RECORDED, Recorder, Trajectory
 
 __all__ = [
@@ -334,9 +334,12 @@ def finish_run(config: RunConfig, scheme: ControlScheme, rec: Recorder, wall: fl
 
 
 def _result(config: RunConfig, columns: dict[str, np.ndarray], scheme: ControlScheme, wall: float,
-            why_invalid: str | None, extra: dict[str, Any] | None = None, strict: bool = True) -> RunResult:
+            why_invalid: str | None, extra: dict[str, Any] | None = None, strict: bool = True,
+            metrics: dict[str, Any] | None = None) -> RunResult:
     """Trajectory and metrics of one finished run from its kept rows (:func:`finish_run`); raises
-    :class:`SimulationError` if it is invalid (``strict``)."""
+    :class:`SimulationError` if it is invalid (``strict``). ``metrics``: the run's
+    :func:`~cartpole_mj.simulation.metrics.run_metrics` computed already (a batch computes them for
+    all its runs at once, :func:`~cartpole_mj.simulation.metrics.batch_run_metrics`)."""
     if strict:
         if why_invalid is None and not all(np.isfinite(columns[c]).all() for c in _STATE_COLUMNS):
             why_invalid = "the state became non-finite: the run is invalid"
@@ -344,7 +347,8 @@ def _result(config: RunConfig, columns: dict[str, np.ndarray], scheme: ControlSc
             raise SimulationError(why_invalid)
     cols = with_energies(columns, scheme, config.design.physical, config.swingup.kc)
     traj = Trajectory(cols, {"config": config.to_dict(), "wall_time_s": wall})
-    metrics = run_metrics(traj, config.plant_params.track_half_length, config.control_period)
+    if metrics is None:
+        metrics = run_metrics(traj, config.plant_params.track_half_length, config.control_period)
     metrics.update(extra if extra is not None else {"wall_time_s": wall, "design": config.design_source})
     traj.meta["metrics"] = metrics
     return RunResult(traj, metrics, scheme)
@@ -559,6 +563,9 @@ def _run_batch(configs: list[RunConfig], idx: list[int], schemes: dict[int, Cont
     invalid = plant.instability()
     final_mode = np.asarray(stacked.mode)
     again = set(redo)
+    # every run's metrics at once over the (B, n + 1) columns, equal to run_metrics of each run's
+    per_run = batch_run_metrics(columns, np.array([c.plant_params.track_half_length for c in run]),
+                                run[0].control_period)
     for j, i in enumerate(idx):
         if j in again:
             continue
@@ -568,7 +575,7 @@ def _run_batch(configs: list[RunConfig], idx: list[int], schemes: dict[int, Cont
         try:
             out[i] = _result(configs[i], cols, sc, wall, invalid[j],
                              {"wall_time_s": wall, "design": configs[i].design_source,
-                              **_design_check_metrics(configs[i])})
+                              **_design_check_metrics(configs[i])}, metrics=per_run[j])
         except SimulationError as exc:
             out[i] = exc
     if redo:  # MuJoCo reset these runs' state or raised in them: the Python loop, as alone

@@ -56,9 +56,10 @@ from typing import Any
 import numpy as np
 
 from cartpole_mj.blocks.selector import MODE_STABILIZE
+from cartpole_mj.core._math import wrap_angle
 
 __all__ = ["SETTLE_WINDOW", "STABILIZED_THETA", "STABILIZED_X", "THETA_HOLD", "MetricsAccumulator",
-           "MetricsSink", "at_end_stop", "run_metrics"]
+           "MetricsSink", "at_end_stop", "batch_run_metrics", "run_metrics"]
 
 STABILIZED_THETA = math.radians(2.0)
 STABILIZED_X = 0.05
@@ -324,3 +325,132 @@ def run_metrics(traj: Any, track_half_length: float | None = None,
     acc = MetricsAccumulator(track_half_length, control_period)
     acc.add(traj.columns)
     return acc.result()
+
+
+def _batch_max_abs(a: np.ndarray) -> list[float | None]:
+    """Per row of ``a`` (B, T): :func:`_finite_max_abs` (the largest finite ``|a|``; None if none)."""
+    mag = np.abs(a)
+    finite = np.isfinite(mag)
+    peak = np.where(finite, mag, -np.inf).max(axis=1)
+    has = finite.any(axis=1)
+    return [float(p) if h else None for p, h in zip(peak.tolist(), has.tolist(), strict=True)]
+
+
+def _last_true(rows: np.ndarray) -> np.ndarray:
+    """Per row of the boolean ``rows`` (B, T): the index of its last True, -1 if none."""
+    t = rows.shape[1]
+    return np.where(rows.any(axis=1), t - 1 - np.argmax(rows[:, ::-1], axis=1), -1)
+
+
+def batch_run_metrics(columns: dict[str, np.ndarray], track_half_length: Any = None,
+                      control_period: float | None = None) -> list[dict[str, Any] | None]:
+    """:func:`run_metrics` of every run of a batch at once: ``columns`` are ``(B, T)`` arrays (row
+    ``i`` is run ``i``'s column: the recorded columns, ``theta_wrapped`` optional), ``track_half_length``
+    one value per run (or one for all, or None). Each run's dict equals
+    ``MetricsAccumulator(track, Ts)`` fed that run's columns whole, value for value (the same
+    comparisons and float reductions, over the batch's axis: ``tests/simulation/test_batch_metrics.py``);
+    None for a run whose recorded state is not finite (its caller rejects it as invalid, so it has no
+    metrics). Runs with the true state recorded (``x_c_true``) are computed run by run."""
+    t = np.asarray(columns["t"])
+    b, n = t.shape
+    if n == 0:
+        raise ValueError("no rows: a run has at least one control period")
+    tracks = (list(np.broadcast_to(np.asarray(track_half_length, dtype=float), (b,)).tolist())
+              if track_half_length is not None else [None] * b)
+    if "x_c_true" in columns:  # the measured and the true state differ: the one definition, per run
+        out: list[dict[str, Any] | None] = []
+        for i in range(b):
+            acc = MetricsAccumulator(tracks[i], control_period)
+            block = {k: np.asarray(v)[i] for k, v in columns.items()}
+            block.setdefault("theta_wrapped", wrap_angle(block["theta"]))
+            acc.add(block)
+            out.append(acc.result())
+        return out
+    state_ok = np.ones(b, dtype=bool)
+    for c in _STATE:
+        state_ok &= np.isfinite(columns[c]).all(axis=1)
+    stab = np.asarray(columns["mode"]) == MODE_STABILIZE
+    prev = np.zeros_like(stab)
+    prev[:, 1:] = stab[:, :-1]  # a run starting in the stabiliser enters at 0
+    entry_rows = stab & ~prev
+    n_entries = np.count_nonzero(entry_rows, axis=1).tolist()
+    first_entry = np.argmax(entry_rows, axis=1).tolist()
+    last_entry = _last_true(entry_rows).tolist()
+    n_exits = np.count_nonzero(~stab & prev, axis=1).tolist()
+    last_unstab = _last_true(~stab).tolist()
+    peaks = {key: _batch_max_abs(np.asarray(columns[col])) for key, col in _PEAKS.items()}
+    status = np.asarray(columns["status"]).astype(np.int64)
+    events = {key: np.count_nonzero(status & bit, axis=1).tolist() for key, bit in _EVENTS.items()}
+    x_c = np.asarray(columns["x_c"], dtype=float)
+    theta = np.asarray(columns["theta"], dtype=float)
+    out_rows = _outside_hold(theta)
+    known = track_half_length is not None
+    if known:
+        stop = np.abs(x_c) >= np.broadcast_to(np.asarray(track_half_length, dtype=float), (b,))[:, None]
+        prev_stop = np.zeros_like(stop)
+        prev_stop[:, 1:] = stop[:, :-1]
+        contacts = np.count_nonzero(stop & ~prev_stop, axis=1).tolist()
+        stop_rows = np.count_nonzero(stop, axis=1).tolist()
+        out_rows |= stop
+    last_out = _last_true(out_rows).tolist()
+    tl = t[:, -1].tolist()
+    last = {k: np.asarray(columns[k])[:, -1].tolist() for k in ("theta", "x_c", "theta_dot", "x_c_dot",
+                                                                 "x_c_ref")}
+    # the last row's wrapped angle: the column's (with_energies), or wrap_angle of the last angles
+    wrapped = columns.get("theta_wrapped")
+    last["theta_wrapped"] = (np.asarray(wrapped)[:, -1] if wrapped is not None
+                             else wrap_angle(theta[:, -1])).tolist()
+    final_stab = stab[:, -1].tolist()
+    first_stab = stab[:, 0].tolist()
+    results: list[dict[str, Any] | None] = []
+    for i in range(b):
+        if not state_ok[i]:
+            results.append(None)
+            continue
+        ti = t[i]
+        switch = float(ti[first_entry[i]]) if (not first_stab[i] and n_entries[i]) else None
+        last_entry_t = float(ti[last_entry[i]]) if last_entry[i] >= 0 else None
+        unstab_t = float(ti[last_unstab[i]]) if last_unstab[i] >= 0 else -math.inf
+        j = last_out[i]  # _HoldTracker over the whole run at once
+        hold_out = j >= 0
+        hold_from = (float(ti[j + 1]) if j + 1 < n else None) if hold_out else None
+        entry = last_entry_t if final_stab[i] else None
+        if entry is None:
+            since = None
+        elif not hold_out:
+            since = entry
+        else:
+            since = None if hold_from is None else max(entry, hold_from)
+        th_end = last["theta_wrapped"][i]
+        x_err_end = last["x_c"][i] - last["x_c_ref"][i]
+        in_window = unstab_t >= tl[i] - SETTLE_WINDOW
+        c_i = contacts[i] if known else None
+        stop_time = (stop_rows[i] * control_period if known and control_period is not None else None)
+        stabilized_m = bool(not in_window and abs(th_end) < STABILIZED_THETA
+                            and abs(x_err_end) < STABILIZED_X and not c_i)
+        th_true, x_true = last["theta"][i], last["x_c"][i]
+        stabilized = bool(not in_window and abs(math.remainder(th_true, _TWO_PI)) < STABILIZED_THETA
+                          and abs(x_true - last["x_c_ref"][i]) < STABILIZED_X and not c_i)
+        pk = {key: peaks[key][i] for key in _PEAKS}
+        results.append({
+            "switch_time": switch,
+            "time_to_stabilize": since,
+            "time_to_stabilize_measured": since,
+            "stabilized": stabilized,
+            "stabilized_measured": stabilized_m,
+            "stabilizer_entries": n_entries[i],
+            "n_switches_to_stabilizer": n_entries[i],
+            "n_switches_to_swingup": n_exits[i],
+            "final_state": {k: last[k][i] for k in ("theta", "x_c", "theta_dot", "x_c_dot")},
+            "final_theta_wrapped": th_end,
+            "final_x_c_error": x_err_end,
+            **pk,
+            "max_abs_x_c": pk["max_abs_x_c"],
+            "max_abs_x_c_measured": pk["max_abs_x_c"],
+            "end_stop_contacts": c_i,
+            "end_stop_contacts_measured": c_i,
+            "true_state_recorded": False,
+            "end_stop_time": stop_time,
+            "events": {key: events[key][i] for key in _EVENTS},
+        })
+    return results
