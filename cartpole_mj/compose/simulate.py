@@ -258,15 +258,36 @@ def design_plant(config: RunConfig) -> PlantParams:
 
 
 def with_energies(columns: dict[str, np.ndarray], scheme: ControlScheme,
-                  physical: Physical, kc: float) -> dict[str, np.ndarray]:
-    """Add ``theta_wrapped``, ``E`` (4.4), ``Ebar`` (4.5), ``U`` (4.7) and ``Hd`` (nominal l, g)."""
+                  physical: Physical, kc: float, derived: dict[str, np.ndarray] | None = None
+                  ) -> dict[str, np.ndarray]:
+    """Add ``theta_wrapped``, ``E`` (4.4), ``Ebar`` (4.5), ``U`` (4.7) and ``Hd`` (nominal l, g).
+
+    ``derived``: ``theta_wrapped``, ``E`` and ``Ebar`` of these columns computed already (a batch
+    computes them for every run at once, :func:`batch_energies`)."""
     x = ExplicitState(columns["theta"], columns["x_c"], columns["theta_dot"], columns["x_c_dot"])
     cols = dict(columns)
-    cols["theta_wrapped"] = wrap_angle(x.theta)
-    cols["E"] = mechanical_energy(x.theta, x.theta_dot, x.x_c_dot, physical.l, physical.g)
-    cols["Ebar"] = new_energy(x.theta, x.theta_dot, x.x_c_dot, physical.l, physical.g, kc)
+    if derived is not None:
+        cols.update(derived)
+    else:
+        cols["theta_wrapped"] = wrap_angle(x.theta)
+        cols["E"] = mechanical_energy(x.theta, x.theta_dot, x.x_c_dot, physical.l, physical.g)
+        cols["Ebar"] = new_energy(x.theta, x.theta_dot, x.x_c_dot, physical.l, physical.g, kc)
     cols["U"], cols["Hd"] = (np.asarray(a, dtype=float) for a in scheme.storages(x, columns["x_c_ref"]))
     return cols
+
+
+def batch_energies(columns: dict[str, np.ndarray], configs: Sequence[RunConfig]) -> dict[str, np.ndarray]:
+    """``theta_wrapped``, ``E`` (4.4) and ``Ebar`` (4.5) of every run of a batch at once over its
+    ``(B, T)`` columns (run ``i``'s nominal ``l``, ``g`` and ``kc`` as ``(B, 1)`` columns): row ``i``
+    is :func:`with_energies`'s of run ``i``, bit for bit (the same elementwise IEEE operations in the
+    same order)."""
+    phys = [c.design.physical for c in configs]
+    l = np.array([p.l for p in phys]).reshape(-1, 1)
+    g = np.array([p.g for p in phys]).reshape(-1, 1)
+    kc = np.array([c.swingup.kc for c in configs]).reshape(-1, 1)
+    th, th_dot, x_dot = columns["theta"], columns["theta_dot"], columns["x_c_dot"]
+    return {"theta_wrapped": wrap_angle(th), "E": mechanical_energy(th, th_dot, x_dot, l, g),
+            "Ebar": new_energy(th, th_dot, x_dot, l, g, kc)}
 
 
 def check_design(config: RunConfig) -> None:
@@ -335,17 +356,19 @@ def finish_run(config: RunConfig, scheme: ControlScheme, rec: Recorder, wall: fl
 
 def _result(config: RunConfig, columns: dict[str, np.ndarray], scheme: ControlScheme, wall: float,
             why_invalid: str | None, extra: dict[str, Any] | None = None, strict: bool = True,
-            metrics: dict[str, Any] | None = None) -> RunResult:
+            metrics: dict[str, Any] | None = None, derived: dict[str, np.ndarray] | None = None
+            ) -> RunResult:
     """Trajectory and metrics of one finished run from its kept rows (:func:`finish_run`); raises
     :class:`SimulationError` if it is invalid (``strict``). ``metrics``: the run's
     :func:`~cartpole_mj.simulation.metrics.run_metrics` computed already (a batch computes them for
-    all its runs at once, :func:`~cartpole_mj.simulation.metrics.batch_run_metrics`)."""
+    all its runs at once, :func:`~cartpole_mj.simulation.metrics.batch_run_metrics`); ``derived``:
+    its angle and energies computed already (:func:`batch_energies`)."""
     if strict:
         if why_invalid is None and not all(np.isfinite(columns[c]).all() for c in _STATE_COLUMNS):
             why_invalid = "the state became non-finite: the run is invalid"
         if why_invalid is not None:
             raise SimulationError(why_invalid)
-    cols = with_energies(columns, scheme, config.design.physical, config.swingup.kc)
+    cols = with_energies(columns, scheme, config.design.physical, config.swingup.kc, derived)
     traj = Trajectory(cols, {"config": config.to_dict(), "wall_time_s": wall})
     if metrics is None:
         metrics = run_metrics(traj, config.plant_params.track_half_length, config.control_period)
@@ -564,7 +587,9 @@ def _run_batch(configs: list[RunConfig], idx: list[int], schemes: dict[int, Cont
     final_mode = np.asarray(stacked.mode)
     again = set(redo)
     # every run's metrics at once over the (B, n + 1) columns, equal to run_metrics of each run's
-    per_run = batch_run_metrics(columns, np.array([c.plant_params.track_half_length for c in run]),
+    derived = batch_energies(columns, run)  # and their angles and energies
+    per_run = batch_run_metrics({**columns, "theta_wrapped": derived["theta_wrapped"]},
+                                np.array([c.plant_params.track_half_length for c in run]),
                                 run[0].control_period)
     for j, i in enumerate(idx):
         if j in again:
@@ -575,7 +600,8 @@ def _run_batch(configs: list[RunConfig], idx: list[int], schemes: dict[int, Cont
         try:
             out[i] = _result(configs[i], cols, sc, wall, invalid[j],
                              {"wall_time_s": wall, "design": configs[i].design_source,
-                              **_design_check_metrics(configs[i])}, metrics=per_run[j])
+                              **_design_check_metrics(configs[i])}, metrics=per_run[j],
+                             derived={k: v[j] for k, v in derived.items()})
         except SimulationError as exc:
             out[i] = exc
     if redo:  # MuJoCo reset these runs' state or raised in them: the Python loop, as alone

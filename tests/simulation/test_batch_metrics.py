@@ -12,7 +12,7 @@ import math
 import numpy as np
 import pytest
 
-from cartpole_mj.compose.simulate import simulate_batch
+from cartpole_mj.compose.simulate import simulate_batch, with_energies
 from cartpole_mj.core._math import wrap_angle
 from cartpole_mj.simulation.metrics import batch_run_metrics, run_metrics
 from cartpole_mj.simulation.trajectory import RECORDED, Trajectory
@@ -130,6 +130,11 @@ def test_a_batch_of_mixed_outcomes_has_each_runs_own_metrics() -> None:
         want = run_metrics(res.trajectory, st.config.plant_params.track_half_length,
                            st.config.control_period)
         assert _same({k: m[k] for k in want}, want)
+        # the angle and energies computed over the batch: with_energies's of the run's own columns
+        recorded = {c: np.array(res.trajectory[c]) for c in RECORDED}
+        own = with_energies(recorded, res.scheme, st.config.design.physical, st.config.swingup.kc)
+        for c in ("theta_wrapped", "E", "Ebar", "U", "Hd"):
+            assert np.asarray(res.trajectory[c]).tobytes() == np.asarray(own[c]).tobytes(), c
         seen.add("stabilized" if m["stabilized"] else "not stabilized")
         if m["switch_time"] is not None:
             seen.add("switched")
