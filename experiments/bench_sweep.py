@@ -129,7 +129,8 @@ def batch_stages(setups: list) -> dict[str, float]:
     per stage: ``models`` (the compiled MjModels, ``plant.mujoco_batch.cached_model``, and the
     per-run model fields, ``plant.mujoco_batch.parameter_values``), ``periods``
     (every control period of every run: the compiled batch, or the Python loop), ``results``
-    (trajectories with energies, run metrics, design check, per run), ``setup`` (the rest: designs,
+    (trajectories with energies, run metrics, design check: per run, and over the batch at once),
+    ``setup`` (the rest: designs,
     schemes, the batch, stacking)."""
     from cartpole_mj.compose import simulate as sim
     from cartpole_mj.plant import mujoco_batch as mb
@@ -158,6 +159,9 @@ def batch_stages(setups: list) -> dict[str, float]:
     count(sim, "run_loop", "periods")
     count(sim, "_result", "results")
     count(sim, "_design_check_metrics", "results")
+    for name in ("batch_energies", "batch_run_metrics"):  # the batch's results over all runs at once
+        if hasattr(sim, name):
+            count(sim, name, "results")
     c0 = time.process_time()
     try:
         run_setups(setups, "batch", nthread=1)

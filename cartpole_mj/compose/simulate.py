@@ -286,8 +286,16 @@ def batch_energies(columns: dict[str, np.ndarray], configs: Sequence[RunConfig])
     g = np.array([p.g for p in phys]).reshape(-1, 1)
     kc = np.array([c.swingup.kc for c in configs]).reshape(-1, 1)
     th, th_dot, x_dot = columns["theta"], columns["theta_dot"], columns["x_c_dot"]
-    return {"theta_wrapped": wrap_angle(th), "E": mechanical_energy(th, th_dot, x_dot, l, g),
-            "Ebar": new_energy(th, th_dot, x_dot, l, g, kc)}
+    out = {name: np.empty(th.shape) for name in ("theta_wrapped", "E", "Ebar")}
+    for i in range(0, th.shape[0], _BLOCK):  # a few runs at a time: small temporaries, reused
+        r = slice(i, i + _BLOCK)
+        out["theta_wrapped"][r] = wrap_angle(th[r])
+        out["E"][r] = mechanical_energy(th[r], th_dot[r], x_dot[r], l[r], g[r])
+        out["Ebar"][r] = new_energy(th[r], th_dot[r], x_dot[r], l[r], g[r], kc[r])
+    return out
+
+
+_BLOCK = 16  # runs per block of batch_energies
 
 
 def check_design(config: RunConfig) -> None:

@@ -355,8 +355,28 @@ def batch_run_metrics(columns: dict[str, np.ndarray], track_half_length: Any = N
     b, n = t.shape
     if n == 0:
         raise ValueError("no rows: a run has at least one control period")
-    tracks = (list(np.broadcast_to(np.asarray(track_half_length, dtype=float), (b,)).tolist())
-              if track_half_length is not None else [None] * b)
+    track = (np.broadcast_to(np.asarray(track_half_length, dtype=float), (b,))
+             if track_half_length is not None else None)
+    out: list[dict[str, Any] | None] = []
+    # blocks of a few runs: the (block, T) temporaries stay small and are reused by the allocator
+    # (whole-batch temporaries are fresh memory each, whose first touch costs more than the work)
+    for i in range(0, b, _BLOCK):
+        rows = slice(i, min(b, i + _BLOCK))
+        out += _block_metrics({k: np.asarray(v)[rows] for k, v in columns.items()},
+                              None if track is None else track[rows], control_period)
+    return out
+
+
+_BLOCK = 16
+"""Runs per block of :func:`batch_run_metrics` (and of ``compose.simulate.batch_energies``)."""
+
+
+def _block_metrics(columns: dict[str, np.ndarray], track_half_length: np.ndarray | None,
+                   control_period: float | None) -> list[dict[str, Any] | None]:
+    """:func:`batch_run_metrics` of one block of runs."""
+    t = columns["t"]
+    b, n = t.shape
+    tracks = track_half_length.tolist() if track_half_length is not None else [None] * b
     if "x_c_true" in columns:  # the measured and the true state differ: the one definition, per run
         out: list[dict[str, Any] | None] = []
         for i in range(b):
@@ -386,7 +406,7 @@ def batch_run_metrics(columns: dict[str, np.ndarray], track_half_length: Any = N
     out_rows = _outside_hold(theta)
     known = track_half_length is not None
     if known:
-        stop = np.abs(x_c) >= np.broadcast_to(np.asarray(track_half_length, dtype=float), (b,))[:, None]
+        stop = np.abs(x_c) >= np.asarray(track_half_length, dtype=float)[:, None]
         prev_stop = np.zeros_like(stop)
         prev_stop[:, 1:] = stop[:, :-1]
         contacts = np.count_nonzero(stop & ~prev_stop, axis=1).tolist()
