@@ -258,44 +258,15 @@ def design_plant(config: RunConfig) -> PlantParams:
 
 
 def with_energies(columns: dict[str, np.ndarray], scheme: ControlScheme,
-                  physical: Physical, kc: float, derived: dict[str, np.ndarray] | None = None
-                  ) -> dict[str, np.ndarray]:
-    """Add ``theta_wrapped``, ``E`` (4.4), ``Ebar`` (4.5), ``U`` (4.7) and ``Hd`` (nominal l, g).
-
-    ``derived``: ``theta_wrapped``, ``E`` and ``Ebar`` of these columns computed already (a batch
-    computes them for every run at once, :func:`batch_energies`)."""
+                  physical: Physical, kc: float) -> dict[str, np.ndarray]:
+    """Add ``theta_wrapped``, ``E`` (4.4), ``Ebar`` (4.5), ``U`` (4.7) and ``Hd`` (nominal l, g)."""
     x = ExplicitState(columns["theta"], columns["x_c"], columns["theta_dot"], columns["x_c_dot"])
     cols = dict(columns)
-    if derived is not None:
-        cols.update(derived)
-    else:
-        cols["theta_wrapped"] = wrap_angle(x.theta)
-        cols["E"] = mechanical_energy(x.theta, x.theta_dot, x.x_c_dot, physical.l, physical.g)
-        cols["Ebar"] = new_energy(x.theta, x.theta_dot, x.x_c_dot, physical.l, physical.g, kc)
+    cols["theta_wrapped"] = wrap_angle(x.theta)
+    cols["E"] = mechanical_energy(x.theta, x.theta_dot, x.x_c_dot, physical.l, physical.g)
+    cols["Ebar"] = new_energy(x.theta, x.theta_dot, x.x_c_dot, physical.l, physical.g, kc)
     cols["U"], cols["Hd"] = (np.asarray(a, dtype=float) for a in scheme.storages(x, columns["x_c_ref"]))
     return cols
-
-
-def batch_energies(columns: dict[str, np.ndarray], configs: Sequence[RunConfig]) -> dict[str, np.ndarray]:
-    """``theta_wrapped``, ``E`` (4.4) and ``Ebar`` (4.5) of every run of a batch at once over its
-    ``(B, T)`` columns (run ``i``'s nominal ``l``, ``g`` and ``kc`` as ``(B, 1)`` columns): row ``i``
-    is :func:`with_energies`'s of run ``i``, bit for bit (the same elementwise IEEE operations in the
-    same order)."""
-    phys = [c.design.physical for c in configs]
-    l = np.array([p.l for p in phys]).reshape(-1, 1)
-    g = np.array([p.g for p in phys]).reshape(-1, 1)
-    kc = np.array([c.swingup.kc for c in configs]).reshape(-1, 1)
-    th, th_dot, x_dot = columns["theta"], columns["theta_dot"], columns["x_c_dot"]
-    out = {name: np.empty(th.shape) for name in ("theta_wrapped", "E", "Ebar")}
-    for i in range(0, th.shape[0], _BLOCK):  # a few runs at a time: small temporaries, reused
-        r = slice(i, i + _BLOCK)
-        out["theta_wrapped"][r] = wrap_angle(th[r])
-        out["E"][r] = mechanical_energy(th[r], th_dot[r], x_dot[r], l[r], g[r])
-        out["Ebar"][r] = new_energy(th[r], th_dot[r], x_dot[r], l[r], g[r], kc[r])
-    return out
-
-
-_BLOCK = 16  # runs per block of batch_energies
 
 
 def check_design(config: RunConfig) -> None:
@@ -364,19 +335,17 @@ def finish_run(config: RunConfig, scheme: ControlScheme, rec: Recorder, wall: fl
 
 def _result(config: RunConfig, columns: dict[str, np.ndarray], scheme: ControlScheme, wall: float,
             why_invalid: str | None, extra: dict[str, Any] | None = None, strict: bool = True,
-            metrics: dict[str, Any] | None = None, derived: dict[str, np.ndarray] | None = None
-            ) -> RunResult:
+            metrics: dict[str, Any] | None = None) -> RunResult:
     """Trajectory and metrics of one finished run from its kept rows (:func:`finish_run`); raises
     :class:`SimulationError` if it is invalid (``strict``). ``metrics``: the run's
     :func:`~cartpole_mj.simulation.metrics.run_metrics` computed already (a batch computes them for
-    all its runs at once, :func:`~cartpole_mj.simulation.metrics.batch_run_metrics`); ``derived``:
-    its angle and energies computed already (:func:`batch_energies`)."""
+    all its runs at once, :func:`~cartpole_mj.simulation.metrics.batch_run_metrics`)."""
     if strict:
         if why_invalid is None and not all(np.isfinite(columns[c]).all() for c in _STATE_COLUMNS):
             why_invalid = "the state became non-finite: the run is invalid"
         if why_invalid is not None:
             raise SimulationError(why_invalid)
-    cols = with_energies(columns, scheme, config.design.physical, config.swingup.kc, derived)
+    cols = with_energies(columns, scheme, config.design.physical, config.swingup.kc)
     traj = Trajectory(cols, {"config": config.to_dict(), "wall_time_s": wall})
     if metrics is None:
         metrics = run_metrics(traj, config.plant_params.track_half_length, config.control_period)
@@ -595,9 +564,9 @@ def _run_batch(configs: list[RunConfig], idx: list[int], schemes: dict[int, Cont
     final_mode = np.asarray(stacked.mode)
     again = set(redo)
     # every run's metrics at once over the (B, n + 1) columns, equal to run_metrics of each run's
-    derived = batch_energies(columns, run)  # and their angles and energies
-    per_run = batch_run_metrics({**columns, "theta_wrapped": derived["theta_wrapped"]},
-                                np.array([c.plant_params.track_half_length for c in run]),
+    # (the energies stay per run: over the whole batch their (B, n + 1) arrays are fresh memory,
+    # whose first touch costs more than the per-run arithmetic, experiments/bench_batch_memory.py)
+    per_run = batch_run_metrics(columns, np.array([c.plant_params.track_half_length for c in run]),
                                 run[0].control_period)
     for j, i in enumerate(idx):
         if j in again:
@@ -608,8 +577,7 @@ def _run_batch(configs: list[RunConfig], idx: list[int], schemes: dict[int, Cont
         try:
             out[i] = _result(configs[i], cols, sc, wall, invalid[j],
                              {"wall_time_s": wall, "design": configs[i].design_source,
-                              **_design_check_metrics(configs[i])}, metrics=per_run[j],
-                             derived={k: v[j] for k, v in derived.items()})
+                              **_design_check_metrics(configs[i])}, metrics=per_run[j])
         except SimulationError as exc:
             out[i] = exc
     if redo:  # MuJoCo reset these runs' state or raised in them: the Python loop, as alone
