@@ -181,9 +181,9 @@ _RAW = _RawCompiler()
 def _same_sizes(raw: int, model: mujoco.MjModel) -> bool:
     """Whether the ``mjModel*`` at ``raw`` has every size of ``model`` (the struct opens with its
     ``int64`` sizes, ``nbuffer`` last: ``MjModel._sizes``)."""
-    sizes = np.asarray(model._sizes)
-    if sizes.dtype != np.int64 or sizes[-1] != model.nbuffer:  # pragma: no cover - another layout
-        return False
+    sizes = np.asarray(getattr(model, "_sizes", ()))
+    if sizes.dtype != np.int64 or not sizes.size or sizes[-1] != model.nbuffer:  # pragma: no cover
+        return False  # bindings of another layout: spec.compile() instead
     head = np.frombuffer((ctypes.c_int64 * sizes.size).from_address(raw), dtype=np.int64)
     return bool(np.array_equal(head, sizes))
 
