@@ -35,17 +35,21 @@ def _one(batch: int, duration: float, pre: bool) -> None:
     run_setups(bs._setups(BATCH_MIN, 0.01), "batch", nthread=1)  # load the compiled code
     n = round(duration / 0.001)
     if pre:  # the row buffer touched once, outside the timing; np.empty of that shape returns it
-        buf = np.empty((11, batch, n + 1))
+        make = getattr(mbc, "_rows_buffer", None)
+        buf = make((11, batch, n + 1)) if make is not None else np.empty((11, batch, n + 1))
         buf.reshape(-1)[::512] = 0.0
-        real = np.empty
+        if make is not None:  # the batch's row buffer comes from _rows_buffer: return the touched one
+            mbc._rows_buffer = lambda shape: buf if shape == buf.shape else make(shape)  # type: ignore[attr-defined]
+        else:  # an older tree: np.empty of that shape returns it
+            real = np.empty
 
-        class _Np:
-            def __getattr__(self, k: str):  # type: ignore[no-untyped-def]
-                return getattr(np, k)
+            class _Np:
+                def __getattr__(self, k: str):  # type: ignore[no-untyped-def]
+                    return getattr(np, k)
 
-            def empty(self, shape, *a, **k):  # type: ignore[no-untyped-def]
-                return buf if shape == buf.shape else real(shape, *a, **k)
-        mbc.np = _Np()  # type: ignore[assignment]
+                def empty(self, shape, *a, **k):  # type: ignore[no-untyped-def]
+                    return buf if shape == buf.shape else real(shape, *a, **k)
+            mbc.np = _Np()  # type: ignore[assignment]
     spent: dict[str, float] = {}
     orig = mbc.run_compiled_batch
 

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import ctypes
 import math
+import mmap
 from typing import Any
 
 import llvmlite.binding as _llb
@@ -146,6 +147,26 @@ def _probe(m, d):  # type: ignore[no-untyped-def]  # pragma: no cover - runs ins
     ip[1] = _addr(d)
 
 
+def _rows_buffer(shape: tuple[int, ...]) -> np.ndarray:
+    """An uninitialised float64 array of ``shape`` for the batch's rows, in fresh anonymous memory
+    *without* transparent huge pages (``MADV_NOHUGEPAGE``; numpy asks for huge pages on arrays of
+    4 MB and more). Measured on this project's VM: the first touch of 225 MB took 0.03-0.93 s of CPU
+    with huge pages (the kernel zeroes, and compacts memory for, each 2-MB page at its first touch)
+    against 0.10-0.13 s without, and the rows are written once, period by period
+    (``experiments/bench_batch_memory.py``). The array is a view of the mapping, which lives as long
+    as any view of it (the per-run columns). Where the platform has no ``mmap`` advice: ``np.empty``."""
+    nbytes = int(np.prod(shape)) * 8
+    advice = getattr(mmap, "MADV_NOHUGEPAGE", None)
+    if nbytes < (4 << 20) or advice is None or not hasattr(mmap, "MAP_ANONYMOUS"):
+        return np.empty(shape)
+    try:
+        buf = mmap.mmap(-1, nbytes, flags=mmap.MAP_PRIVATE | mmap.MAP_ANONYMOUS)
+        buf.madvise(advice)
+    except (OSError, ValueError):  # pragma: no cover - a platform without the advice
+        return np.empty(shape)
+    return np.frombuffer(buf, dtype=np.float64).reshape(shape)
+
+
 _OFFSETS: dict[str, int] = {}
 
 
@@ -233,7 +254,7 @@ def run_compiled_batch(plant: Any, scheme: Any, x0: ExplicitState, duration: flo
             mujoco.set_mjcb_control(prev)
     if not (probe[0] and probe[1]):  # pragma: no cover
         return None
-    data = np.empty((_NCOLS, nb, n + 1))
+    data = _rows_buffer((_NCOLS, nb, n + 1))
     subs = np.zeros(nb, dtype=np.int64)
     ks = np.zeros(nb, dtype=np.int64)
     schedules = getattr(reference, "schedules", None) or [reference] * nb
