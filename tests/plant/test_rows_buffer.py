@@ -32,6 +32,8 @@ def test_a_large_buffer_is_writable_and_its_views_outlive_it() -> None:
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="/proc/self/smaps")
 def test_a_large_buffer_has_no_huge_pages() -> None:
+    """Its mapping is advised MADV_NOHUGEPAGE (numpy's own arrays of this size are MADV_HUGEPAGE,
+    VmFlags ``hg``: the kernel then tries to compact memory for 2-MB pages at each first touch)."""
     a = _rows_buffer((11, 512, 1001))  # 45 MB, touched
     a.reshape(-1)[::512] = 0.0
     start = a.ctypes.data
@@ -41,7 +43,9 @@ def test_a_large_buffer_has_no_huge_pages() -> None:
         if "-" in head and all(c in "0123456789abcdef-" for c in head):
             lo, hi = (int(x, 16) for x in head.split("-"))
             if lo <= start < hi:
-                block = smaps[i + 1:i + 30]
+                block = smaps[i + 1:i + 40]
+                flags = next(x for x in block if x.startswith("VmFlags:")).split()[1:]
+                assert "nh" in flags and "hg" not in flags, flags  # MADV_NOHUGEPAGE, not HUGEPAGE
                 huge = next(x for x in block if x.startswith("AnonHugePages:"))
                 assert huge.split()[1] == "0", huge
                 return
