@@ -30,6 +30,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import math
+import os
 import sys
 import time
 from pathlib import Path
@@ -70,6 +71,8 @@ def long_recording(rows: int, seed: int = 0) -> tuple[dict, PlantParams]:
     return positions_only(full, seed), truth
 
 
+PROGRESS = False
+"""A progress bar on stderr (``--progress``)."""
 GOAL_CPU = 60.0
 """Issue 22 item 2: a 20-s recording at 1 kHz identified in at most this many seconds of CPU."""
 
@@ -96,22 +99,46 @@ def earlier_search(on: bool) -> None:
     ident.STOP_EARLY = ident.FAST_PI_ROLLOUT = not on
 
 
-def run(name: str, rec: dict, truth: PlantParams, pi_protocol: bool = False, earlier: bool = False) -> None:
-    for label, old in ((("earlier search", True),) if earlier else ()) + (("now", False),):
+BEFORE_FLAGS = {"SINGLE_BLAS_THREAD": (False, True), "SATURATED_WINDOWS": (False, True)}
+"""``identify``'s switches of issue 22's second speed-up and saturation handling: ``name -> (before,
+now)`` (``--before`` runs each recording with the first values too)."""
+
+
+def before_change(on: bool) -> None:
+    """Switch ``identify`` to the code before the one-BLAS-thread and saturated-window change (``on``)
+    or back."""
+    from cartpole_mj.sysid import identify as ident
+
+    for name, (old, new) in BEFORE_FLAGS.items():
+        setattr(ident, name, old if on else new)
+
+
+def run(name: str, rec: dict, truth: PlantParams, pi_protocol: bool = False, earlier: bool = False,
+        before: bool = False) -> None:
+    variants = ((("earlier search", True, True),) if earlier else ()) + \
+        ((("before", False, True),) if before else ()) + (("now", False, False),)
+    for label, old, prior in variants:
         earlier_search(old)
+        before_change(prior)
         try:
             run_one(f"{name} [{label}]", rec, truth, pi_protocol)
         finally:
             earlier_search(False)
+            before_change(False)
 
 
 def run_one(name: str, rec: dict, truth: PlantParams, pi_protocol: bool) -> None:
+    import resource
+
     head, held = split_recording(rec)
     t0 = time.process_time()
+    r0 = resource.getrusage(resource.RUSAGE_SELF)
     if pi_protocol:  # experiments/identify_pi.py's call
         res = identify([head], PlantParams(), nthread=1)
-    else:
-        res = identify([head], None, window=1.0, nthread=1)
+    else:  # the CLI's call with no options (`identify REC --out F`), on one thread
+        res = identify([head], None, window=1.0, nthread=1, progress=PROGRESS)
+    r1 = resource.getrusage(resource.RUSAGE_SELF)
+    rusage = r1.ru_utime + r1.ru_stime - r0.ru_utime - r0.ru_stime
     total = time.process_time() - t0
     errors = relative_errors(res.params, truth)
     stages = ", ".join(f"{k} {v:.1f}" for k, v in res.timing.items())
@@ -123,7 +150,7 @@ def run_one(name: str, rec: dict, truth: PlantParams, pi_protocol: bool) -> None
                  f"{other['first_scan_rss']:.4g}, {how})")
     print(f"{name}: {len(rec['t'])} rows, {res.windows} of {res.windows_available} windows of "
           f"{res.window:g} s fitted; structure {res.params.inner_loop.upper()}{tried}")
-    print(f"  CPU {total:.1f} s   ({stages})   goal <= {GOAL_CPU:g} s: "
+    print(f"  CPU {total:.1f} s (getrusage {rusage:.1f} s, load {os.getloadavg()[0]:.1f})   ({stages})   goal <= {GOAL_CPU:g} s: "
           f"{'met' if total <= GOAL_CPU else 'NOT met'}")
     print("  combinations, relative error: " + ", ".join(f"{k} {100 * v:.2f} %" for k, v in errors.items()
                                                          if k not in ("ki_per_mass", "measurement_delay")))
@@ -147,21 +174,29 @@ def main() -> None:
     ap.add_argument("--pi", default="", metavar="NAMES",
                     help="hidden PI drives of experiments/calibrate_hidden.py (NAME_exact: exact positions)")
     ap.add_argument("--earlier", action="store_true", help="also the search before issue 22's speed-up")
+    ap.add_argument("--before", action="store_true",
+                    help="also the code before the one-BLAS-thread and saturated-window change")
+    ap.add_argument("--cli", action="store_true",
+                    help="PI drives fitted as the CLI does with no option (1-s windows, no base plant)")
+    ap.add_argument("--progress", action="store_true", help="progress bar on stderr")
     args = ap.parse_args()
+    global PROGRESS
+    PROGRESS = args.progress
     from tests.sysid_hidden import HIDDEN_PLANTS, hidden_recording, hidden_truth
 
     for name in filter(None, args.plants.split(",")):
         h = HIDDEN_PLANTS[name]
         rec = hidden_recording(h, args.seed, args.duration, 0.001)
         run(f"hidden plant {name} (delay {h.delay * 1e3:g} ms), {args.duration:g} s at 1 kHz", rec,
-            hidden_truth(h), earlier=args.earlier)
+            hidden_truth(h), earlier=args.earlier, before=args.before)
     for name in filter(None, args.pi.split(",")):
         rec, truth = pi_recording(name)
-        run(f"hidden PI drive {name}, 20 s at 1 kHz", rec, truth, pi_protocol=True, earlier=args.earlier)
+        run(f"hidden PI drive {name}, 20 s at 1 kHz" + (" (the CLI's call)" if args.cli else ""), rec, truth,
+            pi_protocol=not args.cli, earlier=args.earlier, before=args.before)
     if args.long:
         rec, truth = long_recording(args.long)
         run(f"long recording ({args.long} rows at 1 kHz)", rec, dataclasses.replace(truth),
-            earlier=args.earlier)
+            earlier=args.earlier, before=args.before)
 
 
 if __name__ == "__main__":

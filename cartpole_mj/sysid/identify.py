@@ -108,6 +108,22 @@ of its delay scan's short fits leaves less than this many times the RSS of the f
 best on the same scan windows (same evaluations each); else the first is kept without that fit (a
 structure twice as far from the data on the same windows cannot win the BIC: the criterion is
 decided; the output's ``structure.other_loop`` says which)."""
+SINGLE_BLAS_THREAD = True
+"""Run the fit's linear algebra on one OpenBLAS thread (:mod:`cartpole_mj.sysid.blas_threads`: its
+spinning workers made the small SVDs and products of the fit 10-30 x dearer in CPU on a loaded
+machine); False: the libraries' default threads (the benchmark's earlier search)."""
+SATURATION_PAD = 0.05
+"""Rows within this many seconds of a saturated row are left out with it (the linear start's filter
+blurs where a saturated run begins and ends by about half its 41-ms window)."""
+MIN_CLEAN_WINDOWS = 4
+"""Fewest windows clear of the limit for the saturated rows to be left out (else the limit is fitted
+jointly on every window, as without :data:`SATURATED_WINDOWS`)."""
+FORCE_ALONE_NFEV = 15
+"""Evaluations of the force limit's own fit on the saturated windows (one field)."""
+SATURATED_WINDOWS = True
+"""Where the linear start finds the drive at its force limit (:data:`SATURATION_MIN`), the fit leaves
+the saturated rows out (:func:`_saturation_mask`) and fits the limit alone on them after; False: the
+limit fitted jointly on every row (before)."""
 NEIGHBOUR_NFEV = 5
 """Evaluations of each neighbour's refit on every window (warm-started from the winner)."""
 SCAN_WINDOWS = 5
@@ -171,6 +187,10 @@ class Identification:
     """Windows the recordings hold (``windows`` of them were fitted: :data:`MAX_FIT_STEPS`)."""
     length: dict[str, Any] = field(default_factory=dict)
     """Where ``l`` comes from and what was fixed by convention (:func:`length_rule`)."""
+    saturated_ratio: float = float("nan")
+    """The noise ratio of the force limit's own fit on the windows at the limit, when the saturated
+    rows were left out of the main fit (:data:`SATURATED_WINDOWS`; nan otherwise). Above
+    :data:`POOR_RATIO` the verdict is poor: the model does not explain the drive at its limit."""
 
     @property
     def noise_ratio(self) -> float:
@@ -182,7 +202,8 @@ class Identification:
         """``"good"`` or ``"poor"`` (:attr:`noise_ratio` above :data:`POOR_RATIO`, or not finite, or a
         fitted field the recordings cannot tell: :attr:`unidentifiable`)."""
         r = self.noise_ratio
-        return "good" if math.isfinite(r) and r <= POOR_RATIO and not self.unidentifiable else "poor"
+        sat_ok = math.isnan(self.saturated_ratio) or self.saturated_ratio <= POOR_RATIO
+        return "good" if math.isfinite(r) and r <= POOR_RATIO and sat_ok and not self.unidentifiable else "poor"
 
     def unbounded_combinations(self) -> tuple[str, ...]:
         """Combinations whose 95 % interval is unbounded (a bound not finite: the recordings do not
@@ -209,7 +230,8 @@ class Identification:
                 "combinations": {k: _combination_entry(k, v, k in self.unbounded_combinations())
                                  for k, v in self.combinations.items()},
                 "structure": self.structure, "timing": self.timing, "length": self.length,
-                "windows_available": self.windows_available}
+                "windows_available": self.windows_available,
+                "saturated_noise_ratio": self.saturated_ratio}
 
 
 UNBOUNDED_REASON = ("unbounded: the recording does not determine it (it depends on a fitted field "
@@ -264,6 +286,11 @@ class _Windows:
     x: np.ndarray
     e0: np.ndarray  # PI integral state at each start, rebuilt with the base plant (a start value)
     rows: np.ndarray | None = None  # (W, 2): recording index and row of each window's start
+    mask: np.ndarray | None = None  # (W, n) bool: the rows compared (None: all; False: left out)
+
+    def observed(self) -> np.ndarray:
+        """``(W, n)`` weights of the compared rows (1) and of those left out (0)."""
+        return np.ones(self.theta.shape) if self.mask is None else self.mask.astype(float)
 
     def cmd(self, delay: int) -> np.ndarray:
         """``(W, n)`` commands acting in each period for an actuation delay of ``delay`` periods."""
@@ -271,12 +298,19 @@ class _Windows:
 
 
 def _windows(recordings: list[dict[str, np.ndarray]], window: float, lead: int = 0,
-             base: PlantParams | None = None) -> _Windows:
+             base: PlantParams | None = None, forbidden: list[np.ndarray] | None = None) -> _Windows:
+    """The recordings cut into windows of ``window`` s after ``lead`` periods. ``forbidden`` (per
+    recording, a boolean per row: rows the model cannot explain, e.g. a drive at its force limit):
+    a window that starts on a forbidden row starts at the next allowed one instead, compares only up
+    to the next forbidden row or its own end (the rest masked: :attr:`_Windows.mask`), and is dropped
+    when fewer than :data:`MIN_WINDOW_SHARE` of its rows remain; the windows still tile the recording
+    (no row compared twice)."""
     from cartpole_mj.sysid.replay import estimate_velocity, pi_integral
 
     parts = []
     ts_all = set()
-    for cols in recordings:
+    masked = forbidden is not None
+    for ri, cols in enumerate(recordings):
         info = check_recording(cols, base)
         ts, rows = info.control_period, info.rows
         ts_all.add(ts)
@@ -284,21 +318,46 @@ def _windows(recordings: list[dict[str, np.ndarray]], window: float, lead: int =
             raise ParameterError("window", f"{window!r} s is shorter than two control periods ({ts:g} s)")
         n, count = count_windows(info, window, lead, "a recording")
         starts = lead + np.arange(count) * n
+        mask = np.ones((count, n), dtype=bool)
+        if masked:
+            starts, mask = _allowed(starts, n, np.asarray(forbidden[ri][:rows], dtype=bool), rows)
+            count = len(starts)
         w = estimate_velocity(cols["theta"][:rows], ts)
         v = estimate_velocity(cols["x_c"][:rows], ts)
-        idx = starts[:, None] + np.arange(n)[None, :]
-        hist = cols["v_bar"][starts[:, None] - lead + np.arange(lead + n)[None, :]]
+        idx = np.minimum(starts[:, None] + np.arange(n)[None, :], rows - 2)
+        hist = cols["v_bar"][np.minimum(starts[:, None] - lead + np.arange(lead + n)[None, :], rows - 2)]
         if base is not None and base.inner_loop == "pi":
             e0 = pi_integral(cols, base, ts, _delay_periods(base, ts) or 0)[starts]
         else:
             e0 = np.zeros(count)
         parts.append((cols["theta"][starts], cols["x_c"][starts], w[starts], v[starts], hist,
                       cols["theta"][idx + 1], cols["x_c"][idx + 1], e0,
-                      np.column_stack([np.full(count, len(parts)), starts]), n))
+                      np.column_stack([np.full(count, len(parts)), starts]), mask, n))
     if len(ts_all) != 1 or len({p[-1] for p in parts}) != 1:
         raise ParameterError("RECORDING", f"recordings have different control periods {sorted(ts_all)}")
-    cat = [np.concatenate([p[i] for p in parts]) for i in range(9)]
-    return _Windows(ts_all.pop(), parts[0][-1], lead, *cat)
+    cat = [np.concatenate([p[i] for p in parts]) for i in range(10)]
+    return _Windows(ts_all.pop(), parts[0][-1], lead, *cat[:9], mask=cat[9] if masked else None)
+
+
+MIN_WINDOW_SHARE = 0.2
+"""A window of which fewer than this share of the rows can be compared (the rest forbidden: a drive
+at its limit) is left out of the fit."""
+
+
+def _allowed(starts: np.ndarray, n: int, forbidden: np.ndarray, rows: int) -> tuple[np.ndarray, np.ndarray]:
+    """Window starts moved off forbidden rows and the mask of each window's compared rows
+    (:func:`_windows`)."""
+    ok = ~forbidden[:rows]
+    ok[rows - 1:] = False  # the last row has no command: never a start
+    good, bad = np.flatnonzero(ok), np.append(np.flatnonzero(~ok), rows)
+    i = np.searchsorted(good, starts)
+    s = np.where(i < len(good), good[np.minimum(i, len(good) - 1)], rows)
+    nxt = bad[np.searchsorted(bad, s)]  # the first forbidden row after each new start
+    # compared rows s + 1 .. s + length: before the next forbidden row, within the window's own end
+    length = np.minimum(nxt - 1, np.minimum(starts + n, rows - 1)) - s
+    keep = length >= max(2, MIN_WINDOW_SHARE * n)
+    mask = np.arange(n)[None, :] < length[keep, None]
+    return s[keep].astype(int), mask
 
 
 def _delay_periods(params: PlantParams, ts: float) -> int | None:
@@ -549,7 +608,14 @@ class _Problem:
 
     def _errors(self, th: np.ndarray, xc: np.ndarray, rows: np.ndarray) -> np.ndarray:
         r = np.stack([(th - self.win.theta[rows]) * self.w[0], (xc - self.win.x[rows]) * self.w[1]])
-        return np.where(np.isfinite(r), r, 1e3)  # (2, B, n)
+        r = np.where(np.isfinite(r), r, 1e3)  # (2, B, n)
+        return r if self.win.mask is None else r * self.win.mask[rows]  # rows left out: 0
+
+    @property
+    def observations(self) -> int:
+        """Residuals compared (theta and x_c of every row not left out: :attr:`_Windows.mask`)."""
+        m = self.win.mask
+        return 2 * (self.win.theta.size if m is None else int(m.sum()))
 
     def residual(self, z: np.ndarray) -> np.ndarray:
         plant = self.plant(z)
@@ -663,7 +729,7 @@ class _Fit:
 
     def bic(self) -> float:
         """Schwarz's criterion ``N ln(RSS / N) + k ln N`` of the whitened residual."""
-        n = len(self.residual)
+        n = self.problem.observations
         return n * math.log(max(self.rss, 1e-300) / n) + self.k * math.log(n)
 
 
@@ -686,7 +752,7 @@ def _select_windows(win: _Windows, max_steps: int, substeps: int) -> _Windows:
     idx = np.unique(np.linspace(0, nw - 1, keep).round().astype(int))
     return _Windows(win.ts, win.n, win.lead, win.theta0[idx], win.x0[idx], win.w0[idx], win.v0[idx],
                     win.hist[idx], win.theta[idx], win.x[idx], win.e0[idx],
-                    None if win.rows is None else win.rows[idx])
+                    None if win.rows is None else win.rows[idx], None if win.mask is None else win.mask[idx])
 
 
 def _delay_candidates(base: PlantParams, ts: float, scan: bool, delay_periods: tuple[int, ...] | None,
@@ -767,6 +833,19 @@ def identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None =
         otherwise ``l`` is fitted in place of ``m_rod`` (held at the base's: the default plant's 0,
         an equivalent point mass). The output's ``length`` says which, and what was fixed by convention.
     """
+    from cartpole_mj.sysid.blas_threads import single_blas_thread
+
+    with single_blas_thread(SINGLE_BLAS_THREAD):
+        return _identify(recordings, base, fit, window, delay_periods, max_nfev, m_c_known=m_c_known,
+                         max_delay=max_delay, inner_loop=inner_loop, max_fit_steps=max_fit_steps,
+                         progress=progress, nthread=nthread, length_known=length_known)
+
+
+def _identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None,
+              fit: tuple[str, ...] | None, window: float, delay_periods: tuple[int, ...] | None,
+              max_nfev: int, *, m_c_known: bool, max_delay: float, inner_loop: str, max_fit_steps: int,
+              progress: bool, nthread: int | None, length_known: bool | None) -> Identification:
+    """:func:`identify`, its BLAS on one thread."""
     import time
 
     from tqdm import tqdm
@@ -800,6 +879,7 @@ def identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None =
                                              max_delay)
     ts = win.ts
     nw_all = len(win.theta0)
+    grid = win  # every window, none left out (the force limit's windows come from it)
     win = _select_windows(win, max_fit_steps, substeps)
     floors = {c: float(np.sqrt(np.mean([noise_floor(rec[c][:i.rows], c)["floor"] ** 2
                                          for rec, i in zip(recordings, infos, strict=True)])))
@@ -813,6 +893,23 @@ def identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None =
     length = length_rule(base, bool(length_known), lin.length_fitted, lin.l_eq if auto else math.nan)
     lap("linear start")
     fit_force = try_pi and lin.saturation >= SATURATION_MIN and (auto or "force_limit" in fit)
+    left_out: dict[str, Any] | None = None
+    if fit_force and auto and SATURATED_WINDOWS and lin.saturated_rows:
+        # the rows at the limit (and SATURATION_PAD around them) left out of the fit; the limit is
+        # fitted alone on the windows that hold them once the rest is identified (_force_alone)
+        forbidden = [_pad(f, round(SATURATION_PAD / ts)) for f in lin.saturated_rows]
+        clean = _windows(recordings, window, win.lead, base, forbidden)
+        left_out = {"rows": int(sum(f[:i.rows].sum() for f, i in zip(forbidden, infos, strict=True))),
+                    "of_rows": int(sum(i.rows for i in infos)), "pad": SATURATION_PAD,
+                    "windows_kept": len(clean.theta0), "windows_grid": nw_all}
+        if len(clean.theta0) >= MIN_CLEAN_WINDOWS:
+            nw_all = len(clean.theta0)
+            win = _select_windows(clean, max_fit_steps, substeps)
+            fit_force = False
+            left_out["forbidden"] = forbidden
+        else:
+            left_out["fallback"] = (f"only {len(clean.theta0)} windows clear of the limit (fewer than "
+                                    f"{MIN_CLEAN_WINDOWS}): the limit fitted jointly on every window")
     core = tuple(f for f in fit if f not in ("ki", "force_limit"))
     pi_fields = (*core, "ki", *(("force_limit",) if fit_force else ())) if auto else fit
     p_fields = core if auto else tuple(f for f in fit if f != "ki")
@@ -928,7 +1025,7 @@ def identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None =
             # the neighbours on every window, warm-started from the winner (a delay one step off
             # with compensating masses and kv fits almost as well: decide on all the data)
             bar.set_description(f"identify: neighbours ({label})")
-            s2 = max(final.rss / max(1, len(final.residual) - len(final.sol.x)), 1.0)
+            s2 = max(final.rss / max(1, final.problem.observations - len(final.sol.x)), 1.0)
             for e in (d_best - 1, d_best + 1):
                 if e in candidates:
                     s = dataclasses.replace(final.params, actuation_delay=e * base.timestep)
@@ -1008,12 +1105,24 @@ def identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None =
                                "windows": nw, "rss": best.rss, "k": best.k, "bic": best.bic()})
     finally:
         bar.close()
+    alone = None
+    if left_out is not None and "forbidden" in left_out and best.problem.pi:
+        alone = _force_alone(best, grid, left_out["forbidden"], recordings, floors, max_fit_steps, substeps,
+                             nthread, windows_for)
+        lap("force limit alone")
     loop_note = {"linear_rss": {"p": lin_p, "pi": lin_pi if try_pi else None},
                  "pi_linear_ratio": PI_LINEAR_RATIO, "pi_try_ratio": PI_TRY_RATIO,
-                 "force_limit": _force_note(best, fit_force, lin.saturation, try_pi),
+                 "force_limit": _force_note(best, fit_force, lin.saturation, try_pi, left_out, alone),
                  "other_loop": other_loop, "structure_scan_ratio": STRUCTURE_SCAN_RATIO}
     res = _result(best, win, floors, tried, scanned, structures, timing, nw_all, m_c_known, base, clock, lap,
                   loop_note)
+    if alone is not None:  # the limit fitted alone: its value and interval join the estimates
+        v, lo, hi, rel = alone["value"], alone["ci95"][0], alone["ci95"][1], alone["rel_sigma"]
+        res = dataclasses.replace(res, params=dataclasses.replace(res.params, force_limit=v),
+                                  estimates={**res.estimates, "force_limit": v},
+                                  ci_low={**res.ci_low, "force_limit": lo}, ci_high={**res.ci_high, "force_limit": hi},
+                                  rel_sigma={**res.rel_sigma, "force_limit": rel},
+                                  saturated_ratio=alone["noise_ratio"])
     return dataclasses.replace(res, length={**length, "l": res.params.l})
 
 
@@ -1056,9 +1165,27 @@ def length_rule(base: PlantParams, known: bool, fitted: bool, l_eq: float) -> di
             "the same motion has up to 1/3 more mass); give the measured l and m_c in --base-plant-file"}
 
 
-def _force_note(best: _Fit, fitted: bool, saturation: float, looked: bool) -> dict[str, Any]:
-    """Whether the force limit was identified, and why (JSON ``structure.force_limit``)."""
+def _force_note(best: _Fit, fitted: bool, saturation: float, looked: bool,
+                left_out: dict[str, Any] | None = None, alone: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Whether the force limit was identified, and why (JSON ``structure.force_limit``; with
+    ``left_out``: the saturated rows left out of the fit, ``alone``: the limit's own fit on them)."""
     value = best.params.force_limit
+    if left_out is not None:
+        info = {k: v for k, v in left_out.items() if k != "forbidden"}
+        share = info["rows"] / max(1, info["of_rows"])
+        if alone is not None:
+            return {"identified": True, "value": alone["value"], "saturation": saturation,
+                    "left_out": {**info, "share": share}, "fitted_alone": alone,
+                    "note": f"the drive saturates in {100 * saturation:.2g} % of the rows: those rows (and "
+                    f"{SATURATION_PAD * 1e3:g} ms around them, {100 * share:.2g} % of the rows) were left out of "
+                    f"the fit ({info['windows_kept']} windows kept, moved off or cut before them), and the "
+                    f"limit was fitted alone on the {alone['windows']} windows that hold them, every other "
+                    f"field held: {alone['value']:.4g} N (residual there {alone['noise_ratio']:.3g} x the "
+                    "noise floor)"}
+        if "fallback" in info:
+            note = _force_note(best, fitted, saturation, looked)
+            return {**note, "left_out": {**info, "share": share},
+                    "note": f"{note['note']}; {info['fallback']}"}
     if "force_limit" in best.problem.fit:
         return {"identified": True, "value": value, "saturation": saturation,
                 "note": f"the drive saturates in {100 * saturation:.2g} % of the rows: fitted"}
@@ -1072,9 +1199,58 @@ def _force_note(best: _Fit, fitted: bool, saturation: float, looked: bool) -> di
             "never reaches has no effect on it; excite harder, or give the drive's limit in the base plant)"}
 
 
+def _pad(flags: np.ndarray, rows: int) -> np.ndarray:
+    """``flags`` widened by ``rows`` rows on each side."""
+    f = np.asarray(flags, dtype=bool)
+    if rows <= 0 or not f.any():
+        return f.copy()
+    return np.convolve(f.astype(np.int8), np.ones(2 * rows + 1, dtype=np.int8), mode="same") > 0
+
+
+def _take(win: _Windows, idx: np.ndarray) -> _Windows:
+    """The windows ``idx`` of ``win``."""
+    return _Windows(win.ts, win.n, win.lead, win.theta0[idx], win.x0[idx], win.w0[idx], win.v0[idx],
+                    win.hist[idx], win.theta[idx], win.x[idx], win.e0[idx],
+                    None if win.rows is None else win.rows[idx], None if win.mask is None else win.mask[idx])
+
+
+def _force_alone(best: _Fit, grid: _Windows, forbidden: list[np.ndarray], recordings: list[dict[str, np.ndarray]],
+                 floors: dict[str, float], max_steps: int, substeps: int, nthread: int | None,
+                 windows_for: Any) -> dict[str, Any] | None:
+    """The force limit fitted alone (every other field and the delay held at ``best``'s, identified
+    on the rows below the limit) on the windows of ``grid`` that hold saturated rows, from the peak
+    force the recorded motion implies with ``best``'s plant
+    (:func:`cartpole_mj.sysid.saturation.implied_peak`: at the limit, the motion is the limit's).
+    Returns its value, 95 % interval, sigma / value, residual against the noise floor and windows."""
+    from cartpole_mj.sysid.saturation import implied_peak
+
+    n = grid.n
+    assert grid.rows is not None
+    hit = np.array([forbidden[int(r)][int(k) + 1:int(k) + n + 1].any() for r, k in grid.rows], dtype=bool)
+    if not hit.any():
+        return None
+    sat = _select_windows(_take(grid, np.flatnonzero(hit)), max_steps, substeps)
+    params = best.params
+    peak = max(implied_peak(rec, params) for rec in recordings)
+    start = dataclasses.replace(params, force_limit=float(min(max(peak, 1e-2), params.force_limit)))
+    pr = _Problem(windows_for(start, True, sat), params, ("force_limit",), best.problem.d, True, floors, start,
+                  nthread, None)
+    f = _fit(pr, start, FORCE_ALONE_NFEV)
+    J = f.sol.jac if f.sol.jac is not None else pr.jac(f.sol.x)
+    J = J.toarray() if hasattr(J, "toarray") else np.asarray(J)
+    s2 = max(f.rss / max(1, pr.observations - J.shape[1]), 1.0)
+    cov, blind = _covariance(J, s2, 1, ("force_limit",))
+    value = f.params.force_limit
+    sigma = math.inf if blind else float(math.sqrt(max(cov[0, 0], 0.0)) * pr.scale[0])
+    return {"value": value, "ci95": [max(value - 1.96 * sigma, 0.0), value + 1.96 * sigma],
+            "rel_sigma": sigma / value if value > 0 else math.inf, "start": start.force_limit,
+            "noise_ratio": _noise_ratio(f, floors), "windows": len(sat.theta0), "evaluations": int(f.sol.nfev)}
+
+
 def _noise_ratio(f: _Fit, floors: dict[str, float]) -> float:
     r = f.residual.reshape(2, -1)
-    return float(max(np.sqrt(np.mean(r[0] ** 2)), np.sqrt(np.mean(r[1] ** 2))))
+    m = max(1, f.problem.observations // 2)
+    return float(max(np.sqrt(np.sum(r[0] ** 2) / m), np.sqrt(np.sum(r[1] ** 2) / m)))
 
 
 def _result(best: _Fit, win: _Windows, floors: dict[str, float], tried: dict[int, _Fit], scanned: bool,
@@ -1085,7 +1261,7 @@ def _result(best: _Fit, win: _Windows, floors: dict[str, float], tried: dict[int
     p = pr.p
     J = sol.jac if sol.jac is not None and sol.jac.shape[0] == len(r) else pr.jac(sol.x)
     J = J.toarray() if hasattr(J, "toarray") else J
-    dof = max(1, len(r) - J.shape[1])
+    dof = max(1, pr.observations - J.shape[1])
     s2 = max(best.rss / dof, 1.0)  # whitened: never below the measurement noise's variance
     cov_full, unidentifiable = _covariance(J, s2, p, pr.fit)
     cov = cov_full * np.outer(pr.scale, pr.scale)
@@ -1107,12 +1283,14 @@ def _result(best: _Fit, win: _Windows, floors: dict[str, float], tried: dict[int
         scan = {d: 0.5 * f.rss for d, f in sorted(tried.items())}
     combos = _combination_intervals(params, pr.fit, cov, delay_ci, unidentifiable)
     R = r.reshape(2, len(win.theta0), win.n)
-    per_th = np.sqrt(np.mean((R[0] / pr.w[0]) ** 2, axis=1))
-    per_x = np.sqrt(np.mean((R[1] / pr.w[1]) ** 2, axis=1))
+    obs = pr.win.observed()
+    per_n = np.maximum(obs.sum(axis=1), 1.0)
+    per_th = np.sqrt(np.sum((R[0] / pr.w[0]) ** 2, axis=1) / per_n)
+    per_x = np.sqrt(np.sum((R[1] / pr.w[1]) ** 2, axis=1) / per_n)
     lap("intervals")
     return Identification(params, est, lo, hi, rel,
-                          float(np.sqrt(np.mean((R[0] / pr.w[0]) ** 2))),
-                          float(np.sqrt(np.mean((R[1] / pr.w[1]) ** 2))),
+                          float(np.sqrt(np.sum((R[0] / pr.w[0]) ** 2) / per_n.sum())),
+                          float(np.sqrt(np.sum((R[1] / pr.w[1]) ** 2) / per_n.sum())),
                           len(win.theta0), win.n * win.ts, win.ts, scan,
                           tuple(per_th.tolist()), tuple(per_x.tolist()), floors["theta"], floors["x_c"],
                           unidentifiable, combinations=combos, scale="m_c" if m_c_known else "relative",

@@ -91,6 +91,10 @@ class LinearFit:
     pi_starts: dict[int, PlantParams] = dataclasses.field(default_factory=dict)
     pi_cost: dict[int, float] = dataclasses.field(default_factory=dict)
     saturation: float = 0.0
+    saturated_rows: tuple[np.ndarray, ...] = ()
+    """With ``pi=True`` and a physical PI start: per recording, a boolean per row, True where that
+    start finds the drive at its limit (the rows of :attr:`saturation`; rows past :data:`MAX_ROWS`
+    and the filter's edges False: not looked at)."""
 
 
 def length_in_reach(l_eq: float, l: float) -> bool:
@@ -137,7 +141,8 @@ def linear_fit(recordings: list[dict[str, np.ndarray]], base: PlantParams, contr
     ts = control_period
     k = max(7, round(FILTER_SECONDS / ts) | 1)
     rows_p, y_p, rows_c, y_c, extra = [], [], [], [], []
-    for cols in recordings:
+    used: list[int] = []  # the recordings fitted (a too short one is skipped)
+    for index, cols in enumerate(recordings):
         n = min(len(cols["t"]), MAX_ROWS)
         if n < 3 * k:
             continue
@@ -153,6 +158,7 @@ def linear_fit(recordings: list[dict[str, np.ndarray]], base: PlantParams, contr
         rows_c.append(np.column_stack([np.zeros_like(v), vd, np.tanh(v / _EPS_X), c * wd - s * w * w])[keep])
         y_c.append(v[keep])
         extra.append((u, k, keep, x))
+        used.append(index)
     if not rows_p:
         raise ParameterError("RECORDING", f"too short for the linear start fit ({3 * k} rows needed)")
     A_p, b_p = np.concatenate(rows_p), np.concatenate(y_p)
@@ -181,19 +187,27 @@ def linear_fit(recordings: list[dict[str, np.ndarray]], base: PlantParams, contr
     pi_starts: dict[int, PlantParams] = {}
     pi_cost: dict[int, float] = {}
     saturation = 0.0
+    saturated_rows: tuple[np.ndarray, ...] = ()
     if pi:
         best_pi = math.inf
         for dd in delay_steps:
             got = _pi_start(base, a, A_c, b_c, extra, ts, dd, fit_l)
             if got is None:
                 continue
-            pi_cost[dd], start, sat = got
+            pi_cost[dd], start, sat, sat_rows = got
             pi_starts[dd] = start
             if pi_cost[dd] < best_pi:
                 best_pi, saturation = pi_cost[dd], sat
+                flags = [np.zeros(len(c["t"]), dtype=bool) for c in recordings]
+                at = 0
+                for index, (_, _, keep, x) in zip(used, extra, strict=True):
+                    rows = np.arange(len(x))[keep]
+                    flags[index][rows] = sat_rows[at:at + len(rows)]
+                    at += len(rows)
+                saturated_rows = tuple(flags)
     return LinearFit(starts.get(d, dataclasses.replace(base, actuation_delay=d * base.timestep)), d, costs,
                      {"pendulum": tuple(float(v) for v in a), "cart": tuple(float(v) for v in cc)}, starts,
-                     l_eq, fit_l, pi_starts, pi_cost, saturation)
+                     l_eq, fit_l, pi_starts, pi_cost, saturation, saturated_rows)
 
 
 SEGMENT_SECONDS = 1.0
@@ -227,9 +241,33 @@ def _lsq(A: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.linalg.lstsq(As.T @ As, As.T @ b, rcond=None)[0] / s
 
 
+def _lsq_offsets(A: np.ndarray, b: np.ndarray, group: np.ndarray, use: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """Least squares of ``b ~ A coef + offset[group]`` over the rows ``use``: ``(coef, offset)`` (a
+    group without a used row gets offset 0). The same solution as one indicator column per group
+    (Frisch-Waugh-Lovell: the columns and the target demeaned within each group), without the
+    ``rows x groups`` matrix those columns make: that grew as the square of the recording's length
+    (one group per :data:`SEGMENT_SECONDS`; 300 000 rows: 300 groups, a 300 000 x 300 matrix per pass
+    and candidate delay)."""
+    g = int(group.max()) + 1 if group.size else 1
+    gu = group[use]
+    cnt = np.bincount(gu, minlength=g).astype(float)
+    has = cnt > 0
+    cnt[~has] = 1.0
+    Au, bu = A[use], b[use]
+    mean_a = np.stack([np.bincount(gu, weights=Au[:, j], minlength=g) for j in range(A.shape[1])], axis=1)
+    mean_a /= cnt[:, None]
+    mean_b = np.bincount(gu, weights=bu, minlength=g) / cnt
+    coef = _lsq(Au - mean_a[gu], bu - mean_b[gu])
+    offset = np.where(has, mean_b - mean_a @ coef, 0.0)
+    return coef, offset
+
+
 def _pi_start(base: PlantParams, a: np.ndarray, A_c: np.ndarray, b_c: np.ndarray, extra: list,
-              ts: float, d: int, fit_l: bool = False) -> tuple[float, PlantParams, float] | None:
-    """The PI loop's start at delay ``d`` [timesteps]: ``(residual sum of squares, plant, saturation)``
+              ts: float, d: int, fit_l: bool = False
+              ) -> tuple[float, PlantParams, float, np.ndarray] | None:
+    """The PI loop's start at delay ``d`` [timesteps]: ``(residual sum of squares, plant, saturation,
+    saturated rows)`` (the last: a boolean per regression row)
     (``fit_l``: the pendulum mapped as in :func:`_to_params`, ``l`` from ``l_eq``).
 
     The cart's equation with the PI loop (``e`` the integral of the speed error, EQUATIONS.md
@@ -265,16 +303,14 @@ def _pi_start(base: PlantParams, a: np.ndarray, A_c: np.ndarray, b_c: np.ndarray
         run_starts = np.cumsum(np.diff(wide.astype(int), prepend=0) == -1)
         _, off = np.unique(np.stack([seg_id, run_starts]), axis=1, return_inverse=True)
         off = off.ravel()
-        O = np.zeros((len(off), int(off.max()) + 1))
-        O[np.arange(len(off)), off] = 1.0
-        A = np.column_stack([ucol, A_c[:, 1:], ecol, O])
+        A = np.column_stack([ucol, A_c[:, 1:], ecol])
         use = ~wide
-        coef = _lsq(A[use], b_c[use])
+        coef, offsets = _lsq_offsets(A, b_c, off, use)
         if not (coef[1] < 0 and coef[4] > 0):
             break  # not physical: keep the last pass that was
-        res = A @ coef - b_c
+        res = A @ coef + offsets[off] - b_c
         r = res[use]
-        good = (coef, res, use, A, O, float(r @ r) * len(b_c) / max(1, int(use.sum())))
+        good = (coef, res, use, offsets[off], float(r @ r) * len(b_c) / max(1, int(use.sum())))
         sigma = 1.4826 * float(np.median(np.abs(r)))
         new = np.abs(res) > OUTLIER_SIGMAS * sigma
         if np.array_equal(new, out):
@@ -282,9 +318,9 @@ def _pi_start(base: PlantParams, a: np.ndarray, A_c: np.ndarray, b_c: np.ndarray
         out = new
     if good is None:
         return None
-    coef, res, use, A, O, cost = good
+    coef, res, use, offset, cost = good
     loop = (base.m_c + base.pendulum_mass) / -coef[1]  # kv + r2 (rescaled by the pendulum below)
-    demand = coef[0] * loop * (ucol - b_c) + coef[4] * loop * (ecol + (O @ coef[5:]) / coef[4])
+    demand = coef[0] * loop * (ucol - b_c) + coef[4] * loop * (ecol + offset / coef[4])
     implied = demand - loop * res  # the force the motion implies
     noise = 1.4826 * float(np.median(np.abs(loop * res[use])))
     top = np.quantile(np.abs(implied[use]), 0.999)
@@ -304,7 +340,7 @@ def _pi_start(base: PlantParams, a: np.ndarray, A_c: np.ndarray, b_c: np.ndarray
         start = dataclasses.replace(start, **extra_fields)
     except ParameterError:
         return None
-    return cost, start, share
+    return cost, start, share, sat
 
 
 def _to_params(base: PlantParams, a: np.ndarray, c: np.ndarray, d: int, fit_l: bool = False) -> PlantParams:
