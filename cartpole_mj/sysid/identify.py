@@ -67,7 +67,6 @@ from cartpole_mj.schema.core import whole_multiple
 from cartpole_mj.simulation.rollout import open_loop_rollout
 from cartpole_mj.sysid.fit_names import DEFAULT_FIT, FITTABLE, MAX_DELAY, POOR_RATIO
 from cartpole_mj.sysid.recording import check_recording, count_windows, noise_floor
-from cartpole_mj.sysid.replay import pi_integral
 
 __all__ = ["DEFAULT_FIT", "FITTABLE", "POOR_RATIO", "Identification", "check_identify", "identify",
            "length_rule", "split_recording"]
@@ -305,7 +304,7 @@ def _windows(recordings: list[dict[str, np.ndarray]], window: float, lead: int =
     to the next forbidden row or its own end (the rest masked: :attr:`_Windows.mask`), and is dropped
     when fewer than :data:`MIN_WINDOW_SHARE` of its rows remain; the windows still tile the recording
     (no row compared twice)."""
-    from cartpole_mj.sysid.replay import estimate_velocity, pi_integral
+    from cartpole_mj.sysid.replay import estimate_velocity
 
     parts = []
     ts_all = set()
@@ -327,7 +326,7 @@ def _windows(recordings: list[dict[str, np.ndarray]], window: float, lead: int =
         idx = np.minimum(starts[:, None] + np.arange(n)[None, :], rows - 2)
         hist = cols["v_bar"][np.minimum(starts[:, None] - lead + np.arange(lead + n)[None, :], rows - 2)]
         if base is not None and base.inner_loop == "pi":
-            e0 = pi_integral(cols, base, ts, _delay_periods(base, ts) or 0)[starts]
+            e0 = _pi_integral(cols, base, ts, _delay_periods(base, ts) or 0)[starts]
         else:
             e0 = np.zeros(count)
         parts.append((cols["theta"][starts], cols["x_c"][starts], w[starts], v[starts], hist,
@@ -358,6 +357,30 @@ def _allowed(starts: np.ndarray, n: int, forbidden: np.ndarray, rows: int) -> tu
     keep = length >= max(2, MIN_WINDOW_SHARE * n)
     mask = np.arange(n)[None, :] < length[keep, None]
     return s[keep].astype(int), mask
+
+
+def _pi_integral(cols: dict[str, np.ndarray], params: PlantParams, ts: float, delay: int = 0) -> np.ndarray:
+    """:func:`cartpole_mj.sysid.replay.pi_integral` (the PI integral the recording implies, every row),
+    fast: where the anti-windup clamp never binds it is one cumulative sum (equal to the row-by-row
+    recurrence to rounding: a start value of the fit, whose window start states are free), else the
+    recurrence on Python floats (the same arithmetic, bit for bit). The fit rebuilds it for every PI
+    start (:func:`identify`'s ``windows_for``); row by row on numpy scalars it took 2.6 us a row,
+    5 s per call on a 2-million-row recording."""
+    x = np.asarray(cols["x_c"], dtype=float)
+    u = np.nan_to_num(np.asarray(cols["v_bar"], dtype=float))
+    bound = params.force_limit / params.ki if params.ki > 0 else math.inf
+    cmd = np.concatenate([np.zeros(min(delay, len(x))), u[:max(len(x) - delay, 0)]])[:len(x)]
+    inc = ts * cmd[:-1] - np.diff(x)
+    free = np.concatenate([[0.0], np.cumsum(inc)])
+    if not len(free) or np.max(np.abs(free)) <= 0.999 * bound:
+        return free
+    e = [0.0] * len(x)
+    xs, cs = x.tolist(), cmd.tolist()
+    ek = 0.0
+    for k in range(len(xs) - 1):
+        ek = min(bound, max(-bound, ek + ts * cs[k] - (xs[k + 1] - xs[k])))
+        e[k + 1] = ek
+    return np.asarray(e)
 
 
 def _delay_periods(params: PlantParams, ts: float) -> int | None:
@@ -925,7 +948,7 @@ def _identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None,
         if not is_pi or w.rows is None:
             return w
         dp = round(start.actuation_delay / ts)
-        e = [pi_integral(rec, start, ts, dp) for rec in recordings]
+        e = [_pi_integral(rec, start, ts, dp) for rec in recordings]
         return dataclasses.replace(w, e0=np.array([e[int(r)][int(k)] for r, k in w.rows]))
 
     chosen: dict[tuple[int, bool], tuple[PlantParams, float]] = {}
@@ -1186,6 +1209,12 @@ def _force_note(best: _Fit, fitted: bool, saturation: float, looked: bool,
             note = _force_note(best, fitted, saturation, looked)
             return {**note, "left_out": {**info, "share": share},
                     "note": f"{note['note']}; {info['fallback']}"}
+        if best.problem.pi:  # no fitting window holds a saturated row
+            return {"identified": False, "value": value, "saturation": saturation,
+                    "left_out": {**info, "share": share},
+                    "note": f"not identified: the drive saturates in {100 * saturation:.2g} % of the rows, "
+                    f"none of them in a fitting window; the base plant's {value:g} N kept (give the drive's "
+                    "limit in the base plant)"}
     if "force_limit" in best.problem.fit:
         return {"identified": True, "value": value, "saturation": saturation,
                 "note": f"the drive saturates in {100 * saturation:.2g} % of the rows: fitted"}
