@@ -150,7 +150,8 @@ def run_one(name: str, rec: dict, truth: PlantParams, pi_protocol: bool) -> None
                  f"{other['first_scan_rss']:.4g}, {how})")
     print(f"{name}: {len(rec['t'])} rows, {res.windows} of {res.windows_available} windows of "
           f"{res.window:g} s fitted; structure {res.params.inner_loop.upper()}{tried}")
-    print(f"  CPU {total:.1f} s (getrusage {rusage:.1f} s, load {os.getloadavg()[0]:.1f})   ({stages})   goal <= {GOAL_CPU:g} s: "
+    print(f"  CPU {total:.1f} s (getrusage {rusage:.1f} s, load {os.getloadavg()[0]:.1f})   ({stages})   "
+          f"goal <= {GOAL_CPU:g} s: "
           f"{'met' if total <= GOAL_CPU else 'NOT met'}")
     print("  combinations, relative error: " + ", ".join(f"{k} {100 * v:.2f} %" for k, v in errors.items()
                                                          if k not in ("ki_per_mass", "measurement_delay")))

@@ -120,7 +120,9 @@ def _identify(args: argparse.Namespace) -> int:
         out["figure"] = str(args.figure)
     code = EXIT_POOR_MODEL if poor and not args.accept_poor else 0
     verdict = (f"verdict: {res.verdict}: residual {res.noise_ratio:.3g} x the noise floor (theta "
-               f"{res.noise_theta:.3g} rad, x_c {res.noise_x_c:.3g} m; poor above {POOR_RATIO:g} x)")
+               f"{res.noise_theta:.3g} rad, x_c {res.noise_x_c:.3g} m; poor above {POOR_RATIO:g} x)"
+               + (f"; the force limit's own fit on the saturated windows {res.saturated_ratio:.3g} x"
+                  if math.isfinite(res.saturated_ratio) else ""))
     if code:
         print(f"cartpole-mj: error: identify: poor model ({verdict}); plant file {args.out} not written "
               "(--accept-poor writes it)", file=sys.stderr)

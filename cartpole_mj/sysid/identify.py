@@ -30,8 +30,14 @@ there (decided: not fitted further), its fit on every window, the smaller BIC ke
 compete (the scan's, the force limit's second start, the neighbours) stop once decided behind
 (:data:`STOP_EARLY`). PI windows run through ``mujoco.rollout`` where the anti-windup clamp does not
 act (:data:`FAST_PI_ROLLOUT`).
-``force_limit`` is fitted when the linear start finds the drive saturated (:data:`SATURATION_MIN`),
-else stated as not identified.
+``force_limit``: when the linear start finds the drive saturated (:data:`SATURATION_MIN`), the
+saturated rows (its :attr:`~cartpole_mj.sysid.linear.LinearFit.saturated_rows`, padded by
+:data:`SATURATION_PAD`) are left out of the fit (windows moved off them and cut before them,
+:func:`_windows`) and the limit is fitted alone on the windows that hold them, every other field
+held (:func:`_force_alone`; its residual joins the verdict, :attr:`Identification.saturated_ratio`);
+with fewer than :data:`MIN_CLEAN_WINDOWS` windows clear of the limit it is fitted jointly on every
+window (:data:`SATURATED_WINDOWS`). Else it is stated as not identified. The linear algebra runs on
+one BLAS thread (:data:`SINGLE_BLAS_THREAD`).
 A long recording is fitted on at most :data:`MAX_FIT_STEPS` physics steps of evenly spread windows.
 
 Scale: motion is unchanged when every mass, force and damping is multiplied by one constant, so the
@@ -202,7 +208,8 @@ class Identification:
         fitted field the recordings cannot tell: :attr:`unidentifiable`)."""
         r = self.noise_ratio
         sat_ok = math.isnan(self.saturated_ratio) or self.saturated_ratio <= POOR_RATIO
-        return "good" if math.isfinite(r) and r <= POOR_RATIO and sat_ok and not self.unidentifiable else "poor"
+        good = math.isfinite(r) and r <= POOR_RATIO and sat_ok and not self.unidentifiable
+        return "good" if good else "poor"
 
     def unbounded_combinations(self) -> tuple[str, ...]:
         """Combinations whose 95 % interval is unbounded (a bound not finite: the recordings do not
@@ -1143,7 +1150,8 @@ def _identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None,
         v, lo, hi, rel = alone["value"], alone["ci95"][0], alone["ci95"][1], alone["rel_sigma"]
         res = dataclasses.replace(res, params=dataclasses.replace(res.params, force_limit=v),
                                   estimates={**res.estimates, "force_limit": v},
-                                  ci_low={**res.ci_low, "force_limit": lo}, ci_high={**res.ci_high, "force_limit": hi},
+                                  ci_low={**res.ci_low, "force_limit": lo},
+                                  ci_high={**res.ci_high, "force_limit": hi},
                                   rel_sigma={**res.rel_sigma, "force_limit": rel},
                                   saturated_ratio=alone["noise_ratio"])
     return dataclasses.replace(res, length={**length, "l": res.params.l})
@@ -1189,7 +1197,8 @@ def length_rule(base: PlantParams, known: bool, fitted: bool, l_eq: float) -> di
 
 
 def _force_note(best: _Fit, fitted: bool, saturation: float, looked: bool,
-                left_out: dict[str, Any] | None = None, alone: dict[str, Any] | None = None) -> dict[str, Any]:
+                left_out: dict[str, Any] | None = None, alone: dict[str, Any] | None = None
+                ) -> dict[str, Any]:
     """Whether the force limit was identified, and why (JSON ``structure.force_limit``; with
     ``left_out``: the saturated rows left out of the fit, ``alone``: the limit's own fit on them)."""
     value = best.params.force_limit
@@ -1200,9 +1209,9 @@ def _force_note(best: _Fit, fitted: bool, saturation: float, looked: bool,
             return {"identified": True, "value": alone["value"], "saturation": saturation,
                     "left_out": {**info, "share": share}, "fitted_alone": alone,
                     "note": f"the drive saturates in {100 * saturation:.2g} % of the rows: those rows (and "
-                    f"{SATURATION_PAD * 1e3:g} ms around them, {100 * share:.2g} % of the rows) were left out of "
-                    f"the fit ({info['windows_kept']} windows kept, moved off or cut before them), and the "
-                    f"limit was fitted alone on the {alone['windows']} windows that hold them, every other "
+                    f"{SATURATION_PAD * 1e3:g} ms around them, {100 * share:.2g} % of the rows) were left "
+                    f"out of the fit ({info['windows_kept']} windows kept, moved off or cut before them), and "
+                    f"the limit was fitted alone on the {alone['windows']} windows that hold them, every other "
                     f"field held: {alone['value']:.4g} N (residual there {alone['noise_ratio']:.3g} x the "
                     "noise floor)"}
         if "fallback" in info:
@@ -1243,7 +1252,8 @@ def _take(win: _Windows, idx: np.ndarray) -> _Windows:
                     None if win.rows is None else win.rows[idx], None if win.mask is None else win.mask[idx])
 
 
-def _force_alone(best: _Fit, grid: _Windows, forbidden: list[np.ndarray], recordings: list[dict[str, np.ndarray]],
+def _force_alone(best: _Fit, grid: _Windows, forbidden: list[np.ndarray],
+                 recordings: list[dict[str, np.ndarray]],
                  floors: dict[str, float], max_steps: int, substeps: int, nthread: int | None,
                  windows_for: Any) -> dict[str, Any] | None:
     """The force limit fitted alone (every other field and the delay held at ``best``'s, identified
@@ -1262,8 +1272,8 @@ def _force_alone(best: _Fit, grid: _Windows, forbidden: list[np.ndarray], record
     params = best.params
     peak = max(implied_peak(rec, params) for rec in recordings)
     start = dataclasses.replace(params, force_limit=float(min(max(peak, 1e-2), params.force_limit)))
-    pr = _Problem(windows_for(start, True, sat), params, ("force_limit",), best.problem.d, True, floors, start,
-                  nthread, None)
+    pr = _Problem(windows_for(start, True, sat), params, ("force_limit",), best.problem.d, True, floors,
+                  start, nthread, None)
     f = _fit(pr, start, FORCE_ALONE_NFEV)
     J = f.sol.jac if f.sol.jac is not None else pr.jac(f.sol.x)
     J = J.toarray() if hasattr(J, "toarray") else np.asarray(J)
@@ -1273,7 +1283,8 @@ def _force_alone(best: _Fit, grid: _Windows, forbidden: list[np.ndarray], record
     sigma = math.inf if blind else float(math.sqrt(max(cov[0, 0], 0.0)) * pr.scale[0])
     return {"value": value, "ci95": [max(value - 1.96 * sigma, 0.0), value + 1.96 * sigma],
             "rel_sigma": sigma / value if value > 0 else math.inf, "start": start.force_limit,
-            "noise_ratio": _noise_ratio(f, floors), "windows": len(sat.theta0), "evaluations": int(f.sol.nfev)}
+            "noise_ratio": _noise_ratio(f, floors), "windows": len(sat.theta0),
+            "evaluations": int(f.sol.nfev)}
 
 
 def _noise_ratio(f: _Fit, floors: dict[str, float]) -> float:

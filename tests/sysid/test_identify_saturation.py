@@ -14,7 +14,6 @@ import numpy as np
 import pytest
 
 from cartpole_mj.core.params import PlantParams
-from cartpole_mj.sysid import identify as ident
 from cartpole_mj.sysid.blas_threads import blas_libraries, single_blas_thread
 from cartpole_mj.sysid.combinations import relative_errors
 from cartpole_mj.sysid.identify import SATURATION_MIN, _allowed, _windows, identify
