@@ -1212,8 +1212,8 @@ def _force_note(best: _Fit, fitted: bool, saturation: float, looked: bool,
                     f"{SATURATION_PAD * 1e3:g} ms around them, {100 * share:.2g} % of the rows) were left "
                     f"out of the fit ({info['windows_kept']} windows kept, moved off or cut before them), "
                     f"and the limit was fitted alone on the {alone['windows']} windows that hold them, every "
-                    f"other field held: {alone['value']:.4g} N (residual there {alone['noise_ratio']:.3g} x the "
-                    "noise floor)"}
+                    f"other field held: {alone['value']:.4g} N (residual there {alone['noise_ratio']:.3g} x "
+                    "the noise floor)"}
         if "fallback" in info:
             note = _force_note(best, fitted, saturation, looked)
             return {**note, "left_out": {**info, "share": share},
