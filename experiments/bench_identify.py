@@ -154,7 +154,10 @@ def run_one(name: str, rec: dict, truth: PlantParams, pi_protocol: bool) -> None
           f"goal <= {GOAL_CPU:g} s: "
           f"{'met' if total <= GOAL_CPU else 'NOT met'}")
     print("  combinations, relative error: " + ", ".join(f"{k} {100 * v:.2f} %" for k, v in errors.items()
-                                                         if k not in ("ki_per_mass", "measurement_delay")))
+                                                         if k != "measurement_delay" and math.isfinite(v)))
+    note = res.structure.get("force_limit") or {}
+    if res.params.inner_loop == "pi":
+        print(f"  force limit {res.params.force_limit:.4g} N (truth {truth.force_limit:g} N): {note.get('note', '')}")
     print(f"  delay {res.params.actuation_delay * 1e3:g} ms (truth {truth.actuation_delay * 1e3:g} ms)   "
           "verdict "
           f"{res.verdict} ({res.noise_ratio:.3g} x the noise floor)")
