@@ -157,7 +157,8 @@ def run_one(name: str, rec: dict, truth: PlantParams, pi_protocol: bool) -> None
                                                          if k != "measurement_delay" and math.isfinite(v)))
     note = res.structure.get("force_limit") or {}
     if res.params.inner_loop == "pi":
-        print(f"  force limit {res.params.force_limit:.4g} N (truth {truth.force_limit:g} N): {note.get('note', '')}")
+        print(f"  force limit {res.params.force_limit:.4g} N (truth {truth.force_limit:g} N): "
+              f"{note.get('note', '')}")
     print(f"  delay {res.params.actuation_delay * 1e3:g} ms (truth {truth.actuation_delay * 1e3:g} ms)   "
           "verdict "
           f"{res.verdict} ({res.noise_ratio:.3g} x the noise floor)")
