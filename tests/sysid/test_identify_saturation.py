@@ -150,3 +150,40 @@ def test_fast_pi_integral_equals_the_row_by_row_recurrence(saturating_8s) -> Non
                 np.testing.assert_array_equal(fast, slow)
             else:
                 np.testing.assert_allclose(fast, slow, rtol=0, atol=1e-12)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("exact", [True, False])
+def test_cli_no_options_on_a_saturating_drive_20_s_at_1_khz(tmp_path, capsys, exact) -> None:
+    """Slow, issue 22 item 2 on the saturating drive: the ``pi_loop`` drive of
+    experiments/calibrate_hidden.py (ki 3000, 12-N limit, reached in 2-6 % of the rows of the default
+    excitation), 20 s at 1 kHz as ``calibrate`` excites it without a base plant, exact or noisy
+    positions; ``identify REC --out F --json`` with no other option: verdict good (the main fit and
+    the force limit's own fit), PI, the delay exact, every identifiable combination within 5 % and
+    the force limit per mass within 5 %; the output says the saturated rows were left out."""
+    import json
+
+    from cartpole_mj.cli import main
+    from cartpole_mj.plant.mujoco_plant import MuJoCoPlant
+    from cartpole_mj.schema import load_plant_file
+    from cartpole_mj.sysid.excite import excite
+    from experiments.calibrate_hidden import HIDDEN
+    from tests.sysid_cases import positions_only
+    from tests.sysid_hidden import save
+
+    h = HIDDEN["pi_loop"]
+    r = excite(PlantParams(), 20.0, 0.001, nudge=1.0, seed=0, plant=MuJoCoPlant(h, 0.001), plateaus=True)
+    cols = r.trajectory.columns if exact else positions_only(r.trajectory.columns, 3)
+    rec = save({k: np.asarray(cols[k]) for k in ("t", "theta", "x_c", "v_bar")}, tmp_path / "rec.npz")
+    out = tmp_path / "plant.toml"
+    assert main(["identify", str(rec), "--out", str(out), "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["verdict"] == "good" and d["saturated_noise_ratio"] <= 3.0, d["noise_ratio"]
+    note = d["structure"]["force_limit"]
+    assert note["left_out"]["rows"] > 0 and "left out" in note["note"]
+    got = load_plant_file(out)
+    assert got.inner_loop == "pi" and got.actuation_delay == h.actuation_delay
+    err = relative_errors(got, h)
+    assert all(v < 0.05 for v in err.values()), err
+    assert got.force_limit / (got.m_c + got.pendulum_mass) == pytest.approx(
+        h.force_limit / (h.m_c + h.pendulum_mass), rel=0.05)
