@@ -905,6 +905,9 @@ def _identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None,
     pi = pi or "ki" in fit
     if pi and base.ki == 0.0:
         base = dataclasses.replace(base, inner_loop="pi", ki=10.0 * base.kv)
+    if progress:  # the stages before the bar's (checks, linear start: linear in the rows, bounded)
+        rows_in = sum(len(r["t"]) for r in recordings)
+        print(f"identify: checking {rows_in} rows", file=sys.stderr, flush=True)
     candidates, substeps, win, infos = _plan(recordings, base, None if auto else fit, window, delay_periods,
                                              max_delay)
     ts = win.ts
@@ -916,6 +919,12 @@ def _identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None,
               for c in ("theta", "x_c")}
     lap("checks")
     try_pi = inner_loop != "p" and (auto or pi)
+    if progress:
+        from cartpole_mj.sysid.linear import MAX_ROWS
+
+        used = sum(min(i.rows, MAX_ROWS) for i in infos)
+        print(f"identify: linear start on {used} rows, {len(candidates)} candidate delays; then "
+              f"{min(len(win.theta0), nw_all)} of {nw_all} windows fitted", file=sys.stderr, flush=True)
     lin = linear_fit(recordings, base, ts, candidates, length="auto" if auto and not length_known else "base",
                      pi=try_pi)
     if lin.length_fitted:  # l_eq outside the assumed l's reach: fit l, hold m_rod (length_rule)
