@@ -168,11 +168,13 @@ def linear_fit(recordings: list[dict[str, np.ndarray]], base: PlantParams, contr
                                 and not length_in_reach(l_eq, base.l))
     A_c, b_c = np.concatenate(rows_c), np.concatenate(y_c)
     costs: dict[int, float] = {}
+    commands: dict[int, list[np.ndarray]] = {}  # each delay's held command per recording (P and PI starts)
     best: tuple[float, int, np.ndarray] | None = None
     starts: dict[int, PlantParams] = {}
     for d in delay_steps:
-        ucol = np.concatenate([_filter(_command(u, ts, d * base.timestep), kk, 0, ts)[keep]
-                               for u, kk, keep, _ in extra])
+        commands[d] = [_command(u, ts, d * base.timestep) for u, _, _, _ in extra]
+        ucol = np.concatenate([_filter(c, kk, 0, ts)[keep] for c, (_, kk, keep, _) in
+                               zip(commands[d], extra, strict=True)])
         A = A_c.copy()
         A[:, 0] = ucol
         coef, *_ = np.linalg.lstsq(A, b_c, rcond=None)
@@ -191,7 +193,7 @@ def linear_fit(recordings: list[dict[str, np.ndarray]], base: PlantParams, contr
     if pi:
         best_pi = math.inf
         for dd in delay_steps:
-            got = _pi_start(base, a, A_c, b_c, extra, ts, dd, fit_l)
+            got = _pi_start(base, a, A_c, b_c, extra, ts, dd, fit_l, commands.get(dd))
             if got is None:
                 continue
             pi_cost[dd], start, sat, sat_rows = got
@@ -264,7 +266,7 @@ def _lsq_offsets(A: np.ndarray, b: np.ndarray, group: np.ndarray, use: np.ndarra
 
 
 def _pi_start(base: PlantParams, a: np.ndarray, A_c: np.ndarray, b_c: np.ndarray, extra: list,
-              ts: float, d: int, fit_l: bool = False
+              ts: float, d: int, fit_l: bool = False, commands: list[np.ndarray] | None = None
               ) -> tuple[float, PlantParams, float, np.ndarray] | None:
     """The PI loop's start at delay ``d`` [timesteps]: ``(residual sum of squares, plant, saturation,
     saturated rows)`` (the last: a boolean per regression row)
@@ -288,7 +290,7 @@ def _pi_start(base: PlantParams, a: np.ndarray, A_c: np.ndarray, b_c: np.ndarray
     seg = max(1, round(SEGMENT_SECONDS / ts))
     ucols, ecols, segs, k = [], [], [], 7
     for i, (u, kk, keep, x) in enumerate(extra):
-        cmd = _command(u, ts, d * base.timestep)
+        cmd = _command(u, ts, d * base.timestep) if commands is None else commands[i]
         e = np.concatenate([[0.0], np.cumsum(cmd[:-1]) * ts]) - (x - x[0])
         ucols.append(_filter(cmd, kk, 0, ts)[keep])
         ecols.append(_filter(e, kk, 0, ts)[keep])
@@ -301,8 +303,11 @@ def _pi_start(base: PlantParams, a: np.ndarray, A_c: np.ndarray, b_c: np.ndarray
         # a new offset after every run left out (the anti-windup clamp shifts the integral there)
         wide = np.convolve(out, np.ones(2 * k + 1), mode="same") > 0
         run_starts = np.cumsum(np.diff(wide.astype(int), prepend=0) == -1)
-        _, off = np.unique(np.stack([seg_id, run_starts]), axis=1, return_inverse=True)
-        off = off.ravel()
+        # one offset per (segment, run) pair; both only grow along the rows, so the pairs come in
+        # sorted order and a change of either starts the next group (np.unique over the pairs, a
+        # sort of every row, cost more than the regression itself)
+        change = (np.diff(seg_id) != 0) | (np.diff(run_starts) != 0)
+        off = np.concatenate([[0], np.cumsum(change)])
         A = np.column_stack([ucol, A_c[:, 1:], ecol])
         use = ~wide
         coef, offsets = _lsq_offsets(A, b_c, off, use)
