@@ -933,7 +933,10 @@ def _identify(recordings: list[dict[str, np.ndarray]], base: PlantParams | None,
     lap("linear start")
     fit_force = try_pi and lin.saturation >= SATURATION_MIN and (auto or "force_limit" in fit)
     left_out: dict[str, Any] | None = None
-    if fit_force and auto and SATURATED_WINDOWS and lin.saturated_rows:
+    pi_evident = bool(lin.pi_cost and lin.delay_cost) and (
+        min(lin.pi_cost.values()) < PI_LINEAR_RATIO * min(lin.delay_cost.values()))
+    if fit_force and auto and SATURATED_WINDOWS and lin.saturated_rows and (pi or pi_evident):
+        # (only for a drive the linear start takes for PI: a P drive keeps every row)
         # the rows at the limit (and SATURATION_PAD around them) left out of the fit; the limit is
         # fitted alone on the windows that hold them once the rest is identified (_force_alone)
         forbidden = [_pad(f, round(SATURATION_PAD / ts)) for f in lin.saturated_rows]
