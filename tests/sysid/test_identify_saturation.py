@@ -114,25 +114,42 @@ def test_windows_with_forbidden_rows_mask_them(saturating_8s) -> None:
         assert not flags[start + 1 + np.flatnonzero(m)].any()
 
 
-def test_defaults_leave_the_saturated_rows_out_and_fit_the_limit_alone(saturating_8s) -> None:
-    """CI version (8 s at 1 kHz, the drive at its 10-N limit on a plateau's ramp, the whole
-    recording fitted, delay scanned to 3 ms): the saturated rows are left out of the main fit (the
-    output says how many, in text-ready ``note`` and in numbers) and the force limit is fitted alone
-    on the windows that hold them: within 10 % per mass; without :data:`SATURATED_WINDOWS` none of
-    that is there."""
+@pytest.fixture(scope="module")
+def saturating_8s_exact() -> dict:
+    """The same excitation, the emulator's exact positions."""
+    from cartpole_mj.plant.mujoco_plant import MuJoCoPlant
+    from cartpole_mj.sysid.excite import excite
+
     h = HIDDEN_PI_PLANTS["stiff_saturating"]
-    res = identify([saturating_8s], None, window=0.5, max_delay=0.003, max_nfev=30, nthread=1)
+    r = excite(PlantParams(), 8.0, 0.001, seed=1, plant=MuJoCoPlant(h, 0.001), plateaus=True)
+    return {k: np.asarray(r.trajectory.columns[k]) for k in ("t", "theta", "x_c", "v_bar")}
+
+
+def test_defaults_leave_the_saturated_rows_out_and_fit_the_limit_alone(saturating_8s_exact) -> None:
+    """CI version (8 s at 1 kHz, exact positions, the drive at its 10-N limit in 8.8 % of the rows,
+    the whole recording fitted, delay scanned to 3 ms; 17 s of CPU measured): the saturated rows are
+    left out of the main fit and the output says how many (``note`` and numbers); the force limit is
+    fitted alone on the windows that hold them (measured 0.9 % per mass) and its residual joins the
+    verdict; good, the delay exact, the core combinations within 5 % (measured: <= 1.3 %; r2 and the
+    rail's friction per mass 8.6 / 5.0 %, the PI loop's trade-off). Without :data:`SATURATED_WINDOWS`
+    none of the ``left_out`` output exists."""
+    h = HIDDEN_PI_PLANTS["stiff_saturating"]
+    res = identify([saturating_8s_exact], None, window=0.5, max_delay=0.003, max_nfev=30, nthread=1)
     note = res.structure["force_limit"]
     assert note["identified"] is True and "left out" in note["note"] and "alone" in note["note"]
     assert note["left_out"]["rows"] > 0 and note["fitted_alone"]["windows"] >= 1
     got = res.params
     assert got.force_limit / (got.m_c + got.pendulum_mass) == pytest.approx(
-        h.force_limit / (h.m_c + h.pendulum_mass), rel=0.10)
+        h.force_limit / (h.m_c + h.pendulum_mass), rel=0.05)
     assert "force_limit" in res.estimates and np.isfinite(res.saturated_ratio)
     d = res.as_dict()
     assert d["structure"]["force_limit"]["left_out"]["share"] > 0 and "saturated_noise_ratio" in d
+    assert res.verdict == "good" and got.inner_loop == "pi"
+    assert got.actuation_delay == pytest.approx(h.actuation_delay)
     err = relative_errors(got, h)
-    assert err["l_eq"] < 0.05 and err["ki_per_mass"] < 0.10, err
+    for k in ("l_eq", "mass_ratio", "static_moment_per_mass", "kv_per_mass", "ki_per_mass",
+              "hinge_damping_per_inertia", "hinge_friction_per_inertia"):
+        assert err[k] < 0.05, (k, err)
 
 
 def test_fast_pi_integral_equals_the_row_by_row_recurrence(saturating_8s) -> None:
