@@ -93,8 +93,8 @@ class LinearFit:
     saturation: float = 0.0
     saturated_rows: tuple[np.ndarray, ...] = ()
     """With ``pi=True`` and a physical PI start: per recording, a boolean per row, True where that
-    start finds the drive at its limit (the rows of :attr:`saturation`; rows past :data:`MAX_ROWS`
-    and the filter's edges False: not looked at)."""
+    start finds the drive at its limit (the rows of :attr:`saturation`) or near it (:data:`NEAR_LIMIT`);
+    rows past :data:`MAX_ROWS` and the filter's edges False: not looked at."""
 
 
 def length_in_reach(l_eq: float, l: float) -> bool:
@@ -223,6 +223,14 @@ SATURATION_MARGIN = 0.25
 force the cart's motion implies, near the largest implied force (:func:`_pi_start`)."""
 
 
+NEAR_LIMIT = 0.8
+"""Rows whose implied force is at least this fraction of the start's force-limit estimate (in runs)
+count as near the limit: with the saturated runs they are :attr:`LinearFit.saturated_rows`, the rows a
+fit without the limit leaves out (:data:`cartpole_mj.sysid.identify.SATURATED_WINDOWS`). Measured on
+8 s of the ``stiff_saturating`` drive (10-N limit): the demand test flags 8.8 % of the rows on exact
+positions but 0.96 % on noisy ones, and the fit on the rest was poor (10.9 x the floor)."""
+
+
 def _runs(flags: np.ndarray, length: int) -> np.ndarray:
     """``flags`` kept only in runs of at least ``length`` consecutive rows (a drive at its limit stays
     there for a while; the noise of a second derivative flags scattered rows)."""
@@ -337,15 +345,19 @@ def _pi_start(base: PlantParams, a: np.ndarray, A_c: np.ndarray, b_c: np.ndarray
     loop = total / -coef[1]
     extra_fields = {"inner_loop": "pi", "ki": float(coef[4] * loop)}
     share = float(np.mean(sat))
+    near = sat
     if share > 0:
         # the filter's lag and the edges of each run pull the implied force below the limit there
-        extra_fields["force_limit"] = float(np.quantile(np.abs(implied[sat]), 0.9) * total
-                                            / (base.m_c + base.pendulum_mass))
+        q90 = float(np.quantile(np.abs(implied[sat]), 0.9))
+        extra_fields["force_limit"] = q90 * total / (base.m_c + base.pendulum_mass)
+        # the rows a fit without the limit must not see: the saturated runs and every run near the
+        # limit (noisy positions hide part of the saturated rows from the demand test above)
+        near = sat | _runs(np.abs(implied) >= NEAR_LIMIT * q90, max(2, k // 2))
     try:
         start = dataclasses.replace(start, **extra_fields)
     except ParameterError:
         return None
-    return cost, start, share, sat
+    return cost, start, share, near
 
 
 def _to_params(base: PlantParams, a: np.ndarray, c: np.ndarray, d: int, fit_l: bool = False) -> PlantParams:

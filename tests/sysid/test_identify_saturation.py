@@ -99,7 +99,7 @@ def test_linear_start_flags_the_saturated_rows(saturating_8s) -> None:
     assert lin.saturation >= SATURATION_MIN
     (flags,) = lin.saturated_rows
     assert len(flags) == len(saturating_8s["t"])
-    assert flags.mean() == pytest.approx(lin.saturation, rel=0.05)
+    assert flags.mean() >= lin.saturation * 0.95  # the saturated rows and those near the limit
     edges = np.flatnonzero(np.diff(flags.astype(int)))
     assert len(edges) >= 2 and np.min(np.diff(edges)[::2]) >= 3  # runs, not scattered rows
 
