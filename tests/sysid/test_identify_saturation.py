@@ -170,9 +170,7 @@ def test_fast_pi_integral_equals_the_row_by_row_recurrence(saturating_8s) -> Non
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("exact", [True, pytest.param(False, marks=pytest.mark.xfail(
-    reason="noisy positions: r2 per mass 14 % off (behind a PI loop r2 and the rail's dry friction trade "
-    "off; docs/notes/sysid.md), the rest within 5 %", strict=False))])
+@pytest.mark.parametrize("exact", [True, False])
 def test_cli_no_options_on_a_saturating_drive_20_s_at_1_khz(tmp_path, capsys, exact) -> None:
     """Slow, issue 22 item 2 on the saturating drive: the ``pi_loop`` drive of
     experiments/calibrate_hidden.py (ki 3000, 12-N limit, reached in 2-6 % of the rows of the default
