@@ -127,12 +127,12 @@ def saturating_8s_exact() -> dict:
 
 def test_defaults_leave_the_saturated_rows_out_and_fit_the_limit_alone(saturating_8s_exact) -> None:
     """CI version (8 s at 1 kHz, exact positions, the drive at its 10-N limit in 8.8 % of the rows,
-    the whole recording fitted, delay scanned to 3 ms; 17 s of CPU measured): the saturated rows are
-    left out of the main fit and the output says how many (``note`` and numbers); the force limit is
-    fitted alone on the windows that hold them (measured 0.9 % per mass) and its residual joins the
-    verdict; good, the delay exact, the core combinations within 5 % (measured: <= 1.3 %; r2 and the
-    rail's friction per mass 8.6 / 5.0 %, the PI loop's trade-off). Without :data:`SATURATED_WINDOWS`
-    none of the ``left_out`` output exists."""
+    the whole recording fitted, delay scanned to 3 ms; 20 s of CPU measured): the saturated rows (and
+    those near the limit) are left out of the main fit and the output says how many (``note`` and
+    numbers); the force limit is fitted alone on the windows that hold them (measured 0.2 % per mass)
+    and its residual joins the verdict; good, the delay exact, every identifiable combination within
+    5 % (measured: <= 1.44 %, r2 per mass). Without :data:`SATURATED_WINDOWS` none of the
+    ``left_out`` output exists."""
     h = HIDDEN_PI_PLANTS["stiff_saturating"]
     res = identify([saturating_8s_exact], None, window=0.5, max_delay=0.003, max_nfev=30, nthread=1)
     note = res.structure["force_limit"]
@@ -147,9 +147,7 @@ def test_defaults_leave_the_saturated_rows_out_and_fit_the_limit_alone(saturatin
     assert res.verdict == "good" and got.inner_loop == "pi"
     assert got.actuation_delay == pytest.approx(h.actuation_delay)
     err = relative_errors(got, h)
-    for k in ("l_eq", "mass_ratio", "static_moment_per_mass", "kv_per_mass", "ki_per_mass",
-              "hinge_damping_per_inertia", "hinge_friction_per_inertia"):
-        assert err[k] < 0.05, (k, err)
+    assert all(v < 0.05 for v in err.values()), err
 
 
 def test_fast_pi_integral_equals_the_row_by_row_recurrence(saturating_8s) -> None:
