@@ -1238,8 +1238,8 @@ def _force_note(best: _Fit, fitted: bool, saturation: float, looked: bool,
                     "limit in the base plant)"}
         return {"identified": False, "value": value, "saturation": saturation,
                 "left_out": {**info, "share": share},
-                "note": f"P loop chosen: the force limit is the base plant's (not identified); the rows where "
-                f"the linear start saw a PI drive at its limit ({100 * share:.2g} % with the pad) were left "
+                "note": "P loop chosen: the force limit is the base plant's (not identified); the rows "
+                f"where the linear start saw a PI drive at its limit ({100 * share:.2g} % with the pad) were left "
                 "out of the fit"}
     if "force_limit" in best.problem.fit:
         return {"identified": True, "value": value, "saturation": saturation,
