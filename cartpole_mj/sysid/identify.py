@@ -1239,8 +1239,8 @@ def _force_note(best: _Fit, fitted: bool, saturation: float, looked: bool,
         return {"identified": False, "value": value, "saturation": saturation,
                 "left_out": {**info, "share": share},
                 "note": "P loop chosen: the force limit is the base plant's (not identified); the rows "
-                f"where the linear start saw a PI drive at its limit ({100 * share:.2g} % with the pad) were left "
-                "out of the fit"}
+                f"where the linear start saw a PI drive at its limit ({100 * share:.2g} % with the pad) "
+                "were left out of the fit"}
     if "force_limit" in best.problem.fit:
         return {"identified": True, "value": value, "saturation": saturation,
                 "note": f"the drive saturates in {100 * saturation:.2g} % of the rows: fitted"}
