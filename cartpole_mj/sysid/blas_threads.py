@@ -5,77 +5,39 @@ The fit's linear algebra is many small problems (the trust-region SVD of a delay
 and its worker threads spin between calls, so on a loaded 2-core machine a 10 000 x 35 SVD took
 0.38 s of CPU with the default threads against 0.014 s with one (28 x; 28 000 x 80: 1.70 against
 0.32 s; ``experiments/bench_identify.py`` measures the whole fit). numpy and scipy each bundle their
-own OpenBLAS (``scipy_openblas64_`` and ``scipy_openblas``); :func:`single_blas_thread` sets both to
-one thread through their ``*_set_num_threads`` entry points (found in the loaded libraries, as
-``threadpoolctl`` does, without the dependency) and restores them after. Where no OpenBLAS is found
-(another BLAS, another OS) it does nothing.
+own OpenBLAS; :func:`single_blas_thread` limits every BLAS loaded in the process to one thread with
+:func:`threadpoolctl.threadpool_limits` and restores the previous counts after. Where no BLAS that
+``threadpoolctl`` knows is loaded it does nothing.
 """
 
 from __future__ import annotations
 
 import contextlib
-import ctypes
 from collections.abc import Iterator
 
-__all__ = ["blas_libraries", "single_blas_thread"]
-
-_SUFFIXES = ("", "64_", "_64_")
-_RTLD_NOLOAD = 4
-"""``dlopen``'s ``RTLD_NOLOAD`` (Linux): a handle to the copy already loaded, never a new load."""
-_PREFIXES = ("openblas", "scipy_openblas")
+__all__ = ["blas_thread_counts", "single_blas_thread"]
 
 
-def blas_libraries() -> list[tuple[ctypes.CDLL, str]]:
-    """The OpenBLAS libraries loaded in this process (numpy's and scipy's): ``(library, symbol
-    prefix)`` of each whose ``PREFIX_set_num_threads`` / ``PREFIX_get_num_threads`` exist."""
-    import numpy  # noqa: F401  (loads numpy's OpenBLAS)
+def blas_thread_counts() -> list[int]:
+    """The thread count of every BLAS loaded in this process (numpy's and scipy's OpenBLAS: one entry
+    each), as :func:`threadpoolctl.threadpool_info` reports them."""
+    import numpy  # noqa: F401  (loads numpy's BLAS)
     import scipy.linalg  # noqa: F401  (loads scipy's)
+    from threadpoolctl import threadpool_info
 
-    paths: set[str] = set()
-    try:
-        with open("/proc/self/maps") as f:
-            for line in f:
-                parts = line.split()
-                if len(parts) >= 6 and "openblas" in parts[-1].lower() and ".so" in parts[-1]:
-                    paths.add(parts[-1])
-    except OSError:
-        return []
-    found = []
-    for path in sorted(paths):
-        try:
-            lib = ctypes.CDLL(path, mode=_RTLD_NOLOAD)  # already loaded: no second copy
-        except OSError:
-            continue
-        for pre in _PREFIXES:
-            for suf in _SUFFIXES:
-                name = f"{pre}_set_num_threads{suf}"
-                if hasattr(lib, name) and hasattr(lib, f"{pre}_get_num_threads{suf}"):
-                    found.append((lib, f"{pre}|{suf}"))
-                    break
-            else:
-                continue
-            break
-    return found
+    return [int(info["num_threads"]) for info in threadpool_info() if info.get("user_api") == "blas"]
 
 
 @contextlib.contextmanager
 def single_blas_thread(enabled: bool = True) -> Iterator[None]:
-    """Run the block with one OpenBLAS thread in every loaded OpenBLAS (module docstring); the
-    previous thread counts are restored after. ``enabled=False``: do nothing."""
+    """Run the block with one thread in every loaded BLAS (module docstring); the previous thread
+    counts are restored after. ``enabled=False``: do nothing."""
     if not enabled:
         yield
         return
-    saved = []
-    for lib, key in blas_libraries():
-        pre, suf = key.split("|")
-        get = getattr(lib, f"{pre}_get_num_threads{suf}")
-        put = getattr(lib, f"{pre}_set_num_threads{suf}")
-        get.restype = ctypes.c_int
-        put.argtypes = [ctypes.c_int]
-        saved.append((put, int(get())))
-        put(1)
-    try:
+    import numpy  # noqa: F401
+    import scipy.linalg  # noqa: F401
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1, user_api="blas"):
         yield
-    finally:
-        for put, n in saved:
-            put(n)

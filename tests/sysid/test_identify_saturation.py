@@ -8,44 +8,37 @@ them and stop before them) and fits the limit alone on them afterwards, saying s
 
 from __future__ import annotations
 
-import ctypes
-
 import numpy as np
 import pytest
 
 from cartpole_mj.core.params import PlantParams
-from cartpole_mj.sysid.blas_threads import blas_libraries, single_blas_thread
+from cartpole_mj.sysid.blas_threads import blas_thread_counts, single_blas_thread
 from cartpole_mj.sysid.combinations import relative_errors
 from cartpole_mj.sysid.identify import SATURATION_MIN, _allowed, _windows, identify
 from cartpole_mj.sysid.linear import _lsq_offsets, linear_fit
 from tests.sysid.test_identify_pi import HIDDEN_PI_PLANTS, pi_recording
 
 
-def _threads() -> list[int]:
-    out = []
-    for lib, key in blas_libraries():
-        pre, suf = key.split("|")
-        get = getattr(lib, f"{pre}_get_num_threads{suf}")
-        get.restype = ctypes.c_int
-        out.append(int(get()))
-    return out
-
-
 def test_single_blas_thread_sets_one_thread_and_restores() -> None:
-    """Inside the block every loaded OpenBLAS (numpy's and scipy's) runs on one thread; after it,
-    the previous counts are back (an SVD of the fit's size gives the same numbers)."""
-    before = _threads()
-    if not before:
-        pytest.skip("no OpenBLAS loaded (another BLAS)")
-    J = np.random.default_rng(0).standard_normal((2000, 30))
-    s0 = np.linalg.svd(J, compute_uv=False)
-    with single_blas_thread():
-        assert _threads() == [1] * len(before)
-        s1 = np.linalg.svd(J, compute_uv=False)
-    assert _threads() == before
-    np.testing.assert_allclose(s1, s0, rtol=1e-12)
-    with single_blas_thread(False):
-        assert _threads() == before
+    """Inside the block every loaded BLAS (numpy's and scipy's OpenBLAS) runs on one thread; after
+    it, the previous counts are back (an SVD of the fit's size gives the same numbers). The suite's
+    processes start with one BLAS thread (tests/conftest.py), so the test first gives them two."""
+    from threadpoolctl import threadpool_limits
+
+    if not blas_thread_counts():
+        pytest.skip("no BLAS that threadpoolctl knows is loaded")
+    with threadpool_limits(limits=2, user_api="blas"):
+        before = blas_thread_counts()
+        assert before == [2] * len(before)
+        J = np.random.default_rng(0).standard_normal((2000, 30))
+        s0 = np.linalg.svd(J, compute_uv=False)
+        with single_blas_thread():
+            assert blas_thread_counts() == [1] * len(before)
+            s1 = np.linalg.svd(J, compute_uv=False)
+        assert blas_thread_counts() == before
+        np.testing.assert_allclose(s1, s0, rtol=1e-12)
+        with single_blas_thread(False):
+            assert blas_thread_counts() == before
 
 
 def test_group_offsets_equal_indicator_columns() -> None:
