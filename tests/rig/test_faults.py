@@ -111,8 +111,20 @@ def test_nan_in_a_measurement(tmp_path):
 
 
 def test_implausible_jump(tmp_path):
-    safety, _, _, _, _ = _run(tmp_path, FaultConfig(jump_at=200))
+    # lockstep, as the NaN case above: in real time a late loop takes the newest queued measurement
+    # and skips the one with the jump (by design), which made this test fail on a loaded machine
+    config = RunConfig(mode="stabilizer", x0=UPRIGHT, duration=1.5, control_period=TS)
+    p = config.plant_params
+    log = tmp_path / "cmds.bin"
+    emu = ThreadEmulator(p, TS, faults=FaultConfig(jump_at=200), command_log=log)
+    plant = udp_plant(emu.address, p, TS, keep_sent=True)
+    safety = SafetyEnvelope(SafetyConfig.for_plant(p, TS))
+    safety.arm()
+    run_session(config, plant, safety)
+    emu.join()
+    assert safety.fault is not None
     assert safety.fault.startswith("implausible measurement jump: x_c moved +0.3"), safety.fault
+    assert_commands_safe(log, p, TS, plant.sent)
 
 
 def test_silent_rig(tmp_path):
