@@ -133,7 +133,10 @@ def test_the_peers_datagrams_never_queue_behind_a_flood():
 
 
 def test_foreign_hellos_are_rate_limited_before_parsing():
-    from cartpole_mj.plant.rig.emulator import LISTEN_INTERVAL, SOURCE_BURST, RigEmulator
+    import math
+    import time
+
+    from cartpole_mj.plant.rig.emulator import LISTEN_INTERVAL, SOURCE_BURST, SOURCE_RATE, RigEmulator
 
     emu = RigEmulator(PlantParams(), TS)
     emu.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
@@ -143,13 +146,16 @@ def test_foreign_hellos_are_rate_limited_before_parsing():
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as foreign:
             foreign.bind(("127.0.0.1", 0))
             foreign.setblocking(False)
+            start = time.monotonic()
             for _ in range(300):
                 foreign.sendto(hello, emu.address)
-            import time
-
-            end = time.monotonic() + 0.1  # far less than the 100 /s refill could matter for
-            while time.monotonic() < end:
-                emu._receive(LISTEN_INTERVAL)
+            # until every datagram is taken (answered or dropped), however long a loaded machine takes
+            deadline = start + 30.0
+            admitted = 0  # parsed and handed on (within the bucket)
+            me = foreign.getsockname()
+            while admitted + emu.counters["flood_dropped"] < 300 and time.monotonic() < deadline:
+                admitted += sum(1 for _, addr in emu._receive(LISTEN_INTERVAL) if addr == me)
+            elapsed = time.monotonic() - start
             nacks = 0
             while True:
                 try:
@@ -160,5 +166,8 @@ def test_foreign_hellos_are_rate_limited_before_parsing():
     finally:
         client.close()
         emu.close()
-    assert nacks == emu.counters["rejected"] <= SOURCE_BURST + 15  # 0.1 s x 100 /s refill at most
-    assert emu.counters["flood_dropped"] >= 300 - SOURCE_BURST - 15
+    # the bucket's guarantee: at most the burst plus what it refilled while the flood was taken
+    allowed = SOURCE_BURST + math.ceil(SOURCE_RATE * elapsed) + 1
+    assert nacks == emu.counters["rejected"] <= allowed, (nacks, allowed, elapsed)
+    assert admitted + emu.counters["flood_dropped"] == 300, emu.counters
+    assert SOURCE_BURST <= admitted <= allowed, (admitted, allowed, elapsed)
