@@ -25,11 +25,13 @@ class UnstackableError(TypeError):
     """The objects cannot be merged into one (different classes, or a non-numeric field differs)."""
 
 
-def stack(objs: list[Any]) -> Any:
+def stack(objs: list[Any], column: bool = False) -> Any:
     """One object whose numeric fields are ``(B,)`` arrays where ``objs`` differ.
 
     ``objs`` are validated instances of one frozen dataclass (a control law, its gains, the
     selector); fields equal in all of them stay scalars (so the float fast paths stay exact).
+    ``column``: the differing fields are ``(B, 1)`` columns instead, for the block evaluated on
+    ``(B, T)`` arrays (row ``i`` run ``i``'s whole run: ``compose.simulate.batch_energies``).
     Raises :class:`UnstackableError` if they cannot be stacked.
     """
     first = objs[0]
@@ -46,14 +48,16 @@ def stack(objs: list[Any]) -> Any:
             raise UnstackableError(f"mixed classes {sorted({type(o).__name__ for o in objs})}")
         new = copy.copy(first)
         for f in fields(first):
-            object.__setattr__(new, f.name, stack([getattr(o, f.name) for o in objs]))
+            object.__setattr__(new, f.name, stack([getattr(o, f.name) for o in objs], column))
         return new
     if all(isinstance(o, int | float) and not isinstance(o, bool) for o in objs):
-        return np.array(objs, dtype=float)
+        out = np.array(objs, dtype=float)
+        return out[:, None] if column else out
     if all(isinstance(o, bool | np.bool_) for o in objs):
-        return np.array(objs, dtype=bool)
+        out = np.array(objs, dtype=bool)
+        return out[:, None] if column else out
     if all(isinstance(o, tuple) for o in objs) and len({len(o) for o in objs}) == 1:
-        return tuple(stack(list(col)) for col in zip(*objs, strict=True))
+        return tuple(stack(list(col), column) for col in zip(*objs, strict=True))
     raise UnstackableError(f"cannot stack differing values of type {type(first).__name__}")
 
 

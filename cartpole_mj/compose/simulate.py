@@ -269,6 +269,96 @@ def with_energies(columns: dict[str, np.ndarray], scheme: ControlScheme,
     return cols
 
 
+_ENERGY_BLOCK = 16
+"""Runs per block of :func:`batch_energies`."""
+
+DERIVED_COLUMNS = ("theta_wrapped", "E", "Ebar", "U", "Hd")
+"""The columns :func:`with_energies` adds, in its order."""
+
+
+def batch_energies(columns: dict[str, np.ndarray], schemes: Sequence[ControlScheme],
+                   configs: Sequence[RunConfig], block: int = _ENERGY_BLOCK
+                   ) -> list[dict[str, np.ndarray] | None]:
+    """:func:`with_energies`'s columns of every run of a batch, a block of runs at a time.
+
+    ``columns`` are the batch's recorded ``(B, T)`` arrays (row ``j``: run ``j``), ``schemes`` and
+    ``configs`` each run's. Per run, its :data:`DERIVED_COLUMNS` as rows of ``(block, T)`` arrays,
+    equal bit for bit to :func:`with_energies` of that run's columns: the same expressions
+    (:func:`~cartpole_mj.core._math.wrap_angle`, (4.4), (4.5), each law's ``storage``) on the same
+    ufuncs, evaluated once per block on ``(block, T)`` arrays with the runs' differing constants as
+    ``(block, 1)`` columns (:func:`~cartpole_mj.blocks.stacking.stack` with ``column=True``), instead
+    of ~40 numpy calls per run (``tests/compose/test_batch_energies.py``). None for the runs of a
+    block that cannot be evaluated so (a non-finite state, laws that do not stack, a storage that is
+    not one value per row): the caller computes those per run (:func:`with_energies`), as before.
+    Small blocks keep the temporaries in memory the allocator reuses (whole-batch temporaries are
+    fresh memory, whose first touch costs more than the per-run arithmetic:
+    ``experiments/bench_batch_memory.py``).
+    """
+    t = np.asarray(columns["t"])
+    b_all = t.shape[0]
+    out: list[dict[str, np.ndarray] | None] = [None] * b_all
+    for i in range(0, b_all, block):
+        rows = slice(i, min(b_all, i + block))
+        got = _block_energies({k: np.ascontiguousarray(np.asarray(columns[k])[rows])
+                               for k in _ENERGY_INPUTS}, schemes[rows], configs[rows])
+        if got is None:
+            continue
+        for j in range(rows.stop - rows.start):
+            out[i + j] = {k: got[k][j] for k in DERIVED_COLUMNS}
+    return out
+
+
+_ENERGY_INPUTS = ("theta", "x_c", "theta_dot", "x_c_dot", "x_c_ref")
+
+
+def _param_column(values: list[float]) -> Any:
+    """One float if every run has the same (as :func:`with_energies` gets it), else a ``(b, 1)`` column."""
+    first = values[0]
+    return first if all(v == first for v in values) else np.array(values, dtype=float)[:, None]
+
+
+def _stacked_map(maps: list[Any]) -> tuple[bool, Any]:
+    """``(ok, map)``: the runs' coordinate maps as one map over ``(b, T)`` arrays (None: identity)."""
+    if all(m is None for m in maps):
+        return True, None
+    first = maps[0]
+    if not all(isinstance(m, functools.partial) and m.func is first.func and not m.args
+               and set(m.keywords) == {"l"} for m in maps):
+        return False, None
+    return True, functools.partial(first.func, l=_param_column([float(m.keywords["l"]) for m in maps]))
+
+
+def _block_energies(cols: dict[str, np.ndarray], schemes: Sequence[ControlScheme],
+                    configs: Sequence[RunConfig]) -> dict[str, np.ndarray] | None:
+    """:func:`batch_energies` of one block (None: compute these runs per run)."""
+    from cartpole_mj.blocks.stacking import UnstackableError, stack
+
+    shape = cols["theta"].shape
+    if not all(np.isfinite(cols[c]).all() for c in _STATE_COLUMNS):
+        return None  # an invalid run is rejected before its energies (_result)
+    try:
+        storages = []
+        x = ExplicitState(cols["theta"], cols["x_c"], cols["theta_dot"], cols["x_c_dot"])
+        for mode in range(2):
+            ok, cmap = _stacked_map([sc._maps[mode] for sc in schemes])
+            if not ok:
+                return None
+            law = stack([sc._laws[mode] for sc in schemes], column=True)
+            storages.append(np.asarray(law.storage(x if cmap is None else cmap(x), cols["x_c_ref"]),
+                                       dtype=float))
+    except (UnstackableError, TypeError, ValueError, AttributeError):
+        return None
+    if any(s.shape != shape for s in storages):
+        return None
+    ph = [c.design.physical for c in configs]
+    l, g = _param_column([p.l for p in ph]), _param_column([p.g for p in ph])
+    kc = _param_column([c.swingup.kc for c in configs])
+    return {"theta_wrapped": wrap_angle(x.theta),
+            "E": mechanical_energy(x.theta, x.theta_dot, x.x_c_dot, l, g),
+            "Ebar": new_energy(x.theta, x.theta_dot, x.x_c_dot, l, g, kc),
+            "U": storages[0], "Hd": storages[1]}
+
+
 def check_design(config: RunConfig) -> None:
     """Conditions of the run that the design states (raise :class:`~cartpole_mj.design.errors.DesignError`).
 
@@ -335,17 +425,20 @@ def finish_run(config: RunConfig, scheme: ControlScheme, rec: Recorder, wall: fl
 
 def _result(config: RunConfig, columns: dict[str, np.ndarray], scheme: ControlScheme, wall: float,
             why_invalid: str | None, extra: dict[str, Any] | None = None, strict: bool = True,
-            metrics: dict[str, Any] | None = None) -> RunResult:
+            metrics: dict[str, Any] | None = None,
+            energies: dict[str, np.ndarray] | None = None) -> RunResult:
     """Trajectory and metrics of one finished run from its kept rows (:func:`finish_run`); raises
     :class:`SimulationError` if it is invalid (``strict``). ``metrics``: the run's
     :func:`~cartpole_mj.simulation.metrics.run_metrics` computed already (a batch computes them for
-    all its runs at once, :func:`~cartpole_mj.simulation.metrics.batch_run_metrics`)."""
+    all its runs at once, :func:`~cartpole_mj.simulation.metrics.batch_run_metrics`); ``energies``:
+    its :func:`with_energies` columns computed already (:func:`batch_energies`)."""
     if strict:
         if why_invalid is None and not all(np.isfinite(columns[c]).all() for c in _STATE_COLUMNS):
             why_invalid = "the state became non-finite: the run is invalid"
         if why_invalid is not None:
             raise SimulationError(why_invalid)
-    cols = with_energies(columns, scheme, config.design.physical, config.swingup.kc)
+    cols = (with_energies(columns, scheme, config.design.physical, config.swingup.kc)
+            if energies is None else {**columns, **energies})
     traj = Trajectory(cols, {"config": config.to_dict(), "wall_time_s": wall})
     if metrics is None:
         metrics = run_metrics(traj, config.plant_params.track_half_length, config.control_period)
@@ -563,11 +656,11 @@ def _run_batch(configs: list[RunConfig], idx: list[int], schemes: dict[int, Cont
     invalid = plant.instability()
     final_mode = np.asarray(stacked.mode)
     again = set(redo)
-    # every run's metrics at once over the (B, n + 1) columns, equal to run_metrics of each run's
-    # (the energies stay per run: over the whole batch their (B, n + 1) arrays are fresh memory,
-    # whose first touch costs more than the per-run arithmetic, experiments/bench_batch_memory.py)
+    # every run's metrics and energies at once over the (B, n + 1) columns, block by block, equal to
+    # run_metrics and with_energies of each run's
     per_run = batch_run_metrics(columns, np.array([c.plant_params.track_half_length for c in run]),
                                 run[0].control_period)
+    energies = batch_energies(columns, [schemes[i] for i in idx], run)
     for j, i in enumerate(idx):
         if j in again:
             continue
@@ -577,7 +670,8 @@ def _run_batch(configs: list[RunConfig], idx: list[int], schemes: dict[int, Cont
         try:
             out[i] = _result(configs[i], cols, sc, wall, invalid[j],
                              {"wall_time_s": wall, "design": configs[i].design_source,
-                              **_design_check_metrics(configs[i])}, metrics=per_run[j])
+                              **_design_check_metrics(configs[i])}, metrics=per_run[j],
+                             energies=energies[j])
         except SimulationError as exc:
             out[i] = exc
     if redo:  # MuJoCo reset these runs' state or raised in them: the Python loop, as alone
