@@ -336,20 +336,28 @@ def _block_energies(cols: dict[str, np.ndarray], schemes: Sequence[ControlScheme
     shape = cols["theta"].shape
     if not all(np.isfinite(cols[c]).all() for c in _STATE_COLUMNS):
         return None  # an invalid run is rejected before its energies (_result)
-    try:
-        storages = []
-        x = ExplicitState(cols["theta"], cols["x_c"], cols["theta_dot"], cols["x_c_dot"])
-        for mode in range(2):
+    storages = []
+    x = ExplicitState(cols["theta"], cols["x_c"], cols["theta_dot"], cols["x_c_dot"])
+    for mode in range(2):
+        try:
             ok, cmap = _stacked_map([sc._maps[mode] for sc in schemes])
             if not ok:
-                return None
+                raise UnstackableError("coordinate maps")
             law = stack([sc._laws[mode] for sc in schemes], column=True)
-            storages.append(np.asarray(law.storage(x if cmap is None else cmap(x), cols["x_c_ref"]),
-                                       dtype=float))
-    except (UnstackableError, TypeError, ValueError, AttributeError):
-        return None
-    if any(s.shape != shape for s in storages):
-        return None
+            got = np.asarray(law.storage(x if cmap is None else cmap(x), cols["x_c_ref"]), dtype=float)
+        except (UnstackableError, TypeError, ValueError, AttributeError):
+            got = None  # laws that do not stack (state of their own): each run's law on its row
+        if got is None or got.shape != shape:
+            got = np.empty(shape)
+            for j, sc in enumerate(schemes):
+                xj = ExplicitState(*(c[j] for c in x))
+                cm = sc._maps[mode]
+                row = np.asarray(sc._laws[mode].storage(xj if cm is None else cm(xj), cols["x_c_ref"][j]),
+                                 dtype=float)
+                if row.shape != shape[1:]:
+                    return None  # not one value per row (as with_energies would keep it): per run
+                got[j] = row
+        storages.append(got)
     ph = [c.design.physical for c in configs]
     l, g = _param_column([p.l for p in ph]), _param_column([p.g for p in ph])
     kc = _param_column([c.swingup.kc for c in configs])

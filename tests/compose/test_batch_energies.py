@@ -73,15 +73,18 @@ SWINGUP_BATCH = sorted(set(SWINGUP_LAWS) - SWINGUP_LAW_PER_RUN)
 @pytest.mark.parametrize("law", SWINGUP_BATCH)
 @pytest.mark.parametrize("scheme", ["explicit", "implicit"])
 def test_every_law_and_stabilizer_bit_for_bit(law: str, scheme: str) -> None:
+    sample = {"n": 7, "m_p": {"uniform": [0.1, 0.4]}, "kv": {"loguniform": [150.0, 600.0]},
+              "Ebar_star": {"uniform": [1.0, 2.5]}, "l": {"uniform": [0.25, 0.4]}}
+    if law != "thesis":  # its basin is designed per plant (seconds each): fewer plants
+        sample = {"n": 2, "kv": {"loguniform": [150.0, 600.0]}}
     configs = [s.config for s in _setups({
         "sweep": {"seed": 3},
         "base": {"duration": 1.0, "theta_dot0": 3.0, "scheme": scheme, "swingup": law},
         "grid": {"stabilizer": ["pid-pbc", "lqr", "ida-pbc"]},
-        "sample": {"n": 7, "m_p": {"uniform": [0.1, 0.4]}, "kv": {"loguniform": [150.0, 600.0]},
-                   "Ebar_star": {"uniform": [1.0, 2.5]}, "l": {"uniform": [0.25, 0.4]}},
+        "sample": sample,
     })]
     # mixed stabilisers in one block (laws that do not stack: per run), then one stabiliser per block
-    assert _check(configs, block=5, seed=1) >= 0
+    assert _check(configs, block=5, seed=1) == len(configs)
     by_stab = sorted(configs, key=lambda c: str(c.stabilizer))
     assert _check(by_stab, block=7, seed=2) == len(by_stab)
 
