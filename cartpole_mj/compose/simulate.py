@@ -328,6 +328,35 @@ def _stacked_map(maps: list[Any]) -> tuple[bool, Any]:
     return True, functools.partial(first.func, l=_param_column([float(m.keywords["l"]) for m in maps]))
 
 
+def _compiled_derived(cols: dict[str, np.ndarray], schemes: Sequence[ControlScheme],
+                      configs: Sequence[RunConfig]) -> tuple[np.ndarray, tuple[bool, bool]] | None:
+    """The block's derived columns in one compiled pass
+    (:func:`~cartpole_mj.blocks.compiled_energies.derived_columns`: ``theta_wrapped``, ``E``, ``Ebar``
+    always, ``U`` / ``Hd`` where every run's law is compiled there, as the flags say), or None (numba
+    missing or ``CARTPOLE_MJ_COMPILED=0``: the numpy block path)."""
+    import os
+
+    if os.environ.get("CARTPOLE_MJ_COMPILED", "").strip() == "0":
+        return None
+    try:
+        import numba  # noqa: F401
+
+        from cartpole_mj.blocks import compiled_energies as ce
+    except ImportError:  # pragma: no cover - numba missing
+        return None
+    energy = np.empty((len(configs), 4))
+    codes = np.zeros((2, len(configs)), dtype=np.int64)
+    consts = np.zeros((2, len(configs), ce.WIDTH))
+    for j, (sc, c) in enumerate(zip(schemes, configs, strict=True)):
+        p = c.design.physical
+        energy[j] = (p.l * p.l, 2.0 * p.l, p.g * p.l, c.swingup.kc)
+        for mode, pack in enumerate((ce.pack_swingup_storage, ce.pack_stabilizer_storage)):
+            if sc._maps[mode] is None:
+                codes[mode, j], consts[mode, j] = pack(sc._laws[mode])
+    out = ce.derived_columns(cols, energy, codes[0], consts[0], codes[1], consts[1])
+    return out, (bool(codes[0].all()), bool(codes[1].all()))
+
+
 def _block_energies(cols: dict[str, np.ndarray], schemes: Sequence[ControlScheme],
                     configs: Sequence[RunConfig]) -> dict[str, np.ndarray] | None:
     """:func:`batch_energies` of one block (None: compute these runs per run)."""
@@ -336,9 +365,14 @@ def _block_energies(cols: dict[str, np.ndarray], schemes: Sequence[ControlScheme
     shape = cols["theta"].shape
     if not all(np.isfinite(cols[c]).all() for c in _STATE_COLUMNS):
         return None  # an invalid run is rejected before its energies (_result)
-    storages = []
     x = ExplicitState(cols["theta"], cols["x_c"], cols["theta_dot"], cols["x_c_dot"])
+    ph = [c.design.physical for c in configs]
+    fast = _compiled_derived(cols, schemes, configs)
+    storages: list[np.ndarray] = []
     for mode in range(2):
+        if fast is not None and fast[1][mode]:
+            storages.append(fast[0][3 + mode])
+            continue
         try:
             ok, cmap = _stacked_map([sc._maps[mode] for sc in schemes])
             if not ok:
@@ -358,7 +392,9 @@ def _block_energies(cols: dict[str, np.ndarray], schemes: Sequence[ControlScheme
                     return None  # not one value per row (as with_energies would keep it): per run
                 got[j] = row
         storages.append(got)
-    ph = [c.design.physical for c in configs]
+    if fast is not None:
+        return {"theta_wrapped": fast[0][0], "E": fast[0][1], "Ebar": fast[0][2],
+                "U": storages[0], "Hd": storages[1]}
     l, g = _param_column([p.l for p in ph]), _param_column([p.g for p in ph])
     kc = _param_column([c.swingup.kc for c in configs])
     return {"theta_wrapped": wrap_angle(x.theta),

@@ -32,6 +32,8 @@ def _setups(data: dict) -> list:
 def _columns(rng: np.random.Generator, b: int, n: int) -> dict[str, np.ndarray]:
     cols = {"t": np.broadcast_to(np.arange(n) * 0.001, (b, n)).copy()}
     cols["theta"] = rng.normal(0.0, 4.0, (b, n))
+    pi = np.pi  # the wrap's edges: multiples of pi, signed zero, large angles
+    cols["theta"][:, :10] = [0.0, -0.0, pi, -pi, 2 * pi, -3 * pi, 5 * pi, 1e6, -1e6, np.nextafter(pi, 0)]
     cols["x_c"] = rng.normal(0.0, 0.3, (b, n))
     cols["theta_dot"] = rng.normal(0.0, 5.0, (b, n))
     cols["x_c_dot"] = rng.normal(0.0, 1.0, (b, n))
@@ -70,13 +72,16 @@ def _check(configs: list, block: int, seed: int = 0, n: int = 257) -> int:
 SWINGUP_BATCH = sorted(set(SWINGUP_LAWS) - SWINGUP_LAW_PER_RUN)
 
 
+@pytest.mark.parametrize("compiled", ["1", "0"])  # the compiled pass and the numpy block path
 @pytest.mark.parametrize("law", SWINGUP_BATCH)
 @pytest.mark.parametrize("scheme", ["explicit", "implicit"])
-def test_every_law_and_stabilizer_bit_for_bit(law: str, scheme: str) -> None:
+def test_every_law_and_stabilizer_bit_for_bit(law: str, scheme: str, compiled: str,
+                                              monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("CARTPOLE_MJ_COMPILED", compiled)
     sample = {"n": 7, "m_p": {"uniform": [0.1, 0.4]}, "kv": {"loguniform": [150.0, 600.0]},
               "Ebar_star": {"uniform": [1.0, 2.5]}, "l": {"uniform": [0.25, 0.4]}}
     if law != "thesis":  # its basin is designed per plant (seconds each): fewer plants
-        sample = {"n": 2, "kv": {"loguniform": [150.0, 600.0]}}
+        sample = {"n": 1, "kv": {"loguniform": [150.0, 600.0]}}
     configs = [s.config for s in _setups({
         "sweep": {"seed": 3},
         "base": {"duration": 1.0, "theta_dot0": 3.0, "scheme": scheme, "swingup": law},
