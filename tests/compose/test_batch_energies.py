@@ -69,7 +69,10 @@ def _check(configs: list, block: int, seed: int = 0, n: int = 257) -> int:
     return done
 
 
-SWINGUP_BATCH = sorted(set(SWINGUP_LAWS) - SWINGUP_LAW_PER_RUN)
+# the laws other than the thesis's design a basin per plant (seconds each): marked slow (the thesis's
+# law with the uncompiled stabilisers covers the numpy block path and the laws that do not stack)
+SWINGUP_BATCH = [law if law == "thesis" else pytest.param(law, marks=pytest.mark.slow)
+                 for law in sorted(set(SWINGUP_LAWS) - SWINGUP_LAW_PER_RUN)]
 
 
 @pytest.mark.parametrize("compiled", ["1", "0"])  # the compiled pass and the numpy block path
