@@ -26,7 +26,7 @@ import numpy as np
 from cartpole_mj.controllers.pid_pbc import PIDPBC
 from cartpole_mj.controllers.swingup import ExplicitSwingUp
 
-__all__ = ["derived_columns", "pack_stabilizer_storage", "pack_swingup_storage"]
+__all__ = ["derived_columns", "finite_max_abs", "pack_stabilizer_storage", "pack_swingup_storage"]
 
 SW_EXPLICIT = 1
 ST_PIDPBC = 1
@@ -107,10 +107,37 @@ def _kernel() -> Any:
                     kinetic = 0.5 * (m11 * td * td + 2.0 * m12 * td * xd + st[i, 4] * xd * xd)
                     z = st[i, 5] * (x_c[i, j] - x_c_ref[i, j]) - st[i, 6] * math.sin(th)
                     out[4, i, j] = kinetic + (st[i, 7] * (c - 1.0) + st[i, 8] * z * z)
-    return derived
+    @numba.njit(cache=True)
+    def max_abs(a, peak, has):  # pragma: no cover - compiled
+        b, n = a.shape
+        for i in range(b):
+            best = -np.inf
+            found = False
+            for j in range(n):
+                m = abs(a[i, j])
+                if m < np.inf:  # finite (NaN compares false)
+                    found = True
+                    if m > best:
+                        best = m
+            peak[i] = best
+            has[i] = found
+
+    return derived, max_abs
 
 
 _KERNEL: list[Any] = []
+
+
+def finite_max_abs(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per row of the float64 ``(b, T)`` array ``a``: the largest finite ``|a|`` (``-inf`` if none)
+    and whether the row has a finite value, in one pass (``simulation.metrics._batch_max_abs``; a
+    maximum is exact, so equal to numpy's ``where(isfinite, |a|, -inf).max(axis=1)``)."""
+    if not _KERNEL:
+        _KERNEL.extend(_kernel())
+    b = a.shape[0]
+    peak, has = np.empty(b), np.empty(b, dtype=np.bool_)
+    _KERNEL[1](np.ascontiguousarray(a, dtype=np.float64), peak, has)
+    return peak, has
 
 
 def derived_columns(cols: dict[str, np.ndarray], energy: np.ndarray, sw_code: np.ndarray,
@@ -124,7 +151,7 @@ def derived_columns(cols: dict[str, np.ndarray], energy: np.ndarray, sw_code: np
     ``U`` / ``Hd`` is left unset for the caller.
     """
     if not _KERNEL:
-        _KERNEL.append(_kernel())
+        _KERNEL.extend(_kernel())
     b, n = cols["theta"].shape
     out = np.empty((5, b, n))
     _KERNEL[0](cols["theta"], cols["x_c"], cols["theta_dot"], cols["x_c_dot"], cols["x_c_ref"],

@@ -50,6 +50,7 @@ grazing touch the command pulls away from within the same period is not counted.
 from __future__ import annotations
 
 import math
+import sys
 from collections.abc import Callable
 from typing import Any
 
@@ -328,11 +329,19 @@ def run_metrics(traj: Any, track_half_length: float | None = None,
 
 
 def _batch_max_abs(a: np.ndarray) -> list[float | None]:
-    """Per row of ``a`` (B, T): :func:`_finite_max_abs` (the largest finite ``|a|``; None if none)."""
-    mag = np.abs(a)
-    finite = np.isfinite(mag)
-    peak = np.where(finite, mag, -np.inf).max(axis=1)
-    has = finite.any(axis=1)
+    """Per row of ``a`` (B, T): :func:`_finite_max_abs` (the largest finite ``|a|``; None if none).
+
+    In one compiled pass where numba is loaded already (a batch engine's process:
+    :func:`~cartpole_mj.blocks.compiled_energies.finite_max_abs`, the same maxima), else on numpy."""
+    if "numba" in sys.modules and a.dtype == np.float64:
+        from cartpole_mj.blocks.compiled_energies import finite_max_abs
+
+        peak, has = finite_max_abs(a)
+    else:
+        mag = np.abs(a)
+        finite = np.isfinite(mag)
+        peak = np.where(finite, mag, -np.inf).max(axis=1)
+        has = finite.any(axis=1)
     return [float(p) if h else None for p, h in zip(peak.tolist(), has.tolist(), strict=True)]
 
 

@@ -133,3 +133,19 @@ def test_simulate_batch_trajectories_as_per_run(monkeypatch: pytest.MonkeyPatch)
         assert a.metrics.keys() == b.metrics.keys()
         assert {k: v for k, v in a.metrics.items() if k != "wall_time_s"} == \
             {k: v for k, v in b.metrics.items() if k != "wall_time_s"}
+
+
+def test_finite_max_abs_compiled_equals_numpy() -> None:
+    """The metrics' peaks (``_batch_max_abs``) in one compiled pass: the numpy definition's values."""
+    from cartpole_mj.blocks.compiled_energies import finite_max_abs
+
+    rng = np.random.default_rng(7)
+    a = rng.normal(0.0, 3.0, (9, 50))
+    a[1, 3], a[2, :] = np.inf, np.nan  # an infinite entry; a row without a finite value
+    a[3, ::2], a[4, :] = -np.inf, -0.0
+    a[5, 7] = -1e308
+    peak, has = finite_max_abs(a)
+    mag = np.abs(a)
+    ref = np.where(np.isfinite(mag), mag, -np.inf).max(axis=1)
+    assert np.array_equal(peak, ref) and np.array_equal(has, np.isfinite(mag).any(axis=1))
+    assert not has[2] and peak[4] == 0.0 and peak[5] == 1e308
