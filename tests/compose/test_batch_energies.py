@@ -114,11 +114,15 @@ def test_nominal_model_and_nonfinite_runs() -> None:
             assert np.array_equal(got[j][k], ref[k]), (j, k)
 
 
-def test_simulate_batch_trajectories_as_per_run(monkeypatch: pytest.MonkeyPatch) -> None:
+@pytest.mark.parametrize("wrapped", [False, True])  # the compiled batch; the Python loop (sensing, delay)
+def test_simulate_batch_trajectories_as_per_run(monkeypatch: pytest.MonkeyPatch, wrapped: bool) -> None:
     """A real batch: every column and metric as with the energies computed run by run (before)."""
+    base = {"duration": 2.0, "theta_dot0": 3.0}
+    if wrapped:
+        base.update({"noise_theta": 0.002, "delay_ms": 2.0, "velocity_filter_hz": 40.0})
     setups = _setups({
         "sweep": {"seed": 6},
-        "base": {"duration": 2.0, "theta_dot0": 3.0},
+        "base": base,
         "grid": {"stabilizer": ["pid-pbc", "lqr"]},
         "sample": {"n": 9, "m_p": {"uniform": [0.1, 0.4]}, "kv": {"loguniform": [150.0, 600.0]}},
     })
