@@ -12,7 +12,8 @@ on held-out gains and plants). ``cos``/``sin`` are the C library's, as numpy's f
 loops and ``math`` are on this platform; where they are not, the test says so.
 
 Compiled storages (exact classes): :class:`~cartpole_mj.controllers.swingup.ExplicitSwingUp`,
-:class:`~cartpole_mj.controllers.pid_pbc.PIDPBC`. Any other law (code 0) keeps its ``storage``
+:class:`~cartpole_mj.controllers.pid_pbc.PIDPBC`, :class:`~cartpole_mj.controllers.lqr.LQR` (with its
+Riccati solution ``P``). Any other law (code 0) keeps its ``storage``
 evaluated by the caller on numpy arrays.
 """
 
@@ -23,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from cartpole_mj.controllers.lqr import LQR
 from cartpole_mj.controllers.pid_pbc import PIDPBC
 from cartpole_mj.controllers.swingup import ExplicitSwingUp
 
@@ -30,7 +32,8 @@ __all__ = ["derived_columns", "finite_max_abs", "pack_stabilizer_storage", "pack
 
 SW_EXPLICIT = 1
 ST_PIDPBC = 1
-WIDTH = 10
+ST_LQR = 2
+WIDTH = 16
 """Width of a packed storage row."""
 _TWO_PI = 2.0 * math.pi
 
@@ -48,6 +51,9 @@ def pack_swingup_storage(law: Any) -> tuple[int, list[float]]:
 
 def pack_stabilizer_storage(law: Any) -> tuple[int, list[float]]:
     """``(code, constants)`` of a stabiliser's storage (code 0: not compiled)."""
+    if type(law) is LQR and law.P is not None:
+        # storage: total = 0.0 * e0, then total + 0.5 * P[i][j] * e[i] * e[j] for i, j in 0..3
+        return ST_LQR, [float(0.5 * law.P[i][j]) for i in range(4) for j in range(4)]
     if type(law) is not PIDPBC:
         return 0, [0.0] * WIDTH
     gn, ph = law.gains, law.physical
@@ -107,6 +113,15 @@ def _kernel() -> Any:
                     kinetic = 0.5 * (m11 * td * td + 2.0 * m12 * td * xd + st[i, 4] * xd * xd)
                     z = st[i, 5] * (x_c[i, j] - x_c_ref[i, j]) - st[i, 6] * math.sin(th)
                     out[4, i, j] = kinetic + (st[i, 7] * (c - 1.0) + st[i, 8] * z * z)
+                elif st_code[i] == 2:  # LQR.storage: 1/2 e^T P e, e = (wrap(theta), x_c - x_c*, rates)
+                    e0, e1, e2, e3 = w - math.pi, x_c[i, j] - x_c_ref[i, j], td, xd
+                    total = 0.0 * e0
+                    for a in range(4):
+                        ea = e0 if a == 0 else (e1 if a == 1 else (e2 if a == 2 else e3))
+                        for k in range(4):
+                            ek = e0 if k == 0 else (e1 if k == 1 else (e2 if k == 2 else e3))
+                            total = total + st[i, 4 * a + k] * ea * ek
+                    out[4, i, j] = total
     @numba.njit(cache=True)
     def max_abs(a, peak, has):  # pragma: no cover - compiled
         b, n = a.shape
