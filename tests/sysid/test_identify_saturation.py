@@ -120,14 +120,16 @@ def saturating_8s_exact() -> dict:
 
 def test_defaults_leave_the_saturated_rows_out_and_fit_the_limit_alone(saturating_8s_exact) -> None:
     """CI version (8 s at 1 kHz, exact positions, the drive at its 10-N limit in 8.8 % of the rows,
-    the whole recording fitted, delay scanned to 3 ms; 20 s of CPU measured): the saturated rows (and
+    delay scanned to 3 ms, the main fit on evenly spread windows of 4000 physics steps per
+    evaluation: 6 s of CPU measured, 16 s with all of them): the saturated rows (and
     those near the limit) are left out of the main fit and the output says how many (``note`` and
-    numbers); the force limit is fitted alone on the windows that hold them (measured 0.2 % per mass)
+    numbers); the force limit is fitted alone on the windows that hold them (measured 0.3 % per mass)
     and its residual joins the verdict; good, the delay exact, every identifiable combination within
-    5 % (measured: <= 1.44 %, r2 per mass). Without :data:`SATURATED_WINDOWS` none of the
+    5 % (measured: <= 2.4 %, r2 per mass). Without :data:`SATURATED_WINDOWS` none of the
     ``left_out`` output exists."""
     h = HIDDEN_PI_PLANTS["stiff_saturating"]
-    res = identify([saturating_8s_exact], None, window=0.5, max_delay=0.003, max_nfev=30, nthread=1)
+    res = identify([saturating_8s_exact], None, window=0.5, max_delay=0.003, max_nfev=30, nthread=1,
+                   max_fit_steps=4000)
     note = res.structure["force_limit"]
     assert note["identified"] is True and "left out" in note["note"] and "alone" in note["note"]
     assert note["left_out"]["rows"] > 0 and note["fitted_alone"]["windows"] >= 1
