@@ -101,11 +101,13 @@ def _pi_recording(tmp_path, duration: float) -> dict:
 
 def test_pi_drive_force_limit_reached_and_p_gain(tmp_path) -> None:
     """CI: a hidden PI drive behind the emulator whose force limit the excitation reaches; kv and
-    force_limit fitted from 60 N / 325 N s/m (the base knows ki: a drive's datasheet value)."""
+    force_limit fitted from 60 N / 325 N s/m (the base knows ki: a drive's datasheet value). 24
+    evaluations (6 per start of the force limit's multi-start): kv +1.54 %, force_limit -0.02 %, as
+    with the default 100 (+1.58 %, -0.02 %) at 0.7 x the CPU."""
     truth = HIDDEN_PI
     head, _ = split_recording(_pi_recording(tmp_path, 6.0))
     base = dataclasses.replace(truth, kv=325.0, force_limit=60.0)
-    res = identify([head], base, ("kv", "force_limit"), window=1.0)
+    res = identify([head], base, ("kv", "force_limit"), window=1.0, max_nfev=24)
     assert_recovered(res, truth, delay=False)
 
 
