@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing as mp
 import threading
 from pathlib import Path
@@ -31,9 +32,14 @@ class ThreadEmulator:
     def address(self) -> tuple[str, int]:
         return self.emu.address
 
-    def join(self, stop: bool = False) -> dict:
+    def join(self, stop: bool = False, finish: bool = False) -> dict:
+        """Wait for the session to end; ``stop``: no session will come; ``finish``: the PC is done,
+        the emulator handles what it already received (the final disabling commands) and ends the
+        session now instead of after ``idle_timeout`` (:meth:`RigEmulator.finish`)."""
         if stop:  # no session will come
             self.emu.stop()
+        elif finish:
+            self.emu.finish()
         self.thread.join(5.0)
         self.emu.stop()
         self.emu.close()
@@ -42,6 +48,13 @@ class ThreadEmulator:
 
 def _serve(conn, params, period, kw) -> None:  # runs in the forked child
     emu = RigEmulator(params, period, **kw)
+
+    def finish_when_asked() -> None:  # ProcessEmulator.join(finish=True)
+        with contextlib.suppress(EOFError, OSError):
+            if conn.recv() == "finish":
+                emu.finish()
+
+    threading.Thread(target=finish_when_asked, daemon=True).start()
     conn.send(emu.address)
     try:
         emu.serve(sessions=1)
@@ -68,7 +81,11 @@ class ProcessEmulator:
     def kill(self) -> None:
         self.proc.kill()
 
-    def join(self) -> dict | None:
+    def join(self, finish: bool = False) -> dict | None:
+        """Wait for the session to end (``finish``: the PC is done: see :meth:`ThreadEmulator.join`)."""
+        if finish:
+            with contextlib.suppress(OSError):
+                self.parent.send("finish")
         self.proc.join(10.0)
         if self.proc.is_alive():
             self.proc.kill()

@@ -59,7 +59,7 @@ def _run(tmp_path, faults=None, duration=1.5, stale=100, kill_after=None, law=No
         cols = run_loop(plant, scheme, UPRIGHT, duration, Schedule(), safety=safety).columns()
         plant.close()
         stats = plant.stats.summary()
-    emu.join()
+    emu.join(finish=True)
     cmds = assert_commands_safe(log, p, TS, plant.sent)
     return safety, stats, cols, cmds, p
 
@@ -104,7 +104,7 @@ def test_nan_in_a_measurement(tmp_path):
     safety = SafetyEnvelope(SafetyConfig.for_plant(p, TS))
     safety.arm()
     cols = run_session(config, plant, safety).trajectory.columns
-    emu.join()
+    emu.join(finish=True)
     assert safety.fault == "non-finite measurement: theta = nan"
     assert np.isnan(cols["theta"]).any()
     assert_commands_safe(log, p, TS, plant.sent)
@@ -121,7 +121,7 @@ def test_implausible_jump(tmp_path):
     safety = SafetyEnvelope(SafetyConfig.for_plant(p, TS))
     safety.arm()
     run_session(config, plant, safety)
-    emu.join()
+    emu.join(finish=True)
     assert safety.fault is not None
     assert safety.fault.startswith("implausible measurement jump: x_c moved +0.3"), safety.fault
     assert_commands_safe(log, p, TS, plant.sent)

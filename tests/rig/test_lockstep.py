@@ -22,7 +22,7 @@ def _over_emulator(config: RunConfig, tmp_path):
     safety = default_safety(config)
     safety.arm()
     result = run_session(config, udp_plant(emu.address, config.plant_params, config.control_period), safety)
-    counters = emu.join()
+    counters = emu.join(finish=True)
     return result, counters, log
 
 
@@ -106,7 +106,7 @@ def test_emulator_enforces_its_own_limits_whatever_arrives():
         plant.step(math.nan, 0.0)  # a non-finite command latches RIG_FAULT: the rig stops itself
     assert plant.rig_flags & RIG_FAULT
     plant.close()
-    emu.join()
+    emu.join(finish=True)
 
 
 def test_emulator_survives_garbage_then_serves_a_session(tmp_path):
@@ -125,7 +125,7 @@ def test_emulator_survives_garbage_then_serves_a_session(tmp_path):
     safety = default_safety(config)
     safety.arm()
     result = run_session(config, udp_plant(emu.address, config.plant_params, config.control_period), safety)
-    counters = emu.join()
+    counters = emu.join(finish=True)
     assert result.metrics["safety"]["fault"] is None and counters["sessions"] == 1
     assert counters["corrupted"] == 5
 
@@ -145,7 +145,7 @@ def test_a_second_pc_is_rejected_while_a_session_runs():
     ack = decode(other.recv(100))
     other.close()
     first.close()
-    emu.join()
+    emu.join(finish=True)
     assert isinstance(ack, Ack) and not ack.accepted and ack.reason == "busy"
 
 

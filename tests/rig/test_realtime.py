@@ -35,7 +35,7 @@ def test_realtime_full_scheme_holds_the_stabiliser_with_bounded_latency(tmp_path
     t0 = time.perf_counter()
     result = run_session(config, plant, safety)
     wall = time.perf_counter() - t0
-    counters = emu.join()
+    counters = emu.join(finish=True)
     m = result.metrics
     assert m["safety"]["fault"] is None, m["safety"]
     mode = result.trajectory["mode"]
@@ -80,7 +80,7 @@ def test_emulator_watchdog_stops_the_cart_by_itself(tmp_path):
     assert last is not None and last.flags & RIG_WATCHDOG
     assert abs(last.x.x_c_dot) < 0.01, "the emulator must have stopped the cart"
     plant.close()
-    counters = emu.join()
+    counters = emu.join(finish=True)
     assert counters["watchdog_trips"] == 1
 
 
@@ -94,7 +94,7 @@ def test_without_enable_the_emulator_does_not_move():
         meas = plant.step(1.0, 0.0)
     assert abs(meas.x.x_c) < 1e-9 and abs(meas.x.x_c_dot) < 1e-9
     plant.close()
-    emu.join()
+    emu.join(finish=True)
 
 
 def test_ctrl_c_on_the_rig_command_is_a_controlled_stop(tmp_path):
@@ -131,7 +131,7 @@ def test_ctrl_c_on_the_rig_command_is_a_controlled_stop(tmp_path):
     finally:
         if proc.poll() is None:
             proc.kill()
-    emu.join()
+    emu.join(finish=True)
     assert proc.returncode == 1, err
     assert "safety stop" in err and "interrupted (Ctrl-C)" in err
     cmds = assert_commands_safe(log, p, TS)

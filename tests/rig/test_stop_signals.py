@@ -200,7 +200,7 @@ def test_a_stop_signal_at_any_moment_leaves_consistent_records(delay):
             result = run_session(config, plant, safety)
         finally:
             timer.cancel()
-            emu.join()
+            emu.join(finish=True)
     assert result.metrics["stop_reason"] == "SIGTERM", result.metrics["safety"]
     s = plant.stats
     assert len(s.recv_ns) == len(s.spans) == len(s.rig_t) and len(s.latency_ns) >= len(s.recv_ns) - 1
@@ -225,7 +225,7 @@ def test_a_recording_that_fails_mid_run_ends_in_a_stop_and_one_line(tmp_path, mo
     out = tmp_path / "out"
     code = main(["rig", "--host", emu.address[0], "--port", str(emu.address[1]), "--arm", "--duration", "10",
                  "--mode", "stabilizer", "--theta0", "0.05", "--theta-dot0", "0.5", "--out", str(out)])
-    emu.join()
+    emu.join(finish=True)
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 1 and len(err) == 1, err
     assert "safety stop" in err[0] and "loop raised OSError" in err[0] and "nothing written" in err[0]

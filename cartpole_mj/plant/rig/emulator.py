@@ -281,6 +281,7 @@ class RigEmulator:
         self._limiter = _SourceLimiter(SOURCE_RATE, SOURCE_BURST)
         self._next_listen = 0.0
         self._stop = threading.Event()
+        self._finish = threading.Event()
         self.counters = {"sessions": 0, "commands": 0, "corrupted": 0, "late_commands": 0,
                          "watchdog_trips": 0, "overruns": 0, "measurements_sent": 0, "rejected": 0,
                          "plant_faults": 0, "end_stops": 0, "unlogged_commands": 0, "flood_dropped": 0}
@@ -296,7 +297,10 @@ class RigEmulator:
         done = 0
         while not self._stop.is_set() and (sessions is None or done < sessions):
             if pending is None:
-                pending = self._wait_hello(0.1)
+                finishing = self._finish.is_set()
+                pending = self._wait_hello(0.0 if finishing else 0.1)
+                if pending is None and finishing:
+                    return
                 if pending is None:
                     continue
             hello, peer = pending
@@ -313,6 +317,15 @@ class RigEmulator:
     def stop(self) -> None:
         """Ask :meth:`serve` to return (from another thread)."""
         self._stop.set()
+
+    def finish(self) -> None:
+        """Ask :meth:`serve` to return once the datagrams already received are handled (from another
+        thread): the current session takes every command still queued (they are counted and logged,
+        e.g. the PC's final disabling commands) and ends without waiting ``idle_timeout``; a HELLO
+        still queued is answered and its session ends in the same way. For a caller whose PC has
+        finished (its datagrams are queued when its ``send`` returns, on loopback); :meth:`stop`
+        drops what is queued."""
+        self._finish.set()
 
     def close(self) -> None:
         """Close the sockets and the command log."""
@@ -405,6 +418,8 @@ class RigEmulator:
 
     def _run_lockstep(self) -> tuple[Hello, tuple] | None:
         while not self._stop.is_set():
+            if self._finish.is_set():
+                return self._drain(lockstep=True)
             if time.monotonic() - self.last_activity > self.idle_timeout:
                 return None
             session = self._poll(0.05, lockstep=True)
@@ -412,13 +427,28 @@ class RigEmulator:
                 return session
         return None
 
+    def _drain(self, lockstep: bool) -> tuple[Hello, tuple] | None:
+        """:meth:`finish`: handle every datagram already queued (the listening socket's too), then end
+        the session (a HELLO among them is returned, as :meth:`_poll` does)."""
+        while True:
+            self._next_listen = 0.0
+            packets = self._receive(0.0)
+            if not packets:
+                return None
+            session = self._handle(packets, lockstep)
+            if session is not None:
+                return session
+
     def _poll(self, timeout: float, lockstep: bool = False) -> tuple[Hello, tuple] | None:
         """Handle the packets that arrive within ``timeout``.
 
         Commands from the peer are taken (in lockstep, the one answering the current measurement
         advances one period); a HELLO of a new session is returned, a busy one refused.
         """
-        for pkt, addr in self._receive(timeout):
+        return self._handle(self._receive(timeout), lockstep)
+
+    def _handle(self, packets: list[tuple[object, tuple]], lockstep: bool) -> tuple[Hello, tuple] | None:
+        for pkt, addr in packets:
             if isinstance(pkt, Hello):
                 if self._busy(pkt, addr):
                     continue
@@ -435,6 +465,8 @@ class RigEmulator:
         resent = time.perf_counter()
         while not self._stop.is_set():
             now = time.perf_counter()
+            if self._finish.is_set():
+                return self._drain(lockstep=False)
             if time.monotonic() - self.last_activity > self.idle_timeout:
                 return None
             timeout = 0.05 if next_tick is None else next_tick - now - self.spin

@@ -61,7 +61,7 @@ def test_a_bad_hello_gets_a_nack_naming_the_field(period: float, x0: ExplicitSta
 def test_the_edge_of_the_range_is_accepted() -> None:
     emu = ThreadEmulator(PlantParams(), TS, idle_timeout=0.2)
     ack = _hello(emu, TS, ExplicitState(100.0, 1.0, -100.0, 0.5))
-    emu.join()
+    emu.join(finish=True)
     assert isinstance(ack, wire.Ack) and ack.accepted
 
 
@@ -73,7 +73,7 @@ def test_only_the_configured_peer_gets_the_session() -> None:
         assert not ack.accepted and ack.reason == "not the configured peer"
         ack = _hello(emu, TS, HANG, mine)
         assert ack.accepted
-        counters = emu.join()
+        counters = emu.join(finish=True)
     finally:
         mine.close()
         other.close()
@@ -122,7 +122,7 @@ def test_an_unstable_plant_is_a_latched_fault_with_no_state() -> None:
             meas.append(wire.decode(sock.recv(100)))
     finally:
         sock.close()
-    counters = emu.join()
+    counters = emu.join(finish=True)
     assert counters["plant_faults"] == 1
     faulted = [m for m in meas if m.flags & wire.RIG_FAULT]
     assert faulted, "the instability must reach the PC"
@@ -145,7 +145,7 @@ def test_the_pc_stops_on_the_unstable_plant() -> None:
     safety = default_safety(config)
     safety.arm()
     result = run_session(config, udp_plant(emu.address, params, 0.01), safety)
-    emu.join()
+    emu.join(finish=True)
     fault = result.metrics["safety"]["fault"]
     assert fault is not None  # a diverging plant is a controlled stop, whichever check sees it first
     x_c = result.trajectory["x_c"]
@@ -189,7 +189,7 @@ def test_lockstep_stale_stop_quotes_the_timeout_it_waited() -> None:
                 plant.step(0.0, 0.0)
     finally:
         plant.close()
-        emu.join()
+        emu.join(finish=True)
     msg = str(info.value)
     assert "200 ms" in msg and "connect timeout" in msg and "periods" not in msg, msg
 
@@ -209,7 +209,7 @@ def test_rig_session_streams_its_rows_to_the_file(tmp_path) -> None:
         safety.arm()
         result = run_session(config, udp_plant(emu.address, config.plant_params, config.control_period),
                              safety, recorder=recorder)
-        emu.join()
+        emu.join(finish=True)
         return result
 
     kept = session()
@@ -242,7 +242,7 @@ def test_the_end_stop_is_a_latched_rig_fault(direction: float) -> None:
             meas.append(wire.decode(sock.recv(100)))
     finally:
         sock.close()
-    counters = emu.join()
+    counters = emu.join(finish=True)
     assert counters["end_stops"] == 1 and emu.emu.fault.startswith("end stop: x_c = ")
     x = np.array([m.x.x_c for m in meas])
     faulted = np.array([bool(m.flags & wire.RIG_FAULT) for m in meas])
@@ -265,7 +265,7 @@ def test_the_rig_session_stops_at_the_emulators_end_stop() -> None:
     safety = default_safety(config)
     safety.arm()
     result = run_session(config, udp_plant(emu.address, config.plant_params, TS), safety)
-    counters = emu.join()
+    counters = emu.join(finish=True)
     assert counters["end_stops"] == 1
     assert "the rig reports fault" in result.metrics["safety"]["fault"]
     assert result.metrics["stop_reason"] == result.metrics["safety"]["fault"]
@@ -302,7 +302,7 @@ def test_a_full_disk_ends_the_command_log_not_the_session() -> None:
     safety = default_safety(config)
     safety.arm()
     result = run_session(config, udp_plant(emu.address, config.plant_params, TS), safety)
-    counters = emu.join()
+    counters = emu.join(finish=True)
     assert result.metrics["safety"]["fault"] is None  # the session went to the end
     assert len(warned) == 1 and "/dev/full" in warned[0] and "No space left" in warned[0]
     assert counters["unlogged_commands"] == counters["commands"] >= 300
@@ -328,3 +328,42 @@ def test_a_short_write_never_leaves_a_torn_record(tmp_path, monkeypatch) -> None
     emu.close()
     assert log.stat().st_size == 2 * 32 and read_command_log(log)["seq"].tolist() == [0, 1]
     assert emu.log_error is not None and emu.counters["unlogged_commands"] == 3
+
+
+@pytest.mark.parametrize("realtime", [False, True], ids=["lockstep", "realtime"])
+def test_finish_takes_the_queued_commands_then_ends_the_session_without_the_idle_wait(
+        tmp_path, realtime: bool) -> None:
+    """``finish`` (the PC is done): the commands already queued, the final disabling ones among them,
+    are taken and logged, and the session ends at once, not after ``idle_timeout`` (here an hour:
+    the thread's join bound is liveness only). Without a session, ``serve`` returns at once too."""
+    import threading
+
+    from cartpole_mj.plant.rig.emulator import read_command_log
+
+    log = tmp_path / "cmds.bin"
+    emu = RigEmulator(PlantParams(), TS, idle_timeout=3600.0, realtime=realtime, command_log=log)
+    serving = threading.Thread(target=emu.serve, kwargs={"sessions": 1}, daemon=True)
+    serving.start()
+    plant = udp_plant(emu.address, PlantParams(), TS, stale_periods=1000)
+    try:
+        plant.reset(HANG)
+        plant.enable()
+        for _ in range(20):
+            plant.step(0.1, 0.0)
+    finally:
+        plant.close()  # sends the disabling commands: queued at the emulator when send returns
+    emu.finish()
+    serving.join(60.0)
+    alive = serving.is_alive()
+    emu.stop()
+    serving.join(5.0)
+    emu.close()
+    assert not alive, "finish must end the session without waiting for the idle timeout"
+    cmds = read_command_log(log)
+    assert emu.counters["sessions"] == 1 and emu.counters["commands"] == cmds.size >= 21
+    assert cmds["flags"][-1] & wire.CMD_ENABLE == 0 and cmds["v_bar"][-1] == 0.0  # the disable, taken
+    idle = RigEmulator(PlantParams(), TS, idle_timeout=3600.0, realtime=realtime)
+    idle.finish()
+    idle.serve()  # no session, nothing queued: returns (a hang here fails the suite's timeout)
+    idle.close()
+    assert idle.counters["sessions"] == 0
