@@ -71,6 +71,95 @@ else:
 
 
 TESTS = Path(__file__).resolve().parent
+NUMBA_KERNELS = ("cartpole_mj/blocks/_kernels.py", "cartpole_mj/plant/mujoco_compiled.py",
+                 "cartpole_mj/plant/mujoco_batch_compiled.py", "cartpole_mj/plant/snf_kernel.py")
+"""The modules with numba kernels cached on disk (``cache=True``: in ``__pycache__`` next to them)."""
+_COMPILE = ("from cartpole_mj.blocks.compiled import warm_up; warm_up()\n"
+            "import cartpole_mj.plant.mujoco_compiled, cartpole_mj.plant.mujoco_batch_compiled\n"
+            "import cartpole_mj.sweep._worker\n")
+"""Compiles every kernel: the blocks' (:func:`cartpole_mj.blocks.compiled.warm_up`), the MuJoCo
+callbacks' (at import) and, through the sweep's warm-up chunk, the engines' calls of them."""
+
+
+_COMPILING: list = []
+"""The compiling child of :func:`_compile_kernels_once` (reaped in ``pytest_unconfigure``)."""
+
+
+def pytest_unconfigure(config: pytest.Config) -> None:
+    for proc in _COMPILING:
+        proc.wait()
+
+
+def _numba_cache_cold(root: Path = REPO) -> bool:
+    """Whether a kernel module has no numba cache index newer than its source (a fresh clone, an
+    edited kernel): then every process that needs the kernels compiles them (seconds of CPU each).
+    A ``NUMBA_CACHE_DIR`` elsewhere is not looked into (False)."""
+    if os.environ.get("NUMBA_CACHE_DIR") or os.environ.get("NUMBA_DISABLE_JIT"):
+        return False
+    for rel in NUMBA_KERNELS:
+        src = root / rel
+        try:
+            mtime = src.stat().st_mtime
+        except OSError:
+            return False
+        index = list((src.parent / "__pycache__").glob(f"{src.stem}.*.nbi"))
+        if not index or min(p.stat().st_mtime for p in index) < mtime:
+            return True
+    return False
+
+
+def _compile_kernels_once(config: pytest.Config) -> None:
+    """On pytest-xdist's controller with a cold numba cache (:func:`_numba_cache_cold`), compile the
+    kernels once in a child process before the workers need them, instead of in each worker.
+
+    The child holds an exclusive ``flock`` on a lock file taken here, before any worker starts (the
+    workers are started after ``pytest_configure``); each worker takes a shared lock on it when its
+    conftest is imported, before it imports a test module, so it waits for the compilation and then
+    loads the kernels from the cache. Without xdist, with a warm cache, or if anything fails here,
+    nothing changes (each process compiles what it needs, as before)."""
+    import fcntl
+    import subprocess
+    import sys
+
+    if os.environ.get("PYTEST_XDIST_WORKER") or not getattr(config.option, "numprocesses", None) \
+            or not _numba_cache_cold():
+        return
+    lock = Path(os.environ["CARTPOLE_MJ_TEST_SESSION_CACHE"]) / "numba-compile.lock"
+    try:
+        fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o600)
+    except OSError:
+        return
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)  # held by the child's copy of the descriptor until it exits
+        _COMPILING.append(subprocess.Popen([sys.executable, "-c", _COMPILE], cwd=REPO, pass_fds=(fd,),
+                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                         env={**os.environ, **dict.fromkeys(BLAS_THREAD_VARS, "1")}))
+        os.environ["CARTPOLE_MJ_TEST_NUMBA_LOCK"] = str(lock)  # inherited by the workers
+    except OSError:
+        return
+    finally:
+        os.close(fd)
+
+
+def _wait_for_compiled_kernels() -> None:
+    """In a pytest-xdist worker: wait until the controller's compilation (:func:`_compile_kernels_once`)
+    is done (a shared lock on its lock file)."""
+    import fcntl
+
+    path = os.environ.get("CARTPOLE_MJ_TEST_NUMBA_LOCK")
+    if not path or not os.environ.get("PYTEST_XDIST_WORKER"):
+        return
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH)
+    finally:
+        os.close(fd)
+
+
+_wait_for_compiled_kernels()
 QUICK = ("schema", "core", "controllers", "blocks", "design", "test_docs.py")
 """The quick subset (``pytest -m quick``, named in the README): the tests of the pure layers and of the
 documentation text, seconds in all. A test there that is ``slow`` or ``browser`` stays out of it."""
@@ -161,7 +250,8 @@ def _longest_first(items: list[pytest.Item]) -> None:
 
 
 def pytest_configure(config: pytest.Config) -> None:
-    """Two settings for the suite's speed (the wall time of ``pytest -n auto --dist loadfile``).
+    """Two settings for the suite's speed (the wall time of ``pytest -n auto --dist loadfile``), and
+    the numba kernels compiled once for all workers on a cold cache (:func:`_compile_kernels_once`).
 
     - pytest rewrites the asserts of every module of a package that ships a pytest plugin, so
       importing hypothesis (a plugin's package) cost ~1 s of CPU per process when the rewritten files
@@ -170,6 +260,7 @@ def pytest_configure(config: pytest.Config) -> None:
     - pytest-xdist hands files to the workers in the order of :func:`pytest_collection_modifyitems`
       (:data:`LONGEST_FIRST`), not re-sorted by their number of tests (``--loadscope-reorder``, which
       ran a long file with few tests last, alone on one worker)."""
+    _compile_kernels_once(config)
     must_rewrite = getattr(getattr(config.pluginmanager, "rewrite_hook", None), "_must_rewrite", None)
     if isinstance(must_rewrite, set):
         must_rewrite.difference_update(_LIBRARIES_NOT_REWRITTEN)

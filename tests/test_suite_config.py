@@ -68,3 +68,52 @@ def test_xdist_workers_share_the_session_design_cache() -> None:
     cache = os.environ["CARTPOLE_MJ_CACHE"]
     assert cache == os.environ["CARTPOLE_MJ_TEST_SESSION_CACHE"]
     assert Path(cache).is_dir() and "cartpole-mj-test-cache-" in Path(cache).name
+
+
+def test_a_cold_numba_cache_is_seen_from_the_kernel_modules_and_their_index(
+        pytestconfig: pytest.Config, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """tests/conftest.py compiles the numba kernels once on pytest-xdist's controller when their disk
+    cache is cold (a fresh clone, an edited kernel), so the workers load them instead of each compiling
+    them: cold = a kernel module without a cache index (``__pycache__/<module>.*.nbi``) newer than it."""
+    conftest = next(p for p in pytestconfig.pluginmanager.get_plugins() if hasattr(p, "NUMBA_KERNELS"))
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    monkeypatch.delenv("NUMBA_DISABLE_JIT", raising=False)
+    root = tmp_path / "clone"
+    sources = [root / rel for rel in conftest.NUMBA_KERNELS]
+    for src in sources:
+        src.parent.mkdir(parents=True, exist_ok=True)
+        src.write_text("# kernels\n")
+        os.utime(src, (1000.0, 1000.0))
+    assert conftest._numba_cache_cold(root)  # a fresh clone: no index
+    for src in sources:
+        (src.parent / "__pycache__").mkdir(exist_ok=True)
+        index = src.parent / "__pycache__" / f"{src.stem}.kernel-12.py311.nbi"
+        index.write_bytes(b"")
+        os.utime(index, (2000.0, 2000.0))
+    assert not conftest._numba_cache_cold(root)  # every module compiled after its last edit
+    os.utime(sources[1], (3000.0, 3000.0))
+    assert conftest._numba_cache_cold(root)  # one kernel edited since
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "elsewhere"))
+    assert not conftest._numba_cache_cold(root)  # a cache elsewhere is not looked into
+
+
+def test_the_xdist_workers_wait_for_the_controllers_compilation(pytestconfig: pytest.Config, tmp_path: Path,
+                                                                monkeypatch: pytest.MonkeyPatch) -> None:
+    """A worker's wait (``_wait_for_compiled_kernels``) blocks while the compiling child holds the lock
+    and returns once it is released."""
+    import fcntl
+    import threading
+
+    conftest = next(p for p in pytestconfig.pluginmanager.get_plugins() if hasattr(p, "NUMBA_KERNELS"))
+    lock = tmp_path / "numba-compile.lock"
+    fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o600)
+    fcntl.flock(fd, fcntl.LOCK_EX)  # the compiling child
+    monkeypatch.setenv("CARTPOLE_MJ_TEST_NUMBA_LOCK", str(lock))
+    monkeypatch.setenv("PYTEST_XDIST_WORKER", "gw9")
+    waiter = threading.Thread(target=conftest._wait_for_compiled_kernels, daemon=True)
+    waiter.start()
+    waiter.join(0.2)
+    blocked = waiter.is_alive()
+    os.close(fd)  # the child exits
+    waiter.join(60.0)  # a liveness bound
+    assert blocked and not waiter.is_alive()
