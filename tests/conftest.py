@@ -76,9 +76,12 @@ NUMBA_KERNELS = ("cartpole_mj/blocks/_kernels.py", "cartpole_mj/plant/mujoco_com
 """The modules with numba kernels cached on disk (``cache=True``: in ``__pycache__`` next to them)."""
 _COMPILE = ("from cartpole_mj.blocks.compiled import warm_up; warm_up()\n"
             "import cartpole_mj.plant.mujoco_compiled, cartpole_mj.plant.mujoco_batch_compiled\n"
-            "import cartpole_mj.sweep._worker\n")
+            "import cartpole_mj.sweep._worker\n"
+            "import numpy as np\nfrom cartpole_mj.plant.snf_kernel import snf_batch_period\n"
+            "z = np.zeros(1)\nsnf_batch_period(z, z, z, z, z, 1.0, 1.0, 1.0, 1e-3, 1, 0.5, True)\n")
 """Compiles every kernel: the blocks' (:func:`cartpole_mj.blocks.compiled.warm_up`), the MuJoCo
-callbacks' (at import) and, through the sweep's warm-up chunk, the engines' calls of them."""
+callbacks' (at import), through the sweep's warm-up chunk the engines' calls of them, and the batch
+SNF's period (the types :mod:`cartpole_mj.plant.snf` calls it with)."""
 
 
 _COMPILING: list = []
