@@ -54,7 +54,8 @@ class Saturation:
 
     Attributes
     ----------
-    share : fraction of the rows at which the drive is at its limit (0: none found, or no PI start).
+    share : fraction of the rows at which the drive is at its limit (0: none found, or no PI start that
+        leaves less than ``PI_LINEAR_RATIO`` x the P start's residual: a P drive).
     force_limit : the linear start's estimate of the limit [N, relative to the base's ``m_c``] where
         ``share > 0``, else None.
     peak_force : the peak force the motion implies [N, same scale].
@@ -113,6 +114,7 @@ def drive_saturation(cols: dict[str, np.ndarray], base: PlantParams | None = Non
     base : the known plant (scale ``m_c``, ``l``; default :class:`PlantParams` ``()``).
     max_delay : longest actuation delay [s] of the linear start's candidates (physics timesteps).
     """
+    from cartpole_mj.sysid.identify import PI_LINEAR_RATIO
     from cartpole_mj.sysid.linear import FILTER_SECONDS, linear_fit
 
     base = base or PlantParams()
@@ -123,7 +125,11 @@ def drive_saturation(cols: dict[str, np.ndarray], base: PlantParams | None = Non
     x = np.asarray(cols["x_c"], float)
     speed2 = max(float(np.sum(np.diff(x) ** 2)) / ts**2, 1e-300)
     misfit = min([*lin.delay_cost.values(), *lin.pi_cost.values()], default=0.0) / speed2
-    if not lin.pi_cost:  # no physical PI start: the P one's plant for the peak
+    if not lin.pi_cost or min(lin.pi_cost.values()) >= PI_LINEAR_RATIO * min(lin.delay_cost.values(),
+                                                                              default=math.inf):
+        # no physical PI start, or one that fits no better than the P start (identify's rule): a P
+        # drive, whose PI start's "saturated" rows are misfit (a P drive with a 16-20 ms delay: 0.4-0.9 %
+        # of the rows with a PI start 27 x worse than the P one); the P one's plant for the peak
         return Saturation(0.0, None, _implied_peak(cols, lin.params, ts, k), lin.params, misfit)
     d = min(lin.pi_cost, key=lin.pi_cost.__getitem__)
     start = lin.pi_starts[d]

@@ -93,3 +93,17 @@ def test_gentler_speed_aims_the_peak_force_below_the_limit():
     at = Saturation(0.05, 12.0, peak_force=12.0)
     assert gentler_speed(1.0, at, None) == pytest.approx(0.6)  # a clipped peak says nothing: the fallback
     assert gentler_speed(1.0, Saturation(0.0, None, 12.0, misfit=1.0), 100.0) == pytest.approx(0.6)
+
+
+@pytest.mark.parametrize("delay", [0.016, 0.02])
+def test_a_p_drive_with_a_long_delay_is_not_taken_for_a_saturating_pi_drive(delay):
+    # a P drive far below its limit whose PI start fits worse than its P start: the PI start's
+    # "saturated" rows are misfit, not a limit (at 16 ms they were 0.87 % of the rows, flagged, and
+    # calibrate then fitted a force limit the drive never reached: 14.6 N for 60 N at 1 ms)
+    drive = PlantParams(m_p=0.3, r1=0.05, r2=1.0, hinge_friction=0.002, rail_friction=0.25, kv=450.0,
+                        actuation_delay=delay)
+    cols, at_limit = _recording(drive)
+    assert at_limit == 0.0
+    check = drive_saturation(cols)
+    assert check.share == 0.0 and check.force_limit is None
+    assert not check.saturated(SATURATION_MIN)
