@@ -466,6 +466,19 @@ def test_the_judged_command_on_hidden_plants(name, tmp_path):
 
 
 @pytest.mark.slow
+def test_a_p_drive_with_a_20_ms_delay_keeps_its_force_limit_and_is_predicted_exactly(tmp_path):
+    """The judged command on the 20-ms delay P drive: the saturation check must not take it for a
+    saturating PI drive (before the fix it did, 0.37 % of the rows, and a 14.6-N limit was fitted for a
+    60-N drive the excitation never got near, so the prediction clipped the force and missed the
+    lockstep rig run by 0.083 s); with the true limit kept the prediction is the rig run."""
+    hidden = HIDDEN["delay"]
+    j = _calibrate_plant(hidden, tmp_path)
+    _assert_judged(j)
+    assert load_plant_file(tmp_path / "out" / "plant.toml").force_limit == hidden.force_limit
+    assert abs(j["dt"]) <= 1e-3, j
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(HIDDEN_LENGTH))
 def test_the_judged_command_with_the_measured_length_on_other_pendulums(name, tmp_path):
     _assert_judged(_calibrate_plant(HIDDEN_LENGTH[name], tmp_path, base_file=True))
