@@ -71,7 +71,7 @@ from cartpole_mj.core.coords import ExplicitState
 from cartpole_mj.core.params import ParameterError, PlantParams
 from cartpole_mj.schema.core import whole_multiple
 from cartpole_mj.simulation.rollout import open_loop_rollout
-from cartpole_mj.sysid.fit_names import DEFAULT_FIT, FITTABLE, MAX_DELAY, POOR_RATIO
+from cartpole_mj.sysid.fit_names import DEFAULT_FIT, FITTABLE, MAX_DELAY, PI_LINEAR_RATIO, POOR_RATIO
 from cartpole_mj.sysid.recording import check_recording, count_windows, noise_floor
 
 __all__ = ["DEFAULT_FIT", "FITTABLE", "POOR_RATIO", "Identification", "check_identify", "identify",
@@ -83,11 +83,6 @@ spread windows (24 s of 1-ms steps), so the time of a fit is bounded whatever th
 PI_TRY_RATIO = 1.5
 """A P-loop fit leaving more than this many times the noise floor gets a PI fit as well (default fit,
 ``inner_loop="auto"``); the one with the smaller BIC is kept."""
-PI_LINEAR_RATIO = 0.7
-"""The linear start (:mod:`cartpole_mj.sysid.linear`) fits the cart's equation with a P and with a PI
-loop; when the PI one leaves less than this fraction of the P one's residual sum of squares, the PI
-structure is searched first (measured on 20-s recordings: 0.01-0.46 on PI drives, 1.09-1.19 on P
-drives; docs/notes/sysid.md)."""
 SATURATION_MIN = 0.002
 """The force limit is fitted when the linear start finds the drive saturated in at least this
 fraction of the rows (a limit the recording never reaches cannot be identified)."""

@@ -114,7 +114,7 @@ def drive_saturation(cols: dict[str, np.ndarray], base: PlantParams | None = Non
     base : the known plant (scale ``m_c``, ``l``; default :class:`PlantParams` ``()``).
     max_delay : longest actuation delay [s] of the linear start's candidates (physics timesteps).
     """
-    from cartpole_mj.sysid.identify import PI_LINEAR_RATIO
+    from cartpole_mj.sysid.fit_names import PI_LINEAR_RATIO
     from cartpole_mj.sysid.linear import FILTER_SECONDS, linear_fit
 
     base = base or PlantParams()
