@@ -92,39 +92,35 @@ def test_faults_in_both_directions_never_send_a_bad_command(tmp_path, rate):
         assert safety.fault.startswith(("stale measurement", "the rig reports")), safety.fault
 
 
-def test_nan_in_a_measurement(tmp_path):
-    # lockstep: the emulator answers each command, so the measurement with the NaN cannot be skipped
-    # (in real time a late loop uses the newest queued measurement and counts the older ones as
-    # skipped, by design; one late period at sequence 200 then hid the NaN and the test flaked)
+def _lockstep_run(tmp_path, faults):
+    """One stabiliser run against a lockstep emulator (a thread): it answers each command, so a
+    faulty measurement cannot be skipped (in real time a late loop uses the newest queued
+    measurement and counts the older ones as skipped, by design; one late period at sequence 200 then
+    hid the fault and the tests flaked). The safety envelope, the trajectory's columns, the command
+    log's check."""
     config = RunConfig(mode="stabilizer", x0=UPRIGHT, duration=1.5, control_period=TS)
     p = config.plant_params
     log = tmp_path / "cmds.bin"
-    emu = ThreadEmulator(p, TS, faults=FaultConfig(nan_at=200), command_log=log)
+    emu = ThreadEmulator(p, TS, faults=faults, command_log=log)
     plant = udp_plant(emu.address, p, TS, keep_sent=True)
     safety = SafetyEnvelope(SafetyConfig.for_plant(p, TS))
     safety.arm()
     cols = run_session(config, plant, safety).trajectory.columns
     emu.join(finish=True)
+    assert_commands_safe(log, p, TS, plant.sent)
+    return safety, cols
+
+
+def test_nan_in_a_measurement(tmp_path):
+    safety, cols = _lockstep_run(tmp_path, FaultConfig(nan_at=200))
     assert safety.fault == "non-finite measurement: theta = nan"
     assert np.isnan(cols["theta"]).any()
-    assert_commands_safe(log, p, TS, plant.sent)
 
 
 def test_implausible_jump(tmp_path):
-    # lockstep, as the NaN case above: in real time a late loop takes the newest queued measurement
-    # and skips the one with the jump (by design), which made this test fail on a loaded machine
-    config = RunConfig(mode="stabilizer", x0=UPRIGHT, duration=1.5, control_period=TS)
-    p = config.plant_params
-    log = tmp_path / "cmds.bin"
-    emu = ThreadEmulator(p, TS, faults=FaultConfig(jump_at=200), command_log=log)
-    plant = udp_plant(emu.address, p, TS, keep_sent=True)
-    safety = SafetyEnvelope(SafetyConfig.for_plant(p, TS))
-    safety.arm()
-    run_session(config, plant, safety)
-    emu.join(finish=True)
+    safety, _ = _lockstep_run(tmp_path, FaultConfig(jump_at=200))
     assert safety.fault is not None
     assert safety.fault.startswith("implausible measurement jump: x_c moved +0.3"), safety.fault
-    assert_commands_safe(log, p, TS, plant.sent)
 
 
 def test_silent_rig(tmp_path):
